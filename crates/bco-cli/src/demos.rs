@@ -1,0 +1,224 @@
+//! `bco demos`: collect demonstrations from an expert, describe them, convert between formats.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use bco_demos::rollout::ReturnStats;
+use bco_demos::{Dataset, DatasetInfo, RolloutConfig, collect_episodes};
+
+use crate::policies::{self, NoiseArgs};
+use crate::progress;
+
+#[derive(clap::Subcommand, Debug)]
+pub enum Command {
+    /// Record episodes of an expert (or a random policy) as a Minari dataset.
+    Collect(CollectArgs),
+    /// Episodes, steps and return mean ± std of a dataset.
+    Info(InfoArgs),
+    /// Convert between a Minari dataset folder and a Stable-Baselines expert `.npz`.
+    Convert(ConvertArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CollectArgs {
+    /// Gymnasium env id.
+    #[arg(long)]
+    env: String,
+    /// `scripted` (MountainCar) or `random`.
+    #[arg(long)]
+    expert: String,
+    #[command(flatten)]
+    noise: NoiseArgs,
+    /// Number of episodes (demonstrations).
+    #[arg(long)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The dataset folder to write (Minari layout: DIR/data/main_data.hdf5, DIR/data/metadata.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Minari dataset id (default: `<env>/<expert>-v0`).
+    #[arg(long)]
+    dataset_id: Option<String>,
+    /// Replace a dataset already at --out.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct InfoArgs {
+    /// A Minari dataset folder (or a `.npz` file, with --env).
+    path: PathBuf,
+    /// The env of a `.npz` file (the format does not record it).
+    #[arg(long)]
+    env: Option<String>,
+    /// Print a JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ConvertArgs {
+    /// Source: a Minari dataset folder or a `.npz` file.
+    from: PathBuf,
+    /// Destination: a folder (Minari) or a path ending in `.npz`.
+    to: PathBuf,
+    /// The env of a `.npz` source (the format does not record it).
+    #[arg(long)]
+    env: Option<String>,
+    /// Replace an existing destination.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
+    match command {
+        Command::Collect(a) => collect(a, threads),
+        Command::Info(a) => info(a),
+        Command::Convert(a) => convert(a),
+    }
+}
+
+fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    refuse_overwrite(&args.out, args.force)?;
+    let spec = bco_envs::spec(&args.env)?;
+    let probe = spec.make();
+    let (obs_space, action_space) = (
+        probe.observation_space().clone(),
+        probe.action_space().clone(),
+    );
+    let policy = policies::build(&args.expert, spec.id, &action_space, &args.noise)?;
+    let bar = progress::episodes(args.episodes, "collect");
+    let config = RolloutConfig {
+        threads,
+        ..RolloutConfig::new(args.episodes, args.seed)
+    };
+    let episodes = collect_episodes(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
+    bar.finish_and_clear();
+    let env_name = spec.id.split('-').next().unwrap_or(spec.id).to_lowercase();
+    let dataset = Dataset {
+        env_id: spec.id.to_string(),
+        observation_space: obs_space,
+        action_space,
+        episodes,
+        info: DatasetInfo {
+            dataset_id: args
+                .dataset_id
+                .clone()
+                .unwrap_or_else(|| format!("{env_name}/{}-v0", args.expert)),
+            algorithm_name: Some(format!("{}{}", args.expert, args.noise.describe())),
+            author: None,
+            description: Some(format!(
+                "{} episodes of {} on {}, seed {}, collected by bco",
+                args.episodes, args.expert, spec.id, args.seed
+            )),
+        },
+    };
+    bco_demos::minari::save(&dataset, &args.out)?;
+    let stats = ReturnStats::from_episodes(&dataset.episodes);
+    println!(
+        "wrote {} episodes ({} steps) of {} to {}: return {:.2} ± {:.2}",
+        stats.episodes,
+        stats.steps,
+        spec.id,
+        args.out.display(),
+        stats.mean,
+        stats.std
+    );
+    Ok(())
+}
+
+fn is_npz(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npz"))
+}
+
+/// Load a Minari folder, or a `.npz` file given its env.
+fn load_any(path: &Path, env: Option<&str>) -> Result<Dataset> {
+    if is_npz(path) {
+        let Some(env) = env else {
+            bail!(
+                "{}: a .npz file does not say which env it is from; add --env ID",
+                path.display()
+            );
+        };
+        Ok(bco_demos::npz::load(path, env)?)
+    } else {
+        Ok(bco_demos::minari::load(path)?)
+    }
+}
+
+fn refuse_overwrite(path: &Path, force: bool) -> Result<()> {
+    let exists = if is_npz(path) {
+        path.exists()
+    } else {
+        path.join("data").join("main_data.hdf5").exists()
+    };
+    if exists && !force {
+        bail!(
+            "{} already holds a dataset; pass --force to replace it, or choose another --out",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn info(args: InfoArgs) -> Result<()> {
+    let d = load_any(&args.path, args.env.as_deref())?;
+    let stats = ReturnStats::from_episodes(&d.episodes);
+    let labeled = d.episodes.iter().filter(|e| e.actions.is_some()).count();
+    if args.json {
+        let v = serde_json::json!({
+            "dataset_id": d.info.dataset_id,
+            "env_id": d.env_id,
+            "episodes": d.episodes.len(),
+            "steps": stats.steps,
+            "labeled_episodes": labeled,
+            "return": stats,
+            "observation_space": d.observation_space,
+            "action_space": d.action_space,
+            "algorithm_name": d.info.algorithm_name,
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    println!("dataset       {}", d.info.dataset_id);
+    println!("env           {}", d.env_id);
+    println!("observations  {}", d.observation_space.describe());
+    println!("actions       {}", d.action_space.describe());
+    if let Some(a) = &d.info.algorithm_name {
+        println!("collected by  {a}");
+    }
+    println!(
+        "episodes      {} ({} with actions)",
+        d.episodes.len(),
+        labeled
+    );
+    println!("steps         {}", stats.steps);
+    println!(
+        "return        {:.2} ± {:.2} (min {:.2}, max {:.2})",
+        stats.mean, stats.std, stats.min, stats.max
+    );
+    Ok(())
+}
+
+fn convert(args: ConvertArgs) -> Result<()> {
+    refuse_overwrite(&args.to, args.force)?;
+    let d = load_any(&args.from, args.env.as_deref())?;
+    if is_npz(&args.to) {
+        bco_demos::npz::save(&d, &args.to)
+    } else {
+        bco_demos::minari::save(&d, &args.to)
+    }
+    .with_context(|| format!("cannot write {}", args.to.display()))?;
+    println!(
+        "wrote {} episodes ({} steps) to {}",
+        d.episodes.len(),
+        d.total_steps(),
+        args.to.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,66 @@
+//! `bco`: the command line of the bco toolkit (imitation learning from observation).
+//!
+//! Each verb lives in its own module and only parses, calls the libraries, and prints.
+
+mod bench;
+mod demos;
+mod envs;
+mod eval;
+mod policies;
+mod progress;
+mod replay;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Behavioral cloning from observation (BCO*) and its baselines.
+#[derive(Parser, Debug)]
+#[command(name = "bco", version, about, long_about = None)]
+struct Cli {
+    /// Worker threads for rollouts (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the environment ids with their spaces and time limits.
+    Envs(envs::Args),
+    /// Set an env to a state, step it through actions, print one JSON line per step.
+    Replay(replay::Args),
+    /// Collect, inspect and convert demonstrations.
+    #[command(subcommand)]
+    Demos(demos::Command),
+    /// Mean ± std return of a policy: the constants of normalized reward.
+    Eval(eval::Args),
+    /// Measure environment and rollout speed.
+    Bench(bench::Args),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("BCO_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Envs(a) => envs::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Demos(c) => demos::run(c, cli.threads),
+        Command::Eval(a) => eval::run(a, cli.threads),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

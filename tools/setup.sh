@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Install what bco needs to build and test on a fresh Debian machine: the HDF5 C library
+# (for Minari datasets) and, for the Python interop and fixture tools, the pinned Python
+# packages. Safe to run again: it skips what is already there.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+say() { echo "setup: $*" >&2; }
+
+if ! pkg-config --exists hdf5 2>/dev/null; then
+  say "installing libhdf5-dev and pkg-config (Debian packages)"
+  SUDO=""
+  if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
+fi
+
+# Python is optional: without it the interop tests skip with a message. In CI it must work.
+if command -v python3 >/dev/null 2>&1; then
+  if ! python3 -c "import minari, gymnasium, h5py" >/dev/null 2>&1; then
+    say "installing the Python packages of tools/requirements-interop.txt"
+    if ! python3 -m pip install --quiet --disable-pip-version-check -r tools/requirements-interop.txt; then
+      if [ "${CI:-}" = "true" ]; then
+        say "pip install failed in CI"; exit 1
+      fi
+      say "pip install failed: the Minari interop tests will be skipped"
+    fi
+  fi
+elif [ "${CI:-}" = "true" ]; then
+  say "python3 is missing in CI: the Minari interop tests need it"; exit 1
+fi
