@@ -17,7 +17,8 @@ fi
 
 # Python is optional: without it the interop tests skip with a message. In CI it must work.
 if command -v python3 >/dev/null 2>&1; then
-  if ! python3 -c "import minari, gymnasium, h5py" >/dev/null 2>&1; then
+  # The probe checks everything the interop tests import (Minari needs Pillow and jax too).
+  if ! python3 tools/minari_interop.py probe --collector >/dev/null 2>&1; then
     say "installing the Python packages of tools/requirements-interop.txt"
     if ! python3 -m pip install --quiet --disable-pip-version-check -r tools/requirements-interop.txt; then
       if [ "${CI:-}" = "true" ]; then

@@ -35,6 +35,13 @@ pub fn write_with<T>(
         .map_err(|e| write_error(&dir, e))?
         .into_temp_path();
     let out = write(&tmp)?;
+    // tempfile creates 0600 files; a dataset or checkpoint is as readable as any other file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644))
+            .map_err(|e| write_error(&tmp, e))?;
+    }
     tmp.persist(path).map_err(|e| write_error(path, e))?;
     Ok(out)
 }

@@ -42,6 +42,16 @@
 //! `dataset_id` must be a Minari id, `(namespace/)name-vN` (Minari's `dataset.spec` fails on
 //! anything else); an empty one is written as `bco/<env name, lowercase>-v0`, e.g.
 //! `bco/mountaincar-v0`.
+//!
+//! # Loading
+//!
+//! The env id comes from `env_spec` and must be registered in `bco_envs`. The spaces are the
+//! metadata's (the env's where the metadata has none); their kind and shape (and a
+//! `Discrete`'s `n`) must be the registered env's, their bounds are kept as written. Every
+//! dataset's shape and dtype is checked against them, `total_episodes`/`total_steps` against
+//! the file, and the result with [`Dataset::validate`]. Unknown metadata fields (Minari's
+//! `code_permalink`, `combined_datasets`, `ref_*_score`, ...), `infos` and `options` are
+//! ignored.
 
 use std::path::Path;
 
