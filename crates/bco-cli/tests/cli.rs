@@ -1,0 +1,469 @@
+//! The `bco` binary as a user runs it: outputs, files, and errors on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bco(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_bco"))
+        .args(args)
+        .output()
+        .expect("the bco binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = bco(args);
+    assert!(
+        out.status.success(),
+        "bco {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 output")
+}
+
+/// Run, expect failure with exit code 2 and a message containing every `needle`.
+fn fails(args: &[&str], needles: &[&str]) {
+    let out = bco(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "bco {args:?} should fail; stderr: {err}"
+    );
+    for n in needles {
+        assert!(
+            err.contains(n),
+            "bco {args:?}: error `{err}` does not mention `{n}`"
+        );
+    }
+    assert!(!err.contains("panicked"), "bco {args:?} panicked: {err}");
+}
+
+fn fixture(env: &str) -> serde_json::Value {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../bco-envs/tests/fixtures")
+        .join(format!("{env}.json"));
+    serde_json::from_str(&std::fs::read_to_string(path).expect("fixture exists"))
+        .expect("fixture JSON")
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write test input");
+    p
+}
+
+#[test]
+fn envs_lists_every_id_with_its_time_limit() {
+    let out = ok(&["envs"]);
+    for (id, limit) in [
+        ("CartPole-v1", "500"),
+        ("MountainCar-v0", "200"),
+        ("MountainCarContinuous-v0", "999"),
+        ("Pendulum-v1", "200"),
+        ("Acrobot-v1", "500"),
+    ] {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(id))
+            .unwrap_or_else(|| panic!("{id} missing"));
+        assert!(line.trim_end().ends_with(limit), "{line}");
+    }
+    let json = ok(&["envs", "--json"]);
+    let first: serde_json::Value = serde_json::from_str(json.lines().next().unwrap()).unwrap();
+    assert_eq!(first["max_episode_steps"], 500);
+}
+
+/// `bco replay` reproduces Gymnasium's recorded episodes bit for bit, through the CLI.
+#[test]
+fn replay_matches_gymnasium_fixtures() {
+    let dir = tempfile::tempdir().unwrap();
+    for env in ["MountainCar-v0", "Pendulum-v1", "CartPole-v1", "Acrobot-v1"] {
+        let fx = fixture(env);
+        for ep in fx["episodes"].as_array().unwrap() {
+            let state = ep["state"].clone();
+            let actions = ep["actions"].clone();
+            let s = write(
+                dir.path(),
+                "s.json",
+                &serde_json::json!({ "state": state }).to_string(),
+            );
+            let lines: Vec<String> = actions
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|a| a.to_string())
+                .collect();
+            let a = write(dir.path(), "a.jsonl", &lines.join("\n"));
+            let out = ok(&[
+                "replay",
+                "--env",
+                env,
+                "--state",
+                s.to_str().unwrap(),
+                "--actions",
+                a.to_str().unwrap(),
+            ]);
+            let obs = ep["observations"].clone();
+            let rewards = ep["rewards"].clone();
+            let term = ep["terminated"].clone();
+            let trunc = ep["truncated"].clone();
+            let got: Vec<serde_json::Value> = out
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+            let last = obs.as_array().unwrap().len();
+            // Replay stops at the first terminated or truncated step.
+            let stop = (0..last)
+                .find(|&t| term[t] == true || trunc[t] == true)
+                .map_or(last, |t| t + 1);
+            assert_eq!(got.len(), stop, "{env} {}: number of steps", ep["name"]);
+            for (t, g) in got.iter().enumerate() {
+                let want: Vec<u32> = obs[t]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| (x.as_f64().unwrap() as f32).to_bits())
+                    .collect();
+                let have: Vec<u32> = g["obs"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| (x.as_f64().unwrap() as f32).to_bits())
+                    .collect();
+                assert_eq!(have, want, "{env} {} step {t}: obs", ep["name"]);
+                assert_eq!(
+                    g["reward"].as_f64().unwrap().to_bits(),
+                    rewards[t].as_f64().unwrap().to_bits(),
+                    "{env} {} step {t}: reward",
+                    ep["name"]
+                );
+                assert_eq!(g["terminated"], term[t]);
+                assert_eq!(g["truncated"], trunc[t]);
+            }
+        }
+    }
+}
+
+#[test]
+fn replay_rejects_bad_input_with_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str, t: &str| write(dir.path(), n, t).to_str().unwrap().to_string();
+    let good_state = d("good.json", r#"{"state": [-0.5, 0.0]}"#);
+    let short_state = d("short.json", r#"{"state": [-0.5]}"#);
+    let wrong_key = d("key.json", r#"{"stat": [-0.5, 0.0]}"#);
+    let mujoco_state = d("mj.json", r#"{"qpos": [0.0], "qvel": [0.0]}"#);
+    let actions = d("a.jsonl", "0\n1\n");
+    let out_of_range = d("oor.jsonl", "0\n3\n");
+    let garbage = d("bad.jsonl", "0\nleft\n");
+    let continuous = d("cont.jsonl", "[0.5]\n");
+    fails(
+        &[
+            "replay",
+            "--env",
+            "Nope-v9",
+            "--state",
+            &good_state,
+            "--actions",
+            &actions,
+        ],
+        &["Nope-v9", "MountainCar-v0", "CartPole-v1"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &short_state,
+            "--actions",
+            &actions,
+        ],
+        &["2 values", "got 1"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &wrong_key,
+            "--actions",
+            &actions,
+        ],
+        &["unknown key `stat`"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &mujoco_state,
+            "--actions",
+            &actions,
+        ],
+        &["{\"state\": [...]}"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &good_state,
+            "--actions",
+            &out_of_range,
+        ],
+        &["line 2", "Discrete(3)"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &good_state,
+            "--actions",
+            &garbage,
+        ],
+        &["line 2", "not valid JSON"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            &good_state,
+            "--actions",
+            &continuous,
+        ],
+        &["line 1", "discrete"],
+    );
+    fails(
+        &[
+            "replay",
+            "--env",
+            "MountainCar-v0",
+            "--state",
+            "/nonexistent/s.json",
+            "--actions",
+            &actions,
+        ],
+        &["/nonexistent/s.json"],
+    );
+    // A good call prints one line per action.
+    let out = ok(&[
+        "replay",
+        "--env",
+        "MountainCar-v0",
+        "--state",
+        &good_state,
+        "--actions",
+        &actions,
+    ]);
+    assert_eq!(out.lines().count(), 2);
+}
+
+#[test]
+fn demos_collect_info_convert_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let demos_s = demos.to_str().unwrap();
+    let out = ok(&[
+        "demos",
+        "collect",
+        "--env",
+        "MountainCar-v0",
+        "--expert",
+        "scripted",
+        "--epsilon",
+        "0.01",
+        "--episodes",
+        "6",
+        "--seed",
+        "3",
+        "--out",
+        demos_s,
+    ]);
+    assert!(out.contains("wrote 6 episodes"), "{out}");
+    assert!(
+        demos.join("data/main_data.hdf5").exists() && demos.join("data/metadata.json").exists()
+    );
+    let info: serde_json::Value =
+        serde_json::from_str(&ok(&["demos", "info", demos_s, "--json"])).unwrap();
+    assert_eq!(info["episodes"], 6);
+    assert_eq!(info["labeled_episodes"], 6);
+    assert_eq!(info["env_id"], "MountainCar-v0");
+    let mean = info["return"]["mean"].as_f64().unwrap();
+    assert!((-160.0..-90.0).contains(&mean), "expert return {mean}");
+
+    // The same seed gives the same dataset; an existing dataset is not overwritten by accident.
+    fails(
+        &[
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--episodes",
+            "2",
+            "--out",
+            demos_s,
+        ],
+        &["already holds a dataset", "--force"],
+    );
+    let info_again: serde_json::Value =
+        serde_json::from_str(&ok(&["demos", "info", demos_s, "--json"])).unwrap();
+    assert_eq!(info_again, info);
+
+    // To the Stable-Baselines format and back.
+    let npz = dir.path().join("demos.npz");
+    let npz_s = npz.to_str().unwrap();
+    ok(&["demos", "convert", demos_s, npz_s]);
+    fails(&["demos", "info", npz_s], &["--env"]);
+    let npz_info: serde_json::Value = serde_json::from_str(&ok(&[
+        "demos",
+        "info",
+        npz_s,
+        "--env",
+        "MountainCar-v0",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(npz_info["episodes"], 6);
+    assert_eq!(npz_info["steps"], info["steps"]);
+    assert_eq!(npz_info["return"], info["return"]);
+    fails(
+        &["demos", "info", npz_s, "--env", "CartPole-v1"],
+        &["CartPole-v1"],
+    );
+}
+
+#[test]
+fn demos_errors_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nothing");
+    fails(
+        &["demos", "info", missing.to_str().unwrap()],
+        &["nothing", "bco demos collect"],
+    );
+    let corrupt = dir.path().join("corrupt");
+    std::fs::create_dir_all(corrupt.join("data")).unwrap();
+    std::fs::write(corrupt.join("data/main_data.hdf5"), b"not hdf5 at all").unwrap();
+    std::fs::write(corrupt.join("data/metadata.json"), b"{}").unwrap();
+    fails(&["demos", "info", corrupt.to_str().unwrap()], &["corrupt"]);
+    fails(
+        &[
+            "demos",
+            "collect",
+            "--env",
+            "CartPole-v1",
+            "--expert",
+            "scripted",
+            "--episodes",
+            "2",
+            "--out",
+            dir.path().join("x").to_str().unwrap(),
+        ],
+        &["no scripted expert for CartPole-v1"],
+    );
+    fails(
+        &[
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--epsilon",
+            "2",
+            "--episodes",
+            "2",
+            "--out",
+            dir.path().join("y").to_str().unwrap(),
+        ],
+        &["epsilon must lie in [0, 1]"],
+    );
+}
+
+#[test]
+fn eval_prints_the_normalization_constants() {
+    let out = ok(&[
+        "eval",
+        "--env",
+        "MountainCar-v0",
+        "--policy",
+        "random",
+        "--episodes",
+        "20",
+        "--seed",
+        "1",
+    ]);
+    assert!(
+        out.contains("return -200.00 ± 0.00 over 20 episodes"),
+        "{out}"
+    );
+    let json: serde_json::Value = serde_json::from_str(&ok(&[
+        "eval",
+        "--env",
+        "MountainCar-v0",
+        "--policy",
+        "scripted",
+        "--episodes",
+        "50",
+        "--seed",
+        "1",
+        "--json",
+    ]))
+    .unwrap();
+    let mean = json["return"]["mean"].as_f64().unwrap();
+    assert!((-130.0..-105.0).contains(&mean), "{mean}");
+    // Thread count does not change results.
+    let one = ok(&[
+        "--threads",
+        "1",
+        "eval",
+        "--env",
+        "CartPole-v1",
+        "--policy",
+        "random",
+        "--episodes",
+        "40",
+        "--seed",
+        "9",
+    ]);
+    let two = ok(&[
+        "eval",
+        "--env",
+        "CartPole-v1",
+        "--policy",
+        "random",
+        "--episodes",
+        "40",
+        "--seed",
+        "9",
+        "--threads",
+        "2",
+    ]);
+    assert_eq!(one, two);
+}
+
+#[test]
+fn every_verb_has_help() {
+    for verb in [
+        &["envs"][..],
+        &["replay"],
+        &["demos", "collect"],
+        &["demos", "info"],
+        &["demos", "convert"],
+        &["eval"],
+        &["bench"],
+    ] {
+        let mut args = verb.to_vec();
+        args.push("--help");
+        let out = ok(&args);
+        assert!(out.contains("Usage:"), "{verb:?}");
+    }
+}
