@@ -90,7 +90,7 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
         probe.observation_space().clone(),
         probe.action_space().clone(),
     );
-    let policy = policies::build(&args.expert, spec.id, &action_space, &args.noise)?;
+    let (policy, described) = policies::build(&args.expert, spec.id, &action_space, &args.noise)?;
     let bar = progress::episodes(args.episodes, "collect");
     let config = RolloutConfig {
         threads,
@@ -109,7 +109,7 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
                 .dataset_id
                 .clone()
                 .unwrap_or_else(|| format!("{env_name}/{}-v0", args.expert)),
-            algorithm_name: Some(format!("{}{}", args.expert, args.noise.describe())),
+            algorithm_name: Some(described),
             author: None,
             description: Some(format!(
                 "{} episodes of {} on {}, seed {}, collected by bco",

@@ -29,7 +29,7 @@ pub struct Args {
 pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
     let spec = bco_envs::spec(&args.env)?;
     let action_space = spec.make().action_space().clone();
-    let policy = policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
+    let (policy, described) = policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
     let bar = progress::episodes(args.episodes, "eval");
     let config = RolloutConfig {
         threads,
@@ -44,10 +44,9 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
         );
     } else {
         println!(
-            "{} {}{}: return {:.2} ± {:.2} over {} episodes (min {:.2}, max {:.2}, {} steps)",
+            "{} {}: return {:.2} ± {:.2} over {} episodes (min {:.2}, max {:.2}, {} steps)",
             spec.id,
-            args.policy,
-            args.noise.describe(),
+            described,
             stats.mean,
             stats.std,
             stats.episodes,

@@ -9,6 +9,7 @@ mod eval;
 mod policies;
 mod progress;
 mod replay;
+mod train;
 
 use std::process::ExitCode;
 
@@ -36,6 +37,10 @@ enum Command {
     Demos(demos::Command),
     /// Mean ± std return of a policy: the constants of normalized reward.
     Eval(eval::Args),
+    /// Train a learner (bc, bco, bco-star) on demonstrations, in a run directory.
+    Train(train::TrainArgs),
+    /// Run an experiment from a TOML config (see configs/).
+    Run(train::RunArgs),
     /// Measure environment and rollout speed.
     Bench(bench::Args),
 }
@@ -54,6 +59,8 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay::run(a),
         Command::Demos(c) => demos::run(c, cli.threads),
         Command::Eval(a) => eval::run(a, cli.threads),
+        Command::Train(a) => train::train(a, cli.threads),
+        Command::Run(a) => train::run(a, cli.threads),
         Command::Bench(a) => bench::run(a),
     };
     match result {

@@ -181,3 +181,48 @@ impl<P: Policy> Policy for EpsilonExpert<P> {
         }
     }
 }
+
+/// Why a policy cannot be built from its name.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PolicyError {
+    #[error("unknown policy `{0}`; use `random` or `scripted`")]
+    Unknown(String),
+    #[error(
+        "there is no scripted expert for {0}; scripted experts exist for MountainCar-v0 and MountainCarContinuous-v0 (use random, or a trained expert)"
+    )]
+    NoScriptedExpert(String),
+    #[error(transparent)]
+    Noise(#[from] NoiseError),
+}
+
+/// A policy by name, `random` or `scripted`, made an epsilon-expert by `noise` if given.
+pub fn by_name(
+    name: &str,
+    env_id: &str,
+    action_space: &Space,
+    noise: Option<ActionNoise>,
+) -> Result<Box<dyn Policy>, PolicyError> {
+    let base: Box<dyn Policy> = match name {
+        "random" => Box::new(RandomPolicy::new(action_space.clone())),
+        "scripted" => match (env_id, ScriptedMountainCar::new(action_space)) {
+            ("MountainCar-v0" | "MountainCarContinuous-v0", Some(p)) => Box::new(p),
+            _ => return Err(PolicyError::NoScriptedExpert(env_id.to_string())),
+        },
+        other => return Err(PolicyError::Unknown(other.to_string())),
+    };
+    Ok(match noise {
+        None => base,
+        Some(n) => Box::new(EpsilonExpert::new(base, n, action_space.clone())?),
+    })
+}
+
+/// How a policy name and its noise read in metadata and reports.
+pub fn describe(name: &str, noise: Option<ActionNoise>) -> String {
+    match noise {
+        None => name.to_string(),
+        Some(ActionNoise::Epsilon(e)) => format!("{name} epsilon-expert (epsilon {e})"),
+        Some(ActionNoise::Gaussian { variance }) => {
+            format!("{name} epsilon-expert (Gaussian noise, variance {variance})")
+        }
+    }
+}

@@ -1,1 +1,54 @@
-//! stub
+//! The networks of BCO*: a multilayer perceptron trained with Adam, used both as the policy
+//! (observation -> action) and as the inverse dynamics model ((s, s') -> action).
+//!
+//! * [`Net::fit`] trains an MLP (ReLU hidden layers) on standardized inputs: a softmax
+//!   classifier with cross-entropy for discrete actions, a regressor with mean squared error for
+//!   continuous ones. A random validation split is held out; the weights of the best validation
+//!   loss are kept and training stops early once it has not improved for `patience` epochs.
+//! * [`Net::predict`] / [`Net::predict_one`] turn inputs into [`Action`]s: the greedy argmax for
+//!   discrete heads, the regression output clipped to the action bounds for continuous ones.
+//!
+//! [`Action`]: bco_envs::Action
+//! [`EnvRng`]: bco_envs::EnvRng
+//! * [`Net::save`] / [`Net::load`] write and read one `.safetensors` file.
+//! * [`NetPolicy`] wraps a [`Net`] as a [`bco_demos::Policy`].
+//!
+//! # Training and inference engines
+//!
+//! Training runs on burn (0.22: the backend is chosen by the [`Device`], see [`select_device`];
+//! `"cpu"`, burn's pure-Rust flex backend, is the default). Inference does not: once fitted, a
+//! [`Net`] keeps its weights as plain `f32` matrices and runs its own forward pass. That is
+//!
+//! * thread-safe by construction (`Net` is plain data, so `Send + Sync` and cheap to share
+//!   across rayon rollout threads), whatever the backend's tensor handles are;
+//! * fast at batch 1, which is what every environment step of every rollout asks for: no
+//!   tensor allocation, no dispatch, no device round trip;
+//! * the same on every backend, so a net trained on a GPU predicts identically on any CPU.
+//!
+//! The two forward passes agree to about 1e-6 (checked in the tests).
+//!
+//! # Reproducibility
+//!
+//! Everything random in [`Net::fit`] is drawn from the caller's [`EnvRng`], in this order: the
+//! validation split, the initial weights (PyTorch's default `nn.Linear` initialization,
+//! `U(-1/sqrt(fan_in), 1/sqrt(fan_in))` for weights and biases; skipped on a warm start), then
+//! one shuffle of the training split per epoch. The burn device's own generator is never used
+//! (its seed may be process-global), so concurrent fits on several threads stay reproducible.
+
+mod device;
+mod error;
+mod io;
+mod mlp;
+mod policy;
+mod train;
+
+#[cfg(test)]
+mod tests;
+
+pub use burn::tensor::Device;
+pub use device::{available_devices, select_device};
+pub use error::NnError;
+pub use io::FORMAT_VERSION;
+pub use mlp::{Head, Net};
+pub use policy::NetPolicy;
+pub use train::{FitReport, NetConfig, Targets};

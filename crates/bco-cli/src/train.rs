@@ -1,0 +1,199 @@
+//! `bco train` and `bco run`: one experiment, from flags or from a TOML config, in a run
+//! directory that resumes when the same command is run again.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use bco::algo::{Observer, State};
+use bco::evaluation::IterationRecord;
+use bco::experiment::{self, Algo, ExperimentConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// bc, bco or bco-star.
+    #[arg(long)]
+    algo: String,
+    /// Gymnasium env id.
+    #[arg(long)]
+    env: String,
+    /// Demonstrations: a Minari dataset folder (`bco demos collect`).
+    #[arg(long)]
+    demos: PathBuf,
+    /// K: demonstrations that keep their actions (D0). Ignored by bco.
+    #[arg(long, default_value_t = 1)]
+    labeled: usize,
+    /// Use only the first N demonstrations.
+    #[arg(long)]
+    demonstrations: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The run directory (resumed if it holds the same experiment).
+    #[arg(long)]
+    out: PathBuf,
+    /// The expert that defines normalized reward 1: `demos` (the demonstrations' mean return)
+    /// or `scripted`.
+    #[arg(long, default_value = "demos")]
+    expert: String,
+    /// The expert's epsilon, as when the demonstrations were collected.
+    #[arg(long)]
+    expert_epsilon: Option<f64>,
+    /// Evaluation episodes per iteration.
+    #[arg(long)]
+    eval_episodes: Option<usize>,
+    /// BCO*/BCO(alpha): iterations after iteration 0.
+    #[arg(long)]
+    max_iterations: Option<usize>,
+    /// Print the resolved config and stop.
+    #[arg(long)]
+    dry_run: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// The experiment's TOML config (see configs/).
+    config: PathBuf,
+    /// The run directory (default: runs/<config name>-seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the config's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
+    let algo: Algo = args.algo.parse()?;
+    let mut config = ExperimentConfig::new(algo, &args.env, &args.demos, args.labeled, args.seed);
+    config.demonstrations = args.demonstrations;
+    config.threads = threads;
+    config.normalization.expert = args.expert.clone();
+    config.normalization.epsilon = args.expert_epsilon;
+    if let Some(n) = args.eval_episodes {
+        match algo {
+            Algo::Bc => config.bc.get_or_insert_with(Default::default).eval_episodes = n,
+            Algo::Bco => {
+                config
+                    .bco
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+            Algo::BcoStar => {
+                config
+                    .bco_star
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+        }
+    }
+    if let Some(n) = args.max_iterations {
+        match algo {
+            Algo::Bc => {}
+            Algo::Bco => {
+                config
+                    .bco
+                    .get_or_insert_with(Default::default)
+                    .max_iterations = n
+            }
+            Algo::BcoStar => {
+                config
+                    .bco_star
+                    .get_or_insert_with(Default::default)
+                    .max_iterations = n
+            }
+        }
+    }
+    if args.dry_run {
+        print!("{}", config.to_toml());
+        return Ok(());
+    }
+    execute(&config, &args.out)
+}
+
+pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("cannot read the config {}", args.config.display()))?;
+    let mut config = ExperimentConfig::from_toml(&text, &args.config)?;
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    if threads.is_some() {
+        config.threads = threads;
+    }
+    let out = args.out.unwrap_or_else(|| {
+        let stem = args
+            .config
+            .file_stem()
+            .map_or("run".into(), |s| s.to_string_lossy().into_owned());
+        PathBuf::from("runs").join(format!("{stem}-seed{}", config.seed))
+    });
+    execute(&config, &out)
+}
+
+fn execute(config: &ExperimentConfig, out: &std::path::Path) -> Result<()> {
+    let mut bar = Bar::new();
+    let outcome = experiment::run(config, out, &mut bar)?;
+    bar.0.finish_and_clear();
+    println!(
+        "{} on {} (seed {}): {}",
+        config.algo,
+        config.env,
+        config.seed,
+        outcome.run.path.display()
+    );
+    print_table(&outcome.state.records);
+    Ok(())
+}
+
+/// Print the per-iteration records as a table.
+pub fn print_table(records: &[IterationRecord]) {
+    println!(
+        "{:>4} {:>10} {:>18} {:>10} {:>9}",
+        "iter", "env steps", "return", "normalized", "label acc"
+    );
+    for r in records {
+        let label = match (r.label_accuracy, r.label_mse) {
+            (Some(a), _) => format!("{:.3}", a),
+            (_, Some(m)) => format!("mse {m:.3}"),
+            _ => "-".into(),
+        };
+        println!(
+            "{:>4} {:>10} {:>18} {:>10.3} {:>9}",
+            r.iteration,
+            r.env_steps,
+            format!("{:.1} ± {:.1}", r.return_mean, r.return_std),
+            r.normalized_reward,
+            label
+        );
+    }
+}
+
+/// A spinner that shows what the learner is doing and each finished iteration.
+struct Bar(ProgressBar);
+
+impl Bar {
+    fn new() -> Self {
+        let bar = ProgressBar::new_spinner();
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
+        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        Self(bar)
+    }
+}
+
+impl Observer for Bar {
+    fn iteration_done(&mut self, state: &State) -> Result<(), bco::Error> {
+        if let Some(r) = state.records.last() {
+            self.0.println(format!(
+                "iteration {:>3}: normalized reward {:.3} (return {:.1} ± {:.1}), {} env steps",
+                r.iteration, r.normalized_reward, r.return_mean, r.return_std, r.env_steps
+            ));
+        }
+        Ok(())
+    }
+
+    fn status(&mut self, message: &str) {
+        self.0.set_message(message.to_string());
+    }
+}

@@ -1,0 +1,253 @@
+//! What every algorithm shares: the demonstrations it learns from, the state it can resume
+//! from, the observer that persists each iteration, and the steps of Algorithm 1 that BCO and
+//! BCO* both take (fit the inverse dynamics model, label, fit the policy, roll it out).
+
+use bco_demos::policy::{ActionNoise, EpsilonExpert};
+use bco_demos::{Dataset, Episode, Policy, RolloutConfig, collect_episodes};
+use bco_envs::{Action, EnvRng, seeded_rng};
+use rand::{RngCore, SeedableRng};
+
+use crate::Error;
+use crate::data::{self, LabelQuality};
+use crate::evaluation::IterationRecord;
+use crate::nn::{FitReport, Net, NetConfig, NetPolicy};
+
+/// The demonstrations as the paper splits them.
+#[derive(Clone, Debug)]
+pub struct Demonstrations {
+    /// `D0`: the few labeled demonstrations.
+    pub labeled: Dataset,
+    /// `D_demo`: the observation-only demonstrations the learner sees.
+    pub unlabeled: Dataset,
+    /// The same episodes as `unlabeled` with their true actions, where known: used only to
+    /// report the inverse dynamics model's label accuracy, never to learn.
+    pub truth: Option<Dataset>,
+}
+
+impl Demonstrations {
+    /// The first `k` episodes keep their actions; the rest lose them.
+    pub fn split(dataset: &Dataset, k: usize) -> Result<Self, Error> {
+        let (labeled, rest) = dataset.split_labeled(k)?;
+        let truth = rest.is_labeled().then(|| rest.clone());
+        Ok(Self {
+            labeled,
+            unlabeled: rest.without_actions(),
+            truth,
+        })
+    }
+
+    /// All episodes observation-only (BCO's setting: no labels at all).
+    pub fn all_unlabeled(dataset: &Dataset) -> Self {
+        Self {
+            labeled: Dataset {
+                episodes: Vec::new(),
+                ..dataset.clone()
+            },
+            unlabeled: dataset.without_actions(),
+            truth: dataset.is_labeled().then(|| dataset.clone()),
+        }
+    }
+}
+
+/// Everything needed to continue after a finished iteration.
+#[derive(Clone, Debug)]
+pub struct State {
+    /// The next iteration to run.
+    pub next_iteration: usize,
+    /// Environment steps taken by the learner (rollouts, random interaction).
+    pub env_steps: usize,
+    /// Evaluation steps, counted apart.
+    pub eval_steps: usize,
+    pub records: Vec<IterationRecord>,
+    /// The latest policy.
+    pub policy: Option<Net>,
+    /// The latest inverse dynamics model.
+    pub inverse: Option<Net>,
+    /// The learner's own interaction with the environment (the inverse model's data beyond
+    /// `D0`), with the actions it took.
+    pub interactions: Dataset,
+}
+
+impl State {
+    pub fn new(template: &Dataset) -> Self {
+        Self {
+            next_iteration: 0,
+            env_steps: 0,
+            eval_steps: 0,
+            records: Vec::new(),
+            policy: None,
+            inverse: None,
+            interactions: Dataset {
+                episodes: Vec::new(),
+                info: bco_demos::DatasetInfo {
+                    dataset_id: String::new(),
+                    algorithm_name: Some("bco learner interactions".into()),
+                    author: None,
+                    description: Some("the learner's rollouts, with the actions it took".into()),
+                },
+                ..template.clone()
+            },
+        }
+    }
+
+    /// The record of the best normalized reward so far (the earliest, among equals).
+    pub fn best(&self) -> Option<&IterationRecord> {
+        self.records
+            .iter()
+            .fold(None, |best: Option<&IterationRecord>, r| match best {
+                Some(b) if b.normalized_reward >= r.normalized_reward => Some(b),
+                _ => Some(r),
+            })
+    }
+
+    /// The normalized reward has not improved on its best for `patience` iterations
+    /// (`patience` 0: never stalls).
+    pub fn stalled(&self, patience: usize) -> bool {
+        match (patience, self.best(), self.records.last()) {
+            (0, _, _) | (_, None, _) | (_, _, None) => false,
+            (p, Some(best), Some(last)) => last.iteration - best.iteration >= p,
+        }
+    }
+}
+
+/// Told about each finished iteration (to write checkpoints and `progress.csv`), and about
+/// what is happening (for progress bars).
+pub trait Observer {
+    fn iteration_done(&mut self, state: &State) -> Result<(), Error>;
+    fn status(&mut self, _message: &str) {}
+}
+
+/// An observer that keeps nothing.
+pub struct NoObserver;
+
+impl Observer for NoObserver {
+    fn iteration_done(&mut self, _state: &State) -> Result<(), Error> {
+        Ok(())
+    }
+}
+
+/// The generator of one purpose (policy fit, inverse fit, rollouts) at one iteration: derived
+/// from the run's seed alone, so that a resumed run draws what an uninterrupted one would.
+pub fn stage_rng(seed: u64, purpose: Stage, iteration: usize) -> EnvRng {
+    let mut root = seeded_rng(seed ^ (purpose as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    root.set_stream(iteration as u64);
+    EnvRng::from_rng(&mut root)
+}
+
+/// What a stage generator is for.
+#[derive(Clone, Copy, Debug)]
+#[repr(u64)]
+pub enum Stage {
+    PolicyFit = 1,
+    InverseFit = 2,
+    Rollouts = 3,
+    RandomInteraction = 4,
+}
+
+/// modelLearning(D): fit the inverse dynamics model on labeled transitions.
+pub fn fit_inverse(
+    transitions: &[&Dataset],
+    config: &NetConfig,
+    init: Option<&Net>,
+    rng: &mut EnvRng,
+) -> Result<(Net, FitReport), Error> {
+    let s = data::inverse_samples(transitions);
+    if s.is_empty() {
+        return Err(Error::Config(
+            "the inverse dynamics model has no labeled transitions to learn from".into(),
+        ));
+    }
+    Ok(Net::fit(
+        &s.inputs, s.in_dim, &s.targets, config, init, rng,
+    )?)
+}
+
+/// label(D_demo): infer the demonstrations' actions with the inverse dynamics model, and say
+/// how good the labels are where the true actions are known.
+pub fn label(inverse: &Net, demos: &Demonstrations) -> (Dataset, Option<LabelQuality>) {
+    let d = demos.unlabeled.obs_dim();
+    let labels: Vec<Action> = demos
+        .unlabeled
+        .episodes
+        .iter()
+        .flat_map(|e| inverse.predict(&data::episode_inverse_inputs(e, d)))
+        .collect();
+    let quality = demos
+        .truth
+        .as_ref()
+        .and_then(|t| data::label_quality(t, &labels));
+    (data::with_labels(&demos.unlabeled, &labels), quality)
+}
+
+/// Behavioral cloning: fit the policy on labeled demonstrations.
+pub fn fit_policy(
+    labeled: &[&Dataset],
+    config: &NetConfig,
+    rng: &mut EnvRng,
+) -> Result<(Net, FitReport), Error> {
+    let s = data::policy_samples(labeled);
+    if s.is_empty() {
+        return Err(Error::Config(
+            "the policy has no labeled steps to learn from: give at least one labeled demonstration".into(),
+        ));
+    }
+    Ok(Net::fit(
+        &s.inputs, s.in_dim, &s.targets, config, None, rng,
+    )?)
+}
+
+/// Roll a policy out for whole episodes (with exploration noise if asked for).
+pub fn rollouts(
+    env_id: &str,
+    policy: &Net,
+    exploration: Option<ActionNoise>,
+    episodes: usize,
+    seed: u64,
+    threads: Option<usize>,
+) -> Result<Vec<Episode>, Error> {
+    let spec = bco_envs::spec(env_id)?;
+    let greedy = NetPolicy::new(policy.clone());
+    let policy: Box<dyn Policy> = match exploration {
+        None => Box::new(greedy),
+        Some(noise) => {
+            let space = spec.make().action_space().clone();
+            Box::new(
+                EpsilonExpert::new(greedy, noise, space)
+                    .map_err(|e| Error::Config(format!("exploration noise: {e}")))?,
+            )
+        }
+    };
+    let config = RolloutConfig {
+        threads,
+        ..RolloutConfig::new(episodes, seed)
+    };
+    Ok(collect_episodes(|| spec.make(), &policy, &config, &|_| {})?)
+}
+
+/// Roll a policy out for whole episodes until at least `steps` steps are taken (BCO's
+/// interaction budgets are counted in transitions, not episodes).
+pub fn rollout_steps(
+    env_id: &str,
+    policy: &dyn Policy,
+    steps: usize,
+    seed: u64,
+    threads: Option<usize>,
+) -> Result<Vec<Episode>, Error> {
+    let spec = bco_envs::spec(env_id)?;
+    let mut episodes = Vec::new();
+    let mut taken = 0;
+    let mut chunk = 0u64;
+    while taken < steps {
+        // Enough episodes for the rest if each ran to its time limit, and at least one.
+        let n = (steps - taken).div_ceil(spec.max_episode_steps).max(1);
+        let config = RolloutConfig {
+            threads,
+            ..RolloutConfig::new(n, seeded_rng(seed ^ chunk).next_u64())
+        };
+        let more = collect_episodes(|| spec.make(), policy, &config, &|_| {})?;
+        taken += more.iter().map(Episode::len).sum::<usize>();
+        episodes.extend(more);
+        chunk += 1;
+    }
+    Ok(episodes)
+}

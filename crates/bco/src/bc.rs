@@ -1,0 +1,68 @@
+//! Behavioral cloning: supervised learning of the policy on labeled demonstrations.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::evaluation::{Evaluator, IterationRecord};
+use crate::nn::{NetConfig, NetPolicy};
+
+/// BC's hyperparameters, with the paper's defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcConfig {
+    /// Evaluation episodes.
+    pub eval_episodes: usize,
+    /// The policy network: two ReLU layers of 300 and 200, 30% validation.
+    pub policy_net: NetConfig,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        Self {
+            eval_episodes: 50,
+            policy_net: NetConfig::default(),
+        }
+    }
+}
+
+impl BcConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        if self.eval_episodes == 0 {
+            return Err(Error::Config("bc: eval_episodes must be at least 1".into()));
+        }
+        Ok(self.policy_net.validate()?)
+    }
+}
+
+/// Fit the policy on the labeled demonstrations `D0` and evaluate it (one iteration, no
+/// environment interaction).
+pub fn train(
+    config: &BcConfig,
+    demos: &Demonstrations,
+    evaluator: &Evaluator,
+    seed: u64,
+    mut state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    config.validate()?;
+    if state.next_iteration > 0 {
+        return Ok(state);
+    }
+    let start = Instant::now();
+    observer.status("policy");
+    let mut rng = stage_rng(seed, Stage::PolicyFit, 0);
+    let (policy, fit) = algo::fit_policy(&[&demos.labeled], &config.policy_net, &mut rng)?;
+    observer.status("evaluation");
+    let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
+    state.eval_steps += eval.steps;
+    let mut record = IterationRecord::new(0, 0, &eval, state.eval_steps, &fit);
+    record.seconds = start.elapsed().as_secs_f64();
+    state.records.push(record);
+    state.policy = Some(policy);
+    state.next_iteration = 1;
+    observer.iteration_done(&state)?;
+    Ok(state)
+}

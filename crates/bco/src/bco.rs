@@ -1,0 +1,146 @@
+//! BCO (Torabi et al., 2018): learn the inverse dynamics model from a random policy's
+//! pre-demonstration interaction `I_pre`, label all demonstrations with it, clone; then
+//! BCO(alpha): each further iteration adds `alpha * |I_pre|` post-demonstration interactions
+//! of the current policy, and retrains both.
+
+use std::time::Instant;
+
+use bco_demos::RandomPolicy;
+use rand::RngCore;
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::evaluation::{Evaluator, IterationRecord};
+use crate::nn::{NetConfig, NetPolicy};
+
+/// BCO's hyperparameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcoConfig {
+    /// `|I_pre|`: random-policy transitions before the demonstrations are used.
+    pub pre_demo_steps: usize,
+    /// BCO(alpha): post-demonstration transitions per iteration, as a fraction of `|I_pre|`
+    /// (0: plain BCO, a single iteration).
+    pub alpha: f64,
+    /// Post-demonstration iterations after iteration 0 (used when alpha > 0).
+    pub max_iterations: usize,
+    /// Stop when the normalized reward has not improved for this many iterations (0: never).
+    pub patience: usize,
+    pub eval_episodes: usize,
+    pub policy_net: NetConfig,
+    pub inverse_net: NetConfig,
+}
+
+impl Default for BcoConfig {
+    fn default() -> Self {
+        Self {
+            pre_demo_steps: 50_000,
+            alpha: 0.0,
+            max_iterations: 10,
+            patience: 5,
+            eval_episodes: 50,
+            policy_net: NetConfig::default(),
+            inverse_net: NetConfig::default(),
+        }
+    }
+}
+
+impl BcoConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |m: &str| Err(Error::Config(format!("bco: {m}")));
+        if self.pre_demo_steps == 0 {
+            return bad("pre_demo_steps must be at least 1");
+        }
+        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
+            return bad("alpha must be a number >= 0");
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1");
+        }
+        self.policy_net.validate()?;
+        Ok(self.inverse_net.validate()?)
+    }
+
+    fn last_iteration(&self) -> usize {
+        if self.alpha > 0.0 {
+            self.max_iterations
+        } else {
+            0
+        }
+    }
+}
+
+/// Run BCO / BCO(alpha). The demonstrations' labels are never used for learning (pass
+/// [`Demonstrations::all_unlabeled`] for the paper's setting).
+pub fn train(
+    config: &BcoConfig,
+    demos: &Demonstrations,
+    evaluator: &Evaluator,
+    seed: u64,
+    mut state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    config.validate()?;
+    let env_id = evaluator.env_id.clone();
+    while state.next_iteration <= config.last_iteration() && !state.stalled(config.patience) {
+        let i = state.next_iteration;
+        let start = Instant::now();
+
+        // Interaction: I_pre with a random policy first, then alpha * |I_pre| with the policy.
+        let interaction_seed = stage_rng(seed, Stage::RandomInteraction, i).next_u64();
+        let new = if i == 0 {
+            observer.status("pre-demonstration interaction (random policy)");
+            let spec = bco_envs::spec(&env_id)?;
+            let random = RandomPolicy::new(spec.make().action_space().clone());
+            algo::rollout_steps(
+                &env_id,
+                &random,
+                config.pre_demo_steps,
+                interaction_seed,
+                evaluator.threads,
+            )?
+        } else {
+            observer.status(&format!("iteration {i}: post-demonstration interaction"));
+            let steps = ((config.pre_demo_steps as f64) * config.alpha).ceil() as usize;
+            let policy = state
+                .policy
+                .clone()
+                .ok_or_else(|| Error::Config("no policy to roll out".into()))?;
+            algo::rollout_steps(
+                &env_id,
+                &NetPolicy::new(policy),
+                steps.max(1),
+                interaction_seed,
+                evaluator.threads,
+            )?
+        };
+        state.env_steps += new.iter().map(|e| e.len()).sum::<usize>();
+        state.interactions.episodes.extend(new);
+
+        // The inverse dynamics model on all interaction, labels, behavioral cloning.
+        observer.status(&format!("iteration {i}: inverse dynamics model"));
+        let mut rng = stage_rng(seed, Stage::InverseFit, i);
+        let (inverse, inverse_fit) =
+            algo::fit_inverse(&[&state.interactions], &config.inverse_net, None, &mut rng)?;
+        let (labeled_demo, quality) = algo::label(&inverse, demos);
+        observer.status(&format!("iteration {i}: policy"));
+        let mut rng = stage_rng(seed, Stage::PolicyFit, i);
+        let (policy, policy_fit) =
+            algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng)?;
+
+        observer.status(&format!("iteration {i}: evaluation"));
+        let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
+        state.eval_steps += eval.steps;
+        let mut record =
+            IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit)
+                .with_inverse(&inverse_fit, quality);
+        record.seconds = start.elapsed().as_secs_f64();
+        state.records.push(record);
+        state.policy = Some(policy);
+        state.inverse = Some(inverse);
+        state.next_iteration = i + 1;
+        observer.iteration_done(&state)?;
+    }
+    Ok(state)
+}

@@ -1,0 +1,189 @@
+//! BCO*: behavioral cloning from observation with concurrent training of the inverse dynamics
+//! model and the policy (Robertson & Walter, CoRL 2020, Algorithm 1).
+//!
+//! ```text
+//! 1  Initialize the inverse dynamics model M            (on D = D0, the labeled demos)
+//! 2  Set D = |D0| with buffer-size = N                  (N rollouts per iteration)
+//! 3  while policy improvement do
+//! 4      Improve M by modelLearning(D)
+//! 5      Use M to compute label(D_demo)
+//! 6      Improve pi using D_demo with labels            (plus D0's true labels)
+//! 7      for t = 1 to N do
+//! 8          Generate samples (s_t, a_t, s_t+1) using pi
+//! 9          Append to D
+//! ```
+//!
+//! Iteration 0 is lines 1-2: M is fitted on D0 alone and the first policy is BC on D0 (or, with
+//! `initial_policy = "bco"`, BC on D0 plus D_demo labeled by that first M). Every iteration is
+//! evaluated before its rollouts; the loop stops after `max_iterations`, or when the
+//! normalized reward has not improved for `patience` iterations (then the last rollouts, which
+//! nothing would learn from, are not taken).
+
+use std::time::Instant;
+
+use bco_demos::policy::ActionNoise;
+use rand::RngCore;
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::evaluation::{Evaluator, IterationRecord};
+use crate::nn::{NetConfig, NetPolicy};
+
+/// BCO*'s hyperparameters, with the paper's defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcoStarConfig {
+    /// Policy rollouts added to D each iteration (the paper: 25).
+    pub rollouts_per_iteration: usize,
+    /// Iterations after iteration 0.
+    pub max_iterations: usize,
+    /// Stop when the normalized reward has not improved for this many iterations (0: never).
+    pub patience: usize,
+    /// The first policy: `bc` (BC on D0, the default) or `bco` (BC on D0 plus D_demo labeled
+    /// by the inverse model fitted on D0).
+    pub initial_policy: InitialPolicy,
+    /// Exploration noise on the rollouts (off by default, as the paper).
+    pub exploration_epsilon: Option<f64>,
+    pub exploration_noise_variance: Option<f64>,
+    /// Continue each inverse model fit from the previous one's weights (the paper's short
+    /// 50-epoch retraining) instead of from scratch.
+    pub warm_start_inverse: bool,
+    /// Evaluation episodes per iteration (the paper: 500 on MountainCar, 50 on MuJoCo).
+    pub eval_episodes: usize,
+    /// The policy network: two ReLU layers of 300 and 200, 30% validation.
+    pub policy_net: NetConfig,
+    /// The inverse dynamics model, the same network.
+    pub inverse_net: NetConfig,
+}
+
+/// How BCO* makes its first policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitialPolicy {
+    Bc,
+    Bco,
+}
+
+impl Default for BcoStarConfig {
+    fn default() -> Self {
+        Self {
+            rollouts_per_iteration: 25,
+            max_iterations: 20,
+            patience: 5,
+            initial_policy: InitialPolicy::Bc,
+            exploration_epsilon: None,
+            exploration_noise_variance: None,
+            warm_start_inverse: false,
+            eval_episodes: 50,
+            policy_net: NetConfig::default(),
+            inverse_net: NetConfig::default(),
+        }
+    }
+}
+
+impl BcoStarConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |m: &str| Err(Error::Config(format!("bco_star: {m}")));
+        if self.rollouts_per_iteration == 0 {
+            return bad("rollouts_per_iteration must be at least 1");
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1");
+        }
+        self.exploration()?;
+        self.policy_net.validate()?;
+        self.inverse_net.validate()?;
+        Ok(())
+    }
+
+    fn exploration(&self) -> Result<Option<ActionNoise>, Error> {
+        match (self.exploration_epsilon, self.exploration_noise_variance) {
+            (Some(_), Some(_)) => Err(Error::Config(
+                "bco_star: give exploration_epsilon or exploration_noise_variance, not both".into(),
+            )),
+            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
+            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
+            (None, None) => Ok(None),
+        }
+    }
+}
+
+/// Run BCO* from `state` (a fresh [`State::new`] or one restored from a run directory) until
+/// it stops; `observer` sees every finished iteration.
+pub fn train(
+    config: &BcoStarConfig,
+    demos: &Demonstrations,
+    evaluator: &Evaluator,
+    seed: u64,
+    mut state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    config.validate()?;
+    let exploration = config.exploration()?;
+    let d0 = &demos.labeled;
+    while state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {
+        let i = state.next_iteration;
+        let start = Instant::now();
+
+        // Line 4: improve M by modelLearning(D), D = D0 + the policy's rollouts.
+        observer.status(&format!("iteration {i}: inverse dynamics model"));
+        let init = state.inverse.as_ref().filter(|_| config.warm_start_inverse);
+        let mut rng = stage_rng(seed, Stage::InverseFit, i);
+        let (inverse, inverse_fit) = algo::fit_inverse(
+            &[d0, &state.interactions],
+            &config.inverse_net,
+            init,
+            &mut rng,
+        )?;
+
+        // Line 5: use M to compute label(D_demo).
+        let (labeled_demo, quality) = algo::label(&inverse, demos);
+
+        // Line 6: improve pi using D_demo with labels (and D0 with its true ones).
+        observer.status(&format!("iteration {i}: policy"));
+        let mut rng = stage_rng(seed, Stage::PolicyFit, i);
+        let bc_only = i == 0 && config.initial_policy == InitialPolicy::Bc;
+        let training: Vec<&bco_demos::Dataset> = if bc_only {
+            vec![d0]
+        } else {
+            vec![d0, &labeled_demo]
+        };
+        let (policy, policy_fit) = algo::fit_policy(&training, &config.policy_net, &mut rng)?;
+
+        observer.status(&format!("iteration {i}: evaluation"));
+        let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
+        state.eval_steps += eval.steps;
+        let record = IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit)
+            .with_inverse(&inverse_fit, quality);
+        state.records.push(record);
+        state.policy = Some(policy);
+        state.inverse = Some(inverse);
+        state.next_iteration = i + 1;
+
+        // Lines 7-9: generate N rollouts with pi and append them to D, unless the loop ends here.
+        if state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {
+            observer.status(&format!("iteration {i}: rollouts"));
+            let rollout_seed = stage_rng(seed, Stage::Rollouts, i).next_u64();
+            let policy = state
+                .policy
+                .as_ref()
+                .ok_or_else(|| Error::Config("no policy".into()))?;
+            let episodes = algo::rollouts(
+                &evaluator.env_id,
+                policy,
+                exploration,
+                config.rollouts_per_iteration,
+                rollout_seed,
+                evaluator.threads,
+            )?;
+            state.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+            state.interactions.episodes.extend(episodes);
+        }
+        if let Some(last) = state.records.last_mut() {
+            last.seconds = start.elapsed().as_secs_f64();
+        }
+        observer.iteration_done(&state)?;
+    }
+    Ok(state)
+}

@@ -1,0 +1,20 @@
+//! Errors of the learners, each naming the problem and what to do.
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Nn(#[from] crate::nn::NnError),
+    #[error(transparent)]
+    Data(#[from] bco_demos::DataError),
+    #[error(transparent)]
+    Env(#[from] bco_envs::EnvError),
+    #[error(transparent)]
+    Policy(#[from] bco_demos::policy::PolicyError),
+    #[error("{path}: {why}", path = path.display())]
+    Run {
+        path: std::path::PathBuf,
+        why: String,
+    },
+}

@@ -1,0 +1,114 @@
+//! Evaluating a learned policy in normalized reward, and the per-iteration record every
+//! algorithm writes (`progress.csv`).
+
+use bco_demos::{Policy, RolloutConfig, evaluate};
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::data::LabelQuality;
+use crate::nn::FitReport;
+use crate::normalize::Normalization;
+
+/// Runs evaluation episodes, always from the same seed so that iterations are compared on the
+/// same start states. Evaluation steps are counted apart from the learner's interactions.
+#[derive(Clone, Debug)]
+pub struct Evaluator {
+    pub env_id: String,
+    pub episodes: usize,
+    pub seed: u64,
+    pub threads: Option<usize>,
+    pub normalization: Normalization,
+}
+
+/// One evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub normalized_reward: f64,
+    pub episodes: usize,
+    pub steps: usize,
+}
+
+impl Evaluator {
+    pub fn evaluate(&self, policy: &dyn Policy) -> Result<Evaluation, Error> {
+        let spec = bco_envs::spec(&self.env_id)?;
+        let config = RolloutConfig {
+            threads: self.threads,
+            ..RolloutConfig::new(self.episodes, self.seed)
+        };
+        let stats = evaluate(|| spec.make(), policy, &config, &|_| {})?;
+        Ok(Evaluation {
+            return_mean: stats.mean,
+            return_std: stats.std,
+            normalized_reward: self.normalization.normalize(stats.mean),
+            episodes: stats.episodes,
+            steps: stats.steps,
+        })
+    }
+}
+
+/// One row of `progress.csv`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct IterationRecord {
+    pub iteration: usize,
+    /// Environment steps the learner has taken so far (evaluation episodes not included).
+    pub env_steps: usize,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub normalized_reward: f64,
+    /// Evaluation steps so far, counted apart.
+    pub eval_steps: usize,
+    /// Inverse dynamics model: fraction of correct labels on the unlabeled demonstrations
+    /// (discrete actions), measured against their true actions.
+    pub label_accuracy: Option<f64>,
+    /// The same for continuous actions: mean squared error.
+    pub label_mse: Option<f64>,
+    /// Transitions the inverse dynamics model was trained on.
+    pub inverse_samples: Option<usize>,
+    pub inverse_epochs: Option<usize>,
+    pub inverse_val_loss: Option<f64>,
+    /// Samples (state, action) the policy was trained on.
+    pub policy_samples: usize,
+    pub policy_epochs: usize,
+    pub policy_val_loss: Option<f64>,
+    /// Wall time of the iteration.
+    pub seconds: f64,
+}
+
+impl IterationRecord {
+    /// A record from an evaluation and the fits that made the policy.
+    pub fn new(
+        iteration: usize,
+        env_steps: usize,
+        eval: &Evaluation,
+        eval_steps: usize,
+        policy_fit: &FitReport,
+    ) -> Self {
+        Self {
+            iteration,
+            env_steps,
+            return_mean: eval.return_mean,
+            return_std: eval.return_std,
+            normalized_reward: eval.normalized_reward,
+            eval_steps,
+            policy_samples: policy_fit.train_samples + policy_fit.val_samples,
+            policy_epochs: policy_fit.epochs,
+            policy_val_loss: policy_fit.best_val_loss,
+            ..Default::default()
+        }
+    }
+
+    /// Add what the inverse dynamics model did this iteration.
+    pub fn with_inverse(mut self, fit: &FitReport, quality: Option<LabelQuality>) -> Self {
+        self.inverse_samples = Some(fit.train_samples + fit.val_samples);
+        self.inverse_epochs = Some(fit.epochs);
+        self.inverse_val_loss = fit.best_val_loss;
+        match quality {
+            Some(LabelQuality::Accuracy(a)) => self.label_accuracy = Some(a),
+            Some(LabelQuality::Mse(m)) => self.label_mse = Some(m),
+            None => {}
+        }
+        self
+    }
+}

@@ -1,0 +1,61 @@
+//! Choosing the burn device that training runs on.
+
+use burn::tensor::Device;
+
+use super::NnError;
+
+/// The device names [`select_device`] accepts in this build.
+pub fn available_devices() -> Vec<&'static str> {
+    #[allow(unused_mut)]
+    let mut names = vec!["cpu", "flex"];
+    #[cfg(feature = "cuda")]
+    names.extend(["cuda", "cuda:<index>"]);
+    #[cfg(feature = "tch")]
+    names.extend(["tch", "tch-cuda", "tch-cuda:<index>"]);
+    names
+}
+
+/// The burn device called `name` (without autodiff; training adds it):
+///
+/// * `"cpu"` (the default) or `"flex"`: burn's pure-Rust flex backend, single-threaded;
+/// * `"cuda"` / `"cuda:N"`: the CUDA backend, with the `cuda` feature;
+/// * `"tch"` (LibTorch on the CPU), `"tch-cuda"` / `"tch-cuda:N"`: with the `tch` feature.
+///
+/// Any other name, or one whose feature is off, is an [`NnError::UnknownDevice`] listing the
+/// names this build accepts.
+pub fn select_device(name: &str) -> Result<Device, NnError> {
+    let name = name.trim();
+    let unknown = || NnError::UnknownDevice {
+        name: name.to_string(),
+        available: available_devices().join(", "),
+    };
+    // `Some(index)` for "prefix" (index 0) and "prefix:N".
+    #[allow(unused)]
+    let indexed = |prefix: &str| -> Option<Result<usize, NnError>> {
+        let rest = name.strip_prefix(prefix)?;
+        if rest.is_empty() {
+            return Some(Ok(0));
+        }
+        let index = rest.strip_prefix(':')?;
+        Some(index.parse::<usize>().map_err(|_| unknown()))
+    };
+    match name {
+        "cpu" | "flex" => return Ok(Device::flex()),
+        #[cfg(feature = "tch")]
+        "tch" | "libtorch" => {
+            #[allow(deprecated)]
+            return Ok(Device::libtorch());
+        }
+        _ => {}
+    }
+    #[cfg(feature = "tch")]
+    if let Some(index) = indexed("tch-cuda") {
+        #[allow(deprecated)]
+        return Ok(Device::libtorch_cuda(index?));
+    }
+    #[cfg(feature = "cuda")]
+    if let Some(index) = indexed("cuda") {
+        return Ok(Device::cuda(index?));
+    }
+    Err(unknown())
+}

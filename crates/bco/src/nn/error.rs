@@ -1,0 +1,57 @@
+//! Errors of the networks, each naming the problem (and, where there is one, the fix).
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    #[error("no training data: at least one sample is needed")]
+    EmptyData,
+
+    #[error("input dimension must be at least 1, got 0")]
+    ZeroInputDim,
+
+    #[error("{len} input values are not a whole number of samples of dimension {in_dim}")]
+    InputLength { len: usize, in_dim: usize },
+
+    #[error("{inputs} input samples but {targets} targets")]
+    TargetCount { inputs: usize, targets: usize },
+
+    #[error("{what} of sample {sample}, component {component}, is {value} (NaN or infinite)")]
+    NonFinite {
+        what: &'static str,
+        sample: usize,
+        component: usize,
+        value: f32,
+    },
+
+    #[error("label {label} of sample {sample} is out of range for {n} classes")]
+    LabelOutOfRange {
+        sample: usize,
+        label: usize,
+        n: usize,
+    },
+
+    #[error("bad targets: {0}")]
+    BadTargets(String),
+
+    #[error("bad network config: {0}")]
+    BadConfig(String),
+
+    #[error("cannot warm-start from this network: {0}")]
+    InitMismatch(String),
+
+    #[error("unknown device {name:?}; available in this build: {available}")]
+    UnknownDevice { name: String, available: String },
+
+    #[error("training backend failed: {0}")]
+    Backend(String),
+
+    #[error("{path}: could not read network: {why}", path = path.display())]
+    Read { path: PathBuf, why: String },
+
+    #[error("{path}: not a valid bco network file: {why}", path = path.display())]
+    Corrupt { path: PathBuf, why: String },
+
+    #[error("{path}: could not write network: {why}", path = path.display())]
+    Write { path: PathBuf, why: String },
+}

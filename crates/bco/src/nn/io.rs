@@ -1,0 +1,281 @@
+//! Network files: one `.safetensors` file holding every number as float32 tensors and a JSON
+//! header in the safetensors `__metadata__`.
+//!
+//! Tensors (all `F32`, little-endian, as safetensors always is):
+//!
+//! | name                  | shape         | content                                         |
+//! | --------------------- | ------------- | ----------------------------------------------- |
+//! | `layers.{k}.weight`   | `[out, in]`   | layer `k`'s weights, PyTorch `nn.Linear` layout |
+//! | `layers.{k}.bias`     | `[out]`       | layer `k`'s biases                              |
+//! | `standardizer.mean`   | `[in_dim]`    | inputs are fed as `(x - mean) / std`            |
+//! | `standardizer.std`    | `[in_dim]`    |                                                 |
+//! | `head.low`/`head.high`| `[dim]`       | continuous heads only: the clipping bounds      |
+//!
+//! `__metadata__` has `"format": "bco-nn"` and `"bco_nn"`: a JSON string
+//! `{"format_version": 1, "in_dim", "hidden", "head": {"kind": "discrete", "n"} | {"kind":
+//! "continuous", "dim"}, "metadata": <the caller's JSON>}`. Layers are the hidden ones in
+//! order, then the output layer; hidden layers are followed by a ReLU.
+//!
+//! So `safetensors.torch.load_file` reads the weights straight into a PyTorch MLP.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use serde::{Deserialize, Serialize};
+
+use super::NnError;
+use super::mlp::{Dense, Head, Net, Standardizer};
+
+/// The version of the network file format that [`Net::save`] writes and [`Net::load`] reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+const FORMAT_KEY: &str = "format";
+const FORMAT_NAME: &str = "bco-nn";
+const HEADER_KEY: &str = "bco_nn";
+
+#[derive(Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum FileHead {
+    Discrete { n: usize },
+    Continuous { dim: usize },
+}
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    format_version: u32,
+    in_dim: usize,
+    hidden: Vec<usize>,
+    head: FileHead,
+    metadata: serde_json::Value,
+}
+
+fn bytes_of(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// `[rows][cols]` -> `[cols][rows]`.
+fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0f32; v.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = v[r * cols + c];
+        }
+    }
+    t
+}
+
+impl Net {
+    /// Write the network and the caller's `metadata` (env id, spaces, training config...) to
+    /// `path`, atomically (a temporary file renamed into place). See the [`io`](self) format.
+    pub fn save(&self, path: &Path, metadata: &serde_json::Value) -> Result<(), NnError> {
+        let write_err = |why: String| NnError::Write {
+            path: path.to_path_buf(),
+            why,
+        };
+        let head = match &self.head {
+            Head::Discrete { n } => FileHead::Discrete { n: *n },
+            Head::Continuous { dim, .. } => FileHead::Continuous { dim: *dim },
+        };
+        let header = Header {
+            format_version: FORMAT_VERSION,
+            in_dim: self.in_dim(),
+            hidden: self.hidden(),
+            head,
+            metadata: metadata.clone(),
+        };
+        let header =
+            serde_json::to_string(&header).map_err(|e| write_err(format!("header: {e}")))?;
+
+        let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+        for (k, l) in self.layers.iter().enumerate() {
+            tensors.push((
+                format!("layers.{k}.weight"),
+                vec![l.out_dim, l.in_dim],
+                bytes_of(&transpose(&l.w, l.in_dim, l.out_dim)),
+            ));
+            tensors.push((format!("layers.{k}.bias"), vec![l.out_dim], bytes_of(&l.b)));
+        }
+        let in_dim = self.in_dim();
+        tensors.push((
+            "standardizer.mean".into(),
+            vec![in_dim],
+            bytes_of(&self.standardizer.mean),
+        ));
+        tensors.push((
+            "standardizer.std".into(),
+            vec![in_dim],
+            bytes_of(&self.standardizer.std),
+        ));
+        if let Head::Continuous { dim, low, high } = &self.head {
+            tensors.push(("head.low".into(), vec![*dim], bytes_of(low)));
+            tensors.push(("head.high".into(), vec![*dim], bytes_of(high)));
+        }
+        let views = tensors
+            .iter()
+            .map(|(name, shape, data)| {
+                TensorView::new(Dtype::F32, shape.clone(), data).map(|v| (name.clone(), v))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| write_err(format!("tensor: {e}")))?;
+        let info = HashMap::from([
+            (FORMAT_KEY.to_string(), FORMAT_NAME.to_string()),
+            (HEADER_KEY.to_string(), header),
+        ]);
+        let bytes =
+            safetensors::serialize(views, Some(info)).map_err(|e| write_err(e.to_string()))?;
+        bco_demos::atomic::write_bytes(path, &bytes).map_err(|e| match e {
+            bco_demos::DataError::Write { why, .. } => write_err(why),
+            other => write_err(other.to_string()),
+        })
+    }
+
+    /// Read a network written by [`Net::save`], and the metadata saved with it. A missing,
+    /// truncated, corrupt or foreign file, or one whose tensors do not fit its header, is an
+    /// error naming the file and the problem.
+    pub fn load(path: &Path) -> Result<(Net, serde_json::Value), NnError> {
+        let bytes = std::fs::read(path).map_err(|e| NnError::Read {
+            path: path.to_path_buf(),
+            why: e.to_string(),
+        })?;
+        parse(&bytes).map_err(|why| NnError::Corrupt {
+            path: path.to_path_buf(),
+            why,
+        })
+    }
+}
+
+fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
+    let (_, meta) = SafeTensors::read_metadata(bytes)
+        .map_err(|e| format!("not a safetensors file, or a truncated or damaged one ({e})"))?;
+    let info = meta.metadata().as_ref();
+    if info.and_then(|m| m.get(FORMAT_KEY)).map(String::as_str) != Some(FORMAT_NAME) {
+        return Err(format!(
+            "a safetensors file, but not a bco network (its metadata lacks \"{FORMAT_KEY}\": \"{FORMAT_NAME}\")"
+        ));
+    }
+    let header = info
+        .and_then(|m| m.get(HEADER_KEY))
+        .ok_or_else(|| format!("no \"{HEADER_KEY}\" header in its metadata"))?;
+    let version = serde_json::from_str::<serde_json::Value>(header)
+        .ok()
+        .and_then(|h| h.get("format_version").and_then(|v| v.as_u64()));
+    if let Some(v) = version
+        && v != FORMAT_VERSION as u64
+    {
+        return Err(format!(
+            "format version {v}, but this build reads version {FORMAT_VERSION}"
+        ));
+    }
+    let header: Header =
+        serde_json::from_str(header).map_err(|e| format!("bad \"{HEADER_KEY}\" header: {e}"))?;
+    if header.in_dim == 0 {
+        return Err("header: in_dim is 0".into());
+    }
+    if header.hidden.contains(&0) {
+        return Err(format!(
+            "header: a hidden layer of width 0 in {:?}",
+            header.hidden
+        ));
+    }
+    let out_dim = match header.head {
+        FileHead::Discrete { n } => n,
+        FileHead::Continuous { dim } => dim,
+    };
+    if out_dim == 0 {
+        return Err("header: the head has 0 outputs".into());
+    }
+
+    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("safetensors: {e}"))?;
+    let mut expected: Vec<String> = Vec::new();
+    let mut get = |name: String, shape: &[usize]| -> Result<Vec<f32>, String> {
+        let t = st
+            .tensor(&name)
+            .map_err(|_| format!("missing tensor {name:?}"))?;
+        if t.dtype() != Dtype::F32 {
+            return Err(format!("tensor {name:?} is {:?}, expected F32", t.dtype()));
+        }
+        if t.shape() != shape {
+            return Err(format!(
+                "tensor {name:?} has shape {:?}, but the header implies {shape:?}",
+                t.shape()
+            ));
+        }
+        let v: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        expected.push(name);
+        Ok(v)
+    };
+    let finite = |name: &str, v: &[f32]| -> Result<(), String> {
+        match v.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(format!("tensor {name:?} holds {} at index {i}", v[i])),
+            None => Ok(()),
+        }
+    };
+
+    let dims: Vec<usize> = std::iter::once(header.in_dim)
+        .chain(header.hidden.iter().copied())
+        .chain([out_dim])
+        .collect();
+    let mut layers = Vec::with_capacity(dims.len() - 1);
+    for (k, d) in dims.windows(2).enumerate() {
+        let (in_dim, out_dim) = (d[0], d[1]);
+        let name = format!("layers.{k}.weight");
+        let w = get(name.clone(), &[out_dim, in_dim])?;
+        finite(&name, &w)?;
+        let name = format!("layers.{k}.bias");
+        let b = get(name.clone(), &[out_dim])?;
+        finite(&name, &b)?;
+        layers.push(Dense {
+            in_dim,
+            out_dim,
+            w: transpose(&w, out_dim, in_dim),
+            b,
+        });
+    }
+    let mean = get("standardizer.mean".into(), &[header.in_dim])?;
+    finite("standardizer.mean", &mean)?;
+    let std = get("standardizer.std".into(), &[header.in_dim])?;
+    if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(format!(
+            "tensor \"standardizer.std\" holds {} at index {i} (must be positive and finite)",
+            std[i]
+        ));
+    }
+    let head = match header.head {
+        FileHead::Discrete { n } => Head::Discrete { n },
+        FileHead::Continuous { dim } => {
+            let low = get("head.low".into(), &[dim])?;
+            let high = get("head.high".into(), &[dim])?;
+            if let Some(k) = (0..dim).find(|&k| !(low[k] <= high[k])) {
+                return Err(format!(
+                    "bounds of output {k} are [{}, {}]",
+                    low[k], high[k]
+                ));
+            }
+            Head::Continuous { dim, low, high }
+        }
+    };
+    let mut unexpected: Vec<&str> = st
+        .names()
+        .into_iter()
+        .filter(|n| !expected.iter().any(|e| e == n))
+        .collect();
+    if !unexpected.is_empty() {
+        unexpected.sort_unstable();
+        return Err(format!(
+            "tensors the header does not account for: {unexpected:?}"
+        ));
+    }
+    Ok((
+        Net {
+            layers,
+            standardizer: Standardizer { mean, std },
+            head,
+        },
+        header.metadata,
+    ))
+}

@@ -1,0 +1,324 @@
+//! The trained network as plain data, and its forward pass.
+
+use bco_envs::Action;
+use serde::{Deserialize, Serialize};
+
+/// What a network's outputs mean.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Head {
+    /// `n` logits of a softmax classifier; the action is their argmax.
+    Discrete { n: usize },
+    /// `dim` regression outputs, clipped to `[low, high]` componentwise.
+    Continuous {
+        dim: usize,
+        low: Vec<f32>,
+        high: Vec<f32>,
+    },
+}
+
+impl Head {
+    /// Number of network outputs.
+    pub fn out_dim(&self) -> usize {
+        match self {
+            Head::Discrete { n } => *n,
+            Head::Continuous { dim, .. } => *dim,
+        }
+    }
+
+    /// Turn raw network outputs into an action.
+    pub(crate) fn action(&self, out: &[f32]) -> Action {
+        match self {
+            Head::Discrete { .. } => Action::Discrete(argmax(out)),
+            Head::Continuous { low, high, .. } => Action::Continuous(
+                out.iter()
+                    .zip(low.iter().zip(high))
+                    .map(|(&y, (&lo, &hi))| y.max(lo).min(hi))
+                    .collect(),
+            ),
+        }
+    }
+}
+
+/// Index of the largest value; the first one on ties (as `numpy.argmax`).
+fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate().skip(1) {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// One fully connected layer, `y = x W + b`, with `W` stored row-major as `[in_dim][out_dim]`
+/// so that the forward pass is a sequence of contiguous `axpy`s (which vectorize without
+/// reassociating any sum, so every path below computes bit-identical outputs).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Dense {
+    pub in_dim: usize,
+    pub out_dim: usize,
+    /// `[in_dim * out_dim]`, row `i` = the weights from input `i`.
+    pub w: Vec<f32>,
+    /// `[out_dim]`.
+    pub b: Vec<f32>,
+}
+
+impl Dense {
+    /// `out = x W + b` for one sample, summing over the inputs in order.
+    #[inline]
+    fn forward_one(&self, x: &[f32], out: &mut [f32]) {
+        out.copy_from_slice(&self.b);
+        for (&xi, row) in x.iter().zip(self.w.chunks_exact(self.out_dim)) {
+            // Skipping exact zeros (half the units after a ReLU) changes nothing but the sign
+            // of a zero sum, and ReLU and the next layer map both zeros alike.
+            if xi != 0.0 {
+                axpy(out, xi, row);
+            }
+        }
+    }
+
+    /// The same as [`Dense::forward_one`] on `rows` samples at once (`x` is `[rows][in_dim]`,
+    /// `out` is `[rows][out_dim]`), reusing each weight row for all of them while it is in cache.
+    /// Per output, the operations and their order are exactly those of `forward_one`.
+    fn forward_block(&self, x: &[f32], out: &mut [f32]) {
+        for o in out.chunks_exact_mut(self.out_dim) {
+            o.copy_from_slice(&self.b);
+        }
+        for (i, row) in self.w.chunks_exact(self.out_dim).enumerate() {
+            for (xr, o) in x
+                .chunks_exact(self.in_dim)
+                .zip(out.chunks_exact_mut(self.out_dim))
+            {
+                let xi = xr[i];
+                if xi != 0.0 {
+                    axpy(o, xi, row);
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn axpy(out: &mut [f32], a: f32, x: &[f32]) {
+    for (o, &w) in out.iter_mut().zip(x) {
+        *o += a * w;
+    }
+}
+
+#[inline]
+fn relu(v: &mut [f32]) {
+    for x in v {
+        *x = x.max(0.0);
+    }
+}
+
+/// Per-input standardization, `(x - mean) / std`, with the statistics of the training split.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Standardizer {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+/// Standard deviations below this are treated as 1 (a constant input is only centered).
+pub(crate) const STD_FLOOR: f64 = 1e-6;
+
+impl Standardizer {
+    /// Mean and (population) standard deviation of each column of `x` (`[rows][dim]`),
+    /// computed in f64; a std under [`STD_FLOOR`] becomes 1.
+    pub fn fit(x: &[f32], dim: usize, rows: impl Iterator<Item = usize> + Clone) -> Self {
+        let mut count = 0usize;
+        let mut sum = vec![0f64; dim];
+        for r in rows.clone() {
+            count += 1;
+            for (s, &v) in sum.iter_mut().zip(&x[r * dim..(r + 1) * dim]) {
+                *s += v as f64;
+            }
+        }
+        let n = count.max(1) as f64;
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let mut sq = vec![0f64; dim];
+        for r in rows {
+            for ((s, &v), m) in sq.iter_mut().zip(&x[r * dim..(r + 1) * dim]).zip(&mean) {
+                let d = v as f64 - m;
+                *s += d * d;
+            }
+        }
+        let std = sq
+            .iter()
+            .map(|s| {
+                let sd = (s / n).sqrt();
+                if sd.is_finite() && sd >= STD_FLOOR {
+                    sd as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Self {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std,
+        }
+    }
+
+    #[inline]
+    pub fn apply(&self, x: &[f32], out: &mut [f32]) {
+        for ((o, &v), (&m, &s)) in out.iter_mut().zip(x).zip(self.mean.iter().zip(&self.std)) {
+            *o = (v - m) / s;
+        }
+    }
+}
+
+/// A trained multilayer perceptron: input standardizer, ReLU hidden layers, linear output
+/// layer, and the [`Head`] that turns outputs into actions.
+///
+/// Plain data (`Clone + Send + Sync`); see the [module documentation](super) for why inference
+/// does not go through burn.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Net {
+    pub(crate) layers: Vec<Dense>,
+    pub(crate) standardizer: Standardizer,
+    pub(crate) head: Head,
+}
+
+/// Samples per block in the batched forward pass.
+const BLOCK: usize = 16;
+
+impl Net {
+    /// Input dimension.
+    pub fn in_dim(&self) -> usize {
+        self.standardizer.mean.len()
+    }
+
+    /// Output dimension (`n` logits or `dim` regression outputs).
+    pub fn out_dim(&self) -> usize {
+        self.head.out_dim()
+    }
+
+    /// Widths of the hidden layers (empty for a linear model).
+    pub fn hidden(&self) -> Vec<usize> {
+        self.layers[..self.layers.len() - 1]
+            .iter()
+            .map(|l| l.out_dim)
+            .collect()
+    }
+
+    pub fn head(&self) -> &Head {
+        &self.head
+    }
+
+    /// The input standardizer: per-input `(mean, std)`, inputs are fed as `(x - mean) / std`.
+    pub fn standardizer(&self) -> (&[f32], &[f32]) {
+        (&self.standardizer.mean, &self.standardizer.std)
+    }
+
+    /// Number of trainable parameters.
+    pub fn num_params(&self) -> usize {
+        self.layers.iter().map(|l| l.w.len() + l.b.len()).sum()
+    }
+
+    fn widest(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.out_dim)
+            .chain([self.in_dim()])
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Raw outputs (logits, or unclipped regression values) of one sample.
+    ///
+    /// # Panics
+    /// If `input.len() != self.in_dim()`.
+    pub fn forward_one(&self, input: &[f32]) -> Vec<f32> {
+        self.check_len(input.len(), true);
+        let width = self.widest();
+        let mut a = vec![0f32; width];
+        let mut b = vec![0f32; width];
+        let in_dim = self.in_dim();
+        self.standardizer.apply(input, &mut a[..in_dim]);
+        let mut dim = in_dim;
+        let last = self.layers.len() - 1;
+        for (k, layer) in self.layers.iter().enumerate() {
+            layer.forward_one(&a[..dim], &mut b[..layer.out_dim]);
+            dim = layer.out_dim;
+            if k < last {
+                relu(&mut b[..dim]);
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        a.truncate(dim);
+        a
+    }
+
+    /// Raw outputs of many samples: `inputs` is `[rows][in_dim]`, the result `[rows][out_dim]`.
+    /// Row for row bit-identical to [`Net::forward_one`].
+    ///
+    /// # Panics
+    /// If `inputs.len()` is not a multiple of `self.in_dim()`.
+    pub fn forward(&self, inputs: &[f32]) -> Vec<f32> {
+        self.check_len(inputs.len(), false);
+        let in_dim = self.in_dim();
+        let rows = inputs.len() / in_dim;
+        let out_dim = self.out_dim();
+        let width = self.widest();
+        let mut out = Vec::with_capacity(rows * out_dim);
+        let mut a = vec![0f32; BLOCK * width];
+        let mut b = vec![0f32; BLOCK * width];
+        let last = self.layers.len() - 1;
+        for block in inputs.chunks(BLOCK * in_dim) {
+            let n = block.len() / in_dim;
+            for (x, o) in block.chunks_exact(in_dim).zip(a.chunks_exact_mut(in_dim)) {
+                self.standardizer.apply(x, o);
+            }
+            let mut dim = in_dim;
+            for (k, layer) in self.layers.iter().enumerate() {
+                let y = &mut b[..n * layer.out_dim];
+                layer.forward_block(&a[..n * dim], y);
+                dim = layer.out_dim;
+                if k < last {
+                    relu(y);
+                }
+                std::mem::swap(&mut a, &mut b);
+            }
+            out.extend_from_slice(&a[..n * out_dim]);
+        }
+        out
+    }
+
+    /// Actions for many samples (`inputs` is `[rows][in_dim]`): the argmax of the logits for a
+    /// discrete head, the outputs clipped to the bounds for a continuous one.
+    ///
+    /// # Panics
+    /// If `inputs.len()` is not a multiple of `self.in_dim()`.
+    pub fn predict(&self, inputs: &[f32]) -> Vec<Action> {
+        self.forward(inputs)
+            .chunks_exact(self.out_dim())
+            .map(|o| self.head.action(o))
+            .collect()
+    }
+
+    /// The action for one sample; the fast path that rollouts call at every step. Identical to
+    /// the corresponding element of [`Net::predict`].
+    ///
+    /// # Panics
+    /// If `input.len() != self.in_dim()`.
+    pub fn predict_one(&self, input: &[f32]) -> Action {
+        self.head.action(&self.forward_one(input))
+    }
+
+    fn check_len(&self, len: usize, one: bool) {
+        let in_dim = self.in_dim();
+        if one {
+            assert!(
+                len == in_dim,
+                "network input has {len} values, but the network takes {in_dim}"
+            );
+        } else {
+            assert!(
+                len % in_dim == 0,
+                "{len} input values are not a whole number of samples of dimension {in_dim}"
+            );
+        }
+    }
+}

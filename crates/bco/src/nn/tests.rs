@@ -1,0 +1,142 @@
+//! Unit tests of the internals: the plain forward pass against burn's, and the blocked path
+//! against the batch-1 one.
+
+use bco_envs::seeded_rng;
+use burn::tensor::{Tensor, TensorData};
+use rand::Rng;
+
+use super::mlp::{Dense, Head, Net, Standardizer};
+use super::train::BurnMlp;
+use super::{NnError, select_device};
+
+fn random_net(dims: &[usize], seed: u64) -> Net {
+    let mut rng = seeded_rng(seed);
+    let layers = dims
+        .windows(2)
+        .map(|d| Dense {
+            in_dim: d[0],
+            out_dim: d[1],
+            w: (0..d[0] * d[1])
+                .map(|_| rng.random_range(-0.5..0.5))
+                .collect(),
+            b: (0..d[1]).map(|_| rng.random_range(-0.5..0.5)).collect(),
+        })
+        .collect();
+    let in_dim = dims[0];
+    Net {
+        layers,
+        standardizer: Standardizer {
+            mean: (0..in_dim).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            std: (0..in_dim).map(|_| rng.random_range(0.5..2.0)).collect(),
+        },
+        head: Head::Discrete {
+            n: *dims.last().unwrap(),
+        },
+    }
+}
+
+fn random_inputs(rows: usize, dim: usize, seed: u64) -> Vec<f32> {
+    let mut rng = seeded_rng(seed);
+    (0..rows * dim)
+        .map(|_| rng.random_range(-3.0..3.0))
+        .collect()
+}
+
+#[test]
+fn plain_forward_matches_burn() {
+    for dims in [
+        vec![5, 17, 9, 4],
+        vec![2, 300, 200, 3],
+        vec![3, 2],
+        vec![7, 1, 1],
+    ] {
+        let net = random_net(&dims, 1);
+        let rows = 37;
+        let x = random_inputs(rows, dims[0], 2);
+        let ours = net.forward(&x);
+
+        let device = select_device("cpu").unwrap();
+        let model = BurnMlp::from_dense(&net.layers, &device);
+        let mut xs = vec![0f32; x.len()];
+        for (r, o) in x.chunks_exact(dims[0]).zip(xs.chunks_exact_mut(dims[0])) {
+            net.standardizer.apply(r, o);
+        }
+        let xt = Tensor::<2>::from_data(TensorData::new(xs, [rows, dims[0]]), &device);
+        let theirs: Vec<f32> = model.forward(xt).into_data().try_into_vec().unwrap();
+        assert_eq!(ours.len(), theirs.len());
+        let worst = ours
+            .iter()
+            .zip(&theirs)
+            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+            .fold(0f32, f32::max);
+        assert!(worst < 1e-5, "{dims:?}: plain and burn differ by {worst}");
+
+        // And the weights read back from burn are the ones put in.
+        assert_eq!(model.to_dense().unwrap(), net.layers);
+    }
+}
+
+#[test]
+fn batched_forward_is_bitwise_batch_one() {
+    let net = random_net(&[6, 33, 20, 5], 3);
+    for rows in [1, 15, 16, 17, 40] {
+        let x = random_inputs(rows, 6, rows as u64);
+        let batched = net.forward(&x);
+        for (r, xr) in x.chunks_exact(6).enumerate() {
+            let one = net.forward_one(xr);
+            let b = &batched[r * 5..(r + 1) * 5];
+            assert!(
+                one.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "row {r} of {rows}: {one:?} vs {b:?}"
+            );
+        }
+        let actions = net.predict(&x);
+        for (r, xr) in x.chunks_exact(6).enumerate() {
+            assert_eq!(actions[r], net.predict_one(xr));
+        }
+    }
+}
+
+#[test]
+fn standardizer_floors_constant_inputs() {
+    // Column 0 varies, column 1 is constant.
+    let x = [1.0, 5.0, 3.0, 5.0, 2.0, 5.0];
+    let s = Standardizer::fit(&x, 2, 0..3);
+    assert_eq!(s.mean, vec![2.0, 5.0]);
+    assert!((s.std[0] - (2.0f32 / 3.0).sqrt()).abs() < 1e-6);
+    assert_eq!(s.std[1], 1.0);
+    let mut out = [0.0; 2];
+    s.apply(&[5.0, 5.0], &mut out);
+    assert_eq!(out[1], 0.0);
+}
+
+#[test]
+fn argmax_takes_the_first_of_ties() {
+    let head = Head::Discrete { n: 4 };
+    assert_eq!(
+        head.action(&[1.0, 3.0, 3.0, -1.0]),
+        bco_envs::Action::Discrete(1)
+    );
+    let head = Head::Continuous {
+        dim: 2,
+        low: vec![-1.0, 0.0],
+        high: vec![1.0, f32::INFINITY],
+    };
+    assert_eq!(
+        head.action(&[-7.0, 1e30]),
+        bco_envs::Action::Continuous(vec![-1.0, 1e30])
+    );
+}
+
+#[test]
+fn device_names() {
+    assert!(select_device("cpu").is_ok());
+    assert!(select_device("flex").is_ok());
+    for bad in ["gpu", "cuda:x", "", "cpu:0"] {
+        let e = select_device(bad).unwrap_err();
+        assert!(matches!(e, NnError::UnknownDevice { .. }), "{bad}: {e}");
+        assert!(e.to_string().contains("cpu"), "{e}");
+    }
+    #[cfg(not(feature = "cuda"))]
+    assert!(select_device("cuda").is_err());
+}

@@ -1,0 +1,546 @@
+//! Fitting a [`Net`] with burn: Adam on minibatches, a held-out validation split, early stopping
+//! with the best weights kept.
+
+use bco_envs::EnvRng;
+use burn::module::{Module, Param};
+use burn::nn::Linear;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData, activation};
+use rand::Rng;
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use super::mlp::{Dense, Head, Net, Standardizer};
+use super::{NnError, select_device};
+
+/// Hyperparameters of [`Net::fit`]. The defaults are the paper's (Robertson & Walter 2020,
+/// following Torabi et al.'s BCO): two hidden layers of 300 and 200 ReLU units, Adam at 1e-3,
+/// minibatches of 128.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetConfig {
+    /// Widths of the ReLU hidden layers; empty = a linear model.
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate (betas 0.9, 0.999 and epsilon 1e-8, as PyTorch's defaults).
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    /// Fraction of the samples held out, at random, for validation (in `[0, 1)`). The weights
+    /// of the lowest validation loss are kept. 0, or fewer than [`MIN_SAMPLES_FOR_VALIDATION`]
+    /// samples, trains on everything for `max_epochs` and keeps the last weights.
+    pub validation_fraction: f64,
+    pub max_epochs: usize,
+    /// Stop once the validation loss has not improved for this many epochs in a row
+    /// (0 acts as 1: stop at the first epoch without improvement).
+    pub patience: usize,
+    /// The burn device to train on; see [`select_device`].
+    pub device: String,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![300, 200],
+            learning_rate: 1e-3,
+            batch_size: 128,
+            validation_fraction: 0.3,
+            max_epochs: 500,
+            patience: 20,
+            device: "cpu".to_string(),
+        }
+    }
+}
+
+/// Below this many samples there is no validation split (see
+/// [`NetConfig::validation_fraction`]).
+pub const MIN_SAMPLES_FOR_VALIDATION: usize = 10;
+
+impl NetConfig {
+    /// Check the hyperparameters (the device name is checked when training starts).
+    pub fn validate(&self) -> Result<(), NnError> {
+        let bad = |s: String| Err(NnError::BadConfig(s));
+        if self.batch_size == 0 {
+            return bad("batch_size must be at least 1".into());
+        }
+        if !(self.validation_fraction >= 0.0 && self.validation_fraction < 1.0) {
+            return bad(format!(
+                "validation_fraction must lie in [0, 1), got {}",
+                self.validation_fraction
+            ));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad(format!(
+                "learning_rate must be positive and finite, got {}",
+                self.learning_rate
+            ));
+        }
+        if let Some(k) = self.hidden.iter().position(|&h| h == 0) {
+            return bad(format!(
+                "hidden layer {k} has width 0 (hidden = {:?}); use an empty list for a linear model",
+                self.hidden
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What a network is trained to output.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Targets {
+    /// Class labels in `0..n`, one per sample: a softmax classifier, cross-entropy loss.
+    Discrete { n: usize, labels: Vec<usize> },
+    /// `dim` values per sample (`values` is `[samples][dim]`): a regressor, mean squared error
+    /// on the values as given; predictions are clipped to `[low, high]`.
+    Continuous {
+        dim: usize,
+        values: Vec<f32>,
+        low: Vec<f32>,
+        high: Vec<f32>,
+    },
+}
+
+impl Targets {
+    /// The head, after checking the targets' own consistency.
+    fn head(&self) -> Result<Head, NnError> {
+        let bad = |s: String| Err(NnError::BadTargets(s));
+        match self {
+            Targets::Discrete { n, .. } => {
+                if *n == 0 {
+                    return bad("a discrete head needs at least 1 class, got n = 0".into());
+                }
+                Ok(Head::Discrete { n: *n })
+            }
+            Targets::Continuous { dim, low, high, .. } => {
+                if *dim == 0 {
+                    return bad("a continuous head needs at least 1 output, got dim = 0".into());
+                }
+                if low.len() != *dim || high.len() != *dim {
+                    return bad(format!(
+                        "bounds have {} (low) and {} (high) values for dim = {dim}",
+                        low.len(),
+                        high.len()
+                    ));
+                }
+                for (k, (&lo, &hi)) in low.iter().zip(high).enumerate() {
+                    if lo.is_nan() || hi.is_nan() || lo > hi {
+                        return bad(format!("bounds of output {k} are [{lo}, {hi}]"));
+                    }
+                }
+                Ok(Head::Continuous {
+                    dim: *dim,
+                    low: low.clone(),
+                    high: high.clone(),
+                })
+            }
+        }
+    }
+
+    fn len(&self) -> Option<usize> {
+        match self {
+            Targets::Discrete { labels, .. } => Some(labels.len()),
+            Targets::Continuous { dim, values, .. } => {
+                (values.len() % dim == 0).then_some(values.len() / dim)
+            }
+        }
+    }
+
+    /// Targets as float rows: one-hot for labels, the values for a regression.
+    fn rows(&self) -> Vec<f32> {
+        match self {
+            Targets::Discrete { n, labels } => {
+                let mut y = vec![0f32; labels.len() * n];
+                for (row, &l) in y.chunks_exact_mut(*n).zip(labels) {
+                    row[l] = 1.0;
+                }
+                y
+            }
+            Targets::Continuous { values, .. } => values.clone(),
+        }
+    }
+}
+
+/// How a [`Net::fit`] went.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FitReport {
+    /// Epochs trained (at most `max_epochs`).
+    pub epochs: usize,
+    /// The epoch whose weights were kept: 0 = the initial weights (nothing improved on them),
+    /// `epochs` when there is no validation split.
+    pub best_epoch: usize,
+    /// Validation loss of the kept weights; `None` without a validation split.
+    pub best_val_loss: Option<f64>,
+    /// Mean training loss over the last epoch; `None` if no epoch ran.
+    pub final_train_loss: Option<f64>,
+    /// Training stopped because of `patience`, before `max_epochs`.
+    pub stopped_early: bool,
+    pub train_samples: usize,
+    pub val_samples: usize,
+    /// Validation loss before training (index 0) and after each epoch; empty without a
+    /// validation split.
+    pub val_losses: Vec<f64>,
+    /// Mean training loss of each epoch (over the minibatches as they were trained).
+    pub train_losses: Vec<f64>,
+}
+
+/// The burn twin of [`Net`]'s layers, for training.
+#[derive(Module, Debug)]
+pub(super) struct BurnMlp {
+    layers: Vec<Linear>,
+}
+
+impl BurnMlp {
+    pub(super) fn from_dense(layers: &[Dense], device: &Device) -> Self {
+        let layers = layers
+            .iter()
+            .map(|l| Linear {
+                weight: Param::from_data(
+                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
+                    device,
+                ),
+                bias: Some(Param::from_data(
+                    TensorData::new(l.b.clone(), [l.out_dim]),
+                    device,
+                )),
+            })
+            .collect();
+        Self { layers }
+    }
+
+    pub(super) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        for (k, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x);
+            if k < last {
+                x = activation::relu(x);
+            }
+        }
+        x
+    }
+
+    pub(super) fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+        self.layers
+            .iter()
+            .map(|l| {
+                let [in_dim, out_dim] = l.weight.dims();
+                let w = read(l.weight.val())?;
+                let b = match &l.bias {
+                    Some(b) => read(b.val())?,
+                    None => vec![0.0; out_dim],
+                };
+                Ok(Dense {
+                    in_dim,
+                    out_dim,
+                    w,
+                    b,
+                })
+            })
+            .collect()
+    }
+}
+
+fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| NnError::Backend(format!("reading a tensor: {e:?}")))
+}
+
+/// Sum over the samples of the per-sample loss: cross-entropy of the logits against one-hot
+/// rows, or the mean over the outputs of the squared error.
+fn loss_sum(out: Tensor<2>, y: Tensor<2>, discrete: bool) -> Tensor<1> {
+    if discrete {
+        (activation::log_softmax(out, 1) * y).sum().neg()
+    } else {
+        let [_, dim] = y.dims();
+        let d = out - y;
+        (d.clone() * d).sum().div_scalar(dim as f32)
+    }
+}
+
+/// PyTorch's default `nn.Linear` initialization: weights and biases `U(-k, k)`,
+/// `k = 1/sqrt(fan_in)`.
+fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
+    dims.windows(2)
+        .map(|d| {
+            let (in_dim, out_dim) = (d[0], d[1]);
+            let k = 1.0 / (in_dim as f32).sqrt();
+            let mut draw = |len: usize| -> Vec<f32> {
+                (0..len)
+                    .map(|_| k * (2.0 * rng.random::<f32>() - 1.0))
+                    .collect()
+            };
+            let w = draw(in_dim * out_dim);
+            let b = draw(out_dim);
+            Dense {
+                in_dim,
+                out_dim,
+                w,
+                b,
+            }
+        })
+        .collect()
+}
+
+fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize, NnError> {
+    if in_dim == 0 {
+        return Err(NnError::ZeroInputDim);
+    }
+    if inputs.len() % in_dim != 0 {
+        return Err(NnError::InputLength {
+            len: inputs.len(),
+            in_dim,
+        });
+    }
+    let n = inputs.len() / in_dim;
+    if n == 0 {
+        return Err(NnError::EmptyData);
+    }
+    let Some(m) = targets.len() else {
+        if let Targets::Continuous { dim, values, .. } = targets {
+            return Err(NnError::BadTargets(format!(
+                "{} target values are not a whole number of rows of dim {dim}",
+                values.len()
+            )));
+        }
+        unreachable!("only continuous targets can have a ragged length");
+    };
+    if m != n {
+        return Err(NnError::TargetCount {
+            inputs: n,
+            targets: m,
+        });
+    }
+    if let Some(i) = inputs.iter().position(|v| !v.is_finite()) {
+        return Err(NnError::NonFinite {
+            what: "input",
+            sample: i / in_dim,
+            component: i % in_dim,
+            value: inputs[i],
+        });
+    }
+    match targets {
+        Targets::Discrete { n: classes, labels } => {
+            if let Some(s) = labels.iter().position(|&l| l >= *classes) {
+                return Err(NnError::LabelOutOfRange {
+                    sample: s,
+                    label: labels[s],
+                    n: *classes,
+                });
+            }
+        }
+        Targets::Continuous { dim, values, .. } => {
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(NnError::NonFinite {
+                    what: "target",
+                    sample: i / dim,
+                    component: i % dim,
+                    value: values[i],
+                });
+            }
+        }
+    }
+    Ok(n)
+}
+
+/// Gather rows `idx` of `x` (`[rows][dim]`) into a tensor `[idx.len()][dim]`.
+fn gather(x: &[f32], dim: usize, idx: &[usize], device: &Device) -> Tensor<2> {
+    let mut v = Vec::with_capacity(idx.len() * dim);
+    for &i in idx {
+        v.extend_from_slice(&x[i * dim..(i + 1) * dim]);
+    }
+    Tensor::from_data(TensorData::new(v, [idx.len(), dim]), device)
+}
+
+/// Rows per forward pass when computing the validation loss.
+const VAL_CHUNK: usize = 4096;
+
+impl Net {
+    /// Train a network on `inputs` (`[samples][in_dim]`) and `targets`.
+    ///
+    /// Inputs are standardized with the mean and std of the training split (or, on a warm
+    /// start, `init`'s standardizer, unchanged). With a validation split (see
+    /// [`NetConfig::validation_fraction`]) the returned weights are those of the lowest
+    /// validation loss, counting the initial weights as epoch 0; without one, the last.
+    ///
+    /// `init = Some(prev)` warm-starts from `prev`'s weights and standardizer: it must have
+    /// this `in_dim`, `cfg.hidden` and the targets' kind and size (a continuous head takes the
+    /// bounds of `targets`). The optimizer state starts afresh.
+    ///
+    /// Deterministic given `rng`; see the [module documentation](super) for what is drawn.
+    pub fn fit(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+    ) -> Result<(Net, FitReport), NnError> {
+        cfg.validate()?;
+        let head = targets.head()?;
+        let n = check_data(inputs, in_dim, targets)?;
+        let out_dim = head.out_dim();
+        if let Some(prev) = init {
+            check_init(prev, in_dim, &cfg.hidden, &head)?;
+        }
+        let device = select_device(&cfg.device)?;
+        let discrete = matches!(head, Head::Discrete { .. });
+
+        // The split.
+        let mut order: Vec<usize> = (0..n).collect();
+        order.shuffle(rng);
+        let n_val = if n < MIN_SAMPLES_FOR_VALIDATION {
+            0
+        } else {
+            ((n as f64 * cfg.validation_fraction).round() as usize).min(n - 1)
+        };
+        let (val_idx, train_idx) = order.split_at(n_val);
+        let mut train_idx = train_idx.to_vec();
+
+        let standardizer = match init {
+            Some(prev) => prev.standardizer.clone(),
+            None => Standardizer::fit(inputs, in_dim, train_idx.iter().copied()),
+        };
+        let mut x = vec![0f32; inputs.len()];
+        for (row, out) in inputs.chunks_exact(in_dim).zip(x.chunks_exact_mut(in_dim)) {
+            standardizer.apply(row, out);
+        }
+        let y = targets.rows();
+
+        let layers = match init {
+            Some(prev) => prev.layers.clone(),
+            None => {
+                let dims: Vec<usize> = std::iter::once(in_dim)
+                    .chain(cfg.hidden.iter().copied())
+                    .chain([out_dim])
+                    .collect();
+                init_layers(&dims, rng)
+            }
+        };
+
+        let ad = device.clone().autodiff();
+        let mut model = BurnMlp::from_dense(&layers, &ad);
+        let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+
+        // The validation set, uploaded once to the plain (no-autodiff) device.
+        let val_chunks: Vec<(Tensor<2>, Tensor<2>)> = val_idx
+            .chunks(VAL_CHUNK)
+            .map(|c| {
+                (
+                    gather(&x, in_dim, c, &device),
+                    gather(&y, out_dim, c, &device),
+                )
+            })
+            .collect();
+        let val_loss = |model: &BurnMlp| -> Result<f64, NnError> {
+            let model = model.valid();
+            let mut total = 0f64;
+            for (vx, vy) in &val_chunks {
+                let s = read(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
+                total += s.first().copied().unwrap_or(f32::NAN) as f64;
+            }
+            Ok(total / n_val as f64)
+        };
+
+        let validating = n_val > 0;
+        let mut report = FitReport {
+            epochs: 0,
+            best_epoch: 0,
+            best_val_loss: None,
+            final_train_loss: None,
+            stopped_early: false,
+            train_samples: train_idx.len(),
+            val_samples: n_val,
+            val_losses: Vec::new(),
+            train_losses: Vec::new(),
+        };
+        let mut best_layers = layers;
+        if validating {
+            let v = val_loss(&model)?;
+            report.val_losses.push(v);
+            report.best_val_loss = Some(v);
+        }
+        let patience = cfg.patience.max(1);
+        let mut since_best = 0;
+        for epoch in 1..=cfg.max_epochs {
+            train_idx.shuffle(rng);
+            let mut acc: Option<Tensor<1>> = None;
+            for batch in train_idx.chunks(cfg.batch_size) {
+                let xb = gather(&x, in_dim, batch, &ad);
+                let yb = gather(&y, out_dim, batch, &ad);
+                let sum = loss_sum(model.forward(xb), yb, discrete);
+                let loss = sum.clone().div_scalar(batch.len() as f32);
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                model = optim.step(cfg.learning_rate, model, grads);
+                let sum = sum.detach();
+                acc = Some(match acc {
+                    Some(a) => a + sum,
+                    None => sum,
+                });
+            }
+            let train_loss = match acc {
+                Some(a) => {
+                    read(a)?.first().copied().unwrap_or(f32::NAN) as f64 / train_idx.len() as f64
+                }
+                None => f64::NAN,
+            };
+            report.train_losses.push(train_loss);
+            report.final_train_loss = Some(train_loss);
+            report.epochs = epoch;
+            tracing::trace!(epoch, train_loss, "nn epoch");
+            if !validating {
+                continue;
+            }
+            let v = val_loss(&model)?;
+            report.val_losses.push(v);
+            if report.best_val_loss.is_none_or(|b| v < b) {
+                report.best_val_loss = Some(v);
+                report.best_epoch = epoch;
+                best_layers = model.to_dense()?;
+                since_best = 0;
+            } else {
+                since_best += 1;
+                if since_best >= patience {
+                    report.stopped_early = epoch < cfg.max_epochs;
+                    break;
+                }
+            }
+        }
+        if !validating {
+            report.best_epoch = report.epochs;
+            if report.epochs > 0 {
+                best_layers = model.to_dense()?;
+            }
+        }
+        tracing::debug!(
+            epochs = report.epochs,
+            best_epoch = report.best_epoch,
+            best_val_loss = report.best_val_loss,
+            "nn fit done"
+        );
+        let net = Net {
+            layers: best_layers,
+            standardizer,
+            head,
+        };
+        Ok((net, report))
+    }
+}
+
+fn check_init(prev: &Net, in_dim: usize, hidden: &[usize], head: &Head) -> Result<(), NnError> {
+    let mismatch = |s: String| Err(NnError::InitMismatch(s));
+    if prev.in_dim() != in_dim {
+        return mismatch(format!(
+            "it takes {} inputs, the data has {in_dim}",
+            prev.in_dim()
+        ));
+    }
+    if prev.hidden() != hidden {
+        return mismatch(format!(
+            "its hidden layers are {:?}, the config asks for {hidden:?}",
+            prev.hidden()
+        ));
+    }
+    match (&prev.head, head) {
+        (Head::Discrete { n: a }, Head::Discrete { n: b }) if a == b => Ok(()),
+        (Head::Continuous { dim: a, .. }, Head::Continuous { dim: b, .. }) if a == b => Ok(()),
+        (a, b) => mismatch(format!("its head is {a:?}, the targets need {b:?}")),
+    }
+}

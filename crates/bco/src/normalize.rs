@@ -1,0 +1,174 @@
+//! Normalized reward: 0 is the random policy's mean return, 1 the expert's.
+//!
+//! Both constants are measured by running the policies (what `bco eval` prints) and cached
+//! per env, policy, episode count and seed in `returns.json` under the cache folder
+//! (`$BCO_CACHE_DIR`, else `$XDG_CACHE_HOME/bco`, else `~/.cache/bco`).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use bco_demos::policy::{self, ActionNoise};
+use bco_demos::rollout::ReturnStats;
+use bco_demos::{RolloutConfig, evaluate};
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+
+/// The two constants and where they came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    pub random_return: f64,
+    pub expert_return: f64,
+    /// E.g. `scripted epsilon-expert (epsilon 0.01), 500 episodes, seed 1`.
+    pub expert: String,
+}
+
+impl Normalization {
+    pub fn new(random_return: f64, expert_return: f64, expert: String) -> Result<Self, Error> {
+        if !(expert_return - random_return).is_normal() {
+            return Err(Error::Config(format!(
+                "the expert's mean return ({expert_return}) equals the random policy's ({random_return}): normalized reward is undefined; use a better expert"
+            )));
+        }
+        Ok(Self {
+            random_return,
+            expert_return,
+            expert,
+        })
+    }
+
+    /// `(r - random) / (expert - random)`.
+    pub fn normalize(&self, r: f64) -> f64 {
+        (r - self.random_return) / (self.expert_return - self.random_return)
+    }
+}
+
+/// Which expert defines 1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NormalizationConfig {
+    /// `scripted` (a named policy, run for `episodes`), or `demos`: the demonstrations' own
+    /// mean return (for datasets whose expert cannot be rerun).
+    pub expert: String,
+    /// The expert's epsilon (discrete), as when the demonstrations were collected.
+    pub epsilon: Option<f64>,
+    /// The expert's Gaussian noise variance (continuous).
+    pub noise_variance: Option<f64>,
+    /// Episodes per constant (the paper evaluates MountainCar over 500).
+    pub episodes: usize,
+    pub seed: u64,
+}
+
+impl Default for NormalizationConfig {
+    fn default() -> Self {
+        Self {
+            expert: "demos".into(),
+            epsilon: None,
+            noise_variance: None,
+            episodes: 500,
+            seed: 1,
+        }
+    }
+}
+
+impl NormalizationConfig {
+    pub fn noise(&self) -> Result<Option<ActionNoise>, Error> {
+        match (self.epsilon, self.noise_variance) {
+            (Some(_), Some(_)) => Err(Error::Config(
+                "normalization: give epsilon or noise_variance, not both".into(),
+            )),
+            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
+            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
+            (None, None) => Ok(None),
+        }
+    }
+}
+
+/// Measure (or read from the cache) both constants for `env_id`. `demos_return` is used when
+/// the config's expert is `demos`.
+pub fn constants(
+    env_id: &str,
+    config: &NormalizationConfig,
+    demos_return: f64,
+    threads: Option<usize>,
+) -> Result<Normalization, Error> {
+    let random = policy_return(
+        env_id,
+        "random",
+        None,
+        config.episodes,
+        config.seed,
+        threads,
+    )?;
+    let (expert_return, expert) = if config.expert == "demos" {
+        (demos_return, "the demonstrations' mean return".to_string())
+    } else {
+        let noise = config.noise()?;
+        let stats = policy_return(
+            env_id,
+            &config.expert,
+            noise,
+            config.episodes,
+            config.seed,
+            threads,
+        )?;
+        let name = policy::describe(&config.expert, noise);
+        (
+            stats.mean,
+            format!("{name}, {} episodes, seed {}", config.episodes, config.seed),
+        )
+    };
+    Normalization::new(random.mean, expert_return, expert)
+}
+
+/// The return statistics of a named policy, from the cache or by running it.
+pub fn policy_return(
+    env_id: &str,
+    name: &str,
+    noise: Option<ActionNoise>,
+    episodes: usize,
+    seed: u64,
+    threads: Option<usize>,
+) -> Result<ReturnStats, Error> {
+    let key = format!(
+        "{env_id}|{}|{episodes}|{seed}",
+        policy::describe(name, noise)
+    );
+    let path = cache_dir().map(|d| d.join("returns.json"));
+    let mut cache: BTreeMap<String, ReturnStats> = path
+        .as_ref()
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or_default();
+    if let Some(hit) = cache.get(&key) {
+        return Ok(hit.clone());
+    }
+    let spec = bco_envs::spec(env_id)?;
+    let action_space = spec.make().action_space().clone();
+    let policy = policy::by_name(name, env_id, &action_space, noise)?;
+    let config = RolloutConfig {
+        threads,
+        ..RolloutConfig::new(episodes, seed)
+    };
+    let stats = evaluate(|| spec.make(), &policy, &config, &|_| {})?;
+    if let Some(path) = path {
+        cache.insert(key, stats.clone());
+        // A cache that cannot be written only costs a re-measurement next time.
+        if let Ok(text) = serde_json::to_string_pretty(&cache) {
+            if let Err(e) = bco_demos::atomic::write_bytes(&path, text.as_bytes()) {
+                tracing::warn!("cannot write the normalization cache: {e}");
+            }
+        }
+    }
+    Ok(stats)
+}
+
+fn cache_dir() -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("BCO_CACHE_DIR") {
+        return Some(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return Some(PathBuf::from(d).join("bco"));
+    }
+    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("bco"))
+}

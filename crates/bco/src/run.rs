@@ -1,0 +1,307 @@
+//! The run directory: what an experiment leaves behind, and how it resumes.
+//!
+//! ```text
+//! RUN/config.toml                       the resolved config
+//! RUN/progress.csv                      one row per finished iteration
+//! RUN/summary.json                      the outcome, written at the end
+//! RUN/state.json                        where to resume (written last in each iteration)
+//! RUN/checkpoints/policy.safetensors    the latest policy (loadable by `bco eval --policy`)
+//! RUN/checkpoints/policy_best.safetensors
+//! RUN/checkpoints/inverse_model.safetensors
+//! RUN/interactions/                     the learner's rollouts, a Minari dataset
+//! ```
+//!
+//! Every file is written atomically, and `state.json` only after the rest of its iteration, so
+//! an interrupted run resumes from its last finished iteration with nothing half-written.
+
+use std::path::{Path, PathBuf};
+
+use bco_demos::Dataset;
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{Observer, State};
+use crate::evaluation::IterationRecord;
+use crate::experiment::ExperimentConfig;
+use crate::nn::Net;
+use crate::normalize::Normalization;
+
+/// An experiment's folder.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    pub path: PathBuf,
+}
+
+/// `state.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Resume {
+    next_iteration: usize,
+    env_steps: usize,
+    eval_steps: usize,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Summary {
+    pub algo: String,
+    pub env: String,
+    pub seed: u64,
+    pub labeled: usize,
+    pub demonstrations: usize,
+    pub iterations: usize,
+    pub env_steps: usize,
+    pub eval_steps: usize,
+    pub normalization: Normalization,
+    pub last: Option<IterationRecord>,
+    pub best: Option<IterationRecord>,
+    pub seconds: f64,
+}
+
+fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
+    Error::Run {
+        path: path.to_path_buf(),
+        why: why.to_string(),
+    }
+}
+
+impl RunDir {
+    pub fn config_path(&self) -> PathBuf {
+        self.path.join("config.toml")
+    }
+    pub fn progress_path(&self) -> PathBuf {
+        self.path.join("progress.csv")
+    }
+    pub fn summary_path(&self) -> PathBuf {
+        self.path.join("summary.json")
+    }
+    fn state_path(&self) -> PathBuf {
+        self.path.join("state.json")
+    }
+    pub fn checkpoint(&self, name: &str) -> PathBuf {
+        self.path
+            .join("checkpoints")
+            .join(format!("{name}.safetensors"))
+    }
+    fn interactions_path(&self) -> PathBuf {
+        self.path.join("interactions")
+    }
+
+    /// Create `path` for `config`, or reopen it: a run directory with the same config resumes
+    /// from its last finished iteration; one with another config is refused.
+    pub fn open(
+        path: &Path,
+        config: &ExperimentConfig,
+        demos: &Dataset,
+    ) -> Result<(RunDir, Option<State>), Error> {
+        let run = RunDir {
+            path: path.to_path_buf(),
+        };
+        let wanted = comparable(config);
+        match std::fs::read_to_string(run.config_path()) {
+            Ok(text) => {
+                let existing = ExperimentConfig::from_toml(&text, &run.config_path())?;
+                if comparable(&existing) != wanted {
+                    return Err(run_error(
+                        path,
+                        "holds a run with a different config (see its config.toml); use another --out, or the same config to resume it",
+                    ));
+                }
+            }
+            Err(_) => {
+                if path.is_dir()
+                    && std::fs::read_dir(path).map_or(false, |mut d| d.next().is_some())
+                {
+                    return Err(run_error(
+                        path,
+                        "exists and is not a bco run directory (no config.toml); choose another --out",
+                    ));
+                }
+                std::fs::create_dir_all(path).map_err(|e| run_error(path, e))?;
+                bco_demos::atomic::write_bytes(&run.config_path(), config.to_toml().as_bytes())?;
+                return Ok((run, None));
+            }
+        }
+        let resumed = run.load_state(demos)?;
+        Ok((run, resumed))
+    }
+
+    /// The state after the last finished iteration, if any.
+    fn load_state(&self, demos: &Dataset) -> Result<Option<State>, Error> {
+        let Ok(text) = std::fs::read_to_string(self.state_path()) else {
+            return Ok(None);
+        };
+        let resume: Resume = serde_json::from_str(&text)
+            .map_err(|e| run_error(&self.state_path(), format!("corrupt resume state: {e}")))?;
+        let mut state = State::new(demos);
+        state.next_iteration = resume.next_iteration;
+        state.env_steps = resume.env_steps;
+        state.eval_steps = resume.eval_steps;
+        state.records = read_progress(&self.progress_path())?;
+        state.records.truncate(resume.next_iteration);
+        if state.records.len() != resume.next_iteration {
+            return Err(run_error(
+                &self.progress_path(),
+                format!(
+                    "has {} rows but state.json says {} iterations finished; the run directory is damaged",
+                    state.records.len(),
+                    resume.next_iteration
+                ),
+            ));
+        }
+        let load = |name: &str| -> Result<Option<Net>, Error> {
+            let p = self.checkpoint(name);
+            if p.exists() {
+                Ok(Some(Net::load(&p)?.0))
+            } else {
+                Ok(None)
+            }
+        };
+        state.policy = load("policy")?;
+        state.inverse = load("inverse_model")?;
+        if self.interactions_path().join("data").exists() {
+            state.interactions = bco_demos::minari::load(&self.interactions_path())?;
+        }
+        Ok(Some(state))
+    }
+
+    /// An observer that persists each iteration before passing it on.
+    pub fn observer<'a>(
+        &'a self,
+        inner: &'a mut dyn Observer,
+        config: &'a ExperimentConfig,
+        normalization: &'a Normalization,
+    ) -> Persist<'a> {
+        Persist {
+            run: self,
+            inner,
+            config,
+            normalization,
+        }
+    }
+
+    /// Write `summary.json`.
+    pub fn write_summary(
+        &self,
+        config: &ExperimentConfig,
+        normalization: &Normalization,
+        state: &State,
+    ) -> Result<Summary, Error> {
+        let summary = Summary {
+            algo: config.algo.to_string(),
+            env: config.env.clone(),
+            seed: config.seed,
+            labeled: if config.algo == crate::experiment::Algo::Bco {
+                0
+            } else {
+                config.labeled
+            },
+            demonstrations: config.demonstrations.unwrap_or(0),
+            iterations: state.records.len(),
+            env_steps: state.env_steps,
+            eval_steps: state.eval_steps,
+            normalization: normalization.clone(),
+            last: state.records.last().cloned(),
+            best: state.best().cloned(),
+            seconds: state.records.iter().map(|r| r.seconds).sum(),
+        };
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| run_error(&self.summary_path(), e))?;
+        bco_demos::atomic::write_bytes(&self.summary_path(), text.as_bytes())?;
+        Ok(summary)
+    }
+
+    fn checkpoint_metadata(
+        &self,
+        config: &ExperimentConfig,
+        role: &str,
+        iteration: usize,
+        demos: &Dataset,
+    ) -> serde_json::Value {
+        serde_json::json!({
+            "role": role,
+            "env_id": config.env,
+            "observation_space": demos.observation_space,
+            "action_space": demos.action_space,
+            "algo": config.algo.to_string(),
+            "iteration": iteration,
+            "seed": config.seed,
+        })
+    }
+}
+
+/// Compare configs on what changes results (`threads` does not).
+fn comparable(config: &ExperimentConfig) -> String {
+    let mut c = config.clone();
+    c.threads = None;
+    c.to_toml()
+}
+
+/// Read `progress.csv`.
+pub fn read_progress(path: &Path) -> Result<Vec<IterationRecord>, Error> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| run_error(path, e))?;
+    reader
+        .deserialize()
+        .collect::<Result<Vec<IterationRecord>, _>>()
+        .map_err(|e| run_error(path, format!("corrupt progress file: {e}")))
+}
+
+fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<(), Error> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    for r in records {
+        writer.serialize(r).map_err(|e| run_error(path, e))?;
+    }
+    let bytes = writer.into_inner().map_err(|e| run_error(path, e))?;
+    Ok(bco_demos::atomic::write_bytes(path, &bytes)?)
+}
+
+/// Persists each iteration in the run directory, then tells the inner observer.
+pub struct Persist<'a> {
+    run: &'a RunDir,
+    inner: &'a mut dyn Observer,
+    config: &'a ExperimentConfig,
+    normalization: &'a Normalization,
+}
+
+impl Observer for Persist<'_> {
+    fn iteration_done(&mut self, state: &State) -> Result<(), Error> {
+        let run = self.run;
+        let iteration = state.next_iteration.saturating_sub(1);
+        let demos = &state.interactions;
+        if let Some(p) = &state.policy {
+            p.save(
+                &run.checkpoint("policy"),
+                &run.checkpoint_metadata(self.config, "policy", iteration, demos),
+            )?;
+            if state.best().map(|b| b.iteration) == Some(iteration) {
+                p.save(
+                    &run.checkpoint("policy_best"),
+                    &run.checkpoint_metadata(self.config, "policy", iteration, demos),
+                )?;
+            }
+        }
+        if let Some(m) = &state.inverse {
+            m.save(
+                &run.checkpoint("inverse_model"),
+                &run.checkpoint_metadata(self.config, "inverse_model", iteration, demos),
+            )?;
+        }
+        if !state.interactions.episodes.is_empty() {
+            bco_demos::minari::save(&state.interactions, &run.interactions_path())?;
+        }
+        write_progress(&run.progress_path(), &state.records)?;
+        // The commit point: everything above is in place.
+        let resume = Resume {
+            next_iteration: state.next_iteration,
+            env_steps: state.env_steps,
+            eval_steps: state.eval_steps,
+        };
+        let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
+        bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
+        let _ = self.normalization;
+        self.inner.iteration_done(state)
+    }
+
+    fn status(&mut self, message: &str) {
+        self.inner.status(message)
+    }
+}

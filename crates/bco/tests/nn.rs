@@ -1,0 +1,781 @@
+//! The networks: learning, saving and loading, determinism, early stopping, warm starts, bad
+//! input.
+
+use std::path::Path;
+
+use bco::nn::{FitReport, Head, Net, NetConfig, NetPolicy, NnError, Targets};
+use bco_demos::Policy;
+use bco_envs::{Action, seeded_rng};
+use rand::Rng;
+
+/// A small, quick config (the tests' nets are tiny; the paper's is 300-200).
+fn small(hidden: &[usize], max_epochs: usize, patience: usize) -> NetConfig {
+    NetConfig {
+        hidden: hidden.to_vec(),
+        max_epochs,
+        patience,
+        ..NetConfig::default()
+    }
+}
+
+/// Three classes by angle around the origin (sectors of 120°), points at radius 1..3, with a
+/// margin of ±10° left empty around the boundaries: linearly separable in pairs.
+fn sectors(n: usize, seed: u64) -> (Vec<f32>, Vec<usize>) {
+    let mut rng = seeded_rng(seed);
+    let mut x = Vec::with_capacity(2 * n);
+    let mut y = Vec::with_capacity(n);
+    for _ in 0..n {
+        let class = rng.random_range(0..3usize);
+        let deg = 120.0 * class as f32 + rng.random_range(10.0..110.0);
+        let r = rng.random_range(1.0..3.0f32);
+        let (s, c) = deg.to_radians().sin_cos();
+        x.extend([r * c, r * s]);
+        y.push(class);
+    }
+    (x, y)
+}
+
+fn accuracy(net: &Net, x: &[f32], y: &[usize]) -> f64 {
+    let hits = net
+        .predict(x)
+        .iter()
+        .zip(y)
+        .filter(|(a, y)| a.as_discrete() == Some(**y))
+        .count();
+    hits as f64 / y.len() as f64
+}
+
+fn classifier(seed: u64) -> (Net, FitReport) {
+    let (x, y) = sectors(600, 1);
+    let targets = Targets::Discrete { n: 3, labels: y };
+    Net::fit(
+        &x,
+        2,
+        &targets,
+        &small(&[32, 32], 60, 10),
+        None,
+        &mut seeded_rng(seed),
+    )
+    .unwrap()
+}
+
+#[test]
+fn classifier_learns_separable_classes() {
+    let (net, report) = classifier(7);
+    let (xt, yt) = sectors(500, 2);
+    let acc = accuracy(&net, &xt, &yt);
+    assert!(acc >= 0.95, "held-out accuracy {acc}, report {report:?}");
+    assert_eq!(report.train_samples + report.val_samples, 600);
+    assert_eq!(report.val_samples, 180);
+    assert_eq!(net.in_dim(), 2);
+    assert_eq!(net.hidden(), vec![32, 32]);
+    assert_eq!(net.head(), &Head::Discrete { n: 3 });
+    assert!(report.best_val_loss.unwrap() < report.val_losses[0]);
+}
+
+fn wave(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+    let mut rng = seeded_rng(seed);
+    let mut x = Vec::with_capacity(2 * n);
+    let mut y = Vec::with_capacity(n);
+    for _ in 0..n {
+        let a = rng.random_range(-2.0..2.0f32);
+        let b = rng.random_range(-1.0..1.0f32);
+        x.extend([a, b]);
+        y.push(a.sin() + 0.5 * b);
+    }
+    (x, y)
+}
+
+#[test]
+fn regressor_fits_a_smooth_function_and_clips() {
+    let (x, y) = wave(1000, 3);
+    let targets = Targets::Continuous {
+        dim: 1,
+        values: y,
+        low: vec![-10.0],
+        high: vec![10.0],
+    };
+    let (net, report) = Net::fit(
+        &x,
+        2,
+        &targets,
+        &small(&[64, 64], 150, 20),
+        None,
+        &mut seeded_rng(4),
+    )
+    .unwrap();
+    let (xt, yt) = wave(400, 5);
+    let pred = net.predict(&xt);
+    let mse: f64 = pred
+        .iter()
+        .zip(&yt)
+        .map(|(p, y)| {
+            let d = (p.as_continuous().unwrap()[0] - y) as f64;
+            d * d
+        })
+        .sum::<f64>()
+        / yt.len() as f64;
+    assert!(mse < 5e-3, "held-out MSE {mse}, report {report:?}");
+    assert!(report.best_val_loss.unwrap() < 5e-3);
+
+    // The same data with tight bounds: every prediction lies within them, and the extremes
+    // sit on them.
+    let Targets::Continuous { values, .. } = targets else {
+        unreachable!()
+    };
+    let tight = Targets::Continuous {
+        dim: 1,
+        values,
+        low: vec![-0.5],
+        high: vec![0.25],
+    };
+    let (net, _) = Net::fit(
+        &x,
+        2,
+        &tight,
+        &small(&[16], 20, 5),
+        None,
+        &mut seeded_rng(4),
+    )
+    .unwrap();
+    let pred: Vec<f32> = net
+        .predict(&xt)
+        .iter()
+        .map(|a| a.as_continuous().unwrap()[0])
+        .collect();
+    assert!(pred.iter().all(|p| (-0.5..=0.25).contains(p)), "{pred:?}");
+    assert_eq!(net.predict_one(&[2.0, 1.0]), Action::Continuous(vec![0.25]));
+    assert_eq!(
+        net.predict_one(&[-2.0, -1.0]),
+        Action::Continuous(vec![-0.5])
+    );
+}
+
+#[test]
+fn multi_output_regression_of_a_linear_map() {
+    let mut rng = seeded_rng(11);
+    let n = 500;
+    let x: Vec<f32> = (0..3 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let y: Vec<f32> = x
+        .chunks_exact(3)
+        .flat_map(|v| [v[0] - 2.0 * v[1], 0.5 * v[2] + 1.0])
+        .collect();
+    let targets = Targets::Continuous {
+        dim: 2,
+        values: y,
+        low: vec![-5.0; 2],
+        high: vec![5.0; 2],
+    };
+    // A linear model (no hidden layer) is exact here.
+    let (net, report) = Net::fit(
+        &x,
+        3,
+        &targets,
+        &NetConfig {
+            hidden: vec![],
+            learning_rate: 1e-2,
+            batch_size: 32,
+            max_epochs: 200,
+            ..NetConfig::default()
+        },
+        None,
+        &mut seeded_rng(1),
+    )
+    .unwrap();
+    assert!(report.best_val_loss.unwrap() < 1e-4, "{report:?}");
+    assert!(net.hidden().is_empty());
+    let a = net.predict_one(&[0.5, 0.25, -1.0]);
+    let v = a.as_continuous().unwrap();
+    assert!(
+        (v[0] - 0.0).abs() < 0.02 && (v[1] - 0.5).abs() < 0.02,
+        "{v:?}"
+    );
+}
+
+#[test]
+fn save_load_round_trip_is_bit_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let (x, y) = sectors(200, 1);
+    let targets = Targets::Discrete { n: 3, labels: y };
+    let (net, _) = Net::fit(
+        &x,
+        2,
+        &targets,
+        &small(&[8, 5], 5, 5),
+        None,
+        &mut seeded_rng(0),
+    )
+    .unwrap();
+    let meta = serde_json::json!({"env": "Sectors-v0", "config": {"hidden": [8, 5]}});
+    let path = dir.path().join("sub/policy.safetensors");
+    net.save(&path, &meta).unwrap();
+    let (loaded, meta2) = Net::load(&path).unwrap();
+    assert_eq!(meta2, meta);
+    assert_eq!(loaded, net);
+    let (xt, _) = sectors(300, 9);
+    assert_eq!(net.forward(&xt), loaded.forward(&xt));
+    assert_eq!(net.predict(&xt), loaded.predict(&xt));
+
+    // Continuous heads, with infinite bounds too.
+    let (x, y) = wave(100, 3);
+    let targets = Targets::Continuous {
+        dim: 1,
+        values: y,
+        low: vec![f32::NEG_INFINITY],
+        high: vec![1.5],
+    };
+    let (net, _) = Net::fit(&x, 2, &targets, &small(&[], 3, 5), None, &mut seeded_rng(0)).unwrap();
+    let path = dir.path().join("inverse.safetensors");
+    net.save(&path, &serde_json::Value::Null).unwrap();
+    let (loaded, meta) = Net::load(&path).unwrap();
+    assert_eq!(meta, serde_json::Value::Null);
+    assert_eq!(loaded, net);
+    let (xt, _) = wave(50, 4);
+    let bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(net.forward(&xt)), bits(loaded.forward(&xt)));
+}
+
+fn load_err(path: &Path) -> String {
+    match Net::load(path) {
+        Ok(_) => panic!("{} loaded", path.display()),
+        Err(e) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&path.display().to_string()),
+                "the error does not name the file: {msg}"
+            );
+            msg
+        }
+    }
+}
+
+#[test]
+fn loading_bad_files_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let (x, y) = sectors(50, 1);
+    let targets = Targets::Discrete { n: 3, labels: y };
+    let (net, _) = Net::fit(
+        &x,
+        2,
+        &targets,
+        &small(&[4], 1, 1),
+        None,
+        &mut seeded_rng(0),
+    )
+    .unwrap();
+    let good = dir.path().join("good.safetensors");
+    net.save(&good, &serde_json::json!({"a": 1})).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+
+    let missing = dir.path().join("missing.safetensors");
+    assert!(matches!(Net::load(&missing), Err(NnError::Read { .. })));
+    load_err(&missing);
+
+    for cut in [0, 4, 8, 50, bytes.len() / 2, bytes.len() - 1] {
+        let p = dir.path().join(format!("truncated{cut}.safetensors"));
+        std::fs::write(&p, &bytes[..cut]).unwrap();
+        let msg = load_err(&p);
+        assert!(
+            matches!(Net::load(&p), Err(NnError::Corrupt { .. })),
+            "{msg}"
+        );
+    }
+
+    let mut rng = seeded_rng(5);
+    for k in 0..20 {
+        let len = rng.random_range(0..2000);
+        let mut junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+        if k % 2 == 0 && len >= 8 {
+            // A plausible header length, then garbage.
+            junk[..8].copy_from_slice(&((len as u64 - 8) / 2).to_le_bytes());
+        }
+        let p = dir.path().join(format!("random{k}.safetensors"));
+        std::fs::write(&p, &junk).unwrap();
+        load_err(&p);
+    }
+
+    let p = dir.path().join("json.safetensors");
+    std::fs::write(&p, br#"{"format": "bco-nn", "in_dim": 2}"#).unwrap();
+    load_err(&p);
+
+    // A well-formed safetensors file of someone else's.
+    let p = dir.path().join("foreign.safetensors");
+    let data = [0u8; 16];
+    let view =
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![4], &data).unwrap();
+    std::fs::write(&p, safetensors::serialize([("w", view)], None).unwrap()).unwrap();
+    let msg = load_err(&p);
+    assert!(msg.contains("not a bco network"), "{msg}");
+
+    // Our header, with tensors of the wrong shapes, a missing one, an extra one, a NaN, a
+    // wrong dtype, a future version.
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let info = meta.metadata().clone().unwrap();
+    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec()))
+        .collect();
+    type Edit = Box<dyn Fn(&mut Vec<(String, Vec<usize>, Vec<u8>)>)>;
+    let edits: Vec<(&str, Edit, &str)> = vec![
+        (
+            "shape",
+            Box::new(|t| {
+                let w = t.iter_mut().find(|t| t.0 == "layers.0.weight").unwrap();
+                w.1 = vec![w.1[1], w.1[0]];
+            }),
+            "shape",
+        ),
+        (
+            "missing",
+            Box::new(|t| t.retain(|t| t.0 != "layers.1.bias")),
+            "missing tensor",
+        ),
+        (
+            "extra",
+            Box::new(|t| t.push(("surprise".into(), vec![1], vec![0; 4]))),
+            "surprise",
+        ),
+        (
+            "nan",
+            Box::new(|t| {
+                let b = t.iter_mut().find(|t| t.0 == "layers.1.bias").unwrap();
+                b.2[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+            }),
+            "NaN",
+        ),
+        (
+            "std",
+            Box::new(|t| {
+                let b = t.iter_mut().find(|t| t.0 == "standardizer.std").unwrap();
+                b.2[..4].copy_from_slice(&0f32.to_le_bytes());
+            }),
+            "standardizer.std",
+        ),
+    ];
+    let write = |name: &str,
+                 t: &[(String, Vec<usize>, Vec<u8>)],
+                 dtype: safetensors::Dtype,
+                 info: &std::collections::HashMap<String, String>| {
+        let views: Vec<_> = t
+            .iter()
+            .map(|(n, s, d)| {
+                let s = if dtype == safetensors::Dtype::F32 {
+                    s.clone()
+                } else {
+                    // Same bytes as twice as many f16s.
+                    let mut s = s.clone();
+                    *s.last_mut().unwrap() *= 2;
+                    s
+                };
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(dtype, s, d).unwrap(),
+                )
+            })
+            .collect();
+        let p = dir.path().join(format!("{name}.safetensors"));
+        std::fs::write(
+            &p,
+            safetensors::serialize(views, Some(info.clone())).unwrap(),
+        )
+        .unwrap();
+        p
+    };
+    // The untouched rewrite loads: the edits are what breaks them.
+    let p = write("rewritten", &tensors, safetensors::Dtype::F32, &info);
+    assert_eq!(Net::load(&p).unwrap().0, net);
+    for (name, edit, expect) in &edits {
+        let mut t = tensors.clone();
+        edit(&mut t);
+        let p = write(name, &t, safetensors::Dtype::F32, &info);
+        let msg = load_err(&p);
+        assert!(msg.contains(expect), "{name}: {msg}");
+    }
+    let p = write("f16", &tensors, safetensors::Dtype::F16, &info);
+    let msg = load_err(&p);
+    assert!(msg.contains("F16"), "{msg}");
+    let mut future = info.clone();
+    let header = future.get_mut("bco_nn").unwrap();
+    *header = header.replace("\"format_version\":1", "\"format_version\":99");
+    let p = write("future", &tensors, safetensors::Dtype::F32, &future);
+    let msg = load_err(&p);
+    assert!(msg.contains("version 99"), "{msg}");
+    let mut bad_header = info.clone();
+    bad_header.insert("bco_nn".into(), "{\"format_version\":1}".into());
+    let p = write("header", &tensors, safetensors::Dtype::F32, &bad_header);
+    load_err(&p);
+}
+
+#[test]
+fn same_seed_same_net_other_seed_other_net() {
+    let (a, ra) = classifier(7);
+    let (b, rb) = classifier(7);
+    assert_eq!(a, b);
+    assert_eq!(ra, rb);
+    let (c, rc) = classifier(8);
+    assert_ne!(a, c);
+    assert_ne!(ra.val_losses, rc.val_losses);
+    let (xt, _) = sectors(100, 3);
+    assert_eq!(a.forward(&xt), b.forward(&xt));
+    assert_ne!(a.forward(&xt), c.forward(&xt));
+}
+
+#[test]
+fn early_stopping_keeps_the_best_weights() {
+    // Random labels: nothing to learn, so the validation loss soon stops improving.
+    let mut rng = seeded_rng(21);
+    let n = 300;
+    let x: Vec<f32> = (0..4 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let labels: Vec<usize> = (0..n).map(|_| rng.random_range(0..2)).collect();
+    let targets = Targets::Discrete { n: 2, labels };
+    let cfg = small(&[64, 64], 500, 5);
+    let (net, report) = Net::fit(&x, 4, &targets, &cfg, None, &mut seeded_rng(3)).unwrap();
+    assert!(report.stopped_early, "{report:?}");
+    assert!(report.epochs < 500);
+    assert_eq!(report.epochs - report.best_epoch, 5);
+    assert_eq!(report.val_losses.len(), report.epochs + 1);
+    assert_eq!(report.train_losses.len(), report.epochs);
+    let best = report
+        .val_losses
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(report.best_val_loss, Some(best));
+    assert_eq!(report.val_losses[report.best_epoch], best);
+
+    // The kept weights are those after `best_epoch` epochs: a rerun that stops there ends
+    // with the same network.
+    let cfg = NetConfig {
+        max_epochs: report.best_epoch,
+        patience: 1000,
+        ..cfg
+    };
+    let (again, report2) = Net::fit(&x, 4, &targets, &cfg, None, &mut seeded_rng(3)).unwrap();
+    assert_eq!(report2.best_epoch, report.best_epoch);
+    assert!(!report2.stopped_early);
+    assert_eq!(again, net);
+}
+
+#[test]
+fn tiny_data_trains_on_everything() {
+    let x = [0.0, 1.0, 2.0, 3.0, 4.0];
+    let targets = Targets::Discrete {
+        n: 2,
+        labels: vec![0, 0, 1, 1, 1],
+    };
+    let (net, report) = Net::fit(
+        &x,
+        1,
+        &targets,
+        &small(&[8], 7, 1),
+        None,
+        &mut seeded_rng(0),
+    )
+    .unwrap();
+    assert_eq!(report.val_samples, 0);
+    assert_eq!(report.train_samples, 5);
+    assert_eq!(report.epochs, 7);
+    assert_eq!(report.best_epoch, 7);
+    assert_eq!(report.best_val_loss, None);
+    assert!(report.val_losses.is_empty());
+    assert!(report.final_train_loss.unwrap().is_finite());
+    assert_eq!(net.predict(&x).len(), 5);
+    // validation_fraction 0 does the same on more data.
+    let (x, y) = sectors(100, 1);
+    let cfg = NetConfig {
+        validation_fraction: 0.0,
+        ..small(&[8], 3, 1)
+    };
+    let targets = Targets::Discrete { n: 3, labels: y };
+    let (_, report) = Net::fit(&x, 2, &targets, &cfg, None, &mut seeded_rng(0)).unwrap();
+    assert_eq!((report.train_samples, report.val_samples), (100, 0));
+    assert_eq!(report.epochs, 3);
+}
+
+#[test]
+fn warm_start_continues_from_init() {
+    let (x, y) = sectors(600, 1);
+    let targets = Targets::Discrete { n: 3, labels: y };
+    let (prev, prev_report) = classifier(7);
+
+    // Zero epochs: the warm start returns its init, whose validation loss is the first one.
+    let cfg = small(&[32, 32], 0, 10);
+    let (same, report) = Net::fit(&x, 2, &targets, &cfg, Some(&prev), &mut seeded_rng(99)).unwrap();
+    assert_eq!(same, prev);
+    assert_eq!(report.epochs, 0);
+    assert_eq!(report.best_epoch, 0);
+    assert_eq!(report.val_losses.len(), 1);
+    assert_eq!(report.best_val_loss, Some(report.val_losses[0]));
+    assert_eq!(report.final_train_loss, None);
+
+    // A few epochs: starts where the trained net is, far below a fresh net's start.
+    let cfg = small(&[32, 32], 3, 10);
+    let (warm, report) = Net::fit(&x, 2, &targets, &cfg, Some(&prev), &mut seeded_rng(99)).unwrap();
+    assert!(
+        report.val_losses[0] < 0.5 * prev_report.val_losses[0],
+        "warm start {:?} vs fresh {:?}",
+        report.val_losses,
+        prev_report.val_losses
+    );
+    assert_eq!(warm.standardizer(), prev.standardizer());
+
+    // Mismatches.
+    let e = Net::fit(
+        &x,
+        2,
+        &targets,
+        &small(&[16], 1, 1),
+        Some(&prev),
+        &mut seeded_rng(0),
+    )
+    .unwrap_err();
+    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+    let x3: Vec<f32> = x.chunks_exact(2).flat_map(|v| [v[0], v[1], 0.0]).collect();
+    let e = Net::fit(&x3, 3, &targets, &cfg, Some(&prev), &mut seeded_rng(0)).unwrap_err();
+    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+    let four = Targets::Discrete {
+        n: 4,
+        labels: vec![0; 600],
+    };
+    let e = Net::fit(&x, 2, &four, &cfg, Some(&prev), &mut seeded_rng(0)).unwrap_err();
+    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let cfg = small(&[4], 2, 1);
+    let fit = |x: &[f32], in_dim: usize, t: &Targets, cfg: &NetConfig| {
+        Net::fit(x, in_dim, t, cfg, None, &mut seeded_rng(0)).unwrap_err()
+    };
+    let labels = |v: &[usize]| Targets::Discrete {
+        n: 2,
+        labels: v.to_vec(),
+    };
+    let e = fit(&[0.0, f32::NAN, 1.0, 2.0], 2, &labels(&[0, 1]), &cfg);
+    assert!(
+        matches!(
+            e,
+            NnError::NonFinite {
+                what: "input",
+                sample: 0,
+                component: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = fit(&[0.0, 1.0, 2.0, 3.0], 2, &labels(&[0, 2]), &cfg);
+    assert!(
+        matches!(
+            e,
+            NnError::LabelOutOfRange {
+                sample: 1,
+                label: 2,
+                n: 2
+            }
+        ),
+        "{e}"
+    );
+    let e = fit(&[0.0, 1.0, 2.0], 2, &labels(&[0]), &cfg);
+    assert!(matches!(e, NnError::InputLength { .. }), "{e}");
+    let e = fit(&[0.0, 1.0, 2.0, 3.0], 2, &labels(&[0]), &cfg);
+    assert!(
+        matches!(
+            e,
+            NnError::TargetCount {
+                inputs: 2,
+                targets: 1
+            }
+        ),
+        "{e}"
+    );
+    let e = fit(&[], 2, &labels(&[]), &cfg);
+    assert!(matches!(e, NnError::EmptyData), "{e}");
+    let e = fit(&[1.0], 0, &labels(&[0]), &cfg);
+    assert!(matches!(e, NnError::ZeroInputDim), "{e}");
+
+    let cont = |values: Vec<f32>| Targets::Continuous {
+        dim: 1,
+        values,
+        low: vec![-1.0],
+        high: vec![1.0],
+    };
+    let e = fit(&[0.0, 1.0], 1, &cont(vec![0.0, f32::INFINITY]), &cfg);
+    assert!(
+        matches!(
+            e,
+            NnError::NonFinite {
+                what: "target",
+                sample: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let bad_bounds = Targets::Continuous {
+        dim: 1,
+        values: vec![0.0],
+        low: vec![1.0],
+        high: vec![-1.0],
+    };
+    assert!(matches!(
+        fit(&[0.0], 1, &bad_bounds, &cfg),
+        NnError::BadTargets(_)
+    ));
+    let ragged = Targets::Continuous {
+        dim: 2,
+        values: vec![0.0; 3],
+        low: vec![-1.0; 2],
+        high: vec![1.0; 2],
+    };
+    assert!(matches!(
+        fit(&[0.0], 1, &ragged, &cfg),
+        NnError::BadTargets(_)
+    ));
+    assert!(matches!(
+        fit(
+            &[0.0],
+            1,
+            &Targets::Discrete {
+                n: 0,
+                labels: vec![0]
+            },
+            &cfg
+        ),
+        NnError::BadTargets(_)
+    ));
+
+    let ok = labels(&[0, 1]);
+    let x = [0.0, 1.0];
+    for bad in [
+        NetConfig {
+            batch_size: 0,
+            ..cfg.clone()
+        },
+        NetConfig {
+            validation_fraction: 1.0,
+            ..cfg.clone()
+        },
+        NetConfig {
+            validation_fraction: -0.1,
+            ..cfg.clone()
+        },
+        NetConfig {
+            validation_fraction: f64::NAN,
+            ..cfg.clone()
+        },
+        NetConfig {
+            learning_rate: 0.0,
+            ..cfg.clone()
+        },
+        NetConfig {
+            hidden: vec![4, 0],
+            ..cfg.clone()
+        },
+    ] {
+        let e = fit(&x, 1, &ok, &bad);
+        assert!(matches!(e, NnError::BadConfig(_)), "{bad:?}: {e}");
+    }
+    let e = fit(
+        &x,
+        1,
+        &ok,
+        &NetConfig {
+            device: "tpu".into(),
+            ..cfg.clone()
+        },
+    );
+    assert!(matches!(e, NnError::UnknownDevice { .. }), "{e}");
+}
+
+#[test]
+fn config_serde_defaults_and_strictness() {
+    let d: NetConfig = serde_json::from_str("{}").unwrap();
+    assert_eq!(d, NetConfig::default());
+    assert_eq!(d.hidden, vec![300, 200]);
+    assert_eq!(d.learning_rate, 1e-3);
+    assert_eq!(d.batch_size, 128);
+    let c: NetConfig = serde_json::from_str(r#"{"hidden": [], "patience": 3}"#).unwrap();
+    assert!(c.hidden.is_empty());
+    assert_eq!(c.patience, 3);
+    assert!(serde_json::from_str::<NetConfig>(r#"{"hiden": [3]}"#).is_err());
+    let back: NetConfig = serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
+    assert_eq!(back, d);
+}
+
+#[test]
+fn net_policy_is_shared_across_threads() {
+    fn assert_send_sync<T: Send + Sync + Clone>() {}
+    assert_send_sync::<Net>();
+    assert_send_sync::<NetPolicy>();
+
+    let (net, _) = classifier(7);
+    let policy = NetPolicy::new(net.clone());
+    let (xt, _) = sectors(64, 4);
+    let expected = net.predict(&xt);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..4)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut rng = seeded_rng(0);
+                    xt.chunks_exact(2)
+                        .map(|o| policy.act(o, &mut rng))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for h in handles {
+            assert_eq!(h.join().unwrap(), expected);
+        }
+    });
+}
+
+/// Timings on the paper's net; run with
+/// `cargo test -p bco --release --test nn -- --ignored --nocapture timing`.
+#[test]
+#[ignore]
+fn timing() {
+    let (x, y) = sectors(3000, 1);
+    let targets = Targets::Discrete { n: 3, labels: y };
+    let cfg = NetConfig {
+        max_epochs: 100,
+        patience: 1000,
+        ..NetConfig::default()
+    };
+    let t = std::time::Instant::now();
+    let (net, report) = Net::fit(&x, 2, &targets, &cfg, None, &mut seeded_rng(0)).unwrap();
+    let fit = t.elapsed();
+    let steps = report.epochs * report.train_samples.div_ceil(cfg.batch_size);
+    println!(
+        "fit 3000 x 100 epochs, 2-300-200-3, batch 128: {:.2} s ({} Adam steps, {:.0} steps/s incl. validation), best epoch {}, val loss {:?}",
+        fit.as_secs_f64(),
+        steps,
+        steps as f64 / fit.as_secs_f64(),
+        report.best_epoch,
+        report.best_val_loss
+    );
+    let n = 200_000;
+    let t = std::time::Instant::now();
+    let mut hits = 0usize;
+    for i in 0..n {
+        let o = &x[2 * (i % 3000)..2 * (i % 3000) + 2];
+        hits += net
+            .predict_one(std::hint::black_box(o))
+            .as_discrete()
+            .unwrap();
+    }
+    let per = t.elapsed().as_secs_f64() / n as f64;
+    println!("predict_one 2-300-200-3: {:.2} µs ({hits})", per * 1e6);
+    let t = std::time::Instant::now();
+    let reps = 20;
+    for _ in 0..reps {
+        std::hint::black_box(net.predict(&x));
+    }
+    let per = t.elapsed().as_secs_f64() / (reps * 3000) as f64;
+    println!(
+        "predict (batch 3000) 2-300-200-3: {:.2} µs/sample",
+        per * 1e6
+    );
+}
