@@ -1,23 +1,31 @@
 #!/usr/bin/env bash
-# README's main command: set-up, build, then a small real experiment on MountainCar-v0.
-# For now (foundation issue) it measures the normalization constants and records expert
-# demonstrations; the learning-core issue turns it into a BCO* run.
+# README's main command: set-up, build, then a small, real BCO* experiment on MountainCar-v0
+# (minutes on 2 cores): 30 demonstrations of the epsilon-expert (epsilon 0.01), of which one
+# keeps its actions; BCO* (configs/mountaincar-demo.toml) against BC on the same labeled
+# demonstration (configs/mountaincar-bc-demo.toml). Run it again to resume / reuse the runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
 cargo build --release --locked -p bco-cli
 BCO=target/release/bco
-OUT=${1:-runs/demo}
-mkdir -p "$OUT"
+mkdir -p runs/demo
 
-echo "== the environment"
-$BCO envs | grep -E "^(id|MountainCar-v0)"
-echo
-echo "== normalization constants (0 = random policy, 1 = expert), 500 episodes each"
+echo "== normalization constants (0 = random policy, 1 = the epsilon-expert), 500 episodes each"
 $BCO eval --env MountainCar-v0 --policy random --episodes 500 --seed 1
 $BCO eval --env MountainCar-v0 --policy scripted --epsilon 0.01 --episodes 500 --seed 1
 echo
-echo "== 30 demonstrations of the epsilon-expert (epsilon 0.01), as the paper"
-$BCO demos collect --env MountainCar-v0 --expert scripted --epsilon 0.01 \
-  --episodes 30 --seed 0 --out "$OUT/demos" --force
-$BCO demos info "$OUT/demos"
+echo "== 30 demonstrations of the epsilon-expert"
+if [ ! -f runs/demo/demos/data/main_data.hdf5 ]; then
+  $BCO demos collect --env MountainCar-v0 --expert scripted --epsilon 0.01 \
+    --episodes 30 --seed 0 --out runs/demo/demos
+fi
+$BCO demos info runs/demo/demos
+echo
+echo "== BC on the one labeled demonstration"
+$BCO run configs/mountaincar-bc-demo.toml --out runs/demo/bc
+echo
+echo "== BCO* from the same labeled demonstration and the 29 observation-only ones"
+$BCO run configs/mountaincar-demo.toml --out runs/demo/bco-star
+echo
+echo "== normalized reward per iteration, BCO* next to BC"
+$BCO report runs/demo/bco-star runs/demo/bc

@@ -9,6 +9,7 @@ mod eval;
 mod policies;
 mod progress;
 mod replay;
+mod report;
 mod train;
 
 use std::process::ExitCode;
@@ -41,6 +42,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Run an experiment from a TOML config (see configs/).
     Run(train::RunArgs),
+    /// Normalized reward per iteration of several runs, side by side.
+    Report(report::Args),
     /// Measure environment and rollout speed.
     Bench(bench::Args),
 }
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a, cli.threads),
         Command::Train(a) => train::train(a, cli.threads),
         Command::Run(a) => train::run(a, cli.threads),
+        Command::Report(a) => report::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {
