@@ -1,9 +1,14 @@
-//! `bco eval`: mean ± std return of a policy, the constants of normalized reward.
+//! `bco eval`: mean ± std return of a policy. For `random` and the expert these are the
+//! constants of normalized reward; they are cached where `bco train` looks for them.
 
-use anyhow::Result;
+use std::path::Path;
+
+use anyhow::{Result, bail};
+use bco::nn::{Net, NetPolicy};
+use bco_demos::rollout::ReturnStats;
 use bco_demos::{RolloutConfig, evaluate};
 
-use crate::policies::{self, NoiseArgs};
+use crate::policies::NoiseArgs;
 use crate::progress;
 
 #[derive(clap::Args, Debug)]
@@ -11,7 +16,7 @@ pub struct Args {
     /// Gymnasium env id.
     #[arg(long)]
     env: String,
-    /// `random` or `scripted`.
+    /// `random`, `scripted`, or a checkpoint (`RUN/checkpoints/policy.safetensors`).
     #[arg(long)]
     policy: String,
     #[command(flatten)]
@@ -21,6 +26,9 @@ pub struct Args {
     episodes: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Measure again even if the result is cached.
+    #[arg(long)]
+    no_cache: bool,
     /// Print a JSON object instead of a sentence.
     #[arg(long)]
     json: bool,
@@ -28,19 +36,25 @@ pub struct Args {
 
 pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
     let spec = bco_envs::spec(&args.env)?;
-    let action_space = spec.make().action_space().clone();
-    let (policy, described) = policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
-    let bar = progress::episodes(args.episodes, "eval");
-    let config = RolloutConfig {
-        threads,
-        ..RolloutConfig::new(args.episodes, args.seed)
+    let noise = args.noise.noise()?;
+    let (stats, described) = if args.policy == "random" || args.policy == "scripted" {
+        let stats = bco::normalize::policy_return(
+            spec.id,
+            &args.policy,
+            noise,
+            args.episodes,
+            args.seed,
+            threads,
+            !args.no_cache,
+        )?;
+        (stats, bco_demos::policy::describe(&args.policy, noise))
+    } else {
+        (checkpoint_return(&args, threads)?, args.policy.clone())
     };
-    let stats = evaluate(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
-    bar.finish_and_clear();
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"env": spec.id, "policy": args.policy, "seed": args.seed, "return": stats})
+            serde_json::json!({"env": spec.id, "policy": described, "seed": args.seed, "return": stats})
         );
     } else {
         println!(
@@ -56,4 +70,53 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Evaluate a policy checkpoint, after checking that it was trained on this env.
+fn checkpoint_return(args: &Args, threads: Option<usize>) -> Result<ReturnStats> {
+    let path = Path::new(&args.policy);
+    if !path.exists() {
+        bail!(
+            "`{}` is neither `random`, `scripted` nor an existing checkpoint file",
+            args.policy
+        );
+    }
+    if args.noise.noise()?.is_some() {
+        bail!("--epsilon / --noise-variance apply to random and scripted policies only");
+    }
+    let (net, meta) = Net::load(path)?;
+    let trained_on = meta.get("env_id").and_then(|v| v.as_str()).unwrap_or("");
+    if trained_on != args.env {
+        bail!(
+            "{} was trained on `{trained_on}`, not {}; evaluate it with --env {trained_on}",
+            path.display(),
+            args.env
+        );
+    }
+    if meta.get("role").and_then(|v| v.as_str()) == Some("inverse_model") {
+        bail!(
+            "{} is an inverse dynamics model, not a policy; use checkpoints/policy.safetensors",
+            path.display()
+        );
+    }
+    let spec = bco_envs::spec(&args.env)?;
+    let probe = spec.make();
+    if net.in_dim() != probe.observation_space().flat_dim() {
+        bail!(
+            "{} takes inputs of size {}, but {} observations have {}",
+            path.display(),
+            net.in_dim(),
+            args.env,
+            probe.observation_space().flat_dim()
+        );
+    }
+    let policy = NetPolicy::new(net);
+    let bar = progress::episodes(args.episodes, "eval");
+    let config = RolloutConfig {
+        threads,
+        ..RolloutConfig::new(args.episodes, args.seed)
+    };
+    let stats = evaluate(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
+    bar.finish_and_clear();
+    Ok(stats)
 }

@@ -99,6 +99,7 @@ pub fn constants(
         config.episodes,
         config.seed,
         threads,
+        true,
     )?;
     let (expert_return, expert) = if config.expert == "demos" {
         (demos_return, "the demonstrations' mean return".to_string())
@@ -111,6 +112,7 @@ pub fn constants(
             config.episodes,
             config.seed,
             threads,
+            true,
         )?;
         let name = policy::describe(&config.expert, noise);
         (
@@ -121,7 +123,8 @@ pub fn constants(
     Normalization::new(random.mean, expert_return, expert)
 }
 
-/// The return statistics of a named policy, from the cache or by running it.
+/// The return statistics of a named policy, from the cache (if `use_cache`) or by running it;
+/// a fresh measurement is always written to the cache.
 pub fn policy_return(
     env_id: &str,
     name: &str,
@@ -129,6 +132,7 @@ pub fn policy_return(
     episodes: usize,
     seed: u64,
     threads: Option<usize>,
+    use_cache: bool,
 ) -> Result<ReturnStats, Error> {
     let key = format!(
         "{env_id}|{}|{episodes}|{seed}",
@@ -140,7 +144,7 @@ pub fn policy_return(
         .and_then(|p| std::fs::read_to_string(p).ok())
         .and_then(|s| serde_json::from_str(&s).ok())
         .unwrap_or_default();
-    if let Some(hit) = cache.get(&key) {
+    if let Some(hit) = cache.get(&key).filter(|_| use_cache) {
         return Ok(hit.clone());
     }
     let spec = bco_envs::spec(env_id)?;
@@ -154,10 +158,10 @@ pub fn policy_return(
     if let Some(path) = path {
         cache.insert(key, stats.clone());
         // A cache that cannot be written only costs a re-measurement next time.
-        if let Ok(text) = serde_json::to_string_pretty(&cache) {
-            if let Err(e) = bco_demos::atomic::write_bytes(&path, text.as_bytes()) {
-                tracing::warn!("cannot write the normalization cache: {e}");
-            }
+        if let Ok(text) = serde_json::to_string_pretty(&cache)
+            && let Err(e) = bco_demos::atomic::write_bytes(&path, text.as_bytes())
+        {
+            tracing::warn!("cannot write the normalization cache: {e}");
         }
     }
     Ok(stats)

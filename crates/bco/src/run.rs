@@ -108,9 +108,7 @@ impl RunDir {
                 }
             }
             Err(_) => {
-                if path.is_dir()
-                    && std::fs::read_dir(path).map_or(false, |mut d| d.next().is_some())
-                {
+                if path.is_dir() && std::fs::read_dir(path).is_ok_and(|mut d| d.next().is_some()) {
                     return Err(run_error(
                         path,
                         "exists and is not a bco run directory (no config.toml); choose another --out",

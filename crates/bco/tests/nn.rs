@@ -779,3 +779,15 @@ fn timing() {
         per * 1e6
     );
 }
+
+#[test]
+fn concurrent_fits_are_reproducible() {
+    // Fits on several threads at once (as rayon over seeds would run them) give exactly what
+    // they give alone: nothing is drawn from a shared generator.
+    let alone: Vec<Net> = (0..3).map(|s| classifier(s).0).collect();
+    let together: Vec<Net> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..3).map(|k| s.spawn(move || classifier(k).0)).collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(alone, together);
+}

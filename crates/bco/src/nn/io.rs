@@ -250,7 +250,9 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
         FileHead::Continuous { dim } => {
             let low = get("head.low".into(), &[dim])?;
             let high = get("head.high".into(), &[dim])?;
-            if let Some(k) = (0..dim).find(|&k| !(low[k] <= high[k])) {
+            if let Some(k) =
+                (0..dim).find(|&k| low[k].is_nan() || high[k].is_nan() || low[k] > high[k])
+            {
                 return Err(format!(
                     "bounds of output {k} are [{}, {}]",
                     low[k], high[k]

@@ -316,7 +316,7 @@ impl Net {
             );
         } else {
             assert!(
-                len % in_dim == 0,
+                len.is_multiple_of(in_dim),
                 "{len} input values are not a whole number of samples of dimension {in_dim}"
             );
         }

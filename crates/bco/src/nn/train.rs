@@ -137,9 +137,10 @@ impl Targets {
     fn len(&self) -> Option<usize> {
         match self {
             Targets::Discrete { labels, .. } => Some(labels.len()),
-            Targets::Continuous { dim, values, .. } => {
-                (values.len() % dim == 0).then_some(values.len() / dim)
-            }
+            Targets::Continuous { dim, values, .. } => values
+                .len()
+                .is_multiple_of(*dim)
+                .then_some(values.len() / dim),
         }
     }
 
@@ -283,7 +284,7 @@ fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize,
     if in_dim == 0 {
         return Err(NnError::ZeroInputDim);
     }
-    if inputs.len() % in_dim != 0 {
+    if !inputs.len().is_multiple_of(in_dim) {
         return Err(NnError::InputLength {
             len: inputs.len(),
             in_dim,

@@ -1,0 +1,302 @@
+//! Learning checks with thresholds: BC, the inverse dynamics model and BCO* on MountainCar,
+//! plus resume and bad input. Quick versions run by default; `--ignored` adds the paper-sized
+//! BCO* run.
+
+use std::path::{Path, PathBuf};
+
+use bco::algo::{Demonstrations, NoObserver, Observer, State};
+use bco::experiment::{self, Algo, ExperimentConfig};
+use bco::nn::NetConfig;
+use bco_demos::policy::ActionNoise;
+use bco_demos::{
+    Dataset, DatasetInfo, EpsilonExpert, RandomPolicy, RolloutConfig, ScriptedMountainCar,
+    collect_episodes,
+};
+
+fn cache() {
+    // One cache for the whole test binary, away from the user's.
+    let dir = std::env::temp_dir().join("bco-test-cache");
+    // SAFETY: every test sets the same value; nothing reads it concurrently with a change.
+    unsafe { std::env::set_var("BCO_CACHE_DIR", dir) };
+}
+
+/// `n` demonstrations of the scripted MountainCar epsilon-expert (epsilon 0.01), saved.
+fn demos(dir: &Path, n: usize, seed: u64) -> PathBuf {
+    let spec = bco_envs::spec("MountainCar-v0").unwrap();
+    let env = spec.make();
+    let space = env.action_space().clone();
+    let expert = EpsilonExpert::new(
+        ScriptedMountainCar::new(&space).unwrap(),
+        ActionNoise::Epsilon(0.01),
+        space.clone(),
+    )
+    .unwrap();
+    let episodes = collect_episodes(
+        || spec.make(),
+        &expert,
+        &RolloutConfig::new(n, seed),
+        &|_| {},
+    )
+    .unwrap();
+    let dataset = Dataset {
+        env_id: spec.id.into(),
+        observation_space: env.observation_space().clone(),
+        action_space: space,
+        episodes,
+        info: DatasetInfo {
+            dataset_id: "mountaincar/test-v0".into(),
+            ..Default::default()
+        },
+    };
+    let path = dir.join(format!("demos-{n}-{seed}"));
+    bco_demos::minari::save(&dataset, &path).unwrap();
+    path
+}
+
+fn quick_net() -> NetConfig {
+    NetConfig {
+        max_epochs: 200,
+        patience: 15,
+        ..NetConfig::default()
+    }
+}
+
+fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
+    let mut c = ExperimentConfig::new(algo, "MountainCar-v0", demos, labeled, 0);
+    c.normalization.expert = "scripted".into();
+    c.normalization.epsilon = Some(0.01);
+    c.normalization.episodes = 100;
+    c.resolved()
+}
+
+#[test]
+fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(Algo::Bc, &demos(dir.path(), 10, 1), 10);
+    let bc = c.bc.as_mut().unwrap();
+    bc.eval_episodes = 100;
+    bc.policy_net = quick_net();
+    let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
+    let r = &out.state.records[0];
+    assert!(
+        r.normalized_reward >= 0.8,
+        "BC normalized reward {}",
+        r.normalized_reward
+    );
+    assert_eq!(r.env_steps, 0, "BC takes no environment steps");
+    // The run directory has what it promises, and the checkpoint acts like the policy.
+    for f in [
+        "config.toml",
+        "progress.csv",
+        "summary.json",
+        "state.json",
+        "checkpoints/policy.safetensors",
+    ] {
+        assert!(out.run.path.join(f).exists(), "{f} missing");
+    }
+    let (loaded, meta) = bco::nn::Net::load(&out.run.checkpoint("policy")).unwrap();
+    assert_eq!(meta["env_id"], "MountainCar-v0");
+    let policy = out.state.policy.as_ref().unwrap();
+    let probe: Vec<f32> = (0..200)
+        .flat_map(|i| [-1.2 + i as f32 * 0.009, -0.07 + i as f32 * 0.0007])
+        .collect();
+    assert_eq!(loaded.predict(&probe), policy.predict(&probe));
+}
+
+#[test]
+fn inverse_model_labels_random_transitions_95_percent_right() {
+    let spec = bco_envs::spec("MountainCar-v0").unwrap();
+    let random = RandomPolicy::new(spec.make().action_space().clone());
+    let train = bco::algo::rollout_steps(spec.id, &random, 8_000, 1, None).unwrap();
+    let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2, None).unwrap();
+    let as_dataset = |episodes| Dataset {
+        env_id: spec.id.into(),
+        observation_space: spec.make().observation_space().clone(),
+        action_space: spec.make().action_space().clone(),
+        episodes,
+        info: DatasetInfo::default(),
+    };
+    let (train, test) = (as_dataset(train), as_dataset(test));
+    let mut rng = bco_envs::seeded_rng(0);
+    let net = NetConfig {
+        max_epochs: 60,
+        patience: 10,
+        ..NetConfig::default()
+    };
+    let (model, _) = bco::algo::fit_inverse(&[&train], &net, None, &mut rng).unwrap();
+    let demos = Demonstrations::all_unlabeled(&test);
+    let (_, quality) = bco::algo::label(&model, &demos);
+    let accuracy = quality.unwrap().value();
+    assert!(accuracy >= 0.95, "inverse model label accuracy {accuracy}");
+}
+
+fn bco_star_config(demos: &Path, iterations: usize) -> ExperimentConfig {
+    let mut c = config(Algo::BcoStar, demos, 1);
+    let s = c.bco_star.as_mut().unwrap();
+    s.max_iterations = iterations;
+    s.patience = 0;
+    s.eval_episodes = 50;
+    s.policy_net = quick_net();
+    s.inverse_net = NetConfig {
+        max_epochs: 60,
+        patience: 8,
+        ..NetConfig::default()
+    };
+    c
+}
+
+#[test]
+fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
+    let records = &out.state.records;
+    assert_eq!(records.len(), 3);
+    let (first, last) = (&records[0], &records[2]);
+    assert!(
+        last.normalized_reward > first.normalized_reward,
+        "no improvement: {records:?}"
+    );
+    assert!(
+        last.normalized_reward >= 0.8,
+        "final normalized reward {}",
+        last.normalized_reward
+    );
+    // Every rollout step is counted: 25 episodes per iteration of at least 80 steps.
+    assert!(records[1].env_steps >= 25 * 80 && records[2].env_steps > records[1].env_steps);
+    assert_eq!(records[0].env_steps, 0);
+    assert!(
+        records
+            .iter()
+            .all(|r| r.label_accuracy.is_some_and(|a| a > 0.9))
+    );
+}
+
+/// Stops the run after `after` iterations, as an interruption would.
+struct Interrupt {
+    after: usize,
+}
+
+impl Observer for Interrupt {
+    fn iteration_done(&mut self, state: &State) -> Result<(), bco::Error> {
+        if state.next_iteration >= self.after {
+            return Err(bco::Error::Config("interrupted".into()));
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = bco_star_config(&demos(dir.path(), 8, 4), 2);
+    let s = c.bco_star.as_mut().unwrap();
+    s.rollouts_per_iteration = 4;
+    s.eval_episodes = 10;
+    s.policy_net.max_epochs = 30;
+    s.inverse_net.max_epochs = 20;
+    let whole = experiment::run(&c, &dir.path().join("whole"), &mut NoObserver).unwrap();
+    let part = dir.path().join("part");
+    assert!(experiment::run(&c, &part, &mut Interrupt { after: 2 }).is_err());
+    let progress = bco::run::read_progress(&part.join("progress.csv")).unwrap();
+    assert_eq!(
+        progress.len(),
+        2,
+        "two iterations were finished and written"
+    );
+    let resumed = experiment::run(&c, &part, &mut NoObserver).unwrap();
+    let strip = |rs: &[bco::evaluation::IterationRecord]| -> Vec<_> {
+        rs.iter()
+            .map(|r| {
+                let mut r = r.clone();
+                r.seconds = 0.0;
+                r
+            })
+            .collect()
+    };
+    assert_eq!(strip(&resumed.state.records), strip(&whole.state.records));
+    // A finished run started again does nothing more.
+    let again = experiment::run(&c, &part, &mut NoObserver).unwrap();
+    assert_eq!(again.state.records.len(), 3);
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let d = demos(dir.path(), 3, 0);
+    let msg = |c: &ExperimentConfig, out: &str| {
+        experiment::run(c, &dir.path().join(out), &mut NoObserver)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    // K larger than the number of demonstrations.
+    let c = config(Algo::BcoStar, &d, 5);
+    assert!(msg(&c, "a").contains("only 3"), "{}", msg(&c, "a"));
+    // Demonstrations of another env.
+    let mut c = config(Algo::Bc, &d, 1);
+    c.env = "CartPole-v1".into();
+    assert!(
+        msg(&c, "b").contains("not of this environment"),
+        "{}",
+        msg(&c, "b")
+    );
+    // Unknown env and algorithm.
+    c.env = "Nope-v0".into();
+    assert!(msg(&c, "c").contains("known ids"));
+    assert!(
+        "gail2"
+            .parse::<Algo>()
+            .unwrap_err()
+            .to_string()
+            .contains("bco-star")
+    );
+    // Missing demonstrations.
+    let c = config(Algo::Bc, &dir.path().join("none"), 1);
+    assert!(msg(&c, "d").contains("bco demos collect"));
+    // Out-of-range values.
+    let mut c = config(Algo::BcoStar, &d, 1);
+    c.bco_star.as_mut().unwrap().rollouts_per_iteration = 0;
+    assert!(msg(&c, "e").contains("rollouts_per_iteration"));
+    // An unknown key in a TOML config names the key.
+    let err = ExperimentConfig::from_toml(
+        "algo = \"bc\"\nenv = \"MountainCar-v0\"\ndemos = \"x\"\nlabeled = 1\nseed = 0\nrollouts = 3\n",
+        Path::new("c.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("c.toml") && err.contains("rollouts"), "{err}");
+    // A run directory holding another experiment is refused, and left as it was.
+    let c = config(Algo::Bc, &d, 1);
+    let mut bc = c.clone();
+    bc.bc.as_mut().unwrap().policy_net = NetConfig {
+        max_epochs: 5,
+        ..NetConfig::default()
+    };
+    experiment::run(&bc, &dir.path().join("f"), &mut NoObserver).unwrap();
+    let before = std::fs::read(dir.path().join("f/progress.csv")).unwrap();
+    assert!(msg(&c, "f").contains("different config"));
+    assert_eq!(
+        std::fs::read(dir.path().join("f/progress.csv")).unwrap(),
+        before
+    );
+}
+
+#[test]
+#[ignore = "paper-sized: 30 demonstrations, 500 evaluation episodes, about a minute"]
+fn bco_star_with_the_paper_settings_reaches_expert_level() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 8);
+    let s = c.bco_star.as_mut().unwrap();
+    s.eval_episodes = 500;
+    s.patience = 4;
+    let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
+    let best = out.state.best().unwrap();
+    assert!(best.normalized_reward >= 0.95, "best {best:?}");
+    assert!(out.state.records.last().unwrap().normalized_reward >= 0.9);
+}
