@@ -21,7 +21,7 @@ for (impl, env), v in step.items():
     if impl == "bco" and ("gymnasium", env) in step:
         g = step[("gymnasium", env)]
         print(f"| {env} | {v:,.0f} | {g:,.0f} | {v / g:.0f}x |")
-roll = {r["threads"]: r["steps_per_s"] for r in rows if r.get("bench") == "rollouts"}
+roll = {r["threads"]: r["steps_per_s"] for r in rows if r.get("bench") == "rollouts"}  # medians
 if 1 in roll and 2 in roll:
     print()
     print(f"rollouts (MountainCar-v0, random policy): 1 thread {roll[1]:,.0f} steps/s, "

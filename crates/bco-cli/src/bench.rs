@@ -21,11 +21,14 @@ pub struct Args {
     #[arg(long, default_value_t = 2_000_000)]
     steps: usize,
     /// Random-policy episodes of MountainCar-v0 for the thread-scaling timing (0: skip).
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = 50_000)]
     rollout_episodes: usize,
     /// Thread counts to time rollout collection with.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     rollout_threads: Vec<usize>,
+    /// Timings per thread count (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    repeats: usize,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -39,19 +42,34 @@ pub fn run(args: Args) -> Result<()> {
     if args.rollout_episodes > 0 {
         let spec = bco_envs::spec("MountainCar-v0")?;
         let policy = RandomPolicy::new(spec.make().action_space().clone());
-        for &threads in &args.rollout_threads {
-            let config = RolloutConfig {
-                threads: Some(threads),
-                ..RolloutConfig::new(args.rollout_episodes, 0)
-            };
-            let start = Instant::now();
-            let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {})?;
-            let secs = start.elapsed().as_secs_f64();
-            let steps: usize = eps.iter().map(|e| e.len()).sum();
+        // Warm up the allocator and the caches, so that the first timing is not penalised.
+        let warm = RolloutConfig::new(args.rollout_episodes / 4 + 1, 1);
+        collect_episodes(|| spec.make(), &policy, &warm, &|_| {})?;
+        // Thread counts alternate, repeat after repeat, and each reports its median: the
+        // machine's noise then hits every count alike.
+        let mut seconds: Vec<Vec<f64>> = vec![Vec::new(); args.rollout_threads.len()];
+        let mut steps = 0;
+        for _ in 0..args.repeats.max(1) {
+            for (k, &threads) in args.rollout_threads.iter().enumerate() {
+                let config = RolloutConfig {
+                    threads: Some(threads),
+                    ..RolloutConfig::new(args.rollout_episodes, 0)
+                };
+                let start = Instant::now();
+                let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {})?;
+                seconds[k].push(start.elapsed().as_secs_f64());
+                steps = eps.iter().map(|e| e.len()).sum();
+            }
+        }
+        for (k, &threads) in args.rollout_threads.iter().enumerate() {
+            let mut t = seconds[k].clone();
+            t.sort_by(f64::total_cmp);
+            let median = t[t.len() / 2];
             println!(
                 "{}",
                 serde_json::json!({"bench": "rollouts", "impl": "bco", "env": spec.id, "threads": threads,
-                    "episodes": args.rollout_episodes, "steps": steps, "seconds": secs, "steps_per_s": steps as f64 / secs})
+                    "episodes": args.rollout_episodes, "steps": steps, "seconds_median": median,
+                    "seconds": seconds[k], "steps_per_s": steps as f64 / median})
             );
         }
     }

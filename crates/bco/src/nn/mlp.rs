@@ -52,8 +52,9 @@ fn argmax(v: &[f32]) -> usize {
 }
 
 /// One fully connected layer, `y = x W + b`, with `W` stored row-major as `[in_dim][out_dim]`
-/// so that the forward pass is a sequence of contiguous `axpy`s (which vectorize without
-/// reassociating any sum, so every path below computes bit-identical outputs).
+/// so that the forward pass is a sequence of contiguous `axpy`s, which vectorize without
+/// reassociating any sum: each output is `b + x_i0 w_i0 + x_i1 w_i1 + ...`, added left to right
+/// over the nonzero inputs in order, whatever path computes it.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct Dense {
     pub in_dim: usize,
@@ -65,44 +66,42 @@ pub(crate) struct Dense {
 }
 
 impl Dense {
-    /// `out = x W + b` for one sample, summing over the inputs in order.
+    /// `out = x W + b` for one sample. `nz` is scratch space.
+    ///
+    /// Exact zeros in `x` (half the units after a ReLU) are skipped: that changes nothing but
+    /// the sign of a zero sum, which ReLU and the next layer treat alike. The nonzero inputs
+    /// are taken four at a time, so that each pass over `out` adds four weight rows while it
+    /// is in registers (the additions stay in order: `((o + a0 w0) + a1 w1) + ...`).
     #[inline]
-    fn forward_one(&self, x: &[f32], out: &mut [f32]) {
+    fn forward_one(&self, x: &[f32], out: &mut [f32], nz: &mut Vec<(f32, usize)>) {
+        let n = self.out_dim;
+        nz.clear();
+        nz.extend(
+            x.iter()
+                .enumerate()
+                .filter(|(_, v)| **v != 0.0)
+                .map(|(i, &v)| (v, i)),
+        );
         out.copy_from_slice(&self.b);
-        for (&xi, row) in x.iter().zip(self.w.chunks_exact(self.out_dim)) {
-            // Skipping exact zeros (half the units after a ReLU) changes nothing but the sign
-            // of a zero sum, and ReLU and the next layer map both zeros alike.
-            if xi != 0.0 {
-                axpy(out, xi, row);
-            }
-        }
-    }
-
-    /// The same as [`Dense::forward_one`] on `rows` samples at once (`x` is `[rows][in_dim]`,
-    /// `out` is `[rows][out_dim]`), reusing each weight row for all of them while it is in cache.
-    /// Per output, the operations and their order are exactly those of `forward_one`.
-    fn forward_block(&self, x: &[f32], out: &mut [f32]) {
-        for o in out.chunks_exact_mut(self.out_dim) {
-            o.copy_from_slice(&self.b);
-        }
-        for (i, row) in self.w.chunks_exact(self.out_dim).enumerate() {
-            for (xr, o) in x
-                .chunks_exact(self.in_dim)
-                .zip(out.chunks_exact_mut(self.out_dim))
+        let row = |i: usize| &self.w[i * n..(i + 1) * n];
+        let mut quads = nz.chunks_exact(4);
+        for q in &mut quads {
+            let [(a0, i0), (a1, i1), (a2, i2), (a3, i3)] = [q[0], q[1], q[2], q[3]];
+            for ((((o, &w0), &w1), &w2), &w3) in out
+                .iter_mut()
+                .zip(row(i0))
+                .zip(row(i1))
+                .zip(row(i2))
+                .zip(row(i3))
             {
-                let xi = xr[i];
-                if xi != 0.0 {
-                    axpy(o, xi, row);
-                }
+                *o = *o + a0 * w0 + a1 * w1 + a2 * w2 + a3 * w3;
             }
         }
-    }
-}
-
-#[inline]
-fn axpy(out: &mut [f32], a: f32, x: &[f32]) {
-    for (o, &w) in out.iter_mut().zip(x) {
-        *o += a * w;
+        for &(a, i) in quads.remainder() {
+            for (o, &w) in out.iter_mut().zip(row(i)) {
+                *o += a * w;
+            }
+        }
     }
 }
 
@@ -181,8 +180,23 @@ pub struct Net {
     pub(crate) head: Head,
 }
 
-/// Samples per block in the batched forward pass.
-const BLOCK: usize = 16;
+/// Buffers of one forward pass.
+struct Scratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+    nz: Vec<(f32, usize)>,
+}
+
+impl Scratch {
+    fn new(net: &Net) -> Self {
+        let width = net.widest();
+        Self {
+            a: vec![0.0; width],
+            b: vec![0.0; width],
+            nz: Vec::with_capacity(width),
+        }
+    }
+}
 
 impl Net {
     /// Input dimension.
@@ -232,58 +246,43 @@ impl Net {
     /// If `input.len() != self.in_dim()`.
     pub fn forward_one(&self, input: &[f32]) -> Vec<f32> {
         self.check_len(input.len(), true);
-        let width = self.widest();
-        let mut a = vec![0f32; width];
-        let mut b = vec![0f32; width];
-        let in_dim = self.in_dim();
-        self.standardizer.apply(input, &mut a[..in_dim]);
-        let mut dim = in_dim;
-        let last = self.layers.len() - 1;
-        for (k, layer) in self.layers.iter().enumerate() {
-            layer.forward_one(&a[..dim], &mut b[..layer.out_dim]);
-            dim = layer.out_dim;
-            if k < last {
-                relu(&mut b[..dim]);
-            }
-            std::mem::swap(&mut a, &mut b);
-        }
-        a.truncate(dim);
-        a
+        let mut scratch = Scratch::new(self);
+        self.forward_into(input, &mut scratch);
+        scratch.a.truncate(self.out_dim());
+        scratch.a
     }
 
     /// Raw outputs of many samples: `inputs` is `[rows][in_dim]`, the result `[rows][out_dim]`.
-    /// Row for row bit-identical to [`Net::forward_one`].
+    /// Row for row bit-identical to [`Net::forward_one`] (it is the same code).
     ///
     /// # Panics
     /// If `inputs.len()` is not a multiple of `self.in_dim()`.
     pub fn forward(&self, inputs: &[f32]) -> Vec<f32> {
         self.check_len(inputs.len(), false);
-        let in_dim = self.in_dim();
-        let rows = inputs.len() / in_dim;
         let out_dim = self.out_dim();
-        let width = self.widest();
-        let mut out = Vec::with_capacity(rows * out_dim);
-        let mut a = vec![0f32; BLOCK * width];
-        let mut b = vec![0f32; BLOCK * width];
-        let last = self.layers.len() - 1;
-        for block in inputs.chunks(BLOCK * in_dim) {
-            let n = block.len() / in_dim;
-            for (x, o) in block.chunks_exact(in_dim).zip(a.chunks_exact_mut(in_dim)) {
-                self.standardizer.apply(x, o);
-            }
-            let mut dim = in_dim;
-            for (k, layer) in self.layers.iter().enumerate() {
-                let y = &mut b[..n * layer.out_dim];
-                layer.forward_block(&a[..n * dim], y);
-                dim = layer.out_dim;
-                if k < last {
-                    relu(y);
-                }
-                std::mem::swap(&mut a, &mut b);
-            }
-            out.extend_from_slice(&a[..n * out_dim]);
+        let mut out = Vec::with_capacity(inputs.len() / self.in_dim() * out_dim);
+        let mut scratch = Scratch::new(self);
+        for x in inputs.chunks_exact(self.in_dim()) {
+            self.forward_into(x, &mut scratch);
+            out.extend_from_slice(&scratch.a[..out_dim]);
         }
         out
+    }
+
+    /// The forward pass of one sample; the outputs end in `scratch.a[..out_dim]`.
+    fn forward_into(&self, input: &[f32], s: &mut Scratch) {
+        let in_dim = self.in_dim();
+        self.standardizer.apply(input, &mut s.a[..in_dim]);
+        let mut dim = in_dim;
+        let last = self.layers.len() - 1;
+        for (k, layer) in self.layers.iter().enumerate() {
+            layer.forward_one(&s.a[..dim], &mut s.b[..layer.out_dim], &mut s.nz);
+            dim = layer.out_dim;
+            if k < last {
+                relu(&mut s.b[..dim]);
+            }
+            std::mem::swap(&mut s.a, &mut s.b);
+        }
     }
 
     /// Actions for many samples (`inputs` is `[rows][in_dim]`): the argmax of the logits for a
