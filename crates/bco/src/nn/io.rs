@@ -1,22 +1,5 @@
-//! Network files: one `.safetensors` file holding every number as float32 tensors and a JSON
-//! header in the safetensors `__metadata__`.
-//!
-//! Tensors (all `F32`, little-endian, as safetensors always is):
-//!
-//! | name                  | shape         | content                                         |
-//! | --------------------- | ------------- | ----------------------------------------------- |
-//! | `layers.{k}.weight`   | `[out, in]`   | layer `k`'s weights, PyTorch `nn.Linear` layout |
-//! | `layers.{k}.bias`     | `[out]`       | layer `k`'s biases                              |
-//! | `standardizer.mean`   | `[in_dim]`    | inputs are fed as `(x - mean) / std`            |
-//! | `standardizer.std`    | `[in_dim]`    |                                                 |
-//! | `head.low`/`head.high`| `[dim]`       | continuous heads only: the clipping bounds      |
-//!
-//! `__metadata__` has `"format": "bco-nn"` and `"bco_nn"`: a JSON string
-//! `{"format_version": 1, "in_dim", "hidden", "head": {"kind": "discrete", "n"} | {"kind":
-//! "continuous", "dim"}, "metadata": <the caller's JSON>}`. Layers are the hidden ones in
-//! order, then the output layer; hidden layers are followed by a ReLU.
-//!
-//! So `safetensors.torch.load_file` reads the weights straight into a PyTorch MLP.
+//! Network files: [`Net::save`] and [`Net::load`]; the format is documented on
+//! [`FORMAT_VERSION`].
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -28,6 +11,27 @@ use super::NnError;
 use super::mlp::{Dense, Head, Net, Standardizer};
 
 /// The version of the network file format that [`Net::save`] writes and [`Net::load`] reads.
+///
+/// A network file is one `.safetensors` file holding every number as float32 tensors and a JSON
+/// header in the safetensors `__metadata__`.
+///
+/// Tensors (all `F32`, little-endian, as safetensors always is):
+///
+/// | name                  | shape         | content                                         |
+/// | --------------------- | ------------- | ----------------------------------------------- |
+/// | `layers.{k}.weight`   | `[out, in]`   | layer `k`'s weights, PyTorch `nn.Linear` layout |
+/// | `layers.{k}.bias`     | `[out]`       | layer `k`'s biases                              |
+/// | `standardizer.mean`   | `[in_dim]`    | inputs are fed as `(x - mean) / std`            |
+/// | `standardizer.std`    | `[in_dim]`    |                                                 |
+/// | `head.low`/`head.high`| `[dim]`       | continuous heads only: the clipping bounds      |
+///
+/// `__metadata__` has `"format": "bco-nn"` and `"bco_nn"`: a JSON string
+/// `{"format_version": 1, "in_dim", "hidden", "head": {"kind": "discrete", "n"} | {"kind":
+/// "continuous", "dim"}, "metadata": <the caller's JSON>}`. Layers are the hidden ones in
+/// order, then the output layer; hidden layers are followed by a ReLU.
+///
+/// `safetensors.torch.load_file` reads it in PyTorch: `layers.{k}.weight` and `.bias` are
+/// the `weight` and `bias` of the `k`-th `nn.Linear`.
 pub const FORMAT_VERSION: u32 = 1;
 
 const FORMAT_KEY: &str = "format";
@@ -67,7 +71,8 @@ fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 
 impl Net {
     /// Write the network and the caller's `metadata` (env id, spaces, training config...) to
-    /// `path`, atomically (a temporary file renamed into place). See the [`io`](self) format.
+    /// `path`, atomically (a temporary file renamed into place), in the format described on
+    /// [`FORMAT_VERSION`].
     pub fn save(&self, path: &Path, metadata: &serde_json::Value) -> Result<(), NnError> {
         let write_err = |why: String| NnError::Write {
             path: path.to_path_buf(),

@@ -51,4 +51,4 @@ pub use error::NnError;
 pub use io::FORMAT_VERSION;
 pub use mlp::{Head, Net};
 pub use policy::NetPolicy;
-pub use train::{FitReport, NetConfig, Targets};
+pub use train::{FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
