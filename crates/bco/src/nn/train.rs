@@ -29,9 +29,13 @@ pub struct NetConfig {
     /// samples, trains on everything for `max_epochs` and keeps the last weights.
     pub validation_fraction: f64,
     pub max_epochs: usize,
-    /// Stop once the validation loss has not improved for this many epochs in a row
-    /// (0 acts as 1: stop at the first epoch without improvement).
+    /// Stop once the validation loss has not improved by more than `min_delta` for this many
+    /// epochs in a row (0 acts as 1: stop at the first epoch without improvement).
     pub patience: usize,
+    /// The smallest drop of the validation loss that resets the patience count (as Keras'
+    /// `EarlyStopping(min_delta)`): without it, a loss creeping from 1e-7 to 1e-8 keeps a
+    /// converged fit running to `max_epochs`. The best weights are kept whatever the drop.
+    pub min_delta: f64,
     /// The burn device to train on; see [`select_device`].
     pub device: String,
 }
@@ -45,6 +49,7 @@ impl Default for NetConfig {
             validation_fraction: 0.3,
             max_epochs: 500,
             patience: 20,
+            min_delta: 1e-4,
             device: "cpu".to_string(),
         }
     }
@@ -65,6 +70,12 @@ impl NetConfig {
             return bad(format!(
                 "validation_fraction must lie in [0, 1), got {}",
                 self.validation_fraction
+            ));
+        }
+        if !(self.min_delta >= 0.0 && self.min_delta.is_finite()) {
+            return bad(format!(
+                "min_delta must be >= 0 and finite, got {}",
+                self.min_delta
             ));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
@@ -460,6 +471,8 @@ impl Net {
         }
         let patience = cfg.patience.max(1);
         let mut since_best = 0;
+        // The loss of the last improvement by more than `min_delta`.
+        let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
         for epoch in 1..=cfg.max_epochs {
             train_idx.shuffle(rng);
             let mut acc: Option<Tensor<1>> = None;
@@ -495,6 +508,9 @@ impl Net {
                 report.best_val_loss = Some(v);
                 report.best_epoch = epoch;
                 best_layers = model.to_dense()?;
+            }
+            if v < anchor - cfg.min_delta {
+                anchor = v;
                 since_best = 0;
             } else {
                 since_best += 1;
