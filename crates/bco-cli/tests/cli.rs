@@ -467,3 +467,149 @@ fn every_verb_has_help() {
         assert!(out.contains("Usage:"), "{verb:?}");
     }
 }
+
+#[test]
+fn train_report_and_eval_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_bco"))
+            .args(args)
+            .env("BCO_CACHE_DIR", &cache)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "bco {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let demos = dir.path().join("demos");
+    let demos_s = demos.to_str().unwrap();
+    run(&[
+        "demos",
+        "collect",
+        "--env",
+        "MountainCar-v0",
+        "--expert",
+        "scripted",
+        "--episodes",
+        "5",
+        "--out",
+        demos_s,
+    ]);
+    let bc = dir.path().join("bc");
+    let bc_s = bc.to_str().unwrap();
+    let out = run(&[
+        "train",
+        "--algo",
+        "bc",
+        "--env",
+        "MountainCar-v0",
+        "--demos",
+        demos_s,
+        "--labeled",
+        "5",
+        "--out",
+        bc_s,
+        "--eval-episodes",
+        "10",
+    ]);
+    assert!(out.contains("normalized"), "{out}");
+    let csv = std::fs::read_to_string(bc.join("progress.csv")).unwrap();
+    assert!(csv.starts_with("iteration,env_steps,return_mean"), "{csv}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bc.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["algo"], "bc");
+    // The same command again resumes a finished run: nothing is retrained, the files stay.
+    let before = std::fs::read(bc.join("checkpoints/policy.safetensors")).unwrap();
+    run(&[
+        "train",
+        "--algo",
+        "bc",
+        "--env",
+        "MountainCar-v0",
+        "--demos",
+        demos_s,
+        "--labeled",
+        "5",
+        "--out",
+        bc_s,
+        "--eval-episodes",
+        "10",
+    ]);
+    assert_eq!(
+        std::fs::read(bc.join("checkpoints/policy.safetensors")).unwrap(),
+        before
+    );
+    // Another experiment in the same directory is refused.
+    fails(
+        &[
+            "train",
+            "--algo",
+            "bc",
+            "--env",
+            "MountainCar-v0",
+            "--demos",
+            demos_s,
+            "--labeled",
+            "4",
+            "--out",
+            bc_s,
+        ],
+        &["different config"],
+    );
+    let report = run(&["report", bc_s]);
+    assert!(report.contains("bc K=5 seed 0"), "{report}");
+    let checkpoint = bc.join("checkpoints/policy.safetensors");
+    let eval = run(&[
+        "eval",
+        "--env",
+        "MountainCar-v0",
+        "--policy",
+        checkpoint.to_str().unwrap(),
+        "--episodes",
+        "10",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    assert!(v["return"]["mean"].as_f64().unwrap() > -200.0);
+    fails(
+        &[
+            "train",
+            "--algo",
+            "gail9",
+            "--env",
+            "MountainCar-v0",
+            "--demos",
+            demos_s,
+            "--out",
+            "x",
+        ],
+        &["unknown algorithm", "bco-star"],
+    );
+    fails(
+        &[
+            "train",
+            "--algo",
+            "bc",
+            "--env",
+            "MountainCar-v0",
+            "--demos",
+            demos_s,
+            "--labeled",
+            "9",
+            "--out",
+            dir.path().join("k").to_str().unwrap(),
+        ],
+        &["only 5", "--labeled 5"],
+    );
+    let bad_toml = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad_toml,
+        "algo = \"bc\"\nenv = \"MountainCar-v0\"\nlabeled = 1\nseed = 0\n",
+    )
+    .unwrap();
+    fails(&["run", bad_toml.to_str().unwrap()], &["bad.toml", "demos"]);
+}

@@ -45,7 +45,7 @@ impl Normalization {
 
 /// Which expert defines 1.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct NormalizationConfig {
     /// `scripted` (a named policy, run for `episodes`), or `demos`: the demonstrations' own
     /// mean return (for datasets whose expert cannot be rerun).

@@ -174,6 +174,37 @@ fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
     );
 }
 
+#[test]
+fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(Algo::Bco, &demos(dir.path(), 20, 2), 0);
+    let b = c.bco.as_mut().unwrap();
+    b.pre_demo_steps = 5_000;
+    b.eval_episodes = 50;
+    b.policy_net = quick_net();
+    b.inverse_net = NetConfig {
+        max_epochs: 60,
+        patience: 10,
+        ..NetConfig::default()
+    };
+    let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
+    let r = &out.state.records[0];
+    assert_eq!(out.state.records.len(), 1, "BCO(0) is one iteration");
+    // Whole random episodes of 200 steps: exactly the budget here.
+    assert_eq!(r.env_steps, 5_000);
+    let accuracy = r.label_accuracy.unwrap();
+    assert!(
+        accuracy >= 0.8,
+        "label accuracy from random interaction {accuracy}"
+    );
+    assert!(
+        r.normalized_reward >= 0.6,
+        "BCO normalized reward {}",
+        r.normalized_reward
+    );
+}
+
 /// Stops the run after `after` iterations, as an interruption would.
 struct Interrupt {
     after: usize,

@@ -732,54 +732,6 @@ fn net_policy_is_shared_across_threads() {
     });
 }
 
-/// Timings on the paper's net; run with
-/// `cargo test -p bco --release --test nn -- --ignored --nocapture timing`.
-#[test]
-#[ignore]
-fn timing() {
-    let (x, y) = sectors(3000, 1);
-    let targets = Targets::Discrete { n: 3, labels: y };
-    let cfg = NetConfig {
-        max_epochs: 100,
-        patience: 1000,
-        ..NetConfig::default()
-    };
-    let t = std::time::Instant::now();
-    let (net, report) = Net::fit(&x, 2, &targets, &cfg, None, &mut seeded_rng(0)).unwrap();
-    let fit = t.elapsed();
-    let steps = report.epochs * report.train_samples.div_ceil(cfg.batch_size);
-    println!(
-        "fit 3000 x 100 epochs, 2-300-200-3, batch 128: {:.2} s ({} Adam steps, {:.0} steps/s incl. validation), best epoch {}, val loss {:?}",
-        fit.as_secs_f64(),
-        steps,
-        steps as f64 / fit.as_secs_f64(),
-        report.best_epoch,
-        report.best_val_loss
-    );
-    let n = 200_000;
-    let t = std::time::Instant::now();
-    let mut hits = 0usize;
-    for i in 0..n {
-        let o = &x[2 * (i % 3000)..2 * (i % 3000) + 2];
-        hits += net
-            .predict_one(std::hint::black_box(o))
-            .as_discrete()
-            .unwrap();
-    }
-    let per = t.elapsed().as_secs_f64() / n as f64;
-    println!("predict_one 2-300-200-3: {:.2} µs ({hits})", per * 1e6);
-    let t = std::time::Instant::now();
-    let reps = 20;
-    for _ in 0..reps {
-        std::hint::black_box(net.predict(&x));
-    }
-    let per = t.elapsed().as_secs_f64() / (reps * 3000) as f64;
-    println!(
-        "predict (batch 3000) 2-300-200-3: {:.2} µs/sample",
-        per * 1e6
-    );
-}
-
 #[test]
 fn concurrent_fits_are_reproducible() {
     // Fits on several threads at once (as rayon over seeds would run them) give exactly what
