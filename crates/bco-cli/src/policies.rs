@@ -1,6 +1,6 @@
 //! Turning `--expert` / `--policy` and noise flags into a policy.
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use bco_demos::Policy;
 use bco_demos::policy::{self, ActionNoise};
 use bco_envs::Space;
@@ -18,14 +18,10 @@ pub struct NoiseArgs {
 
 impl NoiseArgs {
     pub fn noise(&self) -> Result<Option<ActionNoise>> {
-        match (self.epsilon, self.noise_variance) {
-            (Some(_), Some(_)) => {
-                bail!("give --epsilon (discrete) or --noise-variance (continuous), not both")
-            }
-            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
-            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
-            (None, None) => Ok(None),
-        }
+        Ok(ActionNoise::from_options(
+            self.epsilon,
+            self.noise_variance,
+        )?)
     }
 }
 

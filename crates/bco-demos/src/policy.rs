@@ -84,6 +84,22 @@ pub enum ActionNoise {
     Gaussian { variance: f64 },
 }
 
+impl ActionNoise {
+    /// From the two optional settings users give (`epsilon` for discrete actions, a Gaussian
+    /// `variance` for continuous ones): at most one may be set.
+    pub fn from_options(
+        epsilon: Option<f64>,
+        variance: Option<f64>,
+    ) -> Result<Option<Self>, NoiseError> {
+        match (epsilon, variance) {
+            (Some(_), Some(_)) => Err(NoiseError::Both),
+            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
+            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
+            (None, None) => Ok(None),
+        }
+    }
+}
+
 /// The paper's epsilon-expert: any policy, made imperfect by [`ActionNoise`].
 #[derive(Clone, Debug)]
 pub struct EpsilonExpert<P> {
@@ -100,6 +116,8 @@ pub enum NoiseError {
     Epsilon(f64),
     #[error("noise variance must be finite and >= 0, got {0}")]
     Variance(f64),
+    #[error("give an epsilon (discrete actions) or a noise variance (continuous), not both")]
+    Both,
     #[error("{noise} noise does not apply to a {space} action space; use {fix}")]
     WrongSpace {
         noise: &'static str,

@@ -9,7 +9,9 @@ use rand::{RngCore, SeedableRng};
 
 use crate::Error;
 use crate::data::{self, LabelQuality};
-use crate::evaluation::IterationRecord;
+use std::time::Instant;
+
+use crate::evaluation::{Evaluator, IterationRecord};
 use crate::nn::{FitReport, Net, NetConfig, NetPolicy};
 
 /// The demonstrations as the paper splits them.
@@ -142,6 +144,39 @@ pub enum Stage {
     InverseFit = 2,
     Rollouts = 3,
     RandomInteraction = 4,
+}
+
+/// What the inverse dynamics model did in an iteration.
+pub struct InverseStep {
+    pub model: Net,
+    pub fit: FitReport,
+    pub quality: Option<LabelQuality>,
+}
+
+/// The end of every iteration: evaluate its policy, record it, and make it the state's.
+pub fn finish_iteration(
+    state: &mut State,
+    evaluator: &Evaluator,
+    observer: &mut dyn Observer,
+    policy: (Net, FitReport),
+    inverse: Option<InverseStep>,
+    start: Instant,
+) -> Result<(), Error> {
+    let i = state.next_iteration;
+    observer.status(&format!("iteration {i}: evaluation"));
+    let (policy, policy_fit) = policy;
+    let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
+    state.eval_steps += eval.steps;
+    let mut record = IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit);
+    if let Some(m) = inverse {
+        record = record.with_inverse(&m.fit, m.quality);
+        state.inverse = Some(m.model);
+    }
+    record.seconds = start.elapsed().as_secs_f64();
+    state.records.push(record);
+    state.policy = Some(policy);
+    state.next_iteration = i + 1;
+    Ok(())
 }
 
 /// modelLearning(D): fit the inverse dynamics model on labeled transitions.

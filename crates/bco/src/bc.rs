@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
-use crate::evaluation::{Evaluator, IterationRecord};
-use crate::nn::{NetConfig, NetPolicy};
+use crate::evaluation::Evaluator;
+use crate::nn::NetConfig;
 
 /// BC's hyperparameters, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -54,15 +54,8 @@ pub fn train(
     let start = Instant::now();
     observer.status("policy");
     let mut rng = stage_rng(seed, Stage::PolicyFit, 0);
-    let (policy, fit) = algo::fit_policy(&[&demos.labeled], &config.policy_net, &mut rng)?;
-    observer.status("evaluation");
-    let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
-    state.eval_steps += eval.steps;
-    let mut record = IterationRecord::new(0, 0, &eval, state.eval_steps, &fit);
-    record.seconds = start.elapsed().as_secs_f64();
-    state.records.push(record);
-    state.policy = Some(policy);
-    state.next_iteration = 1;
+    let policy = algo::fit_policy(&[&demos.labeled], &config.policy_net, &mut rng)?;
+    algo::finish_iteration(&mut state, evaluator, observer, policy, None, start)?;
     observer.iteration_done(&state)?;
     Ok(state)
 }

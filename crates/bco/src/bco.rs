@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
-use crate::evaluation::{Evaluator, IterationRecord};
+use crate::evaluation::Evaluator;
 use crate::nn::{NetConfig, NetPolicy};
 
 /// BCO's hyperparameters.
@@ -126,20 +126,21 @@ pub fn train(
         let (labeled_demo, quality) = algo::label(&inverse, demos);
         observer.status(&format!("iteration {i}: policy"));
         let mut rng = stage_rng(seed, Stage::PolicyFit, i);
-        let (policy, policy_fit) =
-            algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng)?;
+        let policy = algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng)?;
 
-        observer.status(&format!("iteration {i}: evaluation"));
-        let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
-        state.eval_steps += eval.steps;
-        let mut record =
-            IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit)
-                .with_inverse(&inverse_fit, quality);
-        record.seconds = start.elapsed().as_secs_f64();
-        state.records.push(record);
-        state.policy = Some(policy);
-        state.inverse = Some(inverse);
-        state.next_iteration = i + 1;
+        let inverse = algo::InverseStep {
+            model: inverse,
+            fit: inverse_fit,
+            quality,
+        };
+        algo::finish_iteration(
+            &mut state,
+            evaluator,
+            observer,
+            policy,
+            Some(inverse),
+            start,
+        )?;
         observer.iteration_done(&state)?;
     }
     Ok(state)

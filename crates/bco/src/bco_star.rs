@@ -27,8 +27,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
-use crate::evaluation::{Evaluator, IterationRecord};
-use crate::nn::{NetConfig, NetPolicy};
+use crate::evaluation::Evaluator;
+use crate::nn::NetConfig;
 
 /// BCO*'s hyperparameters, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,14 +98,8 @@ impl BcoStarConfig {
     }
 
     fn exploration(&self) -> Result<Option<ActionNoise>, Error> {
-        match (self.exploration_epsilon, self.exploration_noise_variance) {
-            (Some(_), Some(_)) => Err(Error::Config(
-                "bco_star: give exploration_epsilon or exploration_noise_variance, not both".into(),
-            )),
-            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
-            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
-            (None, None) => Ok(None),
-        }
+        ActionNoise::from_options(self.exploration_epsilon, self.exploration_noise_variance)
+            .map_err(|e| Error::Config(format!("bco_star exploration: {e}")))
     }
 }
 
@@ -149,17 +143,22 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let (policy, policy_fit) = algo::fit_policy(&training, &config.policy_net, &mut rng)?;
+        let policy = algo::fit_policy(&training, &config.policy_net, &mut rng)?;
 
-        observer.status(&format!("iteration {i}: evaluation"));
-        let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
-        state.eval_steps += eval.steps;
-        let record = IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit)
-            .with_inverse(&inverse_fit, quality);
-        state.records.push(record);
-        state.policy = Some(policy);
-        state.inverse = Some(inverse);
-        state.next_iteration = i + 1;
+        // Evaluate pi before its rollouts: the loop may end here.
+        let inverse = algo::InverseStep {
+            model: inverse,
+            fit: inverse_fit,
+            quality,
+        };
+        algo::finish_iteration(
+            &mut state,
+            evaluator,
+            observer,
+            policy,
+            Some(inverse),
+            start,
+        )?;
 
         // Lines 7-9: generate N rollouts with pi and append them to D, unless the loop ends here.
         if state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {

@@ -73,14 +73,8 @@ impl Default for NormalizationConfig {
 
 impl NormalizationConfig {
     pub fn noise(&self) -> Result<Option<ActionNoise>, Error> {
-        match (self.epsilon, self.noise_variance) {
-            (Some(_), Some(_)) => Err(Error::Config(
-                "normalization: give epsilon or noise_variance, not both".into(),
-            )),
-            (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
-            (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
-            (None, None) => Ok(None),
-        }
+        ActionNoise::from_options(self.epsilon, self.noise_variance)
+            .map_err(|e| Error::Config(format!("normalization: {e}")))
     }
 }
 
