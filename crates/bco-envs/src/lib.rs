@@ -21,6 +21,8 @@
 pub mod classic;
 mod env;
 mod error;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 mod registry;
 mod spaces;
 mod time_limit;

@@ -66,6 +66,15 @@ static REGISTRY: &[EnvSpec] = &[
         reward_threshold: Some(-100.0),
         new_env: || boxed(Acrobot::new()),
     },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "HalfCheetah-v5",
+        gym_entry_point: "gymnasium.envs.mujoco.half_cheetah_v5:HalfCheetahEnv",
+        max_episode_steps: 1000,
+        reward_threshold: Some(4800.0),
+        // `make` checks first that the model is there (`mujoco::check_available`).
+        new_env: || boxed(crate::mujoco::HalfCheetah::new().unwrap_or_else(|e| panic!("{e}"))),
+    },
 ];
 
 /// Every registered environment.
@@ -86,5 +95,8 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
 
 /// Make `id` as `gym.make(id)` does: the env inside its time limit.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
-    Ok(spec(id)?.make())
+    let spec = spec(id)?;
+    #[cfg(feature = "mujoco")]
+    crate::mujoco::check_available(id)?;
+    Ok(spec.make())
 }

@@ -16,7 +16,7 @@ const N: usize = 20_000;
 fn state_of(env: &dyn Env) -> Vec<f64> {
     match env.state() {
         PhysicalState::Classic { state } => state,
-        PhysicalState::Mujoco { .. } => panic!("classic env returned a MuJoCo state"),
+        PhysicalState::Mujoco { qpos, qvel } => qpos.into_iter().chain(qvel).collect(),
     }
 }
 
