@@ -5,4 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo bench --locked -p bco --bench nn -- --output-format bencher 2>/dev/null | grep -E "^test "
+# With a libtorch (here: the one inside the PyTorch wheel), the LibTorch backend too.
+if [ "${WITH_TCH:-}" = 1 ]; then
+  OMP_NUM_THREADS=1 LIBTORCH_USE_PYTORCH=1 LIBTORCH_BYPASS_VERSION_CHECK=1 BCO_DEVICE=tch cargo bench --locked -p bco --features tch \
+    --bench nn -- --output-format bencher adam 2>/dev/null | grep -E "^test " | sed "s/^test /test tch: /"
+fi
 python3 tools/bench_torch.py --threads 1

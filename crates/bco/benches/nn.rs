@@ -54,10 +54,12 @@ fn cases() -> Vec<Case> {
 }
 
 fn bench_nn(c: &mut Criterion) {
+    // BCO_DEVICE picks the training backend (`tch` with `--features tch`, ...); default cpu.
     let cfg = NetConfig {
         batch_size: BATCH,
         validation_fraction: 0.0,
         max_epochs: 1,
+        device: std::env::var("BCO_DEVICE").unwrap_or_else(|_| "cpu".into()),
         ..NetConfig::default()
     };
     let cases = cases();
