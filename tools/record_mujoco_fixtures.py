@@ -4,9 +4,9 @@
     tools/setup_mujoco.sh --python        # pip install -r tools/requirements-mujoco.txt
     python3 tools/record_mujoco_fixtures.py [--out crates/bco-envs/tests/fixtures]
 
-Writes `HalfCheetah-v5.json` in the layout of the classic-control fixtures
-(tools/record_gymnasium_fixtures.py), replayed by crates/bco-envs/tests/mujoco_fixtures.rs
-(`cargo test -p bco-envs --features mujoco`).
+Writes `HalfCheetah-v5.json`, `Ant-v5.json`, `Hopper-v5.json` and `Walker2d-v5.json` in the
+layout of the classic-control fixtures (tools/record_gymnasium_fixtures.py), replayed by
+crates/bco-envs/tests/mujoco_fixtures.rs (`cargo test -p bco-envs --features mujoco`).
 
 Each episode runs through `gym.make` (so the TimeLimit is Gymnasium's): `reset(seed=...)`,
 then, for a perturbed start, `env.unwrapped.set_state(qpos, qvel)` (which is what Rust's
@@ -20,7 +20,9 @@ ctrllimited) and the control cost squares the unclipped float32 values.
 Numbers: Gymnasium's MuJoCo observations are float64 and are written as `repr` of the
 Python float (exact); Rust's observations are float32, so the test compares its float32
 observations with these cast to float32, and also compares its float64 `state()` with
-`[x_position] + obs[:8]` and `obs[8:]` bit for bit. Rewards are float64 `repr`s (exact);
+`[x_position] + obs[:nq - 1]` and `obs[nq - 1:nq - 1 + nv]` bit for bit (Ant: `[x, y] +
+obs[:nq - 2]`; Hopper and Walker2d clip the observed qvel, so their per-step `qvels` are
+recorded). Rewards are float64 `repr`s (exact);
 actions are `repr(float(np.float32(x)))`, which parse back to the same float32.
 """
 
@@ -63,14 +65,39 @@ def random_actions(rng, dim, wide):
     return act
 
 
-# (name, reset seed, (qpos scale, qvel scale) of the perturbation set after reset or None,
-#  action half-width, steps: None for the whole episode up to the time limit)
+# (name, reset seed, perturbation set after reset or None, action half-width, steps: None
+#  for the whole episode up to termination or the time limit). A perturbation is
+#  (qpos scale, qvel scale) or (qpos scale, qvel scale, {qvel index: added velocity}).
 EPISODES = {
     "HalfCheetah-v5": [
         ("perturbed_random_to_time_limit", 0, (0.3, 1.0), 1.3, None),
         ("reset1_random", 1, None, 1.1, 150),
     ],
+    "Ant-v5": [
+        # qvel[2] is the torso's upward velocity: it flies above healthy_z_range's 1.0.
+        ("kicked_up_until_unhealthy", 0, (0.05, 0.5, {2: 3.0}), 1.3, None),
+        # Wide random actions make it hop above z = 1.0 within ~70 steps.
+        ("reset1_random_until_unhealthy", 1, None, 1.1, None),
+        ("reset2_gentle_long", 2, None, 0.2, 300),
+    ],
+    "Hopper-v5": [
+        ("reset0_random_until_fall", 0, None, 1.2, None),
+        # qvel scale 8: some observed velocities start clipped to [-10, 10].
+        ("perturbed_fast_until_unhealthy", 1, (0.05, 8.0), 1.3, None),
+        ("reset2_small_actions", 2, None, 0.3, 400),
+    ],
+    "Walker2d-v5": [
+        ("reset0_random_until_fall", 0, None, 1.2, None),
+        ("perturbed_fast_until_unhealthy", 1, (0.05, 8.0), 1.3, None),
+        ("reset2_small_actions", 2, None, 0.3, 400),
+    ],
 }
+
+# The qpos values the observation leaves out (recorded per step: `x_positions`, and
+# `y_positions` for Ant) and whether the observation clips qvel (then `qvels` records the
+# unclipped qvel per step).
+SKIPPED_QPOS = {"HalfCheetah-v5": 1, "Ant-v5": 2, "Hopper-v5": 1, "Walker2d-v5": 1}
+CLIPS_QVEL = {"Hopper-v5", "Walker2d-v5"}
 
 
 def record_episode(env_id, index, name, seed, perturb, wide, steps):
@@ -80,9 +107,11 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
     episode = {"name": name, "seed": seed, "source": "reset" if perturb is None else "set_state"}
     rng = np.random.default_rng(1000 * index + seed)
     if perturb is not None:
-        qs, vs = perturb
+        qs, vs = perturb[:2]
         qpos = u.data.qpos + rng.uniform(-qs, qs, u.model.nq)
         qvel = u.data.qvel + vs * rng.standard_normal(u.model.nv)
+        for i, v in (perturb[2] if len(perturb) > 2 else {}).items():
+            qvel[i] += v
         u.set_state(qpos, qvel)
         obs = u._get_obs()
     else:
@@ -93,6 +122,7 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
 
     act = random_actions(rng, env.action_space.shape[0], wide)
     actions, observations, rewards, x_positions, terminated, truncated = [], [], [], [], [], []
+    y_positions, qvels = [], []
     while True:
         a = act()
         obs, r, te, tr, info = env.step(a)
@@ -101,6 +131,8 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
         observations.append(f64s(obs))
         rewards.append(float(r))
         x_positions.append(float(u.data.qpos[0]))
+        y_positions.append(float(u.data.qpos[1]))
+        qvels.append(f64s(u.data.qvel))
         terminated.append(bool(te))
         truncated.append(bool(tr))
         if te or tr or (steps is not None and len(actions) >= steps):
@@ -115,6 +147,10 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
         final_qpos=f64s(u.data.qpos),
         final_qvel=f64s(u.data.qvel),
     )
+    if SKIPPED_QPOS[env_id] == 2:
+        episode["y_positions"] = y_positions
+    if env_id in CLIPS_QVEL:
+        episode["qvels"] = qvels
     env.close()
     return episode
 

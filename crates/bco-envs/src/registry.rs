@@ -75,6 +75,30 @@ static REGISTRY: &[EnvSpec] = &[
         // `make` checks first that the model is there (`mujoco::check_available`).
         new_env: || boxed(crate::mujoco::HalfCheetah::new().unwrap_or_else(|e| panic!("{e}"))),
     },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Ant-v5",
+        gym_entry_point: "gymnasium.envs.mujoco.ant_v5:AntEnv",
+        max_episode_steps: 1000,
+        reward_threshold: Some(6000.0),
+        new_env: || boxed(crate::mujoco::Ant::new().unwrap_or_else(|e| panic!("{e}"))),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Hopper-v5",
+        gym_entry_point: "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
+        max_episode_steps: 1000,
+        reward_threshold: Some(3800.0),
+        new_env: || boxed(crate::mujoco::Hopper::new().unwrap_or_else(|e| panic!("{e}"))),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Walker2d-v5",
+        gym_entry_point: "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
+        max_episode_steps: 1000,
+        reward_threshold: None,
+        new_env: || boxed(crate::mujoco::Walker2d::new().unwrap_or_else(|e| panic!("{e}"))),
+    },
 ];
 
 /// Every registered environment.

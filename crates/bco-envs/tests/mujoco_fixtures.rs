@@ -3,7 +3,9 @@
 //!
 //! Gymnasium's MuJoCo observations are float64 and ours float32: the float32 observations are
 //! compared with the recorded float64 ones cast to float32, and the exact float64 state
-//! (`state()`) with the recorded `[x_position] + obs[..nq - 1]` and `obs[nq - 1..]`.
+//! (`state()`) with the recorded `[x_position] + obs[..nq - 1]` and `obs[nq - 1..][..nv]`
+//! (Ant, which leaves out x and y: `[x_position, y_position] + obs[..nq - 2]`; Hopper and
+//! Walker2d, which clip the observed qvel: the recorded per-step `qvels`).
 //!
 //! Needs `tools/setup_mujoco.sh` (the library and the model XMLs) and
 //! `cargo test -p bco-envs --features mujoco`.
@@ -53,6 +55,12 @@ struct Episode {
     observations: Vec<Vec<f64>>,
     rewards: Vec<f64>,
     x_positions: Vec<f64>,
+    /// Ant: `qpos[1]` per step (its observation leaves out x and y).
+    #[serde(default)]
+    y_positions: Vec<f64>,
+    /// Hopper, Walker2d: the unclipped `qvel` per step.
+    #[serde(default)]
+    qvels: Vec<Vec<f64>>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
     final_qpos: Vec<f64>,
@@ -146,7 +154,9 @@ fn replay(id: &str) -> usize {
             "{id}/{}: ragged fixture",
             ep.name
         );
-        let nq = ep.qpos.len();
+        let (nq, nv) = (ep.qpos.len(), ep.qvel.len());
+        assert!(ep.y_positions.is_empty() || ep.y_positions.len() == n);
+        assert!(ep.qvels.is_empty() || ep.qvels.len() == n);
         let obs = env
             .set_state(&PhysicalState::Mujoco {
                 qpos: ep.qpos.clone(),
@@ -174,7 +184,13 @@ fn replay(id: &str) -> usize {
             let want = &ep.observations[t];
             let (qpos, qvel) = mujoco_state(&*env);
             let mut want_qpos = vec![ep.x_positions[t]];
-            want_qpos.extend_from_slice(&want[..nq - 1]);
+            want_qpos.extend(ep.y_positions.get(t));
+            let skipped = want_qpos.len();
+            want_qpos.extend_from_slice(&want[..nq - skipped]);
+            let want_qvel = match ep.qvels.get(t) {
+                Some(v) => &v[..],
+                None => &want[nq - skipped..][..nv],
+            };
             let mut msgs = Vec::new();
             if !same_f32(&step.obs, &as_f32(want)) {
                 msgs.push(format!(
@@ -183,10 +199,9 @@ fn replay(id: &str) -> usize {
                     step.obs
                 ));
             }
-            if !same_f64(&qpos, &want_qpos) || !same_f64(&qvel, &want[nq - 1..]) {
+            if !same_f64(&qpos, &want_qpos) || !same_f64(&qvel, want_qvel) {
                 msgs.push(format!(
-                    "state expected qpos {want_qpos:?} qvel {:?}, got qpos {qpos:?} qvel {qvel:?}",
-                    &want[nq - 1..]
+                    "state expected qpos {want_qpos:?} qvel {want_qvel:?}, got qpos {qpos:?} qvel {qvel:?}"
                 ));
             }
             if step.reward.to_bits() != ep.rewards[t].to_bits() {
@@ -275,4 +290,94 @@ fn half_cheetah_state_errors() {
     assert!(env.set_state(&bad).is_err());
     let classic = PhysicalState::Classic { state: vec![0.0] };
     assert!(env.set_state(&classic).is_err());
+}
+
+#[test]
+fn ant_matches_gymnasium() {
+    assert!(replay("Ant-v5") >= 370);
+}
+
+/// Both ends of Ant's episodes: falling out of the healthy z range, and a long run.
+#[test]
+fn ant_fixture_terminates_and_runs_long() {
+    let f = load("Ant-v5");
+    assert!(
+        f.episodes
+            .iter()
+            .filter(|e| e.terminated.last() == Some(&true))
+            .count()
+            >= 2
+    );
+    assert!(
+        f.episodes
+            .iter()
+            .any(|e| e.actions.len() >= 300 && !e.terminated.contains(&true))
+    );
+    for e in &f.episodes {
+        // Only the last step may terminate (the replay checks the flags too).
+        assert!(!e.terminated[..e.terminated.len() - 1].contains(&true));
+    }
+}
+
+#[test]
+fn hopper_matches_gymnasium() {
+    assert!(replay("Hopper-v5") >= 100);
+}
+
+#[test]
+fn walker2d_matches_gymnasium() {
+    assert!(replay("Walker2d-v5") >= 150);
+}
+
+/// Hopper and Walker2d fixtures: each episode ends by termination, and some observed
+/// velocities are clipped at 10 (where `qvels` and the observation differ).
+#[test]
+fn planar_fixtures_terminate_and_clip() {
+    for id in ["Hopper-v5", "Walker2d-v5"] {
+        let f = load(id);
+        let nq = f.episodes[0].qpos.len();
+        assert!(
+            f.episodes
+                .iter()
+                .any(|e| e.terminated.last() == Some(&true)),
+            "{id}"
+        );
+        let clipped = f.episodes.iter().any(|e| {
+            e.observations
+                .iter()
+                .zip(&e.qvels)
+                .any(|(o, v)| o[nq - 1..].iter().zip(v).any(|(a, b)| a != b))
+        });
+        assert!(clipped, "{id}: no clipped velocity");
+    }
+}
+
+/// Reset noise: Ant's `U(-0.1, 0.1)` on qpos around its initial pose (torso at z 0.75, the
+/// identity quaternion); Hopper's and Walker2d's `U(-5e-3, 5e-3)` on both qpos and qvel.
+#[test]
+fn reset_noise_sizes() {
+    let mut env = make("Ant-v5").unwrap();
+    let obs = env.reset(Some(5));
+    assert_eq!(obs.len(), 105);
+    assert_eq!(obs, env.reset(Some(5)));
+    let (qpos, _) = mujoco_state(&*env);
+    assert!(
+        (qpos[2] - 0.75).abs() <= 0.1 && (qpos[3] - 1.0).abs() <= 0.1,
+        "{qpos:?}"
+    );
+    // The observed contact forces are zero right after a reset (`mj_forward` leaves
+    // `cfrc_ext` as `mj_resetData` zeroed it).
+    assert!(obs[27..].iter().all(|&f| f == 0.0));
+    for (id, obs_len) in [("Hopper-v5", 11), ("Walker2d-v5", 17)] {
+        let mut env = make(id).unwrap();
+        let obs = env.reset(Some(7));
+        assert_eq!(obs.len(), obs_len);
+        assert_eq!(obs, env.reset(Some(7)));
+        let (_, qvel) = mujoco_state(&*env);
+        assert!(qvel.iter().all(|v| v.abs() <= 5e-3), "{id}: {qvel:?}");
+        assert!(
+            env.step(&Action::Continuous(vec![0.0; obs_len / 2 - 2]))
+                .is_ok()
+        );
+    }
 }

@@ -26,9 +26,13 @@
 //! dynamic loader's usual search); the model XMLs in `$BCO_MUJOCO_MODELS` if set, else in
 //! `third_party/mujoco/models` of the workspace this crate was built from.
 
+mod ant;
 mod half_cheetah;
+mod planar;
 
+pub use ant::Ant;
 pub use half_cheetah::HalfCheetah;
+pub use planar::{Hopper, HopperV5, Planar, PlanarSpec, Walker2d, Walker2dV5};
 
 use std::path::PathBuf;
 
@@ -65,7 +69,12 @@ pub(crate) fn model_path(id: &str, xml: &str) -> Result<PathBuf, EnvError> {
 }
 
 /// The model XML of each MuJoCo id here.
-const MODELS: &[(&str, &str)] = &[("HalfCheetah-v5", "half_cheetah.xml")];
+const MODELS: &[(&str, &str)] = &[
+    ("HalfCheetah-v5", "half_cheetah.xml"),
+    ("Ant-v5", "ant.xml"),
+    ("Hopper-v5", "hopper.xml"),
+    ("Walker2d-v5", "walker2d_v5.xml"),
+];
 
 /// For a MuJoCo id, whether its model XML is there ([`EnvError::Unavailable`] if not); `Ok`
 /// for any other id. [`crate::make`] calls it before making the env.
@@ -149,6 +158,17 @@ impl Sim {
         self.data.qvel()
     }
 
+    /// `data.xpos[body]`: the body frame's Cartesian position (of the last `mj_kinematics`,
+    /// which in `mj_step` runs before the integration).
+    pub fn body_xpos(&self, body: usize) -> [f64; 3] {
+        self.data.xpos()[body]
+    }
+
+    /// `data.cfrc_ext`: `nbody` rows of 6 (filled by `mj_rnePostConstraint`).
+    pub fn cfrc_ext(&self) -> &[[f64; 6]] {
+        self.data.cfrc_ext()
+    }
+
     /// `mj_resetData`, then Gymnasium's `set_state`: copy `qpos`, `qvel`, then `mj_forward`.
     /// The lengths must be `nq` and `nv` (checked by [`Sim::check_state`]).
     pub fn reset_to(&mut self, qpos: &[f64], qvel: &[f64]) {
@@ -159,7 +179,7 @@ impl Sim {
     }
 
     /// `init_qpos + U(-scale, scale)` and `init_qvel + scale * N(0, 1)`: the reset noise of
-    /// HalfCheetah, Hopper and Walker2d (`np_random.uniform` per qpos, then
+    /// HalfCheetah-v5 and Ant-v5 (`np_random.uniform` per qpos, then
     /// `np_random.standard_normal` per qvel).
     pub fn noisy_init(&self, rng: &mut EnvRng, scale: f64) -> (Vec<f64>, Vec<f64>) {
         use rand::Rng;
@@ -177,6 +197,20 @@ impl Sim {
                 v + scale * z
             })
             .collect();
+        (qpos, qvel)
+    }
+
+    /// `init_qpos + U(-scale, scale)` and `init_qvel + U(-scale, scale)`: the reset noise of
+    /// Hopper-v5 and Walker2d-v5 (`np_random.uniform` per qpos, then per qvel).
+    pub fn uniform_init(&self, rng: &mut EnvRng, scale: f64) -> (Vec<f64>, Vec<f64>) {
+        use rand::Rng;
+        let mut noisy = |init: &[f64]| -> Vec<f64> {
+            init.iter()
+                .map(|&q| q + (-scale + (scale - -scale) * rng.random::<f64>()))
+                .collect()
+        };
+        let qpos = noisy(&self.init_qpos);
+        let qvel = noisy(&self.init_qvel);
         (qpos, qvel)
     }
 
@@ -231,41 +265,51 @@ impl Sim {
     }
 }
 
-/// `np.sum` of a float32 array, as NumPy 2 computes it: the reduction starts from the identity
-/// 0 and adds NumPy's pairwise sum (`FLOAT_pairwise_sum`: a plain loop below 8 elements, 8
-/// accumulators up to 128, halves beyond), all in float32. (Checked against NumPy 2.4 on
-/// lengths 3 to 300; for an action of 6 or 8 values it is the plain left-to-right sum.)
+/// `np.sum` of a float32 array, as NumPy 2 computes it: NumPy's pairwise sum
+/// (`FLOAT_pairwise_sum`: a plain loop below 8 elements, 8 accumulators up to 128, halves
+/// beyond), all in float32. (Checked against NumPy 2.4 on lengths 3 to 300; for an action of
+/// 6 values it is the plain left-to-right sum, for 8 values the tree
+/// `((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))`.)
 pub(crate) fn np_sum_f32(a: &[f32]) -> f32 {
-    pairwise_sum_f32(a)
+    pairwise_sum(a)
 }
 
-fn pairwise_sum_f32(a: &[f32]) -> f32 {
+/// `np.sum` of a float64 array (`DOUBLE_pairwise_sum`, the same scheme as [`np_sum_f32`]).
+/// A C-contiguous 2-D array such as `cfrc_ext` is summed as its flattened rows.
+pub(crate) fn np_sum_f64(a: &[f64]) -> f64 {
+    pairwise_sum(a)
+}
+
+fn pairwise_sum<T>(a: &[T]) -> T
+where
+    T: Copy + Default + std::ops::Add<Output = T>,
+{
     let n = a.len();
     if n < 8 {
-        let mut res = 0.0f32;
+        let mut res = T::default();
         for &x in a {
-            res += x;
+            res = res + x;
         }
         res
     } else if n <= 128 {
-        let mut r = [0.0f32; 8];
+        let mut r = [T::default(); 8];
         r.copy_from_slice(&a[..8]);
         let mut i = 8;
         while i < n - n % 8 {
             for j in 0..8 {
-                r[j] += a[i + j];
+                r[j] = r[j] + a[i + j];
             }
             i += 8;
         }
         let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
         for &x in &a[i..] {
-            res += x;
+            res = res + x;
         }
         res
     } else {
         let mut n2 = n / 2;
         n2 -= n2 % 8;
-        pairwise_sum_f32(&a[..n2]) + pairwise_sum_f32(&a[n2..])
+        pairwise_sum(&a[..n2]) + pairwise_sum(&a[n2..])
     }
 }
 

@@ -1,0 +1,177 @@
+//! Hopper-v5 and Walker2d-v5 (`gymnasium.envs.mujoco.{hopper_v5.HopperEnv,
+//! walker2d_v5.Walker2dEnv}`, defaults): the planar walkers that differ only in the model and
+//! the health check.
+//!
+//! `frame_skip` 4 (`dt` 0.008). Observation `qpos[1:]` + `np.clip(qvel, -10, 10)` (float64 in
+//! Gymnasium, `Box(-inf, inf)`). Reward `(x_velocity + healthy_reward) - ctrl_cost` with
+//! `x_velocity = (qpos[0] after - qpos[0] before) / dt` (float64, times the weight 1.0),
+//! `healthy_reward = is_healthy * 1.0` (0 on the step that ends unhealthy) and
+//! `ctrl_cost = 1e-3 * np.sum(np.square(action))`, float32 (NEP 50; the weight rounded to
+//! float32), widened only when it is subtracted. Terminates when not healthy. Reset:
+//! `qpos = init_qpos + U(-5e-3, 5e-3)`, `qvel = init_qvel + U(-5e-3, 5e-3)` (uniform on both,
+//! unlike HalfCheetah and Ant).
+
+use std::marker::PhantomData;
+
+use super::{Sim, control_cost};
+use crate::classic::{continuous_action, reset_needed};
+use crate::{Action, Env, EnvError, EnvRng, PhysicalState, Space, Step, seeded_rng};
+
+const FRAME_SKIP: usize = 4;
+const FORWARD_REWARD_WEIGHT: f64 = 1.0;
+const CTRL_COST_WEIGHT: f64 = 1e-3;
+const HEALTHY_REWARD: f64 = 1.0;
+const RESET_NOISE_SCALE: f64 = 5e-3;
+const VELOCITY_CLIP: f64 = 10.0;
+
+/// What tells one planar walker from another.
+pub trait PlanarSpec: Send + 'static {
+    const ID: &'static str;
+    const XML: &'static str;
+    /// `is_healthy` from the float64 `qpos` and `qvel`.
+    fn is_healthy(qpos: &[f64], qvel: &[f64]) -> bool;
+}
+
+/// Hopper-v5: `hopper.xml`, three joint torques in [-1, 1].
+pub enum HopperV5 {}
+
+impl PlanarSpec for HopperV5 {
+    const ID: &'static str = "Hopper-v5";
+    const XML: &'static str = "hopper.xml";
+
+    /// Every value of `state_vector()[2:]` (`qpos[2:]`, then `qvel`) strictly inside
+    /// (-100, 100) (so not NaN), `0.7 < qpos[1] < inf` and `-0.2 < qpos[2] < 0.2`.
+    fn is_healthy(qpos: &[f64], qvel: &[f64]) -> bool {
+        let (z, angle) = (qpos[1], qpos[2]);
+        let healthy_state = qpos[2..]
+            .iter()
+            .chain(qvel)
+            .all(|&s| -100.0 < s && s < 100.0);
+        healthy_state && 0.7 < z && z < f64::INFINITY && -0.2 < angle && angle < 0.2
+    }
+}
+
+/// Walker2d-v5: `walker2d_v5.xml`, six joint torques in [-1, 1].
+pub enum Walker2dV5 {}
+
+impl PlanarSpec for Walker2dV5 {
+    const ID: &'static str = "Walker2d-v5";
+    const XML: &'static str = "walker2d_v5.xml";
+
+    /// `0.8 < qpos[1] < 2.0` and `-1.0 < qpos[2] < 1.0` (no check on the velocities).
+    fn is_healthy(qpos: &[f64], _qvel: &[f64]) -> bool {
+        let (z, angle) = (qpos[1], qpos[2]);
+        0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0
+    }
+}
+
+/// Hopper-v5.
+pub type Hopper = Planar<HopperV5>;
+/// Walker2d-v5.
+pub type Walker2d = Planar<Walker2dV5>;
+
+/// A planar walker of Gymnasium v5.
+pub struct Planar<S: PlanarSpec> {
+    sim: Sim,
+    started: bool,
+    rng: EnvRng,
+    observation_space: Space,
+    action_space: Space,
+    spec: PhantomData<fn() -> S>,
+}
+
+impl<S: PlanarSpec> Planar<S> {
+    /// Load the model; [`EnvError::Unavailable`] when its XML is missing.
+    pub fn new() -> Result<Self, EnvError> {
+        let sim = Sim::load(S::ID, S::XML, FRAME_SKIP)?;
+        let (low, high) = sim.ctrl_bounds();
+        let obs_dim = sim.nq() + sim.nv() - 1;
+        Ok(Self {
+            observation_space: Space::uniform_box(f32::NEG_INFINITY, f32::INFINITY, obs_dim),
+            action_space: Space::boxed(low, high),
+            sim,
+            started: false,
+            rng: seeded_rng(0),
+            spec: PhantomData,
+        })
+    }
+
+    /// `np.concatenate((qpos[1:], np.clip(qvel, -10, 10)))`, rounded to float32.
+    fn obs(&self) -> Vec<f32> {
+        let qvel = self
+            .sim
+            .qvel()
+            .iter()
+            .map(|&v| v.clamp(-VELOCITY_CLIP, VELOCITY_CLIP));
+        self.sim.qpos()[1..]
+            .iter()
+            .copied()
+            .chain(qvel)
+            .map(|x| x as f32)
+            .collect()
+    }
+}
+
+impl<S: PlanarSpec> Env for Planar<S> {
+    fn id(&self) -> &str {
+        S::ID
+    }
+
+    fn observation_space(&self) -> &Space {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        if let Some(seed) = seed {
+            self.rng = seeded_rng(seed);
+        }
+        let (qpos, qvel) = self.sim.uniform_init(&mut self.rng, RESET_NOISE_SCALE);
+        self.sim.reset_to(&qpos, &qvel);
+        self.started = true;
+        self.obs()
+    }
+
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        let a = continuous_action(&self.action_space, S::ID, action)?;
+        if !self.started {
+            return Err(reset_needed(S::ID));
+        }
+        let x_before = self.sim.qpos()[0];
+        self.sim.do_simulation(a);
+        let x_after = self.sim.qpos()[0];
+        let x_velocity = (x_after - x_before) / self.sim.dt();
+        let healthy = S::is_healthy(self.sim.qpos(), self.sim.qvel());
+        let forward_reward = FORWARD_REWARD_WEIGHT * x_velocity;
+        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
+        let ctrl_cost = control_cost(CTRL_COST_WEIGHT, a);
+        Ok(Step {
+            obs: self.obs(),
+            reward: (forward_reward + healthy_reward) - f64::from(ctrl_cost),
+            terminated: !healthy,
+            truncated: false,
+        })
+    }
+
+    /// `{qpos, qvel}`; both empty before the first reset or `set_state`.
+    fn state(&self) -> PhysicalState {
+        if self.started {
+            self.sim.state()
+        } else {
+            PhysicalState::Mujoco {
+                qpos: Vec::new(),
+                qvel: Vec::new(),
+            }
+        }
+    }
+
+    fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {
+        let (qpos, qvel) = self.sim.check_state(S::ID, state)?;
+        self.sim.reset_to(qpos, qvel);
+        self.started = true;
+        Ok(self.obs())
+    }
+}
