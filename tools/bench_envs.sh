@@ -8,7 +8,7 @@ STEPS=${STEPS:-2000000}
 PY_STEPS=${PY_STEPS:-200000}
 cargo build --release --locked -p bco-cli >&2
 out=$(mktemp)
-target/release/bco bench --steps "$STEPS" | tee -a "$out"
+"${CARGO_TARGET_DIR:-target}"/release/bco bench --steps "$STEPS" | tee -a "$out"
 python3 tools/bench_gymnasium.py --steps "$PY_STEPS" | tee -a "$out"
 python3 - "$out" <<'PY'
 import json, sys

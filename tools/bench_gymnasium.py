@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Steps per second of Gymnasium's MountainCar-v0 and CartPole-v1 (single thread).
+"""Steps per second of Gymnasium envs (single thread): MountainCar-v0 and CartPole-v1 by default.
 
-    python3 tools/bench_gymnasium.py [--steps 200000]
+    python3 tools/bench_gymnasium.py [--steps 200000] [--envs HalfCheetah-v5,Ant-v5]
 
 Each env comes from `gym.make` (TimeLimit, OrderEnforcing and PassiveEnvChecker included, as
 the Rust `make` includes its time limit), steps a fixed sequence of random actions, and resets
@@ -22,7 +22,11 @@ import numpy as np
 def bench(env_id, steps, warmup=2000):
     env = gym.make(env_id)
     rng = np.random.default_rng(0)
-    actions = [int(a) for a in rng.integers(env.action_space.n, size=4096)]
+    space = env.action_space
+    if isinstance(space, gym.spaces.Discrete):
+        actions = [int(a) for a in rng.integers(space.n, size=4096)]
+    else:  # Box: uniform in the bounds, float32 as `action_space.sample()` gives
+        actions = list(rng.uniform(space.low, space.high, size=(4096, *space.shape)).astype(np.float32))
     env.reset(seed=0)
 
     def run(n):
@@ -42,9 +46,11 @@ def bench(env_id, steps, warmup=2000):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--envs", default="MountainCar-v0,CartPole-v1", help="comma-separated ids")
     args = parser.parse_args()
-    for env_id in ["MountainCar-v0", "CartPole-v1"]:
+    for env_id in args.envs.split(","):
         row = {"bench": "env_step", "impl": "gymnasium", "env": env_id}
+        row["steps"] = args.steps
         row["steps_per_s"] = round(bench(env_id, args.steps), 1)
         print(json.dumps(row))
 

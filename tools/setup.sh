@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install what bco needs to build and test on a fresh Debian machine: the HDF5 C library
-# (for Minari datasets) and, for the Python interop and fixture tools, the pinned Python
-# packages. Safe to run again: it skips what is already there.
+# (for Minari datasets), the MuJoCo C library and models (tools/setup_mujoco.sh, from PyPI
+# wheels; the CLI's default `mujoco` feature links it) and, for the Python interop and fixture
+# tools, the pinned Python packages. Safe to run again: it skips what is already there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,6 +15,9 @@ if ! pkg-config --exists hdf5 2>/dev/null; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
 fi
+
+# libmujoco.so and the model XMLs into third_party/mujoco/ (needs only `pip download`).
+tools/setup_mujoco.sh
 
 # Python is optional: without it the interop tests skip with a message. In CI it must work.
 if command -v python3 >/dev/null 2>&1; then

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Fetch the MuJoCo C library 3.17.0 and Gymnasium 1.4.0's MuJoCo model XMLs into
-# third_party/mujoco/ (git-ignored), for `cargo ... --features mujoco` on crates/bco-envs.
+# third_party/mujoco/ (git-ignored), for the `mujoco` feature (bco-envs; on by default in the
+# CLI, so `cargo test --workspace` needs it). tools/setup.sh runs this.
 #
 #     tools/setup_mujoco.sh            # idempotent: does nothing when everything is present
 #     tools/setup_mujoco.sh --python   # also `pip install -r tools/requirements-mujoco.txt`

@@ -3,8 +3,8 @@
 //! mujoco-rs links it from (`MUJOCO_DYNAMIC_LINK_DIR`, set by .cargo/config.toml to
 //! third_party/mujoco/lib, which tools/setup_mujoco.sh fills).
 //!
-//! `cargo::rustc-link-arg` reaches only this package's own link targets: a binary crate that
-//! depends on bco-envs with the feature needs the same two lines in its own build script.
+//! `cargo::rustc-link-arg` reaches only this package's own link targets: the crates that link
+//! bco-envs (bco-demos, bco, bco-cli) add the same rpath in their own build.rs.
 //! The directory is also baked in as `BCO_MUJOCO_LIB_DIR` for error messages.
 
 use std::path::PathBuf;

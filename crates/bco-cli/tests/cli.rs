@@ -613,3 +613,122 @@ fn train_report_and_eval_a_checkpoint() {
     .unwrap();
     fails(&["run", bad_toml.to_str().unwrap()], &["bad.toml", "demos"]);
 }
+
+/// The MuJoCo envs (the CLI's default `mujoco` feature): listed, replayed bit for bit through
+/// the binary, collected from and evaluated.
+#[cfg(feature = "mujoco")]
+mod mujoco {
+    use super::*;
+
+    #[test]
+    fn envs_lists_the_mujoco_envs() {
+        let out = ok(&["envs"]);
+        for id in ["HalfCheetah-v5", "Ant-v5", "Hopper-v5", "Walker2d-v5"] {
+            let line = out
+                .lines()
+                .find(|l| l.starts_with(id))
+                .unwrap_or_else(|| panic!("{id} missing"));
+            assert!(line.trim_end().ends_with("1000"), "{line}");
+        }
+    }
+
+    /// The first HalfCheetah-v5 fixture episode (1000 steps, truncated) from its `qpos`/`qvel`.
+    #[test]
+    fn replay_matches_the_half_cheetah_fixture() {
+        let dir = tempfile::tempdir().unwrap();
+        let fx = fixture("HalfCheetah-v5");
+        let ep = &fx["episodes"][0];
+        let s = write(
+            dir.path(),
+            "s.json",
+            &serde_json::json!({ "qpos": ep["qpos"], "qvel": ep["qvel"] }).to_string(),
+        );
+        let lines: Vec<String> = ep["actions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a.to_string())
+            .collect();
+        let a = write(dir.path(), "a.jsonl", &lines.join("\n"));
+        let out = ok(&[
+            "replay",
+            "--env",
+            "HalfCheetah-v5",
+            "--state",
+            s.to_str().unwrap(),
+            "--actions",
+            a.to_str().unwrap(),
+        ]);
+        let got: Vec<serde_json::Value> = out
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let bits32 = |v: &serde_json::Value| -> Vec<u32> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| (x.as_f64().unwrap() as f32).to_bits())
+                .collect()
+        };
+        assert_eq!(got.len(), lines.len(), "number of steps");
+        for (t, g) in got.iter().enumerate() {
+            assert_eq!(
+                bits32(&g["obs"]),
+                bits32(&ep["observations"][t]),
+                "step {t}: obs"
+            );
+            assert_eq!(
+                g["reward"].as_f64().unwrap().to_bits(),
+                ep["rewards"][t].as_f64().unwrap().to_bits(),
+                "step {t}: reward"
+            );
+            assert_eq!(g["terminated"], ep["terminated"][t], "step {t}");
+            assert_eq!(g["truncated"], ep["truncated"][t], "step {t}");
+        }
+        assert_eq!(got.last().unwrap()["truncated"], true);
+    }
+
+    #[test]
+    fn collect_and_eval_random_policies() {
+        let dir = tempfile::tempdir().unwrap();
+        let demos = dir.path().join("ant");
+        let out = ok(&[
+            "demos",
+            "collect",
+            "--env",
+            "Ant-v5",
+            "--expert",
+            "random",
+            "--noise-variance",
+            "0.04",
+            "--episodes",
+            "2",
+            "--seed",
+            "1",
+            "--out",
+            demos.to_str().unwrap(),
+        ]);
+        assert!(out.contains("wrote 2 episodes"), "{out}");
+        let info: serde_json::Value =
+            serde_json::from_str(&ok(&["demos", "info", demos.to_str().unwrap(), "--json"]))
+                .unwrap();
+        assert_eq!(info["episodes"], 2);
+        assert_eq!(info["env_id"], "Ant-v5");
+        let json: serde_json::Value = serde_json::from_str(&ok(&[
+            "eval",
+            "--env",
+            "HalfCheetah-v5",
+            "--policy",
+            "random",
+            "--episodes",
+            "3",
+            "--seed",
+            "1",
+            "--json",
+        ]))
+        .unwrap();
+        let mean = json["return"]["mean"].as_f64().unwrap();
+        // Random torques: about -0.1 × ‖a‖² ≈ -0.2 a step in control cost, little progress.
+        assert!((-600.0..100.0).contains(&mean), "{mean}");
+    }
+}

@@ -85,6 +85,55 @@ pub fn check_available(id: &str) -> Result<(), EnvError> {
     }
 }
 
+/// The frame skip of each MuJoCo id here (Gymnasium's `frame_skip`).
+const FRAME_SKIPS: &[(&str, usize)] = &[
+    ("HalfCheetah-v5", 5),
+    ("Ant-v5", 5),
+    ("Hopper-v5", 4),
+    ("Walker2d-v5", 4),
+];
+
+/// Whether `id` is one of the MuJoCo envs here.
+pub fn is_mujoco(id: &str) -> bool {
+    MODELS.iter().any(|(i, _)| *i == id)
+}
+
+/// For `bco bench`: seconds that `steps` env steps of `id` cost in raw MuJoCo, with nothing of
+/// the env around them. Loads the model, then per step copies the next of `actions` (cycled)
+/// into `ctrl` and calls `mj_step` `frame_skip` times; every `episode_len` steps `mj_resetData`.
+pub fn time_bare_mj_steps(
+    id: &str,
+    actions: &[Vec<f32>],
+    steps: usize,
+    episode_len: usize,
+) -> Result<f64, EnvError> {
+    let unknown = || EnvError::Unavailable {
+        id: id.to_string(),
+        why: "not a MuJoCo env".to_string(),
+    };
+    let (_, xml) = MODELS.iter().find(|(i, _)| *i == id).ok_or_else(unknown)?;
+    let (_, frame_skip) = FRAME_SKIPS
+        .iter()
+        .find(|(i, _)| *i == id)
+        .ok_or_else(unknown)?;
+    let mut sim = Sim::load(id, xml, *frame_skip)?;
+    let data = &mut sim.data;
+    let start = std::time::Instant::now();
+    for i in 0..steps {
+        if episode_len > 0 && i % episode_len == 0 {
+            data.reset();
+        }
+        for (c, &a) in data.ctrl_mut().iter_mut().zip(&actions[i % actions.len()]) {
+            *c = f64::from(a);
+        }
+        for _ in 0..*frame_skip {
+            data.step();
+        }
+        std::hint::black_box(data.qpos());
+    }
+    Ok(start.elapsed().as_secs_f64())
+}
+
 /// Stop MuJoCo's default log handler from appending every warning to `MUJOCO_LOG.TXT` in the
 /// working directory (the model XMLs use the deprecated `settotalmass`, so each load warns).
 /// Warnings still go to the console, as under Gymnasium.
