@@ -199,7 +199,7 @@ pub fn run(
         threads: config.threads,
         normalization: normalization.clone(),
     };
-    let mut persist = run.observer(observer, config, &normalization);
+    let mut persist = run.observer(observer, config);
     let state = match config.algo {
         Algo::Bc => crate::bc::train(
             &config.bc.clone().unwrap_or_default(),

@@ -167,13 +167,11 @@ impl RunDir {
         &'a self,
         inner: &'a mut dyn Observer,
         config: &'a ExperimentConfig,
-        normalization: &'a Normalization,
     ) -> Persist<'a> {
         Persist {
             run: self,
             inner,
             config,
-            normalization,
         }
     }
 
@@ -257,7 +255,6 @@ pub struct Persist<'a> {
     run: &'a RunDir,
     inner: &'a mut dyn Observer,
     config: &'a ExperimentConfig,
-    normalization: &'a Normalization,
 }
 
 impl Observer for Persist<'_> {
@@ -295,7 +292,6 @@ impl Observer for Persist<'_> {
         };
         let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
         bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
-        let _ = self.normalization;
         self.inner.iteration_done(state)
     }
 
