@@ -24,7 +24,8 @@ pub struct CollectArgs {
     /// Gymnasium env id.
     #[arg(long)]
     env: String,
-    /// `scripted` (MountainCar) or `random`.
+    /// `scripted` (MountainCar), `random`, or a policy file (`bco expert train`'s
+    /// `policy.safetensors`).
     #[arg(long)]
     expert: String,
     #[command(flatten)]
@@ -108,7 +109,14 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
             dataset_id: args
                 .dataset_id
                 .clone()
-                .unwrap_or_else(|| format!("{env_name}/{}-v0", args.expert)),
+                .unwrap_or_else(|| {
+                    // A policy file's path is no Minari name.
+                    let name = match args.expert.as_str() {
+                        n @ ("random" | "scripted") => n,
+                        _ => "expert",
+                    };
+                    format!("{env_name}/{name}-v0")
+                }),
             algorithm_name: Some(described),
             author: None,
             description: Some(format!(

@@ -1,10 +1,7 @@
 //! `bco eval`: mean ± std return of a policy. For `random` and the expert these are the
 //! constants of normalized reward; they are cached where `bco train` looks for them.
 
-use std::path::Path;
-
-use anyhow::{Result, bail};
-use bco::nn::{Net, NetPolicy};
+use anyhow::Result;
 use bco_demos::rollout::ReturnStats;
 use bco_demos::{RolloutConfig, evaluate};
 
@@ -16,7 +13,8 @@ pub struct Args {
     /// Gymnasium env id.
     #[arg(long)]
     env: String,
-    /// `random`, `scripted`, or a checkpoint (`RUN/checkpoints/policy.safetensors`).
+    /// `random`, `scripted`, or a policy file (`RUN/checkpoints/policy.safetensors`, an expert's
+    /// `policy.safetensors`).
     #[arg(long)]
     policy: String,
     #[command(flatten)]
@@ -72,51 +70,17 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-/// Evaluate a policy checkpoint, after checking that it was trained on this env.
+/// Evaluate a policy checkpoint (optionally as an epsilon-expert).
 fn checkpoint_return(args: &Args, threads: Option<usize>) -> Result<ReturnStats> {
-    let path = Path::new(&args.policy);
-    if !path.exists() {
-        bail!(
-            "`{}` is neither `random`, `scripted` nor an existing checkpoint file",
-            args.policy
-        );
-    }
-    if args.noise.noise()?.is_some() {
-        bail!("--epsilon / --noise-variance apply to random and scripted policies only");
-    }
-    let (net, meta) = Net::load(path)?;
-    let trained_on = meta.get("env_id").and_then(|v| v.as_str()).unwrap_or("");
-    if trained_on != args.env {
-        bail!(
-            "{} was trained on `{trained_on}`, not {}; evaluate it with --env {trained_on}",
-            path.display(),
-            args.env
-        );
-    }
-    if meta.get("role").and_then(|v| v.as_str()) == Some("inverse_model") {
-        bail!(
-            "{} is an inverse dynamics model, not a policy; use checkpoints/policy.safetensors",
-            path.display()
-        );
-    }
     let spec = bco_envs::spec(&args.env)?;
-    let probe = spec.make();
-    if net.in_dim() != probe.observation_space().flat_dim() {
-        bail!(
-            "{} takes inputs of size {}, but {} observations have {}",
-            path.display(),
-            net.in_dim(),
-            args.env,
-            probe.observation_space().flat_dim()
-        );
-    }
-    let policy = NetPolicy::new(net);
+    let action_space = spec.make().action_space().clone();
+    let (policy, _) = crate::policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
     let bar = progress::episodes(args.episodes, "eval");
     let config = RolloutConfig {
         threads,
         ..RolloutConfig::new(args.episodes, args.seed)
     };
-    let stats = evaluate(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
+    let stats = evaluate(|| spec.make(), policy.as_ref(), &config, &|_| bar.inc(1))?;
     bar.finish_and_clear();
     Ok(stats)
 }

@@ -6,6 +6,7 @@ mod bench;
 mod demos;
 mod envs;
 mod eval;
+mod expert;
 mod policies;
 mod progress;
 mod replay;
@@ -36,6 +37,9 @@ enum Command {
     /// Collect, inspect and convert demonstrations.
     #[command(subcommand)]
     Demos(demos::Command),
+    /// Train experts (SAC) whose demonstrations the learners imitate.
+    #[command(subcommand)]
+    Expert(expert::Command),
     /// Mean ± std return of a policy: the constants of normalized reward.
     Eval(eval::Args),
     /// Train a learner (bc, bco, bco-star) on demonstrations, in a run directory.
@@ -62,6 +66,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay::run(a),
         Command::Demos(c) => demos::run(c, cli.threads),
         Command::Eval(a) => eval::run(a, cli.threads),
+        Command::Expert(c) => expert::run(c, cli.threads),
         Command::Train(a) => train::train(a, cli.threads),
         Command::Run(a) => train::run(a, cli.threads),
         Command::Report(a) => report::run(a),

@@ -16,6 +16,7 @@ pub mod evaluation;
 pub mod experiment;
 pub mod nn;
 pub mod normalize;
+pub mod rl;
 pub mod run;
 
 pub use error::Error;

@@ -23,11 +23,12 @@ use super::mlp::{Dense, Head, Net, Standardizer};
 /// | `layers.{k}.bias`     | `[out]`       | layer `k`'s biases                              |
 /// | `standardizer.mean`   | `[in_dim]`    | inputs are fed as `(x - mean) / std`            |
 /// | `standardizer.std`    | `[in_dim]`    |                                                 |
-/// | `head.low`/`head.high`| `[dim]`       | continuous heads only: the clipping bounds      |
+/// | `head.low`/`head.high`| `[dim]`       | continuous and tanh-Gaussian heads: the bounds  |
 ///
 /// `__metadata__` has `"format": "bco-nn"` and `"bco_nn"`: a JSON string
 /// `{"format_version": 1, "in_dim", "hidden", "head": {"kind": "discrete", "n"} | {"kind":
-/// "continuous", "dim"}, "metadata": <the caller's JSON>}`. Layers are the hidden ones in
+/// "continuous", "dim"} | {"kind": "tanh_gaussian", "dim"}, "metadata": <the caller's JSON>}`
+/// (a `tanh_gaussian` head has `2 * dim` outputs: means, then log standard deviations). Layers are the hidden ones in
 /// order, then the output layer; hidden layers are followed by a ReLU.
 ///
 /// `safetensors.torch.load_file` reads it in PyTorch: `layers.{k}.weight` and `.bias` are
@@ -43,6 +44,7 @@ const HEADER_KEY: &str = "bco_nn";
 enum FileHead {
     Discrete { n: usize },
     Continuous { dim: usize },
+    TanhGaussian { dim: usize },
 }
 
 #[derive(Serialize, Deserialize)]
@@ -81,6 +83,7 @@ impl Net {
         let head = match &self.head {
             Head::Discrete { n } => FileHead::Discrete { n: *n },
             Head::Continuous { dim, .. } => FileHead::Continuous { dim: *dim },
+            Head::TanhGaussian { dim, .. } => FileHead::TanhGaussian { dim: *dim },
         };
         let header = Header {
             format_version: FORMAT_VERSION,
@@ -112,7 +115,9 @@ impl Net {
             vec![in_dim],
             bytes_of(&self.standardizer.std),
         ));
-        if let Head::Continuous { dim, low, high } = &self.head {
+        if let Head::Continuous { dim, low, high } | Head::TanhGaussian { dim, low, high } =
+            &self.head
+        {
             tensors.push(("head.low".into(), vec![*dim], bytes_of(low)));
             tensors.push(("head.high".into(), vec![*dim], bytes_of(high)));
         }
@@ -186,6 +191,7 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
     let out_dim = match header.head {
         FileHead::Discrete { n } => n,
         FileHead::Continuous { dim } => dim,
+        FileHead::TanhGaussian { dim } => 2 * dim,
     };
     if out_dim == 0 {
         return Err("header: the head has 0 outputs".into());
@@ -252,7 +258,7 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
     }
     let head = match header.head {
         FileHead::Discrete { n } => Head::Discrete { n },
-        FileHead::Continuous { dim } => {
+        FileHead::Continuous { dim } | FileHead::TanhGaussian { dim } => {
             let low = get("head.low".into(), &[dim])?;
             let high = get("head.high".into(), &[dim])?;
             if let Some(k) =
@@ -263,7 +269,10 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
                     low[k], high[k]
                 ));
             }
-            Head::Continuous { dim, low, high }
+            match header.head {
+                FileHead::TanhGaussian { .. } => Head::TanhGaussian { dim, low, high },
+                _ => Head::Continuous { dim, low, high },
+            }
         }
     };
     let mut unexpected: Vec<&str> = st

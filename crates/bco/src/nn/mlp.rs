@@ -15,6 +15,15 @@ pub enum Head {
         low: Vec<f32>,
         high: Vec<f32>,
     },
+    /// A tanh-squashed Gaussian over a `dim`-dimensional box `[low, high]` (SAC's actor): the
+    /// `2 * dim` outputs are the mean and the log standard deviation of the Gaussian before the
+    /// squashing. The action is the squashed mean, `tanh(mean)` mapped from `[-1, 1]` onto the
+    /// box ([`squash`]); [`crate::rl::sample_squashed`] draws from the distribution.
+    TanhGaussian {
+        dim: usize,
+        low: Vec<f32>,
+        high: Vec<f32>,
+    },
 }
 
 impl Head {
@@ -23,6 +32,7 @@ impl Head {
         match self {
             Head::Discrete { n } => *n,
             Head::Continuous { dim, .. } => *dim,
+            Head::TanhGaussian { dim, .. } => 2 * dim,
         }
     }
 
@@ -36,8 +46,19 @@ impl Head {
                     .map(|(&y, (&lo, &hi))| y.max(lo).min(hi))
                     .collect(),
             ),
+            Head::TanhGaussian { dim, low, high } => {
+                Action::Continuous(squash(out[..*dim].iter().map(|m| m.tanh()), low, high))
+            }
         }
     }
+}
+
+/// Map values in `[-1, 1]` onto the box `[low, high]` (Stable-Baselines3's `unscale_action`):
+/// `low + (y + 1) / 2 * (high - low)`.
+pub fn squash(y: impl Iterator<Item = f32>, low: &[f32], high: &[f32]) -> Vec<f32> {
+    y.zip(low.iter().zip(high))
+        .map(|(y, (&lo, &hi))| lo + 0.5 * (y + 1.0) * (hi - lo))
+        .collect()
 }
 
 /// Index of the largest value; the first one on ties (as `numpy.argmax`).
@@ -199,6 +220,19 @@ impl Scratch {
 }
 
 impl Net {
+    /// A network over raw inputs (an identity standardizer), as RL trains them.
+    pub(crate) fn plain(layers: Vec<Dense>, head: Head) -> Net {
+        let in_dim = layers.first().map_or(0, |l| l.in_dim);
+        Net {
+            layers,
+            standardizer: Standardizer {
+                mean: vec![0.0; in_dim],
+                std: vec![1.0; in_dim],
+            },
+            head,
+        }
+    }
+
     /// Input dimension.
     pub fn in_dim(&self) -> usize {
         self.standardizer.mean.len()

@@ -2,7 +2,7 @@
 //! with the best weights kept.
 
 use bco_envs::EnvRng;
-use burn::module::{Module, Param};
+use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData, activation};
@@ -195,12 +195,12 @@ pub struct FitReport {
 
 /// The burn twin of [`Net`]'s layers, for training.
 #[derive(Module, Debug)]
-pub(super) struct BurnMlp {
+pub(crate) struct BurnMlp {
     layers: Vec<Linear>,
 }
 
 impl BurnMlp {
-    pub(super) fn from_dense(layers: &[Dense], device: &Device) -> Self {
+    pub(crate) fn from_dense(layers: &[Dense], device: &Device) -> Self {
         let layers = layers
             .iter()
             .map(|l| Linear {
@@ -217,7 +217,61 @@ impl BurnMlp {
         Self { layers }
     }
 
-    pub(super) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+    /// As [`BurnMlp::from_dense`], with parameter ids `first_id, first_id + 1, ...` (weight,
+    /// bias, layer by layer) instead of random ones, so that an optimizer state saved with one
+    /// run's modules loads into another's (burn keys optimizer state by parameter id).
+    pub(crate) fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
+        fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
+            let t = Tensor::from_data(data, device);
+            let t = if device.is_autodiff() { t.require_grad() } else { t };
+            Param::initialized(ParamId::from(id), t)
+        }
+        let layers = layers
+            .iter()
+            .enumerate()
+            .map(|(k, l)| Linear {
+                weight: param(
+                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
+                    first_id + 2 * k as u64,
+                    device,
+                ),
+                bias: Some(param(
+                    TensorData::new(l.b.clone(), [l.out_dim]),
+                    first_id + 2 * k as u64 + 1,
+                    device,
+                )),
+            })
+            .collect();
+        Self { layers }
+    }
+
+    /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
+    /// update); both must have the same shape, and `source` is read without gradients.
+    pub(crate) fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
+        let mix = |t: &Param<Tensor<2>>, s: &Param<Tensor<2>>| {
+            let v = t.val().mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
+            Param::initialized(t.id, v)
+        };
+        let mix1 = |t: &Param<Tensor<1>>, s: &Param<Tensor<1>>| {
+            let v = t.val().mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
+            Param::initialized(t.id, v)
+        };
+        let layers = self
+            .layers
+            .iter()
+            .zip(&source.layers)
+            .map(|(t, s)| Linear {
+                weight: mix(&t.weight, &s.weight),
+                bias: match (&t.bias, &s.bias) {
+                    (Some(tb), Some(sb)) => Some(mix1(tb, sb)),
+                    _ => None,
+                },
+            })
+            .collect();
+        Self { layers }
+    }
+
+    pub(crate) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         for (k, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);
@@ -228,7 +282,7 @@ impl BurnMlp {
         x
     }
 
-    pub(super) fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+    pub(crate) fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
         self.layers
             .iter()
             .map(|l| {
@@ -249,7 +303,7 @@ impl BurnMlp {
     }
 }
 
-fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
+pub(crate) fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
     t.into_data()
         .try_into_vec::<f32>()
         .map_err(|e| NnError::Backend(format!("reading a tensor: {e:?}")))
@@ -269,7 +323,7 @@ fn loss_sum(out: Tensor<2>, y: Tensor<2>, discrete: bool) -> Tensor<1> {
 
 /// PyTorch's default `nn.Linear` initialization: weights and biases `U(-k, k)`,
 /// `k = 1/sqrt(fan_in)`.
-fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
+pub(crate) fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
     dims.windows(2)
         .map(|d| {
             let (in_dim, out_dim) = (d[0], d[1]);

@@ -1,0 +1,485 @@
+//! The expert run directory: what `bco expert train` leaves behind, and how it resumes.
+//!
+//! ```text
+//! RUN/config.toml                  the resolved config
+//! RUN/progress.csv                 a row every `log_interval` environment steps
+//! RUN/policy.safetensors           the latest actor (`bco eval --policy`, `--expert PATH`)
+//! RUN/policy_best.safetensors      the actor of the best periodic evaluation
+//! RUN/summary.json                 the final evaluation, written at the end
+//! RUN/checkpoint/                  weights, optimizer states, replay buffer, state.json
+//! ```
+//!
+//! A checkpoint is taken at the first episode end after every `checkpoint_freq` steps (and
+//! at the end): episodes start from seeded resets, so nothing of the environment needs
+//! saving. It is written whole into `checkpoint.tmp/` and then swapped in by renames, so an
+//! interruption at any moment leaves one complete checkpoint. Running the same command again
+//! goes on from it; `progress.csv` is cut back to the checkpoint's step. A larger
+//! `total_steps` with an otherwise equal config extends a finished run.
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use bco_demos::rollout::{RolloutConfig, evaluate};
+use bco_envs::{EnvRng, seeded_rng};
+use serde::{Deserialize, Serialize};
+
+use super::ReplayBuffer;
+use super::sac::{Losses, Sac, SacConfig, SacScalars, SacState};
+use crate::Error;
+use crate::nn::{Net, NetPolicy};
+
+/// `config.toml` of an expert run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExpertConfig {
+    /// `sac`.
+    pub algo: String,
+    pub env: String,
+    pub seed: u64,
+    pub total_steps: u64,
+    /// Environment steps between deterministic evaluations (a multiple of `log_interval`).
+    pub eval_freq: u64,
+    pub eval_episodes: usize,
+    /// Environment steps between checkpoints (taken at the next episode end).
+    pub checkpoint_freq: u64,
+    /// Environment steps between rows of `progress.csv`.
+    pub log_interval: u64,
+    pub sac: SacConfig,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        Self {
+            algo: "sac".into(),
+            env: String::new(),
+            seed: 0,
+            total_steps: 1_000_000,
+            eval_freq: 10_000,
+            eval_episodes: 10,
+            checkpoint_freq: 50_000,
+            log_interval: 1_000,
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl ExpertConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: String| Err(Error::Config(s));
+        if self.algo != "sac" {
+            return bad(format!("unknown expert algorithm {:?}; known: sac", self.algo));
+        }
+        bco_envs::spec(&self.env)?;
+        if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
+            return bad("log_interval, eval_freq and checkpoint_freq must be at least 1".into());
+        }
+        if !self.eval_freq.is_multiple_of(self.log_interval) {
+            return bad(format!(
+                "eval_freq ({}) must be a multiple of log_interval ({})",
+                self.eval_freq, self.log_interval
+            ));
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1".into());
+        }
+        self.sac.validate()
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, Error> {
+        toml::from_str(text).map_err(|e| Error::Run {
+            path: path.to_path_buf(),
+            why: format!("malformed expert config: {e}"),
+        })
+    }
+}
+
+/// The reset seed of episode `episode` of a training run seeded with `seed`.
+pub fn episode_reset_seed(seed: u64, episode: u64) -> u64 {
+    bco_demos::rollout::episode_seeds(seed, episode).0
+}
+
+/// Losses summed over the gradient steps since the last row.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Window {
+    steps: u64,
+    critic: f64,
+    actor: f64,
+    ent_coef: f64,
+    ent_coef_loss: f64,
+}
+
+impl Window {
+    pub fn add(&mut self, l: &Losses) {
+        self.steps += 1;
+        self.critic += l.critic;
+        self.actor += l.actor;
+        self.ent_coef += l.ent_coef;
+        self.ent_coef_loss += l.ent_coef_loss;
+    }
+}
+
+/// One row of `progress.csv`. Loss columns are means over the row's gradient steps (empty
+/// before learning starts); evaluation columns are filled every `eval_freq` steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProgressRow {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub gradient_steps: u64,
+    /// Mean return and length of the last 100 training episodes (SB3's `ep_rew_mean`).
+    pub ep_return_mean: Option<f64>,
+    pub ep_length_mean: Option<f64>,
+    pub critic_loss: Option<f64>,
+    pub actor_loss: Option<f64>,
+    pub ent_coef: Option<f64>,
+    pub ent_coef_loss: Option<f64>,
+    /// Deterministic evaluation: mean and (population) std of `eval_episodes` returns.
+    pub eval_return_mean: Option<f64>,
+    pub eval_return_std: Option<f64>,
+    /// Environment steps per second over this row's interval (learning included).
+    pub steps_per_second: f64,
+    /// Wall time of the run so far, resumptions added up.
+    pub seconds: f64,
+}
+
+/// The training loop's counters, saved with each checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoopState {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub next_checkpoint: u64,
+    pub seconds: f64,
+    pub best_eval: Option<f64>,
+    pub window: Window,
+    recent: VecDeque<(f64, usize)>,
+    /// The loop generator: its seed and position (in 32-bit words, as a decimal string).
+    rng_seed: u64,
+    rng_word_pos: String,
+}
+
+const RECENT: usize = 100;
+
+impl LoopState {
+    pub fn new(seed: u64, checkpoint_freq: u64) -> Self {
+        Self {
+            env_steps: 0,
+            episodes: 0,
+            next_checkpoint: checkpoint_freq,
+            seconds: 0.0,
+            best_eval: None,
+            window: Window::default(),
+            recent: VecDeque::new(),
+            rng_seed: seed ^ 0x5AC0_5AC0_5AC0_5AC0,
+            rng_word_pos: "0".into(),
+        }
+    }
+
+    /// The loop generator, where it was when this state was saved.
+    pub fn rng(&self) -> EnvRng {
+        let mut rng = seeded_rng(self.rng_seed);
+        rng.set_word_pos(self.rng_word_pos.parse().unwrap_or(0));
+        rng
+    }
+
+    pub fn set_rng(&mut self, rng: &EnvRng) {
+        self.rng_word_pos = rng.get_word_pos().to_string();
+    }
+
+    pub fn finish_episode(&mut self, ret: f64, len: usize) {
+        self.episodes += 1;
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((ret, len));
+    }
+
+    /// The row for now; empties the loss window.
+    pub fn row(&mut self, gradient_steps: u64, eval: Option<(f64, f64)>, seconds: f64, steps_per_second: f64) -> ProgressRow {
+        let w = std::mem::take(&mut self.window);
+        let mean = |x: f64| (w.steps > 0).then(|| x / w.steps as f64);
+        let n = self.recent.len();
+        ProgressRow {
+            env_steps: self.env_steps,
+            episodes: self.episodes,
+            gradient_steps,
+            ep_return_mean: (n > 0).then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / n as f64),
+            ep_length_mean: (n > 0).then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
+            critic_loss: mean(w.critic),
+            actor_loss: mean(w.actor),
+            ent_coef: mean(w.ent_coef),
+            ent_coef_loss: mean(w.ent_coef_loss),
+            eval_return_mean: eval.map(|e| e.0),
+            eval_return_std: eval.map(|e| e.1),
+            steps_per_second,
+            seconds,
+        }
+    }
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExpertSummary {
+    pub algo: String,
+    pub env: String,
+    pub seed: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub seconds: f64,
+    /// Deterministic evaluation of the final actor.
+    pub final_eval: bco_demos::rollout::ReturnStats,
+    pub best_eval: Option<f64>,
+}
+
+/// What a training loop reports as it goes (progress bars).
+pub trait ExpertObserver {
+    fn step(&mut self, _env_steps: u64, _total: u64) {}
+    fn row(&mut self, _row: &ProgressRow) {}
+    fn status(&mut self, _message: &str) {}
+}
+
+/// An observer that shows nothing.
+pub struct Quiet;
+impl ExpertObserver for Quiet {}
+
+/// An expert run directory, opened.
+pub struct ExpertRun {
+    pub path: PathBuf,
+    pub config: ExpertConfig,
+    /// Threads for evaluation episodes (`None`: rayon's default).
+    pub eval_threads: Option<usize>,
+}
+
+fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
+    Error::Run {
+        path: path.to_path_buf(),
+        why: why.to_string(),
+    }
+}
+
+/// The checkpoint's file names.
+const STATE: &str = "state.json";
+const REPLAY: &str = "replay.safetensors";
+
+/// What to compare when reopening: everything but `total_steps`, which may grow.
+fn comparable(c: &ExpertConfig) -> ExpertConfig {
+    ExpertConfig {
+        total_steps: 0,
+        ..c.clone()
+    }
+}
+
+impl ExpertRun {
+    /// Create `path` for `config`, or reopen it to resume: it must hold a run of the same
+    /// config (`total_steps` aside).
+    pub fn open(path: &Path, config: &ExpertConfig) -> Result<Self, Error> {
+        config.validate()?;
+        let run = Self {
+            path: path.to_path_buf(),
+            config: config.clone(),
+            eval_threads: None,
+        };
+        let config_path = run.config_path();
+        match std::fs::read_to_string(&config_path) {
+            Ok(text) => {
+                let existing = ExpertConfig::from_toml(&text, &config_path)?;
+                if comparable(&existing) != comparable(config) {
+                    return Err(run_error(
+                        path,
+                        "holds an expert run with a different config (see its config.toml); use another --out, or the same settings to resume it",
+                    ));
+                }
+            }
+            Err(_) => {
+                if path.is_dir() && std::fs::read_dir(path).is_ok_and(|mut d| d.next().is_some()) {
+                    return Err(run_error(
+                        path,
+                        "exists and is not an expert run directory (no config.toml); choose another --out",
+                    ));
+                }
+                std::fs::create_dir_all(path).map_err(|e| run_error(path, e))?;
+            }
+        }
+        bco_demos::atomic::write_bytes(&config_path, config.to_toml().as_bytes())?;
+        Ok(run)
+    }
+
+    pub fn config_path(&self) -> PathBuf {
+        self.path.join("config.toml")
+    }
+    pub fn progress_path(&self) -> PathBuf {
+        self.path.join("progress.csv")
+    }
+    pub fn policy_path(&self) -> PathBuf {
+        self.path.join("policy.safetensors")
+    }
+    pub fn best_policy_path(&self) -> PathBuf {
+        self.path.join("policy_best.safetensors")
+    }
+    pub fn summary_path(&self) -> PathBuf {
+        self.path.join("summary.json")
+    }
+    fn checkpoint_dir(&self) -> PathBuf {
+        self.path.join("checkpoint")
+    }
+
+    fn metadata(&self, env_steps: u64) -> serde_json::Value {
+        serde_json::json!({
+            "algo": self.config.algo,
+            "env_id": self.config.env,
+            "seed": self.config.seed,
+            "env_steps": env_steps,
+            "role": "expert policy",
+        })
+    }
+
+    /// Append a row to `progress.csv` (with the header when the file is new).
+    pub fn append_row(&self, row: &ProgressRow) -> Result<(), Error> {
+        let path = self.progress_path();
+        let fresh = !path.exists();
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| run_error(&path, e))?;
+        let mut w = csv::WriterBuilder::new().has_headers(fresh).from_writer(file);
+        w.serialize(row).map_err(|e| run_error(&path, e))?;
+        w.flush().map_err(|e| run_error(&path, e))?;
+        Ok(())
+    }
+
+    /// Deterministic evaluation (fixed reset seeds, the same at every evaluation); keeps the
+    /// best actor. Returns mean and std.
+    pub fn evaluate(&self, policy: &Net, state: &mut LoopState) -> Result<(f64, f64), Error> {
+        let stats = self.evaluate_episodes(policy, self.config.eval_episodes)?;
+        if state.best_eval.is_none_or(|b| stats.mean > b) {
+            state.best_eval = Some(stats.mean);
+            policy.save(&self.best_policy_path(), &self.metadata(state.env_steps))?;
+        }
+        Ok((stats.mean, stats.std))
+    }
+
+    fn evaluate_episodes(&self, policy: &Net, episodes: usize) -> Result<bco_demos::rollout::ReturnStats, Error> {
+        let env = self.config.env.clone();
+        let policy = NetPolicy::new(policy.clone());
+        let rollout = RolloutConfig {
+            threads: self.eval_threads,
+            ..RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET))
+        };
+        let make = || bco_envs::make(&env).expect("the env id was checked when the run opened");
+        Ok(evaluate(make, &policy, &rollout, &|_| {})?)
+    }
+
+    /// Write a checkpoint: `checkpoint.tmp/` in full, then swapped in for `checkpoint/`.
+    pub fn save_checkpoint(&self, sac: &Sac, buffer: &ReplayBuffer, state: &LoopState) -> Result<(), Error> {
+        let dir = self.checkpoint_dir();
+        let tmp = self.path.join("checkpoint.tmp");
+        let old = self.path.join("checkpoint.old");
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
+        let s = sac.state()?;
+        let meta = self.metadata(state.env_steps);
+        s.actor.save(&tmp.join("actor.safetensors"), &meta)?;
+        for (k, net) in s.critics.iter().enumerate() {
+            net.save(&tmp.join(format!("critic_{}.safetensors", k + 1)), &meta)?;
+        }
+        for (k, net) in s.critic_targets.iter().enumerate() {
+            net.save(&tmp.join(format!("critic_target_{}.safetensors", k + 1)), &meta)?;
+        }
+        bco_demos::atomic::write_bytes(&tmp.join("actor_optim.bpk"), &s.actor_optim)?;
+        bco_demos::atomic::write_bytes(&tmp.join("critic_optim.bpk"), &s.critic_optim)?;
+        buffer.save(&tmp.join(REPLAY))?;
+        let json = serde_json::to_string_pretty(&(state, &s.scalars)).map_err(|e| run_error(&tmp, e))?;
+        bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
+        // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
+        let _ = std::fs::remove_dir_all(&old);
+        if dir.exists() {
+            std::fs::rename(&dir, &old).map_err(|e| run_error(&dir, e))?;
+        }
+        std::fs::rename(&tmp, &dir).map_err(|e| run_error(&dir, e))?;
+        let _ = std::fs::remove_dir_all(&old);
+        sac.policy()?.save(&self.policy_path(), &meta)?;
+        Ok(())
+    }
+
+    /// The last checkpoint, if any; cuts `progress.csv` back to its step.
+    pub fn load_checkpoint(&self, cfg: &SacConfig, obs_dim: usize, act_dim: usize) -> Result<Option<(Sac, ReplayBuffer, LoopState)>, Error> {
+        let mut dir = self.checkpoint_dir();
+        if !dir.join(STATE).exists() {
+            // Interrupted between the two renames of a swap.
+            dir = self.path.join("checkpoint.old");
+            if !dir.join(STATE).exists() {
+                return Ok(None);
+            }
+        }
+        let text = std::fs::read_to_string(dir.join(STATE)).map_err(|e| run_error(&dir, e))?;
+        let (state, scalars): (LoopState, SacScalars) = serde_json::from_str(&text)
+            .map_err(|e| run_error(&dir.join(STATE), format!("corrupt checkpoint state: {e}")))?;
+        let net = |name: &str| -> Result<Net, Error> { Ok(Net::load(&dir.join(name))?.0) };
+        let bytes = |name: &str| std::fs::read(dir.join(name)).map_err(|e| run_error(&dir.join(name), e));
+        let sac_state = SacState {
+            actor: net("actor.safetensors")?,
+            critics: [net("critic_1.safetensors")?, net("critic_2.safetensors")?],
+            critic_targets: [net("critic_target_1.safetensors")?, net("critic_target_2.safetensors")?],
+            actor_optim: bytes("actor_optim.bpk")?,
+            critic_optim: bytes("critic_optim.bpk")?,
+            scalars,
+        };
+        if sac_state.actor.in_dim() != obs_dim {
+            return Err(run_error(&dir, format!(
+                "the checkpoint's actor takes {} inputs, {} has {obs_dim}",
+                sac_state.actor.in_dim(),
+                self.config.env
+            )));
+        }
+        let sac = Sac::from_state(cfg, sac_state)?;
+        let buffer = ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim)?;
+        self.truncate_progress(state.env_steps)?;
+        Ok(Some((sac, buffer, state)))
+    }
+
+    /// Keep the rows of `progress.csv` up to `env_steps`.
+    fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
+        let path = self.progress_path();
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(());
+        };
+        let mut kept = String::new();
+        for (i, line) in text.lines().enumerate() {
+            let step = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
+            if i == 0 || step.is_some_and(|s| s <= env_steps) {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+        bco_demos::atomic::write_bytes(&path, kept.as_bytes())?;
+        Ok(())
+    }
+
+    /// The end of training: the final actor, its evaluation, `summary.json`.
+    pub fn finish(&self, policy: &Net, state: &LoopState) -> Result<ExpertSummary, Error> {
+        policy.save(&self.policy_path(), &self.metadata(state.env_steps))?;
+        let final_eval = self.evaluate_episodes(policy, self.config.eval_episodes)?;
+        let summary = ExpertSummary {
+            algo: self.config.algo.clone(),
+            env: self.config.env.clone(),
+            seed: self.config.seed,
+            env_steps: state.env_steps,
+            episodes: state.episodes,
+            seconds: state.seconds,
+            final_eval,
+            best_eval: state.best_eval,
+        };
+        let json = serde_json::to_string_pretty(&summary).map_err(|e| run_error(&self.path, e))?;
+        let mut bytes = json.into_bytes();
+        bytes.write_all(b"\n").ok();
+        bco_demos::atomic::write_bytes(&self.summary_path(), &bytes)?;
+        Ok(summary)
+    }
+}
+
+/// Evaluation episodes use reset seeds of their own, apart from the training episodes'.
+const EVAL_SEED_OFFSET: u64 = 1_000_003;

@@ -1,0 +1,518 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018, with automatic entropy tuning), as
+//! Stable-Baselines3 implements it: the experts of the paper's continuous-control experiments.
+//!
+//! Per environment step, after `learning_starts` uniformly random steps, one gradient step:
+//!
+//! 1. draw `a~ ~ pi(.|s)` with its log-probability (the reparameterized, tanh-squashed Gaussian);
+//! 2. entropy coefficient: `alpha = exp(log_alpha)`, then one Adam step on
+//!    `-log_alpha * (log pi(a~|s) + target_entropy)`;
+//! 3. target: `y = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha log pi(a'|s'))`,
+//!    `a' ~ pi(.|s')`, from the target critics;
+//! 4. critics: one Adam step on `0.5 * sum_i mean (Q_i(s, a) - y)^2`;
+//! 5. actor: one Adam step on `mean(alpha log pi(a~|s) - min_i Q_i(s, a~))` (the updated
+//!    critics, held fixed);
+//! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use std::time::Instant;
+
+use bco_envs::{Action, Env, Space};
+
+use super::run::{ExpertObserver, ExpertRun, ExpertSummary, LoopState, episode_reset_seed};
+use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed};
+use crate::Error;
+use crate::algo::{Stage, stage_rng};
+use crate::nn::squash;
+use crate::nn::train::{BurnMlp, init_layers, read};
+use crate::nn::{Head, Net, NnError, select_device};
+
+/// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
+/// `learning_starts` for HalfCheetah and Ant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Hidden ReLU layers of the actor and of each critic.
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate for the actor, the critics and the entropy coefficient.
+    pub learning_rate: f64,
+    pub buffer_size: usize,
+    /// Uniformly random actions for this many environment steps before learning starts
+    /// (rl-zoo: 10000 for HalfCheetah and Ant; SB3's own default is 100).
+    pub learning_starts: usize,
+    pub batch_size: usize,
+    /// Polyak coefficient of the target critics.
+    pub tau: f64,
+    pub gamma: f64,
+    /// Gradient steps per environment step (SB3's `train_freq = 1`, `gradient_steps = 1`).
+    pub gradient_steps: usize,
+    /// Learn the entropy coefficient (SB3's `ent_coef = "auto"`); otherwise it stays at
+    /// `ent_coef_init`.
+    pub learn_ent_coef: bool,
+    pub ent_coef_init: f64,
+    /// `None` = `-dim(A)`, SB3's default.
+    pub target_entropy: Option<f64>,
+    /// Gradient steps between target updates.
+    pub target_update_interval: usize,
+    /// The burn device to train on ([`select_device`]).
+    pub device: String,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            learning_rate: 3e-4,
+            buffer_size: 1_000_000,
+            learning_starts: 10_000,
+            batch_size: 256,
+            tau: 0.005,
+            gamma: 0.99,
+            gradient_steps: 1,
+            learn_ent_coef: true,
+            ent_coef_init: 1.0,
+            target_entropy: None,
+            target_update_interval: 1,
+            device: "cpu".into(),
+        }
+    }
+}
+
+impl SacConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: &str| Err(Error::Config(format!("sac: {s}")));
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden must list at least one positive width, e.g. [256, 256]");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.batch_size == 0 || self.buffer_size == 0 {
+            return bad("batch_size and buffer_size must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&self.tau) || !(0.0..=1.0).contains(&self.gamma) {
+            return bad("tau and gamma must lie in [0, 1]");
+        }
+        if !(self.ent_coef_init > 0.0 && self.ent_coef_init.is_finite()) {
+            return bad("ent_coef_init must be positive");
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// Parameter ids of the trained modules (so that saved optimizer states reload; see
+/// [`BurnMlp::from_dense_with_ids`]).
+const ACTOR_IDS: u64 = 1_000;
+const CRITIC_IDS: [u64; 2] = [2_000, 3_000];
+
+/// The twin critics `Q_1, Q_2` of `(s, a)`, one module so that one Adam steps both (as SB3).
+#[derive(Module, Debug)]
+struct TwinCritic {
+    q1: BurnMlp,
+    q2: BurnMlp,
+}
+
+impl TwinCritic {
+    fn forward(&self, sa: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        (self.q1.forward(sa.clone()), self.q2.forward(sa))
+    }
+
+    fn min_q(&self, sa: Tensor<2>) -> Tensor<2> {
+        let (q1, q2) = self.forward(sa);
+        q1.min_pair(q2)
+    }
+}
+
+/// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
+/// a one-number burn module would cost a module, an optimizer record and a device round trip
+/// per step for what is five lines of arithmetic.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScalarAdam {
+    pub m: f64,
+    pub v: f64,
+    pub t: i32,
+}
+
+impl ScalarAdam {
+    fn step(&mut self, x: &mut f64, grad: f64, lr: f64) {
+        let (b1, b2, eps) = (0.9, 0.999, 1e-8);
+        self.t += 1;
+        self.m = b1 * self.m + (1.0 - b1) * grad;
+        self.v = b2 * self.v + (1.0 - b2) * grad * grad;
+        let m_hat = self.m / (1.0 - b1.powi(self.t));
+        let v_hat = self.v / (1.0 - b2.powi(self.t));
+        *x -= lr * m_hat / (v_hat.sqrt() + eps);
+    }
+}
+
+/// Losses of one gradient step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Losses {
+    pub critic: f64,
+    pub actor: f64,
+    /// The entropy coefficient used in this step.
+    pub ent_coef: f64,
+    pub ent_coef_loss: f64,
+}
+
+/// The learner: actor, critics, target critics, their optimizers, the entropy coefficient.
+pub struct Sac {
+    cfg: SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    target_entropy: f64,
+    /// The training device (with autodiff) and its plain twin (targets, inference).
+    ad: Device,
+    plain: Device,
+    actor: BurnMlp,
+    critic: TwinCritic,
+    critic_target: TwinCritic,
+    actor_optim: ModuleOptimizer,
+    critic_optim: ModuleOptimizer,
+    pub log_ent_coef: f64,
+    pub ent_coef_optim: ScalarAdam,
+    /// Gradient steps taken.
+    pub gradient_steps: u64,
+}
+
+/// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
+/// training exactly where it stopped.
+pub struct SacState {
+    pub actor: Net,
+    pub critics: [Net; 2],
+    pub critic_targets: [Net; 2],
+    /// burn's optimizer records (burnpack bytes).
+    pub actor_optim: Vec<u8>,
+    pub critic_optim: Vec<u8>,
+    pub scalars: SacScalars,
+}
+
+/// The small part of [`SacState`], kept as JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacScalars {
+    pub log_ent_coef: f64,
+    pub ent_coef_optim: ScalarAdam,
+    pub gradient_steps: u64,
+}
+
+fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
+    (0..n).map(|_| rng.sample(StandardNormal)).collect()
+}
+
+/// `log(sqrt(2 pi))`.
+const HALF_LOG_2PI: f32 = 0.918_938_5;
+
+/// Reparameterized draws from the actor at `obs` (`[B, O]`) with noise `eps` (`[B, A]`):
+/// the squashed actions `[B, A]` and their log-probabilities `[B, 1]`, the tanh correction
+/// `log(1 - tanh(u)^2 + 1e-6)` included (SB3's `TanhBijector`).
+fn sample_actions(actor: &BurnMlp, obs: Tensor<2>, eps: Tensor<2>, act_dim: usize) -> (Tensor<2>, Tensor<2>) {
+    let out = actor.forward(obs);
+    let mean = out.clone().narrow(1, 0, act_dim);
+    let log_std = out.narrow(1, act_dim, act_dim).clamp(LOG_STD_MIN, LOG_STD_MAX);
+    let u = mean + log_std.clone().exp() * eps.clone();
+    let a = u.tanh();
+    // log N(u; mean, std) = -eps^2 / 2 - log std - log sqrt(2 pi), per component.
+    let log_prob = eps.square().mul_scalar(-0.5) - log_std - HALF_LOG_2PI
+        - (a.clone().square().neg().add_scalar(1.0 + 1e-6)).log();
+    (a, log_prob.sum_dim(1))
+}
+
+impl Sac {
+    /// A fresh learner for observations of `obs_dim` and actions in the box `[low, high]`;
+    /// the weights are drawn from `rng` (PyTorch's default init: actor, then critic 1, 2).
+    pub fn new(cfg: &SacConfig, obs_dim: usize, low: &[f32], high: &[f32], rng: &mut bco_envs::EnvRng) -> Result<Self, Error> {
+        cfg.validate()?;
+        let act_dim = low.len();
+        let dims = |input: usize, out: usize| -> Vec<usize> {
+            std::iter::once(input).chain(cfg.hidden.iter().copied()).chain([out]).collect()
+        };
+        let actor = init_layers(&dims(obs_dim, 2 * act_dim), rng);
+        let q1 = init_layers(&dims(obs_dim + act_dim, 1), rng);
+        let q2 = init_layers(&dims(obs_dim + act_dim, 1), rng);
+        let head = Head::TanhGaussian { dim: act_dim, low: low.to_vec(), high: high.to_vec() };
+        let critic_net = |layers| Net::plain(layers, critic_head());
+        let state = SacState {
+            actor: Net::plain(actor, head),
+            critics: [critic_net(q1.clone()), critic_net(q2.clone())],
+            critic_targets: [critic_net(q1), critic_net(q2)],
+            actor_optim: Vec::new(),
+            critic_optim: Vec::new(),
+            scalars: SacScalars {
+                log_ent_coef: cfg.ent_coef_init.ln(),
+                ent_coef_optim: ScalarAdam::default(),
+                gradient_steps: 0,
+            },
+        };
+        Self::from_state(cfg, state)
+    }
+
+    /// A learner that goes on from `state` (empty optimizer bytes = fresh optimizers).
+    pub fn from_state(cfg: &SacConfig, state: SacState) -> Result<Self, Error> {
+        cfg.validate()?;
+        let Head::TanhGaussian { dim: act_dim, low, high } = state.actor.head().clone() else {
+            return Err(Error::Config("sac: the saved actor has no tanh-Gaussian head".into()));
+        };
+        let obs_dim = state.actor.in_dim();
+        let plain = select_device(&cfg.device)?;
+        let ad = plain.clone().autodiff();
+        let twin = |nets: &[Net; 2], device: &Device| TwinCritic {
+            q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
+            q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
+        };
+        let adam = || AdamConfig::new().with_epsilon(1e-8).init();
+        let load = |optim: ModuleOptimizer, bytes: Vec<u8>| -> Result<ModuleOptimizer, Error> {
+            if bytes.is_empty() {
+                return Ok(optim);
+            }
+            optim
+                .from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
+            actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
+            critic: twin(&state.critics, &ad),
+            critic_target: twin(&state.critic_targets, &plain),
+            actor_optim: load(adam(), state.actor_optim)?,
+            critic_optim: load(adam(), state.critic_optim)?,
+            log_ent_coef: state.scalars.log_ent_coef,
+            ent_coef_optim: state.scalars.ent_coef_optim,
+            gradient_steps: state.scalars.gradient_steps,
+            low,
+            high,
+            ad,
+            plain,
+        })
+    }
+
+    /// Everything needed to resume.
+    pub fn state(&self) -> Result<SacState, Error> {
+        let optim_bytes = |o: &ModuleOptimizer| -> Result<Vec<u8>, Error> {
+            o.into_bytes()
+                .map(|b| b.to_vec())
+                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
+        };
+        let critic_nets = |c: &TwinCritic| -> Result<[Net; 2], Error> {
+            Ok([
+                Net::plain(c.q1.to_dense()?, critic_head()),
+                Net::plain(c.q2.to_dense()?, critic_head()),
+            ])
+        };
+        Ok(SacState {
+            actor: self.policy()?,
+            critics: critic_nets(&self.critic)?,
+            critic_targets: critic_nets(&self.critic_target)?,
+            actor_optim: optim_bytes(&self.actor_optim)?,
+            critic_optim: optim_bytes(&self.critic_optim)?,
+            scalars: SacScalars {
+                log_ent_coef: self.log_ent_coef,
+                ent_coef_optim: self.ent_coef_optim.clone(),
+                gradient_steps: self.gradient_steps,
+            },
+        })
+    }
+
+    /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
+    pub fn policy(&self) -> Result<Net, Error> {
+        let head = Head::TanhGaussian { dim: self.act_dim, low: self.low.clone(), high: self.high.clone() };
+        Ok(Net::plain(self.actor.to_dense()?, head))
+    }
+
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// The actor's raw outputs (means, log stds) at one observation.
+    pub fn actor_outputs(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
+        let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
+        Ok(read(self.actor.valid().forward(x))?)
+    }
+
+    /// One gradient step on `batch` (actions scaled to `[-1, 1]`); the noise comes from `rng`.
+    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<Losses, Error> {
+        let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
+        let (ad, plain) = (&self.ad, &self.plain);
+        let obs = tensor2(batch.obs.clone(), b, o, ad);
+        let actions = tensor2(batch.actions.clone(), b, a, ad);
+        let eps = tensor2(normals(b * a, rng), b, a, ad);
+        let eps_next = tensor2(normals(b * a, rng), b, a, plain);
+
+        // 1. a~ ~ pi(.|s), reparameterized.
+        let (a_pi, log_prob) = sample_actions(&self.actor, obs.clone(), eps, a);
+
+        // 2. The entropy coefficient this step uses, then its update.
+        let ent_coef = self.log_ent_coef.exp();
+        let mean_log_prob = read(log_prob.clone().detach().mean())?[0] as f64;
+        let ent_coef_loss = -self.log_ent_coef * (mean_log_prob + self.target_entropy);
+        if self.cfg.learn_ent_coef {
+            let grad = -(mean_log_prob + self.target_entropy);
+            self.ent_coef_optim.step(&mut self.log_ent_coef, grad, self.cfg.learning_rate);
+        }
+
+        // 3. The soft Bellman target, without gradients.
+        let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
+        let (a_next, log_prob_next) = sample_actions(&self.actor.valid(), next_obs.clone(), eps_next, a);
+        let q_next = self.critic_target.min_q(Tensor::cat(vec![next_obs, a_next], 1))
+            - log_prob_next.mul_scalar(ent_coef);
+        let reward = tensor2(batch.rewards.clone(), b, 1, plain);
+        let not_done = tensor2(batch.terminated.clone(), b, 1, plain).neg().add_scalar(1.0);
+        let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
+        let y = Tensor::<2>::from_data(y.into_data(), ad);
+
+        // 4. Critics.
+        let (q1, q2) = self.critic.forward(Tensor::cat(vec![obs.clone(), actions], 1));
+        let critic_loss = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
+        let critic_loss_value = read(critic_loss.clone().detach())?[0] as f64;
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
+        self.critic = self.critic_optim.step(self.cfg.learning_rate, self.critic.clone(), grads);
+
+        // 5. Actor, against the updated critics held fixed.
+        let frozen = self.critic.clone().no_grad();
+        let min_q_pi = frozen.min_q(Tensor::cat(vec![obs, a_pi], 1));
+        let actor_loss = (log_prob.mul_scalar(ent_coef) - min_q_pi).mean();
+        let actor_loss_value = read(actor_loss.clone().detach())?[0] as f64;
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        self.actor = self.actor_optim.step(self.cfg.learning_rate, self.actor.clone(), grads);
+
+        // 6. Target critics.
+        self.gradient_steps += 1;
+        if self.gradient_steps.is_multiple_of(self.cfg.target_update_interval as u64) {
+            let tau = self.cfg.tau as f32;
+            let source = self.critic.valid();
+            let target = self.critic_target.clone();
+            self.critic_target = TwinCritic {
+                q1: target.q1.polyak(&source.q1, tau),
+                q2: target.q2.polyak(&source.q2, tau),
+            };
+        }
+        Ok(Losses {
+            critic: critic_loss_value,
+            actor: actor_loss_value,
+            ent_coef,
+            ent_coef_loss,
+        })
+    }
+}
+
+/// A critic's head: one unbounded value.
+fn critic_head() -> Head {
+    Head::Continuous {
+        dim: 1,
+        low: vec![f32::NEG_INFINITY],
+        high: vec![f32::INFINITY],
+    }
+}
+
+/// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment steps,
+/// going on from the run's last checkpoint if it has one. Returns the final deterministic
+/// evaluation.
+pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObserver) -> Result<ExpertSummary, Error> {
+    let spec = run.config.clone();
+    let mut env = bco_envs::make(&spec.env)?;
+    let (low, high) = match env.action_space() {
+        Space::Box { low, high, .. } => (low.clone(), high.clone()),
+        other => {
+            return Err(Error::Config(format!(
+                "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
+                spec.env
+            )));
+        }
+    };
+    let obs_dim = env.observation_space().flat_dim();
+    let act_dim = low.len();
+
+    // The learner, the replay buffer and the loop's counters: from the checkpoint, or fresh.
+    let (mut sac, mut buffer, mut state) = match run.load_checkpoint(cfg, obs_dim, act_dim)? {
+        Some(c) => {
+            observer.status(&format!("resuming at step {}", c.2.env_steps));
+            c
+        }
+        None => {
+            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
+            let sac = Sac::new(cfg, obs_dim, &low, &high, &mut init_rng)?;
+            (sac, ReplayBuffer::new(obs_dim, act_dim, cfg.buffer_size), LoopState::new(spec.seed, spec.checkpoint_freq))
+        }
+    };
+    let mut rng = state.rng();
+    let mut batch = Batch::default();
+    let clock = Instant::now();
+    let seconds_before = state.seconds;
+    let mut last_row = (state.env_steps, 0.0);
+
+    let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
+    let mut episode_return = 0.0;
+    let mut episode_len = 0usize;
+    while state.env_steps < spec.total_steps {
+        // Act: uniformly at random before `learning_starts`, then a draw from the actor.
+        let scaled: Vec<f32> = if (state.env_steps as usize) < cfg.learning_starts {
+            (0..act_dim).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+        } else {
+            sample_squashed(&sac.actor_outputs(&obs)?, &mut rng)
+        };
+        let step = env.step(&Action::Continuous(squash(scaled.iter().copied(), &low, &high)))?;
+        buffer.push(&obs, &scaled, step.reward, &step.obs, step.terminated);
+        state.env_steps += 1;
+        episode_return += step.reward;
+        episode_len += 1;
+        obs = step.obs;
+
+        // Learn: one gradient step per environment step once past `learning_starts`.
+        if state.env_steps as usize > cfg.learning_starts {
+            for _ in 0..cfg.gradient_steps {
+                buffer.sample(cfg.batch_size, &mut rng, &mut batch);
+                state.window.add(&sac.update(&batch, &mut rng)?);
+            }
+        }
+
+        let episode_over = step.terminated || step.truncated;
+        if episode_over {
+            state.finish_episode(episode_return, episode_len);
+            episode_return = 0.0;
+            episode_len = 0;
+        }
+        let seconds = seconds_before + clock.elapsed().as_secs_f64();
+        if state.env_steps.is_multiple_of(spec.log_interval) {
+            let eval = if state.env_steps.is_multiple_of(spec.eval_freq) {
+                Some(run.evaluate(&sac.policy()?, &mut state)?)
+            } else {
+                None
+            };
+            let now = clock.elapsed().as_secs_f64();
+            let steps_per_second = (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
+            last_row = (state.env_steps, now);
+            let row = state.row(sac.gradient_steps, eval, seconds, steps_per_second);
+            run.append_row(&row)?;
+            observer.row(&row);
+        }
+        observer.step(state.env_steps, spec.total_steps);
+        if episode_over {
+            if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
+                state.seconds = seconds;
+                state.set_rng(&rng);
+                run.save_checkpoint(&sac, &buffer, &state)?;
+                state.next_checkpoint = (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
+                observer.status(&format!("checkpoint at step {}", state.env_steps));
+            }
+            obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
+        }
+    }
+    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
+    run.finish(&sac.policy()?, &state)
+}
