@@ -106,17 +106,14 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
         action_space,
         episodes,
         info: DatasetInfo {
-            dataset_id: args
-                .dataset_id
-                .clone()
-                .unwrap_or_else(|| {
-                    // A policy file's path is no Minari name.
-                    let name = match args.expert.as_str() {
-                        n @ ("random" | "scripted") => n,
-                        _ => "expert",
-                    };
-                    format!("{env_name}/{name}-v0")
-                }),
+            dataset_id: args.dataset_id.clone().unwrap_or_else(|| {
+                // A policy file's path is no Minari name.
+                let name = match args.expert.as_str() {
+                    n @ ("random" | "scripted") => n,
+                    _ => "expert",
+                };
+                format!("{env_name}/{name}-v0")
+            }),
             algorithm_name: Some(described),
             author: None,
             description: Some(format!(

@@ -4,8 +4,8 @@ use std::path::Path;
 
 use anyhow::{Result, bail};
 use bco::nn::{Net, NetPolicy};
-use bco_demos::policy::{self, ActionNoise, EpsilonExpert};
 use bco_demos::Policy;
+use bco_demos::policy::{self, ActionNoise, EpsilonExpert};
 use bco_envs::Space;
 
 /// Noise flags shared by the verbs that run an expert.
@@ -54,7 +54,9 @@ pub fn build(
 pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net> {
     let path = Path::new(name);
     if !path.exists() {
-        bail!("`{name}` is neither `random`, `scripted` nor an existing policy file (.safetensors)");
+        bail!(
+            "`{name}` is neither `random`, `scripted` nor an existing policy file (.safetensors)"
+        );
     }
     let (net, meta) = Net::load(path)?;
     let trained_on = meta.get("env_id").and_then(|v| v.as_str()).unwrap_or("");
@@ -70,7 +72,10 @@ pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net> {
             path.display()
         );
     }
-    let obs_dim = bco_envs::spec(env_id)?.make().observation_space().flat_dim();
+    let obs_dim = bco_envs::spec(env_id)?
+        .make()
+        .observation_space()
+        .flat_dim();
     if net.in_dim() != obs_dim {
         bail!(
             "{} takes inputs of size {}, but {env_id} observations have {obs_dim}",

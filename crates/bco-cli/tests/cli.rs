@@ -459,6 +459,7 @@ fn every_verb_has_help() {
         &["demos", "info"],
         &["demos", "convert"],
         &["eval"],
+        &["expert", "train"],
         &["bench"],
     ] {
         let mut args = verb.to_vec();
@@ -731,4 +732,164 @@ mod mujoco {
         // Random torques: about -0.1 × ‖a‖² ≈ -0.2 a step in control cost, little progress.
         assert!((-600.0..100.0).contains(&mean), "{mean}");
     }
+}
+
+#[test]
+fn expert_train_then_eval_and_collect_with_the_expert() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = write(
+        tmp.path(),
+        "sac.toml",
+        "env = \"Pendulum-v1\"\ntotal_steps = 400\neval_freq = 200\neval_episodes = 1\nlog_interval = 200\n\n[sac]\nhidden = [16, 16]\nbatch_size = 16\nlearning_starts = 100\n",
+    );
+    let out = tmp.path().join("expert");
+    let (config, out_s) = (config.to_str().unwrap(), out.to_str().unwrap());
+    let printed = ok(&[
+        "--threads",
+        "1",
+        "expert",
+        "train",
+        "--config",
+        config,
+        "--out",
+        out_s,
+    ]);
+    assert!(printed.contains("400 steps"), "{printed}");
+    for f in [
+        "config.toml",
+        "progress.csv",
+        "policy.safetensors",
+        "policy_best.safetensors",
+        "summary.json",
+        "checkpoint/state.json",
+    ] {
+        assert!(out.join(f).exists(), "no {f}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(out.join("progress.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+    let policy = out.join("policy.safetensors");
+    let policy = policy.to_str().unwrap();
+    let eval = ok(&[
+        "eval",
+        "--env",
+        "Pendulum-v1",
+        "--policy",
+        policy,
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    let eval: serde_json::Value = serde_json::from_str(eval.trim()).expect("json");
+    assert_eq!(eval["return"]["episodes"], 2);
+    // The noisy expert, as the paper's demonstrations.
+    let demos = tmp.path().join("demos");
+    ok(&[
+        "demos",
+        "collect",
+        "--env",
+        "Pendulum-v1",
+        "--expert",
+        policy,
+        "--noise-variance",
+        "0.04",
+        "--episodes",
+        "2",
+        "--out",
+        demos.to_str().unwrap(),
+    ]);
+    let info = ok(&["demos", "info", demos.to_str().unwrap(), "--json"]);
+    assert!(info.contains("pendulum/expert-v0"), "{info}");
+    // Running the finished command again changes nothing; another env is refused.
+    ok(&[
+        "--threads",
+        "1",
+        "expert",
+        "train",
+        "--config",
+        config,
+        "--out",
+        out_s,
+    ]);
+    fails(
+        &[
+            "expert",
+            "train",
+            "--config",
+            config,
+            "--env",
+            "MountainCarContinuous-v0",
+            "--out",
+            out_s,
+        ],
+        &["different config"],
+    );
+    fails(
+        &[
+            "eval",
+            "--env",
+            "MountainCarContinuous-v0",
+            "--policy",
+            policy,
+        ],
+        &["trained on `Pendulum-v1`"],
+    );
+}
+
+#[test]
+fn expert_train_errors_name_the_problem() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("x");
+    let out = out.to_str().unwrap();
+    fails(
+        &[
+            "expert",
+            "train",
+            "--env",
+            "CartPole-v1",
+            "--steps",
+            "10",
+            "--out",
+            out,
+        ],
+        &["continuous", "CartPole-v1"],
+    );
+    fails(
+        &["expert", "train", "--env", "Nope-v0", "--out", out],
+        &["Nope-v0"],
+    );
+    fails(&["expert", "train", "--out", out], &["--env"]);
+    fails(
+        &[
+            "expert",
+            "train",
+            "--algo",
+            "ppo",
+            "--env",
+            "Pendulum-v1",
+            "--out",
+            out,
+        ],
+        &["unknown expert algorithm"],
+    );
+    let bad = write(
+        tmp.path(),
+        "bad.toml",
+        "env = \"Pendulum-v1\"\nlearning_rat = 3\n",
+    );
+    fails(
+        &[
+            "expert",
+            "train",
+            "--config",
+            bad.to_str().unwrap(),
+            "--out",
+            out,
+        ],
+        &["learning_rat"],
+    );
 }

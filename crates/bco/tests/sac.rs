@@ -64,8 +64,16 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
     assert!(matches!(pa.head(), Head::TanhGaussian { dim: 1, .. }));
     // Losses are there once learning started.
     let rows = progress(&a);
-    assert!(rows[1].split(',').nth(5).is_some_and(|v| v.is_empty()), "{}", rows[1]);
-    assert!(rows[2].split(',').nth(5).is_some_and(|v| !v.is_empty()), "{}", rows[2]);
+    assert!(
+        rows[1].split(',').nth(5).is_some_and(|v| v.is_empty()),
+        "{}",
+        rows[1]
+    );
+    assert!(
+        rows[2].split(',').nth(5).is_some_and(|v| !v.is_empty()),
+        "{}",
+        rows[2]
+    );
 }
 
 #[test]
@@ -75,7 +83,9 @@ fn a_run_directory_with_another_config_is_refused() {
     ExpertRun::open(&dir, &small(200)).expect("open");
     let mut other = small(200);
     other.seed = 4;
-    let err = ExpertRun::open(&dir, &other).err().expect("refused").to_string();
+    let err = ExpertRun::open(&dir, &other)
+        .expect_err("refused")
+        .to_string();
     assert!(err.contains("different config"), "{err}");
 }
 
@@ -85,22 +95,33 @@ fn bad_settings_are_clear_errors() {
     let mut cfg = small(200);
     cfg.env = "CartPole-v1".into();
     let mut run = ExpertRun::open(&tmp.path().join("cp"), &cfg).expect("open");
-    let err = sac::train(&mut run, &cfg.sac, &mut Quiet).err().expect("refused").to_string();
-    assert!(err.contains("continuous") && err.contains("CartPole-v1"), "{err}");
+    let err = sac::train(&mut run, &cfg.sac, &mut Quiet)
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        err.contains("continuous") && err.contains("CartPole-v1"),
+        "{err}"
+    );
 
     let mut cfg = small(200);
     cfg.env = "NoSuchEnv-v0".into();
-    let err = ExpertRun::open(&tmp.path().join("x"), &cfg).err().expect("refused").to_string();
+    let err = ExpertRun::open(&tmp.path().join("x"), &cfg)
+        .expect_err("refused")
+        .to_string();
     assert!(err.contains("NoSuchEnv-v0"), "{err}");
 
     let mut cfg = small(200);
     cfg.eval_freq = 300;
-    let err = ExpertRun::open(&tmp.path().join("y"), &cfg).err().expect("refused").to_string();
+    let err = ExpertRun::open(&tmp.path().join("y"), &cfg)
+        .expect_err("refused")
+        .to_string();
     assert!(err.contains("multiple of log_interval"), "{err}");
 
     let mut cfg = small(200);
     cfg.sac.tau = 2.0;
-    let err = ExpertRun::open(&tmp.path().join("z"), &cfg).err().expect("refused").to_string();
+    let err = ExpertRun::open(&tmp.path().join("z"), &cfg)
+        .expect_err("refused")
+        .to_string();
     assert!(err.contains("tau"), "{err}");
 }
 

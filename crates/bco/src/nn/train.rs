@@ -223,7 +223,11 @@ impl BurnMlp {
     pub(crate) fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
         fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
             let t = Tensor::from_data(data, device);
-            let t = if device.is_autodiff() { t.require_grad() } else { t };
+            let t = if device.is_autodiff() {
+                t.require_grad()
+            } else {
+                t
+            };
             Param::initialized(ParamId::from(id), t)
         }
         let layers = layers

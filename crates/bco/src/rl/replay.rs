@@ -64,7 +64,14 @@ impl ReplayBuffer {
     }
 
     /// Store a transition; once full, the oldest is overwritten.
-    pub fn push(&mut self, obs: &[f32], action: &[f32], reward: f64, next_obs: &[f32], terminated: bool) {
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f64,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
         debug_assert_eq!(obs.len(), self.obs_dim);
         debug_assert_eq!(action.len(), self.act_dim);
         let t = if terminated { 1.0 } else { 0.0 };
@@ -102,9 +109,13 @@ impl ReplayBuffer {
         for _ in 0..size {
             let i = rng.random_range(0..self.len());
             batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
-            batch.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            batch
+                .actions
+                .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             batch.rewards.push(self.rewards[i]);
-            batch.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch
+                .next_obs
+                .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.terminated.push(self.terminated[i]);
         }
     }
@@ -161,7 +172,9 @@ impl ReplayBuffer {
         let (capacity, pos) = (num("capacity")?, num("pos")?);
         let st = SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
         let get = |name: &str, width: usize| -> Result<Vec<f32>, Error> {
-            let t = st.tensor(name).map_err(|_| err(format!("no tensor {name:?}")))?;
+            let t = st
+                .tensor(name)
+                .map_err(|_| err(format!("no tensor {name:?}")))?;
             if t.dtype() != Dtype::F32 || t.shape().iter().skip(1).product::<usize>() != width {
                 return Err(err(format!(
                     "tensor {name:?} is {:?} {:?}, expected F32 rows of {width}",

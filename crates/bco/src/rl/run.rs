@@ -68,7 +68,10 @@ impl ExpertConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
         if self.algo != "sac" {
-            return bad(format!("unknown expert algorithm {:?}; known: sac", self.algo));
+            return bad(format!(
+                "unknown expert algorithm {:?}; known: sac",
+                self.algo
+            ));
         }
         bco_envs::spec(&self.env)?;
         if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
@@ -198,7 +201,13 @@ impl LoopState {
     }
 
     /// The row for now; empties the loss window.
-    pub fn row(&mut self, gradient_steps: u64, eval: Option<(f64, f64)>, seconds: f64, steps_per_second: f64) -> ProgressRow {
+    pub fn row(
+        &mut self,
+        gradient_steps: u64,
+        eval: Option<(f64, f64)>,
+        seconds: f64,
+        steps_per_second: f64,
+    ) -> ProgressRow {
         let w = std::mem::take(&mut self.window);
         let mean = |x: f64| (w.steps > 0).then(|| x / w.steps as f64);
         let n = self.recent.len();
@@ -206,8 +215,10 @@ impl LoopState {
             env_steps: self.env_steps,
             episodes: self.episodes,
             gradient_steps,
-            ep_return_mean: (n > 0).then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / n as f64),
-            ep_length_mean: (n > 0).then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
+            ep_return_mean: (n > 0)
+                .then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / n as f64),
+            ep_length_mean: (n > 0)
+                .then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
             critic_loss: mean(w.critic),
             actor_loss: mean(w.actor),
             ent_coef: mean(w.ent_coef),
@@ -246,6 +257,7 @@ pub struct Quiet;
 impl ExpertObserver for Quiet {}
 
 /// An expert run directory, opened.
+#[derive(Debug)]
 pub struct ExpertRun {
     pub path: PathBuf,
     pub config: ExpertConfig,
@@ -345,7 +357,9 @@ impl ExpertRun {
             .append(true)
             .open(&path)
             .map_err(|e| run_error(&path, e))?;
-        let mut w = csv::WriterBuilder::new().has_headers(fresh).from_writer(file);
+        let mut w = csv::WriterBuilder::new()
+            .has_headers(fresh)
+            .from_writer(file);
         w.serialize(row).map_err(|e| run_error(&path, e))?;
         w.flush().map_err(|e| run_error(&path, e))?;
         Ok(())
@@ -362,7 +376,11 @@ impl ExpertRun {
         Ok((stats.mean, stats.std))
     }
 
-    fn evaluate_episodes(&self, policy: &Net, episodes: usize) -> Result<bco_demos::rollout::ReturnStats, Error> {
+    fn evaluate_episodes(
+        &self,
+        policy: &Net,
+        episodes: usize,
+    ) -> Result<bco_demos::rollout::ReturnStats, Error> {
         let env = self.config.env.clone();
         let policy = NetPolicy::new(policy.clone());
         let rollout = RolloutConfig {
@@ -374,7 +392,12 @@ impl ExpertRun {
     }
 
     /// Write a checkpoint: `checkpoint.tmp/` in full, then swapped in for `checkpoint/`.
-    pub fn save_checkpoint(&self, sac: &Sac, buffer: &ReplayBuffer, state: &LoopState) -> Result<(), Error> {
+    pub fn save_checkpoint(
+        &self,
+        sac: &Sac,
+        buffer: &ReplayBuffer,
+        state: &LoopState,
+    ) -> Result<(), Error> {
         let dir = self.checkpoint_dir();
         let tmp = self.path.join("checkpoint.tmp");
         let old = self.path.join("checkpoint.old");
@@ -387,12 +410,16 @@ impl ExpertRun {
             net.save(&tmp.join(format!("critic_{}.safetensors", k + 1)), &meta)?;
         }
         for (k, net) in s.critic_targets.iter().enumerate() {
-            net.save(&tmp.join(format!("critic_target_{}.safetensors", k + 1)), &meta)?;
+            net.save(
+                &tmp.join(format!("critic_target_{}.safetensors", k + 1)),
+                &meta,
+            )?;
         }
         bco_demos::atomic::write_bytes(&tmp.join("actor_optim.bpk"), &s.actor_optim)?;
         bco_demos::atomic::write_bytes(&tmp.join("critic_optim.bpk"), &s.critic_optim)?;
         buffer.save(&tmp.join(REPLAY))?;
-        let json = serde_json::to_string_pretty(&(state, &s.scalars)).map_err(|e| run_error(&tmp, e))?;
+        let json =
+            serde_json::to_string_pretty(&(state, &s.scalars)).map_err(|e| run_error(&tmp, e))?;
         bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
         // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
         let _ = std::fs::remove_dir_all(&old);
@@ -406,7 +433,12 @@ impl ExpertRun {
     }
 
     /// The last checkpoint, if any; cuts `progress.csv` back to its step.
-    pub fn load_checkpoint(&self, cfg: &SacConfig, obs_dim: usize, act_dim: usize) -> Result<Option<(Sac, ReplayBuffer, LoopState)>, Error> {
+    pub fn load_checkpoint(
+        &self,
+        cfg: &SacConfig,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<Option<(Sac, ReplayBuffer, LoopState)>, Error> {
         let mut dir = self.checkpoint_dir();
         if !dir.join(STATE).exists() {
             // Interrupted between the two renames of a swap.
@@ -419,21 +451,28 @@ impl ExpertRun {
         let (state, scalars): (LoopState, SacScalars) = serde_json::from_str(&text)
             .map_err(|e| run_error(&dir.join(STATE), format!("corrupt checkpoint state: {e}")))?;
         let net = |name: &str| -> Result<Net, Error> { Ok(Net::load(&dir.join(name))?.0) };
-        let bytes = |name: &str| std::fs::read(dir.join(name)).map_err(|e| run_error(&dir.join(name), e));
+        let bytes =
+            |name: &str| std::fs::read(dir.join(name)).map_err(|e| run_error(&dir.join(name), e));
         let sac_state = SacState {
             actor: net("actor.safetensors")?,
             critics: [net("critic_1.safetensors")?, net("critic_2.safetensors")?],
-            critic_targets: [net("critic_target_1.safetensors")?, net("critic_target_2.safetensors")?],
+            critic_targets: [
+                net("critic_target_1.safetensors")?,
+                net("critic_target_2.safetensors")?,
+            ],
             actor_optim: bytes("actor_optim.bpk")?,
             critic_optim: bytes("critic_optim.bpk")?,
             scalars,
         };
         if sac_state.actor.in_dim() != obs_dim {
-            return Err(run_error(&dir, format!(
-                "the checkpoint's actor takes {} inputs, {} has {obs_dim}",
-                sac_state.actor.in_dim(),
-                self.config.env
-            )));
+            return Err(run_error(
+                &dir,
+                format!(
+                    "the checkpoint's actor takes {} inputs, {} has {obs_dim}",
+                    sac_state.actor.in_dim(),
+                    self.config.env
+                ),
+            ));
         }
         let sac = Sac::from_state(cfg, sac_state)?;
         let buffer = ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim)?;

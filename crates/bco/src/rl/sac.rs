@@ -219,14 +219,23 @@ const HALF_LOG_2PI: f32 = 0.918_938_5;
 /// Reparameterized draws from the actor at `obs` (`[B, O]`) with noise `eps` (`[B, A]`):
 /// the squashed actions `[B, A]` and their log-probabilities `[B, 1]`, the tanh correction
 /// `log(1 - tanh(u)^2 + 1e-6)` included (SB3's `TanhBijector`).
-fn sample_actions(actor: &BurnMlp, obs: Tensor<2>, eps: Tensor<2>, act_dim: usize) -> (Tensor<2>, Tensor<2>) {
+fn sample_actions(
+    actor: &BurnMlp,
+    obs: Tensor<2>,
+    eps: Tensor<2>,
+    act_dim: usize,
+) -> (Tensor<2>, Tensor<2>) {
     let out = actor.forward(obs);
     let mean = out.clone().narrow(1, 0, act_dim);
-    let log_std = out.narrow(1, act_dim, act_dim).clamp(LOG_STD_MIN, LOG_STD_MAX);
+    let log_std = out
+        .narrow(1, act_dim, act_dim)
+        .clamp(LOG_STD_MIN, LOG_STD_MAX);
     let u = mean + log_std.clone().exp() * eps.clone();
     let a = u.tanh();
     // log N(u; mean, std) = -eps^2 / 2 - log std - log sqrt(2 pi), per component.
-    let log_prob = eps.square().mul_scalar(-0.5) - log_std - HALF_LOG_2PI
+    let log_prob = eps.square().mul_scalar(-0.5)
+        - log_std
+        - HALF_LOG_2PI
         - (a.clone().square().neg().add_scalar(1.0 + 1e-6)).log();
     (a, log_prob.sum_dim(1))
 }
@@ -234,16 +243,29 @@ fn sample_actions(actor: &BurnMlp, obs: Tensor<2>, eps: Tensor<2>, act_dim: usiz
 impl Sac {
     /// A fresh learner for observations of `obs_dim` and actions in the box `[low, high]`;
     /// the weights are drawn from `rng` (PyTorch's default init: actor, then critic 1, 2).
-    pub fn new(cfg: &SacConfig, obs_dim: usize, low: &[f32], high: &[f32], rng: &mut bco_envs::EnvRng) -> Result<Self, Error> {
+    pub fn new(
+        cfg: &SacConfig,
+        obs_dim: usize,
+        low: &[f32],
+        high: &[f32],
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
         cfg.validate()?;
         let act_dim = low.len();
         let dims = |input: usize, out: usize| -> Vec<usize> {
-            std::iter::once(input).chain(cfg.hidden.iter().copied()).chain([out]).collect()
+            std::iter::once(input)
+                .chain(cfg.hidden.iter().copied())
+                .chain([out])
+                .collect()
         };
         let actor = init_layers(&dims(obs_dim, 2 * act_dim), rng);
         let q1 = init_layers(&dims(obs_dim + act_dim, 1), rng);
         let q2 = init_layers(&dims(obs_dim + act_dim, 1), rng);
-        let head = Head::TanhGaussian { dim: act_dim, low: low.to_vec(), high: high.to_vec() };
+        let head = Head::TanhGaussian {
+            dim: act_dim,
+            low: low.to_vec(),
+            high: high.to_vec(),
+        };
         let critic_net = |layers| Net::plain(layers, critic_head());
         let state = SacState {
             actor: Net::plain(actor, head),
@@ -263,8 +285,15 @@ impl Sac {
     /// A learner that goes on from `state` (empty optimizer bytes = fresh optimizers).
     pub fn from_state(cfg: &SacConfig, state: SacState) -> Result<Self, Error> {
         cfg.validate()?;
-        let Head::TanhGaussian { dim: act_dim, low, high } = state.actor.head().clone() else {
-            return Err(Error::Config("sac: the saved actor has no tanh-Gaussian head".into()));
+        let Head::TanhGaussian {
+            dim: act_dim,
+            low,
+            high,
+        } = state.actor.head().clone()
+        else {
+            return Err(Error::Config(
+                "sac: the saved actor has no tanh-Gaussian head".into(),
+            ));
         };
         let obs_dim = state.actor.in_dim();
         let plain = select_device(&cfg.device)?;
@@ -331,7 +360,11 @@ impl Sac {
 
     /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
     pub fn policy(&self) -> Result<Net, Error> {
-        let head = Head::TanhGaussian { dim: self.act_dim, low: self.low.clone(), high: self.high.clone() };
+        let head = Head::TanhGaussian {
+            dim: self.act_dim,
+            low: self.low.clone(),
+            high: self.high.clone(),
+        };
         Ok(Net::plain(self.actor.to_dense()?, head))
     }
 
@@ -363,25 +396,36 @@ impl Sac {
         let ent_coef_loss = -self.log_ent_coef * (mean_log_prob + self.target_entropy);
         if self.cfg.learn_ent_coef {
             let grad = -(mean_log_prob + self.target_entropy);
-            self.ent_coef_optim.step(&mut self.log_ent_coef, grad, self.cfg.learning_rate);
+            self.ent_coef_optim
+                .step(&mut self.log_ent_coef, grad, self.cfg.learning_rate);
         }
 
         // 3. The soft Bellman target, without gradients.
         let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
-        let (a_next, log_prob_next) = sample_actions(&self.actor.valid(), next_obs.clone(), eps_next, a);
-        let q_next = self.critic_target.min_q(Tensor::cat(vec![next_obs, a_next], 1))
+        let (a_next, log_prob_next) =
+            sample_actions(&self.actor.valid(), next_obs.clone(), eps_next, a);
+        let q_next = self
+            .critic_target
+            .min_q(Tensor::cat(vec![next_obs, a_next], 1))
             - log_prob_next.mul_scalar(ent_coef);
         let reward = tensor2(batch.rewards.clone(), b, 1, plain);
-        let not_done = tensor2(batch.terminated.clone(), b, 1, plain).neg().add_scalar(1.0);
+        let not_done = tensor2(batch.terminated.clone(), b, 1, plain)
+            .neg()
+            .add_scalar(1.0);
         let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
         let y = Tensor::<2>::from_data(y.into_data(), ad);
 
         // 4. Critics.
-        let (q1, q2) = self.critic.forward(Tensor::cat(vec![obs.clone(), actions], 1));
-        let critic_loss = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
+        let (q1, q2) = self
+            .critic
+            .forward(Tensor::cat(vec![obs.clone(), actions], 1));
+        let critic_loss =
+            ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
         let critic_loss_value = read(critic_loss.clone().detach())?[0] as f64;
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
-        self.critic = self.critic_optim.step(self.cfg.learning_rate, self.critic.clone(), grads);
+        self.critic = self
+            .critic_optim
+            .step(self.cfg.learning_rate, self.critic.clone(), grads);
 
         // 5. Actor, against the updated critics held fixed.
         let frozen = self.critic.clone().no_grad();
@@ -389,11 +433,16 @@ impl Sac {
         let actor_loss = (log_prob.mul_scalar(ent_coef) - min_q_pi).mean();
         let actor_loss_value = read(actor_loss.clone().detach())?[0] as f64;
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        self.actor = self.actor_optim.step(self.cfg.learning_rate, self.actor.clone(), grads);
+        self.actor = self
+            .actor_optim
+            .step(self.cfg.learning_rate, self.actor.clone(), grads);
 
         // 6. Target critics.
         self.gradient_steps += 1;
-        if self.gradient_steps.is_multiple_of(self.cfg.target_update_interval as u64) {
+        if self
+            .gradient_steps
+            .is_multiple_of(self.cfg.target_update_interval as u64)
+        {
             let tau = self.cfg.tau as f32;
             let source = self.critic.valid();
             let target = self.critic_target.clone();
@@ -423,7 +472,11 @@ fn critic_head() -> Head {
 /// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment steps,
 /// going on from the run's last checkpoint if it has one. Returns the final deterministic
 /// evaluation.
-pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObserver) -> Result<ExpertSummary, Error> {
+pub fn train(
+    run: &mut ExpertRun,
+    cfg: &SacConfig,
+    observer: &mut dyn ExpertObserver,
+) -> Result<ExpertSummary, Error> {
     let spec = run.config.clone();
     let mut env = bco_envs::make(&spec.env)?;
     let (low, high) = match env.action_space() {
@@ -447,7 +500,11 @@ pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObse
         None => {
             let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
             let sac = Sac::new(cfg, obs_dim, &low, &high, &mut init_rng)?;
-            (sac, ReplayBuffer::new(obs_dim, act_dim, cfg.buffer_size), LoopState::new(spec.seed, spec.checkpoint_freq))
+            (
+                sac,
+                ReplayBuffer::new(obs_dim, act_dim, cfg.buffer_size),
+                LoopState::new(spec.seed, spec.checkpoint_freq),
+            )
         }
     };
     let mut rng = state.rng();
@@ -462,11 +519,17 @@ pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObse
     while state.env_steps < spec.total_steps {
         // Act: uniformly at random before `learning_starts`, then a draw from the actor.
         let scaled: Vec<f32> = if (state.env_steps as usize) < cfg.learning_starts {
-            (0..act_dim).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+            (0..act_dim)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect()
         } else {
             sample_squashed(&sac.actor_outputs(&obs)?, &mut rng)
         };
-        let step = env.step(&Action::Continuous(squash(scaled.iter().copied(), &low, &high)))?;
+        let step = env.step(&Action::Continuous(squash(
+            scaled.iter().copied(),
+            &low,
+            &high,
+        )))?;
         buffer.push(&obs, &scaled, step.reward, &step.obs, step.terminated);
         state.env_steps += 1;
         episode_return += step.reward;
@@ -495,7 +558,8 @@ pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObse
                 None
             };
             let now = clock.elapsed().as_secs_f64();
-            let steps_per_second = (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
+            let steps_per_second =
+                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
             last_row = (state.env_steps, now);
             let row = state.row(sac.gradient_steps, eval, seconds, steps_per_second);
             run.append_row(&row)?;
@@ -507,7 +571,8 @@ pub fn train(run: &mut ExpertRun, cfg: &SacConfig, observer: &mut dyn ExpertObse
                 state.seconds = seconds;
                 state.set_rng(&rng);
                 run.save_checkpoint(&sac, &buffer, &state)?;
-                state.next_checkpoint = (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
+                state.next_checkpoint =
+                    (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
                 observer.status(&format!("checkpoint at step {}", state.env_steps));
             }
             obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
