@@ -5,20 +5,21 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use bco::rl::run::{ExpertConfig, ExpertObserver, ExpertRun, ProgressRow};
-use bco::rl::sac;
+use bco::rl::{dqn, sac};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]
 pub enum Command {
-    /// Train an expert with reinforcement learning (SAC; Stable-Baselines3's defaults).
+    /// Train an expert with reinforcement learning (SAC or DQN; Stable-Baselines3's defaults,
+    /// rl-zoo's presets in configs/experts/).
     Train(TrainArgs),
 }
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// `sac` (continuous actions).
-    #[arg(long, default_value = "sac")]
-    algo: String,
+    /// `sac` (continuous actions) or `dqn` (discrete actions).
+    #[arg(long)]
+    algo: Option<String>,
     /// Gymnasium env id.
     #[arg(long)]
     env: Option<String>,
@@ -34,7 +35,7 @@ pub struct TrainArgs {
     /// override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Random steps before learning starts (rl-zoo: 10000 for HalfCheetah and Ant).
+    /// Random steps before learning starts (SAC default 10000, rl-zoo's for HalfCheetah and Ant).
     #[arg(long)]
     learning_starts: Option<usize>,
     /// Environment steps between deterministic evaluations.
@@ -68,7 +69,9 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
         }
         None => ExpertConfig::default(),
     };
-    config.algo = args.algo.clone();
+    if let Some(algo) = &args.algo {
+        config.algo = algo.clone();
+    }
     if let Some(env) = &args.env {
         config.env = env.clone();
     }
@@ -85,15 +88,20 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     set!(args.steps, config.total_steps);
     set!(args.seed, config.seed);
     set!(args.learning_starts, config.sac.learning_starts);
+    set!(args.learning_starts, config.dqn.learning_starts);
     set!(args.eval_freq, config.eval_freq);
     set!(args.eval_episodes, config.eval_episodes);
     set!(args.checkpoint_freq, config.checkpoint_freq);
     set!(args.log_interval, config.log_interval);
     set!(args.device, config.sac.device);
+    set!(args.device, config.dqn.device);
     let mut run = ExpertRun::open(&args.out, &config)?;
     run.eval_threads = threads;
     let mut bar = Bar::new(config.total_steps);
-    let summary = sac::train(&mut run, &config.sac, &mut bar)?;
+    let summary = match config.algo.as_str() {
+        "dqn" => dqn::train(&mut run, &config.dqn, &mut bar)?,
+        _ => sac::train(&mut run, &config.sac, &mut bar)?,
+    };
     bar.bar.finish_and_clear();
     println!(
         "{} {} seed {}: {} steps in {:.0} s; deterministic return {:.1} ± {:.1} over {} episodes (best periodic evaluation {}); policy: {}",

@@ -12,6 +12,8 @@ pub enum Error {
     Env(#[from] bco_envs::EnvError),
     #[error(transparent)]
     Policy(#[from] bco_demos::policy::PolicyError),
+    #[error("interrupted at environment step {0}; run the same command again to resume")]
+    Interrupted(u64),
     #[error("{path}: {why}", path = path.display())]
     Run {
         path: std::path::PathBuf,

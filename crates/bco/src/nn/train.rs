@@ -275,6 +275,10 @@ impl BurnMlp {
         Self { layers }
     }
 
+    pub(crate) fn num_layers(&self) -> usize {
+        self.layers.len()
+    }
+
     pub(crate) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         for (k, layer) in self.layers.iter().enumerate() {

@@ -1,8 +1,7 @@
-//! Reinforcement learning for experts (and, later, generators): Soft Actor-Critic for
-//! continuous actions, with Stable-Baselines3's defaults, training in a resumable run
-//! directory.
+//! Reinforcement learning for experts: Soft Actor-Critic for continuous actions and DQN for
+//! discrete ones, with Stable-Baselines3's defaults, training in a resumable run directory.
 //!
-//! * [`sac`]: the algorithm, its config at the top of the file.
+//! * [`sac`], [`dqn`]: the algorithms, each with its config at the top of its file.
 //! * [`ReplayBuffer`]: uniform experience replay that bootstraps through time-limit
 //!   truncations (only `terminated` transitions cut the return).
 //! * [`run`]: the expert run directory (progress, evaluations, checkpoints, resume).
@@ -12,6 +11,7 @@
 //! [`Head::TanhGaussian`](crate::nn::Head::TanhGaussian) head, which `bco eval --policy` and
 //! `bco demos collect --expert` load like any other network file.
 
+pub mod dqn;
 mod replay;
 pub mod run;
 pub mod sac;

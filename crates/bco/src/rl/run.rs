@@ -25,7 +25,8 @@ use bco_envs::{EnvRng, seeded_rng};
 use serde::{Deserialize, Serialize};
 
 use super::ReplayBuffer;
-use super::sac::{Losses, Sac, SacConfig, SacScalars, SacState};
+use super::dqn::DqnConfig;
+use super::sac::SacConfig;
 use crate::Error;
 use crate::nn::{Net, NetPolicy};
 
@@ -33,7 +34,7 @@ use crate::nn::{Net, NetPolicy};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExpertConfig {
-    /// `sac`.
+    /// `sac` (continuous actions) or `dqn` (discrete).
     pub algo: String,
     pub env: String,
     pub seed: u64,
@@ -46,6 +47,7 @@ pub struct ExpertConfig {
     /// Environment steps between rows of `progress.csv`.
     pub log_interval: u64,
     pub sac: SacConfig,
+    pub dqn: DqnConfig,
 }
 
 impl Default for ExpertConfig {
@@ -60,6 +62,7 @@ impl Default for ExpertConfig {
             checkpoint_freq: 50_000,
             log_interval: 1_000,
             sac: SacConfig::default(),
+            dqn: DqnConfig::default(),
         }
     }
 }
@@ -67,9 +70,9 @@ impl Default for ExpertConfig {
 impl ExpertConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
-        if self.algo != "sac" {
+        if self.algo != "sac" && self.algo != "dqn" {
             return bad(format!(
-                "unknown expert algorithm {:?}; known: sac",
+                "unknown expert algorithm {:?}; known: sac (continuous actions), dqn (discrete)",
                 self.algo
             ));
         }
@@ -86,7 +89,10 @@ impl ExpertConfig {
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1".into());
         }
-        self.sac.validate()
+        match self.algo.as_str() {
+            "sac" => self.sac.validate(),
+            _ => self.dqn.validate(),
+        }
     }
 
     pub fn to_toml(&self) -> String {
@@ -106,23 +112,38 @@ pub fn episode_reset_seed(seed: u64, episode: u64) -> u64 {
     bco_demos::rollout::episode_seeds(seed, episode).0
 }
 
+/// What one gradient step reports: the TD loss (SAC's critics, DQN's Q-network) and, for
+/// SAC, the actor's loss and the entropy coefficient.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepLosses {
+    pub critic: f64,
+    pub actor: Option<f64>,
+    pub ent_coef: Option<f64>,
+    pub ent_coef_loss: Option<f64>,
+}
+
 /// Losses summed over the gradient steps since the last row.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Window {
     steps: u64,
     critic: f64,
-    actor: f64,
-    ent_coef: f64,
-    ent_coef_loss: f64,
+    actor: Option<f64>,
+    ent_coef: Option<f64>,
+    ent_coef_loss: Option<f64>,
 }
 
 impl Window {
-    pub fn add(&mut self, l: &Losses) {
+    pub fn add(&mut self, l: &StepLosses) {
+        let add = |sum: &mut Option<f64>, v: Option<f64>| {
+            if let Some(v) = v {
+                *sum = Some(sum.unwrap_or(0.0) + v);
+            }
+        };
         self.steps += 1;
         self.critic += l.critic;
-        self.actor += l.actor;
-        self.ent_coef += l.ent_coef;
-        self.ent_coef_loss += l.ent_coef_loss;
+        add(&mut self.actor, l.actor);
+        add(&mut self.ent_coef, l.ent_coef);
+        add(&mut self.ent_coef_loss, l.ent_coef_loss);
     }
 }
 
@@ -140,6 +161,8 @@ pub struct ProgressRow {
     pub actor_loss: Option<f64>,
     pub ent_coef: Option<f64>,
     pub ent_coef_loss: Option<f64>,
+    /// DQN: the probability of a random action at this step.
+    pub exploration_rate: Option<f64>,
     /// Deterministic evaluation: mean and (population) std of `eval_episodes` returns.
     pub eval_return_mean: Option<f64>,
     pub eval_return_std: Option<f64>,
@@ -204,12 +227,14 @@ impl LoopState {
     pub fn row(
         &mut self,
         gradient_steps: u64,
+        exploration_rate: Option<f64>,
         eval: Option<(f64, f64)>,
         seconds: f64,
         steps_per_second: f64,
     ) -> ProgressRow {
         let w = std::mem::take(&mut self.window);
         let mean = |x: f64| (w.steps > 0).then(|| x / w.steps as f64);
+        let mean_of = |x: Option<f64>| x.and_then(mean);
         let n = self.recent.len();
         ProgressRow {
             env_steps: self.env_steps,
@@ -220,9 +245,10 @@ impl LoopState {
             ep_length_mean: (n > 0)
                 .then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
             critic_loss: mean(w.critic),
-            actor_loss: mean(w.actor),
-            ent_coef: mean(w.ent_coef),
-            ent_coef_loss: mean(w.ent_coef_loss),
+            actor_loss: mean_of(w.actor),
+            ent_coef: mean_of(w.ent_coef),
+            ent_coef_loss: mean_of(w.ent_coef_loss),
+            exploration_rate,
             eval_return_mean: eval.map(|e| e.0),
             eval_return_std: eval.map(|e| e.1),
             steps_per_second,
@@ -248,6 +274,11 @@ pub struct ExpertSummary {
 /// What a training loop reports as it goes (progress bars).
 pub trait ExpertObserver {
     fn step(&mut self, _env_steps: u64, _total: u64) {}
+    /// Polled after every step: `true` stops training at once with [`Error::Interrupted`]
+    /// (as a killed process would; the run resumes from its last checkpoint).
+    fn interrupted(&mut self) -> bool {
+        false
+    }
     fn row(&mut self, _row: &ProgressRow) {}
     fn status(&mut self, _message: &str) {}
 }
@@ -275,6 +306,13 @@ fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
 /// The checkpoint's file names.
 const STATE: &str = "state.json";
 const REPLAY: &str = "replay.safetensors";
+
+/// `checkpoint/state.json`: the loop's state and the learner's own (scalars, file names).
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    state: LoopState,
+    learner: serde_json::Value,
+}
 
 /// What to compare when reopening: everything but `total_steps`, which may grow.
 fn comparable(c: &ExpertConfig) -> ExpertConfig {
@@ -391,10 +429,13 @@ impl ExpertRun {
         Ok(evaluate(make, &policy, &rollout, &|_| {})?)
     }
 
-    /// Write a checkpoint: `checkpoint.tmp/` in full, then swapped in for `checkpoint/`.
+    /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it
+    /// is given), the replay buffer and the loop state into `checkpoint.tmp/`, then swapped
+    /// in for `checkpoint/`; and the latest actor as `policy.safetensors`.
     pub fn save_checkpoint(
         &self,
-        sac: &Sac,
+        write_learner: impl FnOnce(&Path, &serde_json::Value) -> Result<serde_json::Value, Error>,
+        policy: &Net,
         buffer: &ReplayBuffer,
         state: &LoopState,
     ) -> Result<(), Error> {
@@ -403,23 +444,14 @@ impl ExpertRun {
         let old = self.path.join("checkpoint.old");
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
-        let s = sac.state()?;
         let meta = self.metadata(state.env_steps);
-        s.actor.save(&tmp.join("actor.safetensors"), &meta)?;
-        for (k, net) in s.critics.iter().enumerate() {
-            net.save(&tmp.join(format!("critic_{}.safetensors", k + 1)), &meta)?;
-        }
-        for (k, net) in s.critic_targets.iter().enumerate() {
-            net.save(
-                &tmp.join(format!("critic_target_{}.safetensors", k + 1)),
-                &meta,
-            )?;
-        }
-        bco_demos::atomic::write_bytes(&tmp.join("actor_optim.bpk"), &s.actor_optim)?;
-        bco_demos::atomic::write_bytes(&tmp.join("critic_optim.bpk"), &s.critic_optim)?;
+        let learner = write_learner(&tmp, &meta)?;
         buffer.save(&tmp.join(REPLAY))?;
-        let json =
-            serde_json::to_string_pretty(&(state, &s.scalars)).map_err(|e| run_error(&tmp, e))?;
+        let json = serde_json::to_string_pretty(&Saved {
+            state: state.clone(),
+            learner,
+        })
+        .map_err(|e| run_error(&tmp, e))?;
         bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
         // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
         let _ = std::fs::remove_dir_all(&old);
@@ -428,17 +460,18 @@ impl ExpertRun {
         }
         std::fs::rename(&tmp, &dir).map_err(|e| run_error(&dir, e))?;
         let _ = std::fs::remove_dir_all(&old);
-        sac.policy()?.save(&self.policy_path(), &meta)?;
+        policy.save(&self.policy_path(), &meta)?;
         Ok(())
     }
 
-    /// The last checkpoint, if any; cuts `progress.csv` back to its step.
-    pub fn load_checkpoint(
+    /// The last checkpoint, if any: `read_learner` rebuilds the learner from the folder and
+    /// the JSON it returned when saving. Cuts `progress.csv` back to the checkpoint's step.
+    pub fn load_checkpoint<L>(
         &self,
-        cfg: &SacConfig,
         obs_dim: usize,
         act_dim: usize,
-    ) -> Result<Option<(Sac, ReplayBuffer, LoopState)>, Error> {
+        read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
+    ) -> Result<Option<(L, ReplayBuffer, LoopState)>, Error> {
         let mut dir = self.checkpoint_dir();
         if !dir.join(STATE).exists() {
             // Interrupted between the two renames of a swap.
@@ -448,36 +481,29 @@ impl ExpertRun {
             }
         }
         let text = std::fs::read_to_string(dir.join(STATE)).map_err(|e| run_error(&dir, e))?;
-        let (state, scalars): (LoopState, SacScalars) = serde_json::from_str(&text)
+        let saved: Saved = serde_json::from_str(&text)
             .map_err(|e| run_error(&dir.join(STATE), format!("corrupt checkpoint state: {e}")))?;
-        let net = |name: &str| -> Result<Net, Error> { Ok(Net::load(&dir.join(name))?.0) };
-        let bytes =
-            |name: &str| std::fs::read(dir.join(name)).map_err(|e| run_error(&dir.join(name), e));
-        let sac_state = SacState {
-            actor: net("actor.safetensors")?,
-            critics: [net("critic_1.safetensors")?, net("critic_2.safetensors")?],
-            critic_targets: [
-                net("critic_target_1.safetensors")?,
-                net("critic_target_2.safetensors")?,
-            ],
-            actor_optim: bytes("actor_optim.bpk")?,
-            critic_optim: bytes("critic_optim.bpk")?,
-            scalars,
-        };
-        if sac_state.actor.in_dim() != obs_dim {
+        let learner = read_learner(&dir, saved.learner)?;
+        let buffer = ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim)?;
+        self.truncate_progress(saved.state.env_steps)?;
+        Ok(Some((learner, buffer, saved.state)))
+    }
+
+    /// A network file of a checkpoint folder, checked to take `in_dim` inputs.
+    pub fn checkpoint_net(&self, dir: &Path, name: &str, in_dim: usize) -> Result<Net, Error> {
+        let path = dir.join(name);
+        let net = Net::load(&path)?.0;
+        if net.in_dim() != in_dim {
             return Err(run_error(
-                &dir,
+                &path,
                 format!(
-                    "the checkpoint's actor takes {} inputs, {} has {obs_dim}",
-                    sac_state.actor.in_dim(),
+                    "takes {} inputs, but {} has {in_dim}; delete the checkpoint to start afresh",
+                    net.in_dim(),
                     self.config.env
                 ),
             ));
         }
-        let sac = Sac::from_state(cfg, sac_state)?;
-        let buffer = ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim)?;
-        self.truncate_progress(state.env_steps)?;
-        Ok(Some((sac, buffer, state)))
+        Ok(net)
     }
 
     /// Keep the rows of `progress.csv` up to `env_steps`.

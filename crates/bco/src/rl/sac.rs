@@ -24,7 +24,9 @@ use std::time::Instant;
 
 use bco_envs::{Action, Env, Space};
 
-use super::run::{ExpertObserver, ExpertRun, ExpertSummary, LoopState, episode_reset_seed};
+use super::run::{
+    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+};
 use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed};
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
@@ -358,6 +360,65 @@ impl Sac {
         })
     }
 
+    /// Write the learner into a checkpoint folder: the networks as network files, burn's
+    /// optimizer records; returns the scalars (kept in the checkpoint's `state.json`).
+    pub fn save_to(
+        &self,
+        dir: &std::path::Path,
+        meta: &serde_json::Value,
+    ) -> Result<serde_json::Value, Error> {
+        let s = self.state()?;
+        s.actor.save(&dir.join("actor.safetensors"), meta)?;
+        for k in 0..2 {
+            s.critics[k].save(&dir.join(format!("critic_{}.safetensors", k + 1)), meta)?;
+            s.critic_targets[k].save(
+                &dir.join(format!("critic_target_{}.safetensors", k + 1)),
+                meta,
+            )?;
+        }
+        bco_demos::atomic::write_bytes(&dir.join("actor_optim.bpk"), &s.actor_optim)?;
+        bco_demos::atomic::write_bytes(&dir.join("critic_optim.bpk"), &s.critic_optim)?;
+        serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
+    }
+
+    /// Read a learner written by [`Sac::save_to`].
+    pub fn load_from(
+        cfg: &SacConfig,
+        run: &ExpertRun,
+        dir: &std::path::Path,
+        scalars: serde_json::Value,
+        obs_dim: usize,
+    ) -> Result<Self, Error> {
+        let scalars: SacScalars = serde_json::from_value(scalars).map_err(|e| Error::Run {
+            path: dir.to_path_buf(),
+            why: format!("corrupt SAC state: {e}"),
+        })?;
+        let net = |name: &str, in_dim: usize| run.checkpoint_net(dir, name, in_dim);
+        let bytes = |name: &str| {
+            std::fs::read(dir.join(name)).map_err(|e| Error::Run {
+                path: dir.join(name),
+                why: e.to_string(),
+            })
+        };
+        let actor = net("actor.safetensors", obs_dim)?;
+        let sa = obs_dim + actor.out_dim() / 2;
+        let state = SacState {
+            actor,
+            critics: [
+                net("critic_1.safetensors", sa)?,
+                net("critic_2.safetensors", sa)?,
+            ],
+            critic_targets: [
+                net("critic_target_1.safetensors", sa)?,
+                net("critic_target_2.safetensors", sa)?,
+            ],
+            actor_optim: bytes("actor_optim.bpk")?,
+            critic_optim: bytes("critic_optim.bpk")?,
+            scalars,
+        };
+        Self::from_state(cfg, state)
+    }
+
     /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
     pub fn policy(&self) -> Result<Net, Error> {
         let head = Head::TanhGaussian {
@@ -492,7 +553,10 @@ pub fn train(
     let act_dim = low.len();
 
     // The learner, the replay buffer and the loop's counters: from the checkpoint, or fresh.
-    let (mut sac, mut buffer, mut state) = match run.load_checkpoint(cfg, obs_dim, act_dim)? {
+    let loaded = run.load_checkpoint(obs_dim, act_dim, |dir, scalars| {
+        Sac::load_from(cfg, run, dir, scalars, obs_dim)
+    })?;
+    let (mut sac, mut buffer, mut state) = match loaded {
         Some(c) => {
             observer.status(&format!("resuming at step {}", c.2.env_steps));
             c
@@ -540,7 +604,13 @@ pub fn train(
         if state.env_steps as usize > cfg.learning_starts {
             for _ in 0..cfg.gradient_steps {
                 buffer.sample(cfg.batch_size, &mut rng, &mut batch);
-                state.window.add(&sac.update(&batch, &mut rng)?);
+                let l = sac.update(&batch, &mut rng)?;
+                state.window.add(&StepLosses {
+                    critic: l.critic,
+                    actor: Some(l.actor),
+                    ent_coef: Some(l.ent_coef),
+                    ent_coef_loss: Some(l.ent_coef_loss),
+                });
             }
         }
 
@@ -561,16 +631,24 @@ pub fn train(
             let steps_per_second =
                 (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
             last_row = (state.env_steps, now);
-            let row = state.row(sac.gradient_steps, eval, seconds, steps_per_second);
+            let row = state.row(sac.gradient_steps, None, eval, seconds, steps_per_second);
             run.append_row(&row)?;
             observer.row(&row);
         }
         observer.step(state.env_steps, spec.total_steps);
+        if observer.interrupted() {
+            return Err(Error::Interrupted(state.env_steps));
+        }
         if episode_over {
             if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
                 state.seconds = seconds;
                 state.set_rng(&rng);
-                run.save_checkpoint(&sac, &buffer, &state)?;
+                run.save_checkpoint(
+                    |dir, meta| sac.save_to(dir, meta),
+                    &sac.policy()?,
+                    &buffer,
+                    &state,
+                )?;
                 state.next_checkpoint =
                     (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
                 observer.status(&format!("checkpoint at step {}", state.env_steps));

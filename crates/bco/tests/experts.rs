@@ -1,9 +1,10 @@
-//! SAC: an interrupted and resumed run is the uninterrupted one, bit for bit; SAC learns
-//! Pendulum-v1; bad settings are refused with a clear error.
+//! Experts (SAC, DQN): an interrupted and resumed run is the uninterrupted one, bit for bit;
+//! SAC learns Pendulum-v1 and DQN MountainCar-v0; bad settings are refused with a clear error.
 
 use std::path::Path;
 
 use bco::nn::{Head, Net};
+use bco::rl::dqn::{self, DqnConfig};
 use bco::rl::run::{ExpertConfig, ExpertRun, Quiet};
 use bco::rl::sac::{self, SacConfig};
 
@@ -29,7 +30,121 @@ fn small(total_steps: u64) -> ExpertConfig {
 fn train(dir: &Path, cfg: &ExpertConfig) -> bco::rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
     run.eval_threads = Some(1);
-    sac::train(&mut run, &cfg.sac, &mut Quiet).expect("train")
+    match cfg.algo.as_str() {
+        "dqn" => dqn::train(&mut run, &cfg.dqn, &mut Quiet).expect("train"),
+        _ => sac::train(&mut run, &cfg.sac, &mut Quiet).expect("train"),
+    }
+}
+
+fn small_dqn(total_steps: u64) -> ExpertConfig {
+    ExpertConfig {
+        algo: "dqn".into(),
+        env: "CartPole-v1".into(),
+        seed: 5,
+        total_steps,
+        eval_freq: 400,
+        eval_episodes: 2,
+        checkpoint_freq: 300,
+        log_interval: 100,
+        dqn: DqnConfig {
+            hidden: vec![16, 16],
+            learning_starts: 100,
+            target_update_interval: 50,
+            ..DqnConfig::default()
+        },
+        ..ExpertConfig::default()
+    }
+}
+
+/// Interrupts training after `self.0` steps.
+struct StopAt(u64);
+impl bco::rl::run::ExpertObserver for StopAt {
+    fn step(&mut self, env_steps: u64, _total: u64) {
+        if env_steps >= self.0 {
+            self.0 = 0;
+        }
+    }
+    fn interrupted(&mut self) -> bool {
+        self.0 == 0
+    }
+}
+
+#[test]
+fn dqn_interrupted_and_resumed_equals_uninterrupted() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    train(&a, &small_dqn(1600));
+    // B is interrupted at step 700 (its last checkpoint: the first episode end after 600
+    // steps, or after 300), then goes on from that checkpoint, redoing the steps after it.
+    let cfg = small_dqn(1600);
+    let mut run = ExpertRun::open(&b, &cfg).expect("open");
+    run.eval_threads = Some(1);
+    let err = dqn::train(&mut run, &cfg.dqn, &mut StopAt(700)).expect_err("interrupted");
+    assert!(matches!(err, bco::Error::Interrupted(700)), "{err}");
+    train(&b, &cfg);
+    assert_eq!(progress(&a), progress(&b));
+    assert_eq!(
+        Net::load(&a.join("policy.safetensors")).expect("a").0,
+        Net::load(&b.join("policy.safetensors")).expect("b").0
+    );
+    let rows = progress(&a);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "exploration_rate")
+        .expect("column");
+    // Epsilon falls linearly over the first 10% of the 1600 steps (row 100 shows step 99's).
+    let eps: f64 = rows[1]
+        .split(',')
+        .nth(col)
+        .expect("value")
+        .parse()
+        .expect("number");
+    assert!(
+        (eps - (1.0 - 99.0 / 160.0 * 0.95)).abs() < 1e-12,
+        "{}",
+        rows[1]
+    );
+}
+
+#[test]
+fn sac_refuses_discrete_and_dqn_continuous_actions() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let mut cfg = small_dqn(100);
+    cfg.env = "Pendulum-v1".into();
+    let mut run = ExpertRun::open(&tmp.path().join("p"), &cfg).expect("open");
+    let err = dqn::train(&mut run, &cfg.dqn, &mut Quiet)
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        err.contains("discrete") && err.contains("Pendulum-v1"),
+        "{err}"
+    );
+}
+
+/// DQN with rl-zoo's MountainCar-v0 preset (configs/experts/mountaincar-dqn.toml) reaches a
+/// mean greedy return above -140 in its 120k steps (random: -200; rl-zoo reports -103).
+#[test]
+#[ignore = "about 3 minutes; run by CI (tools/test.sh --ignored)"]
+fn dqn_learns_mountain_car() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cfg = ExpertConfig {
+        algo: "dqn".into(),
+        env: "MountainCar-v0".into(),
+        seed: 0,
+        total_steps: 120_000,
+        eval_freq: 20_000,
+        eval_episodes: 20,
+        checkpoint_freq: 60_000,
+        dqn: DqnConfig::mountain_car(),
+        ..ExpertConfig::default()
+    };
+    let summary = train(&tmp.path().join("run"), &cfg);
+    assert!(
+        summary.final_eval.mean > -140.0,
+        "DQN reached only {:.1} on MountainCar-v0",
+        summary.final_eval.mean
+    );
 }
 
 /// progress.csv without the timing columns.

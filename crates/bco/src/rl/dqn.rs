@@ -1,0 +1,502 @@
+//! DQN (Mnih et al. 2015) as Stable-Baselines3 implements it: a learned expert for discrete
+//! actions (MountainCar-v0 with rl-zoo's preset, [`DqnConfig::mountain_car`]).
+//!
+//! Per environment step: act epsilon-greedily (uniformly at random before
+//! `learning_starts`), store the transition; every `train_freq` steps past
+//! `learning_starts`, `gradient_steps` times: the Huber loss of
+//! `Q(s, a)` against `r + gamma * (1 - terminated) * max_a' Q'(s', a')`, one Adam step with
+//! the gradient's global norm clipped to `max_grad_norm`; every `target_update_interval` steps
+//! `Q' <- (1 - tau) Q' + tau Q` (tau = 1: a copy). Epsilon falls linearly from
+//! `exploration_initial_eps` to `exploration_final_eps` over the first `exploration_fraction`
+//! of the run.
+
+use std::path::Path;
+use std::time::Instant;
+
+use bco_envs::{Action, Env, Space};
+use burn::module::{Module, ParamId};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::ReplayBuffer;
+use super::run::{
+    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+};
+use crate::Error;
+use crate::algo::{Stage, stage_rng};
+use crate::nn::train::{BurnMlp, init_layers, read};
+use crate::nn::{Head, Net, NnError, select_device};
+
+/// DQN's hyperparameters; the defaults are Stable-Baselines3's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Hidden ReLU layers of the Q-network.
+    pub hidden: Vec<usize>,
+    pub learning_rate: f64,
+    pub buffer_size: usize,
+    pub learning_starts: usize,
+    pub batch_size: usize,
+    /// Target network update coefficient (1 = hard copy).
+    pub tau: f64,
+    pub gamma: f64,
+    /// Environment steps between training phases.
+    pub train_freq: usize,
+    /// Gradient steps per training phase.
+    pub gradient_steps: usize,
+    /// Environment steps between target updates.
+    pub target_update_interval: usize,
+    /// Fraction of the run over which epsilon falls from the initial to the final value.
+    pub exploration_fraction: f64,
+    pub exploration_initial_eps: f64,
+    pub exploration_final_eps: f64,
+    /// Clip the gradient's global norm (PyTorch's `clip_grad_norm_`).
+    pub max_grad_norm: f64,
+    pub device: String,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            learning_rate: 1e-4,
+            buffer_size: 1_000_000,
+            learning_starts: 100,
+            batch_size: 32,
+            tau: 1.0,
+            gamma: 0.99,
+            train_freq: 4,
+            gradient_steps: 1,
+            target_update_interval: 10_000,
+            exploration_fraction: 0.1,
+            exploration_initial_eps: 1.0,
+            exploration_final_eps: 0.05,
+            max_grad_norm: 10.0,
+            device: "cpu".into(),
+        }
+    }
+}
+
+impl DqnConfig {
+    /// rl-zoo's tuned preset for MountainCar-v0 (120k steps).
+    pub fn mountain_car() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            learning_rate: 4e-3,
+            buffer_size: 10_000,
+            learning_starts: 1_000,
+            batch_size: 128,
+            gamma: 0.98,
+            train_freq: 16,
+            gradient_steps: 8,
+            target_update_interval: 600,
+            exploration_fraction: 0.2,
+            exploration_final_eps: 0.07,
+            ..Self::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: &str| Err(Error::Config(format!("dqn: {s}")));
+        if self.hidden.contains(&0) {
+            return bad("hidden layer widths must be positive");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.batch_size == 0 || self.buffer_size == 0 || self.train_freq == 0 {
+            return bad("batch_size, buffer_size and train_freq must be at least 1");
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval must be at least 1");
+        }
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        if !(unit(self.tau)
+            && unit(self.gamma)
+            && unit(self.exploration_fraction)
+            && unit(self.exploration_initial_eps)
+            && unit(self.exploration_final_eps))
+        {
+            return bad("tau, gamma, exploration_fraction and the epsilons must lie in [0, 1]");
+        }
+        if !(self.max_grad_norm > 0.0) {
+            return bad("max_grad_norm must be positive");
+        }
+        Ok(())
+    }
+
+    /// Epsilon at `env_steps` of a run of `total_steps` (SB3's `get_linear_fn`).
+    pub fn exploration_rate(&self, env_steps: u64, total_steps: u64) -> f64 {
+        let progress = env_steps as f64 / total_steps.max(1) as f64;
+        if progress > self.exploration_fraction {
+            self.exploration_final_eps
+        } else {
+            self.exploration_initial_eps
+                + progress * (self.exploration_final_eps - self.exploration_initial_eps)
+                    / self.exploration_fraction
+        }
+    }
+}
+
+const Q_IDS: u64 = 1_000;
+
+/// The learner: Q-network, target network, optimizer.
+pub struct Dqn {
+    cfg: DqnConfig,
+    obs_dim: usize,
+    n: usize,
+    ad: Device,
+    plain: Device,
+    q: BurnMlp,
+    q_target: BurnMlp,
+    optim: ModuleOptimizer,
+    pub gradient_steps: u64,
+}
+
+/// The scalars of a [`Dqn`] kept in a checkpoint's `state.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct DqnScalars {
+    gradient_steps: u64,
+}
+
+fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+impl Dqn {
+    /// A fresh learner for `n` actions; the weights are drawn from `rng` (PyTorch's init); the
+    /// target starts as a copy.
+    pub fn new(
+        cfg: &DqnConfig,
+        obs_dim: usize,
+        n: usize,
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
+        let dims: Vec<usize> = std::iter::once(obs_dim)
+            .chain(cfg.hidden.iter().copied())
+            .chain([n])
+            .collect();
+        let q = Net::plain(init_layers(&dims, rng), Head::Discrete { n });
+        Self::from_parts(cfg, &q, &q.clone(), Vec::new(), 0)
+    }
+
+    fn from_parts(
+        cfg: &DqnConfig,
+        q: &Net,
+        q_target: &Net,
+        optim: Vec<u8>,
+        gradient_steps: u64,
+    ) -> Result<Self, Error> {
+        cfg.validate()?;
+        let plain = select_device(&cfg.device)?;
+        let ad = plain.clone().autodiff();
+        let mut adam = AdamConfig::new().with_epsilon(1e-8).init();
+        if !optim.is_empty() {
+            adam = adam
+                .from_bytes(Bytes::from_bytes_vec(optim))
+                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        }
+        Ok(Self {
+            cfg: cfg.clone(),
+            obs_dim: q.in_dim(),
+            n: q.out_dim(),
+            q: BurnMlp::from_dense_with_ids(&q.layers, &ad, Q_IDS),
+            q_target: BurnMlp::from_dense_with_ids(&q_target.layers, &plain, Q_IDS),
+            optim: adam,
+            gradient_steps,
+            ad,
+            plain,
+        })
+    }
+
+    /// The greedy policy: argmax of the Q-values.
+    pub fn policy(&self) -> Result<Net, Error> {
+        Ok(Net::plain(self.q.to_dense()?, Head::Discrete { n: self.n }))
+    }
+
+    /// The Q-values at one observation.
+    pub fn q_values(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
+        let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
+        Ok(read(self.q.valid().forward(x))?)
+    }
+
+    /// One gradient step; returns the Huber loss.
+    pub fn update(&mut self, batch: &super::Batch) -> Result<f64, Error> {
+        let (b, o, n) = (batch.size, self.obs_dim, self.n);
+        // The target, without gradients.
+        let next_obs = tensor2(batch.next_obs.clone(), b, o, &self.plain);
+        let q_next = self.q_target.forward(next_obs).max_dim(1);
+        let reward = tensor2(batch.rewards.clone(), b, 1, &self.plain);
+        let not_done = tensor2(batch.terminated.clone(), b, 1, &self.plain)
+            .neg()
+            .add_scalar(1.0);
+        let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
+        let y = Tensor::<2>::from_data(y.into_data(), &self.ad);
+
+        // Q(s, a) through a one-hot mask of the taken actions.
+        let mut one_hot = vec![0f32; b * n];
+        for (row, &a) in one_hot.chunks_exact_mut(n).zip(&batch.actions) {
+            row[(a as usize).min(n - 1)] = 1.0;
+        }
+        let obs = tensor2(batch.obs.clone(), b, o, &self.ad);
+        let q = (self.q.forward(obs) * tensor2(one_hot, b, n, &self.ad)).sum_dim(1);
+        // Huber (smooth L1, beta 1): 0.5 min(|d|, 1)^2 + (|d| - min(|d|, 1)).
+        let d = (q - y).abs();
+        let small = d.clone().clamp_max(1.0);
+        let loss = (small.clone().square().mul_scalar(0.5) + d - small).mean();
+        let loss_value = read(loss.clone().detach())?[0] as f64;
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.q);
+        clip_global_norm(
+            &mut grads,
+            self.q.num_layers(),
+            Q_IDS,
+            self.cfg.max_grad_norm,
+        )?;
+        self.q = self
+            .optim
+            .step(self.cfg.learning_rate, self.q.clone(), grads);
+        self.gradient_steps += 1;
+        Ok(loss_value)
+    }
+
+    /// `Q' <- (1 - tau) Q' + tau Q`.
+    pub fn update_target(&mut self) {
+        let source = self.q.valid();
+        self.q_target = self.q_target.clone().polyak(&source, self.cfg.tau as f32);
+    }
+
+    /// Write the learner into a checkpoint folder.
+    pub fn save_to(
+        &self,
+        dir: &Path,
+        meta: &serde_json::Value,
+    ) -> Result<serde_json::Value, Error> {
+        self.policy()?.save(&dir.join("q.safetensors"), meta)?;
+        let target = Net::plain(self.q_target.to_dense()?, Head::Discrete { n: self.n });
+        target.save(&dir.join("q_target.safetensors"), meta)?;
+        let bytes = self
+            .optim
+            .into_bytes()
+            .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        bco_demos::atomic::write_bytes(&dir.join("q_optim.bpk"), &bytes)?;
+        serde_json::to_value(DqnScalars {
+            gradient_steps: self.gradient_steps,
+        })
+        .map_err(|e| Error::Config(format!("dqn state: {e}")))
+    }
+
+    /// Read a learner written by [`Dqn::save_to`].
+    pub fn load_from(
+        cfg: &DqnConfig,
+        run: &ExpertRun,
+        dir: &Path,
+        scalars: serde_json::Value,
+        obs_dim: usize,
+    ) -> Result<Self, Error> {
+        let scalars: DqnScalars = serde_json::from_value(scalars).map_err(|e| Error::Run {
+            path: dir.to_path_buf(),
+            why: format!("corrupt DQN state: {e}"),
+        })?;
+        let q = run.checkpoint_net(dir, "q.safetensors", obs_dim)?;
+        let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
+        let optim = std::fs::read(dir.join("q_optim.bpk")).map_err(|e| Error::Run {
+            path: dir.join("q_optim.bpk"),
+            why: e.to_string(),
+        })?;
+        Self::from_parts(cfg, &q, &q_target, optim, scalars.gradient_steps)
+    }
+}
+
+/// Scale the gradients of a [`BurnMlp`] with parameter ids from `first_id` so that their
+/// global L2 norm is at most `max_norm` (PyTorch's `clip_grad_norm_`; burn's own clipping is
+/// per tensor).
+fn clip_global_norm(
+    grads: &mut GradientsParams,
+    layers: usize,
+    first_id: u64,
+    max_norm: f64,
+) -> Result<(), Error> {
+    let ids: Vec<(ParamId, bool)> = (0..layers as u64)
+        .flat_map(|k| {
+            [
+                (ParamId::from(first_id + 2 * k), true),
+                (ParamId::from(first_id + 2 * k + 1), false),
+            ]
+        })
+        .collect();
+    let mut sq = 0f64;
+    for &(id, is_weight) in &ids {
+        let s = if is_weight {
+            grads.get::<2>(id).map(|g| g.square().sum())
+        } else {
+            grads.get::<1>(id).map(|g| g.square().sum())
+        };
+        if let Some(s) = s {
+            sq += read(s)?[0] as f64;
+        }
+    }
+    let norm = sq.sqrt();
+    // PyTorch: clip_coef = max_norm / (norm + 1e-6), applied when below 1.
+    let coef = max_norm / (norm + 1e-6);
+    if coef < 1.0 {
+        for &(id, is_weight) in &ids {
+            if is_weight {
+                if let Some(g) = grads.remove::<2>(id) {
+                    grads.register(id, g.mul_scalar(coef));
+                }
+            } else if let Some(g) = grads.remove::<1>(id) {
+                grads.register(id, g.mul_scalar(coef));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Train a DQN expert for `run.config.env` until `run.config.total_steps` environment steps,
+/// going on from the run's last checkpoint if it has one.
+pub fn train(
+    run: &mut ExpertRun,
+    cfg: &DqnConfig,
+    observer: &mut dyn ExpertObserver,
+) -> Result<ExpertSummary, Error> {
+    let spec = run.config.clone();
+    let mut env = bco_envs::make(&spec.env)?;
+    let Space::Discrete { n } = *env.action_space() else {
+        return Err(Error::Config(format!(
+            "DQN needs a discrete action space; {} has {:?}; use --algo sac",
+            spec.env,
+            env.action_space()
+        )));
+    };
+    let obs_dim = env.observation_space().flat_dim();
+
+    let loaded = run.load_checkpoint(obs_dim, 1, |dir, scalars| {
+        Dqn::load_from(cfg, run, dir, scalars, obs_dim)
+    })?;
+    let (mut dqn, mut buffer, mut state) = match loaded {
+        Some(c) => {
+            observer.status(&format!("resuming at step {}", c.2.env_steps));
+            c
+        }
+        None => {
+            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
+            let dqn = Dqn::new(cfg, obs_dim, n, &mut init_rng)?;
+            (
+                dqn,
+                ReplayBuffer::new(obs_dim, 1, cfg.buffer_size),
+                LoopState::new(spec.seed, spec.checkpoint_freq),
+            )
+        }
+    };
+    let mut rng = state.rng();
+    let mut batch = super::Batch::default();
+    let clock = Instant::now();
+    let seconds_before = state.seconds;
+    let mut last_row = (state.env_steps, 0.0);
+
+    let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
+    let mut episode_return = 0.0;
+    let mut episode_len = 0usize;
+    while state.env_steps < spec.total_steps {
+        // Act: at random before `learning_starts`, then epsilon-greedily.
+        let epsilon = cfg.exploration_rate(state.env_steps, spec.total_steps);
+        let action =
+            if (state.env_steps as usize) < cfg.learning_starts || rng.random::<f64>() < epsilon {
+                rng.random_range(0..n)
+            } else {
+                argmax(&dqn.q_values(&obs)?)
+            };
+        let step = env.step(&Action::Discrete(action))?;
+        buffer.push(
+            &obs,
+            &[action as f32],
+            step.reward,
+            &step.obs,
+            step.terminated,
+        );
+        state.env_steps += 1;
+        episode_return += step.reward;
+        episode_len += 1;
+        obs = step.obs;
+
+        // Learn.
+        if state.env_steps as usize > cfg.learning_starts
+            && (state.env_steps as usize).is_multiple_of(cfg.train_freq)
+        {
+            for _ in 0..cfg.gradient_steps {
+                buffer.sample(cfg.batch_size, &mut rng, &mut batch);
+                let critic = dqn.update(&batch)?;
+                state.window.add(&StepLosses {
+                    critic,
+                    ..StepLosses::default()
+                });
+            }
+        }
+        if (state.env_steps as usize).is_multiple_of(cfg.target_update_interval) {
+            dqn.update_target();
+        }
+
+        let episode_over = step.terminated || step.truncated;
+        if episode_over {
+            state.finish_episode(episode_return, episode_len);
+            episode_return = 0.0;
+            episode_len = 0;
+        }
+        let seconds = seconds_before + clock.elapsed().as_secs_f64();
+        if state.env_steps.is_multiple_of(spec.log_interval) {
+            let eval = if state.env_steps.is_multiple_of(spec.eval_freq) {
+                Some(run.evaluate(&dqn.policy()?, &mut state)?)
+            } else {
+                None
+            };
+            let now = clock.elapsed().as_secs_f64();
+            let steps_per_second =
+                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
+            last_row = (state.env_steps, now);
+            let row = state.row(
+                dqn.gradient_steps,
+                Some(epsilon),
+                eval,
+                seconds,
+                steps_per_second,
+            );
+            run.append_row(&row)?;
+            observer.row(&row);
+        }
+        observer.step(state.env_steps, spec.total_steps);
+        if observer.interrupted() {
+            return Err(Error::Interrupted(state.env_steps));
+        }
+        if episode_over {
+            if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
+                state.seconds = seconds;
+                state.set_rng(&rng);
+                run.save_checkpoint(
+                    |dir, meta| dqn.save_to(dir, meta),
+                    &dqn.policy()?,
+                    &buffer,
+                    &state,
+                )?;
+                state.next_checkpoint =
+                    (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
+                observer.status(&format!("checkpoint at step {}", state.env_steps));
+            }
+            obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
+        }
+    }
+    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
+    run.finish(&dqn.policy()?, &state)
+}
+
+/// Index of the largest value, the first on ties (`torch.argmax` on CPU).
+fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate().skip(1) {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
