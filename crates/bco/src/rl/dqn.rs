@@ -121,7 +121,7 @@ impl DqnConfig {
         {
             return bad("tau, gamma, exploration_fraction and the epsilons must lie in [0, 1]");
         }
-        if !(self.max_grad_norm > 0.0) {
+        if !(self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite()) {
             return bad("max_grad_norm must be positive");
         }
         Ok(())
