@@ -62,7 +62,7 @@ pub fn squash(y: impl Iterator<Item = f32>, low: &[f32], high: &[f32]) -> Vec<f3
 }
 
 /// Index of the largest value; the first one on ties (as `numpy.argmax`).
-fn argmax(v: &[f32]) -> usize {
+pub(crate) fn argmax(v: &[f32]) -> usize {
     let mut best = 0;
     for (i, &x) in v.iter().enumerate().skip(1) {
         if x > v[best] {

@@ -38,7 +38,7 @@
 mod device;
 mod error;
 mod io;
-mod mlp;
+pub(crate) mod mlp;
 mod policy;
 pub(crate) mod train;
 

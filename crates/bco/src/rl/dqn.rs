@@ -11,7 +11,6 @@
 //! of the run.
 
 use std::path::Path;
-use std::time::Instant;
 
 use bco_envs::{Action, Env, Space};
 use burn::module::{Module, ParamId};
@@ -22,10 +21,12 @@ use serde::{Deserialize, Serialize};
 
 use super::ReplayBuffer;
 use super::run::{
-    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+    Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
+    episode_reset_seed,
 };
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
+use crate::nn::mlp::argmax;
 use crate::nn::train::{BurnMlp, init_layers, read};
 use crate::nn::{Head, Net, NnError, select_device};
 
@@ -309,6 +310,18 @@ impl Dqn {
     }
 }
 
+impl Learner for Dqn {
+    fn policy(&self) -> Result<Net, Error> {
+        Dqn::policy(self)
+    }
+    fn gradient_steps(&self) -> u64 {
+        self.gradient_steps
+    }
+    fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
+        Dqn::save_to(self, dir, meta)
+    }
+}
+
 /// Scale the gradients of a [`BurnMlp`] with parameter ids from `first_id` so that their
 /// global L2 norm is at most `max_norm` (PyTorch's `clip_grad_norm_`; burn's own clipping is
 /// per tensor).
@@ -392,13 +405,9 @@ pub fn train(
     };
     let mut rng = state.rng();
     let mut batch = super::Batch::default();
-    let clock = Instant::now();
-    let seconds_before = state.seconds;
-    let mut last_row = (state.env_steps, 0.0);
+    let mut books = Bookkeeping::new(&state);
 
     let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-    let mut episode_return = 0.0;
-    let mut episode_len = 0usize;
     while state.env_steps < spec.total_steps {
         // Act: at random before `learning_starts`, then epsilon-greedily.
         let epsilon = cfg.exploration_rate(state.env_steps, spec.total_steps);
@@ -417,9 +426,6 @@ pub fn train(
             step.terminated,
         );
         state.env_steps += 1;
-        episode_return += step.reward;
-        episode_len += 1;
-        obs = step.obs;
 
         // Learn.
         if state.env_steps as usize > cfg.learning_starts
@@ -438,65 +444,22 @@ pub fn train(
             dqn.update_target();
         }
 
-        let episode_over = step.terminated || step.truncated;
-        if episode_over {
-            state.finish_episode(episode_return, episode_len);
-            episode_return = 0.0;
-            episode_len = 0;
-        }
-        let seconds = seconds_before + clock.elapsed().as_secs_f64();
-        if state.env_steps.is_multiple_of(spec.log_interval) {
-            let eval = if state.env_steps.is_multiple_of(spec.eval_freq) {
-                Some(run.evaluate(&dqn.policy()?, &mut state)?)
-            } else {
-                None
-            };
-            let now = clock.elapsed().as_secs_f64();
-            let steps_per_second =
-                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
-            last_row = (state.env_steps, now);
-            let row = state.row(
-                dqn.gradient_steps,
-                Some(epsilon),
-                eval,
-                seconds,
-                steps_per_second,
-            );
-            run.append_row(&row)?;
-            observer.row(&row);
-        }
-        observer.step(state.env_steps, spec.total_steps);
-        if observer.interrupted() {
-            return Err(Error::Interrupted(state.env_steps));
-        }
-        if episode_over {
-            if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
-                state.seconds = seconds;
-                state.set_rng(&rng);
-                run.save_checkpoint(
-                    |dir, meta| dqn.save_to(dir, meta),
-                    &dqn.policy()?,
-                    &buffer,
-                    &state,
-                )?;
-                state.next_checkpoint =
-                    (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
-                observer.status(&format!("checkpoint at step {}", state.env_steps));
-            }
-            obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-        }
+        let episode_over = books.after_step(
+            run,
+            &mut state,
+            &dqn,
+            &buffer,
+            &rng,
+            &step,
+            Some(epsilon),
+            observer,
+        )?;
+        obs = if episode_over {
+            env.reset(Some(episode_reset_seed(spec.seed, state.episodes)))
+        } else {
+            step.obs
+        };
     }
-    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
+    state.seconds = books.seconds();
     run.finish(&dqn.policy()?, &state)
-}
-
-/// Index of the largest value, the first on ties (`torch.argmax` on CPU).
-fn argmax(v: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &x) in v.iter().enumerate().skip(1) {
-        if x > v[best] {
-            best = i;
-        }
-    }
-    best
 }

@@ -19,6 +19,7 @@
 use std::collections::VecDeque;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use bco_demos::rollout::{RolloutConfig, evaluate};
 use bco_envs::{EnvRng, seeded_rng};
@@ -269,6 +270,109 @@ pub struct ExpertSummary {
     /// Deterministic evaluation of the final actor.
     pub final_eval: bco_demos::rollout::ReturnStats,
     pub best_eval: Option<f64>,
+}
+
+/// What the expert run needs of a learner (SAC, DQN).
+pub trait Learner {
+    /// The policy it would act with now, deterministically.
+    fn policy(&self) -> Result<Net, Error>;
+    fn gradient_steps(&self) -> u64;
+    /// Write its files into a checkpoint folder; returns its scalars for `state.json`.
+    fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error>;
+}
+
+/// A training loop's bookkeeping after each environment step: the episode's return, the
+/// rows of `progress.csv` with their periodic evaluations, the observer, and checkpoints at
+/// episode ends.
+pub struct Bookkeeping {
+    clock: Instant,
+    seconds_before: f64,
+    last_row: (u64, f64),
+    episode_return: f64,
+    episode_len: usize,
+}
+
+impl Bookkeeping {
+    pub fn new(state: &LoopState) -> Self {
+        Self {
+            clock: Instant::now(),
+            seconds_before: state.seconds,
+            last_row: (state.env_steps, 0.0),
+            episode_return: 0.0,
+            episode_len: 0,
+        }
+    }
+
+    /// Wall time of the run, resumptions added up.
+    pub fn seconds(&self) -> f64 {
+        self.seconds_before + self.clock.elapsed().as_secs_f64()
+    }
+
+    /// Account for one environment step (already counted in `state.env_steps`), after the
+    /// learner's updates. Returns whether the episode is over: the caller resets the env.
+    #[allow(clippy::too_many_arguments)]
+    pub fn after_step(
+        &mut self,
+        run: &ExpertRun,
+        state: &mut LoopState,
+        learner: &impl Learner,
+        buffer: &ReplayBuffer,
+        rng: &EnvRng,
+        step: &bco_envs::Step,
+        exploration_rate: Option<f64>,
+        observer: &mut dyn ExpertObserver,
+    ) -> Result<bool, Error> {
+        let cfg = &run.config;
+        self.episode_return += step.reward;
+        self.episode_len += 1;
+        let episode_over = step.terminated || step.truncated;
+        if episode_over {
+            state.finish_episode(self.episode_return, self.episode_len);
+            self.episode_return = 0.0;
+            self.episode_len = 0;
+        }
+        let seconds = self.seconds();
+        if state.env_steps.is_multiple_of(cfg.log_interval) {
+            let eval = if state.env_steps.is_multiple_of(cfg.eval_freq) {
+                Some(run.evaluate(&learner.policy()?, state)?)
+            } else {
+                None
+            };
+            let now = self.clock.elapsed().as_secs_f64();
+            let interval = (state.env_steps - self.last_row.0) as f64;
+            let steps_per_second = interval / (now - self.last_row.1).max(1e-9);
+            self.last_row = (state.env_steps, now);
+            let row = state.row(
+                learner.gradient_steps(),
+                exploration_rate,
+                eval,
+                seconds,
+                steps_per_second,
+            );
+            run.append_row(&row)?;
+            observer.row(&row);
+        }
+        observer.step(state.env_steps, cfg.total_steps);
+        if observer.interrupted() {
+            return Err(Error::Interrupted(state.env_steps));
+        }
+        if episode_over
+            && (state.env_steps >= state.next_checkpoint || state.env_steps >= cfg.total_steps)
+        {
+            state.seconds = seconds;
+            state.set_rng(rng);
+            run.save_checkpoint(
+                |dir, meta| learner.save_to(dir, meta),
+                &learner.policy()?,
+                buffer,
+                state,
+            )?;
+            state.next_checkpoint =
+                (state.env_steps / cfg.checkpoint_freq + 1) * cfg.checkpoint_freq;
+            observer.status(&format!("checkpoint at step {}", state.env_steps));
+        }
+        Ok(episode_over)
+    }
 }
 
 /// What a training loop reports as it goes (progress bars).

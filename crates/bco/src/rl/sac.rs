@@ -20,12 +20,11 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use std::time::Instant;
-
 use bco_envs::{Action, Env, Space};
 
 use super::run::{
-    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+    Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
+    episode_reset_seed,
 };
 use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed};
 use crate::Error;
@@ -521,6 +520,22 @@ impl Sac {
     }
 }
 
+impl Learner for Sac {
+    fn policy(&self) -> Result<Net, Error> {
+        Sac::policy(self)
+    }
+    fn gradient_steps(&self) -> u64 {
+        self.gradient_steps
+    }
+    fn save_to(
+        &self,
+        dir: &std::path::Path,
+        meta: &serde_json::Value,
+    ) -> Result<serde_json::Value, Error> {
+        Sac::save_to(self, dir, meta)
+    }
+}
+
 /// A critic's head: one unbounded value.
 fn critic_head() -> Head {
     Head::Continuous {
@@ -573,13 +588,9 @@ pub fn train(
     };
     let mut rng = state.rng();
     let mut batch = Batch::default();
-    let clock = Instant::now();
-    let seconds_before = state.seconds;
-    let mut last_row = (state.env_steps, 0.0);
+    let mut books = Bookkeeping::new(&state);
 
     let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-    let mut episode_return = 0.0;
-    let mut episode_len = 0usize;
     while state.env_steps < spec.total_steps {
         // Act: uniformly at random before `learning_starts`, then a draw from the actor.
         let scaled: Vec<f32> = if (state.env_steps as usize) < cfg.learning_starts {
@@ -596,9 +607,6 @@ pub fn train(
         )))?;
         buffer.push(&obs, &scaled, step.reward, &step.obs, step.terminated);
         state.env_steps += 1;
-        episode_return += step.reward;
-        episode_len += 1;
-        obs = step.obs;
 
         // Learn: one gradient step per environment step once past `learning_starts`.
         if state.env_steps as usize > cfg.learning_starts {
@@ -614,48 +622,14 @@ pub fn train(
             }
         }
 
-        let episode_over = step.terminated || step.truncated;
-        if episode_over {
-            state.finish_episode(episode_return, episode_len);
-            episode_return = 0.0;
-            episode_len = 0;
-        }
-        let seconds = seconds_before + clock.elapsed().as_secs_f64();
-        if state.env_steps.is_multiple_of(spec.log_interval) {
-            let eval = if state.env_steps.is_multiple_of(spec.eval_freq) {
-                Some(run.evaluate(&sac.policy()?, &mut state)?)
-            } else {
-                None
-            };
-            let now = clock.elapsed().as_secs_f64();
-            let steps_per_second =
-                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
-            last_row = (state.env_steps, now);
-            let row = state.row(sac.gradient_steps, None, eval, seconds, steps_per_second);
-            run.append_row(&row)?;
-            observer.row(&row);
-        }
-        observer.step(state.env_steps, spec.total_steps);
-        if observer.interrupted() {
-            return Err(Error::Interrupted(state.env_steps));
-        }
-        if episode_over {
-            if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
-                state.seconds = seconds;
-                state.set_rng(&rng);
-                run.save_checkpoint(
-                    |dir, meta| sac.save_to(dir, meta),
-                    &sac.policy()?,
-                    &buffer,
-                    &state,
-                )?;
-                state.next_checkpoint =
-                    (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
-                observer.status(&format!("checkpoint at step {}", state.env_steps));
-            }
-            obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-        }
+        let episode_over =
+            books.after_step(run, &mut state, &sac, &buffer, &rng, &step, None, observer)?;
+        obs = if episode_over {
+            env.reset(Some(episode_reset_seed(spec.seed, state.episodes)))
+        } else {
+            step.obs
+        };
     }
-    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
+    state.seconds = books.seconds();
     run.finish(&sac.policy()?, &state)
 }
