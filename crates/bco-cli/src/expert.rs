@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use bco::rl::run::{ExpertConfig, ExpertObserver, ExpertRun, ProgressRow};
-use bco::rl::{dqn, sac};
+use bco::rl::{dqn, ppo, sac};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]
@@ -17,7 +17,7 @@ pub enum Command {
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// `sac` (continuous actions) or `dqn` (discrete actions).
+    /// `sac` (continuous actions), `dqn` (discrete actions) or `ppo` (both).
     #[arg(long)]
     algo: Option<String>,
     /// Gymnasium env id.
@@ -95,11 +95,13 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     set!(args.log_interval, config.log_interval);
     set!(args.device, config.sac.device);
     set!(args.device, config.dqn.device);
+    set!(args.device, config.ppo.device);
     let mut run = ExpertRun::open(&args.out, &config)?;
     run.eval_threads = threads;
     let mut bar = Bar::new(config.total_steps);
     let summary = match config.algo.as_str() {
         "dqn" => dqn::train(&mut run, &config.dqn, &mut bar)?,
+        "ppo" => ppo::train(&mut run, &config.ppo, &mut bar)?,
         _ => sac::train(&mut run, &config.sac, &mut bar)?,
     };
     bar.bar.finish_and_clear();

@@ -868,7 +868,7 @@ fn expert_train_errors_name_the_problem() {
             "expert",
             "train",
             "--algo",
-            "ppo",
+            "a2c",
             "--env",
             "Pendulum-v1",
             "--out",

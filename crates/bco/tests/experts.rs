@@ -5,6 +5,7 @@ use std::path::Path;
 
 use bco::nn::{Head, Net};
 use bco::rl::dqn::{self, DqnConfig};
+use bco::rl::ppo::{self, PpoConfig};
 use bco::rl::run::{ExpertConfig, ExpertRun, Quiet};
 use bco::rl::sac::{self, SacConfig};
 
@@ -32,6 +33,7 @@ fn train(dir: &Path, cfg: &ExpertConfig) -> bco::rl::run::ExpertSummary {
     run.eval_threads = Some(1);
     match cfg.algo.as_str() {
         "dqn" => dqn::train(&mut run, &cfg.dqn, &mut Quiet).expect("train"),
+        "ppo" => ppo::train(&mut run, &cfg.ppo, &mut Quiet).expect("train"),
         _ => sac::train(&mut run, &cfg.sac, &mut Quiet).expect("train"),
     }
 }
@@ -263,6 +265,76 @@ fn sac_learns_pendulum() {
     assert!(
         summary.final_eval.mean > -250.0,
         "SAC reached only {:.1} on Pendulum-v1",
+        summary.final_eval.mean
+    );
+}
+
+fn small_ppo(env: &str) -> ExpertConfig {
+    ExpertConfig {
+        algo: "ppo".into(),
+        env: env.into(),
+        seed: 7,
+        total_steps: 1536,
+        eval_freq: 512,
+        eval_episodes: 2,
+        checkpoint_freq: 500,
+        log_interval: 256,
+        ppo: PpoConfig {
+            n_envs: 2,
+            n_steps: 128,
+            batch_size: 64,
+            n_epochs: 2,
+            hidden: vec![16, 16],
+            ..PpoConfig::default()
+        },
+        ..ExpertConfig::default()
+    }
+}
+
+/// PPO checkpoints between iterations with each env's state: on classic control the resumed
+/// run is the uninterrupted one, for discrete and continuous actions.
+#[test]
+fn ppo_interrupted_and_resumed_equals_uninterrupted() {
+    for env in ["CartPole-v1", "Pendulum-v1"] {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+        let cfg = small_ppo(env);
+        train(&a, &cfg);
+        let mut run = ExpertRun::open(&b, &cfg).expect("open");
+        run.eval_threads = Some(1);
+        let err = ppo::train(&mut run, &cfg.ppo, &mut StopAt(1000)).expect_err("interrupted");
+        assert!(matches!(err, bco::Error::Interrupted(1024)), "{err}");
+        train(&b, &cfg);
+        assert_eq!(progress(&a), progress(&b), "{env}");
+        let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("a");
+        let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("b");
+        assert_eq!(pa, pb, "{env}");
+        assert_eq!(pa.activation(), bco::nn::Activation::Tanh);
+    }
+}
+
+/// PPO with rl-zoo's CartPole-v1 preset (configs/experts/cartpole-ppo.toml) reaches a mean
+/// greedy return of at least 475 within 100k steps.
+#[test]
+#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+fn ppo_learns_cart_pole() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cfg = ExpertConfig {
+        algo: "ppo".into(),
+        env: "CartPole-v1".into(),
+        seed: 0,
+        total_steps: 100_000,
+        eval_freq: 20_000,
+        eval_episodes: 20,
+        checkpoint_freq: 50_000,
+        log_interval: 2_000,
+        ppo: PpoConfig::cart_pole(),
+        ..ExpertConfig::default()
+    };
+    let summary = train(&tmp.path().join("run"), &cfg);
+    assert!(
+        summary.final_eval.mean >= 475.0,
+        "PPO reached only {:.1} on CartPole-v1",
         summary.final_eval.mean
     );
 }

@@ -8,7 +8,7 @@ use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
-use super::mlp::{Dense, Head, Net, Standardizer};
+use super::mlp::{Activation, Dense, Head, Net, Standardizer};
 
 /// The version of the network file format that [`Net::save`] writes and [`Net::load`] reads.
 ///
@@ -29,7 +29,8 @@ use super::mlp::{Dense, Head, Net, Standardizer};
 /// `{"format_version": 1, "in_dim", "hidden", "head": {"kind": "discrete", "n"} | {"kind":
 /// "continuous", "dim"} | {"kind": "tanh_gaussian", "dim"}, "metadata": <the caller's JSON>}`
 /// (a `tanh_gaussian` head has `2 * dim` outputs: means, then log standard deviations). Layers are the hidden ones in
-/// order, then the output layer; hidden layers are followed by a ReLU.
+/// order, then the output layer; hidden layers are followed by the header's `"activation"`
+/// (`"relu"`, the default when absent, or `"tanh"`).
 ///
 /// `safetensors.torch.load_file` reads it in PyTorch: `layers.{k}.weight` and `.bias` are
 /// the `weight` and `bias` of the `k`-th `nn.Linear`.
@@ -52,6 +53,9 @@ struct Header {
     format_version: u32,
     in_dim: usize,
     hidden: Vec<usize>,
+    /// Absent in files that predate it: ReLU.
+    #[serde(default)]
+    activation: Activation,
     head: FileHead,
     metadata: serde_json::Value,
 }
@@ -89,6 +93,7 @@ impl Net {
             format_version: FORMAT_VERSION,
             in_dim: self.in_dim(),
             hidden: self.hidden(),
+            activation: self.activation,
             head,
             metadata: metadata.clone(),
         };
@@ -291,6 +296,7 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             layers,
             standardizer: Standardizer { mean, std },
             head,
+            activation: header.activation,
         },
         header.metadata,
     ))

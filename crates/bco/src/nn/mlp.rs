@@ -126,10 +126,32 @@ impl Dense {
     }
 }
 
-#[inline]
-fn relu(v: &mut [f32]) {
-    for x in v {
-        *x = x.max(0.0);
+/// The nonlinearity after each hidden layer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// The paper's networks, SAC's and DQN's.
+    #[default]
+    Relu,
+    /// Stable-Baselines3's actor-critic policies (PPO).
+    Tanh,
+}
+
+impl Activation {
+    #[inline]
+    pub(crate) fn apply(self, v: &mut [f32]) {
+        match self {
+            Activation::Relu => {
+                for x in v {
+                    *x = x.max(0.0);
+                }
+            }
+            Activation::Tanh => {
+                for x in v {
+                    *x = x.tanh();
+                }
+            }
+        }
     }
 }
 
@@ -189,7 +211,7 @@ impl Standardizer {
     }
 }
 
-/// A trained multilayer perceptron: input standardizer, ReLU hidden layers, linear output
+/// A trained multilayer perceptron: input standardizer, hidden layers (ReLU or tanh), linear output
 /// layer, and the [`Head`] that turns outputs into actions.
 ///
 /// Plain data (`Clone + Send + Sync`); see the [module documentation](super) for why inference
@@ -199,6 +221,7 @@ pub struct Net {
     pub(crate) layers: Vec<Dense>,
     pub(crate) standardizer: Standardizer,
     pub(crate) head: Head,
+    pub(crate) activation: Activation,
 }
 
 /// Buffers of one forward pass.
@@ -230,7 +253,18 @@ impl Net {
                 std: vec![1.0; in_dim],
             },
             head,
+            activation: Activation::Relu,
         }
+    }
+
+    /// The same network with another hidden-layer nonlinearity.
+    pub(crate) fn with_activation(mut self, activation: Activation) -> Net {
+        self.activation = activation;
+        self
+    }
+
+    pub fn activation(&self) -> Activation {
+        self.activation
     }
 
     /// Input dimension.
@@ -313,7 +347,7 @@ impl Net {
             layer.forward_one(&s.a[..dim], &mut s.b[..layer.out_dim], &mut s.nz);
             dim = layer.out_dim;
             if k < last {
-                relu(&mut s.b[..dim]);
+                self.activation.apply(&mut s.b[..dim]);
             }
             std::mem::swap(&mut s.a, &mut s.b);
         }

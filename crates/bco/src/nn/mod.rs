@@ -49,6 +49,6 @@ pub use burn::tensor::Device;
 pub use device::{available_devices, select_device};
 pub use error::NnError;
 pub use io::FORMAT_VERSION;
-pub use mlp::{Head, Net, squash};
+pub use mlp::{Activation, Head, Net, squash};
 pub use policy::NetPolicy;
 pub use train::{FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};

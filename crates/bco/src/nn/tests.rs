@@ -32,6 +32,7 @@ fn random_net(dims: &[usize], seed: u64) -> Net {
         head: Head::Discrete {
             n: *dims.last().unwrap(),
         },
+        activation: Default::default(),
     }
 }
 

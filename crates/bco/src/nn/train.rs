@@ -10,7 +10,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use super::mlp::{Dense, Head, Net, Standardizer};
+use super::mlp::{Activation, Dense, Head, Net, Standardizer};
 use super::{NnError, select_device};
 
 /// Hyperparameters of [`Net::fit`]. The defaults are the paper's (Robertson & Walter 2020,
@@ -197,6 +197,8 @@ pub struct FitReport {
 #[derive(Module, Debug)]
 pub(crate) struct BurnMlp {
     layers: Vec<Linear>,
+    #[module(skip)]
+    activation: Activation,
 }
 
 impl BurnMlp {
@@ -214,7 +216,10 @@ impl BurnMlp {
                 )),
             })
             .collect();
-        Self { layers }
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
     }
 
     /// As [`BurnMlp::from_dense`], with parameter ids `first_id, first_id + 1, ...` (weight,
@@ -246,7 +251,10 @@ impl BurnMlp {
                 )),
             })
             .collect();
-        Self { layers }
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
     }
 
     /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
@@ -272,11 +280,31 @@ impl BurnMlp {
                 },
             })
             .collect();
-        Self { layers }
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
     }
 
-    pub(crate) fn num_layers(&self) -> usize {
-        self.layers.len()
+    /// The same layers with another hidden-layer nonlinearity.
+    pub(crate) fn with_activation(mut self, activation: Activation) -> Self {
+        self.activation = activation;
+        self
+    }
+
+    /// The parameter ids given by [`BurnMlp::from_dense_with_ids`] from `first_id`.
+    pub(crate) fn param_ids(&self, first_id: u64) -> Vec<(ParamId, crate::rl::ParamRank)> {
+        (0..self.layers.len() as u64)
+            .flat_map(|k| {
+                [
+                    (ParamId::from(first_id + 2 * k), crate::rl::ParamRank::Two),
+                    (
+                        ParamId::from(first_id + 2 * k + 1),
+                        crate::rl::ParamRank::One,
+                    ),
+                ]
+            })
+            .collect()
     }
 
     pub(crate) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
@@ -284,7 +312,10 @@ impl BurnMlp {
         for (k, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);
             if k < last {
-                x = activation::relu(x);
+                x = match self.activation {
+                    Activation::Relu => activation::relu(x),
+                    Activation::Tanh => x.tanh(),
+                };
             }
         }
         x
@@ -598,6 +629,7 @@ impl Net {
             layers: best_layers,
             standardizer,
             head,
+            activation: Activation::Relu,
         };
         Ok((net, report))
     }

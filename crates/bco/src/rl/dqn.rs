@@ -13,17 +13,17 @@
 use std::path::Path;
 
 use bco_envs::{Action, Env, Space};
-use burn::module::{Module, ParamId};
+use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::ReplayBuffer;
 use super::run::{
     Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
     episode_reset_seed,
 };
+use super::{ReplayBuffer, clip_grad_norm};
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::mlp::argmax;
@@ -249,12 +249,7 @@ impl Dqn {
         let loss = (small.clone().square().mul_scalar(0.5) + d - small).mean();
         let loss_value = read(loss.clone().detach())?[0] as f64;
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.q);
-        clip_global_norm(
-            &mut grads,
-            self.q.num_layers(),
-            Q_IDS,
-            self.cfg.max_grad_norm,
-        )?;
+        clip_grad_norm(&mut grads, &self.q.param_ids(Q_IDS), self.cfg.max_grad_norm)?;
         self.q = self
             .optim
             .step(self.cfg.learning_rate, self.q.clone(), grads);
@@ -320,51 +315,6 @@ impl Learner for Dqn {
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
         Dqn::save_to(self, dir, meta)
     }
-}
-
-/// Scale the gradients of a [`BurnMlp`] with parameter ids from `first_id` so that their
-/// global L2 norm is at most `max_norm` (PyTorch's `clip_grad_norm_`; burn's own clipping is
-/// per tensor).
-fn clip_global_norm(
-    grads: &mut GradientsParams,
-    layers: usize,
-    first_id: u64,
-    max_norm: f64,
-) -> Result<(), Error> {
-    let ids: Vec<(ParamId, bool)> = (0..layers as u64)
-        .flat_map(|k| {
-            [
-                (ParamId::from(first_id + 2 * k), true),
-                (ParamId::from(first_id + 2 * k + 1), false),
-            ]
-        })
-        .collect();
-    let mut sq = 0f64;
-    for &(id, is_weight) in &ids {
-        let s = if is_weight {
-            grads.get::<2>(id).map(|g| g.square().sum())
-        } else {
-            grads.get::<1>(id).map(|g| g.square().sum())
-        };
-        if let Some(s) = s {
-            sq += read(s)?[0] as f64;
-        }
-    }
-    let norm = sq.sqrt();
-    // PyTorch: clip_coef = max_norm / (norm + 1e-6), applied when below 1.
-    let coef = max_norm / (norm + 1e-6);
-    if coef < 1.0 {
-        for &(id, is_weight) in &ids {
-            if is_weight {
-                if let Some(g) = grads.remove::<2>(id) {
-                    grads.register(id, g.mul_scalar(coef));
-                }
-            } else if let Some(g) = grads.remove::<1>(id) {
-                grads.register(id, g.mul_scalar(coef));
-            }
-        }
-    }
-    Ok(())
 }
 
 /// Train a DQN expert for `run.config.env` until `run.config.total_steps` environment steps,

@@ -12,14 +12,20 @@
 //! `bco demos collect --expert` load like any other network file.
 
 pub mod dqn;
+pub mod ppo;
 mod replay;
 pub mod run;
 pub mod sac;
 
 pub use replay::{Batch, ReplayBuffer};
 
+use burn::module::ParamId;
+use burn::optim::GradientsParams;
 use rand::Rng;
 use rand_distr::StandardNormal;
+
+use crate::Error;
+use crate::nn::train::read;
 
 /// Stable-Baselines3's bounds on the actor's log standard deviation.
 pub const LOG_STD_MIN: f32 = -20.0;
@@ -37,4 +43,50 @@ pub fn sample_squashed(out: &[f32], rng: &mut impl Rng) -> Vec<f32> {
             (out[k] + log_std.exp() * eps).tanh()
         })
         .collect()
+}
+
+/// The rank of a parameter tensor (weights are matrices, biases and log stds vectors).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ParamRank {
+    One,
+    Two,
+}
+
+/// Scale the gradients of the parameters `ids` so that their global L2 norm is at most
+/// `max_norm` (PyTorch's `clip_grad_norm_`, which SB3 applies; burn's own clipping is per
+/// tensor).
+pub(crate) fn clip_grad_norm(
+    grads: &mut GradientsParams,
+    ids: &[(ParamId, ParamRank)],
+    max_norm: f64,
+) -> Result<(), Error> {
+    let mut sq = 0f64;
+    for &(id, rank) in ids {
+        let s = match rank {
+            ParamRank::Two => grads.get::<2>(id).map(|g| g.square().sum()),
+            ParamRank::One => grads.get::<1>(id).map(|g| g.square().sum()),
+        };
+        if let Some(s) = s {
+            sq += read(s)?[0] as f64;
+        }
+    }
+    // PyTorch: clip_coef = max_norm / (norm + 1e-6), applied when below 1.
+    let coef = max_norm / (sq.sqrt() + 1e-6);
+    if coef < 1.0 {
+        for &(id, rank) in ids {
+            match rank {
+                ParamRank::Two => {
+                    if let Some(g) = grads.remove::<2>(id) {
+                        grads.register(id, g.mul_scalar(coef));
+                    }
+                }
+                ParamRank::One => {
+                    if let Some(g) = grads.remove::<1>(id) {
+                        grads.register(id, g.mul_scalar(coef));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ReplayBuffer;
 use super::dqn::DqnConfig;
+use super::ppo::PpoConfig;
 use super::sac::SacConfig;
 use crate::Error;
 use crate::nn::{Net, NetPolicy};
@@ -35,7 +36,7 @@ use crate::nn::{Net, NetPolicy};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExpertConfig {
-    /// `sac` (continuous actions) or `dqn` (discrete).
+    /// `sac` (continuous actions), `dqn` (discrete) or `ppo` (both).
     pub algo: String,
     pub env: String,
     pub seed: u64,
@@ -49,6 +50,7 @@ pub struct ExpertConfig {
     pub log_interval: u64,
     pub sac: SacConfig,
     pub dqn: DqnConfig,
+    pub ppo: PpoConfig,
 }
 
 impl Default for ExpertConfig {
@@ -64,6 +66,7 @@ impl Default for ExpertConfig {
             log_interval: 1_000,
             sac: SacConfig::default(),
             dqn: DqnConfig::default(),
+            ppo: PpoConfig::default(),
         }
     }
 }
@@ -71,9 +74,9 @@ impl Default for ExpertConfig {
 impl ExpertConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
-        if self.algo != "sac" && self.algo != "dqn" {
+        if !["sac", "dqn", "ppo"].contains(&self.algo.as_str()) {
             return bad(format!(
-                "unknown expert algorithm {:?}; known: sac (continuous actions), dqn (discrete)",
+                "unknown expert algorithm {:?}; known: sac (continuous actions), dqn (discrete), ppo (both)",
                 self.algo
             ));
         }
@@ -92,6 +95,7 @@ impl ExpertConfig {
         }
         match self.algo.as_str() {
             "sac" => self.sac.validate(),
+            "ppo" => self.ppo.validate(),
             _ => self.dqn.validate(),
         }
     }

@@ -1,0 +1,797 @@
+//! Proximal Policy Optimization (Schulman et al. 2017) as Stable-Baselines3 implements it: the
+//! generator of GAIL and GAIfO, and a learner (or expert) of its own, for discrete and
+//! continuous actions.
+//!
+//! Each iteration:
+//!
+//! 1. roll the policy out for `n_steps` steps in each of `n_envs` environments, keeping the
+//!    value estimates and log-probabilities; a time-limit truncation adds `gamma * V(s_T)` to
+//!    the last reward (SB3's bootstrap through truncation);
+//! 2. advantages by GAE(`gamma`, `gae_lambda`), returns = advantages + values;
+//! 3. `n_epochs` passes over the samples in shuffled minibatches of `batch_size`: the clipped
+//!    surrogate `-min(A r, A clip(r, 1 - eps, 1 + eps))` with `r = pi(a|s) / pi_old(a|s)` and
+//!    advantages normalized per minibatch, plus `vf_coef` times the value MSE, minus `ent_coef`
+//!    times the entropy; one Adam step each, the gradient's global norm clipped to
+//!    `max_grad_norm`.
+//!
+//! The policy is SB3's `MlpPolicy`: separate actor and value networks (64-64 tanh), orthogonal
+//! initialization (gains sqrt 2, 0.01 for the action layer, 1 for the value layer), and for
+//! continuous actions a state-independent log standard deviation (initially 0). It acts with
+//! the mode (argmax, or the mean clipped to the action bounds).
+
+use bco_envs::{Action, Env, PhysicalState, Space};
+use burn::module::{Module, Param, ParamId};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData, activation};
+use rand::Rng;
+use rand::seq::SliceRandom;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use super::ReplayBuffer;
+use super::run::{
+    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+};
+use super::{ParamRank, clip_grad_norm};
+use crate::Error;
+use crate::algo::{Stage, stage_rng};
+use crate::nn::mlp::Dense;
+use crate::nn::train::{BurnMlp, read};
+use crate::nn::{Activation, Head, Net, NnError, select_device};
+
+/// PPO's hyperparameters; the defaults are Stable-Baselines3's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Steps per environment per iteration.
+    pub n_steps: usize,
+    /// Environments stepped side by side.
+    pub n_envs: usize,
+    pub batch_size: usize,
+    pub n_epochs: usize,
+    pub learning_rate: f64,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub clip_range: f64,
+    pub normalize_advantage: bool,
+    pub ent_coef: f64,
+    pub vf_coef: f64,
+    pub max_grad_norm: f64,
+    /// Hidden layers of the actor and of the value network.
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    /// Continuous actions: the initial log standard deviation.
+    pub log_std_init: f64,
+    pub device: String,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            n_steps: 2048,
+            n_envs: 1,
+            batch_size: 64,
+            n_epochs: 10,
+            learning_rate: 3e-4,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_range: 0.2,
+            normalize_advantage: true,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            hidden: vec![64, 64],
+            activation: Activation::Tanh,
+            log_std_init: 0.0,
+            device: "cpu".into(),
+        }
+    }
+}
+
+impl PpoConfig {
+    /// rl-zoo's tuned preset for CartPole-v1 (its linear schedules taken at their start).
+    pub fn cart_pole() -> Self {
+        Self {
+            n_envs: 8,
+            n_steps: 32,
+            batch_size: 256,
+            gae_lambda: 0.8,
+            gamma: 0.98,
+            n_epochs: 20,
+            learning_rate: 1e-3,
+            ..Self::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: &str| Err(Error::Config(format!("ppo: {s}")));
+        if self.n_steps == 0 || self.n_envs == 0 || self.batch_size == 0 || self.n_epochs == 0 {
+            return bad("n_steps, n_envs, batch_size and n_epochs must be at least 1");
+        }
+        if self.hidden.contains(&0) {
+            return bad("hidden layer widths must be positive");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        if !(unit(self.gamma) && unit(self.gae_lambda)) {
+            return bad("gamma and gae_lambda must lie in [0, 1]");
+        }
+        if !(self.clip_range > 0.0 && self.max_grad_norm > 0.0 && self.vf_coef >= 0.0) {
+            return bad("clip_range and max_grad_norm must be positive, vf_coef >= 0");
+        }
+        if !(self.ent_coef >= 0.0 && self.log_std_init.is_finite()) {
+            return bad("ent_coef must be >= 0 and log_std_init finite");
+        }
+        Ok(())
+    }
+}
+
+const PI_IDS: u64 = 1_000;
+const VF_IDS: u64 = 2_000;
+const LOG_STD_ID: u64 = 3_000;
+
+/// Actor, value network and (continuous actions) the log standard deviation: one module, one
+/// Adam, as SB3's policy.
+#[derive(Module, Debug)]
+struct ActorCritic {
+    pi: BurnMlp,
+    vf: BurnMlp,
+    log_std: Option<Param<Tensor<1>>>,
+}
+
+/// The action distribution's kind.
+#[derive(Clone, Debug, PartialEq)]
+enum Dist {
+    Categorical { n: usize },
+    Gaussian { low: Vec<f32>, high: Vec<f32> },
+}
+
+/// The learner.
+pub struct Ppo {
+    cfg: PpoConfig,
+    obs_dim: usize,
+    dist: Dist,
+    ad: Device,
+    plain: Device,
+    model: ActorCritic,
+    optim: ModuleOptimizer,
+    pub gradient_steps: u64,
+}
+
+/// What a PPO checkpoint keeps in `state.json` beside the loop's state: where each
+/// environment was, so that an interrupted run goes on from there.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct PpoScalars {
+    gradient_steps: u64,
+    /// Resets issued so far (the next reset's seed index).
+    resets: u64,
+    envs: Vec<EnvSlot>,
+}
+
+/// One environment between two steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct EnvSlot {
+    state: PhysicalState,
+    obs: Vec<f32>,
+    elapsed: usize,
+    episode_return: f64,
+}
+
+/// Orthogonal `[in][out]` weights with `gain` (PyTorch's `orthogonal_` on the `[out, in]`
+/// matrix: QR of a Gaussian matrix, signs fixed by R's diagonal), zero biases.
+fn orthogonal(in_dim: usize, out_dim: usize, gain: f32, rng: &mut impl Rng) -> Dense {
+    // Work on the taller orientation: columns to orthonormalize.
+    let (rows, cols) = (out_dim.max(in_dim), out_dim.min(in_dim));
+    let mut a: Vec<Vec<f64>> = (0..cols)
+        .map(|_| {
+            (0..rows)
+                .map(|_| rng.sample::<f64, _>(StandardNormal))
+                .collect()
+        })
+        .collect();
+    // Modified Gram-Schmidt on the columns: the Q of a QR with R's diagonal positive.
+    for j in 0..cols {
+        let (done, rest) = a.split_at_mut(j);
+        let col = &mut rest[0];
+        for q in done.iter() {
+            let dot: f64 = col.iter().zip(q).map(|(x, y)| x * y).sum();
+            for (x, y) in col.iter_mut().zip(q) {
+                *x -= dot * y;
+            }
+        }
+        let norm = col.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for v in col.iter_mut() {
+            *v /= norm;
+        }
+    }
+    // a[j] is column j of Q (rows x cols); the [out, in] matrix is Q or its transpose.
+    let mut w = vec![0f32; in_dim * out_dim];
+    for (j, col) in a.iter().enumerate() {
+        for (i, &v) in col.iter().enumerate() {
+            // element (row i, col j) of Q
+            let (o, inp) = if out_dim >= in_dim { (i, j) } else { (j, i) };
+            w[inp * out_dim + o] = gain * v as f32;
+        }
+    }
+    Dense {
+        in_dim,
+        out_dim,
+        w,
+        b: vec![0.0; out_dim],
+    }
+}
+
+fn init_mlp(dims: &[usize], last_gain: f32, rng: &mut impl Rng) -> Vec<Dense> {
+    let last = dims.len() - 2;
+    dims.windows(2)
+        .enumerate()
+        .map(|(k, d)| {
+            let gain = if k == last { last_gain } else { 2f32.sqrt() };
+            orthogonal(d[0], d[1], gain, rng)
+        })
+        .collect()
+}
+
+fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+/// `log(sqrt(2 pi))`.
+const HALF_LOG_2PI: f32 = 0.918_938_5;
+
+impl Ppo {
+    /// A fresh learner; weights from `rng` (actor, then value network).
+    pub fn new(
+        cfg: &PpoConfig,
+        obs_dim: usize,
+        action_space: &Space,
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
+        let (dist, out) = match action_space {
+            Space::Discrete { n } => (Dist::Categorical { n: *n }, *n),
+            Space::Box { low, high, .. } => (
+                Dist::Gaussian {
+                    low: low.clone(),
+                    high: high.clone(),
+                },
+                low.len(),
+            ),
+        };
+        let dims = |o: usize| -> Vec<usize> {
+            std::iter::once(obs_dim)
+                .chain(cfg.hidden.iter().copied())
+                .chain([o])
+                .collect()
+        };
+        let pi = init_mlp(&dims(out), 0.01, rng);
+        let vf = init_mlp(&dims(1), 1.0, rng);
+        let log_std =
+            matches!(dist, Dist::Gaussian { .. }).then(|| vec![cfg.log_std_init as f32; out]);
+        Self::from_parts(cfg, obs_dim, dist, &pi, &vf, log_std, Vec::new(), 0)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn from_parts(
+        cfg: &PpoConfig,
+        obs_dim: usize,
+        dist: Dist,
+        pi: &[Dense],
+        vf: &[Dense],
+        log_std: Option<Vec<f32>>,
+        optim: Vec<u8>,
+        gradient_steps: u64,
+    ) -> Result<Self, Error> {
+        cfg.validate()?;
+        let plain = select_device(&cfg.device)?;
+        let ad = plain.clone().autodiff();
+        let mut adam = AdamConfig::new().with_epsilon(1e-5).init();
+        if !optim.is_empty() {
+            adam = adam
+                .from_bytes(Bytes::from_bytes_vec(optim))
+                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        }
+        let model = ActorCritic {
+            pi: BurnMlp::from_dense_with_ids(pi, &ad, PI_IDS).with_activation(cfg.activation),
+            vf: BurnMlp::from_dense_with_ids(vf, &ad, VF_IDS).with_activation(cfg.activation),
+            log_std: log_std.map(|v| {
+                let n = v.len();
+                Param::initialized(
+                    ParamId::from(LOG_STD_ID),
+                    Tensor::from_data(TensorData::new(v, [n]), &ad).require_grad(),
+                )
+            }),
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            obs_dim,
+            dist,
+            model,
+            optim: adam,
+            gradient_steps,
+            ad,
+            plain,
+        })
+    }
+
+    fn head(&self) -> Head {
+        match &self.dist {
+            Dist::Categorical { n } => Head::Discrete { n: *n },
+            Dist::Gaussian { low, high } => Head::Continuous {
+                dim: low.len(),
+                low: low.clone(),
+                high: high.clone(),
+            },
+        }
+    }
+
+    /// The policy: the actor network, acting with the mode.
+    pub fn policy(&self) -> Result<Net, Error> {
+        Ok(Net::plain(self.model.pi.to_dense()?, self.head()).with_activation(self.cfg.activation))
+    }
+
+    fn log_std(&self) -> Result<Vec<f32>, Error> {
+        match &self.model.log_std {
+            Some(p) => Ok(read(p.val())?),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    /// Actor outputs and values at `rows` observations, without gradients.
+    fn outputs(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
+        let m = self.model.valid();
+        let x = tensor2(obs.to_vec(), rows, self.obs_dim, &self.plain);
+        Ok((read(m.pi.forward(x.clone()))?, read(m.vf.forward(x))?))
+    }
+
+    /// Draw an action from the actor's outputs `out` of one observation: the stored action
+    /// (an index, or the unclipped Gaussian draw) and its log-probability.
+    fn sample(&self, out: &[f32], log_std: &[f32], rng: &mut impl Rng) -> (Vec<f32>, f32) {
+        match &self.dist {
+            Dist::Categorical { .. } => {
+                let max = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let z: f32 = out.iter().map(|&l| (l - max).exp()).sum();
+                let u: f32 = rng.random();
+                let mut acc = 0.0;
+                let mut a = out.len() - 1;
+                for (k, &l) in out.iter().enumerate() {
+                    acc += (l - max).exp() / z;
+                    if u < acc {
+                        a = k;
+                        break;
+                    }
+                }
+                (vec![a as f32], out[a] - max - z.ln())
+            }
+            Dist::Gaussian { .. } => {
+                let mut lp = 0.0;
+                let a = out
+                    .iter()
+                    .zip(log_std)
+                    .map(|(&m, &ls)| {
+                        let eps: f32 = rng.sample(StandardNormal);
+                        lp += -0.5 * eps * eps - ls - HALF_LOG_2PI;
+                        m + ls.exp() * eps
+                    })
+                    .collect();
+                (a, lp)
+            }
+        }
+    }
+
+    /// The env's action for a stored one (Gaussian draws clipped to the bounds, as SB3).
+    fn env_action(&self, a: &[f32]) -> Action {
+        match &self.dist {
+            Dist::Categorical { .. } => Action::Discrete(a[0] as usize),
+            Dist::Gaussian { low, high } => Action::Continuous(
+                a.iter()
+                    .zip(low.iter().zip(high))
+                    .map(|(&x, (&lo, &hi))| x.max(lo).min(hi))
+                    .collect(),
+            ),
+        }
+    }
+
+    fn act_dim(&self) -> usize {
+        match &self.dist {
+            Dist::Categorical { .. } => 1,
+            Dist::Gaussian { low, .. } => low.len(),
+        }
+    }
+
+    /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
+    fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
+        let b = mb.advantages.len();
+        let ad = &self.ad;
+        let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);
+        let out = self.model.pi.forward(obs.clone());
+        let values = self.model.vf.forward(obs);
+        let (log_prob, entropy) = match &self.dist {
+            Dist::Categorical { n } => {
+                let n = *n;
+                let mut one_hot = vec![0f32; b * n];
+                for (row, &a) in one_hot.chunks_exact_mut(n).zip(&mb.actions) {
+                    row[(a as usize).min(n - 1)] = 1.0;
+                }
+                let logp_all = activation::log_softmax(out, 1);
+                let log_prob = (logp_all.clone() * tensor2(one_hot, b, n, ad)).sum_dim(1);
+                let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg();
+                (log_prob, entropy)
+            }
+            Dist::Gaussian { low, .. } => {
+                let d = low.len();
+                let log_std = self
+                    .model
+                    .log_std
+                    .as_ref()
+                    .map(|p| p.val())
+                    .ok_or_else(|| Error::Config("ppo: Gaussian policy without log_std".into()))?
+                    .reshape([1, d]);
+                let actions = tensor2(mb.actions.clone(), b, d, ad);
+                let z = (actions - out) / log_std.clone().exp();
+                let log_prob =
+                    (z.square().mul_scalar(-0.5) - log_std.clone() - HALF_LOG_2PI).sum_dim(1);
+                let entropy = (log_std.add_scalar(0.5 + HALF_LOG_2PI))
+                    .sum_dim(1)
+                    .repeat_dim(0, b);
+                (log_prob, entropy)
+            }
+        };
+        let mut adv = mb.advantages.clone();
+        if self.cfg.normalize_advantage && b > 1 {
+            let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / b as f64;
+            // torch.std: the unbiased estimate.
+            let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (b - 1) as f64;
+            let sd = var.sqrt();
+            for a in &mut adv {
+                *a = ((*a as f64 - mean) / (sd + 1e-8)) as f32;
+            }
+        }
+        let adv = tensor2(adv, b, 1, ad);
+        let old = tensor2(mb.log_probs.clone(), b, 1, ad);
+        let ratio = (log_prob - old).exp();
+        let c = self.cfg.clip_range as f32;
+        let surrogate = (adv.clone() * ratio.clone()).min_pair(adv * ratio.clamp(1.0 - c, 1.0 + c));
+        let policy_loss = surrogate.mean().neg();
+        let returns = tensor2(mb.returns.clone(), b, 1, ad);
+        let value_loss = (returns - values).square().mean();
+        let entropy_mean = entropy.mean();
+        let loss = policy_loss.clone()
+            + entropy_mean.clone().mul_scalar(-self.cfg.ent_coef)
+            + value_loss.clone().mul_scalar(self.cfg.vf_coef);
+        let scalars = (
+            read(policy_loss.detach())?[0] as f64,
+            read(value_loss.detach())?[0] as f64,
+            read(entropy_mean.detach())?[0] as f64,
+        );
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let mut ids = self.model.pi.param_ids(PI_IDS);
+        ids.extend(self.model.vf.param_ids(VF_IDS));
+        if self.model.log_std.is_some() {
+            ids.push((ParamId::from(LOG_STD_ID), ParamRank::One));
+        }
+        clip_grad_norm(&mut grads, &ids, self.cfg.max_grad_norm)?;
+        self.model = self
+            .optim
+            .step(self.cfg.learning_rate, self.model.clone(), grads);
+        self.gradient_steps += 1;
+        Ok(scalars)
+    }
+
+    fn save_to(
+        &self,
+        dir: &std::path::Path,
+        meta: &serde_json::Value,
+        scalars: &PpoScalars,
+    ) -> Result<serde_json::Value, Error> {
+        self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
+        let value = Net::plain(self.model.vf.to_dense()?, critic_head())
+            .with_activation(self.cfg.activation);
+        value.save(&dir.join("value.safetensors"), meta)?;
+        let bytes = self
+            .optim
+            .into_bytes()
+            .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        bco_demos::atomic::write_bytes(&dir.join("optim.bpk"), &bytes)?;
+        let mut v =
+            serde_json::to_value(scalars).map_err(|e| Error::Config(format!("ppo state: {e}")))?;
+        v["log_std"] = serde_json::json!(self.log_std()?);
+        Ok(v)
+    }
+
+    fn load_from(
+        cfg: &PpoConfig,
+        run: &ExpertRun,
+        dir: &std::path::Path,
+        v: serde_json::Value,
+        obs_dim: usize,
+        action_space: &Space,
+    ) -> Result<(Self, PpoScalars), Error> {
+        let corrupt = |e: String| Error::Run {
+            path: dir.to_path_buf(),
+            why: format!("corrupt PPO state: {e}"),
+        };
+        let log_std: Vec<f32> =
+            serde_json::from_value(v["log_std"].clone()).map_err(|e| corrupt(e.to_string()))?;
+        let scalars: PpoScalars = serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
+        let actor = run.checkpoint_net(dir, "actor.safetensors", obs_dim)?;
+        let value = run.checkpoint_net(dir, "value.safetensors", obs_dim)?;
+        let optim = std::fs::read(dir.join("optim.bpk")).map_err(|e| corrupt(e.to_string()))?;
+        let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
+        let log_std = (!log_std.is_empty()).then_some(log_std);
+        let ppo = Self::from_parts(
+            cfg,
+            obs_dim,
+            fresh.dist,
+            &actor.layers,
+            &value.layers,
+            log_std,
+            optim,
+            scalars.gradient_steps,
+        )?;
+        Ok((ppo, scalars))
+    }
+}
+
+fn n_envs_of(cfg: &PpoConfig) -> usize {
+    cfg.n_envs
+}
+
+fn critic_head() -> Head {
+    Head::Continuous {
+        dim: 1,
+        low: vec![f32::NEG_INFINITY],
+        high: vec![f32::INFINITY],
+    }
+}
+
+/// One minibatch of the rollout.
+#[derive(Default)]
+struct Minibatch {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+/// Train PPO for `run.config.env` until `run.config.total_steps` environment steps (counted
+/// over all `n_envs` environments), going on from the run's last checkpoint if it has one.
+///
+/// Checkpoints are taken between iterations, with each environment's physical state: a resumed
+/// run equals the uninterrupted one exactly on classic control; on MuJoCo the solver's warm
+/// start is not restored, so the episodes in progress differ in the last bits.
+pub fn train(
+    run: &mut ExpertRun,
+    cfg: &PpoConfig,
+    observer: &mut dyn ExpertObserver,
+) -> Result<ExpertSummary, Error> {
+    cfg.validate()?;
+    let spec = run.config.clone();
+    let mut envs: Vec<Box<dyn Env>> = (0..cfg.n_envs)
+        .map(|_| bco_envs::make(&spec.env))
+        .collect::<Result<_, _>>()?;
+    let action_space = envs[0].action_space().clone();
+    let obs_dim = envs[0].observation_space().flat_dim();
+    let max_steps = envs[0].max_episode_steps().unwrap_or(usize::MAX);
+
+    let loaded = run.load_checkpoint(obs_dim, 1, |dir, v| {
+        Ppo::load_from(cfg, run, dir, v, obs_dim, &action_space)
+    })?;
+    let (mut ppo, mut scalars, mut state) = match loaded {
+        Some(((ppo, scalars), _, state)) => {
+            observer.status(&format!("resuming at step {}", state.env_steps));
+            for (env, slot) in envs.iter_mut().zip(&scalars.envs) {
+                env.set_state(&slot.state)?;
+            }
+            (ppo, scalars, state)
+        }
+        None => {
+            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
+            let ppo = Ppo::new(cfg, obs_dim, &action_space, &mut init_rng)?;
+            let mut scalars = PpoScalars {
+                gradient_steps: 0,
+                resets: 0,
+                envs: Vec::new(),
+            };
+            for env in &mut envs {
+                let obs = env.reset(Some(episode_reset_seed(spec.seed, scalars.resets)));
+                scalars.resets += 1;
+                scalars.envs.push(EnvSlot {
+                    state: env.state(),
+                    obs,
+                    elapsed: 0,
+                    episode_return: 0.0,
+                });
+            }
+            (
+                ppo,
+                scalars,
+                LoopState::new(spec.seed, spec.checkpoint_freq),
+            )
+        }
+    };
+    if scalars.envs.len() != n_envs_of(cfg) {
+        return Err(Error::Config(format!(
+            "ppo: the checkpoint has {} environments, the config asks for {}",
+            scalars.envs.len(),
+            cfg.n_envs
+        )));
+    }
+    let mut rng = state.rng();
+    let books_clock = std::time::Instant::now();
+    let seconds_before = state.seconds;
+    let mut last_row = (state.env_steps, 0.0);
+    let (n_envs, n_steps, act_dim) = (cfg.n_envs, cfg.n_steps, ppo.act_dim());
+    let no_buffer = ReplayBuffer::new(obs_dim, 1, 1);
+
+    while state.env_steps < spec.total_steps {
+        // 1. Rollouts: [step][env] in the buffers.
+        let mut obs_buf = Vec::with_capacity(n_steps * n_envs * obs_dim);
+        let mut act_buf = Vec::with_capacity(n_steps * n_envs * act_dim);
+        let (mut rewards, mut values, mut log_probs, mut dones) = (vec![], vec![], vec![], vec![]);
+        let log_std = ppo.log_std()?;
+        for _ in 0..n_steps {
+            let obs: Vec<f32> = scalars.envs.iter().flat_map(|s| s.obs.clone()).collect();
+            let (out, v) = ppo.outputs(&obs, n_envs)?;
+            let width = out.len() / n_envs;
+            for (e, env) in envs.iter_mut().enumerate() {
+                let (a, lp) = ppo.sample(&out[e * width..(e + 1) * width], &log_std, &mut rng);
+                let step = env.step(&ppo.env_action(&a))?;
+                let slot = &mut scalars.envs[e];
+                slot.elapsed += 1;
+                slot.episode_return += step.reward;
+                let truncated = (step.truncated || slot.elapsed >= max_steps) && !step.terminated;
+                let mut reward = step.reward as f32;
+                if truncated {
+                    // Bootstrap through the time limit: r + gamma V(s_T).
+                    let (_, vt) = ppo.outputs(&step.obs, 1)?;
+                    reward += cfg.gamma as f32 * vt[0];
+                }
+                obs_buf.extend_from_slice(&slot.obs);
+                act_buf.extend_from_slice(&a);
+                rewards.push(reward);
+                values.push(v[e]);
+                log_probs.push(lp);
+                let done = step.terminated || truncated;
+                dones.push(done);
+                state.env_steps += 1;
+                if done {
+                    state.finish_episode(slot.episode_return, slot.elapsed);
+                    slot.obs = env.reset(Some(episode_reset_seed(spec.seed, scalars.resets)));
+                    scalars.resets += 1;
+                    slot.elapsed = 0;
+                    slot.episode_return = 0.0;
+                } else {
+                    slot.obs = step.obs;
+                }
+            }
+        }
+        // 2. GAE.
+        let last_obs: Vec<f32> = scalars.envs.iter().flat_map(|s| s.obs.clone()).collect();
+        let (_, last_values) = ppo.outputs(&last_obs, n_envs)?;
+        let total = n_steps * n_envs;
+        let mut advantages = vec![0f32; total];
+        let (gamma, lambda) = (cfg.gamma as f32, cfg.gae_lambda as f32);
+        for (e, &last_value) in last_values.iter().enumerate() {
+            let mut gae = 0f32;
+            for t in (0..n_steps).rev() {
+                let i = t * n_envs + e;
+                let next_value = if t + 1 == n_steps {
+                    last_value
+                } else {
+                    values[i + n_envs]
+                };
+                let not_done = if dones[i] { 0.0 } else { 1.0 };
+                let delta = rewards[i] + gamma * next_value * not_done - values[i];
+                gae = delta + gamma * lambda * not_done * gae;
+                advantages[i] = gae;
+            }
+        }
+        let returns: Vec<f32> = advantages.iter().zip(&values).map(|(a, v)| a + v).collect();
+
+        // 3. Epochs of minibatches.
+        let mut order: Vec<usize> = (0..total).collect();
+        let mut sums = (0.0, 0.0, 0.0, 0usize);
+        for _ in 0..cfg.n_epochs {
+            order.shuffle(&mut rng);
+            for chunk in order.chunks(cfg.batch_size) {
+                let mut mb = Minibatch::default();
+                for &i in chunk {
+                    mb.obs
+                        .extend_from_slice(&obs_buf[i * obs_dim..(i + 1) * obs_dim]);
+                    mb.actions
+                        .extend_from_slice(&act_buf[i * act_dim..(i + 1) * act_dim]);
+                    mb.log_probs.push(log_probs[i]);
+                    mb.advantages.push(advantages[i]);
+                    mb.returns.push(returns[i]);
+                }
+                let (p, v, h) = ppo.step(&mb)?;
+                sums = (sums.0 + p, sums.1 + v, sums.2 + h, sums.3 + 1);
+            }
+        }
+        let k = sums.3.max(1) as f64;
+        state.window.add(&StepLosses {
+            critic: sums.1 / k,
+            actor: Some(sums.0 / k),
+            ent_coef: None,
+            ent_coef_loss: None,
+        });
+
+        // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
+        let seconds = seconds_before + books_clock.elapsed().as_secs_f64();
+        let crossed =
+            |every: u64| (state.env_steps - total as u64) / every != state.env_steps / every;
+        if crossed(spec.log_interval) || state.env_steps >= spec.total_steps {
+            let eval = if crossed(spec.eval_freq) {
+                Some(run.evaluate(&ppo.policy()?, &mut state)?)
+            } else {
+                None
+            };
+            let now = books_clock.elapsed().as_secs_f64();
+            let steps_per_second =
+                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
+            last_row = (state.env_steps, now);
+            let row = state.row(ppo.gradient_steps, None, eval, seconds, steps_per_second);
+            run.append_row(&row)?;
+            observer.row(&row);
+        }
+        observer.step(state.env_steps, spec.total_steps);
+        if observer.interrupted() {
+            return Err(Error::Interrupted(state.env_steps));
+        }
+        if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
+            state.seconds = seconds;
+            state.set_rng(&rng);
+            scalars.gradient_steps = ppo.gradient_steps;
+            for (slot, env) in scalars.envs.iter_mut().zip(&envs) {
+                slot.state = env.state();
+            }
+            run.save_checkpoint(
+                |dir, meta| ppo.save_to(dir, meta, &scalars),
+                &ppo.policy()?,
+                &no_buffer,
+                &state,
+            )?;
+            state.next_checkpoint =
+                (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
+        }
+    }
+    state.seconds = seconds_before + books_clock.elapsed().as_secs_f64();
+    run.finish(&ppo.policy()?, &state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Orthogonal init: the `[out, in]` matrix has orthonormal rows (wide) or columns (tall),
+    /// scaled by the gain.
+    #[test]
+    fn orthogonal_weights_are_orthonormal_times_the_gain() {
+        let mut rng = bco_envs::seeded_rng(1);
+        for (i, o) in [(5, 3), (3, 5), (4, 4), (64, 1)] {
+            let d = orthogonal(i, o, 2.0, &mut rng);
+            // W[out][in] = d.w[in * o + out]
+            let w = |out: usize, inp: usize| d.w[inp * o + out] as f64;
+            let (short, long) = (i.min(o), i.max(o));
+            for a in 0..short {
+                for b in 0..short {
+                    let dot: f64 = (0..long)
+                        .map(|k| {
+                            if o <= i {
+                                w(a, k) * w(b, k)
+                            } else {
+                                w(k, a) * w(k, b)
+                            }
+                        })
+                        .sum();
+                    let want = if a == b { 4.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-5, "{i}x{o}: <{a},{b}> = {dot}");
+                }
+            }
+            assert!(d.b.iter().all(|&b| b == 0.0));
+        }
+    }
+}
