@@ -30,7 +30,7 @@ pub struct HalfCheetah {
 impl HalfCheetah {
     /// Load the model; [`EnvError::Unavailable`] when `half_cheetah.xml` is missing.
     pub fn new() -> Result<Self, EnvError> {
-        let sim = Sim::load(ID, XML, FRAME_SKIP)?;
+        let sim = Sim::load(ID, XML, FRAME_SKIP)?.without_contact_forces();
         let (low, high) = sim.ctrl_bounds();
         let obs_dim = sim.nq() + sim.nv() - 1;
         Ok(Self {

@@ -9,7 +9,8 @@
 //! What this module reproduces of `gymnasium.envs.mujoco.mujoco_env.MujocoEnv`:
 //! - `step`: `data.ctrl[:] = action` (the float32 action widened, *not* clipped: MuJoCo clamps
 //!   it to `ctrlrange` inside `mj_step` since the actuators are `ctrllimited`), `frame_skip`
-//!   calls of `mj_step`, then `mj_rnePostConstraint` (which fills `cfrc_ext`).
+//!   calls of `mj_step`, then `mj_rnePostConstraint` (which fills `cfrc_ext`; only Ant reads
+//!   it, so the others skip the call: see `Sim::without_contact_forces`).
 //! - `dt = model.opt.timestep * frame_skip`.
 //! - the action space: `model.actuator_ctrlrange` cast to float32.
 //! - `set_state(qpos, qvel)`: copy both, then `mj_forward`. Here `Env::set_state` first does
@@ -152,6 +153,8 @@ fn no_log_file() {
 pub(crate) struct Sim {
     data: MjData<Box<MjModel>>,
     frame_skip: usize,
+    /// Call `mj_rnePostConstraint` after stepping (see [`Sim::without_contact_forces`]).
+    contact_forces: bool,
     /// `init_qpos`/`init_qvel`: the data's `qpos`/`qvel` right after loading.
     pub init_qpos: Vec<f64>,
     pub init_qvel: Vec<f64>,
@@ -172,9 +175,20 @@ impl Sim {
         Ok(Self {
             data,
             frame_skip,
+            contact_forces: true,
             init_qpos,
             init_qvel,
         })
+    }
+
+    /// Skip the `mj_rnePostConstraint` that Gymnasium calls after every step, for envs whose
+    /// observation and reward never read what it computes (`cacc`, `cfrc_int`, `cfrc_ext`):
+    /// it writes only those outputs, which the next `mj_step` recomputes from scratch, so
+    /// nothing observable changes (the fixture tests replay bit for bit) and a step costs
+    /// less.
+    pub fn without_contact_forces(mut self) -> Self {
+        self.contact_forces = false;
+        self
     }
 
     pub fn nq(&self) -> usize {
@@ -264,7 +278,7 @@ impl Sim {
     }
 
     /// `do_simulation(action, frame_skip)`: `data.ctrl[:] = action`, `frame_skip` times
-    /// `mj_step`, then `mj_rnePostConstraint`.
+    /// `mj_step`, then `mj_rnePostConstraint` (unless [`Sim::without_contact_forces`]).
     pub fn do_simulation(&mut self, action: &[f32]) {
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(action) {
             *c = f64::from(a);
@@ -272,7 +286,9 @@ impl Sim {
         for _ in 0..self.frame_skip {
             self.data.step();
         }
-        self.data.rne_post_constraint();
+        if self.contact_forces {
+            self.data.rne_post_constraint();
+        }
     }
 
     /// The `{qpos, qvel}` state.

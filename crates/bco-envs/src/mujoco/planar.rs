@@ -83,7 +83,7 @@ pub struct Planar<S: PlanarSpec> {
 impl<S: PlanarSpec> Planar<S> {
     /// Load the model; [`EnvError::Unavailable`] when its XML is missing.
     pub fn new() -> Result<Self, EnvError> {
-        let sim = Sim::load(S::ID, S::XML, FRAME_SKIP)?;
+        let sim = Sim::load(S::ID, S::XML, FRAME_SKIP)?.without_contact_forces();
         let (low, high) = sim.ctrl_bounds();
         let obs_dim = sim.nq() + sim.nv() - 1;
         Ok(Self {
