@@ -893,3 +893,27 @@ fn expert_train_errors_name_the_problem() {
         &["learning_rat"],
     );
 }
+
+/// `bco envs | head -1`: the closed pipe ends bco quietly, without a panic.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_is_not_a_panic() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bco"))
+        .arg("envs")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut err)
+        .expect("read");
+    child.wait().expect("wait");
+    assert!(!err.contains("panicked"), "{err}");
+}
