@@ -16,9 +16,8 @@ cp "$run/$policy" "$out/policy.safetensors"
 env=$(python3 -c 'import sys,tomllib; print(tomllib.load(open(sys.argv[1],"rb"))["env"])' "$run/config.toml")
 algo=$(python3 -c 'import sys,tomllib; print(tomllib.load(open(sys.argv[1],"rb"))["algo"])' "$run/config.toml")
 seed=$(python3 -c 'import sys,tomllib; print(tomllib.load(open(sys.argv[1],"rb"))["seed"])' "$run/config.toml")
-steps=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["env_steps"])' "$out/policy.safetensors.meta" 2>/dev/null || true)
-if [ -z "$steps" ]; then
-  steps=$(python3 - "$out/policy.safetensors" <<'PY'
+# The training steps behind the policy, from its metadata.
+steps=$(python3 - "$out/policy.safetensors" <<'PY'
 import json, struct, sys
 b = open(sys.argv[1], "rb").read()
 n = struct.unpack("<Q", b[:8])[0]
@@ -26,23 +25,28 @@ meta = json.loads(b[8:8 + n])["__metadata__"]
 print(json.loads(meta["bco_nn"])["metadata"]["env_steps"])
 PY
 )
-fi
 seconds=$(awk -F, -v s="$steps" 'NR==1{for(i=1;i<=NF;i++) if($i=="seconds") c=i} NR>1 && $1<=s {t=$c} END{printf "%.0f", t}' "$run/progress.csv")
-case $(python3 -c 'import sys,tomllib; print(tomllib.load(open(sys.argv[1],"rb"))["algo"])' "$run/config.toml") in
-  dqn) noise=(--epsilon 0.01); noise_text="epsilon-expert, epsilon 0.01" ;;
-  *) if $bco envs | grep -E "^$env " | grep -q Discrete; then noise=(--epsilon 0.01); noise_text="epsilon-expert, epsilon 0.01";
-     else noise=(--noise-variance 0.04); noise_text="Gaussian action noise, variance 0.04 (the paper's)"; fi ;;
-esac
+if $bco envs | grep -E "^$env " | grep -q Discrete; then
+  noise=(--epsilon 0.01); noise_text="epsilon-expert, epsilon 0.01"
+else
+  noise=(--noise-variance 0.04); noise_text="Gaussian action noise, variance 0.04 (the paper's)"
+fi
 det=$($bco eval --env "$env" --policy "$out/policy.safetensors" --episodes 50 --seed 1 --json)
 noisy=$($bco eval --env "$env" --policy "$out/policy.safetensors" "${noise[@]}" --episodes 50 --seed 1 --json)
-fmt() { python3 -c 'import json,sys; r=json.loads(sys.argv[1])["return"]; print(f"{r[\"mean\"]:.1f} ± {r[\"std\"]:.1f} (min {r[\"min\"]:.1f}, max {r[\"max\"]:.1f}, {r[\"steps\"]} steps)")' "$1"; }
+fmt() {
+  python3 - "$1" <<'PY'
+import json, sys
+r = json.loads(sys.argv[1])["return"]
+print("%.1f ± %.1f (min %.1f, max %.1f, %d steps)" % (r["mean"], r["std"], r["min"], r["max"], r["steps"]))
+PY
+}
 cat >"$out/README.md" <<CARD
 # $name: $algo expert for $env
 
 | | |
 |---|---|
 | env | \`$env\` |
-| algorithm | $algo (\`$run/config.toml\` in full: [config.toml](config.toml)) |
+| algorithm | $algo (every setting: [config.toml](config.toml)) |
 | training steps | $steps environment steps |
 | seed | $seed |
 | wall time | $seconds s (the 2-core development machine, shared with other work) |

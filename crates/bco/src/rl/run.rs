@@ -617,18 +617,50 @@ impl ExpertRun {
     /// Keep the rows of `progress.csv` up to `env_steps`.
     fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
         let path = self.progress_path();
-        let Ok(text) = std::fs::read_to_string(&path) else {
+        if !path.exists() {
             return Ok(());
-        };
-        let mut kept = String::new();
-        for (i, line) in text.lines().enumerate() {
-            let step = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
-            if i == 0 || step.is_some_and(|s| s <= env_steps) {
-                kept.push_str(line);
-                kept.push('\n');
-            }
         }
-        bco_demos::atomic::write_bytes(&path, kept.as_bytes())?;
+        // Rows are read by column name and written in today's columns, so that a run begun
+        // by an older bco (fewer columns) goes on in one consistent file.
+        let mut reader = csv::Reader::from_path(&path).map_err(|e| run_error(&path, e))?;
+        let old: Vec<String> = reader
+            .headers()
+            .map_err(|e| run_error(&path, e))?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        let mut header_only = csv::Writer::from_writer(Vec::new());
+        header_only
+            .serialize(LoopState::new(0, 1).row(0, None, None, 0.0, 0.0))
+            .map_err(|e| run_error(&path, e))?;
+        let header_text = header_only.into_inner().map_err(|e| run_error(&path, e))?;
+        let header_line = String::from_utf8_lossy(&header_text);
+        let columns: Vec<&str> = header_line
+            .lines()
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .collect();
+        let mut out = csv::Writer::from_writer(Vec::new());
+        out.write_record(&columns).map_err(|e| run_error(&path, e))?;
+        for record in reader.records() {
+            // A torn last line (an interruption mid-write) is dropped with the rest.
+            let Ok(record) = record else { break };
+            let step = record.get(0).and_then(|f| f.parse::<u64>().ok());
+            if !step.is_some_and(|s| s <= env_steps) {
+                continue;
+            }
+            let field = |c: &str| {
+                old.iter()
+                    .position(|o| o == c)
+                    .and_then(|k| record.get(k))
+                    .unwrap_or("")
+            };
+            out.write_record(columns.iter().map(|c| field(c)))
+                .map_err(|e| run_error(&path, e))?;
+        }
+        let bytes = out.into_inner().map_err(|e| run_error(&path, e))?;
+        bco_demos::atomic::write_bytes(&path, &bytes)?;
         Ok(())
     }
 
