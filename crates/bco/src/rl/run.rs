@@ -647,7 +647,7 @@ impl ExpertRun {
             // A torn last line (an interruption mid-write) is dropped with the rest.
             let Ok(record) = record else { break };
             let step = record.get(0).and_then(|f| f.parse::<u64>().ok());
-            if !step.is_some_and(|s| s <= env_steps) {
+            if step.is_none_or(|s| s > env_steps) {
                 continue;
             }
             let field = |c: &str| {
