@@ -78,7 +78,7 @@ EPISODES = {
         ("kicked_up_until_unhealthy", 0, (0.05, 0.5, {2: 3.0}), 1.3, None),
         # Wide random actions make it hop above z = 1.0 within ~70 steps.
         ("reset1_random_until_unhealthy", 1, None, 1.1, None),
-        ("reset2_gentle_long", 2, None, 0.2, 300),
+        ("reset2_gentle_to_time_limit", 2, None, 0.2, None),
     ],
     "Hopper-v5": [
         ("reset0_random_until_fall", 0, None, 1.2, None),

@@ -299,7 +299,7 @@ fn ant_matches_gymnasium() {
 
 /// Both ends of Ant's episodes: falling out of the healthy z range, and a long run.
 #[test]
-fn ant_fixture_terminates_and_runs_long() {
+fn ant_fixture_terminates_and_reaches_the_time_limit() {
     let f = load("Ant-v5");
     assert!(
         f.episodes
@@ -308,11 +308,9 @@ fn ant_fixture_terminates_and_runs_long() {
             .count()
             >= 2
     );
-    assert!(
-        f.episodes
-            .iter()
-            .any(|e| e.actions.len() >= 300 && !e.terminated.contains(&true))
-    );
+    assert!(f.episodes.iter().any(|e| e.actions.len() == 1000
+        && e.truncated.last() == Some(&true)
+        && !e.terminated.contains(&true)));
     for e in &f.episodes {
         // Only the last step may terminate (the replay checks the flags too).
         assert!(!e.terminated[..e.terminated.len() - 1].contains(&true));

@@ -642,7 +642,8 @@ impl ExpertRun {
             .split(',')
             .collect();
         let mut out = csv::Writer::from_writer(Vec::new());
-        out.write_record(&columns).map_err(|e| run_error(&path, e))?;
+        out.write_record(&columns)
+            .map_err(|e| run_error(&path, e))?;
         for record in reader.records() {
             // A torn last line (an interruption mid-write) is dropped with the rest.
             let Ok(record) = record else { break };
