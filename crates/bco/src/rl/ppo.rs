@@ -534,10 +534,6 @@ impl Ppo {
     }
 }
 
-fn n_envs_of(cfg: &PpoConfig) -> usize {
-    cfg.n_envs
-}
-
 fn critic_head() -> Head {
     Head::Continuous {
         dim: 1,
@@ -556,6 +552,226 @@ struct Minibatch {
     returns: Vec<f32>,
 }
 
+/// The environments PPO steps side by side, and where each one is between two steps.
+pub(crate) struct Workers {
+    envs: Vec<Box<dyn Env>>,
+    state: PpoScalars,
+    max_steps: usize,
+    seed: u64,
+}
+
+/// What one iteration's rollouts gathered, `[step][env]` row-major.
+pub(crate) struct Rollout {
+    pub n_envs: usize,
+    pub n_steps: usize,
+    pub obs: Vec<f32>,
+    /// The observation after each step (the true last one when the episode ended).
+    pub next_obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    /// The environment's rewards.
+    pub rewards: Vec<f32>,
+    /// `gamma * V(s_T)` on steps cut by the time limit, else 0: added to whatever reward the
+    /// learner is given (SB3's bootstrap through truncation).
+    pub bootstrap: Vec<f32>,
+    pub dones: Vec<bool>,
+    pub values: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    /// `V` of each env's observation after the last step.
+    pub last_values: Vec<f32>,
+}
+
+impl Workers {
+    /// `n` fresh environments, reset with the seeds of episodes `0..n` of `seed`.
+    pub fn new(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
+        let mut w = Self::make(env_id, n, seed)?;
+        for env in &mut w.envs {
+            let obs = env.reset(Some(episode_reset_seed(seed, w.state.resets)));
+            w.state.resets += 1;
+            w.state.envs.push(EnvSlot {
+                state: env.state(),
+                obs,
+                elapsed: 0,
+                episode_return: 0.0,
+            });
+        }
+        Ok(w)
+    }
+
+    fn make(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
+        let envs: Vec<Box<dyn Env>> = (0..n)
+            .map(|_| bco_envs::make(env_id))
+            .collect::<Result<_, _>>()?;
+        let max_steps = envs
+            .first()
+            .and_then(|e| e.max_episode_steps())
+            .unwrap_or(usize::MAX);
+        Ok(Self {
+            envs,
+            state: PpoScalars {
+                gradient_steps: 0,
+                resets: 0,
+                envs: Vec::new(),
+            },
+            max_steps,
+            seed,
+        })
+    }
+
+    /// The environments where a checkpoint left them.
+    fn restore(env_id: &str, state: PpoScalars, seed: u64) -> Result<Self, Error> {
+        let mut w = Self::make(env_id, state.envs.len(), seed)?;
+        for (env, slot) in w.envs.iter_mut().zip(&state.envs) {
+            env.set_state(&slot.state)?;
+        }
+        w.state = state;
+        Ok(w)
+    }
+
+    pub fn action_space(&self) -> &Space {
+        self.envs[0].action_space()
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.envs[0].observation_space().flat_dim()
+    }
+
+    /// Where every environment is now (for a checkpoint).
+    fn snapshot(&mut self, gradient_steps: u64) -> &PpoScalars {
+        self.state.gradient_steps = gradient_steps;
+        for (slot, env) in self.state.envs.iter_mut().zip(&self.envs) {
+            slot.state = env.state();
+        }
+        &self.state
+    }
+
+    /// Step every environment `n_steps` times with `ppo`'s policy; `on_episode(return,
+    /// length)` as each episode ends (and the env is reset with the next episode's seed).
+    pub fn collect(
+        &mut self,
+        ppo: &Ppo,
+        n_steps: usize,
+        rng: &mut impl Rng,
+        on_episode: &mut dyn FnMut(f64, usize),
+    ) -> Result<Rollout, Error> {
+        let n_envs = self.envs.len();
+        let (obs_dim, act_dim) = (ppo.obs_dim, ppo.act_dim());
+        let total = n_steps * n_envs;
+        let mut r = Rollout {
+            n_envs,
+            n_steps,
+            obs: Vec::with_capacity(total * obs_dim),
+            next_obs: Vec::with_capacity(total * obs_dim),
+            actions: Vec::with_capacity(total * act_dim),
+            rewards: Vec::with_capacity(total),
+            bootstrap: Vec::with_capacity(total),
+            dones: Vec::with_capacity(total),
+            values: Vec::with_capacity(total),
+            log_probs: Vec::with_capacity(total),
+            last_values: Vec::new(),
+        };
+        let log_std = ppo.log_std()?;
+        let gamma = ppo.cfg.gamma as f32;
+        for _ in 0..n_steps {
+            let obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
+            let (out, v) = ppo.outputs(&obs, n_envs)?;
+            let width = out.len() / n_envs;
+            for (e, env) in self.envs.iter_mut().enumerate() {
+                let (a, lp) = ppo.sample(&out[e * width..(e + 1) * width], &log_std, rng);
+                let step = env.step(&ppo.env_action(&a))?;
+                let slot = &mut self.state.envs[e];
+                slot.elapsed += 1;
+                slot.episode_return += step.reward;
+                let truncated =
+                    (step.truncated || slot.elapsed >= self.max_steps) && !step.terminated;
+                r.bootstrap.push(if truncated {
+                    gamma * ppo.outputs(&step.obs, 1)?.1[0]
+                } else {
+                    0.0
+                });
+                r.obs.extend_from_slice(&slot.obs);
+                r.next_obs.extend_from_slice(&step.obs);
+                r.actions.extend_from_slice(&a);
+                r.rewards.push(step.reward as f32);
+                r.values.push(v[e]);
+                r.log_probs.push(lp);
+                let done = step.terminated || truncated;
+                r.dones.push(done);
+                if done {
+                    on_episode(slot.episode_return, slot.elapsed);
+                    slot.obs = env.reset(Some(episode_reset_seed(self.seed, self.state.resets)));
+                    self.state.resets += 1;
+                    slot.elapsed = 0;
+                    slot.episode_return = 0.0;
+                } else {
+                    slot.obs = step.obs;
+                }
+            }
+        }
+        let last_obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
+        r.last_values = ppo.outputs(&last_obs, n_envs)?.1;
+        Ok(r)
+    }
+}
+
+impl Ppo {
+    /// GAE on `rewards` (one per rollout step; the rollout's bootstrap is added), then
+    /// `n_epochs` of minibatch steps. Returns the mean policy loss, value loss and entropy.
+    pub(crate) fn learn(
+        &mut self,
+        r: &Rollout,
+        rewards: &[f32],
+        rng: &mut impl Rng,
+    ) -> Result<(f64, f64, f64), Error> {
+        let (n_envs, n_steps) = (r.n_envs, r.n_steps);
+        let total = n_envs * n_steps;
+        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim());
+        let (gamma, lambda) = (self.cfg.gamma as f32, self.cfg.gae_lambda as f32);
+        let mut advantages = vec![0f32; total];
+        for (e, &last_value) in r.last_values.iter().enumerate() {
+            let mut gae = 0f32;
+            for t in (0..n_steps).rev() {
+                let i = t * n_envs + e;
+                let next_value = if t + 1 == n_steps {
+                    last_value
+                } else {
+                    r.values[i + n_envs]
+                };
+                let not_done = if r.dones[i] { 0.0 } else { 1.0 };
+                let reward = rewards[i] + r.bootstrap[i];
+                let delta = reward + gamma * next_value * not_done - r.values[i];
+                gae = delta + gamma * lambda * not_done * gae;
+                advantages[i] = gae;
+            }
+        }
+        let returns: Vec<f32> = advantages
+            .iter()
+            .zip(&r.values)
+            .map(|(a, v)| a + v)
+            .collect();
+        let mut order: Vec<usize> = (0..total).collect();
+        let mut sums = (0.0, 0.0, 0.0, 0usize);
+        for _ in 0..self.cfg.n_epochs {
+            order.shuffle(rng);
+            for chunk in order.chunks(self.cfg.batch_size) {
+                let mut mb = Minibatch::default();
+                for &i in chunk {
+                    mb.obs
+                        .extend_from_slice(&r.obs[i * obs_dim..(i + 1) * obs_dim]);
+                    mb.actions
+                        .extend_from_slice(&r.actions[i * act_dim..(i + 1) * act_dim]);
+                    mb.log_probs.push(r.log_probs[i]);
+                    mb.advantages.push(advantages[i]);
+                    mb.returns.push(returns[i]);
+                }
+                let (p, v, h) = self.step(&mb)?;
+                sums = (sums.0 + p, sums.1 + v, sums.2 + h, sums.3 + 1);
+            }
+        }
+        let k = sums.3.max(1) as f64;
+        Ok((sums.0 / k, sums.1 / k, sums.2 / k))
+    }
+}
+
 /// Train PPO for `run.config.env` until `run.config.total_steps` environment steps (counted
 /// over all `n_envs` environments), going on from the run's last checkpoint if it has one.
 ///
@@ -569,167 +785,68 @@ pub fn train(
 ) -> Result<ExpertSummary, Error> {
     cfg.validate()?;
     let spec = run.config.clone();
-    let mut envs: Vec<Box<dyn Env>> = (0..cfg.n_envs)
-        .map(|_| bco_envs::make(&spec.env))
-        .collect::<Result<_, _>>()?;
-    let action_space = envs[0].action_space().clone();
-    let obs_dim = envs[0].observation_space().flat_dim();
-    let max_steps = envs[0].max_episode_steps().unwrap_or(usize::MAX);
+    let probe = Workers::make(&spec.env, 1, spec.seed)?;
+    let (action_space, obs_dim) = (probe.action_space().clone(), probe.obs_dim());
+    drop(probe);
 
     let loaded = run.load_checkpoint(obs_dim, 1, |dir, v| {
         Ppo::load_from(cfg, run, dir, v, obs_dim, &action_space)
     })?;
-    let (mut ppo, mut scalars, mut state) = match loaded {
+    let (mut ppo, mut workers, mut state) = match loaded {
         Some(((ppo, scalars), _, state)) => {
             observer.status(&format!("resuming at step {}", state.env_steps));
-            for (env, slot) in envs.iter_mut().zip(&scalars.envs) {
-                env.set_state(&slot.state)?;
+            if scalars.envs.len() != cfg.n_envs {
+                return Err(Error::Config(format!(
+                    "ppo: the checkpoint has {} environments, the config asks for {}",
+                    scalars.envs.len(),
+                    cfg.n_envs
+                )));
             }
-            (ppo, scalars, state)
+            (ppo, Workers::restore(&spec.env, scalars, spec.seed)?, state)
         }
         None => {
             let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
             let ppo = Ppo::new(cfg, obs_dim, &action_space, &mut init_rng)?;
-            let mut scalars = PpoScalars {
-                gradient_steps: 0,
-                resets: 0,
-                envs: Vec::new(),
-            };
-            for env in &mut envs {
-                let obs = env.reset(Some(episode_reset_seed(spec.seed, scalars.resets)));
-                scalars.resets += 1;
-                scalars.envs.push(EnvSlot {
-                    state: env.state(),
-                    obs,
-                    elapsed: 0,
-                    episode_return: 0.0,
-                });
-            }
+            let workers = Workers::new(&spec.env, cfg.n_envs, spec.seed)?;
             (
                 ppo,
-                scalars,
+                workers,
                 LoopState::new(spec.seed, spec.checkpoint_freq),
             )
         }
     };
-    if scalars.envs.len() != n_envs_of(cfg) {
-        return Err(Error::Config(format!(
-            "ppo: the checkpoint has {} environments, the config asks for {}",
-            scalars.envs.len(),
-            cfg.n_envs
-        )));
-    }
     let mut rng = state.rng();
-    let books_clock = std::time::Instant::now();
+    let clock = std::time::Instant::now();
     let seconds_before = state.seconds;
     let mut last_row = (state.env_steps, 0.0);
-    let (n_envs, n_steps, act_dim) = (cfg.n_envs, cfg.n_steps, ppo.act_dim());
     let no_buffer = ReplayBuffer::new(obs_dim, 1, 1);
 
     while state.env_steps < spec.total_steps {
-        // 1. Rollouts: [step][env] in the buffers.
-        let mut obs_buf = Vec::with_capacity(n_steps * n_envs * obs_dim);
-        let mut act_buf = Vec::with_capacity(n_steps * n_envs * act_dim);
-        let (mut rewards, mut values, mut log_probs, mut dones) = (vec![], vec![], vec![], vec![]);
-        let log_std = ppo.log_std()?;
-        for _ in 0..n_steps {
-            let obs: Vec<f32> = scalars.envs.iter().flat_map(|s| s.obs.clone()).collect();
-            let (out, v) = ppo.outputs(&obs, n_envs)?;
-            let width = out.len() / n_envs;
-            for (e, env) in envs.iter_mut().enumerate() {
-                let (a, lp) = ppo.sample(&out[e * width..(e + 1) * width], &log_std, &mut rng);
-                let step = env.step(&ppo.env_action(&a))?;
-                let slot = &mut scalars.envs[e];
-                slot.elapsed += 1;
-                slot.episode_return += step.reward;
-                let truncated = (step.truncated || slot.elapsed >= max_steps) && !step.terminated;
-                let mut reward = step.reward as f32;
-                if truncated {
-                    // Bootstrap through the time limit: r + gamma V(s_T).
-                    let (_, vt) = ppo.outputs(&step.obs, 1)?;
-                    reward += cfg.gamma as f32 * vt[0];
-                }
-                obs_buf.extend_from_slice(&slot.obs);
-                act_buf.extend_from_slice(&a);
-                rewards.push(reward);
-                values.push(v[e]);
-                log_probs.push(lp);
-                let done = step.terminated || truncated;
-                dones.push(done);
-                state.env_steps += 1;
-                if done {
-                    state.finish_episode(slot.episode_return, slot.elapsed);
-                    slot.obs = env.reset(Some(episode_reset_seed(spec.seed, scalars.resets)));
-                    scalars.resets += 1;
-                    slot.elapsed = 0;
-                    slot.episode_return = 0.0;
-                } else {
-                    slot.obs = step.obs;
-                }
-            }
-        }
-        // 2. GAE.
-        let last_obs: Vec<f32> = scalars.envs.iter().flat_map(|s| s.obs.clone()).collect();
-        let (_, last_values) = ppo.outputs(&last_obs, n_envs)?;
-        let total = n_steps * n_envs;
-        let mut advantages = vec![0f32; total];
-        let (gamma, lambda) = (cfg.gamma as f32, cfg.gae_lambda as f32);
-        for (e, &last_value) in last_values.iter().enumerate() {
-            let mut gae = 0f32;
-            for t in (0..n_steps).rev() {
-                let i = t * n_envs + e;
-                let next_value = if t + 1 == n_steps {
-                    last_value
-                } else {
-                    values[i + n_envs]
-                };
-                let not_done = if dones[i] { 0.0 } else { 1.0 };
-                let delta = rewards[i] + gamma * next_value * not_done - values[i];
-                gae = delta + gamma * lambda * not_done * gae;
-                advantages[i] = gae;
-            }
-        }
-        let returns: Vec<f32> = advantages.iter().zip(&values).map(|(a, v)| a + v).collect();
-
-        // 3. Epochs of minibatches.
-        let mut order: Vec<usize> = (0..total).collect();
-        let mut sums = (0.0, 0.0, 0.0, 0usize);
-        for _ in 0..cfg.n_epochs {
-            order.shuffle(&mut rng);
-            for chunk in order.chunks(cfg.batch_size) {
-                let mut mb = Minibatch::default();
-                for &i in chunk {
-                    mb.obs
-                        .extend_from_slice(&obs_buf[i * obs_dim..(i + 1) * obs_dim]);
-                    mb.actions
-                        .extend_from_slice(&act_buf[i * act_dim..(i + 1) * act_dim]);
-                    mb.log_probs.push(log_probs[i]);
-                    mb.advantages.push(advantages[i]);
-                    mb.returns.push(returns[i]);
-                }
-                let (p, v, h) = ppo.step(&mb)?;
-                sums = (sums.0 + p, sums.1 + v, sums.2 + h, sums.3 + 1);
-            }
-        }
-        let k = sums.3.max(1) as f64;
+        // 1. Rollouts; 2.-3. GAE and the epochs, on the environment's rewards.
+        let rollout = workers.collect(&ppo, cfg.n_steps, &mut rng, &mut |ret, len| {
+            state.finish_episode(ret, len)
+        })?;
+        state.env_steps += rollout.rewards.len() as u64;
+        let (policy_loss, value_loss, _entropy) =
+            ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
         state.window.add(&StepLosses {
-            critic: sums.1 / k,
-            actor: Some(sums.0 / k),
+            critic: value_loss,
+            actor: Some(policy_loss),
             ent_coef: None,
             ent_coef_loss: None,
         });
 
         // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
-        let seconds = seconds_before + books_clock.elapsed().as_secs_f64();
-        let crossed =
-            |every: u64| (state.env_steps - total as u64) / every != state.env_steps / every;
+        let total = rollout.rewards.len() as u64;
+        let seconds = seconds_before + clock.elapsed().as_secs_f64();
+        let crossed = |every: u64| (state.env_steps - total) / every != state.env_steps / every;
         if crossed(spec.log_interval) || state.env_steps >= spec.total_steps {
             let eval = if crossed(spec.eval_freq) {
                 Some(run.evaluate(&ppo.policy()?, &mut state)?)
             } else {
                 None
             };
-            let now = books_clock.elapsed().as_secs_f64();
+            let now = clock.elapsed().as_secs_f64();
             let steps_per_second =
                 (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
             last_row = (state.env_steps, now);
@@ -744,10 +861,7 @@ pub fn train(
         if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
             state.seconds = seconds;
             state.set_rng(&rng);
-            scalars.gradient_steps = ppo.gradient_steps;
-            for (slot, env) in scalars.envs.iter_mut().zip(&envs) {
-                slot.state = env.state();
-            }
+            let scalars = workers.snapshot(ppo.gradient_steps).clone();
             run.save_checkpoint(
                 |dir, meta| ppo.save_to(dir, meta, &scalars),
                 &ppo.policy()?,
@@ -758,7 +872,7 @@ pub fn train(
                 (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
         }
     }
-    state.seconds = seconds_before + books_clock.elapsed().as_secs_f64();
+    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
     run.finish(&ppo.policy()?, &state)
 }
 
