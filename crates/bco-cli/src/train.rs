@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// bc, bco or bco-star.
+    /// bc, bco, bco-star, gail or gaifo.
     #[arg(long)]
     algo: String,
     /// Gymnasium env id.
@@ -83,6 +83,18 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
                     .get_or_insert_with(Default::default)
                     .eval_episodes = n
             }
+            Algo::Gail => {
+                config
+                    .gail
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+            Algo::Gaifo => {
+                config
+                    .gaifo
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
         }
     }
     if let Some(n) = args.max_iterations {
@@ -100,6 +112,8 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
                     .get_or_insert_with(Default::default)
                     .max_iterations = n
             }
+            // Their budget is environment steps (`total_steps` in a config file).
+            Algo::Gail | Algo::Gaifo => {}
         }
     }
     if args.dry_run {

@@ -14,6 +14,7 @@ use crate::bc::BcConfig;
 use crate::bco::BcoConfig;
 use crate::bco_star::BcoStarConfig;
 use crate::evaluation::Evaluator;
+use crate::gail::{AdversarialConfig, Input};
 use crate::normalize::{self, NormalizationConfig};
 use crate::run::RunDir;
 
@@ -24,6 +25,8 @@ pub enum Algo {
     Bc,
     Bco,
     BcoStar,
+    Gail,
+    Gaifo,
 }
 
 impl std::str::FromStr for Algo {
@@ -33,8 +36,10 @@ impl std::str::FromStr for Algo {
             "bc" => Ok(Algo::Bc),
             "bco" => Ok(Algo::Bco),
             "bco-star" | "bco*" => Ok(Algo::BcoStar),
+            "gail" => Ok(Algo::Gail),
+            "gaifo" => Ok(Algo::Gaifo),
             other => Err(Error::Config(format!(
-                "unknown algorithm `{other}`; known: bc, bco, bco-star"
+                "unknown algorithm `{other}`; known: bc, bco, bco-star, gail, gaifo"
             ))),
         }
     }
@@ -46,6 +51,8 @@ impl std::fmt::Display for Algo {
             Algo::Bc => "bc",
             Algo::Bco => "bco",
             Algo::BcoStar => "bco-star",
+            Algo::Gail => "gail",
+            Algo::Gaifo => "gaifo",
         })
     }
 }
@@ -71,6 +78,8 @@ pub struct ExperimentConfig {
     pub bc: Option<BcConfig>,
     pub bco: Option<BcoConfig>,
     pub bco_star: Option<BcoStarConfig>,
+    pub gail: Option<AdversarialConfig>,
+    pub gaifo: Option<AdversarialConfig>,
 }
 
 impl ExperimentConfig {
@@ -88,6 +97,8 @@ impl ExperimentConfig {
             bc: None,
             bco: None,
             bco_star: None,
+            gail: None,
+            gaifo: None,
         }
         .resolved()
     }
@@ -110,10 +121,13 @@ impl ExperimentConfig {
     /// run directory records exactly what ran.
     pub fn resolved(mut self) -> Self {
         let (bc, bco, star) = (self.bc.take(), self.bco.take(), self.bco_star.take());
+        let (gail, gaifo) = (self.gail.take(), self.gaifo.take());
         match self.algo {
             Algo::Bc => self.bc = Some(bc.unwrap_or_default()),
             Algo::Bco => self.bco = Some(bco.unwrap_or_default()),
             Algo::BcoStar => self.bco_star = Some(star.unwrap_or_default()),
+            Algo::Gail => self.gail = Some(gail.unwrap_or_default()),
+            Algo::Gaifo => self.gaifo = Some(gaifo.unwrap_or_default()),
         }
         self
     }
@@ -121,7 +135,7 @@ impl ExperimentConfig {
     /// Check ranges and that the env exists.
     pub fn validate(&self) -> Result<(), Error> {
         bco_envs::spec(&self.env)?;
-        if self.algo != Algo::Bco && self.labeled == 0 {
+        if !matches!(self.algo, Algo::Bco | Algo::Gaifo) && self.labeled == 0 {
             return Err(Error::Config(format!(
                 "{} needs at least one labeled demonstration: set labeled (--labeled) to 1 or more",
                 self.algo
@@ -137,6 +151,8 @@ impl ExperimentConfig {
             Algo::Bc => self.bc.clone().unwrap_or_default().validate(),
             Algo::Bco => self.bco.clone().unwrap_or_default().validate(),
             Algo::BcoStar => self.bco_star.clone().unwrap_or_default().validate(),
+            Algo::Gail => self.gail.clone().unwrap_or_default().validate(),
+            Algo::Gaifo => self.gaifo.clone().unwrap_or_default().validate(),
         }
     }
 
@@ -145,6 +161,8 @@ impl ExperimentConfig {
             Algo::Bc => self.bc.as_ref().map_or(50, |c| c.eval_episodes),
             Algo::Bco => self.bco.as_ref().map_or(50, |c| c.eval_episodes),
             Algo::BcoStar => self.bco_star.as_ref().map_or(50, |c| c.eval_episodes),
+            Algo::Gail => self.gail.as_ref().map_or(50, |c| c.eval_episodes),
+            Algo::Gaifo => self.gaifo.as_ref().map_or(50, |c| c.eval_episodes),
         }
     }
 }
@@ -177,7 +195,10 @@ pub fn run(
     }
     let demos = match config.algo {
         Algo::Bco => Demonstrations::all_unlabeled(&dataset),
-        Algo::Bc | Algo::BcoStar => Demonstrations::split(&dataset, config.labeled)?,
+        Algo::Gaifo if config.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
+        Algo::Bc | Algo::BcoStar | Algo::Gail | Algo::Gaifo => {
+            Demonstrations::split(&dataset, config.labeled)?
+        }
     };
 
     let (run, resumed) = RunDir::open(out, config, &dataset)?;
@@ -225,6 +246,21 @@ pub fn run(
             state,
             &mut persist,
         )?,
+        Algo::Gail | Algo::Gaifo => {
+            let (cfg, input) = match config.algo {
+                Algo::Gail => (config.gail.clone(), Input::StateAction),
+                _ => (config.gaifo.clone(), Input::StateNextState),
+            };
+            crate::gail::train(
+                &cfg.unwrap_or_default(),
+                input,
+                &demos,
+                &evaluator,
+                config.seed,
+                state,
+                &mut persist,
+            )?
+        }
     };
     run.write_summary(config, &normalization, &state)?;
     Ok(Outcome { state, run })

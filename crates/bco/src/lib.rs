@@ -14,6 +14,7 @@ pub mod data;
 mod error;
 pub mod evaluation;
 pub mod experiment;
+pub mod gail;
 pub mod nn;
 pub mod normalize;
 pub mod rl;

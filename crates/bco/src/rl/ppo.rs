@@ -393,7 +393,7 @@ impl Ppo {
         }
     }
 
-    fn act_dim(&self) -> usize {
+    pub(crate) fn act_dim(&self) -> usize {
         match &self.dist {
             Dist::Categorical { .. } => 1,
             Dist::Gaussian { low, .. } => low.len(),

@@ -1,0 +1,408 @@
+//! GAIL (Ho & Ermon 2016) and its state-only form GAIfO (Torabi et al. 2018): adversarial
+//! imitation with a PPO generator, with the round structure of the `imitation` library.
+//!
+//! Each round:
+//!
+//! 1. the generator (PPO) collects `n_steps * n_envs` environment steps; each step's reward is
+//!    the discriminator's `softplus(D(x)) = -log(1 - sigmoid(D(x)))` (`imitation`'s
+//!    `RewardNetFromDiscriminatorLogit`), `x = (s, a)` for GAIL and `(s, s')` for GAIfO; the
+//!    environment's own reward is never used;
+//! 2. one PPO update on those rewards;
+//! 3. `n_disc_updates_per_round` discriminator steps, each on `demo_batch_size` expert
+//!    samples and as many of this round's generator samples (the generator replay buffer holds
+//!    one round: `imitation`'s default capacity), binary cross-entropy with the expert as 1.
+//!
+//! Every `rounds_per_iteration` rounds the generator's policy is evaluated in normalized
+//! reward (a row of `progress.csv`). GAIL learns from demonstrations with actions (the `K`
+//! labeled ones); GAIfO, like BCO, from observations only (all of them).
+
+use std::time::Instant;
+
+use bco_demos::{Actions, Dataset};
+use bco_envs::Space;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::evaluation::Evaluator;
+use crate::nn::train::{BurnMlp, init_layers, read};
+use crate::nn::{FitReport, select_device};
+use crate::rl::ppo::{Ppo, PpoConfig, Workers};
+
+/// GAIL's and GAIfO's hyperparameters: `imitation`'s defaults where it has them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdversarialConfig {
+    /// The generator (Stable-Baselines3's PPO defaults; `PpoConfig::cart_pole` is rl-zoo's
+    /// CartPole preset).
+    pub ppo: PpoConfig,
+    /// Environment steps the generator takes in all (whole rounds: rounded up).
+    pub total_steps: usize,
+    /// Rounds between evaluations.
+    pub rounds_per_iteration: usize,
+    /// Expert samples per discriminator step, and as many generator samples (`imitation`
+    /// requires it; its examples use 1024).
+    pub demo_batch_size: usize,
+    /// Discriminator steps after each generator round (`imitation`: 2).
+    pub n_disc_updates_per_round: usize,
+    /// The discriminator's hidden ReLU layers (`imitation`'s `BasicRewardNet`: 32, 32).
+    pub disc_hidden: Vec<usize>,
+    /// The discriminator's Adam learning rate (`imitation`: torch's default, 1e-3).
+    pub disc_learning_rate: f64,
+    pub eval_episodes: usize,
+}
+
+impl Default for AdversarialConfig {
+    fn default() -> Self {
+        Self {
+            ppo: PpoConfig::default(),
+            total_steps: 1_000_000,
+            rounds_per_iteration: 10,
+            demo_batch_size: 1024,
+            n_disc_updates_per_round: 2,
+            disc_hidden: vec![32, 32],
+            disc_learning_rate: 1e-3,
+            eval_episodes: 50,
+        }
+    }
+}
+
+impl AdversarialConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: &str| Err(Error::Config(format!("gail/gaifo: {s}")));
+        if self.rounds_per_iteration == 0 || self.eval_episodes == 0 || self.demo_batch_size == 0 {
+            return bad(
+                "rounds_per_iteration, demo_batch_size and eval_episodes must be at least 1",
+            );
+        }
+        if self.disc_hidden.contains(&0) {
+            return bad("disc_hidden widths must be positive");
+        }
+        if !(self.disc_learning_rate > 0.0 && self.disc_learning_rate.is_finite()) {
+            return bad("disc_learning_rate must be positive");
+        }
+        self.ppo.validate()
+    }
+
+    fn steps_per_round(&self) -> usize {
+        self.ppo.n_steps * self.ppo.n_envs
+    }
+}
+
+/// What the discriminator looks at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Input {
+    /// GAIL: `(s, a)`, a discrete action one-hot.
+    StateAction,
+    /// GAIfO: `(s, s')`.
+    StateNextState,
+}
+
+const DISC_IDS: u64 = 5_000;
+
+/// The discriminator `D(x)` (a logit; high = expert) and its optimizer.
+struct Discriminator {
+    input: Input,
+    obs_dim: usize,
+    /// Discrete actions: their count (one-hot); continuous: 0.
+    n_actions: usize,
+    in_dim: usize,
+    ad: Device,
+    plain: Device,
+    net: BurnMlp,
+    optim: ModuleOptimizer,
+}
+
+impl Discriminator {
+    fn new(
+        cfg: &AdversarialConfig,
+        input: Input,
+        obs_dim: usize,
+        actions: &Space,
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
+        let (n_actions, act_width) = match actions {
+            Space::Discrete { n } => (*n, *n),
+            Space::Box { low, .. } => (0, low.len()),
+        };
+        let in_dim = match input {
+            Input::StateAction => obs_dim + act_width,
+            Input::StateNextState => 2 * obs_dim,
+        };
+        let dims: Vec<usize> = std::iter::once(in_dim)
+            .chain(cfg.disc_hidden.iter().copied())
+            .chain([1])
+            .collect();
+        let plain = select_device(&cfg.ppo.device)?;
+        let ad = plain.clone().autodiff();
+        let net = BurnMlp::from_dense_with_ids(&init_layers(&dims, rng), &ad, DISC_IDS);
+        Ok(Self {
+            input,
+            obs_dim,
+            n_actions,
+            in_dim,
+            ad,
+            plain,
+            net,
+            optim: AdamConfig::new().with_epsilon(1e-8).init(),
+        })
+    }
+
+    /// One feature row: `s` then `a` (one-hot if discrete) or `s'`.
+    fn push(&self, s: &[f32], a: &[f32], next: &[f32], out: &mut Vec<f32>) {
+        out.extend_from_slice(s);
+        match self.input {
+            Input::StateNextState => out.extend_from_slice(next),
+            Input::StateAction if self.n_actions > 0 => {
+                let k = (a[0] as usize).min(self.n_actions - 1);
+                out.extend((0..self.n_actions).map(|i| if i == k { 1.0 } else { 0.0 }));
+            }
+            Input::StateAction => out.extend_from_slice(a),
+        }
+    }
+
+    /// The generator's rewards `softplus(D(x))` for `rows` feature rows.
+    fn rewards(&self, x: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
+        let t = Tensor::<2>::from_data(
+            TensorData::new(x.to_vec(), [rows, self.in_dim]),
+            &self.plain,
+        );
+        let logits = read(self.net.valid().forward(t))?;
+        Ok(logits.iter().map(|&l| softplus(l)).collect())
+    }
+
+    /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
+    /// the loss and the discriminator's accuracy on the batch.
+    fn step(&mut self, expert: &[f32], generator: &[f32], lr: f64) -> Result<(f64, f64), Error> {
+        let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
+        let mut x = expert.to_vec();
+        x.extend_from_slice(generator);
+        let labels: Vec<f32> = (0..ne + ng)
+            .map(|i| if i < ne { 1.0 } else { 0.0 })
+            .collect();
+        let n = ne + ng;
+        let xt = Tensor::<2>::from_data(TensorData::new(x, [n, self.in_dim]), &self.ad);
+        let y = Tensor::<2>::from_data(TensorData::new(labels.clone(), [n, 1]), &self.ad);
+        let logits = self.net.forward(xt);
+        // BCE with logits, stably: softplus(z) - y z = max(z, 0) - y z + log(1 + exp(-|z|)).
+        let loss = (logits.clone().clamp_min(0.0) - logits.clone() * y
+            + logits.clone().abs().neg().exp().add_scalar(1.0).log())
+        .mean();
+        let loss_value = read(loss.clone().detach())?[0] as f64;
+        let z = read(logits.detach())?;
+        let correct = z
+            .iter()
+            .zip(&labels)
+            .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
+            .count();
+        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        self.net = self.optim.step(lr, self.net.clone(), grads);
+        Ok((loss_value, correct as f64 / n as f64))
+    }
+}
+
+/// `log(1 + e^x)`, without overflow.
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// The expert's feature rows for the discriminator.
+fn expert_rows(d: &Discriminator, datasets: &[&Dataset]) -> Result<Vec<f32>, Error> {
+    let o = d.obs_dim;
+    let mut x = Vec::new();
+    for ds in datasets {
+        for e in &ds.episodes {
+            for t in 0..e.len() {
+                let (s, next) = (e.observation(t, o), e.observation(t + 1, o));
+                let a: Vec<f32> = match (&e.actions, d.input) {
+                    (_, Input::StateNextState) => Vec::new(),
+                    (Some(Actions::Discrete(a)), _) => vec![a[t] as f32],
+                    (Some(Actions::Continuous { dim, values }), _) => {
+                        values[t * dim..(t + 1) * dim].to_vec()
+                    }
+                    (None, _) => {
+                        return Err(Error::Config(
+                            "gail needs demonstrations with actions: set labeled to the number of demonstrations (GAIfO learns from observations alone)".into(),
+                        ));
+                    }
+                };
+                d.push(s, &a, next, &mut x);
+            }
+        }
+    }
+    if x.is_empty() {
+        return Err(Error::Config(
+            "gail/gaifo: the demonstrations hold no transitions".into(),
+        ));
+    }
+    Ok(x)
+}
+
+/// Train GAIL (`input = StateAction`) or GAIfO (`StateNextState`).
+pub fn train(
+    config: &AdversarialConfig,
+    input: Input,
+    demos: &Demonstrations,
+    evaluator: &Evaluator,
+    seed: u64,
+    mut state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    config.validate()?;
+    let per_round = config.steps_per_round();
+    let rounds = config.total_steps.div_ceil(per_round);
+    let iterations = rounds.div_ceil(config.rounds_per_iteration);
+    if state.next_iteration >= iterations {
+        return Ok(state);
+    }
+    if state.next_iteration > 0 {
+        return Err(Error::Config(
+            "an interrupted gail/gaifo run cannot resume yet (its generator and discriminator are not checkpointed): remove the run directory, or use another --out, to start again".into(),
+        ));
+    }
+
+    let mut workers = Workers::new(&evaluator.env_id, config.ppo.n_envs, seed)?;
+    let (obs_dim, action_space) = (workers.obs_dim(), workers.action_space().clone());
+    let mut init = stage_rng(seed, Stage::PolicyFit, 0);
+    let mut ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
+    let mut disc = Discriminator::new(config, input, obs_dim, &action_space, &mut init)?;
+    let expert_sets: Vec<&Dataset> = match input {
+        Input::StateAction => vec![&demos.labeled],
+        Input::StateNextState => vec![&demos.labeled, &demos.unlabeled],
+    };
+    let expert = expert_rows(&disc, &expert_sets)?;
+    let n_expert = expert.len() / disc.in_dim;
+    let mut rng = stage_rng(seed, Stage::Rollouts, 0);
+
+    for _ in 0..iterations {
+        let start = Instant::now();
+        let i = state.next_iteration;
+        let mut disc_stats = (0.0, 0.0, 0usize);
+        for _ in 0..config.rounds_per_iteration {
+            observer.status(&format!("iteration {i}: generator round"));
+            // 1. The generator's rollouts, rewarded by the discriminator.
+            let rollout = workers.collect(&ppo, config.ppo.n_steps, &mut rng, &mut |_, _| {})?;
+            let n = rollout.rewards.len();
+            state.env_steps += n;
+            let mut x = Vec::with_capacity(n * disc.in_dim);
+            let act_dim = rollout.actions.len() / n;
+            for k in 0..n {
+                disc.push(
+                    &rollout.obs[k * obs_dim..(k + 1) * obs_dim],
+                    &rollout.actions[k * act_dim..(k + 1) * act_dim],
+                    &rollout.next_obs[k * obs_dim..(k + 1) * obs_dim],
+                    &mut x,
+                );
+            }
+            let rewards = disc.rewards(&x, n)?;
+            // 2. PPO on those rewards.
+            ppo.learn(&rollout, &rewards, &mut rng)?;
+            // 3. The discriminator: expert rows against this round's generator rows.
+            let b = config.demo_batch_size;
+            for _ in 0..config.n_disc_updates_per_round {
+                let mut e = Vec::with_capacity(b * disc.in_dim);
+                let mut g = Vec::with_capacity(b * disc.in_dim);
+                for _ in 0..b {
+                    let r = rng.random_range(0..n_expert);
+                    e.extend_from_slice(&expert[r * disc.in_dim..(r + 1) * disc.in_dim]);
+                    let r = rng.random_range(0..n);
+                    g.extend_from_slice(&x[r * disc.in_dim..(r + 1) * disc.in_dim]);
+                }
+                let (loss, acc) = disc.step(&e, &g, config.disc_learning_rate)?;
+                disc_stats = (disc_stats.0 + loss, disc_stats.1 + acc, disc_stats.2 + 1);
+            }
+        }
+        let k = disc_stats.2.max(1) as f64;
+        tracing::debug!(
+            iteration = i,
+            disc_loss = disc_stats.0 / k,
+            disc_accuracy = disc_stats.1 / k,
+            "adversarial round"
+        );
+        // The policy's "fit": PPO's epochs over this iteration's generator samples.
+        let fit = FitReport {
+            epochs: config.ppo.n_epochs * config.rounds_per_iteration,
+            best_epoch: 0,
+            best_val_loss: None,
+            final_train_loss: None,
+            stopped_early: false,
+            train_samples: per_round * config.rounds_per_iteration,
+            val_samples: 0,
+            val_losses: Vec::new(),
+            train_losses: Vec::new(),
+        };
+        algo::finish_iteration(
+            &mut state,
+            evaluator,
+            observer,
+            (ppo.policy()?, fit),
+            None,
+            start,
+        )?;
+        observer.iteration_done(&state)?;
+    }
+    Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The discriminator learns to tell two clouds apart, and its reward `softplus(D)` is then
+    /// higher on the expert's side.
+    #[test]
+    fn discriminator_separates_expert_from_generator() {
+        let cfg = AdversarialConfig::default();
+        let space = Space::Discrete { n: 2 };
+        let mut rng = bco_envs::seeded_rng(3);
+        let mut d =
+            Discriminator::new(&cfg, Input::StateNextState, 2, &space, &mut rng).expect("disc");
+        let cloud = |c: f32, rng: &mut bco_envs::EnvRng| -> Vec<f32> {
+            (0..64 * 4)
+                .map(|_| c + rng.random_range(-0.5..0.5))
+                .collect()
+        };
+        let mut acc = 0.0;
+        for _ in 0..200 {
+            let (e, g) = (cloud(1.0, &mut rng), cloud(-1.0, &mut rng));
+            acc = d.step(&e, &g, 1e-2).expect("step").1;
+        }
+        assert!(acc > 0.99, "accuracy {acc}");
+        let r = d
+            .rewards(&[1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0], 2)
+            .expect("rewards");
+        assert!(r[0] > 1.0 && r[1] < 0.1, "{r:?}");
+    }
+
+    #[test]
+    fn gail_features_one_hot_discrete_actions() {
+        let cfg = AdversarialConfig::default();
+        let mut rng = bco_envs::seeded_rng(0);
+        let d = Discriminator::new(
+            &cfg,
+            Input::StateAction,
+            2,
+            &Space::Discrete { n: 3 },
+            &mut rng,
+        )
+        .expect("disc");
+        let mut x = Vec::new();
+        d.push(&[0.5, -0.5], &[2.0], &[9.0, 9.0], &mut x);
+        assert_eq!(x, vec![0.5, -0.5, 0.0, 0.0, 1.0]);
+        let d = Discriminator::new(
+            &cfg,
+            Input::StateNextState,
+            2,
+            &Space::Discrete { n: 3 },
+            &mut rng,
+        )
+        .expect("disc");
+        x.clear();
+        d.push(&[0.5, -0.5], &[2.0], &[9.0, 8.0], &mut x);
+        assert_eq!(x, vec![0.5, -0.5, 9.0, 8.0]);
+    }
+}

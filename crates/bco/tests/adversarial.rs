@@ -1,0 +1,120 @@
+//! GAIL and GAIfO through the experiment API: they learn CartPole-v1 from 10 demonstrations
+//! of the PPO expert in experts/, and refuse demonstrations of another env.
+
+use std::path::{Path, PathBuf};
+
+use bco::algo::NoObserver;
+use bco::experiment::{self, Algo, ExperimentConfig};
+use bco::gail::AdversarialConfig;
+use bco::nn::{Net, NetPolicy};
+use bco::rl::ppo::PpoConfig;
+use bco_demos::{RolloutConfig, collect_episodes};
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `episodes` demonstrations of experts/cartpole-v1-ppo.
+fn expert_demos(dir: &Path, episodes: usize) -> PathBuf {
+    let (net, _) = Net::load(&workspace().join("experts/cartpole-v1-ppo/policy.safetensors"))
+        .expect("the committed CartPole expert");
+    let policy = NetPolicy::new(net);
+    let spec = bco_envs::spec("CartPole-v1").expect("spec");
+    let config = RolloutConfig {
+        threads: Some(1),
+        ..RolloutConfig::new(episodes, 0)
+    };
+    let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).expect("collect");
+    let dataset = dataset("CartPole-v1", "cartpole/expert-v0", eps);
+    let out = dir.join("demos");
+    bco_demos::minari::save(&dataset, &out).expect("save");
+    out
+}
+
+fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
+    let probe = bco_envs::make(env).expect("env");
+    bco_demos::Dataset {
+        env_id: env.to_string(),
+        observation_space: probe.observation_space().clone(),
+        action_space: probe.action_space().clone(),
+        episodes,
+        info: bco_demos::DatasetInfo {
+            dataset_id: id.to_string(),
+            algorithm_name: None,
+            author: None,
+            description: None,
+        },
+    }
+}
+
+fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
+    let mut c = ExperimentConfig::new(algo, "CartPole-v1", demos, labeled, 0);
+    c.threads = Some(1);
+    let adv = AdversarialConfig {
+        ppo: PpoConfig::cart_pole(),
+        total_steps: 40_960,
+        rounds_per_iteration: 40,
+        demo_batch_size: 256,
+        eval_episodes: 20,
+        ..AdversarialConfig::default()
+    };
+    match algo {
+        Algo::Gail => c.gail = Some(adv),
+        _ => c.gaifo = Some(adv),
+    }
+    c
+}
+
+/// Both reach normalized reward 0.8 (expert = the demonstrations' return, 500) within 40,960
+/// environment steps (4 iterations of 40 rounds of 8 x 32 steps).
+///
+/// CartPole rewards survival, and GAIL's reward `softplus(D) > 0` does too (`imitation`'s
+/// reward form has this bias), so this is an easy task for them; the discriminator's own
+/// learning is checked apart (gail.rs's unit tests).
+#[test]
+#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = expert_demos(tmp.path(), 10);
+    for (algo, labeled) in [(Algo::Gail, 10), (Algo::Gaifo, 0)] {
+        let out = experiment::run(
+            &config(algo, &demos, labeled),
+            &tmp.path().join(algo.to_string()),
+            &mut NoObserver,
+        )
+        .expect("run");
+        let best = out.state.best().expect("records").normalized_reward;
+        let last = out.state.records.last().expect("records").normalized_reward;
+        assert!(
+            last >= 0.8,
+            "{algo}: normalized reward {last} (best {best})"
+        );
+        assert_eq!(out.state.env_steps, 40_960);
+    }
+}
+
+#[test]
+fn demonstrations_of_another_env_are_refused() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let spec = bco_envs::spec("MountainCar-v0").expect("spec");
+    let policy = bco_demos::RandomPolicy::new(spec.make().action_space().clone());
+    let eps = collect_episodes(|| spec.make(), &policy, &RolloutConfig::new(2, 0), &|_| {})
+        .expect("collect");
+    let dataset = dataset("MountainCar-v0", "mountaincar/random-v0", eps);
+    let demos = tmp.path().join("mc");
+    bco_demos::minari::save(&dataset, &demos).expect("save");
+    for algo in [Algo::Gail, Algo::Gaifo] {
+        let err = experiment::run(
+            &config(algo, &demos, 1),
+            &tmp.path().join("run"),
+            &mut NoObserver,
+        )
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(
+            err.contains("MountainCar-v0") && err.contains("CartPole-v1"),
+            "{algo}: {err}"
+        );
+    }
+}
