@@ -68,6 +68,10 @@ pub struct State {
     /// The learner's own interaction with the environment (the inverse model's data beyond
     /// `D0`), with the actions it took.
     pub interactions: Dataset,
+    /// A folder where an algorithm keeps what it needs to resume beyond the policy and the
+    /// inverse model (GAIL: the generator's and discriminator's training state); the run
+    /// directory's `checkpoints/learner/`. `None`: nowhere (the algorithm cannot resume).
+    pub learner_dir: Option<std::path::PathBuf>,
 }
 
 impl State {
@@ -89,6 +93,7 @@ impl State {
                 },
                 ..template.clone()
             },
+            learner_dir: None,
         }
     }
 

@@ -202,7 +202,8 @@ pub fn run(
     };
 
     let (run, resumed) = RunDir::open(out, config, &dataset)?;
-    let state = resumed.unwrap_or_else(|| State::new(&dataset));
+    let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
+    state.learner_dir = Some(run.path.join("checkpoints").join("learner"));
 
     observer.status("normalization constants");
     let demos_return = crate::data::mean_return(&dataset);

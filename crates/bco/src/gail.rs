@@ -15,22 +15,28 @@
 //! Every `rounds_per_iteration` rounds the generator's policy is evaluated in normalized
 //! reward (a row of `progress.csv`). GAIL learns from demonstrations with actions (the `K`
 //! labeled ones); GAIfO, like BCO, from observations only (all of them).
+//!
+//! An interrupted run resumes from its last finished iteration: the generator (PPO's
+//! networks, Adam state, every environment's state) and the discriminator are saved in the
+//! run directory's `checkpoints/learner/iter-K/` before the iteration is committed.
 
+use std::path::Path;
 use std::time::Instant;
 
 use bco_demos::{Actions, Dataset};
 use bco_envs::Space;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
+use crate::nn::mlp::Dense;
 use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{FitReport, select_device};
+use crate::nn::{FitReport, Head, Net, NnError, select_device};
 use crate::rl::ppo::{Ppo, PpoConfig, Workers};
 
 /// GAIL's and GAIfO's hyperparameters: `imitation`'s defaults where it has them.
@@ -125,21 +131,56 @@ impl Discriminator {
         actions: &Space,
         rng: &mut bco_envs::EnvRng,
     ) -> Result<Self, Error> {
-        let (n_actions, act_width) = match actions {
-            Space::Discrete { n } => (*n, *n),
-            Space::Box { low, .. } => (0, low.len()),
-        };
-        let in_dim = match input {
-            Input::StateAction => obs_dim + act_width,
-            Input::StateNextState => 2 * obs_dim,
-        };
+        let in_dim = Self::in_dim(input, obs_dim, actions);
         let dims: Vec<usize> = std::iter::once(in_dim)
             .chain(cfg.disc_hidden.iter().copied())
             .chain([1])
             .collect();
+        Self::from_parts(
+            cfg,
+            input,
+            obs_dim,
+            actions,
+            &init_layers(&dims, rng),
+            Vec::new(),
+        )
+    }
+
+    fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {
+        match (input, actions) {
+            (Input::StateNextState, _) => 2 * obs_dim,
+            (Input::StateAction, Space::Discrete { n }) => obs_dim + n,
+            (Input::StateAction, Space::Box { low, .. }) => obs_dim + low.len(),
+        }
+    }
+
+    fn from_parts(
+        cfg: &AdversarialConfig,
+        input: Input,
+        obs_dim: usize,
+        actions: &Space,
+        layers: &[Dense],
+        optim: Vec<u8>,
+    ) -> Result<Self, Error> {
+        let n_actions = match actions {
+            Space::Discrete { n } => *n,
+            Space::Box { .. } => 0,
+        };
+        let in_dim = Self::in_dim(input, obs_dim, actions);
+        if layers.first().map(|l| l.in_dim) != Some(in_dim) {
+            return Err(Error::Config(format!(
+                "gail/gaifo: the saved discriminator does not take {in_dim} inputs; remove the run directory to start again"
+            )));
+        }
         let plain = select_device(&cfg.ppo.device)?;
         let ad = plain.clone().autodiff();
-        let net = BurnMlp::from_dense_with_ids(&init_layers(&dims, rng), &ad, DISC_IDS);
+        let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
+        let mut adam = AdamConfig::new().with_epsilon(1e-8).init();
+        if !optim.is_empty() {
+            adam = adam
+                .from_bytes(Bytes::from_bytes_vec(optim))
+                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        }
         Ok(Self {
             input,
             obs_dim,
@@ -148,7 +189,7 @@ impl Discriminator {
             ad,
             plain,
             net,
-            optim: AdamConfig::new().with_epsilon(1e-8).init(),
+            optim: adam,
         })
     }
 
@@ -205,6 +246,78 @@ impl Discriminator {
     }
 }
 
+/// The generator and the discriminator, saved at the end of each iteration into
+/// `learner_dir/iter-K/` (written as `iter-K.tmp/`, then renamed: a folder is whole or absent).
+fn save_learner(
+    dir: &Path,
+    i: usize,
+    ppo: &Ppo,
+    workers: &mut Workers,
+    disc: &Discriminator,
+) -> Result<(), Error> {
+    let err = |p: &Path, e: std::io::Error| Error::Run {
+        path: p.to_path_buf(),
+        why: e.to_string(),
+    };
+    let tmp = dir.join(format!("iter-{i}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+    let meta = serde_json::json!({"role": "gail learner state", "iteration": i});
+    let scalars = workers.snapshot(ppo.gradient_steps).clone();
+    let generator = ppo.save_to(&tmp, &meta, &scalars)?;
+    let text =
+        serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
+    bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
+    let d = Net::plain(
+        disc.net.to_dense()?,
+        Head::Continuous {
+            dim: 1,
+            low: vec![f32::NEG_INFINITY],
+            high: vec![f32::INFINITY],
+        },
+    );
+    d.save(&tmp.join("discriminator.safetensors"), &meta)?;
+    let bytes = disc
+        .optim
+        .into_bytes()
+        .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+    bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
+    let done = dir.join(format!("iter-{i}"));
+    let _ = std::fs::remove_dir_all(&done);
+    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
+}
+
+/// What [`save_learner`] wrote for iteration `i`.
+#[allow(clippy::too_many_arguments)]
+fn load_learner(
+    dir: &Path,
+    i: usize,
+    config: &AdversarialConfig,
+    input: Input,
+    env: &str,
+    obs_dim: usize,
+    space: &Space,
+    seed: u64,
+) -> Result<(Ppo, Workers, Discriminator), Error> {
+    let folder = dir.join(format!("iter-{i}"));
+    let missing = |why: String| Error::Run {
+        path: folder.clone(),
+        why: format!(
+            "cannot resume the gail/gaifo run ({why}); remove the run directory to start again"
+        ),
+    };
+    let text = std::fs::read_to_string(folder.join("generator.json"))
+        .map_err(|e| missing(e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
+    let (ppo, scalars) = Ppo::load_from(&config.ppo, env, &folder, v, obs_dim, space)?;
+    let workers = Workers::restore(env, scalars, seed)?;
+    let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
+    let optim = std::fs::read(folder.join("discriminator_optim.bpk"))
+        .map_err(|e| missing(e.to_string()))?;
+    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, optim)?;
+    Ok((ppo, workers, disc))
+}
+
 /// `log(1 + e^x)`, without overflow.
 fn softplus(x: f32) -> f32 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
@@ -259,28 +372,50 @@ pub fn train(
     if state.next_iteration >= iterations {
         return Ok(state);
     }
-    if state.next_iteration > 0 {
-        return Err(Error::Config(
-            "an interrupted gail/gaifo run cannot resume yet (its generator and discriminator are not checkpointed): remove the run directory, or use another --out, to start again".into(),
-        ));
-    }
-
-    let mut workers = Workers::new(&evaluator.env_id, config.ppo.n_envs, seed)?;
-    let (obs_dim, action_space) = (workers.obs_dim(), workers.action_space().clone());
-    let mut init = stage_rng(seed, Stage::PolicyFit, 0);
-    let mut ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
-    let mut disc = Discriminator::new(config, input, obs_dim, &action_space, &mut init)?;
+    let env = evaluator.env_id.clone();
+    let probe = bco_envs::make(&env)?;
+    let (obs_dim, action_space) = (
+        probe.observation_space().flat_dim(),
+        probe.action_space().clone(),
+    );
+    let (mut ppo, mut workers, mut disc) = match (state.next_iteration, &state.learner_dir) {
+        (0, _) => {
+            let mut init = stage_rng(seed, Stage::PolicyFit, 0);
+            let ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
+            let disc = Discriminator::new(config, input, obs_dim, &action_space, &mut init)?;
+            (ppo, Workers::new(&env, config.ppo.n_envs, seed)?, disc)
+        }
+        (k, Some(dir)) => {
+            observer.status(&format!("resuming at iteration {k}"));
+            load_learner(
+                dir,
+                k - 1,
+                config,
+                input,
+                &env,
+                obs_dim,
+                &action_space,
+                seed,
+            )?
+        }
+        (_, None) => {
+            return Err(Error::Config(
+                "gail/gaifo: an interrupted run resumes only from a run directory".into(),
+            ));
+        }
+    };
     let expert_sets: Vec<&Dataset> = match input {
         Input::StateAction => vec![&demos.labeled],
         Input::StateNextState => vec![&demos.labeled, &demos.unlabeled],
     };
     let expert = expert_rows(&disc, &expert_sets)?;
     let n_expert = expert.len() / disc.in_dim;
-    let mut rng = stage_rng(seed, Stage::Rollouts, 0);
-
-    for _ in 0..iterations {
+    while state.next_iteration < iterations {
         let start = Instant::now();
         let i = state.next_iteration;
+        // Each iteration draws from a generator of its own, so that a resumed run draws what
+        // an uninterrupted one would.
+        let mut rng = stage_rng(seed, Stage::Rollouts, i);
         let mut disc_stats = (0.0, 0.0, 0usize);
         for _ in 0..config.rounds_per_iteration {
             observer.status(&format!("iteration {i}: generator round"));
@@ -335,6 +470,9 @@ pub fn train(
             val_losses: Vec::new(),
             train_losses: Vec::new(),
         };
+        if let Some(dir) = &state.learner_dir {
+            save_learner(dir, i, &ppo, &mut workers, &disc)?;
+        }
         algo::finish_iteration(
             &mut state,
             evaluator,
@@ -343,7 +481,11 @@ pub fn train(
             None,
             start,
         )?;
+        // The commit point (state.json); after it the previous iteration's learner state goes.
         observer.iteration_done(&state)?;
+        if let (Some(dir), Some(prev)) = (&state.learner_dir, i.checked_sub(1)) {
+            let _ = std::fs::remove_dir_all(dir.join(format!("iter-{prev}")));
+        }
     }
     Ok(state)
 }

@@ -118,3 +118,63 @@ fn demonstrations_of_another_env_are_refused() {
         );
     }
 }
+
+/// Stops the run (as a kill would) once iteration `self.0` is committed.
+struct StopAfter(usize);
+impl bco::algo::Observer for StopAfter {
+    fn iteration_done(&mut self, state: &bco::algo::State) -> Result<(), bco::Error> {
+        if state.next_iteration == self.0 + 1 {
+            return Err(bco::Error::Interrupted(state.env_steps as u64));
+        }
+        Ok(())
+    }
+}
+
+/// progress.csv without the wall-time column.
+fn progress(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("progress.csv"))
+        .expect("progress")
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string())
+        .collect()
+}
+
+/// A run interrupted after an iteration and run again equals an uninterrupted one.
+#[test]
+fn gaifo_interrupted_and_resumed_equals_uninterrupted() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = expert_demos(tmp.path(), 2);
+    let mut c = config(Algo::Gaifo, &demos, 0);
+    if let Some(g) = &mut c.gaifo {
+        g.ppo.n_envs = 2;
+        g.ppo.n_steps = 64;
+        g.ppo.n_epochs = 2;
+        g.ppo.batch_size = 64;
+        g.total_steps = 128 * 6;
+        g.rounds_per_iteration = 2;
+        g.demo_batch_size = 32;
+        g.eval_episodes = 2;
+    }
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    experiment::run(&c, &a, &mut NoObserver).expect("a");
+    let err = experiment::run(&c, &b, &mut StopAfter(0))
+        .err()
+        .expect("stopped");
+    assert!(matches!(err, bco::Error::Interrupted(256)), "{err}");
+    assert!(b.join("checkpoints/learner/iter-0").is_dir());
+    let resumed = experiment::run(&c, &b, &mut NoObserver).expect("b");
+    assert_eq!(resumed.state.records.len(), 3);
+    assert_eq!(progress(&a), progress(&b));
+    let pa = Net::load(&a.join("checkpoints/policy.safetensors"))
+        .expect("a")
+        .0;
+    let pb = Net::load(&b.join("checkpoints/policy.safetensors"))
+        .expect("b")
+        .0;
+    assert_eq!(pa, pb);
+    // Only the last iteration's learner state is kept.
+    let kept: Vec<_> = std::fs::read_dir(b.join("checkpoints/learner"))
+        .expect("dir")
+        .collect();
+    assert_eq!(kept.len(), 1);
+}

@@ -30,7 +30,8 @@ use serde::{Deserialize, Serialize};
 
 use super::ReplayBuffer;
 use super::run::{
-    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, episode_reset_seed,
+    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, checkpoint_net,
+    episode_reset_seed,
 };
 use super::{ParamRank, clip_grad_norm};
 use crate::Error;
@@ -163,7 +164,7 @@ pub struct Ppo {
 /// What a PPO checkpoint keeps in `state.json` beside the loop's state: where each
 /// environment was, so that an interrupted run goes on from there.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct PpoScalars {
+pub(crate) struct PpoScalars {
     gradient_steps: u64,
     /// Resets issued so far (the next reset's seed index).
     resets: u64,
@@ -479,7 +480,7 @@ impl Ppo {
         Ok(scalars)
     }
 
-    fn save_to(
+    pub(crate) fn save_to(
         &self,
         dir: &std::path::Path,
         meta: &serde_json::Value,
@@ -500,9 +501,9 @@ impl Ppo {
         Ok(v)
     }
 
-    fn load_from(
+    pub(crate) fn load_from(
         cfg: &PpoConfig,
-        run: &ExpertRun,
+        env: &str,
         dir: &std::path::Path,
         v: serde_json::Value,
         obs_dim: usize,
@@ -515,8 +516,8 @@ impl Ppo {
         let log_std: Vec<f32> =
             serde_json::from_value(v["log_std"].clone()).map_err(|e| corrupt(e.to_string()))?;
         let scalars: PpoScalars = serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
-        let actor = run.checkpoint_net(dir, "actor.safetensors", obs_dim)?;
-        let value = run.checkpoint_net(dir, "value.safetensors", obs_dim)?;
+        let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
+        let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let optim = std::fs::read(dir.join("optim.bpk")).map_err(|e| corrupt(e.to_string()))?;
         let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
         let log_std = (!log_std.is_empty()).then_some(log_std);
@@ -618,7 +619,7 @@ impl Workers {
     }
 
     /// The environments where a checkpoint left them.
-    fn restore(env_id: &str, state: PpoScalars, seed: u64) -> Result<Self, Error> {
+    pub(crate) fn restore(env_id: &str, state: PpoScalars, seed: u64) -> Result<Self, Error> {
         let mut w = Self::make(env_id, state.envs.len(), seed)?;
         for (env, slot) in w.envs.iter_mut().zip(&state.envs) {
             env.set_state(&slot.state)?;
@@ -636,7 +637,7 @@ impl Workers {
     }
 
     /// Where every environment is now (for a checkpoint).
-    fn snapshot(&mut self, gradient_steps: u64) -> &PpoScalars {
+    pub(crate) fn snapshot(&mut self, gradient_steps: u64) -> &PpoScalars {
         self.state.gradient_steps = gradient_steps;
         for (slot, env) in self.state.envs.iter_mut().zip(&self.envs) {
             slot.state = env.state();
@@ -790,7 +791,7 @@ pub fn train(
     drop(probe);
 
     let loaded = run.load_checkpoint(obs_dim, 1, |dir, v| {
-        Ppo::load_from(cfg, run, dir, v, obs_dim, &action_space)
+        Ppo::load_from(cfg, &spec.env, dir, v, obs_dim, &action_space)
     })?;
     let (mut ppo, mut workers, mut state) = match loaded {
         Some(((ppo, scalars), _, state)) => {

@@ -112,6 +112,27 @@ impl ExpertConfig {
     }
 }
 
+/// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
+pub(crate) fn checkpoint_net(
+    dir: &Path,
+    name: &str,
+    in_dim: usize,
+    env: &str,
+) -> Result<Net, Error> {
+    let path = dir.join(name);
+    let net = Net::load(&path)?.0;
+    if net.in_dim() != in_dim {
+        return Err(run_error(
+            &path,
+            format!(
+                "takes {} inputs, but {env} has {in_dim}; delete the checkpoint to start afresh",
+                net.in_dim()
+            ),
+        ));
+    }
+    Ok(net)
+}
+
 /// The reset seed of episode `episode` of a training run seeded with `seed`.
 pub fn episode_reset_seed(seed: u64, episode: u64) -> u64 {
     bco_demos::rollout::episode_seeds(seed, episode).0
@@ -599,19 +620,7 @@ impl ExpertRun {
 
     /// A network file of a checkpoint folder, checked to take `in_dim` inputs.
     pub fn checkpoint_net(&self, dir: &Path, name: &str, in_dim: usize) -> Result<Net, Error> {
-        let path = dir.join(name);
-        let net = Net::load(&path)?.0;
-        if net.in_dim() != in_dim {
-            return Err(run_error(
-                &path,
-                format!(
-                    "takes {} inputs, but {} has {in_dim}; delete the checkpoint to start afresh",
-                    net.in_dim(),
-                    self.config.env
-                ),
-            ));
-        }
-        Ok(net)
+        checkpoint_net(dir, name, in_dim, &self.config.env)
     }
 
     /// Keep the rows of `progress.csv` up to `env_steps`.
