@@ -26,8 +26,8 @@ use std::time::Instant;
 use bco_demos::{Actions, Dataset};
 use bco_envs::Space;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -36,7 +36,7 @@ use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::nn::mlp::Dense;
 use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{FitReport, Head, Net, NnError, select_device};
+use crate::nn::{FitReport, Head, Net, select_device};
 use crate::rl::ppo::{Ppo, PpoConfig, Workers};
 
 /// GAIL's and GAIfO's hyperparameters: `imitation`'s defaults where it has them.
@@ -175,12 +175,7 @@ impl Discriminator {
         let plain = select_device(&cfg.ppo.device)?;
         let ad = plain.clone().autodiff();
         let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
-        let mut adam = AdamConfig::new().with_epsilon(1e-8).init();
-        if !optim.is_empty() {
-            adam = adam
-                .from_bytes(Bytes::from_bytes_vec(optim))
-                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
-        }
+        let adam = crate::rl::adam(1e-8, optim)?;
         Ok(Self {
             input,
             obs_dim,
@@ -277,10 +272,7 @@ fn save_learner(
         },
     );
     d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-    let bytes = disc
-        .optim
-        .into_bytes()
-        .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+    let bytes = crate::rl::adam_bytes(&disc.optim)?;
     bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
     let done = dir.join(format!("iter-{i}"));
     let _ = std::fs::remove_dir_all(&done);

@@ -14,8 +14,8 @@ use std::path::Path;
 
 use bco_envs::{Action, Env, Space};
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -28,7 +28,7 @@ use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::mlp::argmax;
 use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{Head, Net, NnError, select_device};
+use crate::nn::{Head, Net, select_device};
 
 /// DQN's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -193,12 +193,7 @@ impl Dqn {
         cfg.validate()?;
         let plain = select_device(&cfg.device)?;
         let ad = plain.clone().autodiff();
-        let mut adam = AdamConfig::new().with_epsilon(1e-8).init();
-        if !optim.is_empty() {
-            adam = adam
-                .from_bytes(Bytes::from_bytes_vec(optim))
-                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
-        }
+        let adam = super::adam(1e-8, optim)?;
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim: q.in_dim(),
@@ -272,10 +267,7 @@ impl Dqn {
         self.policy()?.save(&dir.join("q.safetensors"), meta)?;
         let target = Net::plain(self.q_target.to_dense()?, Head::Discrete { n: self.n });
         target.save(&dir.join("q_target.safetensors"), meta)?;
-        let bytes = self
-            .optim
-            .into_bytes()
-            .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        let bytes = super::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("q_optim.bpk"), &bytes)?;
         serde_json::to_value(DqnScalars {
             gradient_steps: self.gradient_steps,

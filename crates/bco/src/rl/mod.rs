@@ -20,11 +20,13 @@ pub mod sac;
 pub use replay::{Batch, ReplayBuffer};
 
 use burn::module::ParamId;
-use burn::optim::GradientsParams;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::Bytes;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
 use crate::Error;
+use crate::nn::NnError;
 use crate::nn::train::read;
 
 /// Stable-Baselines3's bounds on the actor's log standard deviation.
@@ -43,6 +45,26 @@ pub fn sample_squashed(out: &[f32], rng: &mut impl Rng) -> Vec<f32> {
             (out[k] + log_std.exp() * eps).tanh()
         })
         .collect()
+}
+
+/// Adam with PyTorch's betas and this `epsilon`, going on from `saved` (burn's optimizer
+/// record as burnpack bytes) unless it is empty.
+pub(crate) fn adam(epsilon: f64, saved: Vec<u8>) -> Result<ModuleOptimizer, Error> {
+    let optim = AdamConfig::new().with_epsilon(epsilon as f32).init();
+    if saved.is_empty() {
+        return Ok(optim);
+    }
+    optim
+        .from_bytes(Bytes::from_bytes_vec(saved))
+        .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
+}
+
+/// An optimizer's state as burnpack bytes, for a checkpoint.
+pub(crate) fn adam_bytes(optim: &ModuleOptimizer) -> Result<Vec<u8>, Error> {
+    optim
+        .into_bytes()
+        .map(|b| b.to_vec())
+        .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
 }
 
 /// The rank of a parameter tensor (weights are matrices, biases and log stds vectors).

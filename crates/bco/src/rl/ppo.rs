@@ -21,8 +21,8 @@
 
 use bco_envs::{Action, Env, PhysicalState, Space};
 use burn::module::{Module, Param, ParamId};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData, activation};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData, activation};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
@@ -38,7 +38,7 @@ use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::mlp::Dense;
 use crate::nn::train::{BurnMlp, read};
-use crate::nn::{Activation, Head, Net, NnError, select_device};
+use crate::nn::{Activation, Head, Net, select_device};
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -287,12 +287,7 @@ impl Ppo {
         cfg.validate()?;
         let plain = select_device(&cfg.device)?;
         let ad = plain.clone().autodiff();
-        let mut adam = AdamConfig::new().with_epsilon(1e-5).init();
-        if !optim.is_empty() {
-            adam = adam
-                .from_bytes(Bytes::from_bytes_vec(optim))
-                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
-        }
+        let adam = super::adam(1e-5, optim)?;
         let model = ActorCritic {
             pi: BurnMlp::from_dense_with_ids(pi, &ad, PI_IDS).with_activation(cfg.activation),
             vf: BurnMlp::from_dense_with_ids(vf, &ad, VF_IDS).with_activation(cfg.activation),
@@ -490,10 +485,7 @@ impl Ppo {
         let value = Net::plain(self.model.vf.to_dense()?, critic_head())
             .with_activation(self.cfg.activation);
         value.save(&dir.join("value.safetensors"), meta)?;
-        let bytes = self
-            .optim
-            .into_bytes()
-            .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))?;
+        let bytes = super::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("optim.bpk"), &bytes)?;
         let mut v =
             serde_json::to_value(scalars).map_err(|e| Error::Config(format!("ppo state: {e}")))?;

@@ -14,8 +14,8 @@
 //! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -31,7 +31,7 @@ use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::squash;
 use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{Head, Net, NnError, select_device};
+use crate::nn::{Head, Net, select_device};
 
 /// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
 /// `learning_starts` for HalfCheetah and Ant.
@@ -303,15 +303,6 @@ impl Sac {
             q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
             q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
         };
-        let adam = || AdamConfig::new().with_epsilon(1e-8).init();
-        let load = |optim: ModuleOptimizer, bytes: Vec<u8>| -> Result<ModuleOptimizer, Error> {
-            if bytes.is_empty() {
-                return Ok(optim);
-            }
-            optim
-                .from_bytes(Bytes::from_bytes_vec(bytes))
-                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
-        };
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
@@ -320,8 +311,8 @@ impl Sac {
             actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
             critic: twin(&state.critics, &ad),
             critic_target: twin(&state.critic_targets, &plain),
-            actor_optim: load(adam(), state.actor_optim)?,
-            critic_optim: load(adam(), state.critic_optim)?,
+            actor_optim: super::adam(1e-8, state.actor_optim)?,
+            critic_optim: super::adam(1e-8, state.critic_optim)?,
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
@@ -334,11 +325,7 @@ impl Sac {
 
     /// Everything needed to resume.
     pub fn state(&self) -> Result<SacState, Error> {
-        let optim_bytes = |o: &ModuleOptimizer| -> Result<Vec<u8>, Error> {
-            o.into_bytes()
-                .map(|b| b.to_vec())
-                .map_err(|e| Error::Nn(NnError::Backend(format!("optimizer state: {e:?}"))))
-        };
+        let optim_bytes = super::adam_bytes;
         let critic_nets = |c: &TwinCritic| -> Result<[Net; 2], Error> {
             Ok([
                 Net::plain(c.q1.to_dense()?, critic_head()),
