@@ -588,8 +588,33 @@ fn train_report_and_eval_a_checkpoint() {
             "--out",
             "x",
         ],
-        &["unknown algorithm", "bco-star"],
+        &["unknown algorithm", "bco-star", "gail", "gaifo"],
     );
+    // GAIL and GAIfO resolve their sections (imitation's defaults, PPO's).
+    for algo in ["gail", "gaifo"] {
+        let toml = ok(&[
+            "train",
+            "--algo",
+            algo,
+            "--env",
+            "MountainCar-v0",
+            "--demos",
+            demos_s,
+            "--labeled",
+            "1",
+            "--out",
+            "x",
+            "--dry-run",
+        ]);
+        for key in [
+            format!("[{algo}]"),
+            format!("[{algo}.ppo]"),
+            "demo_batch_size = 1024".to_string(),
+            "n_disc_updates_per_round = 2".to_string(),
+        ] {
+            assert!(toml.contains(&key), "{algo}: no {key} in\n{toml}");
+        }
+    }
     fails(
         &[
             "train",
