@@ -263,14 +263,7 @@ fn save_learner(
     let text =
         serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
     bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
-    let d = Net::plain(
-        disc.net.to_dense()?,
-        Head::Continuous {
-            dim: 1,
-            low: vec![f32::NEG_INFINITY],
-            high: vec![f32::INFINITY],
-        },
-    );
+    let d = Net::plain(disc.net.to_dense()?, Head::value());
     d.save(&tmp.join("discriminator.safetensors"), &meta)?;
     let bytes = crate::rl::adam_bytes(&disc.optim)?;
     bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;

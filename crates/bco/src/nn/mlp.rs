@@ -27,6 +27,15 @@ pub enum Head {
 }
 
 impl Head {
+    /// One unbounded output: a value or Q network (critics, PPO's value net, discriminators).
+    pub fn value() -> Head {
+        Head::Continuous {
+            dim: 1,
+            low: vec![f32::NEG_INFINITY],
+            high: vec![f32::INFINITY],
+        }
+    }
+
     /// Number of network outputs.
     pub fn out_dim(&self) -> usize {
         match self {

@@ -15,7 +15,7 @@ use std::path::Path;
 use bco_envs::{Action, Env, Space};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -23,7 +23,7 @@ use super::run::{
     Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
     episode_reset_seed,
 };
-use super::{ReplayBuffer, clip_grad_norm};
+use super::{ReplayBuffer, clip_grad_norm, tensor2};
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::mlp::argmax;
@@ -160,10 +160,6 @@ pub struct Dqn {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct DqnScalars {
     gradient_steps: u64,
-}
-
-fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
 impl Dqn {

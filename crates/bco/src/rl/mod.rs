@@ -21,7 +21,7 @@ pub use replay::{Batch, ReplayBuffer};
 
 use burn::module::ParamId;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::Bytes;
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
@@ -45,6 +45,11 @@ pub fn sample_squashed(out: &[f32], rng: &mut impl Rng) -> Vec<f32> {
             (out[k] + log_std.exp() * eps).tanh()
         })
         .collect()
+}
+
+/// A `[rows, cols]` tensor of row-major `v` on `device`.
+pub(crate) fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
 /// Adam with PyTorch's betas and this `epsilon`, going on from `saved` (burn's optimizer

@@ -33,7 +33,7 @@ use super::run::{
     ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, checkpoint_net,
     episode_reset_seed,
 };
-use super::{ParamRank, clip_grad_norm};
+use super::{ParamRank, clip_grad_norm, tensor2};
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::mlp::Dense;
@@ -233,10 +233,6 @@ fn init_mlp(dims: &[usize], last_gain: f32, rng: &mut impl Rng) -> Vec<Dense> {
             orthogonal(d[0], d[1], gain, rng)
         })
         .collect()
-}
-
-fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
 /// `log(sqrt(2 pi))`.
@@ -482,7 +478,7 @@ impl Ppo {
         scalars: &PpoScalars,
     ) -> Result<serde_json::Value, Error> {
         self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
-        let value = Net::plain(self.model.vf.to_dense()?, critic_head())
+        let value = Net::plain(self.model.vf.to_dense()?, Head::value())
             .with_activation(self.cfg.activation);
         value.save(&dir.join("value.safetensors"), meta)?;
         let bytes = super::adam_bytes(&self.optim)?;
@@ -524,14 +520,6 @@ impl Ppo {
             scalars.gradient_steps,
         )?;
         Ok((ppo, scalars))
-    }
-}
-
-fn critic_head() -> Head {
-    Head::Continuous {
-        dim: 1,
-        low: vec![f32::NEG_INFINITY],
-        high: vec![f32::INFINITY],
     }
 }
 

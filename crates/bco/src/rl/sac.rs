@@ -15,7 +15,7 @@
 
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -26,7 +26,7 @@ use super::run::{
     Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
     episode_reset_seed,
 };
-use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed};
+use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed, tensor2};
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::squash;
@@ -206,10 +206,6 @@ pub struct SacScalars {
     pub gradient_steps: u64,
 }
 
-fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
-}
-
 fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
     (0..n).map(|_| rng.sample(StandardNormal)).collect()
 }
@@ -267,7 +263,7 @@ impl Sac {
             low: low.to_vec(),
             high: high.to_vec(),
         };
-        let critic_net = |layers| Net::plain(layers, critic_head());
+        let critic_net = |layers| Net::plain(layers, Head::value());
         let state = SacState {
             actor: Net::plain(actor, head),
             critics: [critic_net(q1.clone()), critic_net(q2.clone())],
@@ -328,8 +324,8 @@ impl Sac {
         let optim_bytes = super::adam_bytes;
         let critic_nets = |c: &TwinCritic| -> Result<[Net; 2], Error> {
             Ok([
-                Net::plain(c.q1.to_dense()?, critic_head()),
-                Net::plain(c.q2.to_dense()?, critic_head()),
+                Net::plain(c.q1.to_dense()?, Head::value()),
+                Net::plain(c.q2.to_dense()?, Head::value()),
             ])
         };
         Ok(SacState {
@@ -520,15 +516,6 @@ impl Learner for Sac {
         meta: &serde_json::Value,
     ) -> Result<serde_json::Value, Error> {
         Sac::save_to(self, dir, meta)
-    }
-}
-
-/// A critic's head: one unbounded value.
-fn critic_head() -> Head {
-    Head::Continuous {
-        dim: 1,
-        low: vec![f32::NEG_INFINITY],
-        high: vec![f32::INFINITY],
     }
 }
 
