@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// bc, bco, bco-star, gail or gaifo.
+    /// bc, bco, bco-star, gail, gaifo, value-dice or ppo.
     #[arg(long)]
     algo: String,
     /// Gymnasium env id.
@@ -20,7 +20,8 @@ pub struct TrainArgs {
     /// Demonstrations: a Minari dataset folder (`bco demos collect`).
     #[arg(long)]
     demos: PathBuf,
-    /// K: demonstrations that keep their actions (D0). Ignored by bco.
+    /// K: demonstrations that keep their actions (D0). Ignored by bco and ppo (ppo learns
+    /// from the environment's reward; the demonstrations set the expert's normalized reward).
     #[arg(long, default_value_t = 1)]
     labeled: usize,
     /// Use only the first N demonstrations.
@@ -41,6 +42,9 @@ pub struct TrainArgs {
     /// Evaluation episodes per iteration.
     #[arg(long)]
     eval_episodes: Option<usize>,
+    /// GAIL, GAIfO, Value-DICE, PPO: environment steps in all.
+    #[arg(long)]
+    steps: Option<usize>,
     /// BCO*/BCO(alpha): iterations after iteration 0.
     #[arg(long)]
     max_iterations: Option<usize>,
@@ -69,33 +73,10 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     config.normalization.expert = args.expert.clone();
     config.normalization.epsilon = args.expert_epsilon;
     if let Some(n) = args.eval_episodes {
-        match algo {
-            Algo::Bc => config.bc.get_or_insert_with(Default::default).eval_episodes = n,
-            Algo::Bco => {
-                config
-                    .bco
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::BcoStar => {
-                config
-                    .bco_star
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::Gail => {
-                config
-                    .gail
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::Gaifo => {
-                config
-                    .gaifo
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-        }
+        config.set_eval_episodes(n);
+    }
+    if let Some(n) = args.steps {
+        config.set_total_steps(n)?;
     }
     if let Some(n) = args.max_iterations {
         match algo {
@@ -113,7 +94,7 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
                     .max_iterations = n
             }
             // Their budget is environment steps (`total_steps` in a config file).
-            Algo::Gail | Algo::Gaifo => {}
+            Algo::Gail | Algo::Gaifo | Algo::ValueDice | Algo::Ppo => {}
         }
     }
     if args.dry_run {
@@ -209,5 +190,15 @@ impl Observer for Bar {
 
     fn status(&mut self, message: &str) {
         self.0.set_message(message.to_string());
+    }
+
+    fn epoch(&mut self, what: &str, p: &bco::nn::EpochProgress) {
+        let val = p
+            .val_loss
+            .map_or(String::new(), |v| format!(", validation loss {v:.4}"));
+        self.0.set_message(format!(
+            "{what}: epoch {}/{} (train loss {:.4}{val})",
+            p.epoch, p.max_epochs, p.train_loss
+        ));
     }
 }

@@ -588,7 +588,13 @@ fn train_report_and_eval_a_checkpoint() {
             "--out",
             "x",
         ],
-        &["unknown algorithm", "bco-star", "gail", "gaifo"],
+        &[
+            "unknown algorithm",
+            "bco-star",
+            "gail",
+            "gaifo",
+            "value-dice",
+        ],
     );
     // GAIL and GAIfO resolve their sections (imitation's defaults, PPO's).
     for algo in ["gail", "gaifo"] {
@@ -614,6 +620,29 @@ fn train_report_and_eval_a_checkpoint() {
         ] {
             assert!(toml.contains(&key), "{algo}: no {key} in\n{toml}");
         }
+    }
+    // Value-DICE resolves its section with the authors' defaults.
+    let toml = ok(&[
+        "train",
+        "--algo",
+        "value-dice",
+        "--env",
+        "MountainCar-v0",
+        "--demos",
+        demos_s,
+        "--eval-episodes",
+        "7",
+        "--out",
+        "x",
+        "--dry-run",
+    ]);
+    for key in [
+        "[value_dice]",
+        "actor_learning_rate = 0.00001",
+        "replay_regularization = 0.1",
+        "eval_episodes = 7",
+    ] {
+        assert!(toml.contains(key), "value-dice: no {key} in\n{toml}");
     }
     fails(
         &[

@@ -12,7 +12,7 @@ use crate::data::{self, LabelQuality};
 use std::time::Instant;
 
 use crate::evaluation::{Evaluator, IterationRecord};
-use crate::nn::{FitReport, Net, NetConfig, NetPolicy};
+use crate::nn::{EpochProgress, FitReport, Net, NetConfig, NetPolicy};
 
 /// The demonstrations as the paper splits them.
 #[derive(Clone, Debug)]
@@ -122,6 +122,8 @@ impl State {
 pub trait Observer {
     fn iteration_done(&mut self, state: &State) -> Result<(), Error>;
     fn status(&mut self, _message: &str) {}
+    /// A network fit (`what`: "policy" or "inverse dynamics model") finished an epoch.
+    fn epoch(&mut self, _what: &str, _progress: &EpochProgress) {}
 }
 
 /// An observer that keeps nothing.
@@ -190,6 +192,7 @@ pub fn fit_inverse(
     config: &NetConfig,
     init: Option<&Net>,
     rng: &mut EnvRng,
+    observer: &mut dyn Observer,
 ) -> Result<(Net, FitReport), Error> {
     let s = data::inverse_samples(transitions);
     if s.is_empty() {
@@ -197,8 +200,14 @@ pub fn fit_inverse(
             "the inverse dynamics model has no labeled transitions to learn from".into(),
         ));
     }
-    Ok(Net::fit(
-        &s.inputs, s.in_dim, &s.targets, config, init, rng,
+    Ok(Net::fit_observed(
+        &s.inputs,
+        s.in_dim,
+        &s.targets,
+        config,
+        init,
+        rng,
+        &mut |p| observer.epoch("inverse dynamics model", p),
     )?)
 }
 
@@ -224,6 +233,7 @@ pub fn fit_policy(
     labeled: &[&Dataset],
     config: &NetConfig,
     rng: &mut EnvRng,
+    observer: &mut dyn Observer,
 ) -> Result<(Net, FitReport), Error> {
     let s = data::policy_samples(labeled);
     if s.is_empty() {
@@ -231,8 +241,14 @@ pub fn fit_policy(
             "the policy has no labeled steps to learn from: give at least one labeled demonstration".into(),
         ));
     }
-    Ok(Net::fit(
-        &s.inputs, s.in_dim, &s.targets, config, None, rng,
+    Ok(Net::fit_observed(
+        &s.inputs,
+        s.in_dim,
+        &s.targets,
+        config,
+        None,
+        rng,
+        &mut |p| observer.epoch("policy", p),
     )?)
 }
 

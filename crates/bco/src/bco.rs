@@ -121,12 +121,17 @@ pub fn train(
         // The inverse dynamics model on all interaction, labels, behavioral cloning.
         observer.status(&format!("iteration {i}: inverse dynamics model"));
         let mut rng = stage_rng(seed, Stage::InverseFit, i);
-        let (inverse, inverse_fit) =
-            algo::fit_inverse(&[&state.interactions], &config.inverse_net, None, &mut rng)?;
+        let (inverse, inverse_fit) = algo::fit_inverse(
+            &[&state.interactions],
+            &config.inverse_net,
+            None,
+            &mut rng,
+            observer,
+        )?;
         let (labeled_demo, quality) = algo::label(&inverse, demos);
         observer.status(&format!("iteration {i}: policy"));
         let mut rng = stage_rng(seed, Stage::PolicyFit, i);
-        let policy = algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng)?;
+        let policy = algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng, observer)?;
 
         let inverse = algo::InverseStep {
             model: inverse,

@@ -129,6 +129,7 @@ pub fn train(
             &config.inverse_net,
             init,
             &mut rng,
+            observer,
         )?;
 
         // Line 5: use M to compute label(D_demo).
@@ -143,7 +144,7 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let policy = algo::fit_policy(&training, &config.policy_net, &mut rng)?;
+        let policy = algo::fit_policy(&training, &config.policy_net, &mut rng, observer)?;
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

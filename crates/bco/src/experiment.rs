@@ -14,9 +14,10 @@ use crate::bc::BcConfig;
 use crate::bco::BcoConfig;
 use crate::bco_star::BcoStarConfig;
 use crate::evaluation::Evaluator;
-use crate::gail::{AdversarialConfig, Input};
+use crate::gail::{AdversarialConfig, Input, PpoRunConfig};
 use crate::normalize::{self, NormalizationConfig};
 use crate::run::RunDir;
+use crate::value_dice::ValueDiceConfig;
 
 /// The learners `bco train --algo` knows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -27,6 +28,8 @@ pub enum Algo {
     BcoStar,
     Gail,
     Gaifo,
+    ValueDice,
+    Ppo,
 }
 
 impl std::str::FromStr for Algo {
@@ -38,8 +41,10 @@ impl std::str::FromStr for Algo {
             "bco-star" | "bco*" => Ok(Algo::BcoStar),
             "gail" => Ok(Algo::Gail),
             "gaifo" => Ok(Algo::Gaifo),
+            "value-dice" | "valuedice" => Ok(Algo::ValueDice),
+            "ppo" => Ok(Algo::Ppo),
             other => Err(Error::Config(format!(
-                "unknown algorithm `{other}`; known: bc, bco, bco-star, gail, gaifo"
+                "unknown algorithm `{other}`; known: bc, bco, bco-star, gail, gaifo, value-dice, ppo"
             ))),
         }
     }
@@ -53,6 +58,8 @@ impl std::fmt::Display for Algo {
             Algo::BcoStar => "bco-star",
             Algo::Gail => "gail",
             Algo::Gaifo => "gaifo",
+            Algo::ValueDice => "value-dice",
+            Algo::Ppo => "ppo",
         })
     }
 }
@@ -80,6 +87,10 @@ pub struct ExperimentConfig {
     pub bco_star: Option<BcoStarConfig>,
     pub gail: Option<AdversarialConfig>,
     pub gaifo: Option<AdversarialConfig>,
+    pub value_dice: Option<ValueDiceConfig>,
+    /// PPO on the environment's reward (the demonstrations only set the expert's level of
+    /// normalized reward).
+    pub ppo: Option<PpoRunConfig>,
 }
 
 impl ExperimentConfig {
@@ -99,6 +110,8 @@ impl ExperimentConfig {
             bco_star: None,
             gail: None,
             gaifo: None,
+            value_dice: None,
+            ppo: None,
         }
         .resolved()
     }
@@ -121,13 +134,16 @@ impl ExperimentConfig {
     /// run directory records exactly what ran.
     pub fn resolved(mut self) -> Self {
         let (bc, bco, star) = (self.bc.take(), self.bco.take(), self.bco_star.take());
-        let (gail, gaifo) = (self.gail.take(), self.gaifo.take());
+        let (gail, gaifo, vd) = (self.gail.take(), self.gaifo.take(), self.value_dice.take());
+        let ppo = self.ppo.take();
         match self.algo {
             Algo::Bc => self.bc = Some(bc.unwrap_or_default()),
             Algo::Bco => self.bco = Some(bco.unwrap_or_default()),
             Algo::BcoStar => self.bco_star = Some(star.unwrap_or_default()),
             Algo::Gail => self.gail = Some(gail.unwrap_or_default()),
             Algo::Gaifo => self.gaifo = Some(gaifo.unwrap_or_default()),
+            Algo::ValueDice => self.value_dice = Some(vd.unwrap_or_default()),
+            Algo::Ppo => self.ppo = Some(ppo.unwrap_or_default()),
         }
         self
     }
@@ -135,7 +151,7 @@ impl ExperimentConfig {
     /// Check ranges and that the env exists.
     pub fn validate(&self) -> Result<(), Error> {
         bco_envs::spec(&self.env)?;
-        if !matches!(self.algo, Algo::Bco | Algo::Gaifo) && self.labeled == 0 {
+        if !matches!(self.algo, Algo::Bco | Algo::Gaifo | Algo::Ppo) && self.labeled == 0 {
             return Err(Error::Config(format!(
                 "{} needs at least one labeled demonstration: set labeled (--labeled) to 1 or more",
                 self.algo
@@ -153,6 +169,8 @@ impl ExperimentConfig {
             Algo::BcoStar => self.bco_star.clone().unwrap_or_default().validate(),
             Algo::Gail => self.gail.clone().unwrap_or_default().validate(),
             Algo::Gaifo => self.gaifo.clone().unwrap_or_default().validate(),
+            Algo::ValueDice => self.value_dice.clone().unwrap_or_default().validate(),
+            Algo::Ppo => self.ppo.clone().unwrap_or_default().validate(),
         }
     }
 
@@ -163,6 +181,55 @@ impl ExperimentConfig {
             Algo::BcoStar => self.bco_star.as_ref().map_or(50, |c| c.eval_episodes),
             Algo::Gail => self.gail.as_ref().map_or(50, |c| c.eval_episodes),
             Algo::Gaifo => self.gaifo.as_ref().map_or(50, |c| c.eval_episodes),
+            Algo::ValueDice => self.value_dice.as_ref().map_or(10, |c| c.eval_episodes),
+            Algo::Ppo => self.ppo.as_ref().map_or(50, |c| c.eval_episodes),
+        }
+    }
+
+    /// Set the environment-step budget of an algorithm that has one (GAIL, GAIfO, Value-DICE,
+    /// PPO: `bco train --steps`); the others' budgets are iterations.
+    pub fn set_total_steps(&mut self, n: usize) -> Result<(), Error> {
+        match self.algo {
+            Algo::Gail => self.gail.get_or_insert_with(Default::default).total_steps = n,
+            Algo::Gaifo => self.gaifo.get_or_insert_with(Default::default).total_steps = n,
+            Algo::ValueDice => {
+                self.value_dice
+                    .get_or_insert_with(Default::default)
+                    .total_steps = n
+            }
+            Algo::Ppo => self.ppo.get_or_insert_with(Default::default).total_steps = n,
+            Algo::Bc | Algo::Bco | Algo::BcoStar => {
+                return Err(Error::Config(format!(
+                    "{} has no environment-step budget: use --max-iterations",
+                    self.algo
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Set the chosen algorithm's evaluation episodes (`bco train --eval-episodes`).
+    pub fn set_eval_episodes(&mut self, n: usize) {
+        match self.algo {
+            Algo::Bc => self.bc.get_or_insert_with(Default::default).eval_episodes = n,
+            Algo::Bco => self.bco.get_or_insert_with(Default::default).eval_episodes = n,
+            Algo::BcoStar => {
+                self.bco_star
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+            Algo::Gail => self.gail.get_or_insert_with(Default::default).eval_episodes = n,
+            Algo::Gaifo => {
+                self.gaifo
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+            Algo::ValueDice => {
+                self.value_dice
+                    .get_or_insert_with(Default::default)
+                    .eval_episodes = n
+            }
+            Algo::Ppo => self.ppo.get_or_insert_with(Default::default).eval_episodes = n,
         }
     }
 }
@@ -194,9 +261,9 @@ pub fn run(
         dataset.episodes.truncate(n);
     }
     let demos = match config.algo {
-        Algo::Bco => Demonstrations::all_unlabeled(&dataset),
+        Algo::Bco | Algo::Ppo => Demonstrations::all_unlabeled(&dataset),
         Algo::Gaifo if config.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
-        Algo::Bc | Algo::BcoStar | Algo::Gail | Algo::Gaifo => {
+        Algo::Bc | Algo::BcoStar | Algo::Gail | Algo::Gaifo | Algo::ValueDice => {
             Demonstrations::split(&dataset, config.labeled)?
         }
     };
@@ -262,6 +329,21 @@ pub fn run(
                 &mut persist,
             )?
         }
+        Algo::Ppo => crate::gail::train_ppo(
+            &config.ppo.clone().unwrap_or_default(),
+            &evaluator,
+            config.seed,
+            state,
+            &mut persist,
+        )?,
+        Algo::ValueDice => crate::value_dice::train(
+            &config.value_dice.clone().unwrap_or_default(),
+            &demos,
+            &evaluator,
+            config.seed,
+            state,
+            &mut persist,
+        )?,
     };
     run.write_summary(config, &normalization, &state)?;
     Ok(Outcome { state, run })

@@ -16,6 +16,10 @@
 //! reward (a row of `progress.csv`). GAIL learns from demonstrations with actions (the `K`
 //! labeled ones); GAIfO, like BCO, from observations only (all of them).
 //!
+//! Plain PPO on the environment's own reward runs in the same loop without a discriminator
+//! ([`train_ppo`], `bco train --algo ppo`), so that it too is measured in normalized reward in
+//! an experiment run directory.
+//!
 //! An interrupted run resumes from its last finished iteration: the generator (PPO's
 //! networks, Adam state, every environment's state) and the discriminator are saved in the
 //! run directory's `checkpoints/learner/iter-K/` before the iteration is committed.
@@ -96,6 +100,48 @@ impl AdversarialConfig {
 
     fn steps_per_round(&self) -> usize {
         self.ppo.n_steps * self.ppo.n_envs
+    }
+}
+
+/// PPO on the environment's reward, as an experiment (`bco train --algo ppo`): the generator
+/// loop of GAIL without a discriminator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoRunConfig {
+    /// Stable-Baselines3's PPO defaults.
+    pub ppo: PpoConfig,
+    /// Environment steps in all (whole rollouts: rounded up).
+    pub total_steps: usize,
+    /// Rollouts (of `n_steps * n_envs` steps, each followed by PPO's epochs) between
+    /// evaluations.
+    pub rounds_per_iteration: usize,
+    pub eval_episodes: usize,
+}
+
+impl Default for PpoRunConfig {
+    fn default() -> Self {
+        Self {
+            ppo: PpoConfig::default(),
+            total_steps: 1_000_000,
+            rounds_per_iteration: 10,
+            eval_episodes: 50,
+        }
+    }
+}
+
+impl PpoRunConfig {
+    fn as_generator(&self) -> AdversarialConfig {
+        AdversarialConfig {
+            ppo: self.ppo.clone(),
+            total_steps: self.total_steps,
+            rounds_per_iteration: self.rounds_per_iteration,
+            eval_episodes: self.eval_episodes,
+            ..AdversarialConfig::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        self.as_generator().validate()
     }
 }
 
@@ -248,7 +294,7 @@ fn save_learner(
     i: usize,
     ppo: &Ppo,
     workers: &mut Workers,
-    disc: &Discriminator,
+    disc: Option<&Discriminator>,
 ) -> Result<(), Error> {
     let err = |p: &Path, e: std::io::Error| Error::Run {
         path: p.to_path_buf(),
@@ -263,10 +309,12 @@ fn save_learner(
     let text =
         serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
     bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
-    let d = Net::plain(disc.net.to_dense()?, Head::value());
-    d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-    let bytes = crate::rl::adam_bytes(&disc.optim)?;
-    bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
+    if let Some(disc) = disc {
+        let d = Net::plain(disc.net.to_dense()?, Head::value());
+        d.save(&tmp.join("discriminator.safetensors"), &meta)?;
+        let bytes = crate::rl::adam_bytes(&disc.optim)?;
+        bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
+    }
     let done = dir.join(format!("iter-{i}"));
     let _ = std::fs::remove_dir_all(&done);
     std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
@@ -278,12 +326,12 @@ fn load_learner(
     dir: &Path,
     i: usize,
     config: &AdversarialConfig,
-    input: Input,
+    input: Option<Input>,
     env: &str,
     obs_dim: usize,
     space: &Space,
     seed: u64,
-) -> Result<(Ppo, Workers, Discriminator), Error> {
+) -> Result<(Ppo, Workers, Option<Discriminator>), Error> {
     let folder = dir.join(format!("iter-{i}"));
     let missing = |why: String| Error::Run {
         path: folder.clone(),
@@ -296,11 +344,14 @@ fn load_learner(
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
     let (ppo, scalars) = Ppo::load_from(&config.ppo, env, &folder, v, obs_dim, space)?;
     let workers = Workers::restore(env, scalars, seed)?;
+    let Some(input) = input else {
+        return Ok((ppo, workers, None));
+    };
     let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
     let optim = std::fs::read(folder.join("discriminator_optim.bpk"))
         .map_err(|e| missing(e.to_string()))?;
     let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, optim)?;
-    Ok((ppo, workers, disc))
+    Ok((ppo, workers, Some(disc)))
 }
 
 /// `log(1 + e^x)`, without overflow.
@@ -347,6 +398,45 @@ pub fn train(
     demos: &Demonstrations,
     evaluator: &Evaluator,
     seed: u64,
+    state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    train_generator(
+        config,
+        Some((input, demos)),
+        evaluator,
+        seed,
+        state,
+        observer,
+    )
+}
+
+/// Train PPO on the environment's reward (no demonstrations: they define only the
+/// normalized reward's expert level).
+pub fn train_ppo(
+    config: &PpoRunConfig,
+    evaluator: &Evaluator,
+    seed: u64,
+    state: State,
+    observer: &mut dyn Observer,
+) -> Result<State, Error> {
+    train_generator(
+        &config.as_generator(),
+        None,
+        evaluator,
+        seed,
+        state,
+        observer,
+    )
+}
+
+/// The generator loop; with a discriminator (and the demonstrations it learns from) the
+/// rewards are its `softplus(D)`, without one the environment's.
+fn train_generator(
+    config: &AdversarialConfig,
+    adversary: Option<(Input, &Demonstrations)>,
+    evaluator: &Evaluator,
+    seed: u64,
     mut state: State,
     observer: &mut dyn Observer,
 ) -> Result<State, Error> {
@@ -363,11 +453,21 @@ pub fn train(
         probe.observation_space().flat_dim(),
         probe.action_space().clone(),
     );
+    let input = adversary.map(|(input, _)| input);
     let (mut ppo, mut workers, mut disc) = match (state.next_iteration, &state.learner_dir) {
         (0, _) => {
             let mut init = stage_rng(seed, Stage::PolicyFit, 0);
             let ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
-            let disc = Discriminator::new(config, input, obs_dim, &action_space, &mut init)?;
+            let disc = match input {
+                Some(input) => Some(Discriminator::new(
+                    config,
+                    input,
+                    obs_dim,
+                    &action_space,
+                    &mut init,
+                )?),
+                None => None,
+            };
             (ppo, Workers::new(&env, config.ppo.n_envs, seed)?, disc)
         }
         (k, Some(dir)) => {
@@ -385,16 +485,17 @@ pub fn train(
         }
         (_, None) => {
             return Err(Error::Config(
-                "gail/gaifo: an interrupted run resumes only from a run directory".into(),
+                "gail/gaifo/ppo: an interrupted run resumes only from a run directory".into(),
             ));
         }
     };
-    let expert_sets: Vec<&Dataset> = match input {
-        Input::StateAction => vec![&demos.labeled],
-        Input::StateNextState => vec![&demos.labeled, &demos.unlabeled],
+    let expert = match (adversary, &disc) {
+        (Some((Input::StateAction, demos)), Some(d)) => expert_rows(d, &[&demos.labeled])?,
+        (Some((Input::StateNextState, demos)), Some(d)) => {
+            expert_rows(d, &[&demos.labeled, &demos.unlabeled])?
+        }
+        _ => Vec::new(),
     };
-    let expert = expert_rows(&disc, &expert_sets)?;
-    let n_expert = expert.len() / disc.in_dim;
     while state.next_iteration < iterations {
         let start = Instant::now();
         let i = state.next_iteration;
@@ -404,10 +505,16 @@ pub fn train(
         let mut disc_stats = (0.0, 0.0, 0usize);
         for _ in 0..config.rounds_per_iteration {
             observer.status(&format!("iteration {i}: generator round"));
-            // 1. The generator's rollouts, rewarded by the discriminator.
+            // 1. The generator's rollouts.
             let rollout = workers.collect(&ppo, config.ppo.n_steps, &mut rng, &mut |_, _| {})?;
             let n = rollout.rewards.len();
             state.env_steps += n;
+            let Some(disc) = disc.as_mut() else {
+                // Plain PPO: the environment's reward.
+                ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
+                continue;
+            };
+            // 2. PPO on the discriminator's rewards.
             let mut x = Vec::with_capacity(n * disc.in_dim);
             let act_dim = rollout.actions.len() / n;
             for k in 0..n {
@@ -419,18 +526,18 @@ pub fn train(
                 );
             }
             let rewards = disc.rewards(&x, n)?;
-            // 2. PPO on those rewards.
             ppo.learn(&rollout, &rewards, &mut rng)?;
             // 3. The discriminator: expert rows against this round's generator rows.
-            let b = config.demo_batch_size;
+            let (b, width) = (config.demo_batch_size, disc.in_dim);
+            let n_expert = expert.len() / width;
             for _ in 0..config.n_disc_updates_per_round {
-                let mut e = Vec::with_capacity(b * disc.in_dim);
-                let mut g = Vec::with_capacity(b * disc.in_dim);
+                let mut e = Vec::with_capacity(b * width);
+                let mut g = Vec::with_capacity(b * width);
                 for _ in 0..b {
                     let r = rng.random_range(0..n_expert);
-                    e.extend_from_slice(&expert[r * disc.in_dim..(r + 1) * disc.in_dim]);
+                    e.extend_from_slice(&expert[r * width..(r + 1) * width]);
                     let r = rng.random_range(0..n);
-                    g.extend_from_slice(&x[r * disc.in_dim..(r + 1) * disc.in_dim]);
+                    g.extend_from_slice(&x[r * width..(r + 1) * width]);
                 }
                 let (loss, acc) = disc.step(&e, &g, config.disc_learning_rate)?;
                 disc_stats = (disc_stats.0 + loss, disc_stats.1 + acc, disc_stats.2 + 1);
@@ -441,7 +548,7 @@ pub fn train(
             iteration = i,
             disc_loss = disc_stats.0 / k,
             disc_accuracy = disc_stats.1 / k,
-            "adversarial round"
+            "generator rounds"
         );
         // The policy's "fit": PPO's epochs over this iteration's generator samples.
         let fit = FitReport {
@@ -456,7 +563,7 @@ pub fn train(
             train_losses: Vec::new(),
         };
         if let Some(dir) = &state.learner_dir {
-            save_learner(dir, i, &ppo, &mut workers, &disc)?;
+            save_learner(dir, i, &ppo, &mut workers, disc.as_ref())?;
         }
         algo::finish_iteration(
             &mut state,

@@ -19,5 +19,6 @@ pub mod nn;
 pub mod normalize;
 pub mod rl;
 pub mod run;
+pub mod value_dice;
 
 pub use error::Error;

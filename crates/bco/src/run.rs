@@ -298,4 +298,8 @@ impl Observer for Persist<'_> {
     fn status(&mut self, message: &str) {
         self.inner.status(message)
     }
+
+    fn epoch(&mut self, what: &str, progress: &crate::nn::EpochProgress) {
+        self.inner.epoch(what, progress)
+    }
 }

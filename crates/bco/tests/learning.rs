@@ -124,7 +124,8 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
         patience: 10,
         ..NetConfig::default()
     };
-    let (model, _) = bco::algo::fit_inverse(&[&train], &net, None, &mut rng).unwrap();
+    let (model, _) =
+        bco::algo::fit_inverse(&[&train], &net, None, &mut rng, &mut NoObserver).unwrap();
     let demos = Demonstrations::all_unlabeled(&test);
     let (_, quality) = bco::algo::label(&model, &demos);
     let accuracy = quality.unwrap().value();

@@ -51,4 +51,4 @@ pub use error::NnError;
 pub use io::FORMAT_VERSION;
 pub use mlp::{Activation, Head, Net, squash};
 pub use policy::NetPolicy;
-pub use train::{FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
+pub use train::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};

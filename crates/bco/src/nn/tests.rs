@@ -141,3 +141,44 @@ fn device_names() {
     #[cfg(not(feature = "cuda"))]
     assert!(select_device("cuda").is_err());
 }
+
+/// The analytic input gradient of a ReLU network (what gradient penalties are built from)
+/// agrees with central differences of the forward pass.
+#[test]
+fn input_gradient_matches_finite_differences() {
+    let net = random_net(&[3, 7, 5, 1], 11);
+    let device = select_device("cpu").expect("cpu");
+    let burn = BurnMlp::from_dense(&net.layers, &device);
+    let rows = 6;
+    let x = random_inputs(rows, 3, 12);
+    let g = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 3]), &device);
+    let g: Vec<f32> = super::train::read(burn.input_gradient(g)).expect("read");
+    // The raw layers (no standardizer), in f64.
+    let f = |v: &[f64]| -> f64 {
+        let mut h = v.to_vec();
+        for (k, l) in net.layers.iter().enumerate() {
+            let mut out: Vec<f64> = l.b.iter().map(|&b| b as f64).collect();
+            for (i, &hi) in h.iter().enumerate() {
+                for (o, out_o) in out.iter_mut().enumerate() {
+                    *out_o += hi * l.w[i * l.out_dim + o] as f64;
+                }
+            }
+            if k + 1 < net.layers.len() {
+                out.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            h = out;
+        }
+        h[0]
+    };
+    for r in 0..rows {
+        for i in 0..3 {
+            let mut p: Vec<f64> = x[r * 3..(r + 1) * 3].iter().map(|&v| v as f64).collect();
+            let mut m = p.clone();
+            p[i] += 1e-5;
+            m[i] -= 1e-5;
+            let fd = (f(&p) - f(&m)) / 2e-5;
+            let got = g[r * 3 + i] as f64;
+            assert!((fd - got).abs() < 1e-4, "row {r} input {i}: {got} vs {fd}");
+        }
+    }
+}

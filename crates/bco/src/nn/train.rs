@@ -193,6 +193,15 @@ pub struct FitReport {
     pub train_losses: Vec<f64>,
 }
 
+/// Where a [`Net::fit_observed`] is, after an epoch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpochProgress {
+    pub epoch: usize,
+    pub max_epochs: usize,
+    pub train_loss: f64,
+    pub val_loss: Option<f64>,
+}
+
 /// The burn twin of [`Net`]'s layers, for training.
 #[derive(Module, Debug)]
 pub(crate) struct BurnMlp {
@@ -319,6 +328,52 @@ impl BurnMlp {
             }
         }
         x
+    }
+
+    /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved
+    /// copy carries a zero bias there).
+    pub(crate) fn without_output_bias(mut self) -> Self {
+        if let Some(last) = self.layers.last_mut() {
+            last.bias = None;
+        }
+        self
+    }
+
+    /// The layers' weight matrices `[in, out]`, first to last.
+    pub(crate) fn weights(&self) -> Vec<Tensor<2>> {
+        self.layers.iter().map(|l| l.weight.val()).collect()
+    }
+
+    /// `d f(x) / dx` row by row for a ReLU network with one output, as a differentiable
+    /// function of the weights: `W_0 diag(m_0) W_1 ... diag(m_{L-2}) w_{L-1}`, with the ReLU
+    /// masks `m` (where a pre-activation is positive) held constant. That is what double
+    /// backpropagation computes (ReLU's second derivative is zero almost everywhere); burn
+    /// 0.22's autodiff has no double backward, so gradient penalties are built from this.
+    /// `x` is treated as a constant.
+    pub(crate) fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        debug_assert_eq!(self.activation, Activation::Relu);
+        let last = self.layers.len() - 1;
+        let rows = x.dims()[0];
+        // The masks, from a forward pass that builds no graph.
+        let mut masks = Vec::with_capacity(last);
+        let mut h = x.detach();
+        for layer in &self.layers[..last] {
+            let mut pre = h.matmul(layer.weight.val().detach());
+            if let Some(b) = &layer.bias {
+                pre = pre + b.val().detach().unsqueeze::<2>();
+            }
+            masks.push(pre.clone().greater_elem(0.0).float());
+            h = activation::relu(pre);
+        }
+        // Back from the output: g = d f / d (input of layer k).
+        let mut g = Tensor::<2>::ones([rows, 1], &h.device());
+        for k in (0..=last).rev() {
+            g = g.matmul(self.layers[k].weight.val().transpose());
+            if k > 0 {
+                g = g * masks[k - 1].clone();
+            }
+        }
+        g
     }
 
     pub(crate) fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
@@ -478,6 +533,19 @@ impl Net {
         init: Option<&Net>,
         rng: &mut EnvRng,
     ) -> Result<(Net, FitReport), NnError> {
+        Self::fit_observed(inputs, in_dim, targets, cfg, init, rng, &mut |_| {})
+    }
+
+    /// [`Net::fit`], telling `on_epoch` about each finished epoch (for progress bars).
+    pub fn fit_observed(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+        on_epoch: &mut dyn FnMut(&EpochProgress),
+    ) -> Result<(Net, FitReport), NnError> {
         cfg.validate()?;
         let head = targets.head()?;
         let n = check_data(inputs, in_dim, targets)?;
@@ -593,9 +661,21 @@ impl Net {
             report.epochs = epoch;
             tracing::trace!(epoch, train_loss, "nn epoch");
             if !validating {
+                on_epoch(&EpochProgress {
+                    epoch,
+                    max_epochs: cfg.max_epochs,
+                    train_loss,
+                    val_loss: None,
+                });
                 continue;
             }
             let v = val_loss(&model)?;
+            on_epoch(&EpochProgress {
+                epoch,
+                max_epochs: cfg.max_epochs,
+                train_loss,
+                val_loss: Some(v),
+            });
             report.val_losses.push(v);
             if report.best_val_loss.is_none_or(|b| v < b) {
                 report.best_val_loss = Some(v);

@@ -182,7 +182,7 @@ struct EnvSlot {
 
 /// Orthogonal `[in][out]` weights with `gain` (PyTorch's `orthogonal_` on the `[out, in]`
 /// matrix: QR of a Gaussian matrix, signs fixed by R's diagonal), zero biases.
-fn orthogonal(in_dim: usize, out_dim: usize, gain: f32, rng: &mut impl Rng) -> Dense {
+pub(crate) fn orthogonal(in_dim: usize, out_dim: usize, gain: f32, rng: &mut impl Rng) -> Dense {
     // Work on the taller orientation: columns to orthonormalize.
     let (rows, cols) = (out_dim.max(in_dim), out_dim.min(in_dim));
     let mut a: Vec<Vec<f64>> = (0..cols)

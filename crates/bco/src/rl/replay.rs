@@ -95,8 +95,14 @@ impl ReplayBuffer {
     /// `size` transitions drawn uniformly with replacement (as SB3). The buffer must not be
     /// empty.
     pub fn sample(&self, size: usize, rng: &mut impl Rng, batch: &mut Batch) {
+        let rows: Vec<usize> = (0..size).map(|_| rng.random_range(0..self.len())).collect();
+        self.gather(&rows, batch);
+    }
+
+    /// The transitions at `rows` (indices below [`ReplayBuffer::len`]), in that order.
+    pub fn gather(&self, rows: &[usize], batch: &mut Batch) {
         let (o, a) = (self.obs_dim, self.act_dim);
-        batch.size = size;
+        batch.size = rows.len();
         for v in [
             &mut batch.obs,
             &mut batch.actions,
@@ -106,8 +112,7 @@ impl ReplayBuffer {
         ] {
             v.clear();
         }
-        for _ in 0..size {
-            let i = rng.random_range(0..self.len());
+        for &i in rows {
             batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
             batch
                 .actions

@@ -1,5 +1,6 @@
-//! GAIL and GAIfO through the experiment API: they learn CartPole-v1 from 10 demonstrations
-//! of the PPO expert in experts/, and refuse demonstrations of another env.
+//! The paper's baselines through the experiment API: GAIL and GAIfO learn CartPole-v1 from
+//! 10 demonstrations of the PPO expert in experts/, Value-DICE learns Pendulum-v1 from a few of
+//! the SAC expert's; they refuse demonstrations of another env, and resume exactly.
 
 use std::path::{Path, PathBuf};
 
@@ -8,27 +9,36 @@ use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::gail::AdversarialConfig;
 use bco::nn::{Net, NetPolicy};
 use bco::rl::ppo::PpoConfig;
+use bco::value_dice::ValueDiceConfig;
 use bco_demos::{RolloutConfig, collect_episodes};
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// `episodes` demonstrations of experts/cartpole-v1-ppo.
-fn expert_demos(dir: &Path, episodes: usize) -> PathBuf {
-    let (net, _) = Net::load(&workspace().join("experts/cartpole-v1-ppo/policy.safetensors"))
-        .expect("the committed CartPole expert");
+/// `episodes` demonstrations of the committed expert `experts/NAME/` on `env`.
+fn expert_demos(dir: &Path, expert: &str, env: &str, episodes: usize) -> PathBuf {
+    let file = workspace()
+        .join("experts")
+        .join(expert)
+        .join("policy.safetensors");
+    let (net, _) = Net::load(&file).expect("the committed expert");
     let policy = NetPolicy::new(net);
-    let spec = bco_envs::spec("CartPole-v1").expect("spec");
+    let spec = bco_envs::spec(env).expect("spec");
     let config = RolloutConfig {
         threads: Some(1),
         ..RolloutConfig::new(episodes, 0)
     };
     let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).expect("collect");
-    let dataset = dataset("CartPole-v1", "cartpole/expert-v0", eps);
-    let out = dir.join("demos");
+    let dataset = dataset(env, &format!("{expert}/expert-v0"), eps);
+    let out = dir.join(format!("demos-{expert}"));
     bco_demos::minari::save(&dataset, &out).expect("save");
     out
+}
+
+/// CartPole-v1 demonstrations of experts/cartpole-v1-ppo.
+fn cart_pole_demos(dir: &Path, episodes: usize) -> PathBuf {
+    expert_demos(dir, "cartpole-v1-ppo", "CartPole-v1", episodes)
 }
 
 fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
@@ -77,7 +87,7 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
 #[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
 fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = expert_demos(tmp.path(), 10);
+    let demos = cart_pole_demos(tmp.path(), 10);
     for (algo, labeled) in [(Algo::Gail, 10), (Algo::Gaifo, 0)] {
         let out = experiment::run(
             &config(algo, &demos, labeled),
@@ -151,7 +161,7 @@ fn progress(run: &Path) -> Vec<String> {
 #[test]
 fn gaifo_interrupted_and_resumed_equals_uninterrupted() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = expert_demos(tmp.path(), 2);
+    let demos = cart_pole_demos(tmp.path(), 2);
     let mut c = config(Algo::Gaifo, &demos, 0);
     if let Some(g) = &mut c.gaifo {
         g.ppo.n_envs = 2;
@@ -185,4 +195,99 @@ fn gaifo_interrupted_and_resumed_equals_uninterrupted() {
         .expect("dir")
         .collect();
     assert_eq!(kept.len(), 1);
+}
+
+fn value_dice_config(demos: &Path, labeled: usize, vd: ValueDiceConfig) -> ExperimentConfig {
+    let mut c = ExperimentConfig::new(Algo::ValueDice, "Pendulum-v1", demos, labeled, 0);
+    c.threads = Some(1);
+    c.value_dice = Some(vd);
+    c
+}
+
+/// Value-DICE from 10 demonstrations of experts/pendulum-v1-sac (-147 ± 84) reaches a mean
+/// return above -300 within 15,000 environment steps (the random policy: about -1200), and
+/// has not fallen apart at the end. The settings are configs/pendulum-value-dice.toml's: the
+/// authors' except 64-64 networks and actor lr 1e-4. Observed: -1327 at 1000 steps, about
+/// -200 from 13,000 on.
+#[test]
+#[ignore = "about 4 minutes; run by CI (tools/test.sh --ignored)"]
+fn value_dice_learns_pendulum_from_10_demonstrations() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = expert_demos(tmp.path(), "pendulum-v1-sac", "Pendulum-v1", 10);
+    let vd = ValueDiceConfig {
+        hidden: vec![64, 64],
+        actor_learning_rate: 1e-4,
+        total_steps: 15_000,
+        ..ValueDiceConfig::default()
+    };
+    let out = experiment::run(
+        &value_dice_config(&demos, 10, vd),
+        &tmp.path().join("run"),
+        &mut NoObserver,
+    )
+    .expect("run");
+    let curve: Vec<f64> = out.state.records.iter().map(|r| r.return_mean).collect();
+    eprintln!("value-dice: return per iteration {curve:?}");
+    let best = curve.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(best > -300.0, "return per iteration {curve:?}");
+    assert!(
+        curve[curve.len() - 1] > -600.0,
+        "return per iteration {curve:?}"
+    );
+    assert_eq!(out.state.env_steps, 15_000);
+}
+
+/// A small Value-DICE: a few hundred steps, iterations that end mid-episode.
+fn small_value_dice() -> ValueDiceConfig {
+    ValueDiceConfig {
+        hidden: vec![16, 16],
+        batch_size: 32,
+        updates_per_step: 1,
+        total_steps: 300,
+        random_steps: 100,
+        start_training_steps: 50,
+        steps_per_iteration: 100,
+        eval_episodes: 1,
+        ..ValueDiceConfig::default()
+    }
+}
+
+/// Interrupted after its first iteration (mid-episode: Pendulum's episodes last 200 steps)
+/// and run again, Value-DICE goes on exactly as an uninterrupted run: the environment's
+/// state, the replay buffer, both networks and their optimizers come back.
+#[test]
+fn value_dice_interrupted_and_resumed_equals_uninterrupted() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = expert_demos(tmp.path(), "pendulum-v1-sac", "Pendulum-v1", 2);
+    let c = value_dice_config(&demos, 2, small_value_dice());
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    experiment::run(&c, &a, &mut NoObserver).expect("a");
+    let err = experiment::run(&c, &b, &mut StopAfter(0))
+        .err()
+        .expect("stopped");
+    assert!(matches!(err, bco::Error::Interrupted(100)), "{err}");
+    let resumed = experiment::run(&c, &b, &mut NoObserver).expect("b");
+    assert_eq!(resumed.state.records.len(), 3);
+    assert_eq!(resumed.state.env_steps, 300);
+    assert_eq!(progress(&a), progress(&b));
+    let policy = |run: &Path| {
+        Net::load(&run.join("checkpoints/policy.safetensors"))
+            .expect("policy")
+            .0
+    };
+    assert_eq!(policy(&a), policy(&b));
+}
+
+/// Value-DICE is for continuous actions; on a discrete env it says what to use instead.
+#[test]
+fn value_dice_refuses_discrete_actions() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = cart_pole_demos(tmp.path(), 1);
+    let mut c = value_dice_config(&demos, 1, small_value_dice());
+    c.env = "CartPole-v1".into();
+    let err = experiment::run(&c, &tmp.path().join("run"), &mut NoObserver)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("continuous") && err.contains("gail"), "{err}");
 }
