@@ -63,6 +63,12 @@ pub struct AdversarialConfig {
     pub disc_hidden: Vec<usize>,
     /// The discriminator's Adam learning rate (`imitation`: torch's default, 1e-3).
     pub disc_learning_rate: f64,
+    /// Optional warm start: behavioral cloning of the generator's policy on the labeled
+    /// demonstrations for this many epochs before the first round (0: off, the default).
+    pub bc_warm_start_epochs: usize,
+    /// The warm start's minibatch size and Adam learning rate (`imitation`'s BC: 32, 1e-3).
+    pub bc_batch_size: usize,
+    pub bc_learning_rate: f64,
     pub eval_episodes: usize,
 }
 
@@ -76,6 +82,9 @@ impl Default for AdversarialConfig {
             n_disc_updates_per_round: 2,
             disc_hidden: vec![32, 32],
             disc_learning_rate: 1e-3,
+            bc_warm_start_epochs: 0,
+            bc_batch_size: 32,
+            bc_learning_rate: 1e-3,
             eval_episodes: 50,
         }
     }
@@ -94,6 +103,11 @@ impl AdversarialConfig {
         }
         if !(self.disc_learning_rate > 0.0 && self.disc_learning_rate.is_finite()) {
             return bad("disc_learning_rate must be positive");
+        }
+        if self.bc_batch_size == 0
+            || !(self.bc_learning_rate > 0.0 && self.bc_learning_rate.is_finite())
+        {
+            return bad("bc_batch_size and bc_learning_rate must be positive");
         }
         self.ppo.validate()
     }
@@ -354,6 +368,31 @@ fn load_learner(
     Ok((ppo, workers, Some(disc)))
 }
 
+/// The labeled demonstrations' `(s, a)` rows (a discrete action as its index), for the
+/// behavioral-cloning warm start.
+fn labeled_rows(labeled: &Dataset, obs_dim: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
+    let (mut obs, mut actions) = (Vec::new(), Vec::new());
+    for e in &labeled.episodes {
+        obs.extend_from_slice(&e.observations[..e.len() * obs_dim]);
+        match &e.actions {
+            Some(Actions::Discrete(a)) => actions.extend(a.iter().map(|&a| a as f32)),
+            Some(Actions::Continuous { values, .. }) => actions.extend_from_slice(values),
+            None => {
+                return Err(Error::Config(
+                    "bc_warm_start_epochs needs labeled demonstrations: set labeled to 1 or more"
+                        .into(),
+                ));
+            }
+        }
+    }
+    if obs.is_empty() {
+        return Err(Error::Config(
+            "bc_warm_start_epochs needs labeled demonstrations: set labeled to 1 or more".into(),
+        ));
+    }
+    Ok((obs, actions))
+}
+
 /// `log(1 + e^x)`, without overflow.
 fn softplus(x: f32) -> f32 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
@@ -457,7 +496,20 @@ fn train_generator(
     let (mut ppo, mut workers, mut disc) = match (state.next_iteration, &state.learner_dir) {
         (0, _) => {
             let mut init = stage_rng(seed, Stage::PolicyFit, 0);
-            let ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
+            let mut ppo = Ppo::new(&config.ppo, obs_dim, &action_space, &mut init)?;
+            if let (Some((_, demos)), true) = (adversary, config.bc_warm_start_epochs > 0) {
+                observer.status("behavioral cloning warm start");
+                let (obs, actions) = labeled_rows(&demos.labeled, obs_dim)?;
+                let loss = ppo.behavior_clone(
+                    &obs,
+                    &actions,
+                    config.bc_warm_start_epochs,
+                    config.bc_batch_size,
+                    config.bc_learning_rate,
+                    &mut init,
+                )?;
+                tracing::debug!(loss, "bc warm start");
+            }
             let disc = match input {
                 Some(input) => Some(Discriminator::new(
                     config,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use bco::algo::NoObserver;
 use bco::experiment::{self, Algo, ExperimentConfig};
-use bco::gail::AdversarialConfig;
+use bco::gail::{AdversarialConfig, PpoRunConfig};
 use bco::nn::{Net, NetPolicy};
 use bco::rl::ppo::PpoConfig;
 use bco::value_dice::ValueDiceConfig;
@@ -157,44 +157,64 @@ fn progress(run: &Path) -> Vec<String> {
         .collect()
 }
 
-/// A run interrupted after an iteration and run again equals an uninterrupted one.
+/// A run interrupted after an iteration and run again equals an uninterrupted one: GAIfO,
+/// and plain PPO (`bco train --algo ppo`, the same loop without a discriminator).
 #[test]
-fn gaifo_interrupted_and_resumed_equals_uninterrupted() {
+fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let demos = cart_pole_demos(tmp.path(), 2);
-    let mut c = config(Algo::Gaifo, &demos, 0);
-    if let Some(g) = &mut c.gaifo {
-        g.ppo.n_envs = 2;
-        g.ppo.n_steps = 64;
-        g.ppo.n_epochs = 2;
-        g.ppo.batch_size = 64;
-        g.total_steps = 128 * 6;
-        g.rounds_per_iteration = 2;
-        g.demo_batch_size = 32;
-        g.eval_episodes = 2;
+    let small_ppo = PpoConfig {
+        n_envs: 2,
+        n_steps: 64,
+        n_epochs: 2,
+        batch_size: 64,
+        ..PpoConfig::default()
+    };
+    let mut gaifo = config(Algo::Gaifo, &demos, 0);
+    gaifo.gaifo = Some(AdversarialConfig {
+        ppo: small_ppo.clone(),
+        total_steps: 128 * 6,
+        rounds_per_iteration: 2,
+        demo_batch_size: 32,
+        eval_episodes: 2,
+        ..AdversarialConfig::default()
+    });
+    let mut ppo = ExperimentConfig::new(Algo::Ppo, "CartPole-v1", &demos, 0, 0);
+    ppo.threads = Some(1);
+    ppo.ppo = Some(PpoRunConfig {
+        ppo: small_ppo,
+        total_steps: 128 * 6,
+        rounds_per_iteration: 2,
+        eval_episodes: 2,
+    });
+    for c in [gaifo, ppo] {
+        let algo = c.algo.to_string();
+        let (a, b) = (
+            tmp.path().join(format!("{algo}-a")),
+            tmp.path().join(format!("{algo}-b")),
+        );
+        experiment::run(&c, &a, &mut NoObserver).expect("a");
+        let err = experiment::run(&c, &b, &mut StopAfter(0))
+            .err()
+            .expect("stopped");
+        assert!(matches!(err, bco::Error::Interrupted(256)), "{algo}: {err}");
+        assert!(b.join("checkpoints/learner/iter-0").is_dir());
+        let resumed = experiment::run(&c, &b, &mut NoObserver).expect("b");
+        assert_eq!(resumed.state.records.len(), 3);
+        assert_eq!(progress(&a), progress(&b), "{algo}");
+        let pa = Net::load(&a.join("checkpoints/policy.safetensors"))
+            .expect("a")
+            .0;
+        let pb = Net::load(&b.join("checkpoints/policy.safetensors"))
+            .expect("b")
+            .0;
+        assert_eq!(pa, pb, "{algo}");
+        // Only the last iteration's learner state is kept.
+        let kept: Vec<_> = std::fs::read_dir(b.join("checkpoints/learner"))
+            .expect("dir")
+            .collect();
+        assert_eq!(kept.len(), 1);
     }
-    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    experiment::run(&c, &a, &mut NoObserver).expect("a");
-    let err = experiment::run(&c, &b, &mut StopAfter(0))
-        .err()
-        .expect("stopped");
-    assert!(matches!(err, bco::Error::Interrupted(256)), "{err}");
-    assert!(b.join("checkpoints/learner/iter-0").is_dir());
-    let resumed = experiment::run(&c, &b, &mut NoObserver).expect("b");
-    assert_eq!(resumed.state.records.len(), 3);
-    assert_eq!(progress(&a), progress(&b));
-    let pa = Net::load(&a.join("checkpoints/policy.safetensors"))
-        .expect("a")
-        .0;
-    let pb = Net::load(&b.join("checkpoints/policy.safetensors"))
-        .expect("b")
-        .0;
-    assert_eq!(pa, pb);
-    // Only the last iteration's learner state is kept.
-    let kept: Vec<_> = std::fs::read_dir(b.join("checkpoints/learner"))
-        .expect("dir")
-        .collect();
-    assert_eq!(kept.len(), 1);
 }
 
 fn value_dice_config(demos: &Path, labeled: usize, vd: ValueDiceConfig) -> ExperimentConfig {
@@ -210,7 +230,7 @@ fn value_dice_config(demos: &Path, labeled: usize, vd: ValueDiceConfig) -> Exper
 /// authors' except 64-64 networks and actor lr 1e-4. Observed: -1327 at 1000 steps, about
 /// -200 from 13,000 on.
 #[test]
-#[ignore = "about 4 minutes; run by CI (tools/test.sh --ignored)"]
+#[ignore = "about 5 minutes; run by CI (tools/test.sh --ignored)"]
 fn value_dice_learns_pendulum_from_10_demonstrations() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let demos = expert_demos(tmp.path(), "pendulum-v1-sac", "Pendulum-v1", 10);
@@ -290,4 +310,36 @@ fn value_dice_refuses_discrete_actions() {
         .expect("refused")
         .to_string();
     assert!(err.contains("continuous") && err.contains("gail"), "{err}");
+}
+
+/// GAIL's optional warm start: behavioral cloning of the generator's policy on the labeled
+/// demonstrations before the first round. With it, CartPole is solved at the first evaluation
+/// (the round after it barely moves the policy: PPO's learning rate is tiny here); without it
+/// the untrained policy fails.
+#[test]
+fn gail_bc_warm_start_clones_the_expert_before_the_first_round() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let demos = cart_pole_demos(tmp.path(), 10);
+    let first_eval = |epochs: usize, name: &str| {
+        let mut c = config(Algo::Gail, &demos, 10);
+        c.gail = Some(AdversarialConfig {
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 64,
+                learning_rate: 1e-9,
+                ..PpoConfig::default()
+            },
+            total_steps: 128,
+            rounds_per_iteration: 1,
+            demo_batch_size: 32,
+            bc_warm_start_epochs: epochs,
+            eval_episodes: 5,
+            ..AdversarialConfig::default()
+        });
+        let out = experiment::run(&c, &tmp.path().join(name), &mut NoObserver).expect("run");
+        out.state.records[0].normalized_reward
+    };
+    let (with, without) = (first_eval(10, "warm"), first_eval(0, "cold"));
+    assert!(with >= 0.9, "with the warm start: {with}");
+    assert!(without < 0.5, "without: {without}");
 }

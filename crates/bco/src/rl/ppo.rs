@@ -393,17 +393,62 @@ impl Ppo {
     }
 
     /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
-    fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
-        let b = mb.advantages.len();
+    /// Behavioral cloning of the actor on `(obs, actions)` rows (GAIL's optional warm start):
+    /// `epochs` passes of minibatches of `batch_size`, Adam at `learning_rate` (an optimizer
+    /// of its own: PPO's starts afresh), loss `-log pi(a|s) - 1e-3 H(pi(.|s))` (the
+    /// `imitation` library's BC defaults). Returns the last epoch's mean loss.
+    pub(crate) fn behavior_clone(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        epochs: usize,
+        batch_size: usize,
+        learning_rate: f64,
+        rng: &mut impl Rng,
+    ) -> Result<f64, Error> {
+        let (o, a) = (self.obs_dim, self.act_dim());
+        let n = obs.len() / o;
+        let mut optim = super::adam(1e-8, Vec::new())?;
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut last = f64::NAN;
+        for _ in 0..epochs {
+            order.shuffle(rng);
+            let (mut sum, mut batches) = (0.0, 0usize);
+            for chunk in order.chunks(batch_size.max(1)) {
+                let b = chunk.len();
+                let mut x = Vec::with_capacity(b * o);
+                let mut y = Vec::with_capacity(b * a);
+                for &i in chunk {
+                    x.extend_from_slice(&obs[i * o..(i + 1) * o]);
+                    y.extend_from_slice(&actions[i * a..(i + 1) * a]);
+                }
+                let out = self.model.pi.forward(tensor2(x, b, o, &self.ad));
+                let (log_prob, entropy) = self.log_prob_entropy(out, &y, b)?;
+                let loss = log_prob.mean().neg() + entropy.mean().mul_scalar(-1e-3);
+                sum += read(loss.clone().detach())?[0] as f64;
+                batches += 1;
+                let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                self.model = optim.step(learning_rate, self.model.clone(), grads);
+            }
+            last = sum / batches.max(1) as f64;
+        }
+        Ok(last)
+    }
+
+    /// `log pi(a|s)` and the entropy of `pi(.|s)`, `[b, 1]` each, from the actor's outputs
+    /// `out` and the actions `actions` (discrete: indices as floats).
+    fn log_prob_entropy(
+        &self,
+        out: Tensor<2>,
+        actions: &[f32],
+        b: usize,
+    ) -> Result<(Tensor<2>, Tensor<2>), Error> {
         let ad = &self.ad;
-        let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);
-        let out = self.model.pi.forward(obs.clone());
-        let values = self.model.vf.forward(obs);
-        let (log_prob, entropy) = match &self.dist {
+        Ok(match &self.dist {
             Dist::Categorical { n } => {
                 let n = *n;
                 let mut one_hot = vec![0f32; b * n];
-                for (row, &a) in one_hot.chunks_exact_mut(n).zip(&mb.actions) {
+                for (row, &a) in one_hot.chunks_exact_mut(n).zip(actions) {
                     row[(a as usize).min(n - 1)] = 1.0;
                 }
                 let logp_all = activation::log_softmax(out, 1);
@@ -420,7 +465,7 @@ impl Ppo {
                     .map(|p| p.val())
                     .ok_or_else(|| Error::Config("ppo: Gaussian policy without log_std".into()))?
                     .reshape([1, d]);
-                let actions = tensor2(mb.actions.clone(), b, d, ad);
+                let actions = tensor2(actions.to_vec(), b, d, ad);
                 let z = (actions - out) / log_std.clone().exp();
                 let log_prob =
                     (z.square().mul_scalar(-0.5) - log_std.clone() - HALF_LOG_2PI).sum_dim(1);
@@ -429,7 +474,16 @@ impl Ppo {
                     .repeat_dim(0, b);
                 (log_prob, entropy)
             }
-        };
+        })
+    }
+
+    fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
+        let b = mb.advantages.len();
+        let ad = &self.ad;
+        let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);
+        let out = self.model.pi.forward(obs.clone());
+        let values = self.model.vf.forward(obs);
+        let (log_prob, entropy) = self.log_prob_entropy(out, &mb.actions, b)?;
         let mut adv = mb.advantages.clone();
         if self.cfg.normalize_advantage && b > 1 {
             let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / b as f64;
