@@ -136,17 +136,42 @@ pub fn time_bare_mj_steps(
 }
 
 /// Stop MuJoCo's default log handler from appending every warning to `MUJOCO_LOG.TXT` in the
-/// working directory (the model XMLs use the deprecated `settotalmass`, so each load warns).
-/// Warnings still go to the console, as under Gymnasium.
+/// working directory, and print each distinct warning once per process (the model XMLs use
+/// the deprecated `settotalmass`, so every load warns; Python's warnings filter shows
+/// Gymnasium's users that once too, where each evaluation here would repeat it).
 fn no_log_file() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         let mut config = mujoco_rs::wrappers::log_config();
         config.set_logto_file(false);
-        // SAFETY: MuJoCo's global log configuration is only written here, once, before the
-        // first model this crate loads; `Once` makes concurrent first loads wait for it.
-        unsafe { mujoco_rs::wrappers::set_log_config(config) };
+        // SAFETY: MuJoCo's global log configuration and warning handler are only written
+        // here, once, before the first model this crate loads; `Once` makes concurrent first
+        // loads wait for it.
+        unsafe {
+            mujoco_rs::wrappers::set_log_config(config);
+            mujoco_rs::mujoco_c::mju_user_warning = Some(warn_once);
+        }
     });
+}
+
+/// MuJoCo's warning handler: each distinct message to stderr once.
+unsafe extern "C" fn warn_once(msg: *const std::os::raw::c_char) {
+    use std::io::Write;
+    static SEEN: std::sync::Mutex<std::collections::BTreeSet<String>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
+    if msg.is_null() {
+        return;
+    }
+    // SAFETY: MuJoCo passes a NUL-terminated message that lives for the call.
+    let text = unsafe { std::ffi::CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .into_owned();
+    if let Ok(mut seen) = SEEN.lock()
+        && seen.insert(text.clone())
+    {
+        // Never panic across the FFI boundary: a failed write is dropped.
+        let _ = writeln!(std::io::stderr(), "MuJoCo warning: {text}");
+    }
 }
 
 /// A MuJoCo model and its data, stepped as Gymnasium's `MujocoEnv`.
