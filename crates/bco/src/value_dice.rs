@@ -577,6 +577,43 @@ impl ExpertStream {
     }
 }
 
+/// Store one of the agent's steps `(s, a, next observation)`, taken after `elapsed` steps of
+/// its episode: a terminated step leads to the absorbing state, followed by up to
+/// `absorbing_per_episode` absorbing-to-absorbing transitions with random actions (fewer
+/// where the time limit `max_steps` would have come first: the release's rule).
+fn store_step(
+    replay: &mut ReplayBuffer,
+    states: &States,
+    (s, a, next_obs): (&[f32], &[f32], &[f32]),
+    terminated: bool,
+    elapsed: usize,
+    (absorbing_per_episode, max_steps): (usize, usize),
+    rng: &mut impl Rng,
+) {
+    let next = if terminated {
+        states.absorbing()
+    } else {
+        states.state(next_obs)
+    };
+    replay.push(s, a, 0.0, &next, false);
+    if terminated {
+        for k in 0..absorbing_per_episode {
+            if k + elapsed < max_steps {
+                let random: Vec<f32> = (0..a.len())
+                    .map(|_| rng.random_range(-1.0f32..=1.0))
+                    .collect();
+                replay.push(
+                    &states.absorbing(),
+                    &random,
+                    0.0,
+                    &states.absorbing(),
+                    false,
+                );
+            }
+        }
+    }
+}
+
 /// Where the agent's own environment is between iterations.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Agent {
@@ -785,30 +822,16 @@ pub fn train(
                 &high,
             )))?;
             state.env_steps += 1;
-            let before = agent.elapsed;
+            store_step(
+                &mut replay,
+                &states,
+                (&s, &scaled, &step.obs),
+                step.terminated,
+                agent.elapsed,
+                (config.absorbing_per_episode, max_steps),
+                &mut rng,
+            );
             agent.elapsed += 1;
-            let next = if step.terminated {
-                states.absorbing()
-            } else {
-                states.state(&step.obs)
-            };
-            replay.push(&s, &scaled, 0.0, &next, false);
-            if step.terminated {
-                for k in 0..config.absorbing_per_episode {
-                    if k + before < max_steps {
-                        let random: Vec<f32> = (0..act_dim)
-                            .map(|_| rng.random_range(-1.0f32..=1.0))
-                            .collect();
-                        replay.push(
-                            &states.absorbing(),
-                            &random,
-                            0.0,
-                            &states.absorbing(),
-                            false,
-                        );
-                    }
-                }
-            }
             let over = step.terminated || step.truncated || agent.elapsed >= max_steps;
             obs = (!over).then_some(step.obs);
 
@@ -940,6 +963,40 @@ mod tests {
         assert_eq!(b.actions, vec![1.0, -1.0, 0.0, 1.0, -1.0]);
         demos.episodes[0].actions = None;
         assert!(expert_transitions(&demos, &states, &[-2.0], &[2.0]).is_err());
+    }
+
+    /// The agent's terminated step leads to the absorbing state and 10 absorbing transitions
+    /// (fewer near the time limit); a truncated or ordinary step to its next state.
+    #[test]
+    fn agent_steps_add_absorbing_transitions_after_termination() {
+        let states = States {
+            obs_dim: 1,
+            shift: vec![0.0],
+            scale: vec![1.0],
+        };
+        let mut rng = bco_envs::seeded_rng(0);
+        let mut replay = ReplayBuffer::new(2, 1, 100);
+        let step = (&[0.5f32, 0.0][..], &[0.1f32][..], &[0.7f32][..]);
+        store_step(&mut replay, &states, step, false, 0, (10, 50), &mut rng);
+        assert_eq!(replay.len(), 1);
+        store_step(&mut replay, &states, step, true, 5, (10, 50), &mut rng);
+        assert_eq!(replay.len(), 12);
+        // 3 steps before the limit: the transition and 3 absorbing ones.
+        store_step(&mut replay, &states, step, true, 47, (10, 50), &mut rng);
+        assert_eq!(replay.len(), 16);
+        let mut b = Batch::default();
+        replay.gather(&(0..16).collect::<Vec<_>>(), &mut b);
+        let indicator = |v: &[f32], i: usize| v[2 * i + 1];
+        assert_eq!((indicator(&b.next_obs, 0), b.next_obs[0]), (0.0, 0.7));
+        for i in [1, 12] {
+            assert_eq!(indicator(&b.obs, i), 0.0);
+            assert_eq!(&b.next_obs[2 * i..2 * i + 2], &[0.0, 1.0]);
+        }
+        for i in (2..12).chain(13..16) {
+            assert_eq!(&b.obs[2 * i..2 * i + 2], &[0.0, 1.0]);
+            assert_eq!(&b.next_obs[2 * i..2 * i + 2], &[0.0, 1.0]);
+            assert!(b.actions[i].abs() <= 1.0);
+        }
     }
 
     /// The exported policy acts on raw observations as the actor does on standardized states.
