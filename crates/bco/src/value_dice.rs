@@ -832,6 +832,12 @@ pub fn train(
                 &mut rng,
             );
             agent.elapsed += 1;
+            if state.env_steps.is_multiple_of(100) {
+                observer.status(&format!(
+                    "iteration {i}: {} of {} environment steps",
+                    state.env_steps, config.total_steps
+                ));
+            }
             let over = step.terminated || step.truncated || agent.elapsed >= max_steps;
             obs = (!over).then_some(step.obs);
 
