@@ -93,10 +93,11 @@ impl Default for AdversarialConfig {
 impl AdversarialConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("gail/gaifo: {s}")));
-        if self.rounds_per_iteration == 0 || self.eval_episodes == 0 || self.demo_batch_size == 0 {
-            return bad(
-                "rounds_per_iteration, demo_batch_size and eval_episodes must be at least 1",
-            );
+        if self.rounds_per_iteration == 0 || self.eval_episodes == 0 {
+            return bad("rounds_per_iteration and eval_episodes must be at least 1");
+        }
+        if self.demo_batch_size == 0 {
+            return bad("demo_batch_size must be at least 1");
         }
         if self.disc_hidden.contains(&0) {
             return bad("disc_hidden widths must be positive");
@@ -155,7 +156,11 @@ impl PpoRunConfig {
     }
 
     pub fn validate(&self) -> Result<(), Error> {
-        self.as_generator().validate()
+        // The same checks as GAIL's, named for this config.
+        self.as_generator().validate().map_err(|e| match e {
+            Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
+            other => other,
+        })
     }
 }
 
