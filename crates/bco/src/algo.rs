@@ -186,6 +186,17 @@ pub fn finish_iteration(
     Ok(())
 }
 
+/// Commit a finished iteration (the observer writes state.json), then drop the previous
+/// iteration's learner state from `state.learner_dir` (`iter-K/` folders): it is no longer
+/// needed to resume.
+pub fn commit_learner_iteration(state: &State, observer: &mut dyn Observer) -> Result<(), Error> {
+    observer.iteration_done(state)?;
+    if let (Some(dir), Some(prev)) = (&state.learner_dir, state.next_iteration.checked_sub(2)) {
+        let _ = std::fs::remove_dir_all(dir.join(format!("iter-{prev}")));
+    }
+    Ok(())
+}
+
 /// modelLearning(D): fit the inverse dynamics model on labeled transitions.
 pub fn fit_inverse(
     transitions: &[&Dataset],

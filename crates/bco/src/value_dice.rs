@@ -883,11 +883,7 @@ pub fn train(
             None,
             start,
         )?;
-        // The commit point (state.json); after it the previous iteration's learner state goes.
-        observer.iteration_done(&state)?;
-        if let (Some(dir), Some(prev)) = (&state.learner_dir, i.checked_sub(1)) {
-            let _ = std::fs::remove_dir_all(dir.join(format!("iter-{prev}")));
-        }
+        algo::commit_learner_iteration(&state, observer)?;
     }
     Ok(state)
 }
