@@ -35,8 +35,15 @@ def main():
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--flush-denormal",
+        action="store_true",
+        help="torch.set_flush_denormal(True), as bco flushes subnormals in its gradient steps",
+    )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
+    if a.flush_denormal:
+        torch.set_flush_denormal(True)
     env = gym.make(a.env)
     model = SAC("MlpPolicy", env, learning_starts=a.learning_starts, seed=0, device="cpu")
     clock = Clock(a.learning_starts)

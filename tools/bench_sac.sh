@@ -23,6 +23,7 @@ learning_starts = 1000
 TOML
 bco_runs=()
 sb3_runs=()
+sb3f_runs=()
 for i in $(seq "$REPEATS"); do
   rm -rf "$tmp/run"
   ./target/release/bco --threads 1 expert train --config "$tmp/bench.toml" --out "$tmp/run" >/dev/null 2>&1
@@ -34,8 +35,14 @@ for i in $(seq "$REPEATS"); do
   s=$(python3 tools/bench_sac.py --env "$ENV" --learning-starts 1000 --steps 3000 2>/dev/null | awk '{print $(NF-1)}')
   echo "sb3 sac $ENV: $s steps/s"
   sb3_runs+=("$s")
+  # SB3 with subnormals flushed too (bco flushes them in its gradient steps).
+  s=$(python3 tools/bench_sac.py --env "$ENV" --learning-starts 1000 --steps 3000 --flush-denormal 2>/dev/null | awk '{print $(NF-1)}')
+  echo "sb3 sac $ENV, torch.set_flush_denormal(True): $s steps/s"
+  sb3f_runs+=("$s")
 done
 median() { printf '%s\n' "$@" | sort -g | awk '{v[NR]=$1} END{print (NR%2)?v[(NR+1)/2]:(v[NR/2]+v[NR/2+1])/2}'; }
 b=$(median "${bco_runs[@]}")
 p=$(median "${sb3_runs[@]}")
+f=$(median "${sb3f_runs[@]}")
 echo "median: bco $b, sb3 $p steps/s; ratio $(awk -v b="$b" -v p="$p" 'BEGIN{printf "%.2f", b/p}')x"
+echo "median: sb3 with flushed subnormals $f steps/s; ratio $(awk -v b="$b" -v p="$f" 'BEGIN{printf "%.2f", b/p}')x"

@@ -279,6 +279,7 @@ impl Discriminator {
     /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
     /// the loss and the discriminator's accuracy on the batch.
     fn step(&mut self, expert: &[f32], generator: &[f32], lr: f64) -> Result<(f64, f64), Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
         let mut x = expert.to_vec();
         x.extend_from_slice(generator);

@@ -302,6 +302,7 @@ impl ValueDice {
         replay: &Batch,
         rng: &mut impl Rng,
     ) -> Result<Losses, Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let (b, s, a) = (expert.size, self.state_dim, self.act_dim);
         let (gamma, r) = (
             self.cfg.discount as f32,

@@ -35,11 +35,13 @@
 //! one shuffle of the training split per epoch. The burn device's own generator is never used
 //! (its seed may be process-global), so concurrent fits on several threads stay reproducible.
 
+pub(crate) mod adam;
 mod device;
 mod error;
 mod io;
 pub(crate) mod mlp;
 mod policy;
+mod subnormals;
 pub(crate) mod train;
 
 #[cfg(test)]
@@ -51,4 +53,5 @@ pub use error::NnError;
 pub use io::FORMAT_VERSION;
 pub use mlp::{Activation, Head, Net, squash};
 pub use policy::NetPolicy;
+pub(crate) use subnormals::FlushSubnormals;
 pub use train::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};

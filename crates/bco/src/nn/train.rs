@@ -4,7 +4,7 @@
 use bco_envs::EnvRng;
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -546,6 +546,7 @@ impl Net {
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
+        let _flush = crate::nn::FlushSubnormals::new();
         cfg.validate()?;
         let head = targets.head()?;
         let n = check_data(inputs, in_dim, targets)?;
@@ -590,7 +591,7 @@ impl Net {
 
         let ad = device.clone().autodiff();
         let mut model = BurnMlp::from_dense(&layers, &ad);
-        let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+        let mut optim = super::adam::FusedAdam::module_optimizer(1e-8);
 
         // The validation set, uploaded once to the plain (no-autodiff) device.
         let val_chunks: Vec<(Tensor<2>, Tensor<2>)> = val_idx

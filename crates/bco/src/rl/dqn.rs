@@ -216,6 +216,7 @@ impl Dqn {
 
     /// One gradient step; returns the Huber loss.
     pub fn update(&mut self, batch: &super::Batch) -> Result<f64, Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let (b, o, n) = (batch.size, self.obs_dim, self.n);
         // The target, without gradients.
         let next_obs = tensor2(batch.next_obs.clone(), b, o, &self.plain);

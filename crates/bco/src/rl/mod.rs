@@ -20,7 +20,7 @@ pub mod sac;
 pub use replay::{Batch, ReplayBuffer};
 
 use burn::module::ParamId;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -55,7 +55,7 @@ pub(crate) fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) ->
 /// Adam with PyTorch's betas and this `epsilon`, going on from `saved` (burn's optimizer
 /// record as burnpack bytes) unless it is empty.
 pub(crate) fn adam(epsilon: f64, saved: Vec<u8>) -> Result<ModuleOptimizer, Error> {
-    let optim = AdamConfig::new().with_epsilon(epsilon as f32).init();
+    let optim = crate::nn::adam::FusedAdam::module_optimizer(epsilon as f32);
     if saved.is_empty() {
         return Ok(optim);
     }

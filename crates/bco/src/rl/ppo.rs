@@ -406,6 +406,7 @@ impl Ppo {
         learning_rate: f64,
         rng: &mut impl Rng,
     ) -> Result<f64, Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let (o, a) = (self.obs_dim, self.act_dim());
         let n = obs.len() / o;
         let mut optim = super::adam(1e-8, Vec::new())?;
@@ -478,6 +479,7 @@ impl Ppo {
     }
 
     fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let b = mb.advantages.len();
         let ad = &self.ad;
         let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);

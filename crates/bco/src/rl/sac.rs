@@ -423,6 +423,7 @@ impl Sac {
 
     /// One gradient step on `batch` (actions scaled to `[-1, 1]`); the noise comes from `rng`.
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<Losses, Error> {
+        let _flush = crate::nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
         let (ad, plain) = (&self.ad, &self.plain);
         let obs = tensor2(batch.obs.clone(), b, o, ad);
