@@ -37,12 +37,12 @@ enum Command {
     /// Collect, inspect and convert demonstrations.
     #[command(subcommand)]
     Demos(demos::Command),
-    /// Train experts (SAC) whose demonstrations the learners imitate.
+    /// Train experts (SAC, DQN, PPO) whose demonstrations the learners imitate.
     #[command(subcommand)]
     Expert(expert::Command),
     /// Mean ± std return of a policy: the constants of normalized reward.
     Eval(eval::Args),
-    /// Train a learner (bc, bco, bco-star) on demonstrations, in a run directory.
+    /// Train a learner (bc, bco, bco-star, gail, gaifo, value-dice, ppo) in a run directory.
     Train(train::TrainArgs),
     /// Run an experiment from a TOML config (see configs/).
     Run(train::RunArgs),

@@ -1,56 +1,54 @@
-//! `bco report`: normalized reward per iteration of several runs, side by side.
+//! `bco report`: normalized reward per iteration of several runs, seeds of one experiment
+//! averaged (mean ± std), as a table, and optionally a CSV and an SVG plot.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use bco::experiment::ExperimentConfig;
+use anyhow::Result;
+use bco_report::{Run, XAxis};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Run directories (from `bco train` / `bco run`).
+    /// Run directories (from `bco train` / `bco run`); runs of one config that differ only in
+    /// the seed are averaged.
     #[arg(required = true)]
     runs: Vec<PathBuf>,
+    /// Also write the table's numbers (one row per experiment and iteration) to this CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Also draw the normalized reward (mean ± std over seeds) into this SVG file.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// The plot's x axis: `iteration` or `env-steps`.
+    #[arg(long, default_value = "iteration")]
+    x: XAxis,
+    /// The plot's title (default: the env id).
+    #[arg(long)]
+    title: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let mut columns = Vec::new();
-    for dir in &args.runs {
-        let cfg_path = dir.join("config.toml");
-        let text = std::fs::read_to_string(&cfg_path).with_context(|| {
-            format!("{} is not a run directory (no config.toml)", dir.display())
-        })?;
-        let config = ExperimentConfig::from_toml(&text, &cfg_path)?;
-        let records = bco::run::read_progress(&dir.join("progress.csv"))?;
-        let name = match config.algo {
-            bco::experiment::Algo::Bco => format!("{} seed {}", config.algo, config.seed),
-            _ => format!("{} K={} seed {}", config.algo, config.labeled, config.seed),
-        };
-        columns.push((name, records));
+    let runs = args
+        .runs
+        .iter()
+        .map(|d| Run::load(d))
+        .collect::<Result<Vec<_>, _>>()?;
+    let groups = bco_report::group(runs);
+    print!("{}", bco_report::table(&groups));
+    if let Some(path) = &args.csv {
+        bco_report::write_csv(&groups, path)?;
+        println!("wrote {}", path.display());
     }
-    let rows = columns.iter().map(|(_, r)| r.len()).max().unwrap_or(0);
-    print!("{:>4}", "iter");
-    for (name, _) in &columns {
-        print!("  {:>24}", format!("{name}: steps"));
-        print!(" {:>10}", "normalized");
-    }
-    println!();
-    for i in 0..rows {
-        print!("{i:>4}");
-        for (_, records) in &columns {
-            match records.get(i) {
-                Some(r) => print!("  {:>24} {:>10.3}", r.env_steps, r.normalized_reward),
-                // A run that stopped earlier (BC has one iteration) keeps its last value.
-                None => match records.last() {
-                    Some(r) => print!(
-                        "  {:>24} {:>10}",
-                        "",
-                        format!("({:.3})", r.normalized_reward)
-                    ),
-                    None => print!("  {:>24} {:>10}", "", "-"),
-                },
-            }
-        }
-        println!();
+    if let Some(path) = &args.plot {
+        let title = args.title.clone().unwrap_or_else(|| {
+            let mut envs: Vec<&str> = groups
+                .iter()
+                .map(|g| g.runs[0].config.env.as_str())
+                .collect();
+            envs.dedup();
+            envs.join(", ")
+        });
+        bco_report::plot_svg(&groups, args.x, &title, path)?;
+        println!("wrote {}", path.display());
     }
     Ok(())
 }

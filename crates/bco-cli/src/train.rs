@@ -57,12 +57,48 @@ pub struct TrainArgs {
 pub struct RunArgs {
     /// The experiment's TOML config (see configs/).
     config: PathBuf,
-    /// The run directory (default: runs/<config name>-seed<seed>).
+    /// The run directory (default: runs/<config name>-seed<seed>). With --seeds, the common
+    /// start of the run directories: <out>-seed<S> (default: runs/<config name>-seed<S>).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Override the config's seed.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "seeds")]
     seed: Option<u64>,
+    /// Run the experiment once per seed, side by side, then print the normalized reward's mean
+    /// ± std over them: a list (`0,1,2`) or a range (`0-4`).
+    #[arg(long, value_parser = parse_seeds)]
+    seeds: Option<Seeds>,
+}
+
+/// The seeds of `--seeds`.
+#[derive(Clone, Debug)]
+pub struct Seeds(Vec<u64>);
+
+fn parse_seeds(text: &str) -> Result<Seeds, String> {
+    let bad = || format!("invalid seeds {text:?}: give a list (0,1,2) or a range (0-4)");
+    let seeds: Vec<u64> = match text.split_once('-') {
+        Some((a, b)) => {
+            let (a, b): (u64, u64) = (
+                a.trim().parse().map_err(|_| bad())?,
+                b.trim().parse().map_err(|_| bad())?,
+            );
+            if a > b {
+                return Err(bad());
+            }
+            (a..=b).collect()
+        }
+        None => text
+            .split(',')
+            .map(|s| s.trim().parse().map_err(|_| bad()))
+            .collect::<Result<_, _>>()?,
+    };
+    let mut unique = seeds.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    if unique.len() != seeds.len() {
+        return Err(format!("seeds {text:?} name a seed twice"));
+    }
+    Ok(Seeds(seeds))
 }
 
 pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
@@ -114,14 +150,75 @@ pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
     if threads.is_some() {
         config.threads = threads;
     }
-    let out = args.out.unwrap_or_else(|| {
+    let base = args.out.clone().unwrap_or_else(|| {
         let stem = args
             .config
             .file_stem()
             .map_or("run".into(), |s| s.to_string_lossy().into_owned());
-        PathBuf::from("runs").join(format!("{stem}-seed{}", config.seed))
+        PathBuf::from("runs").join(stem)
     });
-    execute(&config, &out)
+    let out_of = |seed: u64| {
+        let mut name = base.as_os_str().to_os_string();
+        name.push(format!("-seed{seed}"));
+        PathBuf::from(name)
+    };
+    match args.seeds {
+        None => {
+            let out = args.out.clone().unwrap_or_else(|| out_of(config.seed));
+            execute(&config, &out)
+        }
+        Some(Seeds(seeds)) => run_seeds(&config, &seeds, out_of),
+    }
+}
+
+/// Each seed's run in its own directory, in parallel (each run's result does not depend on
+/// the threads it gets), each with its own progress line; then the table over the seeds. A
+/// seed that fails does not stop the others; the command fails after the table, naming it.
+fn run_seeds(
+    config: &ExperimentConfig,
+    seeds: &[u64],
+    out_of: impl Fn(u64) -> PathBuf + Sync,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let multi = indicatif::MultiProgress::new();
+    let outcomes: Vec<(u64, PathBuf, Result<()>)> = seeds
+        .par_iter()
+        .map(|&seed| {
+            let mut config = config.clone();
+            config.seed = seed;
+            let out = out_of(seed);
+            let mut bar = Bar::new();
+            bar.0 = multi.add(bar.0);
+            bar.0.set_prefix(format!("seed {seed}: "));
+            let result = experiment::run(&config, &out, &mut bar)
+                .map(|_| ())
+                .map_err(anyhow::Error::from);
+            bar.0.finish_and_clear();
+            (seed, out, result)
+        })
+        .collect();
+    let mut runs = Vec::new();
+    let mut failed = Vec::new();
+    for (seed, out, result) in outcomes {
+        match result {
+            Ok(()) => runs.push(bco_report::Run::load(&out)?),
+            Err(e) => failed.push(format!("seed {seed} ({}): {e:#}", out.display())),
+        }
+    }
+    println!("{} on {}: {} seeds", config.algo, config.env, seeds.len());
+    if !runs.is_empty() {
+        print!("{}", bco_report::table(&bco_report::group(runs)));
+    }
+    if !failed.is_empty() {
+        anyhow::bail!(
+            "{} of {} seeds failed (the others' runs are complete; run the same command again to \
+             resume):\n{}",
+            failed.len(),
+            seeds.len(),
+            failed.join("\n")
+        );
+    }
+    Ok(())
 }
 
 fn execute(config: &ExperimentConfig, out: &std::path::Path) -> Result<()> {
@@ -169,7 +266,7 @@ impl Bar {
     fn new() -> Self {
         let bar = ProgressBar::new_spinner();
         bar.set_style(
-            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {prefix}{msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_spinner()),
         );
         bar.enable_steady_tick(std::time::Duration::from_millis(200));
@@ -181,8 +278,13 @@ impl Observer for Bar {
     fn iteration_done(&mut self, state: &State) -> Result<(), bco::Error> {
         if let Some(r) = state.records.last() {
             self.0.println(format!(
-                "iteration {:>3}: normalized reward {:.3} (return {:.1} ± {:.1}), {} env steps",
-                r.iteration, r.normalized_reward, r.return_mean, r.return_std, r.env_steps
+                "{}iteration {:>3}: normalized reward {:.3} (return {:.1} ± {:.1}), {} env steps",
+                self.0.prefix(),
+                r.iteration,
+                r.normalized_reward,
+                r.return_mean,
+                r.return_std,
+                r.env_steps
             ));
         }
         Ok(())

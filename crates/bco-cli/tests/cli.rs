@@ -562,7 +562,73 @@ fn train_report_and_eval_a_checkpoint() {
         &["different config"],
     );
     let report = run(&["report", bc_s]);
-    assert!(report.contains("bc K=5 seed 0"), "{report}");
+    assert!(report.contains("bc K=5 (seed 0)"), "{report}");
+    // Seeds of one config side by side, then their mean ± std, a CSV and a plot.
+    let config = write(
+        dir.path(),
+        "bc.toml",
+        &format!(
+            "algo = \"bc\"\nenv = \"MountainCar-v0\"\ndemos = {demos_s:?}\nlabeled = 3\nseed = 0\n\
+             [bc]\neval_episodes = 10\n"
+        ),
+    );
+    let base = dir.path().join("sweep/bc");
+    let out = run(&[
+        "run",
+        config.to_str().unwrap(),
+        "--seeds",
+        "0-2",
+        "--out",
+        base.to_str().unwrap(),
+    ]);
+    assert!(
+        out.contains("bc K=3 (3 seeds)") && out.contains(" ± "),
+        "{out}"
+    );
+    let seed_dirs: Vec<String> = (0..3)
+        .map(|s| {
+            dir.path()
+                .join(format!("sweep/bc-seed{s}"))
+                .display()
+                .to_string()
+        })
+        .collect();
+    for d in &seed_dirs {
+        assert!(Path::new(d).join("progress.csv").exists(), "{d}");
+    }
+    let (csv_path, svg_path) = (dir.path().join("r.csv"), dir.path().join("r.svg"));
+    let mut args: Vec<&str> = vec!["report"];
+    args.extend(seed_dirs.iter().map(String::as_str));
+    args.extend([
+        bc_s,
+        "--csv",
+        csv_path.to_str().unwrap(),
+        "--plot",
+        svg_path.to_str().unwrap(),
+    ]);
+    let report = run(&args);
+    assert!(
+        report.contains("bc K=3 (3 seeds)") && report.contains("bc K=5 (seed 0)"),
+        "{report}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv_path).unwrap().lines().count(),
+        3
+    );
+    assert!(
+        std::fs::read_to_string(&svg_path)
+            .unwrap()
+            .contains("bc K=3 (3 seeds)")
+    );
+    fails(
+        &["run", config.to_str().unwrap(), "--seeds", "3-1"],
+        &["invalid seeds", "0-4"],
+    );
+    fails(&["report", demos_s], &["not a run directory", "bco run"]);
+    fails(
+        &["report", bc_s, "--plot", "x.svg", "--x", "epochs"],
+        &["iteration", "env-steps"],
+    );
     let checkpoint = bc.join("checkpoints/policy.safetensors");
     let eval = run(&[
         "eval",

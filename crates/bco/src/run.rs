@@ -226,7 +226,7 @@ impl RunDir {
 }
 
 /// Compare configs on what changes results (`threads` does not).
-fn comparable(config: &ExperimentConfig) -> String {
+pub fn comparable(config: &ExperimentConfig) -> String {
     let mut c = config.clone();
     c.threads = None;
     c.to_toml()
@@ -241,7 +241,8 @@ pub fn read_progress(path: &Path) -> Result<Vec<IterationRecord>, Error> {
         .map_err(|e| run_error(path, format!("corrupt progress file: {e}")))
 }
 
-fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<(), Error> {
+/// Write `progress.csv` (atomically).
+pub fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<(), Error> {
     let mut writer = csv::Writer::from_writer(Vec::new());
     for r in records {
         writer.serialize(r).map_err(|e| run_error(path, e))?;
