@@ -21,7 +21,8 @@ use clap::{Parser, Subcommand};
 #[derive(Parser, Debug)]
 #[command(name = "bco", version, about, long_about = None)]
 struct Cli {
-    /// Worker threads for rollouts (default: all cores).
+    /// Worker threads for rollouts, and for the seeds `bco run --seeds` runs side by side
+    /// (default: all cores).
     #[arg(long, global = true)]
     threads: Option<usize>,
     #[command(subcommand)]

@@ -167,36 +167,44 @@ pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
             let out = args.out.clone().unwrap_or_else(|| out_of(config.seed));
             execute(&config, &out)
         }
-        Some(Seeds(seeds)) => run_seeds(&config, &seeds, out_of),
+        Some(Seeds(seeds)) => run_seeds(&config, &seeds, threads, out_of),
     }
 }
 
-/// Each seed's run in its own directory, in parallel (each run's result does not depend on
-/// the threads it gets), each with its own progress line; then the table over the seeds. A
-/// seed that fails does not stop the others; the command fails after the table, naming it.
+/// Each seed's run in its own directory, in parallel (`threads` of them at a time, default
+/// all cores; each run's result does not depend on the threads it gets), each with its own
+/// progress line; then the table over the seeds. A seed that fails does not stop the others;
+/// the command fails after the table, naming it.
 fn run_seeds(
     config: &ExperimentConfig,
     seeds: &[u64],
+    threads: Option<usize>,
     out_of: impl Fn(u64) -> PathBuf + Sync,
 ) -> Result<()> {
     use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .context("cannot start the worker threads")?;
     let multi = indicatif::MultiProgress::new();
-    let outcomes: Vec<(u64, PathBuf, Result<()>)> = seeds
-        .par_iter()
-        .map(|&seed| {
-            let mut config = config.clone();
-            config.seed = seed;
-            let out = out_of(seed);
-            let mut bar = Bar::new();
-            bar.0 = multi.add(bar.0);
-            bar.0.set_prefix(format!("seed {seed}: "));
-            let result = experiment::run(&config, &out, &mut bar)
-                .map(|_| ())
-                .map_err(anyhow::Error::from);
-            bar.0.finish_and_clear();
-            (seed, out, result)
-        })
-        .collect();
+    let outcomes: Vec<(u64, PathBuf, Result<()>)> = pool.install(|| {
+        seeds
+            .par_iter()
+            .map(|&seed| {
+                let mut config = config.clone();
+                config.seed = seed;
+                let out = out_of(seed);
+                let mut bar = Bar::new();
+                bar.0 = multi.add(bar.0);
+                bar.0.set_prefix(format!("seed {seed}: "));
+                let result = experiment::run(&config, &out, &mut bar)
+                    .map(|_| ())
+                    .map_err(anyhow::Error::from);
+                bar.0.finish_and_clear();
+                (seed, out, result)
+            })
+            .collect()
+    });
     let mut runs = Vec::new();
     let mut failed = Vec::new();
     for (seed, out, result) in outcomes {
