@@ -29,6 +29,20 @@ impl std::str::FromStr for XAxis {
     }
 }
 
+/// Matplotlib's default colours ("tab10"), the ones readers of RL papers know.
+const TAB10: [(u8, u8, u8); 10] = [
+    (0x1f, 0x77, 0xb4),
+    (0xff, 0x7f, 0x0e),
+    (0x2c, 0xa0, 0x2c),
+    (0xd6, 0x27, 0x28),
+    (0x94, 0x67, 0xbd),
+    (0x8c, 0x56, 0x4b),
+    (0xe3, 0x77, 0xc2),
+    (0x7f, 0x7f, 0x7f),
+    (0xbc, 0xbd, 0x22),
+    (0x17, 0xbe, 0xcf),
+];
+
 fn plot_error(e: impl std::fmt::Display) -> ReportError {
     ReportError::Plot(e.to_string())
 }
@@ -97,7 +111,8 @@ pub fn plot_svg(
             .draw()
             .map_err(plot_error)?;
         for (i, g) in groups.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
+            let (r, g_, b) = TAB10[i % TAB10.len()];
+            let color = RGBColor(r, g_, b).to_rgba();
             let seeds = match g.runs.len() {
                 1 => "1 seed".to_string(),
                 n => format!("{n} seeds"),
