@@ -49,6 +49,10 @@ pub struct BcoStarConfig {
     /// Continue each inverse model fit from the previous one's weights (the paper's short
     /// 50-epoch retraining) instead of from scratch.
     pub warm_start_inverse: bool,
+    /// Caps every fit after iteration 0 at this many epochs (the paper on MuJoCo: "besides the
+    /// initial model, we train all of the models for 50 epochs"); none: the nets' own
+    /// `max_epochs` throughout.
+    pub retrain_max_epochs: Option<usize>,
     /// Evaluation episodes per iteration (the paper: 500 on MountainCar, 50 on MuJoCo).
     pub eval_episodes: usize,
     /// The policy network: two ReLU layers of 300 and 200, 30% validation.
@@ -75,6 +79,7 @@ impl Default for BcoStarConfig {
             exploration_epsilon: None,
             exploration_noise_variance: None,
             warm_start_inverse: false,
+            retrain_max_epochs: None,
             eval_episodes: 50,
             policy_net: NetConfig::default(),
             inverse_net: NetConfig::default(),
@@ -90,6 +95,9 @@ impl BcoStarConfig {
         }
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1");
+        }
+        if self.retrain_max_epochs == Some(0) {
+            return bad("retrain_max_epochs must be at least 1 (or left out)");
         }
         self.exploration()?;
         self.policy_net.validate()?;
@@ -119,6 +127,14 @@ pub fn train(
     while state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {
         let i = state.next_iteration;
         let start = Instant::now();
+        // After the initial models, the paper's short retraining (if asked for).
+        let net = |net: &NetConfig| match config.retrain_max_epochs {
+            Some(max_epochs) if i > 0 => NetConfig {
+                max_epochs,
+                ..net.clone()
+            },
+            _ => net.clone(),
+        };
 
         // Line 4: improve M by modelLearning(D), D = D0 + the policy's rollouts.
         observer.status(&format!("iteration {i}: inverse dynamics model"));
@@ -126,7 +142,7 @@ pub fn train(
         let mut rng = stage_rng(seed, Stage::InverseFit, i);
         let (inverse, inverse_fit) = algo::fit_inverse(
             &[d0, &state.interactions],
-            &config.inverse_net,
+            &net(&config.inverse_net),
             init,
             &mut rng,
             observer,
@@ -144,7 +160,7 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let policy = algo::fit_policy(&training, &config.policy_net, &mut rng, observer)?;
+        let policy = algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?;
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

@@ -232,6 +232,19 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     s.inverse_net.max_epochs = 20;
     let whole = experiment::run(&c, &dir.path().join("whole"), &mut NoObserver).unwrap();
     let part = dir.path().join("part");
+    // The paper's short retraining after iteration 0 caps every later fit, not the first.
+    let mut short = c.clone();
+    short.bco_star.as_mut().unwrap().retrain_max_epochs = Some(2);
+    let capped = experiment::run(&short, &dir.path().join("short"), &mut NoObserver).unwrap();
+    let (first, later) = capped.state.records.split_first().unwrap();
+    assert!(first.policy_epochs > 2, "{first:?}");
+    assert!(!later.is_empty());
+    for r in later {
+        assert!(
+            r.policy_epochs <= 2 && r.inverse_epochs.is_some_and(|e| e <= 2),
+            "{r:?}"
+        );
+    }
     assert!(experiment::run(&c, &part, &mut Interrupt { after: 2 }).is_err());
     let progress = bco::run::read_progress(&part.join("progress.csv")).unwrap();
     assert_eq!(
@@ -294,6 +307,9 @@ fn bad_input_gives_clear_errors() {
     let mut c = config(Algo::BcoStar, &d, 1);
     c.bco_star.as_mut().unwrap().rollouts_per_iteration = 0;
     assert!(msg(&c, "e").contains("rollouts_per_iteration"));
+    let mut c = config(Algo::BcoStar, &d, 1);
+    c.bco_star.as_mut().unwrap().retrain_max_epochs = Some(0);
+    assert!(msg(&c, "e2").contains("retrain_max_epochs"));
     // An unknown key in a TOML config names the key.
     let err = ExperimentConfig::from_toml(
         "algo = \"bc\"\nenv = \"MountainCar-v0\"\ndemos = \"x\"\nlabeled = 1\nseed = 0\nrollouts = 3\n",
