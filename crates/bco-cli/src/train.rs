@@ -201,8 +201,13 @@ fn run_seeds(
                     let mut bar = Bar::new();
                     bar.0 = multi.add(bar.0);
                     bar.0.set_prefix(format!("seed {seed}: "));
+                    // The finished run's records, as `bco report` would read them back.
                     let result = experiment::run(&config, &out, &mut bar)
-                        .map(|_| ())
+                        .map(|outcome| bco_report::Run {
+                            dir: out.clone(),
+                            config: config.clone(),
+                            records: outcome.state.records,
+                        })
                         .map_err(anyhow::Error::from);
                     bar.0.finish_and_clear();
                     if let Ok(mut done) = done.lock() {
@@ -212,7 +217,7 @@ fn run_seeds(
             });
         }
     });
-    let mut outcomes: Vec<(u64, PathBuf, Result<()>)> = done
+    let mut outcomes: Vec<(u64, PathBuf, Result<bco_report::Run>)> = done
         .into_inner()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
     // In the order the seeds were given, whatever order they finished in.
@@ -221,7 +226,7 @@ fn run_seeds(
     let mut failed = Vec::new();
     for (seed, out, result) in outcomes {
         match result {
-            Ok(()) => runs.push(bco_report::Run::load(&out)?),
+            Ok(run) => runs.push(run),
             Err(e) => failed.push(format!("seed {seed} ({}): {e:#}", out.display())),
         }
     }
