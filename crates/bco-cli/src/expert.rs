@@ -97,7 +97,7 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     set!(args.device, config.dqn.device);
     set!(args.device, config.ppo.device);
     let mut run = ExpertRun::open(&args.out, &config)?;
-    run.eval_threads = threads;
+    run.threads = threads;
     let mut bar = Bar::new(config.total_steps);
     let summary = match config.algo.as_str() {
         "dqn" => dqn::train(&mut run, &config.dqn, &mut bar)?,

@@ -1,4 +1,5 @@
-//! Experts (SAC, DQN): an interrupted and resumed run is the uninterrupted one, bit for bit;
+//! Experts (SAC, DQN): an interrupted and resumed run is the uninterrupted one, bit for bit
+//! (and SAC on two threads the one on one);
 //! SAC learns Pendulum-v1 and DQN MountainCar-v0; bad settings are refused with a clear error.
 
 use std::path::Path;
@@ -29,8 +30,12 @@ fn small(total_steps: u64) -> ExpertConfig {
 }
 
 fn train(dir: &Path, cfg: &ExpertConfig) -> bco::rl::run::ExpertSummary {
+    train_on(dir, cfg, 1)
+}
+
+fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco::rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
-    run.eval_threads = Some(1);
+    run.threads = Some(threads);
     match cfg.algo.as_str() {
         "dqn" => dqn::train(&mut run, &cfg.dqn, &mut Quiet).expect("train"),
         "ppo" => ppo::train(&mut run, &cfg.ppo, &mut Quiet).expect("train"),
@@ -80,7 +85,7 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     // steps, or after 300), then goes on from that checkpoint, redoing the steps after it.
     let cfg = small_dqn(1600);
     let mut run = ExpertRun::open(&b, &cfg).expect("open");
-    run.eval_threads = Some(1);
+    run.threads = Some(1);
     let err = dqn::train(&mut run, &cfg.dqn, &mut StopAt(700)).expect_err("interrupted");
     assert!(matches!(err, bco::Error::Interrupted(700)), "{err}");
     train(&b, &cfg);
@@ -194,6 +199,22 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
 }
 
 #[test]
+fn sac_on_two_threads_gives_the_bits_of_one() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let one = train_on(&a, &small(800), 1);
+    let two = train_on(&b, &small(800), 2);
+    assert_eq!(progress(&a), progress(&b));
+    let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("policy a");
+    let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("policy b");
+    assert_eq!(
+        pa, pb,
+        "the twin critics on two threads changed the weights"
+    );
+    assert_eq!(one.final_eval, two.final_eval);
+}
+
+#[test]
 fn a_run_directory_with_another_config_is_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path().join("run");
@@ -301,7 +322,7 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         let cfg = small_ppo(env);
         train(&a, &cfg);
         let mut run = ExpertRun::open(&b, &cfg).expect("open");
-        run.eval_threads = Some(1);
+        run.threads = Some(1);
         let err = ppo::train(&mut run, &cfg.ppo, &mut StopAt(1000)).expect_err("interrupted");
         assert!(matches!(err, bco::Error::Interrupted(1024)), "{err}");
         train(&b, &cfg);

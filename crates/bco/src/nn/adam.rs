@@ -45,6 +45,52 @@ fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
         .expect("FusedAdam::step checked that every tensor is f32")
 }
 
+/// The per-step scalars of [`adam_loop`].
+struct Constants {
+    beta_1: f32,
+    beta_2: f32,
+    f1: f32,
+    f2: f32,
+    combined_factor: f32,
+    eps: f32,
+    lr: f32,
+}
+
+/// burn's Adam update, element by element, operation for operation.
+#[inline(always)]
+fn adam_elements(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
+    for (((p, &g), m), v) in param.iter_mut().zip(grad).zip(m).zip(v) {
+        *m = *m * c.beta_1 + g * c.f1;
+        *v = *v * c.beta_2 + (g * g) * c.f2;
+        let delta = (*m * c.combined_factor) / (v.sqrt() + c.eps);
+        *p -= delta * c.lr;
+    }
+}
+
+/// [`adam_elements`] compiled for AVX-512 (16 lanes of the same IEEE operations: Rust never
+/// contracts a multiply and an add into an FMA, so the bits are those of the scalar loop).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn adam_elements_avx512(
+    param: &mut [f32],
+    grad: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    c: &Constants,
+) {
+    adam_elements(param, grad, m, v, c)
+}
+
+fn adam_loop(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked on the line above).
+        unsafe { adam_elements_avx512(param, grad, m, v, c) };
+        return;
+    }
+    adam_elements(param, grad, m, v, c)
+}
+
 impl Optimizer for FusedAdam {
     type State<const D: usize> = AdamState<D>;
 
@@ -85,15 +131,17 @@ impl Optimizer for FusedAdam {
         let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
         let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32));
         let eps = self.epsilon * bias_correction2_sqrt;
-        let lr = lr as f32;
-        let (f1, f2) = (1.0 - self.beta_1, 1.0 - self.beta_2);
+        let c = Constants {
+            beta_1: self.beta_1,
+            beta_2: self.beta_2,
+            f1: 1.0 - self.beta_1,
+            f2: 1.0 - self.beta_2,
+            combined_factor,
+            eps,
+            lr: lr as f32,
+        };
         let _flush = super::FlushSubnormals::new();
-        for (((p, &g), m), v) in param.iter_mut().zip(&grad).zip(&mut m).zip(&mut v) {
-            *m = *m * self.beta_1 + g * f1;
-            *v = *v * self.beta_2 + (g * g) * f2;
-            let delta = (*m * combined_factor) / (v.sqrt() + eps);
-            *p -= delta * lr;
-        }
+        adam_loop(&mut param, &grad, &mut m, &mut v, &c);
         let tensor =
             |values: Vec<f32>| Tensor::from_data(TensorData::new(values, shape.clone()), &device);
         let state = AdamState::new(AdaptiveMomentumState::new(time, tensor(m), tensor(v)));

@@ -12,6 +12,7 @@
 //! `bco demos collect --expert` load like any other network file.
 
 pub mod dqn;
+mod pair;
 pub mod ppo;
 mod replay;
 pub mod run;

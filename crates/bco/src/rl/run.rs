@@ -421,8 +421,9 @@ impl ExpertObserver for Quiet {}
 pub struct ExpertRun {
     pub path: PathBuf,
     pub config: ExpertConfig,
-    /// Threads for evaluation episodes (`None`: rayon's default).
-    pub eval_threads: Option<usize>,
+    /// Threads for evaluation episodes and for SAC's twin critics (`None`: every core); the
+    /// numbers do not depend on it.
+    pub threads: Option<usize>,
 }
 
 fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
@@ -459,7 +460,7 @@ impl ExpertRun {
         let run = Self {
             path: path.to_path_buf(),
             config: config.clone(),
-            eval_threads: None,
+            threads: None,
         };
         let config_path = run.config_path();
         match std::fs::read_to_string(&config_path) {
@@ -551,7 +552,7 @@ impl ExpertRun {
         let env = self.config.env.clone();
         let policy = NetPolicy::new(policy.clone());
         let rollout = RolloutConfig {
-            threads: self.eval_threads,
+            threads: self.threads,
             ..RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET))
         };
         let make = || bco_envs::make(&env).expect("the env id was checked when the run opened");

@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use bco_envs::{Action, Env, Space};
 
+use super::pair::Pair;
 use super::run::{
     Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
     episode_reset_seed,
@@ -125,11 +126,6 @@ impl TwinCritic {
     fn forward(&self, sa: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         (self.q1.forward(sa.clone()), self.q2.forward(sa))
     }
-
-    fn min_q(&self, sa: Tensor<2>) -> Tensor<2> {
-        let (q1, q2) = self.forward(sa);
-        q1.min_pair(q2)
-    }
 }
 
 /// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
@@ -184,6 +180,8 @@ pub struct Sac {
     pub ent_coef_optim: ScalarAdam,
     /// Gradient steps taken.
     pub gradient_steps: u64,
+    /// A second thread for the twin critics ([`Sac::set_threads`]); `None`: one thread.
+    pair: Option<Pair>,
 }
 
 /// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
@@ -312,6 +310,7 @@ impl Sac {
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
+            pair: None,
             low,
             high,
             ad,
@@ -423,16 +422,54 @@ impl Sac {
 
     /// One gradient step on `batch` (actions scaled to `[-1, 1]`); the noise comes from `rng`.
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<Losses, Error> {
+        let n = batch.size * self.act_dim;
+        let (eps, eps_next) = (normals(n, rng), normals(n, rng));
+        self.gradient_step(batch, eps, eps_next)
+    }
+
+    /// Work on the twin critics on two threads (and the actor's beside them) when `threads` is
+    /// at least 2 (`None`: every core). The numbers are the same bits either way: each thread
+    /// computes what the single thread would, in the same order.
+    pub fn set_threads(&mut self, threads: Option<usize>) {
+        let threads =
+            threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        self.pair = if threads >= 2 { Pair::new() } else { None };
+    }
+
+    /// [`Sac::update`] with its noise drawn.
+    fn gradient_step(
+        &mut self,
+        batch: &Batch,
+        eps: Vec<f32>,
+        eps_next: Vec<f32>,
+    ) -> Result<Losses, Error> {
+        let par = self.pair.as_ref();
         let _flush = crate::nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
         let (ad, plain) = (&self.ad, &self.plain);
         let obs = tensor2(batch.obs.clone(), b, o, ad);
-        let actions = tensor2(batch.actions.clone(), b, a, ad);
-        let eps = tensor2(normals(b * a, rng), b, a, ad);
-        let eps_next = tensor2(normals(b * a, rng), b, a, plain);
+        let sa = Tensor::cat(
+            vec![obs.clone(), tensor2(batch.actions.clone(), b, a, ad)],
+            1,
+        );
+        let eps = tensor2(eps, b, a, ad);
+        let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
+        let eps_next = tensor2(eps_next, b, a, plain);
 
-        // 1. a~ ~ pi(.|s), reparameterized.
-        let (a_pi, log_prob) = sample_actions(&self.actor, obs.clone(), eps, a);
+        // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside them the
+        //    critics' forward pass of step 4 (it needs nothing from steps 1-3).
+        let (actor, critic) = (&self.actor, &self.critic);
+        let (((a_pi, log_prob), (a_next, log_prob_next)), (q1, q2)) = both(
+            par,
+            || {
+                let pi = sample_actions(actor, obs.clone(), eps, a);
+                (
+                    pi,
+                    sample_actions(&actor.valid(), next_obs.clone(), eps_next, a),
+                )
+            },
+            || critic.forward(sa),
+        );
 
         // 2. The entropy coefficient this step uses, then its update.
         let ent_coef = self.log_ent_coef.exp();
@@ -445,13 +482,14 @@ impl Sac {
         }
 
         // 3. The soft Bellman target, without gradients.
-        let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
-        let (a_next, log_prob_next) =
-            sample_actions(&self.actor.valid(), next_obs.clone(), eps_next, a);
-        let q_next = self
-            .critic_target
-            .min_q(Tensor::cat(vec![next_obs, a_next], 1))
-            - log_prob_next.mul_scalar(ent_coef);
+        let sa_next = Tensor::cat(vec![next_obs, a_next], 1);
+        let target = &self.critic_target;
+        let (q1_next, q2_next) = both(
+            par,
+            || target.q1.forward(sa_next.clone()),
+            || target.q2.forward(sa_next.clone()),
+        );
+        let q_next = q1_next.min_pair(q2_next) - log_prob_next.mul_scalar(ent_coef);
         let reward = tensor2(batch.rewards.clone(), b, 1, plain);
         let not_done = tensor2(batch.terminated.clone(), b, 1, plain)
             .neg()
@@ -459,41 +497,79 @@ impl Sac {
         let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
         let y = Tensor::<2>::from_data(y.into_data(), ad);
 
-        // 4. Critics.
-        let (q1, q2) = self
-            .critic
-            .forward(Tensor::cat(vec![obs.clone(), actions], 1));
-        let critic_loss =
-            ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
-        let critic_loss_value = read(critic_loss.clone().detach())?[0] as f64;
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
+        // 4. Critics: 0.5 * sum_i mean (Q_i - y)^2, each critic's half on its own thread (its
+        //    gradient is its own term's), then one Adam step on both.
+        let half_loss = |q: Tensor<2>, net: &BurnMlp| -> Result<(f32, GradientsParams), Error> {
+            let _flush = crate::nn::FlushSubnormals::new();
+            let mse = (q - y.clone()).square().mean();
+            let value = read(mse.clone().detach())?[0];
+            let grads = mse.mul_scalar(0.5).backward();
+            Ok((value, GradientsParams::from_grads(grads, net)))
+        };
+        let (r1, r2) = both(
+            par,
+            || half_loss(q1, &critic.q1),
+            || half_loss(q2, &critic.q2),
+        );
+        let ((mse1, mut grads), (mse2, mut grads2)) = (r1?, r2?);
+        critic.q2.move_grads(&mut grads2, &mut grads);
+        let critic_loss_value = ((mse1 + mse2) * 0.5) as f64;
         self.critic = self
             .critic_optim
             .step(self.cfg.learning_rate, self.critic.clone(), grads);
 
-        // 5. Actor, against the updated critics held fixed.
+        // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
+        //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; the actor's
+        //    backward pass then takes the minimum's (a surrogate `a~ . dQ/da~` carries it:
+        //    the same gradient, the same bits).
         let frozen = self.critic.clone().no_grad();
-        let min_q_pi = frozen.min_q(Tensor::cat(vec![obs, a_pi], 1));
-        let actor_loss = (log_prob.mul_scalar(ent_coef) - min_q_pi).mean();
-        let actor_loss_value = read(actor_loss.clone().detach())?[0] as f64;
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        let q_and_slope = |net: &BurnMlp| -> Result<(Tensor<2>, Tensor<2>), Error> {
+            let _flush = crate::nn::FlushSubnormals::new();
+            // A leaf of its own per critic: a shared one would join the two graphs, and one
+            // graph's backward passes run one at a time.
+            let a_leaf = a_pi.clone().detach().require_grad();
+            let q = net.forward(Tensor::cat(vec![obs.clone(), a_leaf.clone()], 1));
+            let grads = q.clone().sum().backward();
+            let slope = a_leaf
+                .grad(&grads)
+                .ok_or_else(|| Error::Config("sac: no gradient reached the actions".into()))?;
+            Ok((q.inner(), slope))
+        };
+        let (r1, r2) = both(par, || q_and_slope(&frozen.q1), || q_and_slope(&frozen.q2));
+        let ((q1_pi, slope1), (q2_pi, slope2)) = (r1?, r2?);
+        // `min_pair`'s choice: Q_2 where it is strictly lower.
+        let second = q2_pi.clone().lower(q1_pi.clone());
+        let slope = slope1.mask_where(second.clone().repeat_dim(1, a), slope2);
+        let min_q_pi = q1_pi.mask_where(second, q2_pi);
+        let weighted_log_prob = log_prob.mul_scalar(ent_coef);
+        let actor_loss = (weighted_log_prob.clone().detach() - min_q_pi).mean();
+        let actor_loss_value = read(actor_loss)?[0] as f64;
+        let surrogate = (weighted_log_prob - (a_pi * slope).sum_dim(1)).mean();
+
+        // 6. Target critics (beside the actor's backward pass: they need only step 4).
+        self.gradient_steps += 1;
+        let update_target = self
+            .gradient_steps
+            .is_multiple_of(self.cfg.target_update_interval as u64);
+        let (tau, source, target) = (self.cfg.tau as f32, &self.critic, &self.critic_target);
+        let (grads, new_target) = both(
+            par,
+            || GradientsParams::from_grads(surrogate.backward(), &self.actor),
+            || {
+                update_target.then(|| {
+                    let source = source.valid();
+                    TwinCritic {
+                        q1: target.q1.clone().polyak(&source.q1, tau),
+                        q2: target.q2.clone().polyak(&source.q2, tau),
+                    }
+                })
+            },
+        );
         self.actor = self
             .actor_optim
             .step(self.cfg.learning_rate, self.actor.clone(), grads);
-
-        // 6. Target critics.
-        self.gradient_steps += 1;
-        if self
-            .gradient_steps
-            .is_multiple_of(self.cfg.target_update_interval as u64)
-        {
-            let tau = self.cfg.tau as f32;
-            let source = self.critic.valid();
-            let target = self.critic_target.clone();
-            self.critic_target = TwinCritic {
-                q1: target.q1.polyak(&source.q1, tau),
-                q2: target.q2.polyak(&source.q2, tau),
-            };
+        if let Some(target) = new_target {
+            self.critic_target = target;
         }
         Ok(Losses {
             critic: critic_loss_value,
@@ -501,6 +577,22 @@ impl Sac {
             ent_coef,
             ent_coef_loss,
         })
+    }
+}
+
+/// `(a(), b())`: side by side on `pair` if there is one, each with subnormals flushed (the
+/// float modes are per thread); one after the other otherwise.
+fn both<RA, RB: Send>(
+    pair: Option<&Pair>,
+    a: impl FnOnce() -> RA,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    match pair {
+        Some(pair) => pair.join(a, || {
+            let _flush = crate::nn::FlushSubnormals::new();
+            b()
+        }),
+        None => (a(), b()),
     }
 }
 
@@ -561,6 +653,7 @@ pub fn train(
             )
         }
     };
+    sac.set_threads(run.threads);
     let mut rng = state.rng();
     let mut batch = Batch::default();
     let mut books = Bookkeeping::new(&state);
