@@ -17,6 +17,24 @@
 # ITERATIONS overrides the config's max_iterations. Every run resumes: run it again after an
 # interruption (with the same settings). THREADS (default: all cores) bounds the runs side by
 # side.
+#
+# BASELINES adds the paper's comparisons (section 5), over the same seeds, to the table and
+# plots; any of:
+#   bco         BCO (Torabi et al.) with as many random-policy interactions as BCO* may take in
+#               all its iterations (BCO_STEPS; default 50,000 on MountainCar, more than any
+#               BCO* run there took, and ITERATIONS (10) x 25 rollouts x 1000 steps on
+#               HalfCheetah and Ant);
+#   gail, gaifo GAIL on the 30 demonstrations with their actions, GAIfO on their observations,
+#               10^6 environment steps each (the budget the paper gives them);
+#   value-dice  Value-DICE on 3 (Ant) or 15 (HalfCheetah) labeled demonstrations, as the paper
+#               (continuous actions only; about 2 hours a run here).
+#   BASELINES="bco gail gaifo" SEEDS=0-2 tools/figure.sh halfcheetah
+#
+# POLICY_EPOCHS=N trains every policy (BC's, BCO*'s, BCO's) for N epochs on all its samples,
+# without a validation split, as the paper does (5000 epochs); by default a policy trains with
+# early stopping on a 30% validation split (patience 50), which on MountainCar keeps BC from
+# few demonstrations well below what the fixed 5000 epochs reach (docs/results/mountaincar).
+# Use another OUT for it: the runs' configs differ.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ENV_NAME=${1:?usage: tools/figure.sh mountaincar|halfcheetah|ant}
@@ -40,6 +58,12 @@ SEEDS=${SEEDS:-0-4}
 ITERATIONS=${ITERATIONS:-}
 OUT=${OUT:-runs/figures/$ENV_NAME}
 THREADS=${THREADS:-}
+BASELINES=${BASELINES:-}
+POLICY_EPOCHS=${POLICY_EPOCHS:-}
+# BCO*'s most: its iterations x 25 rollouts x the episode limit (MountainCar's runs stop on
+# their patience well before 20 iterations: 50,000 is more than any of them took).
+if [ "$ENV_NAME" = mountaincar ]; then bco_steps=50000; else bco_steps=$((${ITERATIONS:-10} * 25 * 1000)); fi
+BCO_STEPS=${BCO_STEPS:-$bco_steps}
 cargo build --release --locked -p bco-cli >/dev/null 2>&1 || cargo build --release --locked -p bco-cli
 BCO=target/release/bco
 threads=()
@@ -50,16 +74,11 @@ if [ ! -f "$OUT/demos/data/main_data.hdf5" ]; then
   $BCO demos collect --env "$ENV_ID" "${expert[@]}" --episodes 30 --seed 0 --out "$OUT/demos"
 fi
 
-star() { # NAME K
-  local iterations=()
-  [ -n "$ITERATIONS" ] && iterations=(-e "s|^max_iterations = .*|max_iterations = $ITERATIONS|")
-  sed -e "s|^demos = .*|demos = \"$OUT/demos\"|" -e "s|^labeled = .*|labeled = $2|" \
-    "${iterations[@]}" "configs/$ENV_NAME-paper.toml" >"$OUT/configs/$1.toml"
-}
-bc() { # NAME K
-  cat >"$OUT/configs/$1.toml" <<TOML
-# BC on $2 labeled demonstrations, with the paper's network and evaluation (tools/figure.sh).
-algo = "bc"
+# The paper's settings shared by every generated config.
+preamble() { # ALGO LABELED
+  cat <<TOML
+# $1 on $ENV_ID, the paper's settings (tools/figure.sh).
+algo = "$1"
 env = "$ENV_ID"
 demos = "$OUT/demos"
 demonstrations = 30
@@ -69,19 +88,61 @@ seed = 0
 [normalization]
 $normalization
 seed = 1
+TOML
+}
+net() { # SECTION [policy]
+  local validation=0.3 epochs=5000
+  if [ "${2:-}" = policy ] && [ -n "$POLICY_EPOCHS" ]; then validation=0.0 epochs=$POLICY_EPOCHS; fi
+  cat <<TOML
 
-[bc]
-eval_episodes = $eval_episodes
-
-[bc.policy_net]
+[$1]
 hidden = [300, 200]
 learning_rate = 0.001
 batch_size = 128
-validation_fraction = 0.3
-max_epochs = 5000
+validation_fraction = $validation
+max_epochs = $epochs
 patience = 50
 TOML
 }
+star() { # NAME K
+  local iterations=()
+  [ -n "$ITERATIONS" ] && iterations=(-e "s|^max_iterations = .*|max_iterations = $ITERATIONS|")
+  local policy=()
+  [ -n "$POLICY_EPOCHS" ] && policy=(-e "/^\[bco_star.policy_net\]/,/^\[/{s|^validation_fraction = .*|validation_fraction = 0.0|;s|^max_epochs = .*|max_epochs = $POLICY_EPOCHS|}")
+  sed -e "s|^demos = .*|demos = \"$OUT/demos\"|" -e "s|^labeled = .*|labeled = $2|" \
+    "${iterations[@]}" "${policy[@]}" "configs/$ENV_NAME-paper.toml" >"$OUT/configs/$1.toml"
+}
+bc() { # NAME K
+  { preamble bc "$2"
+    printf '\n[bc]\neval_episodes = %s\n' "$eval_episodes"
+    net bc.policy_net policy; } >"$OUT/configs/$1.toml"
+}
+
+baseline() { # NAME: writes its config
+  local cfg="$OUT/configs/$1.toml"
+  case $1 in
+    bco)
+      { preamble bco 0
+        printf '\n[bco]\npre_demo_steps = %s\neval_episodes = %s\n' "$BCO_STEPS" "$eval_episodes"
+        net bco.policy_net policy
+        net bco.inverse_net; } >"$cfg" ;;
+    gail | gaifo)
+      { preamble "$1" "$([ "$1" = gail ] && echo 30 || echo 0)"
+        printf '\n[%s]\ntotal_steps = 1000000\neval_episodes = %s\n' "$1" "$eval_episodes"; } >"$cfg" ;;
+    value-dice)
+      local k
+      case $ENV_NAME in
+        ant) k=3 ;;
+        halfcheetah) k=15 ;;
+        *) echo "value-dice needs continuous actions: not a baseline for $ENV_NAME" >&2; exit 2 ;;
+      esac
+      { preamble value-dice "$k"
+        printf '\n[value_dice]\neval_episodes = %s\n' "$eval_episodes"; } >"$cfg" ;;
+    *) echo "unknown baseline $1: use bco, gail, gaifo or value-dice" >&2; exit 2 ;;
+  esac
+}
+# Every config first, so that a bad BASELINES fails before hours of runs.
+for b in $BASELINES; do baseline "$b"; done
 
 runs=()
 seed_dirs() { # NAME
@@ -102,6 +163,12 @@ for k in $KS 30; do
   echo "== BC on K=$k labeled demonstrations, seeds $SEEDS"
   $BCO "${threads[@]}" run "$OUT/configs/bc-k$k.toml" --seeds "$SEEDS" --out "$OUT/bc-k$k"
   seed_dirs "bc-k$k"
+done
+
+for b in $BASELINES; do
+  echo "== baseline $b, seeds $SEEDS"
+  $BCO "${threads[@]}" run "$OUT/configs/$b.toml" --seeds "$SEEDS" --out "$OUT/$b"
+  seed_dirs "$b"
 done
 
 echo "== normalized reward (mean ± std over the seeds)"
