@@ -15,7 +15,8 @@
 #   KS=1 SEEDS=0-2 ITERATIONS=5 tools/figure.sh ant
 #
 # ITERATIONS overrides the config's max_iterations. Every run resumes: run it again after an
-# interruption (with the same settings). THREADS (default: all cores) bounds the runs side by
+# interruption (with the same settings), or with a larger ITERATIONS to take finished BCO* runs
+# further. THREADS (default: all cores) bounds the runs side by
 # side.
 #
 # BASELINES adds the paper's comparisons (section 5), over the same seeds, to the table and

@@ -111,6 +111,33 @@ impl BcoStarConfig {
     }
 }
 
+/// Lines 7-9 of iteration `i`: N rollouts of the current policy, appended to D.
+fn add_rollouts(
+    config: &BcoStarConfig,
+    evaluator: &Evaluator,
+    exploration: Option<ActionNoise>,
+    seed: u64,
+    i: usize,
+    state: &mut State,
+) -> Result<(), Error> {
+    let rollout_seed = stage_rng(seed, Stage::Rollouts, i).next_u64();
+    let policy = state
+        .policy
+        .as_ref()
+        .ok_or_else(|| Error::Config("no policy".into()))?;
+    let episodes = algo::rollouts(
+        &evaluator.env_id,
+        policy,
+        exploration,
+        config.rollouts_per_iteration,
+        rollout_seed,
+        evaluator.threads,
+    )?;
+    state.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+    state.interactions.episodes.extend(episodes);
+    Ok(())
+}
+
 /// Run BCO* from `state` (a fresh [`State::new`] or one restored from a run directory) until
 /// it stops; `observer` sees every finished iteration.
 pub fn train(
@@ -124,6 +151,17 @@ pub fn train(
     config.validate()?;
     let exploration = config.exploration()?;
     let d0 = &demos.labeled;
+    // A run that ended at a smaller max_iterations and goes on: the rollouts of its last
+    // iteration were skipped then (the loop ended there), so collect them now, as one run with
+    // this maximum would have.
+    if let Some(last) = state.next_iteration.checked_sub(1)
+        && state.interactions.episodes.len() < state.next_iteration * config.rollouts_per_iteration
+        && state.next_iteration <= config.max_iterations
+        && !state.stalled(config.patience)
+    {
+        observer.status(&format!("iteration {last}: rollouts"));
+        add_rollouts(config, evaluator, exploration, seed, last, &mut state)?;
+    }
     while state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {
         let i = state.next_iteration;
         let start = Instant::now();
@@ -180,21 +218,7 @@ pub fn train(
         // Lines 7-9: generate N rollouts with pi and append them to D, unless the loop ends here.
         if state.next_iteration <= config.max_iterations && !state.stalled(config.patience) {
             observer.status(&format!("iteration {i}: rollouts"));
-            let rollout_seed = stage_rng(seed, Stage::Rollouts, i).next_u64();
-            let policy = state
-                .policy
-                .as_ref()
-                .ok_or_else(|| Error::Config("no policy".into()))?;
-            let episodes = algo::rollouts(
-                &evaluator.env_id,
-                policy,
-                exploration,
-                config.rollouts_per_iteration,
-                rollout_seed,
-                evaluator.threads,
-            )?;
-            state.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
-            state.interactions.episodes.extend(episodes);
+            add_rollouts(config, evaluator, exploration, seed, i, &mut state)?;
         }
         if let Some(last) = state.records.last_mut() {
             last.seconds = start.elapsed().as_secs_f64();

@@ -96,15 +96,22 @@ impl RunDir {
         let run = RunDir {
             path: path.to_path_buf(),
         };
-        let wanted = comparable(config);
+        let wanted = resumable(config);
         match std::fs::read_to_string(run.config_path()) {
             Ok(text) => {
                 let existing = ExperimentConfig::from_toml(&text, &run.config_path())?;
-                if comparable(&existing) != wanted {
+                if resumable(&existing) != wanted {
                     return Err(run_error(
                         path,
-                        "holds a run with a different config (see its config.toml); use another --out, or the same config to resume it",
+                        "holds a run with a different config (see its config.toml); use another --out, or the same config to resume it (BCO*'s max_iterations may grow)",
                     ));
+                }
+                if comparable(&existing) != comparable(config) {
+                    // More iterations: the run goes on, and its config says so from now on.
+                    bco_demos::atomic::write_bytes(
+                        &run.config_path(),
+                        config.to_toml().as_bytes(),
+                    )?;
                 }
             }
             Err(_) => {
@@ -230,6 +237,17 @@ pub fn comparable(config: &ExperimentConfig) -> String {
     let mut c = config.clone();
     c.threads = None;
     c.to_toml()
+}
+
+/// What must match for a run directory to resume with `config`: [`comparable`], except that
+/// BCO*'s `max_iterations` may differ (a run that ended there goes on to the new maximum, as one
+/// run with that maximum would have; one that is ahead stops where it is).
+fn resumable(config: &ExperimentConfig) -> String {
+    let mut c = config.clone();
+    if let Some(star) = c.bco_star.as_mut() {
+        star.max_iterations = 0;
+    }
+    comparable(&c)
 }
 
 /// Read `progress.csv`.

@@ -266,6 +266,26 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     // A finished run started again does nothing more.
     let again = experiment::run(&c, &part, &mut NoObserver).unwrap();
     assert_eq!(again.state.records.len(), 3);
+    // A run that ended at max_iterations = 1 goes on to 2 when asked, to the numbers of the
+    // run that had 2 from the start (the rollouts its last iteration skipped are collected).
+    let grown = dir.path().join("grown");
+    let mut fewer = c.clone();
+    fewer.bco_star.as_mut().unwrap().max_iterations = 1;
+    let first = experiment::run(&fewer, &grown, &mut NoObserver).unwrap();
+    assert_eq!(first.state.records.len(), 2);
+    let more = experiment::run(&c, &grown, &mut NoObserver).unwrap();
+    assert_eq!(strip(&more.state.records), strip(&whole.state.records));
+    assert_eq!(more.state.env_steps, whole.state.env_steps);
+    let saved = std::fs::read_to_string(grown.join("config.toml")).unwrap();
+    assert!(saved.contains("max_iterations = 2"), "{saved}");
+    // Any other change is still refused.
+    let mut other = c.clone();
+    other.bco_star.as_mut().unwrap().rollouts_per_iteration = 5;
+    let err = experiment::run(&other, &grown, &mut NoObserver)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("different config"), "{err}");
 }
 
 #[test]
