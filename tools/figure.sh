@@ -119,8 +119,12 @@ bc() { # NAME K
     net bc.policy_net policy; } >"$OUT/configs/$1.toml"
 }
 
-baseline() { # NAME: writes its config
-  local cfg="$OUT/configs/$1.toml"
+# A baseline's run name: BCO's carries its budget, which follows ITERATIONS.
+baseline_name() { # BASELINE
+  if [ "$1" = bco ]; then echo "bco-pre$BCO_STEPS"; else echo "$1"; fi
+}
+baseline() { # BASELINE: writes its config
+  local cfg="$OUT/configs/$(baseline_name "$1").toml"
   case $1 in
     bco)
       { preamble bco 0
@@ -167,9 +171,10 @@ for k in $KS 30; do
 done
 
 for b in $BASELINES; do
-  echo "== baseline $b, seeds $SEEDS"
-  $BCO "${threads[@]}" run "$OUT/configs/$b.toml" --seeds "$SEEDS" --out "$OUT/$b"
-  seed_dirs "$b"
+  name=$(baseline_name "$b")
+  echo "== baseline $name, seeds $SEEDS"
+  $BCO "${threads[@]}" run "$OUT/configs/$name.toml" --seeds "$SEEDS" --out "$OUT/$name"
+  seed_dirs "$name"
 done
 
 echo "== normalized reward (mean ± std over the seeds)"
