@@ -202,6 +202,21 @@ pub struct EpochProgress {
     pub val_loss: Option<f64>,
 }
 
+/// One layer's parameter gradients ([`BurnMlp::param_grads`]).
+pub(crate) struct LayerGrads {
+    pub weight: (ParamId, Tensor<2>),
+    pub bias: Option<(ParamId, Tensor<1>)>,
+}
+
+impl LayerGrads {
+    pub(crate) fn register_in(self, grads: &mut GradientsParams) {
+        grads.register(self.weight.0, self.weight.1);
+        if let Some((id, g)) = self.bias {
+            grads.register(id, g);
+        }
+    }
+}
+
 /// The burn twin of [`Net`]'s layers, for training.
 #[derive(Module, Debug)]
 pub(crate) struct BurnMlp {
@@ -284,22 +299,24 @@ impl BurnMlp {
     /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
     /// update); both must have the same shape, and `source` is read without gradients.
     pub(crate) fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
-        let mix = |t: &Param<Tensor<2>>, s: &Param<Tensor<2>>| {
-            let v = t.val().mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
-            Param::initialized(t.id, v)
-        };
-        let mix1 = |t: &Param<Tensor<1>>, s: &Param<Tensor<1>>| {
-            let v = t.val().mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
-            Param::initialized(t.id, v)
-        };
+        // `consume`: a weight nobody else holds is updated in place.
+        fn mix<const D: usize>(
+            t: Param<Tensor<D>>,
+            s: &Param<Tensor<D>>,
+            tau: f32,
+        ) -> Param<Tensor<D>> {
+            let (id, t, _) = t.consume();
+            let v = t.mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
+            Param::initialized(id, v)
+        }
         let layers = self
             .layers
-            .iter()
+            .into_iter()
             .zip(&source.layers)
             .map(|(t, s)| Linear {
-                weight: mix(&t.weight, &s.weight),
-                bias: match (&t.bias, &s.bias) {
-                    (Some(tb), Some(sb)) => Some(mix1(tb, sb)),
+                weight: mix(t.weight, &s.weight, tau),
+                bias: match (t.bias, &s.bias) {
+                    (Some(tb), Some(sb)) => Some(mix(tb, sb, tau)),
                     _ => None,
                 },
             })
@@ -343,6 +360,65 @@ impl BurnMlp {
             }
         }
         x
+    }
+
+    /// [`BurnMlp::forward`] keeping what each layer took in (`inputs[k]` entered layer `k`),
+    /// for a backward pass written out with [`BurnMlp::param_grads`] and
+    /// [`BurnMlp::grad_below`]. Call it on a copy without autodiff ([`Module::valid`]).
+    pub(crate) fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
+        let mut inputs = Vec::with_capacity(self.layers.len());
+        let last = self.layers.len() - 1;
+        for (k, layer) in self.layers.iter().enumerate() {
+            inputs.push(x.clone());
+            x = layer.forward(x);
+            if k < last {
+                x = match self.activation {
+                    Activation::Relu => activation::relu(x),
+                    Activation::Tanh => x.tanh(),
+                };
+            }
+        }
+        (inputs, x)
+    }
+
+    /// No layers: a stand-in for a module taken out of its place for a moment.
+    pub(crate) fn empty() -> Self {
+        Self {
+            layers: Vec::new(),
+            activation: Activation::Relu,
+        }
+    }
+
+    pub(crate) fn num_layers(&self) -> usize {
+        self.layers.len()
+    }
+
+    /// Layer `k`'s parameter gradients, given what it took in (`input`) and the gradient at
+    /// its output: `d weight = input^T grad` and `d bias = grad` summed over the rows, each
+    /// with its parameter id. The very operations burn's autodiff runs for a `Linear`
+    /// (`linear_weight_backward`, `linear_bias_backward`), so the same bits.
+    pub(crate) fn param_grads(&self, k: usize, input: Tensor<2>, grad: &Tensor<2>) -> LayerGrads {
+        let layer = &self.layers[k];
+        let out = grad.dims()[1];
+        LayerGrads {
+            weight: (layer.weight.id, input.swap_dims(0, 1).matmul(grad.clone())),
+            bias: layer
+                .bias
+                .as_ref()
+                .map(|b| (b.id, grad.clone().sum_dim(0).reshape([out]))),
+        }
+    }
+
+    /// The gradient at the output of layer `k - 1` (`below`, after its ReLU) from the gradient
+    /// at layer `k`'s output: `grad weight^T` (burn's `linear_x_backward`), times the ReLU's
+    /// slope (1 where `below > 0`, else 0). burn's own ReLU backward gives the same values,
+    /// its zeros signed `+0` where this may give `-0`, which no sum or Adam step tells apart;
+    /// a multiply because flex's `mask_fill` and `sign` are scalar loops (6% of a SAC step).
+    /// ReLU networks only.
+    pub(crate) fn grad_below(&self, k: usize, below: &Tensor<2>, grad: Tensor<2>) -> Tensor<2> {
+        debug_assert_eq!(self.activation, Activation::Relu);
+        let g = grad.matmul(self.layers[k].weight.val().swap_dims(0, 1));
+        g * below.clone().greater_elem(0.0).float()
     }
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved

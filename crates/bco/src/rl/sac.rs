@@ -123,6 +123,14 @@ struct TwinCritic {
 }
 
 impl TwinCritic {
+    /// A stand-in while the optimizer holds the critics.
+    fn empty() -> Self {
+        Self {
+            q1: BurnMlp::empty(),
+            q2: BurnMlp::empty(),
+        }
+    }
+
     fn forward(&self, sa: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         (self.q1.forward(sa.clone()), self.q2.forward(sa))
     }
@@ -211,16 +219,10 @@ fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
 /// `log(sqrt(2 pi))`.
 const HALF_LOG_2PI: f32 = 0.918_938_5;
 
-/// Reparameterized draws from the actor at `obs` (`[B, O]`) with noise `eps` (`[B, A]`):
-/// the squashed actions `[B, A]` and their log-probabilities `[B, 1]`, the tanh correction
-/// `log(1 - tanh(u)^2 + 1e-6)` included (SB3's `TanhBijector`).
-fn sample_actions(
-    actor: &BurnMlp,
-    obs: Tensor<2>,
-    eps: Tensor<2>,
-    act_dim: usize,
-) -> (Tensor<2>, Tensor<2>) {
-    let out = actor.forward(obs);
+/// Reparameterized draws from the actor's outputs `out` (`[B, 2A]`: means, then log stds)
+/// with noise `eps` (`[B, A]`): the squashed actions `[B, A]` and their log-probabilities
+/// `[B, 1]`, the tanh correction `log(1 - tanh(u)^2 + 1e-6)` included (SB3's `TanhBijector`).
+fn sample_actions(out: Tensor<2>, eps: Tensor<2>, act_dim: usize) -> (Tensor<2>, Tensor<2>) {
     let mean = out.clone().narrow(1, 0, act_dim);
     let log_std = out
         .narrow(1, act_dim, act_dim)
@@ -233,6 +235,34 @@ fn sample_actions(
         - HALF_LOG_2PI
         - (a.clone().square().neg().add_scalar(1.0 + 1e-6)).log();
     (a, log_prob.sum_dim(1))
+}
+
+/// The actor's parameter gradients from the gradient `d_out` at its outputs, by hand
+/// ([`BurnMlp::param_grads`], [`BurnMlp::grad_below`]: the same operations, so the same bits,
+/// as burn's autodiff) so that each layer's weight gradient runs on `pair` beside the
+/// gradient passed down to the layer below. `inputs` are what
+/// [`BurnMlp::forward_keeping_inputs`] kept.
+fn actor_backward(
+    pair: Option<&Pair>,
+    actor: &BurnMlp,
+    inputs: &[Tensor<2>],
+    d_out: Tensor<2>,
+) -> GradientsParams {
+    let mut grads = GradientsParams::new();
+    let mut g = d_out;
+    for k in (1..actor.num_layers()).rev() {
+        let (below, layer) = both(
+            pair,
+            || actor.grad_below(k, &inputs[k], g.clone()),
+            || actor.param_grads(k, inputs[k].clone(), &g),
+        );
+        layer.register_in(&mut grads);
+        g = below;
+    }
+    actor
+        .param_grads(0, inputs[0].clone(), &g)
+        .register_in(&mut grads);
+    grads
 }
 
 impl Sac {
@@ -458,15 +488,19 @@ impl Sac {
 
         // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside them the
         //    critics' forward pass of step 4 (it needs nothing from steps 1-3).
-        let (actor, critic) = (&self.actor, &self.critic);
-        let (((a_pi, log_prob), (a_next, log_prob_next)), (q1, q2)) = both(
+        let actor_weights = self.actor.valid();
+        let (actor_plain, critic) = (&actor_weights, &self.critic);
+        //    The actor runs without autodiff, keeping its layers' inputs: its backward pass
+        //    (step 5) is written out, to split it between two threads; autodiff starts at
+        //    its outputs.
+        let ((actor_inputs, out, (a_pi, log_prob), (a_next, log_prob_next)), (q1, q2)) = both(
             par,
             || {
-                let pi = sample_actions(actor, obs.clone(), eps, a);
-                (
-                    pi,
-                    sample_actions(&actor.valid(), next_obs.clone(), eps_next, a),
-                )
+                let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone().inner());
+                let out = Tensor::from_inner(out).require_grad();
+                let pi = sample_actions(out.clone(), eps, a);
+                let next = sample_actions(actor_plain.forward(next_obs.clone()), eps_next, a);
+                (inputs, out, pi, next)
             },
             || critic.forward(sa),
         );
@@ -514,9 +548,12 @@ impl Sac {
         let ((mse1, mut grads), (mse2, mut grads2)) = (r1?, r2?);
         critic.q2.move_grads(&mut grads2, &mut grads);
         let critic_loss_value = ((mse1 + mse2) * 0.5) as f64;
+        // The optimizer gets the only handle on the weights, so that it updates them in place
+        // instead of copying each (a shared tensor is copied on write).
+        let critic = std::mem::replace(&mut self.critic, TwinCritic::empty());
         self.critic = self
             .critic_optim
-            .step(self.cfg.learning_rate, self.critic.clone(), grads);
+            .step(self.cfg.learning_rate, critic, grads);
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
         //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; the actor's
@@ -546,31 +583,39 @@ impl Sac {
         let actor_loss_value = read(actor_loss)?[0] as f64;
         let surrogate = (weighted_log_prob - (a_pi * slope).sum_dim(1)).mean();
 
-        // 6. Target critics (beside the actor's backward pass: they need only step 4).
+        // 6. Target critics (beside the actor's Adam step: they need only step 4).
         self.gradient_steps += 1;
         let update_target = self
             .gradient_steps
             .is_multiple_of(self.cfg.target_update_interval as u64);
-        let (tau, source, target) = (self.cfg.tau as f32, &self.critic, &self.critic_target);
-        let (grads, new_target) = both(
+        let (tau, source) = (self.cfg.tau as f32, &self.critic);
+        // The actor's backward pass: autodiff to its outputs, then through its layers by hand,
+        // each layer's weight gradient beside the gradient passed down.
+        let d_out = out
+            .grad(&surrogate.backward())
+            .ok_or_else(|| Error::Config("sac: no gradient reached the actor".into()))?;
+        let grads = actor_backward(par, actor_plain, &actor_inputs, d_out);
+        // As the critics': the optimizer and the Polyak update get the only handles.
+        drop((actor_inputs, actor_weights));
+        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
+        let (lr, optim) = (self.cfg.learning_rate, &mut self.actor_optim);
+        let target = std::mem::replace(&mut self.critic_target, TwinCritic::empty());
+        let (new_actor, new_target) = both(
             par,
-            || GradientsParams::from_grads(surrogate.backward(), &self.actor),
+            || optim.step(lr, actor, grads),
             || {
-                update_target.then(|| {
-                    let source = source.valid();
-                    TwinCritic {
-                        q1: target.q1.clone().polyak(&source.q1, tau),
-                        q2: target.q2.clone().polyak(&source.q2, tau),
-                    }
-                })
+                if !update_target {
+                    return target;
+                }
+                let source = source.valid();
+                TwinCritic {
+                    q1: target.q1.polyak(&source.q1, tau),
+                    q2: target.q2.polyak(&source.q2, tau),
+                }
             },
         );
-        self.actor = self
-            .actor_optim
-            .step(self.cfg.learning_rate, self.actor.clone(), grads);
-        if let Some(target) = new_target {
-            self.critic_target = target;
-        }
+        self.actor = new_actor;
+        self.critic_target = new_target;
         Ok(Losses {
             critic: critic_loss_value,
             actor: actor_loss_value,
