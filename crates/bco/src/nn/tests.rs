@@ -182,3 +182,63 @@ fn input_gradient_matches_finite_differences() {
         }
     }
 }
+
+/// The backward pass written out ([`BurnMlp::param_grads`], [`BurnMlp::grad_below`]; SAC's
+/// actor uses it) gives burn autodiff's parameter gradients to the bit.
+#[test]
+fn written_out_backward_pass_gives_autodiffs_bits() {
+    use burn::module::Module;
+    use burn::optim::GradientsParams;
+
+    let dims = [17, 64, 48, 12];
+    let net = random_net(&dims, 21);
+    let ad = select_device("cpu").expect("cpu").autodiff();
+    let model = BurnMlp::from_dense_with_ids(&net.layers, &ad, 100);
+    let rows = 40;
+    let x = Tensor::<2>::from_data(
+        TensorData::new(random_inputs(rows, dims[0], 22), [rows, dims[0]]),
+        &ad,
+    );
+    // A loss whose output gradient is a fixed, uneven matrix `c`.
+    let c: Vec<f32> = random_inputs(rows, dims[3], 23);
+    let c_ad = Tensor::<2>::from_data(TensorData::new(c.clone(), [rows, dims[3]]), &ad);
+    let loss = (model.forward(x.clone()) * c_ad).sum();
+    let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
+
+    let plain = model.valid();
+    let (inputs, _) = plain.forward_keeping_inputs(x.inner());
+    let mut g = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &inputs[0].device());
+    let mut by_hand = GradientsParams::new();
+    for k in (0..plain.num_layers()).rev() {
+        plain
+            .param_grads(k, inputs[k].clone(), &g)
+            .register_in(&mut by_hand);
+        if k > 0 {
+            g = plain.grad_below(k, &inputs[k], g);
+        }
+    }
+    let bits = |t: Tensor<1>| -> Vec<u32> {
+        let v: Vec<f32> = t.into_data().try_into_vec().expect("f32");
+        v.iter().map(|x| x.to_bits()).collect()
+    };
+    for k in 0..plain.num_layers() as u64 {
+        let (w, b) = (
+            burn::module::ParamId::from(100 + 2 * k),
+            burn::module::ParamId::from(101 + 2 * k),
+        );
+        let (aw, hw) = (autodiff.remove::<2>(w), by_hand.remove::<2>(w));
+        let (ab, hb) = (autodiff.remove::<1>(b), by_hand.remove::<1>(b));
+        let (aw, hw, ab, hb) = (
+            aw.expect("w"),
+            hw.expect("w"),
+            ab.expect("b"),
+            hb.expect("b"),
+        );
+        assert_eq!(
+            bits(aw.flatten(0, 1)),
+            bits(hw.flatten(0, 1)),
+            "layer {k} weight"
+        );
+        assert_eq!(bits(ab), bits(hb), "layer {k} bias");
+    }
+}
