@@ -349,17 +349,22 @@ impl BurnMlp {
     }
 
     pub(crate) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        for (k, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if k < last {
-                x = match self.activation {
-                    Activation::Relu => activation::relu(x),
-                    Activation::Tanh => x.tanh(),
-                };
-            }
+        for k in 0..self.layers.len() {
+            x = self.layer_forward(k, x);
         }
         x
+    }
+
+    /// Layer `k`, with the hidden-layer nonlinearity after it unless it is the last.
+    fn layer_forward(&self, k: usize, x: Tensor<2>) -> Tensor<2> {
+        let x = self.layers[k].forward(x);
+        if k + 1 == self.layers.len() {
+            return x;
+        }
+        match self.activation {
+            Activation::Relu => activation::relu(x),
+            Activation::Tanh => x.tanh(),
+        }
     }
 
     /// [`BurnMlp::forward`] keeping what each layer took in (`inputs[k]` entered layer `k`),
@@ -367,16 +372,9 @@ impl BurnMlp {
     /// [`BurnMlp::grad_below`]. Call it on a copy without autodiff ([`Module::valid`]).
     pub(crate) fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
         let mut inputs = Vec::with_capacity(self.layers.len());
-        let last = self.layers.len() - 1;
-        for (k, layer) in self.layers.iter().enumerate() {
+        for k in 0..self.layers.len() {
             inputs.push(x.clone());
-            x = layer.forward(x);
-            if k < last {
-                x = match self.activation {
-                    Activation::Relu => activation::relu(x),
-                    Activation::Tanh => x.tanh(),
-                };
-            }
+            x = self.layer_forward(k, x);
         }
         (inputs, x)
     }

@@ -746,3 +746,61 @@ pub fn train(
     state.seconds = books.seconds();
     run.finish(&sac.policy()?, &state)
 }
+
+#[cfg(test)]
+mod tests {
+    use burn::module::{Module, ParamId};
+    use burn::optim::GradientsParams;
+    use burn::tensor::{Tensor, TensorData};
+    use rand::Rng;
+
+    use super::{Pair, actor_backward};
+    use crate::nn::select_device;
+    use crate::nn::train::{BurnMlp, init_layers};
+
+    /// The actor's written-out backward pass gives burn autodiff's parameter gradients to the
+    /// bit, on one thread and on two.
+    #[test]
+    fn actor_backward_gives_autodiffs_bits() {
+        let (dims, rows) = ([17, 64, 48, 12], 40);
+        let mut rng = bco_envs::seeded_rng(21);
+        let layers = init_layers(&dims, &mut rng);
+        let mut uniform =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        let (x, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
+        let ad = select_device("cpu").expect("cpu").autodiff();
+        let model = BurnMlp::from_dense_with_ids(&layers, &ad, 100);
+        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, dims[0]]), &ad);
+        // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
+        let c = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &ad);
+        let loss = (model.forward(x.clone()) * c.clone()).sum();
+        let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
+
+        let plain = model.valid();
+        let (inputs, _) = plain.forward_keeping_inputs(x.inner());
+        let bits = |grads: &mut GradientsParams| -> Vec<Vec<u32>> {
+            let to_bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect();
+            (0..plain.num_layers() as u64)
+                .flat_map(|k| {
+                    let w = grads
+                        .remove::<2>(ParamId::from(100 + 2 * k))
+                        .expect("weight");
+                    let b = grads.remove::<1>(ParamId::from(101 + 2 * k)).expect("bias");
+                    [w.flatten::<1>(0, 1), b]
+                        .map(|t| to_bits(t.into_data().try_into_vec().expect("f32")))
+                })
+                .collect()
+        };
+        let want = bits(&mut autodiff);
+        let pair = Pair::new().expect("a thread");
+        for par in [None, Some(&pair)] {
+            let mut grads = actor_backward(par, &plain, &inputs, c.clone().inner());
+            assert_eq!(
+                bits(&mut grads),
+                want,
+                "threads: {}",
+                1 + par.is_some() as usize
+            );
+        }
+    }
+}
