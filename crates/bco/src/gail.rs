@@ -302,7 +302,9 @@ impl Discriminator {
             .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
             .count();
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
-        self.net = self.optim.step(lr, self.net.clone(), grads);
+        // The optimizer gets the only handle, so that it updates the weights in place.
+        let net = std::mem::replace(&mut self.net, BurnMlp::empty());
+        self.net = self.optim.step(lr, net, grads);
         Ok((loss_value, correct as f64 / n as f64))
     }
 }

@@ -407,14 +407,13 @@ impl ValueDice {
         let mut grads = total.backward();
         let nu_grads = GradientsParams::from_module(&mut grads, &self.nu);
         let actor_grads = GradientsParams::from_module(&mut grads, &self.actor);
-        self.nu = self
-            .nu_optim
-            .step(self.cfg.nu_learning_rate, self.nu.clone(), nu_grads);
-        self.actor = self.actor_optim.step(
-            self.cfg.actor_learning_rate,
-            self.actor.clone(),
-            actor_grads,
-        );
+        // The optimizers get the only handles, so that they update the weights in place.
+        let nu = std::mem::replace(&mut self.nu, BurnMlp::empty());
+        self.nu = self.nu_optim.step(self.cfg.nu_learning_rate, nu, nu_grads);
+        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
+        self.actor = self
+            .actor_optim
+            .step(self.cfg.actor_learning_rate, actor, actor_grads);
         Ok(Losses {
             objective: objective_value,
             gradient_penalty: penalty_value,

@@ -36,12 +36,21 @@ impl FusedAdam {
     }
 }
 
-/// The values of an f32 tensor, moved out without a copy where the backend allows (flex does
-/// for a tensor nobody else holds).
-fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
-    tensor
-        .into_data()
-        .try_into_vec::<f32>()
+/// An f32 tensor's memory, taken over without a copy where the backend allows (flex does for
+/// a contiguous tensor nobody else holds): the step writes the new values into it in place and
+/// hands the same buffer back, where copying each parameter, gradient and moment out to a
+/// `Vec` and back cost more than the update itself.
+fn data<const D: usize>(tensor: Tensor<D>) -> TensorData {
+    tensor.into_data()
+}
+
+fn f32s(data: &TensorData) -> &[f32] {
+    data.as_slice()
+        .expect("FusedAdam::step checked that every tensor is f32")
+}
+
+fn f32s_mut(data: &mut TensorData) -> &mut [f32] {
+    data.as_mut_slice()
         .expect("FusedAdam::step checked that every tensor is f32")
 }
 
@@ -115,18 +124,21 @@ impl Optimizer for FusedAdam {
             return self.fallback.step(lr, tensor, grad, state);
         }
         let shape = tensor.shape();
-        let n = shape.num_elements();
         let (time, mut m, mut v) = match state {
             Some(s) => (
                 s.momentum.time + 1,
-                values(s.momentum.moment_1),
-                values(s.momentum.moment_2),
+                data(s.momentum.moment_1),
+                data(s.momentum.moment_2),
             ),
             // burn's first step, m = g (1 - beta_1), is this loop's from zero moments.
-            None => (1, vec![0f32; n], vec![0f32; n]),
+            None => (
+                1,
+                TensorData::zeros::<f32, _>(shape.clone()),
+                TensorData::zeros::<f32, _>(shape.clone()),
+            ),
         };
-        let mut param = values(tensor);
-        let grad = values(grad);
+        let mut param = data(tensor);
+        let grad = data(grad);
         // burn's scalars, computed as burn computes them.
         let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
         let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32));
@@ -141,9 +153,14 @@ impl Optimizer for FusedAdam {
             lr: lr as f32,
         };
         let _flush = super::FlushSubnormals::new();
-        adam_loop(&mut param, &grad, &mut m, &mut v, &c);
-        let tensor =
-            |values: Vec<f32>| Tensor::from_data(TensorData::new(values, shape.clone()), &device);
+        adam_loop(
+            f32s_mut(&mut param),
+            f32s(&grad),
+            f32s_mut(&mut m),
+            f32s_mut(&mut v),
+            &c,
+        );
+        let tensor = |data: TensorData| Tensor::from_data(data, &device);
         let state = AdamState::new(AdaptiveMomentumState::new(time, tensor(m), tensor(v)));
         (tensor(param), Some(state))
     }

@@ -281,21 +281,6 @@ impl BurnMlp {
         }
     }
 
-    /// Move this module's parameters' gradients from `from` into `into` (to step two modules'
-    /// gradients, computed apart, with one optimizer).
-    pub(crate) fn move_grads(&self, from: &mut GradientsParams, into: &mut GradientsParams) {
-        for layer in &self.layers {
-            if let Some(g) = from.remove::<2>(layer.weight.id) {
-                into.register(layer.weight.id, g);
-            }
-            if let Some(b) = &layer.bias
-                && let Some(g) = from.remove::<1>(b.id)
-            {
-                into.register(b.id, g);
-            }
-        }
-    }
-
     /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
     /// update); both must have the same shape, and `source` is read without gradients.
     pub(crate) fn polyak(self, source: &BurnMlp, tau: f32) -> Self {

@@ -242,9 +242,9 @@ impl Dqn {
         let loss_value = read(loss.clone().detach())?[0] as f64;
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.q);
         clip_grad_norm(&mut grads, &self.q.param_ids(Q_IDS), self.cfg.max_grad_norm)?;
-        self.q = self
-            .optim
-            .step(self.cfg.learning_rate, self.q.clone(), grads);
+        // The optimizer gets the only handle, so that it updates the weights in place.
+        let q = std::mem::replace(&mut self.q, BurnMlp::empty());
+        self.q = self.optim.step(self.cfg.learning_rate, q, grads);
         self.gradient_steps += 1;
         Ok(loss_value)
     }

@@ -142,6 +142,17 @@ struct ActorCritic {
     log_std: Option<Param<Tensor<1>>>,
 }
 
+impl ActorCritic {
+    /// A stand-in while the optimizer holds the model.
+    fn empty() -> Self {
+        Self {
+            pi: BurnMlp::empty(),
+            vf: BurnMlp::empty(),
+            log_std: None,
+        }
+    }
+}
+
 /// The action distribution's kind.
 #[derive(Clone, Debug, PartialEq)]
 enum Dist {
@@ -429,7 +440,8 @@ impl Ppo {
                 sum += read(loss.clone().detach())?[0] as f64;
                 batches += 1;
                 let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-                self.model = optim.step(learning_rate, self.model.clone(), grads);
+                let model = std::mem::replace(&mut self.model, ActorCritic::empty());
+                self.model = optim.step(learning_rate, model, grads);
             }
             last = sum / batches.max(1) as f64;
         }
@@ -520,9 +532,9 @@ impl Ppo {
             ids.push((ParamId::from(LOG_STD_ID), ParamRank::One));
         }
         clip_grad_norm(&mut grads, &ids, self.cfg.max_grad_norm)?;
-        self.model = self
-            .optim
-            .step(self.cfg.learning_rate, self.model.clone(), grads);
+        // The optimizer gets the only handle, so that it updates the weights in place.
+        let model = std::mem::replace(&mut self.model, ActorCritic::empty());
+        self.model = self.optim.step(self.cfg.learning_rate, model, grads);
         self.gradient_steps += 1;
         Ok(scalars)
     }

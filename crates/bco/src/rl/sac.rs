@@ -8,12 +8,13 @@
 //!    `-log_alpha * (log pi(a~|s) + target_entropy)`;
 //! 3. target: `y = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha log pi(a'|s'))`,
 //!    `a' ~ pi(.|s')`, from the target critics;
-//! 4. critics: one Adam step on `0.5 * sum_i mean (Q_i(s, a) - y)^2`;
+//! 4. critics: one Adam step on `0.5 * sum_i mean (Q_i(s, a) - y)^2` (each critic's Adam on
+//!    its own term: the same numbers as SB3's one Adam over both);
 //! 5. actor: one Adam step on `mean(alpha log pi(a~|s) - min_i Q_i(s, a~))` (the updated
 //!    critics, held fixed);
 //! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
 
-use burn::module::Module;
+use burn::module::{Module, ParamGroup};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
@@ -115,7 +116,7 @@ impl SacConfig {
 const ACTOR_IDS: u64 = 1_000;
 const CRITIC_IDS: [u64; 2] = [2_000, 3_000];
 
-/// The twin critics `Q_1, Q_2` of `(s, a)`, one module so that one Adam steps both (as SB3).
+/// The twin critics `Q_1, Q_2` of `(s, a)`.
 #[derive(Module, Debug)]
 struct TwinCritic {
     q1: BurnMlp,
@@ -183,7 +184,9 @@ pub struct Sac {
     critic: TwinCritic,
     critic_target: TwinCritic,
     actor_optim: ModuleOptimizer,
-    critic_optim: ModuleOptimizer,
+    /// One Adam per critic, so that each steps on its own thread (SB3's one Adam over both
+    /// critics updates each parameter on its own: the same numbers).
+    critic_optim: [ModuleOptimizer; 2],
     pub log_ent_coef: f64,
     pub ent_coef_optim: ScalarAdam,
     /// Gradient steps taken.
@@ -198,9 +201,9 @@ pub struct SacState {
     pub actor: Net,
     pub critics: [Net; 2],
     pub critic_targets: [Net; 2],
-    /// burn's optimizer records (burnpack bytes).
+    /// burn's optimizer records (burnpack bytes): the actor's, each critic's.
     pub actor_optim: Vec<u8>,
-    pub critic_optim: Vec<u8>,
+    pub critic_optim: [Vec<u8>; 2],
     pub scalars: SacScalars,
 }
 
@@ -297,7 +300,7 @@ impl Sac {
             critics: [critic_net(q1.clone()), critic_net(q2.clone())],
             critic_targets: [critic_net(q1), critic_net(q2)],
             actor_optim: Vec::new(),
-            critic_optim: Vec::new(),
+            critic_optim: [Vec::new(), Vec::new()],
             scalars: SacScalars {
                 log_ent_coef: cfg.ent_coef_init.ln(),
                 ent_coef_optim: ScalarAdam::default(),
@@ -327,16 +330,22 @@ impl Sac {
             q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
             q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
         };
+        let critic = twin(&state.critics, &ad);
+        let [saved_1, saved_2] = state.critic_optim;
+        let critic_optim = [
+            critic_adam(saved_1, &critic.q2)?,
+            critic_adam(saved_2, &critic.q1)?,
+        ];
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
             act_dim,
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
             actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
-            critic: twin(&state.critics, &ad),
+            critic,
             critic_target: twin(&state.critic_targets, &plain),
             actor_optim: super::adam(1e-8, state.actor_optim)?,
-            critic_optim: super::adam(1e-8, state.critic_optim)?,
+            critic_optim,
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
@@ -362,7 +371,10 @@ impl Sac {
             critics: critic_nets(&self.critic)?,
             critic_targets: critic_nets(&self.critic_target)?,
             actor_optim: optim_bytes(&self.actor_optim)?,
-            critic_optim: optim_bytes(&self.critic_optim)?,
+            critic_optim: [
+                optim_bytes(&self.critic_optim[0])?,
+                optim_bytes(&self.critic_optim[1])?,
+            ],
             scalars: SacScalars {
                 log_ent_coef: self.log_ent_coef,
                 ent_coef_optim: self.ent_coef_optim.clone(),
@@ -388,7 +400,12 @@ impl Sac {
             )?;
         }
         bco_demos::atomic::write_bytes(&dir.join("actor_optim.bpk"), &s.actor_optim)?;
-        bco_demos::atomic::write_bytes(&dir.join("critic_optim.bpk"), &s.critic_optim)?;
+        for (k, bytes) in s.critic_optim.iter().enumerate() {
+            bco_demos::atomic::write_bytes(
+                &dir.join(format!("critic_optim_{}.bpk", k + 1)),
+                bytes,
+            )?;
+        }
         serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
     }
 
@@ -424,7 +441,13 @@ impl Sac {
                 net("critic_target_2.safetensors", sa)?,
             ],
             actor_optim: bytes("actor_optim.bpk")?,
-            critic_optim: bytes("critic_optim.bpk")?,
+            critic_optim: if dir.join("critic_optim_1.bpk").exists() {
+                [bytes("critic_optim_1.bpk")?, bytes("critic_optim_2.bpk")?]
+            } else {
+                // Checkpoints before the critics had an Adam each: one record for both.
+                let both = bytes("critic_optim.bpk")?;
+                [both.clone(), both]
+            },
             scalars,
         };
         Self::from_state(cfg, state)
@@ -532,7 +555,7 @@ impl Sac {
         let y = Tensor::<2>::from_data(y.into_data(), ad);
 
         // 4. Critics: 0.5 * sum_i mean (Q_i - y)^2, each critic's half on its own thread (its
-        //    gradient is its own term's), then one Adam step on both.
+        //    gradient is its own term's), then each critic's Adam step on its thread.
         let half_loss = |q: Tensor<2>, net: &BurnMlp| -> Result<(f32, GradientsParams), Error> {
             let _flush = crate::nn::FlushSubnormals::new();
             let mse = (q - y.clone()).square().mean();
@@ -545,15 +568,18 @@ impl Sac {
             || half_loss(q1, &critic.q1),
             || half_loss(q2, &critic.q2),
         );
-        let ((mse1, mut grads), (mse2, mut grads2)) = (r1?, r2?);
-        critic.q2.move_grads(&mut grads2, &mut grads);
+        let ((mse1, grads_1), (mse2, grads_2)) = (r1?, r2?);
         let critic_loss_value = ((mse1 + mse2) * 0.5) as f64;
-        // The optimizer gets the only handle on the weights, so that it updates them in place
-        // instead of copying each (a shared tensor is copied on write).
-        let critic = std::mem::replace(&mut self.critic, TwinCritic::empty());
-        self.critic = self
-            .critic_optim
-            .step(self.cfg.learning_rate, critic, grads);
+        // Each optimizer gets the only handle on its critic's weights, so that it updates them
+        // in place instead of copying each (a shared tensor is copied on write).
+        let TwinCritic { q1, q2 } = std::mem::replace(&mut self.critic, TwinCritic::empty());
+        let (lr, [optim_1, optim_2]) = (self.cfg.learning_rate, &mut self.critic_optim);
+        let (q1, q2) = both(
+            par,
+            || optim_1.step(lr, q1, grads_1),
+            || optim_2.step(lr, q2, grads_2),
+        );
+        self.critic = TwinCritic { q1, q2 };
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
         //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; the actor's
@@ -623,6 +649,16 @@ impl Sac {
             ent_coef_loss,
         })
     }
+}
+
+/// A critic's Adam from its saved record; a record saved for both critics (older checkpoints)
+/// is pruned of `other`'s parameters.
+fn critic_adam(saved: Vec<u8>, other: &BurnMlp) -> Result<ModuleOptimizer, Error> {
+    Ok(super::adam(1e-8, saved)?.with_group(
+        ParamGroup::ids_from_module(other.clone()),
+        crate::nn::adam::FusedAdam::new(1e-8),
+        None,
+    ))
 }
 
 /// `(a(), b())`: side by side on `pair` if there is one, each with subnormals flushed (the
@@ -754,7 +790,7 @@ mod tests {
     use burn::tensor::{Tensor, TensorData};
     use rand::Rng;
 
-    use super::{Pair, actor_backward};
+    use super::{CRITIC_IDS, Pair, TwinCritic, actor_backward, critic_adam};
     use crate::nn::select_device;
     use crate::nn::train::{BurnMlp, init_layers};
 
@@ -801,6 +837,83 @@ mod tests {
                 "threads: {}",
                 1 + par.is_some() as usize
             );
+        }
+    }
+
+    /// A checkpoint from before each critic had its own Adam (one record for both) resumes
+    /// each critic's moments: the next step is the one the split optimizers take.
+    #[test]
+    fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
+        let ad = select_device("cpu").expect("cpu").autodiff();
+        let mut rng = bco_envs::seeded_rng(5);
+        let layers = [
+            init_layers(&[5, 8, 1], &mut rng),
+            init_layers(&[5, 8, 1], &mut rng),
+        ];
+        let twin = || TwinCritic {
+            q1: BurnMlp::from_dense_with_ids(&layers[0], &ad, CRITIC_IDS[0]),
+            q2: BurnMlp::from_dense_with_ids(&layers[1], &ad, CRITIC_IDS[1]),
+        };
+        let xs: Vec<Tensor<2>> = (0..2)
+            .map(|_| {
+                let v = (0..15).map(|_| rng.random_range(-1.0..1.0)).collect();
+                Tensor::from_data(TensorData::new(v, [3, 5]), &ad)
+            })
+            .collect();
+        let grads = |net: &BurnMlp, x: &Tensor<2>| {
+            GradientsParams::from_grads(net.forward(x.clone()).sum().backward(), net)
+        };
+        let lr = 1e-2;
+        let bits = |net: &BurnMlp| -> Vec<u32> {
+            net.weights()
+                .into_iter()
+                .flat_map(|w| w.into_data().try_into_vec::<f32>().expect("f32"))
+                .map(f32::to_bits)
+                .collect()
+        };
+
+        // The old way: one Adam over both critics, saved; then each critic's Adam from it.
+        let c = twin();
+        let both =
+            (c.q1.forward(xs[0].clone()).sum() + c.q2.forward(xs[0].clone()).sum()).backward();
+        let mut combined = crate::rl::adam(1e-8, Vec::new()).expect("adam");
+        let c = combined.step(lr, c.clone(), GradientsParams::from_grads(both, &c));
+        let saved = crate::rl::adam_bytes(&combined).expect("bytes");
+        let mut o1 = critic_adam(saved.clone(), &c.q2).expect("critic 1's adam");
+        let mut o2 = critic_adam(saved, &c.q1).expect("critic 2's adam");
+        let old = [
+            o1.step(lr, c.q1.clone(), grads(&c.q1, &xs[1])),
+            o2.step(lr, c.q2.clone(), grads(&c.q2, &xs[1])),
+        ];
+
+        // The new way: an Adam per critic from the start.
+        let fresh = twin();
+        let mut p = [0, 1].map(|_| crate::rl::adam(1e-8, Vec::new()).expect("adam"));
+        let mut q = [fresh.q1, fresh.q2];
+        for x in &xs {
+            for k in 0..2 {
+                let g = grads(&q[k], x);
+                q[k] = p[k].step(lr, q[k].clone(), g);
+            }
+        }
+        for k in 0..2 {
+            assert_eq!(bits(&old[k]), bits(&q[k]), "critic {}", k + 1);
+        }
+        // Each loaded Adam kept only its own critic's moments: stepping the other critic with
+        // it is a first Adam step.
+        let first = |net: &BurnMlp| {
+            let g = grads(net, &xs[0]);
+            bits(
+                &crate::rl::adam(1e-8, Vec::new())
+                    .expect("adam")
+                    .step(lr, net.clone(), g),
+            )
+        };
+        for (o, other) in [(&o1, &c.q2), (&o2, &c.q1)] {
+            let mut reloaded =
+                crate::rl::adam(1e-8, crate::rl::adam_bytes(o).expect("bytes")).expect("adam");
+            let g = grads(other, &xs[0]);
+            assert_eq!(bits(&reloaded.step(lr, other.clone(), g)), first(other));
         }
     }
 }
