@@ -9,7 +9,8 @@
 #   mountaincar: 30 demonstrations of the scripted expert as an epsilon-expert (epsilon 0.01),
 #                500 evaluation episodes (section 5.1);
 #   halfcheetah, ant: 30 demonstrations of experts/ENV-v5-sac with Gaussian action noise of
-#                variance 0.04, 50 evaluation episodes, 50-epoch retraining (section 5.2).
+#                variance 0.04 (NOISE_VARIANCE; 0 for the noiseless expert of the paper's
+#                figure 2, left), 50 evaluation episodes, 50-epoch retraining (section 5.2).
 #
 #   tools/figure.sh mountaincar                  # K = 1 2 5, seeds 0-4 (the paper's five)
 #   KS=1 SEEDS=0-2 ITERATIONS=5 tools/figure.sh ant
@@ -48,16 +49,23 @@ case $ENV_NAME in
     title="$ENV_ID: BCO* and BC, 30 demonstrations of the epsilon-expert (epsilon 0.01)" ;;
   halfcheetah | ant)
     ENV_ID=$([ "$ENV_NAME" = ant ] && echo Ant-v5 || echo HalfCheetah-v5)
-    expert=(--expert "experts/$ENV_NAME-v5-sac/policy.safetensors" --noise-variance 0.04)
+    NOISE_VARIANCE=${NOISE_VARIANCE:-0.04}
+    expert=(--expert "experts/$ENV_NAME-v5-sac/policy.safetensors" --noise-variance "$NOISE_VARIANCE")
     normalization=$'expert = "demos"\nepisodes = 50'
     eval_episodes=50
-    title="$ENV_ID: BCO* and BC, 30 demonstrations of the noisy SAC expert (variance 0.04)" ;;
+    if [ "$NOISE_VARIANCE" = 0 ]; then
+      title="$ENV_ID: BCO* and BC, 30 demonstrations of the SAC expert without noise"
+    else
+      title="$ENV_ID: BCO* and BC, 30 demonstrations of the noisy SAC expert (variance $NOISE_VARIANCE)"
+    fi ;;
   *) echo "unknown env $ENV_NAME: use mountaincar, halfcheetah or ant" >&2; exit 2 ;;
 esac
 KS=${KS:-"1 2 5"}
 SEEDS=${SEEDS:-0-4}
 ITERATIONS=${ITERATIONS:-}
-OUT=${OUT:-runs/figures/$ENV_NAME}
+# Another noise is another set of demonstrations: its own folder.
+if [ "${NOISE_VARIANCE:-0.04}" = 0.04 ]; then default_out=runs/figures/$ENV_NAME; else default_out=runs/figures/$ENV_NAME-noise$NOISE_VARIANCE; fi
+OUT=${OUT:-$default_out}
 THREADS=${THREADS:-}
 BASELINES=${BASELINES:-}
 POLICY_EPOCHS=${POLICY_EPOCHS:-}
