@@ -221,23 +221,86 @@ fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
 
 /// `log(sqrt(2 pi))`.
 const HALF_LOG_2PI: f32 = 0.918_938_5;
+/// `1 + 1e-6`, the tanh correction's (SB3's epsilon).
+const ONE_PLUS_EPS: f32 = 1.000_001;
 
-/// Reparameterized draws from the actor's outputs `out` (`[B, 2A]`: means, then log stds)
-/// with noise `eps` (`[B, A]`): the squashed actions `[B, A]` and their log-probabilities
-/// `[B, 1]`, the tanh correction `log(1 - tanh(u)^2 + 1e-6)` included (SB3's `TanhBijector`).
-fn sample_actions(out: Tensor<2>, eps: Tensor<2>, act_dim: usize) -> (Tensor<2>, Tensor<2>) {
-    let mean = out.clone().narrow(1, 0, act_dim);
-    let log_std = out
-        .narrow(1, act_dim, act_dim)
-        .clamp(LOG_STD_MIN, LOG_STD_MAX);
-    let u = mean + log_std.clone().exp() * eps.clone();
-    let a = u.tanh();
-    // log N(u; mean, std) = -eps^2 / 2 - log std - log sqrt(2 pi), per component.
-    let log_prob = eps.square().mul_scalar(-0.5)
-        - log_std
-        - HALF_LOG_2PI
-        - (a.clone().square().neg().add_scalar(1.0 + 1e-6)).log();
-    (a, log_prob.sum_dim(1))
+/// Reparameterized draws from the actor's outputs (each row: means, then log stds) with the
+/// noise `eps` (`[B, A]`, row-major): the squashed actions and each row's log-probability.
+///
+/// Written out in plain loops, with its backward pass ([`Draws::backward`]), rather than as
+/// burn operations: on `[256, 6]` tensors the dozen small kernels and the autodiff graph
+/// through them took 0.35 ms of a 4 ms gradient step on two threads, for 10 us of arithmetic
+/// (a test checks both passes against burn's autodiff).
+struct Draws {
+    act_dim: usize,
+    /// `tanh(u)`, `u = mean + std * eps` (`[B, A]`).
+    actions: Vec<f32>,
+    /// `log N(u; mean, std) - log(1 - tanh(u)^2 + 1e-6)` summed over a row (SB3's
+    /// `TanhBijector` correction; `[B]`).
+    log_prob: Vec<f32>,
+    /// `exp(clamp(log_std))` (`[B, A]`), for the backward pass.
+    std: Vec<f32>,
+}
+
+impl Draws {
+    fn new(out: &[f32], eps: &[f32], act_dim: usize) -> Self {
+        let rows = eps.len() / act_dim;
+        let mut draws = Self {
+            act_dim,
+            actions: vec![0.0; eps.len()],
+            log_prob: vec![0.0; rows],
+            std: vec![0.0; eps.len()],
+        };
+        for r in 0..rows {
+            let (mean, log_std) = out[r * 2 * act_dim..(r + 1) * 2 * act_dim].split_at(act_dim);
+            let mut log_prob = 0.0f32;
+            for j in 0..act_dim {
+                let i = r * act_dim + j;
+                let log_std = log_std[j].clamp(LOG_STD_MIN, LOG_STD_MAX);
+                let std = log_std.exp();
+                let a = (mean[j] + std * eps[i]).tanh();
+                // log N(u; mean, std) = -eps^2 / 2 - log std - log sqrt(2 pi).
+                log_prob +=
+                    -0.5 * eps[i] * eps[i] - log_std - HALF_LOG_2PI - (ONE_PLUS_EPS - a * a).ln();
+                draws.actions[i] = a;
+                draws.std[i] = std;
+            }
+            draws.log_prob[r] = log_prob;
+        }
+        draws
+    }
+
+    /// The gradient at the actor's outputs `out` (`[B, 2A]`) of a loss whose gradient is
+    /// `d_actions` at the actions and `d_log_prob` at each row's log-probability.
+    fn backward(
+        &self,
+        out: &[f32],
+        eps: &[f32],
+        d_actions: &[f32],
+        d_log_prob: &[f32],
+    ) -> Vec<f32> {
+        let a_dim = self.act_dim;
+        let mut d_out = vec![0.0; out.len()];
+        for (r, &d_lp) in d_log_prob.iter().enumerate() {
+            for j in 0..a_dim {
+                let i = r * a_dim + j;
+                let a = self.actions[i];
+                // log pi has -log(1 + 1e-6 - a^2): d/da = 2a / (1 + 1e-6 - a^2); tanh's
+                // slope is 1 - a^2.
+                let d_a = d_actions[i] + d_lp * 2.0 * a / (ONE_PLUS_EPS - a * a);
+                let d_u = d_a * (1.0 - a * a);
+                let row = r * 2 * a_dim;
+                d_out[row + j] = d_u;
+                // log std reaches u through std (d u / d log std = std * eps) and log pi
+                // directly (-1); nothing passes the clamp outside its bounds.
+                let raw = out[row + a_dim + j];
+                if (LOG_STD_MIN..=LOG_STD_MAX).contains(&raw) {
+                    d_out[row + a_dim + j] = d_u * eps[i] * self.std[i] - d_lp;
+                }
+            }
+        }
+        d_out
+    }
 }
 
 /// The actor's parameter gradients from the gradient `d_out` at its outputs, by hand
@@ -505,32 +568,30 @@ impl Sac {
             vec![obs.clone(), tensor2(batch.actions.clone(), b, a, ad)],
             1,
         );
-        let eps = tensor2(eps, b, a, ad);
         let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
-        let eps_next = tensor2(eps_next, b, a, plain);
 
         // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside them the
         //    critics' forward pass of step 4 (it needs nothing from steps 1-3).
         let actor_weights = self.actor.valid();
         let (actor_plain, critic) = (&actor_weights, &self.critic);
         //    The actor runs without autodiff, keeping its layers' inputs: its backward pass
-        //    (step 5) is written out, to split it between two threads; autodiff starts at
-        //    its outputs.
-        let ((actor_inputs, out, (a_pi, log_prob), (a_next, log_prob_next)), (q1, q2)) = both(
+        //    (step 5) is written out, to split it between two threads.
+        let (actor_side, (q1, q2)) = both(
             par,
-            || {
+            || -> Result<_, Error> {
                 let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone().inner());
-                let out = Tensor::from_inner(out).require_grad();
-                let pi = sample_actions(out.clone(), eps, a);
-                let next = sample_actions(actor_plain.forward(next_obs.clone()), eps_next, a);
-                (inputs, out, pi, next)
+                let out = read(out)?;
+                let pi = Draws::new(&out, &eps, a);
+                let next = Draws::new(&read(actor_plain.forward(next_obs.clone()))?, &eps_next, a);
+                Ok((inputs, out, pi, next))
             },
             || critic.forward(sa),
         );
+        let (actor_inputs, out, pi, next) = actor_side?;
 
         // 2. The entropy coefficient this step uses, then its update.
         let ent_coef = self.log_ent_coef.exp();
-        let mean_log_prob = read(log_prob.clone().detach().mean())?[0] as f64;
+        let mean_log_prob = pi.log_prob.iter().map(|&l| l as f64).sum::<f64>() / b as f64;
         let ent_coef_loss = -self.log_ent_coef * (mean_log_prob + self.target_entropy);
         if self.cfg.learn_ent_coef {
             let grad = -(mean_log_prob + self.target_entropy);
@@ -539,13 +600,14 @@ impl Sac {
         }
 
         // 3. The soft Bellman target, without gradients.
-        let sa_next = Tensor::cat(vec![next_obs, a_next], 1);
+        let sa_next = Tensor::cat(vec![next_obs, tensor2(next.actions, b, a, plain)], 1);
         let target = &self.critic_target;
         let (q1_next, q2_next) = both(
             par,
             || target.q1.forward(sa_next.clone()),
             || target.q2.forward(sa_next.clone()),
         );
+        let log_prob_next = tensor2(next.log_prob, b, 1, plain);
         let q_next = q1_next.min_pair(q2_next) - log_prob_next.mul_scalar(ent_coef);
         let reward = tensor2(batch.rewards.clone(), b, 1, plain);
         let not_done = tensor2(batch.terminated.clone(), b, 1, plain)
@@ -582,11 +644,12 @@ impl Sac {
         self.critic = TwinCritic { q1, q2 };
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
-        //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; the actor's
-        //    backward pass then takes the minimum's (a surrogate `a~ . dQ/da~` carries it:
-        //    the same gradient, the same bits).
+        //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; then the
+        //    loss's gradient at the actions and log-probabilities, and through the draws to
+        //    the actor's outputs.
         let frozen = self.critic.clone().no_grad();
-        let q_and_slope = |net: &BurnMlp| -> Result<(Tensor<2>, Tensor<2>), Error> {
+        let a_pi = tensor2(pi.actions.clone(), b, a, ad);
+        let q_and_slope = |net: &BurnMlp| -> Result<(Vec<f32>, Vec<f32>), Error> {
             let _flush = crate::nn::FlushSubnormals::new();
             // A leaf of its own per critic: a shared one would join the two graphs, and one
             // graph's backward passes run one at a time.
@@ -596,18 +659,27 @@ impl Sac {
             let slope = a_leaf
                 .grad(&grads)
                 .ok_or_else(|| Error::Config("sac: no gradient reached the actions".into()))?;
-            Ok((q.inner(), slope))
+            Ok((read(q.inner())?, read(slope)?))
         };
         let (r1, r2) = both(par, || q_and_slope(&frozen.q1), || q_and_slope(&frozen.q2));
         let ((q1_pi, slope1), (q2_pi, slope2)) = (r1?, r2?);
-        // `min_pair`'s choice: Q_2 where it is strictly lower.
-        let second = q2_pi.clone().lower(q1_pi.clone());
-        let slope = slope1.mask_where(second.clone().repeat_dim(1, a), slope2);
-        let min_q_pi = q1_pi.mask_where(second, q2_pi);
-        let weighted_log_prob = log_prob.mul_scalar(ent_coef);
-        let actor_loss = (weighted_log_prob.clone().detach() - min_q_pi).mean();
-        let actor_loss_value = read(actor_loss)?[0] as f64;
-        let surrogate = (weighted_log_prob - (a_pi * slope).sum_dim(1)).mean();
+        let alpha = ent_coef as f32;
+        let mut actor_loss_value = 0.0f64;
+        let mut d_actions = vec![0.0f32; b * a];
+        for r in 0..b {
+            // `min_pair`'s choice: Q_2 where it is strictly lower.
+            let (min_q, slope) = if q2_pi[r] < q1_pi[r] {
+                (q2_pi[r], &slope2)
+            } else {
+                (q1_pi[r], &slope1)
+            };
+            actor_loss_value += (alpha * pi.log_prob[r] - min_q) as f64;
+            for j in r * a..(r + 1) * a {
+                d_actions[j] = -slope[j] / b as f32;
+            }
+        }
+        actor_loss_value /= b as f64;
+        let d_out = pi.backward(&out, &eps, &d_actions, &vec![alpha / b as f32; b]);
 
         // 6. Target critics (beside the actor's Adam step: they need only step 4).
         self.gradient_steps += 1;
@@ -615,11 +687,9 @@ impl Sac {
             .gradient_steps
             .is_multiple_of(self.cfg.target_update_interval as u64);
         let (tau, source) = (self.cfg.tau as f32, &self.critic);
-        // The actor's backward pass: autodiff to its outputs, then through its layers by hand,
-        // each layer's weight gradient beside the gradient passed down.
-        let d_out = out
-            .grad(&surrogate.backward())
-            .ok_or_else(|| Error::Config("sac: no gradient reached the actor".into()))?;
+        // The actor's backward pass through its layers, each layer's weight gradient beside
+        // the gradient passed down.
+        let d_out = tensor2(d_out, b, 2 * a, plain);
         let grads = actor_backward(par, actor_plain, &actor_inputs, d_out);
         // As the critics': the optimizer and the Polyak update get the only handles.
         drop((actor_inputs, actor_weights));
@@ -790,7 +860,10 @@ mod tests {
     use burn::tensor::{Tensor, TensorData};
     use rand::Rng;
 
-    use super::{CRITIC_IDS, Pair, TwinCritic, actor_backward, critic_adam};
+    use super::{
+        CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic,
+        actor_backward, critic_adam,
+    };
     use crate::nn::select_device;
     use crate::nn::train::{BurnMlp, init_layers};
 
@@ -915,5 +988,74 @@ mod tests {
             let g = grads(other, &xs[0]);
             assert_eq!(bits(&reloaded.step(lr, other.clone(), g)), first(other));
         }
+    }
+
+    /// [`Draws`] and its backward pass give what burn's operations and autodiff give for the
+    /// same squashed Gaussian (SB3's formula), the log std's clamp included.
+    #[test]
+    fn draws_and_their_gradients_agree_with_burns_autodiff() {
+        let (rows, a) = (40, 6);
+        let mut rng = bco_envs::seeded_rng(8);
+        let mut out: Vec<f32> = Vec::new();
+        let mut eps: Vec<f32> = Vec::new();
+        for r in 0..rows {
+            out.extend((0..a).map(|_| rng.random_range(-1.0f32..1.0)));
+            // Some log stds beyond the clamp on either side (small noise where the std is
+            // large, so that tanh does not saturate).
+            let row: Vec<f32> = (0..a)
+                .map(|j| match (r + j) % 7 {
+                    0 => -25.0,
+                    1 => 2.5,
+                    _ => rng.random_range(-3.0f32..1.0),
+                })
+                .collect();
+            for &l in &row {
+                let e: f32 = rng.random_range(-1.5f32..1.5);
+                eps.push(if l > 1.0 { e * 0.1 } else { e });
+            }
+            out.extend(row);
+        }
+        let d_actions: Vec<f32> = (0..rows * a).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let d_log_prob: Vec<f32> = (0..rows).map(|_| rng.random_range(-1.0..1.0)).collect();
+
+        let draws = Draws::new(&out, &eps, a);
+        let d_out = draws.backward(&out, &eps, &d_actions, &d_log_prob);
+
+        // The same with burn's operations (SB3's formula) and autodiff.
+        let ad = select_device("cpu").expect("cpu").autodiff();
+        let t = |v: &[f32], cols: usize| {
+            Tensor::<2>::from_data(TensorData::new(v.to_vec(), [v.len() / cols, cols]), &ad)
+        };
+        let out_leaf = t(&out, 2 * a).require_grad();
+        let e = t(&eps, a);
+        let mean = out_leaf.clone().narrow(1, 0, a);
+        let log_std = out_leaf
+            .clone()
+            .narrow(1, a, a)
+            .clamp(LOG_STD_MIN, LOG_STD_MAX);
+        let actions = (mean + log_std.clone().exp() * e.clone()).tanh();
+        let log_prob = (e.square().mul_scalar(-0.5)
+            - log_std
+            - HALF_LOG_2PI
+            - (actions.clone().square().neg().add_scalar(1.0 + 1e-6)).log())
+        .sum_dim(1);
+        let loss = (actions.clone() * t(&d_actions, a)).sum()
+            + (log_prob.clone() * t(&d_log_prob, 1)).sum();
+        let want_d_out = out_leaf.grad(&loss.backward()).expect("a gradient");
+        let read = |x: Tensor<2>| -> Vec<f32> { x.into_data().try_into_vec().expect("f32") };
+        let close = |got: &[f32], want: &[f32], what: &str| {
+            assert_eq!(got.len(), want.len());
+            for (k, (g, w)) in got.iter().zip(want).enumerate() {
+                assert!(
+                    (g - w).abs() <= 1e-5 * w.abs().max(1.0),
+                    "{what}[{k}]: {g} against burn's {w}"
+                );
+            }
+        };
+        close(&draws.actions, &read(actions.inner()), "actions");
+        close(&draws.log_prob, &read(log_prob.inner()), "log_prob");
+        close(&d_out, &read(want_d_out), "d_out");
+        // The clamp passes nothing outside its bounds (row 0: column 0's log std is -25).
+        assert_eq!(d_out[a], 0.0);
     }
 }
