@@ -570,8 +570,9 @@ impl Sac {
         );
         let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
 
-        // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside them the
-        //    critics' forward pass of step 4 (it needs nothing from steps 1-3).
+        // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside the
+        //    actor's forward passes the critics' of step 4 (it needs nothing from steps 1-3),
+        //    then the two draws side by side (their exp, tanh and log take 70 us each).
         let actor_weights = self.actor.valid();
         let (actor_plain, critic) = (&actor_weights, &self.critic);
         //    The actor runs without autodiff, keeping its layers' inputs: its backward pass
@@ -580,14 +581,17 @@ impl Sac {
             par,
             || -> Result<_, Error> {
                 let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone().inner());
-                let out = read(out)?;
-                let pi = Draws::new(&out, &eps, a);
-                let next = Draws::new(&read(actor_plain.forward(next_obs.clone()))?, &eps_next, a);
-                Ok((inputs, out, pi, next))
+                let out_next = actor_plain.forward(next_obs.clone());
+                Ok((inputs, read(out)?, read(out_next)?))
             },
             || critic.forward(sa),
         );
-        let (actor_inputs, out, pi, next) = actor_side?;
+        let (actor_inputs, out, out_next) = actor_side?;
+        let (pi, next) = both(
+            par,
+            || Draws::new(&out, &eps, a),
+            || Draws::new(&out_next, &eps_next, a),
+        );
 
         // 2. The entropy coefficient this step uses, then its update.
         let ent_coef = self.log_ent_coef.exp();
