@@ -13,6 +13,11 @@
 //! 5. actor: one Adam step on `mean(alpha log pi(a~|s) - min_i Q_i(s, a~))` (the updated
 //!    critics, held fixed);
 //! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
+//!
+//! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run without autodiff
+//! and their backward passes are written out with the operations burn's autodiff runs, so the
+//! same bits (tested), which lets the twin critics, and each actor layer's weight and input
+//! gradients, run on two threads ([`Sac::set_threads`]).
 
 use burn::module::{Module, ParamGroup};
 use burn::optim::{GradientsParams, ModuleOptimizer};
@@ -32,7 +37,7 @@ use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed, tens
 use crate::Error;
 use crate::algo::{Stage, stage_rng};
 use crate::nn::squash;
-use crate::nn::train::{BurnMlp, init_layers, read};
+use crate::nn::train::{BurnMlp, LayerGrads, init_layers, read};
 use crate::nn::{Head, Net, select_device};
 
 /// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
@@ -131,10 +136,6 @@ impl TwinCritic {
             q2: BurnMlp::empty(),
         }
     }
-
-    fn forward(&self, sa: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        (self.q1.forward(sa.clone()), self.q2.forward(sa))
-    }
 }
 
 /// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
@@ -177,8 +178,9 @@ pub struct Sac {
     low: Vec<f32>,
     high: Vec<f32>,
     target_entropy: f64,
-    /// The training device (with autodiff) and its plain twin (targets, inference).
-    ad: Device,
+    /// The device every forward and backward pass runs on, without autodiff (the backward
+    /// passes are written out); the trained modules live on its autodiff twin, where burn's
+    /// optimizers step them.
     plain: Device,
     actor: BurnMlp,
     critic: TwinCritic,
@@ -303,31 +305,39 @@ impl Draws {
     }
 }
 
-/// The actor's parameter gradients from the gradient `d_out` at its outputs, by hand
-/// ([`BurnMlp::param_grads`], [`BurnMlp::grad_below`]: the same operations, so the same bits,
-/// as burn's autodiff) so that each layer's weight gradient runs on `pair` beside the
-/// gradient passed down to the layer below. `inputs` are what
-/// [`BurnMlp::forward_keeping_inputs`] kept.
-fn actor_backward(
+/// A ReLU network's parameter gradients, layer by layer, from the gradient `d_out` at its
+/// outputs, by hand ([`BurnMlp::param_grads`], [`BurnMlp::grad_below`]: the same operations,
+/// so the same bits, as burn's autodiff) so that each layer's weight gradient can run on
+/// `pair` beside the gradient passed down to the layer below. `inputs` are what
+/// [`BurnMlp::forward_keeping_inputs`] kept. Plain tensors, not [`GradientsParams`], so that a
+/// helper thread can compute them; [`LayerGrads::register_in`] files them.
+fn mlp_backward(
     pair: Option<&Pair>,
-    actor: &BurnMlp,
+    net: &BurnMlp,
     inputs: &[Tensor<2>],
     d_out: Tensor<2>,
-) -> GradientsParams {
-    let mut grads = GradientsParams::new();
+) -> Vec<LayerGrads> {
+    let mut layers = Vec::with_capacity(net.num_layers());
     let mut g = d_out;
-    for k in (1..actor.num_layers()).rev() {
+    for k in (1..net.num_layers()).rev() {
         let (below, layer) = both(
             pair,
-            || actor.grad_below(k, &inputs[k], g.clone()),
-            || actor.param_grads(k, inputs[k].clone(), &g),
+            || net.grad_below(k, &inputs[k], g.clone()),
+            || net.param_grads(k, inputs[k].clone(), &g),
         );
-        layer.register_in(&mut grads);
+        layers.push(layer);
         g = below;
     }
-    actor
-        .param_grads(0, inputs[0].clone(), &g)
-        .register_in(&mut grads);
+    layers.push(net.param_grads(0, inputs[0].clone(), &g));
+    layers
+}
+
+/// [`mlp_backward`]'s gradients filed for an optimizer step.
+fn gradients(layers: Vec<LayerGrads>) -> GradientsParams {
+    let mut grads = GradientsParams::new();
+    for layer in layers {
+        layer.register_in(&mut grads);
+    }
     grads
 }
 
@@ -415,7 +425,6 @@ impl Sac {
             pair: None,
             low,
             high,
-            ad,
             plain,
         })
     }
@@ -562,10 +571,10 @@ impl Sac {
         let par = self.pair.as_ref();
         let _flush = crate::nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
-        let (ad, plain) = (&self.ad, &self.plain);
-        let obs = tensor2(batch.obs.clone(), b, o, ad);
+        let plain = &self.plain;
+        let obs = tensor2(batch.obs.clone(), b, o, plain);
         let sa = Tensor::cat(
-            vec![obs.clone(), tensor2(batch.actions.clone(), b, a, ad)],
+            vec![obs.clone(), tensor2(batch.actions.clone(), b, a, plain)],
             1,
         );
         let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
@@ -573,18 +582,23 @@ impl Sac {
         // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside the
         //    actor's forward passes the critics' of step 4 (it needs nothing from steps 1-3),
         //    then the two draws side by side (their exp, tanh and log take 70 us each).
-        let actor_weights = self.actor.valid();
-        let (actor_plain, critic) = (&actor_weights, &self.critic);
-        //    The actor runs without autodiff, keeping its layers' inputs: its backward pass
-        //    (step 5) is written out, to split it between two threads.
+        let (actor_weights, critic_weights) = (self.actor.valid(), self.critic.valid());
+        let (actor_plain, critic) = (&actor_weights, &critic_weights);
+        //    Every network runs without autodiff, keeping its layers' inputs: the backward
+        //    passes are written out (the actor's split between two threads).
         let (actor_side, (q1, q2)) = both(
             par,
             || -> Result<_, Error> {
-                let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone().inner());
+                let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone());
                 let out_next = actor_plain.forward(next_obs.clone());
                 Ok((inputs, read(out)?, read(out_next)?))
             },
-            || critic.forward(sa),
+            || {
+                (
+                    critic.q1.forward_keeping_inputs(sa.clone()),
+                    critic.q2.forward_keeping_inputs(sa),
+                )
+            },
         );
         let (actor_inputs, out, out_next) = actor_side?;
         let (pi, next) = both(
@@ -618,24 +632,26 @@ impl Sac {
             .neg()
             .add_scalar(1.0);
         let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
-        let y = Tensor::<2>::from_data(y.into_data(), ad);
 
         // 4. Critics: 0.5 * sum_i mean (Q_i - y)^2, each critic's half on its own thread (its
         //    gradient is its own term's), then each critic's Adam step on its thread.
-        let half_loss = |q: Tensor<2>, net: &BurnMlp| -> Result<(f32, GradientsParams), Error> {
+        //    d/dQ_i of 0.5 mean (Q_i - y)^2 is (Q_i - y) / B.
+        let half_loss = |(inputs, q): (Vec<Tensor<2>>, Tensor<2>), net: &BurnMlp| {
             let _flush = crate::nn::FlushSubnormals::new();
-            let mse = (q - y.clone()).square().mean();
-            let value = read(mse.clone().detach())?[0];
-            let grads = mse.mul_scalar(0.5).backward();
-            Ok((value, GradientsParams::from_grads(grads, net)))
+            let diff = q - y.clone();
+            let mse = read(diff.clone().square().mean())?[0];
+            let layers = mlp_backward(None, net, &inputs, diff.div_scalar(b as f32));
+            Ok::<_, Error>((mse, layers))
         };
         let (r1, r2) = both(
             par,
             || half_loss(q1, &critic.q1),
             || half_loss(q2, &critic.q2),
         );
-        let ((mse1, grads_1), (mse2, grads_2)) = (r1?, r2?);
+        let ((mse1, layers_1), (mse2, layers_2)) = (r1?, r2?);
+        let (grads_1, grads_2) = (gradients(layers_1), gradients(layers_2));
         let critic_loss_value = ((mse1 + mse2) * 0.5) as f64;
+        drop(critic_weights);
         // Each optimizer gets the only handle on its critic's weights, so that it updates them
         // in place instead of copying each (a shared tensor is copied on write).
         let TwinCritic { q1, q2 } = std::mem::replace(&mut self.critic, TwinCritic::empty());
@@ -651,19 +667,19 @@ impl Sac {
         //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; then the
         //    loss's gradient at the actions and log-probabilities, and through the draws to
         //    the actor's outputs.
-        let frozen = self.critic.clone().no_grad();
-        let a_pi = tensor2(pi.actions.clone(), b, a, ad);
+        let frozen = self.critic.valid();
+        let sa_pi = Tensor::cat(vec![obs, tensor2(pi.actions.clone(), b, a, plain)], 1);
         let q_and_slope = |net: &BurnMlp| -> Result<(Vec<f32>, Vec<f32>), Error> {
             let _flush = crate::nn::FlushSubnormals::new();
-            // A leaf of its own per critic: a shared one would join the two graphs, and one
-            // graph's backward passes run one at a time.
-            let a_leaf = a_pi.clone().detach().require_grad();
-            let q = net.forward(Tensor::cat(vec![obs.clone(), a_leaf.clone()], 1));
-            let grads = q.clone().sum().backward();
-            let slope = a_leaf
-                .grad(&grads)
-                .ok_or_else(|| Error::Config("sac: no gradient reached the actions".into()))?;
-            Ok((read(q.inner())?, read(slope)?))
+            let (inputs, q) = net.forward_keeping_inputs(sa_pi.clone());
+            // d sum(Q) / d a~: passed down the layers, then through the first layer's rows
+            // for the action inputs.
+            let mut g = Tensor::<2>::ones([b, 1], plain);
+            for k in (1..net.num_layers()).rev() {
+                g = net.grad_below(k, &inputs[k], g);
+            }
+            let first = net.weights().swap_remove(0).narrow(0, o, a);
+            Ok((read(q)?, read(g.matmul(first.swap_dims(0, 1)))?))
         };
         let (r1, r2) = both(par, || q_and_slope(&frozen.q1), || q_and_slope(&frozen.q2));
         let ((q1_pi, slope1), (q2_pi, slope2)) = (r1?, r2?);
@@ -694,7 +710,7 @@ impl Sac {
         // The actor's backward pass through its layers, each layer's weight gradient beside
         // the gradient passed down.
         let d_out = tensor2(d_out, b, 2 * a, plain);
-        let grads = actor_backward(par, actor_plain, &actor_inputs, d_out);
+        let grads = gradients(mlp_backward(par, actor_plain, &actor_inputs, d_out));
         // As the critics': the optimizer and the Polyak update get the only handles.
         drop((actor_inputs, actor_weights));
         let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
@@ -865,16 +881,16 @@ mod tests {
     use rand::Rng;
 
     use super::{
-        CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic,
-        actor_backward, critic_adam,
+        CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic, critic_adam,
+        gradients, mlp_backward,
     };
     use crate::nn::select_device;
     use crate::nn::train::{BurnMlp, init_layers};
 
-    /// The actor's written-out backward pass gives burn autodiff's parameter gradients to the
-    /// bit, on one thread and on two.
+    /// The written-out backward pass (the actor's, the critics') gives burn autodiff's
+    /// parameter gradients to the bit, on one thread and on two.
     #[test]
-    fn actor_backward_gives_autodiffs_bits() {
+    fn mlp_backward_gives_autodiffs_bits() {
         let (dims, rows) = ([17, 64, 48, 12], 40);
         let mut rng = bco_envs::seeded_rng(21);
         let layers = init_layers(&dims, &mut rng);
@@ -907,7 +923,7 @@ mod tests {
         let want = bits(&mut autodiff);
         let pair = Pair::new().expect("a thread");
         for par in [None, Some(&pair)] {
-            let mut grads = actor_backward(par, &plain, &inputs, c.clone().inner());
+            let mut grads = gradients(mlp_backward(par, &plain, &inputs, c.clone().inner()));
             assert_eq!(
                 bits(&mut grads),
                 want,
