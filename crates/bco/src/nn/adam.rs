@@ -36,14 +36,10 @@ impl FusedAdam {
     }
 }
 
-/// An f32 tensor's memory, taken over without a copy where the backend allows (flex does for
-/// a contiguous tensor nobody else holds): the step writes the new values into it in place and
-/// hands the same buffer back, where copying each parameter, gradient and moment out to a
-/// `Vec` and back cost more than the update itself.
-fn data<const D: usize>(tensor: Tensor<D>) -> TensorData {
-    tensor.into_data()
-}
-
+/// The values of a tensor's data (`into_data` takes over its memory without a copy where the
+/// backend allows: flex does for a contiguous tensor nobody else holds). The step writes the
+/// new values into that memory and hands the same buffers back, where copying each parameter,
+/// gradient and moment out to a `Vec` and back cost more than the update itself.
 fn f32s(data: &TensorData) -> &[f32] {
     data.as_slice()
         .expect("FusedAdam::step checked that every tensor is f32")
@@ -127,8 +123,8 @@ impl Optimizer for FusedAdam {
         let (time, mut m, mut v) = match state {
             Some(s) => (
                 s.momentum.time + 1,
-                data(s.momentum.moment_1),
-                data(s.momentum.moment_2),
+                s.momentum.moment_1.into_data(),
+                s.momentum.moment_2.into_data(),
             ),
             // burn's first step, m = g (1 - beta_1), is this loop's from zero moments.
             None => (
@@ -137,8 +133,8 @@ impl Optimizer for FusedAdam {
                 TensorData::zeros::<f32, _>(shape.clone()),
             ),
         };
-        let mut param = data(tensor);
-        let grad = data(grad);
+        let mut param = tensor.into_data();
+        let grad = grad.into_data();
         // burn's scalars, computed as burn computes them.
         let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
         let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32));

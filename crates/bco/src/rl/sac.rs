@@ -231,8 +231,9 @@ const ONE_PLUS_EPS: f32 = 1.000_001;
 ///
 /// Written out in plain loops, with its backward pass ([`Draws::backward`]), rather than as
 /// burn operations: on `[256, 6]` tensors the dozen small kernels and the autodiff graph
-/// through them took 0.35 ms of a 4 ms gradient step on two threads, for 10 us of arithmetic
-/// (a test checks both passes against burn's autodiff).
+/// through them took 0.35 ms of a 4 ms gradient step on two threads; the loops take 70 us a
+/// draw, nearly all of it glibc's exp, tanh and log (a test checks both passes against burn's
+/// autodiff).
 struct Draws {
     act_dim: usize,
     /// `tanh(u)`, `u = mean + std * eps` (`[B, A]`).
@@ -403,22 +404,17 @@ impl Sac {
             q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
             q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
         };
-        let critic = twin(&state.critics, &ad);
         let [saved_1, saved_2] = state.critic_optim;
-        let critic_optim = [
-            critic_adam(saved_1, &critic.q2)?,
-            critic_adam(saved_2, &critic.q1)?,
-        ];
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
             act_dim,
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
             actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
-            critic,
+            critic: twin(&state.critics, &ad),
             critic_target: twin(&state.critic_targets, &plain),
             actor_optim: super::adam(1e-8, state.actor_optim)?,
-            critic_optim,
+            critic_optim: [super::adam(1e-8, saved_1)?, super::adam(1e-8, saved_2)?],
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
@@ -502,24 +498,28 @@ impl Sac {
         };
         let actor = net("actor.safetensors", obs_dim)?;
         let sa = obs_dim + actor.out_dim() / 2;
+        let critics = [
+            net("critic_1.safetensors", sa)?,
+            net("critic_2.safetensors", sa)?,
+        ];
+        let critic_optim = if dir.join("critic_optim_1.bpk").exists() {
+            [bytes("critic_optim_1.bpk")?, bytes("critic_optim_2.bpk")?]
+        } else {
+            // A checkpoint from before each critic had its own Adam: one record for both.
+            let device = select_device(&cfg.device)?;
+            let [q1, q2] = [0, 1]
+                .map(|k| BurnMlp::from_dense_with_ids(&critics[k].layers, &device, CRITIC_IDS[k]));
+            split_critic_record(&bytes("critic_optim.bpk")?, [&q1, &q2])?
+        };
         let state = SacState {
             actor,
-            critics: [
-                net("critic_1.safetensors", sa)?,
-                net("critic_2.safetensors", sa)?,
-            ],
+            critics,
             critic_targets: [
                 net("critic_target_1.safetensors", sa)?,
                 net("critic_target_2.safetensors", sa)?,
             ],
             actor_optim: bytes("actor_optim.bpk")?,
-            critic_optim: if dir.join("critic_optim_1.bpk").exists() {
-                [bytes("critic_optim_1.bpk")?, bytes("critic_optim_2.bpk")?]
-            } else {
-                // Checkpoints before the critics had an Adam each: one record for both.
-                let both = bytes("critic_optim.bpk")?;
-                [both.clone(), both]
-            },
+            critic_optim,
             scalars,
         };
         Self::from_state(cfg, state)
@@ -741,14 +741,19 @@ impl Sac {
     }
 }
 
-/// A critic's Adam from its saved record; a record saved for both critics (older checkpoints)
-/// is pruned of `other`'s parameters.
-fn critic_adam(saved: Vec<u8>, other: &BurnMlp) -> Result<ModuleOptimizer, Error> {
-    Ok(super::adam(1e-8, saved)?.with_group(
-        ParamGroup::ids_from_module(other.clone()),
-        crate::nn::adam::FusedAdam::new(1e-8),
-        None,
-    ))
+/// Each critic's Adam record from one saved for both critics (checkpoints from before each
+/// critic had its own Adam): the record loaded, pruned of the other critic's moments (a new
+/// parameter group resets their state), and saved again.
+fn split_critic_record(both: &[u8], critics: [&BurnMlp; 2]) -> Result<[Vec<u8>; 2], Error> {
+    let own = |other: &BurnMlp| -> Result<Vec<u8>, Error> {
+        let optim = super::adam(1e-8, both.to_vec())?.with_group(
+            ParamGroup::ids_from_module(other.clone()),
+            crate::nn::adam::FusedAdam::new(1e-8),
+            None,
+        );
+        super::adam_bytes(&optim)
+    };
+    Ok([own(critics[1])?, own(critics[0])?])
 }
 
 /// `(a(), b())`: side by side on `pair` if there is one, each with subnormals flushed (the
@@ -881,8 +886,8 @@ mod tests {
     use rand::Rng;
 
     use super::{
-        CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic, critic_adam,
-        gradients, mlp_backward,
+        CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic, gradients,
+        mlp_backward, split_critic_record,
     };
     use crate::nn::select_device;
     use crate::nn::train::{BurnMlp, init_layers};
@@ -972,8 +977,9 @@ mod tests {
         let mut combined = crate::rl::adam(1e-8, Vec::new()).expect("adam");
         let c = combined.step(lr, c.clone(), GradientsParams::from_grads(both, &c));
         let saved = crate::rl::adam_bytes(&combined).expect("bytes");
-        let mut o1 = critic_adam(saved.clone(), &c.q2).expect("critic 1's adam");
-        let mut o2 = critic_adam(saved, &c.q1).expect("critic 2's adam");
+        let [saved_1, saved_2] = split_critic_record(&saved, [&c.q1, &c.q2]).expect("split");
+        let mut o1 = crate::rl::adam(1e-8, saved_1).expect("critic 1's adam");
+        let mut o2 = crate::rl::adam(1e-8, saved_2).expect("critic 2's adam");
         let old = [
             o1.step(lr, c.q1.clone(), grads(&c.q1, &xs[1])),
             o2.step(lr, c.q2.clone(), grads(&c.q2, &xs[1])),
