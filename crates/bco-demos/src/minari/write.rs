@@ -1,0 +1,304 @@
+//! Saving a [`Dataset`] as Minari's `main_data.hdf5` and `metadata.json`.
+
+use std::path::Path;
+
+use bco_envs::{EnvSpec, Space};
+
+use super::space::serialize_space;
+use super::{
+    DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR, check_spaces,
+    pyjson, space_shape,
+};
+use crate::{Actions, DataError, Dataset, Episode, atomic};
+
+/// Write `dataset` to `dir` (`dir/data/main_data.hdf5` and `dir/data/metadata.json`).
+///
+/// Both files are written in full to temporary files beside their targets before either is
+/// renamed into place, so an interrupted save leaves any previous dataset there intact.
+pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
+    dataset.validate()?;
+    let spec = bco_envs::spec(&dataset.env_id)?;
+    check_spaces(
+        &dataset.observation_space,
+        &dataset.action_space,
+        spec.make().as_ref(),
+        spec.id,
+    )?;
+    let data_dir = dir.join(DATA_DIR);
+    let h5_path = data_dir.join(MAIN_FILE);
+    let md_path = data_dir.join(METADATA_FILE);
+    let dataset_id = if dataset.info.dataset_id.is_empty() {
+        default_dataset_id(&dataset.env_id)
+    } else {
+        dataset.info.dataset_id.clone()
+    };
+    if let Err(why) = check_dataset_id(&dataset_id) {
+        return Err(write_error(&md_path, why));
+    }
+    atomic::write_with(&h5_path, |tmp| {
+        write_hdf5(dataset, tmp).map_err(|e| write_error(&h5_path, e))?;
+        let h5_bytes = std::fs::metadata(tmp)
+            .map_err(|e| write_error(&h5_path, e))?
+            .len();
+        // Minari's `dataset_size` counts every file in the data folder, metadata.json too.
+        let draft = metadata_json(dataset, spec, &dataset_id, 0.0);
+        let mb = (h5_bytes as f64 + draft.len() as f64) / 1e6;
+        let text = metadata_json(dataset, spec, &dataset_id, (mb * 10.0).round() / 10.0);
+        atomic::write_bytes(&md_path, text.as_bytes())
+    })
+}
+
+fn write_error(path: &Path, why: impl ToString) -> DataError {
+    DataError::Write {
+        path: path.to_path_buf(),
+        why: why.to_string(),
+    }
+}
+
+/// The id used when a dataset has none: `bco/<env name, lowercase>-v0`.
+fn default_dataset_id(env_id: &str) -> String {
+    let name = env_id.rsplit_once("-v").map_or(env_id, |(n, _)| n);
+    let name: String = name
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '-' || c == '_' {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("bco/{name}-v0")
+}
+
+/// Minari's `parse_dataset_id`: `(namespace/)name-vN`, `\w`, `-` and `_` only.
+fn check_dataset_id(id: &str) -> Result<(), String> {
+    let bad = |what: &str| {
+        Err(format!(
+            "dataset_id `{id}` is not a Minari id ({what}); use `(namespace/)name-vN`, e.g. `mountaincar/expert-v0`"
+        ))
+    };
+    let word = |c: char| c.is_alphanumeric() || c == '_' || c == '-';
+    let Some((rest, version)) = id.rsplit_once("-v") else {
+        return bad("no `-vN` version suffix");
+    };
+    if version.is_empty() || !version.chars().all(|c| c.is_ascii_digit()) {
+        return bad("no `-vN` version suffix");
+    }
+    let (namespace, name) = match rest.rsplit_once('/') {
+        Some((ns, name)) => (Some(ns), name),
+        None => (None, rest),
+    };
+    if name.is_empty() || !name.chars().all(word) {
+        return bad("the name may use only letters, digits, `-` and `_`");
+    }
+    if let Some(ns) = namespace {
+        let ok = ns.chars().count() >= 2
+            && ns.chars().all(|c| word(c) || c == '/')
+            && !ns.starts_with('/')
+            && !ns.ends_with('/');
+        if !ok {
+            return bad("malformed namespace");
+        }
+    }
+    Ok(())
+}
+
+fn write_hdf5(dataset: &Dataset, path: &Path) -> hdf5::Result<()> {
+    let file = hdf5::File::create(path)?;
+    for (i, episode) in dataset.episodes.iter().enumerate() {
+        write_episode(&file, i, episode, dataset)?;
+    }
+    file.flush()?;
+    file.close()
+}
+
+fn scalar_attr<T: hdf5::H5Type>(group: &hdf5::Group, name: &str, value: T) -> hdf5::Result<()> {
+    group.new_attr::<T>().create(name)?.write_scalar(&value)
+}
+
+/// Create a dataset shaped `(rows, *inner)`, chunked and resizable along the first axis as
+/// h5py's `create_dataset(..., chunks=True, maxshape=(None, ...))` makes it, and fill it.
+fn array<T: hdf5::H5Type>(
+    group: &hdf5::Group,
+    name: &str,
+    rows: usize,
+    inner: &[usize],
+    values: &[T],
+) -> hdf5::Result<()> {
+    let mut extents = vec![hdf5::Extent::resizable(rows)];
+    extents.extend(inner.iter().map(|&d| hdf5::Extent::fixed(d)));
+    let row_len: usize = inner.iter().product::<usize>().max(1);
+    let chunk_rows = rows.clamp(1, (65_536 / row_len).max(1));
+    let mut chunk = vec![chunk_rows];
+    chunk.extend(inner.iter().map(|&d| d.max(1)));
+    let ds = group
+        .new_dataset::<T>()
+        .chunk(chunk)
+        .shape(hdf5::SimpleExtents::from_vec(extents))
+        .create(name)?;
+    ds.write_raw(values)
+}
+
+fn write_episode(
+    file: &hdf5::File,
+    i: usize,
+    episode: &Episode,
+    dataset: &Dataset,
+) -> hdf5::Result<()> {
+    let t = episode.len();
+    let group = file.create_group(&format!("episode_{i}"))?;
+    scalar_attr(&group, "id", i as i64)?;
+    if let Some(seed) = episode.seed {
+        match i64::try_from(seed) {
+            Ok(s) => scalar_attr(&group, "seed", s)?,
+            Err(_) => scalar_attr(&group, "seed", seed)?,
+        }
+    }
+    scalar_attr(&group, "total_steps", t as i64)?;
+    if t > 0 {
+        let r = &episode.rewards;
+        let sum: f64 = r.iter().sum();
+        let mean = sum / t as f64;
+        let var = r.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / t as f64;
+        let max = r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let min = r.iter().copied().fold(f64::INFINITY, f64::min);
+        scalar_attr(&group, "rewards_sum", sum)?;
+        scalar_attr(&group, "rewards_mean", mean)?;
+        scalar_attr(&group, "rewards_std", var.sqrt())?;
+        scalar_attr(&group, "rewards_max", max)?;
+        scalar_attr(&group, "rewards_min", min)?;
+    }
+
+    match &dataset.observation_space {
+        Space::Box { shape, .. } => {
+            array(&group, "observations", t + 1, shape, &episode.observations)?;
+        }
+        Space::Discrete { .. } => {
+            let obs: Vec<i64> = episode.observations.iter().map(|&x| x as i64).collect();
+            array(&group, "observations", t + 1, &[], &obs)?;
+        }
+    }
+
+    let act_shape = space_shape(&dataset.action_space);
+    match &episode.actions {
+        Some(Actions::Discrete(a)) => {
+            let a: Vec<i64> = a.iter().map(|&x| x as i64).collect();
+            array(&group, "actions", t, &[], &a)?;
+        }
+        Some(Actions::Continuous { values, .. }) => {
+            array(&group, "actions", t, &act_shape, values)?;
+        }
+        None => {
+            match &dataset.action_space {
+                Space::Discrete { .. } => array(&group, "actions", t, &[], &vec![-1i64; t])?,
+                Space::Box { .. } => {
+                    let n = t * dataset.action_space.flat_dim();
+                    array(&group, "actions", t, &act_shape, &vec![f32::NAN; n])?
+                }
+            }
+            scalar_attr(&group, OBSERVATION_ONLY_ATTR, true)?;
+        }
+    }
+    array(&group, "rewards", t, &[], &episode.rewards)?;
+    array(&group, "terminations", t, &[], &episode.terminations)?;
+    array(&group, "truncations", t, &[], &episode.truncations)?;
+    group.create_group("infos")?;
+    Ok(())
+}
+
+fn metadata_json(dataset: &Dataset, spec: &EnvSpec, dataset_id: &str, size_mb: f64) -> String {
+    let mut fields: Vec<(&str, String)> = vec![
+        ("total_episodes", dataset.episodes.len().to_string()),
+        ("total_steps", dataset.total_steps().to_string()),
+        ("data_format", pyjson::string("hdf5")),
+        ("jpeg_encoding", "false".to_string()),
+        (
+            "observation_space",
+            pyjson::string(&serialize_space(&dataset.observation_space)),
+        ),
+        (
+            "action_space",
+            pyjson::string(&serialize_space(&dataset.action_space)),
+        ),
+        ("env_spec", pyjson::string(&env_spec_json(spec))),
+        ("dataset_size", pyjson::float(size_mb)),
+        ("dataset_id", pyjson::string(dataset_id)),
+    ];
+    let info = &dataset.info;
+    if let Some(author) = &info.author {
+        fields.push(("author", format!("[{}]", pyjson::string(author))));
+    }
+    if let Some(algorithm) = &info.algorithm_name {
+        fields.push(("algorithm_name", pyjson::string(algorithm)));
+    }
+    if let Some(description) = &info.description {
+        fields.push(("description", pyjson::string(description)));
+    }
+    fields.push(("minari_version", pyjson::string(MINARI_VERSION)));
+    pyjson::object(&fields)
+}
+
+/// Gymnasium's `EnvSpec.to_json()` for a registered env, key for key.
+pub fn env_spec_json(spec: &EnvSpec) -> String {
+    pyjson::object(&[
+        ("id", pyjson::string(spec.id)),
+        ("entry_point", pyjson::string(spec.gym_entry_point)),
+        (
+            "reward_threshold",
+            spec.reward_threshold
+                .map_or_else(|| "null".to_string(), pyjson::float),
+        ),
+        ("nondeterministic", "false".to_string()),
+        ("max_episode_steps", spec.max_episode_steps.to_string()),
+        ("order_enforce", "true".to_string()),
+        ("disable_env_checker", "false".to_string()),
+        ("kwargs", "{}".to_string()),
+        ("additional_wrappers", "[]".to_string()),
+        (
+            "vector_entry_point",
+            vector_entry_point(spec.id).map_or_else(|| "null".to_string(), pyjson::string),
+        ),
+    ])
+}
+
+/// Gymnasium's `vector_entry_point`s, which `bco_envs::EnvSpec` does not carry.
+fn vector_entry_point(env_id: &str) -> Option<&'static str> {
+    match env_id {
+        "CartPole-v1" => Some("gymnasium.envs.classic_control.cartpole:CartPoleVectorEnv"),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dataset_ids_follow_minari() {
+        for ok in [
+            "mountaincar/expert-v0",
+            "a-v1",
+            "ns/sub/name_x-v12",
+            "bco/mountaincar-v0",
+        ] {
+            assert!(check_dataset_id(ok).is_ok(), "{ok}");
+        }
+        for bad in [
+            "",
+            "mountaincar",
+            "x-v",
+            "/a-v0",
+            "a/-v0",
+            "a b-v0",
+            "n/x-v0a",
+        ] {
+            assert!(check_dataset_id(bad).is_err(), "{bad}");
+        }
+        assert_eq!(default_dataset_id("MountainCar-v0"), "bco/mountaincar-v0");
+        assert_eq!(
+            default_dataset_id("MountainCarContinuous-v0"),
+            "bco/mountaincarcontinuous-v0"
+        );
+    }
+}
