@@ -1,9 +1,5 @@
-// Rpath to libmujoco (bco-envs' `mujoco` feature) for this package's link targets; harmless unused.
+// Rpath to libmujoco (bco-envs' `mujoco` feature) for this package's binaries, tests,
+// examples and benches: `$ORIGIN`-relative first, the clone's directory last (crates/bco-build).
 fn main() {
-    println!("cargo::rerun-if-changed=build.rs");
-    println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
-    let dir = std::env::var("MUJOCO_DYNAMIC_LINK_DIR").unwrap_or_else(|_| {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../../third_party/mujoco/lib").into()
-    });
-    println!("cargo::rustc-link-arg=-Wl,-rpath,{dir}");
+    bco_build::link_mujoco_rpath();
 }

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use bco::rl::run::{ExpertConfig, ExpertObserver, ExpertRun, ProgressRow};
-use bco::rl::{dqn, ppo, sac};
+use bco_rl::Observer;
+use bco_rl::run::{ExpertAlgo, ExpertConfig, ExpertRun, ProgressRow};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]
@@ -17,7 +17,7 @@ pub enum Command {
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// `sac` (continuous actions), `dqn` (discrete actions) or `ppo` (both).
+    /// `sac` (continuous actions; the default), `dqn` (discrete actions) or `ppo` (both).
     #[arg(long)]
     algo: Option<String>,
     /// Gymnasium env id.
@@ -61,17 +61,19 @@ pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
 }
 
 fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
-    let mut config = match &args.config {
-        Some(path) => {
+    let algo: Option<ExpertAlgo> = args.algo.as_deref().map(str::parse).transpose()?;
+    let mut config = match (&args.config, algo) {
+        (Some(path), _) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading the config {}", path.display()))?;
-            ExpertConfig::from_toml(&text, path)?
+            let config = ExpertConfig::from_toml(&text, path)?;
+            match algo {
+                Some(algo) => config.with_algo(algo),
+                None => config,
+            }
         }
-        None => ExpertConfig::default(),
+        (None, algo) => ExpertConfig::new(algo.unwrap_or_default(), ""),
     };
-    if let Some(algo) = &args.algo {
-        config.algo = algo.clone();
-    }
     if let Some(env) = &args.env {
         config.env = env.clone();
     }
@@ -87,23 +89,20 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     }
     set!(args.steps, config.total_steps);
     set!(args.seed, config.seed);
-    set!(args.learning_starts, config.sac.learning_starts);
-    set!(args.learning_starts, config.dqn.learning_starts);
     set!(args.eval_freq, config.eval_freq);
     set!(args.eval_episodes, config.eval_episodes);
     set!(args.checkpoint_freq, config.checkpoint_freq);
     set!(args.log_interval, config.log_interval);
-    set!(args.device, config.sac.device);
-    set!(args.device, config.dqn.device);
-    set!(args.device, config.ppo.device);
+    if let Some(n) = args.learning_starts {
+        config.set_learning_starts(n)?;
+    }
+    if let Some(device) = &args.device {
+        config.set_device(device);
+    }
     let mut run = ExpertRun::open(&args.out, &config)?;
     run.threads = threads;
     let mut bar = Bar::new(config.total_steps);
-    let summary = match config.algo.as_str() {
-        "dqn" => dqn::train(&mut run, &config.dqn, &mut bar)?,
-        "ppo" => ppo::train(&mut run, &config.ppo, &mut bar)?,
-        _ => sac::train(&mut run, &config.sac, &mut bar)?,
-    };
+    let summary = bco_rl::train(&mut run, &mut bar)?;
     bar.bar.finish_and_clear();
     println!(
         "{} {} seed {}: {} steps in {:.0} s; deterministic return {:.1} ± {:.1} over {} episodes (best periodic evaluation {}); policy: {}",
@@ -144,13 +143,16 @@ impl Bar {
     }
 }
 
-impl ExpertObserver for Bar {
-    fn step(&mut self, env_steps: u64, _total: u64) {
+impl Observer for Bar {
+    fn steps(&mut self, env_steps: u64, _total: u64) {
         if env_steps.is_multiple_of(100) {
             self.bar.set_position(env_steps);
         }
     }
-    fn row(&mut self, row: &ProgressRow) {
+    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco_rl::Error> {
+        let Some(row) = row.as_any().downcast_ref::<ProgressRow>() else {
+            return Ok(());
+        };
         if row.eval_return_mean.is_some() {
             self.last_eval = row.eval_return_mean;
         }
@@ -161,6 +163,7 @@ impl ExpertObserver for Bar {
             fmt(self.last_eval),
             row.steps_per_second
         ));
+        Ok(())
     }
     fn status(&mut self, message: &str) {
         self.bar.println(message);

@@ -3,10 +3,10 @@
 use std::path::Path;
 
 use anyhow::{Result, bail};
-use bco::nn::{Net, NetPolicy};
 use bco_demos::Policy;
 use bco_demos::policy::{self, ActionNoise, EpsilonExpert};
 use bco_envs::Space;
+use bco_nn::{Net, NetPolicy};
 
 /// Noise flags shared by the verbs that run an expert.
 #[derive(clap::Args, Debug, Clone, Default)]

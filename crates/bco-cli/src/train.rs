@@ -4,9 +4,10 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use bco::algo::{Observer, State};
+use bco::algo::Observer;
 use bco::evaluation::IterationRecord;
 use bco::experiment::{self, Algo, ExperimentConfig};
+use bco::learner::Budget;
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Args, Debug)]
@@ -112,26 +113,10 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
         config.set_eval_episodes(n);
     }
     if let Some(n) = args.steps {
-        config.set_total_steps(n)?;
+        config.set_budget(Budget::EnvSteps(n))?;
     }
     if let Some(n) = args.max_iterations {
-        match algo {
-            Algo::Bc => {}
-            Algo::Bco => {
-                config
-                    .bco
-                    .get_or_insert_with(Default::default)
-                    .max_iterations = n
-            }
-            Algo::BcoStar => {
-                config
-                    .bco_star
-                    .get_or_insert_with(Default::default)
-                    .max_iterations = n
-            }
-            // Their budget is environment steps (`total_steps` in a config file).
-            Algo::Gail | Algo::Gaifo | Algo::ValueDice | Algo::Ppo => {}
-        }
+        config.set_budget(Budget::Iterations(n))?;
     }
     if args.dry_run {
         print!("{}", config.to_toml());
@@ -300,18 +285,9 @@ impl Bar {
 }
 
 impl Observer for Bar {
-    fn iteration_done(&mut self, state: &State) -> Result<(), bco::Error> {
-        if let Some(r) = state.records.last() {
-            self.0.println(format!(
-                "{}iteration {:>3}: normalized reward {:.3} (return {:.1} ± {:.1}), {} env steps",
-                self.0.prefix(),
-                r.iteration,
-                r.normalized_reward,
-                r.return_mean,
-                r.return_std,
-                r.env_steps
-            ));
-        }
+    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
+        self.0
+            .println(format!("{}{}", self.0.prefix(), row.describe()));
         Ok(())
     }
 
@@ -319,7 +295,7 @@ impl Observer for Bar {
         self.0.set_message(message.to_string());
     }
 
-    fn epoch(&mut self, what: &str, p: &bco::nn::EpochProgress) {
+    fn epoch(&mut self, what: &str, p: &bco_nn::EpochProgress) {
         let val = p
             .val_loss
             .map_or(String::new(), |v| format!(", validation loss {v:.4}"));

@@ -10,6 +10,7 @@
 pub mod atomic;
 pub mod dataset;
 mod error;
+pub mod failpoint;
 pub mod minari;
 pub mod npz;
 pub mod policy;

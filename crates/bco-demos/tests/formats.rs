@@ -12,6 +12,8 @@ use std::process::Command;
 use bco_demos::{Actions, DataError, Dataset, DatasetInfo, Episode, minari, npz};
 use serde_json::{Value, json};
 
+mod common;
+
 // ------------------------------------------------------------------------------------------
 // Hand-made datasets
 // ------------------------------------------------------------------------------------------
@@ -164,6 +166,12 @@ fn minari_save_overwrites_and_leaves_no_temporary_files() {
     let mut sorted = names.clone();
     sorted.sort();
     assert_eq!(sorted, ["main_data.hdf5", "metadata.json"], "{names:?}");
+    // Nor beside `data` (where a save writes its new folder before swapping it in).
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["data"]);
 }
 
 #[test]
@@ -561,9 +569,17 @@ fn python() -> String {
 
 /// Run `tools/minari_interop.py ARGS`: `true` when it passed, `false` (after printing why)
 /// when Python or its packages are missing (the tool's exit status 3), a panic when it failed.
+///
+/// The tests run in parallel, and HDF5 files stay locked while any process has them open: the
+/// child inherits none of this process's open files ([`common::no_inherited_files`]: else a
+/// Python child holds the lock of a file another test's thread had open when it was spawned,
+/// and that test's Python cannot open it), and its h5py takes no locks
+/// (`HDF5_USE_FILE_LOCKING=FALSE`: nothing writes a file of these tests while Python reads it).
 fn run_tool(test: &str, args: &[&OsStr], env: &[(&str, &Path)]) -> bool {
     let mut cmd = Command::new(python());
     cmd.arg(tool()).args(args);
+    cmd.env("HDF5_USE_FILE_LOCKING", "FALSE");
+    common::no_inherited_files(&mut cmd);
     for (k, v) in env {
         cmd.env(k, v);
     }

@@ -6,8 +6,8 @@
 
 use std::hint::black_box;
 
-use bco::nn::{Net, NetConfig, Targets};
 use bco_envs::seeded_rng;
+use bco_nn::{Net, NetConfig, Targets};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand::Rng;
 

@@ -12,7 +12,7 @@ use burn::tensor::{DType, Device, Tensor, TensorData};
 
 /// Adam (PyTorch's betas 0.9 / 0.999) with this epsilon, no weight decay, no AMSGrad.
 #[derive(Clone)]
-pub(crate) struct FusedAdam {
+pub struct FusedAdam {
     beta_1: f32,
     beta_2: f32,
     epsilon: f32,
@@ -21,7 +21,7 @@ pub(crate) struct FusedAdam {
 }
 
 impl FusedAdam {
-    pub(crate) fn new(epsilon: f32) -> Self {
+    pub fn new(epsilon: f32) -> Self {
         Self {
             beta_1: 0.9,
             beta_2: 0.999,
@@ -31,7 +31,7 @@ impl FusedAdam {
     }
 
     /// burn's module optimizer stepping every parameter with this Adam.
-    pub(crate) fn module_optimizer(epsilon: f32) -> burn::optim::ModuleOptimizer {
+    pub fn module_optimizer(epsilon: f32) -> burn::optim::ModuleOptimizer {
         burn::optim::ModuleOptimizer::from(Self::new(epsilon))
     }
 }
@@ -173,8 +173,8 @@ mod tests {
     use rand::Rng;
 
     use super::FusedAdam;
-    use crate::nn::mlp::Dense;
-    use crate::nn::train::BurnMlp;
+    use crate::mlp::Dense;
+    use crate::train::BurnMlp;
 
     fn model(seed: u64, device: &Device) -> BurnMlp {
         let mut rng = bco_envs::seeded_rng(seed);
@@ -272,7 +272,7 @@ mod tests {
         let half = std::hint::black_box(0.5f32);
         assert!(tiny * half > 0.0, "IEEE subnormal before");
         {
-            let _flush = crate::nn::FlushSubnormals::new();
+            let _flush = crate::FlushSubnormals::new();
             if cfg!(target_arch = "x86_64") {
                 assert_eq!(std::hint::black_box(tiny) * half, 0.0);
             }

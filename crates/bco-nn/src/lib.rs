@@ -35,14 +35,15 @@
 //! one shuffle of the training split per epoch. The burn device's own generator is never used
 //! (its seed may be process-global), so concurrent fits on several threads stay reproducible.
 
-pub(crate) mod adam;
+pub mod adam;
 mod device;
 mod error;
+pub mod helpers;
 mod io;
-pub(crate) mod mlp;
+pub mod mlp;
 mod policy;
 mod subnormals;
-pub(crate) mod train;
+pub mod train;
 
 #[cfg(test)]
 mod tests;
@@ -50,8 +51,9 @@ mod tests;
 pub use burn::tensor::Device;
 pub use device::{available_devices, select_device};
 pub use error::NnError;
+pub use helpers::{ParamRank, adam, adam_bytes, clip_grad_norm, orthogonal, tensor2};
 pub use io::FORMAT_VERSION;
-pub use mlp::{Activation, Head, Net, squash};
+pub use mlp::{Activation, Head, LOG_STD_MAX, LOG_STD_MIN, Net, sample_squashed, squash};
 pub use policy::NetPolicy;
-pub(crate) use subnormals::FlushSubnormals;
+pub use subnormals::FlushSubnormals;
 pub use train::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};

@@ -1,6 +1,8 @@
 //! The trained network as plain data, and its forward pass.
 
 use bco_envs::Action;
+use rand::Rng;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// What a network's outputs mean.
@@ -18,7 +20,7 @@ pub enum Head {
     /// A tanh-squashed Gaussian over a `dim`-dimensional box `[low, high]` (SAC's actor): the
     /// `2 * dim` outputs are the mean and the log standard deviation of the Gaussian before the
     /// squashing. The action is the squashed mean, `tanh(mean)` mapped from `[-1, 1]` onto the
-    /// box ([`squash`]); [`crate::rl::sample_squashed`] draws from the distribution.
+    /// box ([`squash`]); [`sample_squashed`] draws from the distribution.
     TanhGaussian {
         dim: usize,
         low: Vec<f32>,
@@ -46,7 +48,7 @@ impl Head {
     }
 
     /// Turn raw network outputs into an action.
-    pub(crate) fn action(&self, out: &[f32]) -> Action {
+    pub fn action(&self, out: &[f32]) -> Action {
         match self {
             Head::Discrete { .. } => Action::Discrete(argmax(out)),
             Head::Continuous { low, high, .. } => Action::Continuous(
@@ -71,7 +73,7 @@ pub fn squash(y: impl Iterator<Item = f32>, low: &[f32], high: &[f32]) -> Vec<f3
 }
 
 /// Index of the largest value; the first one on ties (as `numpy.argmax`).
-pub(crate) fn argmax(v: &[f32]) -> usize {
+pub fn argmax(v: &[f32]) -> usize {
     let mut best = 0;
     for (i, &x) in v.iter().enumerate().skip(1) {
         if x > v[best] {
@@ -86,7 +88,7 @@ pub(crate) fn argmax(v: &[f32]) -> usize {
 /// reassociating any sum: each output is `b + x_i0 w_i0 + x_i1 w_i1 + ...`, added left to right
 /// over the nonzero inputs in order, whatever path computes it.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Dense {
+pub struct Dense {
     pub in_dim: usize,
     pub out_dim: usize,
     /// `[in_dim * out_dim]`, row `i` = the weights from input `i`.
@@ -148,7 +150,7 @@ pub enum Activation {
 
 impl Activation {
     #[inline]
-    pub(crate) fn apply(self, v: &mut [f32]) {
+    pub fn apply(self, v: &mut [f32]) {
         match self {
             Activation::Relu => {
                 for x in v {
@@ -166,13 +168,13 @@ impl Activation {
 
 /// Per-input standardization, `(x - mean) / std`, with the statistics of the training split.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Standardizer {
+pub struct Standardizer {
     pub mean: Vec<f32>,
     pub std: Vec<f32>,
 }
 
 /// Standard deviations below this are treated as 1 (a constant input is only centered).
-pub(crate) const STD_FLOOR: f64 = 1e-6;
+pub const STD_FLOOR: f64 = 1e-6;
 
 impl Standardizer {
     /// Mean and (population) standard deviation of each column of `x` (`[rows][dim]`),
@@ -227,10 +229,10 @@ impl Standardizer {
 /// does not go through burn.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Net {
-    pub(crate) layers: Vec<Dense>,
-    pub(crate) standardizer: Standardizer,
-    pub(crate) head: Head,
-    pub(crate) activation: Activation,
+    pub layers: Vec<Dense>,
+    pub standardizer: Standardizer,
+    pub head: Head,
+    pub activation: Activation,
 }
 
 /// Buffers of one forward pass.
@@ -253,7 +255,7 @@ impl Scratch {
 
 impl Net {
     /// A network over raw inputs (an identity standardizer), as RL trains them.
-    pub(crate) fn plain(layers: Vec<Dense>, head: Head) -> Net {
+    pub fn plain(layers: Vec<Dense>, head: Head) -> Net {
         let in_dim = layers.first().map_or(0, |l| l.in_dim);
         Net {
             layers,
@@ -267,7 +269,7 @@ impl Net {
     }
 
     /// The same network with another hidden-layer nonlinearity.
-    pub(crate) fn with_activation(mut self, activation: Activation) -> Net {
+    pub fn with_activation(mut self, activation: Activation) -> Net {
         self.activation = activation;
         self
     }
@@ -397,4 +399,22 @@ impl Net {
             );
         }
     }
+}
+
+/// Stable-Baselines3's bounds on the actor's log standard deviation.
+pub const LOG_STD_MIN: f32 = -20.0;
+pub const LOG_STD_MAX: f32 = 2.0;
+
+/// A draw from the tanh-squashed Gaussian whose raw actor outputs are `out` (`dim` means,
+/// then `dim` log standard deviations): `tanh(mean + exp(log_std) * eps)`, `eps ~ N(0, 1)`,
+/// a point of `[-1, 1]^dim` (map it onto the action box with [`squash`]).
+pub fn sample_squashed(out: &[f32], rng: &mut impl Rng) -> Vec<f32> {
+    let dim = out.len() / 2;
+    (0..dim)
+        .map(|k| {
+            let eps: f32 = rng.sample(StandardNormal);
+            let log_std = out[dim + k].clamp(LOG_STD_MIN, LOG_STD_MAX);
+            (out[k] + log_std.exp() * eps).tanh()
+        })
+        .collect()
 }

@@ -12,13 +12,15 @@
 /// around environment steps, so that the physics keeps IEEE arithmetic (its agreement with
 /// Gymnasium is exact).
 /// Written by hand: two instructions, no maintained crate for it in the registries here.
-pub(crate) struct FlushSubnormals {
+pub struct FlushSubnormals {
     #[cfg(target_arch = "x86_64")]
     saved: u32,
 }
 
 impl FlushSubnormals {
-    pub(crate) fn new() -> Self {
+    /// No `Default`: a guard that changes the thread's float modes is taken on purpose.
+    #[allow(clippy::new_without_default)]
+    pub fn new() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             // FTZ (bit 15): subnormal results become zero; DAZ (bit 6): subnormal inputs read

@@ -203,13 +203,13 @@ pub struct EpochProgress {
 }
 
 /// One layer's parameter gradients ([`BurnMlp::param_grads`]).
-pub(crate) struct LayerGrads {
+pub struct LayerGrads {
     pub weight: (ParamId, Tensor<2>),
     pub bias: Option<(ParamId, Tensor<1>)>,
 }
 
 impl LayerGrads {
-    pub(crate) fn register_in(self, grads: &mut GradientsParams) {
+    pub fn register_in(self, grads: &mut GradientsParams) {
         grads.register(self.weight.0, self.weight.1);
         if let Some((id, g)) = self.bias {
             grads.register(id, g);
@@ -219,14 +219,14 @@ impl LayerGrads {
 
 /// The burn twin of [`Net`]'s layers, for training.
 #[derive(Module, Debug)]
-pub(crate) struct BurnMlp {
+pub struct BurnMlp {
     layers: Vec<Linear>,
     #[module(skip)]
     activation: Activation,
 }
 
 impl BurnMlp {
-    pub(crate) fn from_dense(layers: &[Dense], device: &Device) -> Self {
+    pub fn from_dense(layers: &[Dense], device: &Device) -> Self {
         let layers = layers
             .iter()
             .map(|l| Linear {
@@ -249,7 +249,7 @@ impl BurnMlp {
     /// As [`BurnMlp::from_dense`], with parameter ids `first_id, first_id + 1, ...` (weight,
     /// bias, layer by layer) instead of random ones, so that an optimizer state saved with one
     /// run's modules loads into another's (burn keys optimizer state by parameter id).
-    pub(crate) fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
+    pub fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
         fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
             let t = Tensor::from_data(data, device);
             let t = if device.is_autodiff() {
@@ -283,7 +283,7 @@ impl BurnMlp {
 
     /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
     /// update); both must have the same shape, and `source` is read without gradients.
-    pub(crate) fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
+    pub fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
         // `consume`: a weight nobody else holds is updated in place.
         fn mix<const D: usize>(
             t: Param<Tensor<D>>,
@@ -313,27 +313,30 @@ impl BurnMlp {
     }
 
     /// The same layers with another hidden-layer nonlinearity.
-    pub(crate) fn with_activation(mut self, activation: Activation) -> Self {
+    pub fn with_activation(mut self, activation: Activation) -> Self {
         self.activation = activation;
         self
     }
 
     /// The parameter ids given by [`BurnMlp::from_dense_with_ids`] from `first_id`.
-    pub(crate) fn param_ids(&self, first_id: u64) -> Vec<(ParamId, crate::rl::ParamRank)> {
+    pub fn param_ids(&self, first_id: u64) -> Vec<(ParamId, crate::helpers::ParamRank)> {
         (0..self.layers.len() as u64)
             .flat_map(|k| {
                 [
-                    (ParamId::from(first_id + 2 * k), crate::rl::ParamRank::Two),
+                    (
+                        ParamId::from(first_id + 2 * k),
+                        crate::helpers::ParamRank::Two,
+                    ),
                     (
                         ParamId::from(first_id + 2 * k + 1),
-                        crate::rl::ParamRank::One,
+                        crate::helpers::ParamRank::One,
                     ),
                 ]
             })
             .collect()
     }
 
-    pub(crate) fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         for k in 0..self.layers.len() {
             x = self.layer_forward(k, x);
         }
@@ -355,7 +358,7 @@ impl BurnMlp {
     /// [`BurnMlp::forward`] keeping what each layer took in (`inputs[k]` entered layer `k`),
     /// for a backward pass written out with [`BurnMlp::param_grads`] and
     /// [`BurnMlp::grad_below`]. Call it on a copy without autodiff ([`Module::valid`]).
-    pub(crate) fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
+    pub fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
         let mut inputs = Vec::with_capacity(self.layers.len());
         for k in 0..self.layers.len() {
             inputs.push(x.clone());
@@ -365,14 +368,14 @@ impl BurnMlp {
     }
 
     /// No layers: a stand-in for a module taken out of its place for a moment.
-    pub(crate) fn empty() -> Self {
+    pub fn empty() -> Self {
         Self {
             layers: Vec::new(),
             activation: Activation::Relu,
         }
     }
 
-    pub(crate) fn num_layers(&self) -> usize {
+    pub fn num_layers(&self) -> usize {
         self.layers.len()
     }
 
@@ -380,7 +383,7 @@ impl BurnMlp {
     /// its output: `d weight = input^T grad` and `d bias = grad` summed over the rows, each
     /// with its parameter id. The very operations burn's autodiff runs for a `Linear`
     /// (`linear_weight_backward`, `linear_bias_backward`), so the same bits.
-    pub(crate) fn param_grads(&self, k: usize, input: Tensor<2>, grad: &Tensor<2>) -> LayerGrads {
+    pub fn param_grads(&self, k: usize, input: Tensor<2>, grad: &Tensor<2>) -> LayerGrads {
         let layer = &self.layers[k];
         let out = grad.dims()[1];
         LayerGrads {
@@ -398,7 +401,7 @@ impl BurnMlp {
     /// its zeros signed `+0` where this may give `-0`, which no sum or Adam step tells apart;
     /// a multiply because flex's `mask_fill` and `sign` are scalar loops (6% of a SAC step).
     /// ReLU networks only.
-    pub(crate) fn grad_below(&self, k: usize, below: &Tensor<2>, grad: Tensor<2>) -> Tensor<2> {
+    pub fn grad_below(&self, k: usize, below: &Tensor<2>, grad: Tensor<2>) -> Tensor<2> {
         debug_assert_eq!(self.activation, Activation::Relu);
         let g = grad.matmul(self.layers[k].weight.val().swap_dims(0, 1));
         g * below.clone().greater_elem(0.0).float()
@@ -406,7 +409,7 @@ impl BurnMlp {
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved
     /// copy carries a zero bias there).
-    pub(crate) fn without_output_bias(mut self) -> Self {
+    pub fn without_output_bias(mut self) -> Self {
         if let Some(last) = self.layers.last_mut() {
             last.bias = None;
         }
@@ -414,7 +417,7 @@ impl BurnMlp {
     }
 
     /// The layers' weight matrices `[in, out]`, first to last.
-    pub(crate) fn weights(&self) -> Vec<Tensor<2>> {
+    pub fn weights(&self) -> Vec<Tensor<2>> {
         self.layers.iter().map(|l| l.weight.val()).collect()
     }
 
@@ -424,7 +427,7 @@ impl BurnMlp {
     /// backpropagation computes (ReLU's second derivative is zero almost everywhere); burn
     /// 0.22's autodiff has no double backward, so gradient penalties are built from this.
     /// `x` is treated as a constant.
-    pub(crate) fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+    pub fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
         debug_assert_eq!(self.activation, Activation::Relu);
         let last = self.layers.len() - 1;
         let rows = x.dims()[0];
@@ -450,7 +453,7 @@ impl BurnMlp {
         g
     }
 
-    pub(crate) fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+    pub fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
         self.layers
             .iter()
             .map(|l| {
@@ -471,7 +474,7 @@ impl BurnMlp {
     }
 }
 
-pub(crate) fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
+pub fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
     t.into_data()
         .try_into_vec::<f32>()
         .map_err(|e| NnError::Backend(format!("reading a tensor: {e:?}")))
@@ -491,7 +494,7 @@ fn loss_sum(out: Tensor<2>, y: Tensor<2>, discrete: bool) -> Tensor<1> {
 
 /// PyTorch's default `nn.Linear` initialization: weights and biases `U(-k, k)`,
 /// `k = 1/sqrt(fan_in)`.
-pub(crate) fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
+pub fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
     dims.windows(2)
         .map(|d| {
             let (in_dim, out_dim) = (d[0], d[1]);
@@ -620,7 +623,7 @@ impl Net {
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = crate::FlushSubnormals::new();
         cfg.validate()?;
         let head = targets.head()?;
         let n = check_data(inputs, in_dim, targets)?;

@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
-use bco::nn::{FitReport, Head, Net, NetConfig, NetPolicy, NnError, Targets};
 use bco_demos::Policy;
 use bco_envs::{Action, seeded_rng};
+use bco_nn::{FitReport, Head, Net, NetConfig, NetPolicy, NnError, Targets};
 use rand::Rng;
 
 /// A small, quick config (the tests' nets are tiny; the paper's is 300-200).

@@ -17,7 +17,8 @@
 use std::path::{Path, PathBuf};
 
 use bco::evaluation::IterationRecord;
-use bco::experiment::{Algo, ExperimentConfig};
+use bco::experiment::ExperimentConfig;
+use bco::learner::Labels;
 use serde::Serialize;
 
 mod plot;
@@ -118,13 +119,13 @@ pub struct Point {
 fn experiment_key(config: &ExperimentConfig) -> String {
     let mut c = config.clone();
     c.seed = 0;
-    bco::run::comparable(&c)
+    bco::experiment::comparable(&c)
 }
 
 fn label_of(config: &ExperimentConfig) -> String {
-    let mut label = match config.algo {
-        Algo::Bco | Algo::Ppo => config.algo.to_string(),
-        _ => format!("{} K={}", config.algo, config.labeled),
+    let mut label = match config.learner().labels() {
+        Labels::Unused => config.algo.to_string(),
+        Labels::Required | Labels::Optional => format!("{} K={}", config.algo, config.labeled),
     };
     if let Some(n) = config.demonstrations {
         label.push_str(&format!(" N={n}"));

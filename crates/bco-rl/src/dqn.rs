@@ -8,27 +8,25 @@
 //! the gradient's global norm clipped to `max_grad_norm`; every `target_update_interval` steps
 //! `Q' <- (1 - tau) Q' + tau Q` (tau = 1: a copy). Epsilon falls linearly from
 //! `exploration_initial_eps` to `exploration_final_eps` over the first `exploration_fraction`
-//! of the run.
+//! of the run. The loop around it is [`crate::off_policy`]'s, which [`Dqn`] plugs into.
 
 use std::path::Path;
 
-use bco_envs::{Action, Env, Space};
+use bco_envs::{Action, Env, EnvRng, Space};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::run::{
-    Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
-    episode_reset_seed,
+use crate::off_policy::{self, OffPolicy};
+use crate::run::{
+    ExpertRun, ExpertSummary, Learner, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
-use super::{ReplayBuffer, clip_grad_norm, tensor2};
-use crate::Error;
-use crate::algo::{Stage, stage_rng};
-use crate::nn::mlp::argmax;
-use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{Head, Net, select_device};
+use crate::{Batch, Error, Observer};
+use bco_nn::mlp::argmax;
+use bco_nn::train::{BurnMlp, init_layers, read};
+use bco_nn::{Head, Net, clip_grad_norm, select_device, tensor2};
 
 /// DQN's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -189,7 +187,7 @@ impl Dqn {
         cfg.validate()?;
         let plain = select_device(&cfg.device)?;
         let ad = plain.clone().autodiff();
-        let adam = super::adam(1e-8, optim)?;
+        let adam = bco_nn::adam(1e-8, optim)?;
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim: q.in_dim(),
@@ -215,8 +213,8 @@ impl Dqn {
     }
 
     /// One gradient step; returns the Huber loss.
-    pub fn update(&mut self, batch: &super::Batch) -> Result<f64, Error> {
-        let _flush = crate::nn::FlushSubnormals::new();
+    pub fn update(&mut self, batch: &Batch) -> Result<f64, Error> {
+        let _flush = bco_nn::FlushSubnormals::new();
         let (b, o, n) = (batch.size, self.obs_dim, self.n);
         // The target, without gradients.
         let next_obs = tensor2(batch.next_obs.clone(), b, o, &self.plain);
@@ -264,7 +262,7 @@ impl Dqn {
         self.policy()?.save(&dir.join("q.safetensors"), meta)?;
         let target = Net::plain(self.q_target.to_dense()?, Head::Discrete { n: self.n });
         target.save(&dir.join("q_target.safetensors"), meta)?;
-        let bytes = super::adam_bytes(&self.optim)?;
+        let bytes = bco_nn::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("q_optim.bpk"), &bytes)?;
         serde_json::to_value(DqnScalars {
             gradient_steps: self.gradient_steps,
@@ -280,16 +278,10 @@ impl Dqn {
         scalars: serde_json::Value,
         obs_dim: usize,
     ) -> Result<Self, Error> {
-        let scalars: DqnScalars = serde_json::from_value(scalars).map_err(|e| Error::Run {
-            path: dir.to_path_buf(),
-            why: format!("corrupt DQN state: {e}"),
-        })?;
+        let scalars: DqnScalars = checkpoint_scalars(dir, scalars, "DQN")?;
         let q = run.checkpoint_net(dir, "q.safetensors", obs_dim)?;
         let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
-        let optim = std::fs::read(dir.join("q_optim.bpk")).map_err(|e| Error::Run {
-            path: dir.join("q_optim.bpk"),
-            why: e.to_string(),
-        })?;
+        let optim = checkpoint_bytes(dir, "q_optim.bpk")?;
         Self::from_parts(cfg, &q, &q_target, optim, scalars.gradient_steps)
     }
 }
@@ -306,99 +298,83 @@ impl Learner for Dqn {
     }
 }
 
+impl OffPolicy for Dqn {
+    /// At random before `learning_starts`, then epsilon-greedily; the replay buffer keeps the
+    /// action's index.
+    fn act(
+        &self,
+        obs: &[f32],
+        env_steps: u64,
+        total_steps: u64,
+        rng: &mut EnvRng,
+    ) -> Result<(Action, Vec<f32>), Error> {
+        let epsilon = self.cfg.exploration_rate(env_steps, total_steps);
+        let action =
+            if (env_steps as usize) < self.cfg.learning_starts || rng.random::<f64>() < epsilon {
+                rng.random_range(0..self.n)
+            } else {
+                argmax(&self.q_values(obs)?)
+            };
+        Ok((Action::Discrete(action), vec![action as f32]))
+    }
+
+    /// `gradient_steps` gradient steps every `train_freq` environment steps past
+    /// `learning_starts`.
+    fn gradient_steps_due(&self, env_steps: u64) -> usize {
+        let steps = env_steps as usize;
+        if steps > self.cfg.learning_starts && steps.is_multiple_of(self.cfg.train_freq) {
+            self.cfg.gradient_steps
+        } else {
+            0
+        }
+    }
+
+    fn batch_size(&self) -> usize {
+        self.cfg.batch_size
+    }
+
+    fn train_on(&mut self, batch: &Batch, _rng: &mut EnvRng) -> Result<StepLosses, Error> {
+        Ok(StepLosses {
+            critic: self.update(batch)?,
+            ..StepLosses::default()
+        })
+    }
+
+    /// The target update, every `target_update_interval` environment steps.
+    fn after_step(&mut self, env_steps: u64) {
+        if (env_steps as usize).is_multiple_of(self.cfg.target_update_interval) {
+            self.update_target();
+        }
+    }
+
+    fn exploration_rate(&self, env_steps: u64, total_steps: u64) -> Option<f64> {
+        Some(self.cfg.exploration_rate(env_steps, total_steps))
+    }
+}
+
 /// Train a DQN expert for `run.config.env` until `run.config.total_steps` environment steps,
 /// going on from the run's last checkpoint if it has one.
 pub fn train(
-    run: &mut ExpertRun,
+    run: &ExpertRun,
     cfg: &DqnConfig,
-    observer: &mut dyn ExpertObserver,
+    observer: &mut dyn Observer,
 ) -> Result<ExpertSummary, Error> {
-    let spec = run.config.clone();
-    let mut env = bco_envs::make(&spec.env)?;
+    let env = bco_envs::make(&run.config.env)?;
     let Space::Discrete { n } = *env.action_space() else {
         return Err(Error::Config(format!(
             "DQN needs a discrete action space; {} has {:?}; use --algo sac",
-            spec.env,
+            run.config.env,
             env.action_space()
         )));
     };
     let obs_dim = env.observation_space().flat_dim();
-
-    let loaded = run.load_checkpoint(obs_dim, 1, |dir, scalars| {
-        Dqn::load_from(cfg, run, dir, scalars, obs_dim)
-    })?;
-    let (mut dqn, mut buffer, mut state) = match loaded {
-        Some(c) => {
-            observer.status(&format!("resuming at step {}", c.2.env_steps));
-            c
-        }
-        None => {
-            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
-            let dqn = Dqn::new(cfg, obs_dim, n, &mut init_rng)?;
-            (
-                dqn,
-                ReplayBuffer::new(obs_dim, 1, cfg.buffer_size),
-                LoopState::new(spec.seed, spec.checkpoint_freq),
-            )
-        }
-    };
-    let mut rng = state.rng();
-    let mut batch = super::Batch::default();
-    let mut books = Bookkeeping::new(&state);
-
-    let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-    while state.env_steps < spec.total_steps {
-        // Act: at random before `learning_starts`, then epsilon-greedily.
-        let epsilon = cfg.exploration_rate(state.env_steps, spec.total_steps);
-        let action =
-            if (state.env_steps as usize) < cfg.learning_starts || rng.random::<f64>() < epsilon {
-                rng.random_range(0..n)
-            } else {
-                argmax(&dqn.q_values(&obs)?)
-            };
-        let step = env.step(&Action::Discrete(action))?;
-        buffer.push(
-            &obs,
-            &[action as f32],
-            step.reward,
-            &step.obs,
-            step.terminated,
-        );
-        state.env_steps += 1;
-
-        // Learn.
-        if state.env_steps as usize > cfg.learning_starts
-            && (state.env_steps as usize).is_multiple_of(cfg.train_freq)
-        {
-            for _ in 0..cfg.gradient_steps {
-                buffer.sample(cfg.batch_size, &mut rng, &mut batch);
-                let critic = dqn.update(&batch)?;
-                state.window.add(&StepLosses {
-                    critic,
-                    ..StepLosses::default()
-                });
-            }
-        }
-        if (state.env_steps as usize).is_multiple_of(cfg.target_update_interval) {
-            dqn.update_target();
-        }
-
-        let episode_over = books.after_step(
-            run,
-            &mut state,
-            &dqn,
-            &buffer,
-            &rng,
-            &step,
-            Some(epsilon),
-            observer,
-        )?;
-        obs = if episode_over {
-            env.reset(Some(episode_reset_seed(spec.seed, state.episodes)))
-        } else {
-            step.obs
-        };
-    }
-    state.seconds = books.seconds();
-    run.finish(&dqn.policy()?, &state)
+    off_policy::train(
+        run,
+        env,
+        1,
+        cfg.buffer_size,
+        |dir, scalars| Dqn::load_from(cfg, run, dir, scalars, obs_dim),
+        |rng| Dqn::new(cfg, obs_dim, n, rng),
+        observer,
+    )
 }

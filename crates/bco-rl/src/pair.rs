@@ -31,14 +31,14 @@ struct Shared {
 }
 
 /// The caller's thread and one helper thread, joined by [`Pair::join`].
-pub(crate) struct Pair {
+pub struct Pair {
     shared: Arc<Shared>,
     helper: Option<JoinHandle<()>>,
 }
 
 impl Pair {
     /// Start the helper thread (`None` if the system refuses a thread).
-    pub(crate) fn new() -> Option<Self> {
+    pub fn new() -> Option<Self> {
         let shared = Arc::new(Shared {
             state: AtomicU8::new(IDLE),
             job: Mutex::new(None),
@@ -57,7 +57,7 @@ impl Pair {
 
     /// `(a(), b())` with `b` on the helper thread and `a` on this one. A panic in either is
     /// raised here, after both have finished.
-    pub(crate) fn join<RA, RB: Send>(
+    pub fn join<RA, RB: Send>(
         &self,
         a: impl FnOnce() -> RA,
         b: impl FnOnce() -> RB + Send,

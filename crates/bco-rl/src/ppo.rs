@@ -14,12 +14,15 @@
 //!    times the entropy; one Adam step each, the gradient's global norm clipped to
 //!    `max_grad_norm`.
 //!
+//! Step 1 is [`Workers::collect`] ([`crate::workers`]), steps 2 and 3 [`Ppo::learn`]; an
+//! expert run iterates them in [`crate::on_policy`].
+//!
 //! The policy is SB3's `MlpPolicy`: separate actor and value networks (64-64 tanh), orthogonal
 //! initialization (gains sqrt 2, 0.01 for the action layer, 1 for the value layer), and for
 //! continuous actions a state-independent log standard deviation (initially 0). It acts with
 //! the mode (argmax, or the mean clipped to the action bounds).
 
-use bco_envs::{Action, Env, PhysicalState, Space};
+use bco_envs::{Action, Space};
 use burn::module::{Module, Param, ParamId};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData, activation};
@@ -28,17 +31,15 @@ use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::ReplayBuffer;
-use super::run::{
-    ExpertObserver, ExpertRun, ExpertSummary, LoopState, StepLosses, checkpoint_net,
-    episode_reset_seed,
-};
-use super::{ParamRank, clip_grad_norm, tensor2};
 use crate::Error;
-use crate::algo::{Stage, stage_rng};
-use crate::nn::mlp::Dense;
-use crate::nn::train::{BurnMlp, read};
-use crate::nn::{Activation, Head, Net, select_device};
+use crate::run::checkpoint_net;
+use crate::workers::{Drawn, RolloutPolicy, WorkersState};
+pub use crate::workers::{Rollout, Workers};
+use bco_nn::mlp::Dense;
+use bco_nn::train::{BurnMlp, read};
+use bco_nn::{
+    Activation, Head, Net, ParamRank, clip_grad_norm, orthogonal, select_device, tensor2,
+};
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -172,69 +173,6 @@ pub struct Ppo {
     pub gradient_steps: u64,
 }
 
-/// What a PPO checkpoint keeps in `state.json` beside the loop's state: where each
-/// environment was, so that an interrupted run goes on from there.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct PpoScalars {
-    gradient_steps: u64,
-    /// Resets issued so far (the next reset's seed index).
-    resets: u64,
-    envs: Vec<EnvSlot>,
-}
-
-/// One environment between two steps.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct EnvSlot {
-    state: PhysicalState,
-    obs: Vec<f32>,
-    elapsed: usize,
-    episode_return: f64,
-}
-
-/// Orthogonal `[in][out]` weights with `gain` (PyTorch's `orthogonal_` on the `[out, in]`
-/// matrix: QR of a Gaussian matrix, signs fixed by R's diagonal), zero biases.
-pub(crate) fn orthogonal(in_dim: usize, out_dim: usize, gain: f32, rng: &mut impl Rng) -> Dense {
-    // Work on the taller orientation: columns to orthonormalize.
-    let (rows, cols) = (out_dim.max(in_dim), out_dim.min(in_dim));
-    let mut a: Vec<Vec<f64>> = (0..cols)
-        .map(|_| {
-            (0..rows)
-                .map(|_| rng.sample::<f64, _>(StandardNormal))
-                .collect()
-        })
-        .collect();
-    // Modified Gram-Schmidt on the columns: the Q of a QR with R's diagonal positive.
-    for j in 0..cols {
-        let (done, rest) = a.split_at_mut(j);
-        let col = &mut rest[0];
-        for q in done.iter() {
-            let dot: f64 = col.iter().zip(q).map(|(x, y)| x * y).sum();
-            for (x, y) in col.iter_mut().zip(q) {
-                *x -= dot * y;
-            }
-        }
-        let norm = col.iter().map(|x| x * x).sum::<f64>().sqrt();
-        for v in col.iter_mut() {
-            *v /= norm;
-        }
-    }
-    // a[j] is column j of Q (rows x cols); the [out, in] matrix is Q or its transpose.
-    let mut w = vec![0f32; in_dim * out_dim];
-    for (j, col) in a.iter().enumerate() {
-        for (i, &v) in col.iter().enumerate() {
-            // element (row i, col j) of Q
-            let (o, inp) = if out_dim >= in_dim { (i, j) } else { (j, i) };
-            w[inp * out_dim + o] = gain * v as f32;
-        }
-    }
-    Dense {
-        in_dim,
-        out_dim,
-        w,
-        b: vec![0.0; out_dim],
-    }
-}
-
 fn init_mlp(dims: &[usize], last_gain: f32, rng: &mut impl Rng) -> Vec<Dense> {
     let last = dims.len() - 2;
     dims.windows(2)
@@ -294,7 +232,7 @@ impl Ppo {
         cfg.validate()?;
         let plain = select_device(&cfg.device)?;
         let ad = plain.clone().autodiff();
-        let adam = super::adam(1e-5, optim)?;
+        let adam = bco_nn::adam(1e-5, optim)?;
         let model = ActorCritic {
             pi: BurnMlp::from_dense_with_ids(pi, &ad, PI_IDS).with_activation(cfg.activation),
             vf: BurnMlp::from_dense_with_ids(vf, &ad, VF_IDS).with_activation(cfg.activation),
@@ -396,19 +334,18 @@ impl Ppo {
         }
     }
 
-    pub(crate) fn act_dim(&self) -> usize {
+    pub fn act_dim(&self) -> usize {
         match &self.dist {
             Dist::Categorical { .. } => 1,
             Dist::Gaussian { low, .. } => low.len(),
         }
     }
 
-    /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
     /// Behavioral cloning of the actor on `(obs, actions)` rows (GAIL's optional warm start):
     /// `epochs` passes of minibatches of `batch_size`, Adam at `learning_rate` (an optimizer
     /// of its own: PPO's starts afresh), loss `-log pi(a|s) - 1e-3 H(pi(.|s))` (the
     /// `imitation` library's BC defaults). Returns the last epoch's mean loss.
-    pub(crate) fn behavior_clone(
+    pub fn behavior_clone(
         &mut self,
         obs: &[f32],
         actions: &[f32],
@@ -417,10 +354,10 @@ impl Ppo {
         learning_rate: f64,
         rng: &mut impl Rng,
     ) -> Result<f64, Error> {
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = bco_nn::FlushSubnormals::new();
         let (o, a) = (self.obs_dim, self.act_dim());
         let n = obs.len() / o;
-        let mut optim = super::adam(1e-8, Vec::new())?;
+        let mut optim = bco_nn::adam(1e-8, Vec::new())?;
         let mut order: Vec<usize> = (0..n).collect();
         let mut last = f64::NAN;
         for _ in 0..epochs {
@@ -490,8 +427,9 @@ impl Ppo {
         })
     }
 
+    /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
     fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = bco_nn::FlushSubnormals::new();
         let b = mb.advantages.len();
         let ad = &self.ad;
         let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);
@@ -539,17 +477,17 @@ impl Ppo {
         Ok(scalars)
     }
 
-    pub(crate) fn save_to(
+    pub fn save_to(
         &self,
         dir: &std::path::Path,
         meta: &serde_json::Value,
-        scalars: &PpoScalars,
+        scalars: &WorkersState,
     ) -> Result<serde_json::Value, Error> {
         self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
         let value = Net::plain(self.model.vf.to_dense()?, Head::value())
             .with_activation(self.cfg.activation);
         value.save(&dir.join("value.safetensors"), meta)?;
-        let bytes = super::adam_bytes(&self.optim)?;
+        let bytes = bco_nn::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("optim.bpk"), &bytes)?;
         let mut v =
             serde_json::to_value(scalars).map_err(|e| Error::Config(format!("ppo state: {e}")))?;
@@ -557,21 +495,22 @@ impl Ppo {
         Ok(v)
     }
 
-    pub(crate) fn load_from(
+    pub fn load_from(
         cfg: &PpoConfig,
         env: &str,
         dir: &std::path::Path,
         v: serde_json::Value,
         obs_dim: usize,
         action_space: &Space,
-    ) -> Result<(Self, PpoScalars), Error> {
+    ) -> Result<(Self, WorkersState), Error> {
         let corrupt = |e: String| Error::Run {
             path: dir.to_path_buf(),
             why: format!("corrupt PPO state: {e}"),
         };
         let log_std: Vec<f32> =
             serde_json::from_value(v["log_std"].clone()).map_err(|e| corrupt(e.to_string()))?;
-        let scalars: PpoScalars = serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
+        let scalars: WorkersState =
+            serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
         let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let optim = std::fs::read(dir.join("optim.bpk")).map_err(|e| corrupt(e.to_string()))?;
@@ -591,6 +530,47 @@ impl Ppo {
     }
 }
 
+/// What the workers step: the actor's draws and the value network's estimates.
+impl RolloutPolicy for Ppo {
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    fn act_dim(&self) -> usize {
+        Ppo::act_dim(self)
+    }
+
+    fn gamma(&self) -> f32 {
+        self.cfg.gamma as f32
+    }
+
+    fn act(
+        &self,
+        obs: &[f32],
+        rows: usize,
+        rng: &mut impl Rng,
+    ) -> Result<(Vec<Drawn>, Vec<f32>), Error> {
+        let log_std = self.log_std()?;
+        let (out, values) = self.outputs(obs, rows)?;
+        let drawn = out
+            .chunks_exact(out.len() / rows)
+            .map(|out| {
+                let (action, log_prob) = self.sample(out, &log_std, rng);
+                Drawn {
+                    env_action: self.env_action(&action),
+                    action,
+                    log_prob,
+                }
+            })
+            .collect();
+        Ok((drawn, values))
+    }
+
+    fn values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
+        Ok(self.outputs(obs, rows)?.1)
+    }
+}
+
 /// One minibatch of the rollout.
 #[derive(Default)]
 struct Minibatch {
@@ -601,171 +581,10 @@ struct Minibatch {
     returns: Vec<f32>,
 }
 
-/// The environments PPO steps side by side, and where each one is between two steps.
-pub(crate) struct Workers {
-    envs: Vec<Box<dyn Env>>,
-    state: PpoScalars,
-    max_steps: usize,
-    seed: u64,
-}
-
-/// What one iteration's rollouts gathered, `[step][env]` row-major.
-pub(crate) struct Rollout {
-    pub n_envs: usize,
-    pub n_steps: usize,
-    pub obs: Vec<f32>,
-    /// The observation after each step (the true last one when the episode ended).
-    pub next_obs: Vec<f32>,
-    pub actions: Vec<f32>,
-    /// The environment's rewards.
-    pub rewards: Vec<f32>,
-    /// `gamma * V(s_T)` on steps cut by the time limit, else 0: added to whatever reward the
-    /// learner is given (SB3's bootstrap through truncation).
-    pub bootstrap: Vec<f32>,
-    pub dones: Vec<bool>,
-    pub values: Vec<f32>,
-    pub log_probs: Vec<f32>,
-    /// `V` of each env's observation after the last step.
-    pub last_values: Vec<f32>,
-}
-
-impl Workers {
-    /// `n` fresh environments, reset with the seeds of episodes `0..n` of `seed`.
-    pub fn new(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
-        let mut w = Self::make(env_id, n, seed)?;
-        for env in &mut w.envs {
-            let obs = env.reset(Some(episode_reset_seed(seed, w.state.resets)));
-            w.state.resets += 1;
-            w.state.envs.push(EnvSlot {
-                state: env.state(),
-                obs,
-                elapsed: 0,
-                episode_return: 0.0,
-            });
-        }
-        Ok(w)
-    }
-
-    fn make(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
-        let envs: Vec<Box<dyn Env>> = (0..n)
-            .map(|_| bco_envs::make(env_id))
-            .collect::<Result<_, _>>()?;
-        let max_steps = envs
-            .first()
-            .and_then(|e| e.max_episode_steps())
-            .unwrap_or(usize::MAX);
-        Ok(Self {
-            envs,
-            state: PpoScalars {
-                gradient_steps: 0,
-                resets: 0,
-                envs: Vec::new(),
-            },
-            max_steps,
-            seed,
-        })
-    }
-
-    /// The environments where a checkpoint left them.
-    pub(crate) fn restore(env_id: &str, state: PpoScalars, seed: u64) -> Result<Self, Error> {
-        let mut w = Self::make(env_id, state.envs.len(), seed)?;
-        for (env, slot) in w.envs.iter_mut().zip(&state.envs) {
-            env.set_state(&slot.state)?;
-        }
-        w.state = state;
-        Ok(w)
-    }
-
-    pub fn action_space(&self) -> &Space {
-        self.envs[0].action_space()
-    }
-
-    pub fn obs_dim(&self) -> usize {
-        self.envs[0].observation_space().flat_dim()
-    }
-
-    /// Where every environment is now (for a checkpoint).
-    pub(crate) fn snapshot(&mut self, gradient_steps: u64) -> &PpoScalars {
-        self.state.gradient_steps = gradient_steps;
-        for (slot, env) in self.state.envs.iter_mut().zip(&self.envs) {
-            slot.state = env.state();
-        }
-        &self.state
-    }
-
-    /// Step every environment `n_steps` times with `ppo`'s policy; `on_episode(return,
-    /// length)` as each episode ends (and the env is reset with the next episode's seed).
-    pub fn collect(
-        &mut self,
-        ppo: &Ppo,
-        n_steps: usize,
-        rng: &mut impl Rng,
-        on_episode: &mut dyn FnMut(f64, usize),
-    ) -> Result<Rollout, Error> {
-        let n_envs = self.envs.len();
-        let (obs_dim, act_dim) = (ppo.obs_dim, ppo.act_dim());
-        let total = n_steps * n_envs;
-        let mut r = Rollout {
-            n_envs,
-            n_steps,
-            obs: Vec::with_capacity(total * obs_dim),
-            next_obs: Vec::with_capacity(total * obs_dim),
-            actions: Vec::with_capacity(total * act_dim),
-            rewards: Vec::with_capacity(total),
-            bootstrap: Vec::with_capacity(total),
-            dones: Vec::with_capacity(total),
-            values: Vec::with_capacity(total),
-            log_probs: Vec::with_capacity(total),
-            last_values: Vec::new(),
-        };
-        let log_std = ppo.log_std()?;
-        let gamma = ppo.cfg.gamma as f32;
-        for _ in 0..n_steps {
-            let obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
-            let (out, v) = ppo.outputs(&obs, n_envs)?;
-            let width = out.len() / n_envs;
-            for (e, env) in self.envs.iter_mut().enumerate() {
-                let (a, lp) = ppo.sample(&out[e * width..(e + 1) * width], &log_std, rng);
-                let step = env.step(&ppo.env_action(&a))?;
-                let slot = &mut self.state.envs[e];
-                slot.elapsed += 1;
-                slot.episode_return += step.reward;
-                let truncated =
-                    (step.truncated || slot.elapsed >= self.max_steps) && !step.terminated;
-                r.bootstrap.push(if truncated {
-                    gamma * ppo.outputs(&step.obs, 1)?.1[0]
-                } else {
-                    0.0
-                });
-                r.obs.extend_from_slice(&slot.obs);
-                r.next_obs.extend_from_slice(&step.obs);
-                r.actions.extend_from_slice(&a);
-                r.rewards.push(step.reward as f32);
-                r.values.push(v[e]);
-                r.log_probs.push(lp);
-                let done = step.terminated || truncated;
-                r.dones.push(done);
-                if done {
-                    on_episode(slot.episode_return, slot.elapsed);
-                    slot.obs = env.reset(Some(episode_reset_seed(self.seed, self.state.resets)));
-                    self.state.resets += 1;
-                    slot.elapsed = 0;
-                    slot.episode_return = 0.0;
-                } else {
-                    slot.obs = step.obs;
-                }
-            }
-        }
-        let last_obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
-        r.last_values = ppo.outputs(&last_obs, n_envs)?.1;
-        Ok(r)
-    }
-}
-
 impl Ppo {
     /// GAE on `rewards` (one per rollout step; the rollout's bootstrap is added), then
     /// `n_epochs` of minibatch steps. Returns the mean policy loss, value loss and entropy.
-    pub(crate) fn learn(
+    pub fn learn(
         &mut self,
         r: &Rollout,
         rewards: &[f32],
@@ -818,143 +637,5 @@ impl Ppo {
         }
         let k = sums.3.max(1) as f64;
         Ok((sums.0 / k, sums.1 / k, sums.2 / k))
-    }
-}
-
-/// Train PPO for `run.config.env` until `run.config.total_steps` environment steps (counted
-/// over all `n_envs` environments), going on from the run's last checkpoint if it has one.
-///
-/// Checkpoints are taken between iterations, with each environment's physical state: a resumed
-/// run equals the uninterrupted one exactly on classic control; on MuJoCo the solver's warm
-/// start is not restored, so the episodes in progress differ in the last bits.
-pub fn train(
-    run: &mut ExpertRun,
-    cfg: &PpoConfig,
-    observer: &mut dyn ExpertObserver,
-) -> Result<ExpertSummary, Error> {
-    cfg.validate()?;
-    let spec = run.config.clone();
-    let probe = Workers::make(&spec.env, 1, spec.seed)?;
-    let (action_space, obs_dim) = (probe.action_space().clone(), probe.obs_dim());
-    drop(probe);
-
-    let loaded = run.load_checkpoint(obs_dim, 1, |dir, v| {
-        Ppo::load_from(cfg, &spec.env, dir, v, obs_dim, &action_space)
-    })?;
-    let (mut ppo, mut workers, mut state) = match loaded {
-        Some(((ppo, scalars), _, state)) => {
-            observer.status(&format!("resuming at step {}", state.env_steps));
-            if scalars.envs.len() != cfg.n_envs {
-                return Err(Error::Config(format!(
-                    "ppo: the checkpoint has {} environments, the config asks for {}",
-                    scalars.envs.len(),
-                    cfg.n_envs
-                )));
-            }
-            (ppo, Workers::restore(&spec.env, scalars, spec.seed)?, state)
-        }
-        None => {
-            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
-            let ppo = Ppo::new(cfg, obs_dim, &action_space, &mut init_rng)?;
-            let workers = Workers::new(&spec.env, cfg.n_envs, spec.seed)?;
-            (
-                ppo,
-                workers,
-                LoopState::new(spec.seed, spec.checkpoint_freq),
-            )
-        }
-    };
-    let mut rng = state.rng();
-    let clock = std::time::Instant::now();
-    let seconds_before = state.seconds;
-    let mut last_row = (state.env_steps, 0.0);
-    let no_buffer = ReplayBuffer::new(obs_dim, 1, 1);
-
-    while state.env_steps < spec.total_steps {
-        // 1. Rollouts; 2.-3. GAE and the epochs, on the environment's rewards.
-        let rollout = workers.collect(&ppo, cfg.n_steps, &mut rng, &mut |ret, len| {
-            state.finish_episode(ret, len)
-        })?;
-        state.env_steps += rollout.rewards.len() as u64;
-        let (policy_loss, value_loss, _entropy) =
-            ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
-        state.window.add(&StepLosses {
-            critic: value_loss,
-            actor: Some(policy_loss),
-            ent_coef: None,
-            ent_coef_loss: None,
-        });
-
-        // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
-        let total = rollout.rewards.len() as u64;
-        let seconds = seconds_before + clock.elapsed().as_secs_f64();
-        let crossed = |every: u64| (state.env_steps - total) / every != state.env_steps / every;
-        if crossed(spec.log_interval) || state.env_steps >= spec.total_steps {
-            let eval = if crossed(spec.eval_freq) {
-                Some(run.evaluate(&ppo.policy()?, &mut state)?)
-            } else {
-                None
-            };
-            let now = clock.elapsed().as_secs_f64();
-            let steps_per_second =
-                (state.env_steps - last_row.0) as f64 / (now - last_row.1).max(1e-9);
-            last_row = (state.env_steps, now);
-            let row = state.row(ppo.gradient_steps, None, eval, seconds, steps_per_second);
-            run.append_row(&row)?;
-            observer.row(&row);
-        }
-        observer.step(state.env_steps, spec.total_steps);
-        if observer.interrupted() {
-            return Err(Error::Interrupted(state.env_steps));
-        }
-        if state.env_steps >= state.next_checkpoint || state.env_steps >= spec.total_steps {
-            state.seconds = seconds;
-            state.set_rng(&rng);
-            let scalars = workers.snapshot(ppo.gradient_steps).clone();
-            run.save_checkpoint(
-                |dir, meta| ppo.save_to(dir, meta, &scalars),
-                &ppo.policy()?,
-                &no_buffer,
-                &state,
-            )?;
-            state.next_checkpoint =
-                (state.env_steps / spec.checkpoint_freq + 1) * spec.checkpoint_freq;
-        }
-    }
-    state.seconds = seconds_before + clock.elapsed().as_secs_f64();
-    run.finish(&ppo.policy()?, &state)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Orthogonal init: the `[out, in]` matrix has orthonormal rows (wide) or columns (tall),
-    /// scaled by the gain.
-    #[test]
-    fn orthogonal_weights_are_orthonormal_times_the_gain() {
-        let mut rng = bco_envs::seeded_rng(1);
-        for (i, o) in [(5, 3), (3, 5), (4, 4), (64, 1)] {
-            let d = orthogonal(i, o, 2.0, &mut rng);
-            // W[out][in] = d.w[in * o + out]
-            let w = |out: usize, inp: usize| d.w[inp * o + out] as f64;
-            let (short, long) = (i.min(o), i.max(o));
-            for a in 0..short {
-                for b in 0..short {
-                    let dot: f64 = (0..long)
-                        .map(|k| {
-                            if o <= i {
-                                w(a, k) * w(b, k)
-                            } else {
-                                w(k, a) * w(k, b)
-                            }
-                        })
-                        .sum();
-                    let want = if a == b { 4.0 } else { 0.0 };
-                    assert!((dot - want).abs() < 1e-5, "{i}x{o}: <{a},{b}> = {dot}");
-                }
-            }
-            assert!(d.b.iter().all(|&b| b == 0.0));
-        }
     }
 }

@@ -6,12 +6,12 @@
 //! RUN/policy.safetensors           the latest actor (`bco eval --policy`, `--expert PATH`)
 //! RUN/policy_best.safetensors      the actor of the best periodic evaluation
 //! RUN/summary.json                 the final evaluation, written at the end
-//! RUN/checkpoint/                  weights, optimizer states, replay buffer, state.json
+//! RUN/checkpoint/                  weights, optimizer states, replay buffer (SAC, DQN), state.json
 //! ```
 //!
 //! A checkpoint is taken at the first episode end after every `checkpoint_freq` steps (and
 //! at the end): episodes start from seeded resets, so nothing of the environment needs
-//! saving. It is written whole into `checkpoint.tmp/` and then swapped in by renames, so an
+//! saving (PPO's: at the end of that iteration, with each environment's state). It is written whole into `checkpoint.tmp/` and then swapped in by renames, so an
 //! interruption at any moment leaves one complete checkpoint. Running the same command again
 //! goes on from it; `progress.csv` is cut back to the checkpoint's step. A larger
 //! `total_steps` with an otherwise equal config extends a finished run.
@@ -30,56 +30,191 @@ use super::dqn::DqnConfig;
 use super::ppo::PpoConfig;
 use super::sac::SacConfig;
 use crate::Error;
-use crate::nn::{Net, NetPolicy};
+use bco_nn::{Net, NetPolicy};
+pub use bco_run::{Observer, Quiet};
+use bco_run::{Reopen, RunCore, Stage, run_error, stage_rng};
 
-/// `config.toml` of an expert run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ExpertConfig {
-    /// `sac` (continuous actions), `dqn` (discrete) or `ppo` (both).
-    pub algo: String,
-    pub env: String,
-    pub seed: u64,
-    pub total_steps: u64,
-    /// Environment steps between deterministic evaluations (a multiple of `log_interval`).
-    pub eval_freq: u64,
-    pub eval_episodes: usize,
-    /// Environment steps between checkpoints (taken at the next episode end).
-    pub checkpoint_freq: u64,
-    /// Environment steps between rows of `progress.csv`.
-    pub log_interval: u64,
-    pub sac: SacConfig,
-    pub dqn: DqnConfig,
-    pub ppo: PpoConfig,
+/// The expert trainers `bco expert train --algo` knows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExpertAlgo {
+    /// Soft Actor-Critic: continuous (Box) actions; the default when a config names none.
+    #[default]
+    Sac,
+    /// DQN: discrete actions.
+    Dqn,
+    /// PPO: both.
+    Ppo,
 }
 
-impl Default for ExpertConfig {
-    fn default() -> Self {
-        Self {
-            algo: "sac".into(),
-            env: String::new(),
-            seed: 0,
-            total_steps: 1_000_000,
-            eval_freq: 10_000,
-            eval_episodes: 10,
-            checkpoint_freq: 50_000,
-            log_interval: 1_000,
-            sac: SacConfig::default(),
-            dqn: DqnConfig::default(),
-            ppo: PpoConfig::default(),
+impl std::str::FromStr for ExpertAlgo {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "sac" => Ok(Self::Sac),
+            "dqn" => Ok(Self::Dqn),
+            "ppo" => Ok(Self::Ppo),
+            other => Err(Error::Config(format!(
+                "unknown expert algorithm {other:?}; known: sac (continuous actions), dqn (discrete), ppo (both)"
+            ))),
         }
     }
 }
 
+impl std::fmt::Display for ExpertAlgo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Sac => "sac",
+            Self::Dqn => "dqn",
+            Self::Ppo => "ppo",
+        })
+    }
+}
+
+/// `config.toml` of an expert run: the loop's settings and the chosen algorithm's section
+/// (the others are dropped when it is resolved, so that the file records what ran).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExpertConfig {
+    #[serde(default)]
+    pub algo: ExpertAlgo,
+    #[serde(default)]
+    pub env: String,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default = "defaults::total_steps")]
+    pub total_steps: u64,
+    /// Environment steps between deterministic evaluations (a multiple of `log_interval`).
+    #[serde(default = "defaults::eval_freq")]
+    pub eval_freq: u64,
+    #[serde(default = "defaults::eval_episodes")]
+    pub eval_episodes: usize,
+    /// Environment steps between checkpoints (taken at the next episode end).
+    #[serde(default = "defaults::checkpoint_freq")]
+    pub checkpoint_freq: u64,
+    /// Environment steps between rows of `progress.csv`.
+    #[serde(default = "defaults::log_interval")]
+    pub log_interval: u64,
+    pub sac: Option<SacConfig>,
+    pub dqn: Option<DqnConfig>,
+    pub ppo: Option<PpoConfig>,
+}
+
+/// The loop's defaults (Stable-Baselines3's and rl-zoo's).
+mod defaults {
+    pub fn total_steps() -> u64 {
+        1_000_000
+    }
+    pub fn eval_freq() -> u64 {
+        10_000
+    }
+    pub fn eval_episodes() -> usize {
+        10
+    }
+    pub fn checkpoint_freq() -> u64 {
+        50_000
+    }
+    pub fn log_interval() -> u64 {
+        1_000
+    }
+}
+
+impl Default for ExpertConfig {
+    /// SAC's defaults, no env yet.
+    fn default() -> Self {
+        Self::new(ExpertAlgo::Sac, "")
+    }
+}
+
+/// The chosen algorithm's config.
+pub enum AlgoConfig<'a> {
+    Sac(&'a SacConfig),
+    Dqn(&'a DqnConfig),
+    Ppo(&'a PpoConfig),
+}
+
 impl ExpertConfig {
+    /// The defaults for `algo` on `env`.
+    pub fn new(algo: ExpertAlgo, env: &str) -> Self {
+        Self {
+            algo,
+            env: env.to_string(),
+            seed: 0,
+            total_steps: defaults::total_steps(),
+            eval_freq: defaults::eval_freq(),
+            eval_episodes: defaults::eval_episodes(),
+            checkpoint_freq: defaults::checkpoint_freq(),
+            log_interval: defaults::log_interval(),
+            sac: None,
+            dqn: None,
+            ppo: None,
+        }
+        .resolved()
+    }
+
+    /// Fill the chosen algorithm's section with its defaults and drop the others.
+    pub fn resolved(mut self) -> Self {
+        let (sac, dqn, ppo) = (self.sac.take(), self.dqn.take(), self.ppo.take());
+        match self.algo {
+            ExpertAlgo::Sac => self.sac = Some(sac.unwrap_or_default()),
+            ExpertAlgo::Dqn => self.dqn = Some(dqn.unwrap_or_default()),
+            ExpertAlgo::Ppo => self.ppo = Some(ppo.unwrap_or_default()),
+        }
+        self
+    }
+
+    /// Change the algorithm (`--algo` over a config file's): its section starts from its
+    /// defaults unless the file has one.
+    pub fn with_algo(mut self, algo: ExpertAlgo) -> Self {
+        self.algo = algo;
+        self.resolved()
+    }
+
+    /// The chosen algorithm's section.
+    pub fn algo_config(&self) -> AlgoConfig<'_> {
+        static SAC: std::sync::LazyLock<SacConfig> = std::sync::LazyLock::new(SacConfig::default);
+        static DQN: std::sync::LazyLock<DqnConfig> = std::sync::LazyLock::new(DqnConfig::default);
+        static PPO: std::sync::LazyLock<PpoConfig> = std::sync::LazyLock::new(PpoConfig::default);
+        match self.algo {
+            ExpertAlgo::Sac => AlgoConfig::Sac(self.sac.as_ref().unwrap_or(&SAC)),
+            ExpertAlgo::Dqn => AlgoConfig::Dqn(self.dqn.as_ref().unwrap_or(&DQN)),
+            ExpertAlgo::Ppo => AlgoConfig::Ppo(self.ppo.as_ref().unwrap_or(&PPO)),
+        }
+    }
+
+    /// Set the random steps before learning starts (`--learning-starts`): SAC's and DQN's.
+    pub fn set_learning_starts(&mut self, n: usize) -> Result<(), Error> {
+        match self.algo {
+            ExpertAlgo::Sac => {
+                self.sac
+                    .get_or_insert_with(Default::default)
+                    .learning_starts = n
+            }
+            ExpertAlgo::Dqn => {
+                self.dqn
+                    .get_or_insert_with(Default::default)
+                    .learning_starts = n
+            }
+            ExpertAlgo::Ppo => {
+                return Err(Error::Config(
+                    "ppo does not take --learning-starts (an on-policy learner learns from its first rollout)".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Set the burn device of the chosen algorithm's networks (`--device`).
+    pub fn set_device(&mut self, device: &str) {
+        match self.algo {
+            ExpertAlgo::Sac => self.sac.get_or_insert_with(Default::default).device = device.into(),
+            ExpertAlgo::Dqn => self.dqn.get_or_insert_with(Default::default).device = device.into(),
+            ExpertAlgo::Ppo => self.ppo.get_or_insert_with(Default::default).device = device.into(),
+        }
+    }
+
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
-        if !["sac", "dqn", "ppo"].contains(&self.algo.as_str()) {
-            return bad(format!(
-                "unknown expert algorithm {:?}; known: sac (continuous actions), dqn (discrete), ppo (both)",
-                self.algo
-            ));
-        }
         bco_envs::spec(&self.env)?;
         if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
             return bad("log_interval, eval_freq and checkpoint_freq must be at least 1".into());
@@ -93,10 +228,10 @@ impl ExpertConfig {
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1".into());
         }
-        match self.algo.as_str() {
-            "sac" => self.sac.validate(),
-            "ppo" => self.ppo.validate(),
-            _ => self.dqn.validate(),
+        match self.algo_config() {
+            AlgoConfig::Sac(c) => c.validate(),
+            AlgoConfig::Ppo(c) => c.validate(),
+            AlgoConfig::Dqn(c) => c.validate(),
         }
     }
 
@@ -104,21 +239,19 @@ impl ExpertConfig {
         toml::to_string(self).unwrap_or_default()
     }
 
+    /// Parse a config file (the chosen algorithm's section filled in, the others dropped).
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, Error> {
-        toml::from_str(text).map_err(|e| Error::Run {
-            path: path.to_path_buf(),
-            why: format!("malformed expert config: {e}"),
-        })
+        toml::from_str::<Self>(text)
+            .map(Self::resolved)
+            .map_err(|e| Error::Run {
+                path: path.to_path_buf(),
+                why: format!("malformed expert config: {e}"),
+            })
     }
 }
 
 /// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
-pub(crate) fn checkpoint_net(
-    dir: &Path,
-    name: &str,
-    in_dim: usize,
-    env: &str,
-) -> Result<Net, Error> {
+pub fn checkpoint_net(dir: &Path, name: &str, in_dim: usize, env: &str) -> Result<Net, Error> {
     let path = dir.join(name);
     let net = Net::load(&path)?.0;
     if net.in_dim() != in_dim {
@@ -131,6 +264,22 @@ pub(crate) fn checkpoint_net(
         ));
     }
     Ok(net)
+}
+
+/// A learner's scalars (what its `save_to` returned) from checkpoint folder `dir`.
+pub fn checkpoint_scalars<T: serde::de::DeserializeOwned>(
+    dir: &Path,
+    scalars: serde_json::Value,
+    algo: &str,
+) -> Result<T, Error> {
+    serde_json::from_value(scalars)
+        .map_err(|e| run_error(dir, format!("corrupt {algo} state: {e}")))
+}
+
+/// The file `dir/name` of a checkpoint folder, whole (an optimizer record).
+pub fn checkpoint_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, Error> {
+    let path = dir.join(name);
+    std::fs::read(&path).map_err(|e| run_error(&path, e))
 }
 
 /// The reset seed of episode `episode` of a training run seeded with `seed`.
@@ -283,6 +432,27 @@ impl LoopState {
     }
 }
 
+impl bco_run::Row for ProgressRow {
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+    fn describe(&self) -> String {
+        let ret = self
+            .ep_return_mean
+            .map_or("-".into(), |r| format!("{r:.1}"));
+        match self.eval_return_mean {
+            Some(e) => format!(
+                "step {}: return {ret} (last 100), eval {e:.1}",
+                self.env_steps
+            ),
+            None => format!("step {}: return {ret} (last 100)", self.env_steps),
+        }
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
 /// `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExpertSummary {
@@ -297,7 +467,7 @@ pub struct ExpertSummary {
     pub best_eval: Option<f64>,
 }
 
-/// What the expert run needs of a learner (SAC, DQN).
+/// What the expert run needs of a learner (SAC, DQN; PPO with its workers).
 pub trait Learner {
     /// The policy it would act with now, deterministically.
     fn policy(&self) -> Result<Net, Error>;
@@ -306,26 +476,37 @@ pub trait Learner {
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error>;
 }
 
-/// A training loop's bookkeeping after each environment step: the episode's return, the
-/// rows of `progress.csv` with their periodic evaluations, the observer, and checkpoints at
-/// episode ends.
-pub struct Bookkeeping {
+/// The bookkeeping both training loops share (the off-policy one after each environment step,
+/// the on-policy one after each iteration): the rows of `progress.csv` with their periodic
+/// evaluations, the observer, checkpoints, and the end of the run.
+pub struct Bookkeeping<'a> {
+    run: &'a ExpertRun,
+    observer: &'a mut dyn Observer,
     clock: Instant,
     seconds_before: f64,
     last_row: (u64, f64),
-    episode_return: f64,
-    episode_len: usize,
+    /// Also a row when the run reaches `total_steps` between multiples of `log_interval`.
+    row_at_end: bool,
 }
 
-impl Bookkeeping {
-    pub fn new(state: &LoopState) -> Self {
+impl<'a> Bookkeeping<'a> {
+    /// The books of `run`, going on from `state`.
+    pub fn new(run: &'a ExpertRun, state: &LoopState, observer: &'a mut dyn Observer) -> Self {
         Self {
+            run,
+            observer,
             clock: Instant::now(),
             seconds_before: state.seconds,
             last_row: (state.env_steps, 0.0),
-            episode_return: 0.0,
-            episode_len: 0,
+            row_at_end: false,
         }
+    }
+
+    /// Write a last row when the run ends between multiples of `log_interval` (the
+    /// on-policy loop, whose iterations may step past them).
+    pub fn with_row_at_end(mut self) -> Self {
+        self.row_at_end = true;
+        self
     }
 
     /// Wall time of the run, resumptions added up.
@@ -333,33 +514,23 @@ impl Bookkeeping {
         self.seconds_before + self.clock.elapsed().as_secs_f64()
     }
 
-    /// Account for one environment step (already counted in `state.env_steps`), after the
-    /// learner's updates. Returns whether the episode is over: the caller resets the env.
-    #[allow(clippy::too_many_arguments)]
-    pub fn after_step(
+    /// Account for `advanced` environment steps (already counted in `state.env_steps`, their
+    /// finished episodes in `state`'s), after the learner's updates: a row of `progress.csv`
+    /// when they crossed a multiple of `log_interval`, with an evaluation when they crossed
+    /// one of `eval_freq`; then the observer. An interruption is an error.
+    pub fn after_steps(
         &mut self,
-        run: &ExpertRun,
         state: &mut LoopState,
+        advanced: u64,
         learner: &impl Learner,
-        buffer: &ReplayBuffer,
-        rng: &EnvRng,
-        step: &bco_envs::Step,
         exploration_rate: Option<f64>,
-        observer: &mut dyn ExpertObserver,
-    ) -> Result<bool, Error> {
-        let cfg = &run.config;
-        self.episode_return += step.reward;
-        self.episode_len += 1;
-        let episode_over = step.terminated || step.truncated;
-        if episode_over {
-            state.finish_episode(self.episode_return, self.episode_len);
-            self.episode_return = 0.0;
-            self.episode_len = 0;
-        }
+    ) -> Result<(), Error> {
+        let cfg = &self.run.config;
+        let crossed = |every: u64| (state.env_steps - advanced) / every != state.env_steps / every;
         let seconds = self.seconds();
-        if state.env_steps.is_multiple_of(cfg.log_interval) {
-            let eval = if state.env_steps.is_multiple_of(cfg.eval_freq) {
-                Some(run.evaluate(&learner.policy()?, state)?)
+        if crossed(cfg.log_interval) || (self.row_at_end && state.env_steps >= cfg.total_steps) {
+            let eval = if crossed(cfg.eval_freq) {
+                Some(self.run.evaluate(&learner.policy()?, state)?)
             } else {
                 None
             };
@@ -374,47 +545,56 @@ impl Bookkeeping {
                 seconds,
                 steps_per_second,
             );
-            run.append_row(&row)?;
-            observer.row(&row);
+            self.run.append_row(&row)?;
+            self.observer.committed(&row)?;
         }
-        observer.step(state.env_steps, cfg.total_steps);
-        if observer.interrupted() {
+        self.observer.steps(state.env_steps, cfg.total_steps);
+        if self.observer.interrupted() {
             return Err(Error::Interrupted(state.env_steps));
         }
-        if episode_over
-            && (state.env_steps >= state.next_checkpoint || state.env_steps >= cfg.total_steps)
-        {
-            state.seconds = seconds;
-            state.set_rng(rng);
-            run.save_checkpoint(
-                |dir, meta| learner.save_to(dir, meta),
-                &learner.policy()?,
-                buffer,
-                state,
-            )?;
-            state.next_checkpoint =
-                (state.env_steps / cfg.checkpoint_freq + 1) * cfg.checkpoint_freq;
-            observer.status(&format!("checkpoint at step {}", state.env_steps));
-        }
-        Ok(episode_over)
+        Ok(())
+    }
+
+    /// Whether a checkpoint is due: `checkpoint_freq` steps since the last one, or the end.
+    /// The loops ask where one may be taken (an episode end; between iterations).
+    pub fn checkpoint_due(&self, state: &LoopState) -> bool {
+        state.env_steps >= state.next_checkpoint || state.env_steps >= self.run.config.total_steps
+    }
+
+    /// Take a checkpoint: the learner, its replay buffer if it has one, the loop's state with
+    /// the loop generator `rng`.
+    pub fn checkpoint(
+        &mut self,
+        state: &mut LoopState,
+        rng: &EnvRng,
+        learner: &impl Learner,
+        buffer: Option<&ReplayBuffer>,
+    ) -> Result<(), Error> {
+        let every = self.run.config.checkpoint_freq;
+        state.seconds = self.seconds();
+        state.set_rng(rng);
+        self.run.save_checkpoint(
+            |dir, meta| learner.save_to(dir, meta),
+            &learner.policy()?,
+            buffer,
+            state,
+        )?;
+        state.next_checkpoint = (state.env_steps / every + 1) * every;
+        self.observer
+            .status(&format!("checkpoint at step {}", state.env_steps));
+        Ok(())
+    }
+
+    /// The end of training: the final actor, its evaluation, `summary.json`.
+    pub fn finish(
+        self,
+        state: &mut LoopState,
+        learner: &impl Learner,
+    ) -> Result<ExpertSummary, Error> {
+        state.seconds = self.seconds();
+        self.run.finish(&learner.policy()?, state)
     }
 }
-
-/// What a training loop reports as it goes (progress bars).
-pub trait ExpertObserver {
-    fn step(&mut self, _env_steps: u64, _total: u64) {}
-    /// Polled after every step: `true` stops training at once with [`Error::Interrupted`]
-    /// (as a killed process would; the run resumes from its last checkpoint).
-    fn interrupted(&mut self) -> bool {
-        false
-    }
-    fn row(&mut self, _row: &ProgressRow) {}
-    fn status(&mut self, _message: &str) {}
-}
-
-/// An observer that shows nothing.
-pub struct Quiet;
-impl ExpertObserver for Quiet {}
 
 /// An expert run directory, opened.
 #[derive(Debug)]
@@ -424,13 +604,8 @@ pub struct ExpertRun {
     /// Threads for evaluation episodes and for SAC's twin critics (`None`: every core); the
     /// numbers do not depend on it.
     pub threads: Option<usize>,
-}
-
-fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
-    Error::Run {
-        path: path.to_path_buf(),
-        why: why.to_string(),
-    }
+    /// The folder's lock, held while the run is open.
+    _core: RunCore,
 }
 
 /// The checkpoint's file names.
@@ -456,35 +631,29 @@ impl ExpertRun {
     /// Create `path` for `config`, or reopen it to resume: it must hold a run of the same
     /// config (`total_steps` aside).
     pub fn open(path: &Path, config: &ExpertConfig) -> Result<Self, Error> {
+        let config = &config.clone().resolved();
         config.validate()?;
-        let run = Self {
+        let config_path = path.join(bco_run::CONFIG);
+        let (core, _) = RunCore::open(path, &config.to_toml(), "expert run", |text| {
+            let existing = ExpertConfig::from_toml(text, &config_path)?;
+            if comparable(&existing) != comparable(config) {
+                return Err(run_error(
+                    path,
+                    "holds an expert run with a different config (see its config.toml); use another --out, or the same settings to resume it",
+                ));
+            }
+            Ok(if existing == *config {
+                Reopen::Same
+            } else {
+                Reopen::Grown
+            })
+        })?;
+        Ok(Self {
             path: path.to_path_buf(),
             config: config.clone(),
             threads: None,
-        };
-        let config_path = run.config_path();
-        match std::fs::read_to_string(&config_path) {
-            Ok(text) => {
-                let existing = ExpertConfig::from_toml(&text, &config_path)?;
-                if comparable(&existing) != comparable(config) {
-                    return Err(run_error(
-                        path,
-                        "holds an expert run with a different config (see its config.toml); use another --out, or the same settings to resume it",
-                    ));
-                }
-            }
-            Err(_) => {
-                if path.is_dir() && std::fs::read_dir(path).is_ok_and(|mut d| d.next().is_some()) {
-                    return Err(run_error(
-                        path,
-                        "exists and is not an expert run directory (no config.toml); choose another --out",
-                    ));
-                }
-                std::fs::create_dir_all(path).map_err(|e| run_error(path, e))?;
-            }
-        }
-        bco_demos::atomic::write_bytes(&config_path, config.to_toml().as_bytes())?;
-        Ok(run)
+            _core: core,
+        })
     }
 
     pub fn config_path(&self) -> PathBuf {
@@ -508,7 +677,7 @@ impl ExpertRun {
 
     fn metadata(&self, env_steps: u64) -> serde_json::Value {
         serde_json::json!({
-            "algo": self.config.algo,
+            "algo": self.config.algo.to_string(),
             "env_id": self.config.env,
             "seed": self.config.seed,
             "env_steps": env_steps,
@@ -560,13 +729,14 @@ impl ExpertRun {
     }
 
     /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it
-    /// is given), the replay buffer and the loop state into `checkpoint.tmp/`, then swapped
-    /// in for `checkpoint/`; and the latest actor as `policy.safetensors`.
+    /// is given), the replay buffer (an off-policy learner's) and the loop state into
+    /// `checkpoint.tmp/`, then swapped in for `checkpoint/`; and the latest actor as
+    /// `policy.safetensors`.
     pub fn save_checkpoint(
         &self,
         write_learner: impl FnOnce(&Path, &serde_json::Value) -> Result<serde_json::Value, Error>,
         policy: &Net,
-        buffer: &ReplayBuffer,
+        buffer: Option<&ReplayBuffer>,
         state: &LoopState,
     ) -> Result<(), Error> {
         let dir = self.checkpoint_dir();
@@ -576,7 +746,9 @@ impl ExpertRun {
         std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
         let meta = self.metadata(state.env_steps);
         let learner = write_learner(&tmp, &meta)?;
-        buffer.save(&tmp.join(REPLAY))?;
+        if let Some(buffer) = buffer {
+            buffer.save(&tmp.join(REPLAY))?;
+        }
         let json = serde_json::to_string_pretty(&Saved {
             state: state.clone(),
             learner,
@@ -594,14 +766,37 @@ impl ExpertRun {
         Ok(())
     }
 
-    /// The last checkpoint, if any: `read_learner` rebuilds the learner from the folder and
-    /// the JSON it returned when saving. Cuts `progress.csv` back to the checkpoint's step.
-    pub fn load_checkpoint<L>(
+    /// Where training goes on from: the last checkpoint's learner, replay buffer and loop
+    /// state, or (no checkpoint yet) a fresh learner and loop state. `replay`: the replay
+    /// buffer's observation and action widths (`None`: the learner has none, and a checkpoint's
+    /// `replay.safetensors` is ignored); `load` rebuilds the learner from a checkpoint folder
+    /// and the JSON it returned when saving; `fresh` draws a new one's weights from the
+    /// generator of the seed's policy stage.
+    pub fn resume_or_start<L>(
         &self,
-        obs_dim: usize,
-        act_dim: usize,
+        replay: Option<(usize, usize)>,
+        load: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
+        fresh: impl FnOnce(&mut EnvRng) -> Result<L, Error>,
+        observer: &mut dyn Observer,
+    ) -> Result<(L, Option<ReplayBuffer>, LoopState), Error> {
+        if let Some(resumed) = self.load_checkpoint(replay, load)? {
+            observer.status(&format!("resuming at step {}", resumed.2.env_steps));
+            return Ok(resumed);
+        }
+        let mut init_rng = stage_rng(self.config.seed, Stage::PolicyFit, 0);
+        let learner = fresh(&mut init_rng)?;
+        let state = LoopState::new(self.config.seed, self.config.checkpoint_freq);
+        Ok((learner, None, state))
+    }
+
+    /// The last checkpoint, if any: `read_learner` rebuilds the learner from the folder and
+    /// the JSON it returned when saving; the replay buffer is read when `replay` gives its
+    /// widths. Cuts `progress.csv` back to the checkpoint's step.
+    fn load_checkpoint<L>(
+        &self,
+        replay: Option<(usize, usize)>,
         read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
-    ) -> Result<Option<(L, ReplayBuffer, LoopState)>, Error> {
+    ) -> Result<Option<(L, Option<ReplayBuffer>, LoopState)>, Error> {
         let mut dir = self.checkpoint_dir();
         if !dir.join(STATE).exists() {
             // Interrupted between the two renames of a swap.
@@ -614,7 +809,9 @@ impl ExpertRun {
         let saved: Saved = serde_json::from_str(&text)
             .map_err(|e| run_error(&dir.join(STATE), format!("corrupt checkpoint state: {e}")))?;
         let learner = read_learner(&dir, saved.learner)?;
-        let buffer = ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim)?;
+        let buffer = replay
+            .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
+            .transpose()?;
         self.truncate_progress(saved.state.env_steps)?;
         Ok(Some((learner, buffer, saved.state)))
     }
@@ -680,7 +877,7 @@ impl ExpertRun {
         policy.save(&self.policy_path(), &self.metadata(state.env_steps))?;
         let final_eval = self.evaluate_episodes(policy, self.config.eval_episodes)?;
         let summary = ExpertSummary {
-            algo: self.config.algo.clone(),
+            algo: self.config.algo.to_string(),
             env: self.config.env.clone(),
             seed: self.config.seed,
             env_steps: state.env_steps,

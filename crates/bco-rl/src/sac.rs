@@ -14,6 +14,9 @@
 //!    critics, held fixed);
 //! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
 //!
+//! The loop around it (acting, the replay buffer, the run's bookkeeping) is
+//! [`crate::off_policy`]'s, which [`Sac`] plugs into.
+//!
 //! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run without autodiff
 //! and their backward passes are written out with the operations burn's autodiff runs, so the
 //! same bits (tested), which lets the twin critics, and each actor layer's weight and input
@@ -26,19 +29,18 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use bco_envs::{Action, Env, Space};
+use bco_envs::{Action, Env, EnvRng, Space};
 
-use super::pair::Pair;
-use super::run::{
-    Bookkeeping, ExpertObserver, ExpertRun, ExpertSummary, Learner, LoopState, StepLosses,
-    episode_reset_seed,
+use crate::off_policy::{self, OffPolicy};
+use crate::pair::Pair;
+use crate::run::{
+    ExpertRun, ExpertSummary, Learner, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
-use super::{Batch, LOG_STD_MAX, LOG_STD_MIN, ReplayBuffer, sample_squashed, tensor2};
-use crate::Error;
-use crate::algo::{Stage, stage_rng};
-use crate::nn::squash;
-use crate::nn::train::{BurnMlp, LayerGrads, init_layers, read};
-use crate::nn::{Head, Net, select_device};
+use crate::{Batch, Error, Observer};
+use bco_nn::train::{BurnMlp, LayerGrads, init_layers, read};
+use bco_nn::{
+    Head, LOG_STD_MAX, LOG_STD_MIN, Net, sample_squashed, select_device, squash, tensor2,
+};
 
 /// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
 /// `learning_starts` for HalfCheetah and Ant.
@@ -413,8 +415,8 @@ impl Sac {
             actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
             critic: twin(&state.critics, &ad),
             critic_target: twin(&state.critic_targets, &plain),
-            actor_optim: super::adam(1e-8, state.actor_optim)?,
-            critic_optim: [super::adam(1e-8, saved_1)?, super::adam(1e-8, saved_2)?],
+            actor_optim: bco_nn::adam(1e-8, state.actor_optim)?,
+            critic_optim: [bco_nn::adam(1e-8, saved_1)?, bco_nn::adam(1e-8, saved_2)?],
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
@@ -427,7 +429,7 @@ impl Sac {
 
     /// Everything needed to resume.
     pub fn state(&self) -> Result<SacState, Error> {
-        let optim_bytes = super::adam_bytes;
+        let optim_bytes = bco_nn::adam_bytes;
         let critic_nets = |c: &TwinCritic| -> Result<[Net; 2], Error> {
             Ok([
                 Net::plain(c.q1.to_dense()?, Head::value()),
@@ -485,17 +487,9 @@ impl Sac {
         scalars: serde_json::Value,
         obs_dim: usize,
     ) -> Result<Self, Error> {
-        let scalars: SacScalars = serde_json::from_value(scalars).map_err(|e| Error::Run {
-            path: dir.to_path_buf(),
-            why: format!("corrupt SAC state: {e}"),
-        })?;
+        let scalars: SacScalars = checkpoint_scalars(dir, scalars, "SAC")?;
         let net = |name: &str, in_dim: usize| run.checkpoint_net(dir, name, in_dim);
-        let bytes = |name: &str| {
-            std::fs::read(dir.join(name)).map_err(|e| Error::Run {
-                path: dir.join(name),
-                why: e.to_string(),
-            })
-        };
+        let bytes = |name: &str| checkpoint_bytes(dir, name);
         let actor = net("actor.safetensors", obs_dim)?;
         let sa = obs_dim + actor.out_dim() / 2;
         let critics = [
@@ -569,7 +563,7 @@ impl Sac {
         eps_next: Vec<f32>,
     ) -> Result<Losses, Error> {
         let par = self.pair.as_ref();
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = bco_nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
         let plain = &self.plain;
         let obs = tensor2(batch.obs.clone(), b, o, plain);
@@ -637,7 +631,7 @@ impl Sac {
         //    gradient is its own term's), then each critic's Adam step on its thread.
         //    d/dQ_i of 0.5 mean (Q_i - y)^2 is (Q_i - y) / B.
         let half_loss = |(inputs, q): (Vec<Tensor<2>>, Tensor<2>), net: &BurnMlp| {
-            let _flush = crate::nn::FlushSubnormals::new();
+            let _flush = bco_nn::FlushSubnormals::new();
             let diff = q - y.clone();
             let mse = read(diff.clone().square().mean())?[0];
             let layers = mlp_backward(None, net, &inputs, diff.div_scalar(b as f32));
@@ -670,7 +664,7 @@ impl Sac {
         let frozen = self.critic.valid();
         let sa_pi = Tensor::cat(vec![obs, tensor2(pi.actions.clone(), b, a, plain)], 1);
         let q_and_slope = |net: &BurnMlp| -> Result<(Vec<f32>, Vec<f32>), Error> {
-            let _flush = crate::nn::FlushSubnormals::new();
+            let _flush = bco_nn::FlushSubnormals::new();
             let (inputs, q) = net.forward_keeping_inputs(sa_pi.clone());
             // d sum(Q) / d a~: passed down the layers, then through the first layer's rows
             // for the action inputs.
@@ -746,12 +740,12 @@ impl Sac {
 /// parameter group resets their state), and saved again.
 fn split_critic_record(both: &[u8], critics: [&BurnMlp; 2]) -> Result<[Vec<u8>; 2], Error> {
     let own = |other: &BurnMlp| -> Result<Vec<u8>, Error> {
-        let optim = super::adam(1e-8, both.to_vec())?.with_group(
+        let optim = bco_nn::adam(1e-8, both.to_vec())?.with_group(
             ParamGroup::ids_from_module(other.clone()),
-            crate::nn::adam::FusedAdam::new(1e-8),
+            bco_nn::adam::FusedAdam::new(1e-8),
             None,
         );
-        super::adam_bytes(&optim)
+        Ok(bco_nn::adam_bytes(&optim)?)
     };
     Ok([own(critics[1])?, own(critics[0])?])
 }
@@ -765,7 +759,7 @@ fn both<RA, RB: Send>(
 ) -> (RA, RB) {
     match pair {
         Some(pair) => pair.join(a, || {
-            let _flush = crate::nn::FlushSubnormals::new();
+            let _flush = bco_nn::FlushSubnormals::new();
             b()
         }),
         None => (a(), b()),
@@ -788,94 +782,84 @@ impl Learner for Sac {
     }
 }
 
+impl OffPolicy for Sac {
+    /// Uniformly at random before `learning_starts`, then a draw from the actor; the replay
+    /// buffer keeps the action scaled to `[-1, 1]`.
+    fn act(
+        &self,
+        obs: &[f32],
+        env_steps: u64,
+        _total_steps: u64,
+        rng: &mut EnvRng,
+    ) -> Result<(Action, Vec<f32>), Error> {
+        let scaled: Vec<f32> = if (env_steps as usize) < self.cfg.learning_starts {
+            (0..self.act_dim)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect()
+        } else {
+            sample_squashed(&self.actor_outputs(obs)?, rng)
+        };
+        let action = Action::Continuous(squash(scaled.iter().copied(), &self.low, &self.high));
+        Ok((action, scaled))
+    }
+
+    /// `gradient_steps` gradient steps per environment step once past `learning_starts`.
+    fn gradient_steps_due(&self, env_steps: u64) -> usize {
+        if env_steps as usize > self.cfg.learning_starts {
+            self.cfg.gradient_steps
+        } else {
+            0
+        }
+    }
+
+    fn batch_size(&self) -> usize {
+        self.cfg.batch_size
+    }
+
+    fn train_on(&mut self, batch: &Batch, rng: &mut EnvRng) -> Result<StepLosses, Error> {
+        let l = self.update(batch, rng)?;
+        Ok(StepLosses {
+            critic: l.critic,
+            actor: Some(l.actor),
+            ent_coef: Some(l.ent_coef),
+            ent_coef_loss: Some(l.ent_coef_loss),
+        })
+    }
+}
+
 /// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment steps,
 /// going on from the run's last checkpoint if it has one. Returns the final deterministic
 /// evaluation.
 pub fn train(
-    run: &mut ExpertRun,
+    run: &ExpertRun,
     cfg: &SacConfig,
-    observer: &mut dyn ExpertObserver,
+    observer: &mut dyn Observer,
 ) -> Result<ExpertSummary, Error> {
-    let spec = run.config.clone();
-    let mut env = bco_envs::make(&spec.env)?;
+    let env = bco_envs::make(&run.config.env)?;
     let (low, high) = match env.action_space() {
         Space::Box { low, high, .. } => (low.clone(), high.clone()),
         other => {
             return Err(Error::Config(format!(
                 "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
-                spec.env
+                run.config.env
             )));
         }
     };
     let obs_dim = env.observation_space().flat_dim();
-    let act_dim = low.len();
-
-    // The learner, the replay buffer and the loop's counters: from the checkpoint, or fresh.
-    let loaded = run.load_checkpoint(obs_dim, act_dim, |dir, scalars| {
-        Sac::load_from(cfg, run, dir, scalars, obs_dim)
-    })?;
-    let (mut sac, mut buffer, mut state) = match loaded {
-        Some(c) => {
-            observer.status(&format!("resuming at step {}", c.2.env_steps));
-            c
-        }
-        None => {
-            let mut init_rng = stage_rng(spec.seed, Stage::PolicyFit, 0);
-            let sac = Sac::new(cfg, obs_dim, &low, &high, &mut init_rng)?;
-            (
-                sac,
-                ReplayBuffer::new(obs_dim, act_dim, cfg.buffer_size),
-                LoopState::new(spec.seed, spec.checkpoint_freq),
-            )
-        }
+    let threads = run.threads;
+    let on_threads = move |mut sac: Sac| {
+        sac.set_threads(threads);
+        sac
     };
-    sac.set_threads(run.threads);
-    let mut rng = state.rng();
-    let mut batch = Batch::default();
-    let mut books = Bookkeeping::new(&state);
-
-    let mut obs = env.reset(Some(episode_reset_seed(spec.seed, state.episodes)));
-    while state.env_steps < spec.total_steps {
-        // Act: uniformly at random before `learning_starts`, then a draw from the actor.
-        let scaled: Vec<f32> = if (state.env_steps as usize) < cfg.learning_starts {
-            (0..act_dim)
-                .map(|_| rng.random_range(-1.0f32..=1.0))
-                .collect()
-        } else {
-            sample_squashed(&sac.actor_outputs(&obs)?, &mut rng)
-        };
-        let step = env.step(&Action::Continuous(squash(
-            scaled.iter().copied(),
-            &low,
-            &high,
-        )))?;
-        buffer.push(&obs, &scaled, step.reward, &step.obs, step.terminated);
-        state.env_steps += 1;
-
-        // Learn: one gradient step per environment step once past `learning_starts`.
-        if state.env_steps as usize > cfg.learning_starts {
-            for _ in 0..cfg.gradient_steps {
-                buffer.sample(cfg.batch_size, &mut rng, &mut batch);
-                let l = sac.update(&batch, &mut rng)?;
-                state.window.add(&StepLosses {
-                    critic: l.critic,
-                    actor: Some(l.actor),
-                    ent_coef: Some(l.ent_coef),
-                    ent_coef_loss: Some(l.ent_coef_loss),
-                });
-            }
-        }
-
-        let episode_over =
-            books.after_step(run, &mut state, &sac, &buffer, &rng, &step, None, observer)?;
-        obs = if episode_over {
-            env.reset(Some(episode_reset_seed(spec.seed, state.episodes)))
-        } else {
-            step.obs
-        };
-    }
-    state.seconds = books.seconds();
-    run.finish(&sac.policy()?, &state)
+    off_policy::train(
+        run,
+        env,
+        low.len(),
+        cfg.buffer_size,
+        |dir, scalars| Sac::load_from(cfg, run, dir, scalars, obs_dim).map(on_threads),
+        |rng| Sac::new(cfg, obs_dim, &low, &high, rng).map(on_threads),
+        observer,
+    )
 }
 
 #[cfg(test)]
@@ -889,8 +873,8 @@ mod tests {
         CRITIC_IDS, Draws, HALF_LOG_2PI, LOG_STD_MAX, LOG_STD_MIN, Pair, TwinCritic, gradients,
         mlp_backward, split_critic_record,
     };
-    use crate::nn::select_device;
-    use crate::nn::train::{BurnMlp, init_layers};
+    use bco_nn::select_device;
+    use bco_nn::train::{BurnMlp, init_layers};
 
     /// The written-out backward pass (the actor's, the critics') gives burn autodiff's
     /// parameter gradients to the bit, on one thread and on two.
@@ -974,12 +958,12 @@ mod tests {
         let c = twin();
         let both =
             (c.q1.forward(xs[0].clone()).sum() + c.q2.forward(xs[0].clone()).sum()).backward();
-        let mut combined = crate::rl::adam(1e-8, Vec::new()).expect("adam");
+        let mut combined = bco_nn::adam(1e-8, Vec::new()).expect("adam");
         let c = combined.step(lr, c.clone(), GradientsParams::from_grads(both, &c));
-        let saved = crate::rl::adam_bytes(&combined).expect("bytes");
+        let saved = bco_nn::adam_bytes(&combined).expect("bytes");
         let [saved_1, saved_2] = split_critic_record(&saved, [&c.q1, &c.q2]).expect("split");
-        let mut o1 = crate::rl::adam(1e-8, saved_1).expect("critic 1's adam");
-        let mut o2 = crate::rl::adam(1e-8, saved_2).expect("critic 2's adam");
+        let mut o1 = bco_nn::adam(1e-8, saved_1).expect("critic 1's adam");
+        let mut o2 = bco_nn::adam(1e-8, saved_2).expect("critic 2's adam");
         let old = [
             o1.step(lr, c.q1.clone(), grads(&c.q1, &xs[1])),
             o2.step(lr, c.q2.clone(), grads(&c.q2, &xs[1])),
@@ -987,7 +971,7 @@ mod tests {
 
         // The new way: an Adam per critic from the start.
         let fresh = twin();
-        let mut p = [0, 1].map(|_| crate::rl::adam(1e-8, Vec::new()).expect("adam"));
+        let mut p = [0, 1].map(|_| bco_nn::adam(1e-8, Vec::new()).expect("adam"));
         let mut q = [fresh.q1, fresh.q2];
         for x in &xs {
             for k in 0..2 {
@@ -1003,14 +987,14 @@ mod tests {
         let first = |net: &BurnMlp| {
             let g = grads(net, &xs[0]);
             bits(
-                &crate::rl::adam(1e-8, Vec::new())
+                &bco_nn::adam(1e-8, Vec::new())
                     .expect("adam")
                     .step(lr, net.clone(), g),
             )
         };
         for (o, other) in [(&o1, &c.q2), (&o2, &c.q1)] {
             let mut reloaded =
-                crate::rl::adam(1e-8, crate::rl::adam_bytes(o).expect("bytes")).expect("adam");
+                bco_nn::adam(1e-8, bco_nn::adam_bytes(o).expect("bytes")).expect("adam");
             let g = grads(other, &xs[0]);
             assert_eq!(bits(&reloaded.step(lr, other.clone(), g)), first(other));
         }

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
-use bco::nn::{Head, Net};
-use bco::rl::dqn::{self, DqnConfig};
-use bco::rl::ppo::{self, PpoConfig};
-use bco::rl::run::{ExpertConfig, ExpertRun, Quiet};
-use bco::rl::sac::{self, SacConfig};
+use bco_nn::{Head, Net};
+use bco_rl::dqn::DqnConfig;
+use bco_rl::ppo::PpoConfig;
+use bco_rl::run::{ExpertAlgo, ExpertConfig, ExpertRun, Quiet};
+use bco_rl::sac::SacConfig;
 
 fn small(total_steps: u64) -> ExpertConfig {
     ExpertConfig {
@@ -19,33 +19,29 @@ fn small(total_steps: u64) -> ExpertConfig {
         eval_episodes: 2,
         checkpoint_freq: 400,
         log_interval: 200,
-        sac: SacConfig {
+        sac: Some(SacConfig {
             hidden: vec![32, 32],
             batch_size: 32,
             learning_starts: 300,
             ..SacConfig::default()
-        },
+        }),
         ..ExpertConfig::default()
     }
 }
 
-fn train(dir: &Path, cfg: &ExpertConfig) -> bco::rl::run::ExpertSummary {
+fn train(dir: &Path, cfg: &ExpertConfig) -> bco_rl::run::ExpertSummary {
     train_on(dir, cfg, 1)
 }
 
-fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco::rl::run::ExpertSummary {
+fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco_rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
     run.threads = Some(threads);
-    match cfg.algo.as_str() {
-        "dqn" => dqn::train(&mut run, &cfg.dqn, &mut Quiet).expect("train"),
-        "ppo" => ppo::train(&mut run, &cfg.ppo, &mut Quiet).expect("train"),
-        _ => sac::train(&mut run, &cfg.sac, &mut Quiet).expect("train"),
-    }
+    bco_rl::train(&mut run, &mut Quiet).expect("train")
 }
 
 fn small_dqn(total_steps: u64) -> ExpertConfig {
     ExpertConfig {
-        algo: "dqn".into(),
+        algo: ExpertAlgo::Dqn,
         env: "CartPole-v1".into(),
         seed: 5,
         total_steps,
@@ -53,20 +49,20 @@ fn small_dqn(total_steps: u64) -> ExpertConfig {
         eval_episodes: 2,
         checkpoint_freq: 300,
         log_interval: 100,
-        dqn: DqnConfig {
+        dqn: Some(DqnConfig {
             hidden: vec![16, 16],
             learning_starts: 100,
             target_update_interval: 50,
             ..DqnConfig::default()
-        },
+        }),
         ..ExpertConfig::default()
     }
 }
 
 /// Interrupts training after `self.0` steps.
 struct StopAt(u64);
-impl bco::rl::run::ExpertObserver for StopAt {
-    fn step(&mut self, env_steps: u64, _total: u64) {
+impl bco_rl::Observer for StopAt {
+    fn steps(&mut self, env_steps: u64, _total: u64) {
         if env_steps >= self.0 {
             self.0 = 0;
         }
@@ -86,8 +82,9 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     let cfg = small_dqn(1600);
     let mut run = ExpertRun::open(&b, &cfg).expect("open");
     run.threads = Some(1);
-    let err = dqn::train(&mut run, &cfg.dqn, &mut StopAt(700)).expect_err("interrupted");
-    assert!(matches!(err, bco::Error::Interrupted(700)), "{err}");
+    let err = bco_rl::train(&mut run, &mut StopAt(700)).expect_err("interrupted");
+    assert!(matches!(err, bco_rl::Error::Interrupted(700)), "{err}");
+    drop(run); // the interrupted process ends, and with it its lock on the run directory
     train(&b, &cfg);
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(
@@ -120,7 +117,7 @@ fn sac_refuses_discrete_and_dqn_continuous_actions() {
     let mut cfg = small_dqn(100);
     cfg.env = "Pendulum-v1".into();
     let mut run = ExpertRun::open(&tmp.path().join("p"), &cfg).expect("open");
-    let err = dqn::train(&mut run, &cfg.dqn, &mut Quiet)
+    let err = bco_rl::train(&mut run, &mut Quiet)
         .expect_err("refused")
         .to_string();
     assert!(
@@ -136,14 +133,14 @@ fn sac_refuses_discrete_and_dqn_continuous_actions() {
 fn dqn_learns_mountain_car() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = ExpertConfig {
-        algo: "dqn".into(),
+        algo: ExpertAlgo::Dqn,
         env: "MountainCar-v0".into(),
         seed: 0,
         total_steps: 120_000,
         eval_freq: 20_000,
         eval_episodes: 20,
         checkpoint_freq: 60_000,
-        dqn: DqnConfig::mountain_car(),
+        dqn: Some(DqnConfig::mountain_car()),
         ..ExpertConfig::default()
     };
     let summary = train(&tmp.path().join("run"), &cfg);
@@ -233,7 +230,7 @@ fn bad_settings_are_clear_errors() {
     let mut cfg = small(200);
     cfg.env = "CartPole-v1".into();
     let mut run = ExpertRun::open(&tmp.path().join("cp"), &cfg).expect("open");
-    let err = sac::train(&mut run, &cfg.sac, &mut Quiet)
+    let err = bco_rl::train(&mut run, &mut Quiet)
         .expect_err("refused")
         .to_string();
     assert!(
@@ -256,7 +253,7 @@ fn bad_settings_are_clear_errors() {
     assert!(err.contains("multiple of log_interval"), "{err}");
 
     let mut cfg = small(200);
-    cfg.sac.tau = 2.0;
+    cfg.sac.as_mut().expect("sac").tau = 2.0;
     let err = ExpertRun::open(&tmp.path().join("z"), &cfg)
         .expect_err("refused")
         .to_string();
@@ -276,10 +273,10 @@ fn sac_learns_pendulum() {
         eval_freq: 2000,
         eval_episodes: 10,
         checkpoint_freq: 4000,
-        sac: SacConfig {
+        sac: Some(SacConfig {
             learning_starts: 100,
             ..SacConfig::default()
-        },
+        }),
         ..ExpertConfig::default()
     };
     let summary = train(&tmp.path().join("run"), &cfg);
@@ -292,7 +289,7 @@ fn sac_learns_pendulum() {
 
 fn small_ppo(env: &str) -> ExpertConfig {
     ExpertConfig {
-        algo: "ppo".into(),
+        algo: ExpertAlgo::Ppo,
         env: env.into(),
         seed: 7,
         total_steps: 1536,
@@ -300,14 +297,14 @@ fn small_ppo(env: &str) -> ExpertConfig {
         eval_episodes: 2,
         checkpoint_freq: 500,
         log_interval: 256,
-        ppo: PpoConfig {
+        ppo: Some(PpoConfig {
             n_envs: 2,
             n_steps: 128,
             batch_size: 64,
             n_epochs: 2,
             hidden: vec![16, 16],
             ..PpoConfig::default()
-        },
+        }),
         ..ExpertConfig::default()
     }
 }
@@ -323,14 +320,15 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         train(&a, &cfg);
         let mut run = ExpertRun::open(&b, &cfg).expect("open");
         run.threads = Some(1);
-        let err = ppo::train(&mut run, &cfg.ppo, &mut StopAt(1000)).expect_err("interrupted");
-        assert!(matches!(err, bco::Error::Interrupted(1024)), "{err}");
+        let err = bco_rl::train(&mut run, &mut StopAt(1000)).expect_err("interrupted");
+        assert!(matches!(err, bco_rl::Error::Interrupted(1024)), "{err}");
+        drop(run); // the interrupted process ends, and with it its lock on the run directory
         train(&b, &cfg);
         assert_eq!(progress(&a), progress(&b), "{env}");
         let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("a");
         let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("b");
         assert_eq!(pa, pb, "{env}");
-        assert_eq!(pa.activation(), bco::nn::Activation::Tanh);
+        assert_eq!(pa.activation(), bco_nn::Activation::Tanh);
     }
 }
 
@@ -341,7 +339,7 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
 fn ppo_learns_cart_pole() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = ExpertConfig {
-        algo: "ppo".into(),
+        algo: ExpertAlgo::Ppo,
         env: "CartPole-v1".into(),
         seed: 0,
         total_steps: 100_000,
@@ -349,7 +347,7 @@ fn ppo_learns_cart_pole() {
         eval_episodes: 20,
         checkpoint_freq: 50_000,
         log_interval: 2_000,
-        ppo: PpoConfig::cart_pole(),
+        ppo: Some(PpoConfig::cart_pole()),
         ..ExpertConfig::default()
     };
     let summary = train(&tmp.path().join("run"), &cfg);

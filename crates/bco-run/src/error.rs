@@ -5,7 +5,7 @@ pub enum Error {
     #[error("invalid configuration: {0}")]
     Config(String),
     #[error(transparent)]
-    Nn(#[from] crate::nn::NnError),
+    Nn(#[from] bco_nn::NnError),
     #[error(transparent)]
     Data(#[from] bco_demos::DataError),
     #[error(transparent)]

@@ -5,14 +5,16 @@
 use bco_demos::policy::{ActionNoise, EpsilonExpert};
 use bco_demos::{Dataset, Episode, Policy, RolloutConfig, collect_episodes};
 use bco_envs::{Action, EnvRng, seeded_rng};
-use rand::{RngCore, SeedableRng};
+use rand::RngCore;
 
 use crate::Error;
 use crate::data::{self, LabelQuality};
+pub use bco_run::Observer;
+pub use bco_run::{Stage, stage_rng};
 use std::time::Instant;
 
 use crate::evaluation::{Evaluator, IterationRecord};
-use crate::nn::{EpochProgress, FitReport, Net, NetConfig, NetPolicy};
+use bco_nn::{FitReport, Net, NetConfig, NetPolicy};
 
 /// The demonstrations as the paper splits them.
 #[derive(Clone, Debug)]
@@ -117,40 +119,22 @@ impl State {
     }
 }
 
-/// Told about each finished iteration (to write checkpoints and `progress.csv`), and about
-/// what is happening (for progress bars).
-pub trait Observer {
+/// Where a learner's finished iterations go: the run directory commits each (checkpoints,
+/// `progress.csv`, then `state.json`) and tells its [`Observer`]; a learner reports what it
+/// is doing through the same object.
+pub trait Commit: Observer {
     fn iteration_done(&mut self, state: &State) -> Result<(), Error>;
-    fn status(&mut self, _message: &str) {}
-    /// A network fit (`what`: "policy" or "inverse dynamics model") finished an epoch.
-    fn epoch(&mut self, _what: &str, _progress: &EpochProgress) {}
 }
 
-/// An observer that keeps nothing.
+/// Keeps nothing and shows nothing (a learner trained outside a run directory).
 pub struct NoObserver;
 
-impl Observer for NoObserver {
+impl Observer for NoObserver {}
+
+impl Commit for NoObserver {
     fn iteration_done(&mut self, _state: &State) -> Result<(), Error> {
         Ok(())
     }
-}
-
-/// The generator of one purpose (policy fit, inverse fit, rollouts) at one iteration: derived
-/// from the run's seed alone, so that a resumed run draws what an uninterrupted one would.
-pub fn stage_rng(seed: u64, purpose: Stage, iteration: usize) -> EnvRng {
-    let mut root = seeded_rng(seed ^ (purpose as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    root.set_stream(iteration as u64);
-    EnvRng::from_rng(&mut root)
-}
-
-/// What a stage generator is for.
-#[derive(Clone, Copy, Debug)]
-#[repr(u64)]
-pub enum Stage {
-    PolicyFit = 1,
-    InverseFit = 2,
-    Rollouts = 3,
-    RandomInteraction = 4,
 }
 
 /// What the inverse dynamics model did in an iteration.
@@ -164,7 +148,7 @@ pub struct InverseStep {
 pub fn finish_iteration(
     state: &mut State,
     evaluator: &Evaluator,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
     policy: (Net, FitReport),
     inverse: Option<InverseStep>,
     start: Instant,
@@ -189,7 +173,7 @@ pub fn finish_iteration(
 /// Commit a finished iteration (the observer writes state.json), then drop the previous
 /// iteration's learner state from `state.learner_dir` (`iter-K/` folders): it is no longer
 /// needed to resume.
-pub fn commit_learner_iteration(state: &State, observer: &mut dyn Observer) -> Result<(), Error> {
+pub fn commit_learner_iteration(state: &State, observer: &mut dyn Commit) -> Result<(), Error> {
     observer.iteration_done(state)?;
     if let (Some(dir), Some(prev)) = (&state.learner_dir, state.next_iteration.checked_sub(2)) {
         let _ = std::fs::remove_dir_all(dir.join(format!("iter-{prev}")));
@@ -203,7 +187,7 @@ pub fn fit_inverse(
     config: &NetConfig,
     init: Option<&Net>,
     rng: &mut EnvRng,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<(Net, FitReport), Error> {
     let s = data::inverse_samples(transitions);
     if s.is_empty() {
@@ -244,7 +228,7 @@ pub fn fit_policy(
     labeled: &[&Dataset],
     config: &NetConfig,
     rng: &mut EnvRng,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<(Net, FitReport), Error> {
     let s = data::policy_samples(labeled);
     if s.is_empty() {

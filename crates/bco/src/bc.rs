@@ -5,9 +5,10 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::nn::NetConfig;
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_nn::NetConfig;
 
 /// BC's hyperparameters, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -37,6 +38,40 @@ impl BcConfig {
     }
 }
 
+impl Learner for BcConfig {
+    fn name(&self) -> &'static str {
+        "bc"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        BcConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        None
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        Err(wrong_budget(self, budget))
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Required
+    }
+    fn train(
+        &self,
+        demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train(self, demos, evaluator, seed, state, commit)
+    }
+}
+
 /// Fit the policy on the labeled demonstrations `D0` and evaluate it (one iteration, no
 /// environment interaction).
 pub fn train(
@@ -45,7 +80,7 @@ pub fn train(
     evaluator: &Evaluator,
     seed: u64,
     mut state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     config.validate()?;
     if state.next_iteration > 0 {

@@ -10,9 +10,10 @@ use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::nn::{NetConfig, NetPolicy};
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_nn::{NetConfig, NetPolicy};
 
 /// BCO's hyperparameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,6 +72,44 @@ impl BcoConfig {
     }
 }
 
+impl Learner for BcoConfig {
+    fn name(&self) -> &'static str {
+        "bco"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        BcoConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        Some(Budget::Iterations(self.max_iterations))
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        match budget {
+            Budget::Iterations(n) => self.max_iterations = n,
+            other => return Err(wrong_budget(self, other)),
+        }
+        Ok(())
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Unused
+    }
+    fn train(
+        &self,
+        demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train(self, demos, evaluator, seed, state, commit)
+    }
+}
+
 /// Run BCO / BCO(alpha). The demonstrations' labels are never used for learning (pass
 /// [`Demonstrations::all_unlabeled`] for the paper's setting).
 pub fn train(
@@ -79,7 +118,7 @@ pub fn train(
     evaluator: &Evaluator,
     seed: u64,
     mut state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     config.validate()?;
     let env_id = evaluator.env_id.clone();

@@ -26,9 +26,10 @@ use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::nn::NetConfig;
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_nn::NetConfig;
 
 /// BCO*'s hyperparameters, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -111,6 +112,47 @@ impl BcoStarConfig {
     }
 }
 
+impl Learner for BcoStarConfig {
+    fn name(&self) -> &'static str {
+        "bco-star"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        BcoStarConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        Some(Budget::Iterations(self.max_iterations))
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        match budget {
+            Budget::Iterations(n) => self.max_iterations = n,
+            other => return Err(wrong_budget(self, other)),
+        }
+        Ok(())
+    }
+    fn growable(&self) -> &'static [&'static str] {
+        &["max_iterations"]
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Required
+    }
+    fn train(
+        &self,
+        demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train(self, demos, evaluator, seed, state, commit)
+    }
+}
+
 /// Lines 7-9 of iteration `i`: N rollouts of the current policy, appended to D.
 fn add_rollouts(
     config: &BcoStarConfig,
@@ -146,7 +188,7 @@ pub fn train(
     evaluator: &Evaluator,
     seed: u64,
     mut state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     config.validate()?;
     let exploration = config.exploration()?;

@@ -4,7 +4,7 @@
 use bco_demos::{Actions, Dataset, Episode};
 use bco_envs::{Action, Space};
 
-use crate::nn::Targets;
+use bco_nn::Targets;
 
 /// Inputs (row-major) and targets for a network.
 #[derive(Clone, Debug)]

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::data::LabelQuality;
-use crate::nn::FitReport;
 use crate::normalize::Normalization;
+use bco_nn::FitReport;
 
 /// Runs evaluation episodes, always from the same seed so that iterations are compared on the
 /// same start states. Evaluation steps are counted apart from the learner's interactions.
@@ -74,6 +74,25 @@ pub struct IterationRecord {
     pub policy_val_loss: Option<f64>,
     /// Wall time of the iteration.
     pub seconds: f64,
+}
+
+impl bco_run::Row for IterationRecord {
+    fn env_steps(&self) -> u64 {
+        self.env_steps as u64
+    }
+    fn describe(&self) -> String {
+        format!(
+            "iteration {:>3}: normalized reward {:.3} (return {:.1} ± {:.1}), {} env steps",
+            self.iteration,
+            self.normalized_reward,
+            self.return_mean,
+            self.return_std,
+            self.env_steps
+        )
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
 }
 
 impl IterationRecord {

@@ -1,10 +1,12 @@
-//! One experiment from one config: which algorithm, on which env and demonstrations, with
-//! which seed; resolved, validated, run in a run directory, resumed if interrupted.
+//! One experiment from one config: which learner, on which env and demonstrations, with which
+//! seed; resolved, validated, run in a run directory, resumed if interrupted.
 //!
 //! The same config is what `bco run CONFIG.toml` reads and what `bco train ...` builds from
 //! its flags; the resolved version (every default filled in) is written to the run directory.
+//! [`run_learner`] runs any [`Learner`], the built-in ones of [`learners!`] or a user's own.
 
 use std::path::{Path, PathBuf};
+use std::sync::LazyLock;
 
 use serde::{Deserialize, Serialize};
 
@@ -14,106 +16,157 @@ use crate::bc::BcConfig;
 use crate::bco::BcoConfig;
 use crate::bco_star::BcoStarConfig;
 use crate::evaluation::Evaluator;
-use crate::gail::{AdversarialConfig, Input, PpoRunConfig};
+use crate::gail::{Gaifo, Gail, PpoRunConfig};
+use crate::learner::{Budget, Labels, Learner, section_name};
 use crate::normalize::{self, NormalizationConfig};
 use crate::run::RunDir;
+pub use crate::setup::Setup;
 use crate::value_dice::ValueDiceConfig;
+use bco_run::run_error;
 
-/// The learners `bco train --algo` knows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Algo {
-    Bc,
-    Bco,
-    BcoStar,
-    Gail,
-    Gaifo,
-    ValueDice,
-    Ppo,
+/// The built-in learners: one line each (its `Algo` variant, `--algo` name and aliases, its
+/// config section and type). The macro writes [`Algo`], the sections of [`ExperimentConfig`]
+/// and the one `match` that picks the learner.
+macro_rules! learners {
+    ($( $(#[$doc:meta])* $variant:ident, $name:literal $(| $alias:literal)*, $field:ident: $ty:ty; )*) => {
+        /// The learners `bco train --algo` knows.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+        pub enum Algo {
+            $( #[serde(rename = $name)] $variant, )*
+        }
+
+        impl Algo {
+            /// Every built-in learner, in `--algo`'s order.
+            pub const ALL: &[Algo] = &[$(Algo::$variant),*];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( Algo::$variant => $name, )*
+                }
+            }
+        }
+
+        impl std::str::FromStr for Algo {
+            type Err = Error;
+            fn from_str(s: &str) -> Result<Self, Error> {
+                match s {
+                    $( $name $(| $alias)* => Ok(Algo::$variant), )*
+                    other => Err(Error::Config(format!(
+                        "unknown algorithm `{other}`; known: {}",
+                        Algo::ALL.iter().map(|a| a.name()).collect::<Vec<_>>().join(", ")
+                    ))),
+                }
+            }
+        }
+
+        /// An experiment. In TOML every key is checked: an unknown key is an error.
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct ExperimentConfig {
+            pub algo: Algo,
+            /// Gymnasium env id.
+            pub env: String,
+            /// The demonstrations: a Minari dataset folder.
+            pub demos: PathBuf,
+            /// Use only the first this many demonstrations (default: all).
+            pub demonstrations: Option<usize>,
+            /// `K`: how many of them keep their actions (`D0`). BCO uses none.
+            pub labeled: usize,
+            pub seed: u64,
+            /// Rollout worker threads (default: all cores). Results do not depend on it.
+            pub threads: Option<usize>,
+            #[serde(default)]
+            pub normalization: NormalizationConfig,
+            $( $(#[$doc])* pub $field: Option<$ty>, )*
+        }
+
+        /// Every section's defaults, for a config whose chosen section is not filled in.
+        struct Defaults {
+            $( $field: $ty, )*
+        }
+
+        static DEFAULTS: LazyLock<Defaults> = LazyLock::new(|| Defaults {
+            $( $field: <$ty>::default(), )*
+        });
+
+        impl ExperimentConfig {
+            /// Fill the chosen learner's section with defaults and drop the others, so that
+            /// the run directory records exactly what ran.
+            pub fn resolved(mut self) -> Self {
+                $( let $field = self.$field.take(); )*
+                match self.algo {
+                    $( Algo::$variant => self.$field = Some($field.unwrap_or_default()), )*
+                }
+                self
+            }
+
+            /// `setup` with `algo`'s learner, its section not filled in yet.
+            pub fn from_setup(algo: Algo, s: Setup) -> Self {
+                Self {
+                    algo,
+                    env: s.env,
+                    demos: s.demos,
+                    demonstrations: s.demonstrations,
+                    labeled: s.labeled,
+                    seed: s.seed,
+                    threads: s.threads,
+                    normalization: s.normalization,
+                    $( $field: None, )*
+                }
+            }
+
+            /// The chosen learner (its section, or its defaults when the section is empty).
+            pub fn learner(&self) -> &dyn Learner {
+                match self.algo {
+                    $( Algo::$variant => self.$field.as_ref().unwrap_or(&DEFAULTS.$field), )*
+                }
+            }
+
+            /// The chosen learner, to change (its section is filled in first).
+            pub fn learner_mut(&mut self) -> &mut dyn Learner {
+                match self.algo {
+                    $( Algo::$variant => self.$field.get_or_insert_with(Default::default), )*
+                }
+            }
+        }
+    };
 }
 
-impl std::str::FromStr for Algo {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        match s {
-            "bc" => Ok(Algo::Bc),
-            "bco" => Ok(Algo::Bco),
-            "bco-star" | "bco*" => Ok(Algo::BcoStar),
-            "gail" => Ok(Algo::Gail),
-            "gaifo" => Ok(Algo::Gaifo),
-            "value-dice" | "valuedice" => Ok(Algo::ValueDice),
-            "ppo" => Ok(Algo::Ppo),
-            other => Err(Error::Config(format!(
-                "unknown algorithm `{other}`; known: bc, bco, bco-star, gail, gaifo, value-dice, ppo"
-            ))),
-        }
-    }
+learners! {
+    Bc, "bc", bc: BcConfig;
+    Bco, "bco", bco: BcoConfig;
+    BcoStar, "bco-star" | "bco*", bco_star: BcoStarConfig;
+    Gail, "gail", gail: Gail;
+    Gaifo, "gaifo", gaifo: Gaifo;
+    ValueDice, "value-dice" | "valuedice", value_dice: ValueDiceConfig;
+    /// PPO on the environment's reward (the demonstrations only set the expert's level of
+    /// normalized reward).
+    Ppo, "ppo", ppo: PpoRunConfig;
 }
 
 impl std::fmt::Display for Algo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Algo::Bc => "bc",
-            Algo::Bco => "bco",
-            Algo::BcoStar => "bco-star",
-            Algo::Gail => "gail",
-            Algo::Gaifo => "gaifo",
-            Algo::ValueDice => "value-dice",
-            Algo::Ppo => "ppo",
-        })
+        f.write_str(self.name())
     }
-}
-
-/// An experiment. In TOML every key is checked: an unknown key is an error.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ExperimentConfig {
-    pub algo: Algo,
-    /// Gymnasium env id.
-    pub env: String,
-    /// The demonstrations: a Minari dataset folder.
-    pub demos: PathBuf,
-    /// Use only the first this many demonstrations (default: all).
-    pub demonstrations: Option<usize>,
-    /// `K`: how many of them keep their actions (`D0`). BCO uses none.
-    pub labeled: usize,
-    pub seed: u64,
-    /// Rollout worker threads (default: all cores). Results do not depend on it.
-    pub threads: Option<usize>,
-    #[serde(default)]
-    pub normalization: NormalizationConfig,
-    pub bc: Option<BcConfig>,
-    pub bco: Option<BcoConfig>,
-    pub bco_star: Option<BcoStarConfig>,
-    pub gail: Option<AdversarialConfig>,
-    pub gaifo: Option<AdversarialConfig>,
-    pub value_dice: Option<ValueDiceConfig>,
-    /// PPO on the environment's reward (the demonstrations only set the expert's level of
-    /// normalized reward).
-    pub ppo: Option<PpoRunConfig>,
 }
 
 impl ExperimentConfig {
     /// A config with defaults for everything but what the command line must say.
     pub fn new(algo: Algo, env: &str, demos: &Path, labeled: usize, seed: u64) -> Self {
-        Self {
-            algo,
-            env: env.to_string(),
-            demos: demos.to_path_buf(),
-            demonstrations: None,
-            labeled,
-            seed,
-            threads: None,
-            normalization: NormalizationConfig::default(),
-            bc: None,
-            bco: None,
-            bco_star: None,
-            gail: None,
-            gaifo: None,
-            value_dice: None,
-            ppo: None,
+        Self::from_setup(algo, Setup::new(env, demos, labeled, seed)).resolved()
+    }
+
+    /// Everything but the learner.
+    pub fn setup(&self) -> Setup {
+        Setup {
+            env: self.env.clone(),
+            demos: self.demos.clone(),
+            demonstrations: self.demonstrations,
+            labeled: self.labeled,
+            seed: self.seed,
+            threads: self.threads,
+            normalization: self.normalization.clone(),
         }
-        .resolved()
     }
 
     /// Parse TOML, naming the file and the key on error.
@@ -125,113 +178,58 @@ impl ExperimentConfig {
         Ok(config.resolved())
     }
 
+    /// The resolved config as `config.toml` holds it.
     pub fn to_toml(&self) -> String {
-        // Serializing plain config structs cannot fail.
-        toml::to_string_pretty(self).unwrap_or_default()
-    }
-
-    /// Fill the chosen algorithm's section with defaults and drop the others, so that the
-    /// run directory records exactly what ran.
-    pub fn resolved(mut self) -> Self {
-        let (bc, bco, star) = (self.bc.take(), self.bco.take(), self.bco_star.take());
-        let (gail, gaifo, vd) = (self.gail.take(), self.gaifo.take(), self.value_dice.take());
-        let ppo = self.ppo.take();
-        match self.algo {
-            Algo::Bc => self.bc = Some(bc.unwrap_or_default()),
-            Algo::Bco => self.bco = Some(bco.unwrap_or_default()),
-            Algo::BcoStar => self.bco_star = Some(star.unwrap_or_default()),
-            Algo::Gail => self.gail = Some(gail.unwrap_or_default()),
-            Algo::Gaifo => self.gaifo = Some(gaifo.unwrap_or_default()),
-            Algo::ValueDice => self.value_dice = Some(vd.unwrap_or_default()),
-            Algo::Ppo => self.ppo = Some(ppo.unwrap_or_default()),
-        }
-        self
+        self.setup().config_toml(self.learner()).unwrap_or_default()
     }
 
     /// Check ranges and that the env exists.
     pub fn validate(&self) -> Result<(), Error> {
-        bco_envs::spec(&self.env)?;
-        if !matches!(self.algo, Algo::Bco | Algo::Gaifo | Algo::Ppo) && self.labeled == 0 {
-            return Err(Error::Config(format!(
-                "{} needs at least one labeled demonstration: set labeled (--labeled) to 1 or more",
-                self.algo
-            )));
-        }
-        if self.normalization.episodes == 0 {
-            return Err(Error::Config(
-                "normalization.episodes must be at least 1".into(),
-            ));
-        }
-        self.normalization.noise()?;
-        match self.algo {
-            Algo::Bc => self.bc.clone().unwrap_or_default().validate(),
-            Algo::Bco => self.bco.clone().unwrap_or_default().validate(),
-            Algo::BcoStar => self.bco_star.clone().unwrap_or_default().validate(),
-            Algo::Gail => self.gail.clone().unwrap_or_default().validate(),
-            Algo::Gaifo => self.gaifo.clone().unwrap_or_default().validate(),
-            Algo::ValueDice => self.value_dice.clone().unwrap_or_default().validate(),
-            Algo::Ppo => self.ppo.clone().unwrap_or_default().validate(),
-        }
+        self.setup().validate(self.learner())
     }
 
-    fn eval_episodes(&self) -> usize {
-        match self.algo {
-            Algo::Bc => self.bc.as_ref().map_or(50, |c| c.eval_episodes),
-            Algo::Bco => self.bco.as_ref().map_or(50, |c| c.eval_episodes),
-            Algo::BcoStar => self.bco_star.as_ref().map_or(50, |c| c.eval_episodes),
-            Algo::Gail => self.gail.as_ref().map_or(50, |c| c.eval_episodes),
-            Algo::Gaifo => self.gaifo.as_ref().map_or(50, |c| c.eval_episodes),
-            Algo::ValueDice => self.value_dice.as_ref().map_or(10, |c| c.eval_episodes),
-            Algo::Ppo => self.ppo.as_ref().map_or(50, |c| c.eval_episodes),
-        }
+    /// Set the learner's budget (`bco train --max-iterations` / `--steps`); a budget the
+    /// learner does not take is an error naming the one it does.
+    pub fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        self.learner_mut().set_budget(budget)
     }
 
-    /// Set the environment-step budget of an algorithm that has one (GAIL, GAIfO, Value-DICE,
-    /// PPO: `bco train --steps`); the others' budgets are iterations.
-    pub fn set_total_steps(&mut self, n: usize) -> Result<(), Error> {
-        match self.algo {
-            Algo::Gail => self.gail.get_or_insert_with(Default::default).total_steps = n,
-            Algo::Gaifo => self.gaifo.get_or_insert_with(Default::default).total_steps = n,
-            Algo::ValueDice => {
-                self.value_dice
-                    .get_or_insert_with(Default::default)
-                    .total_steps = n
-            }
-            Algo::Ppo => self.ppo.get_or_insert_with(Default::default).total_steps = n,
-            Algo::Bc | Algo::Bco | Algo::BcoStar => {
-                return Err(Error::Config(format!(
-                    "{} has no environment-step budget: use --max-iterations",
-                    self.algo
-                )));
-            }
-        }
-        Ok(())
-    }
-
-    /// Set the chosen algorithm's evaluation episodes (`bco train --eval-episodes`).
+    /// Set the chosen learner's evaluation episodes (`bco train --eval-episodes`).
     pub fn set_eval_episodes(&mut self, n: usize) {
-        match self.algo {
-            Algo::Bc => self.bc.get_or_insert_with(Default::default).eval_episodes = n,
-            Algo::Bco => self.bco.get_or_insert_with(Default::default).eval_episodes = n,
-            Algo::BcoStar => {
-                self.bco_star
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::Gail => self.gail.get_or_insert_with(Default::default).eval_episodes = n,
-            Algo::Gaifo => {
-                self.gaifo
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::ValueDice => {
-                self.value_dice
-                    .get_or_insert_with(Default::default)
-                    .eval_episodes = n
-            }
-            Algo::Ppo => self.ppo.get_or_insert_with(Default::default).eval_episodes = n,
+        self.learner_mut().set_eval_episodes(n)
+    }
+}
+
+/// Compare configs on what changes results (`threads` does not).
+pub fn comparable(config: &ExperimentConfig) -> String {
+    config
+        .setup()
+        .comparable(config.learner())
+        .unwrap_or_default()
+}
+
+/// The resume key and the comparable text of a run directory's `config.toml`. A built-in
+/// learner's config is read as [`ExperimentConfig`] (defaults filled in, so that a run begun
+/// by an older bco, whose file lacks a newer key, still resumes); any other learner's is
+/// compared as written, less `threads` and `learner`'s growable keys.
+fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, String), Error> {
+    if let Ok(existing) = ExperimentConfig::from_toml(text, path) {
+        let setup = existing.setup();
+        return Ok((
+            setup.resume_key(existing.learner())?,
+            setup.comparable(existing.learner())?,
+        ));
+    }
+    let mut table: toml::Table =
+        toml::from_str(text).map_err(|e| run_error(path, format!("invalid config: {e}")))?;
+    table.remove("threads");
+    let same = toml::to_string_pretty(&table).unwrap_or_default();
+    if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
+        for key in learner.growable() {
+            section.remove(*key);
         }
     }
+    Ok((toml::to_string_pretty(&table).unwrap_or_default(), same))
 }
 
 /// What an experiment returns.
@@ -246,105 +244,83 @@ pub fn run(
     out: &Path,
     observer: &mut dyn Observer,
 ) -> Result<Outcome, Error> {
-    config.validate()?;
-    let mut dataset = bco_demos::minari::load(&config.demos)?;
-    let spec = bco_envs::spec(&config.env)?;
+    run_learner(&config.setup(), config.learner(), out, observer)
+}
+
+/// Run (or resume) any learner in the run directory `out`: validate everything, load and
+/// split the demonstrations as the learner uses them, open the run directory (resuming from
+/// its last finished iteration), measure the normalization constants, train, and write the
+/// summary.
+pub fn run_learner(
+    setup: &Setup,
+    learner: &dyn Learner,
+    out: &Path,
+    observer: &mut dyn Observer,
+) -> Result<Outcome, Error> {
+    setup.validate(learner)?;
+    let mut dataset = bco_demos::minari::load(&setup.demos)?;
+    let spec = bco_envs::spec(&setup.env)?;
     dataset.check_env(spec.make().as_ref())?;
-    if let Some(n) = config.demonstrations {
+    if let Some(n) = setup.demonstrations {
         if n > dataset.episodes.len() {
             return Err(Error::Config(format!(
                 "demonstrations = {n} but {} holds only {} episodes",
-                config.demos.display(),
+                setup.demos.display(),
                 dataset.episodes.len()
             )));
         }
         dataset.episodes.truncate(n);
     }
-    let demos = match config.algo {
-        Algo::Bco | Algo::Ppo => Demonstrations::all_unlabeled(&dataset),
-        Algo::Gaifo if config.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
-        Algo::Bc | Algo::BcoStar | Algo::Gail | Algo::Gaifo | Algo::ValueDice => {
-            Demonstrations::split(&dataset, config.labeled)?
-        }
+    let demos = match learner.labels() {
+        Labels::Unused => Demonstrations::all_unlabeled(&dataset),
+        Labels::Optional if setup.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
+        Labels::Optional | Labels::Required => Demonstrations::split(&dataset, setup.labeled)?,
     };
 
-    let (run, resumed) = RunDir::open(out, config, &dataset)?;
+    let keys = |text: &str, path: &Path| keys_of(text, learner, path);
+    let (run, resumed) = RunDir::open(out, setup, learner, keys, &dataset)?;
     let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
     state.learner_dir = Some(run.path.join("checkpoints").join("learner"));
 
     observer.status("normalization constants");
     let demos_return = crate::data::mean_return(&dataset);
     let normalization = normalize::constants(
-        &config.env,
-        &config.normalization,
+        &setup.env,
+        &setup.normalization,
         demos_return,
-        config.threads,
+        setup.threads,
     )?;
     let evaluator = Evaluator {
-        env_id: config.env.clone(),
-        episodes: config.eval_episodes(),
+        env_id: setup.env.clone(),
+        episodes: learner.eval_episodes(),
         // Evaluation episodes start from seeds apart from everything the learner draws.
-        seed: config.seed.wrapping_add(1_000_003),
-        threads: config.threads,
+        seed: setup.seed.wrapping_add(1_000_003),
+        threads: setup.threads,
         normalization: normalization.clone(),
     };
-    let mut persist = run.observer(observer, config);
-    let state = match config.algo {
-        Algo::Bc => crate::bc::train(
-            &config.bc.clone().unwrap_or_default(),
-            &demos,
-            &evaluator,
-            config.seed,
-            state,
-            &mut persist,
-        )?,
-        Algo::Bco => crate::bco::train(
-            &config.bco.clone().unwrap_or_default(),
-            &demos,
-            &evaluator,
-            config.seed,
-            state,
-            &mut persist,
-        )?,
-        Algo::BcoStar => crate::bco_star::train(
-            &config.bco_star.clone().unwrap_or_default(),
-            &demos,
-            &evaluator,
-            config.seed,
-            state,
-            &mut persist,
-        )?,
-        Algo::Gail | Algo::Gaifo => {
-            let (cfg, input) = match config.algo {
-                Algo::Gail => (config.gail.clone(), Input::StateAction),
-                _ => (config.gaifo.clone(), Input::StateNextState),
-            };
-            crate::gail::train(
-                &cfg.unwrap_or_default(),
-                input,
-                &demos,
-                &evaluator,
-                config.seed,
-                state,
-                &mut persist,
-            )?
-        }
-        Algo::Ppo => crate::gail::train_ppo(
-            &config.ppo.clone().unwrap_or_default(),
-            &evaluator,
-            config.seed,
-            state,
-            &mut persist,
-        )?,
-        Algo::ValueDice => crate::value_dice::train(
-            &config.value_dice.clone().unwrap_or_default(),
-            &demos,
-            &evaluator,
-            config.seed,
-            state,
-            &mut persist,
-        )?,
-    };
-    run.write_summary(config, &normalization, &state)?;
+    let mut persist = run.observer(observer, setup, learner);
+    let state = learner.train(&demos, &evaluator, setup.seed, state, &mut persist)?;
+    run.write_summary(setup, learner, &normalization, &state)?;
     Ok(Outcome { state, run })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// config.toml is composed from the setup and the learner's section; it must read back
+    /// as the same config for every built-in learner.
+    #[test]
+    fn every_learners_config_toml_reads_back_as_itself() {
+        for &algo in Algo::ALL {
+            let mut c = ExperimentConfig::new(algo, "MountainCar-v0", Path::new("d"), 2, 7);
+            c.threads = Some(3);
+            c.normalization.epsilon = Some(0.01);
+            let text = c.to_toml();
+            let back = ExperimentConfig::from_toml(&text, Path::new("config.toml")).expect(&text);
+            assert_eq!(back, c, "{algo}:\n{text}");
+            let derived = toml::to_string_pretty(&c).expect("serialize");
+            assert_eq!(text, derived, "{algo}: the composed text is serde's layout");
+        }
+    }
 }

@@ -36,12 +36,13 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::nn::mlp::Dense;
-use crate::nn::train::{BurnMlp, init_layers, read};
-use crate::nn::{FitReport, Head, Net, select_device};
-use crate::rl::ppo::{Ppo, PpoConfig, Workers};
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_nn::mlp::Dense;
+use bco_nn::train::{BurnMlp, init_layers, read};
+use bco_nn::{FitReport, Head, Net, select_device};
+use bco_rl::ppo::{Ppo, PpoConfig, Workers};
 
 /// GAIL's and GAIfO's hyperparameters: `imitation`'s defaults where it has them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -118,6 +119,61 @@ impl AdversarialConfig {
     }
 }
 
+/// GAIL (Ho & Ermon, 2016): the discriminator sees `(s, a)`. Its config is [`AdversarialConfig`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Gail(pub AdversarialConfig);
+
+/// GAIfO (Torabi et al., 2018): the discriminator sees `(s, s')`, no actions.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Gaifo(pub AdversarialConfig);
+
+/// GAIL's and GAIfO's `impl Learner`: the same config, another discriminator input.
+macro_rules! adversarial_learner {
+    ($ty:ty, $name:literal, $input:expr, $labels:expr) => {
+        impl Learner for $ty {
+            fn name(&self) -> &'static str {
+                $name
+            }
+            fn validate(&self) -> Result<(), Error> {
+                self.0.validate()
+            }
+            fn budget(&self) -> Option<Budget> {
+                Some(Budget::EnvSteps(self.0.total_steps))
+            }
+            fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+                match budget {
+                    Budget::EnvSteps(n) => self.0.total_steps = n,
+                    other => return Err(wrong_budget(self, other)),
+                }
+                Ok(())
+            }
+            fn eval_episodes(&self) -> usize {
+                self.0.eval_episodes
+            }
+            fn set_eval_episodes(&mut self, n: usize) {
+                self.0.eval_episodes = n;
+            }
+            fn labels(&self) -> Labels {
+                $labels
+            }
+            fn train(
+                &self,
+                demos: &Demonstrations,
+                evaluator: &Evaluator,
+                seed: u64,
+                state: State,
+                commit: &mut dyn Commit,
+            ) -> Result<State, Error> {
+                train(&self.0, $input, demos, evaluator, seed, state, commit)
+            }
+        }
+    };
+}
+adversarial_learner!(Gail, "gail", Input::StateAction, Labels::Required);
+adversarial_learner!(Gaifo, "gaifo", Input::StateNextState, Labels::Optional);
+
 /// PPO on the environment's reward, as an experiment (`bco train --algo ppo`): the generator
 /// loop of GAIL without a discriminator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -161,6 +217,44 @@ impl PpoRunConfig {
             Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
             other => other,
         })
+    }
+}
+
+impl Learner for PpoRunConfig {
+    fn name(&self) -> &'static str {
+        "ppo"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        PpoRunConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        Some(Budget::EnvSteps(self.total_steps))
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        match budget {
+            Budget::EnvSteps(n) => self.total_steps = n,
+            other => return Err(wrong_budget(self, other)),
+        }
+        Ok(())
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Unused
+    }
+    fn train(
+        &self,
+        _demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train_ppo(self, evaluator, seed, state, commit)
     }
 }
 
@@ -240,7 +334,7 @@ impl Discriminator {
         let plain = select_device(&cfg.ppo.device)?;
         let ad = plain.clone().autodiff();
         let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
-        let adam = crate::rl::adam(1e-8, optim)?;
+        let adam = bco_nn::adam(1e-8, optim)?;
         Ok(Self {
             input,
             obs_dim,
@@ -279,7 +373,7 @@ impl Discriminator {
     /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
     /// the loss and the discriminator's accuracy on the batch.
     fn step(&mut self, expert: &[f32], generator: &[f32], lr: f64) -> Result<(f64, f64), Error> {
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = bco_nn::FlushSubnormals::new();
         let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
         let mut x = expert.to_vec();
         x.extend_from_slice(generator);
@@ -334,7 +428,7 @@ fn save_learner(
     if let Some(disc) = disc {
         let d = Net::plain(disc.net.to_dense()?, Head::value());
         d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-        let bytes = crate::rl::adam_bytes(&disc.optim)?;
+        let bytes = bco_nn::adam_bytes(&disc.optim)?;
         bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
     }
     let done = dir.join(format!("iter-{i}"));
@@ -446,7 +540,7 @@ pub fn train(
     evaluator: &Evaluator,
     seed: u64,
     state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     train_generator(
         config,
@@ -465,7 +559,7 @@ pub fn train_ppo(
     evaluator: &Evaluator,
     seed: u64,
     state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     train_generator(
         &config.as_generator(),
@@ -485,7 +579,7 @@ fn train_generator(
     evaluator: &Evaluator,
     seed: u64,
     mut state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     config.validate()?;
     let per_round = config.steps_per_round();

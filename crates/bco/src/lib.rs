@@ -1,24 +1,25 @@
-//! Learners from demonstrations: the networks (policy and inverse dynamics model), BC, BCO,
-//! BCO*, and their evaluation in normalized reward.
+//! The imitation learners (BC, BCO, BCO*, and the paper's baselines GAIL, GAIfO, Value-DICE,
+//! with PPO on the reward), experiments from TOML, run directories, and evaluation in
+//! normalized reward. The networks are `bco-nn`'s, the expert trainers `bco-rl`'s.
 //!
-//! Every algorithm has the same shape (as in Stable-Baselines3): a config struct with the
-//! paper's defaults at the top of its file, and a `train(config, demos, evaluator, seed, state,
-//! observer)` that returns the final [`algo::State`] (the policy, the inverse model, the
-//! per-iteration records). [`experiment::run`] ties one to a run directory.
+//! Every learner has the same shape (as in Stable-Baselines3): a config struct with the
+//! paper's defaults at the top of its file implementing [`learner::Learner`], and a
+//! `train(config, demos, evaluator, seed, state, commit)` that returns the final
+//! [`algo::State`] (the policy, the inverse model, the per-iteration records).
+//! [`experiment::run_learner`] ties any learner to a run directory.
 
 pub mod algo;
 pub mod bc;
 pub mod bco;
 pub mod bco_star;
 pub mod data;
-mod error;
 pub mod evaluation;
 pub mod experiment;
 pub mod gail;
-pub mod nn;
+pub mod learner;
 pub mod normalize;
-pub mod rl;
 pub mod run;
+pub mod setup;
 pub mod value_dice;
 
-pub use error::Error;
+pub use bco_run::Error;

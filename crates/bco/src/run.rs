@@ -19,17 +19,21 @@ use std::path::{Path, PathBuf};
 use bco_demos::Dataset;
 use serde::{Deserialize, Serialize};
 
-use crate::Error;
-use crate::algo::{Observer, State};
-use crate::evaluation::IterationRecord;
-use crate::experiment::ExperimentConfig;
-use crate::nn::Net;
-use crate::normalize::Normalization;
+use bco_run::{Reopen, RunCore, run_error};
 
-/// An experiment's folder.
-#[derive(Clone, Debug)]
+use crate::Error;
+use crate::algo::{Commit, Observer, State};
+use crate::evaluation::IterationRecord;
+use crate::learner::{Labels, Learner};
+use crate::normalize::Normalization;
+use crate::setup::Setup;
+use bco_nn::Net;
+
+/// An experiment's folder, open (and locked against a second process) while this lives.
+#[derive(Debug)]
 pub struct RunDir {
     pub path: PathBuf,
+    _core: RunCore,
 }
 
 /// `state.json`.
@@ -57,13 +61,6 @@ pub struct Summary {
     pub seconds: f64,
 }
 
-fn run_error(path: &Path, why: impl std::fmt::Display) -> Error {
-    Error::Run {
-        path: path.to_path_buf(),
-        why: why.to_string(),
-    }
-}
-
 impl RunDir {
     pub fn config_path(&self) -> PathBuf {
         self.path.join("config.toml")
@@ -86,47 +83,44 @@ impl RunDir {
         self.path.join("interactions")
     }
 
-    /// Create `path` for `config`, or reopen it: a run directory with the same config resumes
-    /// from its last finished iteration; one with another config is refused.
+    /// Create `path` for `learner` with `setup`, or reopen it: a run directory with the same
+    /// config resumes from its last finished iteration; one with another config is refused
+    /// (the learner's growable keys aside: BCO*'s `max_iterations` may grow).
+    /// `keys_of` gives the resume key and the comparable text ([`Setup::resume_key`],
+    /// [`Setup::comparable`]) of the config a run directory holds.
     pub fn open(
         path: &Path,
-        config: &ExperimentConfig,
+        setup: &Setup,
+        learner: &dyn Learner,
+        keys_of: impl FnOnce(&str, &Path) -> Result<(String, String), Error>,
         demos: &Dataset,
     ) -> Result<(RunDir, Option<State>), Error> {
+        let text = setup.config_toml(learner)?;
+        let wanted = setup.resume_key(learner)?;
+        let config_path = path.join(bco_run::CONFIG);
+        let (core, opened) = RunCore::open(path, &text, "run", |existing| {
+            let (key, same) = keys_of(existing, &config_path)?;
+            if key != wanted {
+                return Err(run_error(
+                    path,
+                    "holds a run with a different config (see its config.toml); use another --out, or the same config to resume it (BCO*'s max_iterations may grow)",
+                ));
+            }
+            // More iterations: the run goes on, and its config says so from now on.
+            Ok(if same == setup.comparable(learner)? {
+                Reopen::Same
+            } else {
+                Reopen::Grown
+            })
+        })?;
         let run = RunDir {
             path: path.to_path_buf(),
+            _core: core,
         };
-        let wanted = resumable(config);
-        match std::fs::read_to_string(run.config_path()) {
-            Ok(text) => {
-                let existing = ExperimentConfig::from_toml(&text, &run.config_path())?;
-                if resumable(&existing) != wanted {
-                    return Err(run_error(
-                        path,
-                        "holds a run with a different config (see its config.toml); use another --out, or the same config to resume it (BCO*'s max_iterations may grow)",
-                    ));
-                }
-                if comparable(&existing) != comparable(config) {
-                    // More iterations: the run goes on, and its config says so from now on.
-                    bco_demos::atomic::write_bytes(
-                        &run.config_path(),
-                        config.to_toml().as_bytes(),
-                    )?;
-                }
-            }
-            Err(_) => {
-                if path.is_dir() && std::fs::read_dir(path).is_ok_and(|mut d| d.next().is_some()) {
-                    return Err(run_error(
-                        path,
-                        "exists and is not a bco run directory (no config.toml); choose another --out",
-                    ));
-                }
-                std::fs::create_dir_all(path).map_err(|e| run_error(path, e))?;
-                bco_demos::atomic::write_bytes(&run.config_path(), config.to_toml().as_bytes())?;
-                return Ok((run, None));
-            }
-        }
-        let resumed = run.load_state(demos)?;
+        let resumed = match opened {
+            bco_run::Opened::Fresh => None,
+            bco_run::Opened::Existing => run.load_state(demos)?,
+        };
         Ok((run, resumed))
     }
 
@@ -169,36 +163,38 @@ impl RunDir {
         Ok(Some(state))
     }
 
-    /// An observer that persists each iteration before passing it on.
+    /// What the learner commits its iterations to: it persists each, then tells `inner`.
     pub fn observer<'a>(
         &'a self,
         inner: &'a mut dyn Observer,
-        config: &'a ExperimentConfig,
+        setup: &'a Setup,
+        learner: &'a dyn Learner,
     ) -> Persist<'a> {
         Persist {
             run: self,
             inner,
-            config,
+            setup,
+            algo: learner.name(),
         }
     }
 
     /// Write `summary.json`.
     pub fn write_summary(
         &self,
-        config: &ExperimentConfig,
+        setup: &Setup,
+        learner: &dyn Learner,
         normalization: &Normalization,
         state: &State,
     ) -> Result<Summary, Error> {
         let summary = Summary {
-            algo: config.algo.to_string(),
-            env: config.env.clone(),
-            seed: config.seed,
-            labeled: if config.algo == crate::experiment::Algo::Bco {
-                0
-            } else {
-                config.labeled
+            algo: learner.name().to_string(),
+            env: setup.env.clone(),
+            seed: setup.seed,
+            labeled: match learner.labels() {
+                Labels::Unused => 0,
+                Labels::Required | Labels::Optional => setup.labeled,
             },
-            demonstrations: config.demonstrations.unwrap_or(0),
+            demonstrations: setup.demonstrations.unwrap_or(0),
             iterations: state.records.len(),
             env_steps: state.env_steps,
             eval_steps: state.eval_steps,
@@ -215,39 +211,22 @@ impl RunDir {
 
     fn checkpoint_metadata(
         &self,
-        config: &ExperimentConfig,
+        setup: &Setup,
+        algo: &str,
         role: &str,
         iteration: usize,
         demos: &Dataset,
     ) -> serde_json::Value {
         serde_json::json!({
             "role": role,
-            "env_id": config.env,
+            "env_id": setup.env,
             "observation_space": demos.observation_space,
             "action_space": demos.action_space,
-            "algo": config.algo.to_string(),
+            "algo": algo,
             "iteration": iteration,
-            "seed": config.seed,
+            "seed": setup.seed,
         })
     }
-}
-
-/// Compare configs on what changes results (`threads` does not).
-pub fn comparable(config: &ExperimentConfig) -> String {
-    let mut c = config.clone();
-    c.threads = None;
-    c.to_toml()
-}
-
-/// What must match for a run directory to resume with `config`: [`comparable`], except that
-/// BCO*'s `max_iterations` may differ (a run that ended there goes on to the new maximum, as one
-/// run with that maximum would have; one that is ahead stops where it is).
-fn resumable(config: &ExperimentConfig) -> String {
-    let mut c = config.clone();
-    if let Some(star) = c.bco_star.as_mut() {
-        star.max_iterations = 0;
-    }
-    comparable(&c)
 }
 
 /// Read `progress.csv`.
@@ -273,10 +252,11 @@ pub fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<(), Er
 pub struct Persist<'a> {
     run: &'a RunDir,
     inner: &'a mut dyn Observer,
-    config: &'a ExperimentConfig,
+    setup: &'a Setup,
+    algo: &'a str,
 }
 
-impl Observer for Persist<'_> {
+impl Commit for Persist<'_> {
     fn iteration_done(&mut self, state: &State) -> Result<(), Error> {
         let run = self.run;
         let iteration = state.next_iteration.saturating_sub(1);
@@ -284,19 +264,19 @@ impl Observer for Persist<'_> {
         if let Some(p) = &state.policy {
             p.save(
                 &run.checkpoint("policy"),
-                &run.checkpoint_metadata(self.config, "policy", iteration, demos),
+                &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
             )?;
             if state.best().map(|b| b.iteration) == Some(iteration) {
                 p.save(
                     &run.checkpoint("policy_best"),
-                    &run.checkpoint_metadata(self.config, "policy", iteration, demos),
+                    &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
                 )?;
             }
         }
         if let Some(m) = &state.inverse {
             m.save(
                 &run.checkpoint("inverse_model"),
-                &run.checkpoint_metadata(self.config, "inverse_model", iteration, demos),
+                &run.checkpoint_metadata(self.setup, self.algo, "inverse_model", iteration, demos),
             )?;
         }
         if !state.interactions.episodes.is_empty() {
@@ -311,14 +291,27 @@ impl Observer for Persist<'_> {
         };
         let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
         bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
-        self.inner.iteration_done(state)
+        match state.records.last() {
+            Some(record) => self.inner.committed(record),
+            None => Ok(()),
+        }
     }
+}
 
+impl Observer for Persist<'_> {
     fn status(&mut self, message: &str) {
         self.inner.status(message)
     }
 
-    fn epoch(&mut self, what: &str, progress: &crate::nn::EpochProgress) {
+    fn epoch(&mut self, what: &str, progress: &bco_nn::EpochProgress) {
         self.inner.epoch(what, progress)
+    }
+
+    fn steps(&mut self, done: u64, total: u64) {
+        self.inner.steps(done, total)
+    }
+
+    fn interrupted(&mut self) -> bool {
+        self.inner.interrupted()
     }
 }

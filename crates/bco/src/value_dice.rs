@@ -45,13 +45,15 @@ use rand_distr::{Distribution, Normal, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Demonstrations, Observer, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::nn::mlp::{Dense, Standardizer};
-use crate::nn::train::{BurnMlp, read};
-use crate::nn::{FitReport, Head, Net, select_device};
-use crate::rl::run::episode_reset_seed;
-use crate::rl::{Batch, ReplayBuffer, tensor2};
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_nn::mlp::{Dense, Standardizer};
+use bco_nn::tensor2;
+use bco_nn::train::{BurnMlp, read};
+use bco_nn::{FitReport, Head, Net, select_device};
+use bco_rl::run::episode_reset_seed;
+use bco_rl::{Batch, ReplayBuffer};
 
 /// Value-DICE's hyperparameters; the defaults are those of the authors' release
 /// (`train_eval.py` and `value_dice.py`).
@@ -248,7 +250,7 @@ impl ValueDice {
         // Keras' `orthogonal` initializer (gain 1) everywhere, zero biases.
         let init = |dims: Vec<usize>, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
             dims.windows(2)
-                .map(|d| crate::rl::ppo::orthogonal(d[0], d[1], 1.0, rng))
+                .map(|d| bco_nn::orthogonal(d[0], d[1], 1.0, rng))
                 .collect()
         };
         let actor = init(dims(state_dim, 2 * act_dim), rng);
@@ -281,8 +283,8 @@ impl ValueDice {
             act_dim,
             actor: BurnMlp::from_dense_with_ids(actor, &ad, ACTOR_IDS),
             nu: BurnMlp::from_dense_with_ids(nu, &ad, NU_IDS).without_output_bias(),
-            actor_optim: crate::rl::adam(1e-7, actor_optim)?,
-            nu_optim: crate::rl::adam(1e-7, nu_optim)?,
+            actor_optim: bco_nn::adam(1e-7, actor_optim)?,
+            nu_optim: bco_nn::adam(1e-7, nu_optim)?,
             ad,
             plain,
         })
@@ -302,7 +304,7 @@ impl ValueDice {
         replay: &Batch,
         rng: &mut impl Rng,
     ) -> Result<Losses, Error> {
-        let _flush = crate::nn::FlushSubnormals::new();
+        let _flush = bco_nn::FlushSubnormals::new();
         let (b, s, a) = (expert.size, self.state_dim, self.act_dim);
         let (gamma, r) = (
             self.cfg.discount as f32,
@@ -655,7 +657,7 @@ fn save_learner(
         ("actor_optim.bpk", &vd.actor_optim),
         ("nu_optim.bpk", &vd.nu_optim),
     ] {
-        bco_demos::atomic::write_bytes(&tmp.join(name), &crate::rl::adam_bytes(optim)?)?;
+        bco_demos::atomic::write_bytes(&tmp.join(name), &bco_nn::adam_bytes(optim)?)?;
     }
     replay.save(&tmp.join("replay.safetensors"))?;
     let text = serde_json::to_string(agent)
@@ -720,6 +722,53 @@ fn export_policy(vd: &ValueDice, states: &States, low: &[f32], high: &[f32]) -> 
     Ok(net)
 }
 
+impl Learner for ValueDiceConfig {
+    fn name(&self) -> &'static str {
+        "value-dice"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        ValueDiceConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        Some(Budget::EnvSteps(self.total_steps))
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        match budget {
+            Budget::EnvSteps(n) => self.total_steps = n,
+            other => return Err(wrong_budget(self, other)),
+        }
+        Ok(())
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Required
+    }
+    fn check_env(&self, env: &dyn bco_envs::Env) -> Result<(), Error> {
+        match env.action_space() {
+            Space::Box { .. } => Ok(()),
+            other => Err(Error::Config(format!(
+                "value-dice needs a continuous (Box) action space; {} has {other:?}; use gail for discrete actions",
+                env.id()
+            ))),
+        }
+    }
+    fn train(
+        &self,
+        demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train(self, demos, evaluator, seed, state, commit)
+    }
+}
+
 /// Train Value-DICE from the labeled demonstrations.
 pub fn train(
     config: &ValueDiceConfig,
@@ -727,7 +776,7 @@ pub fn train(
     evaluator: &Evaluator,
     seed: u64,
     mut state: State,
-    observer: &mut dyn Observer,
+    observer: &mut dyn Commit,
 ) -> Result<State, Error> {
     config.validate()?;
     let iterations = config.total_steps.div_ceil(config.steps_per_iteration);
@@ -816,7 +865,7 @@ pub fn train(
                     .map(|m| (m + noise.sample(&mut rng)).clamp(-1.0, 1.0))
                     .collect()
             };
-            let step = env.step(&Action::Continuous(crate::nn::squash(
+            let step = env.step(&Action::Continuous(bco_nn::squash(
                 scaled.iter().copied(),
                 &low,
                 &high,

@@ -5,12 +5,13 @@
 use std::path::{Path, PathBuf};
 
 use bco::algo::NoObserver;
+use bco::evaluation::IterationRecord;
 use bco::experiment::{self, Algo, ExperimentConfig};
-use bco::gail::{AdversarialConfig, PpoRunConfig};
-use bco::nn::{Net, NetPolicy};
-use bco::rl::ppo::PpoConfig;
+use bco::gail::{AdversarialConfig, Gaifo, Gail, PpoRunConfig};
 use bco::value_dice::ValueDiceConfig;
 use bco_demos::{RolloutConfig, collect_episodes};
+use bco_nn::{Net, NetPolicy};
+use bco_rl::ppo::PpoConfig;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -68,8 +69,8 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
         ..AdversarialConfig::default()
     };
     match algo {
-        Algo::Gail => c.gail = Some(adv),
-        _ => c.gaifo = Some(adv),
+        Algo::Gail => c.gail = Some(Gail(adv)),
+        _ => c.gaifo = Some(Gaifo(adv)),
     }
     c
 }
@@ -140,9 +141,10 @@ fn demonstrations_of_another_env_are_refused() {
 /// Stops the run (as a kill would) once iteration `self.0` is committed.
 struct StopAfter(usize);
 impl bco::algo::Observer for StopAfter {
-    fn iteration_done(&mut self, state: &bco::algo::State) -> Result<(), bco::Error> {
-        if state.next_iteration == self.0 + 1 {
-            return Err(bco::Error::Interrupted(state.env_steps as u64));
+    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
+        let record = row.as_any().downcast_ref::<IterationRecord>();
+        if record.is_some_and(|r| r.iteration == self.0) {
+            return Err(bco::Error::Interrupted(row.env_steps()));
         }
         Ok(())
     }
@@ -171,14 +173,14 @@ fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
         ..PpoConfig::default()
     };
     let mut gaifo = config(Algo::Gaifo, &demos, 0);
-    gaifo.gaifo = Some(AdversarialConfig {
+    gaifo.gaifo = Some(Gaifo(AdversarialConfig {
         ppo: small_ppo.clone(),
         total_steps: 128 * 6,
         rounds_per_iteration: 2,
         demo_batch_size: 32,
         eval_episodes: 2,
         ..AdversarialConfig::default()
-    });
+    }));
     let mut ppo = ExperimentConfig::new(Algo::Ppo, "CartPole-v1", &demos, 0, 0);
     ppo.threads = Some(1);
     ppo.ppo = Some(PpoRunConfig {
@@ -322,7 +324,7 @@ fn gail_bc_warm_start_clones_the_expert_before_the_first_round() {
     let demos = cart_pole_demos(tmp.path(), 10);
     let first_eval = |epochs: usize, name: &str| {
         let mut c = config(Algo::Gail, &demos, 10);
-        c.gail = Some(AdversarialConfig {
+        c.gail = Some(Gail(AdversarialConfig {
             ppo: PpoConfig {
                 n_envs: 2,
                 n_steps: 64,
@@ -335,7 +337,7 @@ fn gail_bc_warm_start_clones_the_expert_before_the_first_round() {
             bc_warm_start_epochs: epochs,
             eval_episodes: 5,
             ..AdversarialConfig::default()
-        });
+        }));
         let out = experiment::run(&c, &tmp.path().join(name), &mut NoObserver).expect("run");
         out.state.records[0].normalized_reward
     };

@@ -4,14 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
-use bco::algo::{Demonstrations, NoObserver, Observer, State};
+use bco::algo::{Demonstrations, NoObserver, Observer};
 use bco::experiment::{self, Algo, ExperimentConfig};
-use bco::nn::NetConfig;
 use bco_demos::policy::ActionNoise;
 use bco_demos::{
     Dataset, DatasetInfo, EpsilonExpert, RandomPolicy, RolloutConfig, ScriptedMountainCar,
     collect_episodes,
 };
+use bco_nn::NetConfig;
 
 fn cache() {
     // One cache for the whole test binary, away from the user's.
@@ -95,7 +95,7 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
     ] {
         assert!(out.run.path.join(f).exists(), "{f} missing");
     }
-    let (loaded, meta) = bco::nn::Net::load(&out.run.checkpoint("policy")).unwrap();
+    let (loaded, meta) = bco_nn::Net::load(&out.run.checkpoint("policy")).unwrap();
     assert_eq!(meta["env_id"], "MountainCar-v0");
     let policy = out.state.policy.as_ref().unwrap();
     let probe: Vec<f32> = (0..200)
@@ -212,8 +212,11 @@ struct Interrupt {
 }
 
 impl Observer for Interrupt {
-    fn iteration_done(&mut self, state: &State) -> Result<(), bco::Error> {
-        if state.next_iteration >= self.after {
+    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
+        let record = row
+            .as_any()
+            .downcast_ref::<bco::evaluation::IterationRecord>();
+        if record.is_some_and(|r| r.iteration + 1 >= self.after) {
             return Err(bco::Error::Config("interrupted".into()));
         }
         Ok(())

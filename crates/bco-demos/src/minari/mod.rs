@@ -56,7 +56,10 @@
 //! # Code
 //!
 //! This file holds the layout both directions share (the file names, the checks of a
-//! dataset's spaces against its env); `read.rs` loads, `write.rs` saves, `space.rs` is Minari's
+//! dataset's spaces against its env); `read.rs` loads, `write.rs` saves, `swap.rs` makes a save
+//! one atomic step (the new `data` folder is written aside as `DIR/.data.<random>.tmp` and
+//! swapped in by renames, the old one passing through `DIR/.data.old`; a load repairs what a
+//! killed save left, and finds the old dataset or the new one, complete), `space.rs` is Minari's
 //! space serialization both ways and `pyjson.rs` Python's JSON dialect.
 
 use bco_envs::{Env, Space};
@@ -66,10 +69,12 @@ use crate::DataError;
 pub(crate) mod pyjson;
 mod read;
 mod space;
+mod swap;
 mod write;
 
 pub use read::load;
 pub use space::{deserialize_space, serialize_space};
+pub use swap::OLD_DIR;
 pub use write::{env_spec_json, save};
 
 /// The folder inside a dataset directory that holds the files.

@@ -9,6 +9,7 @@ use serde_json::Value;
 use super::space::deserialize_space;
 use super::{
     DATA_DIR, MAIN_FILE, METADATA_FILE, OBSERVATION_ONLY_ATTR, check_spaces, pyjson, space_shape,
+    swap,
 };
 use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 
@@ -18,18 +19,42 @@ use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 /// metadata that does not describe it is [`DataError::Corrupt`], naming the file; spaces whose
 /// kind or shape differ from the registered env's are [`DataError::EnvMismatch`]. The result
 /// is checked with [`Dataset::validate`].
+///
+/// A load waits for a [`save`](super::save) into the same directory to finish, and first
+/// repairs what a killed save left there (see `swap.rs`): it finds the dataset as it was before
+/// that save or after it, and removes bco's stale temporaries. That holds for `dir/data` named
+/// directly too; a data folder of another name is read as it is.
 pub fn load(dir: &Path) -> Result<Dataset, DataError> {
-    if !dir.is_dir() {
+    let named_data = dir.file_name().is_some_and(|n| n == DATA_DIR);
+    let parent = dir.parent().filter(|p| !p.as_os_str().is_empty());
+    let is_data_folder = !dir.join(DATA_DIR).is_dir() && dir.join(METADATA_FILE).is_file();
+    // The dataset directory whose `data` folder is read, where there is one.
+    let root = if is_data_folder || !dir.is_dir() {
+        match parent {
+            Some(p) if named_data => Some(p.to_path_buf()),
+            None if named_data => Some(std::path::PathBuf::from(".")),
+            _ => None,
+        }
+    } else {
+        Some(dir.to_path_buf())
+    };
+    let (_guard, data_dir) = match &root {
+        Some(root) if root.is_dir() => {
+            let (guard, data_dir) = swap::open(root);
+            (Some(guard), data_dir)
+        }
+        _ => (None, dir.to_path_buf()),
+    };
+    if !data_dir.is_dir() {
         return Err(DataError::NotFound {
             path: dir.to_path_buf(),
-            why: "no such directory".into(),
+            why: if dir.is_dir() {
+                format!("{} is missing", data_dir.join(METADATA_FILE).display())
+            } else {
+                "no such directory".into()
+            },
         });
     }
-    let data_dir = if !dir.join(DATA_DIR).is_dir() && dir.join(METADATA_FILE).is_file() {
-        dir.to_path_buf()
-    } else {
-        dir.join(DATA_DIR)
-    };
     let md_path = data_dir.join(METADATA_FILE);
     let h5_path = data_dir.join(MAIN_FILE);
     if !md_path.is_file() {

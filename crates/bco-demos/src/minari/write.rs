@@ -1,5 +1,6 @@
-//! Saving a [`Dataset`] as Minari's `main_data.hdf5` and `metadata.json`.
+//! Saving a [`Dataset`] as Minari's `main_data.hdf5` and `metadata.json`, swapped in whole.
 
+use std::io::Write;
 use std::path::Path;
 
 use bco_envs::{EnvSpec, Space};
@@ -7,14 +8,17 @@ use bco_envs::{EnvSpec, Space};
 use super::space::serialize_space;
 use super::{
     DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR, check_spaces,
-    pyjson, space_shape,
+    pyjson, space_shape, swap,
 };
-use crate::{Actions, DataError, Dataset, Episode, atomic};
+use crate::{Actions, DataError, Dataset, Episode, failpoint};
 
-/// Write `dataset` to `dir` (`dir/data/main_data.hdf5` and `dir/data/metadata.json`).
+/// Write `dataset` to `dir` (`dir/data/main_data.hdf5` and `dir/data/metadata.json`),
+/// replacing the whole `data` folder in one atomic step.
 ///
-/// Both files are written in full to temporary files beside their targets before either is
-/// renamed into place, so an interrupted save leaves any previous dataset there intact.
+/// Both files are written in full to a new folder beside `data` and `fsync`ed, which is then
+/// swapped in by renames (see `swap.rs`): killed at any instant, a save leaves the previous
+/// dataset or the new one, complete, and the next save or [`load`](super::load) removes what it
+/// left. Anything else in `dir/data` does not survive a save.
 pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
     dataset.validate()?;
     let spec = bco_envs::spec(&dataset.env_id)?;
@@ -24,6 +28,7 @@ pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
         spec.make().as_ref(),
         spec.id,
     )?;
+    // Errors name the files as they will be called, not their temporary names.
     let data_dir = dir.join(DATA_DIR);
     let h5_path = data_dir.join(MAIN_FILE);
     let md_path = data_dir.join(METADATA_FILE);
@@ -35,17 +40,34 @@ pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
     if let Err(why) = check_dataset_id(&dataset_id) {
         return Err(write_error(&md_path, why));
     }
-    atomic::write_with(&h5_path, |tmp| {
-        write_hdf5(dataset, tmp).map_err(|e| write_error(&h5_path, e))?;
-        let h5_bytes = std::fs::metadata(tmp)
+    swap::replace(dir, |temp| {
+        let h5_temp = temp.join(MAIN_FILE);
+        write_hdf5(dataset, &h5_temp).map_err(|e| write_error(&h5_path, e))?;
+        sync_file(&h5_temp).map_err(|e| write_error(&h5_path, e))?;
+        failpoint::hit("minari save: main_data.hdf5 written aside");
+        let h5_bytes = std::fs::metadata(&h5_temp)
             .map_err(|e| write_error(&h5_path, e))?
             .len();
         // Minari's `dataset_size` counts every file in the data folder, metadata.json too.
         let draft = metadata_json(dataset, spec, &dataset_id, 0.0);
         let mb = (h5_bytes as f64 + draft.len() as f64) / 1e6;
         let text = metadata_json(dataset, spec, &dataset_id, (mb * 10.0).round() / 10.0);
-        atomic::write_bytes(&md_path, text.as_bytes())
+        write_file(&temp.join(METADATA_FILE), text.as_bytes())
+            .map_err(|e| write_error(&md_path, e))?;
+        failpoint::hit("minari save: metadata.json written aside");
+        Ok(())
     })
+}
+
+/// `fsync` the file at `path`.
+fn sync_file(path: &Path) -> std::io::Result<()> {
+    std::fs::File::open(path)?.sync_all()
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut file = std::fs::File::create(path)?;
+    file.write_all(bytes)?;
+    file.sync_all()
 }
 
 fn write_error(path: &Path, why: impl ToString) -> DataError {

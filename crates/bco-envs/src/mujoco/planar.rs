@@ -11,11 +11,7 @@
 //! `qpos = init_qpos + U(-5e-3, 5e-3)`, `qvel = init_qvel + U(-5e-3, 5e-3)` (uniform on both,
 //! unlike HalfCheetah and Ant).
 
-use std::marker::PhantomData;
-
-use super::{Sim, control_cost};
-use crate::classic::{continuous_action, reset_needed};
-use crate::{Action, Env, EnvError, EnvRng, PhysicalState, Space, Step, seeded_rng};
+use super::{Locomotion, ResetNoise, Sim, Task, control_cost};
 
 const FRAME_SKIP: usize = 4;
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
@@ -69,109 +65,39 @@ impl PlanarSpec for Walker2dV5 {
 pub type Hopper = Planar<HopperV5>;
 /// Walker2d-v5.
 pub type Walker2d = Planar<Walker2dV5>;
-
 /// A planar walker of Gymnasium v5.
-pub struct Planar<S: PlanarSpec> {
-    sim: Sim,
-    started: bool,
-    rng: EnvRng,
-    observation_space: Space,
-    action_space: Space,
-    spec: PhantomData<fn() -> S>,
-}
+pub type Planar<S> = Locomotion<S>;
 
-impl<S: PlanarSpec> Planar<S> {
-    /// Load the model; [`EnvError::Unavailable`] when its XML is missing.
-    pub fn new() -> Result<Self, EnvError> {
-        let sim = Sim::load(S::ID, S::XML, FRAME_SKIP)?.without_contact_forces();
-        let (low, high) = sim.ctrl_bounds();
-        let obs_dim = sim.nq() + sim.nv() - 1;
-        Ok(Self {
-            observation_space: Space::uniform_box(f32::NEG_INFINITY, f32::INFINITY, obs_dim),
-            action_space: Space::boxed(low, high),
-            sim,
-            started: false,
-            rng: seeded_rng(0),
-            spec: PhantomData,
-        })
-    }
+/// What the planar walkers share beyond [`Locomotion`].
+impl<S: PlanarSpec> Task for S {
+    const ID: &'static str = <S as PlanarSpec>::ID;
+    const XML: &'static str = <S as PlanarSpec>::XML;
+    const FRAME_SKIP: usize = FRAME_SKIP;
+    const RESET_NOISE: ResetNoise = ResetNoise::Uniform(RESET_NOISE_SCALE);
 
     /// `np.concatenate((qpos[1:], np.clip(qvel, -10, 10)))`, rounded to float32.
-    fn obs(&self) -> Vec<f32> {
-        let qvel = self
-            .sim
+    fn obs(sim: &Sim) -> Vec<f32> {
+        let qvel = sim
             .qvel()
             .iter()
             .map(|&v| v.clamp(-VELOCITY_CLIP, VELOCITY_CLIP));
-        self.sim.qpos()[1..]
+        sim.qpos()[1..]
             .iter()
             .copied()
             .chain(qvel)
             .map(|x| x as f32)
             .collect()
     }
-}
 
-impl<S: PlanarSpec> Env for Planar<S> {
-    fn id(&self) -> &str {
-        S::ID
-    }
-
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
-        if let Some(seed) = seed {
-            self.rng = seeded_rng(seed);
-        }
-        let (qpos, qvel) = self.sim.uniform_init(&mut self.rng, RESET_NOISE_SCALE);
-        self.sim.reset_to(&qpos, &qvel);
-        self.started = true;
-        self.obs()
-    }
-
-    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
-        let a = continuous_action(&self.action_space, S::ID, action)?;
-        if !self.started {
-            return Err(reset_needed(S::ID));
-        }
-        let x_before = self.sim.qpos()[0];
-        self.sim.do_simulation(a);
-        let x_after = self.sim.qpos()[0];
-        let x_velocity = (x_after - x_before) / self.sim.dt();
-        let healthy = S::is_healthy(self.sim.qpos(), self.sim.qvel());
+    /// `(forward_reward + healthy_reward) - ctrl_cost`; terminates when not healthy.
+    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool) {
+        let healthy = S::is_healthy(sim.qpos(), sim.qvel());
         let forward_reward = FORWARD_REWARD_WEIGHT * x_velocity;
         let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let ctrl_cost = control_cost(CTRL_COST_WEIGHT, a);
-        Ok(Step {
-            obs: self.obs(),
-            reward: (forward_reward + healthy_reward) - f64::from(ctrl_cost),
-            terminated: !healthy,
-            truncated: false,
-        })
-    }
-
-    /// `{qpos, qvel}`; both empty before the first reset or `set_state`.
-    fn state(&self) -> PhysicalState {
-        if self.started {
-            self.sim.state()
-        } else {
-            PhysicalState::Mujoco {
-                qpos: Vec::new(),
-                qvel: Vec::new(),
-            }
-        }
-    }
-
-    fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {
-        let (qpos, qvel) = self.sim.check_state(S::ID, state)?;
-        self.sim.reset_to(qpos, qvel);
-        self.started = true;
-        Ok(self.obs())
+        let ctrl_cost = control_cost(CTRL_COST_WEIGHT, action);
+        (
+            (forward_reward + healthy_reward) - f64::from(ctrl_cost),
+            !healthy,
+        )
     }
 }

@@ -1,0 +1,135 @@
+//! [`Locomotion`]: the env that HalfCheetah-v5, Ant-v5, Hopper-v5 and Walker2d-v5 share, and
+//! the [`Task`] that tells them apart.
+//!
+//! What they share is Gymnasium's `MujocoEnv` with a forward reward: the spaces, `reset`
+//! (`mj_resetData`, then the task's noise), `step` (`x_velocity` from the task's x position
+//! before and after `do_simulation`, then the task's reward and termination; never truncated
+//! here: `TimeLimit` does that), `state` and `set_state`. Each env's file holds only what is its
+//! own: the model, its observation, its reward terms and health check, its defaults.
+
+use std::marker::PhantomData;
+
+use super::{ResetNoise, Sim};
+use crate::classic::{continuous_action, reset_needed};
+use crate::{Action, Env, EnvError, EnvRng, PhysicalState, Space, Step, seeded_rng};
+
+/// What one locomotion env has of its own. Implemented by the envs of this module only (its
+/// methods read a `Sim`, which is private to it).
+pub trait Task: Send + 'static {
+    /// The Gymnasium id.
+    const ID: &'static str;
+    /// The model XML in [`super::models_dir`].
+    const XML: &'static str;
+    /// Gymnasium's `frame_skip`.
+    const FRAME_SKIP: usize;
+    /// Whether [`Task::obs`] or [`Task::reward`] reads `cfrc_ext`; if not, the
+    /// `mj_rnePostConstraint` that fills it is skipped (see `Sim::without_contact_forces`).
+    const CONTACT_FORCES: bool = false;
+    /// The noise `reset_model` adds to `init_qpos` and `init_qvel`.
+    const RESET_NOISE: ResetNoise;
+
+    /// The observation, rounded to float32 (its length is the observation space's).
+    fn obs(sim: &Sim) -> Vec<f32>;
+
+    /// The x position whose change over a step, divided by `dt`, is `x_velocity`: `qpos[0]`
+    /// unless the env says otherwise.
+    fn x_position(sim: &Sim) -> f64 {
+        sim.qpos()[0]
+    }
+
+    /// The reward of the step just simulated with the float32 `action`, and whether it
+    /// terminates the episode.
+    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool);
+}
+
+/// A Gymnasium v5 locomotion env: the [`Task`] `T` on its MuJoCo model.
+pub struct Locomotion<T: Task> {
+    sim: Sim,
+    started: bool,
+    rng: EnvRng,
+    observation_space: Space,
+    action_space: Space,
+    task: PhantomData<fn() -> T>,
+}
+
+impl<T: Task> Locomotion<T> {
+    /// Load the model; [`EnvError::Unavailable`] when its XML is missing.
+    pub fn new() -> Result<Self, EnvError> {
+        let mut sim = Sim::load(T::ID, T::XML, T::FRAME_SKIP)?;
+        if !T::CONTACT_FORCES {
+            sim = sim.without_contact_forces();
+        }
+        let (low, high) = sim.ctrl_bounds();
+        let obs_dim = T::obs(&sim).len();
+        Ok(Self {
+            observation_space: Space::uniform_box(f32::NEG_INFINITY, f32::INFINITY, obs_dim),
+            action_space: Space::boxed(low, high),
+            sim,
+            started: false,
+            rng: seeded_rng(0),
+            task: PhantomData,
+        })
+    }
+}
+
+impl<T: Task> Env for Locomotion<T> {
+    fn id(&self) -> &str {
+        T::ID
+    }
+
+    fn observation_space(&self) -> &Space {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        if let Some(seed) = seed {
+            self.rng = seeded_rng(seed);
+        }
+        let (qpos, qvel) = self.sim.noisy_init(&mut self.rng, T::RESET_NOISE);
+        self.sim.reset_to(&qpos, &qvel);
+        self.started = true;
+        T::obs(&self.sim)
+    }
+
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        let a = continuous_action(&self.action_space, T::ID, action)?;
+        if !self.started {
+            return Err(reset_needed(T::ID));
+        }
+        let x_before = T::x_position(&self.sim);
+        self.sim.do_simulation(a);
+        let x_after = T::x_position(&self.sim);
+        let x_velocity = (x_after - x_before) / self.sim.dt();
+        let (reward, terminated) = T::reward(&self.sim, x_velocity, a);
+        Ok(Step {
+            obs: T::obs(&self.sim),
+            reward,
+            terminated,
+            truncated: false,
+        })
+    }
+
+    /// `{qpos, qvel}` (the model's `nq` and `nv` values); both empty before the first reset or
+    /// `set_state`.
+    fn state(&self) -> PhysicalState {
+        if self.started {
+            self.sim.state()
+        } else {
+            PhysicalState::Mujoco {
+                qpos: Vec::new(),
+                qvel: Vec::new(),
+            }
+        }
+    }
+
+    fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {
+        let (qpos, qvel) = self.sim.check_state(T::ID, state)?;
+        self.sim.reset_to(qpos, qvel);
+        self.started = true;
+        Ok(T::obs(&self.sim))
+    }
+}

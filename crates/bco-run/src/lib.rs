@@ -1,0 +1,14 @@
+//! What every training run shares, whether it trains an imitation learner (`bco`) or an expert
+//! (`bco-rl`): the [`Error`], the [`Observer`] that shows progress, the seeding of a run's
+//! stages ([`stage_rng`]), and the run-directory core ([`RunCore`]: open or resume a folder for
+//! one config, refuse another, an exclusive lock against a second process, atomic commits).
+
+mod error;
+mod observer;
+mod rundir;
+mod seeds;
+
+pub use error::Error;
+pub use observer::{Observer, Quiet, Row};
+pub use rundir::{CONFIG, Opened, Reopen, RunCore, run_error};
+pub use seeds::{Stage, stage_rng};

@@ -1,0 +1,105 @@
+//! What every experiment has besides its learner (env, demonstrations, K, seed, threads,
+//! normalization), and how it and a learner make the run's `config.toml`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::learner::{Labels, Learner, section_name};
+use crate::normalize::NormalizationConfig;
+
+/// What every experiment has besides its learner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Setup {
+    /// Gymnasium env id.
+    pub env: String,
+    /// The demonstrations: a Minari dataset folder.
+    pub demos: PathBuf,
+    /// Use only the first this many demonstrations (default: all).
+    pub demonstrations: Option<usize>,
+    /// `K`: how many of them keep their actions (`D0`).
+    pub labeled: usize,
+    pub seed: u64,
+    /// Rollout worker threads (default: all cores). Results do not depend on it.
+    pub threads: Option<usize>,
+    pub normalization: NormalizationConfig,
+}
+
+impl Setup {
+    /// A setup with defaults for everything but what the command line must say.
+    pub fn new(env: &str, demos: &Path, labeled: usize, seed: u64) -> Self {
+        Self {
+            env: env.to_string(),
+            demos: demos.to_path_buf(),
+            demonstrations: None,
+            labeled,
+            seed,
+            threads: None,
+            normalization: NormalizationConfig::default(),
+        }
+    }
+
+    /// The run's `config.toml`: `algo`, this setup, then the learner's section; the layout
+    /// `bco run` reads.
+    pub fn config_toml(&self, learner: &dyn Learner) -> Result<String, Error> {
+        Ok(toml_text(&self.config_table(learner)?))
+    }
+
+    fn config_table(&self, learner: &dyn Learner) -> Result<toml::Table, Error> {
+        let mut table = toml::Table::new();
+        table.insert("algo".into(), learner.name().into());
+        let toml::Value::Table(setup) = toml::Value::try_from(self)
+            .map_err(|e| Error::Config(format!("cannot write config: {e}")))?
+        else {
+            return Err(Error::Config("cannot write config: not a table".into()));
+        };
+        table.extend(setup);
+        table.insert(section_name(learner.name()), learner.section_value()?);
+        Ok(table)
+    }
+
+    /// The config as it decides the results: everything but `threads`.
+    pub fn comparable(&self, learner: &dyn Learner) -> Result<String, Error> {
+        let mut s = self.clone();
+        s.threads = None;
+        s.config_toml(learner)
+    }
+
+    /// What must match for a run directory to resume: everything but `threads` (results do
+    /// not depend on it) and the learner's growable keys.
+    pub fn resume_key(&self, learner: &dyn Learner) -> Result<String, Error> {
+        let mut table = self.config_table(learner)?;
+        table.remove("threads");
+        if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
+            for key in learner.growable() {
+                section.remove(*key);
+            }
+        }
+        Ok(toml_text(&table))
+    }
+
+    /// Check ranges and that the env exists, with `learner`'s own checks.
+    pub fn validate(&self, learner: &dyn Learner) -> Result<(), Error> {
+        let spec = bco_envs::spec(&self.env)?;
+        if learner.labels() == Labels::Required && self.labeled == 0 {
+            return Err(Error::Config(format!(
+                "{} needs at least one labeled demonstration: set labeled (--labeled) to 1 or more",
+                learner.name()
+            )));
+        }
+        if self.normalization.episodes == 0 {
+            return Err(Error::Config(
+                "normalization.episodes must be at least 1".into(),
+            ));
+        }
+        self.normalization.noise()?;
+        learner.validate()?;
+        learner.check_env(spec.make().as_ref())
+    }
+}
+
+fn toml_text(table: &toml::Table) -> String {
+    // Serializing a table of plain values cannot fail.
+    toml::to_string_pretty(table).unwrap_or_default()
+}
