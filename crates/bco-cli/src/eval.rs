@@ -19,7 +19,8 @@ pub struct Args {
     policy: String,
     #[command(flatten)]
     noise: NoiseArgs,
-    /// Evaluation episodes.
+    /// Evaluation episodes (at least 1; only their returns are kept, so any number runs in
+    /// constant memory).
     #[arg(long, default_value_t = 100)]
     episodes: usize,
     #[arg(long, default_value_t = 0)]
@@ -33,6 +34,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
+    if args.episodes == 0 {
+        anyhow::bail!("--episodes must be at least 1: no episodes have no return to report");
+    }
     let spec = bco_envs::spec(&args.env)?;
     let noise = args.noise.noise()?;
     let (stats, described) = if args.policy == "random" || args.policy == "scripted" {

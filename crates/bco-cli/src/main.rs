@@ -22,8 +22,8 @@ use clap::{Parser, Subcommand};
 #[command(name = "bco", version, about, long_about = None)]
 struct Cli {
     /// Worker threads for rollouts, and for the seeds `bco run --seeds` runs side by side
-    /// (default: all cores).
-    #[arg(long, global = true)]
+    /// (default: all cores; 1 to 1024).
+    #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
@@ -51,6 +51,20 @@ enum Command {
     Report(report::Args),
     /// Measure environment and rollout speed.
     Bench(bench::Args),
+}
+
+/// `--threads`: 1 ..= [`bco_demos::rollout::MAX_THREADS`] (results do not depend on it, and
+/// each thread has a stack: a count in the thousands only exhausts the machine).
+fn parse_threads(text: &str) -> Result<usize, String> {
+    let max = bco_demos::rollout::MAX_THREADS;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match text.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "`{text}` is not a thread count from 1 to {max} (this machine has {cores} cores; \
+             leave --threads out to use them all)"
+        )),
+    }
 }
 
 fn main() -> ExitCode {

@@ -17,6 +17,7 @@ pub struct Args {
     #[arg(long)]
     state: PathBuf,
     /// JSON Lines file: one action per line, an integer (Discrete) or a list of numbers (Box).
+    /// Actions after the step that ends the episode are an error naming their line.
     #[arg(long)]
     actions: PathBuf,
 }
@@ -35,11 +36,26 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("cannot open the actions file {}", args.actions.display()))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
+    // The line whose step ended the episode, and how it ended.
+    let mut ended: Option<(usize, &str)> = None;
     for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
         let line = line
             .with_context(|| format!("{}: cannot read line {}", args.actions.display(), i + 1))?;
         if line.trim().is_empty() {
             continue;
+        }
+        if let Some((end, how)) = ended {
+            // Stepping on would be stepping a finished episode (Gymnasium warns, and what it
+            // returns is undefined): refuse, after the steps that were replayed.
+            out.flush()?;
+            bail!(
+                "{}, line {}: the episode ended ({how}) at the action on line {end}; the \
+                 actions from line {} on were not replayed: remove them, or replay them from \
+                 a new state",
+                args.actions.display(),
+                i + 1,
+                i + 1
+            );
         }
         let action = parse_action(&line)
             .with_context(|| format!("{}, line {}", args.actions.display(), i + 1))?;
@@ -57,7 +73,14 @@ pub fn run(args: Args) -> Result<()> {
         });
         writeln!(out, "{record}")?;
         if step.done() {
-            break;
+            ended = Some((
+                i + 1,
+                if step.terminated {
+                    "terminated"
+                } else {
+                    "truncated"
+                },
+            ));
         }
     }
     out.flush()?;

@@ -27,12 +27,32 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let runs = args
-        .runs
+    // A folder named twice (`runs/a runs/a`, `runs/a runs/./a`) is one run, not two seeds.
+    let (dirs, repeated) = bco_report::dedupe_dirs(&args.runs);
+    for (dir, first) in &repeated {
+        eprintln!(
+            "note: {} is the same folder as {}: counted once",
+            dir.display(),
+            first.display()
+        );
+    }
+    let runs = dirs
         .iter()
         .map(|d| Run::load(d))
         .collect::<Result<Vec<_>, _>>()?;
     let groups = bco_report::group(runs);
+    for g in &groups {
+        for (seed, dirs) in g.repeated_seeds() {
+            let dirs: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+            eprintln!(
+                "warning: {}: seed {seed} comes {} times ({}): copies of one run count as \
+                 several seeds in the mean ± std",
+                g.label,
+                dirs.len(),
+                dirs.join(", ")
+            );
+        }
+    }
     print!("{}", bco_report::table(&groups));
     if let Some(path) = &args.csv {
         bco_report::write_csv(&groups, path)?;

@@ -43,7 +43,8 @@ pub struct TrainArgs {
     /// Evaluation episodes per iteration.
     #[arg(long)]
     eval_episodes: Option<usize>,
-    /// GAIL, GAIfO, Value-DICE, PPO: environment steps in all.
+    /// GAIL, GAIfO, Value-DICE, PPO: environment steps in all (GAIL, GAIfO and PPO round up to
+    /// whole iterations of rollouts, and say so).
     #[arg(long)]
     steps: Option<usize>,
     /// BCO*/BCO(alpha): iterations after iteration 0.
@@ -118,11 +119,29 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     if let Some(n) = args.max_iterations {
         config.set_budget(Budget::Iterations(n))?;
     }
+    note_rounding(&config);
     if args.dry_run {
         print!("{}", config.to_toml());
         return Ok(());
     }
     execute(&config, &args.out)
+}
+
+/// Say so on stderr where the learner rounds its step budget up (PPO, GAIL and GAIfO take
+/// whole iterations of rollouts), with the steps it will take.
+fn note_rounding(config: &ExperimentConfig) {
+    let note = match config.algo {
+        Algo::Gail => config.gail.as_ref().and_then(|c| c.0.rounding_note("gail")),
+        Algo::Gaifo => config
+            .gaifo
+            .as_ref()
+            .and_then(|c| c.0.rounding_note("gaifo")),
+        Algo::Ppo => config.ppo.as_ref().and_then(|c| c.rounding_note()),
+        _ => None,
+    };
+    if let Some(note) = note {
+        eprintln!("note: {note}");
+    }
 }
 
 pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
@@ -135,6 +154,7 @@ pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
     if threads.is_some() {
         config.threads = threads;
     }
+    note_rounding(&config);
     let base = args.out.clone().unwrap_or_else(|| {
         let stem = args
             .config

@@ -22,7 +22,16 @@ fn ok(args: &[&str]) -> String {
 
 /// Run, expect failure with exit code 2 and a message containing every `needle`.
 fn fails(args: &[&str], needles: &[&str]) {
-    let out = bco(args);
+    fails_with(args, &[], needles);
+}
+
+/// [`fails`] with environment variables set.
+fn fails_with(args: &[&str], vars: &[(&str, &str)], needles: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_bco"))
+        .args(args)
+        .envs(vars.iter().copied())
+        .output()
+        .expect("the bco binary runs");
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         out.status.code(),
@@ -93,7 +102,32 @@ fn replay_matches_gymnasium_fixtures() {
                 .iter()
                 .map(|a| a.to_string())
                 .collect();
+            let obs = ep["observations"].clone();
+            let rewards = ep["rewards"].clone();
+            let term = ep["terminated"].clone();
+            let trunc = ep["truncated"].clone();
+            let last = obs.as_array().unwrap().len();
+            // Replay stops at the first terminated or truncated step; actions after it are an
+            // error naming the first of them (Gymnasium steps on, bco does not).
+            let stop = (0..last)
+                .find(|&t| term[t] == true || trunc[t] == true)
+                .map_or(last, |t| t + 1);
             let a = write(dir.path(), "a.jsonl", &lines.join("\n"));
+            if stop < lines.len() {
+                fails(
+                    &[
+                        "replay",
+                        "--env",
+                        env,
+                        "--state",
+                        s.to_str().unwrap(),
+                        "--actions",
+                        a.to_str().unwrap(),
+                    ],
+                    &[&format!("line {}", stop + 1), "episode ended"],
+                );
+            }
+            let a = write(dir.path(), "a.jsonl", &lines[..stop].join("\n"));
             let out = ok(&[
                 "replay",
                 "--env",
@@ -103,19 +137,10 @@ fn replay_matches_gymnasium_fixtures() {
                 "--actions",
                 a.to_str().unwrap(),
             ]);
-            let obs = ep["observations"].clone();
-            let rewards = ep["rewards"].clone();
-            let term = ep["terminated"].clone();
-            let trunc = ep["truncated"].clone();
             let got: Vec<serde_json::Value> = out
                 .lines()
                 .map(|l| serde_json::from_str(l).unwrap())
                 .collect();
-            let last = obs.as_array().unwrap().len();
-            // Replay stops at the first terminated or truncated step.
-            let stop = (0..last)
-                .find(|&t| term[t] == true || trunc[t] == true)
-                .map_or(last, |t| t + 1);
             assert_eq!(got.len(), stop, "{env} {}: number of steps", ep["name"]);
             for (t, g) in got.iter().enumerate() {
                 let want: Vec<u32> = obs[t]
@@ -263,6 +288,45 @@ fn replay_rejects_bad_input_with_clear_errors() {
         &actions,
     ]);
     assert_eq!(out.lines().count(), 2);
+    // Actions after the step that ends the episode are not dropped in silence, even an
+    // invalid one: the pole at 0.25 rad falls on the first step.
+    let falling = d("fall.json", r#"{"state": [0.0, 0.0, 0.25, 0.0]}"#);
+    for rest in ["1\n", "left\n", "\n1\n"] {
+        let after = d("after.jsonl", &format!("0\n{rest}"));
+        let line = if rest.starts_with('\n') {
+            "line 3"
+        } else {
+            "line 2"
+        };
+        fails(
+            &[
+                "replay",
+                "--env",
+                "CartPole-v1",
+                "--state",
+                &falling,
+                "--actions",
+                &after,
+            ],
+            &[line, "episode ended (terminated) at the action on line 1"],
+        );
+    }
+    let out = bco(&[
+        "replay",
+        "--env",
+        "CartPole-v1",
+        "--state",
+        &falling,
+        "--actions",
+        &d("after.jsonl", "0\n1\n"),
+    ]);
+    let printed = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        printed.lines().count(),
+        1,
+        "the replayed step is printed: {printed}"
+    );
+    assert!(printed.contains("\"terminated\":true"), "{printed}");
 }
 
 #[test]
@@ -1036,4 +1100,235 @@ fn a_closed_pipe_is_not_a_panic() {
         .expect("read");
     child.wait().expect("wait");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Counts and sizes are bounded: past a bound, an error naming it (and how to go past it
+/// where a user may need more), never a panic, a hang or memory without end.
+#[test]
+fn counts_and_sizes_are_bounded() {
+    fails(
+        &["--threads", "100000", "envs"],
+        &["100000", "from 1 to 1024"],
+    );
+    fails(&["envs", "--threads", "0"], &["from 1 to 1024"]);
+    assert!(ok(&["--threads", "1024", "envs"]).contains("CartPole-v1"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let demos_s = demos.to_str().unwrap();
+    fn collect<'a>(episodes: &'a str, out: &'a str) -> Vec<&'a str> {
+        vec![
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--episodes",
+            episodes,
+            "--out",
+            out,
+        ]
+    }
+    // `demos collect` holds every episode: above the limit it stops before the first one.
+    let other = dir.path().join("big");
+    let other_s = other.to_str().unwrap();
+    fails(
+        &collect("100001", other_s),
+        &["limit of 100000 episodes", "BCO_MAX_EPISODES"],
+    );
+    fails_with(
+        &collect("4", other_s),
+        &[("BCO_MAX_EPISODES", "3")],
+        &["limit of 3 episodes", "(4 asked for)", "BCO_MAX_EPISODES"],
+    );
+    fails_with(
+        &collect("4", other_s),
+        &[("BCO_MAX_EPISODES", "lots")],
+        &["BCO_MAX_EPISODES=\"lots\""],
+    );
+    assert!(!other.exists(), "a refused collection wrote {other_s}");
+    ok(&collect("2", demos_s));
+
+    // Hidden widths that would overflow an allocation are a config error naming the key.
+    let config = |section: &str, key: &str, widths: &str| {
+        let text = format!(
+            "algo = \"{algo}\"\nenv = \"MountainCar-v0\"\ndemos = {demos_s:?}\nlabeled = 1\n\
+             seed = 0\n[{section}]\n{key} = {widths}\n",
+            algo = section.split('.').next().unwrap().replace('_', "-"),
+        );
+        write(dir.path(), "c.toml", &text)
+    };
+    let run_dir = dir.path().join("run");
+    let run_dir = run_dir.to_str().unwrap();
+    for (section, key, widths, needles) in [
+        (
+            "bc.policy_net",
+            "hidden",
+            "[18446744073709551615]",
+            &["hidden[0] = 18446744073709551615", "65536"][..],
+        ),
+        (
+            "bc.policy_net",
+            "hidden",
+            "[9223372036854775807]",
+            &["hidden[0] = 9223372036854775807", "65536"][..],
+        ),
+        (
+            "bco_star.inverse_net",
+            "hidden",
+            "[300, 65537]",
+            &["hidden[1] = 65537", "65536"][..],
+        ),
+        (
+            "bc.policy_net",
+            "hidden",
+            "[60000, 60000]",
+            &["3600000000 weights", "narrower"][..],
+        ),
+        (
+            "gail",
+            "disc_hidden",
+            "[18446744073709551615]",
+            &["gail/gaifo: disc_hidden[0] = 18446744073709551615"][..],
+        ),
+        (
+            "gail.ppo",
+            "hidden",
+            "[64, 18446744073709551615]",
+            &["ppo.hidden[1] = 18446744073709551615"][..],
+        ),
+        (
+            "ppo.ppo",
+            "n_steps",
+            "18446744073709551615",
+            &["ppo: a round of ppo.n_steps * ppo.n_envs"][..],
+        ),
+    ] {
+        let c = config(section, key, widths);
+        fails(&["run", c.to_str().unwrap(), "--out", run_dir], needles);
+    }
+}
+
+/// Input that used to give nonsense in silence: an error, or a note on stderr.
+#[test]
+fn nonsense_is_refused_or_said() {
+    fails(
+        &[
+            "eval",
+            "--env",
+            "MountainCar-v0",
+            "--policy",
+            "random",
+            "--episodes",
+            "0",
+        ],
+        &["--episodes must be at least 1"],
+    );
+
+    // PPO, GAIL and GAIfO take whole iterations of rollouts: a budget that is rounded up is
+    // said, with the steps that will be taken.
+    let dry = |algo: &str, steps: &str| {
+        let out = bco(&[
+            "train",
+            "--algo",
+            algo,
+            "--env",
+            "CartPole-v1",
+            "--demos",
+            "unused",
+            "--steps",
+            steps,
+            "--out",
+            "unused",
+            "--dry-run",
+        ]);
+        assert!(out.status.success(), "{algo}: {out:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    for algo in ["ppo", "gail", "gaifo"] {
+        let note = dry(algo, "8192");
+        assert!(
+            note.contains(&format!("note: {algo} runs whole iterations"))
+                && note.contains("8192 steps are rounded up to 20480"),
+            "{algo}: {note}"
+        );
+        assert_eq!(
+            dry(algo, "40960"),
+            "",
+            "{algo}: a whole number of iterations"
+        );
+    }
+
+    // Demonstrations worse than the random policy: three random CartPole episodes (mean
+    // 16.7) against the random policy's 500 (mean 23.1) make normalized reward upside down.
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_bco"))
+            .args(args)
+            .env("BCO_CACHE_DIR", &cache)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "bco {args:?}: {err}");
+        (String::from_utf8(out.stdout).unwrap(), err)
+    };
+    let demos = dir.path().join("demos");
+    let demos_s = demos.to_str().unwrap();
+    run(&[
+        "demos",
+        "collect",
+        "--env",
+        "CartPole-v1",
+        "--expert",
+        "random",
+        "--episodes",
+        "3",
+        "--seed",
+        "0",
+        "--out",
+        demos_s,
+    ]);
+    let bc = dir.path().join("bc");
+    let bc_s = bc.to_str().unwrap();
+    let (_, err) = run(&[
+        "train",
+        "--algo",
+        "bc",
+        "--env",
+        "CartPole-v1",
+        "--demos",
+        demos_s,
+        "--labeled",
+        "3",
+        "--eval-episodes",
+        "2",
+        "--out",
+        bc_s,
+    ]);
+    assert!(
+        err.contains("WARN")
+            && err.contains("the expert's mean return (16.66")
+            && err.contains("is not above the random policy's (23.1"),
+        "{err}"
+    );
+
+    // One run named twice (or by another path) is one seed, not two.
+    let again = dir.path().join("demos/../bc/");
+    let (out, err) = run(&["report", bc_s, bc_s, again.to_str().unwrap()]);
+    assert!(
+        out.contains("bc K=3 (seed 0)") && !out.contains("seeds"),
+        "{out}"
+    );
+    assert_eq!(err.matches("counted once").count(), 2, "{err}");
+    // A copy of a run is another folder, but the same seed: said.
+    let copy = dir.path().join("copy");
+    std::fs::create_dir(&copy).unwrap();
+    for f in ["config.toml", "progress.csv"] {
+        std::fs::copy(bc.join(f), copy.join(f)).unwrap();
+    }
+    let (out, err) = run(&["report", bc_s, copy.to_str().unwrap()]);
+    assert!(out.contains("(2 seeds)"), "{out}");
+    assert!(err.contains("seed 0 comes 2 times"), "{err}");
 }

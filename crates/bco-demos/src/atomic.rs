@@ -35,6 +35,7 @@ pub fn write_with<T>(
         .map_err(|e| write_error(&dir, e))?
         .into_temp_path();
     let out = write(&tmp)?;
+    crate::failpoint::hit(&format!("atomic write: {name} written aside"));
     // tempfile creates 0600 files; a dataset or checkpoint is as readable as any other file.
     #[cfg(unix)]
     {
@@ -43,6 +44,7 @@ pub fn write_with<T>(
             .map_err(|e| write_error(&tmp, e))?;
     }
     tmp.persist(path).map_err(|e| write_error(path, e))?;
+    crate::failpoint::hit(&format!("atomic write: {name} renamed into place"));
     Ok(out)
 }
 

@@ -1,19 +1,20 @@
-//! Test-only kill points: a crash test stops a process at every step of a save in turn.
+//! Test-only kill points: a crash test stops a process at every step of a write in turn.
 //!
-//! Every step of a dataset save that changes what is on disk (a file written, a rename, a
+//! Every step of a write that changes what is on disk (a dataset save, every atomic file
+//! write of a run directory, an expert checkpoint's swap: a file written, a rename, a
 //! removal) is followed by [`hit`]`("name")`. Normally that is one environment lookup and
-//! nothing else. With `BCO_DEMOS_FAILPOINT=N` in the environment, each point crossed prints
-//! `bco-demos failpoint K: NAME` on stderr (K counting from 1 in this process), and the `N`-th
+//! nothing else. With `BCO_FAILPOINT=N` in the environment, each point crossed prints
+//! `bco failpoint K: NAME` on stderr (K counting from 1 in this process), and the `N`-th
 //! one kills the process with `SIGKILL`: no destructor, no `atexit` handler (HDF5's included)
 //! and no buffered write runs, exactly as with `kill -9` at that instant. `N = 0` only prints,
-//! which lists the points a run passes. The crash tests in `tests/crash.rs` run a save in a
-//! child process once per point and check what a load finds afterwards; nothing else sets the
-//! variable.
+//! which lists the points a run passes. The crash tests (`bco-demos/tests/crash.rs`,
+//! `bco-cli/tests/crash.rs`) run a child process once per point and check what a load or a
+//! rerun finds afterwards; nothing else sets the variable.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The environment variable that arms the kill points.
-pub const ENV: &str = "BCO_DEMOS_FAILPOINT";
+pub const ENV: &str = "BCO_FAILPOINT";
 
 static CROSSED: AtomicU64 = AtomicU64::new(0);
 
@@ -26,7 +27,7 @@ pub fn hit(point: &str) {
         return;
     };
     let k = CROSSED.fetch_add(1, Ordering::SeqCst) + 1;
-    eprintln!("bco-demos failpoint {k}: {point}");
+    eprintln!("bco failpoint {k}: {point}");
     if k == n {
         kill_self();
     }

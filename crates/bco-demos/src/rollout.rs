@@ -3,12 +3,89 @@
 //! Episode `i` of a collection seeded with `seed` always gets the same reset seed and the same
 //! policy generator (both derived from `(seed, i)`), and episodes come back in index order, so
 //! the result is the same whatever the number of threads.
+//!
+//! [`collect_episodes`] holds every episode it returns, so it refuses more than
+//! [`max_episodes`] (100,000 unless `BCO_MAX_EPISODES` says otherwise) before it starts;
+//! [`evaluate`] keeps only running sums, so it takes any number of episodes in constant memory.
 
 use bco_envs::{Env, EnvError, EnvRng, seeded_rng};
 use rand::{RngCore, SeedableRng};
 use rayon::prelude::*;
 
-use crate::{Actions, Episode, Policy};
+use crate::{Actions, DataError, Episode, Policy};
+
+/// The most worker threads a rollout pool gets; a larger count is taken as this many (results
+/// do not depend on the count). `bco --threads` refuses more.
+pub const MAX_THREADS: usize = 1024;
+
+/// The most episodes one [`collect_episodes`] call holds in memory, unless the environment
+/// variable [`MAX_EPISODES_VAR`] sets another limit.
+pub const DEFAULT_MAX_EPISODES: usize = 100_000;
+
+/// The environment variable that raises (or lowers) [`DEFAULT_MAX_EPISODES`].
+pub const MAX_EPISODES_VAR: &str = "BCO_MAX_EPISODES";
+
+/// The most episodes one [`collect_episodes`] call holds: `$BCO_MAX_EPISODES`, else
+/// [`DEFAULT_MAX_EPISODES`]. A value that is not a positive integer is an error naming it.
+pub fn max_episodes() -> Result<usize, DataError> {
+    match std::env::var(MAX_EPISODES_VAR) {
+        Err(std::env::VarError::NotPresent) => Ok(DEFAULT_MAX_EPISODES),
+        Ok(text) => match text.trim().parse::<usize>() {
+            Ok(n) if n > 0 => Ok(n),
+            _ => Err(too_many(
+                0,
+                format!(
+                    "cannot collect: {MAX_EPISODES_VAR}={text:?} is not a positive number of episodes"
+                ),
+            )),
+        },
+        Err(std::env::VarError::NotUnicode(v)) => Err(too_many(
+            0,
+            format!(
+                "cannot collect: {MAX_EPISODES_VAR}={v:?} is not a positive number of episodes"
+            ),
+        )),
+    }
+}
+
+/// Refuse a collection of `episodes` episodes above [`max_episodes`], before any is run.
+pub fn check_episode_count(episodes: usize) -> Result<(), DataError> {
+    let limit = max_episodes()?;
+    if episodes > limit {
+        return Err(too_many(
+            limit,
+            format!(
+                "past the limit of {limit} episodes one collection holds in memory \
+                 ({episodes} asked for); ask for fewer, or raise the limit with the \
+                 environment variable {MAX_EPISODES_VAR} if the machine has the memory"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn too_many(episode: usize, what: String) -> DataError {
+    DataError::Inconsistent { episode, what }
+}
+
+/// `config.threads` as a pool size: at least 1, at most [`MAX_THREADS`].
+fn pool_threads(threads: usize) -> usize {
+    threads.clamp(1, MAX_THREADS)
+}
+
+/// Run `work` on `threads` workers (rayon's global pool for `None`).
+fn on_threads<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send) -> T {
+    match threads {
+        None => work(),
+        Some(n) => match rayon::ThreadPoolBuilder::new()
+            .num_threads(pool_threads(n))
+            .build()
+        {
+            Ok(pool) => pool.install(work),
+            Err(_) => work(),
+        },
+    }
+}
 
 /// How many episodes to run, from which seed, on how many threads.
 #[derive(Clone, Debug)]
@@ -86,34 +163,54 @@ pub fn run_episode(
 /// per worker, reused across its episodes: every episode starts with a seeded reset). Calls
 /// `on_episode` as each one finishes (for progress bars). The env must end its episodes by
 /// itself: envs from [`bco_envs::make`] carry their registered time limit.
+///
+/// Every episode is held until the call returns: more than [`max_episodes`] is refused before
+/// any is run (an error naming the limit and `BCO_MAX_EPISODES`). [`evaluate`] needs no such
+/// limit.
 pub fn collect_episodes<E, F>(
     make_env: F,
     policy: &dyn Policy,
     config: &RolloutConfig,
+    on_episode: &(dyn Fn(&Episode) + Sync),
+) -> Result<Vec<Episode>, DataError>
+where
+    E: Env,
+    F: Fn() -> E + Sync,
+{
+    check_episode_count(config.episodes)?;
+    let episodes = on_threads(config.threads, || {
+        run_range(
+            &make_env,
+            policy,
+            config,
+            0..config.episodes as u64,
+            on_episode,
+        )
+    })?;
+    Ok(episodes)
+}
+
+/// Episodes `range` of the collection `config` describes, in index order.
+fn run_range<E, F>(
+    make_env: &F,
+    policy: &dyn Policy,
+    config: &RolloutConfig,
+    range: std::ops::Range<u64>,
     on_episode: &(dyn Fn(&Episode) + Sync),
 ) -> Result<Vec<Episode>, EnvError>
 where
     E: Env,
     F: Fn() -> E + Sync,
 {
-    let work = || {
-        (0..config.episodes as u64)
-            .into_par_iter()
-            .map_init(&make_env, |env, i| {
-                let (reset_seed, mut rng) = episode_seeds(config.seed, i);
-                let episode = run_episode(env, policy, reset_seed, &mut rng, config.record)?;
-                on_episode(&episode);
-                Ok(episode)
-            })
-            .collect::<Result<Vec<_>, EnvError>>()
-    };
-    match config.threads {
-        None => work(),
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build()
-            .map_or_else(|_| work(), |pool| pool.install(work)),
-    }
+    range
+        .into_par_iter()
+        .map_init(make_env, |env, i| {
+            let (reset_seed, mut rng) = episode_seeds(config.seed, i);
+            let episode = run_episode(env, policy, reset_seed, &mut rng, config.record)?;
+            on_episode(&episode);
+            Ok(episode)
+        })
+        .collect()
 }
 
 /// Mean and standard deviation of episode returns.
@@ -152,7 +249,65 @@ impl ReturnStats {
     }
 }
 
-/// Run `config.episodes` evaluation episodes and summarise their returns (nothing recorded).
+/// Episodes an evaluation runs at a time: each block's episodes are run in parallel and
+/// dropped once their returns are added up, so memory does not grow with the episode count.
+/// Evaluations of up to this many episodes run as one block.
+const EVALUATION_BLOCK: u64 = 1 << 16;
+
+/// Running sums of episode returns, added in episode order (so the result does not depend on
+/// the threads): the mean is the plain sum over the count, as [`ReturnStats::from_returns`]
+/// computes it; the variance is Welford's, which needs no second pass over the returns.
+#[derive(Clone, Debug)]
+struct ReturnSums {
+    episodes: usize,
+    sum: f64,
+    welford_mean: f64,
+    m2: f64,
+    min: f64,
+    max: f64,
+    steps: usize,
+}
+
+impl ReturnSums {
+    fn new() -> Self {
+        Self {
+            episodes: 0,
+            // The neutral element `Iterator::sum` starts from, for the same bits.
+            sum: -0.0,
+            welford_mean: 0.0,
+            m2: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+            steps: 0,
+        }
+    }
+
+    fn add(&mut self, r: f64, steps: usize) {
+        self.episodes += 1;
+        self.sum += r;
+        let delta = r - self.welford_mean;
+        self.welford_mean += delta / self.episodes as f64;
+        self.m2 += delta * (r - self.welford_mean);
+        self.min = self.min.min(r);
+        self.max = self.max.max(r);
+        self.steps += steps;
+    }
+
+    fn stats(&self) -> ReturnStats {
+        let n = self.episodes.max(1) as f64;
+        ReturnStats {
+            episodes: self.episodes,
+            mean: self.sum / n,
+            std: (self.m2 / n).max(0.0).sqrt(),
+            min: self.min,
+            max: self.max,
+            steps: self.steps,
+        }
+    }
+}
+
+/// Run `config.episodes` evaluation episodes and summarise their returns (nothing recorded,
+/// nothing held: any number of episodes runs in constant memory).
 pub fn evaluate<E, F>(
     make_env: F,
     policy: &dyn Policy,
@@ -163,10 +318,100 @@ where
     E: Env,
     F: Fn() -> E + Sync,
 {
-    let config = RolloutConfig {
-        record: false,
-        ..config.clone()
-    };
-    let eps = collect_episodes(make_env, policy, &config, on_episode)?;
-    Ok(ReturnStats::from_episodes(&eps))
+    evaluate_in_blocks(make_env, policy, config, on_episode, EVALUATION_BLOCK)
+}
+
+/// [`evaluate`], `block` episodes at a time.
+fn evaluate_in_blocks<E, F>(
+    make_env: F,
+    policy: &dyn Policy,
+    config: &RolloutConfig,
+    on_episode: &(dyn Fn(&Episode) + Sync),
+    block: u64,
+) -> Result<ReturnStats, EnvError>
+where
+    E: Env,
+    F: Fn() -> E + Sync,
+{
+    let total = config.episodes as u64;
+    on_threads(config.threads, || {
+        let mut sums = ReturnSums::new();
+        let mut start = 0;
+        while start < total {
+            let end = total.min(start.saturating_add(block.max(1)));
+            let returns: Vec<(f64, usize)> = (start..end)
+                .into_par_iter()
+                .map_init(&make_env, |env, i| {
+                    let (reset_seed, mut rng) = episode_seeds(config.seed, i);
+                    let episode = run_episode(env, policy, reset_seed, &mut rng, false)?;
+                    on_episode(&episode);
+                    Ok((episode.episode_return(), episode.len()))
+                })
+                .collect::<Result<_, EnvError>>()?;
+            for (r, steps) in returns {
+                sums.add(r, steps);
+            }
+            start = end;
+        }
+        Ok(sums.stats())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::RandomPolicy;
+
+    /// Streamed in blocks, an evaluation gives what the episodes held together give: the same
+    /// mean, steps, min and max to the bit, the same standard deviation up to rounding, on any
+    /// number of threads.
+    #[test]
+    fn evaluation_in_blocks_matches_the_held_episodes() {
+        let spec = bco_envs::spec("CartPole-v1").unwrap();
+        let policy = RandomPolicy::new(spec.make().action_space().clone());
+        let config = RolloutConfig::new(203, 4);
+        let held = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
+        let want = ReturnStats::from_episodes(&held);
+        for (block, threads) in [(1, Some(1)), (7, Some(3)), (64, None), (1 << 16, Some(2))] {
+            let config = RolloutConfig {
+                threads,
+                ..config.clone()
+            };
+            let got = evaluate_in_blocks(|| spec.make(), &policy, &config, &|_| {}, block).unwrap();
+            assert_eq!(
+                (
+                    got.episodes,
+                    got.mean.to_bits(),
+                    got.steps,
+                    got.min,
+                    got.max
+                ),
+                (
+                    want.episodes,
+                    want.mean.to_bits(),
+                    want.steps,
+                    want.min,
+                    want.max
+                ),
+                "block {block}"
+            );
+            assert!(
+                (got.std - want.std).abs() <= 1e-12 * want.std,
+                "block {block}: {got:?}"
+            );
+        }
+        // Constant returns have no spread at all.
+        let mc = bco_envs::spec("MountainCar-v0").unwrap();
+        let random = RandomPolicy::new(mc.make().action_space().clone());
+        let got = evaluate_in_blocks(|| mc.make(), &random, &RolloutConfig::new(9, 0), &|_| {}, 2)
+            .unwrap();
+        assert_eq!((got.mean, got.std, got.steps), (-200.0, 0.0, 9 * 200));
+    }
+
+    #[test]
+    fn thread_counts_are_clamped() {
+        assert_eq!(pool_threads(0), 1);
+        assert_eq!(pool_threads(8), 8);
+        assert_eq!(pool_threads(100_000), MAX_THREADS);
+    }
 }

@@ -2,7 +2,7 @@
 //! new one, never a broken one, and the next open removes what the killed save left behind.
 //!
 //! The kills are real: the test binary runs itself as a child (the `crash_child` test, which
-//! does nothing unless its environment asks for a job) with `BCO_DEMOS_FAILPOINT=N`, which sends
+//! does nothing unless its environment asks for a job) with `BCO_FAILPOINT=N`, which sends
 //! it `SIGKILL` at the `N`-th step of the save (see `bco_demos::failpoint`), for every `N` the
 //! save passes; the parent then inspects the folder as the next `bco` process would.
 
@@ -91,7 +91,7 @@ fn child(job: &str, dir: &Path, kill_at: usize) -> Run {
     let stderr = String::from_utf8_lossy(&out.stderr);
     let points: Vec<String> = stderr
         .lines()
-        .filter_map(|l| l.strip_prefix("bco-demos failpoint "))
+        .filter_map(|l| l.strip_prefix("bco failpoint "))
         .map(|l| l.split_once(": ").unwrap().1.to_string())
         .collect();
     #[cfg(unix)]

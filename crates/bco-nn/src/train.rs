@@ -55,6 +55,56 @@ impl Default for NetConfig {
     }
 }
 
+/// The widest hidden layer a config may ask for.
+pub const MAX_HIDDEN_WIDTH: usize = 65_536;
+
+/// The most hidden layers a config may ask for.
+pub const MAX_HIDDEN_LAYERS: usize = 256;
+
+/// The most weights between hidden layers (the sum of `hidden[k] * hidden[k + 1]`, biases
+/// aside): 2^28, a gigabyte of float32 before Adam's two moments.
+pub const MAX_HIDDEN_PARAMETERS: usize = 1 << 28;
+
+/// Check hidden-layer widths, `key` naming them in errors (`hidden`, `disc_hidden`): none 0,
+/// none above [`MAX_HIDDEN_WIDTH`], at most [`MAX_HIDDEN_LAYERS`] of them and at most
+/// [`MAX_HIDDEN_PARAMETERS`] weights between them (a width of `u64::MAX` would otherwise
+/// overflow the allocation of its weights). An empty list (a linear model) passes.
+pub fn check_hidden(key: &str, hidden: &[usize]) -> Result<(), String> {
+    if let Some(k) = hidden.iter().position(|&h| h == 0) {
+        return Err(format!(
+            "{key}[{k}] has width 0 ({key} = {hidden:?}); use an empty list for a linear model"
+        ));
+    }
+    if let Some((k, h)) = hidden
+        .iter()
+        .enumerate()
+        .find(|(_, h)| **h > MAX_HIDDEN_WIDTH)
+    {
+        return Err(format!(
+            "{key}[{k}] = {h} is wider than the {MAX_HIDDEN_WIDTH} units a hidden layer may have"
+        ));
+    }
+    if hidden.len() > MAX_HIDDEN_LAYERS {
+        return Err(format!(
+            "{key} has {} layers, more than {MAX_HIDDEN_LAYERS}",
+            hidden.len()
+        ));
+    }
+    // Each product is below 2^32 (widths are at most 2^16), the sum of at most 256 of them
+    // below 2^40: no overflow on 64-bit targets; saturating for others.
+    let weights = hidden
+        .windows(2)
+        .map(|w| w[0].saturating_mul(w[1]))
+        .fold(0usize, usize::saturating_add);
+    if weights > MAX_HIDDEN_PARAMETERS {
+        return Err(format!(
+            "{key} = {hidden:?} has {weights} weights between its hidden layers, more than \
+             {MAX_HIDDEN_PARAMETERS}; use narrower or fewer layers"
+        ));
+    }
+    Ok(())
+}
+
 /// Below this many samples there is no validation split (see
 /// [`NetConfig::validation_fraction`]).
 pub const MIN_SAMPLES_FOR_VALIDATION: usize = 10;
@@ -84,13 +134,7 @@ impl NetConfig {
                 self.learning_rate
             ));
         }
-        if let Some(k) = self.hidden.iter().position(|&h| h == 0) {
-            return bad(format!(
-                "hidden layer {k} has width 0 (hidden = {:?}); use an empty list for a linear model",
-                self.hidden
-            ));
-        }
-        Ok(())
+        check_hidden("hidden", &self.hidden).map_err(NnError::BadConfig)
     }
 }
 

@@ -75,6 +75,22 @@ impl Run {
     }
 }
 
+/// `dirs` without the folders named twice (by another spelling, a `..`, a symlink: compared
+/// by canonical path), in the order first given; and each dropped one with the one it repeats.
+/// A folder that cannot be resolved is kept as given ([`Run::load`] then says why).
+pub fn dedupe_dirs(dirs: &[PathBuf]) -> (Vec<PathBuf>, Vec<(PathBuf, PathBuf)>) {
+    let mut kept: Vec<(PathBuf, PathBuf)> = Vec::new();
+    let mut dropped = Vec::new();
+    for dir in dirs {
+        let canonical = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
+        match kept.iter().find(|(c, _)| *c == canonical) {
+            Some((_, first)) => dropped.push((dir.clone(), first.clone())),
+            None => kept.push((canonical, dir.clone())),
+        }
+    }
+    (kept.into_iter().map(|(_, d)| d).collect(), dropped)
+}
+
 /// The runs of one experiment, one per seed.
 #[derive(Clone, Debug)]
 pub struct Group {
@@ -88,6 +104,23 @@ pub struct Group {
 impl Group {
     pub fn seeds(&self) -> Vec<u64> {
         self.runs.iter().map(|r| r.config.seed).collect()
+    }
+
+    /// Seeds that more than one of the group's runs has (copies of one run, most likely: they
+    /// count as several seeds), each with those runs' folders.
+    pub fn repeated_seeds(&self) -> Vec<(u64, Vec<&Path>)> {
+        let mut repeated: Vec<(u64, Vec<&Path>)> = Vec::new();
+        for run in &self.runs {
+            let seed = run.config.seed;
+            if self.runs.iter().filter(|r| r.config.seed == seed).count() < 2 {
+                continue;
+            }
+            match repeated.iter_mut().find(|(s, _)| *s == seed) {
+                Some((_, dirs)) => dirs.push(&run.dir),
+                None => repeated.push((seed, vec![&run.dir])),
+            }
+        }
+        repeated
     }
 }
 

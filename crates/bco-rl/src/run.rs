@@ -215,7 +215,23 @@ impl ExpertConfig {
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
-        bco_envs::spec(&self.env)?;
+        let env = bco_envs::spec(&self.env)?.make();
+        // Checked here, before a run directory is made for a config that cannot run.
+        match (self.algo, env.action_space()) {
+            (ExpertAlgo::Sac, space) if !matches!(space, bco_envs::Space::Box { .. }) => {
+                return bad(format!(
+                    "SAC needs a continuous (Box) action space; {} has {space:?}; use --algo dqn or ppo",
+                    self.env
+                ));
+            }
+            (ExpertAlgo::Dqn, space) if !matches!(space, bco_envs::Space::Discrete { .. }) => {
+                return bad(format!(
+                    "DQN needs a discrete action space; {} has {space:?}; use --algo sac or ppo",
+                    self.env
+                ));
+            }
+            _ => {}
+        }
         if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
             return bad("log_interval, eval_freq and checkpoint_freq must be at least 1".into());
         }
@@ -573,13 +589,15 @@ impl<'a> Bookkeeping<'a> {
         let every = self.run.config.checkpoint_freq;
         state.seconds = self.seconds();
         state.set_rng(rng);
+        // Saved with the next one's step: a run resumed from this checkpoint takes its next
+        // checkpoint where the uninterrupted run does (not again at the next episode end).
+        state.next_checkpoint = (state.env_steps / every + 1) * every;
         self.run.save_checkpoint(
             |dir, meta| learner.save_to(dir, meta),
             &learner.policy()?,
             buffer,
             state,
         )?;
-        state.next_checkpoint = (state.env_steps / every + 1) * every;
         self.observer
             .status(&format!("checkpoint at step {}", state.env_steps));
         Ok(())
@@ -636,6 +654,15 @@ impl ExpertRun {
         let config_path = path.join(bco_run::CONFIG);
         let (core, _) = RunCore::open(path, &config.to_toml(), "expert run", |text| {
             let existing = ExpertConfig::from_toml(text, &config_path)?;
+            if existing.total_steps > config.total_steps {
+                return Err(run_error(
+                    path,
+                    format!(
+                        "holds an expert run of {} steps; total_steps may grow but not shrink (asked: {}); use another --out for the shorter run",
+                        existing.total_steps, config.total_steps
+                    ),
+                ));
+            }
             if comparable(&existing) != comparable(config) {
                 return Err(run_error(
                     path,
@@ -699,6 +726,7 @@ impl ExpertRun {
             .from_writer(file);
         w.serialize(row).map_err(|e| run_error(&path, e))?;
         w.flush().map_err(|e| run_error(&path, e))?;
+        bco_demos::failpoint::hit("expert progress: a row appended");
         Ok(())
     }
 
@@ -759,9 +787,12 @@ impl ExpertRun {
         let _ = std::fs::remove_dir_all(&old);
         if dir.exists() {
             std::fs::rename(&dir, &old).map_err(|e| run_error(&dir, e))?;
+            bco_demos::failpoint::hit("expert checkpoint: old moved to checkpoint.old");
         }
         std::fs::rename(&tmp, &dir).map_err(|e| run_error(&dir, e))?;
+        bco_demos::failpoint::hit("expert checkpoint: new in place");
         let _ = std::fs::remove_dir_all(&old);
+        bco_demos::failpoint::hit("expert checkpoint: checkpoint.old removed");
         policy.save(&self.policy_path(), &meta)?;
         Ok(())
     }
@@ -783,6 +814,11 @@ impl ExpertRun {
             observer.status(&format!("resuming at step {}", resumed.2.env_steps));
             return Ok(resumed);
         }
+        // No checkpoint: rows a killed start appended before its first one are redone.
+        let progress = self.progress_path();
+        if progress.exists() {
+            std::fs::remove_file(&progress).map_err(|e| run_error(&progress, e))?;
+        }
         let mut init_rng = stage_rng(self.config.seed, Stage::PolicyFit, 0);
         let learner = fresh(&mut init_rng)?;
         let state = LoopState::new(self.config.seed, self.config.checkpoint_freq);
@@ -798,7 +834,11 @@ impl ExpertRun {
         read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
     ) -> Result<Option<(L, Option<ReplayBuffer>, LoopState)>, Error> {
         let mut dir = self.checkpoint_dir();
-        if !dir.join(STATE).exists() {
+        let _ = std::fs::remove_dir_all(self.path.join("checkpoint.tmp"));
+        if dir.join(STATE).exists() {
+            // Interrupted after the swap, before the old one was removed.
+            let _ = std::fs::remove_dir_all(self.path.join("checkpoint.old"));
+        } else {
             // Interrupted between the two renames of a swap.
             dir = self.path.join("checkpoint.old");
             if !dir.join(STATE).exists() {

@@ -229,10 +229,14 @@ fn bad_settings_are_clear_errors() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let mut cfg = small(200);
     cfg.env = "CartPole-v1".into();
-    let mut run = ExpertRun::open(&tmp.path().join("cp"), &cfg).expect("open");
-    let err = bco_rl::train(&mut run, &mut Quiet)
+    // Refused before anything is made: the corrected command finds no run directory.
+    let err = ExpertRun::open(&tmp.path().join("cp"), &cfg)
         .expect_err("refused")
         .to_string();
+    assert!(
+        !tmp.path().join("cp").exists(),
+        "nothing made for a config that cannot run"
+    );
     assert!(
         err.contains("continuous") && err.contains("CartPole-v1"),
         "{err}"

@@ -75,6 +75,9 @@ impl RunCore {
             path: path.to_path_buf(),
             _lock: lock,
         };
+        // Under the lock, nothing of ours is being written: what a killed process left aside
+        // will never be renamed into place.
+        remove_temporaries(path);
         let config_path = core.file(CONFIG);
         match std::fs::read_to_string(&config_path) {
             Ok(text) => {
@@ -157,13 +160,37 @@ fn lock(dir: &Path) -> Result<File, Error> {
     Ok(file)
 }
 
+/// Whether `name` is one of bco's temporary files (`.NAME.*.tmp`, beside what it replaces).
+fn is_temporary(name: &str) -> bool {
+    name.starts_with('.') && name.ends_with(".tmp") && name.len() > ".tmp".len() + 1
+}
+
+/// Remove bco's temporary files from `dir` and the folders below it (a dataset's own aside
+/// folders are its reader's to clean, see `bco_demos::minari`).
+fn remove_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Ok(kind) = entry.file_type() else {
+            continue;
+        };
+        if kind.is_dir() {
+            remove_temporaries(&entry.path());
+        } else if kind.is_file() && is_temporary(&name) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// The first entry of `dir` that bco did not put there itself (its lock, its temporary
 /// files `.NAME.*.tmp`), if any.
 fn foreign_entry(dir: &Path) -> Result<Option<String>, Error> {
     let entries = std::fs::read_dir(dir).map_err(|e| run_error(dir, e))?;
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        let ours = name == LOCK || (name.starts_with('.') && name.ends_with(".tmp"));
+        let ours = name == LOCK || is_temporary(&name);
         if !ours {
             return Ok(Some(name));
         }
@@ -216,6 +243,22 @@ mod tests {
         let err = RunCore::open(&other, "a = 1\n", "run", |_| Ok(Reopen::Same))
             .expect_err("a folder of someone else's files");
         assert!(err.to_string().contains("notes.txt"), "{err}");
+    }
+
+    #[test]
+    fn a_killed_writers_temporaries_are_removed_when_the_run_is_opened() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let run = dir.path().join("run");
+        drop(RunCore::open(&run, "a = 1\n", "run", |_| Ok(Reopen::Same)).expect("open"));
+        let deep = run.join("checkpoints");
+        std::fs::create_dir_all(&deep).expect("mkdir");
+        std::fs::write(deep.join(".policy.safetensors.x1y2.tmp"), "half").expect("write");
+        std::fs::write(run.join(".progress.csv.abc.tmp"), "half").expect("write");
+        std::fs::write(run.join("notes.tmp"), "mine").expect("write");
+        drop(RunCore::open(&run, "a = 1\n", "run", |_| Ok(Reopen::Same)).expect("reopen"));
+        assert!(!deep.join(".policy.safetensors.x1y2.tmp").exists());
+        assert!(!run.join(".progress.csv.abc.tmp").exists());
+        assert!(run.join("notes.tmp").exists(), "not one of bco's");
     }
 
     #[test]

@@ -215,6 +215,7 @@ pub fn comparable(config: &ExperimentConfig) -> String {
 fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, String), Error> {
     if let Ok(existing) = ExperimentConfig::from_toml(text, path) {
         let setup = existing.setup();
+        refuse_shrinking(&existing.learner().section_value()?, learner, path)?;
         return Ok((
             setup.resume_key(existing.learner())?,
             setup.comparable(existing.learner())?,
@@ -224,12 +225,39 @@ fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, St
         toml::from_str(text).map_err(|e| run_error(path, format!("invalid config: {e}")))?;
     table.remove("threads");
     let same = toml::to_string_pretty(&table).unwrap_or_default();
+    if let Some(section) = table.get(&section_name(learner.name())) {
+        refuse_shrinking(section, learner, path)?;
+    }
     if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
         for key in learner.growable() {
             section.remove(*key);
         }
     }
     Ok((toml::to_string_pretty(&table).unwrap_or_default(), same))
+}
+
+/// A growable key (BCO*'s `max_iterations`) may grow on resume, never shrink: the run's data
+/// already holds the iterations of the larger value.
+fn refuse_shrinking(
+    existing: &toml::Value,
+    learner: &dyn Learner,
+    path: &Path,
+) -> Result<(), Error> {
+    let wanted = learner.section_value()?;
+    for key in learner.growable() {
+        let value = |v: &toml::Value| v.get(*key).and_then(toml::Value::as_integer);
+        if let (Some(old), Some(new)) = (value(existing), value(&wanted))
+            && new < old
+        {
+            return Err(run_error(
+                path.parent().unwrap_or(path),
+                format!(
+                    "holds a run with {key} = {old}; it may grow but not shrink (asked: {new}); use another --out for the smaller run"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// What an experiment returns.

@@ -100,8 +100,50 @@ impl AdversarialConfig {
         if self.demo_batch_size == 0 {
             return bad("demo_batch_size must be at least 1");
         }
-        if self.disc_hidden.contains(&0) {
-            return bad("disc_hidden widths must be positive");
+        if let Err(e) = bco_nn::train::check_hidden("disc_hidden", &self.disc_hidden)
+            .and_then(|()| bco_nn::train::check_hidden("ppo.hidden", &self.ppo.hidden))
+        {
+            return bad(&e);
+        }
+        // The sizes that allocate: a round's rollout buffers, a discriminator batch; and the
+        // step counts, which must not overflow.
+        if self.ppo.n_envs > MAX_ENVS {
+            return bad(&format!(
+                "ppo.n_envs = {} is more than {MAX_ENVS} environments",
+                self.ppo.n_envs
+            ));
+        }
+        let per_round = self.ppo.n_steps.checked_mul(self.ppo.n_envs);
+        if per_round.is_none_or(|n| n > MAX_STEPS_PER_ROUND) {
+            return bad(&format!(
+                "a round of ppo.n_steps * ppo.n_envs = {} * {} steps is more than the \
+                 {MAX_STEPS_PER_ROUND} one round may hold",
+                self.ppo.n_steps, self.ppo.n_envs
+            ));
+        }
+        if self.demo_batch_size > MAX_STEPS_PER_ROUND {
+            return bad(&format!(
+                "demo_batch_size = {} is more than {MAX_STEPS_PER_ROUND}",
+                self.demo_batch_size
+            ));
+        }
+        if self.rounds_per_iteration > MAX_ROUNDS_PER_ITERATION {
+            return bad(&format!(
+                "rounds_per_iteration = {} is more than {MAX_ROUNDS_PER_ITERATION}",
+                self.rounds_per_iteration
+            ));
+        }
+        if self.ppo.n_epochs > MAX_EPOCHS {
+            return bad(&format!(
+                "ppo.n_epochs = {} is more than {MAX_EPOCHS}",
+                self.ppo.n_epochs
+            ));
+        }
+        if self.steps_taken().is_none() {
+            return bad(&format!(
+                "total_steps = {} rounded up to whole iterations overflows a step count",
+                self.total_steps
+            ));
         }
         if !(self.disc_learning_rate > 0.0 && self.disc_learning_rate.is_finite()) {
             return bad("disc_learning_rate must be positive");
@@ -117,7 +159,46 @@ impl AdversarialConfig {
     fn steps_per_round(&self) -> usize {
         self.ppo.n_steps * self.ppo.n_envs
     }
+
+    /// The environment steps a run takes: `total_steps` rounded up to whole iterations, each
+    /// `rounds_per_iteration` rounds of `ppo.n_steps * ppo.n_envs` steps (`None` where that
+    /// overflows; `validate` refuses such a config).
+    pub fn steps_taken(&self) -> Option<usize> {
+        let per_round = self.ppo.n_steps.checked_mul(self.ppo.n_envs)?.max(1);
+        let per_iteration = per_round.checked_mul(self.rounds_per_iteration.max(1))?;
+        self.total_steps
+            .div_ceil(per_iteration)
+            .checked_mul(per_iteration)
+    }
+
+    /// A line saying that `total_steps` is rounded up, and to what, where it is (`what`
+    /// names the learner, as `gail`).
+    pub fn rounding_note(&self, what: &str) -> Option<String> {
+        let taken = self.steps_taken()?;
+        (taken != self.total_steps).then(|| {
+            let per_round = self.steps_per_round();
+            format!(
+                "{what} runs whole iterations of {} rounds of ppo.n_steps * ppo.n_envs = {} \
+                 steps ({} steps each): {} steps are rounded up to {taken} (fewer rounds per \
+                 iteration or a smaller n_steps in a config give finer budgets)",
+                self.rounds_per_iteration,
+                per_round,
+                per_round * self.rounds_per_iteration,
+                self.total_steps,
+            )
+        })
+    }
 }
+
+/// The most environments a PPO generator steps side by side.
+const MAX_ENVS: usize = 4096;
+/// The most steps one generator round collects (and the largest discriminator batch): each is
+/// held in memory with its observations.
+const MAX_STEPS_PER_ROUND: usize = 1 << 22;
+/// The most rounds between evaluations.
+const MAX_ROUNDS_PER_ITERATION: usize = 1 << 20;
+/// The most PPO epochs per round.
+const MAX_EPOCHS: usize = 1 << 20;
 
 /// GAIL (Ho & Ermon, 2016): the discriminator sees `(s, a)`. Its config is [`AdversarialConfig`].
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -209,6 +290,16 @@ impl PpoRunConfig {
             eval_episodes: self.eval_episodes,
             ..AdversarialConfig::default()
         }
+    }
+
+    /// The environment steps a run takes (see [`AdversarialConfig::steps_taken`]).
+    pub fn steps_taken(&self) -> Option<usize> {
+        self.as_generator().steps_taken()
+    }
+
+    /// A line saying that `total_steps` is rounded up, and to what, where it is.
+    pub fn rounding_note(&self) -> Option<String> {
+        self.as_generator().rounding_note("ppo")
     }
 
     pub fn validate(&self) -> Result<(), Error> {

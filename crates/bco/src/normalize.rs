@@ -37,6 +37,21 @@ impl Normalization {
         })
     }
 
+    /// A warning when the expert's return is not above the random policy's: normalized reward
+    /// is then upside down (a policy better than random scores below 0, one worse than random
+    /// above 1) or, with the two nearly equal, blown up by a tiny denominator.
+    pub fn warning(&self) -> Option<String> {
+        (self.expert_return <= self.random_return).then(|| {
+            format!(
+                "the expert's mean return ({}, {}) is not above the random policy's ({}): \
+                 normalized reward is upside down (better than random scores below 0) and may \
+                 be far outside [0, 1]; check the demonstrations (`bco demos info`) or \
+                 measure another expert",
+                self.expert_return, self.expert, self.random_return
+            )
+        })
+    }
+
     /// `(r - random) / (expert - random)`.
     pub fn normalize(&self, r: f64) -> f64 {
         (r - self.random_return) / (self.expert_return - self.random_return)
@@ -114,7 +129,11 @@ pub fn constants(
             format!("{name}, {} episodes, seed {}", config.episodes, config.seed),
         )
     };
-    Normalization::new(random.mean, expert_return, expert)
+    let normalization = Normalization::new(random.mean, expert_return, expert)?;
+    if let Some(warning) = normalization.warning() {
+        tracing::warn!("{env_id}: {warning}");
+    }
+    Ok(normalization)
 }
 
 /// The return statistics of a named policy, from the cache (if `use_cache`) or by running it;
@@ -169,4 +188,22 @@ fn cache_dir() -> Option<PathBuf> {
         return Some(PathBuf::from(d).join("bco"));
     }
     std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("bco"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Normalization;
+
+    #[test]
+    fn an_expert_not_above_random_is_warned_about() {
+        let good = Normalization::new(-200.0, -110.0, "scripted".into()).unwrap();
+        assert_eq!(good.warning(), None);
+        let worse = Normalization::new(-200.0, -250.0, "demos".into()).unwrap();
+        let w = worse.warning().expect("a warning");
+        assert!(
+            w.contains("-250") && w.contains("-200") && w.contains("not above"),
+            "{w}"
+        );
+        assert!(worse.normalize(-110.0) < 0.0);
+    }
 }

@@ -8,6 +8,7 @@
 //! RUN/checkpoints/policy.safetensors    the latest policy (loadable by `bco eval --policy`)
 //! RUN/checkpoints/policy_best.safetensors
 //! RUN/checkpoints/inverse_model.safetensors
+//! RUN/checkpoints/iteration-K/          the nets a resume starts from (the last committed K)
 //! RUN/interactions/                     the learner's rollouts, a Minari dataset
 //! ```
 //!
@@ -42,6 +43,17 @@ struct Resume {
     next_iteration: usize,
     env_steps: usize,
     eval_steps: usize,
+    /// Episodes of `interactions/` that belong to the committed iterations: a kill after the
+    /// dataset was saved but before this file leaves more, which a resume drops (older runs
+    /// have no count: all).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    interaction_episodes: Option<usize>,
+}
+
+/// The folder of the nets a resume starts from, as of committed iteration `k`: written before
+/// `state.json`, so that a kill between the two leaves the previous iteration's folder whole.
+fn resume_dir(run: &RunDir, k: usize) -> PathBuf {
+    run.path.join("checkpoints").join(format!("iteration-{k}"))
 }
 
 /// `summary.json`.
@@ -147,8 +159,18 @@ impl RunDir {
                 ),
             ));
         }
+        // The nets of the last committed iteration (runs of an older bco: the checkpoints).
+        let committed = resume
+            .next_iteration
+            .checked_sub(1)
+            .map(|k| resume_dir(self, k));
+        let committed = committed.filter(|d| d.is_dir());
+        self.remove_uncommitted(resume.next_iteration);
         let load = |name: &str| -> Result<Option<Net>, Error> {
-            let p = self.checkpoint(name);
+            let p = match &committed {
+                Some(dir) => dir.join(format!("{name}.safetensors")),
+                None => self.checkpoint(name),
+            };
             if p.exists() {
                 Ok(Some(Net::load(&p)?.0))
             } else {
@@ -157,10 +179,58 @@ impl RunDir {
         };
         state.policy = load("policy")?;
         state.inverse = load("inverse_model")?;
-        if self.interactions_path().join("data").exists() {
-            state.interactions = bco_demos::minari::load(&self.interactions_path())?;
+        // The best policy is not a resume's input, but a damaged one would stay: say so now.
+        let best = self.checkpoint("policy_best");
+        if best.exists() {
+            Net::load(&best).map_err(|e| {
+                run_error(
+                    &best,
+                    format!("is damaged ({e}); delete it and run again: the run rewrites it at its next best iteration"),
+                )
+            })?;
+        }
+        // A save of the dataset killed between its two renames leaves only `.data.old`; the
+        // load puts it back.
+        let interactions = self.interactions_path();
+        let saved = interactions.join(bco_demos::minari::DATA_DIR).exists()
+            || interactions.join(bco_demos::minari::OLD_DIR).exists();
+        if saved {
+            state.interactions = bco_demos::minari::load(&interactions)?;
+            if let Some(n) = resume.interaction_episodes {
+                if state.interactions.episodes.len() < n {
+                    return Err(run_error(
+                        &self.interactions_path(),
+                        format!(
+                            "holds {} episodes but state.json says {n}; the run directory is damaged",
+                            state.interactions.episodes.len()
+                        ),
+                    ));
+                }
+                // Rollouts saved by an iteration that was not committed: it runs again.
+                state.interactions.episodes.truncate(n);
+            }
         }
         Ok(Some(state))
+    }
+
+    /// Remove every resume folder but the committed iteration's: later ones were written by
+    /// an iteration a kill stopped before its commit, earlier ones by a kill right after it.
+    /// The same for a learner's own state (`checkpoints/learner/iter-K/`, GAIL's and
+    /// Value-DICE's).
+    fn remove_uncommitted(&self, next_iteration: usize) {
+        let checkpoints = self.path.join("checkpoints");
+        for (dir, prefix) in [(checkpoints.clone(), "iteration-"), (checkpoints.join("learner"), "iter-")] {
+            let Ok(entries) = std::fs::read_dir(dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                let k = name.strip_prefix(prefix).and_then(|k| k.parse::<usize>().ok());
+                if k.is_some_and(|k| k + 1 != next_iteration) {
+                    let _ = std::fs::remove_dir_all(entry.path());
+                }
+            }
+        }
     }
 
     /// What the learner commits its iterations to: it persists each, then tells `inner`.
@@ -282,15 +352,27 @@ impl Commit for Persist<'_> {
         if !state.interactions.episodes.is_empty() {
             bco_demos::minari::save(&state.interactions, &run.interactions_path())?;
         }
+        // What the next iteration starts from, in a folder of this iteration's own.
+        let resume_from = resume_dir(run, iteration);
+        for (name, net) in [("policy", &state.policy), ("inverse_model", &state.inverse)] {
+            if let Some(net) = net {
+                let meta = run.checkpoint_metadata(self.setup, self.algo, name, iteration, demos);
+                net.save(&resume_from.join(format!("{name}.safetensors")), &meta)?;
+            }
+        }
         write_progress(&run.progress_path(), &state.records)?;
         // The commit point: everything above is in place.
         let resume = Resume {
             next_iteration: state.next_iteration,
             env_steps: state.env_steps,
             eval_steps: state.eval_steps,
+            interaction_episodes: Some(state.interactions.episodes.len()),
         };
         let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
         bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
+        if let Some(previous) = iteration.checked_sub(1) {
+            let _ = std::fs::remove_dir_all(resume_dir(run, previous));
+        }
         match state.records.last() {
             Some(record) => self.inner.committed(record),
             None => Ok(()),

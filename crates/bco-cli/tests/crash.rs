@@ -1,0 +1,430 @@
+//! Crash consistency, proved as SQLite proves it: a run is killed (`SIGKILL`, through
+//! `BCO_FAILPOINT=N`, see `bco_demos::failpoint`) at every write it makes in turn, each of its
+//! files written aside, renamed, removed; the same command run again must end with files equal
+//! in content to an uninterrupted run's. For a BCO* run, a GAIL run, an expert run and
+//! `demos collect --force` over a good dataset. Minutes: `#[ignore]`d, run by CI.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The process's environment for one run: a normalization cache of the test's own (warmed by
+/// the reference run, so that every run crosses the same points).
+fn bco(args: &[String], cache: &Path, failpoint: Option<usize>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bco"));
+    cmd.args(args).env("BCO_CACHE_DIR", cache);
+    match failpoint {
+        Some(n) => cmd.env("BCO_FAILPOINT", n.to_string()),
+        None => cmd.env_remove("BCO_FAILPOINT"),
+    };
+    cmd.output().expect("run bco")
+}
+
+fn ok(out: &Output, what: &str) {
+    assert!(
+        out.status.success(),
+        "{what} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// What a file holds, read as its format says (safetensors headers and the JSON of state
+/// files list their entries in any order; wall times differ from run to run).
+#[derive(Debug, PartialEq)]
+enum Content {
+    Bytes(Vec<u8>),
+    Json(serde_json::Value),
+    Csv(Vec<Vec<String>>),
+    Tensors(
+        Option<BTreeMap<String, String>>,
+        BTreeMap<String, (String, Vec<usize>, Vec<u8>)>,
+    ),
+    Dataset(String),
+    Burnpack(BTreeMap<String, (String, Vec<u8>)>),
+}
+
+/// Keys that hold wall time.
+const CLOCKS: [&str; 2] = ["seconds", "steps_per_second"];
+
+fn without_clocks(mut v: serde_json::Value) -> serde_json::Value {
+    match &mut v {
+        serde_json::Value::Object(map) => {
+            for k in CLOCKS {
+                map.remove(k);
+            }
+            for value in map.values_mut() {
+                *value = without_clocks(value.take());
+            }
+        }
+        serde_json::Value::Array(items) => {
+            for item in items.iter_mut() {
+                *item = without_clocks(item.take());
+            }
+        }
+        _ => {}
+    }
+    v
+}
+
+fn read(path: &Path) -> Content {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let bytes = std::fs::read(path).expect("read");
+    if name.ends_with(".safetensors") {
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).expect("safetensors header");
+        let tensors = safetensors::SafeTensors::deserialize(&bytes).expect("safetensors");
+        let mut all = BTreeMap::new();
+        for (k, t) in tensors.tensors() {
+            all.insert(
+                k,
+                (
+                    format!("{:?}", t.dtype()),
+                    t.shape().to_vec(),
+                    t.data().to_vec(),
+                ),
+            );
+        }
+        let meta = header
+            .metadata()
+            .as_ref()
+            .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect());
+        return Content::Tensors(meta, all);
+    }
+    if name.ends_with(".bpk") {
+        return burnpack(&bytes);
+    }
+    if name.ends_with(".json") {
+        return Content::Json(without_clocks(
+            serde_json::from_slice(&bytes).expect("json"),
+        ));
+    }
+    if name.ends_with(".csv") {
+        let mut reader = csv::Reader::from_reader(bytes.as_slice());
+        let header: Vec<String> = reader
+            .headers()
+            .expect("header")
+            .iter()
+            .map(String::from)
+            .collect();
+        let keep: Vec<usize> = (0..header.len())
+            .filter(|&i| !CLOCKS.contains(&header[i].as_str()))
+            .collect();
+        let mut rows = vec![keep.iter().map(|&i| header[i].clone()).collect()];
+        for r in reader.records() {
+            let r = r.expect("csv row");
+            rows.push(
+                keep.iter()
+                    .map(|&i| r.get(i).unwrap_or("").to_string())
+                    .collect(),
+            );
+        }
+        return Content::Csv(rows);
+    }
+    Content::Bytes(bytes)
+}
+
+/// burn's record file: `NRUB`, a u16 version, a u32 header length, a CBOR header (a map of
+/// tensors to dtype, shape, data offsets, and more), the data at a 256-byte boundary. Its maps come in any order:
+/// each tensor's header entry (less its offsets) and bytes, by name.
+fn burnpack(bytes: &[u8]) -> Content {
+    use ciborium::Value;
+    assert_eq!(&bytes[..4], b"NRUB", "not a burnpack file");
+    let len = u32::from_le_bytes([bytes[6], bytes[7], bytes[8], bytes[9]]) as usize;
+    let header: Value = ciborium::from_reader(&bytes[10..10 + len]).expect("burnpack header");
+    // The data section starts at the next multiple of 256 bytes (burn-pack's alignment).
+    let data = &bytes[(10 + len).div_ceil(256) * 256..];
+    let mut out = BTreeMap::new();
+    let entries = header.as_map().cloned().unwrap_or_default();
+    for (key, value) in entries {
+        if key.as_text() != Some("tensors") {
+            out.insert(format!("{key:?}"), (format!("{value:?}"), Vec::new()));
+            continue;
+        }
+        for (name, tensor) in value.as_map().cloned().unwrap_or_default() {
+            let mut fields = tensor.as_map().cloned().unwrap_or_default();
+            let offsets = fields
+                .iter()
+                .find(|(k, _)| k.as_text() == Some("data_offsets"))
+                .and_then(|(_, v)| v.as_array().cloned())
+                .unwrap_or_default();
+            fields.retain(|(k, _)| k.as_text() != Some("data_offsets"));
+            fields.sort_by_key(|(k, _)| format!("{k:?}"));
+            let at = |i: usize| {
+                offsets.get(i).and_then(|v| v.as_integer()).and_then(|n| usize::try_from(n).ok())
+            };
+            let chunk = match (at(0), at(1)) {
+                (Some(a), Some(b)) if a <= b => data.get(a..b).unwrap_or_default().to_vec(),
+                _ => Vec::new(),
+            };
+            out.insert(format!("{name:?}"), (format!("{fields:?}"), chunk));
+        }
+    }
+    Content::Burnpack(out)
+}
+
+/// Every file of a run directory by its path inside it, read by content. A Minari dataset
+/// folder is one entry: the dataset it loads as.
+fn snapshot(root: &Path) -> BTreeMap<String, Content> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<String, Content>) {
+        if dir.join("data").join("main_data.hdf5").exists() {
+            let d = bco_demos::minari::load(dir).expect("dataset");
+            let rel = dir.strip_prefix(root).unwrap_or(dir).display().to_string();
+            out.insert(rel, Content::Dataset(format!("{:?}", (d.episodes, d.info))));
+            return;
+        }
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+            .expect("read_dir")
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        entries.sort();
+        for p in entries {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if name == ".lock" {
+                continue;
+            }
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.insert(
+                    p.strip_prefix(root).unwrap_or(&p).display().to_string(),
+                    read(&p),
+                );
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(root, root, &mut out);
+    out
+}
+
+/// Kill `args` (whose `--out` is `OUT`) at each of its write points in turn; each time, run
+/// it again to the end and compare the run directory with the uninterrupted one. `before`
+/// prepares a fresh `OUT` (for `demos collect --force`: a good dataset to replace).
+fn crash_at_every_point(name: &str, args: &[&str], before: &dyn Fn(&Path, &Path)) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cache = tmp.path().join("cache");
+    let args_for = |out: &Path| -> Vec<String> {
+        args.iter()
+            .map(|a| {
+                if *a == "OUT" {
+                    out.display().to_string()
+                } else {
+                    a.to_string()
+                }
+            })
+            .collect()
+    };
+    // Warm the cache, then count the points of a whole run and keep it as the reference.
+    let warm = tmp.path().join("warm");
+    before(&warm, &cache);
+    ok(&bco(&args_for(&warm), &cache, None), "warm-up");
+    let reference = tmp.path().join("reference");
+    before(&reference, &cache);
+    let counted = bco(&args_for(&reference), &cache, Some(0));
+    ok(&counted, "reference run");
+    let points = String::from_utf8_lossy(&counted.stderr)
+        .lines()
+        .filter(|l| l.starts_with("bco failpoint "))
+        .count();
+    assert!(points >= 6, "{name}: only {points} write points");
+    let want = snapshot(&reference);
+    for n in 1..=points {
+        let out = tmp.path().join(format!("killed-{n}"));
+        before(&out, &cache);
+        let killed = bco(&args_for(&out), &cache, Some(n));
+        assert!(
+            !killed.status.success(),
+            "{name}: point {n} of {points} did not stop the run"
+        );
+        let again = bco(&args_for(&out), &cache, None);
+        ok(
+            &again,
+            &format!("{name}: the rerun after a kill at point {n}"),
+        );
+        let got = snapshot(&out);
+        let keys = |m: &BTreeMap<String, Content>| m.keys().cloned().collect::<Vec<_>>();
+        assert_eq!(
+            keys(&got),
+            keys(&want),
+            "{name}: files after a kill at point {n}"
+        );
+        for (file, content) in &want {
+            assert!(
+                got[file] == *content,
+                "{name}: {file} differs after a kill at point {n} of {points}"
+            );
+        }
+        std::fs::remove_dir_all(&out).ok();
+    }
+    eprintln!("{name}: {points} kill points, every rerun equal to the uninterrupted run");
+}
+
+fn nothing(_: &Path, _: &Path) {}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    std::fs::create_dir_all(dir).expect("mkdir");
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write");
+    p.display().to_string()
+}
+
+fn demos(dir: &Path, env: &str, expert: &str, episodes: &str) -> String {
+    let out = dir.join(format!("demos-{env}"));
+    if !out.exists() {
+        let cache = dir.join("cache");
+        let mut args = vec![
+            "--threads",
+            "1",
+            "demos",
+            "collect",
+            "--env",
+            env,
+            "--expert",
+            expert,
+        ];
+        if expert == "scripted" {
+            args.extend(["--epsilon", "0.01"]);
+        }
+        let o = out.display().to_string();
+        args.extend(["--episodes", episodes, "--seed", "0", "--out", &o]);
+        let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        ok(&bco(&args, &cache, None), "demos");
+    }
+    out.display().to_string()
+}
+
+#[test]
+#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let d = demos(tmp.path(), "MountainCar-v0", "scripted", "6");
+    let config = write(
+        tmp.path(),
+        "star.toml",
+        &format!(
+            "algo = \"bco-star\"\nenv = \"MountainCar-v0\"\ndemos = \"{d}\"\nlabeled = 1\nseed = 0\n\n\
+             [normalization]\nexpert = \"scripted\"\nepsilon = 0.01\nepisodes = 20\n\n\
+             [bco_star]\nmax_iterations = 2\nrollouts_per_iteration = 3\neval_episodes = 3\n\
+             [bco_star.policy_net]\nhidden = [16]\nmax_epochs = 4\n\
+             [bco_star.inverse_net]\nhidden = [16]\nmax_epochs = 4\n"
+        ),
+    );
+    crash_at_every_point(
+        "bco-star",
+        &["--threads", "1", "run", &config, "--out", "OUT"],
+        &nothing,
+    );
+}
+
+#[test]
+#[ignore = "a few minutes; run by CI (tools/test.sh --ignored)"]
+fn a_gail_run_killed_at_any_write_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let expert = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experts/cartpole-v1-ppo/policy.safetensors"
+    );
+    let d = demos(tmp.path(), "CartPole-v1", expert, "2");
+    let config = write(
+        tmp.path(),
+        "gail.toml",
+        &format!(
+            "algo = \"gail\"\nenv = \"CartPole-v1\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
+             [normalization]\nepisodes = 20\n\n\
+             [gail]\ntotal_steps = 256\nrounds_per_iteration = 1\ndemo_batch_size = 32\neval_episodes = 2\n\
+             [gail.ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\nn_epochs = 1\nhidden = [16, 16]\n"
+        ),
+    );
+    crash_at_every_point(
+        "gail",
+        &["--threads", "1", "run", &config, "--out", "OUT"],
+        &nothing,
+    );
+}
+
+#[test]
+#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = write(
+        tmp.path(),
+        "dqn.toml",
+        "algo = \"dqn\"\nenv = \"CartPole-v1\"\ntotal_steps = 900\neval_freq = 300\neval_episodes = 2\n\
+         checkpoint_freq = 300\nlog_interval = 150\n\n[dqn]\nhidden = [16, 16]\nlearning_starts = 100\n\
+         batch_size = 16\ntarget_update_interval = 100\n",
+    );
+    crash_at_every_point(
+        "dqn expert",
+        &[
+            "--threads",
+            "1",
+            "expert",
+            "train",
+            "--config",
+            &config,
+            "--out",
+            "OUT",
+        ],
+        &nothing,
+    );
+}
+
+#[test]
+#[ignore = "under a minute; run by CI (tools/test.sh --ignored)"]
+fn demos_collect_force_killed_at_any_write_leaves_a_dataset_and_redoes_it() {
+    let good = |out: &Path, cache: &Path| {
+        let o = out.display().to_string();
+        let args: Vec<String> = [
+            "--threads",
+            "1",
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--epsilon",
+            "0.01",
+            "--episodes",
+            "3",
+            "--seed",
+            "7",
+            "--out",
+            &o,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        ok(&bco(&args, cache, None), "the dataset to replace");
+    };
+    crash_at_every_point(
+        "demos collect --force",
+        &[
+            "--threads",
+            "1",
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--epsilon",
+            "0.01",
+            "--episodes",
+            "4",
+            "--seed",
+            "0",
+            "--force",
+            "--out",
+            "OUT",
+        ],
+        &good,
+    );
+}
