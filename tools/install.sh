@@ -26,7 +26,10 @@ mujoco="$root/third_party/mujoco"
 
 # From the root, so that .cargo/config.toml (MUJOCO_DYNAMIC_LINK_DIR) applies.
 cd "$root"
-cargo install --locked --path crates/bco-cli --root "$prefix" \
+# BCO_INSTALL_PROFILE=debug installs the unoptimised build (CI: it reuses what the tests built).
+profile=()
+if [[ "${BCO_INSTALL_PROFILE:-release}" == debug ]]; then profile=(--debug); fi
+cargo install --locked --path crates/bco-cli --root "$prefix" "${profile[@]}" \
     --target-dir "${CARGO_TARGET_DIR:-$root/target}"
 
 mkdir -p "$prefix/lib" "$prefix/share/bco/mujoco/models"

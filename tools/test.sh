@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # The whole test suite, from a fresh machine: set-up, then every test of the workspace.
-# Long learning checks are `#[ignore]`d here; `tools/test.sh --ignored` runs them too.
+# Long learning checks (and the crash tests) are `#[ignore]`d here; `tools/test.sh --ignored`
+# runs them too, and then checks that an installed `bco` runs without the clone's libmujoco
+# (tools/test_install.sh, on the debug build the tests made).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
 if [ "${1:-}" = "--ignored" ]; then
-  exec cargo test --workspace --locked -- --include-ignored
+  cargo test --workspace --locked -- --include-ignored
+  BCO_INSTALL_PROFILE=debug exec tools/test_install.sh
 fi
 exec cargo test --workspace --locked

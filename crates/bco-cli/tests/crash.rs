@@ -2,7 +2,7 @@
 //! `BCO_FAILPOINT=N`, see `bco_demos::failpoint`) at every write it makes in turn, each of its
 //! files written aside, renamed, removed; the same command run again must end with files equal
 //! in content to an uninterrupted run's. For a BCO* run, a GAIL run, an expert run and
-//! `demos collect --force` over a good dataset. Minutes: `#[ignore]`d, run by CI.
+//! `demos collect --force` over a good dataset. A run per kill point: `#[ignore]`d, run by CI.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -153,7 +153,10 @@ fn burnpack(bytes: &[u8]) -> Content {
             fields.retain(|(k, _)| k.as_text() != Some("data_offsets"));
             fields.sort_by_key(|(k, _)| format!("{k:?}"));
             let at = |i: usize| {
-                offsets.get(i).and_then(|v| v.as_integer()).and_then(|n| usize::try_from(n).ok())
+                offsets
+                    .get(i)
+                    .and_then(|v| v.as_integer())
+                    .and_then(|n| usize::try_from(n).ok())
             };
             let chunk = match (at(0), at(1)) {
                 (Some(a), Some(b)) if a <= b => data.get(a..b).unwrap_or_default().to_vec(),
@@ -301,7 +304,7 @@ fn demos(dir: &Path, env: &str, expert: &str, episodes: &str) -> String {
 }
 
 #[test]
-#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let d = demos(tmp.path(), "MountainCar-v0", "scripted", "6");
@@ -324,7 +327,7 @@ fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
 }
 
 #[test]
-#[ignore = "a few minutes; run by CI (tools/test.sh --ignored)"]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn a_gail_run_killed_at_any_write_resumes_to_the_same_files() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let expert = concat!(
@@ -350,7 +353,7 @@ fn a_gail_run_killed_at_any_write_resumes_to_the_same_files() {
 }
 
 #[test]
-#[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let config = write(
@@ -377,7 +380,7 @@ fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
 }
 
 #[test]
-#[ignore = "under a minute; run by CI (tools/test.sh --ignored)"]
+#[ignore = "seconds: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn demos_collect_force_killed_at_any_write_leaves_a_dataset_and_redoes_it() {
     let good = |out: &Path, cache: &Path| {
         let o = out.display().to_string();

@@ -219,13 +219,18 @@ impl RunDir {
     /// Value-DICE's).
     fn remove_uncommitted(&self, next_iteration: usize) {
         let checkpoints = self.path.join("checkpoints");
-        for (dir, prefix) in [(checkpoints.clone(), "iteration-"), (checkpoints.join("learner"), "iter-")] {
+        for (dir, prefix) in [
+            (checkpoints.clone(), "iteration-"),
+            (checkpoints.join("learner"), "iter-"),
+        ] {
             let Ok(entries) = std::fs::read_dir(dir) else {
                 continue;
             };
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                let k = name.strip_prefix(prefix).and_then(|k| k.parse::<usize>().ok());
+                let k = name
+                    .strip_prefix(prefix)
+                    .and_then(|k| k.parse::<usize>().ok());
                 if k.is_some_and(|k| k + 1 != next_iteration) {
                     let _ = std::fs::remove_dir_all(entry.path());
                 }
