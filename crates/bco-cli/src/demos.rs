@@ -30,7 +30,8 @@ pub struct CollectArgs {
     expert: String,
     #[command(flatten)]
     noise: NoiseArgs,
-    /// Number of episodes (demonstrations).
+    /// Number of episodes (demonstrations): at most 100,000, all held in memory until written
+    /// (the environment variable BCO_MAX_EPISODES sets another limit).
     #[arg(long)]
     episodes: usize,
     #[arg(long, default_value_t = 0)]

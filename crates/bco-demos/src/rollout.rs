@@ -64,6 +64,8 @@ pub fn check_episode_count(episodes: usize) -> Result<(), DataError> {
     Ok(())
 }
 
+/// The error of a refused collection (`episode`: the first index refused, 0 for a bad
+/// `BCO_MAX_EPISODES`): `DataError` has no variant of its own for it, the message says all.
 fn too_many(episode: usize, what: String) -> DataError {
     DataError::Inconsistent { episode, what }
 }

@@ -116,10 +116,11 @@ fn sac_refuses_discrete_and_dqn_continuous_actions() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let mut cfg = small_dqn(100);
     cfg.env = "Pendulum-v1".into();
-    let mut run = ExpertRun::open(&tmp.path().join("p"), &cfg).expect("open");
-    let err = bco_rl::train(&mut run, &mut Quiet)
+    // Refused when the run is opened, before its directory is made.
+    let err = ExpertRun::open(&tmp.path().join("p"), &cfg)
         .expect_err("refused")
         .to_string();
+    assert!(!tmp.path().join("p").exists());
     assert!(
         err.contains("discrete") && err.contains("Pendulum-v1"),
         "{err}"
