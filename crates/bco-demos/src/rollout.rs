@@ -6,7 +6,7 @@
 //!
 //! [`collect_episodes`] holds every episode it returns, so it refuses more than
 //! [`max_episodes`] (100,000 unless `BCO_MAX_EPISODES` says otherwise) before it starts;
-//! [`evaluate`] keeps only running sums, so it takes any number of episodes in constant memory.
+//! [`evaluate`] keeps only the returns (8 bytes an episode), never the episodes.
 
 use bco_envs::{Env, EnvError, EnvRng, seeded_rng};
 use rand::{RngCore, SeedableRng};
@@ -256,60 +256,39 @@ impl ReturnStats {
 /// Evaluations of up to this many episodes run as one block.
 const EVALUATION_BLOCK: u64 = 1 << 16;
 
-/// Running sums of episode returns, added in episode order (so the result does not depend on
-/// the threads): the mean is the plain sum over the count, as [`ReturnStats::from_returns`]
-/// computes it; the variance is Welford's, which needs no second pass over the returns.
+/// The returns of an evaluation, in episode order (so the result does not depend on the
+/// threads), and its steps: 8 bytes an episode instead of the episodes themselves, so that
+/// the standard deviation is [`ReturnStats::from_returns`]'s two-pass one to the bit (a
+/// running variance would change the last bits of every recorded `return_std`).
 #[derive(Clone, Debug)]
 struct ReturnSums {
-    episodes: usize,
-    sum: f64,
-    welford_mean: f64,
-    m2: f64,
-    min: f64,
-    max: f64,
+    returns: Vec<f64>,
     steps: usize,
 }
 
 impl ReturnSums {
     fn new() -> Self {
         Self {
-            episodes: 0,
-            // The neutral element `Iterator::sum` starts from, for the same bits.
-            sum: -0.0,
-            welford_mean: 0.0,
-            m2: 0.0,
-            min: f64::INFINITY,
-            max: f64::NEG_INFINITY,
+            returns: Vec::new(),
             steps: 0,
         }
     }
 
     fn add(&mut self, r: f64, steps: usize) {
-        self.episodes += 1;
-        self.sum += r;
-        let delta = r - self.welford_mean;
-        self.welford_mean += delta / self.episodes as f64;
-        self.m2 += delta * (r - self.welford_mean);
-        self.min = self.min.min(r);
-        self.max = self.max.max(r);
+        self.returns.push(r);
         self.steps += steps;
     }
 
     fn stats(&self) -> ReturnStats {
-        let n = self.episodes.max(1) as f64;
         ReturnStats {
-            episodes: self.episodes,
-            mean: self.sum / n,
-            std: (self.m2 / n).max(0.0).sqrt(),
-            min: self.min,
-            max: self.max,
             steps: self.steps,
+            ..ReturnStats::from_returns(&self.returns)
         }
     }
 }
 
-/// Run `config.episodes` evaluation episodes and summarise their returns (nothing recorded,
-/// nothing held: any number of episodes runs in constant memory).
+/// Run `config.episodes` evaluation episodes and summarise their returns (nothing recorded
+/// but each return: 8 bytes an episode).
 pub fn evaluate<E, F>(
     make_env: F,
     policy: &dyn Policy,
@@ -365,7 +344,7 @@ mod tests {
     use crate::RandomPolicy;
 
     /// Streamed in blocks, an evaluation gives what the episodes held together give: the same
-    /// mean, steps, min and max to the bit, the same standard deviation up to rounding, on any
+    /// mean, standard deviation, steps, min and max to the bit, on any
     /// number of threads.
     #[test]
     fn evaluation_in_blocks_matches_the_held_episodes() {
@@ -397,8 +376,9 @@ mod tests {
                 ),
                 "block {block}"
             );
-            assert!(
-                (got.std - want.std).abs() <= 1e-12 * want.std,
+            assert_eq!(
+                got.std.to_bits(),
+                want.std.to_bits(),
                 "block {block}: {got:?}"
             );
         }
