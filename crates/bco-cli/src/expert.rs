@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use bco_rl::Observer;
-use bco_rl::run::{ExpertAlgo, ExpertConfig, ExpertRun, ProgressRow};
+use bco_rl::config::ExpertConfig;
+use bco_rl::run::{ExpertAlgo, ExpertRun, ProgressRow};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]
@@ -102,7 +103,7 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     let mut run = ExpertRun::open(&args.out, &config)?;
     run.threads = threads;
     let mut bar = Bar::new(config.total_steps);
-    let summary = bco_rl::train(&mut run, &mut bar)?;
+    let summary = bco_rl::train(&mut run, &config, &mut bar)?;
     bar.bar.finish_and_clear();
     println!(
         "{} {} seed {}: {} steps in {:.0} s; deterministic return {:.1} ± {:.1} over {} episodes (best periodic evaluation {}); policy: {}",

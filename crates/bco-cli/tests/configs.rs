@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use bco::experiment::ExperimentConfig;
-use bco_rl::run::ExpertConfig;
+use bco_rl::config::ExpertConfig;
 
 fn tomls(dir: &str) -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))

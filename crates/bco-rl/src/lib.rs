@@ -15,6 +15,7 @@
 //! [`Head::TanhGaussian`](bco_nn::Head::TanhGaussian) head, which `bco eval --policy` and
 //! `bco demos collect --expert` load like any other network file.
 
+pub mod config;
 pub mod dqn;
 pub mod off_policy;
 pub mod on_policy;
@@ -28,12 +29,21 @@ pub mod workers;
 pub use bco_run::{Error, Observer};
 pub use replay::{Batch, ReplayBuffer};
 
-use run::{AlgoConfig, ExpertRun, ExpertSummary};
+use config::{AlgoConfig, ExpertConfig};
+use run::{ExpertRun, ExpertSummary};
 
-/// Train the expert of `run`'s config with its algorithm, going on from the run's last
-/// checkpoint; the one place that picks the algorithm.
-pub fn train(run: &mut ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
-    let config = run.config.clone();
+/// Train the expert of `config` in `run` (opened for it: [`ExpertRun::open`]) with its
+/// algorithm, going on from the run's last checkpoint; the one place that picks the algorithm.
+pub fn train(
+    run: &mut ExpertRun,
+    config: &ExpertConfig,
+    observer: &mut dyn Observer,
+) -> Result<ExpertSummary, Error> {
+    if config.settings() != run.config {
+        return Err(Error::Config(
+            "the run directory was opened for another config".into(),
+        ));
+    }
     match config.algo_config() {
         AlgoConfig::Sac(c) => sac::train(run, c, observer),
         AlgoConfig::Dqn(c) => dqn::train(run, c, observer),

@@ -5,9 +5,10 @@
 use std::path::Path;
 
 use bco_nn::{Head, Net};
+use bco_rl::config::ExpertConfig;
 use bco_rl::dqn::DqnConfig;
 use bco_rl::ppo::PpoConfig;
-use bco_rl::run::{ExpertAlgo, ExpertConfig, ExpertRun, Quiet};
+use bco_rl::run::{ExpertAlgo, ExpertRun, Quiet};
 use bco_rl::sac::SacConfig;
 
 fn small(total_steps: u64) -> ExpertConfig {
@@ -36,7 +37,7 @@ fn train(dir: &Path, cfg: &ExpertConfig) -> bco_rl::run::ExpertSummary {
 fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco_rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
     run.threads = Some(threads);
-    bco_rl::train(&mut run, &mut Quiet).expect("train")
+    bco_rl::train(&mut run, cfg, &mut Quiet).expect("train")
 }
 
 fn small_dqn(total_steps: u64) -> ExpertConfig {
@@ -82,7 +83,7 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     let cfg = small_dqn(1600);
     let mut run = ExpertRun::open(&b, &cfg).expect("open");
     run.threads = Some(1);
-    let err = bco_rl::train(&mut run, &mut StopAt(700)).expect_err("interrupted");
+    let err = bco_rl::train(&mut run, &cfg, &mut StopAt(700)).expect_err("interrupted");
     assert!(matches!(err, bco_rl::Error::Interrupted(700)), "{err}");
     drop(run); // the interrupted process ends, and with it its lock on the run directory
     train(&b, &cfg);
@@ -325,7 +326,7 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         train(&a, &cfg);
         let mut run = ExpertRun::open(&b, &cfg).expect("open");
         run.threads = Some(1);
-        let err = bco_rl::train(&mut run, &mut StopAt(1000)).expect_err("interrupted");
+        let err = bco_rl::train(&mut run, &cfg, &mut StopAt(1000)).expect_err("interrupted");
         assert!(matches!(err, bco_rl::Error::Interrupted(1024)), "{err}");
         drop(run); // the interrupted process ends, and with it its lock on the run directory
         train(&b, &cfg);

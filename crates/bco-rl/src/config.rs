@@ -1,0 +1,267 @@
+//! The expert run's config (`config.toml`): the loop's settings and the chosen algorithm's
+//! section, resolved and checked before a run directory is made; opening a run directory for
+//! it. Apart from `run.rs` so that the run directory does not import the algorithms that
+//! import it.
+
+use std::path::Path;
+
+use bco_run::{Reopen, run_error};
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::dqn::DqnConfig;
+use crate::ppo::PpoConfig;
+use crate::run::{ExpertAlgo, ExpertRun, RunSettings};
+use crate::sac::SacConfig;
+
+/// `config.toml` of an expert run: the loop's settings and the chosen algorithm's section
+/// (the others are dropped when it is resolved, so that the file records what ran).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExpertConfig {
+    #[serde(default)]
+    pub algo: ExpertAlgo,
+    #[serde(default)]
+    pub env: String,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default = "defaults::total_steps")]
+    pub total_steps: u64,
+    /// Environment steps between deterministic evaluations (a multiple of `log_interval`).
+    #[serde(default = "defaults::eval_freq")]
+    pub eval_freq: u64,
+    #[serde(default = "defaults::eval_episodes")]
+    pub eval_episodes: usize,
+    /// Environment steps between checkpoints (taken at the next episode end).
+    #[serde(default = "defaults::checkpoint_freq")]
+    pub checkpoint_freq: u64,
+    /// Environment steps between rows of `progress.csv`.
+    #[serde(default = "defaults::log_interval")]
+    pub log_interval: u64,
+    pub sac: Option<SacConfig>,
+    pub dqn: Option<DqnConfig>,
+    pub ppo: Option<PpoConfig>,
+}
+
+/// The loop's defaults (Stable-Baselines3's and rl-zoo's).
+mod defaults {
+    pub fn total_steps() -> u64 {
+        1_000_000
+    }
+    pub fn eval_freq() -> u64 {
+        10_000
+    }
+    pub fn eval_episodes() -> usize {
+        10
+    }
+    pub fn checkpoint_freq() -> u64 {
+        50_000
+    }
+    pub fn log_interval() -> u64 {
+        1_000
+    }
+}
+
+impl Default for ExpertConfig {
+    /// SAC's defaults, no env yet.
+    fn default() -> Self {
+        Self::new(ExpertAlgo::Sac, "")
+    }
+}
+
+/// The chosen algorithm's config.
+pub enum AlgoConfig<'a> {
+    Sac(&'a SacConfig),
+    Dqn(&'a DqnConfig),
+    Ppo(&'a PpoConfig),
+}
+
+impl ExpertConfig {
+    /// The defaults for `algo` on `env`.
+    pub fn new(algo: ExpertAlgo, env: &str) -> Self {
+        Self {
+            algo,
+            env: env.to_string(),
+            seed: 0,
+            total_steps: defaults::total_steps(),
+            eval_freq: defaults::eval_freq(),
+            eval_episodes: defaults::eval_episodes(),
+            checkpoint_freq: defaults::checkpoint_freq(),
+            log_interval: defaults::log_interval(),
+            sac: None,
+            dqn: None,
+            ppo: None,
+        }
+        .resolved()
+    }
+
+    /// Fill the chosen algorithm's section with its defaults and drop the others.
+    pub fn resolved(mut self) -> Self {
+        let (sac, dqn, ppo) = (self.sac.take(), self.dqn.take(), self.ppo.take());
+        match self.algo {
+            ExpertAlgo::Sac => self.sac = Some(sac.unwrap_or_default()),
+            ExpertAlgo::Dqn => self.dqn = Some(dqn.unwrap_or_default()),
+            ExpertAlgo::Ppo => self.ppo = Some(ppo.unwrap_or_default()),
+        }
+        self
+    }
+
+    /// Change the algorithm (`--algo` over a config file's): its section starts from its
+    /// defaults unless the file has one.
+    pub fn with_algo(mut self, algo: ExpertAlgo) -> Self {
+        self.algo = algo;
+        self.resolved()
+    }
+
+    /// The chosen algorithm's section.
+    pub fn algo_config(&self) -> AlgoConfig<'_> {
+        static SAC: std::sync::LazyLock<SacConfig> = std::sync::LazyLock::new(SacConfig::default);
+        static DQN: std::sync::LazyLock<DqnConfig> = std::sync::LazyLock::new(DqnConfig::default);
+        static PPO: std::sync::LazyLock<PpoConfig> = std::sync::LazyLock::new(PpoConfig::default);
+        match self.algo {
+            ExpertAlgo::Sac => AlgoConfig::Sac(self.sac.as_ref().unwrap_or(&SAC)),
+            ExpertAlgo::Dqn => AlgoConfig::Dqn(self.dqn.as_ref().unwrap_or(&DQN)),
+            ExpertAlgo::Ppo => AlgoConfig::Ppo(self.ppo.as_ref().unwrap_or(&PPO)),
+        }
+    }
+
+    /// Set the random steps before learning starts (`--learning-starts`): SAC's and DQN's.
+    pub fn set_learning_starts(&mut self, n: usize) -> Result<(), Error> {
+        match self.algo {
+            ExpertAlgo::Sac => {
+                self.sac
+                    .get_or_insert_with(Default::default)
+                    .learning_starts = n
+            }
+            ExpertAlgo::Dqn => {
+                self.dqn
+                    .get_or_insert_with(Default::default)
+                    .learning_starts = n
+            }
+            ExpertAlgo::Ppo => {
+                return Err(Error::Config(
+                    "ppo does not take --learning-starts (an on-policy learner learns from its first rollout)".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Set the burn device of the chosen algorithm's networks (`--device`).
+    pub fn set_device(&mut self, device: &str) {
+        match self.algo {
+            ExpertAlgo::Sac => self.sac.get_or_insert_with(Default::default).device = device.into(),
+            ExpertAlgo::Dqn => self.dqn.get_or_insert_with(Default::default).device = device.into(),
+            ExpertAlgo::Ppo => self.ppo.get_or_insert_with(Default::default).device = device.into(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: String| Err(Error::Config(s));
+        let env = bco_envs::spec(&self.env)?.make();
+        // Checked here, before a run directory is made for a config that cannot run.
+        match (self.algo, env.action_space()) {
+            (ExpertAlgo::Sac, space) if !matches!(space, bco_envs::Space::Box { .. }) => {
+                return bad(format!(
+                    "SAC needs a continuous (Box) action space; {} has {space:?}; use --algo dqn or ppo",
+                    self.env
+                ));
+            }
+            (ExpertAlgo::Dqn, space) if !matches!(space, bco_envs::Space::Discrete { .. }) => {
+                return bad(format!(
+                    "DQN needs a discrete action space; {} has {space:?}; use --algo sac or ppo",
+                    self.env
+                ));
+            }
+            _ => {}
+        }
+        if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
+            return bad("log_interval, eval_freq and checkpoint_freq must be at least 1".into());
+        }
+        if !self.eval_freq.is_multiple_of(self.log_interval) {
+            return bad(format!(
+                "eval_freq ({}) must be a multiple of log_interval ({})",
+                self.eval_freq, self.log_interval
+            ));
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1".into());
+        }
+        match self.algo_config() {
+            AlgoConfig::Sac(c) => c.validate(),
+            AlgoConfig::Ppo(c) => c.validate(),
+            AlgoConfig::Dqn(c) => c.validate(),
+        }
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Parse a config file (the chosen algorithm's section filled in, the others dropped).
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, Error> {
+        toml::from_str::<Self>(text)
+            .map(Self::resolved)
+            .map_err(|e| Error::Run {
+                path: path.to_path_buf(),
+                why: format!("malformed expert config: {e}"),
+            })
+    }
+}
+
+impl ExpertConfig {
+    /// The loop's settings.
+    pub fn settings(&self) -> RunSettings {
+        RunSettings {
+            algo: self.algo,
+            env: self.env.clone(),
+            seed: self.seed,
+            total_steps: self.total_steps,
+            eval_freq: self.eval_freq,
+            eval_episodes: self.eval_episodes,
+            checkpoint_freq: self.checkpoint_freq,
+            log_interval: self.log_interval,
+        }
+    }
+}
+
+/// What to compare when reopening: everything but `total_steps`, which may grow.
+fn comparable(c: &ExpertConfig) -> ExpertConfig {
+    ExpertConfig {
+        total_steps: 0,
+        ..c.clone()
+    }
+}
+
+impl ExpertRun {
+    /// Create `path` for `config`, or reopen it to resume: it must hold a run of the same
+    /// config (`total_steps` aside).
+    pub fn open(path: &Path, config: &ExpertConfig) -> Result<Self, Error> {
+        let config = &config.clone().resolved();
+        config.validate()?;
+        let config_path = path.join(bco_run::CONFIG);
+        ExpertRun::create(path, config.settings(), &config.to_toml(), |text| {
+            let existing = ExpertConfig::from_toml(text, &config_path)?;
+            if existing.total_steps > config.total_steps {
+                return Err(run_error(
+                    path,
+                    format!(
+                        "holds an expert run of {} steps; total_steps may grow but not shrink (asked: {}); use another --out for the shorter run",
+                        existing.total_steps, config.total_steps
+                    ),
+                ));
+            }
+            if comparable(&existing) != comparable(config) {
+                return Err(run_error(
+                    path,
+                    "holds an expert run with a different config (see its config.toml); use another --out, or the same settings to resume it",
+                ));
+            }
+            Ok(if existing == *config {
+                Reopen::Same
+            } else {
+                Reopen::Grown
+            })
+        })
+    }
+}
