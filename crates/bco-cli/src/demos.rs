@@ -161,7 +161,13 @@ fn refuse_overwrite(path: &Path, force: bool) -> Result<()> {
     let exists = if is_npz(path) {
         path.exists()
     } else {
+        // A save killed between its two renames leaves the dataset in `.data.old` (the next
+        // load puts it back): a dataset all the same.
         path.join("data").join("main_data.hdf5").exists()
+            || path
+                .join(bco_demos::minari::OLD_DIR)
+                .join("main_data.hdf5")
+                .exists()
     };
     if exists && !force {
         bail!(

@@ -381,6 +381,27 @@ fn demos_collect_info_convert_round_trip() {
     let info_again: serde_json::Value =
         serde_json::from_str(&ok(&["demos", "info", demos_s, "--json"])).unwrap();
     assert_eq!(info_again, info);
+    // A save killed between its two renames left the dataset in `.data.old`: still refused.
+    let parked = dir.path().join("parked");
+    std::fs::create_dir_all(&parked).unwrap();
+    let parked_s = parked.to_str().unwrap();
+    std::fs::rename(demos.join("data"), parked.join(".data.old")).unwrap();
+    fails(
+        &[
+            "demos",
+            "collect",
+            "--env",
+            "MountainCar-v0",
+            "--expert",
+            "scripted",
+            "--episodes",
+            "2",
+            "--out",
+            parked_s,
+        ],
+        &["already holds a dataset", "--force"],
+    );
+    std::fs::rename(parked.join(".data.old"), demos.join("data")).unwrap();
 
     // To the Stable-Baselines format and back.
     let npz = dir.path().join("demos.npz");
