@@ -127,19 +127,9 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     execute(&config, &args.out)
 }
 
-/// Say so on stderr where the learner rounds its step budget up (PPO, GAIL and GAIfO take
-/// whole iterations of rollouts), with the steps it will take.
+/// Say so on stderr where the learner rounds its step budget up, with the steps it will take.
 fn note_rounding(config: &ExperimentConfig) {
-    let note = match config.algo {
-        Algo::Gail => config.gail.as_ref().and_then(|c| c.0.rounding_note("gail")),
-        Algo::Gaifo => config
-            .gaifo
-            .as_ref()
-            .and_then(|c| c.0.rounding_note("gaifo")),
-        Algo::Ppo => config.ppo.as_ref().and_then(|c| c.rounding_note()),
-        _ => None,
-    };
-    if let Some(note) = note {
+    if let Some(note) = config.rounding_note() {
         eprintln!("note: {note}");
     }
 }

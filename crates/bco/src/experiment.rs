@@ -198,6 +198,17 @@ impl ExperimentConfig {
     pub fn set_eval_episodes(&mut self, n: usize) {
         self.learner_mut().set_eval_episodes(n)
     }
+
+    /// What to tell the user where the learner rounds its step budget up (PPO, GAIL and
+    /// GAIfO take whole iterations of rollouts): the steps it will take.
+    pub fn rounding_note(&self) -> Option<String> {
+        match self.algo {
+            Algo::Gail => self.gail.as_ref().and_then(|c| c.0.rounding_note("gail")),
+            Algo::Gaifo => self.gaifo.as_ref().and_then(|c| c.0.rounding_note("gaifo")),
+            Algo::Ppo => self.ppo.as_ref().and_then(|c| c.rounding_note()),
+            _ => None,
+        }
+    }
 }
 
 /// Compare configs on what changes results (`threads` does not).

@@ -180,7 +180,9 @@ pub fn policy_return(
     Ok(stats)
 }
 
-fn cache_dir() -> Option<PathBuf> {
+/// Where bco caches what it measures once: `$BCO_CACHE_DIR`, else `$XDG_CACHE_HOME/bco`, else
+/// `~/.cache/bco`.
+pub fn cache_dir() -> Option<PathBuf> {
     if let Some(d) = std::env::var_os("BCO_CACHE_DIR") {
         return Some(PathBuf::from(d));
     }

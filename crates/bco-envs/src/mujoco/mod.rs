@@ -52,13 +52,27 @@ use sim::Sim;
 
 use crate::EnvError;
 
-/// The model directory: `$BCO_MUJOCO_MODELS`; else, when it exists,
-/// `PREFIX/share/bco/mujoco/models` for a binary at `PREFIX/bin/` (where `tools/install.sh`
-/// puts the XMLs, so that an installed `bco` does not need the clone); else the workspace's
-/// `third_party/mujoco/models`.
+/// The directory a host program chose with [`set_models_dir`].
+static CHOSEN_MODELS_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// Choose the model directory for this process, below `$BCO_MUJOCO_MODELS` and above the
+/// defaults of [`models_dir`]. The Python package calls it on import with Gymnasium's own
+/// `gymnasium/envs/mujoco/assets` (the same XMLs), since a Python extension has no
+/// `PREFIX/bin`. The first choice stands: a later call returns `false` and changes nothing.
+pub fn set_models_dir(dir: PathBuf) -> bool {
+    CHOSEN_MODELS_DIR.set(dir).is_ok()
+}
+
+/// The model directory: `$BCO_MUJOCO_MODELS`; else the one chosen by [`set_models_dir`]; else,
+/// when it exists, `PREFIX/share/bco/mujoco/models` for a binary at `PREFIX/bin/` (where
+/// `tools/install.sh` puts the XMLs, so that an installed `bco` does not need the clone); else
+/// the workspace's `third_party/mujoco/models`.
 pub fn models_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("BCO_MUJOCO_MODELS") {
         return PathBuf::from(dir);
+    }
+    if let Some(dir) = CHOSEN_MODELS_DIR.get() {
+        return dir.clone();
     }
     let installed = std::env::current_exe()
         .ok()

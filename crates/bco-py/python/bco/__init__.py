@@ -1,0 +1,45 @@
+"""bco: behavioral cloning from observation (BCO*, Robertson & Walter, CoRL 2020) and its
+baselines, with a Rust core.
+
+``import bco`` registers bco's environments with Gymnasium as ``bco/ID``. Then:
+
+- environments: ``gymnasium.make("bco/MountainCar-v0")``, :func:`make_vec`;
+- demonstrations: :class:`Demonstrations` (Minari folders and objects, NumPy episodes);
+- learners: :func:`train` (BC, BCO, BCO*, GAIL, GAIfO, Value-DICE, PPO), giving a :class:`Run`;
+- policies: :class:`Policy` with Stable-Baselines3's ``predict``.
+"""
+
+import os as _os
+
+import gymnasium as _gym
+
+from bco import _bco
+
+# The MuJoCo envs read Gymnasium 1.4's model XMLs from the installed gymnasium
+# ($BCO_MUJOCO_MODELS still wins).
+_bco.set_models_dir(
+    _os.path.join(_os.path.dirname(_gym.__file__), "envs", "mujoco", "assets")
+)
+
+from bco.demonstrations import Demonstrations, Episode  # noqa: E402
+from bco.envs import BcoEnv, BcoVectorEnv, env_ids, make_vec  # noqa: E402
+from bco.policy import Policy  # noqa: E402
+from bco.train import Run, algorithms, train  # noqa: E402
+from bco.envs import _register  # noqa: E402
+
+_register()
+
+__version__ = _bco.__version__
+
+__all__ = [
+    "BcoEnv",
+    "BcoVectorEnv",
+    "Demonstrations",
+    "Episode",
+    "Policy",
+    "Run",
+    "algorithms",
+    "env_ids",
+    "make_vec",
+    "train",
+]

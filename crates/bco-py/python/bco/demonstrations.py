@@ -1,0 +1,203 @@
+"""Demonstration datasets: Minari folders (the files ``bco demos`` reads and writes), Minari
+dataset objects, or NumPy arrays of a user's own logs."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Optional, Union
+
+import numpy as np
+
+from bco import _bco
+
+__all__ = ["Demonstrations", "Episode"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode: ``T + 1`` observations and ``T`` of everything else, as Minari's."""
+
+    observations: np.ndarray
+    """(T + 1, obs_dim) float32."""
+    actions: Optional[np.ndarray]
+    """(T,) int64 (Discrete) or (T, act_dim) float32 (Box); None for observation-only data."""
+    rewards: np.ndarray
+    """(T,) float64."""
+    terminations: np.ndarray
+    """(T,) bool."""
+    truncations: np.ndarray
+    """(T,) bool."""
+    seed: Optional[int] = None
+    """The seed of the episode's reset, where known."""
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+
+def _field(episode: Any, name: str) -> Any:
+    if isinstance(episode, Mapping):
+        return episode.get(name)
+    return getattr(episode, name, None)
+
+
+class Demonstrations:
+    """A set of demonstrations of one environment.
+
+    Make one with :meth:`load` (a Minari dataset folder), :meth:`from_minari` (a
+    ``minari.MinariDataset``) or :meth:`from_episodes` (NumPy arrays); give it to
+    :func:`bco.train` as ``demos``.
+    """
+
+    def __init__(self, core: "_bco.DatasetCore", path: Optional[Path] = None) -> None:
+        self._core = core
+        self._path = path
+
+    @classmethod
+    def load(cls, path: PathLike) -> "Demonstrations":
+        """A Minari dataset folder: ``path/data/main_data.hdf5`` and ``metadata.json``."""
+        path = Path(path)
+        return cls(_bco.DatasetCore.load(str(path)), path)
+
+    @classmethod
+    def from_episodes(
+        cls,
+        env_id: str,
+        episodes: Iterable[Any],
+        *,
+        dataset_id: Optional[str] = None,
+        algorithm_name: Optional[str] = None,
+        author: Optional[str] = None,
+        description: Optional[str] = None,
+    ) -> "Demonstrations":
+        """Episodes of ``env_id`` from arrays: each a mapping (or an object with attributes)
+        with ``observations`` (T + 1, obs_dim) and optionally ``actions`` (T,) or (T, dim),
+        ``rewards`` (T,), ``terminations`` and ``truncations`` (T,). Without actions an episode
+        is observation-only; without rewards its return is 0 (then normalize with
+        ``expert="scripted"``, or give the rewards); without flags it ends truncated.
+        """
+        from bco.envs import _bare_id
+
+        arrays = []
+        for e in episodes:
+            obs = _field(e, "observations")
+            if obs is None:
+                raise ValueError("every episode needs `observations`, an array (T + 1, obs_dim)")
+            arrays.append(
+                {
+                    "observations": np.asarray(obs, dtype=np.float32),
+                    "actions": _field(e, "actions"),
+                    "rewards": _field(e, "rewards"),
+                    "terminations": _field(e, "terminations"),
+                    "truncations": _field(e, "truncations"),
+                }
+            )
+        core = _bco.DatasetCore.from_episodes(
+            _bare_id(env_id), arrays, dataset_id, algorithm_name, author, description
+        )
+        return cls(core)
+
+    @classmethod
+    def from_minari(cls, dataset: Any) -> "Demonstrations":
+        """A ``minari.MinariDataset`` (any of Minari's storage backends), actions and all."""
+        from bco.envs import _bare_id
+
+        spec = getattr(dataset, "env_spec", None) or dataset.spec.env_spec
+        if spec is None:
+            raise ValueError(
+                "this Minari dataset records no environment spec: use "
+                "Demonstrations.from_episodes(env_id, dataset.iterate_episodes())"
+            )
+        dataset_id = getattr(getattr(dataset, "spec", None), "dataset_id", None)
+        return cls.from_episodes(
+            _bare_id(spec.id), dataset.iterate_episodes(), dataset_id=dataset_id
+        )
+
+    def save(self, path: PathLike) -> "Demonstrations":
+        """Write a Minari dataset folder (replacing what was there in one atomic step);
+        returns the demonstrations read from there."""
+        self._core.save(str(path))
+        return Demonstrations(self._core, Path(path))
+
+    @property
+    def path(self) -> Optional[Path]:
+        """The folder these were loaded from or saved to, if any."""
+        return self._path
+
+    @property
+    def env_id(self) -> str:
+        return self._core.env_id
+
+    @property
+    def dataset_id(self) -> str:
+        return self._core.dataset_id
+
+    @property
+    def total_steps(self) -> int:
+        return self._core.total_steps
+
+    @property
+    def returns(self) -> np.ndarray:
+        """Each episode's undiscounted return."""
+        return np.asarray(self._core.returns, dtype=np.float64)
+
+    @property
+    def is_labeled(self) -> bool:
+        """Every episode has its actions."""
+        return self._core.is_labeled
+
+    def without_actions(self) -> "Demonstrations":
+        """The observation-only version (the paper's D_demo)."""
+        return Demonstrations(self._core.without_actions())
+
+    def head(self, n: int) -> "Demonstrations":
+        """The first ``n`` episodes."""
+        return Demonstrations(self._core.head(n))
+
+    def __len__(self) -> int:
+        return len(self._core)
+
+    def __getitem__(self, i: int) -> Episode:
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(f"episode {i} of {len(self)}")
+        return Episode(**self._core.episode(i))
+
+    def __iter__(self) -> Iterator[Episode]:
+        return (self[i] for i in range(len(self)))
+
+    def __repr__(self) -> str:
+        where = f", path={str(self._path)!r}" if self._path else ""
+        return (
+            f"Demonstrations(env_id={self.env_id!r}, episodes={len(self)}, "
+            f"steps={self.total_steps}, labeled={self.is_labeled}{where})"
+        )
+
+    def _content_key(self) -> str:
+        """A digest of every array, naming where in-memory demonstrations are cached."""
+        h = hashlib.sha256(self.env_id.encode())
+        for e in self:
+            for a in (e.observations, e.actions, e.rewards, e.terminations, e.truncations):
+                h.update(b"-" if a is None else np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:20]
+
+    def _on_disk(self) -> Path:
+        """A folder holding these demonstrations: theirs, or one under bco's cache named by
+        their content (so that the same data gives the same run config, and resumes)."""
+        if self._path is not None:
+            return self._path
+        cache = _bco.cache_dir()
+        if cache is None:
+            raise ValueError(
+                "these demonstrations are in memory and there is no cache directory "
+                "(no HOME): save them first, demos = demos.save(path)"
+            )
+        folder = Path(cache) / "demonstrations" / f"{self.env_id}-{self._content_key()}"
+        if not (folder / "data" / "metadata.json").exists():
+            self._core.save(str(folder))
+        return folder

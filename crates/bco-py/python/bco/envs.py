@@ -1,0 +1,243 @@
+"""bco's environments as Gymnasium environments: ``BcoEnv`` (a ``gymnasium.Env``) and
+``BcoVectorEnv`` (a ``gymnasium.vector.VectorEnv`` that steps its sub-environments in Rust).
+
+Importing :mod:`bco` registers every environment of ``bco envs`` as ``bco/ID``::
+
+    env = gymnasium.make("bco/CartPole-v1")          # Gymnasium's TimeLimit and checkers
+    venv = gymnasium.make_vec("bco/HalfCheetah-v5", num_envs=16)
+    venv = bco.make_vec("bco/HalfCheetah-v5", num_envs=16, num_threads=2)
+
+They are Gymnasium-exact: from the same physical state, with the same actions, they give
+Gymnasium's observations (float32), rewards and flags. Two differences: their random starts
+draw from bco's own generator (ChaCha8), so ``reset(seed=s)`` starts elsewhere than
+Gymnasium's env with the same seed; and an env never seeded behaves as if seeded with 0
+(sub-environment ``i`` of a vector env: with ``i``), so that runs are reproducible.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+import gymnasium as gym
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from bco import _bco
+
+__all__ = ["BcoEnv", "BcoVectorEnv", "make_vec", "env_ids", "NAMESPACE"]
+
+#: The Gymnasium namespace of bco's environments.
+NAMESPACE = "bco"
+
+
+def _space(d: dict) -> gym.Space:
+    if d["type"] == "Discrete":
+        return spaces.Discrete(d["n"])
+    shape = tuple(d["shape"])
+    return spaces.Box(
+        low=np.asarray(d["low"], dtype=np.float32).reshape(shape),
+        high=np.asarray(d["high"], dtype=np.float32).reshape(shape),
+        shape=shape,
+        dtype=np.float32,
+    )
+
+
+def _bare_id(env_id: str) -> str:
+    """``bco/CartPole-v1`` or ``CartPole-v1`` -> ``CartPole-v1``."""
+    prefix = NAMESPACE + "/"
+    return env_id[len(prefix):] if env_id.startswith(prefix) else env_id
+
+
+def _check_seed(seed: Optional[int]) -> Optional[int]:
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative int or None, not {seed!r}")
+    return int(seed)
+
+
+def _check_render_mode(render_mode: Optional[str]) -> None:
+    if render_mode is not None:
+        raise ValueError(
+            f"bco's environments do not render (render_mode={render_mode!r}): "
+            "use render_mode=None, or Gymnasium's own env to watch an episode"
+        )
+
+
+def _check_options(options: Optional[dict]) -> None:
+    if options:
+        raise ValueError(
+            f"bco's environments take no reset options (got {sorted(options)}); "
+            "to start from a given state use env.unwrapped.state = ... (classic control) "
+            "or env.unwrapped.set_state(qpos, qvel) (MuJoCo)"
+        )
+
+
+class BcoEnv(gym.Env):
+    """One of bco's environments, stepped in Rust.
+
+    Made by ``gymnasium.make("bco/ID")``, which adds the registered time limit; made
+    directly (``BcoEnv("CartPole-v1")``) it has none unless ``max_episode_steps`` is given.
+
+    Classic-control envs expose Gymnasium's ``unwrapped.state`` (a float64 array, settable);
+    MuJoCo envs ``set_state(qpos, qvel)``, ``qpos``, ``qvel`` and ``state_vector()``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        env_id: str,
+        render_mode: Optional[str] = None,
+        max_episode_steps: Optional[int] = None,
+    ) -> None:
+        _check_render_mode(render_mode)
+        self.env_id = _bare_id(env_id)
+        self._core = _bco.EnvCore(self.env_id, max_episode_steps)
+        self.observation_space = _space(self._core.observation_space)
+        self.action_space = _space(self._core.action_space)
+        self.render_mode = None
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict] = None
+    ) -> tuple[np.ndarray, dict]:
+        seed = _check_seed(seed)
+        super().reset(seed=seed)
+        _check_options(options)
+        return self._core.reset(seed), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        return self._core.step(action)
+
+    def _physical(self, key: str) -> np.ndarray:
+        state = self._core.get_state()
+        if key not in state:
+            kind = "MuJoCo" if "qpos" in state else "classic-control"
+            raise AttributeError(f"{self.env_id} is a {kind} env: it has no {key}")
+        return state[key]
+
+    @property
+    def state(self) -> np.ndarray:
+        """The exact physical state of a classic-control env (float64), as Gymnasium's."""
+        return self._physical("state")
+
+    @state.setter
+    def state(self, value: Sequence[float]) -> None:
+        self._physical("state")
+        self._core.set_state([float(x) for x in np.asarray(value, dtype=np.float64).ravel()])
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """A MuJoCo env's joint positions (a copy)."""
+        return self._physical("qpos")
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """A MuJoCo env's joint velocities (a copy)."""
+        return self._physical("qvel")
+
+    def state_vector(self) -> np.ndarray:
+        """``concatenate([qpos, qvel])``, as Gymnasium's MuJoCo envs."""
+        return np.concatenate([self.qpos, self.qvel])
+
+    def set_state(self, qpos: Sequence[float], qvel: Sequence[float]) -> np.ndarray:
+        """Put a MuJoCo env in the state ``(qpos, qvel)``; returns the observation there."""
+        self._physical("qpos")
+        return self._core.set_state(
+            [float(x) for x in np.asarray(qpos, dtype=np.float64).ravel()],
+            [float(x) for x in np.asarray(qvel, dtype=np.float64).ravel()],
+        )
+
+
+class BcoVectorEnv(VectorEnv):
+    """``num_envs`` copies of one of bco's environments, stepped in Rust.
+
+    Steps release the GIL; MuJoCo envs step on ``num_threads`` threads (default: all cores).
+    Autoreset is Gymnasium 1.x's next-step mode: after a sub-env's episode ends, its next
+    ``step`` resets it, ignores its action, and returns the first observation with reward 0
+    and both flags false. ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``, as
+    ``SyncVectorEnv`` does. Each step returns new arrays, written in place by the sub-envs.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        env_id: str,
+        num_envs: int = 1,
+        num_threads: Optional[int] = None,
+        max_episode_steps: Optional[int] = None,
+        render_mode: Optional[str] = None,
+    ) -> None:
+        _check_render_mode(render_mode)
+        self.env_id = _bare_id(env_id)
+        self._core = _bco.VecEnvCore(self.env_id, num_envs, num_threads, max_episode_steps)
+        self.num_envs = num_envs
+        self.single_observation_space = _space(self._core.observation_space)
+        self.single_action_space = _space(self._core.action_space)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.render_mode = None
+        self._seeded = False
+
+    def reset(
+        self,
+        *,
+        seed: Optional[Union[int, Sequence[Optional[int]]]] = None,
+        options: Optional[dict] = None,
+    ) -> tuple[np.ndarray, dict]:
+        _check_options(options)
+        if seed is None:
+            seeds = [None] * self.num_envs if self._seeded else list(range(self.num_envs))
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [_check_seed(seed + i) for i in range(self.num_envs)]
+        else:
+            seeds = [_check_seed(s) for s in seed]
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs: give one per env")
+        if seed is not None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(
+                next((s for s in seeds if s is not None), None)
+            )
+        self._seeded = True
+        return self._core.reset(seeds), {}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        obs, rewards, terminated, truncated = self._core.step(actions)
+        return obs, rewards, terminated, truncated, {}
+
+
+def make_vec(
+    env_id: str,
+    num_envs: int = 1,
+    num_threads: Optional[int] = None,
+    max_episode_steps: Optional[int] = None,
+) -> BcoVectorEnv:
+    """A vector env of ``num_envs`` copies of ``env_id`` (``bco/ID`` or ``ID``), stepped in
+    Rust on ``num_threads`` threads (default: all cores)."""
+    return BcoVectorEnv(env_id, num_envs, num_threads, max_episode_steps)
+
+
+def env_ids() -> list[str]:
+    """The ids of bco's environments, without the ``bco/`` prefix."""
+    return [s["id"] for s in _bco.env_specs()]
+
+
+def _register() -> None:
+    """Register every env as ``bco/ID`` (once per process)."""
+    for s in _bco.env_specs():
+        gym_id = f"{NAMESPACE}/{s['id']}"
+        if gym_id in gym.registry:
+            continue
+        gym.register(
+            id=gym_id,
+            entry_point="bco.envs:BcoEnv",
+            vector_entry_point="bco.envs:BcoVectorEnv",
+            kwargs={"env_id": s["id"]},
+            max_episode_steps=s["max_episode_steps"],
+            reward_threshold=s["reward_threshold"],
+        )

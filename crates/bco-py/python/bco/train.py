@@ -1,0 +1,143 @@
+"""Learners: :func:`train` runs what ``bco train`` runs, in the same run directory."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import warnings
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from bco import _bco
+from bco.demonstrations import Demonstrations
+from bco.policy import Policy
+
+__all__ = ["train", "Run", "algorithms"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def algorithms() -> list[str]:
+    """The learners ``train`` takes (``bco train --algo``)."""
+    return list(_bco.algorithms())
+
+
+def _number(text: str) -> Any:
+    if text == "":
+        return None
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+class Run:
+    """A run directory: ``config.toml``, ``progress.csv``, ``summary.json``, ``checkpoints/``."""
+
+    def __init__(self, path: PathLike) -> None:
+        self.path = Path(path)
+        if not (self.path / "config.toml").is_file():
+            raise FileNotFoundError(f"{self.path} holds no config.toml: not a bco run directory")
+
+    @property
+    def config(self) -> dict:
+        """The resolved config (every default written out), as ``config.toml`` has it."""
+        return json.loads(_bco.read_config(str(self.path / "config.toml")))
+
+    @property
+    def progress(self) -> list[dict]:
+        """The rows of ``progress.csv``, one per iteration, numbers as numbers."""
+        with open(self.path / "progress.csv", newline="") as f:
+            return [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+    @property
+    def summary(self) -> dict:
+        """``summary.json``: the final and best normalized reward, the constants, timings."""
+        with open(self.path / "summary.json") as f:
+            return json.load(f)
+
+    @property
+    def normalized_reward(self) -> float:
+        """The last iteration's normalized reward."""
+        return float(self.progress[-1]["normalized_reward"])
+
+    @property
+    def policy(self) -> Policy:
+        """The final policy, ``checkpoints/policy.safetensors``."""
+        return Policy.load(self.path / "checkpoints" / "policy.safetensors")
+
+    @property
+    def best_policy(self) -> Policy:
+        """The best evaluated policy, ``checkpoints/policy_best.safetensors``."""
+        return Policy.load(self.path / "checkpoints" / "policy_best.safetensors")
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.path)!r})"
+
+
+def train(
+    algo: str,
+    env: str,
+    demos: Union[PathLike, Demonstrations],
+    labeled: int = 1,
+    seed: int = 0,
+    out: Optional[PathLike] = None,
+    config: Optional[dict] = None,
+    *,
+    demonstrations: Optional[int] = None,
+    expert: str = "demos",
+    expert_epsilon: Optional[float] = None,
+    eval_episodes: Optional[int] = None,
+    steps: Optional[int] = None,
+    max_iterations: Optional[int] = None,
+    threads: Optional[int] = None,
+    verbose: int = 1,
+) -> Run:
+    """Run (or resume) one experiment, as ``bco train`` does, and return its run directory.
+
+    ``algo``: one of :func:`algorithms` (``bc``, ``bco``, ``bco-star``, ``gail``, ``gaifo``,
+    ``value-dice``, ``ppo``). ``env``: ``ID`` or ``bco/ID``. ``demos``: a Minari dataset folder
+    or :class:`Demonstrations` (in-memory ones are saved once under bco's cache, named by
+    their content). ``labeled``: K, the demonstrations that keep their actions (D0).
+    ``out``: the run directory (default ``runs/<algo>-<env>-seed<seed>``); calling again with
+    the same arguments resumes it, a different config there is refused. ``config``: sections
+    and keys of a ``bco run`` TOML file, merged over the defaults, e.g.
+    ``{"bco_star": {"max_iterations": 5}}``; a key the learner does not take is a KeyError.
+    The keyword arguments are ``bco train``'s flags. ``verbose``: 0 silent, 1 a line per
+    iteration on stderr, 2 also each phase.
+
+    Training runs in Rust with the GIL released; Ctrl-C stops it within about a second with
+    KeyboardInterrupt, and the run resumes from its last finished iteration.
+    """
+    from bco.envs import _bare_id
+
+    if isinstance(demos, Demonstrations):
+        demos_path = demos._on_disk()
+    else:
+        demos_path = Path(demos)
+    env = _bare_id(env)
+    if out is None:
+        out = Path("runs") / f"{algo}-{env}-seed{seed}"
+    path, note, _ = _bco.train(
+        algo,
+        env,
+        str(demos_path),
+        str(out),
+        labeled,
+        seed,
+        None if config is None else json.dumps(config),
+        demonstrations=demonstrations,
+        expert=expert,
+        expert_epsilon=expert_epsilon,
+        eval_episodes=eval_episodes,
+        steps=steps,
+        max_iterations=max_iterations,
+        threads=threads,
+        verbose=verbose,
+    )
+    if note:
+        warnings.warn(note, stacklevel=2)
+    return Run(path)

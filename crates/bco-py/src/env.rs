@@ -1,0 +1,498 @@
+//! Environments for Python: `EnvCore` (one env, behind `bco.envs.BcoEnv`, a `gymnasium.Env`)
+//! and `VecEnvCore` (many, behind `bco.envs.BcoVectorEnv`, a `gymnasium.vector.VectorEnv`).
+
+use std::sync::Mutex;
+
+use bco_envs::{Action, Env, EnvError, PhysicalState, Space, TimeLimit};
+use numpy::ndarray::Array2;
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use rayon::prelude::*;
+
+use crate::{guard, to_py};
+
+/// Every registered env, for `bco`'s registration with Gymnasium: a list of dicts with `id`,
+/// `max_episode_steps`, `reward_threshold`, `observation_space`, `action_space`, `mujoco`.
+#[pyfunction]
+pub fn env_specs(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let list = PyList::empty(py);
+    for spec in bco_envs::registry() {
+        let d = PyDict::new(py);
+        d.set_item("id", spec.id)?;
+        d.set_item("max_episode_steps", spec.max_episode_steps)?;
+        d.set_item("reward_threshold", spec.reward_threshold)?;
+        d.set_item("mujoco", bco_envs::mujoco::is_mujoco(spec.id))?;
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
+/// Where the MuJoCo model XMLs are (the Python package passes Gymnasium's own assets
+/// folder); `$BCO_MUJOCO_MODELS` still comes first. Returns whether this choice took effect.
+#[pyfunction]
+pub fn set_models_dir(dir: std::path::PathBuf) -> bool {
+    bco_envs::mujoco::set_models_dir(dir)
+}
+
+/// A space as a dict the Python side turns into a `gymnasium.spaces` object.
+fn space_dict<'py>(py: Python<'py>, space: &Space) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    match space {
+        Space::Discrete { n } => {
+            d.set_item("type", "Discrete")?;
+            d.set_item("n", *n)?;
+        }
+        Space::Box { low, high, shape } => {
+            d.set_item("type", "Box")?;
+            d.set_item("low", PyArray1::from_slice(py, low))?;
+            d.set_item("high", PyArray1::from_slice(py, high))?;
+            d.set_item("shape", shape.clone())?;
+        }
+    }
+    Ok(d)
+}
+
+/// An env of `id` inside a time limit of `max_episode_steps`, or without one (`None`: under
+/// `gym.make`, which adds Gymnasium's own `TimeLimit`); or a clear error.
+fn new_env(id: &str, max_episode_steps: Option<usize>) -> Result<Box<dyn Env>, EnvError> {
+    let spec = bco_envs::spec(id)?;
+    bco_envs::mujoco::check_available(id)?; // the model XML, before `new_env` needs it
+    // Without a limit, keep the wrapper's reset-before-step check.
+    let limit = max_episode_steps.unwrap_or(usize::MAX);
+    Ok(Box::new(TimeLimit::new((spec.new_env)(), limit)))
+}
+
+/// A Python action as an [`Action`] of `space`: an int (or NumPy integer) for `Discrete`, an
+/// array-like of floats (converted to float32, the space's dtype) for `Box`.
+fn action_of(space: &Space, action: &Bound<'_, PyAny>) -> PyResult<Action> {
+    match space {
+        Space::Discrete { n } => {
+            let a: i64 = action.extract().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "a Discrete({n}) action is an integer in 0..{n}, not {}",
+                    action.repr().map_or("this".into(), |r| r.to_string())
+                ))
+            })?;
+            if a < 0 || a as u64 >= *n as u64 {
+                return Err(PyValueError::new_err(format!(
+                    "action {a} is out of range for Discrete({n}): it must be in 0..{n}"
+                )));
+            }
+            Ok(Action::Discrete(a as usize))
+        }
+        Space::Box { low, .. } => {
+            let values: PyArrayLike1<'_, f32, AllowTypeChange> = action.extract().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "a Box action is an array of {} floats, not {}",
+                    low.len(),
+                    action.repr().map_or("this".into(), |r| r.to_string())
+                ))
+            })?;
+            let values = values.as_slice().map_or_else(
+                |_| values.as_array().iter().copied().collect(),
+                |s| s.to_vec(),
+            );
+            if values.len() != low.len() {
+                return Err(PyValueError::new_err(format!(
+                    "a Box action has {} values here, not {}",
+                    low.len(),
+                    values.len()
+                )));
+            }
+            Ok(Action::Continuous(values))
+        }
+    }
+}
+
+/// One environment. Steps hold the GIL: a step costs less than releasing it.
+#[pyclass(module = "bco._bco")]
+pub struct EnvCore {
+    env: Mutex<Box<dyn Env>>,
+    observation_space: Space,
+    action_space: Space,
+}
+
+impl EnvCore {
+    fn env(&self) -> std::sync::MutexGuard<'_, Box<dyn Env>> {
+        // A panic while stepping is caught by `guard`; the env is still whole (a step either
+        // happened or did not), so a poisoned lock is taken over.
+        self.env.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+#[pymethods]
+impl EnvCore {
+    /// `max_episode_steps`: a time limit applied here (`None` under `gym.make`, which adds
+    /// Gymnasium's `TimeLimit`).
+    #[new]
+    #[pyo3(signature = (env_id, max_episode_steps = None))]
+    fn new(env_id: &str, max_episode_steps: Option<usize>) -> PyResult<Self> {
+        guard(|| {
+            let env = new_env(env_id, max_episode_steps).map_err(to_py)?;
+            Ok(Self {
+                observation_space: env.observation_space().clone(),
+                action_space: env.action_space().clone(),
+                env: Mutex::new(env),
+            })
+        })
+    }
+
+    #[getter]
+    fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        space_dict(py, &self.observation_space)
+    }
+
+    #[getter]
+    fn action_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        space_dict(py, &self.action_space)
+    }
+
+    #[pyo3(signature = (seed = None))]
+    fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        guard(|| Ok(self.env().reset(seed).into_pyarray(py)))
+    }
+
+    /// `(observation, reward, terminated, truncated, info)`, as `gymnasium.Env.step`.
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+        guard(|| {
+            let action = action_of(&self.action_space, action)?;
+            let step = self.env().step(&action).map_err(to_py)?;
+            Ok((
+                step.obs.into_pyarray(py),
+                step.reward,
+                step.terminated,
+                step.truncated,
+                PyDict::new(py),
+            ))
+        })
+    }
+
+    /// The exact physical state: `{"state": array}` (classic control, float64, Gymnasium's
+    /// `unwrapped.state`) or `{"qpos": array, "qvel": array}` (MuJoCo).
+    fn get_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        guard(|| {
+            let d = PyDict::new(py);
+            match self.env().state() {
+                PhysicalState::Classic { state } => d.set_item("state", state.into_pyarray(py))?,
+                PhysicalState::Mujoco { qpos, qvel } => {
+                    d.set_item("qpos", qpos.into_pyarray(py))?;
+                    d.set_item("qvel", qvel.into_pyarray(py))?;
+                }
+            }
+            Ok(d)
+        })
+    }
+
+    /// Put the env in a classic-control state (`qvel` `None`) or a MuJoCo `(qpos, qvel)`;
+    /// returns the observation there.
+    #[pyo3(signature = (state, qvel = None))]
+    fn set_state<'py>(
+        &self,
+        py: Python<'py>,
+        state: Vec<f64>,
+        qvel: Option<Vec<f64>>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        guard(|| {
+            let state = match qvel {
+                None => PhysicalState::Classic { state },
+                Some(qvel) => PhysicalState::Mujoco { qpos: state, qvel },
+            };
+            Ok(self.env().set_state(&state).map_err(to_py)?.into_pyarray(py))
+        })
+    }
+}
+
+/// `num_envs` envs of one id, each inside its time limit, stepped in Rust.
+///
+/// Autoreset is Gymnasium 1.x's next-step mode: the step after a sub-env's episode ends
+/// resets it (its action is ignored) and returns the first observation with reward 0 and both
+/// flags false. Steps run with the GIL released. MuJoCo envs step on `num_threads` threads;
+/// classic-control ones on the calling thread, since one of their steps (~0.1 us) costs far
+/// less than handing work to another thread (`docs/benchmarks.md` has the figures).
+#[pyclass(module = "bco._bco")]
+pub struct VecEnvCore {
+    envs: Mutex<Vec<SubEnv>>,
+    observation_space: Space,
+    action_space: Space,
+    obs_dim: usize,
+    pool: Option<rayon::ThreadPool>,
+}
+
+struct SubEnv {
+    env: Box<dyn Env>,
+    /// The last step ended the episode: the next step resets.
+    needs_reset: bool,
+}
+
+/// One sub-env's part of a batch step.
+struct Out<'a> {
+    obs: &'a mut [f32],
+    reward: &'a mut f64,
+    terminated: &'a mut bool,
+    truncated: &'a mut bool,
+}
+
+impl SubEnv {
+    fn step(&mut self, action: Action, out: Out<'_>) -> Result<(), EnvError> {
+        if self.needs_reset {
+            self.needs_reset = false;
+            out.obs.copy_from_slice(&self.env.reset(None));
+            *out.reward = 0.0;
+            *out.terminated = false;
+            *out.truncated = false;
+            return Ok(());
+        }
+        let step = self.env.step(&action)?;
+        self.needs_reset = step.done();
+        out.obs.copy_from_slice(&step.obs);
+        *out.reward = step.reward;
+        *out.terminated = step.terminated;
+        *out.truncated = step.truncated;
+        Ok(())
+    }
+}
+
+type Batch<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
+impl VecEnvCore {
+    fn envs(&self) -> std::sync::MutexGuard<'_, Vec<SubEnv>> {
+        self.envs.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The actions of a batch, one per sub-env, checked against the action space.
+    fn actions(&self, actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<Action>> {
+        let bad = |what: String| PyValueError::new_err(what);
+        match &self.action_space {
+            Space::Discrete { n: k } => {
+                let a: PyArrayLike1<'_, i64, AllowTypeChange> = actions.extract().map_err(|_| {
+                    bad(format!("the actions are an integer array of shape ({n},)"))
+                })?;
+                let a = a.as_array();
+                if a.len() != n {
+                    return Err(bad(format!(
+                        "{} actions for {n} envs: give one per env, shape ({n},)",
+                        a.len()
+                    )));
+                }
+                a.iter()
+                    .map(|&x| {
+                        if x < 0 || x as u64 >= *k as u64 {
+                            Err(bad(format!(
+                                "action {x} is out of range for Discrete({k}): it must be in 0..{k}"
+                            )))
+                        } else {
+                            Ok(Action::Discrete(x as usize))
+                        }
+                    })
+                    .collect()
+            }
+            Space::Box { low, .. } => {
+                let dim = low.len();
+                let a: PyArrayLike2<'_, f32, AllowTypeChange> = actions.extract().map_err(|_| {
+                    bad(format!("the actions are a float array of shape ({n}, {dim})"))
+                })?;
+                let a = a.as_array();
+                if a.shape() != [n, dim] {
+                    return Err(bad(format!(
+                        "actions of shape {:?} for {n} envs of a {dim}-dimensional Box: give shape ({n}, {dim})",
+                        a.shape()
+                    )));
+                }
+                Ok(a.outer_iter()
+                    .map(|row| Action::Continuous(row.iter().copied().collect()))
+                    .collect())
+            }
+        }
+    }
+}
+
+#[pymethods]
+impl VecEnvCore {
+    #[new]
+    /// `max_episode_steps`: the time limit (default: the registered one).
+    #[pyo3(signature = (env_id, num_envs, num_threads = None, max_episode_steps = None))]
+    fn new(
+        env_id: &str,
+        num_envs: usize,
+        num_threads: Option<usize>,
+        max_episode_steps: Option<usize>,
+    ) -> PyResult<Self> {
+        guard(|| {
+            if num_envs == 0 || num_envs > 65_536 {
+                return Err(PyValueError::new_err(format!(
+                    "num_envs = {num_envs}: give 1 to 65536"
+                )));
+            }
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let threads = num_threads.unwrap_or(cores);
+            if threads == 0 || threads > 1024 {
+                return Err(PyValueError::new_err(format!(
+                    "num_threads = {threads}: give 1 to 1024 (this machine has {cores} cores)"
+                )));
+            }
+            let limit = match max_episode_steps {
+                Some(n) => n,
+                None => bco_envs::spec(env_id).map_err(to_py)?.max_episode_steps,
+            };
+            let envs = (0..num_envs)
+                .map(|_| {
+                    Ok(SubEnv {
+                        env: new_env(env_id, Some(limit))?,
+                        needs_reset: false,
+                    })
+                })
+                .collect::<Result<Vec<_>, EnvError>>()
+                .map_err(to_py)?;
+            let threads = threads.min(num_envs);
+            let pool = if threads > 1 && bco_envs::mujoco::is_mujoco(env_id) {
+                Some(
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .map_err(|e| PyValueError::new_err(format!("cannot start threads: {e}")))?,
+                )
+            } else {
+                None
+            };
+            let first = &envs[0].env;
+            Ok(Self {
+                observation_space: first.observation_space().clone(),
+                action_space: first.action_space().clone(),
+                obs_dim: first.observation_space().flat_dim(),
+                envs: Mutex::new(envs),
+                pool,
+            })
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.envs().len()
+    }
+
+    #[getter]
+    fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        space_dict(py, &self.observation_space)
+    }
+
+    #[getter]
+    fn action_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        space_dict(py, &self.action_space)
+    }
+
+    /// Reset every sub-env, sub-env `i` with `seeds[i]` (`None`: continue its stream).
+    #[pyo3(signature = (seeds = None))]
+    fn reset<'py>(
+        &self,
+        py: Python<'py>,
+        seeds: Option<Vec<Option<u64>>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        guard(|| {
+            let mut envs = self.envs();
+            let n = envs.len();
+            let seeds = seeds.unwrap_or_else(|| vec![None; n]);
+            if seeds.len() != n {
+                return Err(PyValueError::new_err(format!(
+                    "{} seeds for {n} envs: give one per env (or one int)",
+                    seeds.len()
+                )));
+            }
+            let mut obs = vec![0f32; n * self.obs_dim];
+            let envs: &mut Vec<SubEnv> = &mut envs;
+            py.detach(|| {
+                for ((sub, seed), o) in envs.iter_mut().zip(seeds).zip(obs.chunks_mut(self.obs_dim)) {
+                    o.copy_from_slice(&sub.env.reset(seed));
+                    sub.needs_reset = false;
+                }
+            });
+            let obs = Array2::from_shape_vec((n, self.obs_dim), obs)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            Ok(obs.into_pyarray(py))
+        })
+    }
+
+    /// `(observations, rewards, terminated, truncated)` of one step of every sub-env: new
+    /// arrays each call, filled in place by the sub-envs (no copy per env).
+    fn step<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Batch<'py>> {
+        guard(|| {
+            let mut envs = self.envs();
+            let n = envs.len();
+            let actions = self.actions(actions, n)?;
+            let d = self.obs_dim;
+            let mut obs = vec![0f32; n * d];
+            let mut rewards = vec![0f64; n];
+            let mut terminated = vec![false; n];
+            let mut truncated = vec![false; n];
+            let envs: &mut Vec<SubEnv> = &mut envs;
+            let result = py.detach(|| {
+                let jobs = envs
+                    .iter_mut()
+                    .zip(actions)
+                    .zip(obs.chunks_mut(d))
+                    .zip(rewards.iter_mut())
+                    .zip(terminated.iter_mut().zip(truncated.iter_mut()))
+                    .map(|((((sub, a), o), r), (te, tr))| {
+                        (
+                            sub,
+                            a,
+                            Out {
+                                obs: o,
+                                reward: r,
+                                terminated: te,
+                                truncated: tr,
+                            },
+                        )
+                    });
+                match &self.pool {
+                    None => jobs
+                        .map(|(sub, a, out)| sub.step(a, out))
+                        .collect::<Result<Vec<()>, EnvError>>(),
+                    Some(pool) => {
+                        let jobs: Vec<_> = jobs.collect();
+                        // Contiguous blocks, one per thread, rather than rayon's splitting
+                        // down to single envs: fewer hand-offs per batch.
+                        let per = n.div_ceil(pool.current_num_threads());
+                        pool.install(|| {
+                            let mut jobs = jobs;
+                            let mut blocks = Vec::new();
+                            while !jobs.is_empty() {
+                                let rest = jobs.split_off(per.min(jobs.len()));
+                                blocks.push(std::mem::replace(&mut jobs, rest));
+                            }
+                            blocks
+                                .into_par_iter()
+                                .map(|block| {
+                                    block
+                                        .into_iter()
+                                        .map(|(sub, a, out)| sub.step(a, out))
+                                        .collect::<Result<Vec<()>, EnvError>>()
+                                })
+                                .collect::<Result<Vec<_>, EnvError>>()
+                                .map(|_| Vec::new())
+                        })
+                    }
+                }
+            });
+            result.map_err(to_py)?;
+            let obs = Array2::from_shape_vec((n, d), obs)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            Ok((
+                obs.into_pyarray(py),
+                rewards.into_pyarray(py),
+                terminated.into_pyarray(py),
+                truncated.into_pyarray(py),
+            ))
+        })
+    }
+}

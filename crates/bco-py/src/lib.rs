@@ -1,0 +1,46 @@
+//! `bco._bco`, the native half of the Python package `bco` (distribution `bco-rl`): a thin
+//! PyO3 layer over the Rust crates. The public API is the Python package
+//! (`crates/bco-py/python/bco`), which wraps these classes; nothing here is meant to be used
+//! directly.
+//!
+//! - [`env`]: one environment (`EnvCore`) and the vector environment (`VecEnvCore`), which
+//!   steps its sub-environments in Rust with the GIL released;
+//! - [`demos`]: demonstration datasets (Minari folders, NumPy episodes);
+//! - [`policy`]: a trained network's `predict`;
+//! - [`train`]: `bco train`'s dispatch, interruptible by Ctrl-C.
+//!
+//! Errors become the Python exceptions that fit ([`errors`]); a Rust panic never crosses into
+//! Python: every entry point runs under [`guard`], which turns one into a `RuntimeError`.
+
+use pyo3::prelude::*;
+
+mod demos;
+mod env;
+mod errors;
+mod policy;
+mod train;
+
+pub(crate) use errors::{guard, to_py};
+
+#[pymodule]
+fn _bco(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<env::EnvCore>()?;
+    m.add_class::<env::VecEnvCore>()?;
+    m.add_class::<demos::DatasetCore>()?;
+    m.add_class::<policy::PolicyCore>()?;
+    m.add_function(wrap_pyfunction!(env::env_specs, m)?)?;
+    m.add_function(wrap_pyfunction!(env::set_models_dir, m)?)?;
+    m.add_function(wrap_pyfunction!(train::train, m)?)?;
+    m.add_function(wrap_pyfunction!(train::algorithms, m)?)?;
+    m.add_function(wrap_pyfunction!(train::read_config, m)?)?;
+    m.add_function(wrap_pyfunction!(cache_dir, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
+
+/// bco's cache directory (`$BCO_CACHE_DIR`, else `$XDG_CACHE_HOME/bco`, else `~/.cache/bco`),
+/// or `None` without a home directory.
+#[pyfunction]
+fn cache_dir() -> Option<std::path::PathBuf> {
+    bco::normalize::cache_dir()
+}

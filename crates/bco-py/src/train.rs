@@ -1,0 +1,276 @@
+//! `bco.train`: the experiment `bco train` runs, through the same dispatch
+//! ([`bco::experiment::run`]), in a worker thread while the calling thread waits with the GIL
+//! released and answers Ctrl-C.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+use bco::experiment::{Algo, ExperimentConfig};
+use bco::learner::Budget;
+use bco_run::{Observer, Row};
+use pyo3::exceptions::{PyKeyError, PyKeyboardInterrupt, PyValueError};
+use pyo3::prelude::*;
+
+use crate::errors::panic_error;
+use crate::to_py;
+
+/// The `--algo` names `bco train` takes.
+#[pyfunction]
+pub fn algorithms() -> Vec<&'static str> {
+    Algo::ALL.iter().map(|a| a.name()).collect()
+}
+
+/// A run directory's `config.toml` as JSON text (for `bco.Run.config`).
+#[pyfunction]
+pub fn read_config(path: PathBuf) -> PyResult<String> {
+    crate::guard(|| {
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            pyo3::exceptions::PyFileNotFoundError::new_err(format!(
+                "{}: {e}; is this a bco run directory?",
+                path.display()
+            ))
+        })?;
+        let value: toml::Value = toml::from_str(&text)
+            .map_err(|e| PyValueError::new_err(format!("{}: {e}", path.display())))?;
+        serde_json::to_string(&value).map_err(|e| PyValueError::new_err(e.to_string()))
+    })
+}
+
+/// Stops the run when Ctrl-C was pressed; prints each finished iteration when `verbose`.
+struct PyObserver {
+    stop: Arc<AtomicBool>,
+    verbose: u8,
+}
+
+/// Unwound from an observer call to stop a learner between two of its commits.
+struct Stopped;
+
+impl PyObserver {
+    /// Learners poll for interruption only when they commit an iteration, which can be
+    /// minutes apart; the observer hears from them every network-fit epoch and at every phase
+    /// of an iteration. Unwinding from there stops the run within about a second, and is as
+    /// safe as the kill at any instant that the crash tests prove resumable (the run directory
+    /// holds only committed state); the run directory's lock is released on the way out.
+    fn check(&self) {
+        if self.stop.load(Ordering::Relaxed) {
+            std::panic::resume_unwind(Box::new(Stopped));
+        }
+    }
+}
+
+impl Observer for PyObserver {
+    fn committed(&mut self, row: &dyn Row) -> Result<(), bco::Error> {
+        if self.verbose > 0 {
+            eprintln!("{}", row.describe());
+        }
+        if self.stop.load(Ordering::Relaxed) {
+            return Err(bco::Error::Interrupted(row.env_steps()));
+        }
+        Ok(())
+    }
+
+    fn status(&mut self, message: &str) {
+        if self.verbose > 1 {
+            eprintln!("{message}");
+        }
+        self.check();
+    }
+
+    fn epoch(&mut self, _what: &str, _progress: &bco_nn::EpochProgress) {
+        self.check();
+    }
+
+    fn interrupted(&mut self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
+/// Merge `user` into `base`, table by table.
+fn merge(base: &mut toml::Table, user: toml::Table) {
+    for (key, value) in user {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge(b, u),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+/// The first key of `user` that `resolved` does not have (a key the chosen learner ignores).
+fn unused_key(user: &toml::Table, resolved: &toml::Table, prefix: &str) -> Option<String> {
+    for (key, value) in user {
+        let name = format!("{prefix}{key}");
+        match (resolved.get(key), value) {
+            (None, _) => return Some(name),
+            (Some(toml::Value::Table(r)), toml::Value::Table(u)) => {
+                if let Some(k) = unused_key(u, r, &format!("{name}.")) {
+                    return Some(k);
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+/// The experiment `bco train` would run with these flags, then `config` (the TOML layout of
+/// `bco run`'s files, as a JSON object) merged over it.
+#[allow(clippy::too_many_arguments)]
+fn experiment(
+    algo: &str,
+    env: &str,
+    demos: &Path,
+    labeled: usize,
+    seed: u64,
+    config: Option<&str>,
+    budget: (Option<usize>, Option<usize>),
+    demonstrations: Option<usize>,
+    expert: &str,
+    expert_epsilon: Option<f64>,
+    eval_episodes: Option<usize>,
+    threads: Option<usize>,
+) -> PyResult<ExperimentConfig> {
+    let algo: Algo = algo.parse().map_err(to_py)?;
+    let mut c = ExperimentConfig::new(algo, env, demos, labeled, seed);
+    c.demonstrations = demonstrations;
+    c.threads = threads;
+    c.normalization.expert = expert.to_string();
+    c.normalization.epsilon = expert_epsilon;
+    if let Some(n) = eval_episodes {
+        c.set_eval_episodes(n);
+    }
+    let (steps, max_iterations) = budget;
+    if let Some(n) = steps {
+        c.set_budget(Budget::EnvSteps(n)).map_err(to_py)?;
+    }
+    if let Some(n) = max_iterations {
+        c.set_budget(Budget::Iterations(n)).map_err(to_py)?;
+    }
+    let Some(json) = config else {
+        return Ok(c);
+    };
+    let user: serde_json::Value = serde_json::from_str(json)
+        .map_err(|e| PyValueError::new_err(format!("config is not a JSON object: {e}")))?;
+    let user: toml::Table = toml::Table::try_from(user).map_err(|e| {
+        PyValueError::new_err(format!(
+            "config must be a dict of TOML values (no None): {e}"
+        ))
+    })?;
+    let mut merged: toml::Table = toml::from_str(&c.to_toml())
+        .map_err(|e| PyValueError::new_err(format!("internal: {e}")))?;
+    merge(&mut merged, user.clone());
+    let text = toml::to_string(&merged).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let c = ExperimentConfig::from_toml(&text, Path::new("config")).map_err(to_py)?;
+    let resolved: toml::Table = toml::from_str(&c.to_toml())
+        .map_err(|e| PyValueError::new_err(format!("internal: {e}")))?;
+    if let Some(key) = unused_key(&user, &resolved, "") {
+        return Err(PyKeyError::new_err(format!(
+            "config key `{key}` is not used by {}: see the config.toml of a {} run (or bco train \
+             --algo {} --dry-run) for the keys it takes",
+            c.algo,
+            c.algo,
+            c.algo
+        )));
+    }
+    Ok(c)
+}
+
+/// Run (or resume) one experiment in `out` and return the run directory; see `bco.train`.
+#[pyfunction]
+#[pyo3(signature = (algo, env, demos, out, labeled = 1, seed = 0, config = None, *,
+    demonstrations = None, expert = "demos", expert_epsilon = None, eval_episodes = None,
+    steps = None, max_iterations = None, threads = None, verbose = 1, dry_run = false))]
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    py: Python<'_>,
+    algo: &str,
+    env: &str,
+    demos: PathBuf,
+    out: PathBuf,
+    labeled: usize,
+    seed: u64,
+    config: Option<&str>,
+    demonstrations: Option<usize>,
+    expert: &str,
+    expert_epsilon: Option<f64>,
+    eval_episodes: Option<usize>,
+    steps: Option<usize>,
+    max_iterations: Option<usize>,
+    threads: Option<usize>,
+    verbose: u8,
+    dry_run: bool,
+) -> PyResult<(PathBuf, Option<String>, String)> {
+    crate::guard(|| {
+        let config = experiment(
+            algo,
+            env,
+            &demos,
+            labeled,
+            seed,
+            config,
+            (steps, max_iterations),
+            demonstrations,
+            expert,
+            expert_epsilon,
+            eval_episodes,
+            threads,
+        )?;
+        let note = config.rounding_note();
+        let text = config.to_toml();
+        if dry_run {
+            return Ok((out, note, text));
+        }
+        config.validate().map_err(to_py)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let done = Arc::new((Mutex::new(None), Condvar::new()));
+        {
+            let (stop, done, out) = (stop.clone(), done.clone(), out.clone());
+            std::thread::Builder::new()
+                .name("bco-train".into())
+                .spawn(move || {
+                    let mut observer = PyObserver { stop, verbose };
+                    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        bco::experiment::run(&config, &out, &mut observer).map(|_| ())
+                    }));
+                    let (slot, signal) = &*done;
+                    *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(result);
+                    signal.notify_all();
+                })
+                .map_err(|e| PyValueError::new_err(format!("cannot start a thread: {e}")))?;
+        }
+        // Wait with the GIL released, waking every 100 ms to let Python run its signal
+        // handlers: Ctrl-C raises KeyboardInterrupt there, which stops the worker.
+        let mut interrupt: Option<PyErr> = None;
+        let result = loop {
+            let finished = py.detach(|| {
+                let (slot, signal) = &*done;
+                let guard = slot.lock().unwrap_or_else(|p| p.into_inner());
+                let (mut guard, _) = signal
+                    .wait_timeout_while(guard, Duration::from_millis(100), |r| r.is_none())
+                    .unwrap_or_else(|p| p.into_inner());
+                guard.take()
+            });
+            if let Some(result) = finished {
+                break result;
+            }
+            if let Err(e) = py.check_signals() {
+                stop.store(true, Ordering::Relaxed);
+                interrupt.get_or_insert(e);
+            }
+        };
+        match result {
+            Ok(Ok(())) => Ok((out, note, text)),
+            Ok(Err(bco::Error::Interrupted(_))) | Err(_) if interrupt.is_some() => {
+                Err(interrupt.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
+            }
+            Ok(Err(e)) => Err(to_py(e)),
+            Err(payload) if payload.is::<Stopped>() => {
+                Err(PyKeyboardInterrupt::new_err("interrupted"))
+            }
+            Err(payload) => Err(panic_error(payload.as_ref())),
+        }
+    })
+}

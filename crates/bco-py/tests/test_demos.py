@@ -1,0 +1,92 @@
+"""Datasets: bco's Minari files in Minari, Minari's in bco, NumPy episodes, errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import bco
+
+minari = pytest.importorskip("minari")
+
+
+def test_a_bco_dataset_loads_in_minari_and_back(mountaincar_demos, tmp_path):
+    demos = bco.Demonstrations.load(mountaincar_demos)
+    assert len(demos) == 30 and demos.env_id == "MountainCar-v0" and demos.is_labeled
+    # Minari opens a dataset's data folder by path.
+    theirs = minari.MinariDataset(str(mountaincar_demos / "data"))
+    assert theirs.total_episodes == 30
+    for ours, ep in zip(demos, theirs.iterate_episodes()):
+        np.testing.assert_array_equal(ours.observations, ep.observations)
+        np.testing.assert_array_equal(ours.actions, ep.actions)
+        np.testing.assert_array_equal(ours.rewards, ep.rewards)
+    again = bco.Demonstrations.from_minari(theirs)
+    assert len(again) == 30 and again.env_id == "MountainCar-v0"
+    np.testing.assert_array_equal(again.returns, demos.returns)
+
+
+def test_from_episodes_builds_observation_only_demonstrations(tmp_path):
+    env = gym.make("MountainCar-v0")
+    episodes = []
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        rows = [obs]
+        for _ in range(40):
+            obs, *_ = env.step(2 if obs[1] >= 0 else 0)
+            rows.append(obs)
+        episodes.append({"observations": np.stack(rows)})
+    demos = bco.Demonstrations.from_episodes("bco/MountainCar-v0", episodes)
+    assert len(demos) == 3 and not demos.is_labeled and demos.total_steps == 120
+    assert demos[0].actions is None and demos[0].truncations[-1]
+    saved = demos.save(tmp_path / "logs")
+    back = bco.Demonstrations.load(saved.path)
+    np.testing.assert_array_equal(back[2].observations, episodes[2]["observations"])
+
+
+def test_from_episodes_names_what_is_wrong():
+    with pytest.raises(ValueError, match="episode 0: observations have 3 columns"):
+        bco.Demonstrations.from_episodes("MountainCar-v0", [{"observations": np.zeros((5, 3))}])
+    with pytest.raises(ValueError, match="4 actions for 6 observations"):
+        bco.Demonstrations.from_episodes(
+            "MountainCar-v0",
+            [{"observations": np.zeros((6, 2)), "actions": np.zeros(4, dtype=np.int64)}],
+        )
+    with pytest.raises(ValueError, match="outside Discrete"):
+        bco.Demonstrations.from_episodes(
+            "MountainCar-v0",
+            [{"observations": np.zeros((3, 2)), "actions": np.array([0, 7])}],
+        )
+
+
+def test_a_missing_dataset_is_file_not_found(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        bco.Demonstrations.load(tmp_path / "nothing-here")
+
+
+def test_minari_data_collector_dataset_trains_bco_star(tmp_path, monkeypatch):
+    """A dataset written by Minari's own DataCollector (scripted expert through Gymnasium),
+    converted with from_minari, trains BCO* from Python."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    env = minari.DataCollector(gym.make("MountainCar-v0"))
+    rng = np.random.default_rng(0)
+    for ep in range(12):
+        obs, _ = env.reset(seed=ep)
+        done = False
+        while not done:
+            push = 2 if obs[1] >= 0 else 0
+            action = push if rng.random() >= 0.01 else int(rng.choice([a for a in range(3) if a != push]))
+            obs, _, term, trunc, _ = env.step(action)
+            done = term or trunc
+    dataset = env.create_dataset(dataset_id="mountaincar/collector-v0", algorithm_name="scripted")
+    demos = bco.Demonstrations.from_minari(dataset)
+    assert len(demos) == 12 and demos.is_labeled
+    run = bco.train(
+        "bco-star", "MountainCar-v0", demos, labeled=1, seed=0, out=tmp_path / "run",
+        expert="scripted", expert_epsilon=0.01, eval_episodes=20, verbose=0,
+        config={"bco_star": {"max_iterations": 1, "patience": 0,
+                             "policy_net": {"max_epochs": 100, "patience": 10},
+                             "inverse_net": {"max_epochs": 40, "patience": 8}},
+                "normalization": {"episodes": 100}},
+    )
+    rows = run.progress
+    assert [r["iteration"] for r in rows] == [0, 1]
+    assert rows[-1]["label_accuracy"] > 0.8

@@ -1,0 +1,118 @@
+"""Learners from Python: bco.train equals `bco train`, learns, resumes after Ctrl-C; policies;
+errors."""
+
+import _thread
+import threading
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import bco
+from conftest import run_cli
+
+# BCO* from 1 labeled demonstration, small enough for CI (tests of crates/bco use the same).
+STAR = {
+    "bco_star": {
+        "max_iterations": 2,
+        "patience": 0,
+        "eval_episodes": 50,
+        "policy_net": {"max_epochs": 200, "patience": 15},
+        "inverse_net": {"max_epochs": 60, "patience": 8},
+    },
+    "normalization": {"episodes": 100},
+}
+
+
+def star(demos, out, **kw):
+    return bco.train(
+        "bco-star", "MountainCar-v0", demos, labeled=1, seed=0, out=out,
+        expert="scripted", expert_epsilon=0.01, threads=1, config=STAR, verbose=0, **kw,
+    )
+
+
+NUMBERS = ["iteration", "env_steps", "return_mean", "return_std", "normalized_reward", "label_accuracy"]
+
+
+def _numbers(rows):
+    return [[r.get(k) for k in NUMBERS] for r in rows]
+
+
+def test_bco_star_from_python_learns_and_equals_the_cli(mountaincar_demos, tmp_path):
+    run = star(bco.Demonstrations.load(mountaincar_demos), tmp_path / "py")
+    rows = run.progress
+    assert len(rows) == 3
+    assert rows[-1]["normalized_reward"] >= 0.8, rows
+    # The same experiment through the CLI: `bco run` of the config bco.train wrote.
+    cli_config = tmp_path / "cli.toml"
+    cli_config.write_text((run.path / "config.toml").read_text())
+    run_cli("--threads", "1", "run", str(cli_config), "--out", str(tmp_path / "cli"))
+    assert _numbers(bco.Run(tmp_path / "cli").progress) == _numbers(rows)
+    # Run's views of the directory.
+    assert run.config["algo"] == "bco-star" and run.config["bco_star"]["max_iterations"] == 2
+    assert run.summary
+    # The policy acts like an SB3 policy, on one observation or a batch.
+    policy = run.policy
+    obs, _ = gym.make("bco/MountainCar-v0").reset(seed=0)
+    action, state = policy.predict(obs, deterministic=True)
+    assert state is None and action.shape == () and 0 <= int(action) < 3
+    batch, _ = policy.predict(np.stack([obs, obs, obs]), deterministic=True)
+    assert batch.shape == (3,) and (batch == action).all()
+    # Calling again resumes the finished run: nothing is redone, the numbers are the same.
+    again = star(bco.Demonstrations.load(mountaincar_demos), tmp_path / "py")
+    assert _numbers(again.progress) == _numbers(rows)
+
+
+def test_train_on_cli_flags_equals_bco_train(mountaincar_demos, tmp_path):
+    """`bco train` flags and bco.train keywords write the same config.toml."""
+    _, _, text = bco._bco.train(
+        "bc", "MountainCar-v0", str(mountaincar_demos), str(tmp_path / "x"), 2, 3, None,
+        expert="scripted", expert_epsilon=0.01, eval_episodes=10, threads=1, dry_run=True,
+    )
+    cli = run_cli(
+        "--threads", "1", "train", "--algo", "bc", "--env", "MountainCar-v0",
+        "--demos", str(mountaincar_demos), "--labeled", "2", "--seed", "3",
+        "--expert", "scripted", "--expert-epsilon", "0.01", "--eval-episodes", "10",
+        "--out", str(tmp_path / "x"), "--dry-run",
+    ).stdout
+    assert text == cli
+
+
+def test_keyboard_interrupt_leaves_a_run_that_resumes_to_the_same_numbers(mountaincar_demos, tmp_path):
+    demos = bco.Demonstrations.load(mountaincar_demos)
+    whole = star(demos, tmp_path / "whole")
+    # Ctrl-C (SIGINT's KeyboardInterrupt in the main thread) once training is under way.
+    timer = threading.Timer(2.0, _thread.interrupt_main)
+    timer.start()
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        star(demos, tmp_path / "cut")
+        pytest.fail("training finished before the interrupt; make it longer")
+    stopped = time.monotonic() - started
+    timer.cancel()
+    assert stopped < 2.0 + 1.5, f"took {stopped:.1f} s to stop"
+    resumed = star(demos, tmp_path / "cut")
+    assert _numbers(resumed.progress) == _numbers(whole.progress)
+
+
+def test_errors_are_python_exceptions(mountaincar_demos, tmp_path):
+    demos = bco.Demonstrations.load(mountaincar_demos)
+    with pytest.raises(ValueError, match="Nope-v0"):
+        bco.train("bc", "Nope-v0", demos, out=tmp_path / "a", verbose=0)
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        bco.train("bcq", "MountainCar-v0", demos, out=tmp_path / "b", verbose=0)
+    with pytest.raises(ValueError, match="CartPole-v1"):
+        bco.train("bc", "CartPole-v1", demos, out=tmp_path / "c", verbose=0)
+    with pytest.raises(KeyError, match="learning_rat"):
+        bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "d", verbose=0,
+                  config={"bc": {"learning_rat": 0.1}})
+    with pytest.raises(KeyError, match="bco_star"):
+        bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "e", verbose=0,
+                  config={"bco_star": {"max_iterations": 3}})
+    with pytest.raises(FileNotFoundError):
+        bco.train("bc", "MountainCar-v0", tmp_path / "no-demos", out=tmp_path / "f", verbose=0)
+    with pytest.raises(FileNotFoundError):
+        bco.Policy.load(tmp_path / "no-policy.safetensors")
+    with pytest.raises(ValueError, match="max-iterations"):
+        bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "g", verbose=0, max_iterations=3)
