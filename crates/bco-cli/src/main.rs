@@ -11,6 +11,7 @@ mod policies;
 mod progress;
 mod replay;
 mod report;
+mod sweep;
 mod train;
 
 use std::process::ExitCode;
@@ -51,6 +52,9 @@ enum Command {
     Report(report::Args),
     /// Measure environment and rollout speed.
     Bench(bench::Args),
+    /// A grid of experiments from a sweep file (sweeps/): plan, run here, submit to Slurm.
+    #[command(subcommand)]
+    Sweep(sweep::Command),
 }
 
 /// `--threads`: 1 ..= [`bco_demos::rollout::MAX_THREADS`] (results do not depend on it, and
@@ -93,6 +97,7 @@ fn main() -> ExitCode {
         Command::Run(a) => train::run(a, cli.threads),
         Command::Report(a) => report::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Sweep(c) => sweep::run(c, cli.threads),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

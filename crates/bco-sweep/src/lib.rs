@@ -1,0 +1,80 @@
+//! Sweeps: a grid of experiments from one TOML file (base configs, axes to cross, shared
+//! inputs made once, an output root), planned into runs whose directories follow from their
+//! coordinates, and run the same way on one machine ([`local`]: N runs side by side) or on a
+//! Slurm cluster ([`slurm`]: one array task per run), with their [`status`] and report.
+//!
+//! ```no_run
+//! let plan = bco_sweep::Plan::load("sweeps/mountaincar.toml".as_ref())?;
+//! for run in &plan.runs {
+//!     println!("{} {}", run.index, run.dir.display());
+//! }
+//! # Ok::<(), bco_sweep::SweepError>(())
+//! ```
+//!
+//! A run directory is a `bco run` run directory: a run interrupted anywhere resumes from its
+//! last finished iteration, a finished one is skipped, and a directory holding another config
+//! is refused, whichever machine runs it.
+
+pub mod local;
+pub mod plan;
+pub mod slurm;
+pub mod spec;
+pub mod status;
+
+pub use plan::{Plan, PlannedInput, PlannedRun};
+pub use spec::SweepFile;
+
+use std::path::PathBuf;
+
+/// What can go wrong with a sweep: each names the file, the key or the run, and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("cannot read the sweep file {path}: {why}", path = .path.display())]
+    Read { path: PathBuf, why: String },
+    #[error("{path}: {why}", path = .path.display())]
+    Invalid { path: PathBuf, why: String },
+    #[error(transparent)]
+    Bco(#[from] bco::Error),
+    #[error(transparent)]
+    Data(#[from] bco_demos::DataError),
+    #[error(transparent)]
+    Report(#[from] bco_report::ReportError),
+    #[error("{0}")]
+    Slurm(String),
+    #[error("{path}: {why}", path = .path.display())]
+    Io { path: PathBuf, why: String },
+}
+
+impl SweepError {
+    pub(crate) fn invalid(path: &std::path::Path, why: impl std::fmt::Display) -> Self {
+        Self::Invalid {
+            path: path.to_path_buf(),
+            why: why.to_string(),
+        }
+    }
+
+    pub(crate) fn io(path: &std::path::Path, why: impl std::fmt::Display) -> Self {
+        Self::Io {
+            path: path.to_path_buf(),
+            why: why.to_string(),
+        }
+    }
+}
+
+/// The folder under the sweep's root that holds the sweep's own files: Slurm scripts, job
+/// ids, logs, the errors of failed local runs.
+pub const SWEEP_DIR: &str = "sweep";
+
+/// The sweep's runs that have at least one finished iteration, loaded for `bco report` (in
+/// plan order; `bco_report::group` groups them by experiment), and the others with why not.
+pub fn report_runs(plan: &Plan) -> (Vec<bco_report::Run>, Vec<(PathBuf, String)>) {
+    let mut runs = Vec::new();
+    let mut left_out = Vec::new();
+    for run in &plan.runs {
+        match bco_report::Run::load(&run.dir) {
+            Ok(r) => runs.push(r),
+            Err(e) => left_out.push((run.dir.clone(), e.to_string())),
+        }
+    }
+    (runs, left_out)
+}
