@@ -27,6 +27,7 @@ Every command exits with status 3, printing the import error, when the packages 
 missing; install them with `pip install -r tools/requirements-interop.txt`.
 """
 
+import hashlib
 import json
 import math
 import os
@@ -108,6 +109,13 @@ def check(directory, expected_path):
     if want.get("author") is not None:
         same("author", meta.get("author"), {want["author"]})
 
+    # bco's checksum of main_data.hdf5 (metadata.json's `bco_sha256`) is the file's SHA-256.
+    with open(os.path.join(data_path, "metadata.json")) as f:
+        raw = json.load(f)
+    with open(os.path.join(data_path, "main_data.hdf5"), "rb") as f:
+        digest = hashlib.sha256(f.read()).hexdigest()
+    same("bco_sha256 of main_data.hdf5", raw["bco_sha256"]["main_data.hdf5"], digest)
+
     episodes = list(ds.iterate_episodes())
     same("episodes iterated", len(episodes), len(want["episodes"]))
     metas = list(ds.storage.get_episode_metadata(range(ds.total_episodes)))
@@ -137,6 +145,9 @@ def check(directory, expected_path):
                     fail(f"episode {i}: rewards_sum {m['rewards_sum']}")
             same(f"episode {i} infos", ep.infos, {})
             group = h5[f"episode_{i}"]
+            # Every dataset carries HDF5's Fletcher32 filter, which h5py (above) verified.
+            for key in ("observations", "actions", "rewards", "terminations", "truncations"):
+                same(f"episode {i} {key} fletcher32", group[key].fletcher32, True)
             obs_only = bool(group.attrs.get("bco_observation_only", False))
             actions = ep.actions
             if isinstance(env.action_space, gym.spaces.Discrete):

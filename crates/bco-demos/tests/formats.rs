@@ -288,9 +288,12 @@ fn minari_truncated_or_garbage_hdf5_is_corrupt() {
     assert!(matches!(err, DataError::Corrupt { .. }), "{err}");
 }
 
+/// Edit the metadata as another program would: without bco's checksum, which would refuse
+/// the edited file before the checks these tests are about.
 fn edit_metadata(dir: &Path, edit: impl FnOnce(&mut serde_json::Map<String, Value>)) {
     let path = dir.join("data/metadata.json");
     let mut md: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    md.as_object_mut().unwrap().remove(minari::CHECKSUM_KEY);
     edit(md.as_object_mut().unwrap());
     std::fs::write(&path, serde_json::to_string(&md).unwrap()).unwrap();
 }
@@ -370,6 +373,13 @@ fn minari_data_of_other_dims_than_metadata_is_corrupt() {
         b.path().join("data/metadata.json"),
     )
     .unwrap();
+    // bco's checksum of the other file refuses it before it is read...
+    let err = minari::load(b.path()).unwrap_err();
+    assert!(matches!(err, DataError::Corrupt { .. }), "{err}");
+    assert!(message(&err).contains("SHA-256"), "{err}");
+    assert!(message(&err).contains("main_data.hdf5"), "{err}");
+    // ... and without it (another writer's metadata), the shapes do.
+    edit_metadata(b.path(), |_| {});
     let err = minari::load(b.path()).unwrap_err();
     assert!(matches!(err, DataError::Corrupt { .. }), "{err}");
     assert!(message(&err).contains("episode_0/observations"), "{err}");

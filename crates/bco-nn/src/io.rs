@@ -32,6 +32,13 @@ use super::mlp::{Activation, Dense, Head, Net, Standardizer};
 /// order, then the output layer; hidden layers are followed by the header's `"activation"`
 /// (`"relu"`, the default when absent, or `"tanh"`).
 ///
+/// `"bco_nn_sha256"` (written since it was added; a file without it loads unchecked) is the
+/// lowercase hex SHA-256 of the `bco_nn` header's UTF-8 bytes followed by the file's tensor
+/// data (every byte after the safetensors header). [`Net::load`] checks it before it returns
+/// (after the checks that name a wrong shape, dtype or value), so a damaged file is an error,
+/// never changed weights; the rest of the safetensors header (names, dtypes, shapes, offsets)
+/// is checked against the `bco_nn` header.
+///
 /// `safetensors.torch.load_file` reads it in PyTorch: `layers.{k}.weight` and `.bias` are
 /// the `weight` and `bias` of the `k`-th `nn.Linear`.
 pub const FORMAT_VERSION: u32 = 1;
@@ -39,6 +46,25 @@ pub const FORMAT_VERSION: u32 = 1;
 const FORMAT_KEY: &str = "format";
 const FORMAT_NAME: &str = "bco-nn";
 const HEADER_KEY: &str = "bco_nn";
+const CHECKSUM_KEY: &str = "bco_nn_sha256";
+
+/// The checksum of a network file (see [`FORMAT_VERSION`]).
+fn checksum(header: &str, data: &[u8]) -> String {
+    use sha2::Digest;
+    let mut hasher = sha2::Sha256::new();
+    hasher.update(header.as_bytes());
+    hasher.update(data);
+    hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The tensor data of a safetensors file whose header is `header_len` bytes long.
+fn tensor_data(bytes: &[u8], header_len: usize) -> &[u8] {
+    bytes.get(8 + header_len..).unwrap_or(&[])
+}
 
 #[derive(Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -133,10 +159,18 @@ impl Net {
             })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| write_err(format!("tensor: {e}")))?;
-        let info = HashMap::from([
+        let mut info = HashMap::from([
             (FORMAT_KEY.to_string(), FORMAT_NAME.to_string()),
-            (HEADER_KEY.to_string(), header),
+            (HEADER_KEY.to_string(), header.clone()),
         ]);
+        // The tensor data does not depend on the metadata: serialize, hash it, serialize again
+        // with the hash.
+        let draft = safetensors::serialize(views.clone(), Some(info.clone()))
+            .map_err(|e| write_err(e.to_string()))?;
+        let (header_len, _) =
+            SafeTensors::read_metadata(&draft).map_err(|e| write_err(e.to_string()))?;
+        let sum = checksum(&header, tensor_data(&draft, header_len));
+        info.insert(CHECKSUM_KEY.to_string(), sum);
         let bytes =
             safetensors::serialize(views, Some(info)).map_err(|e| write_err(e.to_string()))?;
         bco_demos::atomic::write_bytes(path, &bytes).map_err(|e| match e {
@@ -161,7 +195,7 @@ impl Net {
 }
 
 fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
-    let (_, meta) = SafeTensors::read_metadata(bytes)
+    let (header_len, meta) = SafeTensors::read_metadata(bytes)
         .map_err(|e| format!("not a safetensors file, or a truncated or damaged one ({e})"))?;
     let info = meta.metadata().as_ref();
     if info.and_then(|m| m.get(FORMAT_KEY)).map(String::as_str) != Some(FORMAT_NAME) {
@@ -169,10 +203,10 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             "a safetensors file, but not a bco network (its metadata lacks \"{FORMAT_KEY}\": \"{FORMAT_NAME}\")"
         ));
     }
-    let header = info
+    let header_text = info
         .and_then(|m| m.get(HEADER_KEY))
         .ok_or_else(|| format!("no \"{HEADER_KEY}\" header in its metadata"))?;
-    let version = serde_json::from_str::<serde_json::Value>(header)
+    let version = serde_json::from_str::<serde_json::Value>(header_text)
         .ok()
         .and_then(|h| h.get("format_version").and_then(|v| v.as_u64()));
     if let Some(v) = version
@@ -182,8 +216,8 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             "format version {v}, but this build reads version {FORMAT_VERSION}"
         ));
     }
-    let header: Header =
-        serde_json::from_str(header).map_err(|e| format!("bad \"{HEADER_KEY}\" header: {e}"))?;
+    let header: Header = serde_json::from_str(header_text)
+        .map_err(|e| format!("bad \"{HEADER_KEY}\" header: {e}"))?;
     if header.in_dim == 0 {
         return Err("header: in_dim is 0".into());
     }
@@ -291,6 +325,15 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             "tensors the header does not account for: {unexpected:?}"
         ));
     }
+    // Last, so that what the checks above can name, they name; nothing is returned unchecked.
+    if let Some(want) = info.and_then(|m| m.get(CHECKSUM_KEY)) {
+        let got = checksum(header_text, tensor_data(bytes, header_len));
+        if &got != want {
+            return Err(format!(
+                "damaged: its contents' SHA-256 is {got} but it records {want}; restore it from a copy or train it again"
+            ));
+        }
+    }
     Ok((
         Net {
             layers,
@@ -300,4 +343,208 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
         },
         header.metadata,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    //! Damaged network files: a file [`Net::save`] wrote, with any one byte changed or cut
+    //! short anywhere, is an error, never a panic and never other weights.
+
+    use super::*;
+
+    /// A seeded stream of numbers (splitmix64).
+    struct Seq(u64);
+
+    impl Seq {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+
+        fn value(&mut self) -> f32 {
+            (self.next() % 2001) as f32 / 1000.0 - 1.0
+        }
+    }
+
+    fn dense(seq: &mut Seq, in_dim: usize, out_dim: usize) -> Dense {
+        Dense {
+            in_dim,
+            out_dim,
+            w: (0..in_dim * out_dim).map(|_| seq.value()).collect(),
+            b: (0..out_dim).map(|_| seq.value()).collect(),
+        }
+    }
+
+    /// Networks with each head, a standardizer that is not the identity, both activations.
+    fn nets() -> Vec<Net> {
+        let mut seq = Seq(3);
+        let mut discrete = Net::plain(
+            vec![dense(&mut seq, 2, 16), dense(&mut seq, 16, 3)],
+            Head::Discrete { n: 3 },
+        );
+        discrete.standardizer = Standardizer {
+            mean: vec![-0.3, 0.01],
+            std: vec![0.5, 0.02],
+        };
+        let gaussian = Net::plain(
+            vec![
+                dense(&mut seq, 3, 8),
+                dense(&mut seq, 8, 8),
+                dense(&mut seq, 8, 2),
+            ],
+            Head::TanhGaussian {
+                dim: 1,
+                low: vec![-2.0],
+                high: vec![2.0],
+            },
+        )
+        .with_activation(Activation::Tanh);
+        let value = Net::plain(vec![dense(&mut seq, 4, 1)], Head::value());
+        vec![discrete, gaussian, value]
+    }
+
+    /// Every number as bits, the rest as it is.
+    fn fingerprint(net: &Net, meta: &serde_json::Value) -> String {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut out = format!("{:?} {meta}", net.activation);
+        for l in &net.layers {
+            out += &format!(
+                " {}x{} {:?} {:?}",
+                l.in_dim,
+                l.out_dim,
+                bits(&l.w),
+                bits(&l.b)
+            );
+        }
+        out += &format!(
+            " {:?} {:?}",
+            bits(&net.standardizer.mean),
+            bits(&net.standardizer.std)
+        );
+        match &net.head {
+            Head::Discrete { n } => out += &format!(" discrete {n}"),
+            Head::Continuous { dim, low, high } | Head::TanhGaussian { dim, low, high } => {
+                out += &format!(" {dim} {:?} {:?}", bits(low), bits(high))
+            }
+        }
+        out
+    }
+
+    fn saved(net: &Net, meta: &serde_json::Value) -> Vec<u8> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("net.safetensors");
+        net.save(&path, meta).unwrap();
+        std::fs::read(&path).unwrap()
+    }
+
+    /// The same file as an older bco wrote it: without the checksum.
+    fn without_checksum(bytes: &[u8]) -> Vec<u8> {
+        let st = SafeTensors::deserialize(bytes).unwrap();
+        let (_, meta) = SafeTensors::read_metadata(bytes).unwrap();
+        let mut info = meta.metadata().clone().unwrap();
+        assert!(info.remove(CHECKSUM_KEY).is_some());
+        safetensors::serialize(st.tensors(), Some(info)).unwrap()
+    }
+
+    /// What loading damaged copies of a file gave.
+    #[derive(Debug, Default)]
+    struct Tally {
+        flips: usize,
+        flip_errors: usize,
+        /// Loaded without an error, with other numbers or metadata.
+        changed: usize,
+        cuts: usize,
+        cut_errors: usize,
+    }
+
+    /// Every byte XORed with each single bit and with a seeded byte, then every length short
+    /// of the whole.
+    fn fuzz(bytes: &[u8], want: &str, seq: &mut Seq, tally: &mut Tally) {
+        let outcome = |damaged: &[u8]| match parse(damaged) {
+            Err(_) => None,
+            Ok((net, meta)) => Some(fingerprint(&net, &meta) == want),
+        };
+        for pos in 0..bytes.len() {
+            let random = (seq.next() % 255 + 1) as u8;
+            for mask in (0..8).map(|b| 1u8 << b).chain([random]) {
+                let mut damaged = bytes.to_vec();
+                damaged[pos] ^= mask;
+                tally.flips += 1;
+                match outcome(&damaged) {
+                    None => tally.flip_errors += 1,
+                    Some(true) => {}
+                    Some(false) => tally.changed += 1,
+                }
+            }
+        }
+        for cut in 0..bytes.len() {
+            tally.cuts += 1;
+            match outcome(&bytes[..cut]) {
+                None => tally.cut_errors += 1,
+                Some(true) => {}
+                Some(false) => tally.changed += 1,
+            }
+        }
+    }
+
+    #[test]
+    fn a_damaged_or_truncated_file_is_an_error_or_the_same_network() {
+        let meta = serde_json::json!({"env": "MountainCar-v0", "config": {"hidden": [16]}});
+        let mut seq = Seq(2026);
+        let mut tally = Tally::default();
+        for net in nets() {
+            let bytes = saved(&net, &meta);
+            let want = fingerprint(&net, &meta);
+            let (loaded, loaded_meta) = parse(&bytes).unwrap();
+            assert_eq!(fingerprint(&loaded, &loaded_meta), want);
+            fuzz(&bytes, &want, &mut seq, &mut tally);
+        }
+        eprintln!("network file fuzz: {tally:?}, failures {}", tally.changed);
+        assert_eq!(tally.changed, 0, "{tally:?}");
+        assert_eq!(tally.cut_errors, tally.cuts, "{tally:?}");
+        // The rest load as the same network: a changed space of the header's padding, a
+        // changed name of the checksum's key.
+        assert!(tally.flip_errors * 100 >= tally.flips * 99, "{tally:?}");
+    }
+
+    #[test]
+    fn files_without_the_checksum_still_load_unchecked() {
+        let meta = serde_json::json!({"a": 1});
+        let mut seq = Seq(1);
+        let mut tally = Tally::default();
+        for net in nets() {
+            let old = without_checksum(&saved(&net, &meta));
+            let (loaded, loaded_meta) = parse(&old).unwrap();
+            let want = fingerprint(&net, &meta);
+            assert_eq!(fingerprint(&loaded, &loaded_meta), want);
+            fuzz(&old, &want, &mut seq, &mut tally);
+        }
+        // What the checksum is for: unchecked, many changed weights go unnoticed.
+        eprintln!("network file fuzz, without the checksum: {tally:?}");
+        assert!(tally.changed > tally.flips / 5, "{tally:?}");
+    }
+
+    #[test]
+    fn a_damaged_file_names_itself_and_says_what_to_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy_best.safetensors");
+        let net = nets().remove(0);
+        net.save(&path, &serde_json::Value::Null).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x01;
+        std::fs::write(&path, &bytes).unwrap();
+        let err = Net::load(&path).unwrap_err();
+        assert!(matches!(err, NnError::Corrupt { .. }), "{err}");
+        let msg = err.to_string();
+        assert!(msg.contains("policy_best.safetensors"), "{msg}");
+        assert!(msg.contains("SHA-256"), "{msg}");
+        std::fs::write(&path, &bytes[..last]).unwrap();
+        let err = Net::load(&path).unwrap_err();
+        assert!(matches!(err, NnError::Corrupt { .. }), "{err}");
+        assert!(err.to_string().contains("truncated"), "{err}");
+    }
 }

@@ -13,7 +13,8 @@
 //!   for a seed above `i64::MAX`) and, for episodes with at least one step, the statistics
 //!   Minari's `EpisodeMetadataCallback` adds: `rewards_sum`, `rewards_mean`, `rewards_std`
 //!   (population), `rewards_max`, `rewards_min` (float64);
-//! - datasets, chunked and resizable along the first axis as h5py makes them:
+//! - datasets, chunked and resizable along the first axis as h5py makes them, each with the
+//!   Fletcher32 filter (see Checksums below):
 //!   `observations` `(T+1, *obs_shape)` float32 (`(T+1,)` int64 for a `Discrete` observation
 //!   space), `actions` `(T,)` int64 for `Discrete` or `(T, *act_shape)` float32 for a `Box`,
 //!   `rewards` `(T,)` float64, `terminations` and `truncations` `(T,)` bool (HDF5 enum
@@ -39,6 +40,16 @@
 //! `description` (each only where set) and `minari_version` (`"0.5.4"`). The env id is read
 //! back from `env_spec`; [`load`] accepts Python's `NaN`/`Infinity`/`-Infinity` tokens anywhere.
 //!
+//! bco adds one key, `bco_sha256` (Minari keeps keys it does not know, and ignores them):
+//! `{"main_data.hdf5": <hex SHA-256 of the whole file>, "total_episodes", "total_steps": the
+//! counts it was written with, "metadata": <hex SHA-256 of the metadata's fields, below>}`.
+//! The metadata's digest is over the compact JSON array of the values of
+//! [`CHECKED_FIELDS`], in that order (`null` for an absent one), as `serde_json` writes them
+//! after parsing the file: every field [`load`] reads but the counts (checked against
+//! `main_data.hdf5` instead). Values, not text: the digest survives Minari writing the file
+//! again (`update_metadata` uses `json.dump`; appending episodes changes the counts and
+//! `dataset_size`).
+//!
 //! `dataset_id` must be a Minari id, `(namespace/)name-vN` (Minari's `dataset.spec` fails on
 //! anything else); an empty one is written as `bco/<env name, lowercase>-v0`, e.g.
 //! `bco/mountaincar-v0`.
@@ -52,6 +63,22 @@
 //! the file, and the result with [`Dataset::validate`](crate::Dataset::validate). Unknown metadata fields (Minari's
 //! `code_permalink`, `combined_datasets`, `ref_*_score`, ...), `infos` and `options` are
 //! ignored.
+//!
+//! # Checksums
+//!
+//! Every dataset is written chunked with HDF5's Fletcher32 filter (a checksum per chunk,
+//! which libhdf5, h5py and Minari verify on every read, whoever wrote the file). That covers
+//! the numbers, not HDF5's own structures, and libhdf5 can crash on a damaged structure; so
+//! where `metadata.json` has `bco_sha256`, [`load`] checks, before libhdf5 opens the file:
+//! - the metadata's digest (once the file parses as JSON): a mismatch is
+//!   [`DataError::Corrupt`] naming `metadata.json`;
+//! - when the metadata's counts are the recorded ones, the file's SHA-256: a mismatch is
+//!   [`DataError::Corrupt`] naming `main_data.hdf5`, which is then not parsed at all.
+//!
+//! Counts other than the recorded ones mean another writer changed the dataset (Minari's
+//! `DataCollector` appending episodes rewrites the counts and keeps the key): the file is then
+//! read unchecked, as every dataset without the key is (Python's, and bco's before it had
+//! checksums). A dataset edited on purpose loads again once the key is removed.
 //!
 //! # Code
 //!
@@ -87,6 +114,44 @@ pub const METADATA_FILE: &str = "metadata.json";
 pub const MINARI_VERSION: &str = "0.5.4";
 /// The episode attribute that marks placeholder actions.
 pub const OBSERVATION_ONLY_ATTR: &str = "bco_observation_only";
+/// bco's checksum key in `metadata.json` (see the module documentation).
+pub const CHECKSUM_KEY: &str = "bco_sha256";
+/// The `metadata.json` fields whose values the checksum's `"metadata"` digest covers, in order.
+pub const CHECKED_FIELDS: [&str; 8] = [
+    "data_format",
+    "env_spec",
+    "observation_space",
+    "action_space",
+    "dataset_id",
+    "author",
+    "algorithm_name",
+    "description",
+];
+
+/// Lowercase hex of `bytes`.
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The SHA-256 of the file at `path`, in lowercase hex, read in pieces.
+fn sha256_file(path: &std::path::Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = sha2::Sha256::new();
+    std::io::copy(&mut file, &mut hasher)?;
+    Ok(hex(&hasher.finalize()))
+}
+
+/// The digest of a parsed `metadata.json`'s [`CHECKED_FIELDS`] (see the module documentation).
+fn metadata_digest(metadata: &serde_json::Map<String, serde_json::Value>) -> String {
+    use sha2::Digest;
+    let values: Vec<serde_json::Value> = CHECKED_FIELDS
+        .iter()
+        .map(|k| metadata.get(*k).cloned().unwrap_or(serde_json::Value::Null))
+        .collect();
+    let text = serde_json::Value::Array(values).to_string();
+    hex(&sha2::Sha256::digest(text.as_bytes()))
+}
 
 /// A space's shape: `[]` for a `Discrete`.
 fn space_shape(space: &Space) -> Vec<usize> {

@@ -8,8 +8,8 @@ use serde_json::Value;
 
 use super::space::deserialize_space;
 use super::{
-    DATA_DIR, MAIN_FILE, METADATA_FILE, OBSERVATION_ONLY_ATTR, check_spaces, pyjson, space_shape,
-    swap,
+    CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, OBSERVATION_ONLY_ATTR, check_spaces,
+    metadata_digest, pyjson, sha256_file, space_shape, swap,
 };
 use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 
@@ -18,7 +18,9 @@ use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 /// A missing directory or file is [`DataError::NotFound`]; an unreadable HDF5 file or
 /// metadata that does not describe it is [`DataError::Corrupt`], naming the file; spaces whose
 /// kind or shape differ from the registered env's are [`DataError::EnvMismatch`]. The result
-/// is checked with [`Dataset::validate`].
+/// is checked with [`Dataset::validate`]. A dataset bco wrote is checked against the
+/// checksums in its `metadata.json` first, `main_data.hdf5` before libhdf5 parses any of it
+/// (see the module documentation): a damaged file is [`DataError::Corrupt`], never read.
 ///
 /// A load waits for a [`save`](super::save) into the same directory to finish, and first
 /// repairs what a killed save left there (see `swap.rs`): it finds the dataset as it was before
@@ -65,6 +67,23 @@ pub fn load(dir: &Path) -> Result<Dataset, DataError> {
     }
     let text = std::fs::read_to_string(&md_path).map_err(|e| corrupt(&md_path, e))?;
     let meta = parse_metadata(&text).map_err(|why| corrupt(&md_path, why))?;
+    let edited = format!(
+        "if another program changed the dataset on purpose, remove the `{CHECKSUM_KEY}` key from {METADATA_FILE} to load it unchecked"
+    );
+    // First: a damaged field is named as damage, not as the wrong env or space it now reads.
+    if let Some(sum) = &meta.checksum
+        && sum.metadata != sum.fields
+    {
+        return Err(corrupt(
+            &md_path,
+            format!(
+                "its fields differ from those bco wrote (their SHA-256 is {}, `{CHECKSUM_KEY}` records {}): \
+                 the file is damaged; restore the dataset from a copy or collect it again \
+                 (`bco demos collect ... --force`); {edited}",
+                sum.fields, sum.metadata
+            ),
+        ));
+    }
     let spec = bco_envs::spec(&meta.env_id).map_err(|e| {
         corrupt(
             &md_path,
@@ -85,6 +104,25 @@ pub fn load(dir: &Path) -> Result<Dataset, DataError> {
             path: dir.to_path_buf(),
             why: format!("{} is missing", h5_path.display()),
         });
+    }
+    // Before libhdf5 sees the file: it may crash on a damaged one. Other counts than the
+    // recorded ones: another writer (Minari appending episodes) changed the dataset.
+    if let Some(sum) = &meta.checksum
+        && sum.total_episodes == meta.total_episodes
+        && sum.total_steps == meta.total_steps
+    {
+        let actual = sha256_file(&h5_path).map_err(|e| corrupt(&h5_path, e))?;
+        if actual != sum.main_data {
+            return Err(corrupt(
+                &h5_path,
+                format!(
+                    "its SHA-256 is {actual} but {METADATA_FILE} records {} for it: the file \
+                     was damaged after bco wrote it, and is not read; restore the dataset \
+                     from a copy or collect it again (`bco demos collect ... --force`); {edited}",
+                    sum.main_data
+                ),
+            ));
+        }
     }
     let episodes = read_hdf5(
         &h5_path,
@@ -129,6 +167,56 @@ struct Metadata {
     observation_space: Option<Space>,
     action_space: Option<Space>,
     info: DatasetInfo,
+    /// bco's checksum record, where the file has one.
+    checksum: Option<Checksum>,
+}
+
+/// What `metadata.json`'s `bco_sha256` records, and the digest of the fields as read.
+struct Checksum {
+    main_data: String,
+    total_episodes: usize,
+    total_steps: usize,
+    metadata: String,
+    /// [`metadata_digest`] of the file as read.
+    fields: String,
+}
+
+fn parse_checksum(
+    value: &Value,
+    metadata: &serde_json::Map<String, Value>,
+) -> Result<Checksum, String> {
+    let bad = |what: String| {
+        format!(
+            "`{CHECKSUM_KEY}` {what} (bco writes {{\"{MAIN_FILE}\": <SHA-256>, \"total_episodes\", \"total_steps\", \"metadata\": <SHA-256>}}); the file is damaged, or remove the key to load the dataset unchecked"
+        )
+    };
+    let obj = value
+        .as_object()
+        .ok_or_else(|| bad(format!("is {value}, not an object")))?;
+    let digest = |key: &str| -> Result<String, String> {
+        match obj.get(key).and_then(Value::as_str) {
+            Some(s)
+                if s.len() == 64 && s.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) =>
+            {
+                Ok(s.to_string())
+            }
+            Some(s) => Err(bad(format!("has `{key}` = {s:?}, not a SHA-256 in hex"))),
+            None => Err(bad(format!("has no `{key}` digest"))),
+        }
+    };
+    let count = |key: &str| -> Result<usize, String> {
+        obj.get(key)
+            .and_then(Value::as_u64)
+            .and_then(|n| usize::try_from(n).ok())
+            .ok_or_else(|| bad(format!("has no count `{key}`")))
+    };
+    Ok(Checksum {
+        main_data: digest(MAIN_FILE)?,
+        total_episodes: count("total_episodes")?,
+        total_steps: count("total_steps")?,
+        metadata: digest("metadata")?,
+        fields: metadata_digest(metadata),
+    })
 }
 
 fn parse_metadata(text: &str) -> Result<Metadata, String> {
@@ -189,6 +277,10 @@ fn parse_metadata(text: &str) -> Result<Metadata, String> {
         author,
         description: string("description")?,
     };
+    let checksum = obj
+        .get(CHECKSUM_KEY)
+        .map(|v| parse_checksum(v, obj))
+        .transpose()?;
     Ok(Metadata {
         env_id,
         total_episodes,
@@ -196,6 +288,7 @@ fn parse_metadata(text: &str) -> Result<Metadata, String> {
         observation_space,
         action_space,
         info,
+        checksum,
     })
 }
 

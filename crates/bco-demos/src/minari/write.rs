@@ -7,8 +7,8 @@ use bco_envs::{EnvSpec, Space};
 
 use super::space::serialize_space;
 use super::{
-    DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR, check_spaces,
-    pyjson, space_shape, swap,
+    CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR,
+    check_spaces, metadata_digest, pyjson, sha256_file, space_shape, swap,
 };
 use crate::{Actions, DataError, Dataset, Episode, failpoint};
 
@@ -48,10 +48,15 @@ pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
         let h5_bytes = std::fs::metadata(&h5_temp)
             .map_err(|e| write_error(&h5_path, e))?
             .len();
+        // The file as it is on disk: what a load will hash.
+        let h5_sha256 = sha256_file(&h5_temp).map_err(|e| write_error(&h5_path, e))?;
         // Minari's `dataset_size` counts every file in the data folder, metadata.json too.
-        let draft = metadata_json(dataset, spec, &dataset_id, 0.0);
+        let draft = metadata_json(dataset, spec, &dataset_id, 0.0, &h5_sha256)
+            .map_err(|e| write_error(&md_path, e))?;
         let mb = (h5_bytes as f64 + draft.len() as f64) / 1e6;
-        let text = metadata_json(dataset, spec, &dataset_id, (mb * 10.0).round() / 10.0);
+        let size_mb = (mb * 10.0).round() / 10.0;
+        let text = metadata_json(dataset, spec, &dataset_id, size_mb, &h5_sha256)
+            .map_err(|e| write_error(&md_path, e))?;
         write_file(&temp.join(METADATA_FILE), text.as_bytes())
             .map_err(|e| write_error(&md_path, e))?;
         failpoint::hit("minari save: metadata.json written aside");
@@ -140,7 +145,8 @@ fn scalar_attr<T: hdf5::H5Type>(group: &hdf5::Group, name: &str, value: T) -> hd
 }
 
 /// Create a dataset shaped `(rows, *inner)`, chunked and resizable along the first axis as
-/// h5py's `create_dataset(..., chunks=True, maxshape=(None, ...))` makes it, and fill it.
+/// h5py's `create_dataset(..., chunks=True, maxshape=(None, ...), fletcher32=True)` makes it
+/// (each chunk with HDF5's Fletcher32 checksum, which every reader verifies), and fill it.
 fn array<T: hdf5::H5Type>(
     group: &hdf5::Group,
     name: &str,
@@ -157,6 +163,7 @@ fn array<T: hdf5::H5Type>(
     let ds = group
         .new_dataset::<T>()
         .chunk(chunk)
+        .fletcher32()
         .shape(hdf5::SimpleExtents::from_vec(extents))
         .create(name)?;
     ds.write_raw(values)
@@ -229,7 +236,14 @@ fn write_episode(
     Ok(())
 }
 
-fn metadata_json(dataset: &Dataset, spec: &EnvSpec, dataset_id: &str, size_mb: f64) -> String {
+/// `metadata.json`'s text, bco's checksum key last (see `mod.rs`).
+fn metadata_json(
+    dataset: &Dataset,
+    spec: &EnvSpec,
+    dataset_id: &str,
+    size_mb: f64,
+    h5_sha256: &str,
+) -> Result<String, String> {
     let mut fields: Vec<(&str, String)> = vec![
         ("total_episodes", dataset.episodes.len().to_string()),
         ("total_steps", dataset.total_steps().to_string()),
@@ -258,7 +272,21 @@ fn metadata_json(dataset: &Dataset, spec: &EnvSpec, dataset_id: &str, size_mb: f
         fields.push(("description", pyjson::string(description)));
     }
     fields.push(("minari_version", pyjson::string(MINARI_VERSION)));
-    pyjson::object(&fields)
+    // The digest of the fields as a load parses them back.
+    let parsed: serde_json::Value =
+        serde_json::from_str(&pyjson::sanitize(&pyjson::object(&fields)))
+            .map_err(|e| format!("metadata does not parse back: {e}"))?;
+    let parsed = parsed
+        .as_object()
+        .ok_or("metadata does not parse back as an object")?;
+    let checksum = pyjson::object(&[
+        (MAIN_FILE, pyjson::string(h5_sha256)),
+        ("total_episodes", dataset.episodes.len().to_string()),
+        ("total_steps", dataset.total_steps().to_string()),
+        ("metadata", pyjson::string(&metadata_digest(parsed))),
+    ]);
+    fields.push((CHECKSUM_KEY, checksum));
+    Ok(pyjson::object(&fields))
 }
 
 /// Gymnasium's `EnvSpec.to_json()` for a registered env, key for key.

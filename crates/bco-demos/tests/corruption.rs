@@ -1,0 +1,345 @@
+//! Damaged datasets: a dataset bco wrote, with any one byte of `main_data.hdf5` or
+//! `metadata.json` changed or either file cut short, loads as an error (in this process: no
+//! crash inside libhdf5, whose parser the checksum keeps away from a damaged file) or as the
+//! dataset it was, to the bit; never as other numbers.
+//!
+//! The positions and the new bytes are seeded: `corruption_fuzz_of_minari_datasets` tries
+//! [`FLIPS_H5`] positions of `main_data.hdf5` per dataset and every byte of `metadata.json`;
+//! the ignored `corruption_fuzz_long` tries every byte of `main_data.hdf5` and every bit of
+//! `metadata.json` of more datasets
+//! (`cargo test --workspace --locked -p bco-demos --test corruption -- --ignored`).
+
+use std::path::Path;
+
+use bco_demos::{DataError, Dataset, DatasetInfo, RandomPolicy, RolloutConfig, minari};
+
+/// Positions of `main_data.hdf5` that the quick test changes, per dataset.
+const FLIPS_H5: usize = 500;
+
+/// A seeded stream of numbers (splitmix64).
+struct Seq(u64);
+
+impl Seq {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+
+    /// A byte other than 0: what a position is XORed with.
+    fn mask(&mut self) -> u8 {
+        (self.below(255) + 1) as u8
+    }
+}
+
+fn collected(env_id: &str, episodes: usize, seed: u64) -> Dataset {
+    let spec = bco_envs::spec(env_id).unwrap();
+    let env = spec.make();
+    let policy = RandomPolicy::new(env.action_space().clone());
+    let mut config = RolloutConfig::new(episodes, seed);
+    config.threads = Some(1);
+    let episodes = bco_demos::collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
+    Dataset {
+        env_id: spec.id.to_string(),
+        observation_space: env.observation_space().clone(),
+        action_space: env.action_space().clone(),
+        episodes,
+        info: DatasetInfo {
+            dataset_id: format!("fuzz/{}-v0", env_id.to_lowercase().replace("-v", "_v")),
+            algorithm_name: Some("random".into()),
+            author: Some("bco corruption test".into()),
+            description: Some("a random policy's episodes".into()),
+        },
+    }
+}
+
+/// The datasets the quick test damages: Discrete and Box actions, one observation-only
+/// episode (placeholder actions).
+fn datasets() -> Vec<Dataset> {
+    let mut mc = collected("MountainCar-v0", 3, 7);
+    mc.episodes[1].actions = None;
+    vec![mc, collected("Pendulum-v1", 2, 11)]
+}
+
+/// Every number of a dataset as bits (so that `-0.0` differs from `0.0` and a NaN from itself
+/// is no excuse), and everything else as it is.
+fn fingerprint(ds: &Dataset) -> String {
+    let f32s = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let f64s = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let mut out = format!(
+        "{} {:?} {:?} {:?}\n",
+        ds.env_id, ds.observation_space, ds.action_space, ds.info
+    );
+    for e in &ds.episodes {
+        let actions = match &e.actions {
+            None => "none".to_string(),
+            Some(bco_demos::Actions::Discrete(a)) => format!("{a:?}"),
+            Some(bco_demos::Actions::Continuous { dim, values }) => {
+                format!("{dim} {:?}", f32s(values))
+            }
+        };
+        out += &format!(
+            "{:?} {:?} {actions} {:?} {:?} {:?}\n",
+            e.seed,
+            f32s(&e.observations),
+            f64s(&e.rewards),
+            e.terminations,
+            e.truncations
+        );
+    }
+    out
+}
+
+#[derive(Default, Debug)]
+struct Tally {
+    tried: usize,
+    errors: usize,
+    /// Loaded, and equal to the original.
+    same: usize,
+}
+
+/// Write `bytes` as `dir/data/<file>`, load, and check the outcome: an error naming a file of
+/// the dataset, or the original dataset.
+fn try_damaged(dir: &Path, file: &str, bytes: &[u8], want: &str, what: &str, tally: &mut Tally) {
+    std::fs::write(dir.join("data").join(file), bytes).unwrap();
+    tally.tried += 1;
+    match minari::load(dir) {
+        Ok(ds) => {
+            assert_eq!(
+                fingerprint(&ds),
+                want,
+                "{what}: loaded without an error, but other content"
+            );
+            tally.same += 1;
+        }
+        Err(e) => {
+            assert!(
+                matches!(e, DataError::Corrupt { .. }),
+                "{what}: not reported as corrupt: {e}"
+            );
+            let msg = e.to_string();
+            assert!(
+                msg.contains("main_data.hdf5") || msg.contains("metadata.json"),
+                "{what}: the error names neither file: {msg}"
+            );
+            tally.errors += 1;
+        }
+    }
+}
+
+/// Damage `file` of the dataset saved in `dir` at `positions` (each XORed with a seeded
+/// nonzero byte, or with each single bit when `every_bit`), then cut it at `cuts`, restoring it
+/// after each.
+fn damage(
+    dir: &Path,
+    file: &str,
+    positions: &[usize],
+    every_bit: bool,
+    cuts: &[usize],
+    seq: &mut Seq,
+    want: &str,
+) -> Tally {
+    let path = dir.join("data").join(file);
+    let original = std::fs::read(&path).unwrap();
+    let mut tally = Tally::default();
+    for &pos in positions {
+        let masks: Vec<u8> = if every_bit {
+            (0..8).map(|b| 1u8 << b).collect()
+        } else {
+            vec![seq.mask()]
+        };
+        for mask in masks {
+            let mut bytes = original.clone();
+            bytes[pos] ^= mask;
+            let what = format!("{file} byte {pos} ^ {mask:#04x}");
+            try_damaged(dir, file, &bytes, want, &what, &mut tally);
+        }
+    }
+    for &cut in cuts {
+        let what = format!("{file} cut to {cut} of {} bytes", original.len());
+        try_damaged(dir, file, &original[..cut], want, &what, &mut tally);
+    }
+    std::fs::write(&path, &original).unwrap();
+    tally
+}
+
+fn fuzz(datasets: &[Dataset], h5_flips: Option<usize>, seed: u64) -> (Tally, Tally) {
+    let mut seq = Seq(seed);
+    let (mut h5, mut md) = (Tally::default(), Tally::default());
+    for ds in datasets {
+        let dir = tempfile::tempdir().unwrap();
+        minari::save(ds, dir.path()).unwrap();
+        let want = fingerprint(&minari::load(dir.path()).unwrap());
+        assert_eq!(want, fingerprint(ds), "the undamaged dataset reads back");
+
+        let h5_len = std::fs::metadata(dir.path().join("data/main_data.hdf5"))
+            .unwrap()
+            .len() as usize;
+        let (positions, every_bit): (Vec<usize>, bool) = match h5_flips {
+            Some(n) => ((0..n).map(|_| seq.below(h5_len)).collect(), false),
+            None => ((0..h5_len).collect(), false),
+        };
+        let cuts: Vec<usize> = (0..20).map(|_| seq.below(h5_len)).chain([0]).collect();
+        let t = damage(
+            dir.path(),
+            "main_data.hdf5",
+            &positions,
+            every_bit,
+            &cuts,
+            &mut seq,
+            &want,
+        );
+        // Every change of main_data.hdf5 is caught by its checksum before libhdf5 reads it.
+        assert_eq!(t.same, 0, "{t:?}");
+        h5 = Tally {
+            tried: h5.tried + t.tried,
+            errors: h5.errors + t.errors,
+            same: h5.same + t.same,
+        };
+
+        let md_len = std::fs::metadata(dir.path().join("data/metadata.json"))
+            .unwrap()
+            .len() as usize;
+        let cuts: Vec<usize> = (0..md_len).step_by(7).collect();
+        let t = damage(
+            dir.path(),
+            "metadata.json",
+            &(0..md_len).collect::<Vec<_>>(),
+            h5_flips.is_none(),
+            &cuts,
+            &mut seq,
+            &want,
+        );
+        md = Tally {
+            tried: md.tried + t.tried,
+            errors: md.errors + t.errors,
+            same: md.same + t.same,
+        };
+        assert_eq!(
+            fingerprint(&minari::load(dir.path()).unwrap()),
+            want,
+            "restored"
+        );
+    }
+    (h5, md)
+}
+
+#[test]
+fn corruption_fuzz_of_minari_datasets() {
+    let start = std::time::Instant::now();
+    let (h5, md) = fuzz(&datasets(), Some(FLIPS_H5), 2026);
+    eprintln!(
+        "corruption fuzz: main_data.hdf5 {h5:?}, metadata.json {md:?}, failures 0, {:.1} s",
+        start.elapsed().as_secs_f64()
+    );
+    assert!(h5.tried >= 2 * FLIPS_H5 && md.tried > 1000, "{h5:?} {md:?}");
+}
+
+#[test]
+#[ignore = "minutes: every byte of main_data.hdf5, every bit of metadata.json; run with --ignored"]
+fn corruption_fuzz_long() {
+    let start = std::time::Instant::now();
+    let mut all = datasets();
+    all.push(collected("CartPole-v1", 4, 3));
+    all.push(collected("MountainCarContinuous-v0", 2, 5));
+    let (h5, md) = fuzz(&all, None, 7);
+    eprintln!(
+        "corruption fuzz (long): main_data.hdf5 {h5:?}, metadata.json {md:?}, failures 0, {:.1} s",
+        start.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn the_checksum_is_written_and_fletcher32_guards_unchecked_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = collected("MountainCar-v0", 2, 1);
+    minari::save(&ds, dir.path()).unwrap();
+    let md_path = dir.path().join("data/metadata.json");
+    let h5_path = dir.path().join("data/main_data.hdf5");
+    let md: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&md_path).unwrap()).unwrap();
+    let sum = &md[minari::CHECKSUM_KEY];
+    assert_eq!(sum["total_episodes"], 2);
+    assert_eq!(sum["total_steps"], ds.total_steps());
+    assert_eq!(sum["main_data.hdf5"].as_str().unwrap().len(), 64);
+
+    // Without the key (as a dataset of another writer), a changed number inside a dataset's
+    // chunk is still caught: by the chunk's Fletcher32 checksum, in libhdf5.
+    let mut md_obj = md.as_object().unwrap().clone();
+    md_obj.remove(minari::CHECKSUM_KEY);
+    std::fs::write(&md_path, serde_json::to_string(&md_obj).unwrap()).unwrap();
+    assert_eq!(minari::load(dir.path()).unwrap(), ds, "loads unchecked");
+    let original = std::fs::read(&h5_path).unwrap();
+    let needle: Vec<u8> = ds.episodes[0].observations[..4]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let at = original
+        .windows(needle.len())
+        .position(|w| w == needle.as_slice())
+        .expect("the first observations are in the file as written");
+    for k in [0, 5, 13] {
+        let mut bytes = original.clone();
+        bytes[at + k] ^= 0x10;
+        std::fs::write(&h5_path, &bytes).unwrap();
+        let err = minari::load(dir.path()).unwrap_err();
+        assert!(matches!(err, DataError::Corrupt { .. }), "{err}");
+        assert!(err.to_string().contains("observations"), "{err}");
+    }
+}
+
+#[test]
+fn a_dataset_bco_wrote_and_another_program_changed() {
+    // Another writer appending episodes (as Minari's DataCollector does) rewrites the counts
+    // and keeps bco's key: the record no longer applies, and the file loads unchecked.
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let mut small = collected("MountainCar-v0", 3, 1);
+    let big = Dataset {
+        episodes: collected("MountainCar-v0", 4, 2).episodes,
+        ..small.clone()
+    };
+    minari::save(&small, a.path()).unwrap();
+    minari::save(&big, b.path()).unwrap();
+    let md_path = a.path().join("data/metadata.json");
+    let mut md: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&md_path).unwrap()).unwrap();
+    md["total_episodes"] = 4.into();
+    md["total_steps"] = big.total_steps().into();
+    std::fs::write(&md_path, serde_json::to_string(&md).unwrap()).unwrap();
+    std::fs::copy(
+        b.path().join("data/main_data.hdf5"),
+        a.path().join("data/main_data.hdf5"),
+    )
+    .unwrap();
+    assert_eq!(minari::load(a.path()).unwrap(), big);
+
+    // An edit of a field the digest covers is refused, saying how to load it anyway.
+    minari::save(&small, a.path()).unwrap();
+    md = serde_json::from_str(&std::fs::read_to_string(&md_path).unwrap()).unwrap();
+    md["description"] = "edited".into();
+    std::fs::write(&md_path, serde_json::to_string(&md).unwrap()).unwrap();
+    let err = minari::load(a.path()).unwrap_err().to_string();
+    assert!(err.contains("metadata.json"), "{err}");
+    assert!(err.contains(minari::CHECKSUM_KEY), "{err}");
+    md.as_object_mut().unwrap().remove(minari::CHECKSUM_KEY);
+    std::fs::write(&md_path, serde_json::to_string(&md).unwrap()).unwrap();
+    small.info.description = Some("edited".into());
+    assert_eq!(minari::load(a.path()).unwrap(), small);
+
+    // A damaged file is named, with what to do.
+    minari::save(&big, a.path()).unwrap();
+    let h5 = a.path().join("data/main_data.hdf5");
+    let mut bytes = std::fs::read(&h5).unwrap();
+    bytes[0] ^= 1;
+    std::fs::write(&h5, &bytes).unwrap();
+    let err = minari::load(a.path()).unwrap_err().to_string();
+    assert!(err.contains("main_data.hdf5"), "{err}");
+    assert!(err.contains("SHA-256"), "{err}");
+    assert!(err.contains("collect"), "{err}");
+}
