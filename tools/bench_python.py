@@ -13,14 +13,16 @@ alike; ratios are of those medians.
   Gymnasium's `SyncVectorEnv`;
 - one env from a Python loop: `gym.make("bco/CartPole-v1")` against `gym.make("CartPole-v1")`;
 - `Policy.predict` on one observation against Stable-Baselines3's `predict`, the same
-  network size (64 x 64 tanh MLP, SB3's default).
+  network (64 x 64 tanh MLP, SB3's default: bco's CartPole PPO expert beside SB3's PPO actor);
+- fidelity (`--only fidelity`): EnvPool cannot be put in a given MuJoCo state, so its MuJoCo
+  envs are compared with Gymnasium's (and bco's) by the returns of the same random policy
+  (uniform actions, 1000-step episodes): mean, std and Welch's t against Gymnasium.
 """
 
 import argparse
 import os
 import statistics
 import sys
-import tempfile
 import time
 
 import gymnasium as gym
@@ -116,30 +118,23 @@ def predict(args):
 
     torch.set_num_threads(1)
     env_id = "CartPole-v1"
-    with tempfile.TemporaryDirectory() as tmp:
-        # A BC policy of SB3's default size (64 x 64, tanh), trained briefly on 1 episode.
-        demos = bco.Demonstrations.from_episodes(env_id, [_cartpole_episode()])
-        run = bco.train(
-            "bc", env_id, demos, labeled=1, out=os.path.join(tmp, "bc"), verbose=0,
-            eval_episodes=1,
-            config={"bc": {"policy_net": {"hidden": [64, 64], "activation": "tanh", "max_epochs": 2}},
-                    "normalization": {"episodes": 1}},
-        )
-        ours = run.policy
-        theirs = PPO("MlpPolicy", env_id, device="cpu", seed=0)
-        obs = gym.make(env_id).reset(seed=0)[0]
-        n = args.steps
+    # bco's CartPole PPO expert: SB3's default actor, 64 x 64 tanh.
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    ours = bco.Policy.load(os.path.join(root, "experts", "cartpole-v1-ppo", "policy.safetensors"))
+    theirs = PPO("MlpPolicy", env_id, device="cpu", seed=0)
+    obs = gym.make(env_id).reset(seed=0)[0]
+    n = args.steps
 
-        def clock(f):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                f(obs, deterministic=True)
-            return (time.perf_counter() - t0) / n * 1e6
+    def clock(f):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f(obs, deterministic=True)
+        return (time.perf_counter() - t0) / n * 1e6
 
-        res = {"bco": [], "sb3": []}
-        for _ in range(args.rounds):
-            res["bco"].append(clock(ours.predict))
-            res["sb3"].append(clock(theirs.predict))
+    res = {"bco": [], "sb3": []}
+    for _ in range(args.rounds):
+        res["bco"].append(clock(ours.predict))
+        res["sb3"].append(clock(theirs.predict))
     med = {k: statistics.median(v) for k, v in res.items()}
     print(
         f"predict one observation (64x64 tanh MLP): bco {med['bco']:.1f} us  "
@@ -149,25 +144,63 @@ def predict(args):
     return med
 
 
-def _cartpole_episode():
-    env = gym.make("CartPole-v1")
-    obs, _ = env.reset(seed=0)
-    rows, acts = [obs], []
-    done = False
-    while not done:
-        a = int(obs[2] + 0.3 * obs[3] > 0)
-        obs, _, te, tr, _ = env.step(a)
-        rows.append(obs)
-        acts.append(a)
-        done = te or tr
-    return {"observations": np.stack(rows), "actions": np.array(acts), "rewards": np.ones(len(acts))}
+def fidelity(args):
+    import envpool
+
+    episodes = args.episodes
+    for env_id in ("HalfCheetah-v5", "Ant-v5"):
+        space = gym.make(env_id).action_space
+
+        def returns_vec(env, seed):
+            rng = np.random.default_rng(seed)
+            env.reset(seed=seed)
+            n = env.num_envs if hasattr(env, "num_envs") else 1
+            total = np.zeros(n)
+            out = []
+            done = np.zeros(n, dtype=bool)
+            while not done.all():
+                a = rng.uniform(space.low, space.high, size=(n,) + space.shape).astype(np.float32)
+                _, r, te, tr, _ = env.step(a)
+                total += np.where(done, 0.0, r)
+                done |= te | tr
+            out.extend(total.tolist())
+            return out
+
+        def returns_gym(seed):
+            env = gym.make(env_id)
+            rng = np.random.default_rng(seed)
+            out = []
+            for k in range(episodes):
+                env.reset(seed=seed + k)
+                total, done = 0.0, False
+                while not done:
+                    a = rng.uniform(space.low, space.high).astype(np.float32)
+                    _, r, te, tr, _ = env.step(a)
+                    total += r
+                    done = te or tr
+                out.append(total)
+            return out
+
+        res = {
+            "gymnasium": returns_gym(1),
+            "bco": returns_vec(bco.make_vec(env_id, num_envs=episodes, num_threads=2), 2),
+            "envpool": returns_vec(envpool.make_gymnasium(env_id, num_envs=episodes, seed=3), 3),
+        }
+        g = np.asarray(res["gymnasium"])
+        line = [f"{env_id} random-policy returns over {episodes} episodes:"]
+        for name, v in res.items():
+            v = np.asarray(v)
+            t = (v.mean() - g.mean()) / np.sqrt(v.var(ddof=1) / len(v) + g.var(ddof=1) / len(g))
+            line.append(f"{name} {v.mean():.1f} ± {v.std(ddof=1):.1f}" + ("" if name == "gymnasium" else f" (t {t:+.2f})"))
+        print("  ".join(line), flush=True)
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20000)
-    p.add_argument("--only", choices=["vec", "single", "predict"])
+    p.add_argument("--only", choices=["vec", "single", "predict", "fidelity"])
+    p.add_argument("--episodes", type=int, default=64, help="fidelity: episodes per contender")
     args = p.parse_args()
     print(f"python {sys.version.split()[0]}, gymnasium {gym.__version__}, bco {bco.__version__}, "
           f"{os.cpu_count()} cores; medians of {args.rounds} alternated rounds", flush=True)
@@ -177,6 +210,8 @@ def main():
         single(args)
     if args.only in (None, "predict"):
         predict(args)
+    if args.only in (None, "fidelity"):
+        fidelity(args)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole test suite, from a fresh machine: set-up, then every test of the workspace.
+# The whole test suite, from a fresh machine: set-up, then every test of the workspace, then
+# the Python package's (tools/test_python.sh).
 # Long learning checks (and the crash tests) are `#[ignore]`d here; `tools/test.sh --ignored`
 # runs them too, and then checks that an installed `bco` runs without the clone's libmujoco
 # (tools/test_install.sh, on the debug build the tests made).
@@ -8,6 +9,9 @@ cd "$(dirname "$0")/.."
 tools/setup.sh
 if [ "${1:-}" = "--ignored" ]; then
   cargo test --workspace --locked -- --include-ignored
+  tools/test_python.sh
   BCO_INSTALL_PROFILE=debug exec tools/test_install.sh
 fi
-exec cargo test --workspace --locked
+cargo test --workspace --locked
+# The Python package (crates/bco-py): built, installed into python3, and tested with pytest.
+exec tools/test_python.sh

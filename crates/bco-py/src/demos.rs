@@ -68,7 +68,9 @@ impl EpisodeArrays<'_> {
                 Space::Box { low, .. } => {
                     let dim = low.len();
                     let a: PyArrayLike2<'_, f32, AllowTypeChange> = a.extract().map_err(|_| {
-                        bad(format!("actions of this Box env are a float array of shape (T, {dim})"))
+                        bad(format!(
+                            "actions of this Box env are a float array of shape (T, {dim})"
+                        ))
                     })?;
                     let values = a.as_array();
                     if values.ncols() != dim {
@@ -102,7 +104,9 @@ impl EpisodeArrays<'_> {
         let terminations = column(
             i,
             "terminations",
-            self.terminations.as_ref().map(|r| flat(r.as_array().into_dyn())),
+            self.terminations
+                .as_ref()
+                .map(|r| flat(r.as_array().into_dyn())),
             vec![false; t],
         )?;
         // Without flags, an episode of a log ends by being cut off, not by the MDP.
@@ -111,7 +115,9 @@ impl EpisodeArrays<'_> {
         let truncations = column(
             i,
             "truncations",
-            self.truncations.as_ref().map(|r| flat(r.as_array().into_dyn())),
+            self.truncations
+                .as_ref()
+                .map(|r| flat(r.as_array().into_dyn())),
             cut,
         )?;
         Ok(Episode {
@@ -144,7 +150,9 @@ impl DatasetCore {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         guard(|| {
-            let dataset = py.detach(|| bco_demos::minari::load(&path)).map_err(to_py)?;
+            let dataset = py
+                .detach(|| bco_demos::minari::load(&path))
+                .map_err(to_py)?;
             Ok(Self { dataset })
         })
     }
@@ -270,12 +278,18 @@ impl DatasetCore {
                 .map_err(|e| PyValueError::new_err(e.to_string()))
         };
         let out = PyDict::new(py);
-        out.set_item("observations", to2(e.observations.clone(), d)?.into_pyarray(py))?;
+        out.set_item(
+            "observations",
+            to2(e.observations.clone(), d)?.into_pyarray(py),
+        )?;
         match &e.actions {
             None => out.set_item("actions", py.None())?,
             Some(Actions::Discrete(a)) => out.set_item(
                 "actions",
-                a.iter().map(|&x| x as i64).collect::<Vec<_>>().into_pyarray(py),
+                a.iter()
+                    .map(|&x| x as i64)
+                    .collect::<Vec<_>>()
+                    .into_pyarray(py),
             )?,
             Some(Actions::Continuous { dim, values }) => {
                 out.set_item("actions", to2(values.clone(), *dim)?.into_pyarray(py))?

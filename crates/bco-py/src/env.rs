@@ -83,13 +83,14 @@ fn action_of(space: &Space, action: &Bound<'_, PyAny>) -> PyResult<Action> {
             Ok(Action::Discrete(a as usize))
         }
         Space::Box { low, .. } => {
-            let values: PyArrayLike1<'_, f32, AllowTypeChange> = action.extract().map_err(|_| {
-                PyValueError::new_err(format!(
-                    "a Box action is an array of {} floats, not {}",
-                    low.len(),
-                    action.repr().map_or("this".into(), |r| r.to_string())
-                ))
-            })?;
+            let values: PyArrayLike1<'_, f32, AllowTypeChange> =
+                action.extract().map_err(|_| {
+                    PyValueError::new_err(format!(
+                        "a Box action is an array of {} floats, not {}",
+                        low.len(),
+                        action.repr().map_or("this".into(), |r| r.to_string())
+                    ))
+                })?;
             let values = values.as_slice().map_or_else(
                 |_| values.as_array().iter().copied().collect(),
                 |s| s.to_vec(),
@@ -150,7 +151,11 @@ impl EnvCore {
     }
 
     #[pyo3(signature = (seed = None))]
-    fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    fn reset<'py>(
+        &self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         guard(|| Ok(self.env().reset(seed).into_pyarray(py)))
     }
 
@@ -159,7 +164,13 @@ impl EnvCore {
         &self,
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
         guard(|| {
             let action = action_of(&self.action_space, action)?;
             let step = self.env().step(&action).map_err(to_py)?;
@@ -203,7 +214,11 @@ impl EnvCore {
                 None => PhysicalState::Classic { state },
                 Some(qvel) => PhysicalState::Mujoco { qpos: state, qvel },
             };
-            Ok(self.env().set_state(&state).map_err(to_py)?.into_pyarray(py))
+            Ok(self
+                .env()
+                .set_state(&state)
+                .map_err(to_py)?
+                .into_pyarray(py))
         })
     }
 }
@@ -275,9 +290,10 @@ impl VecEnvCore {
         let bad = |what: String| PyValueError::new_err(what);
         match &self.action_space {
             Space::Discrete { n: k } => {
-                let a: PyArrayLike1<'_, i64, AllowTypeChange> = actions.extract().map_err(|_| {
-                    bad(format!("the actions are an integer array of shape ({n},)"))
-                })?;
+                let a: PyArrayLike1<'_, i64, AllowTypeChange> =
+                    actions.extract().map_err(|_| {
+                        bad(format!("the actions are an integer array of shape ({n},)"))
+                    })?;
                 let a = a.as_array();
                 if a.len() != n {
                     return Err(bad(format!(
@@ -299,9 +315,12 @@ impl VecEnvCore {
             }
             Space::Box { low, .. } => {
                 let dim = low.len();
-                let a: PyArrayLike2<'_, f32, AllowTypeChange> = actions.extract().map_err(|_| {
-                    bad(format!("the actions are a float array of shape ({n}, {dim})"))
-                })?;
+                let a: PyArrayLike2<'_, f32, AllowTypeChange> =
+                    actions.extract().map_err(|_| {
+                        bad(format!(
+                            "the actions are a float array of shape ({n}, {dim})"
+                        ))
+                    })?;
                 let a = a.as_array();
                 if a.shape() != [n, dim] {
                     return Err(bad(format!(
@@ -411,7 +430,8 @@ impl VecEnvCore {
             let mut obs = vec![0f32; n * self.obs_dim];
             let envs: &mut Vec<SubEnv> = &mut envs;
             py.detach(|| {
-                for ((sub, seed), o) in envs.iter_mut().zip(seeds).zip(obs.chunks_mut(self.obs_dim)) {
+                for ((sub, seed), o) in envs.iter_mut().zip(seeds).zip(obs.chunks_mut(self.obs_dim))
+                {
                     o.copy_from_slice(&sub.env.reset(seed));
                     sub.needs_reset = false;
                 }

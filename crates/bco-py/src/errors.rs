@@ -44,9 +44,7 @@ pub fn to_py(e: impl Into<Error>) -> PyErr {
         Error::Run { why, .. } if unknown_key(why) => PyKeyError::new_err(message),
         // Another process holds the run directory: not the caller's argument's fault.
         Error::Run { why, .. } if why.contains("is in use by") => PyRuntimeError::new_err(message),
-        Error::Run { path, .. } if !path.exists() => {
-            PyFileNotFoundError::new_err(message)
-        }
+        Error::Run { path, .. } if !path.exists() => PyFileNotFoundError::new_err(message),
         Error::Run { .. } => PyValueError::new_err(message),
         Error::Env(env) => env_error(env, message),
         Error::Data(data) => data_error(data, message),

@@ -103,7 +103,8 @@ impl PolicyCore {
                         .chunks_exact(k)
                         .map(|logits| {
                             if deterministic {
-                                argmax(logits) as i64
+                                // The network's own argmax, as `bco eval` acts.
+                                self.net.head().action(logits).as_discrete().unwrap_or(0) as i64
                             } else {
                                 softmax_draw(logits, &mut *rng) as i64
                             }
@@ -122,10 +123,11 @@ impl PolicyCore {
                                     low,
                                     high,
                                 )),
-                            head => match head.action(o) {
-                                bco_envs::Action::Continuous(v) => values.extend(v),
-                                bco_envs::Action::Discrete(_) => unreachable!("a continuous head"),
-                            },
+                            head => {
+                                if let bco_envs::Action::Continuous(v) = head.action(o) {
+                                    values.extend(v);
+                                }
+                            }
                         }
                     }
                     let a = Array2::from_shape_vec((rows, dim), values)
@@ -135,17 +137,6 @@ impl PolicyCore {
             }
         })
     }
-}
-
-/// The first index of the largest value (as the network's own argmax).
-fn argmax(values: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = i;
-        }
-    }
-    best
 }
 
 /// A draw from the softmax of `logits`.

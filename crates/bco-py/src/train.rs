@@ -170,9 +170,7 @@ fn experiment(
         return Err(PyKeyError::new_err(format!(
             "config key `{key}` is not used by {}: see the config.toml of a {} run (or bco train \
              --algo {} --dry-run) for the keys it takes",
-            c.algo,
-            c.algo,
-            c.algo
+            c.algo, c.algo, c.algo
         )));
     }
     Ok(c)

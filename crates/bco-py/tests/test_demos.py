@@ -40,6 +40,11 @@ def test_from_episodes_builds_observation_only_demonstrations(tmp_path):
     saved = demos.save(tmp_path / "logs")
     back = bco.Demonstrations.load(saved.path)
     np.testing.assert_array_equal(back[2].observations, episodes[2]["observations"])
+    # What Demonstrations.save writes is a Minari dataset too.
+    theirs = minari.MinariDataset(str(saved.path / "data"))
+    assert theirs.total_episodes == 3 and theirs.total_steps == 120
+    first = next(iter(theirs.iterate_episodes()))
+    np.testing.assert_array_equal(first.observations, episodes[0]["observations"])
 
 
 def test_from_episodes_names_what_is_wrong():

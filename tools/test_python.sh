@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# The Python package's tests: build and install `bco` (crates/bco-py, distribution bco-rl)
+# into this Python, then run pytest on crates/bco-py/tests. tools/test.sh runs it after the
+# Rust tests.
+#
+#     tools/test_python.sh [PYTEST ARGS...]
+#
+# The package is built with cargo's dev profile (BCO_PY_PROFILE=release for an optimised
+# one): it reuses the dependencies `cargo test` compiled, so only bco's own crates build again.
+# The tests compare with the CLI at target/debug/bco ($BCO_BIN to choose another).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+say() { echo "test_python: $*" >&2; }
+
+if ! command -v python3 >/dev/null 2>&1; then
+  if [ "${CI:-}" = "true" ]; then say "python3 is missing in CI"; exit 1; fi
+  say "no python3: the Python package's tests are skipped"; exit 0
+fi
+if ! python3 -c "import pytest, imageio, mujoco" >/dev/null 2>&1; then
+  say "installing tools/requirements-python.txt"
+  python3 -m pip install --quiet --disable-pip-version-check -r tools/requirements-python.txt
+fi
+profile="${BCO_PY_PROFILE:-dev}"
+say "building and installing the package (cargo profile $profile)"
+MATURIN_PEP517_ARGS="--profile $profile" \
+  python3 -m pip install --quiet --disable-pip-version-check ./crates/bco-py
+if [ -z "${BCO_BIN:-}" ]; then
+  # `cargo test --workspace` built it; build it when run on its own.
+  [ -x target/debug/bco ] || cargo build --locked -p bco-cli
+  export BCO_BIN="$PWD/target/debug/bco"
+fi
+# From the tests' folder, so that `import bco` is the installed package, not the source tree.
+cd crates/bco-py/tests
+exec python3 -m pytest -q -p no:cacheprovider "$@" .
