@@ -323,12 +323,13 @@ fn status(args: FileArg) -> Result<()> {
             State::Conflict(_) => 4,
         };
         counts[slot] += 1;
-        println!(
+        let line = format!(
             "{:>4}  {:<8} {:<width$}{detail}",
             run.index,
             state.word(),
             run.name
         );
+        println!("{}", line.trim_end());
     }
     println!(
         "{} runs: {} done, {} running, {} pending, {} failed{}",

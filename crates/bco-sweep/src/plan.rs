@@ -56,7 +56,9 @@ impl PlannedRun {
     pub fn budget(&self) -> String {
         let learner = self.config.learner();
         let budget = match learner.budget() {
-            Some(Budget::Iterations(n)) => format!("{n} iterations"),
+            Some(Budget::Iterations(n)) => {
+                format!("{n} iteration{}", if n == 1 { "" } else { "s" })
+            }
             Some(Budget::EnvSteps(n)) => format!("{n} env steps"),
             None => "one fit".into(),
         };
