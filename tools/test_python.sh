@@ -27,8 +27,9 @@ MATURIN_PEP517_ARGS="--profile $profile" \
   python3 -m pip install --quiet --disable-pip-version-check ./crates/bco-py
 if [ -z "${BCO_BIN:-}" ]; then
   # `cargo test --workspace` built it; build it when run on its own.
-  [ -x target/debug/bco ] || cargo build --locked -p bco-cli
-  export BCO_BIN="$PWD/target/debug/bco"
+  target="${CARGO_TARGET_DIR:-$PWD/target}"
+  [ -x "$target/debug/bco" ] || cargo build --locked -p bco-cli
+  export BCO_BIN="$target/debug/bco"
 fi
 # From the tests' folder, so that `import bco` is the installed package, not the source tree.
 cd crates/bco-py/tests

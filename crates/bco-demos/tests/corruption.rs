@@ -5,7 +5,8 @@
 //!
 //! The positions and the new bytes are seeded: `corruption_fuzz_of_minari_datasets` tries
 //! [`FLIPS_H5`] positions of `main_data.hdf5` per dataset and every byte of `metadata.json`;
-//! the ignored `corruption_fuzz_long` tries every byte of `main_data.hdf5` and every bit of
+//! the ignored `corruption_fuzz_long` tries every 16th byte (`BCO_FUZZ_STRIDE=1`: every byte) of
+//! `main_data.hdf5` and every bit of
 //! `metadata.json` of more datasets
 //! (`cargo test --workspace --locked -p bco-demos --test corruption -- --ignored`).
 
@@ -183,7 +184,7 @@ fn fuzz(datasets: &[Dataset], h5_flips: Option<usize>, seed: u64) -> (Tally, Tal
             .len() as usize;
         let (positions, every_bit): (Vec<usize>, bool) = match h5_flips {
             Some(n) => ((0..n).map(|_| seq.below(h5_len)).collect(), false),
-            None => ((0..h5_len).collect(), false),
+            None => ((0..h5_len).step_by(long_stride()).collect(), false),
         };
         let cuts: Vec<usize> = (0..20).map(|_| seq.below(h5_len)).chain([0]).collect();
         let t = damage(
@@ -241,8 +242,18 @@ fn corruption_fuzz_of_minari_datasets() {
     assert!(h5.tried >= 2 * FLIPS_H5 && md.tried > 1000, "{h5:?} {md:?}");
 }
 
+/// Every how many bytes of `main_data.hdf5` the long fuzz changes: `$BCO_FUZZ_STRIDE`, else 16
+/// (CI's share of the ~15 minutes that every byte takes; `BCO_FUZZ_STRIDE=1` tries them all).
+fn long_stride() -> usize {
+    std::env::var("BCO_FUZZ_STRIDE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(16)
+}
+
 #[test]
-#[ignore = "minutes: every byte of main_data.hdf5, every bit of metadata.json; run with --ignored"]
+#[ignore = "a minute (every 16th byte of main_data.hdf5, every bit of metadata.json; BCO_FUZZ_STRIDE=1: every byte, 15 minutes); run with --ignored"]
 fn corruption_fuzz_long() {
     let start = std::time::Instant::now();
     let mut all = datasets();

@@ -107,6 +107,15 @@ fn action_of(space: &Space, action: &Bound<'_, PyAny>) -> PyResult<Action> {
     }
 }
 
+/// What `EnvCore.step` returns to Python.
+type StepTuple<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
 /// One environment. Steps hold the GIL: a step costs less than releasing it.
 #[pyclass(module = "bco._bco")]
 pub struct EnvCore {
@@ -160,17 +169,7 @@ impl EnvCore {
     }
 
     /// `(observation, reward, terminated, truncated, info)`, as `gymnasium.Env.step`.
-    fn step<'py>(
-        &self,
-        py: Python<'py>,
-        action: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    fn step<'py>(&self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<StepTuple<'py>> {
         guard(|| {
             let action = action_of(&self.action_space, action)?;
             let step = self.env().step(&action).map_err(to_py)?;
