@@ -479,26 +479,14 @@ impl VecEnvCore {
                         .collect::<Result<Vec<()>, EnvError>>(),
                     Some(pool) => {
                         let jobs: Vec<_> = jobs.collect();
-                        // Contiguous blocks, one per thread, rather than rayon's splitting
-                        // down to single envs: fewer hand-offs per batch.
-                        let per = n.div_ceil(pool.current_num_threads());
+                        // One task per sub-env, balanced by rayon's work stealing: a MuJoCo
+                        // step's cost varies with contacts, and fixed blocks would make every
+                        // step wait for the slower one.
                         pool.install(|| {
-                            let mut jobs = jobs;
-                            let mut blocks = Vec::new();
-                            while !jobs.is_empty() {
-                                let rest = jobs.split_off(per.min(jobs.len()));
-                                blocks.push(std::mem::replace(&mut jobs, rest));
-                            }
-                            blocks
-                                .into_par_iter()
-                                .map(|block| {
-                                    block
-                                        .into_iter()
-                                        .map(|(sub, a, out)| sub.step(a, out))
-                                        .collect::<Result<Vec<()>, EnvError>>()
-                                })
-                                .collect::<Result<Vec<_>, EnvError>>()
-                                .map(|_| Vec::new())
+                            jobs.into_par_iter()
+                                .with_max_len(1)
+                                .map(|(sub, a, out)| sub.step(a, out))
+                                .collect::<Result<Vec<()>, EnvError>>()
                         })
                     }
                 }
