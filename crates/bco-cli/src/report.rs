@@ -59,14 +59,10 @@ pub fn run(args: Args) -> Result<()> {
         println!("wrote {}", path.display());
     }
     if let Some(path) = &args.plot {
-        let title = args.title.clone().unwrap_or_else(|| {
-            let mut envs: Vec<&str> = groups
-                .iter()
-                .map(|g| g.runs[0].config.env.as_str())
-                .collect();
-            envs.dedup();
-            envs.join(", ")
-        });
+        let title = args
+            .title
+            .clone()
+            .unwrap_or_else(|| bco_report::default_title(&groups));
         bco_report::plot_svg(&groups, args.x, &title, path)?;
         println!("wrote {}", path.display());
     }

@@ -364,14 +364,10 @@ fn report(args: ReportArgs) -> Result<()> {
     let csv = args.csv.unwrap_or_else(|| plan.root.join("results.csv"));
     bco_report::write_csv(&groups, &csv)?;
     println!("wrote {}", csv.display());
-    let title = plan.title.clone().unwrap_or_else(|| {
-        let mut envs: Vec<&str> = groups
-            .iter()
-            .map(|g| g.runs[0].config.env.as_str())
-            .collect();
-        envs.dedup();
-        envs.join(", ")
-    });
+    let title = plan
+        .title
+        .clone()
+        .unwrap_or_else(|| bco_report::default_title(&groups));
     let plot = args
         .plot
         .unwrap_or_else(|| plan.root.join("normalized-reward.svg"));

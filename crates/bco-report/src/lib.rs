@@ -251,6 +251,16 @@ pub fn group(runs: Vec<Run>) -> Vec<Group> {
         .collect()
 }
 
+/// A plot's default title: the environments of the groups, in order, each once in a row.
+pub fn default_title(groups: &[Group]) -> String {
+    let mut envs: Vec<&str> = groups
+        .iter()
+        .map(|g| g.runs[0].config.env.as_str())
+        .collect();
+    envs.dedup();
+    envs.join(", ")
+}
+
 /// Per iteration, each group's mean environment steps and normalized reward mean ± std over
 /// its runs; a group whose runs have all stopped shows its final value in parentheses.
 pub fn table(groups: &[Group]) -> String {
