@@ -1,0 +1,450 @@
+"""Issue 17: bco trains on the user's own Gymnasium environment (point_mass.py, a task that
+ships nowhere else): Minari demonstrations of it, BCO* from Python and from the CLI alike, the
+other learners end to end, NumPy episodes, an env that raises, env kwargs in the config."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parent
+if str(TESTS) not in sys.path:
+    sys.path.insert(0, str(TESTS))
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import bco  # noqa: E402
+import point_mass  # noqa: E402
+from conftest import bco_cli  # noqa: E402
+
+PY_ENV = "py:point_mass:PointMass-v0"
+
+# Small networks and budgets: the whole file runs in about a minute on 2 cores.
+NET = {"hidden": [64, 64], "max_epochs": 100, "patience": 10}
+TINY_NET = {"hidden": [16, 16], "max_epochs": 20, "patience": 5}
+NORMALIZATION = {"normalization": {"episodes": 50}}
+
+# BCO* from 1 labeled demonstration of 20. A policy cloned from one episode (one goal) drives
+# into a wall, where a step moves nowhere whatever the action; the rollouts' Gaussian noise
+# gives the inverse model the actions' whole range. A PyTorch emulation of these settings (the
+# same nets, inputs and standardization; 10 evaluation episodes): -0.5 at iteration 0, about
+# 0.9 at iteration 2 and 0.95 at iteration 3 (without the noise: 0.4 and 0.94).
+STAR = {
+    "bco_star": {
+        "max_iterations": 3,
+        "patience": 0,
+        "rollouts_per_iteration": 25,
+        "exploration_noise_variance": 0.1,
+        "eval_episodes": 20,
+        "policy_net": NET,
+        "inverse_net": NET,
+    },
+    **NORMALIZATION,
+}
+
+# BCO* only to see that it runs (a couple of seconds).
+TINY_STAR = {
+    "bco_star": {
+        "max_iterations": 1,
+        "patience": 0,
+        "rollouts_per_iteration": 3,
+        "eval_episodes": 3,
+        "policy_net": TINY_NET,
+        "inverse_net": TINY_NET,
+    },
+    "normalization": {"episodes": 10},
+}
+
+NUMBERS = [
+    "iteration", "env_steps", "eval_steps", "return_mean", "return_std", "normalized_reward",
+    "label_accuracy", "label_mse", "policy_epochs", "inverse_epochs",
+]
+
+
+def _numbers(rows):
+    return [[r.get(k) for k in NUMBERS] for r in rows]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    """`bco ARGS` with point_mass importable (the CLI's Python imports it for `py:` envs)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(TESTS)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
+    )
+    done = subprocess.run(
+        [bco_cli(), *args], capture_output=True, text=True, timeout=600, env=env, cwd=TESTS
+    )
+    assert done.returncode == 0, f"bco {' '.join(args)}: {done.returncode}\n{done.stderr}"
+    return done
+
+
+def _expert_episode(env_id: str, seed: int, steps: int, **kwargs):
+    """One episode of the scripted expert, cut after ``steps`` steps, as arrays."""
+    env = gym.make(env_id, **kwargs)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    obs, _ = env.reset(seed=seed)
+    observations, actions, rewards = [obs], [], []
+    for _ in range(steps):
+        action = point_mass.expert_action(obs, discrete)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    return {
+        "observations": np.stack(observations),
+        "actions": np.asarray(actions),
+        "rewards": np.asarray(rewards),
+    }
+
+
+# --- Fixtures: Minari datasets recorded by Minari's own DataCollector -----------------------
+
+
+@pytest.fixture(scope="session")
+def minari_datasets(tmp_path_factory):
+    """$MINARI_DATASETS_PATH in a temporary folder for the session."""
+    pytest.importorskip("minari")
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path_factory.mktemp("minari"))
+    yield Path(os.environ["MINARI_DATASETS_PATH"])
+    if before is None:
+        os.environ.pop("MINARI_DATASETS_PATH", None)
+    else:
+        os.environ["MINARI_DATASETS_PATH"] = before
+
+
+@pytest.fixture(scope="session")
+def point_mass_dataset(minari_datasets):
+    """20 episodes of the scripted expert on PointMass-v0, a minari.MinariDataset."""
+    return point_mass.record_demos("PointMass-v0", 20, 0, "pointmass/expert-v0")
+
+
+@pytest.fixture(scope="session")
+def point_mass_demos(point_mass_dataset):
+    return bco.Demonstrations.from_minari(point_mass_dataset)
+
+
+@pytest.fixture(scope="session")
+def point_mass_demos_dir(point_mass_demos, tmp_path_factory) -> bco.Demonstrations:
+    """The same, saved as a Minari folder (what the CLI reads)."""
+    return point_mass_demos.save(tmp_path_factory.mktemp("demos") / "pointmass")
+
+
+@pytest.fixture(scope="session")
+def discrete_demos(minari_datasets):
+    return bco.Demonstrations.from_minari(
+        point_mass.record_demos("PointMassDiscrete-v0", 20, 0, "pointmass/discrete-expert-v0")
+    )
+
+
+# --- The env itself (no bco needed) -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "env_id", ["PointMass-v0", "PointMassDiscrete-v0", "ExplodingPointMass-v0", "Constant-v0"]
+)
+def test_the_envs_pass_gymnasiums_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped)
+    assert env.spec.max_episode_steps == (1000 if env_id == "Constant-v0" else 50)
+
+
+def test_point_mass_dynamics_kwargs_and_expert():
+    env = gym.make("PointMass-v0")
+    obs, _ = env.reset(seed=3)
+    again, _ = gym.make("PointMass-v0").reset(seed=3)
+    np.testing.assert_array_equal(obs, again)
+    assert obs.dtype == np.float32 and obs.shape == (4,) and np.all(np.abs(obs) <= 1)
+    nxt, reward, terminated, truncated, _ = env.step(np.array([5.0, -5.0], dtype=np.float32))
+    np.testing.assert_allclose(nxt[:2], np.clip(obs[:2] + [0.1, -0.1], -1, 1), atol=1e-6)
+    np.testing.assert_array_equal(nxt[2:], obs[2:])
+    assert reward == pytest.approx(-np.linalg.norm(nxt[:2] - nxt[2:]), abs=1e-6)
+    assert not terminated and not truncated
+    # speed=0.2 is another env, recorded in its spec's kwargs.
+    fast = gym.make("PointMass-v0", speed=0.2)
+    assert fast.spec.kwargs == {"speed": 0.2}
+    fast.reset(seed=3)
+    moved, *_ = fast.step(np.array([1.0, 0.0], dtype=np.float32))
+    assert moved[0] == pytest.approx(min(obs[0] + 0.2, 1.0), abs=1e-6)
+    # The discrete moves: stay, +x, -x, +y, -y.
+    d = gym.make("PointMassDiscrete-v0")
+    obs, _ = d.reset(seed=1)
+    for action, delta in [(0, (0, 0)), (1, (0.1, 0)), (2, (-0.1, 0)), (3, (0, 0.1)), (4, (0, -0.1))]:
+        nxt, *_ = d.step(action)
+        np.testing.assert_allclose(nxt[:2], np.clip(obs[:2] + delta, -1, 1), atol=1e-6)
+        obs = nxt
+    # The expert reaches the goal and stays; random actions do far worse.
+    for env_id in ("PointMass-v0", "PointMassDiscrete-v0"):
+        expert = _expert_episode(env_id, seed=0, steps=50)
+        assert len(expert["rewards"]) == 50
+        assert expert["rewards"][-1] > -0.06, env_id
+
+
+def test_exploding_point_mass_raises_in_its_7th_episode_only_while_switched_on(monkeypatch):
+    monkeypatch.setattr(point_mass, "EXPLODE", True)
+    env = gym.make("ExplodingPointMass-v0")
+    for episode in range(1, 7):
+        env.reset(seed=episode)
+        env.step(env.action_space.sample())
+    env.reset(seed=7)
+    with pytest.raises(RuntimeError, match="boom at episode 7"):
+        env.step(env.action_space.sample())
+    monkeypatch.setattr(point_mass, "EXPLODE", False)
+    env.step(env.action_space.sample())
+
+
+def test_minari_data_collector_records_the_expert(point_mass_dataset):
+    assert point_mass_dataset.total_episodes == 20 and point_mass_dataset.total_steps == 1000
+    assert point_mass_dataset.spec.env_spec.id == "PointMass-v0"
+    episodes = list(point_mass_dataset.iterate_episodes())
+    assert episodes[0].observations.shape == (51, 4) and episodes[0].actions.shape == (50, 2)
+    returns = [float(e.rewards.sum()) for e in episodes]
+    assert -15 < np.mean(returns) < -2, returns
+
+
+# --- bco on the user's env -----------------------------------------------------------------
+
+
+def test_bco_star_learns_point_mass_from_python_and_the_cli_alike(point_mass_demos_dir, tmp_path):
+    demos = point_mass_demos_dir
+    assert len(demos) == 20 and demos.is_labeled and demos.total_steps == 1000
+    run = bco.train(
+        "bco-star", env=PY_ENV, demos=demos, labeled=1, seed=0, out=tmp_path / "py",
+        threads=1, config=STAR, verbose=0,
+    )
+    rows = run.progress
+    assert [r["iteration"] for r in rows] == [0, 1, 2, 3]
+    assert rows[-1]["normalized_reward"] >= 0.8, rows
+    assert rows[-1]["normalized_reward"] > rows[0]["normalized_reward"] + 0.3, rows
+    # The unlabeled demonstrations' actions, inferred by the inverse model, near the truth.
+    assert rows[-1]["label_mse"] is not None and rows[-1]["label_mse"] < 0.1, rows
+    assert run.config["env"] == PY_ENV
+    # Normalized reward 0: the random policy on this env; 1: the demonstrations' mean return.
+    norm = run.summary["normalization"]
+    assert norm["expert_return"] == pytest.approx(float(demos.returns.mean()), rel=1e-6)
+    assert -70 < norm["random_return"] < -35, norm
+    # The same experiment from the CLI (`bco run` of the config bco.train wrote).
+    cli_config = tmp_path / "cli.toml"
+    cli_config.write_text((run.path / "config.toml").read_text())
+    _cli("--threads", "1", "run", str(cli_config), "--out", str(tmp_path / "cli"))
+    assert _numbers(bco.Run(tmp_path / "cli").progress) == _numbers(rows)
+    # The policy acts on the env's observations.
+    obs, _ = gym.make("PointMass-v0").reset(seed=0)
+    action, _ = run.policy.predict(obs, deterministic=True)
+    assert action.shape == (2,)
+
+
+def test_bco_train_on_the_cli_takes_the_py_form(point_mass_demos_dir, tmp_path):
+    """`bco train --env py:MODULE:ID` and bco.train with the same flags: the same config and
+    the same numbers (iteration 0 only, bco's default networks)."""
+    flags = {"max_iterations": 0, "eval_episodes": 3}
+    run = bco.train(
+        "bco-star", env=PY_ENV, demos=point_mass_demos_dir, labeled=1, seed=0,
+        out=tmp_path / "py", threads=1, verbose=0, **flags,
+    )
+    _cli(
+        "--threads", "1", "train", "--algo", "bco-star", "--env", PY_ENV,
+        "--demos", str(point_mass_demos_dir.path), "--labeled", "1", "--seed", "0",
+        "--out", str(tmp_path / "cli"), "--max-iterations", "0", "--eval-episodes", "3",
+    )
+    cli = bco.Run(tmp_path / "cli")
+    assert cli.config["env"] == run.config["env"] == PY_ENV
+    assert cli.config == run.config
+    assert _numbers(cli.progress) == _numbers(run.progress)
+    assert len(run.progress) == 1
+
+
+def test_a_registered_id_and_the_py_forms_name_the_same_env(point_mass_demos, tmp_path):
+    """A Gymnasium id registered in this process (not one of bco's) is recorded as
+    ``py:ID``; a zero-argument callable as its spec's id (and kwargs)."""
+    by_id = bco.train(
+        "bco-star", env="PointMass-v0", demos=point_mass_demos, labeled=1, seed=0,
+        out=tmp_path / "id", threads=1, config=TINY_STAR, verbose=0,
+    )
+    assert by_id.config["env"] == "py:PointMass-v0"
+    by_callable = bco.train(
+        "bco-star", env=lambda: gym.make("PointMass-v0"), demos=point_mass_demos, labeled=1,
+        seed=0, out=tmp_path / "callable", threads=1, config=TINY_STAR, verbose=0,
+    )
+    assert by_callable.config["env"] == "py:PointMass-v0"
+    assert _numbers(by_callable.progress) == _numbers(by_id.progress)
+
+
+ALGOS = {
+    "bc": (5, {"bc": {"eval_episodes": 5, "policy_net": NET}}),
+    "bco": (1, {"bco": {"pre_demo_steps": 1000, "eval_episodes": 5,
+                        "policy_net": NET, "inverse_net": NET}}),
+    "gaifo": (0, {"gaifo": {"ppo": {"n_envs": 2, "n_steps": 64, "n_epochs": 2, "batch_size": 64},
+                            "total_steps": 256, "rounds_per_iteration": 1,
+                            "demo_batch_size": 32, "eval_episodes": 2}}),
+    "value-dice": (5, {"value_dice": {"hidden": [16, 16], "batch_size": 32, "updates_per_step": 1,
+                                      "total_steps": 300, "random_steps": 100,
+                                      "start_training_steps": 50, "steps_per_iteration": 100,
+                                      "eval_episodes": 1}}),
+}
+
+
+@pytest.mark.parametrize("algo", sorted(ALGOS))
+def test_every_learner_runs_on_the_users_env(algo, point_mass_demos, tmp_path):
+    labeled, config = ALGOS[algo]
+    run = bco.train(
+        algo, env="PointMass-v0", demos=point_mass_demos, labeled=labeled, seed=0,
+        out=tmp_path / algo, threads=1, config={**config, **NORMALIZATION}, verbose=0,
+    )
+    assert (run.path / "summary.json").is_file()
+    summary = run.summary
+    assert summary["algo"] == algo and summary["env"] == "py:PointMass-v0"
+    rows = run.progress
+    assert rows and all(math.isfinite(r["normalized_reward"]) for r in rows), rows
+    obs, _ = gym.make("PointMass-v0").reset(seed=0)
+    action, _ = run.policy.predict(obs, deterministic=True)
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+
+
+def test_bco_star_on_the_discrete_variant(discrete_demos, tmp_path):
+    assert len(discrete_demos) == 20 and discrete_demos.env_id.endswith("PointMassDiscrete-v0")
+    config = {
+        "bco_star": {**STAR["bco_star"], "max_iterations": 2, "exploration_epsilon": 0.2},
+        **NORMALIZATION,
+    }
+    del config["bco_star"]["exploration_noise_variance"]
+    run = bco.train(
+        "bco-star", env="py:point_mass:PointMassDiscrete-v0", demos=discrete_demos, labeled=1,
+        seed=0, out=tmp_path / "run", threads=1, config=config, verbose=0,
+    )
+    rows = run.progress
+    assert (run.path / "summary.json").is_file() and len(rows) == 3
+    assert rows[-1]["label_accuracy"] is not None, rows
+    assert max(r["normalized_reward"] for r in rows[1:]) > rows[0]["normalized_reward"], rows
+    obs, _ = gym.make("PointMassDiscrete-v0").reset(seed=0)
+    action, _ = run.policy.predict(obs, deterministic=True)
+    assert action.shape == () and 0 <= int(action) < 5
+
+
+# --- Demonstrations from the user's own arrays ---------------------------------------------
+
+
+def test_from_episodes_takes_ragged_and_observation_only_episodes(tmp_path):
+    full = _expert_episode("PointMass-v0", seed=0, steps=50)
+    episodes = [
+        full,  # 50 steps, with its actions (the labeled one)
+        {k: v for k, v in _expert_episode("PointMass-v0", 1, 31).items() if k != "actions"},
+        {"observations": _expert_episode("PointMass-v0", 2, 12)["observations"]},
+        {**_expert_episode("PointMass-v0", 3, 50), "actions": None},
+    ]
+    demos = bco.Demonstrations.from_episodes("PointMass-v0", episodes)
+    assert len(demos) == 4 and demos.total_steps == 50 + 31 + 12 + 50 and not demos.is_labeled
+    assert demos[0].actions.shape == (50, 2) and demos[1].actions is None
+    assert demos[2].actions is None and demos[3].actions is None
+    assert [len(e) for e in demos] == [50, 31, 12, 50]
+    assert demos[2].truncations[-1] and demos.returns[2] == 0.0
+    np.testing.assert_allclose(
+        demos.returns[:2], [full["rewards"].sum(), episodes[1]["rewards"].sum()]
+    )
+    np.testing.assert_array_equal(demos[1].observations, episodes[1]["observations"])
+    # BCO* learns from them: episode 0 labeled, the others observation-only.
+    run = bco.train(
+        "bco-star", env="PointMass-v0", demos=demos, labeled=1, seed=0, out=tmp_path / "run",
+        threads=1, config=TINY_STAR, verbose=0, expert="demos",
+    )
+    assert len(run.progress) == 2 and (run.path / "summary.json").is_file()
+
+
+def test_bco_star_refuses_demonstrations_without_any_actions(tmp_path):
+    episodes = [
+        {"observations": _expert_episode("PointMass-v0", seed, 50)["observations"]}
+        for seed in range(3)
+    ]
+    demos = bco.Demonstrations.from_episodes("PointMass-v0", episodes)
+    assert not demos.is_labeled and all(e.actions is None for e in demos)
+    with pytest.raises(ValueError, match="episode 0 has no actions, but a labeled episode needs"):
+        bco.train("bco-star", env="PointMass-v0", demos=demos, labeled=1, seed=0,
+                  out=tmp_path / "a", threads=1, config=TINY_STAR, verbose=0)
+    with pytest.raises(ValueError, match="needs at least one labeled demonstration"):
+        bco.train("bco-star", env="PointMass-v0", demos=demos, labeled=0, seed=0,
+                  out=tmp_path / "b", threads=1, config=TINY_STAR, verbose=0)
+
+
+def test_from_episodes_names_the_episode_and_step_of_a_nan():
+    episodes = [_expert_episode("PointMass-v0", seed, 20) for seed in range(3)]
+    episodes[1]["observations"] = episodes[1]["observations"].copy()
+    episodes[1]["observations"][7, 2] = np.nan
+    with pytest.raises(ValueError, match=r"episode 1, step 7: observations contain NaN"):
+        bco.Demonstrations.from_episodes("PointMass-v0", episodes)
+    episodes[1]["observations"][7, 2] = np.inf
+    with pytest.raises(ValueError, match=r"episode 1, step 7: observations contain NaN or inf"):
+        bco.Demonstrations.from_episodes("PointMass-v0", episodes)
+    # The wrong width for this env's observations.
+    with pytest.raises(ValueError, match="episode 0: observations have 3 columns"):
+        bco.Demonstrations.from_episodes("PointMass-v0", [{"observations": np.zeros((5, 3))}])
+
+
+# --- An env that raises; env kwargs --------------------------------------------------------
+
+EXPLODING = {
+    # Fewer than 7 episodes per normalization and per evaluation, more per iteration's
+    # rollouts: the 7th episode of an env falls in training, after iteration 0.
+    "bco_star": {**TINY_STAR["bco_star"], "max_iterations": 2, "rollouts_per_iteration": 10,
+                 "eval_episodes": 5},
+    "normalization": {"episodes": 5},
+}
+
+
+def test_an_exception_in_the_users_env_reaches_the_caller_and_the_run_resumes(
+    point_mass_dataset, monkeypatch, tmp_path
+):
+    episodes = list(point_mass_dataset.iterate_episodes())
+    demos = bco.Demonstrations.from_episodes("ExplodingPointMass-v0", episodes)
+
+    def star(out):
+        return bco.train(
+            "bco-star", env="ExplodingPointMass-v0", demos=demos, labeled=1, seed=0,
+            out=out, threads=1, config=EXPLODING, verbose=0,
+        )
+
+    monkeypatch.setattr(point_mass, "EXPLODE", False)
+    whole = star(tmp_path / "whole")
+    assert len(whole.progress) == 3
+    monkeypatch.setattr(point_mass, "EXPLODE", True)
+    with pytest.raises(RuntimeError, match="boom at episode 7"):
+        star(tmp_path / "cut")
+        pytest.fail("the env never raised")
+    monkeypatch.setattr(point_mass, "EXPLODE", False)
+    resumed = star(tmp_path / "cut")
+    assert _numbers(resumed.progress) == _numbers(whole.progress)
+    last = resumed.summary["last"]
+    assert last["normalized_reward"] == whole.summary["last"]["normalized_reward"]
+
+
+def test_a_run_records_its_envs_kwargs_and_refuses_others(point_mass_demos, tmp_path):
+    out = tmp_path / "run"
+
+    def star(speed):
+        return bco.train(
+            "bco-star", env=lambda: gym.make("PointMass-v0", speed=speed), demos=point_mass_demos,
+            labeled=1, seed=0, out=out, threads=1, config=TINY_STAR, verbose=0,
+        )
+
+    run = star(0.2)
+    config = run.config
+    assert config["env"] == "py:PointMass-v0"
+    kwargs = config["env_kwargs"]
+    assert (json.loads(kwargs) if isinstance(kwargs, str) else kwargs) == {"speed": 0.2}
+    assert 'env_kwargs = ' in (run.path / "config.toml").read_text()
+    # The same kwargs resume the finished run; others are refused.
+    assert _numbers(star(0.2).progress) == _numbers(run.progress)
+    with pytest.raises(ValueError, match="different config"):
+        star(0.1)
+    # Faster moves: another env, other numbers.
+    other = bco.train(
+        "bco-star", env=lambda: gym.make("PointMass-v0", speed=0.1), demos=point_mass_demos,
+        labeled=1, seed=0, out=tmp_path / "slow", threads=1, config=TINY_STAR, verbose=0,
+    )
+    assert _numbers(other.progress) != _numbers(run.progress)
