@@ -65,7 +65,7 @@ pub fn run(args: Args) -> Result<()> {
     if args.rollout_episodes > 0 {
         let spec = bco_envs::spec(&args.rollout_env)?;
         bco_envs::make(spec.id)?; // a clear error where the env is unavailable
-        let policy = RandomPolicy::new(spec.make().action_space().clone());
+        let policy = RandomPolicy::new(spec.make()?.action_space().clone());
         // Warm up the allocator and the caches, so that the first timing is not penalised.
         let warm = RolloutConfig::new(args.rollout_episodes / 4 + 1, 1);
         collect_episodes(|| spec.make(), &policy, &warm, &|_| {})?;
@@ -106,13 +106,13 @@ pub fn run(args: Args) -> Result<()> {
 fn step_rate(id: &str, steps: usize) -> Result<(f64, usize)> {
     let mut env = bco_envs::make(id)?;
     let actions = random_actions(id)?;
-    env.reset(Some(0));
+    env.reset(Some(0))?;
     let mut episodes = 1;
     let start = Instant::now();
     for i in 0..steps {
         let step = env.step(&actions[i % actions.len()])?;
         if step.done() {
-            env.reset(None);
+            env.reset(None)?;
             episodes += 1;
         }
         std::hint::black_box(&step.obs);

@@ -87,7 +87,7 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
     }
     refuse_overwrite(&args.out, args.force)?;
     let spec = bco_envs::spec(&args.env)?;
-    let probe = spec.make();
+    let probe = spec.make()?;
     let (obs_space, action_space) = (
         probe.observation_space().clone(),
         probe.action_space().clone(),

@@ -17,7 +17,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     for spec in bco_envs::registry() {
-        let env = spec.make();
+        let env = spec.make()?;
         if args.json {
             let line = serde_json::json!({
                 "id": spec.id,

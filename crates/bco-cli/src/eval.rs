@@ -77,7 +77,7 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
 /// Evaluate a policy checkpoint (optionally as an epsilon-expert).
 fn checkpoint_return(args: &Args, threads: Option<usize>) -> Result<ReturnStats> {
     let spec = bco_envs::spec(&args.env)?;
-    let action_space = spec.make().action_space().clone();
+    let action_space = spec.make()?.action_space().clone();
     let (policy, _) = crate::policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
     let bar = progress::episodes(args.episodes, "eval");
     let config = RolloutConfig {

@@ -73,7 +73,7 @@ pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net> {
         );
     }
     let obs_dim = bco_envs::spec(env_id)?
-        .make()
+        .make()?
         .observation_space()
         .flat_dim();
     if net.in_dim() != obs_dim {

@@ -129,7 +129,7 @@ pub fn run_episode(
     rng: &mut dyn RngCore,
     record: bool,
 ) -> Result<Episode, EnvError> {
-    let mut obs = env.reset(Some(reset_seed));
+    let mut obs = env.reset(Some(reset_seed))?;
     let mut episode = Episode {
         seed: Some(reset_seed),
         observations: Vec::new(),
@@ -164,7 +164,8 @@ pub fn run_episode(
 /// Collect `config.episodes` episodes of `policy`, each in an env made by `make_env` (one env
 /// per worker, reused across its episodes: every episode starts with a seeded reset). Calls
 /// `on_episode` as each one finishes (for progress bars). The env must end its episodes by
-/// itself: envs from [`bco_envs::make`] carry their registered time limit.
+/// itself: envs from [`bco_envs::make`] carry their registered time limit. A `make_env` that
+/// fails fails the collection.
 ///
 /// Every episode is held until the call returns: more than [`max_episodes`] is refused before
 /// any is run (an error naming the limit and `BCO_MAX_EPISODES`). [`evaluate`] needs no such
@@ -177,7 +178,7 @@ pub fn collect_episodes<E, F>(
 ) -> Result<Vec<Episode>, DataError>
 where
     E: Env,
-    F: Fn() -> E + Sync,
+    F: Fn() -> Result<E, EnvError> + Sync,
 {
     check_episode_count(config.episodes)?;
     let episodes = on_threads(config.threads, || {
@@ -202,11 +203,12 @@ fn run_range<E, F>(
 ) -> Result<Vec<Episode>, EnvError>
 where
     E: Env,
-    F: Fn() -> E + Sync,
+    F: Fn() -> Result<E, EnvError> + Sync,
 {
     range
         .into_par_iter()
         .map_init(make_env, |env, i| {
+            let env = env.as_mut().map_err(|e| e.clone())?;
             let (reset_seed, mut rng) = episode_seeds(config.seed, i);
             let episode = run_episode(env, policy, reset_seed, &mut rng, config.record)?;
             on_episode(&episode);
@@ -297,7 +299,7 @@ pub fn evaluate<E, F>(
 ) -> Result<ReturnStats, EnvError>
 where
     E: Env,
-    F: Fn() -> E + Sync,
+    F: Fn() -> Result<E, EnvError> + Sync,
 {
     evaluate_in_blocks(make_env, policy, config, on_episode, EVALUATION_BLOCK)
 }
@@ -312,7 +314,7 @@ fn evaluate_in_blocks<E, F>(
 ) -> Result<ReturnStats, EnvError>
 where
     E: Env,
-    F: Fn() -> E + Sync,
+    F: Fn() -> Result<E, EnvError> + Sync,
 {
     let total = config.episodes as u64;
     on_threads(config.threads, || {
@@ -323,6 +325,7 @@ where
             let returns: Vec<(f64, usize)> = (start..end)
                 .into_par_iter()
                 .map_init(&make_env, |env, i| {
+                    let env = env.as_mut().map_err(|e| e.clone())?;
                     let (reset_seed, mut rng) = episode_seeds(config.seed, i);
                     let episode = run_episode(env, policy, reset_seed, &mut rng, false)?;
                     on_episode(&episode);
@@ -349,7 +352,7 @@ mod tests {
     #[test]
     fn evaluation_in_blocks_matches_the_held_episodes() {
         let spec = bco_envs::spec("CartPole-v1").unwrap();
-        let policy = RandomPolicy::new(spec.make().action_space().clone());
+        let policy = RandomPolicy::new(spec.make().unwrap().action_space().clone());
         let config = RolloutConfig::new(203, 4);
         let held = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
         let want = ReturnStats::from_episodes(&held);
@@ -384,7 +387,7 @@ mod tests {
         }
         // Constant returns have no spread at all.
         let mc = bco_envs::spec("MountainCar-v0").unwrap();
-        let random = RandomPolicy::new(mc.make().action_space().clone());
+        let random = RandomPolicy::new(mc.make().unwrap().action_space().clone());
         let got = evaluate_in_blocks(|| mc.make(), &random, &RolloutConfig::new(9, 0), &|_| {}, 2)
             .unwrap();
         assert_eq!((got.mean, got.std, got.steps), (-200.0, 0.0, 9 * 200));

@@ -41,7 +41,7 @@ impl Seq {
 
 fn collected(env_id: &str, episodes: usize, seed: u64) -> Dataset {
     let spec = bco_envs::spec(env_id).unwrap();
-    let env = spec.make();
+    let env = spec.make().unwrap();
     let policy = RandomPolicy::new(env.action_space().clone());
     let mut config = RolloutConfig::new(episodes, seed);
     config.threads = Some(1);

@@ -23,7 +23,7 @@ const DIR: &str = "BCO_DEMOS_CRASH_DIR";
 
 fn cartpole(episodes: usize, seed: u64, dataset_id: &str) -> Dataset {
     let spec = bco_envs::spec("CartPole-v1").unwrap();
-    let env = spec.make();
+    let env = spec.make().unwrap();
     let policy = RandomPolicy::new(env.action_space().clone());
     let mut config = RolloutConfig::new(episodes, seed);
     config.threads = Some(1);

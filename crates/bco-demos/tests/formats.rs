@@ -315,7 +315,8 @@ fn minari_metadata_with_wrong_dims_or_env_is_refused() {
     assert!(message(&err).contains("MountainCar-v0"), "{err}");
     assert!(message(&err).contains("(3,)"), "{err}");
 
-    // An unknown env.
+    // An env this process does not know (a user's own, recorded elsewhere): its recorded
+    // spaces stand; without them the dataset cannot be read.
     minari::save(&mountain_car(true), dir.path()).unwrap();
     edit_metadata(dir.path(), |md| {
         let spec = md["env_spec"]
@@ -324,9 +325,16 @@ fn minari_metadata_with_wrong_dims_or_env_is_refused() {
             .replace("MountainCar-v0", "Nope-v9");
         md.insert("env_spec".into(), json!(spec));
     });
+    let read = minari::load(dir.path()).expect("an unknown env with recorded spaces loads");
+    assert_eq!(read.env_id, "Nope-v9");
+    assert_eq!(read.observation_space, mountain_car(true).observation_space);
+    edit_metadata(dir.path(), |md| {
+        md.remove("observation_space");
+    });
     let err = minari::load(dir.path()).unwrap_err();
     assert!(matches!(err, DataError::Corrupt { .. }), "{err}");
     assert!(message(&err).contains("Nope-v9"), "{err}");
+    assert!(message(&err).contains("records no spaces"), "{err}");
     assert!(message(&err).contains("metadata.json"), "{err}");
 
     // Counts that do not match the file.
@@ -392,9 +400,16 @@ fn minari_save_refuses_a_dataset_that_does_not_fit_its_env() {
     ds.env_id = "Pendulum-v1".into();
     let err = minari::save(&ds, tmp().path()).unwrap_err();
     assert!(matches!(err, DataError::EnvMismatch { .. }), "{err}");
-    ds.env_id = "Unknown-v0".into();
-    let err = minari::save(&ds, tmp().path()).unwrap_err();
-    assert!(message(&err).contains("Unknown-v0"), "{err}");
+    // An env this process cannot make: the dataset's own spaces stand, and its id is kept.
+    ds.env_id = "py:my_robot:MyRobot-v0".into();
+    let dir = tmp();
+    minari::save(&ds, dir.path()).expect("a user's env's dataset saves");
+    let md = std::fs::read_to_string(dir.path().join("data").join("metadata.json")).unwrap();
+    assert!(md.contains(r#"\"id\": \"my_robot:MyRobot-v0\""#), "{md}");
+    assert_eq!(
+        minari::load(dir.path()).unwrap().env_id,
+        "my_robot:MyRobot-v0"
+    );
 }
 
 // ------------------------------------------------------------------------------------------

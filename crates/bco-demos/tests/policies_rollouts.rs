@@ -38,7 +38,7 @@ fn scripted_mountain_car_expert_reaches_about_minus_120() {
 #[test]
 fn random_policy_on_mountain_car_never_reaches_the_goal() {
     let spec = spec("MountainCar-v0").unwrap();
-    let policy = RandomPolicy::new(spec.make().action_space().clone());
+    let policy = RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let stats = evaluate(|| spec.make(), &policy, &RolloutConfig::new(50, 0), &|_| {}).unwrap();
     assert_eq!(stats.mean, -200.0);
     assert_eq!(stats.steps, 50 * 200);
@@ -47,7 +47,7 @@ fn random_policy_on_mountain_car_never_reaches_the_goal() {
 #[test]
 fn rollouts_are_identical_whatever_the_thread_count() {
     let spec = spec("CartPole-v1").unwrap();
-    let policy = RandomPolicy::new(spec.make().action_space().clone());
+    let policy = RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let run = |threads| {
         let config = RolloutConfig {
             threads: Some(threads),
@@ -85,8 +85,8 @@ fn recorded_episodes_have_gymnasium_shapes_and_replay_exactly() {
         assert!(e.terminations[t - 1] || e.truncations[t - 1]);
         assert!(e.terminations[..t - 1].iter().all(|x| !x));
         // Re-running the recorded actions from the recorded seed gives the same observations.
-        let mut env = spec.make();
-        let first = env.reset(e.seed);
+        let mut env = spec.make().unwrap();
+        let first = env.reset(e.seed).unwrap();
         assert_eq!(first, e.observation(0, 2));
         let actions = e.actions.as_ref().unwrap();
         for s in 0..t {

@@ -16,14 +16,14 @@ fn bench_steps(c: &mut Criterion) {
         let actions: Vec<Action> = (0..4096)
             .map(|_| env.action_space().sample(&mut rng))
             .collect();
-        env.reset(Some(0));
+        env.reset(Some(0)).unwrap();
         let mut i = 0;
         group.bench_function(id, |b| {
             b.iter(|| {
                 let step = env.step(&actions[i % actions.len()]).expect("valid action");
                 i += 1;
                 if step.done() {
-                    black_box(env.reset(None));
+                    black_box(env.reset(None).unwrap());
                 }
                 black_box(step)
             })

@@ -70,12 +70,24 @@ impl Step {
 /// The exact physical state of an environment, for replay and tests.
 ///
 /// In JSON it is `{"state": [...]}` (Gymnasium's `env.unwrapped.state`, float64) for classic
-/// control and `{"qpos": [...], "qvel": [...]}` for MuJoCo environments.
+/// control and `{"qpos": [...], "qvel": [...]}` for MuJoCo environments. An env whose state
+/// bco cannot read (a Gymnasium env in Python) is put back where it was by replaying: it is
+/// `{"reset_seed": s, "actions": [...]}`, the seed of its last reset and every action since,
+/// which Gymnasium's seeding contract makes deterministic.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum PhysicalState {
-    Classic { state: Vec<f64> },
-    Mujoco { qpos: Vec<f64>, qvel: Vec<f64> },
+    Classic {
+        state: Vec<f64>,
+    },
+    Mujoco {
+        qpos: Vec<f64>,
+        qvel: Vec<f64>,
+    },
+    Replay {
+        reset_seed: u64,
+        actions: Vec<Action>,
+    },
 }
 
 /// An environment with Gymnasium semantics.
@@ -92,15 +104,17 @@ pub trait Env: Send {
 
     /// Start an episode and return its first observation. `Some(seed)` reseeds the env's own
     /// generator (as `env.reset(seed=...)`); `None` continues its stream. An env that was never
-    /// seeded behaves as if seeded with 0, so that runs are reproducible.
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32>;
+    /// seeded behaves as if seeded with 0, so that runs are reproducible. bco's own envs never
+    /// fail here; an env in Python can raise ([`EnvError::Foreign`]).
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError>;
 
     /// Advance one step. A discrete action out of range or an action of the wrong kind or
     /// length is an error; continuous values out of bounds are handled as Gymnasium does.
     fn step(&mut self, action: &Action) -> Result<Step, EnvError>;
 
-    /// The exact physical state.
-    fn state(&self) -> PhysicalState;
+    /// The exact physical state, or, for an env that cannot give one (an env in Python), the
+    /// seed of its last reset and the actions since ([`PhysicalState::Replay`]).
+    fn state(&self) -> Result<PhysicalState, EnvError>;
 
     /// Put the env in an exact physical state and return the observation there. Under a
     /// [`crate::TimeLimit`] the step count restarts from 0, as after a reset.
@@ -122,13 +136,13 @@ impl<E: Env + ?Sized> Env for Box<E> {
     fn action_space(&self) -> &Space {
         (**self).action_space()
     }
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         (**self).reset(seed)
     }
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
         (**self).step(action)
     }
-    fn state(&self) -> PhysicalState {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
         (**self).state()
     }
     fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {
@@ -157,9 +171,11 @@ pub(crate) fn classic_state<const N: usize>(
                     layout,
                 })
         }
-        PhysicalState::Mujoco { .. } => Err(EnvError::WrongStateKind {
-            env: env.to_string(),
-            expected: "{\"state\": [...]}",
-        }),
+        PhysicalState::Mujoco { .. } | PhysicalState::Replay { .. } => {
+            Err(EnvError::WrongStateKind {
+                env: env.to_string(),
+                expected: "{\"state\": [...]}",
+            })
+        }
     }
 }

@@ -12,7 +12,7 @@
 //! ```
 //! use bco_envs::{make, Action};
 //! let mut env = make("MountainCar-v0").unwrap();
-//! let obs = env.reset(Some(42));
+//! let obs = env.reset(Some(42)).unwrap();
 //! assert_eq!(obs.len(), 2);
 //! let step = env.step(&Action::Discrete(2)).unwrap();
 //! assert_eq!(step.reward, -1.0);
@@ -28,7 +28,9 @@ mod spaces;
 mod time_limit;
 
 pub use env::{Action, Env, EnvRng, PhysicalState, Step, seeded_rng};
-pub use error::EnvError;
-pub use registry::{EnvSpec, make, registry, spec};
+pub use error::{EnvError, ForeignError};
+pub use registry::{
+    EnvFactory, EnvSpec, PYTHON_PREFIX, Registration, make, register, registry, set_resolver, spec,
+};
 pub use spaces::Space;
 pub use time_limit::TimeLimit;

@@ -1,4 +1,8 @@
-//! Gymnasium ids, their time limits, and `make`.
+//! Gymnasium ids, their time limits, and `make`: bco's own environments, and the ones
+//! registered at run time (a user's Gymnasium env in Python, through a [`EnvFactory`]).
+
+use std::fmt;
+use std::sync::RwLock;
 
 use crate::classic::{Acrobot, CartPole, MountainCar, MountainCarContinuous, Pendulum};
 use crate::{Env, EnvError, TimeLimit};
@@ -6,7 +10,8 @@ use crate::{Env, EnvError, TimeLimit};
 /// A registered environment: Gymnasium's `EnvSpec`, the parts we use.
 #[derive(Clone, Copy, Debug)]
 pub struct EnvSpec {
-    /// Gymnasium's id.
+    /// Gymnasium's id; for an env registered at run time, the id bco knows it by (e.g.
+    /// `py:my_robot:MyRobot-v0`).
     pub id: &'static str,
     /// The time limit `gym.make` applies.
     pub max_episode_steps: usize,
@@ -15,14 +20,87 @@ pub struct EnvSpec {
     /// Gymnasium's Python entry point (`module:Class`), written into dataset metadata so that
     /// Python tools (Minari) can recreate the env.
     pub gym_entry_point: &'static str,
-    /// A fresh, unwrapped instance.
-    pub new_env: fn() -> Box<dyn Env>,
+    maker: Maker,
+}
+
+/// How a spec makes its envs.
+#[derive(Clone, Copy)]
+enum Maker {
+    /// One of bco's own: a fresh, unwrapped instance.
+    Builtin(fn() -> Box<dyn Env>),
+    /// Registered at run time.
+    Factory(&'static dyn EnvFactory),
+}
+
+impl fmt::Debug for Maker {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Maker::Builtin(_) => "Builtin",
+            Maker::Factory(_) => "Factory",
+        })
+    }
+}
+
+/// What makes the envs of an id registered at run time (a Gymnasium env in Python).
+pub trait EnvFactory: Send + Sync {
+    /// A fresh env that applies its own time limit, as `gym.make(id)` returns it.
+    fn make(&self) -> Result<Box<dyn Env>, EnvError>;
+
+    /// The keyword arguments the envs are made with, as a JSON object (Gymnasium's
+    /// `env.spec.kwargs`): what a run directory records of the env besides its id.
+    fn kwargs(&self) -> String {
+        "{}".into()
+    }
+}
+
+/// An env to register at run time ([`register`]).
+pub struct Registration {
+    pub id: String,
+    pub max_episode_steps: usize,
+    pub reward_threshold: Option<f64>,
+    pub gym_entry_point: String,
+    pub factory: Box<dyn EnvFactory>,
 }
 
 impl EnvSpec {
     /// A fresh instance wrapped in its time limit, as `gym.make(id)`.
-    pub fn make(&self) -> Box<dyn Env> {
-        Box::new(TimeLimit::new((self.new_env)(), self.max_episode_steps))
+    pub fn make(&self) -> Result<Box<dyn Env>, EnvError> {
+        match self.maker {
+            Maker::Builtin(new_env) => {
+                #[cfg(feature = "mujoco")]
+                crate::mujoco::check_available(self.id)?;
+                Ok(Box::new(TimeLimit::new(new_env(), self.max_episode_steps)))
+            }
+            Maker::Factory(factory) => factory.make(),
+        }
+    }
+
+    /// A fresh instance without the time limit (bco's own envs only; `None` for the others,
+    /// which come with theirs).
+    pub fn make_unlimited(&self) -> Option<Result<Box<dyn Env>, EnvError>> {
+        match self.maker {
+            Maker::Builtin(new_env) => {
+                #[cfg(feature = "mujoco")]
+                if let Err(e) = crate::mujoco::check_available(self.id) {
+                    return Some(Err(e));
+                }
+                Some(Ok(new_env()))
+            }
+            Maker::Factory(_) => None,
+        }
+    }
+
+    /// One of bco's own environments (exact to Gymnasium's), not one registered at run time.
+    pub fn is_builtin(&self) -> bool {
+        matches!(self.maker, Maker::Builtin(_))
+    }
+
+    /// The keyword arguments its envs are made with, as JSON (`{}` for bco's own).
+    pub fn kwargs(&self) -> String {
+        match self.maker {
+            Maker::Builtin(_) => "{}".into(),
+            Maker::Factory(factory) => factory.kwargs(),
+        }
     }
 }
 
@@ -36,35 +114,35 @@ static REGISTRY: &[EnvSpec] = &[
         gym_entry_point: "gymnasium.envs.classic_control.cartpole:CartPoleEnv",
         max_episode_steps: 500,
         reward_threshold: Some(475.0),
-        new_env: || boxed(CartPole::new()),
+        maker: Maker::Builtin(|| boxed(CartPole::new())),
     },
     EnvSpec {
         id: "MountainCar-v0",
         gym_entry_point: "gymnasium.envs.classic_control.mountain_car:MountainCarEnv",
         max_episode_steps: 200,
         reward_threshold: Some(-110.0),
-        new_env: || boxed(MountainCar::new()),
+        maker: Maker::Builtin(|| boxed(MountainCar::new())),
     },
     EnvSpec {
         id: "MountainCarContinuous-v0",
         gym_entry_point: "gymnasium.envs.classic_control.continuous_mountain_car:Continuous_MountainCarEnv",
         max_episode_steps: 999,
         reward_threshold: Some(90.0),
-        new_env: || boxed(MountainCarContinuous::new()),
+        maker: Maker::Builtin(|| boxed(MountainCarContinuous::new())),
     },
     EnvSpec {
         id: "Pendulum-v1",
         gym_entry_point: "gymnasium.envs.classic_control.pendulum:PendulumEnv",
         max_episode_steps: 200,
         reward_threshold: None,
-        new_env: || boxed(Pendulum::new()),
+        maker: Maker::Builtin(|| boxed(Pendulum::new())),
     },
     EnvSpec {
         id: "Acrobot-v1",
         gym_entry_point: "gymnasium.envs.classic_control.acrobot:AcrobotEnv",
         max_episode_steps: 500,
         reward_threshold: Some(-100.0),
-        new_env: || boxed(Acrobot::new()),
+        maker: Maker::Builtin(|| boxed(Acrobot::new())),
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
@@ -73,7 +151,9 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: 1000,
         reward_threshold: Some(4800.0),
         // `make` checks first that the model is there (`mujoco::check_available`).
-        new_env: || boxed(crate::mujoco::HalfCheetah::new().unwrap_or_else(|e| panic!("{e}"))),
+        maker: Maker::Builtin(|| {
+            boxed(crate::mujoco::HalfCheetah::new().unwrap_or_else(|e| panic!("{e}")))
+        }),
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
@@ -81,7 +161,9 @@ static REGISTRY: &[EnvSpec] = &[
         gym_entry_point: "gymnasium.envs.mujoco.ant_v5:AntEnv",
         max_episode_steps: 1000,
         reward_threshold: Some(6000.0),
-        new_env: || boxed(crate::mujoco::Ant::new().unwrap_or_else(|e| panic!("{e}"))),
+        maker: Maker::Builtin(|| {
+            boxed(crate::mujoco::Ant::new().unwrap_or_else(|e| panic!("{e}")))
+        }),
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
@@ -89,7 +171,9 @@ static REGISTRY: &[EnvSpec] = &[
         gym_entry_point: "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
         max_episode_steps: 1000,
         reward_threshold: Some(3800.0),
-        new_env: || boxed(crate::mujoco::Hopper::new().unwrap_or_else(|e| panic!("{e}"))),
+        maker: Maker::Builtin(|| {
+            boxed(crate::mujoco::Hopper::new().unwrap_or_else(|e| panic!("{e}")))
+        }),
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
@@ -97,30 +181,95 @@ static REGISTRY: &[EnvSpec] = &[
         gym_entry_point: "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
         max_episode_steps: 1000,
         reward_threshold: None,
-        new_env: || boxed(crate::mujoco::Walker2d::new().unwrap_or_else(|e| panic!("{e}"))),
+        maker: Maker::Builtin(|| {
+            boxed(crate::mujoco::Walker2d::new().unwrap_or_else(|e| panic!("{e}")))
+        }),
     },
 ];
 
-/// Every registered environment.
+/// bco's own environments.
 pub fn registry() -> &'static [EnvSpec] {
     REGISTRY
 }
 
+/// Envs registered at run time, newest last. A spec lives as long as the process, as in
+/// Gymnasium's registry (registering an id again leaks the old one: a few hundred bytes).
+static REGISTERED: RwLock<Vec<&'static EnvSpec>> = RwLock::new(Vec::new());
+
+/// Makers of registrations for ids of a prefix (e.g. `py:`), for ids nobody registered in
+/// this process yet: how a fresh `bco` process resumes a run on a Python env.
+type Resolver = fn(&str) -> Result<Registration, EnvError>;
+static RESOLVERS: RwLock<Vec<(&'static str, Resolver)>> = RwLock::new(Vec::new());
+
+/// Register (or replace) an env bco does not ship, e.g. a Gymnasium env in Python. The id of
+/// one of bco's own envs is refused.
+pub fn register(registration: Registration) -> Result<&'static EnvSpec, EnvError> {
+    if REGISTRY.iter().any(|s| s.id == registration.id) {
+        return Err(EnvError::Unsupported {
+            env: registration.id,
+            what: "be registered again",
+            why: "it is one of bco's own environments; register yours under another id".into(),
+        });
+    }
+    let spec: &'static EnvSpec = Box::leak(Box::new(EnvSpec {
+        id: Box::leak(registration.id.into_boxed_str()),
+        max_episode_steps: registration.max_episode_steps,
+        reward_threshold: registration.reward_threshold,
+        gym_entry_point: Box::leak(registration.gym_entry_point.into_boxed_str()),
+        maker: Maker::Factory(Box::leak(registration.factory)),
+    }));
+    let mut registered = REGISTERED.write().unwrap_or_else(|e| e.into_inner());
+    registered.retain(|s| s.id != spec.id);
+    registered.push(spec);
+    Ok(spec)
+}
+
+/// Resolve ids starting with `prefix` that are not registered with `resolve` (which
+/// [`register`]s what it returns).
+pub fn set_resolver(prefix: &'static str, resolve: Resolver) {
+    let mut resolvers = RESOLVERS.write().unwrap_or_else(|e| e.into_inner());
+    resolvers.retain(|(p, _)| *p != prefix);
+    resolvers.push((prefix, resolve));
+}
+
 /// The spec of `id`, or an error that lists the known ids.
 pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
-    REGISTRY
+    if let Some(spec) = REGISTRY.iter().find(|s| s.id == id) {
+        return Ok(spec);
+    }
+    let registered = REGISTERED.read().unwrap_or_else(|e| e.into_inner());
+    if let Some(spec) = registered.iter().rev().find(|s| s.id == id) {
+        return Ok(spec);
+    }
+    drop(registered);
+    let resolver = RESOLVERS
+        .read()
+        .unwrap_or_else(|e| e.into_inner())
         .iter()
-        .find(|s| s.id == id)
-        .ok_or_else(|| EnvError::UnknownEnv {
+        .find(|(prefix, _)| id.starts_with(prefix))
+        .map(|(_, resolve)| *resolve);
+    if let Some(resolve) = resolver {
+        return register(resolve(id)?);
+    }
+    if id.starts_with(PYTHON_PREFIX) {
+        return Err(EnvError::Unavailable {
             id: id.to_string(),
-            known: REGISTRY.iter().map(|s| s.id.to_string()).collect(),
-        })
+            why: "a Gymnasium env in Python needs a bco built with Python support (`cargo \
+                  build --release -p bco-cli --features python`), or the Python package \
+                  (`import bco`)"
+                .into(),
+        });
+    }
+    Err(EnvError::UnknownEnv {
+        id: id.to_string(),
+        known: REGISTRY.iter().map(|s| s.id.to_string()).collect(),
+    })
 }
+
+/// How an id names a Gymnasium env in Python: `py:ID` or `py:MODULE:ID`.
+pub const PYTHON_PREFIX: &str = "py:";
 
 /// Make `id` as `gym.make(id)` does: the env inside its time limit.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
-    let spec = spec(id)?;
-    #[cfg(feature = "mujoco")]
-    crate::mujoco::check_available(id)?;
-    Ok(spec.make())
+    spec(id)?.make()
 }

@@ -42,9 +42,10 @@ impl<E: Env> Env for TimeLimit<E> {
     fn action_space(&self) -> &Space {
         self.env.action_space()
     }
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
+        let obs = self.env.reset(seed)?;
         self.elapsed = Some(0);
-        self.env.reset(seed)
+        Ok(obs)
     }
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
         let Some(elapsed) = self.elapsed else {
@@ -60,7 +61,7 @@ impl<E: Env> Env for TimeLimit<E> {
         }
         Ok(step)
     }
-    fn state(&self) -> PhysicalState {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
         self.env.state()
     }
     fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {

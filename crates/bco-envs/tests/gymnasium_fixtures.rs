@@ -237,7 +237,7 @@ fn replay(id: &str) -> usize {
             }
         }
         if ok {
-            let PhysicalState::Classic { state } = env.state() else {
+            let PhysicalState::Classic { state } = env.state().unwrap() else {
                 panic!("{id}: classic env returned a MuJoCo state");
             };
             let same = state.len() == ep.final_state.len()

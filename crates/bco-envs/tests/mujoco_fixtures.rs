@@ -107,9 +107,9 @@ fn same_space(a: &Space, b: &Space) -> bool {
 }
 
 fn mujoco_state(env: &dyn Env) -> (Vec<f64>, Vec<f64>) {
-    match env.state() {
+    match env.state().unwrap() {
         PhysicalState::Mujoco { qpos, qvel } => (qpos, qvel),
-        PhysicalState::Classic { .. } => panic!("{}: a classic state", env.id()),
+        other => panic!("{}: not a MuJoCo state: {other:?}", env.id()),
     }
 }
 
@@ -267,9 +267,9 @@ fn half_cheetah_fixture_reaches_the_time_limit() {
 #[test]
 fn half_cheetah_reset_is_seeded_and_small() {
     let mut env = make("HalfCheetah-v5").unwrap();
-    let a = env.reset(Some(3));
-    let b = env.reset(Some(3));
-    let c = env.reset(None);
+    let a = env.reset(Some(3)).unwrap();
+    let b = env.reset(Some(3)).unwrap();
+    let c = env.reset(None).unwrap();
     assert_eq!(a, b);
     assert_ne!(a, c);
     assert_eq!(a.len(), 17);
@@ -281,7 +281,7 @@ fn half_cheetah_reset_is_seeded_and_small() {
 fn half_cheetah_state_errors() {
     let mut env = make("HalfCheetah-v5").unwrap();
     assert!(env.step(&Action::Continuous(vec![0.0; 6])).is_err());
-    env.reset(Some(0));
+    env.reset(Some(0)).unwrap();
     assert!(env.step(&Action::Continuous(vec![0.0; 5])).is_err());
     let bad = PhysicalState::Mujoco {
         qpos: vec![0.0; 8],
@@ -355,9 +355,9 @@ fn planar_fixtures_terminate_and_clip() {
 #[test]
 fn reset_noise_sizes() {
     let mut env = make("Ant-v5").unwrap();
-    let obs = env.reset(Some(5));
+    let obs = env.reset(Some(5)).unwrap();
     assert_eq!(obs.len(), 105);
-    assert_eq!(obs, env.reset(Some(5)));
+    assert_eq!(obs, env.reset(Some(5)).unwrap());
     let (qpos, _) = mujoco_state(&*env);
     assert!(
         (qpos[2] - 0.75).abs() <= 0.1 && (qpos[3] - 1.0).abs() <= 0.1,
@@ -368,9 +368,9 @@ fn reset_noise_sizes() {
     assert!(obs[27..].iter().all(|&f| f == 0.0));
     for (id, obs_len) in [("Hopper-v5", 11), ("Walker2d-v5", 17)] {
         let mut env = make(id).unwrap();
-        let obs = env.reset(Some(7));
+        let obs = env.reset(Some(7)).unwrap();
         assert_eq!(obs.len(), obs_len);
-        assert_eq!(obs, env.reset(Some(7)));
+        assert_eq!(obs, env.reset(Some(7)).unwrap());
         let (_, qvel) = mujoco_state(&*env);
         assert!(qvel.iter().all(|v| v.abs() <= 5e-3), "{id}: {qvel:?}");
         assert!(

@@ -14,9 +14,10 @@ use bco_envs::{Action, Env, EnvError, PhysicalState, Step, TimeLimit, make, regi
 const N: usize = 20_000;
 
 fn state_of(env: &dyn Env) -> Vec<f64> {
-    match env.state() {
+    match env.state().unwrap() {
         PhysicalState::Classic { state } => state,
         PhysicalState::Mujoco { qpos, qvel } => qpos.into_iter().chain(qvel).collect(),
+        PhysicalState::Replay { .. } => panic!("bco's own envs have a physical state"),
     }
 }
 
@@ -25,7 +26,7 @@ fn reset_states(id: &str, seed: u64) -> Vec<Vec<f64>> {
     let mut env = make(id).expect("registered");
     (0..N)
         .map(|i| {
-            let obs = env.reset(if i == 0 { Some(seed) } else { None });
+            let obs = env.reset(if i == 0 { Some(seed) } else { None }).unwrap();
             assert_eq!(obs.len(), env.observation_space().flat_dim());
             state_of(&*env)
         })
@@ -143,10 +144,12 @@ fn pendulum_reset_distribution() {
 #[test]
 fn reset_observation_is_the_state_observed() {
     for spec in registry() {
-        let mut env = spec.make();
+        let mut env = spec.make().unwrap();
         for seed in 0..20 {
-            let obs = env.reset(Some(seed));
-            let again = env.set_state(&env.state()).expect("own state is valid");
+            let obs = env.reset(Some(seed)).unwrap();
+            let again = env
+                .set_state(&env.state().unwrap())
+                .expect("own state is valid");
             if spec.id == "Acrobot-v1" {
                 // Reset observes a float32 state with NumPy's float32 cos/sin, set_state a float64
                 // state with libm's: equal to within an ulp.
@@ -167,50 +170,58 @@ fn reset_observation_is_the_state_observed() {
 fn same_seed_same_observation_and_none_continues() {
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for spec in registry() {
-        let (mut a, mut b) = (spec.make(), spec.make());
-        let first = bits(&a.reset(Some(42)));
-        assert_eq!(first, bits(&b.reset(Some(42))), "{}: same seed", spec.id);
+        let (mut a, mut b) = (spec.make().unwrap(), spec.make().unwrap());
+        let first = bits(&a.reset(Some(42)).unwrap());
+        assert_eq!(
+            first,
+            bits(&b.reset(Some(42)).unwrap()),
+            "{}: same seed",
+            spec.id
+        );
         assert_ne!(
             first,
-            bits(&b.reset(Some(43))),
+            bits(&b.reset(Some(43)).unwrap()),
             "{}: different seeds",
             spec.id
         );
 
         // `None` continues the stream: the second draw after seeding, not a repeat of the first.
-        a.reset(Some(7));
-        let next = bits(&a.reset(None));
-        let mut c = spec.make();
-        assert_eq!(bits(&c.reset(Some(7))), bits(&spec.make().reset(Some(7))));
+        a.reset(Some(7)).unwrap();
+        let next = bits(&a.reset(None).unwrap());
+        let mut c = spec.make().unwrap();
+        assert_eq!(
+            bits(&c.reset(Some(7)).unwrap()),
+            bits(&spec.make().unwrap().reset(Some(7)).unwrap())
+        );
         assert_eq!(
             next,
-            bits(&c.reset(None)),
+            bits(&c.reset(None).unwrap()),
             "{}: None continues the seeded stream",
             spec.id
         );
         assert_ne!(
             next,
-            bits(&spec.make().reset(Some(7))),
+            bits(&spec.make().unwrap().reset(Some(7)).unwrap()),
             "{}: None reseeded",
             spec.id
         );
 
         // Stepping does not consume the generator (no torque noise etc.).
-        let mut d = spec.make();
-        d.reset(Some(7));
+        let mut d = spec.make().unwrap();
+        d.reset(Some(7)).unwrap();
         let action = d.action_space().sample(&mut bco_envs::seeded_rng(1));
         d.step(&action).expect("valid action");
         assert_eq!(
             next,
-            bits(&d.reset(None)),
+            bits(&d.reset(None).unwrap()),
             "{}: step drew from the generator",
             spec.id
         );
 
         // Never seeded: as if seeded with 0.
         assert_eq!(
-            bits(&spec.make().reset(None)),
-            bits(&spec.make().reset(Some(0))),
+            bits(&spec.make().unwrap().reset(None).unwrap()),
+            bits(&spec.make().unwrap().reset(Some(0)).unwrap()),
             "{}: default seed",
             spec.id
         );
@@ -227,7 +238,7 @@ fn step_err(env: &mut dyn Env, action: Action) -> EnvError {
 #[test]
 fn bad_actions_are_errors_and_leave_the_state() {
     let mut env = make("MountainCar-v0").expect("registered");
-    env.reset(Some(0));
+    env.reset(Some(0)).unwrap();
     let before = state_of(&*env);
     assert_eq!(
         step_err(&mut *env, Action::Discrete(3)),
@@ -248,7 +259,7 @@ fn bad_actions_are_errors_and_leave_the_state() {
     );
 
     let mut env = make("CartPole-v1").expect("registered");
-    env.reset(Some(0));
+    env.reset(Some(0)).unwrap();
     assert_eq!(
         step_err(&mut *env, Action::Discrete(2)),
         EnvError::ActionOutOfRange { n: 2, got: 2 }
@@ -256,7 +267,7 @@ fn bad_actions_are_errors_and_leave_the_state() {
 
     for id in ["Pendulum-v1", "MountainCarContinuous-v0"] {
         let mut env = make(id).expect("registered");
-        env.reset(Some(0));
+        env.reset(Some(0)).unwrap();
         let before = state_of(&*env);
         for wrong in [vec![], vec![0.0, 0.0]] {
             let got = wrong.len();
@@ -301,7 +312,7 @@ fn bad_states_are_errors() {
     ];
     for (id, expected, layout) in cases {
         let mut env = make(id).expect("registered");
-        env.reset(Some(0));
+        env.reset(Some(0)).unwrap();
         let before = state_of(&*env);
         for got in [0, expected - 1, expected + 1] {
             let err = env
@@ -335,17 +346,17 @@ fn bad_states_are_errors() {
             "{id}: a rejected state changed the env"
         );
         // The state round-trips through JSON as `{"state": [...]}`.
-        let json = serde_json::to_string(&env.state()).expect("serializes");
+        let json = serde_json::to_string(&env.state().unwrap()).expect("serializes");
         assert!(json.starts_with("{\"state\":["), "{json}");
         let back: PhysicalState = serde_json::from_str(&json).expect("parses");
-        assert_eq!(back, env.state());
+        assert_eq!(back, env.state().unwrap());
     }
 }
 
 #[test]
 fn step_before_reset_is_an_error() {
     for spec in registry() {
-        let mut env = spec.make();
+        let mut env = spec.make().unwrap();
         let action = env.action_space().sample(&mut bco_envs::seeded_rng(0));
         assert_eq!(
             step_err(&mut *env, action.clone()),
@@ -354,7 +365,7 @@ fn step_before_reset_is_an_error() {
             }
         );
         // The bare env refuses too, and reports an empty state.
-        let mut bare = (spec.new_env)();
+        let mut bare = spec.make_unlimited().unwrap().unwrap();
         assert_eq!(
             step_err(&mut *bare, action.clone()),
             EnvError::ResetNeeded {
@@ -363,10 +374,10 @@ fn step_before_reset_is_an_error() {
         );
         assert_eq!(state_of(&*bare), Vec::<f64>::new());
         // set_state counts as a start.
-        let mut env = spec.make();
-        let mut donor = spec.make();
-        donor.reset(Some(1));
-        env.set_state(&donor.state()).expect("valid");
+        let mut env = spec.make().unwrap();
+        let mut donor = spec.make().unwrap();
+        donor.reset(Some(1)).unwrap();
+        env.set_state(&donor.state().unwrap()).expect("valid");
         env.step(&action).expect("stepping after set_state");
     }
 }
@@ -395,9 +406,9 @@ fn truncation_exactly_at_the_registered_limit() {
         for episode in 0..2 {
             // Episode 0 starts from reset, episode 1 from set_state: both restart the count.
             if episode == 0 {
-                env.reset(Some(3));
+                env.reset(Some(3)).unwrap();
             } else {
-                let s = env.state();
+                let s = env.state().unwrap();
                 env.set_state(&s).expect("own state");
             }
             for t in 1..limit {
@@ -415,7 +426,7 @@ fn terminated_and_truncated_together() {
     // CartPole pushed right falls early and stays terminated; Gymnasium keeps stepping (it only
     // warns), rewarding 0.0 after the terminating step, and the time limit still truncates.
     let mut env = make("CartPole-v1").expect("registered");
-    env.reset(Some(0));
+    env.reset(Some(0)).unwrap();
     let steps: Vec<Step> = (0..500)
         .map(|_| env.step(&Action::Discrete(1)).expect("valid"))
         .collect();
@@ -433,7 +444,7 @@ fn terminated_and_truncated_together() {
     let last = &steps[499];
     assert!(last.terminated && last.truncated, "{last:?}");
     // A reset forgets the termination.
-    env.reset(Some(0));
+    env.reset(Some(0)).unwrap();
     assert_eq!(env.step(&Action::Discrete(1)).expect("valid").reward, 1.0);
 
     // Reaching the goal on the limit's last step sets both flags.
@@ -457,7 +468,7 @@ fn bare_envs_have_gymnasium_ids() {
     ];
     for env in envs {
         let spec = bco_envs::spec(env.id()).expect("registered id");
-        assert_eq!((spec.new_env)().id(), env.id());
+        assert_eq!(spec.make_unlimited().unwrap().unwrap().id(), env.id());
         assert_eq!(
             env.max_episode_steps(),
             None,

@@ -58,10 +58,16 @@ fn space_dict<'py>(py: Python<'py>, space: &Space) -> PyResult<Bound<'py, PyDict
 /// `gym.make`, which adds Gymnasium's own `TimeLimit`); or a clear error.
 fn new_env(id: &str, max_episode_steps: Option<usize>) -> Result<Box<dyn Env>, EnvError> {
     let spec = bco_envs::spec(id)?;
-    bco_envs::mujoco::check_available(id)?; // the model XML, before `new_env` needs it
+    let bare = spec
+        .make_unlimited()
+        .ok_or_else(|| EnvError::Unsupported {
+            env: id.to_string(),
+            what: "be made as a bco/ env",
+            why: "only bco's own environments are; make yours with gymnasium.make".into(),
+        })??;
     // Without a limit, keep the wrapper's reset-before-step check.
     let limit = max_episode_steps.unwrap_or(usize::MAX);
-    Ok(Box::new(TimeLimit::new((spec.new_env)(), limit)))
+    Ok(Box::new(TimeLimit::new(bare, limit)))
 }
 
 /// A Python action as an [`Action`] of `space`: an int (or NumPy integer) for `Discrete`, an
@@ -165,7 +171,7 @@ impl EnvCore {
         py: Python<'py>,
         seed: Option<u64>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        guard(|| Ok(self.env().reset(seed).into_pyarray(py)))
+        guard(|| Ok(self.env().reset(seed).map_err(to_py)?.into_pyarray(py)))
     }
 
     /// `(observation, reward, terminated, truncated, info)`, as `gymnasium.Env.step`.
@@ -188,12 +194,14 @@ impl EnvCore {
     fn get_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         guard(|| {
             let d = PyDict::new(py);
-            match self.env().state() {
+            match self.env().state().map_err(to_py)? {
                 PhysicalState::Classic { state } => d.set_item("state", state.into_pyarray(py))?,
                 PhysicalState::Mujoco { qpos, qvel } => {
                     d.set_item("qpos", qpos.into_pyarray(py))?;
                     d.set_item("qvel", qvel.into_pyarray(py))?;
                 }
+                // bco's own envs, the only ones here, have a physical state.
+                PhysicalState::Replay { .. } => {}
             }
             Ok(d)
         })
@@ -256,7 +264,7 @@ impl SubEnv {
     fn step(&mut self, action: Action, out: Out<'_>) -> Result<(), EnvError> {
         if self.needs_reset {
             self.needs_reset = false;
-            out.obs.copy_from_slice(&self.env.reset(None));
+            out.obs.copy_from_slice(&self.env.reset(None)?);
             *out.reward = 0.0;
             *out.terminated = false;
             *out.truncated = false;
@@ -431,10 +439,12 @@ impl VecEnvCore {
             py.detach(|| {
                 for ((sub, seed), o) in envs.iter_mut().zip(seeds).zip(obs.chunks_mut(self.obs_dim))
                 {
-                    o.copy_from_slice(&sub.env.reset(seed));
+                    o.copy_from_slice(&sub.env.reset(seed)?);
                     sub.needs_reset = false;
                 }
-            });
+                Ok::<(), EnvError>(())
+            })
+            .map_err(to_py)?;
             let obs = Array2::from_shape_vec((n, self.obs_dim), obs)
                 .map_err(|e| PyValueError::new_err(e.to_string()))?;
             Ok(obs.into_pyarray(py))

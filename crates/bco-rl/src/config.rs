@@ -158,7 +158,7 @@ impl ExpertConfig {
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
-        let env = bco_envs::spec(&self.env)?.make();
+        let env = bco_envs::spec(&self.env)?.make()?;
         // Checked here, before a run directory is made for a config that cannot run.
         match (self.algo, env.action_space()) {
             (ExpertAlgo::Sac, space) if !matches!(space, bco_envs::Space::Box { .. }) => {

@@ -78,7 +78,7 @@ pub fn train<L: OffPolicy>(
     let mut books = Bookkeeping::new(run, &state, observer);
 
     let (mut episode_return, mut episode_len) = (0.0, 0);
-    let mut obs = env.reset(Some(episode_reset_seed(cfg.seed, state.episodes)));
+    let mut obs = env.reset(Some(episode_reset_seed(cfg.seed, state.episodes)))?;
     while state.env_steps < cfg.total_steps {
         let exploration_rate = learner.exploration_rate(state.env_steps, cfg.total_steps);
         let (action, stored) = learner.act(&obs, state.env_steps, cfg.total_steps, &mut rng)?;
@@ -106,7 +106,7 @@ pub fn train<L: OffPolicy>(
             books.checkpoint(&mut state, &rng, &learner, Some(&replay.buffer))?;
         }
         obs = if episode_over {
-            env.reset(Some(episode_reset_seed(cfg.seed, state.episodes)))
+            env.reset(Some(episode_reset_seed(cfg.seed, state.episodes)))?
         } else {
             step.obs
         };

@@ -100,7 +100,7 @@ impl Learner for PpoWithWorkers<'_> {
         self.ppo.gradient_steps
     }
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
-        let workers = self.workers.snapshot(self.ppo.gradient_steps);
+        let workers = self.workers.snapshot(self.ppo.gradient_steps)?;
         self.ppo.save_to(dir, meta, &workers)
     }
 }

@@ -540,8 +540,12 @@ impl ExpertRun {
             threads: self.threads,
             ..RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET))
         };
-        let make = || bco_envs::make(&env).expect("the env id was checked when the run opened");
-        Ok(evaluate(make, &policy, &rollout, &|_| {})?)
+        Ok(evaluate(
+            || bco_envs::make(&env),
+            &policy,
+            &rollout,
+            &|_| {},
+        )?)
     }
 
     /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it

@@ -98,10 +98,10 @@ impl Workers {
     pub fn new(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
         let mut w = Self::make(env_id, n, seed)?;
         for env in &mut w.envs {
-            let obs = env.reset(Some(episode_reset_seed(seed, w.state.resets)));
+            let obs = env.reset(Some(episode_reset_seed(seed, w.state.resets)))?;
             w.state.resets += 1;
             w.state.envs.push(EnvSlot {
-                state: env.state(),
+                state: env.state()?,
                 obs,
                 elapsed: 0,
                 episode_return: 0.0,
@@ -149,13 +149,13 @@ impl Workers {
     }
 
     /// Where every environment is now, with the learner's `gradient_steps` (for a checkpoint).
-    pub fn snapshot(&self, gradient_steps: u64) -> WorkersState {
+    pub fn snapshot(&self, gradient_steps: u64) -> Result<WorkersState, Error> {
         let mut state = self.state.clone();
         state.gradient_steps = gradient_steps;
         for (slot, env) in state.envs.iter_mut().zip(&self.envs) {
-            slot.state = env.state();
+            slot.state = env.state()?;
         }
-        state
+        Ok(state)
     }
 
     /// Step every environment `n_steps` times with `policy`; `on_episode(return, length)` as
@@ -209,7 +209,7 @@ impl Workers {
                 r.dones.push(done);
                 if done {
                     on_episode(slot.episode_return, slot.elapsed);
-                    slot.obs = env.reset(Some(episode_reset_seed(self.seed, self.state.resets)));
+                    slot.obs = env.reset(Some(episode_reset_seed(self.seed, self.state.resets)))?;
                     self.state.resets += 1;
                     slot.elapsed = 0;
                     slot.episode_return = 0.0;

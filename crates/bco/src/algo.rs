@@ -261,7 +261,7 @@ pub fn rollouts(
     let policy: Box<dyn Policy> = match exploration {
         None => Box::new(greedy),
         Some(noise) => {
-            let space = spec.make().action_space().clone();
+            let space = spec.make()?.action_space().clone();
             Box::new(
                 EpsilonExpert::new(greedy, noise, space)
                     .map_err(|e| Error::Config(format!("exploration noise: {e}")))?,

@@ -131,7 +131,7 @@ pub fn train(
         let new = if i == 0 {
             observer.status("pre-demonstration interaction (random policy)");
             let spec = bco_envs::spec(&env_id)?;
-            let random = RandomPolicy::new(spec.make().action_space().clone());
+            let random = RandomPolicy::new(spec.make()?.action_space().clone());
             algo::rollout_steps(
                 &env_id,
                 &random,

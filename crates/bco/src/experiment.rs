@@ -299,7 +299,7 @@ pub fn run_learner(
     setup.validate(learner)?;
     let mut dataset = bco_demos::minari::load(&setup.demos)?;
     let spec = bco_envs::spec(&setup.env)?;
-    dataset.check_env(spec.make().as_ref())?;
+    dataset.check_env(spec.make()?.as_ref())?;
     if let Some(n) = setup.demonstrations {
         if n > dataset.episodes.len() {
             return Err(Error::Config(format!(

@@ -511,7 +511,7 @@ fn save_learner(
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
     let meta = serde_json::json!({"role": "gail learner state", "iteration": i});
-    let scalars = workers.snapshot(ppo.gradient_steps).clone();
+    let scalars = workers.snapshot(ppo.gradient_steps)?;
     let generator = ppo.save_to(&tmp, &meta, &scalars)?;
     let text =
         serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;

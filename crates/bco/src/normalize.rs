@@ -161,7 +161,7 @@ pub fn policy_return(
         return Ok(hit.clone());
     }
     let spec = bco_envs::spec(env_id)?;
-    let action_space = spec.make().action_space().clone();
+    let action_space = spec.make()?.action_space().clone();
     let policy = policy::by_name(name, env_id, &action_space, noise)?;
     let config = RolloutConfig {
         threads,

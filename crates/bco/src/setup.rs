@@ -95,7 +95,7 @@ impl Setup {
         }
         self.normalization.noise()?;
         learner.validate()?;
-        learner.check_env(spec.make().as_ref())
+        learner.check_env(spec.make()?.as_ref())
     }
 }
 

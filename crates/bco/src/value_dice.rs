@@ -850,7 +850,7 @@ pub fn train(
                 None => {
                     agent.elapsed = 0;
                     agent.episodes += 1;
-                    env.reset(Some(episode_reset_seed(seed, agent.episodes - 1)))
+                    env.reset(Some(episode_reset_seed(seed, agent.episodes - 1)))?
                 }
             };
             let s = states.state(&current);
@@ -920,7 +920,10 @@ pub fn train(
             val_losses: Vec::new(),
             train_losses: Vec::new(),
         };
-        agent.env = obs.as_ref().map(|o| (env.state(), o.clone()));
+        agent.env = match &obs {
+            Some(o) => Some((env.state()?, o.clone())),
+            None => None,
+        };
         if let Some(dir) = &state.learner_dir {
             save_learner(dir, i, &vd, &replay, &agent)?;
         }

@@ -116,7 +116,7 @@ fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
 fn demonstrations_of_another_env_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let spec = bco_envs::spec("MountainCar-v0").expect("spec");
-    let policy = bco_demos::RandomPolicy::new(spec.make().action_space().clone());
+    let policy = bco_demos::RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let eps = collect_episodes(|| spec.make(), &policy, &RolloutConfig::new(2, 0), &|_| {})
         .expect("collect");
     let dataset = dataset("MountainCar-v0", "mountaincar/random-v0", eps);

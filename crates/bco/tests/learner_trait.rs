@@ -79,7 +79,7 @@ impl Learner for RepeatedBc {
 
 fn demos(dir: &Path) -> PathBuf {
     let spec = bco_envs::spec("MountainCar-v0").expect("spec");
-    let env = spec.make();
+    let env = spec.make().unwrap();
     let space = env.action_space().clone();
     let expert = EpsilonExpert::new(
         ScriptedMountainCar::new(&space).expect("scripted"),

@@ -23,7 +23,7 @@ fn cache() {
 /// `n` demonstrations of the scripted MountainCar epsilon-expert (epsilon 0.01), saved.
 fn demos(dir: &Path, n: usize, seed: u64) -> PathBuf {
     let spec = bco_envs::spec("MountainCar-v0").unwrap();
-    let env = spec.make();
+    let env = spec.make().unwrap();
     let space = env.action_space().clone();
     let expert = EpsilonExpert::new(
         ScriptedMountainCar::new(&space).unwrap(),
@@ -107,13 +107,13 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
 #[test]
 fn inverse_model_labels_random_transitions_95_percent_right() {
     let spec = bco_envs::spec("MountainCar-v0").unwrap();
-    let random = RandomPolicy::new(spec.make().action_space().clone());
+    let random = RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let train = bco::algo::rollout_steps(spec.id, &random, 8_000, 1, None).unwrap();
     let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2, None).unwrap();
     let as_dataset = |episodes| Dataset {
         env_id: spec.id.into(),
-        observation_space: spec.make().observation_space().clone(),
-        action_space: spec.make().action_space().clone(),
+        observation_space: spec.make().unwrap().observation_space().clone(),
+        action_space: spec.make().unwrap().action_space().clone(),
         episodes,
         info: DatasetInfo::default(),
     };

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use bco_envs::Space;
+use bco_envs::{EnvError, Space};
 use hdf5::types::TypeDescriptor;
 use serde_json::Value;
 
@@ -84,20 +84,36 @@ pub fn load(dir: &Path) -> Result<Dataset, DataError> {
             ),
         ));
     }
-    let spec = bco_envs::spec(&meta.env_id).map_err(|e| {
-        corrupt(
-            &md_path,
-            format!("its env_spec names an environment bco does not have: {e}"),
-        )
-    })?;
-    let env = spec.make();
-    let observation_space = meta
-        .observation_space
-        .unwrap_or_else(|| env.observation_space().clone());
-    let action_space = meta
-        .action_space
-        .unwrap_or_else(|| env.action_space().clone());
-    check_spaces(&observation_space, &action_space, env.as_ref(), spec.id)?;
+    // The spaces: the metadata's, checked against the env where this process can make it,
+    // else the env's. A user's env recorded elsewhere need not be importable here.
+    let spaces = (meta.observation_space, meta.action_space);
+    let (observation_space, action_space) = match (bco_envs::spec(&meta.env_id), spaces) {
+        (Ok(spec), (observation_space, action_space)) => {
+            let env = spec.make().map_err(|e| {
+                corrupt(
+                    &md_path,
+                    format!("its env_spec names an environment that cannot be made: {e}"),
+                )
+            })?;
+            let observation_space =
+                observation_space.unwrap_or_else(|| env.observation_space().clone());
+            let action_space = action_space.unwrap_or_else(|| env.action_space().clone());
+            check_spaces(&observation_space, &action_space, env.as_ref(), spec.id)?;
+            (observation_space, action_space)
+        }
+        (
+            Err(EnvError::UnknownEnv { .. } | EnvError::Unavailable { .. }),
+            (Some(observation_space), Some(action_space)),
+        ) => (observation_space, action_space),
+        (Err(e), _) => {
+            return Err(corrupt(
+                &md_path,
+                format!(
+                    "its env_spec names an environment bco does not have, and it records no spaces: {e}"
+                ),
+            ));
+        }
+    };
 
     if !h5_path.is_file() {
         return Err(DataError::NotFound {

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use bco_envs::{EnvSpec, Space};
+use bco_envs::{EnvError, EnvSpec, Space};
 
 use super::space::serialize_space;
 use super::{
@@ -21,13 +21,21 @@ use crate::{Actions, DataError, Dataset, Episode, failpoint};
 /// left. Anything else in `dir/data` does not survive a save.
 pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
     dataset.validate()?;
-    let spec = bco_envs::spec(&dataset.env_id)?;
-    check_spaces(
-        &dataset.observation_space,
-        &dataset.action_space,
-        spec.make().as_ref(),
-        spec.id,
-    )?;
+    // An env this process cannot make (a user's env recorded elsewhere): the dataset's own
+    // spaces stand.
+    let spec = match bco_envs::spec(&dataset.env_id) {
+        Ok(spec) => Some(spec),
+        Err(EnvError::UnknownEnv { .. } | EnvError::Unavailable { .. }) => None,
+        Err(e) => return Err(e.into()),
+    };
+    if let Some(spec) = spec {
+        check_spaces(
+            &dataset.observation_space,
+            &dataset.action_space,
+            spec.make()?.as_ref(),
+            spec.id,
+        )?;
+    }
     // Errors name the files as they will be called, not their temporary names.
     let data_dir = dir.join(DATA_DIR);
     let h5_path = data_dir.join(MAIN_FILE);
@@ -239,7 +247,7 @@ fn write_episode(
 /// `metadata.json`'s text, bco's checksum key last (see `mod.rs`).
 fn metadata_json(
     dataset: &Dataset,
-    spec: &EnvSpec,
+    spec: Option<&EnvSpec>,
     dataset_id: &str,
     size_mb: f64,
     h5_sha256: &str,
@@ -257,7 +265,10 @@ fn metadata_json(
             "action_space",
             pyjson::string(&serialize_space(&dataset.action_space)),
         ),
-        ("env_spec", pyjson::string(&env_spec_json(spec))),
+        (
+            "env_spec",
+            pyjson::string(&env_spec_json(&dataset.env_id, spec)),
+        ),
         ("dataset_size", pyjson::float(size_mb)),
         ("dataset_id", pyjson::string(dataset_id)),
     ];
@@ -289,25 +300,40 @@ fn metadata_json(
     Ok(pyjson::object(&fields))
 }
 
-/// Gymnasium's `EnvSpec.to_json()` for a registered env, key for key.
-pub fn env_spec_json(spec: &EnvSpec) -> String {
+/// Gymnasium's `EnvSpec.to_json()` for env `env_id`, key for key, from its spec where this
+/// process has one. The id is Gymnasium's: a Python env's `py:` is dropped (`py:MODULE:ID`
+/// becomes `MODULE:ID`, which `gym.make` takes).
+pub fn env_spec_json(env_id: &str, spec: Option<&EnvSpec>) -> String {
+    let null = || "null".to_string();
+    let gym_id = env_id
+        .strip_prefix(bco_envs::PYTHON_PREFIX)
+        .unwrap_or(env_id);
     pyjson::object(&[
-        ("id", pyjson::string(spec.id)),
-        ("entry_point", pyjson::string(spec.gym_entry_point)),
+        ("id", pyjson::string(gym_id)),
+        (
+            "entry_point",
+            spec.map_or_else(null, |s| pyjson::string(s.gym_entry_point)),
+        ),
         (
             "reward_threshold",
-            spec.reward_threshold
-                .map_or_else(|| "null".to_string(), pyjson::float),
+            spec.and_then(|s| s.reward_threshold)
+                .map_or_else(null, pyjson::float),
         ),
         ("nondeterministic", "false".to_string()),
-        ("max_episode_steps", spec.max_episode_steps.to_string()),
+        (
+            "max_episode_steps",
+            spec.map_or_else(null, |s| s.max_episode_steps.to_string()),
+        ),
         ("order_enforce", "true".to_string()),
         ("disable_env_checker", "false".to_string()),
-        ("kwargs", "{}".to_string()),
+        (
+            "kwargs",
+            spec.map_or_else(|| "{}".to_string(), |s| s.kwargs()),
+        ),
         ("additional_wrappers", "[]".to_string()),
         (
             "vector_entry_point",
-            vector_entry_point(spec.id).map_or_else(|| "null".to_string(), pyjson::string),
+            vector_entry_point(env_id).map_or_else(null, pyjson::string),
         ),
     ])
 }

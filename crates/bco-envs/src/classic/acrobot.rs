@@ -154,7 +154,7 @@ impl Env for Acrobot {
         &self.action_space
     }
 
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         if let Some(seed) = seed {
             self.rng = seeded_rng(seed);
         }
@@ -163,7 +163,7 @@ impl Env for Acrobot {
         let state: [f32; 4] = std::array::from_fn(|_| uniform(rng, -0.1, 0.1) as f32);
         self.state = Some(state.map(f64::from));
         self.state_is_f32 = true;
-        Self::obs_f32(state)
+        Ok(Self::obs_f32(state))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -190,10 +190,10 @@ impl Env for Acrobot {
     }
 
     /// `[theta1, theta2, dtheta1, dtheta2]`; empty before the first reset.
-    fn state(&self) -> PhysicalState {
-        PhysicalState::Classic {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        Ok(PhysicalState::Classic {
             state: self.state.map(|s| s.to_vec()).unwrap_or_default(),
-        }
+        })
     }
 
     /// Installs a float64 state, as `env.unwrapped.state = np.array(state)`.
@@ -245,8 +245,8 @@ mod tests {
     #[test]
     fn reset_state_is_float32() {
         let mut env = Acrobot::new();
-        env.reset(Some(3));
-        let PhysicalState::Classic { state } = env.state() else {
+        env.reset(Some(3)).unwrap();
+        let PhysicalState::Classic { state } = env.state().unwrap() else {
             panic!("classic state")
         };
         assert!(state.iter().all(|&x| f64::from(x as f32) == x));

@@ -83,7 +83,7 @@ impl Env for CartPole {
         &self.action_space
     }
 
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         if let Some(seed) = seed {
             self.rng = seeded_rng(seed);
         }
@@ -91,7 +91,7 @@ impl Env for CartPole {
         let state: [f64; 4] = std::array::from_fn(|_| uniform(rng, -0.05, 0.05));
         self.state = Some(state);
         self.steps_beyond_terminated = None;
-        Self::obs(state)
+        Ok(Self::obs(state))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -137,10 +137,10 @@ impl Env for CartPole {
     }
 
     /// `[x, x_dot, theta, theta_dot]`; empty before the first reset.
-    fn state(&self) -> PhysicalState {
-        PhysicalState::Classic {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        Ok(PhysicalState::Classic {
             state: self.state.map(|s| s.to_vec()).unwrap_or_default(),
-        }
+        })
     }
 
     /// Installs the state and, as a reset would, forgets an earlier termination.

@@ -74,14 +74,14 @@ impl Env for MountainCarContinuous {
         &self.action_space
     }
 
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         if let Some(seed) = seed {
             self.rng = seeded_rng(seed);
         }
         // `np.array([uniform(-0.6, -0.4), 0])`: a float64 array.
         let state = [Num::F64(uniform(&mut self.rng, -0.6, -0.4)), Num::F64(0.0)];
         self.state = Some(state);
-        Self::obs(state)
+        Ok(Self::obs(state))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -130,13 +130,13 @@ impl Env for MountainCarContinuous {
 
     /// `[position, velocity]` (float32 values after a step, widened exactly); empty before the
     /// first reset.
-    fn state(&self) -> PhysicalState {
-        PhysicalState::Classic {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        Ok(PhysicalState::Classic {
             state: self
                 .state
                 .map(|s| s.iter().map(|x| x.to_f64()).collect())
                 .unwrap_or_default(),
-        }
+        })
     }
 
     /// Installs a float64 state, as `env.unwrapped.state = np.array(state)`.

@@ -72,7 +72,7 @@ impl Env for Pendulum {
         &self.action_space
     }
 
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         if let Some(seed) = seed {
             self.rng = seeded_rng(seed);
         }
@@ -82,7 +82,7 @@ impl Env for Pendulum {
             uniform(&mut self.rng, -1.0, 1.0),
         ];
         self.state = Some(state);
-        Self::obs(state)
+        Ok(Self::obs(state))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -111,10 +111,10 @@ impl Env for Pendulum {
     }
 
     /// `[th, thdot]`; empty before the first reset.
-    fn state(&self) -> PhysicalState {
-        PhysicalState::Classic {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        Ok(PhysicalState::Classic {
             state: self.state.map(|s| s.to_vec()).unwrap_or_default(),
-        }
+        })
     }
 
     fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {

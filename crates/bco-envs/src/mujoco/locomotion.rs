@@ -85,14 +85,14 @@ impl<T: Task> Env for Locomotion<T> {
         &self.action_space
     }
 
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
         if let Some(seed) = seed {
             self.rng = seeded_rng(seed);
         }
         let (qpos, qvel) = self.sim.noisy_init(&mut self.rng, T::RESET_NOISE);
         self.sim.reset_to(&qpos, &qvel);
         self.started = true;
-        T::obs(&self.sim)
+        Ok(T::obs(&self.sim))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -115,15 +115,15 @@ impl<T: Task> Env for Locomotion<T> {
 
     /// `{qpos, qvel}` (the model's `nq` and `nv` values); both empty before the first reset or
     /// `set_state`.
-    fn state(&self) -> PhysicalState {
-        if self.started {
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        Ok(if self.started {
             self.sim.state()
         } else {
             PhysicalState::Mujoco {
                 qpos: Vec::new(),
                 qvel: Vec::new(),
             }
-        }
+        })
     }
 
     fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {

@@ -220,10 +220,12 @@ impl Sim {
                 }
                 Ok((qpos, qvel))
             }
-            PhysicalState::Classic { .. } => Err(EnvError::WrongStateKind {
-                env: id.to_string(),
-                expected: "{\"qpos\": [...], \"qvel\": [...]}",
-            }),
+            PhysicalState::Classic { .. } | PhysicalState::Replay { .. } => {
+                Err(EnvError::WrongStateKind {
+                    env: id.to_string(),
+                    expected: "{\"qpos\": [...], \"qvel\": [...]}",
+                })
+            }
         }
     }
 }
