@@ -7,7 +7,8 @@
 #
 # The package is built with cargo's dev profile (BCO_PY_PROFILE=release for an optimised
 # one): it reuses the dependencies `cargo test` compiled, so only bco's own crates build again.
-# The tests compare with the CLI at target/debug/bco ($BCO_BIN to choose another).
+# The tests compare with the CLI at target/debug/bco, built here with the `python` feature
+# ($BCO_BIN to choose another).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,10 +27,11 @@ say "building and installing the package (cargo profile $profile)"
 MATURIN_PEP517_ARGS="--profile $profile" \
   python3 -m pip install --quiet --disable-pip-version-check ./crates/bco-py
 if [ -z "${BCO_BIN:-}" ]; then
-  # `cargo test --workspace` built it; build it when run on its own.
-  target="${CARGO_TARGET_DIR:-$PWD/target}"
-  [ -x "$target/debug/bco" ] || cargo build --locked -p bco-cli
-  export BCO_BIN="$target/debug/bco"
+  # The CLI with Python envs (`--env py:MODULE:ID`, test_own_env.py): `cargo test` built the
+  # rest, so only bco-cli and bco-gym compile here.
+  say "building the CLI with the python feature"
+  cargo build --locked -p bco-cli --features python
+  export BCO_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/bco"
 fi
 # From the tests' folder, so that `import bco` is the installed package, not the source tree.
 cd crates/bco-py/tests

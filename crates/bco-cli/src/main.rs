@@ -87,6 +87,9 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    // `--env py:MODULE:ID`: the interpreter starts when such an id is first made.
+    #[cfg(feature = "python")]
+    bco_gym::install_resolver();
     let result = match cli.command {
         Command::Envs(a) => envs::run(a),
         Command::Replay(a) => replay::run(a),

@@ -262,7 +262,9 @@ impl Dataset {
             env: env_s,
             env_id: env.id().to_string(),
         };
-        if self.env_id != env.id() {
+        // A Python env's dataset may name it as Minari does (`MODULE:ID`), the run as bco does
+        // (`py:MODULE:ID`).
+        if bco_envs::gymnasium_name(&self.env_id) != bco_envs::gymnasium_name(env.id()) {
             return Err(mismatch(
                 "environment id",
                 self.env_id.clone(),

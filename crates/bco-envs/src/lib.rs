@@ -30,7 +30,8 @@ mod time_limit;
 pub use env::{Action, Env, EnvRng, PhysicalState, Step, seeded_rng};
 pub use error::{EnvError, ForeignError};
 pub use registry::{
-    EnvFactory, EnvSpec, PYTHON_PREFIX, Registration, make, register, registry, set_resolver, spec,
+    EnvFactory, EnvSpec, PYTHON_PREFIX, Registration, gymnasium_name, make, register, registry,
+    set_resolver, spec,
 };
 pub use spaces::Space;
 pub use time_limit::TimeLimit;

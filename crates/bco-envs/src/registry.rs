@@ -269,7 +269,106 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
 /// How an id names a Gymnasium env in Python: `py:ID` or `py:MODULE:ID`.
 pub const PYTHON_PREFIX: &str = "py:";
 
+/// The Gymnasium id an id names, without bco's `py:` and the module to import:
+/// `py:my_robot:MyRobot-v0`, `py:MyRobot-v0` and `my_robot:MyRobot-v0` (a Minari dataset's
+/// `env_spec` id) all name `MyRobot-v0`.
+pub fn gymnasium_name(id: &str) -> &str {
+    let id = id.strip_prefix(PYTHON_PREFIX).unwrap_or(id);
+    id.rsplit(':').next().unwrap_or(id)
+}
+
 /// Make `id` as `gym.make(id)` does: the env inside its time limit.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     spec(id)?.make()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A factory of MountainCar envs under another name, counting what it makes.
+    struct Counting(std::sync::atomic::AtomicUsize);
+
+    impl EnvFactory for Counting {
+        fn make(&self) -> Result<Box<dyn Env>, EnvError> {
+            self.0.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            Ok(Box::new(TimeLimit::new(MountainCar::new(), 7)))
+        }
+        fn kwargs(&self) -> String {
+            r#"{"gravity": 1}"#.into()
+        }
+    }
+
+    fn registration(id: &str) -> Registration {
+        Registration {
+            id: id.into(),
+            max_episode_steps: 7,
+            reward_threshold: None,
+            gym_entry_point: "mine:Car".into(),
+            factory: Box::new(Counting(0.into())),
+        }
+    }
+
+    #[test]
+    fn a_registered_env_is_made_by_its_factory_and_replaced_by_a_new_registration() {
+        register(registration("py:mine:Car-v0")).unwrap();
+        let spec = spec("py:mine:Car-v0").unwrap();
+        assert!(!spec.is_builtin());
+        assert_eq!(spec.kwargs(), r#"{"gravity": 1}"#);
+        assert!(spec.make_unlimited().is_none());
+        let mut env = make("py:mine:Car-v0").unwrap();
+        assert_eq!(env.max_episode_steps(), Some(7));
+        env.reset(Some(0)).unwrap();
+        let mut again = registration("py:mine:Car-v0");
+        again.max_episode_steps = 9;
+        register(again).unwrap();
+        assert_eq!(spec_of("py:mine:Car-v0").max_episode_steps, 9);
+        assert!(spec_of("MountainCar-v0").is_builtin());
+    }
+
+    fn spec_of(id: &str) -> &'static EnvSpec {
+        spec(id).unwrap()
+    }
+
+    #[test]
+    fn bcos_own_ids_cannot_be_registered_over() {
+        let err = register(registration("CartPole-v1")).unwrap_err();
+        assert!(err.to_string().contains("one of bco's own"), "{err}");
+        assert!(spec("CartPole-v1").unwrap().is_builtin());
+    }
+
+    #[test]
+    fn a_resolver_registers_ids_of_its_prefix_on_first_use() {
+        set_resolver("test-resolver:", |id| Ok(registration(id)));
+        let resolved = spec_of("test-resolver:Car-v3");
+        assert_eq!(resolved.id, "test-resolver:Car-v3");
+        assert!(
+            std::ptr::eq(resolved, spec_of("test-resolver:Car-v3")),
+            "registered once"
+        );
+        // Without a resolver, a `py:` id says what is missing; another id lists bco's.
+        let err = spec("py:nobody:Registered-v0").err().map(|e| e.to_string());
+        let err = err.unwrap_or_default();
+        if !RESOLVERS
+            .read()
+            .unwrap()
+            .iter()
+            .any(|(p, _)| *p == PYTHON_PREFIX)
+        {
+            assert!(err.contains("--features python"), "{err}");
+        }
+        let err = spec("Nope-v0").unwrap_err().to_string();
+        assert!(
+            err.contains("py:MODULE:ID") && err.contains("CartPole-v1"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn gymnasium_names_drop_bcos_prefix_and_the_module() {
+        assert_eq!(gymnasium_name("py:my_robot:MyRobot-v0"), "MyRobot-v0");
+        assert_eq!(gymnasium_name("my_robot.envs:MyRobot-v0"), "MyRobot-v0");
+        assert_eq!(gymnasium_name("py:MyRobot-v0"), "MyRobot-v0");
+        assert_eq!(gymnasium_name("CartPole-v1"), "CartPole-v1");
+    }
 }

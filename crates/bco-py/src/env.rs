@@ -29,6 +29,29 @@ pub fn env_specs(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
     Ok(list)
 }
 
+/// The ids of bco's own envs.
+#[pyfunction]
+pub fn builtin_env_ids() -> Vec<&'static str> {
+    bco_envs::registry().iter().map(|s| s.id).collect()
+}
+
+/// Register (or replace) a Gymnasium env of the user's as `id` (`py:...`) for bco's learners:
+/// `make()` makes one (made once here, to read its spaces and spec). Returns the kwargs the
+/// run's config records, as JSON.
+#[pyfunction]
+pub fn register_env(py: Python<'_>, id: &str, make: Bound<'_, PyAny>) -> PyResult<String> {
+    guard(|| {
+        if !id.starts_with(bco_envs::PYTHON_PREFIX) {
+            return Err(PyValueError::new_err(format!(
+                "{id}: the id of an env of your own starts with `{}`",
+                bco_envs::PYTHON_PREFIX
+            )));
+        }
+        let registration = bco_gym::registration(py, id, &make).map_err(to_py)?;
+        Ok(bco_envs::register(registration).map_err(to_py)?.kwargs())
+    })
+}
+
 /// Where the MuJoCo model XMLs are (the Python package passes Gymnasium's own assets
 /// folder); `$BCO_MUJOCO_MODELS` still comes first. Returns whether this choice took effect.
 #[pyfunction]

@@ -30,6 +30,10 @@ fn _bco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::PolicyCore>()?;
     m.add_function(wrap_pyfunction!(env::env_specs, m)?)?;
     m.add_function(wrap_pyfunction!(env::set_models_dir, m)?)?;
+    m.add_function(wrap_pyfunction!(env::register_env, m)?)?;
+    m.add_function(wrap_pyfunction!(env::builtin_env_ids, m)?)?;
+    // `py:` ids nobody registered in this process (a run's config.toml naming one).
+    bco_gym::install_resolver();
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::algorithms, m)?)?;
     m.add_function(wrap_pyfunction!(train::read_config, m)?)?;

@@ -116,22 +116,25 @@ class PointMassDiscrete(PointMass):
         return _MOVES[k]
 
 
-class ExplodingPointMass(PointMass):
-    """PointMass whose ``step`` raises ``RuntimeError("boom at episode 7")`` in its 7th
-    episode while :data:`EXPLODE` is true."""
+EPISODES = 0
+"""Episodes of ExplodingPointMass started in this process, over all its instances (bco makes
+an env per rollout worker and task, so an instance's own count says little)."""
 
-    def __init__(self, speed: float = SPEED, render_mode: Optional[str] = None) -> None:
-        super().__init__(speed=speed, render_mode=render_mode)
-        self.episodes = 0
+
+class ExplodingPointMass(PointMass):
+    """PointMass whose ``step`` raises ``RuntimeError("boom at episode 7")`` in the 7th
+    episode this process runs of it (:data:`EPISODES`) while :data:`EXPLODE` is true."""
 
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[dict] = None
     ) -> tuple[np.ndarray, dict]:
-        self.episodes += 1
+        global EPISODES
+        EPISODES += 1
+        self.episode = EPISODES
         return super().reset(seed=seed, options=options)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if EXPLODE and self.episodes == EXPLODE_AT_EPISODE:
+        if EXPLODE and self.episode == EXPLODE_AT_EPISODE:
             raise RuntimeError(f"boom at episode {EXPLODE_AT_EPISODE}")
         return super().step(action)
 

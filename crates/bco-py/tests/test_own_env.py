@@ -189,6 +189,7 @@ def test_point_mass_dynamics_kwargs_and_expert():
 
 def test_exploding_point_mass_raises_in_its_7th_episode_only_while_switched_on(monkeypatch):
     monkeypatch.setattr(point_mass, "EXPLODE", True)
+    monkeypatch.setattr(point_mass, "EPISODES", 0)
     env = gym.make("ExplodingPointMass-v0")
     for episode in range(1, 7):
         env.reset(seed=episode)
@@ -389,11 +390,12 @@ def test_from_episodes_names_the_episode_and_step_of_a_nan():
 # --- An env that raises; env kwargs --------------------------------------------------------
 
 EXPLODING = {
-    # Fewer than 7 episodes per normalization and per evaluation, more per iteration's
-    # rollouts: the 7th episode of an env falls in training, after iteration 0.
-    "bco_star": {**TINY_STAR["bco_star"], "max_iterations": 2, "rollouts_per_iteration": 10,
-                 "eval_episodes": 5},
-    "normalization": {"episodes": 5},
+    # 1 episode for the normalization, then per iteration 2 to evaluate and 3 rollouts: the
+    # process's 7th episode of the env is iteration 1's first evaluation episode, after
+    # iteration 0 is committed.
+    "bco_star": {**TINY_STAR["bco_star"], "max_iterations": 2, "rollouts_per_iteration": 3,
+                 "eval_episodes": 2},
+    "normalization": {"episodes": 1},
 }
 
 
@@ -413,9 +415,15 @@ def test_an_exception_in_the_users_env_reaches_the_caller_and_the_run_resumes(
     whole = star(tmp_path / "whole")
     assert len(whole.progress) == 3
     monkeypatch.setattr(point_mass, "EXPLODE", True)
-    with pytest.raises(RuntimeError, match="boom at episode 7"):
+    monkeypatch.setattr(point_mass, "EPISODES", 0)
+    with pytest.raises(RuntimeError, match="boom at episode 7") as raised:
         star(tmp_path / "cut")
         pytest.fail("the env never raised")
+    # The exception itself, with the traceback into the env's step.
+    assert any(entry.name == "step" and "point_mass" in str(entry.path)
+               for entry in raised.traceback), raised.traceback
+    # Iteration 0 was committed before the env raised; the run resumes from there.
+    assert len(bco.Run(tmp_path / "cut").progress) == 1
     monkeypatch.setattr(point_mass, "EXPLODE", False)
     resumed = star(tmp_path / "cut")
     assert _numbers(resumed.progress) == _numbers(whole.progress)

@@ -64,8 +64,12 @@ macro_rules! learners {
         #[serde(deny_unknown_fields)]
         pub struct ExperimentConfig {
             pub algo: Algo,
-            /// Gymnasium env id.
+            /// Gymnasium env id (`py:MODULE:ID` for a Gymnasium env in Python).
             pub env: String,
+            /// A Python env's keyword arguments, as JSON (`env.spec.kwargs`), recorded when the
+            /// run starts: a resume with an env made otherwise is refused.
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            pub env_kwargs: Option<String>,
             /// The demonstrations: a Minari dataset folder.
             pub demos: PathBuf,
             /// Use only the first this many demonstrations (default: all).
@@ -105,6 +109,7 @@ macro_rules! learners {
                 Self {
                     algo,
                     env: s.env,
+                    env_kwargs: s.env_kwargs,
                     demos: s.demos,
                     demonstrations: s.demonstrations,
                     labeled: s.labeled,
@@ -160,6 +165,7 @@ impl ExperimentConfig {
     pub fn setup(&self) -> Setup {
         Setup {
             env: self.env.clone(),
+            env_kwargs: self.env_kwargs.clone(),
             demos: self.demos.clone(),
             demonstrations: self.demonstrations,
             labeled: self.labeled,
@@ -296,6 +302,7 @@ pub fn run_learner(
     out: &Path,
     observer: &mut dyn Observer,
 ) -> Result<Outcome, Error> {
+    let setup = &setup.with_env_kwargs()?;
     setup.validate(learner)?;
     let mut dataset = bco_demos::minari::load(&setup.demos)?;
     let spec = bco_envs::spec(&setup.env)?;

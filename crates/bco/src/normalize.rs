@@ -147,6 +147,9 @@ pub fn policy_return(
     threads: Option<usize>,
     use_cache: bool,
 ) -> Result<ReturnStats, Error> {
+    let spec = bco_envs::spec(env_id)?;
+    // A user's env can change without its id changing: measured afresh each time.
+    let use_cache = use_cache && spec.is_builtin();
     let key = format!(
         "{env_id}|{}|{episodes}|{seed}",
         policy::describe(name, noise)
@@ -160,7 +163,6 @@ pub fn policy_return(
     if let Some(hit) = cache.get(&key).filter(|_| use_cache) {
         return Ok(hit.clone());
     }
-    let spec = bco_envs::spec(env_id)?;
     let action_space = spec.make()?.action_space().clone();
     let policy = policy::by_name(name, env_id, &action_space, noise)?;
     let config = RolloutConfig {
@@ -168,7 +170,7 @@ pub fn policy_return(
         ..RolloutConfig::new(episodes, seed)
     };
     let stats = evaluate(|| spec.make(), &policy, &config, &|_| {})?;
-    if let Some(path) = path {
+    if let Some(path) = path.filter(|_| spec.is_builtin()) {
         cache.insert(key, stats.clone());
         // A cache that cannot be written only costs a re-measurement next time.
         if let Ok(text) = serde_json::to_string_pretty(&cache)

@@ -12,8 +12,11 @@ use crate::normalize::NormalizationConfig;
 /// What every experiment has besides its learner.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Setup {
-    /// Gymnasium env id.
+    /// Gymnasium env id (`py:MODULE:ID` for a Gymnasium env in Python).
     pub env: String,
+    /// A Python env's keyword arguments, as JSON: see [`Setup::with_env_kwargs`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_kwargs: Option<String>,
     /// The demonstrations: a Minari dataset folder.
     pub demos: PathBuf,
     /// Use only the first this many demonstrations (default: all).
@@ -31,6 +34,7 @@ impl Setup {
     pub fn new(env: &str, demos: &Path, labeled: usize, seed: u64) -> Self {
         Self {
             env: env.to_string(),
+            env_kwargs: None,
             demos: demos.to_path_buf(),
             demonstrations: None,
             labeled,
@@ -79,6 +83,38 @@ impl Setup {
         Ok(toml_text(&table))
     }
 
+    /// This setup with the keyword arguments the env is made with recorded (an env registered
+    /// at run time, such as a Gymnasium env in Python: its id alone does not say what it is),
+    /// so that the run directory's config says which env ran and a resume on an env made
+    /// otherwise is refused. Kwargs given that differ from the env's are an error.
+    pub fn with_env_kwargs(&self) -> Result<Setup, Error> {
+        let spec = bco_envs::spec(&self.env)?;
+        if spec.is_builtin() {
+            return match &self.env_kwargs {
+                Some(k) if json(k) != json("{}") => Err(Error::Config(format!(
+                    "env_kwargs = {k}, but {} is one of bco's own environments, which take none: remove env_kwargs",
+                    self.env
+                ))),
+                _ => Ok(Setup {
+                    env_kwargs: None,
+                    ..self.clone()
+                }),
+            };
+        }
+        let made = spec.kwargs();
+        match &self.env_kwargs {
+            Some(k) if json(k) != json(&made) => Err(Error::Config(format!(
+                "env_kwargs = {k}, but {} is made with {made}: this is another env (make it with \
+                 the kwargs the config records, or use another run directory)",
+                self.env
+            ))),
+            _ => Ok(Setup {
+                env_kwargs: Some(made),
+                ..self.clone()
+            }),
+        }
+    }
+
     /// Check ranges and that the env exists, with `learner`'s own checks.
     pub fn validate(&self, learner: &dyn Learner) -> Result<(), Error> {
         let spec = bco_envs::spec(&self.env)?;
@@ -97,6 +133,12 @@ impl Setup {
         learner.validate()?;
         learner.check_env(spec.make()?.as_ref())
     }
+}
+
+/// JSON text as a value, for comparing two spellings of the same kwargs (text that does not
+/// parse compares as itself).
+fn json(text: &str) -> serde_json::Value {
+    serde_json::from_str(text).unwrap_or_else(|_| serde_json::Value::String(text.to_string()))
 }
 
 fn toml_text(table: &toml::Table) -> String {

@@ -80,7 +80,7 @@ class Demonstrations:
         is observation-only; without rewards its return is 0 (then normalize with
         ``expert="scripted"``, or give the rewards); without flags it ends truncated.
         """
-        from bco.envs import _bare_id
+        from bco.envs import learner_env
 
         arrays = []
         for e in episodes:
@@ -97,15 +97,13 @@ class Demonstrations:
                 }
             )
         core = _bco.DatasetCore.from_episodes(
-            _bare_id(env_id), arrays, dataset_id, algorithm_name, author, description
+            learner_env(env_id), arrays, dataset_id, algorithm_name, author, description
         )
         return cls(core)
 
     @classmethod
     def from_minari(cls, dataset: Any) -> "Demonstrations":
         """A ``minari.MinariDataset`` (any of Minari's storage backends), actions and all."""
-        from bco.envs import _bare_id
-
         spec = getattr(dataset, "env_spec", None) or dataset.spec.env_spec
         if spec is None:
             raise ValueError(
@@ -114,7 +112,7 @@ class Demonstrations:
             )
         dataset_id = getattr(getattr(dataset, "spec", None), "dataset_id", None)
         return cls.from_episodes(
-            _bare_id(spec.id), dataset.iterate_episodes(), dataset_id=dataset_id
+            spec.id, dataset.iterate_episodes(), dataset_id=dataset_id
         )
 
     def save(self, path: PathLike) -> "Demonstrations":

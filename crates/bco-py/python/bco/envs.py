@@ -16,7 +16,8 @@ Gymnasium's env with the same seed; and an env never seeded behaves as if seeded
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence, Union
+import functools
+from typing import Any, Callable, Optional, Sequence, Union
 
 import numpy as np
 import gymnasium as gym
@@ -26,7 +27,7 @@ from gymnasium.vector.utils import batch_space
 
 from bco import _bco
 
-__all__ = ["BcoEnv", "BcoVectorEnv", "make_vec", "env_ids", "NAMESPACE"]
+__all__ = ["BcoEnv", "BcoVectorEnv", "make_vec", "env_ids", "learner_env", "NAMESPACE"]
 
 #: The Gymnasium namespace of bco's environments.
 NAMESPACE = "bco"
@@ -48,6 +49,58 @@ def _bare_id(env_id: str) -> str:
     """``bco/CartPole-v1`` or ``CartPole-v1`` -> ``CartPole-v1``."""
     prefix = NAMESPACE + "/"
     return env_id[len(prefix):] if env_id.startswith(prefix) else env_id
+
+
+PYTHON_PREFIX = "py:"
+
+
+def learner_env(env: Union[str, Callable[[], gym.Env]]) -> str:
+    """The id bco's learners know ``env`` by, registering a Gymnasium env of your own with
+    bco where needed.
+
+    ``env`` is one of bco's own envs (``ID`` or ``bco/ID``: stepped in Rust), or an env of
+    your own, stepped in Python through a bridge: a Gymnasium id registered in this process
+    (``"MyRobot-v0"``, which becomes ``"py:MyRobot-v0"``), ``"py:MODULE:ID"`` (bco imports
+    MODULE, then makes ID; what the CLI takes too), or a function of no arguments that makes
+    the env (``lambda: gym.make("MyRobot-v0", difficulty=2)``: known as
+    ``"py:" + env.spec.id``, with ``env.spec.kwargs`` recorded beside it in the run's config).
+    An env of your own needs Box or Discrete spaces and a time limit.
+    """
+    if callable(env) and not isinstance(env, str):
+        probe = env()
+        try:
+            spec = getattr(probe, "spec", None)
+        finally:
+            probe.close()
+        if spec is None:
+            raise ValueError(
+                "the env your function makes has no spec (env.spec is None): register it with "
+                "gymnasium.register and make it with gymnasium.make, so that bco can record "
+                "which env ran"
+            )
+        env_id = PYTHON_PREFIX + spec.id
+        _bco.register_env(env_id, env)
+        return env_id
+    if not isinstance(env, str):
+        raise TypeError(
+            f"env must be an id or a function that makes an env, not {type(env).__name__}"
+        )
+    bare = _bare_id(env)
+    if bare in _bco.builtin_env_ids():
+        return bare
+    if bare.startswith(PYTHON_PREFIX):
+        gym_id = bare[len(PYTHON_PREFIX):]
+    elif ":" in bare or bare in gym.registry:
+        gym_id = bare
+    else:
+        raise ValueError(
+            f"unknown environment id `{env}`: not one of bco's ({', '.join(env_ids())}) and not "
+            "registered with Gymnasium in this process; import the package that registers it, "
+            "or give `py:MODULE:ID`"
+        )
+    env_id = PYTHON_PREFIX + gym_id
+    _bco.register_env(env_id, functools.partial(gym.make, gym_id))
+    return env_id
 
 
 def _check_seed(seed: Optional[int]) -> Optional[int]:

@@ -7,7 +7,7 @@ import json
 import os
 import warnings
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 from bco import _bco
 from bco.demonstrations import Demonstrations
@@ -80,7 +80,7 @@ class Run:
 
 def train(
     algo: str,
-    env: str,
+    env: Union[str, Callable[[], Any]],
     demos: Union[PathLike, Demonstrations],
     labeled: int = 1,
     seed: int = 0,
@@ -99,7 +99,11 @@ def train(
     """Run (or resume) one experiment, as ``bco train`` does, and return its run directory.
 
     ``algo``: one of :func:`algorithms` (``bc``, ``bco``, ``bco-star``, ``gail``, ``gaifo``,
-    ``value-dice``, ``ppo``). ``env``: ``ID`` or ``bco/ID``. ``demos``: a Minari dataset folder
+    ``value-dice``, ``ppo``). ``env``: one of bco's envs (``ID`` or ``bco/ID``), or a
+    Gymnasium env of your own: its id registered in this process, ``"py:MODULE:ID"``, or a
+    function that makes it (see :func:`bco.envs.learner_env`); a Python exception raised in
+    your env reaches you as itself, and the run resumes from its last finished iteration.
+    ``demos``: a Minari dataset folder
     or :class:`Demonstrations` (in-memory ones are saved once under bco's cache, named by
     their content). ``labeled``: K, the demonstrations that keep their actions (D0).
     ``out``: the run directory (default ``runs/<algo>-<env>-seed<seed>``); calling again with
@@ -112,15 +116,16 @@ def train(
     Training runs in Rust with the GIL released; Ctrl-C stops it within about a second with
     KeyboardInterrupt, and the run resumes from its last finished iteration.
     """
-    from bco.envs import _bare_id
+    from bco.envs import learner_env
 
     if isinstance(demos, Demonstrations):
         demos_path = demos._on_disk()
     else:
         demos_path = Path(demos)
-    env = _bare_id(env)
+    env = learner_env(env)
     if out is None:
-        out = Path("runs") / f"{algo}-{env}-seed{seed}"
+        name = env.rsplit(":", 1)[-1]
+        out = Path("runs") / f"{algo}-{name}-seed{seed}"
     path, note, _ = _bco.train(
         algo,
         env,

@@ -1,0 +1,528 @@
+//! A Gymnasium env in Python as a bco [`Env`]: the bridge that lets every learner, rollout and
+//! evaluation of bco run on a user's own environment.
+//!
+//! [`GymEnv`] wraps a `gymnasium.Env`: Box and Discrete spaces (any other space is a clear
+//! error naming it), observations cast to float32 as bco's MuJoCo envs do, `terminated` and
+//! `truncated` kept apart, seeded resets. The GIL is held only around each call into the env.
+//! A Python exception raised inside it travels as [`EnvError::Foreign`] carrying the `PyErr`
+//! itself, so that the Python package raises that exception again, traceback and all.
+//!
+//! Its physical state is out of bco's reach: [`Env::state`] gives the seed of the last reset
+//! and the actions since ([`PhysicalState::Replay`]), and [`Env::set_state`] replays them,
+//! which Gymnasium's seeding contract makes exact.
+//!
+//! [`registration`] turns a Python callable that makes envs into a
+//! [`bco_envs::Registration`]; [`install_resolver`] lets `bco_envs::make("py:MODULE:ID")`
+//! import `MODULE` and make `ID` with `gymnasium.make`, in the Python package and in a CLI built
+//! with the `python` feature (which embeds the interpreter: [`embed`]).
+
+use bco_envs::{
+    Action, Env, EnvError, EnvFactory, ForeignError, PYTHON_PREFIX, PhysicalState, Registration,
+    Space, Step,
+};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+/// A `gymnasium.Env` seen as a bco [`Env`].
+pub struct GymEnv {
+    /// The id bco knows it by (`py:...`).
+    id: String,
+    env: Py<PyAny>,
+    /// `env.step` and `env.reset`, looked up once.
+    step: Py<PyAny>,
+    reset: Py<PyAny>,
+    observation_space: Space,
+    action_space: Space,
+    /// The action space's shape, for the arrays handed to `step`.
+    action_shape: Vec<usize>,
+    max_episode_steps: Option<usize>,
+    /// The seed of the last reset (`None`: never reset, or reset without a seed) and the
+    /// actions since: the state [`Env::state`] reports.
+    reset_seed: Option<u64>,
+    actions: Vec<Action>,
+}
+
+/// A Python exception inside `id`'s env, as an [`EnvError`].
+fn foreign(id: &str, e: PyErr) -> EnvError {
+    EnvError::Foreign {
+        env: id.to_string(),
+        error: ForeignError::new(e),
+    }
+}
+
+impl GymEnv {
+    /// Wrap `env` (a `gymnasium.Env`), known to bco as `id`.
+    pub fn new(id: &str, env: &Bound<'_, PyAny>) -> Result<Self, EnvError> {
+        let err = |e| foreign(id, e);
+        let observation_space = space_of(
+            id,
+            "observation",
+            &env.getattr("observation_space").map_err(err)?,
+        )?;
+        let action_bound = env.getattr("action_space").map_err(err)?;
+        let action_space = space_of(id, "action", &action_bound)?;
+        let action_shape = match &action_space {
+            Space::Box { shape, .. } => shape.clone(),
+            Space::Discrete { .. } => Vec::new(),
+        };
+        Ok(Self {
+            id: id.to_string(),
+            step: env.getattr("step").map_err(err)?.unbind(),
+            reset: env.getattr("reset").map_err(err)?.unbind(),
+            max_episode_steps: max_episode_steps(env).map_err(err)?,
+            env: env.clone().unbind(),
+            observation_space,
+            action_space,
+            action_shape,
+            reset_seed: None,
+            actions: Vec::new(),
+        })
+    }
+
+    /// The wrapped `gymnasium.Env`.
+    pub fn py_env(&self) -> &Py<PyAny> {
+        &self.env
+    }
+
+    /// An observation as float32 values: float32 and float64 arrays are read directly,
+    /// anything else through `numpy.asarray(obs, dtype=numpy.float32)`.
+    fn observation(&self, obs: &Bound<'_, PyAny>) -> Result<Vec<f32>, EnvError> {
+        let values: Vec<f32> = if let Ok(a) = obs.cast::<PyArrayDyn<f32>>() {
+            let a = a.readonly();
+            match a.as_slice() {
+                Ok(s) => s.to_vec(),
+                Err(_) => a.as_array().iter().copied().collect(),
+            }
+        } else if let Ok(a) = obs.cast::<PyArrayDyn<f64>>() {
+            let a = a.readonly();
+            // float64 cast to float32, as Gymnasium's MuJoCo envs' observations are in bco.
+            match a.as_slice() {
+                Ok(s) => s.iter().map(|&x| x as f32).collect(),
+                Err(_) => a.as_array().iter().map(|&x| x as f32).collect(),
+            }
+        } else {
+            let py = obs.py();
+            let np = py.import("numpy").map_err(|e| foreign(&self.id, e))?;
+            let kwargs = PyDict::new(py);
+            kwargs
+                .set_item(
+                    "dtype",
+                    np.getattr("float32").map_err(|e| foreign(&self.id, e))?,
+                )
+                .map_err(|e| foreign(&self.id, e))?;
+            let cast = np
+                .call_method("asarray", (obs,), Some(&kwargs))
+                .map_err(|_| EnvError::Unsupported {
+                    env: self.id.clone(),
+                    what: "be used",
+                    why: format!(
+                        "its observation {} is not an array of numbers",
+                        obs.repr().map_or_else(|_| "?".into(), |r| r.to_string())
+                    ),
+                })?;
+            return self.observation(&cast);
+        };
+        let expected = self.observation_space.flat_dim();
+        if values.len() != expected {
+            return Err(EnvError::Unsupported {
+                env: self.id.clone(),
+                what: "be used",
+                why: format!(
+                    "it returned an observation of {} values, but its observation space {} has {expected}",
+                    values.len(),
+                    self.observation_space.describe()
+                ),
+            });
+        }
+        Ok(values)
+    }
+
+    /// The Python value `step` is given for `action`.
+    fn py_action<'py>(
+        &self,
+        py: Python<'py>,
+        action: &Action,
+    ) -> Result<Bound<'py, PyAny>, EnvError> {
+        match (action, &self.action_space) {
+            (Action::Discrete(a), Space::Discrete { n }) => {
+                if *a >= *n {
+                    return Err(EnvError::ActionOutOfRange {
+                        n: *n,
+                        got: *a as i64,
+                    });
+                }
+                Ok(pyo3::types::PyInt::new(py, *a).into_any())
+            }
+            (Action::Continuous(v), Space::Box { low, .. }) => {
+                if v.len() != low.len() {
+                    return Err(EnvError::WrongActionDim {
+                        env: self.id.clone(),
+                        expected: low.len(),
+                        got: v.len(),
+                    });
+                }
+                let array = PyArray1::from_slice(py, v);
+                if self.action_shape.len() == 1 {
+                    Ok(array.into_any())
+                } else {
+                    array
+                        .reshape(self.action_shape.clone())
+                        .map(|a| a.into_any())
+                        .map_err(|e| foreign(&self.id, e))
+                }
+            }
+            (action, space) => Err(EnvError::WrongActionKind {
+                env: self.id.clone(),
+                expected: if space.is_discrete() {
+                    "discrete"
+                } else {
+                    "continuous"
+                },
+                got: if action.as_discrete().is_some() {
+                    "discrete"
+                } else {
+                    "continuous"
+                },
+            }),
+        }
+    }
+}
+
+impl Env for GymEnv {
+    fn id(&self) -> &str {
+        &self.id
+    }
+
+    fn observation_space(&self) -> &Space {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
+        let obs = Python::attach(|py| {
+            let kwargs = PyDict::new(py);
+            kwargs
+                .set_item("seed", seed)
+                .map_err(|e| foreign(&self.id, e))?;
+            let out = self
+                .reset
+                .bind(py)
+                .call((), Some(&kwargs))
+                .map_err(|e| foreign(&self.id, e))?;
+            // `(obs, info)`
+            let obs = out.get_item(0).map_err(|_| EnvError::Unsupported {
+                env: self.id.clone(),
+                what: "be used",
+                why: "its reset() did not return (observation, info)".into(),
+            })?;
+            self.observation(&obs)
+        })?;
+        self.reset_seed = seed;
+        self.actions.clear();
+        Ok(obs)
+    }
+
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        let step = Python::attach(|py| {
+            let a = self.py_action(py, action)?;
+            let out = self
+                .step
+                .bind(py)
+                .call1((a,))
+                .map_err(|e| foreign(&self.id, e))?;
+            let malformed = || EnvError::Unsupported {
+                env: self.id.clone(),
+                what: "be used",
+                why: "its step() did not return (observation, reward, terminated, truncated, info)"
+                    .into(),
+            };
+            let out = out.cast::<PyTuple>().map_err(|_| malformed())?;
+            if out.len() != 5 {
+                return Err(malformed());
+            }
+            let item = |i| out.get_item(i).map_err(|_| malformed());
+            let obs = self.observation(&item(0)?)?;
+            let flag = |i| -> Result<bool, EnvError> {
+                item(i)?.is_truthy().map_err(|e| foreign(&self.id, e))
+            };
+            Ok(Step {
+                obs,
+                reward: item(1)?.extract::<f64>().map_err(|_| malformed())?,
+                terminated: flag(2)?,
+                truncated: flag(3)?,
+            })
+        })?;
+        if self.reset_seed.is_some() {
+            self.actions.push(action.clone());
+        }
+        Ok(step)
+    }
+
+    fn state(&self) -> Result<PhysicalState, EnvError> {
+        match self.reset_seed {
+            Some(reset_seed) => Ok(PhysicalState::Replay {
+                reset_seed,
+                actions: self.actions.clone(),
+            }),
+            None => Err(EnvError::Unsupported {
+                env: self.id.clone(),
+                what: "report its state",
+                why: "a Python env's state is its last reset's seed and the actions since, and it \
+                      was not reset with a seed"
+                    .into(),
+            }),
+        }
+    }
+
+    fn set_state(&mut self, state: &PhysicalState) -> Result<Vec<f32>, EnvError> {
+        let PhysicalState::Replay {
+            reset_seed,
+            actions,
+        } = state
+        else {
+            return Err(EnvError::WrongStateKind {
+                env: self.id.clone(),
+                expected: "{\"reset_seed\": s, \"actions\": [...]} (a Python env's state is replayed)",
+            });
+        };
+        let mut obs = self.reset(Some(*reset_seed))?;
+        for a in actions {
+            obs = self.step(a)?.obs;
+        }
+        Ok(obs)
+    }
+
+    fn max_episode_steps(&self) -> Option<usize> {
+        self.max_episode_steps
+    }
+}
+
+/// A Gymnasium space as a bco [`Space`], or an error naming the space bco cannot take.
+fn space_of(id: &str, role: &str, space: &Bound<'_, PyAny>) -> Result<Space, EnvError> {
+    let err = |e| foreign(id, e);
+    let py = space.py();
+    let spaces = py.import("gymnasium.spaces").map_err(err)?;
+    let unsupported = |why: String| EnvError::Unsupported {
+        env: id.to_string(),
+        what: "be used",
+        why,
+    };
+    let describe = || space.repr().map_or_else(|_| "?".into(), |r| r.to_string());
+    if space
+        .is_instance(&spaces.getattr("Discrete").map_err(err)?)
+        .map_err(err)?
+    {
+        let n: usize = space.getattr("n").and_then(|n| n.extract()).map_err(err)?;
+        let start: i64 = space
+            .getattr("start")
+            .and_then(|s| s.extract())
+            .map_err(err)?;
+        if start != 0 {
+            return Err(unsupported(format!(
+                "its {role} space {} starts at {start}; bco takes Discrete spaces that start at 0 \
+                 (wrap the env to shift its actions)",
+                describe()
+            )));
+        }
+        return Ok(Space::Discrete { n });
+    }
+    if space
+        .is_instance(&spaces.getattr("Box").map_err(err)?)
+        .map_err(err)?
+    {
+        let np = py.import("numpy").map_err(err)?;
+        let flat = |name: &str| -> Result<Vec<f32>, EnvError> {
+            let a = space.getattr(name).map_err(err)?;
+            let a = np
+                .call_method1("ravel", (a,))
+                .and_then(|a| a.call_method1("astype", ("float32",)))
+                .and_then(|a| a.call_method0("tolist"))
+                .map_err(err)?;
+            a.extract::<Vec<f32>>().map_err(err)
+        };
+        let shape: Vec<usize> = space
+            .getattr("shape")
+            .and_then(|s| s.extract())
+            .map_err(err)?;
+        return Ok(Space::Box {
+            low: flat("low")?,
+            high: flat("high")?,
+            shape,
+        });
+    }
+    Err(unsupported(format!(
+        "its {role} space is {}; bco takes Box and Discrete spaces (flatten others with \
+         gymnasium.wrappers.FlattenObservation, or wrap the env)",
+        describe()
+    )))
+}
+
+/// `env.spec.max_episode_steps`, where the env has a spec.
+fn max_episode_steps(env: &Bound<'_, PyAny>) -> PyResult<Option<usize>> {
+    let spec = env.getattr("spec")?;
+    if spec.is_none() {
+        return Ok(None);
+    }
+    spec.getattr("max_episode_steps")?.extract()
+}
+
+/// Makes [`GymEnv`]s by calling a Python callable (`gymnasium.make` of an id, or the user's own
+/// function).
+pub struct GymFactory {
+    id: String,
+    make: Py<PyAny>,
+    kwargs: String,
+}
+
+impl EnvFactory for GymFactory {
+    fn make(&self) -> Result<Box<dyn Env>, EnvError> {
+        Python::attach(|py| {
+            let env = self
+                .make
+                .bind(py)
+                .call0()
+                .map_err(|e| foreign(&self.id, e))?;
+            Ok(Box::new(GymEnv::new(&self.id, &env)?) as Box<dyn Env>)
+        })
+    }
+
+    fn kwargs(&self) -> String {
+        self.kwargs.clone()
+    }
+}
+
+/// The registration of `id` whose envs `make()` makes: one env is made and closed to read its
+/// spaces and spec (time limit, reward threshold, entry point, kwargs). An env without a time
+/// limit is refused: bco's rollouts run episodes to their end.
+pub fn registration(
+    py: Python<'_>,
+    id: &str,
+    make: &Bound<'_, PyAny>,
+) -> Result<Registration, EnvError> {
+    let err = |e| foreign(id, e);
+    let probe = make.call0().map_err(err)?;
+    let gym = GymEnv::new(id, &probe)?;
+    let Some(max_episode_steps) = gym.max_episode_steps else {
+        return Err(EnvError::Unsupported {
+            env: id.to_string(),
+            what: "be used",
+            why: "it has no time limit (env.spec.max_episode_steps is None): register it with \
+                  max_episode_steps=..., or make it with gymnasium.make(..., max_episode_steps=N)"
+                .into(),
+        });
+    };
+    let spec = probe.getattr("spec").map_err(err)?;
+    let (reward_threshold, entry_point, kwargs) = if spec.is_none() {
+        let class = probe
+            .getattr("unwrapped")
+            .and_then(|u| u.get_type().fully_qualified_name());
+        let entry = class.map_or_else(|_| String::new(), |c| c.to_string());
+        (None, entry, "{}".to_string())
+    } else {
+        let threshold: Option<f64> = spec
+            .getattr("reward_threshold")
+            .and_then(|t| t.extract())
+            .map_err(err)?;
+        let entry = spec.getattr("entry_point").map_err(err)?;
+        let entry = if entry.is_instance_of::<pyo3::types::PyString>() {
+            entry.extract::<String>().map_err(err)?
+        } else {
+            entry
+                .getattr("__module__")
+                .and_then(|m| m.extract::<String>())
+                .unwrap_or_default()
+        };
+        (
+            threshold,
+            entry,
+            kwargs_json(py, &spec.getattr("kwargs").map_err(err)?).map_err(err)?,
+        )
+    };
+    // A probe that cannot be closed is the env's own business.
+    let _ = probe.call_method0("close");
+    Ok(Registration {
+        id: id.to_string(),
+        max_episode_steps,
+        reward_threshold,
+        gym_entry_point: entry_point,
+        factory: Box::new(GymFactory {
+            id: id.to_string(),
+            make: make.clone().unbind(),
+            kwargs,
+        }),
+    })
+}
+
+/// `json.dumps(kwargs, sort_keys=True, default=repr)`: what a run directory records.
+fn kwargs_json(py: Python<'_>, kwargs: &Bound<'_, PyAny>) -> PyResult<String> {
+    let json = py.import("json")?;
+    let options = PyDict::new(py);
+    options.set_item("sort_keys", true)?;
+    options.set_item("default", py.import("builtins")?.getattr("repr")?)?;
+    json.call_method("dumps", (kwargs,), Some(&options))?
+        .extract()
+}
+
+/// The Gymnasium id inside a `py:` id: `py:ID` is `ID`, `py:MODULE:ID` is `MODULE:ID` (which
+/// `gymnasium.make` imports).
+pub fn gym_id(id: &str) -> &str {
+    id.strip_prefix(PYTHON_PREFIX).unwrap_or(id)
+}
+
+/// The registration of a `py:` id: its envs are `gymnasium.make(gym_id(id))`.
+pub fn resolve(id: &str) -> Result<Registration, EnvError> {
+    embed();
+    Python::attach(|py| {
+        let err = |e| foreign(id, e);
+        let make = py
+            .import("gymnasium")
+            .and_then(|g| g.getattr("make"))
+            .map_err(err)?;
+        let partial = py
+            .import("functools")
+            .and_then(|f| f.getattr("partial"))
+            .map_err(err)?;
+        let maker = partial.call1((make, gym_id(id))).map_err(err)?;
+        registration(py, id, &maker)
+    })
+}
+
+/// Let `bco_envs` resolve `py:` ids through [`resolve`].
+pub fn install_resolver() {
+    bco_envs::set_resolver(PYTHON_PREFIX, resolve);
+}
+
+/// Start the interpreter in a program that embeds it (the CLI), once; in the Python package
+/// it is already running and this does nothing. Like `python -m`, the current folder comes
+/// first on `sys.path`; an active virtual environment's packages are added.
+pub fn embed() {
+    static STARTED: std::sync::Once = std::sync::Once::new();
+    STARTED.call_once(|| {
+        // PyO3's `initialize` does nothing where Python is already running.
+        let embedded = !python_running();
+        Python::initialize();
+        if embedded {
+            Python::attach(|py| {
+                let _ = py.run(
+                    c"import os, sys, site\n\
+                      sys.path.insert(0, os.getcwd())\n\
+                      venv = os.environ.get('VIRTUAL_ENV')\n\
+                      if venv:\n    \
+                          site.addsitedir(os.path.join(venv, 'lib', 'python%d.%d' % sys.version_info[:2], 'site-packages'))\n",
+                    None,
+                    None,
+                );
+            });
+        }
+    });
+}
+
+/// Whether an interpreter is already running in this process.
+fn python_running() -> bool {
+    // SAFETY: `Py_IsInitialized` may be called at any time, with or without the GIL.
+    unsafe { pyo3::ffi::Py_IsInitialized() != 0 }
+}
