@@ -49,16 +49,17 @@ CONSTANT_STEPS = 1000  # its time limit
 
 
 def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0):
-    """FILL IN (Rust side of issue 17): the seconds bco takes to roll its random policy
-    (uniform actions, drawn in Rust) through ``gym.make(env_id)`` for ``steps`` steps,
-    resetting at episode ends as BCO*'s rollouts do, timed around the one call, e.g.
+    """The seconds bco takes to roll its random policy (uniform actions, drawn in Rust)
+    through ``gym.make(env_id)`` for ``steps`` steps (whole 1000-step episodes, each from a
+    seeded reset, as BCO*'s rollouts are), on one thread: ``bco.evaluate``'s loop, timed around
+    the one call into Rust (the env registered with bco beforehand)."""
+    from bco.envs import learner_env
 
-        t0 = time.perf_counter()
-        bco._bco.<the rollout function>(env_id, steps, seed)
-        return time.perf_counter() - t0
-
-    Until then it returns None and the bench falls back to :func:`train_rollout_seconds`."""
-    return None
+    bco_id = learner_env(env_id)
+    episodes = max(1, steps // CONSTANT_STEPS)
+    t0 = time.perf_counter()
+    bco._bco.evaluate(bco_id, "random", episodes, seed, 1)
+    return (time.perf_counter() - t0) * steps / (episodes * CONSTANT_STEPS)
 
 
 def _constant_demos():

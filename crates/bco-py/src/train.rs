@@ -22,6 +22,37 @@ pub fn algorithms() -> Vec<&'static str> {
     Algo::ALL.iter().map(|a| a.name()).collect()
 }
 
+/// What `bco eval --policy NAME` prints: `(episodes, mean, std, min, max, steps)` of a named
+/// policy (`random`, `scripted`) on `env`, its noise as `--epsilon` / `--noise-variance`.
+/// The rollouts run with the GIL released (a Python env takes it for each call).
+#[pyfunction]
+#[pyo3(signature = (env, policy, episodes, seed, threads = None, epsilon = None, noise_variance = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    py: Python<'_>,
+    env: &str,
+    policy: &str,
+    episodes: usize,
+    seed: u64,
+    threads: Option<usize>,
+    epsilon: Option<f64>,
+    noise_variance: Option<f64>,
+) -> PyResult<(usize, f64, f64, f64, f64, usize)> {
+    crate::guard(|| {
+        if episodes == 0 {
+            return Err(PyValueError::new_err("episodes must be at least 1"));
+        }
+        let noise = bco_demos::policy::ActionNoise::from_options(epsilon, noise_variance)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let s = py
+            .detach(|| {
+                bco::normalize::policy_return(env, policy, noise, episodes, seed, threads, false)
+            })
+            .map_err(to_py)?;
+        Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps))
+    })
+}
+
 /// A run directory's `config.toml` as JSON text (for `bco.Run.config`).
 #[pyfunction]
 pub fn read_config(path: PathBuf) -> PyResult<String> {

@@ -24,7 +24,7 @@ _bco.set_models_dir(
 from bco.demonstrations import Demonstrations, Episode  # noqa: E402
 from bco.envs import BcoEnv, BcoVectorEnv, env_ids, make_vec  # noqa: E402
 from bco.policy import Policy  # noqa: E402
-from bco.train import Run, algorithms, train  # noqa: E402
+from bco.train import Run, algorithms, evaluate, train  # noqa: E402
 from bco.envs import _register  # noqa: E402
 
 _register()
@@ -40,6 +40,7 @@ __all__ = [
     "Run",
     "algorithms",
     "env_ids",
+    "evaluate",
     "make_vec",
     "train",
 ]

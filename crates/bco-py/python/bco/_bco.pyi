@@ -1,6 +1,6 @@
 """Type stubs of bco's native module (the public API is the ``bco`` package around it)."""
 
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -11,6 +11,17 @@ def set_models_dir(dir: str) -> bool: ...
 def cache_dir() -> Optional[str]: ...
 def algorithms() -> list[str]: ...
 def read_config(path: str) -> str: ...
+def register_env(id: str, make: Callable[[], Any]) -> str: ...
+def builtin_env_ids() -> list[str]: ...
+def evaluate(
+    env: str,
+    policy: str,
+    episodes: int,
+    seed: int,
+    threads: Optional[int] = None,
+    epsilon: Optional[float] = None,
+    noise_variance: Optional[float] = None,
+) -> tuple[int, float, float, float, float, int]: ...
 def train(
     algo: str,
     env: str,

@@ -13,7 +13,7 @@ from bco import _bco
 from bco.demonstrations import Demonstrations
 from bco.policy import Policy
 
-__all__ = ["train", "Run", "algorithms"]
+__all__ = ["train", "evaluate", "Run", "algorithms"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -76,6 +76,30 @@ class Run:
 
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"
+
+
+def evaluate(
+    env: Union[str, Callable[[], Any]],
+    policy: str = "random",
+    episodes: int = 100,
+    seed: int = 0,
+    *,
+    epsilon: Optional[float] = None,
+    noise_variance: Optional[float] = None,
+    threads: Optional[int] = None,
+) -> dict:
+    """What ``bco eval --policy NAME`` measures: the returns of a named policy (``random``, or
+    ``scripted`` where bco has one), an epsilon-expert with ``epsilon`` (discrete) or Gaussian
+    ``noise_variance`` (continuous), over ``episodes`` seeded episodes of ``env`` (any env
+    :func:`train` takes). Returns ``episodes``, ``mean``, ``std``, ``min``, ``max``, ``steps``.
+    """
+    from bco.envs import learner_env
+
+    keys = ("episodes", "mean", "std", "min", "max", "steps")
+    values = _bco.evaluate(
+        learner_env(env), policy, episodes, seed, threads, epsilon, noise_variance
+    )
+    return dict(zip(keys, values))
 
 
 def train(
