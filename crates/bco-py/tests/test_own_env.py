@@ -358,6 +358,60 @@ def test_from_episodes_takes_ragged_and_observation_only_episodes(tmp_path):
     assert len(run.progress) == 2 and (run.path / "summary.json").is_file()
 
 
+def test_from_episodes_takes_parallel_lists_of_observations_and_actions():
+    """The issue's form: observations=[...], actions=[a0, None, None]."""
+    eps = [_expert_episode("PointMass-v0", seed, 20 + 5 * seed) for seed in range(3)]
+    demos = bco.Demonstrations.from_episodes(
+        "PointMass-v0",
+        observations=[e["observations"] for e in eps],
+        actions=[eps[0]["actions"], None, None],
+        rewards=[e["rewards"] for e in eps],
+    )
+    assert [len(e) for e in demos] == [20, 25, 30]
+    assert demos[0].actions is not None and demos[1].actions is None
+    np.testing.assert_allclose(demos.returns, [e["rewards"].sum() for e in eps])
+    with pytest.raises(ValueError, match="3 episodes of observations but 2 of actions"):
+        bco.Demonstrations.from_episodes(
+            "PointMass-v0", observations=[e["observations"] for e in eps], actions=[None, None]
+        )
+
+
+@pytest.mark.parametrize(
+    "space, words",
+    [
+        (gym.spaces.Dict({"x": gym.spaces.Box(-1, 1, (2,))}), "Dict"),
+        (gym.spaces.MultiDiscrete([3, 3]), "MultiDiscrete"),
+        (gym.spaces.Discrete(3, start=1), "starts at 1"),
+    ],
+)
+def test_a_space_bco_cannot_take_is_named(space, words):
+    def make():
+        env = gym.make("PointMass-v0")
+        env.unwrapped.action_space = space
+        env.action_space = space
+        return env
+
+    with pytest.raises(ValueError, match=words):
+        bco.evaluate(make, episodes=1)
+
+
+def test_an_env_without_a_time_limit_is_refused():
+    with pytest.raises(ValueError, match="no time limit"):
+        bco.evaluate(lambda: gym.make("PointMass-v0", max_episode_steps=None).unwrapped, episodes=1)
+    # With a spec but no limit.
+    with pytest.raises(ValueError, match="no time limit"):
+        gym.register("Unlimited-v0", entry_point="point_mass:PointMass")
+        bco.evaluate("Unlimited-v0", episodes=1)
+
+
+def test_evaluate_measures_the_random_policy_on_the_users_env_as_the_cli_does():
+    got = bco.evaluate("py:point_mass:PointMass-v0", "random", episodes=20, seed=1)
+    assert got["episodes"] == 20 and got["steps"] == 1000
+    out = _cli("eval", "--env", PY_ENV, "--policy", "random", "--episodes", "20",
+               "--seed", "1").stdout
+    assert f"return {got['mean']:.2f}" in out, (got, out)
+
+
 def test_bco_star_refuses_demonstrations_without_any_actions(tmp_path):
     episodes = [
         {"observations": _expert_episode("PointMass-v0", seed, 50)["observations"]}

@@ -265,3 +265,38 @@ impl ExpertRun {
         })
     }
 }
+
+#[cfg(test)]
+mod width_tests {
+    use crate::dqn::DqnConfig;
+    use crate::ppo::PpoConfig;
+    use crate::sac::SacConfig;
+
+    /// Every expert's networks have the bounds bco-nn's have: a width past the limit is a
+    /// clear error naming the key, before anything is allocated.
+    #[test]
+    fn an_experts_hidden_widths_are_bounded_as_every_net_is() {
+        let huge = vec![64, bco_nn::train::MAX_HIDDEN_WIDTH + 1];
+        let errors = [
+            SacConfig {
+                hidden: huge.clone(),
+                ..Default::default()
+            }
+            .validate(),
+            DqnConfig {
+                hidden: huge.clone(),
+                ..Default::default()
+            }
+            .validate(),
+            PpoConfig {
+                hidden: huge.clone(),
+                ..Default::default()
+            }
+            .validate(),
+        ];
+        for (algo, e) in ["sac", "dqn", "ppo"].iter().zip(errors) {
+            let e = e.expect_err(algo).to_string();
+            assert!(e.contains(algo) && e.contains("hidden[1]"), "{e}");
+        }
+    }
+}

@@ -113,6 +113,11 @@ impl PpoConfig {
         if self.hidden.contains(&0) {
             return bad("hidden layer widths must be positive");
         }
+        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
+        // allocation failure.
+        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+            return bad(&why);
+        }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate must be positive");
         }

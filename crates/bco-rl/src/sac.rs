@@ -99,6 +99,11 @@ impl SacConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden must list at least one positive width, e.g. [256, 256]");
         }
+        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
+        // allocation failure.
+        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+            return bad(&why);
+        }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate must be positive");
         }

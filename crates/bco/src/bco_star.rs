@@ -94,6 +94,8 @@ impl BcoStarConfig {
         if self.rollouts_per_iteration == 0 {
             return bad("rollouts_per_iteration must be at least 1");
         }
+        // Each iteration's rollouts are held in memory: the limit every collection has.
+        bco_demos::rollout::check_episode_count(self.rollouts_per_iteration)?;
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1");
         }
@@ -268,4 +270,21 @@ pub fn train(
         observer.iteration_done(&state)?;
     }
     Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BcoStarConfig;
+
+    /// Each iteration's rollouts are held in memory: past the collection limit is refused up
+    /// front, naming the limit's variable.
+    #[test]
+    fn rollouts_per_iteration_past_the_collection_limit_is_refused() {
+        let config = BcoStarConfig {
+            rollouts_per_iteration: usize::MAX,
+            ..Default::default()
+        };
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("BCO_MAX_EPISODES"), "{e}");
+    }
 }

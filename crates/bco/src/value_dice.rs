@@ -129,6 +129,11 @@ impl ValueDiceConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden must list at least one positive width, e.g. [256, 256]");
         }
+        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
+        // allocation failure.
+        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+            return bad(&why);
+        }
         for (name, lr) in [
             ("nu_learning_rate", self.nu_learning_rate),
             ("actor_learning_rate", self.actor_learning_rate),
@@ -943,6 +948,16 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hidden_widths_are_bounded_as_every_net_is() {
+        let config = ValueDiceConfig {
+            hidden: vec![bco_nn::train::MAX_HIDDEN_WIDTH + 1],
+            ..Default::default()
+        };
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("value-dice") && e.contains("hidden[0]"), "{e}");
+    }
 
     #[test]
     fn weighted_softmax_is_the_weighted_normalized_exponential() {

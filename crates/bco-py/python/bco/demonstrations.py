@@ -7,7 +7,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Optional, Union
+from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -66,22 +66,51 @@ class Demonstrations:
     @classmethod
     def from_episodes(
         cls,
-        env_id: str,
-        episodes: Iterable[Any],
+        env_id: Any,
+        episodes: Optional[Iterable[Any]] = None,
         *,
+        observations: Optional[Sequence[Any]] = None,
+        actions: Optional[Sequence[Any]] = None,
+        rewards: Optional[Sequence[Any]] = None,
         dataset_id: Optional[str] = None,
         algorithm_name: Optional[str] = None,
         author: Optional[str] = None,
         description: Optional[str] = None,
     ) -> "Demonstrations":
-        """Episodes of ``env_id`` from arrays: each a mapping (or an object with attributes)
-        with ``observations`` (T + 1, obs_dim) and optionally ``actions`` (T,) or (T, dim),
-        ``rewards`` (T,), ``terminations`` and ``truncations`` (T,). Without actions an episode
-        is observation-only; without rewards its return is 0 (then normalize with
-        ``expert="scripted"``, or give the rewards); without flags it ends truncated.
+        """Episodes of ``env_id`` (any env :func:`bco.train` takes: the spaces are its) from
+        arrays: each a mapping (or an object with attributes, such as Minari's
+        ``EpisodeData``) with ``observations`` (T + 1, obs_dim) and optionally ``actions`` (T,)
+        or (T, dim), ``rewards`` (T,), ``terminations`` and ``truncations`` (T,). Or, instead
+        of ``episodes``, parallel lists: ``observations=[obs0, obs1, ...]``,
+        ``actions=[act0, None, ...]`` (None: observation-only), ``rewards=[...]``. Episodes may
+        differ in length. Without actions an episode is observation-only; without rewards its
+        return is 0 (then normalize with ``expert="scripted"``, or give the rewards); without
+        flags it ends truncated. NaN or infinity in an observation is an error naming the
+        episode and step.
         """
         from bco.envs import learner_env
 
+        if observations is not None:
+            if episodes is not None:
+                raise ValueError("give either episodes or observations=[...], not both")
+            for name, values in (("actions", actions), ("rewards", rewards)):
+                if values is not None and len(values) != len(observations):
+                    raise ValueError(
+                        f"{len(observations)} episodes of observations but {len(values)} of "
+                        f"{name}: give one entry per episode (None for none)"
+                    )
+            episodes = [
+                {
+                    "observations": obs,
+                    "actions": None if actions is None else actions[i],
+                    "rewards": None if rewards is None else rewards[i],
+                }
+                for i, obs in enumerate(observations)
+            ]
+        elif episodes is None:
+            raise ValueError("no episodes: give episodes=[...] or observations=[...]")
+        elif actions is not None or rewards is not None:
+            raise ValueError("actions= and rewards= go with observations=[...], not episodes")
         arrays = []
         for e in episodes:
             obs = _field(e, "observations")
