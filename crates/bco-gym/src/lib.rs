@@ -88,18 +88,20 @@ impl GymEnv {
     /// An observation as float32 values: float32 and float64 arrays are read directly,
     /// anything else through `numpy.asarray(obs, dtype=numpy.float32)`.
     fn observation(&self, obs: &Bound<'_, PyAny>) -> Result<Vec<f32>, EnvError> {
+        // Read without numpy's borrow tracking (a global registry, a few hundred ns a step):
+        // the array is copied at once, with the GIL held, and nothing in Rust writes to it.
         let values: Vec<f32> = if let Ok(a) = obs.cast::<PyArrayDyn<f32>>() {
-            let a = a.readonly();
-            match a.as_slice() {
+            // SAFETY: see above; no Rust reference to the data outlives this statement.
+            match unsafe { a.as_slice() } {
                 Ok(s) => s.to_vec(),
-                Err(_) => a.as_array().iter().copied().collect(),
+                Err(_) => a.readonly().as_array().iter().copied().collect(),
             }
         } else if let Ok(a) = obs.cast::<PyArrayDyn<f64>>() {
-            let a = a.readonly();
             // float64 cast to float32, as Gymnasium's MuJoCo envs' observations are in bco.
-            match a.as_slice() {
+            // SAFETY: as for float32.
+            match unsafe { a.as_slice() } {
                 Ok(s) => s.iter().map(|&x| x as f32).collect(),
-                Err(_) => a.as_array().iter().map(|&x| x as f32).collect(),
+                Err(_) => a.readonly().as_array().iter().map(|&x| x as f32).collect(),
             }
         } else {
             let py = obs.py();
@@ -203,7 +205,7 @@ impl Env for GymEnv {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
-        let obs = Python::attach(|py| {
+        let obs = attach(|py| {
             let kwargs = PyDict::new(py);
             kwargs
                 .set_item("seed", seed)
@@ -227,7 +229,7 @@ impl Env for GymEnv {
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
-        let step = Python::attach(|py| {
+        let step = attach(|py| {
             let a = self.py_action(py, action)?;
             let out = self
                 .step
@@ -380,7 +382,7 @@ pub struct GymFactory {
 
 impl EnvFactory for GymFactory {
     fn make(&self) -> Result<Box<dyn Env>, EnvError> {
-        Python::attach(|py| {
+        attach(|py| {
             let env = self
                 .make
                 .bind(py)
@@ -476,7 +478,7 @@ pub fn gym_id(id: &str) -> &str {
 /// The registration of a `py:` id: its envs are `gymnasium.make(gym_id(id))`.
 pub fn resolve(id: &str) -> Result<Registration, EnvError> {
     embed();
-    Python::attach(|py| {
+    attach(|py| {
         let err = |e| foreign(id, e);
         let make = py
             .import("gymnasium")
@@ -506,7 +508,7 @@ pub fn embed() {
         let embedded = !python_running();
         Python::initialize();
         if embedded {
-            Python::attach(|py| {
+            attach(|py| {
                 let _ = py.run(
                     c"import os, sys, site\n\
                       sys.path.insert(0, os.getcwd())\n\
@@ -519,6 +521,53 @@ pub fn embed() {
             });
         }
     });
+}
+
+/// `Python::attach`, on a thread that keeps its Python thread state between calls.
+///
+/// A thread without one (a rollout worker) would otherwise get a new thread state at every
+/// call and drop it after: CPython then maps and unmaps the state's frame stack each time,
+/// some 15 us a step. So the first call makes the thread's state resident (GIL released at
+/// once), and the thread's end drops it.
+fn attach<R>(f: impl for<'py> FnOnce(Python<'py>) -> R) -> R {
+    RESIDENT.with(|resident| {
+        if resident.borrow().is_none() {
+            // SAFETY: the interpreter runs (a GymEnv or a factory exists, or `embed` started
+            // it). A thread without a thread state gets one, then releases the GIL it took.
+            unsafe {
+                if pyo3::ffi::PyGILState_GetThisThreadState().is_null() {
+                    let gil = pyo3::ffi::PyGILState_Ensure();
+                    let state = pyo3::ffi::PyEval_SaveThread();
+                    *resident.borrow_mut() = Some(Resident { gil, state });
+                }
+            }
+        }
+    });
+    Python::attach(f)
+}
+
+/// A thread's own Python thread state, kept by [`attach`] until the thread ends.
+struct Resident {
+    gil: pyo3::ffi::PyGILState_STATE,
+    state: *mut pyo3::ffi::PyThreadState,
+}
+
+impl Drop for Resident {
+    fn drop(&mut self) {
+        // SAFETY: the state was made on this thread by `PyGILState_Ensure` and released by
+        // `PyEval_SaveThread`; restored and released in the reverse order. After the
+        // interpreter has finalized (its states freed) nothing may be touched.
+        unsafe {
+            if pyo3::ffi::Py_IsInitialized() != 0 {
+                pyo3::ffi::PyEval_RestoreThread(self.state);
+                pyo3::ffi::PyGILState_Release(self.gil);
+            }
+        }
+    }
+}
+
+thread_local! {
+    static RESIDENT: std::cell::RefCell<Option<Resident>> = const { std::cell::RefCell::new(None) };
 }
 
 /// Whether an interpreter is already running in this process.
