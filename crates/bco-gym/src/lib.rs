@@ -40,7 +40,45 @@ pub struct GymEnv {
     /// The seed of the last reset (`None`: never reset, or reset without a seed) and the
     /// actions since: the state [`Env::state`] reports.
     reset_seed: Option<u64>,
-    actions: Vec<Action>,
+    actions: Taken,
+}
+
+/// The actions since the last reset, flat: one allocation an episode, not one a step.
+#[derive(Default)]
+struct Taken {
+    discrete: Vec<usize>,
+    continuous: Vec<f32>,
+    /// Values per continuous action.
+    dim: usize,
+}
+
+impl Taken {
+    fn clear(&mut self) {
+        self.discrete.clear();
+        self.continuous.clear();
+    }
+
+    fn push(&mut self, action: &Action) {
+        match action {
+            Action::Discrete(a) => self.discrete.push(*a),
+            Action::Continuous(v) => {
+                self.dim = v.len();
+                self.continuous.extend_from_slice(v);
+            }
+        }
+    }
+
+    fn to_actions(&self) -> Vec<Action> {
+        if self.continuous.is_empty() {
+            self.discrete.iter().map(|&a| Action::Discrete(a)).collect()
+        } else {
+            let dim = self.dim.max(1);
+            self.continuous
+                .chunks(dim)
+                .map(|v| Action::Continuous(v.to_vec()))
+                .collect()
+        }
+    }
 }
 
 /// A Python exception inside `id`'s env, as an [`EnvError`].
@@ -76,7 +114,7 @@ impl GymEnv {
             action_space,
             action_shape,
             reset_seed: None,
-            actions: Vec::new(),
+            actions: Taken::default(),
         })
     }
 
@@ -246,8 +284,8 @@ impl Env for GymEnv {
             if out.len() != 5 {
                 return Err(malformed());
             }
-            let item = |i| out.get_item(i).map_err(|_| malformed());
-            let obs = self.observation(&item(0)?)?;
+            let item = |i| out.get_borrowed_item(i).map_err(|_| malformed());
+            let obs = self.observation(&*item(0)?)?;
             let flag = |i| -> Result<bool, EnvError> {
                 item(i)?.is_truthy().map_err(|e| foreign(&self.id, e))
             };
@@ -259,7 +297,7 @@ impl Env for GymEnv {
             })
         })?;
         if self.reset_seed.is_some() {
-            self.actions.push(action.clone());
+            self.actions.push(action);
         }
         Ok(step)
     }
@@ -268,7 +306,7 @@ impl Env for GymEnv {
         match self.reset_seed {
             Some(reset_seed) => Ok(PhysicalState::Replay {
                 reset_seed,
-                actions: self.actions.clone(),
+                actions: self.actions.to_actions(),
             }),
             None => Err(EnvError::Unsupported {
                 env: self.id.clone(),
