@@ -100,7 +100,13 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
     };
     let episodes = collect_episodes(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
     bar.finish_and_clear();
-    let env_name = spec.id.split('-').next().unwrap_or(spec.id).to_lowercase();
+    // `py:my_robot:MyRobot-v0` is named as `MyRobot-v0` (a Minari namespace has no `:`).
+    let gym_name = bco_envs::gymnasium_name(spec.id);
+    let env_name = gym_name
+        .split('-')
+        .next()
+        .unwrap_or(gym_name)
+        .to_lowercase();
     let dataset = Dataset {
         env_id: spec.id.to_string(),
         observation_space: obs_space,

@@ -510,3 +510,27 @@ def test_a_run_records_its_envs_kwargs_and_refuses_others(point_mass_demos, tmp_
         labeled=1, seed=0, out=tmp_path / "slow", threads=1, config=TINY_STAR, verbose=0,
     )
     assert _numbers(other.progress) != _numbers(run.progress)
+
+
+def test_the_cli_trains_an_expert_and_collects_demonstrations_on_the_users_env(tmp_path):
+    """`bco expert train` and `bco demos collect` with `--env py:MODULE:ID`: an expert of the
+    user's env, its demonstrations as a Minari dataset named by the Gymnasium id, which
+    Python reads back."""
+    _cli("--threads", "1", "expert", "train", "--algo", "sac", "--env", PY_ENV,
+         "--steps", "300", "--learning-starts", "100", "--eval-freq", "300",
+         "--log-interval", "300", "--eval-episodes", "2", "--seed", "0",
+         "--out", str(tmp_path / "expert"))
+    policy = tmp_path / "expert" / "policy.safetensors"
+    assert policy.is_file()
+    _cli("demos", "collect", "--env", PY_ENV, "--expert", str(policy), "--episodes", "4",
+         "--seed", "0", "--out", str(tmp_path / "demos"))
+    demos = bco.Demonstrations.load(tmp_path / "demos")
+    assert len(demos) == 4 and demos.is_labeled and demos.total_steps == 4 * 50
+    assert demos.env_id == "point_mass:PointMass-v0"
+    assert demos.dataset_id == "pointmass/expert-v0"
+    # Minari's own reader takes it, and names the env as gymnasium.make does.
+    from minari.dataset.minari_dataset import MinariDataset
+
+    dataset = MinariDataset(str(tmp_path / "demos" / "data"))
+    assert dataset.spec.env_spec.id == "point_mass:PointMass-v0"
+    assert dataset.total_episodes == 4

@@ -92,6 +92,7 @@ fn write_error(path: &Path, why: impl ToString) -> DataError {
 
 /// The id used when a dataset has none: `bco/<env name, lowercase>-v0`.
 fn default_dataset_id(env_id: &str) -> String {
+    let env_id = bco_envs::gymnasium_name(env_id);
     let name = env_id.rsplit_once("-v").map_or(env_id, |(n, _)| n);
     let name: String = name
         .chars()
@@ -349,6 +350,16 @@ fn vector_entry_point(env_id: &str) -> Option<&'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_python_envs_default_dataset_id_is_named_by_its_gymnasium_id() {
+        assert_eq!(
+            default_dataset_id("py:my_robot:MyRobot-v0"),
+            "bco/myrobot-v0"
+        );
+        assert_eq!(default_dataset_id("MountainCar-v0"), "bco/mountaincar-v0");
+        assert!(check_dataset_id(&default_dataset_id("py:a.b:C-v1")).is_ok());
+    }
 
     #[test]
     fn dataset_ids_follow_minari() {
