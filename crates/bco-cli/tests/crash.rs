@@ -2,7 +2,8 @@
 //! `BCO_FAILPOINT=N`, see `bco_demos::failpoint`) at every write it makes in turn, each of its
 //! files written aside, renamed, removed; the same command run again must end with files equal
 //! in content to an uninterrupted run's. For a BCO* run, a GAIL run, an expert run and
-//! `demos collect --force` over a good dataset. A run per kill point: `#[ignore]`d, run by CI.
+//! `demos collect --force` over a good dataset; also Value-DICE and a PPO expert. A run per
+//! kill point: `#[ignore]`d, run by CI.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -292,7 +293,8 @@ fn demos(dir: &Path, env: &str, expert: &str, episodes: &str) -> String {
             "--expert",
             expert,
         ];
-        if expert == "scripted" {
+        // The discrete epsilon-expert; MountainCarContinuous's scripted expert takes no noise.
+        if expert == "scripted" && env == "MountainCar-v0" {
             args.extend(["--epsilon", "0.01"]);
         }
         let o = out.display().to_string();
@@ -365,6 +367,58 @@ fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
     );
     crash_at_every_point(
         "dqn expert",
+        &[
+            "--threads",
+            "1",
+            "expert",
+            "train",
+            "--config",
+            &config,
+            "--out",
+            "OUT",
+        ],
+        &nothing,
+    );
+}
+
+#[test]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
+fn a_value_dice_run_killed_at_any_write_resumes_to_the_same_files() {
+    // 100 steps an iteration in 999-step episodes: every commit lands mid-episode, so a
+    // resume puts the env back in its saved state (and the replay buffer, the optimizers').
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let d = demos(tmp.path(), "MountainCarContinuous-v0", "scripted", "2");
+    let config = write(
+        tmp.path(),
+        "vd.toml",
+        &format!(
+            "algo = \"value-dice\"\nenv = \"MountainCarContinuous-v0\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
+             [normalization]\nepisodes = 5\n\n\
+             [value_dice]\nhidden = [16, 16]\nbatch_size = 32\nupdates_per_step = 1\ntotal_steps = 300\n\
+             random_steps = 100\nstart_training_steps = 50\nsteps_per_iteration = 100\neval_episodes = 1\n"
+        ),
+    );
+    crash_at_every_point(
+        "value-dice",
+        &["--threads", "1", "run", &config, "--out", "OUT"],
+        &nothing,
+    );
+}
+
+#[test]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
+fn a_ppo_expert_run_killed_at_any_write_resumes_to_the_same_files() {
+    // Checkpoints between rollouts: the vector env's episodes are cut mid-way at each.
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = write(
+        tmp.path(),
+        "ppo.toml",
+        "algo = \"ppo\"\nenv = \"CartPole-v1\"\ntotal_steps = 768\neval_freq = 256\neval_episodes = 2\n\
+         checkpoint_freq = 256\nlog_interval = 128\n\n[ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\n\
+         n_epochs = 1\nhidden = [16, 16]\n",
+    );
+    crash_at_every_point(
+        "ppo expert",
         &[
             "--threads",
             "1",
