@@ -48,8 +48,9 @@ pub enum EnvError {
     ResetNeeded { env: String },
 
     /// What an env bco does not own raised (a Python exception inside a Gymnasium env),
-    /// kept whole so that the Python package raises it again as itself.
-    #[error("{env} raised {error}")]
+    /// kept whole so that the Python package raises it again as itself; what it says is the
+    /// source's (printed after this by an error chain, as the CLI prints).
+    #[error("{env} raised an exception")]
     Foreign {
         env: String,
         #[source]

@@ -61,8 +61,8 @@ fn unknown_key(why: &str) -> bool {
 fn env_error(e: &EnvError, message: String) -> PyErr {
     match e {
         // The user's env raised: that exception, traceback and all.
-        EnvError::Foreign { error, .. } => match error.0.downcast_ref::<PyErr>() {
-            Some(raised) => pyo3::Python::attach(|py| raised.clone_ref(py)),
+        EnvError::Foreign { error, .. } => match error.0.downcast_ref::<bco_gym::PythonError>() {
+            Some(raised) => pyo3::Python::attach(|py| raised.exception.clone_ref(py)),
             None => PyRuntimeError::new_err(message),
         },
         // A model XML or libmujoco is missing.

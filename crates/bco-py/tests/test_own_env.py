@@ -534,3 +534,21 @@ def test_the_cli_trains_an_expert_and_collects_demonstrations_on_the_users_env(t
     dataset = MinariDataset(str(tmp_path / "demos" / "data"))
     assert dataset.spec.env_spec.id == "point_mass:PointMass-v0"
     assert dataset.total_episodes == 4
+
+
+def test_the_cli_prints_the_traceback_of_an_exception_in_the_users_env(point_mass_dataset, tmp_path):
+    demos = bco.Demonstrations.from_episodes(
+        "ExplodingPointMass-v0", list(point_mass_dataset.iterate_episodes())
+    ).save(tmp_path / "demos")
+    env = {**os.environ, "PYTHONPATH": str(TESTS), "POINT_MASS_EXPLODE": "1"}
+    done = subprocess.run(
+        [bco_cli(), "--threads", "1", "train", "--algo", "bc", "--env",
+         "py:point_mass:ExplodingPointMass-v0", "--demos", str(demos.path), "--labeled", "5",
+         "--seed", "0", "--eval-episodes", "10", "--out", str(tmp_path / "run")],
+        capture_output=True, text=True, timeout=300, env=env, cwd=TESTS,
+    )
+    assert done.returncode != 0, done.stderr
+    err = done.stderr
+    assert "Traceback (most recent call last)" in err, err
+    assert "point_mass.py" in err and "in step" in err, err
+    assert "RuntimeError: boom at episode 7" in err, err
