@@ -272,6 +272,21 @@ fn crash_at_every_point(name: &str, args: &[&str], before: &dyn Fn(&Path, &Path)
 
 fn nothing(_: &Path, _: &Path) {}
 
+/// [`crash_at_every_point`] for `bco expert train --config CONFIG`.
+fn crash_expert(name: &str, config: &str) {
+    let args = [
+        "--threads",
+        "1",
+        "expert",
+        "train",
+        "--config",
+        config,
+        "--out",
+        "OUT",
+    ];
+    crash_at_every_point(name, &args, &nothing);
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> String {
     std::fs::create_dir_all(dir).expect("mkdir");
     let p = dir.join(name);
@@ -365,20 +380,7 @@ fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
          checkpoint_freq = 300\nlog_interval = 150\n\n[dqn]\nhidden = [16, 16]\nlearning_starts = 100\n\
          batch_size = 16\ntarget_update_interval = 100\n",
     );
-    crash_at_every_point(
-        "dqn expert",
-        &[
-            "--threads",
-            "1",
-            "expert",
-            "train",
-            "--config",
-            &config,
-            "--out",
-            "OUT",
-        ],
-        &nothing,
-    );
+    crash_expert("dqn expert", &config);
 }
 
 #[test]
@@ -417,20 +419,7 @@ fn a_ppo_expert_run_killed_at_any_write_resumes_to_the_same_files() {
          checkpoint_freq = 256\nlog_interval = 128\n\n[ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\n\
          n_epochs = 1\nhidden = [16, 16]\n",
     );
-    crash_at_every_point(
-        "ppo expert",
-        &[
-            "--threads",
-            "1",
-            "expert",
-            "train",
-            "--config",
-            &config,
-            "--out",
-            "OUT",
-        ],
-        &nothing,
-    );
+    crash_expert("ppo expert", &config);
 }
 
 #[test]
