@@ -66,11 +66,10 @@ impl EnvSpec {
     /// A fresh instance wrapped in its time limit, as `gym.make(id)`.
     pub fn make(&self) -> Result<Box<dyn Env>, EnvError> {
         match self.maker {
-            Maker::Builtin(new_env) => {
-                #[cfg(feature = "mujoco")]
-                crate::mujoco::check_available(self.id)?;
-                Ok(Box::new(TimeLimit::new(new_env(), self.max_episode_steps)))
-            }
+            Maker::Builtin(new_env) => Ok(Box::new(TimeLimit::new(
+                self.bare(new_env)?,
+                self.max_episode_steps,
+            ))),
             Maker::Factory(factory) => factory.make(),
         }
     }
@@ -79,15 +78,16 @@ impl EnvSpec {
     /// which come with theirs).
     pub fn make_unlimited(&self) -> Option<Result<Box<dyn Env>, EnvError>> {
         match self.maker {
-            Maker::Builtin(new_env) => {
-                #[cfg(feature = "mujoco")]
-                if let Err(e) = crate::mujoco::check_available(self.id) {
-                    return Some(Err(e));
-                }
-                Some(Ok(new_env()))
-            }
+            Maker::Builtin(new_env) => Some(self.bare(new_env)),
             Maker::Factory(_) => None,
         }
+    }
+
+    /// One of bco's own envs, its model files checked first.
+    fn bare(&self, new_env: fn() -> Box<dyn Env>) -> Result<Box<dyn Env>, EnvError> {
+        #[cfg(feature = "mujoco")]
+        crate::mujoco::check_available(self.id)?;
+        Ok(new_env())
     }
 
     /// One of bco's own environments (exact to Gymnasium's), not one registered at run time.

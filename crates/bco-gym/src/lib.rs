@@ -81,6 +81,20 @@ impl Taken {
     }
 }
 
+/// `id`'s env cannot be used by bco, and why.
+fn unusable(id: &str, why: impl Into<String>) -> EnvError {
+    EnvError::Unsupported {
+        env: id.to_string(),
+        what: "be used",
+        why: why.into(),
+    }
+}
+
+/// `repr(obj)`, for an error message.
+fn repr(obj: &Bound<'_, PyAny>) -> String {
+    obj.repr().map_or_else(|_| "?".into(), |r| r.to_string())
+}
+
 /// A Python exception inside `id`'s env, as an [`EnvError`].
 fn foreign(id: &str, e: PyErr) -> EnvError {
     EnvError::Foreign {
@@ -197,27 +211,24 @@ impl GymEnv {
                 .map_err(|e| foreign(&self.id, e))?;
             let cast = np
                 .call_method("asarray", (obs,), Some(&kwargs))
-                .map_err(|_| EnvError::Unsupported {
-                    env: self.id.clone(),
-                    what: "be used",
-                    why: format!(
-                        "its observation {} is not an array of numbers",
-                        obs.repr().map_or_else(|_| "?".into(), |r| r.to_string())
-                    ),
+                .map_err(|_| {
+                    unusable(
+                        &self.id,
+                        format!("its observation {} is not an array of numbers", repr(obs)),
+                    )
                 })?;
             return self.observation(&cast);
         };
         let expected = self.observation_space.flat_dim();
         if values.len() != expected {
-            return Err(EnvError::Unsupported {
-                env: self.id.clone(),
-                what: "be used",
-                why: format!(
+            return Err(unusable(
+                &self.id,
+                format!(
                     "it returned an observation of {} values, but its observation space {} has {expected}",
                     values.len(),
                     self.observation_space.describe()
                 ),
-            });
+            ));
         }
         Ok(values)
     }
@@ -298,10 +309,8 @@ impl Env for GymEnv {
                 .call((), Some(&kwargs))
                 .map_err(|e| foreign(&self.id, e))?;
             // `(obs, info)`
-            let obs = out.get_item(0).map_err(|_| EnvError::Unsupported {
-                env: self.id.clone(),
-                what: "be used",
-                why: "its reset() did not return (observation, info)".into(),
+            let obs = out.get_item(0).map_err(|_| {
+                unusable(&self.id, "its reset() did not return (observation, info)")
             })?;
             self.observation(&obs)
         })?;
@@ -318,11 +327,11 @@ impl Env for GymEnv {
                 .bind(py)
                 .call1((a,))
                 .map_err(|e| foreign(&self.id, e))?;
-            let malformed = || EnvError::Unsupported {
-                env: self.id.clone(),
-                what: "be used",
-                why: "its step() did not return (observation, reward, terminated, truncated, info)"
-                    .into(),
+            let malformed = || {
+                unusable(
+                    &self.id,
+                    "its step() did not return (observation, reward, terminated, truncated, info)",
+                )
             };
             let out = out.cast::<PyTuple>().map_err(|_| malformed())?;
             if out.len() != 5 {
@@ -390,12 +399,8 @@ fn space_of(id: &str, role: &str, space: &Bound<'_, PyAny>) -> Result<Space, Env
     let err = |e| foreign(id, e);
     let py = space.py();
     let spaces = py.import("gymnasium.spaces").map_err(err)?;
-    let unsupported = |why: String| EnvError::Unsupported {
-        env: id.to_string(),
-        what: "be used",
-        why,
-    };
-    let describe = || space.repr().map_or_else(|_| "?".into(), |r| r.to_string());
+    let unsupported = |why: String| unusable(id, why);
+    let describe = || repr(space);
     if space
         .is_instance(&spaces.getattr("Discrete").map_err(err)?)
         .map_err(err)?
@@ -479,53 +484,60 @@ impl EnvFactory for GymFactory {
     }
 }
 
-/// The registration of `id` whose envs `make()` makes: one env is made and closed to read its
-/// spaces and spec (time limit, reward threshold, entry point, kwargs). An env without a time
-/// limit is refused: bco's rollouts run episodes to their end.
+/// The registration of the envs `make()` makes, as `id` (`None`: `py:` and the env's spec
+/// id). One env is made and closed to read its spaces and spec (time limit, reward
+/// threshold, entry point, kwargs). An env without a time limit is refused (bco's rollouts run
+/// episodes to their end), and with it one without a spec, whose limit nothing records.
 pub fn registration(
     py: Python<'_>,
-    id: &str,
+    id: Option<&str>,
     make: &Bound<'_, PyAny>,
 ) -> Result<Registration, EnvError> {
+    let probe = make
+        .call0()
+        .map_err(|e| foreign(id.unwrap_or("your env"), e))?;
+    let spec = probe
+        .getattr("spec")
+        .map_err(|e| foreign(id.unwrap_or("your env"), e))?;
+    let spec_id = (!spec.is_none())
+        .then(|| spec.getattr("id").and_then(|i| i.extract::<String>()).ok())
+        .flatten();
+    let id = match (id, spec_id) {
+        (Some(id), _) => id.to_string(),
+        (None, Some(spec_id)) => format!("{PYTHON_PREFIX}{spec_id}"),
+        (None, None) => {
+            return Err(unusable(
+                &repr(&probe),
+                "it has no spec (env.spec is None): register it with gymnasium.register and \
+                 make it with gymnasium.make, so that bco can record which env ran",
+            ));
+        }
+    };
+    let id = id.as_str();
     let err = |e| foreign(id, e);
-    let probe = make.call0().map_err(err)?;
     let gym = GymEnv::new(id, &probe)?;
+    // `max_episode_steps` is the spec's: with one, there is a spec.
     let Some(max_episode_steps) = gym.max_episode_steps else {
-        return Err(EnvError::Unsupported {
-            env: id.to_string(),
-            what: "be used",
-            why: "it has no time limit (env.spec.max_episode_steps is None): register it with \
-                  max_episode_steps=..., or make it with gymnasium.make(..., max_episode_steps=N)"
-                .into(),
-        });
+        return Err(unusable(
+            id,
+            "it has no time limit (env.spec.max_episode_steps is None): register it with \
+             max_episode_steps=..., or make it with gymnasium.make(..., max_episode_steps=N)",
+        ));
     };
-    let spec = probe.getattr("spec").map_err(err)?;
-    let (reward_threshold, entry_point, kwargs) = if spec.is_none() {
-        let class = probe
-            .getattr("unwrapped")
-            .and_then(|u| u.get_type().fully_qualified_name());
-        let entry = class.map_or_else(|_| String::new(), |c| c.to_string());
-        (None, entry, "{}".to_string())
+    let reward_threshold: Option<f64> = spec
+        .getattr("reward_threshold")
+        .and_then(|t| t.extract())
+        .map_err(err)?;
+    let entry = spec.getattr("entry_point").map_err(err)?;
+    let entry_point = if entry.is_instance_of::<pyo3::types::PyString>() {
+        entry.extract::<String>().map_err(err)?
     } else {
-        let threshold: Option<f64> = spec
-            .getattr("reward_threshold")
-            .and_then(|t| t.extract())
-            .map_err(err)?;
-        let entry = spec.getattr("entry_point").map_err(err)?;
-        let entry = if entry.is_instance_of::<pyo3::types::PyString>() {
-            entry.extract::<String>().map_err(err)?
-        } else {
-            entry
-                .getattr("__module__")
-                .and_then(|m| m.extract::<String>())
-                .unwrap_or_default()
-        };
-        (
-            threshold,
-            entry,
-            kwargs_json(py, &spec.getattr("kwargs").map_err(err)?).map_err(err)?,
-        )
+        entry
+            .getattr("__module__")
+            .and_then(|m| m.extract::<String>())
+            .unwrap_or_default()
     };
+    let kwargs = kwargs_json(py, &spec.getattr("kwargs").map_err(err)?).map_err(err)?;
     // A probe that cannot be closed is the env's own business.
     let _ = probe.call_method0("close");
     Ok(Registration {
@@ -571,7 +583,7 @@ pub fn resolve(id: &str) -> Result<Registration, EnvError> {
             .and_then(|f| f.getattr("partial"))
             .map_err(err)?;
         let maker = partial.call1((make, gym_id(id))).map_err(err)?;
-        registration(py, id, &maker)
+        registration(py, Some(id), &maker)
     })
 }
 

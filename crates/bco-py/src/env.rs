@@ -35,20 +35,26 @@ pub fn builtin_env_ids() -> Vec<&'static str> {
     bco_envs::registry().iter().map(|s| s.id).collect()
 }
 
-/// Register (or replace) a Gymnasium env of the user's as `id` (`py:...`) for bco's learners:
-/// `make()` makes one (made once here, to read its spaces and spec). Returns the kwargs the
-/// run's config records, as JSON.
+/// Register (or replace) a Gymnasium env of the user's for bco's learners, as `id` (`py:...`;
+/// `None`: `py:` and its spec id): `make()` makes one (made once here, to read its spaces and
+/// spec). Returns the id and the kwargs the run's config records, as JSON.
 #[pyfunction]
-pub fn register_env(py: Python<'_>, id: &str, make: Bound<'_, PyAny>) -> PyResult<String> {
+#[pyo3(signature = (id, make))]
+pub fn register_env(
+    py: Python<'_>,
+    id: Option<&str>,
+    make: Bound<'_, PyAny>,
+) -> PyResult<(String, String)> {
     guard(|| {
-        if !id.starts_with(bco_envs::PYTHON_PREFIX) {
+        if let Some(id) = id.filter(|id| !id.starts_with(bco_envs::PYTHON_PREFIX)) {
             return Err(PyValueError::new_err(format!(
                 "{id}: the id of an env of your own starts with `{}`",
                 bco_envs::PYTHON_PREFIX
             )));
         }
         let registration = bco_gym::registration(py, id, &make).map_err(to_py)?;
-        Ok(bco_envs::register(registration).map_err(to_py)?.kwargs())
+        let spec = bco_envs::register(registration).map_err(to_py)?;
+        Ok((spec.id.to_string(), spec.kwargs()))
     })
 }
 

@@ -395,6 +395,11 @@ def test_a_space_bco_cannot_take_is_named(space, words):
         bco.evaluate(make, episodes=1)
 
 
+def test_an_env_made_without_gymnasium_make_is_refused():
+    with pytest.raises(ValueError, match="no spec"):
+        bco.evaluate(lambda: point_mass.PointMass(), episodes=1)
+
+
 def test_an_env_without_a_time_limit_is_refused():
     with pytest.raises(ValueError, match="no time limit"):
         bco.evaluate(lambda: gym.make("PointMass-v0", max_episode_steps=None).unwrapped, episodes=1)

@@ -67,19 +67,8 @@ def learner_env(env: Union[str, Callable[[], gym.Env]]) -> str:
     An env of your own needs Box or Discrete spaces and a time limit.
     """
     if callable(env) and not isinstance(env, str):
-        probe = env()
-        try:
-            spec = getattr(probe, "spec", None)
-        finally:
-            probe.close()
-        if spec is None:
-            raise ValueError(
-                "the env your function makes has no spec (env.spec is None): register it with "
-                "gymnasium.register and make it with gymnasium.make, so that bco can record "
-                "which env ran"
-            )
-        env_id = PYTHON_PREFIX + spec.id
-        _bco.register_env(env_id, env)
+        # One env is made, to read its spaces and spec (a spec-less env is refused there).
+        env_id, _ = _bco.register_env(None, env)
         return env_id
     if not isinstance(env, str):
         raise TypeError(
