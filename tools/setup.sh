@@ -16,6 +16,16 @@ if ! pkg-config --exists hdf5 2>/dev/null; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
 fi
 
+# The CLI's `python` feature (Gymnasium envs in Python, `--env py:MODULE:ID`; tools/test_python.sh
+# builds it) links libpython: Debian's python3 has it only with python3-dev.
+if command -v python3 >/dev/null 2>&1 && ! python3 -c 'import os, sysconfig as s; exit(not os.path.exists(os.path.join(s.get_config_var("LIBDIR"), s.get_config_var("LDLIBRARY"))))' 2>/dev/null; then
+  say "installing python3-dev (libpython, for the CLI's python feature)"
+  SUDO=""
+  if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq python3-dev >/dev/null
+fi
+
 # libmujoco.so and the model XMLs into third_party/mujoco/ (needs only `pip download`).
 tools/setup_mujoco.sh
 
