@@ -42,16 +42,21 @@ enum Content {
     ),
     Dataset(String),
     Burnpack(BTreeMap<String, (String, Vec<u8>)>),
+    Toml(toml::Table),
 }
 
 /// Keys that hold wall time.
 const CLOCKS: [&str; 2] = ["seconds", "steps_per_second"];
 
+/// Keys that hold checksums of files, which differ with the files' bytes where their
+/// content does not: wall times, and burn's records list their entries in any order.
+const CHECKSUMS: [&str; 3] = ["bco_sha256", "files", "progress_sha256"];
+
 fn without_clocks(mut v: serde_json::Value) -> serde_json::Value {
     match &mut v {
         serde_json::Value::Object(map) => {
-            for k in CLOCKS {
-                map.remove(k);
+            for k in CLOCKS.iter().chain(&CHECKSUMS) {
+                map.remove(*k);
             }
             for value in map.values_mut() {
                 *value = without_clocks(value.take());
@@ -101,6 +106,10 @@ fn read(path: &Path) -> Content {
         return Content::Json(without_clocks(
             serde_json::from_slice(&bytes).expect("json"),
         ));
+    }
+    if name.ends_with(".toml") {
+        let text = String::from_utf8(bytes).expect("utf-8 config");
+        return Content::Toml(text.parse().expect("toml"));
     }
     if name.ends_with(".csv") {
         let mut reader = csv::Reader::from_reader(bytes.as_slice());
@@ -272,19 +281,148 @@ fn crash_at_every_point(name: &str, args: &[&str], before: &dyn Fn(&Path, &Path)
 
 fn nothing(_: &Path, _: &Path) {}
 
-/// [`crash_at_every_point`] for `bco expert train --config CONFIG`.
-fn crash_expert(name: &str, config: &str) {
-    let args = [
-        "--threads",
-        "1",
-        "expert",
-        "train",
-        "--config",
-        config,
-        "--out",
-        "OUT",
-    ];
-    crash_at_every_point(name, &args, &nothing);
+/// A copy of folder `from` at `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for entry in std::fs::read_dir(from).expect("read_dir").flatten() {
+        let p = entry.path();
+        let target = to.join(entry.file_name());
+        if p.is_dir() {
+            copy_dir(&p, &target);
+        } else {
+            std::fs::copy(&p, &target).expect("copy");
+        }
+    }
+}
+
+/// Every file under `dir` (bco's lock aside), by its path inside it.
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).expect("read_dir").flatten() {
+        let p = entry.path();
+        if p.is_dir() {
+            out.extend(
+                files(&p)
+                    .into_iter()
+                    .map(|f| Path::new(&entry.file_name()).join(f)),
+            );
+        } else if entry.file_name() != ".lock" {
+            out.push(PathBuf::from(entry.file_name()));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Kill `args` (whose `--out` is `OUT`) right after its first commit (the first write point
+/// named `commit`), then damage one byte of one file of what it left (`per_file` places in
+/// each file: its first and last bytes and others drawn from a seeded generator) and run it
+/// again. Each rerun must refuse with an error (not a panic), or end with files equal in
+/// content to the uninterrupted run's: a damaged file never changes a result.
+fn damage_every_file_after_a_commit(name: &str, args: &[&str], commit: &str, per_file: usize) {
+    use rand::{Rng, SeedableRng};
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cache = tmp.path().join("cache");
+    let args_for = |out: &Path| -> Vec<String> {
+        args.iter()
+            .map(|a| {
+                if *a == "OUT" {
+                    out.display().to_string()
+                } else {
+                    a.to_string()
+                }
+            })
+            .collect()
+    };
+    let warm = tmp.path().join("warm");
+    ok(&bco(&args_for(&warm), &cache, None), "warm-up");
+    let reference = tmp.path().join("reference");
+    let counted = bco(&args_for(&reference), &cache, Some(0));
+    ok(&counted, "reference run");
+    let want = snapshot(&reference);
+    let stderr = String::from_utf8_lossy(&counted.stderr).into_owned();
+    let point = stderr
+        .lines()
+        .filter_map(|l| l.strip_prefix("bco failpoint "))
+        .position(|l| l.ends_with(commit))
+        .unwrap_or_else(|| panic!("{name}: no write point {commit:?}"))
+        + 1;
+    let committed = tmp.path().join("committed");
+    assert!(
+        !bco(&args_for(&committed), &cache, Some(point))
+            .status
+            .success()
+    );
+    // Undamaged, it resumes to the uninterrupted run's files.
+    let control = tmp.path().join("control");
+    copy_dir(&committed, &control);
+    ok(
+        &bco(&args_for(&control), &cache, None),
+        "the undamaged resume",
+    );
+    let got = snapshot(&control);
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "{name}"
+    );
+    for (f, content) in &want {
+        assert!(
+            got[f] == *content,
+            "{name}: the undamaged resume differs in {f}"
+        );
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let (mut refused, mut same) = (0, 0);
+    for file in files(&committed) {
+        let len = std::fs::metadata(committed.join(&file))
+            .expect("stat")
+            .len() as usize;
+        let mut places = vec![0, len.saturating_sub(1)];
+        places.extend((2..per_file).map(|_| rng.random_range(0..len.max(1))));
+        for at in places.into_iter().take(per_file.min(len)) {
+            let case = tmp.path().join("case");
+            std::fs::remove_dir_all(&case).ok();
+            copy_dir(&committed, &case);
+            let path = case.join(&file);
+            let mut bytes = std::fs::read(&path).expect("read");
+            bytes[at] ^= 0x5a;
+            std::fs::write(&path, &bytes).expect("write");
+            let what = format!("{name}: {} damaged at byte {at} of {len}", file.display());
+            let out = bco(&args_for(&case), &cache, None);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(!err.contains("panicked"), "{what}: a panic:\n{err}");
+            if !out.status.success() {
+                assert!(
+                    err.contains("error"),
+                    "{what}: failed without an error:\n{err}"
+                );
+                if std::env::var_os("BCO_SHOW_REFUSALS").is_some() {
+                    eprintln!("{what}: {}", err.trim());
+                }
+                refused += 1;
+                continue;
+            }
+            let got = std::panic::catch_unwind(|| snapshot(&case))
+                .unwrap_or_else(|_| panic!("{what}: the rerun succeeded and left a damaged file"));
+            assert_eq!(
+                got.keys().collect::<Vec<_>>(),
+                want.keys().collect::<Vec<_>>(),
+                "{what}"
+            );
+            for (f, content) in &want {
+                assert!(
+                    got[f] == *content,
+                    "{what}: the rerun succeeded with {f} changed"
+                );
+            }
+            same += 1;
+        }
+    }
+    eprintln!(
+        "{name}: {} damaged files after a commit: {refused} refused with an error, {same} resumed to the uninterrupted run's files",
+        refused + same
+    );
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> String {
@@ -320,13 +458,30 @@ fn demos(dir: &Path, env: &str, expert: &str, episodes: &str) -> String {
     out.display().to_string()
 }
 
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let d = demos(tmp.path(), "MountainCar-v0", "scripted", "6");
-    let config = write(
-        tmp.path(),
+/// The arguments of a short learner run of config `file` (a `bco run` file).
+fn run_args(config: &str) -> [&str; 6] {
+    ["--threads", "1", "run", config, "--out", "OUT"]
+}
+
+/// The arguments of a short expert run of config `file`.
+fn expert_args(config: &str) -> [&str; 8] {
+    [
+        "--threads",
+        "1",
+        "expert",
+        "train",
+        "--config",
+        config,
+        "--out",
+        "OUT",
+    ]
+}
+
+/// A BCO* run's config in `dir`: 3 iterations on MountainCar, small nets.
+fn bco_star_config(dir: &Path) -> String {
+    let d = demos(dir, "MountainCar-v0", "scripted", "6");
+    write(
+        dir,
         "star.toml",
         &format!(
             "algo = \"bco-star\"\nenv = \"MountainCar-v0\"\ndemos = \"{d}\"\nlabeled = 1\nseed = 0\n\n\
@@ -335,10 +490,79 @@ fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
              [bco_star.policy_net]\nhidden = [16]\nmax_epochs = 4\n\
              [bco_star.inverse_net]\nhidden = [16]\nmax_epochs = 4\n"
         ),
+    )
+}
+
+/// A GAIL run's config in `dir`: 2 iterations on CartPole from the published expert.
+fn gail_config(dir: &Path) -> String {
+    let expert = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experts/cartpole-v1-ppo/policy.safetensors"
     );
+    let d = demos(dir, "CartPole-v1", expert, "2");
+    write(
+        dir,
+        "gail.toml",
+        &format!(
+            "algo = \"gail\"\nenv = \"CartPole-v1\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
+             [normalization]\nepisodes = 20\n\n\
+             [gail]\ntotal_steps = 256\nrounds_per_iteration = 1\ndemo_batch_size = 32\neval_episodes = 2\n\
+             [gail.ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\nn_epochs = 1\nhidden = [16, 16]\n"
+        ),
+    )
+}
+
+/// A Value-DICE run's config in `dir`: 100 steps an iteration in 999-step episodes, so every
+/// commit lands mid-episode and a resume puts the env back in its saved state (and the
+/// replay buffer, the optimizers').
+fn value_dice_config(dir: &Path) -> String {
+    let d = demos(dir, "MountainCarContinuous-v0", "scripted", "2");
+    write(
+        dir,
+        "vd.toml",
+        &format!(
+            "algo = \"value-dice\"\nenv = \"MountainCarContinuous-v0\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
+             [normalization]\nepisodes = 5\n\n\
+             [value_dice]\nhidden = [16, 16]\nbatch_size = 32\nupdates_per_step = 1\ntotal_steps = 300\n\
+             random_steps = 100\nstart_training_steps = 50\nsteps_per_iteration = 100\neval_episodes = 1\n"
+        ),
+    )
+}
+
+/// A DQN expert's config in `dir`: 3 checkpoints on CartPole.
+fn dqn_config(dir: &Path) -> String {
+    write(
+        dir,
+        "dqn.toml",
+        "algo = \"dqn\"\nenv = \"CartPole-v1\"\ntotal_steps = 900\neval_freq = 300\neval_episodes = 2\n\
+         checkpoint_freq = 300\nlog_interval = 150\n\n[dqn]\nhidden = [16, 16]\nlearning_starts = 100\n\
+         batch_size = 16\ntarget_update_interval = 100\n",
+    )
+}
+
+/// A PPO expert's config in `dir`: checkpoints between rollouts, so the vector env's
+/// episodes are cut mid-way at each.
+fn ppo_config(dir: &Path) -> String {
+    write(
+        dir,
+        "ppo.toml",
+        "algo = \"ppo\"\nenv = \"CartPole-v1\"\ntotal_steps = 768\neval_freq = 256\neval_episodes = 2\n\
+         checkpoint_freq = 256\nlog_interval = 128\n\n[ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\n\
+         n_epochs = 1\nhidden = [16, 16]\n",
+    )
+}
+
+/// The write point of a learner run's commit, and of an expert run's.
+const RUN_COMMIT: &str = "atomic write: state.json renamed into place";
+const EXPERT_COMMIT: &str = "expert checkpoint: new in place";
+
+#[test]
+#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
+fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
     crash_at_every_point(
         "bco-star",
-        &["--threads", "1", "run", &config, "--out", "OUT"],
+        &run_args(&bco_star_config(tmp.path())),
         &nothing,
     );
 }
@@ -347,62 +571,27 @@ fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
 #[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn a_gail_run_killed_at_any_write_resumes_to_the_same_files() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let expert = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../experts/cartpole-v1-ppo/policy.safetensors"
-    );
-    let d = demos(tmp.path(), "CartPole-v1", expert, "2");
-    let config = write(
-        tmp.path(),
-        "gail.toml",
-        &format!(
-            "algo = \"gail\"\nenv = \"CartPole-v1\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
-             [normalization]\nepisodes = 20\n\n\
-             [gail]\ntotal_steps = 256\nrounds_per_iteration = 1\ndemo_batch_size = 32\neval_episodes = 2\n\
-             [gail.ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\nn_epochs = 1\nhidden = [16, 16]\n"
-        ),
-    );
-    crash_at_every_point(
-        "gail",
-        &["--threads", "1", "run", &config, "--out", "OUT"],
-        &nothing,
-    );
+    crash_at_every_point("gail", &run_args(&gail_config(tmp.path())), &nothing);
 }
 
 #[test]
 #[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let config = write(
-        tmp.path(),
-        "dqn.toml",
-        "algo = \"dqn\"\nenv = \"CartPole-v1\"\ntotal_steps = 900\neval_freq = 300\neval_episodes = 2\n\
-         checkpoint_freq = 300\nlog_interval = 150\n\n[dqn]\nhidden = [16, 16]\nlearning_starts = 100\n\
-         batch_size = 16\ntarget_update_interval = 100\n",
+    crash_at_every_point(
+        "dqn expert",
+        &expert_args(&dqn_config(tmp.path())),
+        &nothing,
     );
-    crash_expert("dqn expert", &config);
 }
 
 #[test]
 #[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn a_value_dice_run_killed_at_any_write_resumes_to_the_same_files() {
-    // 100 steps an iteration in 999-step episodes: every commit lands mid-episode, so a
-    // resume puts the env back in its saved state (and the replay buffer, the optimizers').
     let tmp = tempfile::tempdir().expect("tempdir");
-    let d = demos(tmp.path(), "MountainCarContinuous-v0", "scripted", "2");
-    let config = write(
-        tmp.path(),
-        "vd.toml",
-        &format!(
-            "algo = \"value-dice\"\nenv = \"MountainCarContinuous-v0\"\ndemos = \"{d}\"\nlabeled = 2\nseed = 0\n\n\
-             [normalization]\nepisodes = 5\n\n\
-             [value_dice]\nhidden = [16, 16]\nbatch_size = 32\nupdates_per_step = 1\ntotal_steps = 300\n\
-             random_steps = 100\nstart_training_steps = 50\nsteps_per_iteration = 100\neval_episodes = 1\n"
-        ),
-    );
     crash_at_every_point(
         "value-dice",
-        &["--threads", "1", "run", &config, "--out", "OUT"],
+        &run_args(&value_dice_config(tmp.path())),
         &nothing,
     );
 }
@@ -410,16 +599,52 @@ fn a_value_dice_run_killed_at_any_write_resumes_to_the_same_files() {
 #[test]
 #[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
 fn a_ppo_expert_run_killed_at_any_write_resumes_to_the_same_files() {
-    // Checkpoints between rollouts: the vector env's episodes are cut mid-way at each.
     let tmp = tempfile::tempdir().expect("tempdir");
-    let config = write(
-        tmp.path(),
-        "ppo.toml",
-        "algo = \"ppo\"\nenv = \"CartPole-v1\"\ntotal_steps = 768\neval_freq = 256\neval_episodes = 2\n\
-         checkpoint_freq = 256\nlog_interval = 128\n\n[ppo]\nn_envs = 2\nn_steps = 64\nbatch_size = 64\n\
-         n_epochs = 1\nhidden = [16, 16]\n",
+    crash_at_every_point(
+        "ppo expert",
+        &expert_args(&ppo_config(tmp.path())),
+        &nothing,
     );
-    crash_expert("ppo expert", &config);
+}
+
+#[test]
+#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+fn a_damaged_bco_star_run_is_refused_or_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = bco_star_config(tmp.path());
+    damage_every_file_after_a_commit("bco-star", &run_args(&config), RUN_COMMIT, 16);
+}
+
+#[test]
+#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+fn a_damaged_gail_run_is_refused_or_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = gail_config(tmp.path());
+    damage_every_file_after_a_commit("gail", &run_args(&config), RUN_COMMIT, 16);
+}
+
+#[test]
+#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+fn a_damaged_value_dice_run_is_refused_or_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = value_dice_config(tmp.path());
+    damage_every_file_after_a_commit("value-dice", &run_args(&config), RUN_COMMIT, 16);
+}
+
+#[test]
+#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+fn a_damaged_dqn_expert_run_is_refused_or_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = dqn_config(tmp.path());
+    damage_every_file_after_a_commit("dqn expert", &expert_args(&config), EXPERT_COMMIT, 16);
+}
+
+#[test]
+#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+fn a_damaged_ppo_expert_run_is_refused_or_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let config = ppo_config(tmp.path());
+    damage_every_file_after_a_commit("ppo expert", &expert_args(&config), EXPERT_COMMIT, 16);
 }
 
 #[test]

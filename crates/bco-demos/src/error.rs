@@ -10,6 +10,9 @@ pub enum DataError {
     #[error("{path}: unreadable or corrupt dataset: {why}", path = path.display())]
     Corrupt { path: PathBuf, why: String },
 
+    #[error("{path}: damaged: {why}", path = path.display())]
+    Damaged { path: PathBuf, why: String },
+
     #[error("{path}: could not write: {why}", path = path.display())]
     Write { path: PathBuf, why: String },
 

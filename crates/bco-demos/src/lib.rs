@@ -8,6 +8,7 @@
 //!   expert `.npz`).
 
 pub mod atomic;
+pub mod checksum;
 pub mod dataset;
 mod error;
 pub mod failpoint;

@@ -110,9 +110,16 @@ pub fn check_hidden(key: &str, hidden: &[usize]) -> Result<(), String> {
 pub const MIN_SAMPLES_FOR_VALIDATION: usize = 10;
 
 impl NetConfig {
-    /// Check the hyperparameters (the device name is checked when training starts).
-    pub fn validate(&self) -> Result<(), NnError> {
-        let bad = |s: String| Err(NnError::BadConfig(s));
+    /// Check the hyperparameters (the device name is checked when training starts);
+    /// `section` is where a config file holds them (`bco_star.policy_net`), which the error
+    /// names.
+    pub fn validate(&self, section: &str) -> Result<(), NnError> {
+        self.check()
+            .map_err(|why| NnError::BadConfig(format!("[{section}] {why}")))
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let bad = |s: String| Err(s);
         if self.batch_size == 0 {
             return bad("batch_size must be at least 1".into());
         }
@@ -134,7 +141,7 @@ impl NetConfig {
                 self.learning_rate
             ));
         }
-        check_hidden("hidden", &self.hidden).map_err(NnError::BadConfig)
+        check_hidden("hidden", &self.hidden)
     }
 }
 
@@ -668,7 +675,7 @@ impl Net {
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
         let _flush = crate::FlushSubnormals::new();
-        cfg.validate()?;
+        cfg.check().map_err(NnError::BadConfig)?;
         let head = targets.head()?;
         let n = check_data(inputs, in_dim, targets)?;
         let out_dim = head.out_dim();

@@ -21,6 +21,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use bco_demos::checksum::{self, Manifest};
 use bco_demos::rollout::{RolloutConfig, evaluate};
 use bco_envs::{EnvRng, seeded_rng};
 use serde::{Deserialize, Serialize};
@@ -446,11 +447,20 @@ pub struct ExpertRun {
 const STATE: &str = "state.json";
 const REPLAY: &str = "replay.safetensors";
 
-/// `checkpoint/state.json`: the loop's state and the learner's own (scalars, file names).
+/// `checkpoint/state.json`: the loop's state and the learner's own (scalars, file names),
+/// sealed with its own SHA-256 (`bco_demos::checksum::seal_json`).
 #[derive(Serialize, Deserialize)]
 struct Saved {
     state: LoopState,
     learner: serde_json::Value,
+    /// The SHA-256 of every other file of the checkpoint folder (nets, optimizer records, the
+    /// replay buffer), checked before a resume reads any of them. Older runs have none.
+    #[serde(default, skip_serializing_if = "Manifest::is_empty")]
+    files: Manifest,
+    /// `progress.csv` as of the checkpoint: its lines (header and rows) and their SHA-256.
+    /// A resume keeps exactly these lines (older runs: the rows up to the checkpoint's step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    progress_sha256: Option<(usize, String)>,
 }
 
 impl ExpertRun {
@@ -569,11 +579,21 @@ impl ExpertRun {
         if let Some(buffer) = buffer {
             buffer.save(&tmp.join(REPLAY))?;
         }
+        let progress = match std::fs::read(self.progress_path()) {
+            Ok(bytes) => {
+                let lines = bytes.iter().filter(|&&b| b == b'\n').count();
+                checksum::lines_digest(&bytes, lines).map(|(_, digest)| (lines, digest))
+            }
+            Err(_) => None,
+        };
         let json = serde_json::to_string_pretty(&Saved {
             state: state.clone(),
             learner,
+            files: checksum::manifest(&tmp, checksum::files_under(&tmp, ""))?,
+            progress_sha256: progress,
         })
         .map_err(|e| run_error(&tmp, e))?;
+        let json = checksum::seal_json(&json);
         bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
         // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
         let _ = std::fs::remove_dir_all(&old);
@@ -637,14 +657,39 @@ impl ExpertRun {
                 return Ok(None);
             }
         }
-        let text = std::fs::read_to_string(dir.join(STATE)).map_err(|e| run_error(&dir, e))?;
-        let saved: Saved = serde_json::from_str(&text)
-            .map_err(|e| run_error(&dir.join(STATE), format!("corrupt checkpoint state: {e}")))?;
+        let state_path = dir.join(STATE);
+        let corrupt = |why: String| {
+            run_error(
+                &state_path,
+                format!(
+                    "corrupt checkpoint state: {why}; delete the run directory (or choose another --out) to start afresh"
+                ),
+            )
+        };
+        let text = std::fs::read_to_string(&state_path).map_err(|e| corrupt(e.to_string()))?;
+        let text = checksum::unseal_json(&text).map_err(corrupt)?;
+        let saved: Saved = serde_json::from_str(&text).map_err(|e| corrupt(e.to_string()))?;
+        checksum::verify(&dir, &saved.files, &state_path)?;
+        // The best actor is not a resume's input, but a damaged one would stay: say so now.
+        let best = self.best_policy_path();
+        if best.exists() {
+            Net::load(&best).map_err(|e| {
+                run_error(
+                    &best,
+                    format!(
+                        "is damaged ({e}); restore it from a backup, or delete it to go on without it (the run writes a new one at its next best evaluation)"
+                    ),
+                )
+            })?;
+        }
         let learner = read_learner(&dir, saved.learner)?;
         let buffer = replay
             .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
             .transpose()?;
-        self.truncate_progress(saved.state.env_steps)?;
+        match &saved.progress_sha256 {
+            Some((lines, digest)) => self.keep_progress_lines(*lines, digest, &state_path)?,
+            None => self.truncate_progress(saved.state.env_steps)?,
+        }
         Ok(Some((learner, buffer, saved.state)))
     }
 
@@ -653,7 +698,30 @@ impl ExpertRun {
         checkpoint_net(dir, name, in_dim, &self.config.env)
     }
 
-    /// Keep the rows of `progress.csv` up to `env_steps`.
+    /// Keep the first `lines` lines of `progress.csv`, the header and rows a checkpoint
+    /// recorded (`record` holds their SHA-256, `digest`): rows appended after it are done
+    /// again. Lines that differ from the recorded ones are an error naming the file.
+    fn keep_progress_lines(&self, lines: usize, digest: &str, record: &Path) -> Result<(), Error> {
+        let path = self.progress_path();
+        let bytes = std::fs::read(&path).unwrap_or_default();
+        match checksum::lines_digest(&bytes, lines) {
+            Some((end, d)) if d == digest => {
+                if end < bytes.len() {
+                    bco_demos::atomic::write_bytes(&path, &bytes[..end])?;
+                }
+                Ok(())
+            }
+            _ => Err(run_error(
+                &path,
+                format!(
+                    "damaged: its first {lines} lines are not the ones {} records; restore the file from a backup, or delete the run directory (or choose another --out) to start afresh",
+                    record.display()
+                ),
+            )),
+        }
+    }
+
+    /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint of an older bco).
     fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
         let path = self.progress_path();
         if !path.exists() {

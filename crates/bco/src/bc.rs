@@ -34,7 +34,7 @@ impl BcConfig {
         if self.eval_episodes == 0 {
             return Err(Error::Config("bc: eval_episodes must be at least 1".into()));
         }
-        Ok(self.policy_net.validate()?)
+        Ok(self.policy_net.validate("bc.policy_net")?)
     }
 }
 

@@ -59,8 +59,8 @@ impl BcoConfig {
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1");
         }
-        self.policy_net.validate()?;
-        Ok(self.inverse_net.validate()?)
+        self.policy_net.validate("bco.policy_net")?;
+        Ok(self.inverse_net.validate("bco.inverse_net")?)
     }
 
     fn last_iteration(&self) -> usize {

@@ -103,8 +103,8 @@ impl BcoStarConfig {
             return bad("retrain_max_epochs must be at least 1 (or left out)");
         }
         self.exploration()?;
-        self.policy_net.validate()?;
-        self.inverse_net.validate()?;
+        self.policy_net.validate("bco_star.policy_net")?;
+        self.inverse_net.validate("bco_star.inverse_net")?;
         Ok(())
     }
 
@@ -286,5 +286,18 @@ mod tests {
         };
         let e = config.validate().unwrap_err().to_string();
         assert!(e.contains("BCO_MAX_EPISODES"), "{e}");
+    }
+
+    /// A network's bad hyperparameter is named with the config section that holds it.
+    #[test]
+    fn a_bad_network_setting_names_its_section() {
+        let mut config = BcoStarConfig::default();
+        config.inverse_net.batch_size = 0;
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("[bco_star.inverse_net] batch_size"), "{e}");
+        let mut config = BcoStarConfig::default();
+        config.policy_net.hidden = vec![0];
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("[bco_star.policy_net] hidden"), "{e}");
     }
 }

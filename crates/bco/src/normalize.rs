@@ -158,6 +158,8 @@ pub fn policy_return(
     let mut cache: BTreeMap<String, ReturnStats> = path
         .as_ref()
         .and_then(|p| std::fs::read_to_string(p).ok())
+        // A damaged cache (its seal does not match) only costs a re-measurement.
+        .and_then(|s| bco_demos::checksum::unseal_json(&s).ok())
         .and_then(|s| serde_json::from_str(&s).ok())
         .unwrap_or_default();
     if let Some(hit) = cache.get(&key).filter(|_| use_cache) {
@@ -174,7 +176,10 @@ pub fn policy_return(
         cache.insert(key, stats.clone());
         // A cache that cannot be written only costs a re-measurement next time.
         if let Ok(text) = serde_json::to_string_pretty(&cache)
-            && let Err(e) = bco_demos::atomic::write_bytes(&path, text.as_bytes())
+            && let Err(e) = bco_demos::atomic::write_bytes(
+                &path,
+                bco_demos::checksum::seal_json(&text).as_bytes(),
+            )
         {
             tracing::warn!("cannot write the normalization cache: {e}");
         }

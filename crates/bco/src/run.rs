@@ -18,6 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use bco_demos::Dataset;
+use bco_demos::checksum::{self, Manifest};
 use serde::{Deserialize, Serialize};
 
 use bco_run::{Reopen, RunCore, run_error};
@@ -48,6 +49,16 @@ struct Resume {
     /// have no count: all).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     interaction_episodes: Option<usize>,
+    /// The SHA-256 of every file the next iteration starts from (the resume folder's nets,
+    /// the learner's own state), checked before a resume reads any of them. The dataset of
+    /// `interactions/` checks itself. Older runs have none.
+    #[serde(default, skip_serializing_if = "Manifest::is_empty")]
+    files: Manifest,
+    /// The SHA-256 of `progress.csv`'s header and committed rows: the file is rewritten
+    /// whole by each iteration, so a kill before this file leaves a row more, which is not
+    /// part of the digest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    progress_sha256: Option<String>,
 }
 
 /// The folder of the nets a resume starts from, as of committed iteration `k`: written before
@@ -141,8 +152,32 @@ impl RunDir {
         let Ok(text) = std::fs::read_to_string(self.state_path()) else {
             return Ok(None);
         };
-        let resume: Resume = serde_json::from_str(&text)
-            .map_err(|e| run_error(&self.state_path(), format!("corrupt resume state: {e}")))?;
+        let damaged = |why: String| {
+            run_error(
+                &self.state_path(),
+                format!(
+                    "corrupt resume state: {why}; delete the run directory (or choose another --out) to start afresh"
+                ),
+            )
+        };
+        let text = checksum::unseal_json(&text).map_err(damaged)?;
+        let resume: Resume = serde_json::from_str(&text).map_err(|e| damaged(e.to_string()))?;
+        checksum::verify(&self.path, &resume.files, &self.state_path())?;
+        if let Some(digest) = &resume.progress_sha256 {
+            let bytes = std::fs::read(self.progress_path())
+                .map_err(|e| run_error(&self.progress_path(), e))?;
+            let header_and_rows = checksum::lines_digest(&bytes, resume.next_iteration + 1);
+            if header_and_rows.map(|(_, d)| d).as_ref() != Some(digest) {
+                return Err(run_error(
+                    &self.progress_path(),
+                    format!(
+                        "damaged: its first {} rows are not the ones {} records; restore the file from a backup, or delete the run directory (or choose another --out) to start afresh",
+                        resume.next_iteration,
+                        self.state_path().display()
+                    ),
+                ));
+            }
+        }
         let mut state = State::new(demos);
         state.next_iteration = resume.next_iteration;
         state.env_steps = resume.env_steps;
@@ -185,7 +220,7 @@ impl RunDir {
             Net::load(&best).map_err(|e| {
                 run_error(
                     &best,
-                    format!("is damaged ({e}); delete it and run again: the run rewrites it at its next best iteration"),
+                    format!("is damaged ({e}); restore it from a backup, or delete it to go on without it (the run writes a new one at its next best iteration)"),
                 )
             })?;
         }
@@ -313,14 +348,15 @@ pub fn read_progress(path: &Path) -> Result<Vec<IterationRecord>, Error> {
         .map_err(|e| run_error(path, format!("corrupt progress file: {e}")))
 }
 
-/// Write `progress.csv` (atomically).
-pub fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<(), Error> {
+/// Write `progress.csv` (atomically); returns what was written.
+pub fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<Vec<u8>, Error> {
     let mut writer = csv::Writer::from_writer(Vec::new());
     for r in records {
         writer.serialize(r).map_err(|e| run_error(path, e))?;
     }
     let bytes = writer.into_inner().map_err(|e| run_error(path, e))?;
-    Ok(bco_demos::atomic::write_bytes(path, &bytes)?)
+    bco_demos::atomic::write_bytes(path, &bytes)?;
+    Ok(bytes)
 }
 
 /// Persists each iteration in the run directory, then tells the inner observer.
@@ -365,15 +401,22 @@ impl Commit for Persist<'_> {
                 net.save(&resume_from.join(format!("{name}.safetensors")), &meta)?;
             }
         }
-        write_progress(&run.progress_path(), &state.records)?;
+        let progress = write_progress(&run.progress_path(), &state.records)?;
+        let resume_files = [
+            checksum::files_under(&run.path, &format!("checkpoints/iteration-{iteration}")),
+            checksum::files_under(&run.path, &format!("checkpoints/learner/iter-{iteration}")),
+        ];
         // The commit point: everything above is in place.
         let resume = Resume {
             next_iteration: state.next_iteration,
             env_steps: state.env_steps,
             eval_steps: state.eval_steps,
             interaction_episodes: Some(state.interactions.episodes.len()),
+            files: checksum::manifest(&run.path, resume_files.into_iter().flatten())?,
+            progress_sha256: (!progress.is_empty()).then(|| checksum::sha256_hex(&progress)),
         };
         let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
+        let text = checksum::seal_json(&text);
         bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
         if let Some(previous) = iteration.checked_sub(1) {
             let _ = std::fs::remove_dir_all(resume_dir(run, previous));

@@ -34,7 +34,7 @@ impl Learner for RepeatedBc {
                 "repeated_bc: eval_episodes must be at least 1".into(),
             ));
         }
-        Ok(self.policy_net.validate()?)
+        Ok(self.policy_net.validate("repeated_bc.policy_net")?)
     }
     fn budget(&self) -> Option<Budget> {
         Some(Budget::Iterations(self.iterations))

@@ -128,29 +128,14 @@ pub const CHECKED_FIELDS: [&str; 8] = [
     "description",
 ];
 
-/// Lowercase hex of `bytes`.
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// The SHA-256 of the file at `path`, in lowercase hex, read in pieces.
-fn sha256_file(path: &std::path::Path) -> std::io::Result<String> {
-    use sha2::Digest;
-    let mut file = std::fs::File::open(path)?;
-    let mut hasher = sha2::Sha256::new();
-    std::io::copy(&mut file, &mut hasher)?;
-    Ok(hex(&hasher.finalize()))
-}
-
 /// The digest of a parsed `metadata.json`'s [`CHECKED_FIELDS`] (see the module documentation).
 fn metadata_digest(metadata: &serde_json::Map<String, serde_json::Value>) -> String {
-    use sha2::Digest;
     let values: Vec<serde_json::Value> = CHECKED_FIELDS
         .iter()
         .map(|k| metadata.get(*k).cloned().unwrap_or(serde_json::Value::Null))
         .collect();
     let text = serde_json::Value::Array(values).to_string();
-    hex(&sha2::Sha256::digest(text.as_bytes()))
+    crate::checksum::sha256_hex(text.as_bytes())
 }
 
 /// A space's shape: `[]` for a `Discrete`.

@@ -9,8 +9,9 @@ use serde_json::Value;
 use super::space::deserialize_space;
 use super::{
     CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, OBSERVATION_ONLY_ATTR, check_spaces,
-    metadata_digest, pyjson, sha256_file, space_shape, swap,
+    metadata_digest, pyjson, space_shape, swap,
 };
+use crate::checksum::sha256_file;
 use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 
 /// Read the dataset in `dir` (or in `dir` itself when it is a Minari `data` folder).

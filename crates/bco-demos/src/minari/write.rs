@@ -8,8 +8,9 @@ use bco_envs::{EnvError, EnvSpec, Space};
 use super::space::serialize_space;
 use super::{
     CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR,
-    check_spaces, metadata_digest, pyjson, sha256_file, space_shape, swap,
+    check_spaces, metadata_digest, pyjson, space_shape, swap,
 };
+use crate::checksum::sha256_file;
 use crate::{Actions, DataError, Dataset, Episode, failpoint};
 
 /// Write `dataset` to `dir` (`dir/data/main_data.hdf5` and `dir/data/metadata.json`),
