@@ -1225,10 +1225,38 @@ fn counts_and_sizes_are_bounded() {
             "18446744073709551615",
             &["ppo: a round of ppo.n_steps * ppo.n_envs"][..],
         ),
+        // An evaluation keeps each episode's return: bounded, refused before any training.
+        (
+            "bco_star",
+            "eval_episodes",
+            "1000000000000000",
+            &[
+                "bco-star: eval_episodes (--eval-episodes)",
+                "limit of 100000000",
+            ][..],
+        ),
+        (
+            "bco_star.policy_net",
+            "batch_size",
+            "0",
+            &["[bco_star.policy_net] batch_size must be at least 1"][..],
+        ),
     ] {
         let c = config(section, key, widths);
         fails(&["run", c.to_str().unwrap(), "--out", run_dir], needles);
     }
+    fails(
+        &[
+            "eval",
+            "--env",
+            "CartPole-v1",
+            "--policy",
+            "random",
+            "--episodes",
+            "1000000000000000",
+        ],
+        &["1000000000000000 evaluation episodes", "limit of 100000000"],
+    );
 }
 
 /// Input that used to give nonsense in silence: an error, or a note on stderr.

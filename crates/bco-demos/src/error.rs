@@ -16,6 +16,10 @@ pub enum DataError {
     #[error("{path}: could not write: {why}", path = path.display())]
     Write { path: PathBuf, why: String },
 
+    /// A count past one of bco's bounds: the message names the bound and what to do.
+    #[error("{0}")]
+    Limit(String),
+
     #[error("episode {episode}: {what}")]
     Inconsistent { episode: usize, what: String },
 

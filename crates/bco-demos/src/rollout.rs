@@ -32,19 +32,13 @@ pub fn max_episodes() -> Result<usize, DataError> {
         Err(std::env::VarError::NotPresent) => Ok(DEFAULT_MAX_EPISODES),
         Ok(text) => match text.trim().parse::<usize>() {
             Ok(n) if n > 0 => Ok(n),
-            _ => Err(too_many(
-                0,
-                format!(
-                    "cannot collect: {MAX_EPISODES_VAR}={text:?} is not a positive number of episodes"
-                ),
-            )),
+            _ => Err(too_many(format!(
+                "cannot collect: {MAX_EPISODES_VAR}={text:?} is not a positive number of episodes"
+            ))),
         },
-        Err(std::env::VarError::NotUnicode(v)) => Err(too_many(
-            0,
-            format!(
-                "cannot collect: {MAX_EPISODES_VAR}={v:?} is not a positive number of episodes"
-            ),
-        )),
+        Err(std::env::VarError::NotUnicode(v)) => Err(too_many(format!(
+            "cannot collect: {MAX_EPISODES_VAR}={v:?} is not a positive number of episodes"
+        ))),
     }
 }
 
@@ -52,22 +46,18 @@ pub fn max_episodes() -> Result<usize, DataError> {
 pub fn check_episode_count(episodes: usize) -> Result<(), DataError> {
     let limit = max_episodes()?;
     if episodes > limit {
-        return Err(too_many(
-            limit,
-            format!(
-                "past the limit of {limit} episodes one collection holds in memory \
+        return Err(too_many(format!(
+            "past the limit of {limit} episodes one collection holds in memory \
                  ({episodes} asked for); ask for fewer, or raise the limit with the \
                  environment variable {MAX_EPISODES_VAR} if the machine has the memory"
-            ),
-        ));
+        )));
     }
     Ok(())
 }
 
-/// The error of a refused collection (`episode`: the first index refused, 0 for a bad
-/// `BCO_MAX_EPISODES`): `DataError` has no variant of its own for it, the message says all.
-fn too_many(episode: usize, what: String) -> DataError {
-    DataError::Inconsistent { episode, what }
+/// The error of a refused collection or evaluation (the message says all).
+fn too_many(what: String) -> DataError {
+    DataError::Limit(what)
 }
 
 /// `config.threads` as a pool size: at least 1, at most [`MAX_THREADS`].
@@ -289,19 +279,42 @@ impl ReturnSums {
     }
 }
 
+/// The most episodes one [`evaluate`] runs: it keeps 8 bytes an episode (800 MB here), and
+/// the mean of this many returns is already known to 1/10,000 of their standard deviation.
+pub const MAX_EVALUATION_EPISODES: usize = 100_000_000;
+
+/// Refuse an evaluation of more than [`MAX_EVALUATION_EPISODES`] episodes, before any is run.
+pub fn check_evaluation_count(episodes: usize) -> Result<(), DataError> {
+    if episodes > MAX_EVALUATION_EPISODES {
+        return Err(too_many(format!(
+            "{episodes} evaluation episodes asked for, past the limit of \
+                 {MAX_EVALUATION_EPISODES} (an evaluation keeps each episode's return, and the \
+                 mean of that many is known to 1/10,000 of their standard deviation); ask for fewer"
+        )));
+    }
+    Ok(())
+}
+
 /// Run `config.episodes` evaluation episodes and summarise their returns (nothing recorded
-/// but each return: 8 bytes an episode).
+/// but each return: 8 bytes an episode). More than [`MAX_EVALUATION_EPISODES`] is refused.
 pub fn evaluate<E, F>(
     make_env: F,
     policy: &dyn Policy,
     config: &RolloutConfig,
     on_episode: &(dyn Fn(&Episode) + Sync),
-) -> Result<ReturnStats, EnvError>
+) -> Result<ReturnStats, DataError>
 where
     E: Env,
     F: Fn() -> Result<E, EnvError> + Sync,
 {
-    evaluate_in_blocks(make_env, policy, config, on_episode, EVALUATION_BLOCK)
+    check_evaluation_count(config.episodes)?;
+    Ok(evaluate_in_blocks(
+        make_env,
+        policy,
+        config,
+        on_episode,
+        EVALUATION_BLOCK,
+    )?)
 }
 
 /// [`evaluate`], `block` episodes at a time.

@@ -187,6 +187,8 @@ impl ExpertConfig {
         if self.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1".into());
         }
+        bco_demos::rollout::check_evaluation_count(self.eval_episodes)
+            .map_err(|e| Error::Config(format!("eval_episodes: {e}")))?;
         match self.algo_config() {
             AlgoConfig::Sac(c) => c.validate(),
             AlgoConfig::Ppo(c) => c.validate(),

@@ -131,6 +131,15 @@ impl Setup {
         }
         self.normalization.noise()?;
         learner.validate()?;
+        // Refused here, not after the first iteration's training.
+        bco_demos::rollout::check_evaluation_count(self.normalization.episodes)
+            .map_err(|e| Error::Config(format!("normalization.episodes: {e}")))?;
+        bco_demos::rollout::check_evaluation_count(learner.eval_episodes()).map_err(|e| {
+            Error::Config(format!(
+                "{}: eval_episodes (--eval-episodes): {e}",
+                learner.name()
+            ))
+        })?;
         learner.check_env(spec.make()?.as_ref())
     }
 }
