@@ -527,6 +527,9 @@ def test_the_cli_trains_an_expert_and_collects_demonstrations_on_the_users_env(t
          "--out", str(tmp_path / "expert"))
     policy = tmp_path / "expert" / "policy.safetensors"
     assert policy.is_file()
+    # The expert's run directory records the env as a learner's does: id and kwargs.
+    config = (tmp_path / "expert" / "config.toml").read_text()
+    assert f'env = "{PY_ENV}"' in config and "env_kwargs = " in config, config
     _cli("demos", "collect", "--env", PY_ENV, "--expert", str(policy), "--episodes", "4",
          "--seed", "0", "--out", str(tmp_path / "demos"))
     demos = bco.Demonstrations.load(tmp_path / "demos")

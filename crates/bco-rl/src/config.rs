@@ -23,6 +23,10 @@ pub struct ExpertConfig {
     pub algo: ExpertAlgo,
     #[serde(default)]
     pub env: String,
+    /// A Python env's keyword arguments, as JSON (recorded when the run starts: see
+    /// `bco_run::env_kwargs`); none for bco's own envs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_kwargs: Option<String>,
     #[serde(default)]
     pub seed: u64,
     #[serde(default = "defaults::total_steps")]
@@ -82,6 +86,7 @@ impl ExpertConfig {
         Self {
             algo,
             env: env.to_string(),
+            env_kwargs: None,
             seed: 0,
             total_steps: defaults::total_steps(),
             eval_freq: defaults::eval_freq(),
@@ -239,7 +244,9 @@ impl ExpertRun {
     /// Create `path` for `config`, or reopen it to resume: it must hold a run of the same
     /// config (`total_steps` aside).
     pub fn open(path: &Path, config: &ExpertConfig) -> Result<Self, Error> {
-        let config = &config.clone().resolved();
+        let mut config = config.clone().resolved();
+        config.env_kwargs = bco_run::env_kwargs(&config.env, config.env_kwargs.as_deref())?;
+        let config = &config;
         config.validate()?;
         let config_path = path.join(bco_run::CONFIG);
         ExpertRun::create(path, config.settings(), &config.to_toml(), |text| {

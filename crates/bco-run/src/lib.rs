@@ -4,11 +4,13 @@
 //! one config, refuse another, an exclusive lock against a second process, atomic commits).
 
 mod error;
+mod kwargs;
 mod observer;
 mod rundir;
 mod seeds;
 
 pub use error::Error;
+pub use kwargs::env_kwargs;
 pub use observer::{Observer, Quiet, Row};
 pub use rundir::{CONFIG, Opened, Reopen, RunCore, run_error};
 pub use seeds::{Stage, stage_rng};

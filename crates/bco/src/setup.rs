@@ -88,31 +88,10 @@ impl Setup {
     /// so that the run directory's config says which env ran and a resume on an env made
     /// otherwise is refused. Kwargs given that differ from the env's are an error.
     pub fn with_env_kwargs(&self) -> Result<Setup, Error> {
-        let spec = bco_envs::spec(&self.env)?;
-        if spec.is_builtin() {
-            return match &self.env_kwargs {
-                Some(k) if json(k) != json("{}") => Err(Error::Config(format!(
-                    "env_kwargs = {k}, but {} is one of bco's own environments, which take none: remove env_kwargs",
-                    self.env
-                ))),
-                _ => Ok(Setup {
-                    env_kwargs: None,
-                    ..self.clone()
-                }),
-            };
-        }
-        let made = spec.kwargs();
-        match &self.env_kwargs {
-            Some(k) if json(k) != json(&made) => Err(Error::Config(format!(
-                "env_kwargs = {k}, but {} is made with {made}: this is another env (make it with \
-                 the kwargs the config records, or use another run directory)",
-                self.env
-            ))),
-            _ => Ok(Setup {
-                env_kwargs: Some(made),
-                ..self.clone()
-            }),
-        }
+        Ok(Setup {
+            env_kwargs: bco_run::env_kwargs(&self.env, self.env_kwargs.as_deref())?,
+            ..self.clone()
+        })
     }
 
     /// Check ranges and that the env exists, with `learner`'s own checks.
@@ -142,12 +121,6 @@ impl Setup {
         })?;
         learner.check_env(spec.make()?.as_ref())
     }
-}
-
-/// JSON text as a value, for comparing two spellings of the same kwargs (text that does not
-/// parse compares as itself).
-fn json(text: &str) -> serde_json::Value {
-    serde_json::from_str(text).unwrap_or_else(|_| serde_json::Value::String(text.to_string()))
 }
 
 fn toml_text(table: &toml::Table) -> String {
