@@ -556,96 +556,68 @@ fn ppo_config(dir: &Path) -> String {
 const RUN_COMMIT: &str = "atomic write: state.json renamed into place";
 const EXPERT_COMMIT: &str = "expert checkpoint: new in place";
 
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn a_bco_star_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    crash_at_every_point(
-        "bco-star",
-        &run_args(&bco_star_config(tmp.path())),
-        &nothing,
-    );
+/// The two proofs for one kind of run: killed at every write in turn, and damaged (a byte of
+/// one file) after a commit; `$config` writes its config in a folder, `$args` makes the
+/// command line, `$commit` names its commit's write point.
+macro_rules! resume_proofs {
+    ($killed:ident, $damaged:ident, $name:literal, $config:ident, $args:ident, $commit:ident) => {
+        #[test]
+        #[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
+        fn $killed() {
+            let tmp = tempfile::tempdir().expect("tempdir");
+            crash_at_every_point($name, &$args(&$config(tmp.path())), &nothing);
+        }
+
+        #[test]
+        #[ignore = "seconds to a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
+        fn $damaged() {
+            let tmp = tempfile::tempdir().expect("tempdir");
+            let config = $config(tmp.path());
+            damage_every_file_after_a_commit($name, &$args(&config), $commit, 16);
+        }
+    };
 }
 
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn a_gail_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    crash_at_every_point("gail", &run_args(&gail_config(tmp.path())), &nothing);
-}
-
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn an_expert_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    crash_at_every_point(
-        "dqn expert",
-        &expert_args(&dqn_config(tmp.path())),
-        &nothing,
-    );
-}
-
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn a_value_dice_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    crash_at_every_point(
-        "value-dice",
-        &run_args(&value_dice_config(tmp.path())),
-        &nothing,
-    );
-}
-
-#[test]
-#[ignore = "seconds to a minute: every kill point is a run; run by CI (tools/test.sh --ignored)"]
-fn a_ppo_expert_run_killed_at_any_write_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    crash_at_every_point(
-        "ppo expert",
-        &expert_args(&ppo_config(tmp.path())),
-        &nothing,
-    );
-}
-
-#[test]
-#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
-fn a_damaged_bco_star_run_is_refused_or_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let config = bco_star_config(tmp.path());
-    damage_every_file_after_a_commit("bco-star", &run_args(&config), RUN_COMMIT, 16);
-}
-
-#[test]
-#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
-fn a_damaged_gail_run_is_refused_or_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let config = gail_config(tmp.path());
-    damage_every_file_after_a_commit("gail", &run_args(&config), RUN_COMMIT, 16);
-}
-
-#[test]
-#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
-fn a_damaged_value_dice_run_is_refused_or_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let config = value_dice_config(tmp.path());
-    damage_every_file_after_a_commit("value-dice", &run_args(&config), RUN_COMMIT, 16);
-}
-
-#[test]
-#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
-fn a_damaged_dqn_expert_run_is_refused_or_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let config = dqn_config(tmp.path());
-    damage_every_file_after_a_commit("dqn expert", &expert_args(&config), EXPERT_COMMIT, 16);
-}
-
-#[test]
-#[ignore = "a minute: every damaged file is a run; run by CI (tools/test.sh --ignored)"]
-fn a_damaged_ppo_expert_run_is_refused_or_resumes_to_the_same_files() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let config = ppo_config(tmp.path());
-    damage_every_file_after_a_commit("ppo expert", &expert_args(&config), EXPERT_COMMIT, 16);
-}
+resume_proofs!(
+    a_bco_star_run_killed_at_any_write_resumes_to_the_same_files,
+    a_damaged_bco_star_run_is_refused_or_resumes_to_the_same_files,
+    "bco-star",
+    bco_star_config,
+    run_args,
+    RUN_COMMIT
+);
+resume_proofs!(
+    a_gail_run_killed_at_any_write_resumes_to_the_same_files,
+    a_damaged_gail_run_is_refused_or_resumes_to_the_same_files,
+    "gail",
+    gail_config,
+    run_args,
+    RUN_COMMIT
+);
+resume_proofs!(
+    a_value_dice_run_killed_at_any_write_resumes_to_the_same_files,
+    a_damaged_value_dice_run_is_refused_or_resumes_to_the_same_files,
+    "value-dice",
+    value_dice_config,
+    run_args,
+    RUN_COMMIT
+);
+resume_proofs!(
+    an_expert_run_killed_at_any_write_resumes_to_the_same_files,
+    a_damaged_dqn_expert_run_is_refused_or_resumes_to_the_same_files,
+    "dqn expert",
+    dqn_config,
+    expert_args,
+    EXPERT_COMMIT
+);
+resume_proofs!(
+    a_ppo_expert_run_killed_at_any_write_resumes_to_the_same_files,
+    a_damaged_ppo_expert_run_is_refused_or_resumes_to_the_same_files,
+    "ppo expert",
+    ppo_config,
+    expert_args,
+    EXPERT_COMMIT
+);
 
 #[test]
 #[ignore = "seconds: every kill point is a run; run by CI (tools/test.sh --ignored)"]
