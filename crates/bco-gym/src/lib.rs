@@ -41,6 +41,51 @@ pub struct GymEnv {
     /// actions since: the state [`Env::state`] reports.
     reset_seed: Option<u64>,
     actions: Taken,
+    /// The arguments of the last `step` call of a one-dimensional Box env, `(action,)`, which
+    /// the next step refills where nothing else holds them ([`reusable`]).
+    step_args: Option<Py<PyTuple>>,
+    /// `numpy.ndarray` and NumPy's float32 dtype, looked up once.
+    numpy: NumpyTypes,
+}
+
+/// `numpy.ndarray` and NumPy's float32 dtype: what the fast paths of observations and actions
+/// compare an object's type and dtype with.
+struct NumpyTypes {
+    ndarray: Py<pyo3::types::PyType>,
+    float32: Py<numpy::PyArrayDescr>,
+}
+
+impl NumpyTypes {
+    fn new(py: Python<'_>) -> Self {
+        // SAFETY: NumPy's array type object, which lives as long as NumPy (never unloaded).
+        let ndarray = unsafe {
+            pyo3::types::PyType::from_borrowed_type_ptr(
+                py,
+                numpy::npyffi::get_type_object(py, numpy::npyffi::NpyTypes::PyArray_Type),
+            )
+        };
+        Self {
+            ndarray: ndarray.unbind(),
+            float32: numpy::dtype::<f32>(py).unbind(),
+        }
+    }
+
+    /// The fields of `obj` where it is a `numpy.ndarray` (not a subclass) of NumPy's own
+    /// float32 dtype.
+    fn float32_array<'a>(
+        &self,
+        obj: &'a Bound<'_, PyAny>,
+    ) -> Option<&'a numpy::npyffi::PyArrayObject_fields> {
+        // SAFETY: an exact ndarray is a `PyArrayObject`; the reference lives no longer than
+        // `obj`'s borrow, with the GIL held.
+        unsafe {
+            if pyo3::ffi::Py_TYPE(obj.as_ptr()) != self.ndarray.as_ptr().cast() {
+                return None;
+            }
+            let a = &*numpy::npyffi::_PyArray_GET_ITEM_DATA(obj.as_ptr().cast());
+            (a.descr.cast() == self.float32.as_ptr()).then_some(a)
+        }
+    }
 }
 
 /// The actions since the last reset, flat: one allocation an episode, not one a step.
@@ -173,6 +218,8 @@ impl GymEnv {
             action_shape,
             reset_seed: None,
             actions: Taken::default(),
+            step_args: None,
+            numpy: NumpyTypes::new(env.py()),
         })
     }
 
@@ -186,7 +233,9 @@ impl GymEnv {
     fn observation(&self, obs: &Bound<'_, PyAny>) -> Result<Vec<f32>, EnvError> {
         // Read without numpy's borrow tracking (a global registry, a few hundred ns a step):
         // the array is copied at once, with the GIL held, and nothing in Rust writes to it.
-        let values: Vec<f32> = if let Ok(a) = obs.cast::<PyArrayDyn<f32>>() {
+        let values: Vec<f32> = if let Some(values) = self.float32_values(obs) {
+            values
+        } else if let Ok(a) = obs.cast::<PyArrayDyn<f32>>() {
             // SAFETY: see above; no Rust reference to the data outlives this statement.
             match unsafe { a.as_slice() } {
                 Ok(s) => s.to_vec(),
@@ -231,6 +280,67 @@ impl GymEnv {
             ));
         }
         Ok(values)
+    }
+
+    /// The values of a C-contiguous float32 `numpy.ndarray` (not a subclass; the common case,
+    /// a few tens of ns a step less than through `numpy`'s checks), read from the array's
+    /// fields in C order, as the general path reads them; `None` for anything else.
+    fn float32_values(&self, obs: &Bound<'_, PyAny>) -> Option<Vec<f32>> {
+        let a = self.numpy.float32_array(obs)?;
+        if a.flags & numpy::npyffi::NPY_ARRAY_C_CONTIGUOUS == 0 {
+            return None;
+        }
+        // SAFETY: `a` has `nd` dimensions (a zero-dimensional array holds one value) and, being
+        // C-contiguous float32, their product of float32 values at `data`. The GIL is held and
+        // the values are copied at once.
+        unsafe {
+            let nd = usize::try_from(a.nd).ok()?;
+            let len = if nd == 0 {
+                1
+            } else {
+                std::slice::from_raw_parts(a.dimensions, nd)
+                    .iter()
+                    .map(|&d| usize::try_from(d).unwrap_or(0))
+                    .product()
+            };
+            if len == 0 {
+                return Some(Vec::new());
+            }
+            Some(std::slice::from_raw_parts(a.data.cast::<f32>(), len).to_vec())
+        }
+    }
+
+    /// The arguments of `step` for `action`: `(action,)`. A one-dimensional Box env's are
+    /// refilled in place from one step to the next where the env kept neither the tuple nor
+    /// the array and left the array as it was made ([`reusable`]): nothing can then tell it
+    /// from a fresh array (a loop of Gymnasium's own may well pass one array again and again),
+    /// and a step saves the array's making and freeing, some 100-150 ns. An env that keeps
+    /// its action gets a fresh array the next step, as before.
+    fn step_args<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Action,
+    ) -> Result<Bound<'py, PyTuple>, EnvError> {
+        if let (Action::Continuous(v), Space::Box { low, .. }) = (action, &self.action_space)
+            && self.action_shape.len() == 1
+            && v.len() == low.len()
+        {
+            if let Some(args) = &self.step_args {
+                let args = args.bind(py);
+                if let Some(data) = reusable(args, v.len(), &self.numpy) {
+                    // SAFETY: `reusable` checked that `data` holds `v.len()` writable float32
+                    // values that nothing but `args` refers to; the GIL is held.
+                    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), data, v.len()) };
+                    return Ok(args.clone());
+                }
+            }
+            let args = PyTuple::new(py, [PyArray1::from_slice(py, v)])
+                .map_err(|e| foreign(&self.id, e))?;
+            self.step_args = Some(args.clone().unbind());
+            return Ok(args);
+        }
+        let a = self.py_action(py, action)?;
+        PyTuple::new(py, [a]).map_err(|e| foreign(&self.id, e))
     }
 
     /// The Python value `step` is given for `action`.
@@ -321,12 +431,13 @@ impl Env for GymEnv {
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
         let step = attach(|py| {
-            let a = self.py_action(py, action)?;
+            let args = self.step_args(py, action)?;
             let out = self
                 .step
                 .bind(py)
-                .call1((a,))
+                .call1(&args)
                 .map_err(|e| foreign(&self.id, e))?;
+            drop(args);
             let malformed = || {
                 unusable(
                     &self.id,
@@ -392,6 +503,35 @@ impl Env for GymEnv {
     fn max_episode_steps(&self) -> Option<usize> {
         self.max_episode_steps
     }
+}
+
+/// Where `args` is a `(array,)` that nothing else refers to, and its array still the
+/// `numpy.ndarray` of `len` float32 values that [`GymEnv::step_args`] made (one-dimensional,
+/// C-contiguous, writable, aligned, owning its data) and that nothing else refers to (no
+/// reference, so no view either, and no weak reference): its data, to be refilled.
+fn reusable(args: &Bound<'_, PyTuple>, len: usize, numpy: &NumpyTypes) -> Option<*mut f32> {
+    use numpy::npyffi::{
+        NPY_ARRAY_ALIGNED, NPY_ARRAY_C_CONTIGUOUS, NPY_ARRAY_OWNDATA, NPY_ARRAY_WRITEABLE, npy_intp,
+    };
+    let made = NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_WRITEABLE | NPY_ARRAY_ALIGNED | NPY_ARRAY_OWNDATA;
+    // SAFETY: reference counts of live objects, read with the GIL held.
+    if unsafe { pyo3::ffi::Py_REFCNT(args.as_ptr()) } != 1 {
+        return None;
+    }
+    let array = args.get_borrowed_item(0).ok()?;
+    if unsafe { pyo3::ffi::Py_REFCNT(array.as_ptr()) } != 1 {
+        return None;
+    }
+    let a = numpy.float32_array(&array)?;
+    // SAFETY: a one-dimensional array has one dimension and one stride.
+    let ok = a.flags & made == made
+        && a.base.is_null()
+        && a.weakreflist.is_null()
+        && a.nd == 1
+        && unsafe {
+            *a.dimensions == len as npy_intp && *a.strides == size_of::<f32>() as npy_intp
+        };
+    ok.then_some(a.data.cast())
 }
 
 /// A Gymnasium space as a bco [`Space`], or an error naming the space bco cannot take.
