@@ -43,6 +43,10 @@ import point_mass  # noqa: E402  (registers PointMass-v0, Constant-v0)
 
 CONSTANT = "Constant-v0"
 CONSTANT_STEPS = 1000  # its time limit
+#: The clock of (a)'s loops: wall time (the default, the goal's measure), or with
+#: ``--clock cpu`` the process's CPU time (all its threads: bco's rollout thread, the Python
+#: loop's one), which time spent waiting for a core on a shared machine does not inflate.
+CLOCK = time.perf_counter
 
 
 # --- (a) env steps through the bridge -------------------------------------------------------
@@ -57,9 +61,9 @@ def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0):
 
     bco_id = learner_env(env_id)
     episodes = max(1, steps // CONSTANT_STEPS)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     bco._bco.evaluate(bco_id, "random", episodes, seed, 1)
-    return (time.perf_counter() - t0) * steps / (episodes * CONSTANT_STEPS)
+    return (CLOCK() - t0) * steps / (episodes * CONSTANT_STEPS)
 
 
 def _constant_demos():
@@ -108,7 +112,7 @@ def python_rollout_seconds(steps: int, policy: str, seed: int = 0) -> float:
     const = np.zeros(2, dtype=np.float32)
     obs, _ = env.reset(seed=seed)
     step, reset, tanh = env.step, env.reset, np.tanh
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     if policy == "constant":
         for _ in range(steps):
             obs, _, terminated, truncated, _ = step(const)
@@ -119,7 +123,7 @@ def python_rollout_seconds(steps: int, policy: str, seed: int = 0) -> float:
             obs, _, terminated, truncated, _ = step(tanh(w @ obs))
             if terminated or truncated:
                 obs, _ = reset()
-    return time.perf_counter() - t0
+    return CLOCK() - t0
 
 
 def bridge(args):
@@ -149,7 +153,8 @@ def bridge(args):
             res["python, NumPy policy"].append(python_rollout_seconds(steps, "numpy", r))
     us = {k: statistics.median(v) / steps * 1e6 for k, v in res.items() if v}
     base = us["python, constant action"]
-    print(f"\n(a) {CONSTANT}, {steps} steps a round; bco timed by {how}")
+    clock = "wall time" if CLOCK is time.perf_counter else "process CPU time"
+    print(f"\n(a) {CONSTANT}, {steps} steps a round, {clock}; bco timed by {how}")
     print(f"{'loop':28s} {'us/step':>9s} {'steps/s':>11s} {'over Python':>12s}")
     for k, v in us.items():
         print(f"{k:28s} {v:9.2f} {1e6 / v:11.0f} {v - base:+11.2f}us")
@@ -277,7 +282,11 @@ def main():
     p.add_argument("--steps", type=int, default=50_000, help="(a): env steps a round")
     p.add_argument("--iterations", type=int, default=2, help="(b): BCO* iterations after 0")
     p.add_argument("--only", choices=["bridge", "iteration"])
+    p.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                   help="(a): wall time, or the process's CPU time (steadier on a busy machine)")
     args = p.parse_args()
+    global CLOCK
+    CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     print(f"python {sys.version.split()[0]}, gymnasium {gym.__version__}, bco {bco.__version__}, "
           f"{os.cpu_count()} cores; medians of {args.rounds} alternated rounds", flush=True)
     if args.only in (None, "bridge"):

@@ -41,8 +41,8 @@ pub struct GymEnv {
     /// actions since: the state [`Env::state`] reports.
     reset_seed: Option<u64>,
     actions: Taken,
-    /// The arguments of the last `step` call of a one-dimensional Box env, `(action,)`, which
-    /// the next step refills where nothing else holds them ([`reusable`]).
+    /// The arguments of the last `step` call, `(action,)`, which the next step refills where
+    /// nothing else refers to them ([`GymEnv::step_args`]).
     step_args: Option<Py<PyTuple>>,
     /// `numpy.ndarray` and NumPy's float32 dtype, looked up once.
     numpy: NumpyTypes,
@@ -310,12 +310,13 @@ impl GymEnv {
         }
     }
 
-    /// The arguments of `step` for `action`: `(action,)`. A one-dimensional Box env's are
-    /// refilled in place from one step to the next where the env kept neither the tuple nor
-    /// the array and left the array as it was made ([`reusable`]): nothing can then tell it
-    /// from a fresh array (a loop of Gymnasium's own may well pass one array again and again),
-    /// and a step saves the array's making and freeing, some 100-150 ns. An env that keeps
-    /// its action gets a fresh array the next step, as before.
+    /// The arguments of `step` for `action`: `(action,)`, in the tuple of the last step where
+    /// the env kept no reference to it (a tuple made and freed less a step). A one-dimensional
+    /// Box env's array is refilled in place too where the env kept no reference to it either
+    /// (no reference, view or weak reference) and left it as it was made ([`reusable`]):
+    /// nothing can then tell it from a fresh array (a loop of Gymnasium's own may well pass
+    /// one array again and again), and a step saves the array's making and freeing, some
+    /// 100-150 ns. An env that keeps its action gets a fresh array the next step, as before.
     fn step_args<'py>(
         &mut self,
         py: Python<'py>,
@@ -324,23 +325,34 @@ impl GymEnv {
         if let (Action::Continuous(v), Space::Box { low, .. }) = (action, &self.action_space)
             && self.action_shape.len() == 1
             && v.len() == low.len()
+            && let Some(args) = &self.step_args
         {
-            if let Some(args) = &self.step_args {
-                let args = args.bind(py);
-                if let Some(data) = reusable(args, v.len(), &self.numpy) {
-                    // SAFETY: `reusable` checked that `data` holds `v.len()` writable float32
-                    // values that nothing but `args` refers to; the GIL is held.
-                    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), data, v.len()) };
+            let args = args.bind(py);
+            if let Some(data) = reusable(args, v.len(), &self.numpy) {
+                // SAFETY: `reusable` checked that `data` holds `v.len()` writable float32
+                // values that nothing but `args` refers to; the GIL is held.
+                unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), data, v.len()) };
+                return Ok(args.clone());
+            }
+        }
+        let a = self.py_action(py, action)?;
+        if let Some(args) = &self.step_args {
+            let args = args.bind(py);
+            // SAFETY: the reference count of a live object, read with the GIL held; a tuple
+            // that nothing else refers to may have its item replaced (`PyTuple_SetItem` takes
+            // the new item's reference and drops the old one's).
+            unsafe {
+                if pyo3::ffi::Py_REFCNT(args.as_ptr()) == 1 {
+                    if pyo3::ffi::PyTuple_SetItem(args.as_ptr(), 0, a.into_ptr()) != 0 {
+                        return Err(foreign(&self.id, PyErr::fetch(py)));
+                    }
                     return Ok(args.clone());
                 }
             }
-            let args = PyTuple::new(py, [PyArray1::from_slice(py, v)])
-                .map_err(|e| foreign(&self.id, e))?;
-            self.step_args = Some(args.clone().unbind());
-            return Ok(args);
         }
-        let a = self.py_action(py, action)?;
-        PyTuple::new(py, [a]).map_err(|e| foreign(&self.id, e))
+        let args = PyTuple::new(py, [a]).map_err(|e| foreign(&self.id, e))?;
+        self.step_args = Some(args.clone().unbind());
+        Ok(args)
     }
 
     /// The Python value `step` is given for `action`.
