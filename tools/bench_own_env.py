@@ -2,6 +2,7 @@
 """Speed of bco on a user's own Gymnasium env (issue 17), in one run.
 
     python3 tools/bench_own_env.py [--rounds 5] [--steps 50000] [--only bridge|iteration]
+                                   [--clock wall|cpu] [--baseline OTHER_BUILD/_bco.abi3.so]
 
 Needs the package built with the Python-env bridge (`pip install ./crates/bco-py`) and the
 test envs of crates/bco-py/tests/point_mass.py (imported from there). Every figure is the
@@ -52,18 +53,43 @@ CLOCK = time.perf_counter
 # --- (a) env steps through the bridge -------------------------------------------------------
 
 
-def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0):
+def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0, ext=None):
     """The seconds bco takes to roll its random policy (uniform actions, drawn in Rust)
     through ``gym.make(env_id)`` for ``steps`` steps (whole 1000-step episodes, each from a
     seeded reset, as BCO*'s rollouts are), on one thread: ``bco.evaluate``'s loop, timed around
-    the one call into Rust (the env registered with bco beforehand)."""
+    the one call into Rust (the env registered with bco beforehand). ``ext``: another build of
+    the extension module (``--baseline``), with the env registered in it as ``py:ENV_ID``."""
     from bco.envs import learner_env
 
-    bco_id = learner_env(env_id)
+    if ext is None:
+        ext, bco_id = bco._bco, learner_env(env_id)
+    else:
+        bco_id = f"py:{env_id}"
     episodes = max(1, steps // CONSTANT_STEPS)
     t0 = CLOCK()
-    bco._bco.evaluate(bco_id, "random", episodes, seed, 1)
+    ext.evaluate(bco_id, "random", episodes, seed, 1)
     return (CLOCK() - t0) * steps / (episodes * CONSTANT_STEPS)
+
+
+def load_baseline(path: str, env_id: str):
+    """Another build of bco's extension module (``_bco.abi3.so``, e.g. one of an earlier
+    commit, copied away before the rebuild), loaded beside the installed one as
+    ``bco_baseline._bco`` (its own registry, its own statics), with ``env_id`` registered in
+    it: both builds then run in one process, alternated round by round, so that a busy
+    machine slows both alike and their difference can be read pair by pair."""
+    import functools
+    import importlib.machinery
+    import importlib.util
+    import types
+
+    sys.modules["bco_baseline"] = types.ModuleType("bco_baseline")
+    sys.modules["bco_baseline"].__path__ = []
+    loader = importlib.machinery.ExtensionFileLoader("bco_baseline._bco", path)
+    spec = importlib.util.spec_from_file_location("bco_baseline._bco", path, loader=loader)
+    ext = importlib.util.module_from_spec(spec)
+    loader.exec_module(ext)
+    ext.register_env(f"py:{env_id}", functools.partial(gym.make, env_id))
+    return ext
 
 
 def _constant_demos():
@@ -130,13 +156,22 @@ def bridge(args):
     steps = args.steps
     res = {"python, constant action": [], "python, NumPy policy": [], "bco (bridge)": []}
     how = "bridge_rollout_seconds"
+    baseline = load_baseline(args.baseline, CONSTANT) if args.baseline else None
+    if baseline is not None:
+        res["bco (baseline build)"] = []
     with tempfile.TemporaryDirectory(prefix="bco-bench-") as tmp:
         tmp = Path(tmp)
         demos = None
         for r in range(args.rounds):
             res["python, constant action"].append(python_rollout_seconds(steps, "constant", r))
             res["python, NumPy policy"].append(python_rollout_seconds(steps, "numpy", r))
+            if baseline is not None and r % 2:  # the two builds in turn first
+                res["bco (baseline build)"].append(
+                    bridge_rollout_seconds(CONSTANT, steps, seed=r, ext=baseline))
             t = bridge_rollout_seconds(CONSTANT, steps, seed=r)
+            if baseline is not None and not r % 2:
+                res["bco (baseline build)"].append(
+                    bridge_rollout_seconds(CONSTANT, steps, seed=r, ext=baseline))
             if t is None:
                 how = "two bco.train runs' normalization (difference)"
                 try:
@@ -163,6 +198,11 @@ def bridge(args):
         verdict = "within" if over <= 1.0 else "OVER"
         print(f"bridge overhead {over:+.2f} us/step over the env's own Python cost: "
               f"{verdict} the 1 us goal")
+    if baseline is not None and "bco (bridge)" in us:
+        d = sorted((a - b) / steps * 1e6
+                   for a, b in zip(res["bco (bridge)"], res["bco (baseline build)"]))
+        print(f"this build - the baseline build, round by round: median {statistics.median(d):+.2f}"
+              f" us/step (range {d[0]:+.2f} to {d[-1]:+.2f})")
     return us
 
 
@@ -284,6 +324,9 @@ def main():
     p.add_argument("--only", choices=["bridge", "iteration"])
     p.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                    help="(a): wall time, or the process's CPU time (steadier on a busy machine)")
+    p.add_argument("--baseline", metavar="SO",
+                   help="(a): another build of the extension (a copy of bco/_bco.abi3.so), timed "
+                        "beside the installed one, alternated, for the difference of the two")
     args = p.parse_args()
     global CLOCK
     CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
