@@ -282,17 +282,19 @@ impl GymEnv {
         Ok(values)
     }
 
-    /// The values of a C-contiguous float32 `numpy.ndarray` (not a subclass; the common case,
-    /// a few tens of ns a step less than through `numpy`'s checks), read from the array's
-    /// fields in C order, as the general path reads them; `None` for anything else.
+    /// The values of an aligned, C-contiguous float32 `numpy.ndarray` (not a subclass; the
+    /// common case, a few tens of ns a step less than through `numpy`'s checks), read from the
+    /// array's fields in C order, as the general path reads them; `None` for anything else.
     fn float32_values(&self, obs: &Bound<'_, PyAny>) -> Option<Vec<f32>> {
+        use numpy::npyffi::{NPY_ARRAY_ALIGNED, NPY_ARRAY_C_CONTIGUOUS};
         let a = self.numpy.float32_array(obs)?;
-        if a.flags & numpy::npyffi::NPY_ARRAY_C_CONTIGUOUS == 0 {
+        let layout = NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED;
+        if a.flags & layout != layout {
             return None;
         }
         // SAFETY: `a` has `nd` dimensions (a zero-dimensional array holds one value) and, being
-        // C-contiguous float32, their product of float32 values at `data`. The GIL is held and
-        // the values are copied at once.
+        // aligned, C-contiguous float32, their product of float32 values at `data`. The GIL is
+        // held and the values are copied at once.
         unsafe {
             let nd = usize::try_from(a.nd).ok()?;
             let len = if nd == 0 {
