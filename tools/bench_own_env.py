@@ -2,6 +2,7 @@
 """Speed of bco on a user's own Gymnasium env (issue 17), in one run.
 
     python3 tools/bench_own_env.py [--rounds 5] [--steps 50000] [--only bridge|iteration]
+                                   [--clock wall|cpu] [--baseline OTHER_BUILD/_bco.abi3.so]
 
 Needs the package built with the Python-env bridge (`pip install ./crates/bco-py`) and the
 test envs of crates/bco-py/tests/point_mass.py (imported from there). Every figure is the
@@ -43,23 +44,52 @@ import point_mass  # noqa: E402  (registers PointMass-v0, Constant-v0)
 
 CONSTANT = "Constant-v0"
 CONSTANT_STEPS = 1000  # its time limit
+#: The clock of (a)'s loops: wall time (the default, the goal's measure), or with
+#: ``--clock cpu`` the process's CPU time (all its threads: bco's rollout thread, the Python
+#: loop's one), which time spent waiting for a core on a shared machine does not inflate.
+CLOCK = time.perf_counter
 
 
 # --- (a) env steps through the bridge -------------------------------------------------------
 
 
-def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0):
+def bridge_rollout_seconds(env_id: str, steps: int, seed: int = 0, ext=None):
     """The seconds bco takes to roll its random policy (uniform actions, drawn in Rust)
     through ``gym.make(env_id)`` for ``steps`` steps (whole 1000-step episodes, each from a
     seeded reset, as BCO*'s rollouts are), on one thread: ``bco.evaluate``'s loop, timed around
-    the one call into Rust (the env registered with bco beforehand)."""
+    the one call into Rust (the env registered with bco beforehand). ``ext``: another build of
+    the extension module (``--baseline``), with the env registered in it as ``py:ENV_ID``."""
     from bco.envs import learner_env
 
-    bco_id = learner_env(env_id)
+    if ext is None:
+        ext, bco_id = bco._bco, learner_env(env_id)
+    else:
+        bco_id = f"py:{env_id}"
     episodes = max(1, steps // CONSTANT_STEPS)
-    t0 = time.perf_counter()
-    bco._bco.evaluate(bco_id, "random", episodes, seed, 1)
-    return (time.perf_counter() - t0) * steps / (episodes * CONSTANT_STEPS)
+    t0 = CLOCK()
+    ext.evaluate(bco_id, "random", episodes, seed, 1)
+    return (CLOCK() - t0) * steps / (episodes * CONSTANT_STEPS)
+
+
+def load_baseline(path: str, env_id: str):
+    """Another build of bco's extension module (``_bco.abi3.so``, e.g. one of an earlier
+    commit, copied away before the rebuild), loaded beside the installed one as
+    ``bco_baseline._bco`` (its own registry, its own statics), with ``env_id`` registered in
+    it: both builds then run in one process, alternated round by round, so that a busy
+    machine slows both alike and their difference can be read pair by pair."""
+    import functools
+    import importlib.machinery
+    import importlib.util
+    import types
+
+    sys.modules["bco_baseline"] = types.ModuleType("bco_baseline")
+    sys.modules["bco_baseline"].__path__ = []
+    loader = importlib.machinery.ExtensionFileLoader("bco_baseline._bco", path)
+    spec = importlib.util.spec_from_file_location("bco_baseline._bco", path, loader=loader)
+    ext = importlib.util.module_from_spec(spec)
+    loader.exec_module(ext)
+    ext.register_env(f"py:{env_id}", functools.partial(gym.make, env_id))
+    return ext
 
 
 def _constant_demos():
@@ -108,7 +138,7 @@ def python_rollout_seconds(steps: int, policy: str, seed: int = 0) -> float:
     const = np.zeros(2, dtype=np.float32)
     obs, _ = env.reset(seed=seed)
     step, reset, tanh = env.step, env.reset, np.tanh
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     if policy == "constant":
         for _ in range(steps):
             obs, _, terminated, truncated, _ = step(const)
@@ -119,20 +149,29 @@ def python_rollout_seconds(steps: int, policy: str, seed: int = 0) -> float:
             obs, _, terminated, truncated, _ = step(tanh(w @ obs))
             if terminated or truncated:
                 obs, _ = reset()
-    return time.perf_counter() - t0
+    return CLOCK() - t0
 
 
 def bridge(args):
     steps = args.steps
     res = {"python, constant action": [], "python, NumPy policy": [], "bco (bridge)": []}
     how = "bridge_rollout_seconds"
+    baseline = load_baseline(args.baseline, CONSTANT) if args.baseline else None
+    if baseline is not None:
+        res["bco (baseline build)"] = []
     with tempfile.TemporaryDirectory(prefix="bco-bench-") as tmp:
         tmp = Path(tmp)
         demos = None
         for r in range(args.rounds):
             res["python, constant action"].append(python_rollout_seconds(steps, "constant", r))
             res["python, NumPy policy"].append(python_rollout_seconds(steps, "numpy", r))
+            if baseline is not None and r % 2:  # the two builds in turn first
+                res["bco (baseline build)"].append(
+                    bridge_rollout_seconds(CONSTANT, steps, seed=r, ext=baseline))
             t = bridge_rollout_seconds(CONSTANT, steps, seed=r)
+            if baseline is not None and not r % 2:
+                res["bco (baseline build)"].append(
+                    bridge_rollout_seconds(CONSTANT, steps, seed=r, ext=baseline))
             if t is None:
                 how = "two bco.train runs' normalization (difference)"
                 try:
@@ -149,7 +188,8 @@ def bridge(args):
             res["python, NumPy policy"].append(python_rollout_seconds(steps, "numpy", r))
     us = {k: statistics.median(v) / steps * 1e6 for k, v in res.items() if v}
     base = us["python, constant action"]
-    print(f"\n(a) {CONSTANT}, {steps} steps a round; bco timed by {how}")
+    clock = "wall time" if CLOCK is time.perf_counter else "process CPU time"
+    print(f"\n(a) {CONSTANT}, {steps} steps a round, {clock}; bco timed by {how}")
     print(f"{'loop':28s} {'us/step':>9s} {'steps/s':>11s} {'over Python':>12s}")
     for k, v in us.items():
         print(f"{k:28s} {v:9.2f} {1e6 / v:11.0f} {v - base:+11.2f}us")
@@ -158,6 +198,11 @@ def bridge(args):
         verdict = "within" if over <= 1.0 else "OVER"
         print(f"bridge overhead {over:+.2f} us/step over the env's own Python cost: "
               f"{verdict} the 1 us goal")
+    if baseline is not None and "bco (bridge)" in us:
+        d = sorted((a - b) / steps * 1e6
+                   for a, b in zip(res["bco (bridge)"], res["bco (baseline build)"]))
+        print(f"this build - the baseline build, round by round: median {statistics.median(d):+.2f}"
+              f" us/step (range {d[0]:+.2f} to {d[-1]:+.2f})")
     return us
 
 
@@ -277,7 +322,14 @@ def main():
     p.add_argument("--steps", type=int, default=50_000, help="(a): env steps a round")
     p.add_argument("--iterations", type=int, default=2, help="(b): BCO* iterations after 0")
     p.add_argument("--only", choices=["bridge", "iteration"])
+    p.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                   help="(a): wall time, or the process's CPU time (steadier on a busy machine)")
+    p.add_argument("--baseline", metavar="SO",
+                   help="(a): another build of the extension (a copy of bco/_bco.abi3.so), timed "
+                        "beside the installed one, alternated, for the difference of the two")
     args = p.parse_args()
+    global CLOCK
+    CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     print(f"python {sys.version.split()[0]}, gymnasium {gym.__version__}, bco {bco.__version__}, "
           f"{os.cpu_count()} cores; medians of {args.rounds} alternated rounds", flush=True)
     if args.only in (None, "bridge"):
