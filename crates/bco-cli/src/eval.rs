@@ -40,6 +40,7 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
     let spec = bco_envs::spec(&args.env)?;
     let noise = args.noise.noise()?;
     let (stats, described) = if args.policy == "random" || args.policy == "scripted" {
+        let bar = progress::episodes(args.episodes, "eval");
         let stats = bco::normalize::policy_return(
             spec.id,
             &args.policy,
@@ -48,7 +49,9 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
             args.seed,
             threads,
             !args.no_cache,
+            &|_| bar.inc(1),
         )?;
+        bar.finish_and_clear();
         (stats, bco_demos::policy::describe(&args.policy, noise))
     } else {
         (checkpoint_return(&args, threads)?, args.policy.clone())

@@ -20,7 +20,7 @@ use bco_envs::{
     Action, Env, EnvError, EnvFactory, ForeignError, PYTHON_PREFIX, PhysicalState, Registration,
     Space, Step,
 };
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -236,17 +236,19 @@ impl GymEnv {
         let values: Vec<f32> = if let Some(values) = self.float32_values(obs) {
             values
         } else if let Ok(a) = obs.cast::<PyArrayDyn<f32>>() {
+            // Memory order is C order only for a C-contiguous array (numpy's `as_slice` also
+            // takes a Fortran-ordered one); the others are read in C order, element by element.
             // SAFETY: see above; no Rust reference to the data outlives this statement.
             match unsafe { a.as_slice() } {
-                Ok(s) => s.to_vec(),
-                Err(_) => a.readonly().as_array().iter().copied().collect(),
+                Ok(s) if a.is_c_contiguous() => s.to_vec(),
+                _ => a.readonly().as_array().iter().copied().collect(),
             }
         } else if let Ok(a) = obs.cast::<PyArrayDyn<f64>>() {
             // float64 cast to float32, as Gymnasium's MuJoCo envs' observations are in bco.
             // SAFETY: as for float32.
             match unsafe { a.as_slice() } {
-                Ok(s) => s.iter().map(|&x| x as f32).collect(),
-                Err(_) => a.readonly().as_array().iter().map(|&x| x as f32).collect(),
+                Ok(s) if a.is_c_contiguous() => s.iter().map(|&x| x as f32).collect(),
+                _ => a.readonly().as_array().iter().map(|&x| x as f32).collect(),
             }
         } else {
             let py = obs.py();

@@ -44,13 +44,77 @@ pub fn evaluate(
         }
         let noise = bco_demos::policy::ActionNoise::from_options(epsilon, noise_variance)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        let s = py
-            .detach(|| {
-                bco::normalize::policy_return(env, policy, noise, episodes, seed, threads, false)
-            })
-            .map_err(to_py)?;
-        Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps))
+        let (env, policy) = (env.to_string(), policy.to_string());
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let (result, interrupt) = wait_interruptibly(py, &stop, move || {
+            // Unwinds out of the rollouts after the episodes in flight (see `PyObserver::check`).
+            let stop_after_episode = |_: &bco_demos::Episode| {
+                if flag.load(Ordering::Relaxed) {
+                    std::panic::resume_unwind(Box::new(Stopped));
+                }
+            };
+            bco::normalize::policy_return(
+                &env,
+                &policy,
+                noise,
+                episodes,
+                seed,
+                threads,
+                false,
+                &stop_after_episode,
+            )
+        })?;
+        match result {
+            Ok(Ok(s)) => Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps)),
+            _ if interrupt.is_some() => {
+                Err(interrupt.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
+            }
+            Ok(Err(e)) => Err(to_py(e)),
+            Err(payload) => Err(panic_error(payload.as_ref())),
+        }
     })
+}
+
+/// Run `work` on a worker thread while this one waits with the GIL released, waking every
+/// 100 ms to let Python run its signal handlers: Ctrl-C there sets `stop` (which `work`
+/// answers by stopping soon) and is returned beside `work`'s outcome (a panic as its payload).
+fn wait_interruptibly<T: Send + 'static>(
+    py: Python<'_>,
+    stop: &AtomicBool,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> PyResult<(std::thread::Result<T>, Option<PyErr>)> {
+    let done = Arc::new((Mutex::new(None), Condvar::new()));
+    {
+        let done = done.clone();
+        std::thread::Builder::new()
+            .name("bco-worker".into())
+            .spawn(move || {
+                let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work));
+                let (slot, signal) = &*done;
+                *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(result);
+                signal.notify_all();
+            })
+            .map_err(|e| PyValueError::new_err(format!("cannot start a thread: {e}")))?;
+    }
+    let mut interrupt: Option<PyErr> = None;
+    loop {
+        let finished = py.detach(|| {
+            let (slot, signal) = &*done;
+            let guard = slot.lock().unwrap_or_else(|p| p.into_inner());
+            let (mut guard, _) = signal
+                .wait_timeout_while(guard, Duration::from_millis(100), |r| r.is_none())
+                .unwrap_or_else(|p| p.into_inner());
+            guard.take()
+        });
+        if let Some(result) = finished {
+            return Ok((result, interrupt));
+        }
+        if let Err(e) = py.check_signals() {
+            stop.store(true, Ordering::Relaxed);
+            interrupt.get_or_insert(e);
+        }
+    }
 }
 
 /// A run directory's `config.toml` as JSON text (for `bco.Run.config`).
@@ -254,42 +318,14 @@ pub fn train(
         }
         config.validate().map_err(to_py)?;
         let stop = Arc::new(AtomicBool::new(false));
-        let done = Arc::new((Mutex::new(None), Condvar::new()));
-        {
-            let (stop, done, out) = (stop.clone(), done.clone(), out.clone());
-            std::thread::Builder::new()
-                .name("bco-train".into())
-                .spawn(move || {
-                    let mut observer = PyObserver { stop, verbose };
-                    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        bco::experiment::run(&config, &out, &mut observer).map(|_| ())
-                    }));
-                    let (slot, signal) = &*done;
-                    *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(result);
-                    signal.notify_all();
-                })
-                .map_err(|e| PyValueError::new_err(format!("cannot start a thread: {e}")))?;
-        }
-        // Wait with the GIL released, waking every 100 ms to let Python run its signal
-        // handlers: Ctrl-C raises KeyboardInterrupt there, which stops the worker.
-        let mut interrupt: Option<PyErr> = None;
-        let result = loop {
-            let finished = py.detach(|| {
-                let (slot, signal) = &*done;
-                let guard = slot.lock().unwrap_or_else(|p| p.into_inner());
-                let (mut guard, _) = signal
-                    .wait_timeout_while(guard, Duration::from_millis(100), |r| r.is_none())
-                    .unwrap_or_else(|p| p.into_inner());
-                guard.take()
-            });
-            if let Some(result) = finished {
-                break result;
-            }
-            if let Err(e) = py.check_signals() {
-                stop.store(true, Ordering::Relaxed);
-                interrupt.get_or_insert(e);
-            }
-        };
+        let (flag, run_dir) = (stop.clone(), out.clone());
+        let (result, interrupt) = wait_interruptibly(py, &stop, move || {
+            let mut observer = PyObserver {
+                stop: flag,
+                verbose,
+            };
+            bco::experiment::run(&config, &run_dir, &mut observer).map(|_| ())
+        })?;
         match result {
             Ok(Ok(())) => Ok((out, note, text)),
             Ok(Err(bco::Error::Interrupted(_))) | Err(_) if interrupt.is_some() => {

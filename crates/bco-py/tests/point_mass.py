@@ -161,6 +161,35 @@ class ConstantEnv(gym.Env):
         return self._obs.copy(), 0.0, False, False, {}
 
 
+class LayoutEnv(gym.Env):
+    """Observations of shape (2, 3), the values ``arange(6) + t`` in C order at step ``t``,
+    handed out Fortran-ordered: bco must read them in C order, as ``numpy.ravel`` does."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, dtype: Any = np.float32, render_mode: Optional[str] = None) -> None:
+        self.render_mode = render_mode
+        self.dtype = np.dtype(dtype)
+        self.observation_space = spaces.Box(-100.0, 100.0, shape=(2, 3), dtype=self.dtype)
+        self.action_space = spaces.Discrete(2)
+        self._t = 0
+
+    def _obs(self) -> np.ndarray:
+        values = np.arange(6, dtype=self.dtype).reshape(2, 3) + self._t
+        return np.asfortranarray(values)
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict] = None
+    ) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self._t = 0
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self._t += 1
+        return self._obs(), 0.0, False, False, {}
+
+
 def expert_action(obs: np.ndarray, discrete: bool = False, speed: float = SPEED) -> Any:
     """The scripted expert: straight toward the goal.
 
@@ -219,3 +248,9 @@ _register("PointMass-v0", "point_mass:PointMass", MAX_EPISODE_STEPS)
 _register("PointMassDiscrete-v0", "point_mass:PointMassDiscrete", MAX_EPISODE_STEPS)
 _register("ExplodingPointMass-v0", "point_mass:ExplodingPointMass", MAX_EPISODE_STEPS)
 _register("Constant-v0", "point_mass:ConstantEnv", 1000)
+_register("Layout-v0", "point_mass:LayoutEnv", 5)
+if "Layout64-v0" not in gym.registry:
+    gym.register(
+        id="Layout64-v0", entry_point="point_mass:LayoutEnv", max_episode_steps=5,
+        kwargs={"dtype": "float64"},
+    )

@@ -544,6 +544,18 @@ def test_the_cli_trains_an_expert_and_collects_demonstrations_on_the_users_env(t
     assert dataset.total_episodes == 4
 
 
+@pytest.mark.parametrize("env_id", ["Layout-v0", "Layout64-v0"])
+def test_observations_in_any_memory_layout_are_read_in_c_order(env_id, tmp_path):
+    """A Fortran-ordered (2, 3) observation, float32 or float64: what bco records is
+    ``numpy.ravel`` of it (C order), not its bytes in memory order."""
+    out = tmp_path / "demos"
+    _cli("demos", "collect", "--env", f"py:point_mass:{env_id}", "--expert", "random",
+         "--episodes", "1", "--seed", "0", "--out", str(out))
+    obs = np.asarray(bco.Demonstrations.load(out)[0].observations)
+    want = np.stack([np.arange(6, dtype=np.float32) + t for t in range(6)])
+    np.testing.assert_array_equal(obs.reshape(6, 6), want)
+
+
 def test_the_cli_prints_the_traceback_of_an_exception_in_the_users_env(point_mass_dataset, tmp_path):
     demos = bco.Demonstrations.from_episodes(
         "ExplodingPointMass-v0", list(point_mass_dataset.iterate_episodes())

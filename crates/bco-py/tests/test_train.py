@@ -96,6 +96,22 @@ def test_keyboard_interrupt_leaves_a_run_that_resumes_to_the_same_numbers(mounta
     assert _numbers(resumed.progress) == _numbers(whole.progress)
 
 
+def test_keyboard_interrupt_stops_a_long_evaluation_within_a_second():
+    # 10^7 random-policy episodes would take minutes; Ctrl-C after half a second.
+    timer = threading.Timer(0.5, _thread.interrupt_main)
+    timer.start()
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        bco.evaluate("CartPole-v1", "random", episodes=10_000_000, threads=1)
+        pytest.fail("the evaluation finished before the interrupt; make it longer")
+    stopped = time.monotonic() - started
+    timer.cancel()
+    assert stopped < 0.5 + 1.0, f"took {stopped:.1f} s to stop"
+    # Past the bound: refused before any episode.
+    with pytest.raises(ValueError, match="limit of 100000000"):
+        bco.evaluate("CartPole-v1", "random", episodes=10**12)
+
+
 def test_errors_are_python_exceptions(mountaincar_demos, tmp_path):
     demos = bco.Demonstrations.load(mountaincar_demos)
     with pytest.raises(ValueError, match="Nope-v0"):

@@ -109,6 +109,7 @@ pub fn constants(
         config.seed,
         threads,
         true,
+        &|_| {},
     )?;
     let (expert_return, expert) = if config.expert == "demos" {
         (demos_return, "the demonstrations' mean return".to_string())
@@ -122,6 +123,7 @@ pub fn constants(
             config.seed,
             threads,
             true,
+            &|_| {},
         )?;
         let name = policy::describe(&config.expert, noise);
         (
@@ -136,8 +138,10 @@ pub fn constants(
     Ok(normalization)
 }
 
-/// The return statistics of a named policy, from the cache (if `use_cache`) or by running it;
-/// a fresh measurement is always written to the cache.
+/// The return statistics of a named policy, from the cache (if `use_cache`) or by running it
+/// (`on_episode` hears of each episode: a progress bar, or a caller that stops the work by
+/// unwinding from it); a fresh measurement is always written to the cache.
+#[allow(clippy::too_many_arguments)]
 pub fn policy_return(
     env_id: &str,
     name: &str,
@@ -146,6 +150,7 @@ pub fn policy_return(
     seed: u64,
     threads: Option<usize>,
     use_cache: bool,
+    on_episode: &(dyn Fn(&bco_demos::Episode) + Sync),
 ) -> Result<ReturnStats, Error> {
     let spec = bco_envs::spec(env_id)?;
     // A user's env can change without its id changing: measured afresh each time.
@@ -171,7 +176,7 @@ pub fn policy_return(
         threads,
         ..RolloutConfig::new(episodes, seed)
     };
-    let stats = evaluate(|| spec.make(), &policy, &config, &|_| {})?;
+    let stats = evaluate(|| spec.make(), &policy, &config, on_episode)?;
     if let Some(path) = path.filter(|_| spec.is_builtin()) {
         cache.insert(key, stats.clone());
         // A cache that cannot be written only costs a re-measurement next time.
