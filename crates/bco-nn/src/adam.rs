@@ -86,14 +86,60 @@ fn adam_elements_avx512(
     adam_elements(param, grad, m, v, c)
 }
 
+/// [`adam_elements`] compiled for AVX2 (8 lanes, the same bits), for CPUs without AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn adam_elements_avx2(
+    param: &mut [f32],
+    grad: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    c: &Constants,
+) {
+    adam_elements(param, grad, m, v, c)
+}
+
 fn adam_loop(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F (checked on the line above).
-        unsafe { adam_elements_avx512(param, grad, m, v, c) };
-        return;
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked on the line above).
+            unsafe { adam_elements_avx512(param, grad, m, v, c) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            unsafe { adam_elements_avx2(param, grad, m, v, c) };
+            return;
+        }
     }
     adam_elements(param, grad, m, v, c)
+}
+
+/// One Adam step of PyTorch's defaults (betas 0.9 / 0.999, no weight decay) on plain slices,
+/// `time` counting from 1: the arithmetic of [`FusedAdam`]'s step, for the CPU trainer
+/// (`crate::cpu_fit`), which keeps its parameters and moments in `Vec`s.
+pub(crate) fn adam_slices(
+    param: &mut [f32],
+    grad: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    time: usize,
+    lr: f32,
+    epsilon: f32,
+) {
+    let (beta_1, beta_2) = (0.9f32, 0.999f32);
+    let bias_correction2_sqrt = (1.0 - beta_2.powi(time as i32)).sqrt();
+    let c = Constants {
+        beta_1,
+        beta_2,
+        f1: 1.0 - beta_1,
+        f2: 1.0 - beta_2,
+        combined_factor: bias_correction2_sqrt / (1.0 - beta_1.powi(time as i32)),
+        eps: epsilon * bias_correction2_sqrt,
+        lr,
+    };
+    adam_loop(param, grad, m, v, &c);
 }
 
 impl Optimizer for FusedAdam {

@@ -36,6 +36,7 @@
 //! (its seed may be process-global), so concurrent fits on several threads stay reproducible.
 
 pub mod adam;
+pub mod cpu_fit;
 mod device;
 mod error;
 pub mod helpers;

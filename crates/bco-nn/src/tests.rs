@@ -182,3 +182,72 @@ fn input_gradient_matches_finite_differences() {
         }
     }
 }
+
+/// The CPU trainer (`cpu_fit`) and burn's autodiff on the same data, split and draws: the
+/// same epochs, the same kept epoch, weights and losses equal to float rounding (the products
+/// are the same gemm calls; the loss gradient is written out instead of taken by autodiff).
+#[test]
+fn the_cpu_trainer_follows_burns_autodiff() {
+    use super::train::{NetConfig, Targets};
+    let rows = 700;
+    let mut rng = seeded_rng(5);
+    let cases = [
+        (
+            3,
+            Targets::Discrete {
+                n: 3,
+                labels: (0..rows).map(|_| rng.random_range(0..3)).collect(),
+            },
+        ),
+        (
+            4,
+            Targets::Continuous {
+                dim: 2,
+                values: (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                low: vec![-1.0; 2],
+                high: vec![1.0; 2],
+            },
+        ),
+    ];
+    for (in_dim, targets) in cases {
+        let x = random_inputs(rows, in_dim, 6);
+        let cfg = NetConfig {
+            hidden: vec![32, 16],
+            batch_size: 64,
+            max_epochs: 6,
+            ..NetConfig::default()
+        };
+        let fit = |burn: bool| {
+            Net::fit_with(
+                &x,
+                in_dim,
+                &targets,
+                &cfg,
+                None,
+                &mut seeded_rng(7),
+                &mut |_| {},
+                burn,
+            )
+            .expect("fit")
+        };
+        let (cpu, cpu_report) = fit(false);
+        let (burn, burn_report) = fit(true);
+        assert_eq!(cpu_report.epochs, burn_report.epochs);
+        assert_eq!(cpu_report.best_epoch, burn_report.best_epoch);
+        for (a, b) in cpu_report.val_losses.iter().zip(&burn_report.val_losses) {
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        for (a, b) in cpu_report
+            .train_losses
+            .iter()
+            .zip(&burn_report.train_losses)
+        {
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        for (la, lb) in cpu.layers.iter().zip(&burn.layers) {
+            for (a, b) in la.w.iter().chain(&la.b).zip(lb.w.iter().chain(&lb.b)) {
+                assert!((a - b).abs() <= 1e-4, "{a} vs {b}");
+            }
+        }
+    }
+}

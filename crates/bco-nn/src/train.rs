@@ -10,6 +10,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
+use super::cpu_fit::{CpuMlp, Loss};
 use super::mlp::{Activation, Dense, Head, Net, Standardizer};
 use super::{NnError, select_device};
 
@@ -674,6 +675,22 @@ impl Net {
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
+        Self::fit_with(inputs, in_dim, targets, cfg, init, rng, on_epoch, false)
+    }
+
+    /// [`Net::fit_observed`]; `burn_on_cpu` trains on the CPU through burn's autodiff instead
+    /// of [`crate::cpu_fit`] (the tests compare the two).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn fit_with(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+        on_epoch: &mut dyn FnMut(&EpochProgress),
+        burn_on_cpu: bool,
+    ) -> Result<(Net, FitReport), NnError> {
         let _flush = crate::FlushSubnormals::new();
         cfg.check().map_err(NnError::BadConfig)?;
         let head = targets.head()?;
@@ -717,28 +734,42 @@ impl Net {
             }
         };
 
-        let ad = device.clone().autodiff();
-        let mut model = BurnMlp::from_dense(&layers, &ad);
-        let mut optim = super::adam::FusedAdam::module_optimizer(1e-8);
-
-        // The validation set, uploaded once to the plain (no-autodiff) device.
-        let val_chunks: Vec<(Tensor<2>, Tensor<2>)> = val_idx
-            .chunks(VAL_CHUNK)
-            .map(|c| {
-                (
-                    gather(&x, in_dim, c, &device),
-                    gather(&y, out_dim, c, &device),
-                )
-            })
-            .collect();
-        let val_loss = |model: &BurnMlp| -> Result<f64, NnError> {
-            let model = model.valid();
-            let mut total = 0f64;
-            for (vx, vy) in &val_chunks {
-                let s = read(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
-                total += s.first().copied().unwrap_or(f32::NAN) as f64;
+        let mut trainer = if device == Device::flex() && !burn_on_cpu {
+            // The plain-Rust step (crate::cpu_fit): labels go in as one float per sample.
+            let (loss, y) = match targets {
+                Targets::Discrete { labels, .. } => (
+                    Loss::CrossEntropy,
+                    labels.iter().map(|&l| l as f32).collect(),
+                ),
+                Targets::Continuous { .. } => (Loss::Mse, y),
+            };
+            let rows = cfg.batch_size.max(n_val.min(VAL_CHUNK));
+            Trainer::Cpu {
+                mlp: CpuMlp::new(&layers, loss, rows, 1e-8),
+                y,
             }
-            Ok(total / n_val as f64)
+        } else {
+            let ad = device.clone().autodiff();
+            // The validation set, uploaded once to the plain (no-autodiff) device.
+            let val_chunks: Vec<(Tensor<2>, Tensor<2>)> = val_idx
+                .chunks(VAL_CHUNK)
+                .map(|c| {
+                    (
+                        gather(&x, in_dim, c, &device),
+                        gather(&y, out_dim, c, &device),
+                    )
+                })
+                .collect();
+            Trainer::Burn {
+                model: BurnMlp::from_dense(&layers, &ad),
+                optim: super::adam::FusedAdam::module_optimizer(1e-8),
+                ad,
+                val_chunks,
+                y,
+            }
+        };
+        let val_loss = |trainer: &mut Trainer| -> Result<f64, NnError> {
+            Ok(trainer.val_loss_sum(&x, val_idx, discrete)? / n_val as f64)
         };
 
         let validating = n_val > 0;
@@ -755,7 +786,7 @@ impl Net {
         };
         let mut best_layers = layers;
         if validating {
-            let v = val_loss(&model)?;
+            let v = val_loss(&mut trainer)?;
             report.val_losses.push(v);
             report.best_val_loss = Some(v);
         }
@@ -765,26 +796,15 @@ impl Net {
         let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
         for epoch in 1..=cfg.max_epochs {
             train_idx.shuffle(rng);
-            let mut acc: Option<Tensor<1>> = None;
-            for batch in train_idx.chunks(cfg.batch_size) {
-                let xb = gather(&x, in_dim, batch, &ad);
-                let yb = gather(&y, out_dim, batch, &ad);
-                let sum = loss_sum(model.forward(xb), yb, discrete);
-                let loss = sum.clone().div_scalar(batch.len() as f32);
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                model = optim.step(cfg.learning_rate, model, grads);
-                let sum = sum.detach();
-                acc = Some(match acc {
-                    Some(a) => a + sum,
-                    None => sum,
-                });
-            }
-            let train_loss = match acc {
-                Some(a) => {
-                    read(a)?.first().copied().unwrap_or(f32::NAN) as f64 / train_idx.len() as f64
-                }
-                None => f64::NAN,
-            };
+            let train_loss = trainer.epoch(
+                &x,
+                in_dim,
+                out_dim,
+                &train_idx,
+                cfg.batch_size,
+                cfg.learning_rate,
+                discrete,
+            )? / train_idx.len() as f64;
             report.train_losses.push(train_loss);
             report.final_train_loss = Some(train_loss);
             report.epochs = epoch;
@@ -798,7 +818,7 @@ impl Net {
                 });
                 continue;
             }
-            let v = val_loss(&model)?;
+            let v = val_loss(&mut trainer)?;
             on_epoch(&EpochProgress {
                 epoch,
                 max_epochs: cfg.max_epochs,
@@ -809,7 +829,7 @@ impl Net {
             if report.best_val_loss.is_none_or(|b| v < b) {
                 report.best_val_loss = Some(v);
                 report.best_epoch = epoch;
-                best_layers = model.to_dense()?;
+                best_layers = trainer.to_dense()?;
             }
             if v < anchor - cfg.min_delta {
                 anchor = v;
@@ -825,7 +845,7 @@ impl Net {
         if !validating {
             report.best_epoch = report.epochs;
             if report.epochs > 0 {
-                best_layers = model.to_dense()?;
+                best_layers = trainer.to_dense()?;
             }
         }
         tracing::debug!(
@@ -841,6 +861,104 @@ impl Net {
             activation: Activation::Relu,
         };
         Ok((net, report))
+    }
+}
+
+/// The training step of [`Net::fit`]: plain Rust on the CPU ([`crate::cpu_fit`]), burn's
+/// autodiff on other devices.
+enum Trainer {
+    Cpu {
+        mlp: CpuMlp,
+        /// Class labels as floats, or the regression targets' rows.
+        y: Vec<f32>,
+    },
+    Burn {
+        model: BurnMlp,
+        optim: burn::optim::ModuleOptimizer,
+        ad: Device,
+        val_chunks: Vec<(Tensor<2>, Tensor<2>)>,
+        /// The targets as float rows (one-hot for labels).
+        y: Vec<f32>,
+    },
+}
+
+impl Trainer {
+    /// One epoch of Adam over the minibatches of `train_idx` (in that order); the summed
+    /// training loss.
+    #[allow(clippy::too_many_arguments)]
+    fn epoch(
+        &mut self,
+        x: &[f32],
+        in_dim: usize,
+        out_dim: usize,
+        train_idx: &[usize],
+        batch_size: usize,
+        lr: f64,
+        discrete: bool,
+    ) -> Result<f64, NnError> {
+        match self {
+            Trainer::Cpu { mlp, y } => Ok(train_idx
+                .chunks(batch_size)
+                .map(|batch| mlp.step(x, y, batch, lr as f32))
+                .sum()),
+            Trainer::Burn {
+                model,
+                optim,
+                ad,
+                y,
+                ..
+            } => {
+                let mut acc: Option<Tensor<1>> = None;
+                for batch in train_idx.chunks(batch_size) {
+                    let xb = gather(x, in_dim, batch, ad);
+                    let yb = gather(y, out_dim, batch, ad);
+                    let sum = loss_sum(model.forward(xb), yb, discrete);
+                    let loss = sum.clone().div_scalar(batch.len() as f32);
+                    let grads = GradientsParams::from_grads(loss.backward(), &*model);
+                    let taken = std::mem::replace(model, BurnMlp::empty());
+                    *model = optim.step(lr, taken, grads);
+                    let sum = sum.detach();
+                    acc = Some(match acc {
+                        Some(a) => a + sum,
+                        None => sum,
+                    });
+                }
+                Ok(match acc {
+                    Some(a) => read(a)?.first().copied().unwrap_or(f32::NAN) as f64,
+                    None => f64::NAN,
+                })
+            }
+        }
+    }
+
+    /// The summed loss over the validation rows `val_idx`.
+    fn val_loss_sum(
+        &mut self,
+        x: &[f32],
+        val_idx: &[usize],
+        discrete: bool,
+    ) -> Result<f64, NnError> {
+        match self {
+            Trainer::Cpu { mlp, y } => Ok(mlp.loss_sum(x, y, val_idx)),
+            Trainer::Burn {
+                model, val_chunks, ..
+            } => {
+                let model = model.valid();
+                let mut total = 0f64;
+                for (vx, vy) in val_chunks.iter() {
+                    let s = read(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
+                    total += s.first().copied().unwrap_or(f32::NAN) as f64;
+                }
+                Ok(total)
+            }
+        }
+    }
+
+    fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+        match self {
+            Trainer::Cpu { mlp, .. } => Ok(mlp.to_dense()),
+            Trainer::Burn { model, .. } => model.to_dense(),
+        }
     }
 }
 

@@ -1,0 +1,273 @@
+//! How close an Adam step is to the limit its matrix products set (issue 19).
+//!
+//! For each of the paper's MLPs at batch 128 (2-300-200-3, MountainCar's policy; 4-300-200-3,
+//! its inverse dynamics model; 54-300-200-8, an Ant-sized inverse model) this times, on one
+//! thread:
+//!
+//! * every matrix product of one training step, alone (the same shapes and the same
+//!   transposed views as the backward pass: `x W`, `x^T g`, `g W^T`; the first layer's input
+//!   gradient is not computed, its input needs none), through the gemm crate on buffers made
+//!   once (`bco_nn::cpu_fit::matmul`) and, for comparison, through burn-flex's `matmul` (which
+//!   also allocates its output). The sum of the first is the time of a step that did nothing
+//!   but its products: the **gemm-bound limit** in steps per second, and the step's
+//!   multiply-adds over it the gemm rate for these shapes;
+//! * Adam steps per second of [`Net::fit`] (5 epochs of 20 minibatches of 128, no validation
+//!   split: the work `benches/nn.rs` measures, set-up included), and its share of the limit
+//!   (goal: 70%).
+//!
+//! `cargo bench -p bco-nn --bench gemm_bound` (`-- --quick` for fewer repetitions). Timings are
+//! medians of repeated rounds; the machine's noise shows as the spread printed with them.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use bco_envs::seeded_rng;
+use bco_nn::{Device, Net, NetConfig, Targets};
+use burn::tensor::{Tensor, TensorData};
+use rand::Rng;
+
+const BATCH: usize = 128;
+/// Minibatches per epoch, and epochs per timed fit.
+const STEPS: usize = 20;
+const EPOCHS: usize = 5;
+
+/// `(median, low, high)` seconds per call of `f` over `rounds` rounds of `calls` calls.
+fn time(rounds: usize, calls: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
+    for _ in 0..calls.min(50) {
+        f();
+    }
+    let mut t: Vec<f64> = (0..rounds)
+        .map(|_| {
+            let start = Instant::now();
+            for _ in 0..calls {
+                f();
+            }
+            start.elapsed().as_secs_f64() / calls as f64
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    (t[t.len() / 2], t[0], t[t.len() - 1])
+}
+
+fn random(rows: usize, cols: usize, rng: &mut bco_envs::EnvRng, device: &Device) -> Tensor<2> {
+    let v: Vec<f32> = (0..rows * cols)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+/// One matrix product of a training step: `[m, k] x [k, n]`, each side optionally the
+/// transposed view of a stored `[k, m]` / `[n, k]` matrix, as the backward pass takes them.
+struct Product {
+    what: String,
+    m: usize,
+    k: usize,
+    n: usize,
+    lhs_transposed: bool,
+    rhs_transposed: bool,
+}
+
+/// The products of one step of an MLP with layer widths `dims` at batch `b`.
+fn products(dims: &[usize], b: usize) -> Vec<Product> {
+    let mut p = Vec::new();
+    for (l, w) in dims.windows(2).enumerate() {
+        let (i, o) = (w[0], w[1]);
+        p.push(Product {
+            what: format!("forward {l}: x W"),
+            m: b,
+            k: i,
+            n: o,
+            lhs_transposed: false,
+            rhs_transposed: false,
+        });
+        p.push(Product {
+            what: format!("backward {l}: x^T g"),
+            m: i,
+            k: b,
+            n: o,
+            lhs_transposed: true,
+            rhs_transposed: false,
+        });
+        if l > 0 {
+            p.push(Product {
+                what: format!("backward {l}: g W^T"),
+                m: b,
+                k: o,
+                n: i,
+                lhs_transposed: false,
+                rhs_transposed: true,
+            });
+        }
+    }
+    p
+}
+
+struct Case {
+    name: &'static str,
+    in_dim: usize,
+    out_dim: usize,
+    targets: Targets,
+    inputs: Vec<f32>,
+}
+
+fn cases() -> Vec<Case> {
+    let mut rng = seeded_rng(0);
+    let n = BATCH * STEPS;
+    let mut inputs =
+        |d: usize| -> Vec<f32> { (0..n * d).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let (x2, x4, x54) = (inputs(2), inputs(4), inputs(54));
+    let mut rng = seeded_rng(1);
+    let mut labels = |n_classes: usize| Targets::Discrete {
+        n: n_classes,
+        labels: (0..n).map(|_| rng.random_range(0..n_classes)).collect(),
+    };
+    let (l2, l4) = (labels(3), labels(3));
+    let mut rng = seeded_rng(2);
+    vec![
+        Case {
+            name: "2-300-200-3",
+            in_dim: 2,
+            out_dim: 3,
+            targets: l2,
+            inputs: x2,
+        },
+        Case {
+            name: "4-300-200-3",
+            in_dim: 4,
+            out_dim: 3,
+            targets: l4,
+            inputs: x4,
+        },
+        Case {
+            name: "54-300-200-8",
+            in_dim: 54,
+            out_dim: 8,
+            targets: Targets::Continuous {
+                dim: 8,
+                values: (0..n * 8).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                low: vec![-1.0; 8],
+                high: vec![1.0; 8],
+            },
+            inputs: x54,
+        },
+    ]
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let (rounds, scale) = if quick { (5, 1) } else { (15, 4) };
+    // One thread: burn-flex hands products above 192^3 multiply-adds to rayon's pool.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("a one-thread pool");
+    pool.install(|| run(rounds, scale));
+}
+
+fn run(rounds: usize, scale: usize) {
+    let device = Device::flex();
+    let mut rng = seeded_rng(3);
+    let cfg = NetConfig {
+        batch_size: BATCH,
+        validation_fraction: 0.0,
+        max_epochs: EPOCHS,
+        ..NetConfig::default()
+    };
+    println!(
+        "| net | multiply-adds per step | gemm time per step (us) | gemm rate (G multiply-adds/s) \
+         | gemm-bound limit (steps/s) | the same through burn's matmul (steps/s) \
+         | Adam steps/s (range) | share of the limit |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    let mut detail = Vec::new();
+    for case in cases() {
+        let dims = [case.in_dim, 300, 200, case.out_dim];
+        let mut total_macs = 0usize;
+        let mut total_time = 0f64;
+        let mut total_raw = 0f64;
+        for p in products(&dims, BATCH) {
+            let lhs = if p.lhs_transposed {
+                random(p.k, p.m, &mut rng, &device).swap_dims(0, 1)
+            } else {
+                random(p.m, p.k, &mut rng, &device)
+            };
+            let rhs = if p.rhs_transposed {
+                random(p.n, p.k, &mut rng, &device).swap_dims(0, 1)
+            } else {
+                random(p.k, p.n, &mut rng, &device)
+            };
+            // The same product through bco_nn::cpu_fit::matmul (gemm on buffers allocated once,
+            // what the CPU trainer calls): strides of the stored matrices.
+            let stored =
+                |rows: usize, cols: usize, transposed: bool, rng: &mut bco_envs::EnvRng| {
+                    let v: Vec<f32> = (0..rows * cols)
+                        .map(|_| rng.random_range(-1.0..1.0))
+                        .collect();
+                    let strides = if transposed { (1, rows) } else { (cols, 1) };
+                    (v, strides)
+                };
+            let (a, a_st) = stored(p.m, p.k, p.lhs_transposed, &mut rng);
+            let (b, b_st) = stored(p.k, p.n, p.rhs_transposed, &mut rng);
+            let mut out = vec![0f32; p.m * p.n];
+            let macs = p.m * p.k * p.n;
+            // About 5 ms of products per round whatever the size.
+            let calls = (scale * 1_000_000_000 / 200 / macs.max(1)).clamp(20, 20_000);
+            let (t, lo, hi) = time(rounds, calls, || {
+                black_box(lhs.clone().matmul(rhs.clone()));
+            });
+            let calls_raw = calls;
+            let (t_raw, _, _) = time(rounds, calls_raw, || {
+                bco_nn::cpu_fit::matmul(&mut out, (p.m, p.k, p.n), &a, a_st, &b, b_st);
+                black_box(&out);
+            });
+            total_macs += macs;
+            total_time += t;
+            total_raw += t_raw;
+            detail.push(format!(
+                "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: burn {:>7.2} us ({:.2}-{:.2}), {:>5.1} G/s; gemm {:>7.2} us, {:>5.1} G/s",
+                case.name,
+                p.what,
+                p.m,
+                p.k,
+                p.k,
+                p.n,
+                t * 1e6,
+                lo * 1e6,
+                hi * 1e6,
+                macs as f64 / t / 1e9,
+                t_raw * 1e6,
+                macs as f64 / t_raw / 1e9
+            ));
+        }
+        let (t, lo, hi) = time(rounds, scale, || {
+            let fit = Net::fit(
+                &case.inputs,
+                case.in_dim,
+                &case.targets,
+                &cfg,
+                None,
+                &mut seeded_rng(0),
+            );
+            black_box(fit.expect("fit"));
+        });
+        let steps = |t: f64| (STEPS * EPOCHS) as f64 / t;
+        let limit = 1.0 / total_raw;
+        println!(
+            "| {} | {:.1} M | {:.0} | {:.1} | {:.0} | {:.0} | {:.0} ({:.0}-{:.0}) | {:.0}% |",
+            case.name,
+            total_macs as f64 / 1e6,
+            total_raw * 1e6,
+            total_macs as f64 / total_raw / 1e9,
+            limit,
+            1.0 / total_time,
+            steps(t),
+            steps(hi),
+            steps(lo),
+            100.0 * steps(t) / limit
+        );
+    }
+    println!();
+    for d in detail {
+        println!("{d}");
+    }
+}
