@@ -15,8 +15,10 @@
 //!   split: the work `benches/nn.rs` measures, set-up included), and its share of the limit
 //!   (goal: 70%).
 //!
-//! `cargo bench -p bco-nn --bench gemm_bound` (`-- --quick` for fewer repetitions). Timings are
-//! medians of repeated rounds; the machine's noise shows as the spread printed with them.
+//! `cargo bench -p bco-nn --bench gemm_bound` (`-- --quick` for fewer repetitions). Each round
+//! times every product, then the fit, so that both meet the same load on a shared machine; the
+//! share of the limit is the median over the rounds of (products' time / fit's time per step),
+//! the other columns medians over the rounds.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -176,95 +178,140 @@ fn run(rounds: usize, scale: usize) {
     println!(
         "| net | multiply-adds per step | gemm time per step (us) | gemm rate (G multiply-adds/s) \
          | gemm-bound limit (steps/s) | the same through burn's matmul (steps/s) \
-         | Adam steps/s (range) | share of the limit |"
+         | Adam steps/s | share of the limit (per round: range) |"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut detail = Vec::new();
     for case in cases() {
         let dims = [case.in_dim, 300, 200, case.out_dim];
-        let mut total_macs = 0usize;
-        let mut total_time = 0f64;
-        let mut total_raw = 0f64;
-        for p in products(&dims, BATCH) {
-            let lhs = if p.lhs_transposed {
-                random(p.k, p.m, &mut rng, &device).swap_dims(0, 1)
-            } else {
-                random(p.m, p.k, &mut rng, &device)
-            };
-            let rhs = if p.rhs_transposed {
-                random(p.n, p.k, &mut rng, &device).swap_dims(0, 1)
-            } else {
-                random(p.k, p.n, &mut rng, &device)
-            };
-            // The same product through bco_nn::cpu_fit::matmul (gemm on buffers allocated once,
-            // what the CPU trainer calls): strides of the stored matrices.
-            let stored =
-                |rows: usize, cols: usize, transposed: bool, rng: &mut bco_envs::EnvRng| {
+        // Each product's operands, for burn's matmul and for the raw gemm.
+        struct Operands {
+            p: Product,
+            lhs: Tensor<2>,
+            rhs: Tensor<2>,
+            a: (Vec<f32>, (usize, usize)),
+            b: (Vec<f32>, (usize, usize)),
+            out: Vec<f32>,
+            calls: usize,
+        }
+        let mut ops: Vec<Operands> = products(&dims, BATCH)
+            .into_iter()
+            .map(|p| {
+                let lhs = if p.lhs_transposed {
+                    random(p.k, p.m, &mut rng, &device).swap_dims(0, 1)
+                } else {
+                    random(p.m, p.k, &mut rng, &device)
+                };
+                let rhs = if p.rhs_transposed {
+                    random(p.n, p.k, &mut rng, &device).swap_dims(0, 1)
+                } else {
+                    random(p.k, p.n, &mut rng, &device)
+                };
+                // The same product through bco_nn::cpu_fit::matmul (gemm on buffers made once,
+                // what the CPU trainer calls), with the strides of the stored matrices.
+                let mut stored = |rows: usize, cols: usize, transposed: bool| {
                     let v: Vec<f32> = (0..rows * cols)
                         .map(|_| rng.random_range(-1.0..1.0))
                         .collect();
-                    let strides = if transposed { (1, rows) } else { (cols, 1) };
-                    (v, strides)
+                    (v, if transposed { (1, rows) } else { (cols, 1) })
                 };
-            let (a, a_st) = stored(p.m, p.k, p.lhs_transposed, &mut rng);
-            let (b, b_st) = stored(p.k, p.n, p.rhs_transposed, &mut rng);
-            let mut out = vec![0f32; p.m * p.n];
-            let macs = p.m * p.k * p.n;
-            // About 5 ms of products per round whatever the size.
-            let calls = (scale * 1_000_000_000 / 200 / macs.max(1)).clamp(20, 20_000);
-            let (t, lo, hi) = time(rounds, calls, || {
-                black_box(lhs.clone().matmul(rhs.clone()));
+                let a = stored(p.m, p.k, p.lhs_transposed);
+                let b = stored(p.k, p.n, p.rhs_transposed);
+                // About 5 ms of products per round whatever the size.
+                let calls = (scale * 1_000_000_000 / 200 / (p.m * p.k * p.n)).clamp(20, 20_000);
+                Operands {
+                    out: vec![0f32; p.m * p.n],
+                    p,
+                    lhs,
+                    rhs,
+                    a,
+                    b,
+                    calls,
+                }
+            })
+            .collect();
+        let macs: usize = ops.iter().map(|o| o.p.m * o.p.k * o.p.n).sum();
+        // Rounds alternate the products and the fits, so that both meet the same load.
+        let mut raw_rounds = Vec::new();
+        let mut burn_rounds = Vec::new();
+        let mut fit_rounds = Vec::new();
+        let mut per_product = vec![Vec::new(); ops.len()];
+        for _ in 0..rounds {
+            let (mut raw, mut burn) = (0f64, 0f64);
+            for (o, times) in ops.iter_mut().zip(&mut per_product) {
+                let (t, _, _) = time(1, o.calls, || {
+                    bco_nn::cpu_fit::matmul(
+                        &mut o.out,
+                        (o.p.m, o.p.k, o.p.n),
+                        &o.a.0,
+                        o.a.1,
+                        &o.b.0,
+                        o.b.1,
+                    );
+                    black_box(&o.out);
+                });
+                let (tb, _, _) = time(1, o.calls, || {
+                    black_box(o.lhs.clone().matmul(o.rhs.clone()));
+                });
+                raw += t;
+                burn += tb;
+                times.push((t, tb));
+            }
+            let (t, _, _) = time(1, scale, || {
+                let fit = Net::fit(
+                    &case.inputs,
+                    case.in_dim,
+                    &case.targets,
+                    &cfg,
+                    None,
+                    &mut seeded_rng(0),
+                );
+                black_box(fit.expect("fit"));
             });
-            let calls_raw = calls;
-            let (t_raw, _, _) = time(rounds, calls_raw, || {
-                bco_nn::cpu_fit::matmul(&mut out, (p.m, p.k, p.n), &a, a_st, &b, b_st);
-                black_box(&out);
-            });
-            total_macs += macs;
-            total_time += t;
-            total_raw += t_raw;
+            raw_rounds.push(raw);
+            burn_rounds.push(burn);
+            fit_rounds.push(t / (STEPS * EPOCHS) as f64);
+        }
+        let median = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let shares: Vec<f64> = raw_rounds
+            .iter()
+            .zip(&fit_rounds)
+            .map(|(g, f)| g / f)
+            .collect();
+        let (raw, burn, step) = (
+            median(&raw_rounds),
+            median(&burn_rounds),
+            median(&fit_rounds),
+        );
+        let mut sorted = shares.clone();
+        sorted.sort_by(f64::total_cmp);
+        println!(
+            "| {} | {:.1} M | {:.0} | {:.1} | {:.0} | {:.0} | {:.0} | {:.0}% ({:.0}-{:.0}%) |",
+            case.name,
+            macs as f64 / 1e6,
+            raw * 1e6,
+            macs as f64 / raw / 1e9,
+            1.0 / raw,
+            1.0 / burn,
+            1.0 / step,
+            100.0 * median(&shares),
+            100.0 * sorted[0],
+            100.0 * sorted[sorted.len() - 1],
+        );
+        for (o, times) in ops.iter().zip(&per_product) {
+            let raw: Vec<f64> = times.iter().map(|t| t.0).collect();
+            let burn: Vec<f64> = times.iter().map(|t| t.1).collect();
+            let (t, tb) = (median(&raw), median(&burn));
+            let m = (o.p.m * o.p.k * o.p.n) as f64;
             detail.push(format!(
-                "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: burn {:>7.2} us ({:.2}-{:.2}), {:>5.1} G/s; gemm {:>7.2} us, {:>5.1} G/s",
-                case.name,
-                p.what,
-                p.m,
-                p.k,
-                p.k,
-                p.n,
-                t * 1e6,
-                lo * 1e6,
-                hi * 1e6,
-                macs as f64 / t / 1e9,
-                t_raw * 1e6,
-                macs as f64 / t_raw / 1e9
+                "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: gemm {:>7.2} us, {:>5.1} G/s; burn's matmul {:>7.2} us, {:>5.1} G/s",
+                case.name, o.p.what, o.p.m, o.p.k, o.p.k, o.p.n, t * 1e6, m / t / 1e9, tb * 1e6, m / tb / 1e9
             ));
         }
-        let (t, lo, hi) = time(rounds, scale, || {
-            let fit = Net::fit(
-                &case.inputs,
-                case.in_dim,
-                &case.targets,
-                &cfg,
-                None,
-                &mut seeded_rng(0),
-            );
-            black_box(fit.expect("fit"));
-        });
-        let steps = |t: f64| (STEPS * EPOCHS) as f64 / t;
-        let limit = 1.0 / total_raw;
-        println!(
-            "| {} | {:.1} M | {:.0} | {:.1} | {:.0} | {:.0} | {:.0} ({:.0}-{:.0}) | {:.0}% |",
-            case.name,
-            total_macs as f64 / 1e6,
-            total_raw * 1e6,
-            total_macs as f64 / total_raw / 1e9,
-            limit,
-            1.0 / total_time,
-            steps(t),
-            steps(hi),
-            steps(lo),
-            100.0 * steps(t) / limit
-        );
     }
     println!();
     for d in detail {
