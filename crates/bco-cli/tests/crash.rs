@@ -217,23 +217,26 @@ fn snapshot(root: &Path) -> BTreeMap<String, Content> {
     out
 }
 
+/// `args` with its `OUT` replaced by `out`.
+fn with_out(args: &[&str], out: &Path) -> Vec<String> {
+    args.iter()
+        .map(|a| {
+            if *a == "OUT" {
+                out.display().to_string()
+            } else {
+                a.to_string()
+            }
+        })
+        .collect()
+}
+
 /// Kill `args` (whose `--out` is `OUT`) at each of its write points in turn; each time, run
 /// it again to the end and compare the run directory with the uninterrupted one. `before`
 /// prepares a fresh `OUT` (for `demos collect --force`: a good dataset to replace).
 fn crash_at_every_point(name: &str, args: &[&str], before: &dyn Fn(&Path, &Path)) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cache = tmp.path().join("cache");
-    let args_for = |out: &Path| -> Vec<String> {
-        args.iter()
-            .map(|a| {
-                if *a == "OUT" {
-                    out.display().to_string()
-                } else {
-                    a.to_string()
-                }
-            })
-            .collect()
-    };
+    let args_for = |out: &Path| with_out(args, out);
     // Warm the cache, then count the points of a whole run and keep it as the reference.
     let warm = tmp.path().join("warm");
     before(&warm, &cache);
@@ -323,17 +326,7 @@ fn damage_every_file_after_a_commit(name: &str, args: &[&str], commit: &str, per
     use rand::{Rng, SeedableRng};
     let tmp = tempfile::tempdir().expect("tempdir");
     let cache = tmp.path().join("cache");
-    let args_for = |out: &Path| -> Vec<String> {
-        args.iter()
-            .map(|a| {
-                if *a == "OUT" {
-                    out.display().to_string()
-                } else {
-                    a.to_string()
-                }
-            })
-            .collect()
-    };
+    let args_for = |out: &Path| with_out(args, out);
     let warm = tmp.path().join("warm");
     ok(&bco(&args_for(&warm), &cache, None), "warm-up");
     let reference = tmp.path().join("reference");
