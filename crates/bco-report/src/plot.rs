@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::{Group, ReportError};
@@ -49,6 +51,12 @@ fn plot_error(e: impl std::fmt::Display) -> ReportError {
 
 /// Draws `groups` into an SVG file at `path` (written atomically). An experiment with a single
 /// iteration (BC) is a dashed horizontal line at its level, as the paper draws its baselines.
+///
+/// Against environment steps the x axis is logarithmic, as the paper's figure 2 (right) and
+/// sample-efficiency plots in the field draw it: the learners' budgets span 10^4 (BCO\*) to
+/// 10^6 (GAIL) interactions. A point at zero steps (BCO\*'s iteration 0, from the labeled
+/// demonstrations alone) has no place on that axis and is left out of the lines; it stays
+/// in the table and the CSV.
 pub fn plot_svg(
     groups: &[Group],
     x_axis: XAxis,
@@ -58,115 +66,169 @@ pub fn plot_svg(
     if groups.is_empty() {
         return Err(ReportError::NoRuns);
     }
-    let x_of = |p: &crate::Point| match x_axis {
-        XAxis::Iteration => p.iteration as f64,
-        XAxis::EnvSteps => p.env_steps_mean,
-    };
     let all = groups.iter().flat_map(|g| &g.points);
-    let x_max = all.clone().map(x_of).fold(1.0, f64::max) * 1.02;
     let y_lo = all
         .clone()
         .map(|p| p.normalized_mean - p.normalized_std)
         .fold(0.0, f64::min);
     let y_hi = all
+        .clone()
         .map(|p| p.normalized_mean + p.normalized_std)
         .fold(1.0, f64::max);
     let pad = 0.05 * (y_hi - y_lo);
-    let (x_desc, y_desc) = (
-        match x_axis {
-            XAxis::Iteration => "iteration",
-            XAxis::EnvSteps => "environment steps",
-        },
-        "normalized reward (0 = random, 1 = expert)",
-    );
+    let y_range = (y_lo - pad)..(y_hi + pad);
 
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut builder = ChartBuilder::on(&root);
+        builder
             .caption(title, ("sans-serif", 22))
             .margin(16)
             .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0f64..x_max, (y_lo - pad)..(y_hi + pad))
-            .map_err(plot_error)?;
-        // Whole iterations; steps as 15k, 1.2M.
-        let x_labels = match x_axis {
-            XAxis::Iteration => (x_max as usize + 1).clamp(2, 12),
-            XAxis::EnvSteps => 8,
-        };
-        let x_format = |x: &f64| match x_axis {
-            XAxis::Iteration => format!("{x:.0}"),
-            XAxis::EnvSteps if *x >= 1e6 => format!("{:.1}M", x / 1e6),
-            XAxis::EnvSteps if *x >= 1e3 => format!("{:.0}k", x / 1e3),
-            XAxis::EnvSteps => format!("{x:.0}"),
-        };
-        chart
-            .configure_mesh()
-            .x_labels(x_labels)
-            .x_label_formatter(&x_format)
-            .x_desc(x_desc)
-            .y_desc(y_desc)
-            .draw()
-            .map_err(plot_error)?;
-        for (i, g) in groups.iter().enumerate() {
-            let (r, g_, b) = TAB10[i % TAB10.len()];
-            let color = RGBColor(r, g_, b).to_rgba();
-            let seeds = match g.runs.len() {
-                1 => "1 seed".to_string(),
-                n => format!("{n} seeds"),
-            };
-            let label = format!("{} ({seeds})", g.label);
-            let legend = move |(x, y): (i32, i32)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            };
-            if let [only] = g.points.as_slice() {
-                let level = only.normalized_mean;
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        vec![(0.0, level), (x_max, level)],
-                        8,
-                        5,
-                        color.stroke_width(2),
-                    ))
-                    .map_err(plot_error)?
-                    .label(label)
-                    .legend(legend);
-                continue;
+            .y_label_area_size(60);
+        match x_axis {
+            XAxis::Iteration => {
+                let x_max = all.map(|p| p.iteration as f64).fold(1.0, f64::max) * 1.02;
+                let chart = builder
+                    .build_cartesian_2d(0f64..x_max, y_range)
+                    .map_err(plot_error)?;
+                // Whole iterations.
+                let labels = (x_max as usize + 1).clamp(2, 12);
+                draw(
+                    chart,
+                    groups,
+                    |p| Some(p.iteration as f64),
+                    (0.0, x_max),
+                    labels,
+                    "iteration",
+                    |x| format!("{x:.0}"),
+                )?;
             }
-            let line: Vec<(f64, f64)> = g
-                .points
-                .iter()
-                .map(|p| (x_of(p), p.normalized_mean))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(line, color.stroke_width(2)))
-                .map_err(plot_error)?
-                .label(label)
-                .legend(legend);
-            chart
-                .draw_series(g.points.iter().map(|p| {
-                    ErrorBar::new_vertical(
-                        x_of(p),
-                        p.normalized_mean - p.normalized_std,
-                        p.normalized_mean,
-                        p.normalized_mean + p.normalized_std,
-                        color.filled(),
-                        8,
+            XAxis::EnvSteps => {
+                let steps = all.map(|p| p.env_steps_mean).filter(|x| *x > 0.0);
+                let (lo, hi) =
+                    steps.fold((f64::INFINITY, 0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+                // Whole decades around the data (1 to 10 when no run has interacted).
+                let (lo, hi) = if hi > 0.0 {
+                    (
+                        10f64.powf(lo.log10().floor()),
+                        10f64.powf((hi * 1.02).log10().ceil()),
                     )
-                }))
-                .map_err(plot_error)?;
+                } else {
+                    (1.0, 10.0)
+                };
+                let chart = builder
+                    .build_cartesian_2d((lo..hi).log_scale(), y_range)
+                    .map_err(plot_error)?;
+                let x_of = |p: &crate::Point| Some(p.env_steps_mean).filter(|x| *x > 0.0);
+                // Steps as 15k, 1.2M.
+                draw(
+                    chart,
+                    groups,
+                    x_of,
+                    (lo, hi),
+                    8,
+                    "environment steps (log scale)",
+                    |x| {
+                        if x >= 1e6 {
+                            format!("{:.1}M", x / 1e6)
+                        } else if x >= 1e3 {
+                            format!("{:.0}k", x / 1e3)
+                        } else {
+                            format!("{x:.0}")
+                        }
+                    },
+                )?;
+            }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     bco_demos::atomic::write_bytes(path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// The mesh, the lines with their error bars and the legend, on either x axis. `x_of` places a
+/// point, or leaves it out (`None`); `x_span` is the axis' range, over which a single-point
+/// experiment's dashed level runs.
+fn draw<'a, 'svg: 'a, X>(
+    mut chart: ChartContext<'a, SVGBackend<'svg>, Cartesian2d<X, RangedCoordf64>>,
+    groups: &[Group],
+    x_of: impl Fn(&crate::Point) -> Option<f64>,
+    x_span: (f64, f64),
+    x_labels: usize,
+    x_desc: &str,
+    x_format: impl Fn(f64) -> String,
+) -> Result<(), ReportError>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_labels(x_labels)
+        .x_label_formatter(&|x: &f64| x_format(*x))
+        .x_desc(x_desc)
+        .y_desc("normalized reward (0 = random, 1 = expert)")
+        .draw()
+        .map_err(plot_error)?;
+    for (i, g) in groups.iter().enumerate() {
+        let (r, g_, b) = TAB10[i % TAB10.len()];
+        let color = RGBColor(r, g_, b).to_rgba();
+        let seeds = match g.runs.len() {
+            1 => "1 seed".to_string(),
+            n => format!("{n} seeds"),
+        };
+        let label = format!("{} ({seeds})", g.label);
+        let legend = move |(x, y): (i32, i32)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+        };
+        if let [only] = g.points.as_slice() {
+            let level = only.normalized_mean;
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x_span.0, level), (x_span.1, level)],
+                    8,
+                    5,
+                    color.stroke_width(2),
+                ))
+                .map_err(plot_error)?
+                .label(label)
+                .legend(legend);
+            continue;
+        }
+        let placed: Vec<(f64, &crate::Point)> = g
+            .points
+            .iter()
+            .filter_map(|p| x_of(p).map(|x| (x, p)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                placed.iter().map(|(x, p)| (*x, p.normalized_mean)),
+                color.stroke_width(2),
+            ))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(legend);
+        chart
+            .draw_series(placed.iter().map(|(x, p)| {
+                ErrorBar::new_vertical(
+                    *x,
+                    p.normalized_mean - p.normalized_std,
+                    p.normalized_mean,
+                    p.normalized_mean + p.normalized_std,
+                    color.filled(),
+                    8,
+                )
+            }))
+            .map_err(plot_error)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_error)?;
     Ok(())
 }

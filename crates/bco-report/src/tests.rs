@@ -127,7 +127,9 @@ fn the_plot_draws_every_experiment() {
     let groups = load(&dirs);
     for (axis, desc) in [
         (XAxis::Iteration, "iteration"),
-        (XAxis::EnvSteps, "environment steps"),
+        // Steps 1,000 and 2,000 on a logarithmic axis of whole decades: up to 10k (a linear
+        // one would end near 2k).
+        (XAxis::EnvSteps, "environment steps (log scale)"),
     ] {
         let path = tmp.path().join("fig.svg");
         plot_svg(&groups, axis, "MountainCar-v0", &path).unwrap();
@@ -141,6 +143,7 @@ fn the_plot_draws_every_experiment() {
         ] {
             assert!(svg.contains(text), "{text} missing from the SVG");
         }
+        assert_eq!(svg.contains("\n10k\n"), axis == XAxis::EnvSteps, "{svg}");
     }
     assert_eq!("env-steps".parse::<XAxis>(), Ok(XAxis::EnvSteps));
     let err = "epochs".parse::<XAxis>().unwrap_err();
