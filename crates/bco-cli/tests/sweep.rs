@@ -214,6 +214,20 @@ axes = { labeled = [1, 20, 2] }
         "{status}"
     );
     assert!(status.contains("failed   bc-k20"), "{status}");
+    // A process holding a run's folder (as `bco run` or another `bco sweep run` does, by the
+    // folder's lock) makes that run "running", whatever it did before.
+    let held = d.join("bc/bc-k20");
+    std::fs::create_dir_all(&held).expect("mkdir");
+    let lock = std::fs::File::create(held.join(".lock")).expect("lock file");
+    lock.lock().expect("hold the run's lock");
+    let status = ok(d, &["sweep", "status", "bc.toml"]);
+    assert!(
+        status.contains("running  bc-k20") && status.contains("2 done, 1 running"),
+        "{status}"
+    );
+    drop(lock);
+    let status = ok(d, &["sweep", "status", "bc.toml"]);
+    assert!(status.contains("failed   bc-k20"), "{status}");
     // Again: the finished runs are skipped, the failed one fails again.
     let out = run_in(d, &["sweep", "run", "bc.toml", "--only", "0,2"]);
     let stdout = String::from_utf8_lossy(&out.stdout);

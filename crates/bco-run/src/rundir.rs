@@ -125,6 +125,11 @@ fn hold(dir: &Path) -> Result<Arc<File>, Error> {
     Ok(file)
 }
 
+/// How long a run waits for its directory's lock before it says another process has it: long
+/// enough for [`in_use`]'s probe (`bco sweep status`), which holds the lock for microseconds,
+/// never to make a starting run fail.
+const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_millis(250);
+
 /// Take the run directory's lock, or say which process holds it.
 fn lock(dir: &Path) -> Result<File, Error> {
     let path = dir.join(LOCK);
@@ -135,29 +140,53 @@ fn lock(dir: &Path) -> Result<File, Error> {
         .truncate(false)
         .open(&path)
         .map_err(|e| run_error(&path, e))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            let holder = std::fs::read_to_string(&path).unwrap_or_default();
-            let holder = holder.trim();
-            let who = if holder.is_empty() {
-                "another process".to_string()
-            } else {
-                format!("another bco process (pid {holder})")
-            };
-            return Err(run_error(
-                dir,
-                format!(
-                    "is in use by {who}; wait for it to finish (or stop it), or choose another --out"
-                ),
-            ));
+    let start = std::time::Instant::now();
+    loop {
+        match file.try_lock() {
+            Ok(()) => break,
+            Err(std::fs::TryLockError::WouldBlock) if start.elapsed() < LOCK_PATIENCE => {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let who = match holder(&path) {
+                    Some(pid) => format!("another bco process (pid {pid})"),
+                    None => "another process".to_string(),
+                };
+                return Err(run_error(
+                    dir,
+                    format!(
+                        "is in use by {who}; wait for it to finish (or stop it), or choose another --out"
+                    ),
+                ));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(run_error(&path, e)),
         }
-        Err(std::fs::TryLockError::Error(e)) => return Err(run_error(&path, e)),
     }
     // Who holds it, for the message a second process gets.
     file.set_len(0).map_err(|e| run_error(&path, e))?;
     write!(file, "{}", std::process::id()).map_err(|e| run_error(&path, e))?;
     Ok(file)
+}
+
+/// The pid a lock file names, if any.
+fn holder(lock_path: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(lock_path).ok()?;
+    Some(text.trim().to_string()).filter(|pid| !pid.is_empty())
+}
+
+/// Whether another process has the run directory `dir` open now, and if so the pid its lock
+/// file names ("" where it names none). For `bco sweep status`: nothing is created, and the
+/// lock is held only for the probe (a run starting meanwhile waits [`LOCK_PATIENCE`] for it).
+/// A directory whose lock cannot be probed (no lock file, a file system without `flock`)
+/// counts as not in use.
+pub fn in_use(dir: &Path) -> Option<String> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new().read(true).open(&path).ok()?;
+    match file.try_lock() {
+        Err(std::fs::TryLockError::WouldBlock) => Some(holder(&path).unwrap_or_default()),
+        // Taken (released when `file` drops) or not lockable here: nobody is running it.
+        Ok(()) | Err(std::fs::TryLockError::Error(_)) => None,
+    }
 }
 
 /// Whether `name` is one of bco's temporary files (`.NAME.*.tmp`, beside what it replaces).
@@ -221,10 +250,31 @@ mod tests {
         let text = err.to_string();
         assert!(text.contains("in use by another bco process"), "{text}");
         assert!(text.contains(&std::process::id().to_string()), "{text}");
+        assert_eq!(in_use(&run), Some(std::process::id().to_string()));
         drop(other);
+        assert_eq!(in_use(&run), None, "no holder: not in use");
+        assert_eq!(in_use(&dir.path().join("never-made")), None);
         let (_, opened) =
             RunCore::open(&run, "a = 1\n", "run", |_| Ok(Reopen::Same)).expect("reopen");
         assert_eq!(opened, Opened::Existing);
+    }
+
+    #[test]
+    fn a_status_probe_never_makes_a_starting_run_fail() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let run = dir.path().join("run");
+        drop(RunCore::open(&run, "a = 1\n", "run", |_| Ok(Reopen::Same)).expect("make"));
+        // A probe holding the lock as a run starts (in_use's hold, stretched to 50 ms): the run
+        // waits for it instead of being refused.
+        let probe = lock(&run).expect("probe");
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            drop(probe);
+        });
+        let (_, opened) = RunCore::open(&run, "a = 1\n", "run", |_| Ok(Reopen::Same))
+            .expect("the run waits out the probe");
+        assert_eq!(opened, Opened::Existing);
+        release.join().expect("release");
     }
 
     #[test]

@@ -99,7 +99,8 @@ pub fn last_line(path: &Path) -> Option<String> {
 }
 
 /// Every run's state: the run directory first (done, conflict), then the Slurm queue for
-/// runs submitted (see [`crate::slurm::queue_states`]), then a local run's recorded error.
+/// runs submitted (see [`crate::slurm::queue_states`]), then whether a process holds the run
+/// directory's lock (running here), then a local run's recorded error.
 pub fn states(plan: &Plan) -> Result<Vec<(State, Local)>, SweepError> {
     let queue = crate::slurm::queue_states(plan)?;
     Ok(plan
@@ -112,6 +113,8 @@ pub fn states(plan: &Plan) -> Result<Vec<(State, Local)>, SweepError> {
                 Local::Conflict(why) => State::Conflict(why.clone()),
                 Local::Partial(_) | Local::Fresh => match queue.get(&run.index) {
                     Some(s) => s.clone(),
+                    // A local `bco sweep run` (or a `bco run` of its own) holds the folder.
+                    None if bco_run::in_use(&run.dir).is_some() => State::Running,
                     None => match last_line(&error_file(plan, run)) {
                         Some(line) => State::Failed(line),
                         None => State::Pending,
