@@ -21,7 +21,6 @@
 pub mod classic;
 mod env;
 mod error;
-pub mod lockstep;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 mod registry;

@@ -3,13 +3,13 @@
 
 use std::sync::Mutex;
 
-use bco_envs::lockstep::Lockstep;
 use bco_envs::{Action, Env, EnvError, PhysicalState, Space, TimeLimit};
 use numpy::ndarray::Array2;
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use rayon::prelude::*;
 
 use crate::{guard, to_py};
 
@@ -263,17 +263,16 @@ impl EnvCore {
 ///
 /// Autoreset is Gymnasium 1.x's next-step mode: the step after a sub-env's episode ends
 /// resets it (its action is ignored) and returns the first observation with reward 0 and both
-/// flags false. Steps run with the GIL released. MuJoCo envs step on `num_threads` threads, the
-/// calling one and `num_threads - 1` helpers ([`Lockstep`]); classic-control ones on the calling
-/// thread alone, since one of their steps (~0.1 us) costs far less than handing work to another
-/// thread (`docs/benchmarks.md` has the figures).
+/// flags false. Steps run with the GIL released. MuJoCo envs step on `num_threads` threads;
+/// classic-control ones on the calling thread, since one of their steps (~0.1 us) costs far
+/// less than handing work to another thread (`docs/benchmarks.md` has the figures).
 #[pyclass(module = "bco._bco")]
 pub struct VecEnvCore {
     envs: Mutex<Vec<SubEnv>>,
     observation_space: Space,
     action_space: Space,
     obs_dim: usize,
-    pool: Option<Lockstep>,
+    pool: Option<rayon::ThreadPool>,
 }
 
 struct SubEnv {
@@ -290,22 +289,8 @@ struct Out<'a> {
     truncated: &'a mut bool,
 }
 
-/// One sub-env's task of a batch step, and its outcome.
-struct Job<'a> {
-    sub: &'a mut SubEnv,
-    action: Action,
-    out: Out<'a>,
-    result: Result<(), EnvError>,
-}
-
-impl Job<'_> {
-    fn run(&mut self) {
-        self.result = self.sub.step(&self.action, &mut self.out);
-    }
-}
-
 impl SubEnv {
-    fn step(&mut self, action: &Action, out: &mut Out<'_>) -> Result<(), EnvError> {
+    fn step(&mut self, action: Action, out: Out<'_>) -> Result<(), EnvError> {
         if self.needs_reset {
             self.needs_reset = false;
             out.obs.copy_from_slice(&self.env.reset(None)?);
@@ -314,7 +299,7 @@ impl SubEnv {
             *out.truncated = false;
             return Ok(());
         }
-        let step = self.env.step(action)?;
+        let step = self.env.step(&action)?;
         self.needs_reset = step.done();
         out.obs.copy_from_slice(&step.obs);
         *out.reward = step.reward;
@@ -427,7 +412,9 @@ impl VecEnvCore {
             let threads = threads.min(num_envs);
             let pool = if threads > 1 && bco_envs::mujoco::is_mujoco(env_id) {
                 Some(
-                    Lockstep::new(threads)
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
                         .map_err(|e| PyValueError::new_err(format!("cannot start threads: {e}")))?,
                 )
             } else {
@@ -507,32 +494,41 @@ impl VecEnvCore {
             let mut truncated = vec![false; n];
             let envs: &mut Vec<SubEnv> = &mut envs;
             let result = py.detach(|| {
-                let mut jobs: Vec<Job<'_>> = envs
+                let jobs = envs
                     .iter_mut()
                     .zip(actions)
                     .zip(obs.chunks_mut(d))
                     .zip(rewards.iter_mut())
                     .zip(terminated.iter_mut().zip(truncated.iter_mut()))
-                    .map(|((((sub, action), o), r), (te, tr))| Job {
-                        sub,
-                        action,
-                        out: Out {
-                            obs: o,
-                            reward: r,
-                            terminated: te,
-                            truncated: tr,
-                        },
-                        result: Ok(()),
-                    })
-                    .collect();
+                    .map(|((((sub, a), o), r), (te, tr))| {
+                        (
+                            sub,
+                            a,
+                            Out {
+                                obs: o,
+                                reward: r,
+                                terminated: te,
+                                truncated: tr,
+                            },
+                        )
+                    });
                 match &self.pool {
-                    None => jobs.iter_mut().for_each(Job::run),
-                    // One task per sub-env, claimed one at a time: a MuJoCo step's cost varies
-                    // with contacts, and fixed blocks would make every step wait for the
-                    // slower one.
-                    Some(pool) => pool.for_each_mut(&mut jobs, &Job::run),
+                    None => jobs
+                        .map(|(sub, a, out)| sub.step(a, out))
+                        .collect::<Result<Vec<()>, EnvError>>(),
+                    Some(pool) => {
+                        let jobs: Vec<_> = jobs.collect();
+                        // One task per sub-env, balanced by rayon's work stealing: a MuJoCo
+                        // step's cost varies with contacts, and fixed blocks would make every
+                        // step wait for the slower one.
+                        pool.install(|| {
+                            jobs.into_par_iter()
+                                .with_max_len(1)
+                                .map(|(sub, a, out)| sub.step(a, out))
+                                .collect::<Result<Vec<()>, EnvError>>()
+                        })
+                    }
                 }
-                jobs.into_iter().try_for_each(|job| job.result)
             });
             result.map_err(to_py)?;
             let obs = Array2::from_shape_vec((n, d), obs)
