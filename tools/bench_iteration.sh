@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # BCO*'s iteration side by side (issue 19; docs/benchmarks.md, "BCO*'s iteration"):
-# `bco run configs/mountaincar-bench.toml --threads 1` against tools/bench_bco_star_torch.py
-# (PyTorch + Gymnasium, torch on 1 thread) on the same 30 demonstrations, alternated REPEATS
-# times (default 3) in one run; prints each run's wall time and the medians' ratio.
+# `bco run configs/mountaincar-bench.toml --threads $THREADS` against
+# tools/bench_bco_star_torch.py --threads $THREADS (PyTorch + Gymnasium) on the same 30
+# demonstrations, alternated REPEATS times (default 3) in one run; prints each run's wall time
+# and the medians' ratio. THREADS (default 1) is given to both sides: bco's rollouts and fits,
+# torch's intra-op threads.
 # bco's time is the whole command (loading the demonstrations, the run directory's
 # checkpoints and datasets included); the Python script's is its loop (imports excluded).
 # BCO=path/to/bco times another build (default target/release/bco, built here).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPEATS=${REPEATS:-3}
+THREADS=${THREADS:-1}
 TARGET=${CARGO_TARGET_DIR:-target}
 if [ -z "${BCO:-}" ]; then
   cargo build --release --locked -p bco-cli
@@ -23,17 +26,17 @@ fi
 [ -f "$DIR/demos.npz" ] || "$BCO" demos convert "$DIR/demos" "$DIR/demos.npz"
 # The normalization constants are measured once and cached: not part of the timing.
 rm -rf "$DIR/warm" && "$BCO" run configs/mountaincar-bench.toml --threads 1 --out "$DIR/warm" >/dev/null
-echo "machine: $(nproc) cores, $(uptime)"
+echo "machine: $(nproc) cores, $(uptime); THREADS=$THREADS"
 bco_times=() torch_times=()
 for r in $(seq "$REPEATS"); do
   rm -rf "$DIR/bco-run"
   t0=$(date +%s.%N)
-  "$BCO" run configs/mountaincar-bench.toml --threads 1 --out "$DIR/bco-run" >/dev/null
+  "$BCO" run configs/mountaincar-bench.toml --threads "$THREADS" --out "$DIR/bco-run" >/dev/null
   t=$(echo "$(date +%s.%N) - $t0" | bc)
   iters=$(tail -n +2 "$DIR/bco-run/progress.csv" | awk -F, '{printf "%s%.2f", (NR>1?" ":""), $NF}')
   echo "run $r: bco $t s (iterations: $iters)"
   bco_times+=("$t")
-  t=$(python3 tools/bench_bco_star_torch.py --demos "$DIR/demos.npz" --threads 1 | tail -1 |
+  t=$(python3 tools/bench_bco_star_torch.py --demos "$DIR/demos.npz" --threads "$THREADS" | tail -1 |
     python3 -c "import json,sys; d=json.load(sys.stdin); print(d['seconds'], ' '.join(f\"{r['seconds']:.2f}\" for r in d['iterations']))")
   echo "run $r: torch ${t%% *} s (iterations: ${t#* })"
   torch_times+=("${t%% *}")

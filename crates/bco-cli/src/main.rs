@@ -22,8 +22,9 @@ use clap::{Parser, Subcommand};
 #[derive(Parser, Debug)]
 #[command(name = "bco", version, about, long_about = None)]
 struct Cli {
-    /// Worker threads for rollouts, and for the seeds `bco run --seeds` runs side by side
-    /// (default: all cores; 1 to 1024).
+    /// Worker threads for rollouts and for each network fit on the CPU, and for the seeds
+    /// `bco run --seeds` runs side by side (default: all cores; 1 to 1024; 1 keeps a run on
+    /// one thread). Results do not depend on it.
     #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
     #[command(subcommand)]

@@ -16,21 +16,50 @@
 //! `(softmax - onehot) / B` (cross-entropy) and `2 (out - y) / (dim B)` (MSE) rather than
 //! taken by autodiff through burn's operations, and the losses are summed in f64, so fits
 //! differ from the burn path's in the last bits (the tests compare both on the same data).
-//! Every product runs on the calling thread (`Parallelism::None`): a fit is single-threaded
-//! whatever rayon's pool, as [`select_device`](crate::select_device) documents.
+//!
+//! Threads: with one thread (`NetConfig::threads = Some(1)`) every product runs on the calling
+//! thread (`Parallelism::None`). With more, the large products (above gemm's threading
+//! threshold of 48 x 48 x 256 multiply-adds: the 128 x 300 x 200 ones, not the output layer's)
+//! are split over rayon's pool (`Parallelism::Rayon`). gemm 0.19 splits only the output's
+//! tiles among threads: the blocking over the inner dimension (`kc`), hence every tile's sums
+//! and their order, is chosen from the shapes alone, and packing an operand copies it without
+//! arithmetic. So the bits do not depend on the thread count (tested:
+//! `a_fit_gives_the_same_bits_on_one_and_two_threads`).
 
 use crate::mlp::Dense;
 
 /// `out[m][n] = a[m][k] b[k][n]`, each matrix given by its slice and (row, column) strides,
 /// `out` row-major. One thread.
-#[allow(clippy::too_many_arguments)]
 pub fn matmul(
+    out: &mut [f32],
+    mkn: (usize, usize, usize),
+    a: &[f32],
+    a_strides: (usize, usize),
+    b: &[f32],
+    b_strides: (usize, usize),
+) {
+    matmul_on(
+        out,
+        mkn,
+        a,
+        a_strides,
+        b,
+        b_strides,
+        gemm::Parallelism::None,
+    )
+}
+
+/// [`matmul`] on `par`'s threads (the same bits whatever the thread count: see the module
+/// documentation).
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_on(
     out: &mut [f32],
     (m, k, n): (usize, usize, usize),
     a: &[f32],
     (a_rs, a_cs): (usize, usize),
     b: &[f32],
     (b_rs, b_cs): (usize, usize),
+    par: gemm::Parallelism,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -72,7 +101,7 @@ pub fn matmul(
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            par,
         );
     }
 }
@@ -141,11 +170,20 @@ pub(crate) struct CpuMlp {
     /// Adam steps taken.
     time: usize,
     epsilon: f32,
+    /// The threads the products run on.
+    par: gemm::Parallelism,
 }
 
 impl CpuMlp {
-    /// From initial weights, with buffers for up to `rows` rows per forward pass.
-    pub fn new(layers: &[Dense], loss: Loss, rows: usize, epsilon: f32) -> Self {
+    /// From initial weights, with buffers for up to `rows` rows per forward pass, its products
+    /// on `par`'s threads.
+    pub fn new(
+        layers: &[Dense],
+        loss: Loss,
+        rows: usize,
+        epsilon: f32,
+        par: gemm::Parallelism,
+    ) -> Self {
         let widest = layers.iter().map(|l| l.out_dim).max().unwrap_or(0);
         let mut acts = vec![vec![0f32; rows * layers.first().map_or(0, |l| l.in_dim)]];
         acts.extend(layers.iter().map(|l| vec![0f32; rows * l.out_dim]));
@@ -172,6 +210,7 @@ impl CpuMlp {
             rows,
             time: 0,
             epsilon,
+            par,
         }
     }
 
@@ -185,6 +224,14 @@ impl CpuMlp {
                 b: l.b.clone(),
             })
             .collect()
+    }
+
+    /// Take `other`'s weights (same shapes); the Adam state stays as it is.
+    pub fn copy_weights_from(&mut self, other: &CpuMlp) {
+        for (l, o) in self.layers.iter_mut().zip(&other.layers) {
+            l.w.copy_from_slice(&o.w);
+            l.b.copy_from_slice(&o.b);
+        }
     }
 
     fn in_dim(&self) -> usize {
@@ -210,13 +257,14 @@ impl CpuMlp {
         for (k, l) in self.layers.iter().enumerate() {
             let (below, above) = self.acts.split_at_mut(k + 1);
             let (x, out) = (&below[k], &mut above[0]);
-            matmul(
+            matmul_on(
                 out,
                 (rows, l.in_dim, l.out_dim),
                 x,
                 (l.in_dim, 1),
                 &l.w,
                 (l.out_dim, 1),
+                self.par,
             );
             let out = &mut out[..rows * l.out_dim];
             if k < last {
@@ -292,7 +340,7 @@ impl CpuMlp {
             let input = &self.acts[k][..rows * i];
             let g = &self.grad[..rows * o];
             // d W = input^T g: the transposed view of the row-major input.
-            matmul(&mut l.g_w, (i, rows, o), input, (1, i), g, (o, 1));
+            matmul_on(&mut l.g_w, (i, rows, o), input, (1, i), g, (o, 1), self.par);
             l.g_b.fill(0.0);
             for row in g.chunks_exact(o) {
                 for (gb, &v) in l.g_b.iter_mut().zip(row) {
@@ -301,7 +349,8 @@ impl CpuMlp {
             }
             if k > 0 {
                 // d input = g W^T, times the ReLU's slope (1 where its output was positive).
-                matmul(&mut self.grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o));
+                let below = &mut self.grad_below;
+                matmul_on(below, (rows, o, i), g, (o, 1), &l.w, (1, o), self.par);
                 relu_slope(&mut self.grad_below[..rows * i], input);
                 std::mem::swap(&mut self.grad, &mut self.grad_below);
             }

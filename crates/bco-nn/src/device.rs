@@ -17,7 +17,10 @@ pub fn available_devices() -> Vec<&'static str> {
 
 /// The burn device called `name` (without autodiff; training adds it):
 ///
-/// * `"cpu"` (the default) or `"flex"`: burn's pure-Rust flex backend, single-threaded;
+/// * `"cpu"` (the default) or `"flex"`: the CPU. [`Net::fit`](crate::Net::fit) trains there with
+///   [`crate::cpu_fit`], on [`NetConfig::threads`](crate::NetConfig::threads) threads (one
+///   keeps it on the calling thread; the bits do not depend on the count); inference is
+///   single-threaded;
 /// * `"cuda"` / `"cuda:N"`: the CUDA backend, with the `cuda` feature;
 /// * `"tch"` (LibTorch on the CPU), `"tch-cuda"` / `"tch-cuda:N"`: with the `tch` feature.
 ///

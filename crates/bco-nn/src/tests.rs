@@ -251,3 +251,115 @@ fn the_cpu_trainer_follows_burns_autodiff() {
         }
     }
 }
+
+/// gemm's split of a product over threads leaves its bits alone, at the shapes of a fit's
+/// large products (above gemm's threading threshold), their transposed views, and shapes that
+/// are not multiples of the kernel's tiles or that block the inner dimension (k above 512).
+#[test]
+fn a_product_gives_the_same_bits_on_one_and_two_threads() {
+    use super::cpu_fit::matmul_on;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("a two-thread pool");
+    let mut rng = seeded_rng(11);
+    for (m, k, n, a_t, b_t) in [
+        (128, 300, 200, false, false),
+        (300, 128, 200, true, false),
+        (128, 200, 300, false, true),
+        (131, 613, 97, false, false),
+        (97, 131, 613, true, true),
+    ] {
+        let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a_s = if a_t { (1, m) } else { (k, 1) };
+        let b_s = if b_t { (1, k) } else { (n, 1) };
+        let mut one = vec![0f32; m * n];
+        matmul_on(
+            &mut one,
+            (m, k, n),
+            &a,
+            a_s,
+            &b,
+            b_s,
+            gemm::Parallelism::None,
+        );
+        let mut two = vec![f32::NAN; m * n];
+        pool.install(|| {
+            let par = gemm::Parallelism::Rayon(2);
+            matmul_on(&mut two, (m, k, n), &a, a_s, &b, b_s, par)
+        });
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one), bits(&two), "{m}x{k}x{n}");
+        // And it is the product.
+        let (i, j) = (m / 2, n - 1);
+        let exact: f64 = (0..k)
+            .map(|p| f64::from(a[i * a_s.0 + p * a_s.1]) * f64::from(b[p * b_s.0 + j * b_s.1]))
+            .sum();
+        assert!(
+            (f64::from(one[i * n + j]) - exact).abs() < 1e-3,
+            "{m}x{k}x{n}"
+        );
+    }
+}
+
+/// A fit on the CPU gives the same weights and report, bit for bit, on one thread, on two (its
+/// own pool) and on rayon's current pool: the paper's 300-200 net at batch 128, whose hidden
+/// products are above gemm's threading threshold, with a validation split and early stopping.
+#[test]
+fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
+    use super::train::{NetConfig, Targets};
+    let rows = 900;
+    let mut rng = seeded_rng(12);
+    let cases = [
+        (
+            4,
+            Targets::Discrete {
+                n: 3,
+                labels: (0..rows).map(|_| rng.random_range(0..3)).collect(),
+            },
+        ),
+        (
+            6,
+            Targets::Continuous {
+                dim: 2,
+                values: (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                low: vec![-1.0; 2],
+                high: vec![1.0; 2],
+            },
+        ),
+    ];
+    for (in_dim, targets) in cases {
+        let x = random_inputs(rows, in_dim, 13);
+        let fit = |threads: Option<usize>| {
+            let cfg = NetConfig {
+                max_epochs: 8,
+                patience: 2,
+                threads,
+                ..NetConfig::default()
+            };
+            let mut rng = seeded_rng(14);
+            let (net, report) = Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng).expect("fit");
+            // The caller's generator is left where a one-thread fit leaves it.
+            (net, report, rng.random::<u64>())
+        };
+        let (net1, report1, after1) = fit(Some(1));
+        // Random targets: the validation loss soon rises, and the fit stops early, so the
+        // epoch the two-thread fit trains ahead is dropped (and its shuffle undone).
+        assert!(report1.stopped_early, "{report1:?}");
+        for threads in [Some(2), None] {
+            let (net, report, after) = fit(threads);
+            assert_eq!(report, report1, "{threads:?}");
+            assert_eq!(after, after1, "{threads:?}");
+            for (a, b) in net.layers.iter().zip(&net1.layers) {
+                let bits = |l: &Dense| {
+                    l.w.iter()
+                        .chain(&l.b)
+                        .map(|v| v.to_bits())
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(a), bits(b), "{threads:?}");
+            }
+        }
+    }
+}

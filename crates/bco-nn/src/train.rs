@@ -39,6 +39,14 @@ pub struct NetConfig {
     pub min_delta: f64,
     /// The burn device to train on; see [`select_device`].
     pub device: String,
+    /// The threads a fit on the CPU device may use: `Some(1)` keeps it on the calling thread;
+    /// `Some(n)` gives it a pool of `n`; `None` uses rayon's current pool (the global one, of
+    /// all cores, unless called inside another). Its large products are split over them (see
+    /// [`crate::cpu_fit`]), and the bits do not depend on the count, so config files do not
+    /// hold it: `bco`'s `--threads` sets it with the rollouts' threads. Other devices ignore
+    /// it.
+    #[serde(skip)]
+    pub threads: Option<usize>,
 }
 
 impl Default for NetConfig {
@@ -52,6 +60,7 @@ impl Default for NetConfig {
             patience: 20,
             min_delta: 1e-4,
             device: "cpu".to_string(),
+            threads: None,
         }
     }
 }
@@ -744,9 +753,17 @@ impl Net {
                 Targets::Continuous { .. } => (Loss::Mse, y),
             };
             let rows = cfg.batch_size.max(n_val.min(VAL_CHUNK));
+            let pool = FitPool::new(cfg.threads);
+            let par = pool.parallelism();
+            // A second net for validating one epoch's weights while the next epoch trains,
+            // where there is a second thread to do it on.
+            let validator = (n_val > 0 && !matches!(pool, FitPool::Calling))
+                .then(|| CpuMlp::new(&layers, loss, n_val.min(VAL_CHUNK), 1e-8, par));
             Trainer::Cpu {
-                mlp: CpuMlp::new(&layers, loss, rows, 1e-8),
+                mlp: CpuMlp::new(&layers, loss, rows, 1e-8, par),
                 y,
+                pool,
+                validator,
             }
         } else {
             let ad = device.clone().autodiff();
@@ -794,17 +811,26 @@ impl Net {
         let mut since_best = 0;
         // The loss of the last improvement by more than `min_delta`.
         let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
+        // The next epoch's summed training loss when it was trained while this one's weights
+        // were validated (`Trainer::validate_while_training`).
+        let mut trained_ahead: Option<f64> = None;
         for epoch in 1..=cfg.max_epochs {
-            train_idx.shuffle(rng);
-            let train_loss = trainer.epoch(
-                &x,
-                in_dim,
-                out_dim,
-                &train_idx,
-                cfg.batch_size,
-                cfg.learning_rate,
-                discrete,
-            )? / train_idx.len() as f64;
+            let train_sum = match trained_ahead.take() {
+                Some(sum) => sum,
+                None => {
+                    train_idx.shuffle(rng);
+                    trainer.epoch(
+                        &x,
+                        in_dim,
+                        out_dim,
+                        &train_idx,
+                        cfg.batch_size,
+                        cfg.learning_rate,
+                        discrete,
+                    )?
+                }
+            };
+            let train_loss = train_sum / train_idx.len() as f64;
             report.train_losses.push(train_loss);
             report.final_train_loss = Some(train_loss);
             report.epochs = epoch;
@@ -818,7 +844,29 @@ impl Net {
                 });
                 continue;
             }
-            let v = val_loss(&mut trainer)?;
+            // With a second thread, this epoch's weights are validated while the next epoch
+            // trains: its shuffle is drawn first, as the sequential loop would draw it next,
+            // and undone below if this epoch ends the fit. The numbers are those of validating
+            // and then training.
+            let rng_before_next =
+                (epoch < cfg.max_epochs && trainer.can_train_ahead()).then(|| {
+                    let before = rng.clone();
+                    train_idx.shuffle(rng);
+                    before
+                });
+            let v = if rng_before_next.is_some() {
+                let (v, next) = trainer.validate_while_training(
+                    &x,
+                    val_idx,
+                    &train_idx,
+                    cfg.batch_size,
+                    cfg.learning_rate,
+                );
+                trained_ahead = Some(next);
+                v / n_val as f64
+            } else {
+                val_loss(&mut trainer)?
+            };
             on_epoch(&EpochProgress {
                 epoch,
                 max_epochs: cfg.max_epochs,
@@ -829,7 +877,11 @@ impl Net {
             if report.best_val_loss.is_none_or(|b| v < b) {
                 report.best_val_loss = Some(v);
                 report.best_epoch = epoch;
-                best_layers = trainer.to_dense()?;
+                best_layers = if rng_before_next.is_some() {
+                    trainer.validated_weights()
+                } else {
+                    trainer.to_dense()?
+                };
             }
             if v < anchor - cfg.min_delta {
                 anchor = v;
@@ -838,6 +890,10 @@ impl Net {
                 since_best += 1;
                 if since_best >= patience {
                     report.stopped_early = epoch < cfg.max_epochs;
+                    // The epoch trained ahead is dropped, its shuffle with it.
+                    if let Some(before) = rng_before_next {
+                        *rng = before;
+                    }
                     break;
                 }
             }
@@ -871,6 +927,10 @@ enum Trainer {
         mlp: CpuMlp,
         /// Class labels as floats, or the regression targets' rows.
         y: Vec<f32>,
+        pool: FitPool,
+        /// With more than one thread: the net that validates a copy of `mlp`'s weights while
+        /// `mlp` trains on.
+        validator: Option<CpuMlp>,
     },
     Burn {
         model: BurnMlp,
@@ -897,10 +957,12 @@ impl Trainer {
         discrete: bool,
     ) -> Result<f64, NnError> {
         match self {
-            Trainer::Cpu { mlp, y } => Ok(train_idx
-                .chunks(batch_size)
-                .map(|batch| mlp.step(x, y, batch, lr as f32))
-                .sum()),
+            Trainer::Cpu { mlp, y, pool, .. } => Ok(pool.run(|| {
+                train_idx
+                    .chunks(batch_size)
+                    .map(|batch| mlp.step(x, y, batch, lr as f32))
+                    .sum()
+            })),
             Trainer::Burn {
                 model,
                 optim,
@@ -939,7 +1001,7 @@ impl Trainer {
         discrete: bool,
     ) -> Result<f64, NnError> {
         match self {
-            Trainer::Cpu { mlp, y } => Ok(mlp.loss_sum(x, y, val_idx)),
+            Trainer::Cpu { mlp, y, pool, .. } => Ok(pool.run(|| mlp.loss_sum(x, y, val_idx))),
             Trainer::Burn {
                 model, val_chunks, ..
             } => {
@@ -954,10 +1016,115 @@ impl Trainer {
         }
     }
 
+    /// Whether [`Trainer::validate_while_training`] can run (the CPU trainer on more than one
+    /// thread).
+    fn can_train_ahead(&self) -> bool {
+        matches!(
+            self,
+            Trainer::Cpu {
+                validator: Some(_),
+                ..
+            }
+        )
+    }
+
+    /// The summed loss over `val_idx` of the current weights, and the summed training loss of
+    /// one epoch over `train_idx` trained from them, side by side: the validation on a copy of
+    /// the weights ([`Trainer::validated_weights`] afterwards), on the pool's other thread.
+    /// Only where [`Trainer::can_train_ahead`]; otherwise NaNs.
+    fn validate_while_training(
+        &mut self,
+        x: &[f32],
+        val_idx: &[usize],
+        train_idx: &[usize],
+        batch_size: usize,
+        lr: f64,
+    ) -> (f64, f64) {
+        let Trainer::Cpu {
+            mlp,
+            y,
+            pool,
+            validator: Some(validator),
+        } = self
+        else {
+            return (f64::NAN, f64::NAN);
+        };
+        validator.copy_weights_from(mlp);
+        let y = &*y;
+        let (train, val) = pool.run(|| {
+            rayon::join(
+                || {
+                    train_idx
+                        .chunks(batch_size)
+                        .map(|batch| mlp.step(x, y, batch, lr as f32))
+                        .sum::<f64>()
+                },
+                || validator.loss_sum(x, y, val_idx),
+            )
+        });
+        (val, train)
+    }
+
+    /// The weights the last [`Trainer::validate_while_training`] validated.
+    fn validated_weights(&self) -> Vec<Dense> {
+        match self {
+            Trainer::Cpu {
+                validator: Some(v), ..
+            } => v.to_dense(),
+            _ => Vec::new(),
+        }
+    }
+
     fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
         match self {
             Trainer::Cpu { mlp, .. } => Ok(mlp.to_dense()),
             Trainer::Burn { model, .. } => model.to_dense(),
+        }
+    }
+}
+
+/// Where a CPU fit's epochs run ([`NetConfig::threads`]).
+enum FitPool {
+    /// On the calling thread, every product too.
+    Calling,
+    /// On a worker of rayon's current pool, which has `threads` threads.
+    Current { threads: usize },
+    /// On a pool of its own.
+    Own(rayon::ThreadPool),
+}
+
+impl FitPool {
+    fn new(threads: Option<usize>) -> Self {
+        match threads {
+            None => match rayon::current_num_threads() {
+                1 => FitPool::Calling,
+                threads => FitPool::Current { threads },
+            },
+            Some(0 | 1) => FitPool::Calling,
+            // A pool that cannot be made (no threads left) costs speed, not results.
+            Some(n) => match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
+                Ok(pool) => FitPool::Own(pool),
+                Err(_) => FitPool::Calling,
+            },
+        }
+    }
+
+    fn parallelism(&self) -> gemm::Parallelism {
+        match self {
+            FitPool::Calling => gemm::Parallelism::None,
+            FitPool::Current { threads } => gemm::Parallelism::Rayon(*threads),
+            FitPool::Own(pool) => gemm::Parallelism::Rayon(pool.current_num_threads()),
+        }
+    }
+
+    /// Run `work` (an epoch, a validation pass) on a worker of the pool: gemm's split of a
+    /// product then runs one part on the calling worker and leaves the other to be stolen,
+    /// rather than waking two workers and blocking this thread on every product.
+    fn run<R: Send>(&self, work: impl FnOnce() -> R + Send) -> R {
+        match self {
+            FitPool::Calling => work(),
+            FitPool::Current { .. } => rayon::scope(|_| work()),
+            FitPool::Own(pool) => pool.install(work),
         }
     }
 }

@@ -181,10 +181,12 @@ pub fn commit_learner_iteration(state: &State, observer: &mut dyn Commit) -> Res
     Ok(())
 }
 
-/// modelLearning(D): fit the inverse dynamics model on labeled transitions.
+/// modelLearning(D): fit the inverse dynamics model on labeled transitions, on `threads`
+/// threads (the run's: [`NetConfig::threads`]; the result does not depend on them).
 pub fn fit_inverse(
     transitions: &[&Dataset],
     config: &NetConfig,
+    threads: Option<usize>,
     init: Option<&Net>,
     rng: &mut EnvRng,
     observer: &mut dyn Commit,
@@ -199,7 +201,10 @@ pub fn fit_inverse(
         &s.inputs,
         s.in_dim,
         &s.targets,
-        config,
+        &NetConfig {
+            threads,
+            ..config.clone()
+        },
         init,
         rng,
         &mut |p| observer.epoch("inverse dynamics model", p),
@@ -223,10 +228,12 @@ pub fn label(inverse: &Net, demos: &Demonstrations) -> (Dataset, Option<LabelQua
     (data::with_labels(&demos.unlabeled, &labels), quality)
 }
 
-/// Behavioral cloning: fit the policy on labeled demonstrations.
+/// Behavioral cloning: fit the policy on labeled demonstrations, on `threads` threads (as
+/// [`fit_inverse`]).
 pub fn fit_policy(
     labeled: &[&Dataset],
     config: &NetConfig,
+    threads: Option<usize>,
     rng: &mut EnvRng,
     observer: &mut dyn Commit,
 ) -> Result<(Net, FitReport), Error> {
@@ -240,7 +247,10 @@ pub fn fit_policy(
         &s.inputs,
         s.in_dim,
         &s.targets,
-        config,
+        &NetConfig {
+            threads,
+            ..config.clone()
+        },
         None,
         rng,
         &mut |p| observer.epoch("policy", p),

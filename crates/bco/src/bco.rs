@@ -163,6 +163,7 @@ pub fn train(
         let (inverse, inverse_fit) = algo::fit_inverse(
             &[&state.interactions],
             &config.inverse_net,
+            evaluator.threads,
             None,
             &mut rng,
             observer,
@@ -170,7 +171,13 @@ pub fn train(
         let (labeled_demo, quality) = algo::label(&inverse, demos);
         observer.status(&format!("iteration {i}: policy"));
         let mut rng = stage_rng(seed, Stage::PolicyFit, i);
-        let policy = algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng, observer)?;
+        let policy = algo::fit_policy(
+            &[&labeled_demo],
+            &config.policy_net,
+            evaluator.threads,
+            &mut rng,
+            observer,
+        )?;
 
         let inverse = algo::InverseStep {
             model: inverse,

@@ -225,6 +225,7 @@ pub fn train(
         let (inverse, inverse_fit) = algo::fit_inverse(
             &[d0, &state.interactions],
             &net(&config.inverse_net),
+            evaluator.threads,
             init,
             &mut rng,
             observer,
@@ -242,7 +243,13 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let policy = algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?;
+        let policy = algo::fit_policy(
+            &training,
+            &net(&config.policy_net),
+            evaluator.threads,
+            &mut rng,
+            observer,
+        )?;
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

@@ -77,7 +77,8 @@ macro_rules! learners {
             /// `K`: how many of them keep their actions (`D0`). BCO uses none.
             pub labeled: usize,
             pub seed: u64,
-            /// Rollout worker threads (default: all cores). Results do not depend on it.
+            /// Worker threads for rollouts and network fits (default: all cores). Results do
+            /// not depend on it.
             pub threads: Option<usize>,
             #[serde(default)]
             pub normalization: NormalizationConfig,

@@ -24,7 +24,8 @@ pub struct Setup {
     /// `K`: how many of them keep their actions (`D0`).
     pub labeled: usize,
     pub seed: u64,
-    /// Rollout worker threads (default: all cores). Results do not depend on it.
+    /// Worker threads for rollouts and network fits (default: all cores). Results do not depend
+    /// on it.
     pub threads: Option<usize>,
     pub normalization: NormalizationConfig,
 }

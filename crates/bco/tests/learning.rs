@@ -125,7 +125,7 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
         ..NetConfig::default()
     };
     let (model, _) =
-        bco::algo::fit_inverse(&[&train], &net, None, &mut rng, &mut NoObserver).unwrap();
+        bco::algo::fit_inverse(&[&train], &net, None, None, &mut rng, &mut NoObserver).unwrap();
     let demos = Demonstrations::all_unlabeled(&test);
     let (_, quality) = bco::algo::label(&model, &demos);
     let accuracy = quality.unwrap().value();
