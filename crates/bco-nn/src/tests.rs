@@ -43,6 +43,35 @@ fn random_inputs(rows: usize, dim: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// A classifier's and a regressor's targets for `rows` samples, with their input sizes
+/// `in_dims`: three classes, and two continuous values in [-1, 1].
+fn both_kinds_of_targets(
+    rows: usize,
+    in_dims: (usize, usize),
+    seed: u64,
+) -> [(usize, super::train::Targets); 2] {
+    use super::train::Targets;
+    let mut rng = seeded_rng(seed);
+    [
+        (
+            in_dims.0,
+            Targets::Discrete {
+                n: 3,
+                labels: (0..rows).map(|_| rng.random_range(0..3)).collect(),
+            },
+        ),
+        (
+            in_dims.1,
+            Targets::Continuous {
+                dim: 2,
+                values: (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                low: vec![-1.0; 2],
+                high: vec![1.0; 2],
+            },
+        ),
+    ]
+}
+
 #[test]
 fn plain_forward_matches_burn() {
     for dims in [
@@ -188,27 +217,9 @@ fn input_gradient_matches_finite_differences() {
 /// are the same gemm calls; the loss gradient is written out instead of taken by autodiff).
 #[test]
 fn the_cpu_trainer_follows_burns_autodiff() {
-    use super::train::{NetConfig, Targets};
+    use super::train::NetConfig;
     let rows = 700;
-    let mut rng = seeded_rng(5);
-    let cases = [
-        (
-            3,
-            Targets::Discrete {
-                n: 3,
-                labels: (0..rows).map(|_| rng.random_range(0..3)).collect(),
-            },
-        ),
-        (
-            4,
-            Targets::Continuous {
-                dim: 2,
-                values: (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect(),
-                low: vec![-1.0; 2],
-                high: vec![1.0; 2],
-            },
-        ),
-    ];
+    let cases = both_kinds_of_targets(rows, (3, 4), 5);
     for (in_dim, targets) in cases {
         let x = random_inputs(rows, in_dim, 6);
         let cfg = NetConfig {
@@ -308,27 +319,9 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
 /// products are above gemm's threading threshold, with a validation split and early stopping.
 #[test]
 fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
-    use super::train::{NetConfig, Targets};
+    use super::train::NetConfig;
     let rows = 900;
-    let mut rng = seeded_rng(12);
-    let cases = [
-        (
-            4,
-            Targets::Discrete {
-                n: 3,
-                labels: (0..rows).map(|_| rng.random_range(0..3)).collect(),
-            },
-        ),
-        (
-            6,
-            Targets::Continuous {
-                dim: 2,
-                values: (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect(),
-                low: vec![-1.0; 2],
-                high: vec![1.0; 2],
-            },
-        ),
-    ];
+    let cases = both_kinds_of_targets(rows, (4, 6), 12);
     for (in_dim, targets) in cases {
         let x = random_inputs(rows, in_dim, 13);
         let fit = |threads: Option<usize>| {
