@@ -957,12 +957,9 @@ impl Trainer {
         discrete: bool,
     ) -> Result<f64, NnError> {
         match self {
-            Trainer::Cpu { mlp, y, pool, .. } => Ok(pool.run(|| {
-                train_idx
-                    .chunks(batch_size)
-                    .map(|batch| mlp.step(x, y, batch, lr as f32))
-                    .sum()
-            })),
+            Trainer::Cpu { mlp, y, pool, .. } => {
+                Ok(pool.run(|| cpu_epoch(mlp, x, y, train_idx, batch_size, lr)))
+            }
             Trainer::Burn {
                 model,
                 optim,
@@ -1053,12 +1050,7 @@ impl Trainer {
         let y = &*y;
         let (train, val) = pool.run(|| {
             rayon::join(
-                || {
-                    train_idx
-                        .chunks(batch_size)
-                        .map(|batch| mlp.step(x, y, batch, lr as f32))
-                        .sum::<f64>()
-                },
+                || cpu_epoch(mlp, x, y, train_idx, batch_size, lr),
                 || validator.loss_sum(x, y, val_idx),
             )
         });
@@ -1081,6 +1073,21 @@ impl Trainer {
             Trainer::Burn { model, .. } => model.to_dense(),
         }
     }
+}
+
+/// One epoch of the CPU trainer: Adam on `train_idx`'s minibatches in order; the summed loss.
+fn cpu_epoch(
+    mlp: &mut CpuMlp,
+    x: &[f32],
+    y: &[f32],
+    train_idx: &[usize],
+    batch_size: usize,
+    lr: f64,
+) -> f64 {
+    train_idx
+        .chunks(batch_size)
+        .map(|batch| mlp.step(x, y, batch, lr as f32))
+        .sum()
 }
 
 /// Where a CPU fit's epochs run ([`NetConfig::threads`]).
