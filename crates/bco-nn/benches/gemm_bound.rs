@@ -15,6 +15,12 @@
 //!   split: the work `benches/nn.rs` measures, set-up included), and its share of the limit
 //!   (goal: 70%).
 //!
+//! Then the core's practical peak: a 1024 x 1024 x 1024 product through the same gemm call.
+//!
+//! With `CBLAS=/path/to/libopenblas.so.0` (any library exporting `cblas_sgemm`; apt
+//! `libopenblas-dev`) every product is also timed through that BLAS on one thread, alternated
+//! with gemm in each round: the check that another library would not make these shapes cheaper.
+//!
 //! `cargo bench -p bco-nn --bench gemm_bound` (`-- --quick` for fewer repetitions). Each round
 //! times every product, then the fit, so that both meet the same load on a shared machine; the
 //! share of the limit is the median over the rounds of (products' time / fit's time per step),
@@ -22,6 +28,8 @@
 
 use std::hint::black_box;
 use std::time::Instant;
+
+use libloading::{Library, Symbol};
 
 use bco_envs::seeded_rng;
 use bco_nn::{Device, Net, NetConfig, Targets};
@@ -56,6 +64,77 @@ fn random(rows: usize, cols: usize, rng: &mut bco_envs::EnvRng, device: &Device)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
     Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+/// `cblas_sgemm(order, transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc)`.
+type Sgemm = unsafe extern "C" fn(
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    f32,
+    *const f32,
+    i32,
+    *const f32,
+    i32,
+    f32,
+    *mut f32,
+    i32,
+);
+
+/// A CBLAS loaded at run time (the `CBLAS` variable), set to one thread.
+struct Cblas {
+    _lib: Library,
+    sgemm: Sgemm,
+}
+
+impl Cblas {
+    fn from_env() -> Option<Cblas> {
+        let path = std::env::var_os("CBLAS")?;
+        // SAFETY: loading a BLAS runs its initializers, which have no preconditions; the
+        // symbols are looked up with the C signatures CBLAS and OpenBLAS document.
+        unsafe {
+            let lib = Library::new(&path)
+                .unwrap_or_else(|e| panic!("CBLAS={}: {e}", path.to_string_lossy()));
+            let sgemm: Symbol<Sgemm> = lib
+                .get(b"cblas_sgemm")
+                .expect("the CBLAS library exports no cblas_sgemm");
+            let sgemm = *sgemm;
+            if let Ok(set) = lib.get::<unsafe extern "C" fn(i32)>(b"openblas_set_num_threads") {
+                set(1);
+            }
+            Some(Cblas { _lib: lib, sgemm })
+        }
+    }
+
+    /// `out = a b` (row-major `[m, n]`), `a` and `b` stored as [`cpu_fit::matmul`] takes them.
+    fn matmul(&self, out: &mut [f32], p: &Product, a: &[f32], b: &[f32]) {
+        let (m, k, n) = (p.m as i32, p.k as i32, p.n as i32);
+        let (ta, lda) = if p.lhs_transposed { (112, m) } else { (111, k) };
+        let (tb, ldb) = if p.rhs_transposed { (112, k) } else { (111, n) };
+        assert!(out.len() >= p.m * p.n && a.len() >= p.m * p.k && b.len() >= p.k * p.n);
+        // SAFETY: the sizes asserted above are those the leading dimensions address.
+        unsafe {
+            (self.sgemm)(
+                101,
+                ta,
+                tb,
+                m,
+                n,
+                k,
+                1.0,
+                a.as_ptr(),
+                lda,
+                b.as_ptr(),
+                ldb,
+                0.0,
+                out.as_mut_ptr(),
+                n,
+            )
+        }
+    }
 }
 
 /// One matrix product of a training step: `[m, k] x [k, n]`, each side optionally the
@@ -167,6 +246,7 @@ fn main() {
 }
 
 fn run(rounds: usize, scale: usize) {
+    let cblas = Cblas::from_env();
     let device = Device::flex();
     let mut rng = seeded_rng(3);
     let cfg = NetConfig {
@@ -253,9 +333,16 @@ fn run(rounds: usize, scale: usize) {
                 let (tb, _, _) = time(1, o.calls, || {
                     black_box(o.lhs.clone().matmul(o.rhs.clone()));
                 });
+                let tc = cblas.as_ref().map(|c| {
+                    time(1, o.calls, || {
+                        c.matmul(&mut o.out, &o.p, &o.a.0, &o.b.0);
+                        black_box(&o.out);
+                    })
+                    .0
+                });
                 raw += t;
                 burn += tb;
-                times.push((t, tb));
+                times.push((t, tb, tc));
             }
             let (t, _, _) = time(1, scale, || {
                 let fit = Net::fit(
@@ -307,8 +394,15 @@ fn run(rounds: usize, scale: usize) {
             let burn: Vec<f64> = times.iter().map(|t| t.1).collect();
             let (t, tb) = (median(&raw), median(&burn));
             let m = (o.p.m * o.p.k * o.p.n) as f64;
+            let blas: Vec<f64> = times.iter().filter_map(|t| t.2).collect();
+            let blas = if blas.is_empty() {
+                String::new()
+            } else {
+                let tc = median(&blas);
+                format!("; CBLAS {:>7.2} us, {:>5.1} G/s", tc * 1e6, m / tc / 1e9)
+            };
             detail.push(format!(
-                "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: gemm {:>7.2} us, {:>5.1} G/s; burn's matmul {:>7.2} us, {:>5.1} G/s",
+                "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: gemm {:>7.2} us, {:>5.1} G/s; burn's matmul {:>7.2} us, {:>5.1} G/s{blas}",
                 case.name, o.p.what, o.p.m, o.p.k, o.p.k, o.p.n, t * 1e6, m / t / 1e9, tb * 1e6, m / tb / 1e9
             ));
         }
@@ -317,4 +411,19 @@ fn run(rounds: usize, scale: usize) {
     for d in detail {
         println!("{d}");
     }
+    // The core's practical peak: a product large enough that packing and edges do not count.
+    let n = 1024;
+    let a: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let b: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut out = vec![0f32; n * n];
+    let (t, lo, _) = time(rounds, 2 * scale, || {
+        bco_nn::cpu_fit::matmul(&mut out, (n, n, n), &a, (n, 1), &b, (n, 1));
+        black_box(&out);
+    });
+    let macs = (n * n * n) as f64;
+    println!(
+        "\npeak: [{n} x {n}] x [{n} x {n}] through gemm: {:.1} G multiply-adds/s (median; best {:.1})",
+        macs / t / 1e9,
+        macs / lo / 1e9
+    );
 }
