@@ -426,4 +426,23 @@ fn run(rounds: usize, scale: usize) {
         macs / t / 1e9,
         macs / lo / 1e9
     );
+    if let Some(c) = &cblas {
+        let square = Product {
+            what: String::new(),
+            m: n,
+            k: n,
+            n,
+            lhs_transposed: false,
+            rhs_transposed: false,
+        };
+        let (t, lo, _) = time(rounds, 2 * scale, || {
+            c.matmul(&mut out, &square, &a, &b);
+            black_box(&out);
+        });
+        println!(
+            "peak: the same through CBLAS: {:.1} G multiply-adds/s (median; best {:.1})",
+            macs / t / 1e9,
+            macs / lo / 1e9
+        );
+    }
 }
