@@ -6,6 +6,7 @@ use std::path::Path;
 use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::{Group, ReportError};
 
@@ -50,7 +51,9 @@ fn plot_error(e: impl std::fmt::Display) -> ReportError {
 }
 
 /// Draws `groups` into an SVG file at `path` (written atomically). An experiment with a single
-/// iteration (BC) is a dashed horizontal line at its level, as the paper draws its baselines.
+/// iteration (BC) is a dashed horizontal line at its level, as the paper draws its baselines,
+/// with its error bar where it sits on the x axis (BCO at its random-policy steps). The legend
+/// stands beside the plot, so that no curve is hidden under it however many there are.
 ///
 /// Against environment steps the x axis is logarithmic, as the paper's figure 2 (right) and
 /// sample-efficiency plots in the field draw it: the learners' budgets span 10^4 (BCO\*) to
@@ -78,13 +81,46 @@ pub fn plot_svg(
     let pad = 0.05 * (y_hi - y_lo);
     let y_range = (y_lo - pad)..(y_hi + pad);
 
+    let entries: Vec<LegendEntry> = groups
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            let (r, g_, b) = TAB10[i % TAB10.len()];
+            let seeds = match g.runs.len() {
+                1 => "1 seed".to_string(),
+                n => format!("{n} seeds"),
+            };
+            LegendEntry {
+                label: format!("{} ({seeds})", g.label),
+                color: RGBColor(r, g_, b).to_rgba(),
+                dashed: g.points.len() == 1,
+            }
+        })
+        .collect();
+    // Text widths are estimated (about 0.55 em a character in sans-serif): the SVG is sized
+    // before any font is at hand.
+    let longest = entries
+        .iter()
+        .map(|e| e.label.chars().count())
+        .max()
+        .unwrap_or(0);
+    let legend_w = (longest as u32 * 8 + 60).clamp(160, 480);
+    let (width, height) = (PLOT_W + legend_w, 560);
+    let title_size = (TITLE_SIZE as f64)
+        .min(f64::from(width - 32) / (0.55 * title.chars().count().max(1) as f64))
+        .max(11.0);
+
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let mut builder = ChartBuilder::on(&root);
+        let body = root
+            .titled(title, ("sans-serif", title_size))
+            .map_err(plot_error)?;
+        let (plot_area, legend_area) = body.split_horizontally(PLOT_W);
+        draw_legend(&legend_area, &entries)?;
+        let mut builder = ChartBuilder::on(&plot_area);
         builder
-            .caption(title, ("sans-serif", 22))
             .margin(16)
             .x_label_area_size(45)
             .y_label_area_size(60);
@@ -99,6 +135,7 @@ pub fn plot_svg(
                 draw(
                     chart,
                     groups,
+                    &entries,
                     |p| Some(p.iteration as f64),
                     (0.0, x_max),
                     labels,
@@ -110,12 +147,25 @@ pub fn plot_svg(
                 let steps = all.map(|p| p.env_steps_mean).filter(|x| *x > 0.0);
                 let (lo, hi) =
                     steps.fold((f64::INFINITY, 0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
-                // Whole decades around the data (1 to 10 when no run has interacted).
+                // From the decade below the data to the next 1, 2 or 5 times a power of ten
+                // above it (GAIL's 10^6 steps end at 2M, not 10M), or to the next whole
+                // decade where that would leave fewer than two labelled decades (plotters
+                // labels powers of ten only); 1 to 10 when no run has interacted.
                 let (lo, hi) = if hi > 0.0 {
-                    (
-                        10f64.powf(lo.log10().floor()),
-                        10f64.powf((hi * 1.02).log10().ceil()),
-                    )
+                    let lo = 10f64.powf(lo.log10().floor());
+                    let top = hi * 1.02;
+                    let decade = 10f64.powf(top.log10().floor());
+                    let nice = [1.0, 2.0, 5.0, 10.0]
+                        .into_iter()
+                        .map(|m| m * decade)
+                        .find(|x| *x >= top)
+                        .unwrap_or(10.0 * decade);
+                    let hi = if nice / lo >= 100.0 {
+                        nice
+                    } else {
+                        10f64.powf(top.log10().ceil())
+                    };
+                    (lo, hi)
                 } else {
                     (1.0, 10.0)
                 };
@@ -127,6 +177,7 @@ pub fn plot_svg(
                 draw(
                     chart,
                     groups,
+                    &entries,
                     x_of,
                     (lo, hi),
                     8,
@@ -149,12 +200,50 @@ pub fn plot_svg(
     Ok(())
 }
 
-/// The mesh, the lines with their error bars and the legend, on either x axis. `x_of` places a
-/// point, or leaves it out (`None`); `x_span` is the axis' range, over which a single-point
+/// The plot's width; the legend's column is added to it.
+const PLOT_W: u32 = 900;
+const TITLE_SIZE: u32 = 22;
+
+/// One line of the legend: a group's label, its colour, and whether it is a dashed level.
+struct LegendEntry {
+    label: String,
+    color: RGBAColor,
+    dashed: bool,
+}
+
+/// The legend in its own column right of the plot, one row per experiment from the top.
+fn draw_legend(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    entries: &[LegendEntry],
+) -> Result<(), ReportError> {
+    let text =
+        TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    for (i, e) in entries.iter().enumerate() {
+        let (x, y) = (4, 30 + 22 * i as i32);
+        let style = e.color.stroke_width(2);
+        let segments: &[(i32, i32)] = if e.dashed {
+            &[(0, 9), (15, 24)]
+        } else {
+            &[(0, 24)]
+        };
+        for (a, b) in segments {
+            area.draw(&PathElement::new(vec![(x + a, y), (x + b, y)], style))
+                .map_err(plot_error)?;
+        }
+        area.draw(&Text::new(e.label.clone(), (x + 32, y), text.clone()))
+            .map_err(plot_error)?;
+    }
+    Ok(())
+}
+
+/// The mesh, the lines with their error bars, on either x axis. `x_of` places a point, or
+/// leaves it out (`None`); `x_span` is the axis' range, over which a single-point
 /// experiment's dashed level runs.
+#[allow(clippy::too_many_arguments)]
 fn draw<'a, 'svg: 'a, X>(
     mut chart: ChartContext<'a, SVGBackend<'svg>, Cartesian2d<X, RangedCoordf64>>,
     groups: &[Group],
+    entries: &[LegendEntry],
     x_of: impl Fn(&crate::Point) -> Option<f64>,
     x_span: (f64, f64),
     x_labels: usize,
@@ -172,17 +261,13 @@ where
         .y_desc("normalized reward (0 = random, 1 = expert)")
         .draw()
         .map_err(plot_error)?;
-    for (i, g) in groups.iter().enumerate() {
-        let (r, g_, b) = TAB10[i % TAB10.len()];
-        let color = RGBColor(r, g_, b).to_rgba();
-        let seeds = match g.runs.len() {
-            1 => "1 seed".to_string(),
-            n => format!("{n} seeds"),
-        };
-        let label = format!("{} ({seeds})", g.label);
-        let legend = move |(x, y): (i32, i32)| {
-            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-        };
+    for (g, entry) in groups.iter().zip(entries) {
+        let color = entry.color;
+        let placed: Vec<(f64, &crate::Point)> = g
+            .points
+            .iter()
+            .filter_map(|p| x_of(p).map(|x| (x, p)))
+            .collect();
         if let [only] = g.points.as_slice() {
             let level = only.normalized_mean;
             chart
@@ -192,24 +277,15 @@ where
                     5,
                     color.stroke_width(2),
                 ))
-                .map_err(plot_error)?
-                .label(label)
-                .legend(legend);
-            continue;
+                .map_err(plot_error)?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(
+                    placed.iter().map(|(x, p)| (*x, p.normalized_mean)),
+                    color.stroke_width(2),
+                ))
+                .map_err(plot_error)?;
         }
-        let placed: Vec<(f64, &crate::Point)> = g
-            .points
-            .iter()
-            .filter_map(|p| x_of(p).map(|x| (x, p)))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(
-                placed.iter().map(|(x, p)| (*x, p.normalized_mean)),
-                color.stroke_width(2),
-            ))
-            .map_err(plot_error)?
-            .label(label)
-            .legend(legend);
         chart
             .draw_series(placed.iter().map(|(x, p)| {
                 ErrorBar::new_vertical(
@@ -223,12 +299,5 @@ where
             }))
             .map_err(plot_error)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(plot_error)?;
     Ok(())
 }

@@ -14,6 +14,19 @@ fn fake_run(
     seed: u64,
     rewards: &[f64],
 ) -> PathBuf {
+    fake_run_stepping(root, name, algo, labeled, seed, rewards, 1000)
+}
+
+/// [`fake_run`] with `steps` environment steps an iteration.
+fn fake_run_stepping(
+    root: &Path,
+    name: &str,
+    algo: Algo,
+    labeled: usize,
+    seed: u64,
+    rewards: &[f64],
+    steps: usize,
+) -> PathBuf {
     let dir = root.join(name);
     std::fs::create_dir_all(&dir).unwrap();
     let config = ExperimentConfig::new(algo, "MountainCar-v0", Path::new("demos"), labeled, seed);
@@ -23,7 +36,7 @@ fn fake_run(
         .enumerate()
         .map(|(i, &r)| IterationRecord {
             iteration: i,
-            env_steps: 1000 * i,
+            env_steps: steps * i,
             return_mean: -200.0 + 100.0 * r,
             normalized_reward: r,
             label_accuracy: Some(0.9),
@@ -155,6 +168,44 @@ fn the_plot_draws_every_experiment() {
         plot_svg(&[], XAxis::Iteration, "t", &tmp.path().join("x.svg")),
         Err(ReportError::NoRuns)
     ));
+}
+
+/// The comparison figure's shape: GAIL's 10^6 steps beside BCO*'s 10^5. The axis ends at 2M,
+/// not at the next decade, and no legend row lies over the plot, whose width is 900.
+#[test]
+fn a_million_steps_end_the_axis_at_2m_and_the_legend_stands_beside_the_plot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gail: Vec<f64> = (0..50).map(|i| 0.05 + 0.001 * i as f64).collect();
+    let dirs = [
+        fake_run_stepping(tmp.path(), "gail", Algo::Gail, 30, 0, &gail, 20_480),
+        fake_run_stepping(
+            tmp.path(),
+            "star",
+            Algo::BcoStar,
+            1,
+            0,
+            &[0.7, 1.0, 1.1],
+            25_000,
+        ),
+    ];
+    let path = tmp.path().join("fig.svg");
+    plot_svg(&load(&dirs), XAxis::EnvSteps, "HalfCheetah-v5", &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(svg.contains("\n1.0M\n") && !svg.contains("10.0M"), "{svg}");
+    for label in ["gail K=30 (1 seed)", "bco-star K=1 (1 seed)"] {
+        let at = svg.find(label).unwrap_or_else(|| panic!("{label} missing"));
+        let tag = &svg[svg[..at].rfind("<text").unwrap()..at];
+        let x: f64 = tag
+            .split("x=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("no x in {tag}"));
+        assert!(
+            x >= 900.0,
+            "the legend row {label:?} is at x = {x}, over the plot"
+        );
+    }
 }
 
 #[test]
