@@ -36,9 +36,9 @@ use std::time::Instant;
 
 use bco_demos::{Actions, Dataset};
 use bco_envs::{Action, Env, PhysicalState, Space};
-use burn::module::Module;
+use burn::module::{Module, ParamId};
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_distr::{Distribution, Normal, StandardNormal};
@@ -54,6 +54,8 @@ use bco_nn::train::{BurnMlp, read};
 use bco_nn::{FitReport, Head, Net, select_device};
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
+
+mod cpu;
 
 /// Value-DICE's hyperparameters; the defaults are those of the authors' release
 /// (`train_eval.py` and `value_dice.py`).
@@ -192,6 +194,8 @@ struct ValueDice {
     nu: BurnMlp,
     actor_optim: ModuleOptimizer,
     nu_optim: ModuleOptimizer,
+    /// The CPU update's buffers (made at the first update on the flex device).
+    cpu: Option<cpu::CpuUpdate>,
 }
 
 /// The actor's reparameterized draws at `states` with noise `eps`: `tanh(mu + std * eps)`, the
@@ -290,6 +294,7 @@ impl ValueDice {
             nu: BurnMlp::from_dense_with_ids(nu, &ad, NU_IDS).without_output_bias(),
             actor_optim: bco_nn::adam(1e-7, actor_optim)?,
             nu_optim: bco_nn::adam(1e-7, nu_optim)?,
+            cpu: None,
             ad,
             plain,
         })
@@ -302,7 +307,9 @@ impl ValueDice {
         Ok(out[..self.act_dim].iter().map(|m| m.tanh()).collect())
     }
 
-    /// One update of `nu` and of the actor on an expert batch and a replay batch.
+    /// One update of `nu` and of the actor on an expert batch and a replay batch: the
+    /// gradients by hand on the CPU (flex) device ([`cpu`]), through burn's autodiff
+    /// elsewhere; then both Adam steps.
     fn update(
         &mut self,
         expert: &Batch,
@@ -310,6 +317,93 @@ impl ValueDice {
         rng: &mut impl Rng,
     ) -> Result<Losses, Error> {
         let _flush = bco_nn::FlushSubnormals::new();
+        let (losses, nu_grads, actor_grads) = if self.plain == Device::flex() {
+            self.cpu_gradients(expert, replay, rng)?
+        } else {
+            self.burn_gradients(expert, replay, rng)?
+        };
+        self.step(nu_grads, actor_grads);
+        Ok(losses)
+    }
+
+    /// The optimizers' steps with these gradients.
+    fn step(&mut self, nu_grads: GradientsParams, actor_grads: GradientsParams) {
+        // The optimizers get the only handles, so that they update the weights in place.
+        let nu = std::mem::replace(&mut self.nu, BurnMlp::empty());
+        self.nu = self.nu_optim.step(self.cfg.nu_learning_rate, nu, nu_grads);
+        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
+        self.actor = self
+            .actor_optim
+            .step(self.cfg.actor_learning_rate, actor, actor_grads);
+    }
+
+    fn coefficients(&self) -> cpu::Coefficients {
+        cpu::Coefficients {
+            gamma: self.cfg.discount as f32,
+            r: self.cfg.replay_regularization as f32,
+            gradient_penalty: self.cfg.gradient_penalty as f32,
+            orthogonal_regularization: self.cfg.orthogonal_regularization as f32,
+        }
+    }
+
+    /// [`ValueDice::burn_gradients`]' losses and gradients, by hand ([`cpu::CpuUpdate`]) from
+    /// the same draws: the actor's `3b x a` noise, then the penalty's `b` weights.
+    fn cpu_gradients(
+        &mut self,
+        expert: &Batch,
+        replay: &Batch,
+        rng: &mut impl Rng,
+    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
+        let (b, a) = (expert.size, self.act_dim);
+        if replay.size != b {
+            return Err(Error::Config(format!(
+                "value-dice: an expert batch of {b} and a replay batch of {}",
+                replay.size
+            )));
+        }
+        let noise: Vec<f32> = (0..3 * b * a).map(|_| rng.sample(StandardNormal)).collect();
+        let alpha: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
+        let actor = self.actor.to_dense()?;
+        let nu = self.nu.to_dense()?;
+        if !self.cpu.as_ref().is_some_and(|c| c.fits(&actor, &nu, b)) {
+            self.cpu = None;
+        }
+        let coefficients = self.coefficients();
+        let cpu = self
+            .cpu
+            .get_or_insert_with(|| cpu::CpuUpdate::new(&actor, &nu, b, a));
+        let losses = cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients);
+        let params = |grads: &[cpu::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
+            let mut params = GradientsParams::new();
+            for (k, (g, l)) in grads.iter().zip(layers).enumerate() {
+                let id = first_id + 2 * k as u64;
+                let w = tensor2(g.w.clone(), l.in_dim, l.out_dim, &self.plain);
+                params.register(ParamId::from(id), w);
+                if output_bias || k + 1 < layers.len() {
+                    let b = TensorData::new(g.b.clone(), [l.out_dim]);
+                    params.register(
+                        ParamId::from(id + 1),
+                        Tensor::<1>::from_data(b, &self.plain),
+                    );
+                }
+            }
+            params
+        };
+        Ok((
+            losses,
+            params(&cpu.nu_grads, &nu, NU_IDS, false),
+            params(&cpu.actor_grads, &actor, ACTOR_IDS, true),
+        ))
+    }
+
+    /// One update's losses and the gradients of `nu` and of the actor, through burn's
+    /// autodiff.
+    fn burn_gradients(
+        &mut self,
+        expert: &Batch,
+        replay: &Batch,
+        rng: &mut impl Rng,
+    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
         let (b, s, a) = (expert.size, self.state_dim, self.act_dim);
         let (gamma, r) = (
             self.cfg.discount as f32,
@@ -414,17 +508,11 @@ impl ValueDice {
         let mut grads = total.backward();
         let nu_grads = GradientsParams::from_module(&mut grads, &self.nu);
         let actor_grads = GradientsParams::from_module(&mut grads, &self.actor);
-        // The optimizers get the only handles, so that they update the weights in place.
-        let nu = std::mem::replace(&mut self.nu, BurnMlp::empty());
-        self.nu = self.nu_optim.step(self.cfg.nu_learning_rate, nu, nu_grads);
-        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
-        self.actor = self
-            .actor_optim
-            .step(self.cfg.actor_learning_rate, actor, actor_grads);
-        Ok(Losses {
+        let losses = Losses {
             objective: objective_value,
             gradient_penalty: penalty_value,
-        })
+        };
+        Ok((losses, nu_grads, actor_grads))
     }
 }
 
@@ -957,6 +1045,227 @@ mod tests {
         };
         let e = config.validate().unwrap_err().to_string();
         assert!(e.contains("value-dice") && e.contains("hidden[0]"), "{e}");
+    }
+
+    /// A learner at HalfCheetah's sizes (18 state inputs with the indicator, 6 actions,
+    /// 256-256) whose orthogonal initial weights are perturbed and biases made nonzero, so that
+    /// the orthogonal regularization (zero at an orthogonal matrix) and the biases' paths count.
+    fn perturbed_learner(cfg: &ValueDiceConfig) -> ValueDice {
+        let mut rng = bco_envs::seeded_rng(11);
+        let vd = ValueDice::new(cfg, 18, 6, &mut rng).expect("learner");
+        let perturb = |layers: Vec<Dense>, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
+            layers
+                .into_iter()
+                .map(|mut l| {
+                    for w in &mut l.w {
+                        *w += 0.02 * rng.sample::<f32, _>(StandardNormal);
+                    }
+                    for b in &mut l.b {
+                        *b = 0.05 * rng.sample::<f32, _>(StandardNormal);
+                    }
+                    l
+                })
+                .collect()
+        };
+        let actor = perturb(vd.actor.to_dense().expect("actor"), &mut rng);
+        let nu = perturb(vd.nu.to_dense().expect("nu"), &mut rng);
+        ValueDice::from_parts(cfg, 6, &actor, &nu, Vec::new(), Vec::new()).expect("learner")
+    }
+
+    /// A batch of `b` transitions with standard normal states (absorbing indicator 0 but for
+    /// a few absorbing rows) and uniform actions in [-1, 1].
+    fn random_batch(b: usize, rng: &mut bco_envs::EnvRng) -> Batch {
+        let (s, a) = (18, 6);
+        let states = |rng: &mut bco_envs::EnvRng| -> Vec<f32> {
+            (0..b * s)
+                .map(|k| {
+                    let absorbing = (k / s).is_multiple_of(37);
+                    match (k % s == s - 1, absorbing) {
+                        (true, true) => 1.0,
+                        (false, true) | (true, false) => 0.0,
+                        _ => rng.sample(StandardNormal),
+                    }
+                })
+                .collect()
+        };
+        let obs = states(rng);
+        let next_obs = states(rng);
+        Batch {
+            size: b,
+            obs,
+            actions: (0..b * a)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect(),
+            rewards: vec![0.0; b],
+            next_obs,
+            terminated: vec![0.0; b],
+        }
+    }
+
+    fn hidden_256() -> ValueDiceConfig {
+        ValueDiceConfig {
+            hidden: vec![256, 256],
+            batch_size: 256,
+            ..ValueDiceConfig::default()
+        }
+    }
+
+    /// max |x - y| / max |y| over the two gradients of each of the layers' parameters
+    /// (`biases`: how many layers have one), as (weights, biases).
+    fn gradient_gap(
+        x: &GradientsParams,
+        y: &GradientsParams,
+        first_id: u64,
+        layers: usize,
+        biases: usize,
+    ) -> (f32, f32) {
+        let gap = |a: Vec<f32>, b: Vec<f32>| {
+            assert_eq!(a.len(), b.len());
+            let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
+            let diff = a
+                .iter()
+                .zip(&b)
+                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(scale > 0.0, "a zero gradient");
+            diff / scale
+        };
+        let mut out = (0f32, 0f32);
+        for k in 0..layers as u64 {
+            let id = ParamId::from(first_id + 2 * k);
+            let (a, b) = (x.get::<2>(id).expect("w"), y.get::<2>(id).expect("w"));
+            out.0 = out
+                .0
+                .max(gap(read(a).expect("read"), read(b).expect("read")));
+            if (k as usize) < biases {
+                let id = ParamId::from(first_id + 2 * k + 1);
+                let (a, b) = (x.get::<1>(id).expect("b"), y.get::<1>(id).expect("b"));
+                out.1 = out
+                    .1
+                    .max(gap(read(a).expect("read"), read(b).expect("read")));
+            }
+        }
+        out
+    }
+
+    /// The hand-written gradients (cpu.rs) against burn's autodiff on the same weights,
+    /// batches and draws, every term on: the losses, and each parameter's gradient of both
+    /// networks. Each term's own share of the gradients is far above the tolerance (checked
+    /// by switching it off), so a wrong term fails this. Observed (2026-12-18): losses within
+    /// 6e-8 relative; gradients within 7.3e-7 (nu's weights), 1.8e-7 (nu's biases), 2.3e-7 and
+    /// 8.3e-8 (the actor's) of each tensor's largest entry; switching off the penalty moves
+    /// nu's gradients by 1.02 of that scale, the orthogonal regularization the actor's by
+    /// 0.07.
+    #[test]
+    fn cpu_gradients_match_burn_autodiff() {
+        let cfg = hidden_256();
+        let mut data = bco_envs::seeded_rng(3);
+        let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
+        let run = |cfg: &ValueDiceConfig, burn: bool| {
+            let mut vd = perturbed_learner(cfg);
+            let mut rng = bco_envs::seeded_rng(5);
+            let _flush = bco_nn::FlushSubnormals::new();
+            if burn {
+                vd.burn_gradients(&expert, &replay, &mut rng)
+            } else {
+                vd.cpu_gradients(&expert, &replay, &mut rng)
+            }
+            .expect("gradients")
+        };
+        let (burn, burn_nu, burn_actor) = run(&cfg, true);
+        let (cpu, cpu_nu, cpu_actor) = run(&cfg, false);
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+        eprintln!("losses: burn {burn:?}, cpu {cpu:?}");
+        assert!(
+            rel(cpu.objective, burn.objective) < 1e-5,
+            "{cpu:?} {burn:?}"
+        );
+        assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
+        assert!(burn.gradient_penalty > 1e-2, "{burn:?}");
+        let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, 3, 2);
+        let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, 3, 3);
+        eprintln!("gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
+        let tolerance = 2e-5;
+        for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
+            assert!(gap < tolerance, "nu {nu_gap:?}, actor {actor_gap:?}");
+        }
+        // Each term's share: without the penalty nu's weight gradients move, without the
+        // orthogonal regularization the actor's do, both far beyond the tolerance.
+        let without = |gp: f64, ortho: f64| ValueDiceConfig {
+            gradient_penalty: gp,
+            orthogonal_regularization: ortho,
+            ..cfg.clone()
+        };
+        let (_, no_gp_nu, _) = run(&without(0.0, cfg.orthogonal_regularization), false);
+        let (_, _, no_ortho_actor) = run(&without(cfg.gradient_penalty, 0.0), false);
+        let gp_share = gradient_gap(&no_gp_nu, &burn_nu, NU_IDS, 3, 2).0;
+        let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, ACTOR_IDS, 3, 3).0;
+        eprintln!("shares: penalty {gp_share}, orthogonal {ortho_share}");
+        assert!(gp_share > 100.0 * tolerance && ortho_share > 100.0 * tolerance);
+    }
+
+    /// Five updates (Adam included) from the same weights and draws, by hand and through
+    /// burn's autodiff: the same losses and weights. Observed (2026-12-18): losses within
+    /// 8e-7 relative; weights within 1.5e-8 of the burn path's, but nu's 256x256 layer's
+    /// 5.0e-7 (Adam's first steps divide by small second moments), against 5e-5 (actor) and
+    /// 5e-3 (nu) moved by the updates and weight scales of about 0.3.
+    #[test]
+    fn cpu_updates_match_burn_updates() {
+        let cfg = hidden_256();
+        let mut data = bco_envs::seeded_rng(4);
+        let batches: Vec<(Batch, Batch)> = (0..5)
+            .map(|_| (random_batch(256, &mut data), random_batch(256, &mut data)))
+            .collect();
+        let run = |burn: bool| {
+            let mut vd = perturbed_learner(&cfg);
+            let mut rng = bco_envs::seeded_rng(6);
+            let losses: Vec<Losses> = batches
+                .iter()
+                .map(|(e, r)| {
+                    if burn {
+                        let _flush = bco_nn::FlushSubnormals::new();
+                        let (l, nu, actor) = vd.burn_gradients(e, r, &mut rng).expect("update");
+                        vd.step(nu, actor);
+                        l
+                    } else {
+                        vd.update(e, r, &mut rng).expect("update")
+                    }
+                })
+                .collect();
+            let weights = [vd.actor.to_dense(), vd.nu.to_dense()].map(|l| l.expect("dense"));
+            (losses, weights)
+        };
+        let (burn_losses, burn_weights) = run(true);
+        let (cpu_losses, cpu_weights) = run(false);
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+        for (c, b) in cpu_losses.iter().zip(&burn_losses) {
+            eprintln!("losses: cpu {c:?}, burn {b:?}");
+            assert!(rel(c.objective, b.objective) < 1e-5, "{c:?} {b:?}");
+            assert!(
+                rel(c.gradient_penalty, b.gradient_penalty) < 1e-5,
+                "{c:?} {b:?}"
+            );
+        }
+        let initial = perturbed_learner(&cfg);
+        let initial = [initial.actor.to_dense(), initial.nu.to_dense()].map(|l| l.expect("dense"));
+        for ((cpu, burn), init) in cpu_weights.iter().zip(&burn_weights).zip(&initial) {
+            for ((c, b), i) in cpu.iter().zip(burn).zip(init) {
+                let scale = b.w.iter().fold(0f32, |m, v| m.max(v.abs()));
+                let gap = |x: &[f32], y: &[f32]| {
+                    x.iter().zip(y).fold(0f32, |m, (x, y)| m.max((x - y).abs()))
+                };
+                let (diff, moved) = (gap(&c.w, &b.w), gap(&i.w, &b.w));
+                let bias = gap(&c.b, &b.b);
+                eprintln!(
+                    "layer {}x{}: weights {diff:e} (moved {moved:e}, scale {scale}), biases {bias:e}",
+                    b.in_dim, b.out_dim
+                );
+                assert!(
+                    diff < 1e-5 * scale && bias < 1e-5 * scale,
+                    "{diff} {bias} {scale}"
+                );
+                assert!(moved > 100.0 * diff.max(1e-7), "{moved} {diff}");
+            }
+        }
     }
 
     #[test]

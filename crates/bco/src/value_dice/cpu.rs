@@ -1,0 +1,488 @@
+//! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU, by hand: the forward and
+//! backward passes of both networks, the gradient penalty's double backward and the
+//! orthogonal regularization's gradient in plain Rust on buffers allocated once per learner,
+//! the products through [`bco_nn::cpu_fit::matmul`] (the gemm crate that burn-flex calls).
+//! burn's Adam then steps the modules with these gradients, so the optimizer state, the
+//! checkpoints and resuming are those of the burn path (`update_burn`, which other devices
+//! keep and which the tests compare this with).
+//!
+//! Why: on the flex backend a third of burn's update went to copies, element-wise passes and
+//! the autodiff graph around the ~600 M multiply-adds of the products.
+//!
+//! Notation: `b` rows per batch, `s` state and `a` action widths; a layer is `x W + b`
+//! (`W` is `[in][out]` row-major, [`Dense`]'s layout), ReLU on hidden layers. For a layer
+//! with input `X` and gradient `G` at its output: `dW = X^T G`, `db = sum_rows G`, and
+//! `dX = G W^T` (times the ReLU's slope `X > 0` below a hidden layer).
+
+use bco_nn::cpu_fit::matmul;
+use bco_nn::mlp::Dense;
+use bco_rl::Batch;
+
+use super::{EPS, LOG_STD_MAX, LOG_STD_MIN, Losses, weighted_softmax};
+
+/// One layer's parameter gradients.
+pub(super) struct LayerGrad {
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+/// The update's coefficients, as f32 (the burn path's scalars).
+pub(super) struct Coefficients {
+    pub gamma: f32,
+    pub r: f32,
+    pub gradient_penalty: f32,
+    pub orthogonal_regularization: f32,
+}
+
+/// The buffers of one learner's updates, for batches of `b` rows.
+pub(super) struct CpuUpdate {
+    b: usize,
+    s: usize,
+    a: usize,
+    /// `acts[0]` a network's input rows, `acts[k]` layer `k - 1`'s output (after its ReLU).
+    /// The actor on `3b` rows, nu on `5b`, nu's hidden layers on the penalty's `2b`.
+    actor_acts: Vec<Vec<f32>>,
+    nu_acts: Vec<Vec<f32>>,
+    gp_acts: Vec<Vec<f32>>,
+    /// The penalty's input gradient, layer by layer: `gp_g[k]` = d nu / d (input of layer
+    /// `k`) on the `2b` rows, `gp_g[0]` the gradient at the inputs.
+    gp_g: Vec<Vec<f32>>,
+    /// The actor's squashing, `3b x a`: `tanh` of the log-std output, the std, the action.
+    tanh_ls: Vec<f32>,
+    std: Vec<f32>,
+    pi: Vec<f32>,
+    /// d objective / d (nu's action inputs), `5b x a`.
+    d_act: Vec<f32>,
+    grad: Vec<f32>,
+    grad_below: Vec<f32>,
+    /// A layer's weight gradient from one term, before it is added in; W^T W.
+    scratch: Vec<f32>,
+    gram: Vec<f32>,
+    /// This update's gradients, layer by layer.
+    pub actor_grads: Vec<LayerGrad>,
+    pub nu_grads: Vec<LayerGrad>,
+}
+
+fn buffers(layers: &[Dense], rows: usize) -> Vec<Vec<f32>> {
+    std::iter::once(layers[0].in_dim)
+        .chain(layers.iter().map(|l| l.out_dim))
+        .map(|d| vec![0f32; rows * d])
+        .collect()
+}
+
+fn grads_like(layers: &[Dense]) -> Vec<LayerGrad> {
+    layers
+        .iter()
+        .map(|l| LayerGrad {
+            w: vec![0.0; l.w.len()],
+            b: vec![0.0; l.out_dim],
+        })
+        .collect()
+}
+
+/// Layers `0..upto` on the `rows` rows of `acts[0]`: the product, then the bias and (hidden
+/// layers) the ReLU in one pass.
+fn forward(layers: &[Dense], acts: &mut [Vec<f32>], rows: usize, upto: usize) {
+    let last = layers.len() - 1;
+    for (k, l) in layers.iter().enumerate().take(upto) {
+        let (below, above) = acts.split_at_mut(k + 1);
+        let (x, out) = (&below[k], &mut above[0]);
+        let (i, o) = (l.in_dim, l.out_dim);
+        matmul(out, (rows, i, o), x, (i, 1), &l.w, (o, 1));
+        for row in out[..rows * o].chunks_exact_mut(o) {
+            if k < last {
+                for (v, &b) in row.iter_mut().zip(&l.b) {
+                    *v = (*v + b).max(0.0);
+                }
+            } else {
+                for (v, &b) in row.iter_mut().zip(&l.b) {
+                    *v += b;
+                }
+            }
+        }
+    }
+}
+
+/// `g *= (a > 0)`: the ReLU's slope at its output `a`.
+fn relu_slope(g: &mut [f32], a: &[f32]) {
+    for (g, &a) in g.iter_mut().zip(a) {
+        *g = if a > 0.0 { *g } else { 0.0 };
+    }
+}
+
+/// The backward pass from `grad` (d loss / d outputs, `rows` rows) to every layer's
+/// parameters, written into `grads`; on return `grad` holds the gradient at layer 0's output
+/// (below it, the inputs' gradient is `grad W_0^T`).
+fn backward(
+    layers: &[Dense],
+    acts: &[Vec<f32>],
+    rows: usize,
+    grad: &mut Vec<f32>,
+    grad_below: &mut Vec<f32>,
+    grads: &mut [LayerGrad],
+) {
+    for k in (0..layers.len()).rev() {
+        let l = &layers[k];
+        let (i, o) = (l.in_dim, l.out_dim);
+        let input = &acts[k][..rows * i];
+        let g = &grad[..rows * o];
+        let lg = &mut grads[k];
+        matmul(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1));
+        lg.b.fill(0.0);
+        for row in g.chunks_exact(o) {
+            for (gb, &v) in lg.b.iter_mut().zip(row) {
+                *gb += v;
+            }
+        }
+        if k > 0 {
+            matmul(grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o));
+            relu_slope(&mut grad_below[..rows * i], input);
+            std::mem::swap(grad, grad_below);
+        }
+    }
+}
+
+/// `acc += c * add`.
+fn add_scaled(acc: &mut [f32], c: f32, add: &[f32]) {
+    for (a, &v) in acc.iter_mut().zip(add) {
+        *a += c * v;
+    }
+}
+
+impl CpuUpdate {
+    /// Buffers for batches of `b` rows and networks shaped as `actor` and `nu`.
+    pub fn new(actor: &[Dense], nu: &[Dense], b: usize, act_dim: usize) -> Self {
+        let s = actor[0].in_dim;
+        let widest = actor
+            .iter()
+            .chain(nu)
+            .flat_map(|l| [l.in_dim, l.out_dim])
+            .max()
+            .unwrap_or(0);
+        let largest = actor.iter().chain(nu).map(|l| l.w.len()).max().unwrap_or(0);
+        let gram = actor
+            .iter()
+            .map(|l| l.out_dim * l.out_dim)
+            .max()
+            .unwrap_or(0);
+        let gp_acts = buffers(&nu[..nu.len() - 1], 2 * b);
+        let gp_g = std::iter::once(nu[0].in_dim)
+            .chain(nu[..nu.len() - 1].iter().map(|l| l.out_dim))
+            .map(|d| vec![0f32; 2 * b * d])
+            .collect();
+        Self {
+            b,
+            s,
+            a: act_dim,
+            actor_acts: buffers(actor, 3 * b),
+            nu_acts: buffers(nu, 5 * b),
+            gp_acts,
+            gp_g,
+            tanh_ls: vec![0.0; 3 * b * act_dim],
+            std: vec![0.0; 3 * b * act_dim],
+            pi: vec![0.0; 3 * b * act_dim],
+            d_act: vec![0.0; 5 * b * act_dim],
+            grad: vec![0.0; 5 * b * widest],
+            grad_below: vec![0.0; 5 * b * widest],
+            scratch: vec![0.0; largest],
+            gram: vec![0.0; gram],
+            actor_grads: grads_like(actor),
+            nu_grads: grads_like(nu),
+        }
+    }
+
+    /// Whether these buffers fit batches of `b` rows and these networks.
+    pub fn fits(&self, actor: &[Dense], nu: &[Dense], b: usize) -> bool {
+        let shapes = |g: &[LayerGrad], l: &[Dense]| {
+            g.len() == l.len() && g.iter().zip(l).all(|(g, l)| g.w.len() == l.w.len())
+        };
+        self.b == b
+            && self.s == actor[0].in_dim
+            && shapes(&self.actor_grads, actor)
+            && shapes(&self.nu_grads, nu)
+    }
+
+    /// The gradients of one update (into `actor_grads`, `nu_grads`; nu's output bias gets
+    /// none) and its losses, from the networks' weights, the batches, the actor's noise
+    /// (`3b x a` standard normal draws) and the penalty's `b` interpolation weights.
+    #[allow(clippy::too_many_arguments)]
+    pub fn gradients(
+        &mut self,
+        actor: &[Dense],
+        nu: &[Dense],
+        expert: &Batch,
+        replay: &Batch,
+        noise: &[f32],
+        alpha: &[f32],
+        c: &Coefficients,
+    ) -> Losses {
+        let (b, s, a) = (self.b, self.s, self.a);
+        let sa = s + a;
+
+        // The actor on cat(e_next, r_next, e_s), then the release's squashing:
+        // log_std = MIN + (MAX - MIN) (tanh(z) + 1) / 2, pi = tanh(mu + exp(log_std) eps).
+        let x = &mut self.actor_acts[0];
+        for (k, src) in [&expert.next_obs, &replay.next_obs, &expert.obs]
+            .into_iter()
+            .enumerate()
+        {
+            x[k * b * s..(k + 1) * b * s].copy_from_slice(&src[..b * s]);
+        }
+        forward(actor, &mut self.actor_acts, 3 * b, actor.len());
+        let out = &self.actor_acts[actor.len()];
+        let half_range = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
+        for i in 0..3 * b {
+            for j in 0..a {
+                let (mu, z) = (out[i * 2 * a + j], out[i * 2 * a + a + j]);
+                let t = z.tanh();
+                let sd = ((t + 1.0) * half_range + LOG_STD_MIN).exp();
+                let k = i * a + j;
+                self.tanh_ls[k] = t;
+                self.std[k] = sd;
+                self.pi[k] = (mu + sd * noise[k]).tanh();
+            }
+        }
+        // The actor's rows: pi_e_next, pi_r_next, pi_init.
+        let pi_rows = |k: usize| k * b * a..(k + 1) * b * a;
+        let (pi_e_next, pi_r_next, pi_init) = (pi_rows(0), pi_rows(1), pi_rows(2));
+
+        // nu on its five blocks: (e_s, pi_init), (e_s, e_a), (e_next, pi_e_next), (r_s, r_a),
+        // (r_next, pi_r_next).
+        let blocks: [(&[f32], &[f32]); 5] = [
+            (&expert.obs, &self.pi[pi_init.clone()]),
+            (&expert.obs, &expert.actions),
+            (&expert.next_obs, &self.pi[pi_e_next.clone()]),
+            (&replay.obs, &replay.actions),
+            (&replay.next_obs, &self.pi[pi_r_next.clone()]),
+        ];
+        let x = &mut self.nu_acts[0];
+        for (k, (st, ac)) in blocks.iter().enumerate() {
+            for i in 0..b {
+                let row = &mut x[(k * b + i) * sa..(k * b + i + 1) * sa];
+                row[..s].copy_from_slice(&st[i * s..(i + 1) * s]);
+                row[s..].copy_from_slice(&ac[i * a..(i + 1) * a]);
+            }
+        }
+        forward(nu, &mut self.nu_acts, 5 * b, nu.len());
+        let v = &self.nu_acts[nu.len()];
+        let part = |k: usize| &v[k * b..(k + 1) * b];
+        let (v_init, v_e, v_e_next, v_r, v_r_next) = (part(0), part(1), part(2), part(3), part(4));
+
+        // J = sum_i p_i diff_i - ((1 - gamma)(1 - r) mean(nu_init) + r mean(replay_diff)),
+        // the softmax weights p held fixed (as the release's stop_gradient).
+        let (gamma, r) = (c.gamma, c.r);
+        let diff: Vec<f32> = (0..2 * b)
+            .map(|i| {
+                if i < b {
+                    v_e[i] - v_e_next[i] * gamma
+                } else {
+                    v_r[i - b] - v_r_next[i - b] * gamma
+                }
+            })
+            .collect();
+        let w: Vec<f32> = (0..2 * b)
+            .map(|i| (if i < b { 1.0 - r } else { r }) / b as f32)
+            .collect();
+        let p = weighted_softmax(&diff, &w);
+        let init_weight = (1.0 - gamma) * (1.0 - r);
+        let mean = |x: &[f32]| x.iter().map(|&v| v as f64).sum::<f64>() / x.len() as f64;
+        let non_linear: f64 = p
+            .iter()
+            .zip(&diff)
+            .map(|(&p, &d)| p as f64 * d as f64)
+            .sum();
+        let linear = init_weight as f64 * mean(v_init) + r as f64 * mean(&diff[b..]);
+        let objective = non_linear - linear;
+
+        // d J / d nu per row.
+        let g = &mut self.grad[..5 * b];
+        let (bf, rb) = (b as f32, r / b as f32);
+        for i in 0..b {
+            g[i] = -(init_weight / bf);
+            g[b + i] = p[i];
+            g[2 * b + i] = -(p[i] * gamma);
+            g[3 * b + i] = p[b + i] - rb;
+            g[4 * b + i] = -(p[b + i] * gamma) + rb * gamma;
+        }
+        backward(
+            nu,
+            &self.nu_acts,
+            5 * b,
+            &mut self.grad,
+            &mut self.grad_below,
+            &mut self.nu_grads,
+        );
+        // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
+        let h0 = nu[0].out_dim;
+        matmul(
+            &mut self.d_act,
+            (5 * b, h0, a),
+            &self.grad,
+            (h0, 1),
+            &nu[0].w[s * h0..],
+            (1, h0),
+        );
+
+        // The actor ascends J: the gradient reversal hands it -dJ/d pi, through
+        // pi = tanh(u), u = mu + std eps, std = exp(log_std), log_std through tanh(z).
+        let out_w = 2 * a;
+        let g = &mut self.grad[..3 * b * out_w];
+        for (k, block) in [2usize, 4, 0].into_iter().enumerate() {
+            for i in 0..b {
+                for j in 0..a {
+                    let q = (k * b + i) * a + j;
+                    let d_pi = -self.d_act[(block * b + i) * a + j];
+                    let pi = self.pi[q];
+                    let du = d_pi * (1.0 - pi * pi);
+                    let t = self.tanh_ls[q];
+                    let d_log_std = du * noise[q] * self.std[q];
+                    let row = (k * b + i) * out_w;
+                    g[row + j] = du;
+                    g[row + a + j] = d_log_std * half_range * (1.0 - t * t);
+                }
+            }
+        }
+        backward(
+            actor,
+            &self.actor_acts,
+            3 * b,
+            &mut self.grad,
+            &mut self.grad_below,
+            &mut self.actor_grads,
+        );
+
+        // Orthogonal regularization, sum over layers of |(W^T W) o (1 - I)|^2: with
+        // M = (W^T W) o (1 - I) (symmetric), its gradient is 4 W M.
+        if c.orthogonal_regularization != 0.0 {
+            for (l, lg) in actor.iter().zip(&mut self.actor_grads) {
+                let (i, o) = (l.in_dim, l.out_dim);
+                matmul(&mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1));
+                for d in 0..o {
+                    self.gram[d * o + d] = 0.0;
+                }
+                matmul(
+                    &mut self.scratch,
+                    (i, o, o),
+                    &l.w,
+                    (o, 1),
+                    &self.gram,
+                    (o, 1),
+                );
+                add_scaled(
+                    &mut lg.w,
+                    4.0 * c.orthogonal_regularization,
+                    &self.scratch[..i * o],
+                );
+            }
+        }
+
+        // The gradient penalty on the 2b interpolated inputs (constants: no actor gradient).
+        let x = &mut self.gp_acts[0];
+        let mixed: [[(&[f32], &[f32]); 2]; 2] = [
+            [
+                (&expert.obs, &expert.actions),
+                (&replay.obs, &replay.actions),
+            ],
+            [
+                (&expert.next_obs, &self.pi[pi_e_next]),
+                (&replay.next_obs, &self.pi[pi_r_next]),
+            ],
+        ];
+        for (k, [(es, ea), (rs, ra)]) in mixed.iter().enumerate() {
+            for i in 0..b {
+                let (al, om) = (alpha[i], 1.0 - alpha[i]);
+                let row = &mut x[(k * b + i) * sa..(k * b + i + 1) * sa];
+                for j in 0..s {
+                    row[j] = es[i * s + j] * al + rs[i * s + j] * om;
+                }
+                for j in 0..a {
+                    row[s + j] = ea[i * a + j] * al + ra[i * a + j] * om;
+                }
+            }
+        }
+        // The ReLU masks from a forward pass through the hidden layers (mask of layer k:
+        // gp_acts[k + 1] > 0), then the input gradient, a chain of masked transposed products
+        // (BurnMlp::input_gradient): g_L = 1, u_k = g_{k+1} W_k^T, g_k = u_k o m_{k-1}.
+        let rows = 2 * b;
+        let last = nu.len() - 1;
+        forward(nu, &mut self.gp_acts, rows, last);
+        {
+            let w_last = &nu[last].w;
+            let gl = &mut self.gp_g[last];
+            for (row, m) in gl
+                .chunks_exact_mut(w_last.len())
+                .zip(self.gp_acts[last].chunks_exact(w_last.len()))
+            {
+                row.copy_from_slice(w_last);
+                relu_slope(row, m);
+            }
+        }
+        for k in (0..last).rev() {
+            let (i, o) = (nu[k].in_dim, nu[k].out_dim);
+            let (below, above) = self.gp_g.split_at_mut(k + 1);
+            matmul(
+                &mut below[k],
+                (rows, o, i),
+                &above[0],
+                (o, 1),
+                &nu[k].w,
+                (1, o),
+            );
+            if k > 0 {
+                relu_slope(&mut below[k][..rows * i], &self.gp_acts[k][..rows * i]);
+            }
+        }
+        // P = mean_rows (|g_0 + EPS| - 1)^2; dP/dg_0 = (2 / rows)(n - 1) (g_0 + EPS) / n.
+        let mut penalty = 0f64;
+        let d = &mut self.grad[..rows * sa];
+        for (drow, grow) in d.chunks_exact_mut(sa).zip(self.gp_g[0].chunks_exact(sa)) {
+            let sq: f32 = grow.iter().map(|&v| (v + EPS) * (v + EPS)).sum();
+            let n = sq.sqrt();
+            penalty += ((n - 1.0) * (n - 1.0)) as f64;
+            let f = 2.0 * (n - 1.0) / rows as f32 / n;
+            for (dv, &v) in drow.iter_mut().zip(grow) {
+                *dv = (v + EPS) * f;
+            }
+        }
+        let penalty = penalty / rows as f64;
+        // Back through the chain, masks held: with D_k = dP/du_k, dW_k = D_k^T g_{k+1}
+        // (g_L = 1: dW_last = D_last's column sums), D_{k+1} = (D_k W_k) o m_k. The biases only
+        // set the masks: no penalty gradient.
+        let coef = c.gradient_penalty;
+        for (k, l) in nu.iter().enumerate() {
+            let (i, o) = (l.in_dim, l.out_dim);
+            let dk = &self.grad[..rows * i];
+            if k < last {
+                matmul(
+                    &mut self.scratch,
+                    (i, rows, o),
+                    dk,
+                    (1, i),
+                    &self.gp_g[k + 1],
+                    (o, 1),
+                );
+                add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i * o]);
+                matmul(&mut self.grad_below, (rows, i, o), dk, (i, 1), &l.w, (o, 1));
+                relu_slope(
+                    &mut self.grad_below[..rows * o],
+                    &self.gp_acts[k + 1][..rows * o],
+                );
+                std::mem::swap(&mut self.grad, &mut self.grad_below);
+            } else {
+                // One output: W_last is [i][1].
+                let sums = &mut self.scratch[..i];
+                sums.fill(0.0);
+                for row in dk.chunks_exact(i) {
+                    for (s, &v) in sums.iter_mut().zip(row) {
+                        *s += v;
+                    }
+                }
+                add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i]);
+            }
+        }
+        Losses {
+            objective,
+            gradient_penalty: penalty,
+        }
+    }
+}
