@@ -28,6 +28,9 @@
 
 use crate::mlp::Dense;
 
+/// How many threads [`matmul_on`] splits a product over.
+pub use gemm::Parallelism;
+
 /// `out[m][n] = a[m][k] b[k][n]`, each matrix given by its slice and (row, column) strides,
 /// `out` row-major. One thread.
 pub fn matmul(

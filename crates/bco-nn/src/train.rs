@@ -1090,8 +1090,8 @@ fn cpu_epoch(
         .sum()
 }
 
-/// Where a CPU fit's epochs run ([`NetConfig::threads`]).
-enum FitPool {
+/// Where a CPU fit's epochs run ([`NetConfig::threads`]); Value-DICE's CPU update too.
+pub enum FitPool {
     /// On the calling thread, every product too.
     Calling,
     /// On a worker of rayon's current pool, which has `threads` threads.
@@ -1101,7 +1101,7 @@ enum FitPool {
 }
 
 impl FitPool {
-    fn new(threads: Option<usize>) -> Self {
+    pub fn new(threads: Option<usize>) -> Self {
         match threads {
             None => match rayon::current_num_threads() {
                 1 => FitPool::Calling,
@@ -1116,7 +1116,7 @@ impl FitPool {
         }
     }
 
-    fn parallelism(&self) -> gemm::Parallelism {
+    pub fn parallelism(&self) -> gemm::Parallelism {
         match self {
             FitPool::Calling => gemm::Parallelism::None,
             FitPool::Current { threads } => gemm::Parallelism::Rayon(*threads),
@@ -1127,7 +1127,7 @@ impl FitPool {
     /// Run `work` (an epoch, a validation pass) on a worker of the pool: gemm's split of a
     /// product then runs one part on the calling worker and leaves the other to be stolen,
     /// rather than waking two workers and blocking this thread on every product.
-    fn run<R: Send>(&self, work: impl FnOnce() -> R + Send) -> R {
+    pub fn run<R: Send>(&self, work: impl FnOnce() -> R + Send) -> R {
         match self {
             FitPool::Calling => work(),
             FitPool::Current { .. } => rayon::scope(|_| work()),

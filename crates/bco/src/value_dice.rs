@@ -50,7 +50,7 @@ use crate::evaluation::Evaluator;
 use crate::learner::{Budget, Labels, Learner, wrong_budget};
 use bco_nn::mlp::{Dense, Standardizer};
 use bco_nn::tensor2;
-use bco_nn::train::{BurnMlp, read};
+use bco_nn::train::{BurnMlp, FitPool, read};
 use bco_nn::{FitReport, Head, Net, select_device};
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
@@ -194,8 +194,9 @@ struct ValueDice {
     nu: BurnMlp,
     actor_optim: ModuleOptimizer,
     nu_optim: ModuleOptimizer,
-    /// The CPU update's buffers (made at the first update on the flex device).
+    /// The CPU update's buffers (made at the first update on the flex device) and threads.
     cpu: Option<cpu::CpuUpdate>,
+    pool: FitPool,
 }
 
 /// The actor's reparameterized draws at `states` with noise `eps`: `tanh(mu + std * eps)`, the
@@ -295,6 +296,7 @@ impl ValueDice {
             actor_optim: bco_nn::adam(1e-7, actor_optim)?,
             nu_optim: bco_nn::adam(1e-7, nu_optim)?,
             cpu: None,
+            pool: FitPool::new(None),
             ad,
             plain,
         })
@@ -372,7 +374,12 @@ impl ValueDice {
         let cpu = self
             .cpu
             .get_or_insert_with(|| cpu::CpuUpdate::new(&actor, &nu, b, a));
-        let losses = cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients);
+        // With several threads (`--threads`, all cores by default) the large products are
+        // split over them, from one of the pool's workers (Net::fit's CPU step does the same).
+        cpu.par = self.pool.parallelism();
+        let losses = self
+            .pool
+            .run(|| cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients));
         let params = |grads: &[cpu::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
             let mut params = GradientsParams::new();
             for (k, (g, l)) in grads.iter().zip(layers).enumerate() {
@@ -916,6 +923,7 @@ pub fn train(
             ));
         }
     };
+    vd.pool = FitPool::new(evaluator.threads);
     let mut obs = match &agent.env {
         Some((physical, obs)) => {
             env.set_state(physical)?;
@@ -1201,6 +1209,39 @@ mod tests {
         let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, ACTOR_IDS, 3, 3).0;
         eprintln!("shares: penalty {gp_share}, orthogonal {ortho_share}");
         assert!(gp_share > 100.0 * tolerance && ortho_share > 100.0 * tolerance);
+    }
+
+    /// The hand-written gradients are the same bits whether the products run on the calling
+    /// thread (`--threads 1`) or are split over two.
+    #[test]
+    fn cpu_gradients_do_not_depend_on_the_thread_count() {
+        let cfg = hidden_256();
+        let mut data = bco_envs::seeded_rng(8);
+        let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
+        let run = |threads: usize| {
+            let mut vd = perturbed_learner(&cfg);
+            vd.pool = FitPool::new(Some(threads));
+            let mut rng = bco_envs::seeded_rng(9);
+            let (losses, nu, actor) = vd
+                .cpu_gradients(&expert, &replay, &mut rng)
+                .expect("gradients");
+            let bits = |g: &GradientsParams, first_id: u64, biases: usize| -> Vec<u32> {
+                let mut out = Vec::new();
+                for k in 0..3u64 {
+                    let w = g.get::<2>(ParamId::from(first_id + 2 * k)).expect("w");
+                    out.extend(read(w).expect("read").iter().map(|v| v.to_bits()));
+                    if (k as usize) < biases {
+                        let b = g.get::<1>(ParamId::from(first_id + 2 * k + 1)).expect("b");
+                        out.extend(read(b).expect("read").iter().map(|v| v.to_bits()));
+                    }
+                }
+                out
+            };
+            (losses, bits(&nu, NU_IDS, 2), bits(&actor, ACTOR_IDS, 3))
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.0, two.0);
+        assert!(one.1 == two.1 && one.2 == two.2, "gradients differ");
     }
 
     /// Five updates (Adam included) from the same weights and draws, by hand and through

@@ -14,7 +14,7 @@
 //! with input `X` and gradient `G` at its output: `dW = X^T G`, `db = sum_rows G`, and
 //! `dX = G W^T` (times the ReLU's slope `X > 0` below a hidden layer).
 
-use bco_nn::cpu_fit::matmul;
+use bco_nn::cpu_fit::{Parallelism, matmul_on};
 use bco_nn::mlp::Dense;
 use bco_rl::Batch;
 
@@ -58,6 +58,9 @@ pub(super) struct CpuUpdate {
     /// A layer's weight gradient from one term, before it is added in; W^T W.
     scratch: Vec<f32>,
     gram: Vec<f32>,
+    /// The threads the products run on (the same bits on any number: gemm splits only the
+    /// output's tiles, [`bco_nn::cpu_fit`]).
+    pub par: Parallelism,
     /// This update's gradients, layer by layer.
     pub actor_grads: Vec<LayerGrad>,
     pub nu_grads: Vec<LayerGrad>,
@@ -82,13 +85,13 @@ fn grads_like(layers: &[Dense]) -> Vec<LayerGrad> {
 
 /// Layers `0..upto` on the `rows` rows of `acts[0]`: the product, then the bias and (hidden
 /// layers) the ReLU in one pass.
-fn forward(layers: &[Dense], acts: &mut [Vec<f32>], rows: usize, upto: usize) {
+fn forward(par: Parallelism, layers: &[Dense], acts: &mut [Vec<f32>], rows: usize, upto: usize) {
     let last = layers.len() - 1;
     for (k, l) in layers.iter().enumerate().take(upto) {
         let (below, above) = acts.split_at_mut(k + 1);
         let (x, out) = (&below[k], &mut above[0]);
         let (i, o) = (l.in_dim, l.out_dim);
-        matmul(out, (rows, i, o), x, (i, 1), &l.w, (o, 1));
+        matmul(par, out, (rows, i, o), x, (i, 1), &l.w, (o, 1));
         for row in out[..rows * o].chunks_exact_mut(o) {
             if k < last {
                 for (v, &b) in row.iter_mut().zip(&l.b) {
@@ -103,6 +106,19 @@ fn forward(layers: &[Dense], acts: &mut [Vec<f32>], rows: usize, upto: usize) {
     }
 }
 
+/// `out[m][n] = a[m][k] b[k][n]` ([`matmul_on`]) on `par`'s threads.
+fn matmul(
+    par: Parallelism,
+    out: &mut [f32],
+    mkn: (usize, usize, usize),
+    a: &[f32],
+    a_strides: (usize, usize),
+    b: &[f32],
+    b_strides: (usize, usize),
+) {
+    matmul_on(out, mkn, a, a_strides, b, b_strides, par)
+}
+
 /// `g *= (a > 0)`: the ReLU's slope at its output `a`.
 fn relu_slope(g: &mut [f32], a: &[f32]) {
     for (g, &a) in g.iter_mut().zip(a) {
@@ -114,6 +130,7 @@ fn relu_slope(g: &mut [f32], a: &[f32]) {
 /// parameters, written into `grads`; on return `grad` holds the gradient at layer 0's output
 /// (below it, the inputs' gradient is `grad W_0^T`).
 fn backward(
+    par: Parallelism,
     layers: &[Dense],
     acts: &[Vec<f32>],
     rows: usize,
@@ -127,7 +144,7 @@ fn backward(
         let input = &acts[k][..rows * i];
         let g = &grad[..rows * o];
         let lg = &mut grads[k];
-        matmul(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1));
+        matmul(par, &mut lg.w, (i, rows, o), input, (1, i), g, (o, 1));
         lg.b.fill(0.0);
         for row in g.chunks_exact(o) {
             for (gb, &v) in lg.b.iter_mut().zip(row) {
@@ -135,7 +152,7 @@ fn backward(
             }
         }
         if k > 0 {
-            matmul(grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o));
+            matmul(par, grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o));
             relu_slope(&mut grad_below[..rows * i], input);
             std::mem::swap(grad, grad_below);
         }
@@ -186,6 +203,7 @@ impl CpuUpdate {
             grad_below: vec![0.0; 5 * b * widest],
             scratch: vec![0.0; largest],
             gram: vec![0.0; gram],
+            par: Parallelism::None,
             actor_grads: grads_like(actor),
             nu_grads: grads_like(nu),
         }
@@ -216,7 +234,7 @@ impl CpuUpdate {
         alpha: &[f32],
         c: &Coefficients,
     ) -> Losses {
-        let (b, s, a) = (self.b, self.s, self.a);
+        let (b, s, a, par) = (self.b, self.s, self.a, self.par);
         let sa = s + a;
 
         // The actor on cat(e_next, r_next, e_s), then the release's squashing:
@@ -228,7 +246,7 @@ impl CpuUpdate {
         {
             x[k * b * s..(k + 1) * b * s].copy_from_slice(&src[..b * s]);
         }
-        forward(actor, &mut self.actor_acts, 3 * b, actor.len());
+        forward(par, actor, &mut self.actor_acts, 3 * b, actor.len());
         let out = &self.actor_acts[actor.len()];
         let half_range = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
         for i in 0..3 * b {
@@ -263,7 +281,7 @@ impl CpuUpdate {
                 row[s..].copy_from_slice(&ac[i * a..(i + 1) * a]);
             }
         }
-        forward(nu, &mut self.nu_acts, 5 * b, nu.len());
+        forward(par, nu, &mut self.nu_acts, 5 * b, nu.len());
         let v = &self.nu_acts[nu.len()];
         let part = |k: usize| &v[k * b..(k + 1) * b];
         let (v_init, v_e, v_e_next, v_r, v_r_next) = (part(0), part(1), part(2), part(3), part(4));
@@ -305,6 +323,7 @@ impl CpuUpdate {
             g[4 * b + i] = -(p[b + i] * gamma) + rb * gamma;
         }
         backward(
+            par,
             nu,
             &self.nu_acts,
             5 * b,
@@ -315,6 +334,7 @@ impl CpuUpdate {
         // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
         let h0 = nu[0].out_dim;
         matmul(
+            par,
             &mut self.d_act,
             (5 * b, h0, a),
             &self.grad,
@@ -343,6 +363,7 @@ impl CpuUpdate {
             }
         }
         backward(
+            par,
             actor,
             &self.actor_acts,
             3 * b,
@@ -356,11 +377,12 @@ impl CpuUpdate {
         if c.orthogonal_regularization != 0.0 {
             for (l, lg) in actor.iter().zip(&mut self.actor_grads) {
                 let (i, o) = (l.in_dim, l.out_dim);
-                matmul(&mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1));
+                matmul(par, &mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1));
                 for d in 0..o {
                     self.gram[d * o + d] = 0.0;
                 }
                 matmul(
+                    par,
                     &mut self.scratch,
                     (i, o, o),
                     &l.w,
@@ -405,7 +427,7 @@ impl CpuUpdate {
         // (BurnMlp::input_gradient): g_L = 1, u_k = g_{k+1} W_k^T, g_k = u_k o m_{k-1}.
         let rows = 2 * b;
         let last = nu.len() - 1;
-        forward(nu, &mut self.gp_acts, rows, last);
+        forward(par, nu, &mut self.gp_acts, rows, last);
         {
             let w_last = &nu[last].w;
             let gl = &mut self.gp_g[last];
@@ -421,6 +443,7 @@ impl CpuUpdate {
             let (i, o) = (nu[k].in_dim, nu[k].out_dim);
             let (below, above) = self.gp_g.split_at_mut(k + 1);
             matmul(
+                par,
                 &mut below[k],
                 (rows, o, i),
                 &above[0],
@@ -454,6 +477,7 @@ impl CpuUpdate {
             let dk = &self.grad[..rows * i];
             if k < last {
                 matmul(
+                    par,
                     &mut self.scratch,
                     (i, rows, o),
                     dk,
@@ -462,7 +486,15 @@ impl CpuUpdate {
                     (o, 1),
                 );
                 add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i * o]);
-                matmul(&mut self.grad_below, (rows, i, o), dk, (i, 1), &l.w, (o, 1));
+                matmul(
+                    par,
+                    &mut self.grad_below,
+                    (rows, i, o),
+                    dk,
+                    (i, 1),
+                    &l.w,
+                    (o, 1),
+                );
                 relu_slope(
                     &mut self.grad_below[..rows * o],
                     &self.gp_acts[k + 1][..rows * o],
