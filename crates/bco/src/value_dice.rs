@@ -1059,8 +1059,12 @@ mod tests {
     /// 256-256) whose orthogonal initial weights are perturbed and biases made nonzero, so that
     /// the orthogonal regularization (zero at an orthogonal matrix) and the biases' paths count.
     fn perturbed_learner(cfg: &ValueDiceConfig) -> ValueDice {
+        perturbed_learner_of(cfg, 18, 6)
+    }
+
+    fn perturbed_learner_of(cfg: &ValueDiceConfig, s: usize, a: usize) -> ValueDice {
         let mut rng = bco_envs::seeded_rng(11);
-        let vd = ValueDice::new(cfg, 18, 6, &mut rng).expect("learner");
+        let vd = ValueDice::new(cfg, s, a, &mut rng).expect("learner");
         let perturb = |layers: Vec<Dense>, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
             layers
                 .into_iter()
@@ -1077,13 +1081,16 @@ mod tests {
         };
         let actor = perturb(vd.actor.to_dense().expect("actor"), &mut rng);
         let nu = perturb(vd.nu.to_dense().expect("nu"), &mut rng);
-        ValueDice::from_parts(cfg, 6, &actor, &nu, Vec::new(), Vec::new()).expect("learner")
+        ValueDice::from_parts(cfg, a, &actor, &nu, Vec::new(), Vec::new()).expect("learner")
     }
 
     /// A batch of `b` transitions with standard normal states (absorbing indicator 0 but for
     /// a few absorbing rows) and uniform actions in [-1, 1].
     fn random_batch(b: usize, rng: &mut bco_envs::EnvRng) -> Batch {
-        let (s, a) = (18, 6);
+        random_batch_of(b, 18, 6, rng)
+    }
+
+    fn random_batch_of(b: usize, s: usize, a: usize, rng: &mut bco_envs::EnvRng) -> Batch {
         let states = |rng: &mut bco_envs::EnvRng| -> Vec<f32> {
             (0..b * s)
                 .map(|k| {
@@ -1209,6 +1216,46 @@ mod tests {
         let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, ACTOR_IDS, 3, 3).0;
         eprintln!("shares: penalty {gp_share}, orthogonal {ortho_share}");
         assert!(gp_share > 100.0 * tolerance && ortho_share > 100.0 * tolerance);
+    }
+
+    /// As [`cpu_gradients_match_burn_autodiff`] at Pendulum's sizes and
+    /// configs/pendulum-value-dice.toml's networks (4 state inputs, 1 action, 64-64), every
+    /// term on. Observed (2026-12-18): gradients within 7.6e-7 of each tensor's largest entry.
+    #[test]
+    fn cpu_gradients_match_burn_autodiff_on_small_networks() {
+        let cfg = ValueDiceConfig {
+            hidden: vec![64, 64],
+            ..ValueDiceConfig::default()
+        };
+        let mut data = bco_envs::seeded_rng(13);
+        let (expert, replay) = (
+            random_batch_of(256, 4, 1, &mut data),
+            random_batch_of(256, 4, 1, &mut data),
+        );
+        let run = |burn: bool| {
+            let mut vd = perturbed_learner_of(&cfg, 4, 1);
+            let mut rng = bco_envs::seeded_rng(14);
+            let _flush = bco_nn::FlushSubnormals::new();
+            if burn {
+                vd.burn_gradients(&expert, &replay, &mut rng)
+            } else {
+                vd.cpu_gradients(&expert, &replay, &mut rng)
+            }
+            .expect("gradients")
+        };
+        let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+        assert!(
+            rel(cpu.objective, burn.objective) < 1e-5,
+            "{cpu:?} {burn:?}"
+        );
+        assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
+        let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, 3, 2);
+        let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, 3, 3);
+        eprintln!("gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
+        for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
+            assert!(gap < 2e-5, "nu {nu_gap:?}, actor {actor_gap:?}");
+        }
     }
 
     /// The hand-written gradients are the same bits whether the products run on the calling

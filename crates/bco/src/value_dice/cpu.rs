@@ -1,13 +1,15 @@
 //! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU, by hand: the forward and
 //! backward passes of both networks, the gradient penalty's double backward and the
 //! orthogonal regularization's gradient in plain Rust on buffers allocated once per learner,
-//! the products through [`bco_nn::cpu_fit::matmul`] (the gemm crate that burn-flex calls).
-//! burn's Adam then steps the modules with these gradients, so the optimizer state, the
-//! checkpoints and resuming are those of the burn path (`update_burn`, which other devices
-//! keep and which the tests compare this with).
+//! the products through [`bco_nn::cpu_fit::matmul_on`] (the gemm crate that burn-flex calls;
+//! split over `--threads`' threads, the same bits on any count). burn's Adam then steps the
+//! modules with these gradients, so the optimizer state, the checkpoints and resuming are
+//! those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
+//! tests compare this with: the same losses and gradients to about 1e-6 relative).
 //!
 //! Why: on the flex backend a third of burn's update went to copies, element-wise passes and
-//! the autodiff graph around the ~600 M multiply-adds of the products.
+//! the autodiff graph around the ~600 M multiply-adds of the products; here gemm's
+//! microkernel takes about 81% of a HalfCheetah-sized update (docs/benchmarks.md, issue 18).
 //!
 //! Notation: `b` rows per batch, `s` state and `a` action widths; a layer is `x W + b`
 //! (`W` is `[in][out]` row-major, [`Dense`]'s layout), ReLU on hidden layers. For a layer
