@@ -1117,6 +1117,27 @@ mod tests {
         }
     }
 
+    /// One update's losses and gradients of a [`perturbed_learner_of`] (`dims`: state and
+    /// action widths) on these batches with the draws of `seed`: through burn's autodiff
+    /// (`burn`) or by hand.
+    fn one_update_gradients(
+        cfg: &ValueDiceConfig,
+        dims: (usize, usize),
+        (expert, replay): (&Batch, &Batch),
+        seed: u64,
+        burn: bool,
+    ) -> (Losses, GradientsParams, GradientsParams) {
+        let mut vd = perturbed_learner_of(cfg, dims.0, dims.1);
+        let mut rng = bco_envs::seeded_rng(seed);
+        let _flush = bco_nn::FlushSubnormals::new();
+        if burn {
+            vd.burn_gradients(expert, replay, &mut rng)
+        } else {
+            vd.cpu_gradients(expert, replay, &mut rng)
+        }
+        .expect("gradients")
+    }
+
     fn hidden_256() -> ValueDiceConfig {
         ValueDiceConfig {
             hidden: vec![256, 256],
@@ -1176,15 +1197,7 @@ mod tests {
         let mut data = bco_envs::seeded_rng(3);
         let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
         let run = |cfg: &ValueDiceConfig, burn: bool| {
-            let mut vd = perturbed_learner(cfg);
-            let mut rng = bco_envs::seeded_rng(5);
-            let _flush = bco_nn::FlushSubnormals::new();
-            if burn {
-                vd.burn_gradients(&expert, &replay, &mut rng)
-            } else {
-                vd.cpu_gradients(&expert, &replay, &mut rng)
-            }
-            .expect("gradients")
+            one_update_gradients(cfg, (18, 6), (&expert, &replay), 5, burn)
         };
         let (burn, burn_nu, burn_actor) = run(&cfg, true);
         let (cpu, cpu_nu, cpu_actor) = run(&cfg, false);
@@ -1232,17 +1245,7 @@ mod tests {
             random_batch_of(256, 4, 1, &mut data),
             random_batch_of(256, 4, 1, &mut data),
         );
-        let run = |burn: bool| {
-            let mut vd = perturbed_learner_of(&cfg, 4, 1);
-            let mut rng = bco_envs::seeded_rng(14);
-            let _flush = bco_nn::FlushSubnormals::new();
-            if burn {
-                vd.burn_gradients(&expert, &replay, &mut rng)
-            } else {
-                vd.cpu_gradients(&expert, &replay, &mut rng)
-            }
-            .expect("gradients")
-        };
+        let run = |burn: bool| one_update_gradients(&cfg, (4, 1), (&expert, &replay), 14, burn);
         let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
         assert!(
