@@ -5,20 +5,9 @@ use bco::experiment::{Algo, ExperimentConfig};
 
 use super::*;
 
-/// A run folder as `bco run` leaves it: its config and one record per normalized reward.
+/// A run folder as `bco run` leaves it: its config and one record per normalized reward,
+/// `steps` environment steps apart.
 fn fake_run(
-    root: &Path,
-    name: &str,
-    algo: Algo,
-    labeled: usize,
-    seed: u64,
-    rewards: &[f64],
-) -> PathBuf {
-    fake_run_stepping(root, name, algo, labeled, seed, rewards, 1000)
-}
-
-/// [`fake_run`] with `steps` environment steps an iteration.
-fn fake_run_stepping(
     root: &Path,
     name: &str,
     algo: Algo,
@@ -62,9 +51,18 @@ fn seeds_of_one_experiment_average_and_stopped_runs_keep_their_last_value() {
             1,
             0,
             &[0.4, 0.8, 1.0],
+            1000,
         ),
-        fake_run(tmp.path(), "bc-seed0", Algo::Bc, 1, 0, &[0.5]),
-        fake_run(tmp.path(), "star-seed1", Algo::BcoStar, 1, 1, &[0.6, 0.6]),
+        fake_run(tmp.path(), "bc-seed0", Algo::Bc, 1, 0, &[0.5], 1000),
+        fake_run(
+            tmp.path(),
+            "star-seed1",
+            Algo::BcoStar,
+            1,
+            1,
+            &[0.6, 0.6],
+            1000,
+        ),
     ];
     let groups = load(&dirs);
     assert_eq!(groups.len(), 2);
@@ -95,8 +93,24 @@ fn seeds_of_one_experiment_average_and_stopped_runs_keep_their_last_value() {
 fn csv_has_a_row_per_experiment_and_iteration() {
     let tmp = tempfile::tempdir().unwrap();
     let dirs = [
-        fake_run(tmp.path(), "a-seed0", Algo::BcoStar, 2, 0, &[0.2, 0.4]),
-        fake_run(tmp.path(), "a-seed3", Algo::BcoStar, 2, 3, &[0.4, 0.8]),
+        fake_run(
+            tmp.path(),
+            "a-seed0",
+            Algo::BcoStar,
+            2,
+            0,
+            &[0.2, 0.4],
+            1000,
+        ),
+        fake_run(
+            tmp.path(),
+            "a-seed3",
+            Algo::BcoStar,
+            2,
+            3,
+            &[0.4, 0.8],
+            1000,
+        ),
     ];
     let path = tmp.path().join("out/results.csv");
     std::fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -126,6 +140,7 @@ fn the_plot_draws_every_experiment() {
             1,
             0,
             &[0.4, 0.8, 1.0],
+            1000,
         ),
         fake_run(
             tmp.path(),
@@ -134,8 +149,9 @@ fn the_plot_draws_every_experiment() {
             1,
             1,
             &[0.2, 0.9, 0.95],
+            1000,
         ),
-        fake_run(tmp.path(), "bc-seed0", Algo::Bc, 1, 0, &[0.5]),
+        fake_run(tmp.path(), "bc-seed0", Algo::Bc, 1, 0, &[0.5], 1000),
     ];
     let groups = load(&dirs);
     for (axis, desc) in [
@@ -177,8 +193,8 @@ fn a_million_steps_end_the_axis_at_2m_and_the_legend_stands_beside_the_plot() {
     let tmp = tempfile::tempdir().unwrap();
     let gail: Vec<f64> = (0..50).map(|i| 0.05 + 0.001 * i as f64).collect();
     let dirs = [
-        fake_run_stepping(tmp.path(), "gail", Algo::Gail, 30, 0, &gail, 20_480),
-        fake_run_stepping(
+        fake_run(tmp.path(), "gail", Algo::Gail, 30, 0, &gail, 20_480),
+        fake_run(
             tmp.path(),
             "star",
             Algo::BcoStar,
@@ -211,8 +227,8 @@ fn a_million_steps_end_the_axis_at_2m_and_the_legend_stands_beside_the_plot() {
 #[test]
 fn two_experiments_with_one_label_are_told_apart_by_folder() {
     let tmp = tempfile::tempdir().unwrap();
-    let a = fake_run(tmp.path(), "noisy-seed0", Algo::BcoStar, 1, 0, &[0.5]);
-    let b = fake_run(tmp.path(), "clean-seed0", Algo::BcoStar, 1, 0, &[0.7]);
+    let a = fake_run(tmp.path(), "noisy-seed0", Algo::BcoStar, 1, 0, &[0.5], 1000);
+    let b = fake_run(tmp.path(), "clean-seed0", Algo::BcoStar, 1, 0, &[0.7], 1000);
     // Same label, different experiments (another demos folder).
     let cfg = std::fs::read_to_string(b.join("config.toml")).unwrap();
     std::fs::write(
@@ -233,7 +249,7 @@ fn a_folder_that_is_not_a_finished_run_is_named() {
         err.contains("config.toml") && err.contains("bco run"),
         "{err}"
     );
-    let dir = fake_run(tmp.path(), "fresh", Algo::Bc, 1, 0, &[]);
+    let dir = fake_run(tmp.path(), "fresh", Algo::Bc, 1, 0, &[], 1000);
     let err = Run::load(&dir).unwrap_err().to_string();
     assert!(err.contains("no finished iteration"), "{err}");
     std::fs::write(dir.join("progress.csv"), "iteration,env_steps\nx,y\n").unwrap();

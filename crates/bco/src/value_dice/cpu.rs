@@ -93,7 +93,7 @@ fn forward(par: Parallelism, layers: &[Dense], acts: &mut [Vec<f32>], rows: usiz
         let (below, above) = acts.split_at_mut(k + 1);
         let (x, out) = (&below[k], &mut above[0]);
         let (i, o) = (l.in_dim, l.out_dim);
-        matmul(par, out, (rows, i, o), x, (i, 1), &l.w, (o, 1));
+        matmul_on(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
         for row in out[..rows * o].chunks_exact_mut(o) {
             if k < last {
                 for (v, &b) in row.iter_mut().zip(&l.b) {
@@ -106,19 +106,6 @@ fn forward(par: Parallelism, layers: &[Dense], acts: &mut [Vec<f32>], rows: usiz
             }
         }
     }
-}
-
-/// `out[m][n] = a[m][k] b[k][n]` ([`matmul_on`]) on `par`'s threads.
-fn matmul(
-    par: Parallelism,
-    out: &mut [f32],
-    mkn: (usize, usize, usize),
-    a: &[f32],
-    a_strides: (usize, usize),
-    b: &[f32],
-    b_strides: (usize, usize),
-) {
-    matmul_on(out, mkn, a, a_strides, b, b_strides, par)
 }
 
 /// `g *= (a > 0)`: the ReLU's slope at its output `a`.
@@ -146,7 +133,7 @@ fn backward(
         let input = &acts[k][..rows * i];
         let g = &grad[..rows * o];
         let lg = &mut grads[k];
-        matmul(par, &mut lg.w, (i, rows, o), input, (1, i), g, (o, 1));
+        matmul_on(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
         lg.b.fill(0.0);
         for row in g.chunks_exact(o) {
             for (gb, &v) in lg.b.iter_mut().zip(row) {
@@ -154,7 +141,7 @@ fn backward(
             }
         }
         if k > 0 {
-            matmul(par, grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o));
+            matmul_on(grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
             relu_slope(&mut grad_below[..rows * i], input);
             std::mem::swap(grad, grad_below);
         }
@@ -335,14 +322,14 @@ impl CpuUpdate {
         );
         // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
         let h0 = nu[0].out_dim;
-        matmul(
-            par,
+        matmul_on(
             &mut self.d_act,
             (5 * b, h0, a),
             &self.grad,
             (h0, 1),
             &nu[0].w[s * h0..],
             (1, h0),
+            par,
         );
 
         // The actor ascends J: the gradient reversal hands it -dJ/d pi, through
@@ -379,18 +366,18 @@ impl CpuUpdate {
         if c.orthogonal_regularization != 0.0 {
             for (l, lg) in actor.iter().zip(&mut self.actor_grads) {
                 let (i, o) = (l.in_dim, l.out_dim);
-                matmul(par, &mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1));
+                matmul_on(&mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1), par);
                 for d in 0..o {
                     self.gram[d * o + d] = 0.0;
                 }
-                matmul(
-                    par,
+                matmul_on(
                     &mut self.scratch,
                     (i, o, o),
                     &l.w,
                     (o, 1),
                     &self.gram,
                     (o, 1),
+                    par,
                 );
                 add_scaled(
                     &mut lg.w,
@@ -444,14 +431,14 @@ impl CpuUpdate {
         for k in (0..last).rev() {
             let (i, o) = (nu[k].in_dim, nu[k].out_dim);
             let (below, above) = self.gp_g.split_at_mut(k + 1);
-            matmul(
-                par,
+            matmul_on(
                 &mut below[k],
                 (rows, o, i),
                 &above[0],
                 (o, 1),
                 &nu[k].w,
                 (1, o),
+                par,
             );
             if k > 0 {
                 relu_slope(&mut below[k][..rows * i], &self.gp_acts[k][..rows * i]);
@@ -478,24 +465,24 @@ impl CpuUpdate {
             let (i, o) = (l.in_dim, l.out_dim);
             let dk = &self.grad[..rows * i];
             if k < last {
-                matmul(
-                    par,
+                matmul_on(
                     &mut self.scratch,
                     (i, rows, o),
                     dk,
                     (1, i),
                     &self.gp_g[k + 1],
                     (o, 1),
+                    par,
                 );
                 add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i * o]);
-                matmul(
-                    par,
+                matmul_on(
                     &mut self.grad_below,
                     (rows, i, o),
                     dk,
                     (i, 1),
                     &l.w,
                     (o, 1),
+                    par,
                 );
                 relu_slope(
                     &mut self.grad_below[..rows * o],
