@@ -349,7 +349,19 @@ fn status(args: FileArg) -> Result<()> {
 
 fn report(args: ReportArgs) -> Result<()> {
     let plan = load(&args.file)?;
-    let (runs, left_out) = bco_sweep::report_runs(&plan);
+    let bco_sweep::ReportRuns {
+        runs,
+        not_begun,
+        left_out,
+    } = bco_sweep::report_runs(&plan);
+    if !not_begun.is_empty() {
+        eprintln!(
+            "note: {} of {} runs not begun, left out: {}",
+            not_begun.len(),
+            plan.runs.len(),
+            not_begun.join(", ")
+        );
+    }
     for (dir, why) in &left_out {
         eprintln!("note: left out {}: {why}", dir.display());
     }

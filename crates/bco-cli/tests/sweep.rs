@@ -233,10 +233,21 @@ axes = { labeled = [1, 20, 2] }
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");
     assert!(stdout.contains("0 run now, 2 already done"), "{stdout}");
-    let report = ok(d, &["sweep", "report", "bc.toml"]);
+    let out = run_in(d, &["sweep", "report", "bc.toml"]);
+    let (report, notes) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{report}\n{notes}");
     assert!(
         report.contains("bc K=1") && report.contains("bc K=2"),
         "{report}"
+    );
+    // The failed run never wrote its config: one line names the runs not begun.
+    assert!(
+        notes.contains("note: 1 of 3 runs not begun, left out: bc-k20")
+            && !notes.contains("not a run directory"),
+        "{notes}"
     );
     assert!(d.join("bc/results.csv").exists());
 }

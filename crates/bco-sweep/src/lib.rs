@@ -65,16 +65,31 @@ impl SweepError {
 /// ids, logs, the errors of failed local runs.
 pub const SWEEP_DIR: &str = "sweep";
 
-/// The sweep's runs that have at least one finished iteration, loaded for `bco report` (in
-/// plan order; `bco_report::group` groups them by experiment), and the others with why not.
-pub fn report_runs(plan: &Plan) -> (Vec<bco_report::Run>, Vec<(PathBuf, String)>) {
-    let mut runs = Vec::new();
-    let mut left_out = Vec::new();
+/// What `bco sweep report` draws: the runs with at least one finished iteration, loaded for
+/// `bco report` (in plan order; `bco_report::group` groups them by experiment), the names of
+/// the runs not begun, and the begun runs left out, with why.
+pub struct ReportRuns {
+    pub runs: Vec<bco_report::Run>,
+    pub not_begun: Vec<String>,
+    pub left_out: Vec<(PathBuf, String)>,
+}
+
+pub fn report_runs(plan: &Plan) -> ReportRuns {
+    let mut out = ReportRuns {
+        runs: Vec::new(),
+        not_begun: Vec::new(),
+        left_out: Vec::new(),
+    };
     for run in &plan.runs {
+        // A run not begun has no config yet: one line for them all, not one each.
+        if !run.dir.join("config.toml").exists() {
+            out.not_begun.push(run.name.clone());
+            continue;
+        }
         match bco_report::Run::load(&run.dir) {
-            Ok(r) => runs.push(r),
-            Err(e) => left_out.push((run.dir.clone(), e.to_string())),
+            Ok(r) => out.runs.push(r),
+            Err(e) => out.left_out.push((run.dir.clone(), e.to_string())),
         }
     }
-    (runs, left_out)
+    out
 }
