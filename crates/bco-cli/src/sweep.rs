@@ -312,7 +312,8 @@ fn status(args: FileArg) -> Result<()> {
     for (run, (state, local)) in plan.runs.iter().zip(&states) {
         let detail = match (state, local) {
             (State::Failed(why) | State::Conflict(why), _) => format!("  {why}"),
-            (_, Local::Partial(n)) if *n > 0 => format!("  ({n} iterations committed)"),
+            (_, Local::Partial(n)) if *n > 0 => bco_sweep::status::progress(run)
+                .map_or_else(String::new, |p| format!("  ({})", p.describe())),
             _ => String::new(),
         };
         let slot = match state {

@@ -125,3 +125,111 @@ pub fn states(plan: &Plan) -> Result<Vec<(State, Local)>, SweepError> {
         })
         .collect())
 }
+
+/// How far a begun run is, from its `progress.csv` and its planned budget.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunProgress {
+    /// Iterations committed (iteration 0 included).
+    pub iterations: usize,
+    /// Env steps at the last committed iteration, and the budget's, for step budgets.
+    pub env_steps: Option<(usize, usize)>,
+    /// The last committed iteration and the budget's, for iteration budgets.
+    pub of_iterations: Option<(usize, usize)>,
+    /// Seconds spent on the committed iterations.
+    pub seconds: f64,
+}
+
+impl RunProgress {
+    /// The fraction of the budget done, where the budget says it.
+    pub fn fraction(&self) -> Option<f64> {
+        let (done, all) = self.env_steps.or(self.of_iterations)?;
+        (all > 0).then(|| done as f64 / all as f64)
+    }
+
+    /// The time the rest should take at the pace so far (None before any of the budget is
+    /// done). A guess: BCO\*'s iterations grow slower as its interactions grow.
+    pub fn seconds_left(&self) -> Option<f64> {
+        let f = self.fraction()?;
+        (f > 0.0).then(|| self.seconds * (1.0 - f).max(0.0) / f)
+    }
+
+    /// One line for `bco sweep status`.
+    pub fn describe(&self) -> String {
+        let mut text = match (self.env_steps, self.of_iterations) {
+            (Some((done, all)), _) => format!("{done} of {all} env steps"),
+            (None, Some((done, all))) => format!("iteration {done} of {all}"),
+            (None, None) => format!("{} iterations committed", self.iterations),
+        };
+        text.push_str(&format!(", {} so far", duration(self.seconds)));
+        if let Some(left) = self.seconds_left() {
+            text.push_str(&format!(", about {} left", duration(left)));
+        }
+        text
+    }
+}
+
+/// A begun run's progress (None when nothing is committed yet).
+pub fn progress(run: &PlannedRun) -> Option<RunProgress> {
+    let rows = bco::run::read_progress(&run.dir.join("progress.csv")).ok()?;
+    let last = rows.last()?;
+    let (mut env_steps, mut of_iterations) = (None, None);
+    match run.config.learner().budget() {
+        Some(Budget::EnvSteps(all)) => env_steps = Some((last.env_steps, all)),
+        Some(Budget::Iterations(all)) => of_iterations = Some((last.iteration, all)),
+        None => {}
+    }
+    Some(RunProgress {
+        iterations: rows.len(),
+        env_steps,
+        of_iterations,
+        seconds: rows.iter().map(|r| r.seconds).sum(),
+    })
+}
+
+/// Seconds as `1h05m`, `4m10s` or `12s`.
+fn duration(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s}s"),
+        60..3600 => format!("{}m{:02}s", s / 60, s % 60),
+        _ => format!("{}h{:02}m", s / 3600, (s % 3600) / 60),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(env_steps: Option<(usize, usize)>, of_iterations: Option<(usize, usize)>) -> RunProgress {
+        RunProgress {
+            iterations: 3,
+            env_steps,
+            of_iterations,
+            seconds: 600.0,
+        }
+    }
+
+    #[test]
+    fn the_time_left_follows_the_pace_so_far() {
+        let steps = at(Some((20_000, 100_000)), None);
+        assert_eq!(steps.seconds_left(), Some(2400.0));
+        assert_eq!(
+            steps.describe(),
+            "20000 of 100000 env steps, 10m00s so far, about 40m00s left"
+        );
+        let iterations = at(None, Some((2, 10)));
+        assert_eq!(iterations.seconds_left(), Some(2400.0));
+        assert!(iterations.describe().starts_with("iteration 2 of 10, "));
+        // Iteration 0 only (BCO*'s first policy): no pace yet, no guess.
+        let first = at(None, Some((0, 10)));
+        assert_eq!(first.seconds_left(), None);
+        assert_eq!(first.describe(), "iteration 0 of 10, 10m00s so far");
+        let unbounded = at(None, None);
+        assert_eq!(
+            unbounded.describe(),
+            "3 iterations committed, 10m00s so far"
+        );
+        assert_eq!(duration(3.0 * 3600.0 + 5.0 * 60.0 + 30.0), "3h05m");
+        assert_eq!(duration(59.4), "59s");
+    }
+}
