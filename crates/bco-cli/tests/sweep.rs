@@ -4,6 +4,8 @@
 //! number, to the same sweep run locally, and a task killed with `scancel` mid-run resumes when
 //! resubmitted with `submit --failed`.
 //!
+//! The repository's sweep files plan, and their committed records of finished runs are done.
+//!
 //! The Slurm tests skip with a message where no cluster answers, unless CI=true or
 //! BCO_REQUIRE_SLURM=1 (then they fail).
 
@@ -250,6 +252,64 @@ axes = { labeled = [1, 20, 2] }
         "{notes}"
     );
     assert!(d.join("bc/results.csv").exists());
+}
+
+/// The repository's own sweep files (`sweeps/`, the figures of docs/results) stay valid as
+/// the configs change, and the records of finished runs committed under their roots stay
+/// finished: a fresh clone's `bco sweep run` skips them instead of refusing them as runs of
+/// another config.
+#[test]
+fn every_sweep_file_plans_and_its_committed_records_are_done() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(repo.join("sweeps"))
+        .expect("sweeps/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 5, "the figures' sweep files: {files:?}");
+    let tracked = Command::new("git")
+        .current_dir(&repo)
+        .args(["ls-files", "*/summary.json"])
+        .output()
+        .expect("git ls-files");
+    let tracked = String::from_utf8_lossy(&tracked.stdout).into_owned();
+    let mut records = 0;
+    for file in &files {
+        let rel = format!(
+            "sweeps/{}",
+            file.file_name().expect("name").to_string_lossy()
+        );
+        let plan = ok(&repo, &["sweep", "plan", &rel]);
+        let root = plan
+            .lines()
+            .find_map(|l| {
+                l.split_once(" runs under ")
+                    .map(|(_, r)| r.trim().to_string())
+            })
+            .unwrap_or_else(|| panic!("{rel}: no root in\n{plan}"));
+        let status = ok(&repo, &["sweep", "status", &rel]);
+        for line in status.lines() {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            let [_, state, name, ..] = words[..] else {
+                continue;
+            };
+            if tracked
+                .lines()
+                .any(|t| t == format!("{root}/{name}/summary.json"))
+            {
+                records += 1;
+                assert_eq!(
+                    state, "done",
+                    "{rel}: the record {root}/{name} is not done:\n{status}"
+                );
+            }
+        }
+    }
+    assert!(
+        records > 0,
+        "the comparison's records (docs/results/comparison/runs):\n{tracked}"
+    );
 }
 
 // ---- Slurm ----
