@@ -74,6 +74,7 @@ pub struct ReportRuns {
     pub left_out: Vec<(PathBuf, String)>,
 }
 
+/// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]).
 pub fn report_runs(plan: &Plan) -> ReportRuns {
     let mut out = ReportRuns {
         runs: Vec::new(),

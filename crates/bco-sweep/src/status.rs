@@ -186,14 +186,10 @@ pub fn progress(run: &PlannedRun) -> Option<RunProgress> {
     })
 }
 
-/// Seconds as `1h05m`, `4m10s` or `12s`.
+/// Seconds as indicatif shows elapsed time (`01:05:30`), as the sweep's progress bar does.
 fn duration(seconds: f64) -> String {
-    let s = seconds.max(0.0).round() as u64;
-    match s {
-        0..60 => format!("{s}s"),
-        60..3600 => format!("{}m{:02}s", s / 60, s % 60),
-        _ => format!("{}h{:02}m", s / 3600, (s % 3600) / 60),
-    }
+    indicatif::FormattedDuration(std::time::Duration::from_secs_f64(seconds.max(0.0).round()))
+        .to_string()
 }
 
 #[cfg(test)]
@@ -215,7 +211,7 @@ mod tests {
         assert_eq!(steps.seconds_left(), Some(2400.0));
         assert_eq!(
             steps.describe(),
-            "20000 of 100000 env steps, 10m00s so far, about 40m00s left"
+            "20000 of 100000 env steps, 00:10:00 so far, about 00:40:00 left"
         );
         let iterations = at(None, Some((2, 10)));
         assert_eq!(iterations.seconds_left(), Some(2400.0));
@@ -223,13 +219,12 @@ mod tests {
         // Iteration 0 only (BCO*'s first policy): no pace yet, no guess.
         let first = at(None, Some((0, 10)));
         assert_eq!(first.seconds_left(), None);
-        assert_eq!(first.describe(), "iteration 0 of 10, 10m00s so far");
+        assert_eq!(first.describe(), "iteration 0 of 10, 00:10:00 so far");
         let unbounded = at(None, None);
         assert_eq!(
             unbounded.describe(),
-            "3 iterations committed, 10m00s so far"
+            "3 iterations committed, 00:10:00 so far"
         );
-        assert_eq!(duration(3.0 * 3600.0 + 5.0 * 60.0 + 30.0), "3h05m");
-        assert_eq!(duration(59.4), "59s");
+        assert_eq!(duration(3.0 * 3600.0 + 5.0 * 60.0 + 30.0), "03:05:30");
     }
 }
