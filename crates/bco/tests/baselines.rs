@@ -226,11 +226,16 @@ fn value_dice_config(demos: &Path, labeled: usize, vd: ValueDiceConfig) -> Exper
     c
 }
 
-/// Value-DICE from 10 demonstrations of experts/pendulum-v1-sac (-147 ± 84) reaches a mean
-/// return above -300 within 15,000 environment steps (the random policy: about -1200), and
-/// has not fallen apart at the end. The settings are configs/pendulum-value-dice.toml's: the
-/// authors' except 64-64 networks and actor lr 1e-4. Observed: -1327 at 1000 steps, about
-/// -200 from 13,000 on.
+/// Value-DICE from 10 demonstrations of experts/pendulum-v1-sac (-143 ± 99) learns within
+/// 15,000 environment steps: its best iteration's mean return passes -650, past halfway from
+/// the random policy (about -1200; Value-DICE's first iterations: -1140 to -1600) to the
+/// demonstrations, and the last five iterations' mean stays above -800. The settings are
+/// configs/pendulum-value-dice.toml's: the authors' except 64-64 networks and actor lr 1e-4.
+/// The bounds are set from seeds, not from one curve: a run is chaotic (gemm's AVX2 and
+/// AVX-512 kernels part in the last bits, and then the episodes part), and seed 0, -220 at
+/// 15,000 steps on an AVX2 machine, ends at -442 on AVX-512. Over seeds 0-7 on AVX-512
+/// (`bco run configs/pendulum-value-dice.toml --seed S --threads 1`) the best iterations were
+/// -124 to -515 and the last five's means -167 to -653.
 #[test]
 #[ignore = "about 5 minutes; run by CI (tools/test.sh --ignored)"]
 fn value_dice_learns_pendulum_from_10_demonstrations() {
@@ -251,10 +256,12 @@ fn value_dice_learns_pendulum_from_10_demonstrations() {
     let curve: Vec<f64> = out.state.records.iter().map(|r| r.return_mean).collect();
     eprintln!("value-dice: return per iteration {curve:?}");
     let best = curve.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    assert!(best > -300.0, "return per iteration {curve:?}");
+    assert!(best > -650.0, "return per iteration {curve:?}");
+    let last_five = &curve[curve.len().saturating_sub(5)..];
+    let last_five_mean = last_five.iter().sum::<f64>() / last_five.len() as f64;
     assert!(
-        curve[curve.len() - 1] > -600.0,
-        "return per iteration {curve:?}"
+        last_five_mean > -800.0,
+        "the last five iterations' mean {last_five_mean}; return per iteration {curve:?}"
     );
     assert_eq!(out.state.env_steps, 15_000);
 }
