@@ -374,8 +374,8 @@ impl ValueDice {
         let cpu = self
             .cpu
             .get_or_insert_with(|| cpu::CpuUpdate::new(&actor, &nu, b, a));
-        // With several threads (`--threads`, all cores by default) the large products are
-        // split over them, from one of the pool's workers (Net::fit's CPU step does the same).
+        // With several threads (`--threads`, all cores by default) the update's halves run
+        // side by side on the pool, from one of its workers (cpu.rs).
         cpu.par = self.pool.parallelism();
         let losses = self
             .pool
@@ -1261,8 +1261,8 @@ mod tests {
         }
     }
 
-    /// The hand-written gradients are the same bits whether the products run on the calling
-    /// thread (`--threads 1`) or are split over two.
+    /// The hand-written gradients are the same bits whether the update runs on the calling
+    /// thread (`--threads 1`) or is split over two or four.
     #[test]
     fn cpu_gradients_do_not_depend_on_the_thread_count() {
         let cfg = hidden_256();
@@ -1289,9 +1289,16 @@ mod tests {
             };
             (losses, bits(&nu, NU_IDS, 2), bits(&actor, ACTOR_IDS, 3))
         };
-        let (one, two) = (run(1), run(2));
-        assert_eq!(one.0, two.0);
-        assert!(one.1 == two.1 && one.2 == two.2, "gradients differ");
+        // Four: each half's products are split again, over two threads each.
+        let one = run(1);
+        for threads in [2, 4] {
+            let many = run(threads);
+            assert_eq!(one.0, many.0, "{threads} threads");
+            assert!(
+                one.1 == many.1 && one.2 == many.2,
+                "gradients differ on {threads} threads"
+            );
+        }
     }
 
     /// Five updates (Adam included) from the same weights and draws, by hand and through

@@ -1,8 +1,8 @@
 //! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU, by hand: the forward and
 //! backward passes of both networks, the gradient penalty's double backward and the
 //! orthogonal regularization's gradient in plain Rust on buffers allocated once per learner,
-//! the products through [`bco_nn::cpu_fit::matmul_on`] (the gemm crate that burn-flex calls;
-//! split over `--threads`' threads, the same bits on any count). burn's Adam then steps the
+//! the products through [`bco_nn::cpu_fit::matmul_on`] (the gemm crate that burn-flex calls),
+//! the work split over `--threads`' threads in halves (the same bits on any count). burn's Adam then steps the
 //! modules with these gradients, so the optimizer state, the checkpoints and resuming are
 //! those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
 //! tests compare this with: the same losses and gradients to about 1e-6 relative).
@@ -42,26 +42,29 @@ pub(super) struct CpuUpdate {
     s: usize,
     a: usize,
     /// `acts[0]` a network's input rows, `acts[k]` layer `k - 1`'s output (after its ReLU).
-    /// The actor on `3b` rows, nu on `5b`, nu's hidden layers on the penalty's `2b`.
+    /// The actor on `3b` rows, nu on `5b`.
     actor_acts: Vec<Vec<f32>>,
     nu_acts: Vec<Vec<f32>>,
-    gp_acts: Vec<Vec<f32>>,
-    /// The penalty's input gradient, layer by layer: `gp_g[k]` = d nu / d (input of layer
-    /// `k`) on the `2b` rows, `gp_g[0]` the gradient at the inputs.
-    gp_g: Vec<Vec<f32>>,
+    /// nu's gradient at each layer's output on the `5b` rows: `nu_g[k]` for layer `k`
+    /// (`nu_g[last]` = d objective / d nu), kept for the weight gradients of the last phase.
+    nu_g: Vec<Vec<f32>>,
     /// The actor's squashing, `3b x a`: `tanh` of the log-std output, the std, the action.
     tanh_ls: Vec<f32>,
     std: Vec<f32>,
     pi: Vec<f32>,
     /// d objective / d (nu's action inputs), `5b x a`.
     d_act: Vec<f32>,
+    /// The actor's backward pass.
     grad: Vec<f32>,
     grad_below: Vec<f32>,
-    /// A layer's weight gradient from one term, before it is added in; W^T W.
-    scratch: Vec<f32>,
+    /// The orthogonal regularization's gradient per actor layer (before its coefficient), and
+    /// W^T W.
+    ortho: Vec<Vec<f32>>,
     gram: Vec<f32>,
-    /// The threads the products run on (the same bits on any number: gemm splits only the
-    /// output's tiles, [`bco_nn::cpu_fit`]).
+    /// The gradient penalty's own buffers (it runs beside the actor's side).
+    penalty: Penalty,
+    /// The threads the update runs on (the same bits on any number: the halves of
+    /// [`CpuUpdate::gradients`], and gemm splits only the output's tiles, [`bco_nn::cpu_fit`]).
     pub par: Parallelism,
     /// This update's gradients, layer by layer.
     pub actor_grads: Vec<LayerGrad>,
@@ -87,11 +90,17 @@ fn grads_like(layers: &[Dense]) -> Vec<LayerGrad> {
 
 /// Layers `0..upto` on the `rows` rows of `acts[0]`: the product, then the bias and (hidden
 /// layers) the ReLU in one pass.
-fn forward(par: Parallelism, layers: &[Dense], acts: &mut [Vec<f32>], rows: usize, upto: usize) {
+fn forward<A: AsRef<[f32]> + AsMut<[f32]>>(
+    par: Parallelism,
+    layers: &[Dense],
+    acts: &mut [A],
+    rows: usize,
+    upto: usize,
+) {
     let last = layers.len() - 1;
     for (k, l) in layers.iter().enumerate().take(upto) {
         let (below, above) = acts.split_at_mut(k + 1);
-        let (x, out) = (&below[k], &mut above[0]);
+        let (x, out) = (below[k].as_ref(), above[0].as_mut());
         let (i, o) = (l.in_dim, l.out_dim);
         matmul_on(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
         for row in out[..rows * o].chunks_exact_mut(o) {
@@ -106,6 +115,32 @@ fn forward(par: Parallelism, layers: &[Dense], acts: &mut [Vec<f32>], rows: usiz
             }
         }
     }
+}
+
+/// [`forward`] on two threads, each on half the rows, when `split` is given (a row's
+/// outputs depend on its own inputs only, and a product's sums on its inner dimension only,
+/// so the numbers are those of one pass over all the rows).
+fn forward_halves(
+    split: Option<Parallelism>,
+    layers: &[Dense],
+    acts: &mut [Vec<f32>],
+    rows: usize,
+    upto: usize,
+) {
+    let Some(side_par) = split else {
+        return forward(Parallelism::None, layers, acts, rows, upto);
+    };
+    let half = rows / 2;
+    let widths = std::iter::once(layers[0].in_dim).chain(layers.iter().map(|l| l.out_dim));
+    let (mut top, mut bottom): (Vec<&mut [f32]>, Vec<&mut [f32]>) = acts
+        .iter_mut()
+        .zip(widths)
+        .map(|(v, d)| v.split_at_mut(half * d))
+        .unzip();
+    rayon::join(
+        || forward(side_par, layers, &mut top, half, upto),
+        || forward(side_par, layers, &mut bottom, rows - half, upto),
+    );
 }
 
 /// `g *= (a > 0)`: the ReLU's slope at its output `a`.
@@ -155,6 +190,226 @@ fn add_scaled(acc: &mut [f32], c: f32, add: &[f32]) {
     }
 }
 
+/// nu's backward chain from `g[last]` (d objective / d nu on `rows` rows): `g[k - 1] =
+/// (g[k] W_k^T) o (acts[k] > 0)`, the gradient at every layer's output, without the weight
+/// gradients ([`weight_gradients`] takes them from `g` later).
+fn chain(par: Parallelism, layers: &[Dense], acts: &[Vec<f32>], rows: usize, g: &mut [Vec<f32>]) {
+    for k in (1..layers.len()).rev() {
+        let l = &layers[k];
+        let (i, o) = (l.in_dim, l.out_dim);
+        let (below, above) = g.split_at_mut(k);
+        let below = &mut below[k - 1];
+        matmul_on(below, (rows, o, i), &above[0], (o, 1), &l.w, (1, o), par);
+        relu_slope(&mut below[..rows * i], &acts[k][..rows * i]);
+    }
+}
+
+/// One half of the rows of every layer's weight gradient, `dW = X^T G` from its input
+/// `acts[k]` and the gradient `g[k]` at its output (row `j` of `dW` is input `j`'s: the top
+/// half `0..i/2` or the bottom one), into `outs[k]`, then `coef` times the penalty's share of
+/// those rows (`penalty[k]`) added in. The sums are those of the whole product.
+#[allow(clippy::too_many_arguments)]
+fn weight_rows(
+    par: Parallelism,
+    layers: &[Dense],
+    acts: &[Vec<f32>],
+    g: &[Vec<f32>],
+    rows: usize,
+    outs: &mut [&mut [f32]],
+    top: bool,
+    (penalty, coef): (&[Vec<f32>], f32),
+) {
+    for (k, (l, out)) in layers.iter().zip(outs).enumerate() {
+        let (i, o) = (l.in_dim, l.out_dim);
+        let (r0, r1) = if top { (0, i / 2) } else { (i / 2, i) };
+        let g = &g[k][..rows * o];
+        matmul_on(
+            out,
+            (r1 - r0, rows, o),
+            &acts[k][r0..],
+            (1, i),
+            g,
+            (o, 1),
+            par,
+        );
+        add_scaled(out, coef, &penalty[k][r0 * o..r1 * o]);
+    }
+}
+
+/// Every layer's bias gradient, `db = sum_rows G`.
+fn bias_sums(layers: &[Dense], g: &[Vec<f32>], rows: usize, biases: &mut [&mut Vec<f32>]) {
+    for (k, (l, db)) in layers.iter().zip(biases).enumerate() {
+        db.fill(0.0);
+        for row in g[k][..rows * l.out_dim].chunks_exact(l.out_dim) {
+            for (gb, &v) in db.iter_mut().zip(row) {
+                *gb += v;
+            }
+        }
+    }
+}
+
+/// The orthogonal regularization's gradient per layer, sum over layers of
+/// |(W^T W) o (1 - I)|^2 before its coefficient: with M = (W^T W) o (1 - I) (symmetric), it
+/// is 4 W M; `out[k]` gets W M.
+fn orthogonal(par: Parallelism, layers: &[Dense], gram: &mut [f32], out: &mut [Vec<f32>]) {
+    for (l, out) in layers.iter().zip(out) {
+        let (i, o) = (l.in_dim, l.out_dim);
+        matmul_on(gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1), par);
+        for d in 0..o {
+            gram[d * o + d] = 0.0;
+        }
+        matmul_on(out, (i, o, o), &l.w, (o, 1), gram, (o, 1), par);
+    }
+}
+
+/// The gradient penalty's buffers, on its `2b` interpolated rows.
+struct Penalty {
+    /// nu's input rows and its hidden layers' outputs.
+    acts: Vec<Vec<f32>>,
+    /// The input gradient, layer by layer: `g[k]` = d nu / d (input of layer `k`), `g[0]`
+    /// the gradient at the inputs.
+    g: Vec<Vec<f32>>,
+    grad: Vec<f32>,
+    grad_below: Vec<f32>,
+    /// The penalty's gradient per nu layer's weights (before its coefficient).
+    dw: Vec<Vec<f32>>,
+}
+
+/// The interpolated inputs of the penalty: `[(expert state, expert action), (replay state,
+/// replay action)]` for the `(s, a)` half and then for the `(s', pi(s'))` half.
+type Mixed<'a> = [[(&'a [f32], &'a [f32]); 2]; 2];
+
+impl Penalty {
+    fn new(nu: &[Dense], b: usize, widest: usize) -> Self {
+        let hidden = &nu[..nu.len() - 1];
+        Self {
+            acts: buffers(hidden, 2 * b),
+            g: std::iter::once(nu[0].in_dim)
+                .chain(hidden.iter().map(|l| l.out_dim))
+                .map(|d| vec![0f32; 2 * b * d])
+                .collect(),
+            grad: vec![0.0; 2 * b * widest],
+            grad_below: vec![0.0; 2 * b * widest],
+            dw: nu.iter().map(|l| vec![0.0; l.w.len()]).collect(),
+        }
+    }
+
+    /// The penalty P = mean_rows (|d nu / d x + EPS| - 1)^2 on `mixed`'s rows blended by
+    /// `alpha`, and its gradient in nu's weights (into `dw`). Its inputs are constants: no
+    /// actor gradient.
+    #[allow(clippy::too_many_arguments)]
+    fn gradients(
+        &mut self,
+        par: Parallelism,
+        nu: &[Dense],
+        mixed: &Mixed,
+        alpha: &[f32],
+        (b, s, a): (usize, usize, usize),
+    ) -> f64 {
+        let sa = s + a;
+        let x = &mut self.acts[0];
+        for (k, [(es, ea), (rs, ra)]) in mixed.iter().enumerate() {
+            for i in 0..b {
+                let (al, om) = (alpha[i], 1.0 - alpha[i]);
+                let row = &mut x[(k * b + i) * sa..(k * b + i + 1) * sa];
+                for j in 0..s {
+                    row[j] = es[i * s + j] * al + rs[i * s + j] * om;
+                }
+                for j in 0..a {
+                    row[s + j] = ea[i * a + j] * al + ra[i * a + j] * om;
+                }
+            }
+        }
+        // The ReLU masks from a forward pass through the hidden layers (mask of layer k:
+        // acts[k + 1] > 0), then the input gradient, a chain of masked transposed products
+        // (BurnMlp::input_gradient): g_L = 1, u_k = g_{k+1} W_k^T, g_k = u_k o m_{k-1}.
+        let rows = 2 * b;
+        let last = nu.len() - 1;
+        forward(par, nu, &mut self.acts, rows, last);
+        {
+            let w_last = &nu[last].w;
+            let gl = &mut self.g[last];
+            for (row, m) in gl
+                .chunks_exact_mut(w_last.len())
+                .zip(self.acts[last].chunks_exact(w_last.len()))
+            {
+                row.copy_from_slice(w_last);
+                relu_slope(row, m);
+            }
+        }
+        for k in (0..last).rev() {
+            let (i, o) = (nu[k].in_dim, nu[k].out_dim);
+            let (below, above) = self.g.split_at_mut(k + 1);
+            matmul_on(
+                &mut below[k],
+                (rows, o, i),
+                &above[0],
+                (o, 1),
+                &nu[k].w,
+                (1, o),
+                par,
+            );
+            if k > 0 {
+                relu_slope(&mut below[k][..rows * i], &self.acts[k][..rows * i]);
+            }
+        }
+        // P = mean_rows (|g_0 + EPS| - 1)^2; dP/dg_0 = (2 / rows)(n - 1) (g_0 + EPS) / n.
+        let mut penalty = 0f64;
+        let d = &mut self.grad[..rows * sa];
+        for (drow, grow) in d.chunks_exact_mut(sa).zip(self.g[0].chunks_exact(sa)) {
+            let sq: f32 = grow.iter().map(|&v| (v + EPS) * (v + EPS)).sum();
+            let n = sq.sqrt();
+            penalty += ((n - 1.0) * (n - 1.0)) as f64;
+            let f = 2.0 * (n - 1.0) / rows as f32 / n;
+            for (dv, &v) in drow.iter_mut().zip(grow) {
+                *dv = (v + EPS) * f;
+            }
+        }
+        // Back through the chain, masks held: with D_k = dP/du_k, dW_k = D_k^T g_{k+1}
+        // (g_L = 1: dW_last = D_last's column sums), D_{k+1} = (D_k W_k) o m_k. The biases only
+        // set the masks: no penalty gradient.
+        for (k, l) in nu.iter().enumerate() {
+            let (i, o) = (l.in_dim, l.out_dim);
+            let dk = &self.grad[..rows * i];
+            if k < last {
+                matmul_on(
+                    &mut self.dw[k],
+                    (i, rows, o),
+                    dk,
+                    (1, i),
+                    &self.g[k + 1],
+                    (o, 1),
+                    par,
+                );
+                matmul_on(
+                    &mut self.grad_below,
+                    (rows, i, o),
+                    dk,
+                    (i, 1),
+                    &l.w,
+                    (o, 1),
+                    par,
+                );
+                relu_slope(
+                    &mut self.grad_below[..rows * o],
+                    &self.acts[k + 1][..rows * o],
+                );
+                std::mem::swap(&mut self.grad, &mut self.grad_below);
+            } else {
+                // One output: W_last is [i][1].
+                let sums = &mut self.dw[k][..i];
+                sums.fill(0.0);
+                for row in dk.chunks_exact(i) {
+                    for (s, &v) in sums.iter_mut().zip(row) {
+                        *s += v;
+                    }
+                }
+            }
+        }
+        penalty / rows as f64
+    }
+}
+
 impl CpuUpdate {
     /// Buffers for batches of `b` rows and networks shaped as `actor` and `nu`.
     pub fn new(actor: &[Dense], nu: &[Dense], b: usize, act_dim: usize) -> Self {
@@ -165,33 +420,27 @@ impl CpuUpdate {
             .flat_map(|l| [l.in_dim, l.out_dim])
             .max()
             .unwrap_or(0);
-        let largest = actor.iter().chain(nu).map(|l| l.w.len()).max().unwrap_or(0);
         let gram = actor
             .iter()
             .map(|l| l.out_dim * l.out_dim)
             .max()
             .unwrap_or(0);
-        let gp_acts = buffers(&nu[..nu.len() - 1], 2 * b);
-        let gp_g = std::iter::once(nu[0].in_dim)
-            .chain(nu[..nu.len() - 1].iter().map(|l| l.out_dim))
-            .map(|d| vec![0f32; 2 * b * d])
-            .collect();
         Self {
             b,
             s,
             a: act_dim,
             actor_acts: buffers(actor, 3 * b),
             nu_acts: buffers(nu, 5 * b),
-            gp_acts,
-            gp_g,
+            nu_g: nu.iter().map(|l| vec![0f32; 5 * b * l.out_dim]).collect(),
             tanh_ls: vec![0.0; 3 * b * act_dim],
             std: vec![0.0; 3 * b * act_dim],
             pi: vec![0.0; 3 * b * act_dim],
             d_act: vec![0.0; 5 * b * act_dim],
-            grad: vec![0.0; 5 * b * widest],
-            grad_below: vec![0.0; 5 * b * widest],
-            scratch: vec![0.0; largest],
+            grad: vec![0.0; 3 * b * widest],
+            grad_below: vec![0.0; 3 * b * widest],
+            ortho: actor.iter().map(|l| vec![0.0; l.w.len()]).collect(),
             gram: vec![0.0; gram],
+            penalty: Penalty::new(nu, b, widest),
             par: Parallelism::None,
             actor_grads: grads_like(actor),
             nu_grads: grads_like(nu),
@@ -212,6 +461,16 @@ impl CpuUpdate {
     /// The gradients of one update (into `actor_grads`, `nu_grads`; nu's output bias gets
     /// none) and its losses, from the networks' weights, the batches, the actor's noise
     /// (`3b x a` standard normal draws) and the penalty's `b` interpolation weights.
+    ///
+    /// In three phases, each split in two halves that run side by side on two threads or
+    /// more (with more than two, each half's products on half the threads): both networks'
+    /// forward passes, on half the rows each; then the actor's side (nu's backward chain, the
+    /// actor's backward pass) beside the penalty's side (the gradient penalty, the orthogonal
+    /// regularization); then nu's weight gradients, half the rows of each `dW` each, with the
+    /// two terms' shares added in. Why not let gemm split every product: at these sizes
+    /// (~35 products of 1-90 M multiply-adds) the threads meet at every one, and the two
+    /// sides' products are independent. Every number is computed by the same operations in
+    /// the same order on any thread count.
     #[allow(clippy::too_many_arguments)]
     pub fn gradients(
         &mut self,
@@ -225,6 +484,18 @@ impl CpuUpdate {
     ) -> Losses {
         let (b, s, a, par) = (self.b, self.s, self.a, self.par);
         let sa = s + a;
+        let threads = match par {
+            Parallelism::None => 1,
+            Parallelism::Rayon(0) => rayon::current_num_threads(),
+            Parallelism::Rayon(n) => n,
+        };
+        // With two threads or more, the work is split in two at each phase, and each half's
+        // products run on half the threads (on two, on its own thread alone).
+        let side_par = match threads / 2 {
+            0 | 1 => Parallelism::None,
+            n => Parallelism::Rayon(n),
+        };
+        let split = (threads > 1).then_some(side_par);
 
         // The actor on cat(e_next, r_next, e_s), then the release's squashing:
         // log_std = MIN + (MAX - MIN) (tanh(z) + 1) / 2, pi = tanh(mu + exp(log_std) eps).
@@ -235,7 +506,7 @@ impl CpuUpdate {
         {
             x[k * b * s..(k + 1) * b * s].copy_from_slice(&src[..b * s]);
         }
-        forward(par, actor, &mut self.actor_acts, 3 * b, actor.len());
+        forward_halves(split, actor, &mut self.actor_acts, 3 * b, actor.len());
         let out = &self.actor_acts[actor.len()];
         let half_range = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
         for i in 0..3 * b {
@@ -270,7 +541,7 @@ impl CpuUpdate {
                 row[s..].copy_from_slice(&ac[i * a..(i + 1) * a]);
             }
         }
-        forward(par, nu, &mut self.nu_acts, 5 * b, nu.len());
+        forward_halves(split, nu, &mut self.nu_acts, 5 * b, nu.len());
         let v = &self.nu_acts[nu.len()];
         let part = |k: usize| &v[k * b..(k + 1) * b];
         let (v_init, v_e, v_e_next, v_r, v_r_next) = (part(0), part(1), part(2), part(3), part(4));
@@ -302,7 +573,8 @@ impl CpuUpdate {
         let objective = non_linear - linear;
 
         // d J / d nu per row.
-        let g = &mut self.grad[..5 * b];
+        let last = nu.len() - 1;
+        let g = &mut self.nu_g[last][..5 * b];
         let (bf, rb) = (b as f32, r / b as f32);
         for i in 0..b {
             g[i] = -(init_weight / bf);
@@ -311,199 +583,132 @@ impl CpuUpdate {
             g[3 * b + i] = p[b + i] - rb;
             g[4 * b + i] = -(p[b + i] * gamma) + rb * gamma;
         }
-        backward(
-            par,
-            nu,
-            &self.nu_acts,
-            5 * b,
-            &mut self.grad,
-            &mut self.grad_below,
-            &mut self.nu_grads,
-        );
-        // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
-        let h0 = nu[0].out_dim;
-        matmul_on(
-            &mut self.d_act,
-            (5 * b, h0, a),
-            &self.grad,
-            (h0, 1),
-            &nu[0].w[s * h0..],
-            (1, h0),
-            par,
-        );
 
-        // The actor ascends J: the gradient reversal hands it -dJ/d pi, through
-        // pi = tanh(u), u = mu + std eps, std = exp(log_std), log_std through tanh(z).
-        let out_w = 2 * a;
-        let g = &mut self.grad[..3 * b * out_w];
-        for (k, block) in [2usize, 4, 0].into_iter().enumerate() {
-            for i in 0..b {
-                for j in 0..a {
-                    let q = (k * b + i) * a + j;
-                    let d_pi = -self.d_act[(block * b + i) * a + j];
-                    let pi = self.pi[q];
-                    let du = d_pi * (1.0 - pi * pi);
-                    let t = self.tanh_ls[q];
-                    let d_log_std = du * noise[q] * self.std[q];
-                    let row = (k * b + i) * out_w;
-                    g[row + j] = du;
-                    g[row + a + j] = d_log_std * half_range * (1.0 - t * t);
+        // The middle phase: two sides that share only read-only inputs.
+        let Self {
+            nu_acts,
+            nu_g,
+            tanh_ls,
+            std,
+            pi,
+            d_act,
+            grad,
+            grad_below,
+            ortho,
+            gram,
+            penalty,
+            actor_acts,
+            actor_grads,
+            ..
+        } = self;
+        let (pi, tanh_ls, std) = (&pi[..], &tanh_ls[..], &std[..]);
+        let mut actor_side = || {
+            chain(side_par, nu, nu_acts, 5 * b, nu_g);
+            // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
+            let h0 = nu[0].out_dim;
+            matmul_on(
+                d_act,
+                (5 * b, h0, a),
+                &nu_g[0],
+                (h0, 1),
+                &nu[0].w[s * h0..],
+                (1, h0),
+                side_par,
+            );
+            // The actor ascends J: the gradient reversal hands it -dJ/d pi, through
+            // pi = tanh(u), u = mu + std eps, std = exp(log_std), log_std through tanh(z).
+            let out_w = 2 * a;
+            let g = &mut grad[..3 * b * out_w];
+            for (k, block) in [2usize, 4, 0].into_iter().enumerate() {
+                for i in 0..b {
+                    for j in 0..a {
+                        let q = (k * b + i) * a + j;
+                        let d_pi = -d_act[(block * b + i) * a + j];
+                        let pi = pi[q];
+                        let du = d_pi * (1.0 - pi * pi);
+                        let t = tanh_ls[q];
+                        let d_log_std = du * noise[q] * std[q];
+                        let row = (k * b + i) * out_w;
+                        g[row + j] = du;
+                        g[row + a + j] = d_log_std * half_range * (1.0 - t * t);
+                    }
                 }
             }
-        }
-        backward(
-            par,
-            actor,
-            &self.actor_acts,
-            3 * b,
-            &mut self.grad,
-            &mut self.grad_below,
-            &mut self.actor_grads,
-        );
-
-        // Orthogonal regularization, sum over layers of |(W^T W) o (1 - I)|^2: with
-        // M = (W^T W) o (1 - I) (symmetric), its gradient is 4 W M.
-        if c.orthogonal_regularization != 0.0 {
-            for (l, lg) in actor.iter().zip(&mut self.actor_grads) {
-                let (i, o) = (l.in_dim, l.out_dim);
-                matmul_on(&mut self.gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1), par);
-                for d in 0..o {
-                    self.gram[d * o + d] = 0.0;
-                }
-                matmul_on(
-                    &mut self.scratch,
-                    (i, o, o),
-                    &l.w,
-                    (o, 1),
-                    &self.gram,
-                    (o, 1),
-                    par,
-                );
-                add_scaled(
-                    &mut lg.w,
-                    4.0 * c.orthogonal_regularization,
-                    &self.scratch[..i * o],
-                );
-            }
-        }
-
-        // The gradient penalty on the 2b interpolated inputs (constants: no actor gradient).
-        let x = &mut self.gp_acts[0];
-        let mixed: [[(&[f32], &[f32]); 2]; 2] = [
+            backward(
+                side_par,
+                actor,
+                actor_acts,
+                3 * b,
+                grad,
+                grad_below,
+                actor_grads,
+            );
+        };
+        let mixed: Mixed = [
             [
                 (&expert.obs, &expert.actions),
                 (&replay.obs, &replay.actions),
             ],
             [
-                (&expert.next_obs, &self.pi[pi_e_next]),
-                (&replay.next_obs, &self.pi[pi_r_next]),
+                (&expert.next_obs, &pi[pi_e_next]),
+                (&replay.next_obs, &pi[pi_r_next]),
             ],
         ];
-        for (k, [(es, ea), (rs, ra)]) in mixed.iter().enumerate() {
-            for i in 0..b {
-                let (al, om) = (alpha[i], 1.0 - alpha[i]);
-                let row = &mut x[(k * b + i) * sa..(k * b + i + 1) * sa];
-                for j in 0..s {
-                    row[j] = es[i * s + j] * al + rs[i * s + j] * om;
-                }
-                for j in 0..a {
-                    row[s + j] = ea[i * a + j] * al + ra[i * a + j] * om;
-                }
+        let mut penalty_side = || {
+            if c.orthogonal_regularization != 0.0 {
+                orthogonal(side_par, actor, gram, ortho);
             }
+            penalty.gradients(side_par, nu, &mixed, alpha, (b, s, a))
+        };
+        let penalty_value = if threads > 1 {
+            rayon::join(actor_side, penalty_side).1
+        } else {
+            actor_side();
+            penalty_side()
+        };
+
+        // nu's weight gradients with the penalty's share (scaled by its coefficient), the
+        // rows of each layer's in two halves, and the orthogonal regularization's share of
+        // the actor's (its gradient 4 W M).
+        let (mut tops, mut bottoms, mut biases) = (Vec::new(), Vec::new(), Vec::new());
+        for (l, LayerGrad { w, b: bias }) in nu.iter().zip(self.nu_grads.iter_mut()) {
+            let (top, bottom) = w.split_at_mut(l.in_dim / 2 * l.out_dim);
+            tops.push(top);
+            bottoms.push(bottom);
+            biases.push(bias);
         }
-        // The ReLU masks from a forward pass through the hidden layers (mask of layer k:
-        // gp_acts[k + 1] > 0), then the input gradient, a chain of masked transposed products
-        // (BurnMlp::input_gradient): g_L = 1, u_k = g_{k+1} W_k^T, g_k = u_k o m_{k-1}.
-        let rows = 2 * b;
-        let last = nu.len() - 1;
-        forward(par, nu, &mut self.gp_acts, rows, last);
-        {
-            let w_last = &nu[last].w;
-            let gl = &mut self.gp_g[last];
-            for (row, m) in gl
-                .chunks_exact_mut(w_last.len())
-                .zip(self.gp_acts[last].chunks_exact(w_last.len()))
-            {
-                row.copy_from_slice(w_last);
-                relu_slope(row, m);
-            }
-        }
-        for k in (0..last).rev() {
-            let (i, o) = (nu[k].in_dim, nu[k].out_dim);
-            let (below, above) = self.gp_g.split_at_mut(k + 1);
-            matmul_on(
-                &mut below[k],
-                (rows, o, i),
-                &above[0],
-                (o, 1),
-                &nu[k].w,
-                (1, o),
-                par,
+        let (nu_acts, nu_g) = (&*nu_acts, &*nu_g);
+        let penalty = (&penalty.dw[..], c.gradient_penalty);
+        let mut top_half = || {
+            weight_rows(side_par, nu, nu_acts, nu_g, 5 * b, &mut tops, true, penalty);
+            bias_sums(nu, nu_g, 5 * b, &mut biases);
+        };
+        let mut bottom_half = || {
+            weight_rows(
+                side_par,
+                nu,
+                nu_acts,
+                nu_g,
+                5 * b,
+                &mut bottoms,
+                false,
+                penalty,
             );
-            if k > 0 {
-                relu_slope(&mut below[k][..rows * i], &self.gp_acts[k][..rows * i]);
-            }
-        }
-        // P = mean_rows (|g_0 + EPS| - 1)^2; dP/dg_0 = (2 / rows)(n - 1) (g_0 + EPS) / n.
-        let mut penalty = 0f64;
-        let d = &mut self.grad[..rows * sa];
-        for (drow, grow) in d.chunks_exact_mut(sa).zip(self.gp_g[0].chunks_exact(sa)) {
-            let sq: f32 = grow.iter().map(|&v| (v + EPS) * (v + EPS)).sum();
-            let n = sq.sqrt();
-            penalty += ((n - 1.0) * (n - 1.0)) as f64;
-            let f = 2.0 * (n - 1.0) / rows as f32 / n;
-            for (dv, &v) in drow.iter_mut().zip(grow) {
-                *dv = (v + EPS) * f;
-            }
-        }
-        let penalty = penalty / rows as f64;
-        // Back through the chain, masks held: with D_k = dP/du_k, dW_k = D_k^T g_{k+1}
-        // (g_L = 1: dW_last = D_last's column sums), D_{k+1} = (D_k W_k) o m_k. The biases only
-        // set the masks: no penalty gradient.
-        let coef = c.gradient_penalty;
-        for (k, l) in nu.iter().enumerate() {
-            let (i, o) = (l.in_dim, l.out_dim);
-            let dk = &self.grad[..rows * i];
-            if k < last {
-                matmul_on(
-                    &mut self.scratch,
-                    (i, rows, o),
-                    dk,
-                    (1, i),
-                    &self.gp_g[k + 1],
-                    (o, 1),
-                    par,
-                );
-                add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i * o]);
-                matmul_on(
-                    &mut self.grad_below,
-                    (rows, i, o),
-                    dk,
-                    (i, 1),
-                    &l.w,
-                    (o, 1),
-                    par,
-                );
-                relu_slope(
-                    &mut self.grad_below[..rows * o],
-                    &self.gp_acts[k + 1][..rows * o],
-                );
-                std::mem::swap(&mut self.grad, &mut self.grad_below);
-            } else {
-                // One output: W_last is [i][1].
-                let sums = &mut self.scratch[..i];
-                sums.fill(0.0);
-                for row in dk.chunks_exact(i) {
-                    for (s, &v) in sums.iter_mut().zip(row) {
-                        *s += v;
-                    }
+            if c.orthogonal_regularization != 0.0 {
+                for (lg, dw) in actor_grads.iter_mut().zip(ortho.iter()) {
+                    add_scaled(&mut lg.w, 4.0 * c.orthogonal_regularization, dw);
                 }
-                add_scaled(&mut self.nu_grads[k].w, coef, &self.scratch[..i]);
             }
+        };
+        if threads > 1 {
+            rayon::join(top_half, bottom_half);
+        } else {
+            top_half();
+            bottom_half();
         }
         Losses {
             objective,
-            gradient_penalty: penalty,
+            gradient_penalty: penalty_value,
         }
     }
 }
