@@ -45,16 +45,13 @@ pub(super) struct CpuUpdate {
     /// The actor on `3b` rows, nu on `5b`.
     actor_acts: Vec<Vec<f32>>,
     nu_acts: Vec<Vec<f32>>,
-    /// nu's gradient at each layer's output on the `5b` rows: `nu_g[k]` for layer `k`
-    /// (`nu_g[last]` = d objective / d nu), kept for the weight gradients of the last phase.
-    nu_g: Vec<Vec<f32>>,
     /// The actor's squashing, `3b x a`: `tanh` of the log-std output, the std, the action.
     tanh_ls: Vec<f32>,
     std: Vec<f32>,
     pi: Vec<f32>,
     /// d objective / d (nu's action inputs), `5b x a`.
     d_act: Vec<f32>,
-    /// The actor's backward pass.
+    /// The backward passes (nu's on `5b` rows, then the actor's).
     grad: Vec<f32>,
     grad_below: Vec<f32>,
     /// The orthogonal regularization's gradient per actor layer (before its coefficient), and
@@ -187,64 +184,6 @@ fn backward(
 fn add_scaled(acc: &mut [f32], c: f32, add: &[f32]) {
     for (a, &v) in acc.iter_mut().zip(add) {
         *a += c * v;
-    }
-}
-
-/// nu's backward chain from `g[last]` (d objective / d nu on `rows` rows): `g[k - 1] =
-/// (g[k] W_k^T) o (acts[k] > 0)`, the gradient at every layer's output, without the weight
-/// gradients ([`weight_gradients`] takes them from `g` later).
-fn chain(par: Parallelism, layers: &[Dense], acts: &[Vec<f32>], rows: usize, g: &mut [Vec<f32>]) {
-    for k in (1..layers.len()).rev() {
-        let l = &layers[k];
-        let (i, o) = (l.in_dim, l.out_dim);
-        let (below, above) = g.split_at_mut(k);
-        let below = &mut below[k - 1];
-        matmul_on(below, (rows, o, i), &above[0], (o, 1), &l.w, (1, o), par);
-        relu_slope(&mut below[..rows * i], &acts[k][..rows * i]);
-    }
-}
-
-/// One half of the rows of every layer's weight gradient, `dW = X^T G` from its input
-/// `acts[k]` and the gradient `g[k]` at its output (row `j` of `dW` is input `j`'s: the top
-/// half `0..i/2` or the bottom one), into `outs[k]`, then `coef` times the penalty's share of
-/// those rows (`penalty[k]`) added in. The sums are those of the whole product.
-#[allow(clippy::too_many_arguments)]
-fn weight_rows(
-    par: Parallelism,
-    layers: &[Dense],
-    acts: &[Vec<f32>],
-    g: &[Vec<f32>],
-    rows: usize,
-    outs: &mut [&mut [f32]],
-    top: bool,
-    (penalty, coef): (&[Vec<f32>], f32),
-) {
-    for (k, (l, out)) in layers.iter().zip(outs).enumerate() {
-        let (i, o) = (l.in_dim, l.out_dim);
-        let (r0, r1) = if top { (0, i / 2) } else { (i / 2, i) };
-        let g = &g[k][..rows * o];
-        matmul_on(
-            out,
-            (r1 - r0, rows, o),
-            &acts[k][r0..],
-            (1, i),
-            g,
-            (o, 1),
-            par,
-        );
-        add_scaled(out, coef, &penalty[k][r0 * o..r1 * o]);
-    }
-}
-
-/// Every layer's bias gradient, `db = sum_rows G`.
-fn bias_sums(layers: &[Dense], g: &[Vec<f32>], rows: usize, biases: &mut [&mut Vec<f32>]) {
-    for (k, (l, db)) in layers.iter().zip(biases).enumerate() {
-        db.fill(0.0);
-        for row in g[k][..rows * l.out_dim].chunks_exact(l.out_dim) {
-            for (gb, &v) in db.iter_mut().zip(row) {
-                *gb += v;
-            }
-        }
     }
 }
 
@@ -431,13 +370,12 @@ impl CpuUpdate {
             a: act_dim,
             actor_acts: buffers(actor, 3 * b),
             nu_acts: buffers(nu, 5 * b),
-            nu_g: nu.iter().map(|l| vec![0f32; 5 * b * l.out_dim]).collect(),
             tanh_ls: vec![0.0; 3 * b * act_dim],
             std: vec![0.0; 3 * b * act_dim],
             pi: vec![0.0; 3 * b * act_dim],
             d_act: vec![0.0; 5 * b * act_dim],
-            grad: vec![0.0; 3 * b * widest],
-            grad_below: vec![0.0; 3 * b * widest],
+            grad: vec![0.0; 5 * b * widest],
+            grad_below: vec![0.0; 5 * b * widest],
             ortho: actor.iter().map(|l| vec![0.0; l.w.len()]).collect(),
             gram: vec![0.0; gram],
             penalty: Penalty::new(nu, b, widest),
@@ -462,15 +400,14 @@ impl CpuUpdate {
     /// none) and its losses, from the networks' weights, the batches, the actor's noise
     /// (`3b x a` standard normal draws) and the penalty's `b` interpolation weights.
     ///
-    /// In three phases, each split in two halves that run side by side on two threads or
-    /// more (with more than two, each half's products on half the threads): both networks'
-    /// forward passes, on half the rows each; then the actor's side (nu's backward chain, the
-    /// actor's backward pass) beside the penalty's side (the gradient penalty, the orthogonal
-    /// regularization); then nu's weight gradients, half the rows of each `dW` each, with the
-    /// two terms' shares added in. Why not let gemm split every product: at these sizes
-    /// (~35 products of 1-90 M multiply-adds) the threads meet at every one, and the two
-    /// sides' products are independent. Every number is computed by the same operations in
-    /// the same order on any thread count.
+    /// In two phases, each split in two halves that run side by side on two threads or more
+    /// (with more than two, each half's products on half the threads): both networks'
+    /// forward passes, on half the rows each; then the actor's side (nu's backward pass, the
+    /// actor's) beside the penalty's side (the gradient penalty, the orthogonal
+    /// regularization), whose shares are added in at the end. Why not let gemm split every
+    /// product: at these sizes (~35 products of 1-90 M multiply-adds) the threads meet at
+    /// every one, and the two sides' products are independent. Every number is computed by
+    /// the same operations in the same order on any thread count.
     #[allow(clippy::too_many_arguments)]
     pub fn gradients(
         &mut self,
@@ -573,8 +510,7 @@ impl CpuUpdate {
         let objective = non_linear - linear;
 
         // d J / d nu per row.
-        let last = nu.len() - 1;
-        let g = &mut self.nu_g[last][..5 * b];
+        let g = &mut self.grad[..5 * b];
         let (bf, rb) = (b as f32, r / b as f32);
         for i in 0..b {
             g[i] = -(init_weight / bf);
@@ -587,7 +523,7 @@ impl CpuUpdate {
         // The middle phase: two sides that share only read-only inputs.
         let Self {
             nu_acts,
-            nu_g,
+            nu_grads,
             tanh_ls,
             std,
             pi,
@@ -603,13 +539,13 @@ impl CpuUpdate {
         } = self;
         let (pi, tanh_ls, std) = (&pi[..], &tanh_ls[..], &std[..]);
         let mut actor_side = || {
-            chain(side_par, nu, nu_acts, 5 * b, nu_g);
+            backward(side_par, nu, nu_acts, 5 * b, grad, grad_below, nu_grads);
             // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
             let h0 = nu[0].out_dim;
             matmul_on(
                 d_act,
                 (5 * b, h0, a),
-                &nu_g[0],
+                grad,
                 (h0, 1),
                 &nu[0].w[s * h0..],
                 (1, h0),
@@ -667,44 +603,15 @@ impl CpuUpdate {
             penalty_side()
         };
 
-        // nu's weight gradients with the penalty's share (scaled by its coefficient), the
-        // rows of each layer's in two halves, and the orthogonal regularization's share of
-        // the actor's (its gradient 4 W M).
-        let (mut tops, mut bottoms, mut biases) = (Vec::new(), Vec::new(), Vec::new());
-        for (l, LayerGrad { w, b: bias }) in nu.iter().zip(self.nu_grads.iter_mut()) {
-            let (top, bottom) = w.split_at_mut(l.in_dim / 2 * l.out_dim);
-            tops.push(top);
-            bottoms.push(bottom);
-            biases.push(bias);
+        // Each term's share added in: the penalty's scaled by its coefficient, the orthogonal
+        // regularization's gradient 4 W M by its own.
+        for (lg, dw) in nu_grads.iter_mut().zip(&penalty.dw) {
+            add_scaled(&mut lg.w, c.gradient_penalty, dw);
         }
-        let (nu_acts, nu_g) = (&*nu_acts, &*nu_g);
-        let penalty = (&penalty.dw[..], c.gradient_penalty);
-        let mut top_half = || {
-            weight_rows(side_par, nu, nu_acts, nu_g, 5 * b, &mut tops, true, penalty);
-            bias_sums(nu, nu_g, 5 * b, &mut biases);
-        };
-        let mut bottom_half = || {
-            weight_rows(
-                side_par,
-                nu,
-                nu_acts,
-                nu_g,
-                5 * b,
-                &mut bottoms,
-                false,
-                penalty,
-            );
-            if c.orthogonal_regularization != 0.0 {
-                for (lg, dw) in actor_grads.iter_mut().zip(ortho.iter()) {
-                    add_scaled(&mut lg.w, 4.0 * c.orthogonal_regularization, dw);
-                }
+        if c.orthogonal_regularization != 0.0 {
+            for (lg, dw) in actor_grads.iter_mut().zip(ortho.iter()) {
+                add_scaled(&mut lg.w, 4.0 * c.orthogonal_regularization, dw);
             }
-        };
-        if threads > 1 {
-            rayon::join(top_half, bottom_half);
-        } else {
-            top_half();
-            bottom_half();
         }
         Losses {
             objective,
