@@ -101,6 +101,10 @@ pub struct ReportArgs {
     /// environment steps goes beside it, `-steps.svg`).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Only the finished runs (those that wrote summary.json): the figures of a sweep whose
+    /// other runs are still going, without their partial curves in the means.
+    #[arg(long)]
+    finished: bool,
 }
 
 pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
@@ -353,8 +357,9 @@ fn report(args: ReportArgs) -> Result<()> {
     let bco_sweep::ReportRuns {
         runs,
         not_begun,
+        unfinished,
         left_out,
-    } = bco_sweep::report_runs(&plan);
+    } = bco_sweep::report_runs(&plan, args.finished);
     if !not_begun.is_empty() {
         eprintln!(
             "note: {} of {} runs not begun, left out: {}",
@@ -363,13 +368,26 @@ fn report(args: ReportArgs) -> Result<()> {
             not_begun.join(", ")
         );
     }
+    if !unfinished.is_empty() {
+        eprintln!(
+            "note: {} of {} runs unfinished, left out (--finished): {}",
+            unfinished.len(),
+            plan.runs.len(),
+            unfinished.join(", ")
+        );
+    }
     for (dir, why) in &left_out {
         eprintln!("note: left out {}: {why}", dir.display());
     }
     if runs.is_empty() {
         bail!(
-            "no run of {} has a finished iteration yet: `bco sweep run` or `submit` first",
-            args.file.display()
+            "no run of {} has {} yet: `bco sweep run` or `submit` first",
+            args.file.display(),
+            if args.finished {
+                "finished"
+            } else {
+                "a finished iteration"
+            }
         );
     }
     let groups = bco_report::group(runs);

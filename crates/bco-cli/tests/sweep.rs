@@ -252,6 +252,27 @@ axes = { labeled = [1, 20, 2] }
         "{notes}"
     );
     assert!(d.join("bc/results.csv").exists());
+    // A begun, unfinished run (no summary.json yet) is in the means by default and left out,
+    // by name, with --finished.
+    let summary = d.join("bc/bc-k2/summary.json");
+    std::fs::rename(&summary, d.join("summary.json.kept")).expect("hide the summary");
+    let out = run_in(d, &["sweep", "report", "bc.toml", "--finished"]);
+    let (report, notes) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{report}\n{notes}");
+    assert!(
+        report.contains("bc K=1") && !report.contains("bc K=2"),
+        "{report}"
+    );
+    assert!(
+        notes.contains("note: 1 of 3 runs unfinished, left out (--finished): bc-k2"),
+        "{notes}"
+    );
+    let all = ok(d, &["sweep", "report", "bc.toml"]);
+    assert!(all.contains("bc K=2"), "{all}");
+    std::fs::rename(d.join("summary.json.kept"), &summary).expect("restore the summary");
 }
 
 /// The repository's own sweep files (`sweeps/`, the figures of docs/results) stay valid as

@@ -65,26 +65,35 @@ impl SweepError {
 /// ids, logs, the errors of failed local runs.
 pub const SWEEP_DIR: &str = "sweep";
 
-/// What `bco sweep report` draws: the runs with at least one finished iteration, loaded for
-/// `bco report` (in plan order; `bco_report::group` groups them by experiment), the names of
-/// the runs not begun, and the begun runs left out, with why.
+/// What `bco sweep report` draws: the runs with at least one finished iteration (with
+/// `finished_only`, the finished runs), loaded for `bco report` (in plan order;
+/// `bco_report::group` groups them by experiment), the names of the runs not begun and of the
+/// unfinished runs that `finished_only` leaves out, and the begun runs left out, with why.
 pub struct ReportRuns {
     pub runs: Vec<bco_report::Run>,
     pub not_begun: Vec<String>,
+    pub unfinished: Vec<String>,
     pub left_out: Vec<(PathBuf, String)>,
 }
 
-/// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]).
-pub fn report_runs(plan: &Plan) -> ReportRuns {
+/// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]). A run is finished when
+/// it wrote its `summary.json` (`bco sweep status`'s "done").
+pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
     let mut out = ReportRuns {
         runs: Vec::new(),
         not_begun: Vec::new(),
+        unfinished: Vec::new(),
         left_out: Vec::new(),
     };
     for run in &plan.runs {
         // A run not begun has no config yet: one line for them all, not one each.
         if !run.dir.join("config.toml").exists() {
             out.not_begun.push(run.name.clone());
+            continue;
+        }
+        // Begun runs' last iterations would pull a group's means at the later steps.
+        if finished_only && !run.dir.join("summary.json").exists() {
+            out.unfinished.push(run.name.clone());
             continue;
         }
         match bco_report::Run::load(&run.dir) {
