@@ -236,7 +236,6 @@ impl Penalty {
     /// The penalty P = mean_rows (|d nu / d x + EPS| - 1)^2 on `mixed`'s rows blended by
     /// `alpha`, and its gradient in nu's weights (into `dw`). Its inputs are constants: no
     /// actor gradient.
-    #[allow(clippy::too_many_arguments)]
     fn gradients(
         &mut self,
         par: Parallelism,
