@@ -272,7 +272,6 @@ axes = { labeled = [1, 20, 2] }
     );
     let all = ok(d, &["sweep", "report", "bc.toml"]);
     assert!(all.contains("bc K=2"), "{all}");
-    std::fs::rename(d.join("summary.json.kept"), &summary).expect("restore the summary");
 }
 
 /// The repository's own sweep files (`sweeps/`, the figures of docs/results) stay valid as

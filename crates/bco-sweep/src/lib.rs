@@ -24,7 +24,7 @@ pub mod status;
 pub use plan::{Plan, PlannedInput, PlannedRun};
 pub use spec::SweepFile;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// What can go wrong with a sweep: each names the file, the key or the run, and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -76,8 +76,13 @@ pub struct ReportRuns {
     pub left_out: Vec<(PathBuf, String)>,
 }
 
-/// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]). A run is finished when
-/// it wrote its `summary.json` (`bco sweep status`'s "done").
+/// Whether the run in `dir` finished: it writes `summary.json` last (`bco sweep status`'s
+/// "done", when its config is the planned one).
+pub(crate) fn finished(dir: &Path) -> bool {
+    dir.join("summary.json").exists()
+}
+
+/// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]).
 pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
     let mut out = ReportRuns {
         runs: Vec::new(),
@@ -91,8 +96,8 @@ pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
             out.not_begun.push(run.name.clone());
             continue;
         }
-        // Begun runs' last iterations would pull a group's means at the later steps.
-        if finished_only && !run.dir.join("summary.json").exists() {
+        // A begun run's partial curve would be mixed into its group's means.
+        if finished_only && !finished(&run.dir) {
             out.unfinished.push(run.name.clone());
             continue;
         }

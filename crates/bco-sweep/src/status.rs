@@ -59,7 +59,7 @@ pub fn local(run: &PlannedRun) -> Local {
         .unwrap_or(0);
     let wanted = comparable(&run.config);
     if comparable(&existing) == wanted {
-        return if run.dir.join("summary.json").exists() {
+        return if crate::finished(&run.dir) {
             Local::Done
         } else {
             Local::Partial(iterations)

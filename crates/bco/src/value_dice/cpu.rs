@@ -2,9 +2,9 @@
 //! backward passes of both networks, the gradient penalty's double backward and the
 //! orthogonal regularization's gradient in plain Rust on buffers allocated once per learner,
 //! the products through [`bco_nn::cpu_fit::matmul_on`] (the gemm crate that burn-flex calls),
-//! the work split over `--threads`' threads in halves (the same bits on any count). burn's Adam then steps the
-//! modules with these gradients, so the optimizer state, the checkpoints and resuming are
-//! those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
+//! the work split over `--threads`' threads in halves (the same bits on any count). burn's
+//! Adam then steps the modules with these gradients, so the optimizer state, the checkpoints
+//! and resuming are those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
 //! tests compare this with: the same losses and gradients to about 1e-6 relative).
 //!
 //! Why: on the flex backend a third of burn's update went to copies, element-wise passes and
@@ -223,10 +223,8 @@ impl Penalty {
         let hidden = &nu[..nu.len() - 1];
         Self {
             acts: buffers(hidden, 2 * b),
-            g: std::iter::once(nu[0].in_dim)
-                .chain(hidden.iter().map(|l| l.out_dim))
-                .map(|d| vec![0f32; 2 * b * d])
-                .collect(),
+            // The same widths: each layer's input.
+            g: buffers(hidden, 2 * b),
             grad: vec![0.0; 2 * b * widest],
             grad_below: vec![0.0; 2 * b * widest],
             dw: nu.iter().map(|l| vec![0.0; l.w.len()]).collect(),
