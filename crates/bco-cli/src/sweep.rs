@@ -158,7 +158,7 @@ fn plan(args: PlanArgs) -> Result<()> {
     for run in &plan.runs {
         let state = match bco_sweep::status::local(run) {
             Local::Done => "done".to_string(),
-            Local::Partial(n) => format!("begun ({n} rows)"),
+            Local::Partial(p) => format!("begun ({} rows)", p.as_ref().map_or(0, |p| p.iterations)),
             Local::Fresh => "to run".into(),
             Local::Conflict(_) => "CONFLICT".into(),
         };
@@ -316,8 +316,7 @@ fn status(args: FileArg) -> Result<()> {
     for (run, (state, local)) in plan.runs.iter().zip(&states) {
         let detail = match (state, local) {
             (State::Failed(why) | State::Conflict(why), _) => format!("  {why}"),
-            (_, Local::Partial(n)) if *n > 0 => bco_sweep::status::progress(run)
-                .map_or_else(String::new, |p| format!("  ({})", p.describe())),
+            (_, Local::Partial(Some(p))) => format!("  ({})", p.describe()),
             _ => String::new(),
         };
         let slot = match state {

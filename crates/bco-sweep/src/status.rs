@@ -13,8 +13,8 @@ use crate::{Plan, SweepError};
 pub enum Local {
     /// Finished with the planned config (`summary.json` written): never redone.
     Done,
-    /// Begun: this many iterations committed (0: nothing yet); running it resumes.
-    Partial(usize),
+    /// Begun (None: no iteration committed yet); running it resumes.
+    Partial(Option<RunProgress>),
     /// Not begun.
     Fresh,
     /// Holds another config: running it is refused.
@@ -54,15 +54,12 @@ pub fn local(run: &PlannedRun) -> Local {
         Ok(c) => c,
         Err(e) => return Local::Conflict(e.to_string()),
     };
-    let iterations = bco::run::read_progress(&run.dir.join("progress.csv"))
-        .map(|r| r.len())
-        .unwrap_or(0);
     let wanted = comparable(&run.config);
     if comparable(&existing) == wanted {
         return if crate::finished(&run.dir) {
             Local::Done
         } else {
-            Local::Partial(iterations)
+            Local::Partial(progress(run))
         };
     }
     // A growable budget (BCO*'s max_iterations) that grows: the run goes on.
@@ -72,7 +69,7 @@ pub fn local(run: &PlannedRun) -> Local {
     {
         let mut grown = existing.clone();
         if grown.set_budget(Budget::Iterations(new)).is_ok() && comparable(&grown) == wanted {
-            return Local::Partial(iterations);
+            return Local::Partial(progress(run));
         }
     }
     Local::Conflict(format!(
@@ -168,8 +165,9 @@ impl RunProgress {
     }
 }
 
-/// A begun run's progress (None when nothing is committed yet).
-pub fn progress(run: &PlannedRun) -> Option<RunProgress> {
+/// A begun run's progress (None when nothing is committed yet). Read only for begun runs:
+/// `status` of a large, mostly finished sweep reads no `progress.csv` of a finished run.
+fn progress(run: &PlannedRun) -> Option<RunProgress> {
     let rows = bco::run::read_progress(&run.dir.join("progress.csv")).ok()?;
     let last = rows.last()?;
     let (mut env_steps, mut of_iterations) = (None, None);
