@@ -272,6 +272,25 @@ axes = { labeled = [1, 20, 2] }
     );
     let all = ok(d, &["sweep", "report", "bc.toml"]);
     assert!(all.contains("bc K=2"), "{all}");
+    // `status` and `plan` say how far it is, from its progress.csv; a finished run says nothing.
+    let status = ok(d, &["sweep", "status", "bc.toml"]);
+    let line = |name: &str| {
+        let found = status
+            .lines()
+            .find(|l| l.split_whitespace().nth(2) == Some(name));
+        found.unwrap_or_default().to_string()
+    };
+    let k2 = line("bc-k2");
+    assert!(
+        k2.contains("pending")
+            && k2.contains("  (1 iteration committed, ")
+            && k2.ends_with(" so far)"),
+        "{status}"
+    );
+    let k1 = line("bc-k1");
+    assert!(k1.contains("done") && k1.ends_with("bc-k1"), "{status}");
+    let plan = ok(d, &["sweep", "plan", "bc.toml"]);
+    assert!(plan.contains("begun (1 row) bc-k2 "), "{plan}");
 }
 
 /// The repository's own sweep files (`sweeps/`, the figures of docs/results) stay valid as

@@ -155,7 +155,10 @@ impl RunProgress {
         let mut text = match (self.env_steps, self.of_iterations) {
             (Some((done, all)), _) => format!("{done} of {all} env steps"),
             (None, Some((done, all))) => format!("iteration {done} of {all}"),
-            (None, None) => format!("{} iterations committed", self.iterations),
+            (None, None) => match self.iterations {
+                1 => "1 iteration committed".to_string(),
+                n => format!("{n} iterations committed"),
+            },
         };
         text.push_str(&format!(", {} so far", duration(self.seconds)));
         if let Some(left) = self.seconds_left() {
