@@ -158,10 +158,10 @@ fn plan(args: PlanArgs) -> Result<()> {
     for run in &plan.runs {
         let state = match bco_sweep::status::local(run) {
             Local::Done => "done".to_string(),
-            Local::Partial(p) => match p.as_ref().map_or(0, |p| p.iterations) {
-                1 => "begun (1 row)".to_string(),
-                n => format!("begun ({n} rows)"),
-            },
+            Local::Partial(p) => {
+                let rows = p.as_ref().map_or(0, |p| p.iterations);
+                format!("begun ({})", bco_sweep::status::counted(rows, "row"))
+            }
             Local::Fresh => "to run".into(),
             Local::Conflict(_) => "CONFLICT".into(),
         };

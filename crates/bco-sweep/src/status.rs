@@ -155,10 +155,7 @@ impl RunProgress {
         let mut text = match (self.env_steps, self.of_iterations) {
             (Some((done, all)), _) => format!("{done} of {all} env steps"),
             (None, Some((done, all))) => format!("iteration {done} of {all}"),
-            (None, None) => match self.iterations {
-                1 => "1 iteration committed".to_string(),
-                n => format!("{n} iterations committed"),
-            },
+            (None, None) => format!("{} committed", counted(self.iterations, "iteration")),
         };
         text.push_str(&format!(", {} so far", duration(self.seconds)));
         if let Some(left) = self.seconds_left() {
@@ -185,6 +182,15 @@ fn progress(run: &PlannedRun) -> Option<RunProgress> {
         of_iterations,
         seconds: rows.iter().map(|r| r.seconds).sum(),
     })
+}
+
+/// `n` of `noun`, singular for one: "1 row", "45 rows".
+pub fn counted(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
 }
 
 /// Seconds as indicatif shows elapsed time (`01:05:30`), as the sweep's progress bar does.
