@@ -1257,31 +1257,45 @@ mod tests {
 
     /// As [`cpu_gradients_match_burn_autodiff`] at Pendulum's sizes and
     /// configs/pendulum-value-dice.toml's networks (4 state inputs, 1 action, 64-64), every
-    /// term on. Observed (2026-12-18): gradients within 7.6e-7 of each tensor's largest entry.
+    /// term on; and with one and three hidden layers, whose nu backward passes the update
+    /// splits differently (cpu.rs: the last hidden layer's weight gradients go to the
+    /// penalty's side). Observed (2026-12-18, 64-64): gradients within 7.6e-7 of each tensor's
+    /// largest entry.
     #[test]
     fn cpu_gradients_match_burn_autodiff_on_small_networks() {
-        let cfg = ValueDiceConfig {
-            hidden: vec![64, 64],
-            ..ValueDiceConfig::default()
-        };
         let mut data = bco_envs::seeded_rng(13);
         let (expert, replay) = (
             random_batch_of(256, 4, 1, &mut data),
             random_batch_of(256, 4, 1, &mut data),
         );
-        let run = |burn: bool| one_update_gradients(&cfg, (4, 1), (&expert, &replay), 14, burn);
-        let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
-        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
-        assert!(
-            rel(cpu.objective, burn.objective) < 1e-5,
-            "{cpu:?} {burn:?}"
-        );
-        assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
-        let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, 3, 2);
-        let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, 3, 3);
-        eprintln!("gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
-        for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
-            assert!(gap < 2e-5, "nu {nu_gap:?}, actor {actor_gap:?}");
+        for hidden in [vec![64, 64], vec![64], vec![32, 64, 48]] {
+            let layers = hidden.len() + 1;
+            let cfg = ValueDiceConfig {
+                hidden,
+                ..ValueDiceConfig::default()
+            };
+            let run = |burn: bool| one_update_gradients(&cfg, (4, 1), (&expert, &replay), 14, burn);
+            let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
+            let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+            assert!(
+                rel(cpu.objective, burn.objective) < 1e-5,
+                "{:?}: {cpu:?} {burn:?}",
+                cfg.hidden
+            );
+            assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
+            let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, layers, layers - 1);
+            let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, layers, layers);
+            eprintln!(
+                "{:?}: gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}",
+                cfg.hidden
+            );
+            for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
+                assert!(
+                    gap < 2e-5,
+                    "{:?}: nu {nu_gap:?}, actor {actor_gap:?}",
+                    cfg.hidden
+                );
+            }
         }
     }
 

@@ -51,9 +51,12 @@ pub(super) struct CpuUpdate {
     pi: Vec<f32>,
     /// d objective / d (nu's action inputs), `5b x a`.
     d_act: Vec<f32>,
-    /// The backward passes (nu's on `5b` rows, then the actor's).
+    /// The backward passes (nu's on `5b` rows, then the actor's): `grad` holds the gradient
+    /// at nu's last hidden layer, which both sides of the middle phase read, and the actor's
+    /// side goes on in the other two.
     grad: Vec<f32>,
     grad_below: Vec<f32>,
+    grad_spare: Vec<f32>,
     /// The orthogonal regularization's gradient per actor layer (before its coefficient), and
     /// W^T W.
     ortho: Vec<Vec<f32>>,
@@ -147,6 +150,41 @@ fn relu_slope(g: &mut [f32], a: &[f32]) {
     }
 }
 
+/// A layer's parameter gradients from its input and the gradient `g` at its output (`rows`
+/// rows): `dW = X^T G`, `db = sum_rows G`.
+fn weight_gradients(
+    par: Parallelism,
+    l: &Dense,
+    input: &[f32],
+    g: &[f32],
+    rows: usize,
+    lg: &mut LayerGrad,
+) {
+    let (i, o) = (l.in_dim, l.out_dim);
+    matmul_on(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
+    lg.b.fill(0.0);
+    for row in g[..rows * o].chunks_exact(o) {
+        for (gb, &v) in lg.b.iter_mut().zip(row) {
+            *gb += v;
+        }
+    }
+}
+
+/// The gradient at a layer's input, which is a hidden layer's output: `G W^T` times the
+/// ReLU's slope there, into `below`.
+fn input_gradient(
+    par: Parallelism,
+    l: &Dense,
+    input: &[f32],
+    g: &[f32],
+    rows: usize,
+    below: &mut [f32],
+) {
+    let (i, o) = (l.in_dim, l.out_dim);
+    matmul_on(below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
+    relu_slope(&mut below[..rows * i], &input[..rows * i]);
+}
+
 /// The backward pass from `grad` (d loss / d outputs, `rows` rows) to every layer's
 /// parameters, written into `grads`; on return `grad` holds the gradient at layer 0's output
 /// (below it, the inputs' gradient is `grad W_0^T`).
@@ -160,21 +198,10 @@ fn backward(
     grads: &mut [LayerGrad],
 ) {
     for k in (0..layers.len()).rev() {
-        let l = &layers[k];
-        let (i, o) = (l.in_dim, l.out_dim);
-        let input = &acts[k][..rows * i];
-        let g = &grad[..rows * o];
-        let lg = &mut grads[k];
-        matmul_on(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
-        lg.b.fill(0.0);
-        for row in g.chunks_exact(o) {
-            for (gb, &v) in lg.b.iter_mut().zip(row) {
-                *gb += v;
-            }
-        }
+        let (l, input) = (&layers[k], &acts[k][..]);
+        weight_gradients(par, l, input, grad, rows, &mut grads[k]);
         if k > 0 {
-            matmul_on(grad_below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
-            relu_slope(&mut grad_below[..rows * i], input);
+            input_gradient(par, l, input, grad, rows, grad_below);
             std::mem::swap(grad, grad_below);
         }
     }
@@ -373,6 +400,7 @@ impl CpuUpdate {
             d_act: vec![0.0; 5 * b * act_dim],
             grad: vec![0.0; 5 * b * widest],
             grad_below: vec![0.0; 5 * b * widest],
+            grad_spare: vec![0.0; 5 * b * widest],
             ortho: actor.iter().map(|l| vec![0.0; l.w.len()]).collect(),
             gram: vec![0.0; gram],
             penalty: Penalty::new(nu, b, widest),
@@ -399,12 +427,14 @@ impl CpuUpdate {
     ///
     /// In two phases, each split in two halves that run side by side on two threads or more
     /// (with more than two, each half's products on half the threads): both networks'
-    /// forward passes, on half the rows each; then the actor's side (nu's backward pass, the
-    /// actor's) beside the penalty's side (the gradient penalty, the orthogonal
-    /// regularization), whose shares are added in at the end. Why not let gemm split every
-    /// product: at these sizes (~35 products of 1-90 M multiply-adds) the threads meet at
-    /// every one, and the two sides' products are independent. Every number is computed by
-    /// the same operations in the same order on any thread count.
+    /// forward passes, on half the rows each; then (after nu's output layer, one column) the
+    /// actor's side (the rest of nu's backward pass but its last hidden layer's weight
+    /// gradients, the actor's backward pass, the orthogonal regularization) beside the
+    /// penalty's side (those weight gradients, the gradient penalty), about equal in work;
+    /// the penalty's and the regularization's shares are added in at the end. Why not let
+    /// gemm split every product: at these sizes (~35 products of 1-90 M multiply-adds) the
+    /// threads meet at every one, and the two sides' products are independent. Every number
+    /// is computed by the same operations in the same order on any thread count.
     #[allow(clippy::too_many_arguments)]
     pub fn gradients(
         &mut self,
@@ -517,7 +547,33 @@ impl CpuUpdate {
             g[4 * b + i] = -(p[b + i] * gamma) + rb * gamma;
         }
 
-        // The middle phase: two sides that share only read-only inputs.
+        // nu's output layer (one unit: a few products of one column), before the middle
+        // phase; then `grad` holds the gradient at nu's last hidden layer.
+        let last = nu.len() - 1;
+        weight_gradients(
+            side_par,
+            &nu[last],
+            &self.nu_acts[last],
+            &self.grad,
+            5 * b,
+            &mut self.nu_grads[last],
+        );
+        input_gradient(
+            side_par,
+            &nu[last],
+            &self.nu_acts[last],
+            &self.grad,
+            5 * b,
+            &mut self.grad_below,
+        );
+        std::mem::swap(&mut self.grad, &mut self.grad_below);
+
+        // The middle phase: two sides that share only read-only inputs, about equal in work
+        // (~235 M multiply-adds each at HalfCheetah's sizes). The actor's side takes nu's
+        // backward pass below its last hidden layer, the actor's and the orthogonal
+        // regularization; the penalty's side the weight gradients of that hidden layer (the
+        // backward pass's largest product, which nothing else waits for) and the gradient
+        // penalty.
         let Self {
             nu_acts,
             nu_grads,
@@ -527,6 +583,7 @@ impl CpuUpdate {
             d_act,
             grad,
             grad_below,
+            grad_spare,
             ortho,
             gram,
             penalty,
@@ -535,14 +592,33 @@ impl CpuUpdate {
             ..
         } = self;
         let (pi, tanh_ls, std) = (&pi[..], &tanh_ls[..], &std[..]);
+        let hidden = last - 1;
+        let (nu_below, nu_hidden) = nu_grads.split_at_mut(hidden);
+        let (grad, nu_acts) = (&grad[..], &nu_acts[..]);
         let mut actor_side = || {
-            backward(side_par, nu, nu_acts, 5 * b, grad, grad_below, nu_grads);
+            // nu's gradient at layer 0's output.
+            let g0: &[f32] = if hidden > 0 {
+                let l = &nu[hidden];
+                input_gradient(side_par, l, &nu_acts[hidden], grad, 5 * b, grad_below);
+                backward(
+                    side_par,
+                    &nu[..hidden],
+                    nu_acts,
+                    5 * b,
+                    grad_below,
+                    grad_spare,
+                    nu_below,
+                );
+                grad_below
+            } else {
+                grad
+            };
             // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
             let h0 = nu[0].out_dim;
             matmul_on(
                 d_act,
                 (5 * b, h0, a),
-                grad,
+                g0,
                 (h0, 1),
                 &nu[0].w[s * h0..],
                 (1, h0),
@@ -551,7 +627,7 @@ impl CpuUpdate {
             // The actor ascends J: the gradient reversal hands it -dJ/d pi, through
             // pi = tanh(u), u = mu + std eps, std = exp(log_std), log_std through tanh(z).
             let out_w = 2 * a;
-            let g = &mut grad[..3 * b * out_w];
+            let g = &mut grad_spare[..3 * b * out_w];
             for (k, block) in [2usize, 4, 0].into_iter().enumerate() {
                 for i in 0..b {
                     for j in 0..a {
@@ -572,10 +648,17 @@ impl CpuUpdate {
                 actor,
                 actor_acts,
                 3 * b,
-                grad,
+                grad_spare,
                 grad_below,
                 actor_grads,
             );
+            if c.orthogonal_regularization != 0.0 {
+                orthogonal(side_par, actor, gram, ortho);
+            }
+        };
+        let mut nu_hidden_weights = || {
+            let (l, input) = (&nu[hidden], &nu_acts[hidden]);
+            weight_gradients(side_par, l, input, grad, 5 * b, &mut nu_hidden[0]);
         };
         let mixed: Mixed = [
             [
@@ -587,17 +670,19 @@ impl CpuUpdate {
                 (&replay.next_obs, &pi[pi_r_next]),
             ],
         ];
-        let mut penalty_side = || {
-            if c.orthogonal_regularization != 0.0 {
-                orthogonal(side_par, actor, gram, ortho);
-            }
-            penalty.gradients(side_par, nu, &mixed, alpha, (b, s, a))
-        };
+        let mut penalty_gradients = || penalty.gradients(side_par, nu, &mixed, alpha, (b, s, a));
         let penalty_value = if threads > 1 {
-            rayon::join(actor_side, penalty_side).1
+            rayon::join(actor_side, || {
+                nu_hidden_weights();
+                penalty_gradients()
+            })
+            .1
         } else {
+            // The hidden layer's weight gradients first, while its inputs and `grad` are
+            // still in cache from the output layer's step.
+            nu_hidden_weights();
             actor_side();
-            penalty_side()
+            penalty_gradients()
         };
 
         // Each term's share added in: the penalty's scaled by its coefficient, the orthogonal
