@@ -342,11 +342,20 @@ impl ValueDice {
     fn step(&mut self, nu_grads: GradientsParams, actor_grads: GradientsParams) {
         // The optimizers get the only handles, so that they update the weights in place.
         let nu = std::mem::replace(&mut self.nu, BurnMlp::empty());
-        self.nu = self.nu_optim.step(self.cfg.nu_learning_rate, nu, nu_grads);
         let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
-        self.actor = self
-            .actor_optim
-            .step(self.cfg.actor_learning_rate, actor, actor_grads);
+        let (nu_lr, actor_lr) = (self.cfg.nu_learning_rate, self.cfg.actor_learning_rate);
+        let (nu_optim, actor_optim) = (&mut self.nu_optim, &mut self.actor_optim);
+        let nu_step = || nu_optim.step(nu_lr, nu, nu_grads);
+        let actor_step = || actor_optim.step(actor_lr, actor, actor_grads);
+        // Two independent element-wise steps: on the CPU (flex) device, side by side on two
+        // threads or more (the same numbers: each weight's step is its own). Other devices
+        // queue them in turn.
+        let side_by_side = !matches!(self.pool, FitPool::Calling) && self.plain == Device::flex();
+        (self.nu, self.actor) = if side_by_side {
+            self.pool.run(|| rayon::join(nu_step, actor_step))
+        } else {
+            (nu_step(), actor_step())
+        };
     }
 
     fn coefficients(&self) -> cpu::Coefficients {
