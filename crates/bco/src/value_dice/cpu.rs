@@ -185,6 +185,22 @@ fn input_gradient(
     relu_slope(&mut below[..rows * i], &input[..rows * i]);
 }
 
+/// One step of a backward pass through a layer above a hidden one: its parameter gradients,
+/// then the gradient at its input, which `grad` holds on return (`grad_below` is scratch).
+fn step_down(
+    par: Parallelism,
+    l: &Dense,
+    input: &[f32],
+    rows: usize,
+    grad: &mut Vec<f32>,
+    grad_below: &mut Vec<f32>,
+    lg: &mut LayerGrad,
+) {
+    weight_gradients(par, l, input, grad, rows, lg);
+    input_gradient(par, l, input, grad, rows, grad_below);
+    std::mem::swap(grad, grad_below);
+}
+
 /// The backward pass from `grad` (d loss / d outputs, `rows` rows) to every layer's
 /// parameters, written into `grads`; on return `grad` holds the gradient at layer 0's output
 /// (below it, the inputs' gradient is `grad W_0^T`).
@@ -197,14 +213,18 @@ fn backward(
     grad_below: &mut Vec<f32>,
     grads: &mut [LayerGrad],
 ) {
-    for k in (0..layers.len()).rev() {
-        let (l, input) = (&layers[k], &acts[k][..]);
-        weight_gradients(par, l, input, grad, rows, &mut grads[k]);
-        if k > 0 {
-            input_gradient(par, l, input, grad, rows, grad_below);
-            std::mem::swap(grad, grad_below);
-        }
+    for k in (1..layers.len()).rev() {
+        step_down(
+            par,
+            &layers[k],
+            &acts[k],
+            rows,
+            grad,
+            grad_below,
+            &mut grads[k],
+        );
     }
+    weight_gradients(par, &layers[0], &acts[0], grad, rows, &mut grads[0]);
 }
 
 /// `acc += c * add`.
@@ -550,23 +570,15 @@ impl CpuUpdate {
         // nu's output layer (one unit: a few products of one column), before the middle
         // phase; then `grad` holds the gradient at nu's last hidden layer.
         let last = nu.len() - 1;
-        weight_gradients(
+        step_down(
             side_par,
             &nu[last],
             &self.nu_acts[last],
-            &self.grad,
             5 * b,
+            &mut self.grad,
+            &mut self.grad_below,
             &mut self.nu_grads[last],
         );
-        input_gradient(
-            side_par,
-            &nu[last],
-            &self.nu_acts[last],
-            &self.grad,
-            5 * b,
-            &mut self.grad_below,
-        );
-        std::mem::swap(&mut self.grad, &mut self.grad_below);
 
         // The middle phase: two sides that share only read-only inputs, about equal in work
         // (~235 M multiply-adds each at HalfCheetah's sizes). The actor's side takes nu's
