@@ -14,7 +14,9 @@ of the objective plus the penalty, the actor's of minus the objective plus its r
 The data is random (the arithmetic does not depend on it).
 
 Prints one line: `torch value-dice: <updates/s> updates/s`. tools/bench_value_dice.sh runs it
-beside bco.
+beside bco. With `--products FILE` it times instead only the matrix products of bco's update
+(listed by `cargo bench -p bco --bench value_dice_bound -- --list`) through torch.mm, the port's
+library's limit for the same products.
 """
 
 import argparse
@@ -116,6 +118,29 @@ def update(nu, actor, nu_opt, actor_opt, batch, cfg):
     actor_opt.step()
 
 
+def products_rate(path, steps):
+    """Updates/s of an update that did nothing but the matrix products listed in `path`
+    (`cargo bench -p bco --bench value_dice_bound -- --list`: `m k n a_rs a_cs b_rs b_cs` a
+    line), each through torch.mm (MKL) on tensors with those strides, made once."""
+    shapes = [tuple(map(int, line.split())) for line in open(path) if line.strip()]
+    ops = []
+    for m, k, n, ars, acs, brs, bcs in shapes:
+        a = torch.empty_strided((m, k), (ars, acs)).uniform_(-0.5, 0.5)
+        b = torch.empty_strided((k, n), (brs, bcs)).uniform_(-0.5, 0.5)
+        ops.append((a, b, torch.empty(m, n)))
+
+    def one():
+        for a, b, out in ops:
+            torch.mm(a, b, out=out)
+
+    for _ in range(10):
+        one()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        one()
+    return steps / (time.perf_counter() - t0)
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--obs", type=int, default=18, help="state width (observation + absorbing)")
@@ -128,8 +153,17 @@ def main():
     p.add_argument("--replay-regularization", type=float, default=0.1)
     p.add_argument("--gradient-penalty", type=float, default=10.0)
     p.add_argument("--orthogonal-regularization", type=float, default=1e-4)
+    p.add_argument(
+        "--products",
+        metavar="FILE",
+        help="time only the products listed in FILE (value_dice_bound's --list) through MKL",
+    )
     cfg = p.parse_args()
     torch.set_num_threads(cfg.threads)
+    if cfg.products:
+        rate = products_rate(cfg.products, cfg.steps)
+        print(f"torch (MKL) products of an update: {rate:.1f} updates/s")
+        return
     torch.manual_seed(0)
     nu = mlp(cfg.obs + cfg.act, 1, cfg.hidden)
     actor = Actor(cfg.obs, cfg.act, cfg.hidden)

@@ -57,6 +57,8 @@ use bco_rl::{Batch, ReplayBuffer};
 
 mod cpu;
 
+pub use cpu::{Product, update_products};
+
 /// Value-DICE's hyperparameters; the defaults are those of the authors' release
 /// (`train_eval.py` and `value_dice.py`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -22,6 +22,120 @@ use bco_rl::Batch;
 
 use super::{EPS, LOG_STD_MAX, LOG_STD_MIN, Losses, weighted_softmax};
 
+/// One matrix product of an update as [`matmul_on`] takes it: `out (m x n) = A (m x k) B (k x n)`
+/// with each operand's (row, column) strides (`(1, rows)` reads a row-major matrix
+/// transposed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Product {
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    pub a_strides: (usize, usize),
+    pub b_strides: (usize, usize),
+}
+
+impl Product {
+    pub fn multiply_adds(&self) -> usize {
+        self.m * self.k * self.n
+    }
+}
+
+/// The matrix products of one update on one thread ([`CpuUpdate::gradients`]), for networks
+/// of these `hidden` widths on `s` state and `a` action inputs and batches of `b` rows, the
+/// orthogonal regularization's included when it is on. On more threads the rows of the
+/// forward passes are halved, the rest the same. What `benches/value_dice_bound.rs` times:
+/// an update that did nothing but these products (a unit test checks the list against the
+/// products [`CpuUpdate::gradients`] calls).
+pub fn update_products(
+    s: usize,
+    a: usize,
+    hidden: &[usize],
+    b: usize,
+    orthogonal: bool,
+) -> Vec<Product> {
+    let p = |m, k, n, a_strides, b_strides| Product {
+        m,
+        k,
+        n,
+        a_strides,
+        b_strides,
+    };
+    let widths = |input: usize, output: usize| -> Vec<usize> {
+        std::iter::once(input)
+            .chain(hidden.iter().copied())
+            .chain(std::iter::once(output))
+            .collect()
+    };
+    let (actor, nu) = (widths(s, 2 * a), widths(s + a, 1));
+    let layers = hidden.len() + 1;
+    // A layer on `rows` rows: `x W`; below its output gradient `G`: `dW = X^T G`, `dX = G W^T`.
+    let forward =
+        |rows: usize, k: usize, d: &[usize]| p(rows, d[k], d[k + 1], (d[k], 1), (d[k + 1], 1));
+    let weights =
+        |rows: usize, k: usize, d: &[usize]| p(d[k], rows, d[k + 1], (1, d[k]), (d[k + 1], 1));
+    let input =
+        |rows: usize, k: usize, d: &[usize]| p(rows, d[k + 1], d[k], (d[k + 1], 1), (1, d[k + 1]));
+    let mut out = Vec::new();
+    // Both forward passes: the actor on 3b rows, nu on 5b.
+    out.extend((0..layers).map(|k| forward(3 * b, k, &actor)));
+    out.extend((0..layers).map(|k| forward(5 * b, k, &nu)));
+    // nu's backward pass: every layer's weights, the input gradient above the first layer,
+    // then d J / d (nu's action inputs) through the first layer's action rows.
+    for k in 0..layers {
+        out.push(weights(5 * b, k, &nu));
+        if k > 0 {
+            out.push(input(5 * b, k, &nu));
+        }
+    }
+    out.push(p(5 * b, nu[1], a, (nu[1], 1), (1, nu[1])));
+    // The actor's backward pass on its 3b rows.
+    for k in 0..layers {
+        out.push(weights(3 * b, k, &actor));
+        if k > 0 {
+            out.push(input(3 * b, k, &actor));
+        }
+    }
+    // The orthogonal regularization: W^T W, then W M, per actor layer.
+    if orthogonal {
+        for k in 0..layers {
+            let (i, o) = (actor[k], actor[k + 1]);
+            out.push(p(o, i, o, (1, o), (o, 1)));
+            out.push(p(i, o, o, (o, 1), (o, 1)));
+        }
+    }
+    // The gradient penalty on 2b rows: the hidden layers' forward pass, the input-gradient
+    // chain, then back through it: per hidden layer `D_k^T g_{k+1}` and `D_k W_k`.
+    let rows = 2 * b;
+    out.extend((0..layers - 1).map(|k| forward(rows, k, &nu)));
+    out.extend((0..layers - 1).map(|k| input(rows, k, &nu)));
+    for k in 0..layers - 1 {
+        out.push(weights(rows, k, &nu));
+        out.push(forward(rows, k, &nu));
+    }
+    out
+}
+
+/// [`matmul_on`]; the unit tests also record each product's shape here.
+fn product(
+    out: &mut [f32],
+    mkn: (usize, usize, usize),
+    a: &[f32],
+    a_strides: (usize, usize),
+    b: &[f32],
+    b_strides: (usize, usize),
+    par: Parallelism,
+) {
+    #[cfg(test)]
+    tests::record(Product {
+        m: mkn.0,
+        k: mkn.1,
+        n: mkn.2,
+        a_strides,
+        b_strides,
+    });
+    matmul_on(out, mkn, a, a_strides, b, b_strides, par);
+}
+
 /// One layer's parameter gradients.
 pub(super) struct LayerGrad {
     pub w: Vec<f32>,
@@ -102,7 +216,7 @@ fn forward<A: AsRef<[f32]> + AsMut<[f32]>>(
         let (below, above) = acts.split_at_mut(k + 1);
         let (x, out) = (below[k].as_ref(), above[0].as_mut());
         let (i, o) = (l.in_dim, l.out_dim);
-        matmul_on(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
+        product(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
         for row in out[..rows * o].chunks_exact_mut(o) {
             if k < last {
                 for (v, &b) in row.iter_mut().zip(&l.b) {
@@ -161,7 +275,7 @@ fn weight_gradients(
     lg: &mut LayerGrad,
 ) {
     let (i, o) = (l.in_dim, l.out_dim);
-    matmul_on(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
+    product(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
     lg.b.fill(0.0);
     for row in g[..rows * o].chunks_exact(o) {
         for (gb, &v) in lg.b.iter_mut().zip(row) {
@@ -181,7 +295,7 @@ fn input_gradient(
     below: &mut [f32],
 ) {
     let (i, o) = (l.in_dim, l.out_dim);
-    matmul_on(below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
+    product(below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
     relu_slope(&mut below[..rows * i], &input[..rows * i]);
 }
 
@@ -240,11 +354,11 @@ fn add_scaled(acc: &mut [f32], c: f32, add: &[f32]) {
 fn orthogonal(par: Parallelism, layers: &[Dense], gram: &mut [f32], out: &mut [Vec<f32>]) {
     for (l, out) in layers.iter().zip(out) {
         let (i, o) = (l.in_dim, l.out_dim);
-        matmul_on(gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1), par);
+        product(gram, (o, i, o), &l.w, (1, o), &l.w, (o, 1), par);
         for d in 0..o {
             gram[d * o + d] = 0.0;
         }
-        matmul_on(out, (i, o, o), &l.w, (o, 1), gram, (o, 1), par);
+        product(out, (i, o, o), &l.w, (o, 1), gram, (o, 1), par);
     }
 }
 
@@ -323,7 +437,7 @@ impl Penalty {
         for k in (0..last).rev() {
             let (i, o) = (nu[k].in_dim, nu[k].out_dim);
             let (below, above) = self.g.split_at_mut(k + 1);
-            matmul_on(
+            product(
                 &mut below[k],
                 (rows, o, i),
                 &above[0],
@@ -355,7 +469,7 @@ impl Penalty {
             let (i, o) = (l.in_dim, l.out_dim);
             let dk = &self.grad[..rows * i];
             if k < last {
-                matmul_on(
+                product(
                     &mut self.dw[k],
                     (i, rows, o),
                     dk,
@@ -364,7 +478,7 @@ impl Penalty {
                     (o, 1),
                     par,
                 );
-                matmul_on(
+                product(
                     &mut self.grad_below,
                     (rows, i, o),
                     dk,
@@ -627,7 +741,7 @@ impl CpuUpdate {
             };
             // d J / d (nu's action inputs) = G_0 W_0[s.., :]^T.
             let h0 = nu[0].out_dim;
-            matmul_on(
+            product(
                 d_act,
                 (5 * b, h0, a),
                 g0,
@@ -710,6 +824,101 @@ impl CpuUpdate {
         Losses {
             objective,
             gradient_penalty: penalty_value,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+
+    use super::*;
+
+    thread_local! {
+        static RECORDED: RefCell<Option<Vec<Product>>> = const { RefCell::new(None) };
+    }
+
+    /// Called by every product: kept while [`recorded`] runs on this thread.
+    pub(super) fn record(p: Product) {
+        RECORDED.with(|r| {
+            if let Some(v) = r.borrow_mut().as_mut() {
+                v.push(p);
+            }
+        });
+    }
+
+    /// The products `f` calls on this thread, in order.
+    fn recorded(f: impl FnOnce()) -> Vec<Product> {
+        RECORDED.with(|r| *r.borrow_mut() = Some(Vec::new()));
+        f();
+        RECORDED.with(|r| r.borrow_mut().take()).unwrap_or_default()
+    }
+
+    fn layers(widths: &[usize]) -> Vec<Dense> {
+        widths
+            .windows(2)
+            .enumerate()
+            .map(|(k, d)| Dense {
+                in_dim: d[0],
+                out_dim: d[1],
+                w: (0..d[0] * d[1])
+                    .map(|j| ((j * 7 + k) % 13) as f32 * 0.02 - 0.12)
+                    .collect(),
+                b: vec![0.01; d[1]],
+            })
+            .collect()
+    }
+
+    fn batch(b: usize, s: usize, a: usize, shift: usize) -> Batch {
+        let v = |n: usize| -> Vec<f32> {
+            (0..n)
+                .map(|j| ((j * 5 + shift) % 11) as f32 * 0.1 - 0.5)
+                .collect()
+        };
+        Batch {
+            size: b,
+            obs: v(b * s),
+            actions: v(b * a),
+            rewards: vec![0.0; b],
+            next_obs: v(b * s + 3)[3..].to_vec(),
+            terminated: vec![0.0; b],
+        }
+    }
+
+    /// `update_products` lists the products `gradients` runs on one thread, shape for shape
+    /// (as multisets: the order differs), for one, two and three hidden layers, with and
+    /// without the orthogonal regularization.
+    #[test]
+    fn update_products_are_the_products_of_an_update() {
+        let (s, a, b) = (5, 2, 8);
+        for hidden in [vec![16], vec![16, 12], vec![16, 12, 10]] {
+            for orthogonal in [0.0, 1e-4] {
+                let widths = |i: usize, o: usize| -> Vec<usize> {
+                    std::iter::once(i)
+                        .chain(hidden.iter().copied())
+                        .chain(std::iter::once(o))
+                        .collect()
+                };
+                let (actor, nu) = (layers(&widths(s, 2 * a)), layers(&widths(s + a, 1)));
+                let mut cpu = CpuUpdate::new(&actor, &nu, b, a);
+                let (expert, replay) = (batch(b, s, a, 1), batch(b, s, a, 4));
+                let noise = vec![0.3; 3 * b * a];
+                let alpha = vec![0.4; b];
+                let c = Coefficients {
+                    gamma: 0.99,
+                    r: 0.1,
+                    gradient_penalty: 10.0,
+                    orthogonal_regularization: orthogonal,
+                };
+                let mut ran = recorded(|| {
+                    cpu.gradients(&actor, &nu, &expert, &replay, &noise, &alpha, &c);
+                });
+                let mut listed = update_products(s, a, &hidden, b, orthogonal != 0.0);
+                assert!(!ran.is_empty(), "no product recorded");
+                ran.sort();
+                listed.sort();
+                assert_eq!(ran, listed, "hidden {hidden:?}, orthogonal {orthogonal}");
+            }
         }
     }
 }
