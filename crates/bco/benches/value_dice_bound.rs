@@ -15,7 +15,8 @@
 //! rounds. tools/bench_value_dice.sh runs it beside bco's update and the PyTorch port.
 //!
 //! `cargo bench -p bco --bench value_dice_bound [-- --rounds N --obs S --act A --batch B
-//! --hidden 256,256]`; `-- --list` prints the products instead, one a line as `m k n a_rs a_cs
+//! --hidden 256,256]`; `-- --each` times each product alone instead (its median over the
+//! rounds, and the sum); `-- --list` prints the products instead, one a line as `m k n a_rs a_cs
 //! b_rs b_cs` (`out (m x n) = A (m x k) B (k x n)`, each operand's row and column strides),
 //! which `tools/bench_value_dice.py --products FILE` times through PyTorch (MKL).
 
@@ -31,6 +32,7 @@ struct Args {
     hidden: Vec<usize>,
     rounds: usize,
     list: bool,
+    each: bool,
 }
 
 fn args() -> Result<Args, String> {
@@ -41,6 +43,7 @@ fn args() -> Result<Args, String> {
         hidden: vec![256, 256],
         rounds: 11,
         list: false,
+        each: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -63,6 +66,7 @@ fn args() -> Result<Args, String> {
                     .collect::<Result<_, _>>()?
             }
             "--list" => a.list = true,
+            "--each" => a.each = true,
             // What `cargo bench` passes to every bench binary.
             "--bench" => {}
             other => return Err(format!("unknown option {other:?}")),
@@ -159,6 +163,40 @@ fn main() {
         return;
     }
     let macs: usize = list.iter().map(Product::multiply_adds).sum();
+    if a.each {
+        // Each product alone, repeated: its median time over the rounds.
+        let _flush = bco_nn::FlushSubnormals::new();
+        let mut buffers = Buffers::new(&list);
+        let mut total = 0.0;
+        for p in &list {
+            let one = std::slice::from_ref(p);
+            let calls = (2e7 / p.multiply_adds() as f64).clamp(5.0, 2000.0) as usize;
+            buffers.run(one);
+            let times: Vec<f64> = (0..a.rounds)
+                .map(|_| {
+                    let start = Instant::now();
+                    for _ in 0..calls {
+                        buffers.run(one);
+                    }
+                    start.elapsed().as_secs_f64() / calls as f64
+                })
+                .collect();
+            let (t, _, _) = median(times);
+            total += t;
+            println!(
+                "{:>5} x {:>5} x {:>5}  a {:?} b {:?}: {:>8.1} us, {:>5.1} G multiply-adds/s",
+                p.m,
+                p.k,
+                p.n,
+                p.a_strides,
+                p.b_strides,
+                t * 1e6,
+                p.multiply_adds() as f64 / t / 1e9
+            );
+        }
+        println!("sum: {:.3} ms, {:.1} updates/s", total * 1e3, 1.0 / total);
+        return;
+    }
     let hidden: Vec<String> = a.hidden.iter().map(usize::to_string).collect();
     println!(
         "value-dice update's products (obs {}, act {}, hidden {}, batch {}): {} products, {:.3} G multiply-adds",

@@ -398,9 +398,11 @@ impl ValueDice {
         // With several threads (`--threads`, all cores by default) the update's halves run
         // side by side on the pool, from one of its workers (cpu.rs).
         cpu.par = self.pool.parallelism();
-        let losses = self
-            .pool
-            .run(|| cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients));
+        // The worker that runs it flushes subnormals as the caller does (`update`).
+        let losses = self.pool.run(|| {
+            let _flush = bco_nn::FlushSubnormals::new();
+            cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients)
+        });
         let params = |grads: &[cpu::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
             let mut params = GradientsParams::new();
             for (k, (g, l)) in grads.iter().zip(layers).enumerate() {

@@ -16,6 +16,7 @@
 //! with input `X` and gradient `G` at its output: `dW = X^T G`, `db = sum_rows G`, and
 //! `dX = G W^T` (times the ReLU's slope `X > 0` below a hidden layer).
 
+use bco_nn::FlushSubnormals;
 use bco_nn::cpu_fit::{Parallelism, matmul_on};
 use bco_nn::mlp::Dense;
 use bco_rl::Batch;
@@ -251,10 +252,29 @@ fn forward_halves(
         .zip(widths)
         .map(|(v, d)| v.split_at_mut(half * d))
         .unzip();
-    rayon::join(
+    join(
         || forward(side_par, layers, &mut top, half, upto),
         || forward(side_par, layers, &mut bottom, rows - half, upto),
     );
+}
+
+/// `rayon::join` with subnormals flushed on both sides as on the calling thread
+/// ([`FlushSubnormals`]): the float modes are per thread, and a worker that runs a side does
+/// not have the caller's.
+fn join<RA: Send, RB: Send>(
+    a: impl FnOnce() -> RA + Send,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    rayon::join(
+        || {
+            let _flush = FlushSubnormals::new();
+            a()
+        },
+        || {
+            let _flush = FlushSubnormals::new();
+            b()
+        },
+    )
 }
 
 /// `g *= (a > 0)`: the ReLU's slope at its output `a`.
@@ -562,10 +582,11 @@ impl CpuUpdate {
     /// In two phases, each split in two halves that run side by side on two threads or more
     /// (with more than two, each half's products on half the threads): both networks'
     /// forward passes, on half the rows each; then (after nu's output layer, one column) the
-    /// actor's side (the rest of nu's backward pass but its last hidden layer's weight
-    /// gradients, the actor's backward pass, the orthogonal regularization) beside the
-    /// penalty's side (those weight gradients, the gradient penalty), about equal in work;
-    /// the penalty's and the regularization's shares are added in at the end. Why not let
+    /// actor's chain (the rest of nu's backward pass but its last hidden layer's weight
+    /// gradients, then the actor's backward pass) beside the penalty's side (those weight
+    /// gradients, the gradient penalty), with the orthogonal regularization behind the
+    /// actor's chain for whichever thread is free first; the penalty's and the
+    /// regularization's shares are added in at the end. Why not let
     /// gemm split every product: at these sizes (~35 products of 1-90 M multiply-adds) the
     /// threads meet at every one, and the two sides' products are independent. Every number
     /// is computed by the same operations in the same order on any thread count.
@@ -694,12 +715,14 @@ impl CpuUpdate {
             &mut self.nu_grads[last],
         );
 
-        // The middle phase: two sides that share only read-only inputs, about equal in work
-        // (~235 M multiply-adds each at HalfCheetah's sizes). The actor's side takes nu's
-        // backward pass below its last hidden layer, the actor's and the orthogonal
-        // regularization; the penalty's side the weight gradients of that hidden layer (the
-        // backward pass's largest product, which nothing else waits for) and the gradient
-        // penalty.
+        // The middle phase: tasks that share only read-only inputs, ~235 M multiply-adds a
+        // side at HalfCheetah's sizes. The actor's side takes nu's backward pass below its
+        // last hidden layer and the actor's (one chain), then the orthogonal regularization;
+        // the penalty's side the weight gradients of that hidden layer (the backward pass's
+        // largest product, which nothing else waits for) and the gradient penalty. The
+        // multiply-adds do not tell the time: on a Zen 3 core the actor's side (chain and
+        // regularization) took about 1.65x the penalty's on one thread (docs/benchmarks.md),
+        // hence the stealing below.
         let Self {
             nu_acts,
             nu_grads,
@@ -778,6 +801,8 @@ impl CpuUpdate {
                 grad_below,
                 actor_grads,
             );
+        };
+        let mut orthogonal_regularization = || {
             if c.orthogonal_regularization != 0.0 {
                 orthogonal(side_par, actor, gram, ortho);
             }
@@ -798,16 +823,21 @@ impl CpuUpdate {
         ];
         let mut penalty_gradients = || penalty.gradients(side_par, nu, &mixed, alpha, (b, s, a));
         let penalty_value = if threads > 1 {
-            rayon::join(actor_side, || {
-                nu_hidden_weights();
-                penalty_gradients()
-            })
+            // The two chains side by side, each with a task that nothing waits for pushed
+            // behind it: the thread that ends its chain first takes the other's if still
+            // there (rayon's work stealing), so the sides even out on a core where the
+            // actor's chain runs slower or faster than its multiply-adds say.
+            join(
+                || join(actor_side, orthogonal_regularization),
+                || join(nu_hidden_weights, penalty_gradients).1,
+            )
             .1
         } else {
             // The hidden layer's weight gradients first, while its inputs and `grad` are
             // still in cache from the output layer's step.
             nu_hidden_weights();
             actor_side();
+            orthogonal_regularization();
             penalty_gradients()
         };
 
