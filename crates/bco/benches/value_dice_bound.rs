@@ -3,9 +3,9 @@
 //! At HalfCheetah-v5's sizes by default (18 state inputs with the absorbing indicator, 6
 //! actions, 256-256 networks, batch 256) this runs every matrix product of one update
 //! ([`bco::value_dice::update_products`], which a unit test checks against the products the
-//! update calls) in turn through the gemm crate ([`bco_nn::cpu_fit::matmul_on`], the call the
-//! update makes), on buffers made once and shared by all products, so that they stay in cache
-//! more than the update's own do: a ceiling, not an estimate. It times that list
+//! update calls) in turn through the gemm crate ([`bco_nn::cpu_fit::matmul`], the call the
+//! update makes on one thread), on buffers made once and shared by all products, so that they
+//! stay in cache more than the update's own do: a ceiling, not an estimate. It times that list
 //!
 //! * on one thread: the **gemm-bound limit** of a one-thread update in updates per second;
 //! * on two threads side by side, each running the whole list: the most two cores give when
@@ -23,7 +23,7 @@
 use std::time::Instant;
 
 use bco::value_dice::{Product, update_products};
-use bco_nn::cpu_fit::{Parallelism, matmul_on};
+use bco_nn::cpu_fit::matmul;
 
 struct Args {
     obs: usize,
@@ -105,14 +105,13 @@ impl Buffers {
     /// One update's products, in turn, on this thread.
     fn run(&mut self, list: &[Product]) {
         for p in list {
-            matmul_on(
+            matmul(
                 &mut self.out,
                 (p.m, p.k, p.n),
                 &self.a,
                 p.a_strides,
                 &self.b,
                 p.b_strides,
-                Parallelism::None,
             );
         }
     }

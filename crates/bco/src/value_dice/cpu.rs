@@ -583,9 +583,9 @@ impl CpuUpdate {
     /// (with more than two, each half's products on half the threads): both networks'
     /// forward passes, on half the rows each; then (after nu's output layer, one column) the
     /// actor's chain (the rest of nu's backward pass but its last hidden layer's weight
-    /// gradients, then the actor's backward pass) beside the penalty's side (those weight
-    /// gradients, the gradient penalty), with the orthogonal regularization behind the
-    /// actor's chain for whichever thread is free first; the penalty's and the
+    /// gradients, then the actor's backward pass; then the orthogonal regularization) beside
+    /// the penalty's side (those weight gradients, then the gradient penalty), each side's
+    /// second task left to whichever thread is free first; the penalty's and the
     /// regularization's shares are added in at the end. Why not let
     /// gemm split every product: at these sizes (~35 products of 1-90 M multiply-adds) the
     /// threads meet at every one, and the two sides' products are independent. Every number
@@ -823,10 +823,11 @@ impl CpuUpdate {
         ];
         let mut penalty_gradients = || penalty.gradients(side_par, nu, &mixed, alpha, (b, s, a));
         let penalty_value = if threads > 1 {
-            // The two chains side by side, each with a task that nothing waits for pushed
-            // behind it: the thread that ends its chain first takes the other's if still
-            // there (rayon's work stealing), so the sides even out on a core where the
-            // actor's chain runs slower or faster than its multiply-adds say.
+            // The two sides side by side, each with a second task queued behind its first:
+            // the regularization behind the actor's chain, the penalty behind the hidden
+            // layer's weight gradients. A thread that ends its own work takes what still
+            // waits of the other's (rayon's work stealing), so the sides even out on a core
+            // where one runs slower or faster than its multiply-adds say.
             join(
                 || join(actor_side, orthogonal_regularization),
                 || join(nu_hidden_weights, penalty_gradients).1,
