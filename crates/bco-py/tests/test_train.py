@@ -2,6 +2,7 @@
 errors."""
 
 import _thread
+import signal
 import threading
 import time
 
@@ -79,7 +80,19 @@ def test_train_on_cli_flags_equals_bco_train(mountaincar_demos, tmp_path):
     assert text == cli
 
 
-def test_keyboard_interrupt_leaves_a_run_that_resumes_to_the_same_numbers(mountaincar_demos, tmp_path):
+@pytest.fixture
+def sigint_raises():
+    """SIGINT raising KeyboardInterrupt, as in an interactive session, whatever the launcher
+    left: a shell starts a background job (`cmd &`) with SIGINT ignored, and then Python keeps
+    it ignored and `_thread.interrupt_main` does nothing."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_keyboard_interrupt_leaves_a_run_that_resumes_to_the_same_numbers(
+    mountaincar_demos, tmp_path, sigint_raises
+):
     demos = bco.Demonstrations.load(mountaincar_demos)
     whole = star(demos, tmp_path / "whole")
     # Ctrl-C (SIGINT's KeyboardInterrupt in the main thread) once training is under way.
@@ -96,7 +109,7 @@ def test_keyboard_interrupt_leaves_a_run_that_resumes_to_the_same_numbers(mounta
     assert _numbers(resumed.progress) == _numbers(whole.progress)
 
 
-def test_keyboard_interrupt_stops_a_long_evaluation_within_a_second():
+def test_keyboard_interrupt_stops_a_long_evaluation_within_a_second(sigint_raises):
     # 10^7 random-policy episodes would take minutes; Ctrl-C after half a second.
     timer = threading.Timer(0.5, _thread.interrupt_main)
     timer.start()
