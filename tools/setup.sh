@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
-# Install what bco needs to build and test on a fresh Debian machine: the HDF5 C library
-# (for Minari datasets), the MuJoCo C library and models (tools/setup_mujoco.sh, from PyPI
-# wheels; the CLI's default `mujoco` feature links it) and, for the Python interop and fixture
-# tools, the pinned Python packages. Safe to run again: it skips what is already there.
+# Install what bco needs to build and test on a fresh Debian machine: the build tools of
+# tools/requirements-build.txt in third_party/build-venv (CMake for HDF5, which the build
+# compiles from source; maturin, Zig, auditwheel and patchelf for the wheel), the MuJoCo C
+# library and models (tools/setup_mujoco.sh, from PyPI wheels; the CLI's default `mujoco`
+# feature links it) and, for the Python interop and fixture tools, the pinned Python packages.
+# Safe to run again: it skips what is already there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 say() { echo "setup: $*" >&2; }
 
-if ! pkg-config --exists hdf5 2>/dev/null; then
-  say "installing libhdf5-dev and pkg-config (Debian packages)"
-  SUDO=""
-  if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
+# The build tools, pinned, in a venv of their own (no root; .cargo/config.toml points the
+# cmake crate at its cmake). Reinstalled when the pins change.
+venv=third_party/build-venv
+if ! cmp -s tools/requirements-build.txt "$venv/requirements-build.txt" 2>/dev/null; then
+  say "installing tools/requirements-build.txt into $venv"
+  rm -rf "$venv"
+  python3 -m venv "$venv"
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+    -r tools/requirements-build.txt
+  cp tools/requirements-build.txt "$venv/requirements-build.txt"
 fi
 
 # The CLI's `python` feature (Gymnasium envs in Python, `--env py:MODULE:ID`; tools/test_python.sh

@@ -9,6 +9,10 @@
 # one): it reuses the dependencies `cargo test` compiled, so only bco's own crates build again.
 # The tests compare with the CLI at target/debug/bco, built here with the `python` feature
 # ($BCO_BIN to choose another).
+#
+# BCO_WHEEL=dist/bco_rl-...whl tests that wheel instead (tools/build_wheel.sh; tools/test.sh
+# --ignored does so): it is installed in place of a build, and the CLI the tests compare with
+# is its `bco` command, unless $BCO_BIN says otherwise.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,10 +26,19 @@ if ! python3 -c "import pytest, imageio, mujoco" >/dev/null 2>&1; then
   say "installing tools/requirements-python.txt"
   python3 -m pip install --quiet --disable-pip-version-check -r tools/requirements-python.txt
 fi
-profile="${BCO_PY_PROFILE:-dev}"
-say "building and installing the package (cargo profile $profile)"
-MATURIN_PEP517_ARGS="--profile $profile" \
-  python3 -m pip install --quiet --disable-pip-version-check ./crates/bco-py
+if [ -n "${BCO_WHEEL:-}" ]; then
+  say "installing $BCO_WHEEL"
+  python3 -m pip install --quiet --disable-pip-version-check --force-reinstall "$BCO_WHEEL"
+  if [ -z "${BCO_BIN:-}" ]; then
+    BCO_BIN="$(python3 -c 'import sysconfig; print(sysconfig.get_path("scripts"))')/bco"
+    export BCO_BIN
+  fi
+else
+  profile="${BCO_PY_PROFILE:-dev}"
+  say "building and installing the package (cargo profile $profile)"
+  MATURIN_PEP517_ARGS="--profile $profile" \
+    python3 -m pip install --quiet --disable-pip-version-check ./crates/bco-py
+fi
 if [ -z "${BCO_BIN:-}" ]; then
   # The CLI with Python envs (`--env py:MODULE:ID`, test_own_env.py): `cargo test` built the
   # rest, so only bco-cli and bco-gym compile here.

@@ -107,11 +107,12 @@ pub struct ReportArgs {
     finished: bool,
 }
 
-pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
+/// `exe`: the command job scripts call (see [`crate::run`]).
+pub fn run(command: Command, threads: Option<usize>, exe: Option<PathBuf>) -> Result<()> {
     match command {
         Command::Plan(a) => plan(a),
         Command::Run(a) => run_local(a, threads),
-        Command::Submit(a) => submit(a),
+        Command::Submit(a) => submit(a, exe),
         Command::Task(a) => task(a, threads),
         Command::Status(a) => status(a),
         Command::Report(a) => report(a),
@@ -249,9 +250,9 @@ fn run_local(args: RunArgs, threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-fn submit(args: SubmitArgs) -> Result<()> {
+fn submit(args: SubmitArgs, exe: Option<PathBuf>) -> Result<()> {
     let plan = load(&args.file)?;
-    let bco = std::env::current_exe().context("cannot find this bco's own path")?;
+    let bco = exe.context("cannot find this bco's own path, which the job scripts call")?;
     let options = slurm::SubmitOptions {
         partition: args.partition,
         time: args.time,

@@ -61,8 +61,8 @@ pub fn register_env(
 /// Where the MuJoCo model XMLs are (the Python package passes Gymnasium's own assets
 /// folder); `$BCO_MUJOCO_MODELS` still comes first. Returns whether this choice took effect.
 #[pyfunction]
-pub fn set_models_dir(dir: std::path::PathBuf) -> bool {
-    bco_envs::mujoco::set_models_dir(dir)
+pub fn set_models_dir(dir: std::path::PathBuf, remedy: String) -> bool {
+    bco_envs::mujoco::set_models_dir(dir, remedy)
 }
 
 /// A space as a dict the Python side turns into a `gymnasium.spaces` object.

@@ -39,8 +39,17 @@ fn _bco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train::read_config, m)?)?;
     m.add_function(wrap_pyfunction!(train::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(cache_dir, m)?)?;
+    m.add_function(wrap_pyfunction!(cli, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
+}
+
+/// The `bco` command line on `argv` (the program first), with the GIL released; returns its
+/// exit status. `exe` is what job scripts call to run bco again (the entry point's absolute
+/// path). A process entry point (see `bco_cli::run`): `_bco_cli.main` calls it.
+#[pyfunction]
+fn cli(py: Python<'_>, argv: Vec<std::ffi::OsString>, exe: std::path::PathBuf) -> PyResult<u8> {
+    guard(|| Ok(py.detach(|| bco_cli::run(argv, Some(exe)))))
 }
 
 /// bco's cache directory (`$BCO_CACHE_DIR`, else `$XDG_CACHE_HOME/bco`, else `~/.cache/bco`),

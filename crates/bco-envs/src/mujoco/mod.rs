@@ -52,15 +52,17 @@ use sim::Sim;
 
 use crate::EnvError;
 
-/// The directory a host program chose with [`set_models_dir`].
-static CHOSEN_MODELS_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+/// The directory a host program chose with [`set_models_dir`], and what to do when a model
+/// is missing from it.
+static CHOSEN_MODELS_DIR: std::sync::OnceLock<(PathBuf, String)> = std::sync::OnceLock::new();
 
 /// Choose the model directory for this process, below `$BCO_MUJOCO_MODELS` and above the
-/// defaults of [`models_dir`]. The Python package calls it on import with Gymnasium's own
-/// `gymnasium/envs/mujoco/assets` (the same XMLs), since a Python extension has no
-/// `PREFIX/bin`. The first choice stands: a later call returns `false` and changes nothing.
-pub fn set_models_dir(dir: PathBuf) -> bool {
-    CHOSEN_MODELS_DIR.set(dir).is_ok()
+/// defaults of [`models_dir`]; `remedy` says how to get a model that is missing there. The
+/// Python package calls it on import with Gymnasium's own `gymnasium/envs/mujoco/assets` (the
+/// same XMLs), since a Python extension has no `PREFIX/bin`. The first choice stands: a later
+/// call returns `false` and changes nothing.
+pub fn set_models_dir(dir: PathBuf, remedy: String) -> bool {
+    CHOSEN_MODELS_DIR.set((dir, remedy)).is_ok()
 }
 
 /// The model directory: `$BCO_MUJOCO_MODELS`; else the one chosen by [`set_models_dir`]; else,
@@ -71,7 +73,7 @@ pub fn models_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("BCO_MUJOCO_MODELS") {
         return PathBuf::from(dir);
     }
-    if let Some(dir) = CHOSEN_MODELS_DIR.get() {
+    if let Some((dir, _)) = CHOSEN_MODELS_DIR.get() {
         return dir.clone();
     }
     let installed = std::env::current_exe()
@@ -95,9 +97,15 @@ pub(crate) fn model_path(id: &str, xml: &str) -> Result<PathBuf, EnvError> {
         Err(EnvError::Unavailable {
             id: id.to_string(),
             why: format!(
-                "the MuJoCo model {} is missing: run tools/setup_mujoco.sh \
-                 (or point BCO_MUJOCO_MODELS at a directory holding Gymnasium 1.4's {xml})",
-                path.display()
+                "the MuJoCo model {} is missing: {} (or point BCO_MUJOCO_MODELS at a directory \
+                 holding Gymnasium 1.4's {xml})",
+                path.display(),
+                match CHOSEN_MODELS_DIR.get() {
+                    Some((_, remedy)) if std::env::var_os("BCO_MUJOCO_MODELS").is_none() => {
+                        remedy.as_str()
+                    }
+                    _ => "run tools/setup_mujoco.sh",
+                }
             ),
         })
     }

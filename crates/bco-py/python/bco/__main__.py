@@ -1,0 +1,7 @@
+"""``python -m bco``: the ``bco`` command."""
+
+import sys
+
+from _bco_cli import main
+
+sys.exit(main())

@@ -1,0 +1,212 @@
+#!/usr/bin/env bash
+# The wheel where nothing else is. Builds it (tools/build_wheel.sh: auditwheel must find it
+# manylinux_2_27 with no external library), then:
+#
+# 1. in a clean Debian 12 root filesystem (debootstrap --variant=minbase, plus python3 and
+#    python3-venv: no Rust, no C compiler, no libhdf5, no clone of bco), as a non-root user
+#    with a fresh venv, installs the wheel and its dependencies from a local wheel cache and
+#    runs tools/wheel_checks.sh there: the CLI (envs, demos collect, train, report, sweep
+#    submit --dry-run), README's Python snippet, a user's own Gymnasium env, bad input, and
+#    the timings (pip install, `bco --help`, `import bco`);
+# 2. checks that the installed bco gives the numbers of the clone's build (progress.csv of
+#    configs/mountaincar-demo.toml, every column but the wall time, byte for byte; the clone's
+#    binary is $BCO_BIN, default target/debug/bco, built here if missing);
+# 3. where a Slurm answers (tools/slurm-local.sh start; BCO_REQUIRE_SLURM=1 makes it a must),
+#    a non-root user on this machine with the wheel in a venv submits
+#    sweeps/mountaincar-small.toml and it must end equal, number for number, to the same
+#    sweep run locally by the same installed bco.
+#
+#     tools/test_wheel.sh                 # build the wheel, then test it
+#     BCO_WHEEL=dist/bco_rl-...whl tools/test_wheel.sh   # test a wheel built before
+#
+# Needs root (debootstrap, chroot, useradd) and Debian's package mirror. The root filesystem
+# is kept in target/wheel-rootfs (made again when missing); what the checks write goes to
+# target/wheel-test, the run folders of the comparisons included.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root="$PWD"
+
+say() { echo "test_wheel: $*" >&2; }
+fail() { say "FAILED: $*"; exit 1; }
+
+if [[ "$(id -u)" != 0 ]]; then
+  fail "needs root (debootstrap, chroot, useradd); CI runs it as root"
+fi
+
+start=$SECONDS
+if [[ -z "${BCO_WHEEL:-}" ]]; then
+  tools/build_wheel.sh
+  BCO_WHEEL="$(ls dist/bco_rl-*.whl)"
+fi
+wheel="$(realpath "$BCO_WHEEL")"
+say "wheel $wheel ($(du -h "$wheel" | cut -f1)), built in $((SECONDS - start)) s"
+
+work="$root/target/wheel-test"
+rm -rf "$work"
+mkdir -p "$work"
+
+# The wheel cache: the wheel and its dependencies for the root filesystem's Python (3.11, as
+# Debian 12's), so that the install inside needs no network and is timed alone.
+cache="$work/wheels"
+python3 -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
+  --python-version 3.11 --dest "$cache" "$wheel"
+
+# ---- 1. the clean root filesystem ---------------------------------------------------------
+rootfs="$root/target/wheel-rootfs"
+if [[ ! -f "$rootfs/.complete" ]]; then
+  if ! command -v debootstrap >/dev/null; then
+    say "installing debootstrap"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
+  fi
+  t=$SECONDS
+  rm -rf "$rootfs"
+  say "debootstrap: Debian 12 minbase with python3, python3-venv"
+  debootstrap --variant=minbase --include=python3,python3-venv bookworm "$rootfs" \
+    http://deb.debian.org/debian >"$work/debootstrap.log" 2>&1 \
+    || { tail -20 "$work/debootstrap.log"; fail "debootstrap"; }
+  touch "$rootfs/.complete"
+  say "root filesystem made in $((SECONDS - t)) s"
+fi
+
+mounted=()
+cleanup() {
+  local m
+  for m in "${mounted[@]}"; do umount -l "$m" 2>/dev/null || true; done
+}
+trap cleanup EXIT
+mount -t proc proc "$rootfs/proc" && mounted+=("$rootfs/proc")
+mount --bind /dev "$rootfs/dev" && mounted+=("$rootfs/dev")
+
+# Nothing of a build toolchain or of bco may be there.
+for tool in cargo rustc cc gcc clang zig cmake; do
+  if chroot "$rootfs" /bin/sh -c "command -v $tool" >/dev/null 2>&1; then
+    fail "the root filesystem has $tool"
+  fi
+done
+if chroot "$rootfs" /bin/sh -c 'ls /usr/lib/x86_64-linux-gnu/libhdf5* /usr/lib/x86_64-linux-gnu/libmujoco*' >/dev/null 2>&1; then
+  fail "the root filesystem has libhdf5 or libmujoco"
+fi
+
+# A fresh user and a fresh home each time; the inputs copied in (no clone: the checks script,
+# a sweep file and the configs it names).
+chroot "$rootfs" /bin/sh -c 'id bco >/dev/null 2>&1 || useradd --create-home --uid 4242 bco'
+home="$rootfs/home/bco"
+find "$home" -mindepth 1 -delete
+inputs="$rootfs/opt/bco-test"
+rm -rf "$inputs"
+mkdir -p "$inputs/configs" "$inputs/sweeps"
+cp -r "$cache" "$inputs/wheels"
+cp tools/wheel_checks.sh "$inputs/"
+cp configs/mountaincar-demo.toml configs/mountaincar-bc-demo.toml "$inputs/configs/"
+cp sweeps/mountaincar-small.toml "$inputs/sweeps/"
+chmod -R a+rX "$inputs"
+
+say "checks inside the root filesystem, as user bco"
+if ! chroot --userspec=4242:4242 "$rootfs" /usr/bin/env -i HOME=/home/bco USER=bco \
+    PATH=/usr/local/bin:/usr/bin:/bin LANG=C.UTF-8 \
+    /bin/bash /opt/bco-test/wheel_checks.sh "/opt/bco-test/wheels/$(basename "$wheel")" \
+    2>&1 | tee "$work/checks.log"; then
+  fail "the checks inside the root filesystem (their files: $home)"
+fi
+grep -q '^wheel_checks: all passed' "$work/checks.log" || fail "the checks did not finish"
+
+# ---- 2. the same numbers as the clone's build ----------------------------------------------
+bin="${BCO_BIN:-$root/target/debug/bco}"
+if [[ ! -x "$bin" ]]; then
+  say "building $bin"
+  cargo build --locked -p bco-cli
+fi
+same="$work/same"
+mkdir -p "$same"
+(
+  cd "$same"
+  "$bin" demos collect --env MountainCar-v0 --expert scripted --epsilon 0.01 --episodes 30 \
+    --seed 0 --out demos >/dev/null
+  sed 's|^demos = .*|demos = "demos"|' "$root/configs/mountaincar-demo.toml" >demo.toml
+  "$bin" run demo.toml --seed 0 --out clone >/dev/null
+)
+installed="$home/same/installed/progress.csv"
+[[ -f "$installed" ]] || fail "the checks wrote no $installed"
+python3 - "$same/clone/progress.csv" "$installed" <<'EOF'
+import csv, sys
+def rows(path):
+    with open(path, newline="") as f:
+        table = list(csv.reader(f))
+    drop = table[0].index("seconds")
+    return [[v for i, v in enumerate(r) if i != drop] for r in table]
+clone, wheel = (rows(p) for p in sys.argv[1:])
+if clone != wheel:
+    sys.exit(f"progress.csv differs between the clone's bco and the wheel's:\n{clone}\n{wheel}")
+print(f"test_wheel: the wheel's progress.csv equals the clone's ({len(clone) - 1} rows, "
+      f"{len(clone[0])} columns besides seconds)")
+EOF
+
+# ---- 3. Slurm without root ----------------------------------------------------------------
+if ! command -v sinfo >/dev/null || ! sinfo -h >/dev/null 2>&1; then
+  if [[ "${BCO_REQUIRE_SLURM:-}" == 1 ]]; then
+    fail "no Slurm answers (sinfo) and BCO_REQUIRE_SLURM=1: tools/slurm-local.sh start"
+  fi
+  say "no Slurm answers (sinfo): the non-root sweep is skipped"
+else
+  say "Slurm: a non-root user submits sweeps/mountaincar-small.toml with the wheel's bco"
+  if ! /usr/bin/python3 -c 'import ensurepip' 2>/dev/null; then
+    say "installing python3-venv (the system Python's venv, for the non-root user)"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv >/dev/null
+  fi
+  user=bco-wheel
+  id "$user" >/dev/null 2>&1 || useradd --create-home "$user"
+  uhome="$(getent passwd "$user" | cut -d: -f6)"
+  udir="$uhome/slurm-test"
+  rm -rf "$udir"
+  install -d -o "$user" "$udir"
+  cp -r "$cache" "$udir/wheels"
+  mkdir -p "$udir/configs"
+  cp configs/mountaincar-demo.toml "$udir/configs/"
+  for r in local slurm; do
+    sed "s|^root = .*|root = \"runs/$r\"|" sweeps/mountaincar-small.toml >"$udir/$r.toml"
+  done
+  chown -R "$user" "$udir"
+  # The system's Python (Debian's python3 with python3-venv): a user's, not root's pyenv.
+  runuser -u "$user" -- env -i HOME="$uhome" PATH=/usr/bin:/bin LANG=C.UTF-8 \
+    /bin/bash -euo pipefail -c '
+      cd "$HOME/slurm-test"
+      /usr/bin/python3 -m venv venv
+      venv/bin/pip install --quiet --no-index --find-links wheels bco-rl
+      bco="$PWD/venv/bin/bco"
+      "$bco" sweep submit slurm.toml --partition debug --time 00:20:00 --cpus 1 | tee submit.log
+      grep -q "inputs: job" submit.log
+      grep -q "$bco" slurm/sweep/array.sbatch
+      "$bco" sweep run local.toml --jobs 2 > local.log
+      for _ in $(seq 1 240); do
+        "$bco" sweep status slurm.toml > status.log 2>&1 || true
+        if grep -q "8 done" status.log; then break; fi
+        sleep 5
+      done
+      cat status.log
+      grep -q "8 done" status.log
+      "$bco" sweep report local.toml > /dev/null
+      "$bco" sweep report slurm.toml > /dev/null
+      cmp runs/local/results.csv runs/slurm/results.csv
+    ' || fail "the non-root Slurm sweep (logs in $udir)"
+  python3 - "$udir/runs/local" "$udir/runs/slurm" <<'EOF'
+import csv, json, pathlib, sys
+local, slurm = map(pathlib.Path, sys.argv[1:])
+def rows(path):
+    with open(path, newline="") as f:
+        table = list(csv.reader(f))
+    drop = table[0].index("seconds")
+    return [[v for i, v in enumerate(r) if i != drop] for r in table]
+runs = sorted(p.parent.relative_to(local) for p in local.rglob("progress.csv"))
+if len(runs) != 8:
+    sys.exit(f"expected the 8 runs of mountaincar-small, found {len(runs)}: {runs}")
+for run in runs:
+    a, b = rows(local / run / "progress.csv"), rows(slurm / run / "progress.csv")
+    if a != b:
+        sys.exit(f"{run}: progress.csv differs between the local and the Slurm sweep")
+print(f"test_wheel: the Slurm sweep of a non-root user equals the local one ({len(runs)} runs)")
+EOF
+fi
+
+say "ok in $((SECONDS - start)) s"
