@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# BCO*'s iteration side by side (issue 19; docs/benchmarks.md, "BCO*'s iteration"):
+# BCO*'s iteration side by side (docs/benchmarks.md, "BCO*'s iteration"):
 # `bco run configs/mountaincar-bench.toml --threads $THREADS` against
 # tools/bench_bco_star_torch.py --threads $THREADS (PyTorch + Gymnasium) on the same 30
 # demonstrations, alternated REPEATS times (default 3) in one run; prints each run's wall time

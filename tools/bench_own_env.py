@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Speed of bco on a user's own Gymnasium env (issue 17), in one run.
+"""Speed of bco on a user's own Gymnasium env, in one run.
 
     python3 tools/bench_own_env.py [--rounds 5] [--steps 50000] [--only bridge|iteration]
                                    [--clock wall|cpu] [--baseline OTHER_BUILD/_bco.abi3.so]

@@ -142,6 +142,32 @@ print(f"test_wheel: the wheel's progress.csv equals the clone's ({len(clone) - 1
       f"{len(clone[0])} columns besides seconds)")
 EOF
 
+# ---- an interpreter below 3.10 -------------------------------------------------------------
+# Gymnasium 1.4 needs 3.10, so the wheel says Requires-Python >=3.10 (its abi3 tag is cp39);
+# pip on 3.9 must refuse it, naming the versions. pip checks Requires-Python only with a real
+# interpreter of that version (not with --python-version and a local file), so this takes a
+# Python 3.9 of this machine (pyenv's or on PATH) where there is one.
+py39=""
+for p in "$(pyenv root 2>/dev/null || echo "$HOME/.pyenv")"/versions/3.9*/bin/python3.9 \
+    "$(command -v python3.9 || true)"; do
+  # (pyenv's shim on PATH answers only where 3.9 is its chosen version: run it to know)
+  if [[ -x "$p" ]] && "$p" -c 'import ensurepip' 2>/dev/null; then py39="$p"; break; fi
+done
+if [[ -n "$py39" ]]; then
+  rm -rf "$work/py39"
+  "$py39" -m venv "$work/py39"
+  # (--no-deps: pip 23 resolves the dependencies before the wheel's own Requires-Python)
+  if "$work/py39/bin/pip" install --no-deps --disable-pip-version-check --no-index --find-links "$cache" \
+      bco-rl >"$work/py39.log" 2>&1; then
+    fail "pip installed the wheel on Python 3.9"
+  fi
+  grep -Eq "requires a different Python: 3\.9\.[0-9]+ not in '>=3\.10'" "$work/py39.log" \
+    || { cat "$work/py39.log"; fail "pip on Python 3.9 did not say why it refuses the wheel"; }
+  say "Python 3.9 ($py39): pip refuses the wheel, naming the versions"
+else
+  say "no Python 3.9 here: its refusal is not checked"
+fi
+
 # ---- 3. Slurm without root ----------------------------------------------------------------
 if ! command -v sinfo >/dev/null || ! sinfo -h >/dev/null 2>&1; then
   if [[ "${BCO_REQUIRE_SLURM:-}" == 1 ]]; then
@@ -177,7 +203,7 @@ else
       bco="$PWD/venv/bin/bco"
       "$bco" sweep submit slurm.toml --partition debug --time 00:20:00 --cpus 1 | tee submit.log
       grep -q "inputs: job" submit.log
-      grep -q "$bco" slurm/sweep/array.sbatch
+      grep -q "exec .$bco. --threads 1 sweep task" runs/slurm/sweep/array.sbatch
       "$bco" sweep run local.toml --jobs 2 > local.log
       for _ in $(seq 1 240); do
         "$bco" sweep status slurm.toml > status.log 2>&1 || true

@@ -66,7 +66,7 @@ say "bco envs: $(grep -c -- '-v[0-9]' envs.txt) environments"
 bco demos collect --env MountainCar-v0 --expert scripted --epsilon 0.01 --episodes 30 \
   --seed 0 --out demos >collect.txt 2>&1
 bco demos info demos >info.txt
-expect info.txt '30 episodes' 'MountainCar-v0'
+expect info.txt '^episodes +30 \(30 with actions\)' '^env +MountainCar-v0'
 [[ -f demos/data/main_data.hdf5 ]] || fail "no demos/data/main_data.hdf5"
 
 # README's first experiment, as written there.
@@ -92,7 +92,7 @@ mkdir -p sweep/configs sweep/sweeps
 cp "$inputs/configs/mountaincar-demo.toml" sweep/configs/
 cp "$inputs/sweeps/mountaincar-small.toml" sweep/sweeps/
 (cd sweep && bco sweep submit sweeps/mountaincar-small.toml --dry-run --cpus 1 >../submit.txt)
-expect submit.txt 'dry run: nothing submitted' "$bco sweep task"
+expect submit.txt 'dry run: nothing submitted' "^exec '$bco' --threads 1 sweep task"
 if grep -Eq 'cargo|target/(debug|release)|/opt/bco-test' submit.txt; then
   fail "the job scripts name something of a clone"
 fi
@@ -211,17 +211,13 @@ EOF
 mv "$assets.away" "$assets"
 say "a gymnasium without the MuJoCo models: a clear error (CLI and Python)"
 
-# An interpreter below 3.10 and another platform: pip refuses the wheel, naming why.
-if pip install --dry-run --no-index --find-links "$wheels" --python-version 3.9 \
-    --only-binary=:all: --no-deps --target "$HOME/py39" bco-rl >py39.txt 2>&1; then
-  fail "pip would install the wheel for Python 3.9"
-fi
-expect py39.txt 'Requires-Python >=3.10'
+# Another platform: pip refuses the wheel, naming why (an interpreter below 3.10 is
+# tools/test_wheel.sh's check: it needs that interpreter, which this root filesystem lacks).
 if pip install --dry-run --no-deps --platform macosx_11_0_arm64 --only-binary=:all: \
     --target "$HOME/mac" "$wheel" >mac.txt 2>&1; then
   fail "pip would install the wheel on macOS"
 fi
 expect mac.txt 'is not a supported wheel on this platform'
-say "Python 3.9 and macOS: pip refuses the wheel, saying why"
+say "macOS: pip refuses the wheel, saying why"
 
 say "all passed"

@@ -72,7 +72,7 @@ max_epochs = 20
 patience = 5
 "#;
 
-/// The issue's small sweep: BC and BCO* with K = 1, 2, seeds 0-1, under `root`.
+/// A small sweep: BC and BCO* with K = 1, 2, seeds 0-1, under `root`.
 fn small_sweep(dir: &Path, root: &str) -> PathBuf {
     std::fs::write(dir.join("base.toml"), BASE).expect("write base");
     let text = format!(

@@ -1,4 +1,4 @@
-//! How close an Adam step is to the limit its matrix products set (issue 19).
+//! How close an Adam step is to the limit its matrix products set.
 //!
 //! For each of the paper's MLPs at batch 128 (2-300-200-3, MountainCar's policy; 4-300-200-3,
 //! its inverse dynamics model; 54-300-200-8, an Ant-sized inverse model) this times, on one

@@ -2,7 +2,7 @@
 //! forward pass, the loss and its gradient, the backward pass and Adam, on buffers allocated
 //! once per fit.
 //!
-//! Why not burn here (issue 19): at the paper's sizes (300-200, batch 128) a step is about 24 M
+//! Why not burn here: at the paper's sizes (300-200, batch 128) a step is about 24 M
 //! multiply-adds, 0.5 ms of gemm, and burn's autodiff on the flex backend added nearly as much
 //! again around it: a fresh zeroed buffer for every tensor (copied into a 16-byte aligned
 //! one), the graph, separate passes for the bias and the ReLU, a scalar `mask_fill` for the

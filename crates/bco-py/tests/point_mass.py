@@ -1,5 +1,5 @@
 """A task that ships nowhere else: a 2-D point mass that must reach a goal, as a user's own
-Gymnasium environment (issue 17: bco trains on envs it does not have built in).
+Gymnasium environment (bco trains on envs it does not have built in).
 
 Importing this module registers, with Gymnasium:
 

@@ -1,4 +1,4 @@
-"""Issue 17: bco trains on the user's own Gymnasium environment (point_mass.py, a task that
+"""bco trains on the user's own Gymnasium environment (point_mass.py, a task that
 ships nowhere else): Minari demonstrations of it, BCO* from Python and from the CLI alike, the
 other learners end to end, NumPy episodes, an env that raises, env kwargs in the config."""
 
@@ -359,7 +359,7 @@ def test_from_episodes_takes_ragged_and_observation_only_episodes(tmp_path):
 
 
 def test_from_episodes_takes_parallel_lists_of_observations_and_actions():
-    """The issue's form: observations=[...], actions=[a0, None, None]."""
+    """Parallel lists: observations=[...], actions=[a0, None, None]."""
     eps = [_expert_episode("PointMass-v0", seed, 20 + 5 * seed) for seed in range(3)]
     demos = bco.Demonstrations.from_episodes(
         "PointMass-v0",

@@ -1,4 +1,4 @@
-//! The limit Value-DICE's update sets by its matrix products alone (issue 18's speed goal).
+//! The limit Value-DICE's update sets by its matrix products alone, the yardstick for its speed.
 //!
 //! At HalfCheetah-v5's sizes by default (18 state inputs with the absorbing indicator, 6
 //! actions, 256-256 networks, batch 256) this runs every matrix product of one update

@@ -9,7 +9,7 @@
 //!
 //! Why: on the flex backend a third of burn's update went to copies, element-wise passes and
 //! the autodiff graph around the ~600 M multiply-adds of the products; here gemm's
-//! microkernel takes about 81% of a HalfCheetah-sized update (docs/benchmarks.md, issue 18).
+//! microkernel takes about 81% of a HalfCheetah-sized update (docs/benchmarks.md).
 //!
 //! Notation: `b` rows per batch, `s` state and `a` action widths; a layer is `x W + b`
 //! (`W` is `[in][out]` row-major, [`Dense`]'s layout), ReLU on hidden layers. For a layer
