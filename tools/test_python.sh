@@ -28,7 +28,9 @@ if ! python3 -c "import pytest, imageio, mujoco" >/dev/null 2>&1; then
 fi
 if [ -n "${BCO_WHEEL:-}" ]; then
   say "installing $BCO_WHEEL"
-  python3 -m pip install --quiet --disable-pip-version-check --force-reinstall "$BCO_WHEEL"
+  # (not --force-reinstall: that would reinstall its dependencies too, past the pinned ones)
+  python3 -m pip uninstall --quiet --yes bco-rl >/dev/null 2>&1 || true
+  python3 -m pip install --quiet --disable-pip-version-check "$BCO_WHEEL"
   if [ -z "${BCO_BIN:-}" ]; then
     BCO_BIN="$(python3 -c 'import sysconfig; print(sysconfig.get_path("scripts"))')/bco"
     export BCO_BIN

@@ -14,12 +14,14 @@
 # 3. where a Slurm answers (tools/slurm-local.sh start; BCO_REQUIRE_SLURM=1 makes it a must),
 #    a non-root user on this machine with the wheel in a venv submits
 #    sweeps/mountaincar-small.toml and it must end equal, number for number, to the same
-#    sweep run locally by the same installed bco.
+#    sweep run locally by the same installed bco;
+# 4. builds the source distribution and pip-installs it in a venv outside the clone (Rust
+#    present, the build requirements from the index), where its bco and HalfCheetah-v5 run.
 #
 #     tools/test_wheel.sh                 # build the wheel, then test it
 #     BCO_WHEEL=dist/bco_rl-...whl tools/test_wheel.sh   # test a wheel built before
 #
-# Needs root (debootstrap, chroot, useradd) and Debian's package mirror. The root filesystem
+# Needs root (debootstrap, chroot, useradd), Debian's package mirror and PyPI. The root filesystem
 # is kept in target/wheel-rootfs (made again when missing); what the checks write goes to
 # target/wheel-test, the run folders of the comparisons included.
 set -euo pipefail
@@ -234,5 +236,49 @@ for run in runs:
 print(f"test_wheel: the Slurm sweep of a non-root user equals the local one ({len(runs)} runs)")
 EOF
 fi
+
+# ---- 4. the source distribution -------------------------------------------------------------
+# `maturin sdist`, then `pip install` of it in a venv outside the clone, as a user with Rust
+# would (polars's and pydantic-core's source builds): pip takes its build requirements from
+# the index (maturin, CMake for HDF5, which it compiles from source, and the mujoco wheel, whose
+# libmujoco python/_bco_build.py links and carries into the built wheel). Built with cargo's
+# dev profile into the clone's target/ (BCO_SDIST_PROFILE=release for the wheel's profile), so
+# the dependencies the tests compiled are reused and the check stays a few minutes.
+t=$SECONDS
+sdist="$work/sdist"
+rm -rf "$sdist"
+mkdir -p "$sdist"
+"$root/third_party/build-venv/bin/maturin" sdist --manifest-path crates/bco-py/Cargo.toml \
+  --out "$sdist" >"$sdist/sdist.log" 2>&1 || { cat "$sdist/sdist.log"; fail "maturin sdist"; }
+tarball="$(ls "$sdist"/bco_rl-*.tar.gz)"
+tar tzf "$tarball" >"$sdist/files.txt"
+grep -q '^bco_rl-[^/]*/python/_bco_build.py$' "$sdist/files.txt" \
+  || fail "the source distribution lacks its build backend (python/_bco_build.py)"
+python3 -m venv "$sdist/venv"
+(
+  cd "$sdist"  # outside the clone: no .cargo/config.toml, no third_party/
+  env -u MUJOCO_DYNAMIC_LINK_DIR -u CMAKE CARGO_TARGET_DIR="$root/target" \
+    MATURIN_PEP517_ARGS="--profile ${BCO_SDIST_PROFILE:-dev}" \
+    venv/bin/pip install --disable-pip-version-check "$tarball" >install.log 2>&1
+) || { tail -30 "$sdist/install.log"; fail "pip install of the source distribution"; }
+site="$("$sdist/venv/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+[[ -f "$site/bco_rl.libs/libmujoco.so.3.17.0" ]] || fail "the source build carries no libmujoco"
+[[ ! -e "$site/_bco_build.py" ]] || fail "the build backend was installed with the package"
+(
+  cd "$sdist"
+  venv/bin/bco envs >envs.txt
+  grep -q 'HalfCheetah-v5' envs.txt || fail "the source build's bco envs lacks HalfCheetah-v5"
+  venv/bin/python - <<'EOF'
+import gymnasium as gym
+import numpy as np
+import bco
+
+env = gym.make("bco/HalfCheetah-v5")
+obs, _ = env.reset(seed=0)
+obs, reward, *_ = env.step(np.zeros(6, np.float32))
+assert obs.shape == (17,) and np.isfinite(reward), (obs, reward)
+EOF
+) || fail "the source build does not run (in $sdist)"
+say "the source distribution ($(du -h "$tarball" | cut -f1)) pip-installs where Rust is, and runs ($((SECONDS - t)) s)"
 
 say "ok in $((SECONDS - start)) s"
