@@ -62,7 +62,7 @@ if [[ ! -f "$rootfs/.complete" ]]; then
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
   fi
   t=$SECONDS
-  rm -rf "$rootfs"
+  rm -rf --one-file-system "$rootfs"  # never into a mount a killed debootstrap left
   say "debootstrap: Debian 12 minbase with python3, python3-venv"
   debootstrap --variant=minbase --include=python3,python3-venv bookworm "$rootfs" \
     http://deb.debian.org/debian >"$work/debootstrap.log" 2>&1 \
@@ -77,8 +77,10 @@ cleanup() {
   for m in "${mounted[@]}"; do umount -l "$m" 2>/dev/null || true; done
 }
 trap cleanup EXIT
+# Only /proc is mounted in: debootstrap made the device nodes a process needs in the root
+# filesystem's own /dev, and nothing of the host's may be where an `rm -rf target` reaches.
+if mountpoint -q "$rootfs/proc"; then umount -l "$rootfs/proc"; fi  # a killed run's
 mount -t proc proc "$rootfs/proc" && mounted+=("$rootfs/proc")
-mount --bind /dev "$rootfs/dev" && mounted+=("$rootfs/dev")
 
 # Nothing of a build toolchain or of bco may be there.
 for tool in cargo rustc cc gcc clang zig cmake; do
