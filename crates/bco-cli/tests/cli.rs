@@ -76,6 +76,11 @@ fn envs_lists_every_id_with_its_time_limit() {
             .find(|l| l.starts_with(id))
             .unwrap_or_else(|| panic!("{id} missing"));
         assert!(line.trim_end().ends_with(limit), "{line}");
+        // Long bounds are cut, never the dtype: both spaces' descriptions end whole.
+        assert!(
+            line.contains("float32)") || line.contains("float64)"),
+            "{line}"
+        );
     }
     let json = ok(&["envs", "--json"]);
     let first: serde_json::Value = serde_json::from_str(json.lines().next().unwrap()).unwrap();
