@@ -613,6 +613,9 @@ fn train_report_and_eval_a_checkpoint() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(bc.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["algo"], "bc");
+    // All 5 demonstrations were given (5 of them labeled): the count, not a cap of 0.
+    assert_eq!(summary["demonstrations"], 5, "{summary}");
+    assert_eq!(summary["labeled"], 5, "{summary}");
     // The same command again resumes a finished run: nothing is retrained, the files stay.
     let before = std::fs::read(bc.join("checkpoints/policy.safetensors")).unwrap();
     run(&[

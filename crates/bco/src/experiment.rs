@@ -347,7 +347,13 @@ pub fn run_learner(
     };
     let mut persist = run.observer(observer, setup, learner);
     let state = learner.train(&demos, &evaluator, setup.seed, state, &mut persist)?;
-    run.write_summary(setup, learner, &normalization, &state)?;
+    run.write_summary(
+        setup,
+        dataset.episodes.len(),
+        learner,
+        &normalization,
+        &state,
+    )?;
     Ok(Outcome { state, run })
 }
 

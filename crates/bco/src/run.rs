@@ -74,6 +74,7 @@ pub struct Summary {
     pub env: String,
     pub seed: u64,
     pub labeled: usize,
+    /// The demonstrations the learner was given, labeled ones included.
     pub demonstrations: usize,
     pub iterations: usize,
     pub env_steps: usize,
@@ -288,10 +289,12 @@ impl RunDir {
         }
     }
 
-    /// Write `summary.json`.
+    /// Write `summary.json`; `demonstrations` is how many the learner was given (the
+    /// dataset's episodes, or the first `setup.demonstrations` of them).
     pub fn write_summary(
         &self,
         setup: &Setup,
+        demonstrations: usize,
         learner: &dyn Learner,
         normalization: &Normalization,
         state: &State,
@@ -304,7 +307,7 @@ impl RunDir {
                 Labels::Unused => 0,
                 Labels::Required | Labels::Optional => setup.labeled,
             },
-            demonstrations: setup.demonstrations.unwrap_or(0),
+            demonstrations,
             iterations: state.records.len(),
             env_steps: state.env_steps,
             eval_steps: state.eval_steps,
