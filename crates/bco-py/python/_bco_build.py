@@ -60,11 +60,7 @@ def build_wheel(
     config_settings: Optional[Mapping[str, Any]] = None,
     metadata_directory: Optional[str] = None,
 ) -> str:
-    with _mujoco_link_dir() as library:
-        name = maturin.build_wheel(wheel_directory, config_settings, metadata_directory)
-    if library is not None:
-        _graft(os.path.join(wheel_directory, name), library)
-    return name
+    return _build(maturin.build_wheel, wheel_directory, config_settings, metadata_directory)
 
 
 def build_editable(
@@ -72,8 +68,13 @@ def build_editable(
     config_settings: Optional[Mapping[str, Any]] = None,
     metadata_directory: Optional[str] = None,
 ) -> str:
+    return _build(maturin.build_editable, wheel_directory, config_settings, metadata_directory)
+
+
+def _build(hook, wheel_directory, config_settings, metadata_directory) -> str:
+    """Run maturin's ``hook`` with libmujoco found, then graft it into the wheel if needed."""
     with _mujoco_link_dir() as library:
-        name = maturin.build_editable(wheel_directory, config_settings, metadata_directory)
+        name = hook(wheel_directory, config_settings, metadata_directory)
     if library is not None:
         _graft(os.path.join(wheel_directory, name), library)
     return name

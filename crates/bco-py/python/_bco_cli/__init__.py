@@ -13,6 +13,26 @@ import signal
 import sys
 
 
+#: What to do when a MuJoCo model XML is missing from the installed gymnasium.
+MODELS_REMEDY = (
+    "the installed gymnasium has no such file: reinstall it "
+    "(pip install --force-reinstall 'gymnasium>=1.4,<1.5')"
+)
+
+
+def unsupported(error: ImportError) -> str:
+    """The message for a native library that does not load: what the wheel needs."""
+    import platform
+
+    return (
+        f"bco's native library does not load here ({error}). The bco-rl wheel is for x86_64 "
+        "Linux with glibc 2.27 or later and CPython 3.10 or later; this is "
+        f"{platform.system()} {platform.machine()}, Python {platform.python_version()}. "
+        "Elsewhere, build it from source with Rust installed: "
+        "pip install --no-binary bco-rl bco-rl"
+    )
+
+
 def main() -> int:
     """Run ``bco`` on ``sys.argv`` and return its exit status (the console script's entry)."""
     # Ctrl-C ends the command at once, as it ends the binary: a run directory is safe against
@@ -26,8 +46,7 @@ def main() -> int:
         # Gymnasium 1.4's MuJoCo model XMLs, found without importing it (as bco/__init__.py).
         native.set_models_dir(
             os.path.join(gymnasium.submodule_search_locations[0], "envs", "mujoco", "assets"),
-            "the installed gymnasium has no such file: reinstall it "
-            "(pip install --force-reinstall 'gymnasium>=1.4,<1.5')",
+            MODELS_REMEDY,
         )
     return native.cli(["bco", *sys.argv[1:]], _command())
 
@@ -52,11 +71,7 @@ def _native():
     try:
         spec.loader.exec_module(module)
     except ImportError as e:
-        raise SystemExit(
-            f"bco: its native library does not load here ({e}). The bco-rl wheel is for x86_64 "
-            "Linux with glibc 2.27 or later and CPython 3.10 or later; elsewhere, build it from "
-            "source with Rust installed: pip install --no-binary bco-rl bco-rl"
-        ) from e
+        raise SystemExit(f"bco: {unsupported(e)}") from e
     sys.modules["bco._bco"] = module
     return module
 

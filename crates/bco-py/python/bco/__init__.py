@@ -10,29 +10,24 @@ baselines, with a Rust core.
 """
 
 import os as _os
-import platform as _platform
 
 import gymnasium as _gym
+
+from _bco_cli import MODELS_REMEDY as _MODELS_REMEDY
+from _bco_cli import unsupported as _unsupported
 
 try:
     from bco import _bco
 except ImportError as _e:
     # A copied site-packages, or a wheel forced onto another machine: say what the wheel needs,
     # not only what the loader missed.
-    raise ImportError(
-        f"bco's native library does not load here ({_e}). The bco-rl wheel is for x86_64 "
-        "Linux with glibc 2.27 or later and CPython 3.10 or later; this is "
-        f"{_platform.system()} {_platform.machine()}, Python {_platform.python_version()}. "
-        "Elsewhere, build it from source with Rust installed: "
-        "pip install --no-binary bco-rl bco-rl"
-    ) from _e
+    raise ImportError(_unsupported(_e)) from _e
 
 # The MuJoCo envs read Gymnasium 1.4's model XMLs from the installed gymnasium
 # ($BCO_MUJOCO_MODELS still wins).
 _bco.set_models_dir(
     _os.path.join(_os.path.dirname(_gym.__file__), "envs", "mujoco", "assets"),
-    "the installed gymnasium has no such file: reinstall it "
-    "(pip install --force-reinstall 'gymnasium>=1.4,<1.5')",
+    _MODELS_REMEDY,
 )
 
 from bco.demonstrations import Demonstrations, Episode  # noqa: E402
