@@ -12,10 +12,11 @@ median of `--rounds` rounds, the contenders alternated inside each round.
     4-float array, reward 0), driven by bco's Rust loop, against the same loop in pure Python
     (``reset``/``step`` of ``gym.make("Constant-v0")``, wrappers and all) with a constant
     action and with a tiny NumPy policy. The goal: the bridge adds at most 1 us a step over
-    the env's own Python cost. bco's side is timed by :func:`bridge_rollout_seconds` where the
-    package exposes a rollout (to be filled in), else from the normalization phase of two
-    ``bco.train`` runs that differ only in the random policy's episode count (the difference
-    of their wall times over the difference of their steps: nets, setup and I/O cancel).
+    the env's own Python cost. bco's side is timed by :func:`bridge_rollout_seconds`, around
+    ``bco.evaluate``'s one call into Rust; where that gives no figure, by
+    :func:`train_rollout_seconds`, from the normalization phase of two ``bco.train`` runs that
+    differ only in the random policy's episode count (the difference of their wall times over
+    the difference of their steps: nets, setup and I/O cancel).
 (b) iteration: the wall time of one BCO* iteration (progress.csv's ``seconds``, iterations 1
     on, which include the fits, the evaluation and the rollouts) on PointMass-v0 through the
     bridge, on bco's built-in MountainCarContinuous-v0 (obs 2, act 1: the nearest sizes), and
@@ -33,7 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "crates" / "bco-py" / "tests"))
-# Normalization constants are cached per env and seed: a cache of our own, away from the user's.
+# Normalization constants are cached per env and seed: the benchmark's own cache, away from the user's.
 os.environ.setdefault("BCO_CACHE_DIR", tempfile.mkdtemp(prefix="bco-bench-cache-"))
 
 import gymnasium as gym  # noqa: E402
@@ -177,8 +178,8 @@ def bridge(args):
                 try:
                     demos = demos or _constant_demos()
                     t = train_rollout_seconds(steps, r, tmp, demos)
-                except Exception as e:  # the bridge has not landed: say so, time the rest
-                    print(f"bco (bridge): not measurable yet: {type(e).__name__}: {e}", flush=True)
+                except Exception as e:  # no bridge in this build: say so, time the rest
+                    print(f"bco (bridge): not measurable: {type(e).__name__}: {e}", flush=True)
                     res.pop("bco (bridge)")
                     break
             res["bco (bridge)"].append(t)

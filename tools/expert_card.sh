@@ -49,7 +49,7 @@ cat >"$out/README.md" <<CARD
 | algorithm | $algo (every setting: [config.toml](config.toml)) |
 | training steps | $steps environment steps |
 | seed | $seed |
-| wall time | $seconds s (the 2-core development machine, shared with other work) |
+| wall time | $seconds s ($(nproc) cores) |
 | deterministic return, 50 episodes | $(fmt "$det") |
 | noisy-expert return, 50 episodes | $(fmt "$noisy"): $noise_text |
 
