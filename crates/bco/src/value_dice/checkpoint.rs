@@ -1,0 +1,126 @@
+//! The learner saved at the end of each iteration and read back to resume, and the policy it
+//! leaves.
+
+use std::path::Path;
+
+use bco_envs::PhysicalState;
+use serde::{Deserialize, Serialize};
+
+use super::ValueDiceConfig;
+use super::absorbing::States;
+use super::update::ValueDice;
+use crate::Error;
+use bco_nn::mlp::Standardizer;
+use bco_nn::{Head, Net};
+use bco_rl::ReplayBuffer;
+
+/// Where the agent's own environment is between iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub(super) struct Agent {
+    /// The env's physical state and the observation there; `None` between episodes.
+    pub(super) env: Option<(PhysicalState, Vec<f32>)>,
+    /// Steps of the episode in progress.
+    pub(super) elapsed: usize,
+    /// Episodes begun.
+    pub(super) episodes: u64,
+    pub(super) gradient_steps: u64,
+}
+
+/// The learner, saved at the end of iteration `i` into `dir/iter-i/` (written as
+/// `iter-i.tmp/`, then renamed: a folder is whole or absent).
+pub(super) fn save_learner(
+    dir: &Path,
+    i: usize,
+    vd: &ValueDice,
+    replay: &ReplayBuffer,
+    agent: &Agent,
+) -> Result<(), Error> {
+    let err = |p: &Path, e: std::io::Error| Error::Run {
+        path: p.to_path_buf(),
+        why: e.to_string(),
+    };
+    let tmp = dir.join(format!("iter-{i}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+    let meta = serde_json::json!({"role": "value-dice learner state", "iteration": i});
+    // The actor over the learner's states and the [-1, 1] action scale.
+    let head = Head::TanhGaussian {
+        dim: vd.act_dim,
+        low: vec![-1.0; vd.act_dim],
+        high: vec![1.0; vd.act_dim],
+    };
+    Net::plain(vd.actor.to_dense()?, head).save(&tmp.join("actor.safetensors"), &meta)?;
+    Net::plain(vd.nu.to_dense()?, Head::value()).save(&tmp.join("nu.safetensors"), &meta)?;
+    for (name, optim) in [
+        ("actor_optim.bpk", &vd.actor_optim),
+        ("nu_optim.bpk", &vd.nu_optim),
+    ] {
+        bco_demos::atomic::write_bytes(&tmp.join(name), &bco_nn::adam_bytes(optim)?)?;
+    }
+    replay.save(&tmp.join("replay.safetensors"))?;
+    let text = serde_json::to_string(agent)
+        .map_err(|e| Error::Config(format!("value-dice state: {e}")))?;
+    bco_demos::atomic::write_bytes(&tmp.join("agent.json"), text.as_bytes())?;
+    let done = dir.join(format!("iter-{i}"));
+    let _ = std::fs::remove_dir_all(&done);
+    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
+}
+
+/// What [`save_learner`] wrote for iteration `i`.
+pub(super) fn load_learner(
+    dir: &Path,
+    i: usize,
+    cfg: &ValueDiceConfig,
+    act_dim: usize,
+) -> Result<(ValueDice, ReplayBuffer, Agent), Error> {
+    let folder = dir.join(format!("iter-{i}"));
+    let missing = |why: String| Error::Run {
+        path: folder.clone(),
+        why: format!(
+            "cannot resume the value-dice run ({why}); remove the run directory to start again"
+        ),
+    };
+    let bytes = |name: &str| std::fs::read(folder.join(name)).map_err(|e| missing(e.to_string()));
+    let (actor, _) = Net::load(&folder.join("actor.safetensors"))?;
+    let (nu, _) = Net::load(&folder.join("nu.safetensors"))?;
+    let vd = ValueDice::from_parts(
+        cfg,
+        act_dim,
+        &actor.layers,
+        &nu.layers,
+        bytes("actor_optim.bpk")?,
+        bytes("nu_optim.bpk")?,
+    )?;
+    let replay = ReplayBuffer::load(&folder.join("replay.safetensors"), vd.state_dim, act_dim)?;
+    let text = String::from_utf8(bytes("agent.json")?).map_err(|e| missing(e.to_string()))?;
+    let agent: Agent = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
+    Ok((vd, replay, agent))
+}
+
+/// The actor as a policy over raw observations: the standardization folded into the
+/// network's standardizer and the absorbing indicator's input row dropped (it is 0 on every
+/// state an environment returns).
+pub(super) fn export_policy(
+    vd: &ValueDice,
+    states: &States,
+    low: &[f32],
+    high: &[f32],
+) -> Result<Net, Error> {
+    let mut layers = vd.actor.to_dense()?;
+    let first = &mut layers[0];
+    first.w.truncate(states.obs_dim * first.out_dim);
+    first.in_dim = states.obs_dim;
+    let mut net = Net::plain(
+        layers,
+        Head::TanhGaussian {
+            dim: vd.act_dim,
+            low: low.to_vec(),
+            high: high.to_vec(),
+        },
+    );
+    net.standardizer = Standardizer {
+        mean: states.shift.iter().map(|s| -s).collect(),
+        std: states.scale.iter().map(|s| 1.0 / s).collect(),
+    };
+    Ok(net)
+}
