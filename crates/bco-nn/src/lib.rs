@@ -41,6 +41,7 @@ mod device;
 mod error;
 pub mod helpers;
 mod io;
+pub mod kernel;
 pub mod mlp;
 mod policy;
 mod subnormals;

@@ -1,8 +1,7 @@
-//! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU, by hand: the forward and
-//! backward passes of both networks, the gradient penalty's double backward and the
-//! orthogonal regularization's gradient in plain Rust on buffers allocated once per learner,
-//! the products through [`bco_nn::cpu_fit::matmul_on`] (the gemm crate that burn-flex calls),
-//! the work split over `--threads`' threads in halves (the same bits on any count). burn's
+//! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU: both networks' forward
+//! and backward passes through bco's MLP kernel ([`bco_nn::kernel`]), the gradient penalty's
+//! double backward and the orthogonal regularization's gradient in plain Rust on buffers
+//! allocated once per learner, the work split over `--threads`' threads in halves (the same bits on any count). burn's
 //! Adam then steps the modules with these gradients, so the optimizer state, the checkpoints
 //! and resuming are those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
 //! tests compare this with: the same losses and gradients to about 1e-6 relative).
@@ -11,46 +10,18 @@
 //! the autodiff graph around the ~600 M multiply-adds of the products; here gemm's
 //! microkernel takes about 81% of a HalfCheetah-sized update (docs/benchmarks.md).
 //!
-//! Notation: `b` rows per batch, `s` state and `a` action widths; a layer is `x W + b`
-//! (`W` is `[in][out]` row-major, [`Dense`]'s layout), ReLU on hidden layers. For a layer
-//! with input `X` and gradient `G` at its output: `dW = X^T G`, `db = sum_rows G`, and
-//! `dX = G W^T` (times the ReLU's slope `X > 0` below a hidden layer).
+//! Notation: `b` rows per batch, `s` state and `a` action widths; the layers as the kernel
+//! has them.
 
 use bco_nn::FlushSubnormals;
-use bco_nn::cpu_fit::{Parallelism, matmul_on};
+use bco_nn::kernel::{
+    LayerGrad, Parallelism, activations, backward, forward, input_gradient, layer_grads, product,
+    relu_slope, step_down, weight_gradients,
+};
 use bco_nn::mlp::Dense;
 use bco_rl::Batch;
 
-#[cfg(test)]
-use super::products::Product;
 use super::update::{EPS, LOG_STD_MAX, LOG_STD_MIN, Losses, weighted_softmax};
-
-/// [`matmul_on`]; the unit tests also record each product's shape here.
-fn product(
-    out: &mut [f32],
-    mkn: (usize, usize, usize),
-    a: &[f32],
-    a_strides: (usize, usize),
-    b: &[f32],
-    b_strides: (usize, usize),
-    par: Parallelism,
-) {
-    #[cfg(test)]
-    tests::record(Product {
-        m: mkn.0,
-        k: mkn.1,
-        n: mkn.2,
-        a_strides,
-        b_strides,
-    });
-    matmul_on(out, mkn, a, a_strides, b, b_strides, par);
-}
-
-/// One layer's parameter gradients.
-pub(super) struct LayerGrad {
-    pub w: Vec<f32>,
-    pub b: Vec<f32>,
-}
 
 /// The update's coefficients, as f32 (the burn path's scalars).
 pub(super) struct Coefficients {
@@ -93,52 +64,6 @@ pub(super) struct CpuUpdate {
     /// This update's gradients, layer by layer.
     pub actor_grads: Vec<LayerGrad>,
     pub nu_grads: Vec<LayerGrad>,
-}
-
-fn buffers(layers: &[Dense], rows: usize) -> Vec<Vec<f32>> {
-    std::iter::once(layers[0].in_dim)
-        .chain(layers.iter().map(|l| l.out_dim))
-        .map(|d| vec![0f32; rows * d])
-        .collect()
-}
-
-fn grads_like(layers: &[Dense]) -> Vec<LayerGrad> {
-    layers
-        .iter()
-        .map(|l| LayerGrad {
-            w: vec![0.0; l.w.len()],
-            b: vec![0.0; l.out_dim],
-        })
-        .collect()
-}
-
-/// Layers `0..upto` on the `rows` rows of `acts[0]`: the product, then the bias and (hidden
-/// layers) the ReLU in one pass.
-fn forward<A: AsRef<[f32]> + AsMut<[f32]>>(
-    par: Parallelism,
-    layers: &[Dense],
-    acts: &mut [A],
-    rows: usize,
-    upto: usize,
-) {
-    let last = layers.len() - 1;
-    for (k, l) in layers.iter().enumerate().take(upto) {
-        let (below, above) = acts.split_at_mut(k + 1);
-        let (x, out) = (below[k].as_ref(), above[0].as_mut());
-        let (i, o) = (l.in_dim, l.out_dim);
-        product(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
-        for row in out[..rows * o].chunks_exact_mut(o) {
-            if k < last {
-                for (v, &b) in row.iter_mut().zip(&l.b) {
-                    *v = (*v + b).max(0.0);
-                }
-            } else {
-                for (v, &b) in row.iter_mut().zip(&l.b) {
-                    *v += b;
-                }
-            }
-        }
-    }
 }
 
 /// [`forward`] on two threads, each on half the rows, when `split` is given (a row's
@@ -186,90 +111,6 @@ fn join<RA: Send, RB: Send>(
     )
 }
 
-/// `g *= (a > 0)`: the ReLU's slope at its output `a`.
-fn relu_slope(g: &mut [f32], a: &[f32]) {
-    for (g, &a) in g.iter_mut().zip(a) {
-        *g = if a > 0.0 { *g } else { 0.0 };
-    }
-}
-
-/// A layer's parameter gradients from its input and the gradient `g` at its output (`rows`
-/// rows): `dW = X^T G`, `db = sum_rows G`.
-fn weight_gradients(
-    par: Parallelism,
-    l: &Dense,
-    input: &[f32],
-    g: &[f32],
-    rows: usize,
-    lg: &mut LayerGrad,
-) {
-    let (i, o) = (l.in_dim, l.out_dim);
-    product(&mut lg.w, (i, rows, o), input, (1, i), g, (o, 1), par);
-    lg.b.fill(0.0);
-    for row in g[..rows * o].chunks_exact(o) {
-        for (gb, &v) in lg.b.iter_mut().zip(row) {
-            *gb += v;
-        }
-    }
-}
-
-/// The gradient at a layer's input, which is a hidden layer's output: `G W^T` times the
-/// ReLU's slope there, into `below`.
-fn input_gradient(
-    par: Parallelism,
-    l: &Dense,
-    input: &[f32],
-    g: &[f32],
-    rows: usize,
-    below: &mut [f32],
-) {
-    let (i, o) = (l.in_dim, l.out_dim);
-    product(below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
-    relu_slope(&mut below[..rows * i], &input[..rows * i]);
-}
-
-/// One step of a backward pass through a layer above a hidden one: its parameter gradients,
-/// then the gradient at its input, which `grad` holds on return (`grad_below` is scratch).
-fn step_down(
-    par: Parallelism,
-    l: &Dense,
-    input: &[f32],
-    rows: usize,
-    grad: &mut Vec<f32>,
-    grad_below: &mut Vec<f32>,
-    lg: &mut LayerGrad,
-) {
-    weight_gradients(par, l, input, grad, rows, lg);
-    input_gradient(par, l, input, grad, rows, grad_below);
-    std::mem::swap(grad, grad_below);
-}
-
-/// The backward pass from `grad` (d loss / d outputs, `rows` rows) to every layer's
-/// parameters, written into `grads`; on return `grad` holds the gradient at layer 0's output
-/// (below it, the inputs' gradient is `grad W_0^T`).
-fn backward(
-    par: Parallelism,
-    layers: &[Dense],
-    acts: &[Vec<f32>],
-    rows: usize,
-    grad: &mut Vec<f32>,
-    grad_below: &mut Vec<f32>,
-    grads: &mut [LayerGrad],
-) {
-    for k in (1..layers.len()).rev() {
-        step_down(
-            par,
-            &layers[k],
-            &acts[k],
-            rows,
-            grad,
-            grad_below,
-            &mut grads[k],
-        );
-    }
-    weight_gradients(par, &layers[0], &acts[0], grad, rows, &mut grads[0]);
-}
-
 /// `acc += c * add`.
 fn add_scaled(acc: &mut [f32], c: f32, add: &[f32]) {
     for (a, &v) in acc.iter_mut().zip(add) {
@@ -312,9 +153,9 @@ impl Penalty {
     fn new(nu: &[Dense], b: usize, widest: usize) -> Self {
         let hidden = &nu[..nu.len() - 1];
         Self {
-            acts: buffers(hidden, 2 * b),
+            acts: activations(hidden, 2 * b),
             // The same widths: each layer's input.
-            g: buffers(hidden, 2 * b),
+            g: activations(hidden, 2 * b),
             grad: vec![0.0; 2 * b * widest],
             grad_below: vec![0.0; 2 * b * widest],
             dw: nu.iter().map(|l| vec![0.0; l.w.len()]).collect(),
@@ -455,8 +296,8 @@ impl CpuUpdate {
             b,
             s,
             a: act_dim,
-            actor_acts: buffers(actor, 3 * b),
-            nu_acts: buffers(nu, 5 * b),
+            actor_acts: activations(actor, 3 * b),
+            nu_acts: activations(nu, 5 * b),
             tanh_ls: vec![0.0; 3 * b * act_dim],
             std: vec![0.0; 3 * b * act_dim],
             pi: vec![0.0; 3 * b * act_dim],
@@ -468,8 +309,8 @@ impl CpuUpdate {
             gram: vec![0.0; gram],
             penalty: Penalty::new(nu, b, widest),
             par: Parallelism::None,
-            actor_grads: grads_like(actor),
-            nu_grads: grads_like(nu),
+            actor_grads: layer_grads(actor),
+            nu_grads: layer_grads(nu),
         }
     }
 
@@ -764,102 +605,6 @@ impl CpuUpdate {
         Losses {
             objective,
             gradient_penalty: penalty_value,
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use std::cell::RefCell;
-
-    use super::*;
-    use crate::value_dice::products::update_products;
-
-    thread_local! {
-        static RECORDED: RefCell<Option<Vec<Product>>> = const { RefCell::new(None) };
-    }
-
-    /// Called by every product: kept while [`recorded`] runs on this thread.
-    pub(super) fn record(p: Product) {
-        RECORDED.with(|r| {
-            if let Some(v) = r.borrow_mut().as_mut() {
-                v.push(p);
-            }
-        });
-    }
-
-    /// The products `f` calls on this thread, in order.
-    fn recorded(f: impl FnOnce()) -> Vec<Product> {
-        RECORDED.with(|r| *r.borrow_mut() = Some(Vec::new()));
-        f();
-        RECORDED.with(|r| r.borrow_mut().take()).unwrap_or_default()
-    }
-
-    fn layers(widths: &[usize]) -> Vec<Dense> {
-        widths
-            .windows(2)
-            .enumerate()
-            .map(|(k, d)| Dense {
-                in_dim: d[0],
-                out_dim: d[1],
-                w: (0..d[0] * d[1])
-                    .map(|j| ((j * 7 + k) % 13) as f32 * 0.02 - 0.12)
-                    .collect(),
-                b: vec![0.01; d[1]],
-            })
-            .collect()
-    }
-
-    fn batch(b: usize, s: usize, a: usize, shift: usize) -> Batch {
-        let v = |n: usize| -> Vec<f32> {
-            (0..n)
-                .map(|j| ((j * 5 + shift) % 11) as f32 * 0.1 - 0.5)
-                .collect()
-        };
-        Batch {
-            size: b,
-            obs: v(b * s),
-            actions: v(b * a),
-            rewards: vec![0.0; b],
-            next_obs: v(b * s + 3)[3..].to_vec(),
-            terminated: vec![0.0; b],
-        }
-    }
-
-    /// `update_products` lists the products `gradients` runs on one thread, shape for shape
-    /// (as multisets: the order differs), for one, two and three hidden layers, with and
-    /// without the orthogonal regularization.
-    #[test]
-    fn update_products_are_the_products_of_an_update() {
-        let (s, a, b) = (5, 2, 8);
-        for hidden in [vec![16], vec![16, 12], vec![16, 12, 10]] {
-            for orthogonal in [0.0, 1e-4] {
-                let widths = |i: usize, o: usize| -> Vec<usize> {
-                    std::iter::once(i)
-                        .chain(hidden.iter().copied())
-                        .chain(std::iter::once(o))
-                        .collect()
-                };
-                let (actor, nu) = (layers(&widths(s, 2 * a)), layers(&widths(s + a, 1)));
-                let mut cpu = CpuUpdate::new(&actor, &nu, b, a);
-                let (expert, replay) = (batch(b, s, a, 1), batch(b, s, a, 4));
-                let noise = vec![0.3; 3 * b * a];
-                let alpha = vec![0.4; b];
-                let c = Coefficients {
-                    gamma: 0.99,
-                    r: 0.1,
-                    gradient_penalty: 10.0,
-                    orthogonal_regularization: orthogonal,
-                };
-                let mut ran = recorded(|| {
-                    cpu.gradients(&actor, &nu, &expert, &replay, &noise, &alpha, &c);
-                });
-                let mut listed = update_products(s, a, &hidden, b, orthogonal != 0.0);
-                assert!(!ran.is_empty(), "no product recorded");
-                ran.sort();
-                listed.sort();
-                assert_eq!(ran, listed, "hidden {hidden:?}, orthogonal {orthogonal}");
-            }
         }
     }
 }

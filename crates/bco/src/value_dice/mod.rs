@@ -33,7 +33,7 @@
 
 mod absorbing;
 mod checkpoint;
-mod cpu;
+pub(crate) mod cpu;
 mod products;
 #[cfg(test)]
 mod tests;

@@ -248,22 +248,23 @@ impl ValueDice {
             let _flush = bco_nn::FlushSubnormals::new();
             cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients)
         });
-        let params = |grads: &[cpu::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
-            let mut params = GradientsParams::new();
-            for (k, (g, l)) in grads.iter().zip(layers).enumerate() {
-                let id = first_id + 2 * k as u64;
-                let w = tensor2(g.w.clone(), l.in_dim, l.out_dim, &self.plain);
-                params.register(ParamId::from(id), w);
-                if output_bias || k + 1 < layers.len() {
-                    let b = TensorData::new(g.b.clone(), [l.out_dim]);
-                    params.register(
-                        ParamId::from(id + 1),
-                        Tensor::<1>::from_data(b, &self.plain),
-                    );
+        let params =
+            |grads: &[bco_nn::kernel::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
+                let mut params = GradientsParams::new();
+                for (k, (g, l)) in grads.iter().zip(layers).enumerate() {
+                    let id = first_id + 2 * k as u64;
+                    let w = tensor2(g.w.clone(), l.in_dim, l.out_dim, &self.plain);
+                    params.register(ParamId::from(id), w);
+                    if output_bias || k + 1 < layers.len() {
+                        let b = TensorData::new(g.b.clone(), [l.out_dim]);
+                        params.register(
+                            ParamId::from(id + 1),
+                            Tensor::<1>::from_data(b, &self.plain),
+                        );
+                    }
                 }
-            }
-            params
-        };
+                params
+            };
         Ok((
             losses,
             params(&cpu.nu_grads, &nu, NU_IDS, false),
