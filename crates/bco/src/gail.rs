@@ -17,7 +17,7 @@
 //! labeled ones); GAIfO, like BCO, from observations only (all of them).
 //!
 //! Plain PPO on the environment's own reward runs in the same loop without a discriminator
-//! ([`train_ppo`], `bco train --algo ppo`), so that it too is measured in normalized reward in
+//! ([`crate::ppo`], `bco train --algo ppo`), so that it too is measured in normalized reward in
 //! an experiment run directory.
 //!
 //! An interrupted run resumes from its last finished iteration: the generator (PPO's
@@ -254,100 +254,6 @@ macro_rules! adversarial_learner {
 }
 adversarial_learner!(Gail, "gail", Input::StateAction, Labels::Required);
 adversarial_learner!(Gaifo, "gaifo", Input::StateNextState, Labels::Optional);
-
-/// PPO on the environment's reward, as an experiment (`bco train --algo ppo`): the generator
-/// loop of GAIL without a discriminator.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PpoRunConfig {
-    /// Stable-Baselines3's PPO defaults.
-    pub ppo: PpoConfig,
-    /// Environment steps in all (whole rollouts: rounded up).
-    pub total_steps: usize,
-    /// Rollouts (of `n_steps * n_envs` steps, each followed by PPO's epochs) between
-    /// evaluations.
-    pub rounds_per_iteration: usize,
-    pub eval_episodes: usize,
-}
-
-impl Default for PpoRunConfig {
-    fn default() -> Self {
-        Self {
-            ppo: PpoConfig::default(),
-            total_steps: 1_000_000,
-            rounds_per_iteration: 10,
-            eval_episodes: 50,
-        }
-    }
-}
-
-impl PpoRunConfig {
-    fn as_generator(&self) -> AdversarialConfig {
-        AdversarialConfig {
-            ppo: self.ppo.clone(),
-            total_steps: self.total_steps,
-            rounds_per_iteration: self.rounds_per_iteration,
-            eval_episodes: self.eval_episodes,
-            ..AdversarialConfig::default()
-        }
-    }
-
-    /// The environment steps a run takes (see [`AdversarialConfig::steps_taken`]).
-    pub fn steps_taken(&self) -> Option<usize> {
-        self.as_generator().steps_taken()
-    }
-
-    /// A line saying that `total_steps` is rounded up, and to what, where it is.
-    pub fn rounding_note(&self) -> Option<String> {
-        self.as_generator().rounding_note("ppo")
-    }
-
-    pub fn validate(&self) -> Result<(), Error> {
-        // The same checks as GAIL's, named for this config.
-        self.as_generator().validate().map_err(|e| match e {
-            Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
-            other => other,
-        })
-    }
-}
-
-impl Learner for PpoRunConfig {
-    fn name(&self) -> &'static str {
-        "ppo"
-    }
-    fn validate(&self) -> Result<(), Error> {
-        PpoRunConfig::validate(self)
-    }
-    fn budget(&self) -> Option<Budget> {
-        Some(Budget::EnvSteps(self.total_steps))
-    }
-    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        match budget {
-            Budget::EnvSteps(n) => self.total_steps = n,
-            other => return Err(wrong_budget(self, other)),
-        }
-        Ok(())
-    }
-    fn eval_episodes(&self) -> usize {
-        self.eval_episodes
-    }
-    fn set_eval_episodes(&mut self, n: usize) {
-        self.eval_episodes = n;
-    }
-    fn labels(&self) -> Labels {
-        Labels::Unused
-    }
-    fn train(
-        &self,
-        _demos: &Demonstrations,
-        evaluator: &Evaluator,
-        seed: u64,
-        state: State,
-        commit: &mut dyn Commit,
-    ) -> Result<State, Error> {
-        train_ppo(self, evaluator, seed, state, commit)
-    }
-}
 
 /// What the discriminator looks at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -643,28 +549,9 @@ pub fn train(
     )
 }
 
-/// Train PPO on the environment's reward (no demonstrations: they define only the
-/// normalized reward's expert level).
-pub fn train_ppo(
-    config: &PpoRunConfig,
-    evaluator: &Evaluator,
-    seed: u64,
-    state: State,
-    observer: &mut dyn Commit,
-) -> Result<State, Error> {
-    train_generator(
-        &config.as_generator(),
-        None,
-        evaluator,
-        seed,
-        state,
-        observer,
-    )
-}
-
 /// The generator loop; with a discriminator (and the demonstrations it learns from) the
 /// rewards are its `softplus(D)`, without one the environment's.
-fn train_generator(
+pub(crate) fn train_generator(
     config: &AdversarialConfig,
     adversary: Option<(Input, &Demonstrations)>,
     evaluator: &Evaluator,

@@ -18,6 +18,7 @@ pub mod experiment;
 pub mod gail;
 pub mod learner;
 pub mod normalize;
+pub mod ppo;
 pub mod run;
 pub mod setup;
 pub mod value_dice;

@@ -1,0 +1,127 @@
+//! PPO on the environment's own reward, as an experiment (`bco train --algo ppo`): GAIL's
+//! generator loop ([`crate::gail`]) without a discriminator, so that it too is measured in
+//! normalized reward in a run directory and resumes as the other learners do. The
+//! demonstrations only set the expert's level of normalized reward.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::algo::{Commit, Demonstrations, State};
+use crate::evaluation::Evaluator;
+use crate::gail::{AdversarialConfig, train_generator};
+use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use bco_rl::ppo::PpoConfig;
+
+/// PPO on the environment's reward, as an experiment (`bco train --algo ppo`): the generator
+/// loop of GAIL without a discriminator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoRunConfig {
+    /// Stable-Baselines3's PPO defaults.
+    pub ppo: PpoConfig,
+    /// Environment steps in all (whole rollouts: rounded up).
+    pub total_steps: usize,
+    /// Rollouts (of `n_steps * n_envs` steps, each followed by PPO's epochs) between
+    /// evaluations.
+    pub rounds_per_iteration: usize,
+    pub eval_episodes: usize,
+}
+
+impl Default for PpoRunConfig {
+    fn default() -> Self {
+        Self {
+            ppo: PpoConfig::default(),
+            total_steps: 1_000_000,
+            rounds_per_iteration: 10,
+            eval_episodes: 50,
+        }
+    }
+}
+
+impl PpoRunConfig {
+    /// The generator loop's config: GAIL's, without a discriminator.
+    fn as_generator(&self) -> AdversarialConfig {
+        AdversarialConfig {
+            ppo: self.ppo.clone(),
+            total_steps: self.total_steps,
+            rounds_per_iteration: self.rounds_per_iteration,
+            eval_episodes: self.eval_episodes,
+            ..AdversarialConfig::default()
+        }
+    }
+
+    /// The environment steps a run takes (see [`AdversarialConfig::steps_taken`]).
+    pub fn steps_taken(&self) -> Option<usize> {
+        self.as_generator().steps_taken()
+    }
+
+    /// A line saying that `total_steps` is rounded up, and to what, where it is.
+    pub fn rounding_note(&self) -> Option<String> {
+        self.as_generator().rounding_note("ppo")
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        // The same checks as GAIL's, named for this config.
+        self.as_generator().validate().map_err(|e| match e {
+            Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
+            other => other,
+        })
+    }
+}
+
+impl Learner for PpoRunConfig {
+    fn name(&self) -> &'static str {
+        "ppo"
+    }
+    fn validate(&self) -> Result<(), Error> {
+        PpoRunConfig::validate(self)
+    }
+    fn budget(&self) -> Option<Budget> {
+        Some(Budget::EnvSteps(self.total_steps))
+    }
+    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
+        match budget {
+            Budget::EnvSteps(n) => self.total_steps = n,
+            other => return Err(wrong_budget(self, other)),
+        }
+        Ok(())
+    }
+    fn eval_episodes(&self) -> usize {
+        self.eval_episodes
+    }
+    fn set_eval_episodes(&mut self, n: usize) {
+        self.eval_episodes = n;
+    }
+    fn labels(&self) -> Labels {
+        Labels::Unused
+    }
+    fn train(
+        &self,
+        _demos: &Demonstrations,
+        evaluator: &Evaluator,
+        seed: u64,
+        state: State,
+        commit: &mut dyn Commit,
+    ) -> Result<State, Error> {
+        train_ppo(self, evaluator, seed, state, commit)
+    }
+}
+
+/// Train PPO on the environment's reward (no demonstrations: they define only the
+/// normalized reward's expert level).
+pub fn train_ppo(
+    config: &PpoRunConfig,
+    evaluator: &Evaluator,
+    seed: u64,
+    state: State,
+    observer: &mut dyn Commit,
+) -> Result<State, Error> {
+    train_generator(
+        &config.as_generator(),
+        None,
+        evaluator,
+        seed,
+        state,
+        observer,
+    )
+}
