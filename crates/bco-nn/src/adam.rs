@@ -219,8 +219,8 @@ mod tests {
     use rand::Rng;
 
     use super::FusedAdam;
+    use crate::BurnMlp;
     use crate::mlp::Dense;
-    use crate::train::BurnMlp;
 
     fn model(seed: u64, device: &Device) -> BurnMlp {
         let mut rng = bco_envs::seeded_rng(seed);

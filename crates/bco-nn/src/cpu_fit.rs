@@ -9,7 +9,7 @@
 //! ReLU's backward pass, `log_softmax` in five passes. The kernel runs the same products
 //! through the same gemm crate that burn-flex calls and fuses the bias and the ReLU, and Adam
 //! steps with [`FusedAdam`](crate::adam::FusedAdam)'s arithmetic. Other devices (`cuda`,
-//! `tch`) keep burn's autodiff ([`crate::train`]).
+//! `tch`) keep burn's autodiff ([`crate::BurnMlp`]).
 //!
 //! The products are the same bits as burn's; the loss gradient is written as
 //! `(softmax - onehot) / B` (cross-entropy) and `2 (out - y) / (dim B)` (MSE) rather than

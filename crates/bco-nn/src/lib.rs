@@ -36,26 +36,36 @@
 //! (its seed may be process-global), so concurrent fits on several threads stay reproducible.
 
 pub mod adam;
+mod burn_mlp;
+mod config;
 pub mod cpu_fit;
 mod device;
 mod error;
-pub mod helpers;
+mod fit;
+mod init;
 mod io;
 pub mod kernel;
 pub mod mlp;
+mod optim;
 mod policy;
+mod pool;
 mod subnormals;
-pub mod train;
 
 #[cfg(test)]
 mod tests;
 
 pub use burn::tensor::Device;
+pub use burn_mlp::{BurnMlp, LayerGrads, ParamRank, read, tensor2};
+pub use config::{
+    EpochProgress, FitReport, MAX_HIDDEN_LAYERS, MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH,
+    MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets, check_hidden,
+};
 pub use device::{available_devices, select_device};
 pub use error::NnError;
-pub use helpers::{ParamRank, adam, adam_bytes, clip_grad_norm, orthogonal, tensor2};
+pub use init::{init_layers, orthogonal};
 pub use io::FORMAT_VERSION;
 pub use mlp::{Activation, Head, LOG_STD_MAX, LOG_STD_MIN, Net, sample_squashed, squash};
+pub use optim::{adam, adam_bytes, clip_grad_norm};
 pub use policy::NetPolicy;
+pub use pool::FitPool;
 pub use subnormals::FlushSubnormals;
-pub use train::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};

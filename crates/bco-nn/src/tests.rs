@@ -5,8 +5,8 @@ use bco_envs::seeded_rng;
 use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
+use super::BurnMlp;
 use super::mlp::{Dense, Head, Net, Standardizer};
-use super::train::BurnMlp;
 use super::{NnError, select_device};
 
 fn random_net(dims: &[usize], seed: u64) -> Net {
@@ -49,8 +49,8 @@ fn both_kinds_of_targets(
     rows: usize,
     in_dims: (usize, usize),
     seed: u64,
-) -> [(usize, super::train::Targets); 2] {
-    use super::train::Targets;
+) -> [(usize, super::Targets); 2] {
+    use super::Targets;
     let mut rng = seeded_rng(seed);
     [
         (
@@ -181,7 +181,7 @@ fn input_gradient_matches_finite_differences() {
     let rows = 6;
     let x = random_inputs(rows, 3, 12);
     let g = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 3]), &device);
-    let g: Vec<f32> = super::train::read(burn.input_gradient(g)).expect("read");
+    let g: Vec<f32> = super::read(burn.input_gradient(g)).expect("read");
     // The raw layers (no standardizer), in f64.
     let f = |v: &[f64]| -> f64 {
         let mut h = v.to_vec();
@@ -217,7 +217,7 @@ fn input_gradient_matches_finite_differences() {
 /// are the same gemm calls; the loss gradient is written out instead of taken by autodiff).
 #[test]
 fn the_cpu_trainer_follows_burns_autodiff() {
-    use super::train::NetConfig;
+    use super::NetConfig;
     let rows = 700;
     let cases = both_kinds_of_targets(rows, (3, 4), 5);
     for (in_dim, targets) in cases {
@@ -319,7 +319,7 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
 /// products are above gemm's threading threshold, with a validation split and early stopping.
 #[test]
 fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
-    use super::train::NetConfig;
+    use super::NetConfig;
     let rows = 900;
     let cases = both_kinds_of_targets(rows, (4, 6), 12);
     for (in_dim, targets) in cases {

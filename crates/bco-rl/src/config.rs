@@ -285,7 +285,7 @@ mod width_tests {
     /// clear error naming the key, before anything is allocated.
     #[test]
     fn an_experts_hidden_widths_are_bounded_as_every_net_is() {
-        let huge = vec![64, bco_nn::train::MAX_HIDDEN_WIDTH + 1];
+        let huge = vec![64, bco_nn::MAX_HIDDEN_WIDTH + 1];
         let errors = [
             SacConfig {
                 hidden: huge.clone(),

@@ -25,7 +25,7 @@ use crate::run::{
 };
 use crate::{Batch, Error, Observer};
 use bco_nn::mlp::argmax;
-use bco_nn::train::{BurnMlp, init_layers, read};
+use bco_nn::{BurnMlp, init_layers, read};
 use bco_nn::{Head, Net, clip_grad_norm, select_device, tensor2};
 
 /// DQN's hyperparameters; the defaults are Stable-Baselines3's.
@@ -104,7 +104,7 @@ impl DqnConfig {
         }
         // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
         // allocation failure.
-        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
             return bad(&why);
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {

@@ -36,10 +36,10 @@ use crate::run::checkpoint_net;
 use crate::workers::{Drawn, RolloutPolicy, WorkersState};
 pub use crate::workers::{Rollout, Workers};
 use bco_nn::mlp::Dense;
-use bco_nn::train::{BurnMlp, read};
 use bco_nn::{
     Activation, Head, Net, ParamRank, clip_grad_norm, orthogonal, select_device, tensor2,
 };
+use bco_nn::{BurnMlp, read};
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -115,7 +115,7 @@ impl PpoConfig {
         }
         // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
         // allocation failure.
-        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
             return bad(&why);
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {

@@ -37,7 +37,7 @@ use crate::run::{
     ExpertRun, ExpertSummary, Learner, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
 use crate::{Batch, Error, Observer};
-use bco_nn::train::{BurnMlp, LayerGrads, init_layers, read};
+use bco_nn::{BurnMlp, LayerGrads, init_layers, read};
 use bco_nn::{
     Head, LOG_STD_MAX, LOG_STD_MIN, Net, sample_squashed, select_device, squash, tensor2,
 };
@@ -101,7 +101,7 @@ impl SacConfig {
         }
         // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
         // allocation failure.
-        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
             return bad(&why);
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
@@ -879,7 +879,7 @@ mod tests {
         mlp_backward, split_critic_record,
     };
     use bco_nn::select_device;
-    use bco_nn::train::{BurnMlp, init_layers};
+    use bco_nn::{BurnMlp, init_layers};
 
     /// The written-out backward pass (the actor's, the critics') gives burn autodiff's
     /// parameter gradients to the bit, on one thread and on two.

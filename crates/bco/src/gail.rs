@@ -40,7 +40,7 @@ use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::learner::{Budget, Labels, Learner, wrong_budget};
 use bco_nn::mlp::Dense;
-use bco_nn::train::{BurnMlp, init_layers, read};
+use bco_nn::{BurnMlp, init_layers, read};
 use bco_nn::{FitReport, Head, Net, select_device};
 use bco_rl::ppo::{Ppo, PpoConfig, Workers};
 
@@ -100,8 +100,8 @@ impl AdversarialConfig {
         if self.demo_batch_size == 0 {
             return bad("demo_batch_size must be at least 1");
         }
-        if let Err(e) = bco_nn::train::check_hidden("disc_hidden", &self.disc_hidden)
-            .and_then(|()| bco_nn::train::check_hidden("ppo.hidden", &self.ppo.hidden))
+        if let Err(e) = bco_nn::check_hidden("disc_hidden", &self.disc_hidden)
+            .and_then(|()| bco_nn::check_hidden("ppo.hidden", &self.ppo.hidden))
         {
             return bad(&e);
         }

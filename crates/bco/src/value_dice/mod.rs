@@ -51,8 +51,8 @@ use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::learner::{Budget, Labels, Learner, wrong_budget};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
+use bco_nn::FitPool;
 use bco_nn::FitReport;
-use bco_nn::train::FitPool;
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
 use checkpoint::{Agent, export_policy, load_learner, save_learner};
@@ -146,7 +146,7 @@ impl ValueDiceConfig {
         }
         // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
         // allocation failure.
-        if let Err(why) = bco_nn::train::check_hidden("hidden", &self.hidden) {
+        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
             return bad(&why);
         }
         for (name, lr) in [

@@ -4,7 +4,7 @@ use super::update::*;
 use super::*;
 use bco_demos::Actions;
 use bco_nn::mlp::Dense;
-use bco_nn::train::read;
+use bco_nn::read;
 use bco_nn::{select_device, tensor2};
 use burn::module::ParamId;
 use burn::optim::GradientsParams;
@@ -13,7 +13,7 @@ use rand_distr::StandardNormal;
 #[test]
 fn hidden_widths_are_bounded_as_every_net_is() {
     let config = ValueDiceConfig {
-        hidden: vec![bco_nn::train::MAX_HIDDEN_WIDTH + 1],
+        hidden: vec![bco_nn::MAX_HIDDEN_WIDTH + 1],
         ..Default::default()
     };
     let e = config.validate().unwrap_err().to_string();

@@ -14,7 +14,7 @@ use crate::Error;
 use bco_nn::mlp::Dense;
 use bco_nn::select_device;
 use bco_nn::tensor2;
-use bco_nn::train::{BurnMlp, FitPool, read};
+use bco_nn::{BurnMlp, FitPool, read};
 use bco_rl::Batch;
 
 /// The release's bounds on the actor's log standard deviation (reached through a tanh).

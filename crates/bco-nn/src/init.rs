@@ -1,85 +1,33 @@
-//! burn helpers the trainers share: Adam (with PyTorch's betas) and its saved state, the
-//! global gradient-norm clip, PyTorch's orthogonal initialization, and a tensor from a `Vec`.
+//! Initial weights: PyTorch's `nn.Linear` default and its orthogonal initialization.
 
-use burn::module::ParamId;
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use bco_envs::EnvRng;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::NnError;
 use crate::mlp::Dense;
-use crate::train::read;
 
-/// A `[rows, cols]` tensor of row-major `v` on `device`.
-pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
-}
-
-/// Adam with PyTorch's betas and this `epsilon`, going on from `saved` (burn's optimizer
-/// record as burnpack bytes) unless it is empty.
-pub fn adam(epsilon: f64, saved: Vec<u8>) -> Result<ModuleOptimizer, NnError> {
-    let optim = crate::adam::FusedAdam::module_optimizer(epsilon as f32);
-    if saved.is_empty() {
-        return Ok(optim);
-    }
-    optim
-        .from_bytes(Bytes::from_bytes_vec(saved))
-        .map_err(|e| NnError::Backend(format!("optimizer state: {e:?}")))
-}
-
-/// An optimizer's state as burnpack bytes, for a checkpoint.
-pub fn adam_bytes(optim: &ModuleOptimizer) -> Result<Vec<u8>, NnError> {
-    optim
-        .into_bytes()
-        .map(|b| b.to_vec())
-        .map_err(|e| NnError::Backend(format!("optimizer state: {e:?}")))
-}
-
-/// The rank of a parameter tensor (weights are matrices, biases and log stds vectors).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ParamRank {
-    One,
-    Two,
-}
-
-/// Scale the gradients of the parameters `ids` so that their global L2 norm is at most
-/// `max_norm` (PyTorch's `clip_grad_norm_`, which SB3 applies; burn's own clipping is per
-/// tensor).
-pub fn clip_grad_norm(
-    grads: &mut GradientsParams,
-    ids: &[(ParamId, ParamRank)],
-    max_norm: f64,
-) -> Result<(), NnError> {
-    let mut sq = 0f64;
-    for &(id, rank) in ids {
-        let s = match rank {
-            ParamRank::Two => grads.get::<2>(id).map(|g| g.square().sum()),
-            ParamRank::One => grads.get::<1>(id).map(|g| g.square().sum()),
-        };
-        if let Some(s) = s {
-            sq += read(s)?[0] as f64;
-        }
-    }
-    // PyTorch: clip_coef = max_norm / (norm + 1e-6), applied when below 1.
-    let coef = max_norm / (sq.sqrt() + 1e-6);
-    if coef < 1.0 {
-        for &(id, rank) in ids {
-            match rank {
-                ParamRank::Two => {
-                    if let Some(g) = grads.remove::<2>(id) {
-                        grads.register(id, g.mul_scalar(coef));
-                    }
-                }
-                ParamRank::One => {
-                    if let Some(g) = grads.remove::<1>(id) {
-                        grads.register(id, g.mul_scalar(coef));
-                    }
-                }
+/// PyTorch's default `nn.Linear` initialization: weights and biases `U(-k, k)`,
+/// `k = 1/sqrt(fan_in)`.
+pub fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
+    dims.windows(2)
+        .map(|d| {
+            let (in_dim, out_dim) = (d[0], d[1]);
+            let k = 1.0 / (in_dim as f32).sqrt();
+            let mut draw = |len: usize| -> Vec<f32> {
+                (0..len)
+                    .map(|_| k * (2.0 * rng.random::<f32>() - 1.0))
+                    .collect()
+            };
+            let w = draw(in_dim * out_dim);
+            let b = draw(out_dim);
+            Dense {
+                in_dim,
+                out_dim,
+                w,
+                b,
             }
-        }
-    }
-    Ok(())
+        })
+        .collect()
 }
 
 /// Orthogonal `[in][out]` weights with `gain` (PyTorch's `orthogonal_` on the `[out, in]`

@@ -1,0 +1,295 @@
+//! [`BurnMlp`], the burn twin of [`Net`](crate::Net)'s layers: training on burn's devices
+//! (autodiff), and the hand-written pieces of a backward pass the off-policy learners take
+//! from it.
+
+use burn::module::{Module, Param, ParamId};
+use burn::nn::Linear;
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor, TensorData, activation};
+
+use crate::NnError;
+use crate::mlp::{Activation, Dense};
+
+/// A `[rows, cols]` tensor of row-major `v` on `device`.
+pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
+}
+
+/// The rank of a parameter tensor (weights are matrices, biases and log stds vectors).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamRank {
+    One,
+    Two,
+}
+
+/// One layer's parameter gradients ([`BurnMlp::param_grads`]).
+pub struct LayerGrads {
+    pub weight: (ParamId, Tensor<2>),
+    pub bias: Option<(ParamId, Tensor<1>)>,
+}
+
+impl LayerGrads {
+    pub fn register_in(self, grads: &mut GradientsParams) {
+        grads.register(self.weight.0, self.weight.1);
+        if let Some((id, g)) = self.bias {
+            grads.register(id, g);
+        }
+    }
+}
+
+/// The burn twin of [`Net`]'s layers, for training.
+#[derive(Module, Debug)]
+pub struct BurnMlp {
+    layers: Vec<Linear>,
+    #[module(skip)]
+    activation: Activation,
+}
+
+impl BurnMlp {
+    pub fn from_dense(layers: &[Dense], device: &Device) -> Self {
+        let layers = layers
+            .iter()
+            .map(|l| Linear {
+                weight: Param::from_data(
+                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
+                    device,
+                ),
+                bias: Some(Param::from_data(
+                    TensorData::new(l.b.clone(), [l.out_dim]),
+                    device,
+                )),
+            })
+            .collect();
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
+    }
+
+    /// As [`BurnMlp::from_dense`], with parameter ids `first_id, first_id + 1, ...` (weight,
+    /// bias, layer by layer) instead of random ones, so that an optimizer state saved with one
+    /// run's modules loads into another's (burn keys optimizer state by parameter id).
+    pub fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
+        fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
+            let t = Tensor::from_data(data, device);
+            let t = if device.is_autodiff() {
+                t.require_grad()
+            } else {
+                t
+            };
+            Param::initialized(ParamId::from(id), t)
+        }
+        let layers = layers
+            .iter()
+            .enumerate()
+            .map(|(k, l)| Linear {
+                weight: param(
+                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
+                    first_id + 2 * k as u64,
+                    device,
+                ),
+                bias: Some(param(
+                    TensorData::new(l.b.clone(), [l.out_dim]),
+                    first_id + 2 * k as u64 + 1,
+                    device,
+                )),
+            })
+            .collect();
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
+    }
+
+    /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
+    /// update); both must have the same shape, and `source` is read without gradients.
+    pub fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
+        // `consume`: a weight nobody else holds is updated in place.
+        fn mix<const D: usize>(
+            t: Param<Tensor<D>>,
+            s: &Param<Tensor<D>>,
+            tau: f32,
+        ) -> Param<Tensor<D>> {
+            let (id, t, _) = t.consume();
+            let v = t.mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
+            Param::initialized(id, v)
+        }
+        let layers = self
+            .layers
+            .into_iter()
+            .zip(&source.layers)
+            .map(|(t, s)| Linear {
+                weight: mix(t.weight, &s.weight, tau),
+                bias: match (t.bias, &s.bias) {
+                    (Some(tb), Some(sb)) => Some(mix(tb, sb, tau)),
+                    _ => None,
+                },
+            })
+            .collect();
+        Self {
+            layers,
+            activation: Activation::Relu,
+        }
+    }
+
+    /// The same layers with another hidden-layer nonlinearity.
+    pub fn with_activation(mut self, activation: Activation) -> Self {
+        self.activation = activation;
+        self
+    }
+
+    /// The parameter ids given by [`BurnMlp::from_dense_with_ids`] from `first_id`.
+    pub fn param_ids(&self, first_id: u64) -> Vec<(ParamId, ParamRank)> {
+        (0..self.layers.len() as u64)
+            .flat_map(|k| {
+                [
+                    (ParamId::from(first_id + 2 * k), ParamRank::Two),
+                    (ParamId::from(first_id + 2 * k + 1), ParamRank::One),
+                ]
+            })
+            .collect()
+    }
+
+    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+        for k in 0..self.layers.len() {
+            x = self.layer_forward(k, x);
+        }
+        x
+    }
+
+    /// Layer `k`, with the hidden-layer nonlinearity after it unless it is the last.
+    fn layer_forward(&self, k: usize, x: Tensor<2>) -> Tensor<2> {
+        let x = self.layers[k].forward(x);
+        if k + 1 == self.layers.len() {
+            return x;
+        }
+        match self.activation {
+            Activation::Relu => activation::relu(x),
+            Activation::Tanh => x.tanh(),
+        }
+    }
+
+    /// [`BurnMlp::forward`] keeping what each layer took in (`inputs[k]` entered layer `k`),
+    /// for a backward pass written out with [`BurnMlp::param_grads`] and
+    /// [`BurnMlp::grad_below`]. Call it on a copy without autodiff ([`Module::valid`]).
+    pub fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
+        let mut inputs = Vec::with_capacity(self.layers.len());
+        for k in 0..self.layers.len() {
+            inputs.push(x.clone());
+            x = self.layer_forward(k, x);
+        }
+        (inputs, x)
+    }
+
+    /// No layers: a stand-in for a module taken out of its place for a moment.
+    pub fn empty() -> Self {
+        Self {
+            layers: Vec::new(),
+            activation: Activation::Relu,
+        }
+    }
+
+    pub fn num_layers(&self) -> usize {
+        self.layers.len()
+    }
+
+    /// Layer `k`'s parameter gradients, given what it took in (`input`) and the gradient at
+    /// its output: `d weight = input^T grad` and `d bias = grad` summed over the rows, each
+    /// with its parameter id. The very operations burn's autodiff runs for a `Linear`
+    /// (`linear_weight_backward`, `linear_bias_backward`), so the same bits.
+    pub fn param_grads(&self, k: usize, input: Tensor<2>, grad: &Tensor<2>) -> LayerGrads {
+        let layer = &self.layers[k];
+        let out = grad.dims()[1];
+        LayerGrads {
+            weight: (layer.weight.id, input.swap_dims(0, 1).matmul(grad.clone())),
+            bias: layer
+                .bias
+                .as_ref()
+                .map(|b| (b.id, grad.clone().sum_dim(0).reshape([out]))),
+        }
+    }
+
+    /// The gradient at the output of layer `k - 1` (`below`, after its ReLU) from the gradient
+    /// at layer `k`'s output: `grad weight^T` (burn's `linear_x_backward`), times the ReLU's
+    /// slope (1 where `below > 0`, else 0). burn's own ReLU backward gives the same values,
+    /// its zeros signed `+0` where this may give `-0`, which no sum or Adam step tells apart;
+    /// a multiply because flex's `mask_fill` and `sign` are scalar loops (6% of a SAC step).
+    /// ReLU networks only.
+    pub fn grad_below(&self, k: usize, below: &Tensor<2>, grad: Tensor<2>) -> Tensor<2> {
+        debug_assert_eq!(self.activation, Activation::Relu);
+        let g = grad.matmul(self.layers[k].weight.val().swap_dims(0, 1));
+        g * below.clone().greater_elem(0.0).float()
+    }
+
+    /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved
+    /// copy carries a zero bias there).
+    pub fn without_output_bias(mut self) -> Self {
+        if let Some(last) = self.layers.last_mut() {
+            last.bias = None;
+        }
+        self
+    }
+
+    /// The layers' weight matrices `[in, out]`, first to last.
+    pub fn weights(&self) -> Vec<Tensor<2>> {
+        self.layers.iter().map(|l| l.weight.val()).collect()
+    }
+
+    /// `d f(x) / dx` row by row for a ReLU network with one output, as a differentiable
+    /// function of the weights: `W_0 diag(m_0) W_1 ... diag(m_{L-2}) w_{L-1}`, with the ReLU
+    /// masks `m` (where a pre-activation is positive) held constant. That is what double
+    /// backpropagation computes (ReLU's second derivative is zero almost everywhere); burn
+    /// 0.22's autodiff has no double backward, so gradient penalties are built from this.
+    /// `x` is treated as a constant.
+    pub fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        debug_assert_eq!(self.activation, Activation::Relu);
+        let last = self.layers.len() - 1;
+        let rows = x.dims()[0];
+        // The masks, from a forward pass that builds no graph.
+        let mut masks = Vec::with_capacity(last);
+        let mut h = x.detach();
+        for layer in &self.layers[..last] {
+            let mut pre = h.matmul(layer.weight.val().detach());
+            if let Some(b) = &layer.bias {
+                pre = pre + b.val().detach().unsqueeze::<2>();
+            }
+            masks.push(pre.clone().greater_elem(0.0).float());
+            h = activation::relu(pre);
+        }
+        // Back from the output: g = d f / d (input of layer k).
+        let mut g = Tensor::<2>::ones([rows, 1], &h.device());
+        for k in (0..=last).rev() {
+            g = g.matmul(self.layers[k].weight.val().transpose());
+            if k > 0 {
+                g = g * masks[k - 1].clone();
+            }
+        }
+        g
+    }
+
+    pub fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+        self.layers
+            .iter()
+            .map(|l| {
+                let [in_dim, out_dim] = l.weight.dims();
+                let w = read(l.weight.val())?;
+                let b = match &l.bias {
+                    Some(b) => read(b.val())?,
+                    None => vec![0.0; out_dim],
+                };
+                Ok(Dense {
+                    in_dim,
+                    out_dim,
+                    w,
+                    b,
+                })
+            })
+            .collect()
+    }
+}
+
+pub fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| NnError::Backend(format!("reading a tensor: {e:?}")))
+}

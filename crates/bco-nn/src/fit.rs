@@ -1,0 +1,563 @@
+//! Fitting a [`Net`] with Adam on minibatches, a held-out validation split, early stopping
+//! with the best weights kept: on the CPU through bco's kernel ([`crate::cpu_fit`]), on other
+//! devices through burn's autodiff ([`BurnMlp`]).
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor, TensorData, activation};
+use rand::seq::SliceRandom;
+
+use crate::burn_mlp::{BurnMlp, read};
+use crate::config::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
+use crate::cpu_fit::{CpuMlp, Loss};
+use crate::init::init_layers;
+use crate::mlp::{Activation, Dense, Head, Net, Standardizer};
+use crate::pool::FitPool;
+use crate::{NnError, select_device};
+use bco_envs::EnvRng;
+
+/// Sum over the samples of the per-sample loss: cross-entropy of the logits against one-hot
+/// rows, or the mean over the outputs of the squared error.
+fn loss_sum(out: Tensor<2>, y: Tensor<2>, discrete: bool) -> Tensor<1> {
+    if discrete {
+        (activation::log_softmax(out, 1) * y).sum().neg()
+    } else {
+        let [_, dim] = y.dims();
+        let d = out - y;
+        (d.clone() * d).sum().div_scalar(dim as f32)
+    }
+}
+
+fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize, NnError> {
+    if in_dim == 0 {
+        return Err(NnError::ZeroInputDim);
+    }
+    if !inputs.len().is_multiple_of(in_dim) {
+        return Err(NnError::InputLength {
+            len: inputs.len(),
+            in_dim,
+        });
+    }
+    let n = inputs.len() / in_dim;
+    if n == 0 {
+        return Err(NnError::EmptyData);
+    }
+    let Some(m) = targets.len() else {
+        if let Targets::Continuous { dim, values, .. } = targets {
+            return Err(NnError::BadTargets(format!(
+                "{} target values are not a whole number of rows of dim {dim}",
+                values.len()
+            )));
+        }
+        unreachable!("only continuous targets can have a ragged length");
+    };
+    if m != n {
+        return Err(NnError::TargetCount {
+            inputs: n,
+            targets: m,
+        });
+    }
+    if let Some(i) = inputs.iter().position(|v| !v.is_finite()) {
+        return Err(NnError::NonFinite {
+            what: "input",
+            sample: i / in_dim,
+            component: i % in_dim,
+            value: inputs[i],
+        });
+    }
+    match targets {
+        Targets::Discrete { n: classes, labels } => {
+            if let Some(s) = labels.iter().position(|&l| l >= *classes) {
+                return Err(NnError::LabelOutOfRange {
+                    sample: s,
+                    label: labels[s],
+                    n: *classes,
+                });
+            }
+        }
+        Targets::Continuous { dim, values, .. } => {
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(NnError::NonFinite {
+                    what: "target",
+                    sample: i / dim,
+                    component: i % dim,
+                    value: values[i],
+                });
+            }
+        }
+    }
+    Ok(n)
+}
+
+/// Gather rows `idx` of `x` (`[rows][dim]`) into a tensor `[idx.len()][dim]`.
+fn gather(x: &[f32], dim: usize, idx: &[usize], device: &Device) -> Tensor<2> {
+    let mut v = Vec::with_capacity(idx.len() * dim);
+    for &i in idx {
+        v.extend_from_slice(&x[i * dim..(i + 1) * dim]);
+    }
+    Tensor::from_data(TensorData::new(v, [idx.len(), dim]), device)
+}
+
+/// Rows per forward pass when computing the validation loss.
+const VAL_CHUNK: usize = 4096;
+
+impl Net {
+    /// Train a network on `inputs` (`[samples][in_dim]`) and `targets`.
+    ///
+    /// Inputs are standardized with the mean and std of the training split (or, on a warm
+    /// start, `init`'s standardizer, unchanged). With a validation split (see
+    /// [`NetConfig::validation_fraction`]) the returned weights are those of the lowest
+    /// validation loss, counting the initial weights as epoch 0; without one, the last.
+    ///
+    /// `init = Some(prev)` warm-starts from `prev`'s weights and standardizer: it must have
+    /// this `in_dim`, `cfg.hidden` and the targets' kind and size (a continuous head takes the
+    /// bounds of `targets`). The optimizer state starts afresh.
+    ///
+    /// Deterministic given `rng`; see the [module documentation](super) for what is drawn.
+    pub fn fit(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+    ) -> Result<(Net, FitReport), NnError> {
+        Self::fit_observed(inputs, in_dim, targets, cfg, init, rng, &mut |_| {})
+    }
+
+    /// [`Net::fit`], telling `on_epoch` about each finished epoch (for progress bars).
+    pub fn fit_observed(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+        on_epoch: &mut dyn FnMut(&EpochProgress),
+    ) -> Result<(Net, FitReport), NnError> {
+        Self::fit_with(inputs, in_dim, targets, cfg, init, rng, on_epoch, false)
+    }
+
+    /// [`Net::fit_observed`]; `burn_on_cpu` trains on the CPU through burn's autodiff instead
+    /// of [`crate::cpu_fit`] (the tests compare the two).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn fit_with(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+        on_epoch: &mut dyn FnMut(&EpochProgress),
+        burn_on_cpu: bool,
+    ) -> Result<(Net, FitReport), NnError> {
+        let _flush = crate::FlushSubnormals::new();
+        cfg.check().map_err(NnError::BadConfig)?;
+        let head = targets.head()?;
+        let n = check_data(inputs, in_dim, targets)?;
+        let out_dim = head.out_dim();
+        if let Some(prev) = init {
+            check_init(prev, in_dim, &cfg.hidden, &head)?;
+        }
+        let device = select_device(&cfg.device)?;
+        let discrete = matches!(head, Head::Discrete { .. });
+
+        // The split.
+        let mut order: Vec<usize> = (0..n).collect();
+        order.shuffle(rng);
+        let n_val = if n < MIN_SAMPLES_FOR_VALIDATION {
+            0
+        } else {
+            ((n as f64 * cfg.validation_fraction).round() as usize).min(n - 1)
+        };
+        let (val_idx, train_idx) = order.split_at(n_val);
+        let mut train_idx = train_idx.to_vec();
+
+        let standardizer = match init {
+            Some(prev) => prev.standardizer.clone(),
+            None => Standardizer::fit(inputs, in_dim, train_idx.iter().copied()),
+        };
+        let mut x = vec![0f32; inputs.len()];
+        for (row, out) in inputs.chunks_exact(in_dim).zip(x.chunks_exact_mut(in_dim)) {
+            standardizer.apply(row, out);
+        }
+        let y = targets.rows();
+
+        let layers = match init {
+            Some(prev) => prev.layers.clone(),
+            None => {
+                let dims: Vec<usize> = std::iter::once(in_dim)
+                    .chain(cfg.hidden.iter().copied())
+                    .chain([out_dim])
+                    .collect();
+                init_layers(&dims, rng)
+            }
+        };
+
+        let mut trainer = if device == Device::flex() && !burn_on_cpu {
+            // The plain-Rust step (crate::cpu_fit): labels go in as one float per sample.
+            let (loss, y) = match targets {
+                Targets::Discrete { labels, .. } => (
+                    Loss::CrossEntropy,
+                    labels.iter().map(|&l| l as f32).collect(),
+                ),
+                Targets::Continuous { .. } => (Loss::Mse, y),
+            };
+            let rows = cfg.batch_size.max(n_val.min(VAL_CHUNK));
+            let pool = FitPool::new(cfg.threads);
+            let par = pool.parallelism();
+            // A second net for validating one epoch's weights while the next epoch trains,
+            // where there is a second thread to do it on.
+            let validator = (n_val > 0 && !matches!(pool, FitPool::Calling))
+                .then(|| CpuMlp::new(&layers, loss, n_val.min(VAL_CHUNK), 1e-8, par));
+            Trainer::Cpu {
+                mlp: CpuMlp::new(&layers, loss, rows, 1e-8, par),
+                y,
+                pool,
+                validator,
+            }
+        } else {
+            let ad = device.clone().autodiff();
+            // The validation set, uploaded once to the plain (no-autodiff) device.
+            let val_chunks: Vec<(Tensor<2>, Tensor<2>)> = val_idx
+                .chunks(VAL_CHUNK)
+                .map(|c| {
+                    (
+                        gather(&x, in_dim, c, &device),
+                        gather(&y, out_dim, c, &device),
+                    )
+                })
+                .collect();
+            Trainer::Burn {
+                model: BurnMlp::from_dense(&layers, &ad),
+                optim: super::adam::FusedAdam::module_optimizer(1e-8),
+                ad,
+                val_chunks,
+                y,
+            }
+        };
+        let val_loss = |trainer: &mut Trainer| -> Result<f64, NnError> {
+            Ok(trainer.val_loss_sum(&x, val_idx, discrete)? / n_val as f64)
+        };
+
+        let validating = n_val > 0;
+        let mut report = FitReport {
+            epochs: 0,
+            best_epoch: 0,
+            best_val_loss: None,
+            final_train_loss: None,
+            stopped_early: false,
+            train_samples: train_idx.len(),
+            val_samples: n_val,
+            val_losses: Vec::new(),
+            train_losses: Vec::new(),
+        };
+        let mut best_layers = layers;
+        if validating {
+            let v = val_loss(&mut trainer)?;
+            report.val_losses.push(v);
+            report.best_val_loss = Some(v);
+        }
+        let patience = cfg.patience.max(1);
+        let mut since_best = 0;
+        // The loss of the last improvement by more than `min_delta`.
+        let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
+        // The next epoch's summed training loss when it was trained while this one's weights
+        // were validated (`Trainer::validate_while_training`).
+        let mut trained_ahead: Option<f64> = None;
+        for epoch in 1..=cfg.max_epochs {
+            let train_sum = match trained_ahead.take() {
+                Some(sum) => sum,
+                None => {
+                    train_idx.shuffle(rng);
+                    trainer.epoch(
+                        &x,
+                        in_dim,
+                        out_dim,
+                        &train_idx,
+                        cfg.batch_size,
+                        cfg.learning_rate,
+                        discrete,
+                    )?
+                }
+            };
+            let train_loss = train_sum / train_idx.len() as f64;
+            report.train_losses.push(train_loss);
+            report.final_train_loss = Some(train_loss);
+            report.epochs = epoch;
+            tracing::trace!(epoch, train_loss, "nn epoch");
+            if !validating {
+                on_epoch(&EpochProgress {
+                    epoch,
+                    max_epochs: cfg.max_epochs,
+                    train_loss,
+                    val_loss: None,
+                });
+                continue;
+            }
+            // With a second thread, this epoch's weights are validated while the next epoch
+            // trains: its shuffle is drawn first, as the sequential loop would draw it next,
+            // and undone below if this epoch ends the fit. The numbers are those of validating
+            // and then training.
+            let rng_before_next =
+                (epoch < cfg.max_epochs && trainer.can_train_ahead()).then(|| {
+                    let before = rng.clone();
+                    train_idx.shuffle(rng);
+                    before
+                });
+            let v = if rng_before_next.is_some() {
+                let (v, next) = trainer.validate_while_training(
+                    &x,
+                    val_idx,
+                    &train_idx,
+                    cfg.batch_size,
+                    cfg.learning_rate,
+                );
+                trained_ahead = Some(next);
+                v / n_val as f64
+            } else {
+                val_loss(&mut trainer)?
+            };
+            on_epoch(&EpochProgress {
+                epoch,
+                max_epochs: cfg.max_epochs,
+                train_loss,
+                val_loss: Some(v),
+            });
+            report.val_losses.push(v);
+            if report.best_val_loss.is_none_or(|b| v < b) {
+                report.best_val_loss = Some(v);
+                report.best_epoch = epoch;
+                best_layers = if rng_before_next.is_some() {
+                    trainer.validated_weights()
+                } else {
+                    trainer.to_dense()?
+                };
+            }
+            if v < anchor - cfg.min_delta {
+                anchor = v;
+                since_best = 0;
+            } else {
+                since_best += 1;
+                if since_best >= patience {
+                    report.stopped_early = epoch < cfg.max_epochs;
+                    // The epoch trained ahead is dropped, its shuffle with it.
+                    if let Some(before) = rng_before_next {
+                        *rng = before;
+                    }
+                    break;
+                }
+            }
+        }
+        if !validating {
+            report.best_epoch = report.epochs;
+            if report.epochs > 0 {
+                best_layers = trainer.to_dense()?;
+            }
+        }
+        tracing::debug!(
+            epochs = report.epochs,
+            best_epoch = report.best_epoch,
+            best_val_loss = report.best_val_loss,
+            "nn fit done"
+        );
+        let net = Net {
+            layers: best_layers,
+            standardizer,
+            head,
+            activation: Activation::Relu,
+        };
+        Ok((net, report))
+    }
+}
+
+/// The training step of [`Net::fit`]: plain Rust on the CPU ([`crate::cpu_fit`]), burn's
+/// autodiff on other devices.
+enum Trainer {
+    Cpu {
+        mlp: CpuMlp,
+        /// Class labels as floats, or the regression targets' rows.
+        y: Vec<f32>,
+        pool: FitPool,
+        /// With more than one thread: the net that validates a copy of `mlp`'s weights while
+        /// `mlp` trains on.
+        validator: Option<CpuMlp>,
+    },
+    Burn {
+        model: BurnMlp,
+        optim: burn::optim::ModuleOptimizer,
+        ad: Device,
+        val_chunks: Vec<(Tensor<2>, Tensor<2>)>,
+        /// The targets as float rows (one-hot for labels).
+        y: Vec<f32>,
+    },
+}
+
+impl Trainer {
+    /// One epoch of Adam over the minibatches of `train_idx` (in that order); the summed
+    /// training loss.
+    #[allow(clippy::too_many_arguments)]
+    fn epoch(
+        &mut self,
+        x: &[f32],
+        in_dim: usize,
+        out_dim: usize,
+        train_idx: &[usize],
+        batch_size: usize,
+        lr: f64,
+        discrete: bool,
+    ) -> Result<f64, NnError> {
+        match self {
+            Trainer::Cpu { mlp, y, pool, .. } => {
+                Ok(pool.run(|| cpu_epoch(mlp, x, y, train_idx, batch_size, lr)))
+            }
+            Trainer::Burn {
+                model,
+                optim,
+                ad,
+                y,
+                ..
+            } => {
+                let mut acc: Option<Tensor<1>> = None;
+                for batch in train_idx.chunks(batch_size) {
+                    let xb = gather(x, in_dim, batch, ad);
+                    let yb = gather(y, out_dim, batch, ad);
+                    let sum = loss_sum(model.forward(xb), yb, discrete);
+                    let loss = sum.clone().div_scalar(batch.len() as f32);
+                    let grads = GradientsParams::from_grads(loss.backward(), &*model);
+                    let taken = std::mem::replace(model, BurnMlp::empty());
+                    *model = optim.step(lr, taken, grads);
+                    let sum = sum.detach();
+                    acc = Some(match acc {
+                        Some(a) => a + sum,
+                        None => sum,
+                    });
+                }
+                Ok(match acc {
+                    Some(a) => read(a)?.first().copied().unwrap_or(f32::NAN) as f64,
+                    None => f64::NAN,
+                })
+            }
+        }
+    }
+
+    /// The summed loss over the validation rows `val_idx`.
+    fn val_loss_sum(
+        &mut self,
+        x: &[f32],
+        val_idx: &[usize],
+        discrete: bool,
+    ) -> Result<f64, NnError> {
+        match self {
+            Trainer::Cpu { mlp, y, pool, .. } => Ok(pool.run(|| mlp.loss_sum(x, y, val_idx))),
+            Trainer::Burn {
+                model, val_chunks, ..
+            } => {
+                let model = model.valid();
+                let mut total = 0f64;
+                for (vx, vy) in val_chunks.iter() {
+                    let s = read(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
+                    total += s.first().copied().unwrap_or(f32::NAN) as f64;
+                }
+                Ok(total)
+            }
+        }
+    }
+
+    /// Whether [`Trainer::validate_while_training`] can run (the CPU trainer on more than one
+    /// thread).
+    fn can_train_ahead(&self) -> bool {
+        matches!(
+            self,
+            Trainer::Cpu {
+                validator: Some(_),
+                ..
+            }
+        )
+    }
+
+    /// The summed loss over `val_idx` of the current weights, and the summed training loss of
+    /// one epoch over `train_idx` trained from them, side by side: the validation on a copy of
+    /// the weights ([`Trainer::validated_weights`] afterwards), on the pool's other thread.
+    /// Only where [`Trainer::can_train_ahead`]; otherwise NaNs.
+    fn validate_while_training(
+        &mut self,
+        x: &[f32],
+        val_idx: &[usize],
+        train_idx: &[usize],
+        batch_size: usize,
+        lr: f64,
+    ) -> (f64, f64) {
+        let Trainer::Cpu {
+            mlp,
+            y,
+            pool,
+            validator: Some(validator),
+        } = self
+        else {
+            return (f64::NAN, f64::NAN);
+        };
+        validator.copy_weights_from(mlp);
+        let y = &*y;
+        let (train, val) = pool.run(|| {
+            rayon::join(
+                || cpu_epoch(mlp, x, y, train_idx, batch_size, lr),
+                || validator.loss_sum(x, y, val_idx),
+            )
+        });
+        (val, train)
+    }
+
+    /// The weights the last [`Trainer::validate_while_training`] validated.
+    fn validated_weights(&self) -> Vec<Dense> {
+        match self {
+            Trainer::Cpu {
+                validator: Some(v), ..
+            } => v.to_dense(),
+            _ => Vec::new(),
+        }
+    }
+
+    fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
+        match self {
+            Trainer::Cpu { mlp, .. } => Ok(mlp.to_dense()),
+            Trainer::Burn { model, .. } => model.to_dense(),
+        }
+    }
+}
+
+/// One epoch of the CPU trainer: Adam on `train_idx`'s minibatches in order; the summed loss.
+fn cpu_epoch(
+    mlp: &mut CpuMlp,
+    x: &[f32],
+    y: &[f32],
+    train_idx: &[usize],
+    batch_size: usize,
+    lr: f64,
+) -> f64 {
+    train_idx
+        .chunks(batch_size)
+        .map(|batch| mlp.step(x, y, batch, lr as f32))
+        .sum()
+}
+
+fn check_init(prev: &Net, in_dim: usize, hidden: &[usize], head: &Head) -> Result<(), NnError> {
+    let mismatch = |s: String| Err(NnError::InitMismatch(s));
+    if prev.in_dim() != in_dim {
+        return mismatch(format!(
+            "it takes {} inputs, the data has {in_dim}",
+            prev.in_dim()
+        ));
+    }
+    if prev.hidden() != hidden {
+        return mismatch(format!(
+            "its hidden layers are {:?}, the config asks for {hidden:?}",
+            prev.hidden()
+        ));
+    }
+    match (&prev.head, head) {
+        (Head::Discrete { n: a }, Head::Discrete { n: b }) if a == b => Ok(()),
+        (Head::Continuous { dim: a, .. }, Head::Continuous { dim: b, .. }) if a == b => Ok(()),
+        (a, b) => mismatch(format!("its head is {a:?}, the targets need {b:?}")),
+    }
+}
