@@ -1,0 +1,386 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018, with automatic entropy tuning), as
+//! Stable-Baselines3 implements it: the experts of the paper's continuous-control experiments.
+//!
+//! Per environment step, after `learning_starts` uniformly random steps, one gradient step:
+//!
+//! 1. draw `a~ ~ pi(.|s)` with its log-probability (the reparameterized, tanh-squashed Gaussian);
+//! 2. entropy coefficient: `alpha = exp(log_alpha)`, then one Adam step on
+//!    `-log_alpha * (log pi(a~|s) + target_entropy)`;
+//! 3. target: `y = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha log pi(a'|s'))`,
+//!    `a' ~ pi(.|s')`, from the target critics;
+//! 4. critics: one Adam step on `0.5 * sum_i mean (Q_i(s, a) - y)^2` (each critic's Adam on
+//!    its own term: the same numbers as SB3's one Adam over both);
+//! 5. actor: one Adam step on `mean(alpha log pi(a~|s) - min_i Q_i(s, a~))` (the updated
+//!    critics, held fixed);
+//! 6. target critics: `Q' <- (1 - tau) Q' + tau Q`.
+//!
+//! The loop around it (acting, the replay buffer, the run's bookkeeping) is
+//! [`crate::off_policy`]'s, which [`Sac`] plugs into.
+//!
+//! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run without autodiff
+//! and their backward passes are written out with the operations burn's autodiff runs, so the
+//! same bits (tested), which lets the twin critics, and each actor layer's weight and input
+//! gradients, run on two threads ([`Sac::set_threads`]).
+
+mod checkpoint;
+#[cfg(test)]
+mod tests;
+mod update;
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::tensor::Device;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use bco_envs::{Action, Env, EnvRng, Space};
+
+use crate::off_policy::{self, OffPolicy};
+use crate::pair::Pair;
+use crate::run::{ExpertRun, ExpertSummary, Learner, StepLosses};
+use crate::{Batch, Error, Observer};
+use bco_nn::{
+    BurnMlp, Head, Net, init_layers, read, sample_squashed, select_device, squash, tensor2,
+};
+
+pub use checkpoint::{SacScalars, SacState};
+pub use update::{Losses, ScalarAdam};
+
+/// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
+/// `learning_starts` for HalfCheetah and Ant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Hidden ReLU layers of the actor and of each critic.
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate for the actor, the critics and the entropy coefficient.
+    pub learning_rate: f64,
+    pub buffer_size: usize,
+    /// Uniformly random actions for this many environment steps before learning starts
+    /// (rl-zoo: 10000 for HalfCheetah and Ant; SB3's own default is 100).
+    pub learning_starts: usize,
+    pub batch_size: usize,
+    /// Polyak coefficient of the target critics.
+    pub tau: f64,
+    pub gamma: f64,
+    /// Gradient steps per environment step (SB3's `train_freq = 1`, `gradient_steps = 1`).
+    pub gradient_steps: usize,
+    /// Learn the entropy coefficient (SB3's `ent_coef = "auto"`); otherwise it stays at
+    /// `ent_coef_init`.
+    pub learn_ent_coef: bool,
+    pub ent_coef_init: f64,
+    /// `None` = `-dim(A)`, SB3's default.
+    pub target_entropy: Option<f64>,
+    /// Gradient steps between target updates.
+    pub target_update_interval: usize,
+    /// The burn device to train on ([`select_device`]).
+    pub device: String,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            learning_rate: 3e-4,
+            buffer_size: 1_000_000,
+            learning_starts: 10_000,
+            batch_size: 256,
+            tau: 0.005,
+            gamma: 0.99,
+            gradient_steps: 1,
+            learn_ent_coef: true,
+            ent_coef_init: 1.0,
+            target_entropy: None,
+            target_update_interval: 1,
+            device: "cpu".into(),
+        }
+    }
+}
+
+impl SacConfig {
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |s: &str| Err(Error::Config(format!("sac: {s}")));
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden must list at least one positive width, e.g. [256, 256]");
+        }
+        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
+        // allocation failure.
+        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
+            return bad(&why);
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.batch_size == 0 || self.buffer_size == 0 {
+            return bad("batch_size and buffer_size must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&self.tau) || !(0.0..=1.0).contains(&self.gamma) {
+            return bad("tau and gamma must lie in [0, 1]");
+        }
+        if !(self.ent_coef_init > 0.0 && self.ent_coef_init.is_finite()) {
+            return bad("ent_coef_init must be positive");
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// Parameter ids of the trained modules (so that saved optimizer states reload; see
+/// [`BurnMlp::from_dense_with_ids`]).
+const ACTOR_IDS: u64 = 1_000;
+const CRITIC_IDS: [u64; 2] = [2_000, 3_000];
+
+/// The twin critics `Q_1, Q_2` of `(s, a)`.
+#[derive(Module, Debug)]
+struct TwinCritic {
+    q1: BurnMlp,
+    q2: BurnMlp,
+}
+
+impl TwinCritic {
+    /// A stand-in while the optimizer holds the critics.
+    fn empty() -> Self {
+        Self {
+            q1: BurnMlp::empty(),
+            q2: BurnMlp::empty(),
+        }
+    }
+}
+
+/// The learner: actor, critics, target critics, their optimizers, the entropy coefficient.
+pub struct Sac {
+    cfg: SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    low: Vec<f32>,
+    high: Vec<f32>,
+    target_entropy: f64,
+    /// The device every forward and backward pass runs on, without autodiff (the backward
+    /// passes are written out); the trained modules live on its autodiff twin, where burn's
+    /// optimizers step them.
+    plain: Device,
+    actor: BurnMlp,
+    critic: TwinCritic,
+    critic_target: TwinCritic,
+    actor_optim: ModuleOptimizer,
+    /// One Adam per critic, so that each steps on its own thread (SB3's one Adam over both
+    /// critics updates each parameter on its own: the same numbers).
+    critic_optim: [ModuleOptimizer; 2],
+    pub log_ent_coef: f64,
+    pub ent_coef_optim: ScalarAdam,
+    /// Gradient steps taken.
+    pub gradient_steps: u64,
+    /// A second thread for the twin critics ([`Sac::set_threads`]); `None`: one thread.
+    pair: Option<Pair>,
+}
+
+impl Sac {
+    /// A fresh learner for observations of `obs_dim` and actions in the box `[low, high]`;
+    /// the weights are drawn from `rng` (PyTorch's default init: actor, then critic 1, 2).
+    pub fn new(
+        cfg: &SacConfig,
+        obs_dim: usize,
+        low: &[f32],
+        high: &[f32],
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
+        cfg.validate()?;
+        let act_dim = low.len();
+        let dims = |input: usize, out: usize| -> Vec<usize> {
+            std::iter::once(input)
+                .chain(cfg.hidden.iter().copied())
+                .chain([out])
+                .collect()
+        };
+        let actor = init_layers(&dims(obs_dim, 2 * act_dim), rng);
+        let q1 = init_layers(&dims(obs_dim + act_dim, 1), rng);
+        let q2 = init_layers(&dims(obs_dim + act_dim, 1), rng);
+        let head = Head::TanhGaussian {
+            dim: act_dim,
+            low: low.to_vec(),
+            high: high.to_vec(),
+        };
+        let critic_net = |layers| Net::plain(layers, Head::value());
+        let state = SacState {
+            actor: Net::plain(actor, head),
+            critics: [critic_net(q1.clone()), critic_net(q2.clone())],
+            critic_targets: [critic_net(q1), critic_net(q2)],
+            actor_optim: Vec::new(),
+            critic_optim: [Vec::new(), Vec::new()],
+            scalars: SacScalars {
+                log_ent_coef: cfg.ent_coef_init.ln(),
+                ent_coef_optim: ScalarAdam::default(),
+                gradient_steps: 0,
+            },
+        };
+        Self::from_state(cfg, state)
+    }
+
+    /// A learner that goes on from `state` (empty optimizer bytes = fresh optimizers).
+    pub fn from_state(cfg: &SacConfig, state: SacState) -> Result<Self, Error> {
+        cfg.validate()?;
+        let Head::TanhGaussian {
+            dim: act_dim,
+            low,
+            high,
+        } = state.actor.head().clone()
+        else {
+            return Err(Error::Config(
+                "sac: the saved actor has no tanh-Gaussian head".into(),
+            ));
+        };
+        let obs_dim = state.actor.in_dim();
+        let plain = select_device(&cfg.device)?;
+        let ad = plain.clone().autodiff();
+        let twin = |nets: &[Net; 2], device: &Device| TwinCritic {
+            q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
+            q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
+        };
+        let [saved_1, saved_2] = state.critic_optim;
+        Ok(Self {
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
+            actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
+            critic: twin(&state.critics, &ad),
+            critic_target: twin(&state.critic_targets, &plain),
+            actor_optim: bco_nn::adam(1e-8, state.actor_optim)?,
+            critic_optim: [bco_nn::adam(1e-8, saved_1)?, bco_nn::adam(1e-8, saved_2)?],
+            log_ent_coef: state.scalars.log_ent_coef,
+            ent_coef_optim: state.scalars.ent_coef_optim,
+            gradient_steps: state.scalars.gradient_steps,
+            pair: None,
+            low,
+            high,
+            plain,
+        })
+    }
+
+    /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
+    pub fn policy(&self) -> Result<Net, Error> {
+        let head = Head::TanhGaussian {
+            dim: self.act_dim,
+            low: self.low.clone(),
+            high: self.high.clone(),
+        };
+        Ok(Net::plain(self.actor.to_dense()?, head))
+    }
+
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// The actor's raw outputs (means, log stds) at one observation.
+    pub fn actor_outputs(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
+        let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
+        Ok(read(self.actor.valid().forward(x))?)
+    }
+
+    /// Work on the twin critics on two threads (and the actor's beside them) when `threads` is
+    /// at least 2 (`None`: every core). The numbers are the same bits either way: each thread
+    /// computes what the single thread would, in the same order.
+    pub fn set_threads(&mut self, threads: Option<usize>) {
+        let threads =
+            threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        self.pair = if threads >= 2 { Pair::new() } else { None };
+    }
+}
+
+impl Learner for Sac {
+    fn policy(&self) -> Result<Net, Error> {
+        Sac::policy(self)
+    }
+    fn gradient_steps(&self) -> u64 {
+        self.gradient_steps
+    }
+    fn save_to(
+        &self,
+        dir: &std::path::Path,
+        meta: &serde_json::Value,
+    ) -> Result<serde_json::Value, Error> {
+        Sac::save_to(self, dir, meta)
+    }
+}
+
+impl OffPolicy for Sac {
+    /// Uniformly at random before `learning_starts`, then a draw from the actor; the replay
+    /// buffer keeps the action scaled to `[-1, 1]`.
+    fn act(
+        &self,
+        obs: &[f32],
+        env_steps: u64,
+        _total_steps: u64,
+        rng: &mut EnvRng,
+    ) -> Result<(Action, Vec<f32>), Error> {
+        let scaled: Vec<f32> = if (env_steps as usize) < self.cfg.learning_starts {
+            (0..self.act_dim)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect()
+        } else {
+            sample_squashed(&self.actor_outputs(obs)?, rng)
+        };
+        let action = Action::Continuous(squash(scaled.iter().copied(), &self.low, &self.high));
+        Ok((action, scaled))
+    }
+
+    /// `gradient_steps` gradient steps per environment step once past `learning_starts`.
+    fn gradient_steps_due(&self, env_steps: u64) -> usize {
+        if env_steps as usize > self.cfg.learning_starts {
+            self.cfg.gradient_steps
+        } else {
+            0
+        }
+    }
+
+    fn batch_size(&self) -> usize {
+        self.cfg.batch_size
+    }
+
+    fn train_on(&mut self, batch: &Batch, rng: &mut EnvRng) -> Result<StepLosses, Error> {
+        let l = self.update(batch, rng)?;
+        Ok(StepLosses {
+            critic: l.critic,
+            actor: Some(l.actor),
+            ent_coef: Some(l.ent_coef),
+            ent_coef_loss: Some(l.ent_coef_loss),
+        })
+    }
+}
+
+/// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment steps,
+/// going on from the run's last checkpoint if it has one. Returns the final deterministic
+/// evaluation.
+pub fn train(
+    run: &ExpertRun,
+    cfg: &SacConfig,
+    observer: &mut dyn Observer,
+) -> Result<ExpertSummary, Error> {
+    let env = bco_envs::make(&run.config.env)?;
+    let (low, high) = match env.action_space() {
+        Space::Box { low, high, .. } => (low.clone(), high.clone()),
+        other => {
+            return Err(Error::Config(format!(
+                "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
+                run.config.env
+            )));
+        }
+    };
+    let obs_dim = env.observation_space().flat_dim();
+    let threads = run.threads;
+    let on_threads = move |mut sac: Sac| {
+        sac.set_threads(threads);
+        sac
+    };
+    off_policy::train(
+        run,
+        env,
+        low.len(),
+        cfg.buffer_size,
+        |dir, scalars| Sac::load_from(cfg, run, dir, scalars, obs_dim).map(on_threads),
+        |rng| Sac::new(cfg, obs_dim, &low, &high, rng).map(on_threads),
+        observer,
+    )
+}

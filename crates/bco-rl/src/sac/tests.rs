@@ -1,0 +1,203 @@
+//! SAC's written-out passes against burn's autodiff, and the critics' split Adam records.
+
+use burn::module::{Module, ParamId};
+use burn::optim::GradientsParams;
+use burn::tensor::{Tensor, TensorData};
+use rand::Rng;
+
+use super::checkpoint::split_critic_record;
+use super::update::{Draws, HALF_LOG_2PI, gradients, mlp_backward};
+use super::{CRITIC_IDS, TwinCritic};
+use crate::pair::Pair;
+use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
+
+/// The written-out backward pass (the actor's, the critics') gives burn autodiff's
+/// parameter gradients to the bit, on one thread and on two.
+#[test]
+fn mlp_backward_gives_autodiffs_bits() {
+    let (dims, rows) = ([17, 64, 48, 12], 40);
+    let mut rng = bco_envs::seeded_rng(21);
+    let layers = init_layers(&dims, &mut rng);
+    let mut uniform =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let (x, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
+    let ad = select_device("cpu").expect("cpu").autodiff();
+    let model = BurnMlp::from_dense_with_ids(&layers, &ad, 100);
+    let x = Tensor::<2>::from_data(TensorData::new(x, [rows, dims[0]]), &ad);
+    // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
+    let c = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &ad);
+    let loss = (model.forward(x.clone()) * c.clone()).sum();
+    let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
+
+    let plain = model.valid();
+    let (inputs, _) = plain.forward_keeping_inputs(x.inner());
+    let bits = |grads: &mut GradientsParams| -> Vec<Vec<u32>> {
+        let to_bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect();
+        (0..plain.num_layers() as u64)
+            .flat_map(|k| {
+                let w = grads
+                    .remove::<2>(ParamId::from(100 + 2 * k))
+                    .expect("weight");
+                let b = grads.remove::<1>(ParamId::from(101 + 2 * k)).expect("bias");
+                [w.flatten::<1>(0, 1), b]
+                    .map(|t| to_bits(t.into_data().try_into_vec().expect("f32")))
+            })
+            .collect()
+    };
+    let want = bits(&mut autodiff);
+    let pair = Pair::new().expect("a thread");
+    for par in [None, Some(&pair)] {
+        let mut grads = gradients(mlp_backward(par, &plain, &inputs, c.clone().inner()));
+        assert_eq!(
+            bits(&mut grads),
+            want,
+            "threads: {}",
+            1 + par.is_some() as usize
+        );
+    }
+}
+
+/// A checkpoint from before each critic had its own Adam (one record for both) resumes
+/// each critic's moments: the next step is the one the split optimizers take.
+#[test]
+fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
+    let ad = select_device("cpu").expect("cpu").autodiff();
+    let mut rng = bco_envs::seeded_rng(5);
+    let layers = [
+        init_layers(&[5, 8, 1], &mut rng),
+        init_layers(&[5, 8, 1], &mut rng),
+    ];
+    let twin = || TwinCritic {
+        q1: BurnMlp::from_dense_with_ids(&layers[0], &ad, CRITIC_IDS[0]),
+        q2: BurnMlp::from_dense_with_ids(&layers[1], &ad, CRITIC_IDS[1]),
+    };
+    let xs: Vec<Tensor<2>> = (0..2)
+        .map(|_| {
+            let v = (0..15).map(|_| rng.random_range(-1.0..1.0)).collect();
+            Tensor::from_data(TensorData::new(v, [3, 5]), &ad)
+        })
+        .collect();
+    let grads = |net: &BurnMlp, x: &Tensor<2>| {
+        GradientsParams::from_grads(net.forward(x.clone()).sum().backward(), net)
+    };
+    let lr = 1e-2;
+    let bits = |net: &BurnMlp| -> Vec<u32> {
+        net.weights()
+            .into_iter()
+            .flat_map(|w| w.into_data().try_into_vec::<f32>().expect("f32"))
+            .map(f32::to_bits)
+            .collect()
+    };
+
+    // The old way: one Adam over both critics, saved; then each critic's Adam from it.
+    let c = twin();
+    let both = (c.q1.forward(xs[0].clone()).sum() + c.q2.forward(xs[0].clone()).sum()).backward();
+    let mut combined = bco_nn::adam(1e-8, Vec::new()).expect("adam");
+    let c = combined.step(lr, c.clone(), GradientsParams::from_grads(both, &c));
+    let saved = bco_nn::adam_bytes(&combined).expect("bytes");
+    let [saved_1, saved_2] = split_critic_record(&saved, [&c.q1, &c.q2]).expect("split");
+    let mut o1 = bco_nn::adam(1e-8, saved_1).expect("critic 1's adam");
+    let mut o2 = bco_nn::adam(1e-8, saved_2).expect("critic 2's adam");
+    let old = [
+        o1.step(lr, c.q1.clone(), grads(&c.q1, &xs[1])),
+        o2.step(lr, c.q2.clone(), grads(&c.q2, &xs[1])),
+    ];
+
+    // The new way: an Adam per critic from the start.
+    let fresh = twin();
+    let mut p = [0, 1].map(|_| bco_nn::adam(1e-8, Vec::new()).expect("adam"));
+    let mut q = [fresh.q1, fresh.q2];
+    for x in &xs {
+        for k in 0..2 {
+            let g = grads(&q[k], x);
+            q[k] = p[k].step(lr, q[k].clone(), g);
+        }
+    }
+    for k in 0..2 {
+        assert_eq!(bits(&old[k]), bits(&q[k]), "critic {}", k + 1);
+    }
+    // Each loaded Adam kept only its own critic's moments: stepping the other critic with
+    // it is a first Adam step.
+    let first = |net: &BurnMlp| {
+        let g = grads(net, &xs[0]);
+        bits(
+            &bco_nn::adam(1e-8, Vec::new())
+                .expect("adam")
+                .step(lr, net.clone(), g),
+        )
+    };
+    for (o, other) in [(&o1, &c.q2), (&o2, &c.q1)] {
+        let mut reloaded = bco_nn::adam(1e-8, bco_nn::adam_bytes(o).expect("bytes")).expect("adam");
+        let g = grads(other, &xs[0]);
+        assert_eq!(bits(&reloaded.step(lr, other.clone(), g)), first(other));
+    }
+}
+
+/// [`Draws`] and its backward pass give what burn's operations and autodiff give for the
+/// same squashed Gaussian (SB3's formula), the log std's clamp included.
+#[test]
+fn draws_and_their_gradients_agree_with_burns_autodiff() {
+    let (rows, a) = (40, 6);
+    let mut rng = bco_envs::seeded_rng(8);
+    let mut out: Vec<f32> = Vec::new();
+    let mut eps: Vec<f32> = Vec::new();
+    for r in 0..rows {
+        out.extend((0..a).map(|_| rng.random_range(-1.0f32..1.0)));
+        // Some log stds beyond the clamp on either side (small noise where the std is
+        // large, so that tanh does not saturate).
+        let row: Vec<f32> = (0..a)
+            .map(|j| match (r + j) % 7 {
+                0 => -25.0,
+                1 => 2.5,
+                _ => rng.random_range(-3.0f32..1.0),
+            })
+            .collect();
+        for &l in &row {
+            let e: f32 = rng.random_range(-1.5f32..1.5);
+            eps.push(if l > 1.0 { e * 0.1 } else { e });
+        }
+        out.extend(row);
+    }
+    let d_actions: Vec<f32> = (0..rows * a).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let d_log_prob: Vec<f32> = (0..rows).map(|_| rng.random_range(-1.0..1.0)).collect();
+
+    let draws = Draws::new(&out, &eps, a);
+    let d_out = draws.backward(&out, &eps, &d_actions, &d_log_prob);
+
+    // The same with burn's operations (SB3's formula) and autodiff.
+    let ad = select_device("cpu").expect("cpu").autodiff();
+    let t = |v: &[f32], cols: usize| {
+        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [v.len() / cols, cols]), &ad)
+    };
+    let out_leaf = t(&out, 2 * a).require_grad();
+    let e = t(&eps, a);
+    let mean = out_leaf.clone().narrow(1, 0, a);
+    let log_std = out_leaf
+        .clone()
+        .narrow(1, a, a)
+        .clamp(LOG_STD_MIN, LOG_STD_MAX);
+    let actions = (mean + log_std.clone().exp() * e.clone()).tanh();
+    let log_prob = (e.square().mul_scalar(-0.5)
+        - log_std
+        - HALF_LOG_2PI
+        - (actions.clone().square().neg().add_scalar(1.0 + 1e-6)).log())
+    .sum_dim(1);
+    let loss =
+        (actions.clone() * t(&d_actions, a)).sum() + (log_prob.clone() * t(&d_log_prob, 1)).sum();
+    let want_d_out = out_leaf.grad(&loss.backward()).expect("a gradient");
+    let read = |x: Tensor<2>| -> Vec<f32> { x.into_data().try_into_vec().expect("f32") };
+    let close = |got: &[f32], want: &[f32], what: &str| {
+        assert_eq!(got.len(), want.len());
+        for (k, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() <= 1e-5 * w.abs().max(1.0),
+                "{what}[{k}]: {g} against burn's {w}"
+            );
+        }
+    };
+    close(&draws.actions, &read(actions.inner()), "actions");
+    close(&draws.log_prob, &read(log_prob.inner()), "log_prob");
+    close(&d_out, &read(want_d_out), "d_out");
+    // The clamp passes nothing outside its bounds (row 0: column 0's log std is -25).
+    assert_eq!(d_out[a], 0.0);
+}
