@@ -1,0 +1,207 @@
+//! The checkpoint folder: written whole and swapped in, read back to resume; and the
+//! helpers the learners read their own files of it with.
+
+use std::path::Path;
+
+use bco_demos::checksum::{self, Manifest};
+use bco_envs::EnvRng;
+use serde::{Deserialize, Serialize};
+
+use super::{ExpertRun, LoopState};
+use crate::{Error, Observer, ReplayBuffer};
+use bco_nn::Net;
+use bco_run::{Stage, run_error, stage_rng};
+
+/// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
+pub fn checkpoint_net(dir: &Path, name: &str, in_dim: usize, env: &str) -> Result<Net, Error> {
+    let path = dir.join(name);
+    let net = Net::load(&path)?.0;
+    if net.in_dim() != in_dim {
+        return Err(run_error(
+            &path,
+            format!(
+                "takes {} inputs, but {env} has {in_dim}; delete the checkpoint to start afresh",
+                net.in_dim()
+            ),
+        ));
+    }
+    Ok(net)
+}
+
+/// A learner's scalars (what its `save_to` returned) from checkpoint folder `dir`.
+pub fn checkpoint_scalars<T: serde::de::DeserializeOwned>(
+    dir: &Path,
+    scalars: serde_json::Value,
+    algo: &str,
+) -> Result<T, Error> {
+    serde_json::from_value(scalars)
+        .map_err(|e| run_error(dir, format!("corrupt {algo} state: {e}")))
+}
+
+/// The file `dir/name` of a checkpoint folder, whole (an optimizer record).
+pub fn checkpoint_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, Error> {
+    let path = dir.join(name);
+    std::fs::read(&path).map_err(|e| run_error(&path, e))
+}
+
+/// The checkpoint's file names.
+const STATE: &str = "state.json";
+const REPLAY: &str = "replay.safetensors";
+
+/// `checkpoint/state.json`: the loop's state and the learner's own (scalars, file names),
+/// sealed with its own SHA-256 (`bco_demos::checksum::seal_json`).
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    state: LoopState,
+    learner: serde_json::Value,
+    /// The SHA-256 of every other file of the checkpoint folder (nets, optimizer records, the
+    /// replay buffer), checked before a resume reads any of them. Older runs have none.
+    #[serde(default, skip_serializing_if = "Manifest::is_empty")]
+    files: Manifest,
+    /// `progress.csv` as of the checkpoint: its lines (header and rows) and their SHA-256.
+    /// A resume keeps exactly these lines (older runs: the rows up to the checkpoint's step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    progress_sha256: Option<(usize, String)>,
+}
+
+impl ExpertRun {
+    /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it
+    /// is given), the replay buffer (an off-policy learner's) and the loop state into
+    /// `checkpoint.tmp/`, then swapped in for `checkpoint/`; and the latest actor as
+    /// `policy.safetensors`.
+    pub fn save_checkpoint(
+        &self,
+        write_learner: impl FnOnce(&Path, &serde_json::Value) -> Result<serde_json::Value, Error>,
+        policy: &Net,
+        buffer: Option<&ReplayBuffer>,
+        state: &LoopState,
+    ) -> Result<(), Error> {
+        let dir = self.checkpoint_dir();
+        let tmp = self.path.join("checkpoint.tmp");
+        let old = self.path.join("checkpoint.old");
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
+        let meta = self.metadata(state.env_steps);
+        let learner = write_learner(&tmp, &meta)?;
+        if let Some(buffer) = buffer {
+            buffer.save(&tmp.join(REPLAY))?;
+        }
+        let progress = match std::fs::read(self.progress_path()) {
+            Ok(bytes) => {
+                let lines = bytes.iter().filter(|&&b| b == b'\n').count();
+                checksum::lines_digest(&bytes, lines).map(|(_, digest)| (lines, digest))
+            }
+            Err(_) => None,
+        };
+        let json = serde_json::to_string_pretty(&Saved {
+            state: state.clone(),
+            learner,
+            files: checksum::manifest(&tmp, checksum::files_under(&tmp, ""))?,
+            progress_sha256: progress,
+        })
+        .map_err(|e| run_error(&tmp, e))?;
+        let json = checksum::seal_json(&json);
+        bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
+        // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
+        let _ = std::fs::remove_dir_all(&old);
+        if dir.exists() {
+            std::fs::rename(&dir, &old).map_err(|e| run_error(&dir, e))?;
+            bco_demos::failpoint::hit("expert checkpoint: old moved to checkpoint.old");
+        }
+        std::fs::rename(&tmp, &dir).map_err(|e| run_error(&dir, e))?;
+        bco_demos::failpoint::hit("expert checkpoint: new in place");
+        let _ = std::fs::remove_dir_all(&old);
+        bco_demos::failpoint::hit("expert checkpoint: checkpoint.old removed");
+        policy.save(&self.policy_path(), &meta)?;
+        Ok(())
+    }
+
+    /// Where training goes on from: the last checkpoint's learner, replay buffer and loop
+    /// state, or (no checkpoint yet) a fresh learner and loop state. `replay`: the replay
+    /// buffer's observation and action widths (`None`: the learner has none, and a checkpoint's
+    /// `replay.safetensors` is ignored); `load` rebuilds the learner from a checkpoint folder
+    /// and the JSON it returned when saving; `fresh` draws a new one's weights from the
+    /// generator of the seed's policy stage.
+    pub fn resume_or_start<L>(
+        &self,
+        replay: Option<(usize, usize)>,
+        load: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
+        fresh: impl FnOnce(&mut EnvRng) -> Result<L, Error>,
+        observer: &mut dyn Observer,
+    ) -> Result<(L, Option<ReplayBuffer>, LoopState), Error> {
+        if let Some(resumed) = self.load_checkpoint(replay, load)? {
+            observer.status(&format!("resuming at step {}", resumed.2.env_steps));
+            return Ok(resumed);
+        }
+        // No checkpoint: rows a killed start appended before its first one are redone.
+        let progress = self.progress_path();
+        if progress.exists() {
+            std::fs::remove_file(&progress).map_err(|e| run_error(&progress, e))?;
+        }
+        let mut init_rng = stage_rng(self.config.seed, Stage::PolicyFit, 0);
+        let learner = fresh(&mut init_rng)?;
+        let state = LoopState::new(self.config.seed, self.config.checkpoint_freq);
+        Ok((learner, None, state))
+    }
+
+    /// The last checkpoint, if any: `read_learner` rebuilds the learner from the folder and
+    /// the JSON it returned when saving; the replay buffer is read when `replay` gives its
+    /// widths. Cuts `progress.csv` back to the checkpoint's step.
+    fn load_checkpoint<L>(
+        &self,
+        replay: Option<(usize, usize)>,
+        read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
+    ) -> Result<Option<(L, Option<ReplayBuffer>, LoopState)>, Error> {
+        let mut dir = self.checkpoint_dir();
+        let _ = std::fs::remove_dir_all(self.path.join("checkpoint.tmp"));
+        if dir.join(STATE).exists() {
+            // Interrupted after the swap, before the old one was removed.
+            let _ = std::fs::remove_dir_all(self.path.join("checkpoint.old"));
+        } else {
+            // Interrupted between the two renames of a swap.
+            dir = self.path.join("checkpoint.old");
+            if !dir.join(STATE).exists() {
+                return Ok(None);
+            }
+        }
+        let state_path = dir.join(STATE);
+        let corrupt = |why: String| {
+            run_error(
+                &state_path,
+                format!(
+                    "corrupt checkpoint state: {why}; delete the run directory (or choose another --out) to start afresh"
+                ),
+            )
+        };
+        let text = std::fs::read_to_string(&state_path).map_err(|e| corrupt(e.to_string()))?;
+        let text = checksum::unseal_json(&text).map_err(corrupt)?;
+        let saved: Saved = serde_json::from_str(&text).map_err(|e| corrupt(e.to_string()))?;
+        checksum::verify(&dir, &saved.files, &state_path)?;
+        // The best actor is not a resume's input, but a damaged one would stay: say so now.
+        let best = self.best_policy_path();
+        if best.exists() {
+            Net::load(&best).map_err(|e| {
+                run_error(
+                    &best,
+                    format!(
+                        "is damaged ({e}); restore it from a backup, or delete it to go on without it (the run writes a new one at its next best evaluation)"
+                    ),
+                )
+            })?;
+        }
+        let learner = read_learner(&dir, saved.learner)?;
+        let buffer = replay
+            .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
+            .transpose()?;
+        match &saved.progress_sha256 {
+            Some((lines, digest)) => self.keep_progress_lines(*lines, digest, &state_path)?,
+            None => self.truncate_progress(saved.state.env_steps)?,
+        }
+        Ok(Some((learner, buffer, saved.state)))
+    }
+
+    /// A network file of a checkpoint folder, checked to take `in_dim` inputs.
+    pub fn checkpoint_net(&self, dir: &Path, name: &str, in_dim: usize) -> Result<Net, Error> {
+        checkpoint_net(dir, name, in_dim, &self.config.env)
+    }
+}
