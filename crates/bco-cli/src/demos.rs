@@ -3,10 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use bco::collect::Collect;
+use bco_demos::Dataset;
 use bco_demos::rollout::ReturnStats;
-use bco_demos::{Dataset, DatasetInfo, RolloutConfig, collect_episodes};
 
-use crate::policies::{self, NoiseArgs};
+use crate::policies::NoiseArgs;
 use crate::progress;
 
 #[derive(clap::Subcommand, Debug)]
@@ -86,57 +87,32 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     refuse_overwrite(&args.out, args.force)?;
-    let spec = bco_envs::spec(&args.env)?;
-    let probe = spec.make()?;
-    let (obs_space, action_space) = (
-        probe.observation_space().clone(),
-        probe.action_space().clone(),
-    );
-    let (policy, described) = policies::build(&args.expert, spec.id, &action_space, &args.noise)?;
-    let bar = progress::episodes(args.episodes, "collect");
-    let config = RolloutConfig {
-        threads,
-        ..RolloutConfig::new(args.episodes, args.seed)
+    let collect = Collect {
+        env: args.env,
+        expert: args.expert,
+        epsilon: args.noise.epsilon,
+        noise_variance: args.noise.noise_variance,
+        episodes: args.episodes,
+        seed: args.seed,
+        dataset_id: args.dataset_id,
     };
-    let episodes = collect_episodes(|| spec.make(), &policy, &config, &|_| bar.inc(1))?;
+    collect_into(&collect, &args.out, threads)
+}
+
+/// Record `collect`'s episodes as a Minari dataset in `out`, with a progress bar and a line
+/// saying what was written (`bco demos collect`, a sweep's inputs).
+pub fn collect_into(collect: &Collect, out: &Path, threads: Option<usize>) -> Result<()> {
+    let bar = progress::episodes(collect.episodes, "collect");
+    let dataset = collect.run(threads, &|_| bar.inc(1))?;
     bar.finish_and_clear();
-    // `py:my_robot:MyRobot-v0` is named as `MyRobot-v0` (a Minari namespace has no `:`).
-    let gym_name = bco_envs::gymnasium_name(spec.id);
-    let env_name = gym_name
-        .split('-')
-        .next()
-        .unwrap_or(gym_name)
-        .to_lowercase();
-    let dataset = Dataset {
-        env_id: spec.id.to_string(),
-        observation_space: obs_space,
-        action_space,
-        episodes,
-        info: DatasetInfo {
-            dataset_id: args.dataset_id.clone().unwrap_or_else(|| {
-                // A policy file's path is no Minari name.
-                let name = match args.expert.as_str() {
-                    n @ ("random" | "scripted") => n,
-                    _ => "expert",
-                };
-                format!("{env_name}/{name}-v0")
-            }),
-            algorithm_name: Some(described),
-            author: None,
-            description: Some(format!(
-                "{} episodes of {} on {}, seed {}, collected by bco",
-                args.episodes, args.expert, spec.id, args.seed
-            )),
-        },
-    };
-    bco_demos::minari::save(&dataset, &args.out)?;
+    bco_demos::minari::save(&dataset, out)?;
     let stats = ReturnStats::from_episodes(&dataset.episodes);
     println!(
         "wrote {} episodes ({} steps) of {} to {}: return {:.2} ± {:.2}",
         stats.episodes,
         stats.steps,
-        spec.id,
-        args.out.display(),
+        dataset.env_id,
+        out.display(),
         stats.mean,
         stats.std
     );

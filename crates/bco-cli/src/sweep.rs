@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use bco_sweep::status::{Local, State};
 use bco_sweep::{Plan, PlannedInput, local, slurm};
-use clap::Parser;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum Command {
@@ -125,14 +124,12 @@ fn load(file: &std::path::Path) -> Result<Plan> {
 
 /// An input made as `bco demos collect` makes it, in this process.
 fn make_input(input: &PlannedInput, threads: Option<usize>) -> Result<(), String> {
-    let mut argv = vec!["bco".to_string(), "demos".into(), "collect".into()];
-    argv.extend(input.collect.args(&input.out));
-    eprintln!("input {}: bco {}", input.name, argv[1..].join(" "));
-    let cli = crate::Cli::try_parse_from(&argv).map_err(|e| e.to_string())?;
-    match cli.command {
-        crate::Command::Demos(c) => crate::demos::run(c, threads).map_err(|e| format!("{e:#}")),
-        _ => Err("not a demos command".into()),
-    }
+    eprintln!(
+        "input {}: {}",
+        input.name,
+        input.collect.command_line(&input.out)
+    );
+    crate::demos::collect_into(&input.collect, &input.out, threads).map_err(|e| format!("{e:#}"))
 }
 
 fn plan(args: PlanArgs) -> Result<()> {
@@ -145,14 +142,14 @@ fn plan(args: PlanArgs) -> Result<()> {
     );
     for input in &plan.inputs {
         println!(
-            "input {} ({}): bco demos collect {}",
+            "input {} ({}): {}",
             input.name,
             if local::input_exists(input) {
                 "there"
             } else {
                 "to make"
             },
-            input.collect.args(&input.out).join(" ")
+            input.collect.command_line(&input.out)
         );
     }
     let width = plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(0);

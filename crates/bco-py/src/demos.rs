@@ -302,3 +302,63 @@ impl DatasetCore {
         Ok(out)
     }
 }
+
+/// What `bco demos collect` records ([`bco::collect::Collect`]): `episodes` episodes of the
+/// policy `expert` (`random`, `scripted` or a policy file, an epsilon-expert with `epsilon` or
+/// `noise_variance`) on `env`, on `threads` threads, with the GIL released; Ctrl-C stops it
+/// after the episodes in flight with `KeyboardInterrupt`.
+#[pyfunction]
+#[pyo3(signature = (env, expert, episodes, seed, epsilon = None, noise_variance = None, dataset_id = None, threads = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn collect(
+    py: Python<'_>,
+    env: String,
+    expert: String,
+    episodes: usize,
+    seed: u64,
+    epsilon: Option<f64>,
+    noise_variance: Option<f64>,
+    dataset_id: Option<String>,
+    threads: Option<usize>,
+) -> PyResult<DatasetCore> {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use crate::train::{Stopped, wait_interruptibly};
+
+    guard(|| {
+        let collect = bco::collect::Collect {
+            env,
+            expert,
+            epsilon,
+            noise_variance,
+            episodes,
+            seed,
+            dataset_id,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let (result, interrupt) = wait_interruptibly(py, &stop, move || {
+            // Unwinds out of the rollouts after the episodes in flight.
+            let stop_after_episode = |_: &Episode| {
+                if flag.load(Ordering::Relaxed) {
+                    std::panic::resume_unwind(Box::new(Stopped));
+                }
+            };
+            collect.run(threads, &stop_after_episode)
+        })?;
+        match result {
+            Ok(Ok(dataset)) => Ok(DatasetCore::from_dataset(dataset)),
+            _ if interrupt.is_some() => Err(interrupt
+                .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("interrupted"))),
+            Ok(Err(e)) => Err(to_py(e)),
+            Err(payload) => Err(crate::errors::panic_error(payload.as_ref())),
+        }
+    })
+}
+
+impl DatasetCore {
+    fn from_dataset(dataset: Dataset) -> Self {
+        Self { dataset }
+    }
+}

@@ -5,7 +5,7 @@
 //!
 //! - [`env`]: one environment (`EnvCore`) and the vector environment (`VecEnvCore`), which
 //!   steps its sub-environments in Rust with the GIL released;
-//! - [`demos`]: demonstration datasets (Minari folders, NumPy episodes);
+//! - [`demos`]: demonstration datasets (Minari folders, NumPy episodes) and `collect`;
 //! - [`policy`]: a trained network's `predict`;
 //! - [`train`]: `bco train`'s dispatch, interruptible by Ctrl-C.
 //!
@@ -38,6 +38,7 @@ fn _bco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train::algorithms, m)?)?;
     m.add_function(wrap_pyfunction!(train::read_config, m)?)?;
     m.add_function(wrap_pyfunction!(train::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(demos::collect, m)?)?;
     m.add_function(wrap_pyfunction!(cache_dir, m)?)?;
     m.add_function(wrap_pyfunction!(cli, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

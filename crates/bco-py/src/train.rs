@@ -79,7 +79,7 @@ pub fn evaluate(
 /// Run `work` on a worker thread while this one waits with the GIL released, waking every
 /// 100 ms to let Python run its signal handlers: Ctrl-C there sets `stop` (which `work`
 /// answers by stopping soon) and is returned beside `work`'s outcome (a panic as its payload).
-fn wait_interruptibly<T: Send + 'static>(
+pub(crate) fn wait_interruptibly<T: Send + 'static>(
     py: Python<'_>,
     stop: &AtomicBool,
     work: impl FnOnce() -> T + Send + 'static,
@@ -140,7 +140,7 @@ struct PyObserver {
 }
 
 /// Unwound from an observer call to stop a learner between two of its commits.
-struct Stopped;
+pub(crate) struct Stopped;
 
 impl PyObserver {
     /// Learners poll for interruption only when they commit an iteration, which can be

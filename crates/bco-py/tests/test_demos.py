@@ -95,3 +95,48 @@ def test_minari_data_collector_dataset_trains_bco_star(tmp_path, monkeypatch):
     rows = run.progress
     assert [r["iteration"] for r in rows] == [0, 1]
     assert rows[-1]["label_accuracy"] > 0.8
+
+
+def test_collect_records_what_the_cli_records(mountaincar_demos, tmp_path):
+    """bco.collect with the CLI's arguments gives its dataset, episode for episode, and on
+    any thread count; `out` writes it as a Minari folder and refuses to replace one."""
+    cli = bco.Demonstrations.load(mountaincar_demos)
+    ours = bco.collect("MountainCar-v0", "scripted", 30, seed=0, epsilon=0.01, threads=1)
+    assert len(ours) == 30 and ours.is_labeled and ours.path is None
+    assert ours.dataset_id == cli.dataset_id == "mountaincar/scripted-v0"
+    for a, b in zip(ours, cli):
+        np.testing.assert_array_equal(a.observations, b.observations)
+        np.testing.assert_array_equal(a.actions, b.actions)
+    two = bco.collect("bco/MountainCar-v0", "scripted", 30, epsilon=0.01, threads=2,
+                      out=tmp_path / "mc", dataset_id="mountaincar/mine-v0")
+    assert two.path == tmp_path / "mc" and two.dataset_id == "mountaincar/mine-v0"
+    np.testing.assert_array_equal(two.returns, cli.returns)
+    theirs = minari.MinariDataset(str(tmp_path / "mc" / "data"))
+    assert theirs.total_episodes == 30
+    with pytest.raises(FileExistsError, match="force=True"):
+        bco.collect("MountainCar-v0", "random", 2, out=tmp_path / "mc")
+    again = bco.collect("MountainCar-v0", "random", 2, out=tmp_path / "mc", force=True)
+    assert len(bco.Demonstrations.load(again.path)) == 2
+
+
+def test_collect_from_a_policy_file_as_an_epsilon_expert():
+    """A trained expert's file, with Gaussian noise of the paper's variance."""
+    from conftest import ROOT
+
+    expert = ROOT / "experts" / "pendulum-v1-sac" / "policy.safetensors"
+    clean = bco.collect("Pendulum-v1", expert, 2, seed=3)
+    noisy = bco.collect("Pendulum-v1", expert, 2, seed=3, noise_variance=0.04)
+    assert clean.dataset_id == "pendulum/expert-v0" and len(noisy) == 2
+    assert noisy[0].actions.shape == clean[0].actions.shape == (200, 1)
+    assert not np.array_equal(noisy[0].actions, clean[0].actions)
+
+
+def test_collect_names_what_is_wrong(tmp_path):
+    with pytest.raises(ValueError, match="episodes must be at least 1"):
+        bco.collect("MountainCar-v0", "scripted", 0)
+    with pytest.raises(ValueError, match="not both"):
+        bco.collect("MountainCar-v0", "scripted", 2, epsilon=0.1, noise_variance=0.04)
+    with pytest.raises(ValueError, match="neither `random`, `scripted` nor an existing policy"):
+        bco.collect("MountainCar-v0", str(tmp_path / "missing.safetensors"), 2)
+    with pytest.raises(ValueError, match="scripted"):
+        bco.collect("CartPole-v1", "scripted", 2)

@@ -34,7 +34,8 @@ pub struct Summary {
     pub failed: Vec<(usize, String, String)>,
 }
 
-/// Makes an input (the CLI runs `bco demos collect` with [`crate::spec::Collect::args`]).
+/// Makes an input (the CLI records it with [`bco::collect::Collect::run`], as `bco demos
+/// collect` does).
 pub type MakeInput<'a> = &'a (dyn Fn(&PlannedInput) -> Result<(), String> + Sync);
 
 /// Whether an input's dataset is there (as `bco demos collect` sees it: a save killed between

@@ -11,7 +11,8 @@ use bco::experiment::{self, ExperimentConfig};
 use bco::learner::Budget;
 
 use crate::SweepError;
-use crate::spec::{Collect, Experiment, SweepFile, leaves};
+use crate::spec::{Experiment, SweepFile, leaves};
+use bco::collect::Collect;
 
 /// The planned sweep.
 #[derive(Clone, Debug)]

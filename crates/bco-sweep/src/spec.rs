@@ -22,6 +22,7 @@
 
 use std::path::PathBuf;
 
+use bco::collect::Collect;
 use serde::Deserialize;
 
 /// A sweep file.
@@ -57,23 +58,8 @@ pub struct Input {
     pub name: String,
     /// Its folder, under the root (default: the name).
     pub out: Option<PathBuf>,
-    /// What `bco demos collect` makes it with.
+    /// What records it, as `bco demos collect` would ([`bco::collect::Collect`]).
     pub collect: Collect,
-}
-
-/// `bco demos collect`'s flags.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct Collect {
-    pub env: String,
-    /// `scripted`, `random`, or a policy file.
-    pub expert: String,
-    pub epsilon: Option<f64>,
-    pub noise_variance: Option<f64>,
-    pub episodes: usize,
-    #[serde(default)]
-    pub seed: u64,
-    pub dataset_id: Option<String>,
 }
 
 /// One experiment: a base config and the axes crossed over it.
@@ -97,35 +83,6 @@ pub struct Experiment {
     /// The axes: key (dotted, or `algo`, or `config`) to a list of values.
     #[serde(default)]
     pub axes: toml::Table,
-}
-
-impl Collect {
-    /// The arguments of `bco demos collect` (after `collect`) that make this input in `out`.
-    pub fn args(&self, out: &std::path::Path) -> Vec<String> {
-        let mut args = vec![
-            "--env".to_string(),
-            self.env.clone(),
-            "--expert".into(),
-            self.expert.clone(),
-        ];
-        if let Some(e) = self.epsilon {
-            args.extend(["--epsilon".into(), e.to_string()]);
-        }
-        if let Some(v) = self.noise_variance {
-            args.extend(["--noise-variance".into(), v.to_string()]);
-        }
-        args.extend([
-            "--episodes".into(),
-            self.episodes.to_string(),
-            "--seed".into(),
-            self.seed.to_string(),
-        ]);
-        if let Some(id) = &self.dataset_id {
-            args.extend(["--dataset-id".into(), id.clone()]);
-        }
-        args.extend(["--out".into(), out.display().to_string()]);
-        args
-    }
 }
 
 /// Leaves of a table with dotted keys: `{a = {b = 1}, "c.d" = 2}` gives `a.b = 1`, `c.d = 2`.

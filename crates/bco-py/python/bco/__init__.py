@@ -4,7 +4,8 @@ baselines, with a Rust core.
 ``import bco`` registers bco's environments with Gymnasium as ``bco/ID``. Then:
 
 - environments: ``gymnasium.make("bco/MountainCar-v0")``, :func:`make_vec`;
-- demonstrations: :class:`Demonstrations` (Minari folders and objects, NumPy episodes);
+- demonstrations: :func:`collect` (from an expert or an epsilon-expert), :class:`Demonstrations`
+  (Minari folders and objects, NumPy episodes);
 - learners: :func:`train` (BC, BCO, BCO*, GAIL, GAIfO, Value-DICE, PPO), giving a :class:`Run`;
 - policies: :class:`Policy` with Stable-Baselines3's ``predict``.
 """
@@ -30,7 +31,7 @@ _bco.set_models_dir(
     _MODELS_REMEDY,
 )
 
-from bco.demonstrations import Demonstrations, Episode  # noqa: E402
+from bco.demonstrations import Demonstrations, Episode, collect  # noqa: E402
 from bco.envs import BcoEnv, BcoVectorEnv, env_ids, make_vec  # noqa: E402
 from bco.policy import Policy  # noqa: E402
 from bco.train import Run, algorithms, evaluate, train  # noqa: E402
@@ -48,6 +49,7 @@ __all__ = [
     "Policy",
     "Run",
     "algorithms",
+    "collect",
     "env_ids",
     "evaluate",
     "make_vec",

@@ -23,6 +23,16 @@ def evaluate(
     epsilon: Optional[float] = None,
     noise_variance: Optional[float] = None,
 ) -> tuple[int, float, float, float, float, int]: ...
+def collect(
+    env: str,
+    expert: str,
+    episodes: int,
+    seed: int,
+    epsilon: Optional[float] = None,
+    noise_variance: Optional[float] = None,
+    dataset_id: Optional[str] = None,
+    threads: Optional[int] = None,
+) -> "DatasetCore": ...
 def train(
     algo: str,
     env: str,

@@ -7,13 +7,13 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
 from bco import _bco
 
-__all__ = ["Demonstrations", "Episode"]
+__all__ = ["Demonstrations", "Episode", "collect"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -228,3 +228,52 @@ class Demonstrations:
         if not (folder / "data" / "metadata.json").exists():
             self._core.save(str(folder))
         return folder
+
+
+def collect(
+    env: Union[str, Callable[[], Any]],
+    expert: PathLike,
+    episodes: int,
+    seed: int = 0,
+    *,
+    epsilon: Optional[float] = None,
+    noise_variance: Optional[float] = None,
+    dataset_id: Optional[str] = None,
+    out: Optional[PathLike] = None,
+    force: bool = False,
+    threads: Optional[int] = None,
+) -> Demonstrations:
+    """Record ``episodes`` demonstrations of ``expert`` on ``env``, as ``bco demos collect``
+    does (the same episodes for the same arguments, on any thread count).
+
+    ``expert``: ``"scripted"`` (MountainCar), ``"random"``, or a policy file (``bco expert
+    train``'s ``policy.safetensors``, ``bco train``'s ``checkpoints/policy.safetensors``);
+    with ``epsilon`` (discrete actions: a random other action with this probability) or
+    ``noise_variance`` (continuous actions: Gaussian noise, the paper's 0.04) it is an
+    epsilon-expert. ``env``: any env :func:`bco.train` takes. Episode ``i`` starts from
+    ``seed``'s ``i``-th reset seed. ``dataset_id``: the Minari id (default
+    ``<env>/<expert>-v0``). ``out``: also write the dataset there as a Minari folder (an
+    existing dataset is refused unless ``force``). The rollouts run in Rust with the GIL
+    released; Ctrl-C stops them within about a second with KeyboardInterrupt.
+    """
+    from bco.envs import learner_env
+
+    if out is not None and not force:
+        target = Path(out)
+        if (target / "data" / "main_data.hdf5").exists():
+            raise FileExistsError(
+                f"{target} already holds a dataset; pass force=True to replace it, "
+                "or choose another out"
+            )
+    core = _bco.collect(
+        learner_env(env),
+        os.fspath(expert),
+        episodes,
+        seed,
+        epsilon,
+        noise_variance,
+        dataset_id,
+        threads,
+    )
+    demos = Demonstrations(core)
+    return demos.save(out) if out is not None else demos
