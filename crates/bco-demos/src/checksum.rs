@@ -47,7 +47,7 @@ pub fn seal_json(json: &str) -> String {
 }
 
 /// The text [`seal_json`] sealed, checked against its digest; a text without a seal (written
-/// by an older bco, or by hand) is returned as it is. The error says what does not match.
+/// by hand or by another tool) is returned as it is. The error says what does not match.
 pub fn unseal_json(text: &str) -> Result<String, String> {
     let prefix = format!("{{\"{SEAL_KEY}\":\"");
     let Some(after) = text.strip_prefix(&prefix) else {
@@ -165,7 +165,7 @@ mod tests {
             assert!(parsed.get(SEAL_KEY).is_some(), "{sealed}");
             assert_eq!(unseal_json(&sealed).as_deref(), Ok(text));
         }
-        // Unsealed text (an older bco's) reads as it is.
+        // A text without a seal reads as it is.
         assert_eq!(unseal_json("{\"a\":1}").as_deref(), Ok("{\"a\":1}"));
     }
 

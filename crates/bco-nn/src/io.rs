@@ -440,7 +440,7 @@ mod tests {
         std::fs::read(&path).unwrap()
     }
 
-    /// The same file as an older bco wrote it: without the checksum.
+    /// The same file without the checksum (as another writer of safetensors leaves it).
     fn without_checksum(bytes: &[u8]) -> Vec<u8> {
         let st = SafeTensors::deserialize(bytes).unwrap();
         let (_, meta) = SafeTensors::read_metadata(bytes).unwrap();

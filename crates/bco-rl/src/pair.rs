@@ -2,10 +2,10 @@
 //!
 //! Why not `rayon::join`: SAC's gradient step splits into four pairs of 0.2-0.6 ms halves with
 //! about a millisecond of serial work between them, long enough for rayon's workers to fall
-//! asleep, and waking one costs about as much as the work being split on the 2-core VMs this
-//! project runs on (two 55 µs halves: 145 µs with `rayon::join`, 110 µs with `chili`'s join,
-//! 57 µs with this; /tmp microbenchmark, session 5). This helper spins for a while after each
-//! job instead of sleeping at once, then parks until the next.
+//! asleep, and on 2 cores waking one costs about as much as the work being split (measured on
+//! two 55 µs halves: 145 µs with `rayon::join`, 110 µs with `chili`'s join, 57 µs with this).
+//! This thread spins for a while after each job instead of sleeping at once, then parks until
+//! the next.
 
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};

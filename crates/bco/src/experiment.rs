@@ -228,8 +228,8 @@ pub fn comparable(config: &ExperimentConfig) -> String {
 }
 
 /// The resume key and the comparable text of a run directory's `config.toml`. A built-in
-/// learner's config is read as [`ExperimentConfig`] (defaults filled in, so that a run begun
-/// by an older bco, whose file lacks a newer key, still resumes); any other learner's is
+/// learner's config is read as [`ExperimentConfig`] (defaults filled in, so that a
+/// `config.toml` without a newer key still resumes); any other learner's is
 /// compared as written, less `threads` and `learner`'s growable keys.
 fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, String), Error> {
     if let Ok(existing) = ExperimentConfig::from_toml(text, path) {

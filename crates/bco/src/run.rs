@@ -195,7 +195,7 @@ impl RunDir {
                 ),
             ));
         }
-        // The nets of the last committed iteration (runs of an older bco: the checkpoints).
+        // The nets of the last committed iteration (a run without its folder: the checkpoints).
         let committed = resume
             .next_iteration
             .checked_sub(1)

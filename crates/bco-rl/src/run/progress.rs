@@ -225,14 +225,15 @@ impl ExpertRun {
         }
     }
 
-    /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint of an older bco).
+    /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint that does not record the
+    /// file's lines).
     pub(super) fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
         let path = self.progress_path();
         if !path.exists() {
             return Ok(());
         }
-        // Rows are read by column name and written in today's columns, so that a run begun
-        // by an older bco (fewer columns) goes on in one consistent file.
+        // Rows are read by column name and written in today's columns, so that a file without
+        // the newer columns goes on as one consistent file.
         let mut reader = csv::Reader::from_path(&path).map_err(|e| run_error(&path, e))?;
         let old: Vec<String> = reader
             .headers()
