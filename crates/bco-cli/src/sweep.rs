@@ -311,7 +311,7 @@ fn task(args: TaskArgs, threads: Option<usize>) -> Result<()> {
 
 fn status(args: FileArg) -> Result<()> {
     let plan = load(&args.file)?;
-    let states = bco_sweep::status::states(&plan)?;
+    let states = bco_sweep::states(&plan)?;
     let width = plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(0);
     let mut counts = [0usize; 5];
     for (run, (state, local)) in plan.runs.iter().zip(&states) {

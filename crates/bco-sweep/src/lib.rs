@@ -24,7 +24,7 @@ pub mod status;
 pub use plan::{Plan, PlannedInput, PlannedRun};
 pub use spec::SweepFile;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What can go wrong with a sweep: each names the file, the key or the run, and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -76,12 +76,6 @@ pub struct ReportRuns {
     pub left_out: Vec<(PathBuf, String)>,
 }
 
-/// Whether the run in `dir` finished: it writes `summary.json` last (`bco sweep status`'s
-/// "done", when its config is the planned one).
-pub(crate) fn finished(dir: &Path) -> bool {
-    dir.join("summary.json").exists()
-}
-
 /// Sorts the plan's runs for `bco sweep report` (see [`ReportRuns`]).
 pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
     let mut out = ReportRuns {
@@ -97,7 +91,7 @@ pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
             continue;
         }
         // A begun run's partial curve would be mixed into its group's means.
-        if finished_only && !finished(&run.dir) {
+        if finished_only && !status::finished(&run.dir) {
             out.unfinished.push(run.name.clone());
             continue;
         }
@@ -107,4 +101,32 @@ pub fn report_runs(plan: &Plan, finished_only: bool) -> ReportRuns {
         }
     }
     out
+}
+
+/// Every run's state: the run directory first (done, conflict), then the Slurm queue for
+/// runs submitted (see [`slurm::queue_states`]), then whether a process holds the run
+/// directory's lock (running here), then a local run's recorded error.
+pub fn states(plan: &Plan) -> Result<Vec<(status::State, status::Local)>, SweepError> {
+    let queue = slurm::queue_states(plan)?;
+    Ok(plan
+        .runs
+        .iter()
+        .map(|run| {
+            let local = status::local(run);
+            let state = match &local {
+                status::Local::Done => status::State::Done,
+                status::Local::Conflict(why) => status::State::Conflict(why.clone()),
+                status::Local::Partial(_) | status::Local::Fresh => match queue.get(&run.index) {
+                    Some(s) => s.clone(),
+                    // A local `bco sweep run` (or a `bco run` of its own) holds the folder.
+                    None if bco_run::in_use(&run.dir).is_some() => status::State::Running,
+                    None => match status::last_line(&status::error_file(plan, run)) {
+                        Some(line) => status::State::Failed(line),
+                        None => status::State::Pending,
+                    },
+                },
+            };
+            (state, local)
+        })
+        .collect())
 }

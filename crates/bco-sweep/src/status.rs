@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use bco::experiment::ExperimentConfig;
 use bco::learner::Budget;
 
+use crate::Plan;
 use crate::plan::{PlannedRun, comparable};
-use crate::{Plan, SweepError};
 
 /// What a run directory says about a planned run.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,7 +56,7 @@ pub fn local(run: &PlannedRun) -> Local {
     };
     let wanted = comparable(&run.config);
     if comparable(&existing) == wanted {
-        return if crate::finished(&run.dir) {
+        return if finished(&run.dir) {
             Local::Done
         } else {
             Local::Partial(progress(run))
@@ -85,6 +85,12 @@ pub fn error_file(plan: &Plan, run: &PlannedRun) -> PathBuf {
         .join(format!("{}.txt", run.name.replace('/', "__")))
 }
 
+/// Whether the run in `dir` finished: it writes `summary.json` last (`bco sweep status`'s
+/// "done", when its config is the planned one).
+pub fn finished(dir: &Path) -> bool {
+    dir.join("summary.json").exists()
+}
+
 /// The last non-empty line of a text file.
 pub fn last_line(path: &Path) -> Option<String> {
     let text = std::fs::read_to_string(path).ok()?;
@@ -93,34 +99,6 @@ pub fn last_line(path: &Path) -> Option<String> {
         .map(str::trim)
         .find(|l| !l.is_empty())
         .map(String::from)
-}
-
-/// Every run's state: the run directory first (done, conflict), then the Slurm queue for
-/// runs submitted (see [`crate::slurm::queue_states`]), then whether a process holds the run
-/// directory's lock (running here), then a local run's recorded error.
-pub fn states(plan: &Plan) -> Result<Vec<(State, Local)>, SweepError> {
-    let queue = crate::slurm::queue_states(plan)?;
-    Ok(plan
-        .runs
-        .iter()
-        .map(|run| {
-            let local = local(run);
-            let state = match &local {
-                Local::Done => State::Done,
-                Local::Conflict(why) => State::Conflict(why.clone()),
-                Local::Partial(_) | Local::Fresh => match queue.get(&run.index) {
-                    Some(s) => s.clone(),
-                    // A local `bco sweep run` (or a `bco run` of its own) holds the folder.
-                    None if bco_run::in_use(&run.dir).is_some() => State::Running,
-                    None => match last_line(&error_file(plan, run)) {
-                        Some(line) => State::Failed(line),
-                        None => State::Pending,
-                    },
-                },
-            };
-            (state, local)
-        })
-        .collect())
 }
 
 /// How far a begun run is, from its `progress.csv` and its planned budget.
