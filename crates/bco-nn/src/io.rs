@@ -203,6 +203,17 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             "a safetensors file, but not a bco network (its metadata lacks \"{FORMAT_KEY}\": \"{FORMAT_NAME}\")"
         ));
     }
+    // Only bco's keys: a damaged key name (the checksum's would otherwise leave the file
+    // unchecked) is an error, not a file that loads and stays damaged.
+    if let Some(key) = info
+        .into_iter()
+        .flat_map(|m| m.keys())
+        .find(|k| ![FORMAT_KEY, HEADER_KEY, CHECKSUM_KEY].contains(&k.as_str()))
+    {
+        return Err(format!(
+            "its metadata has the key {key:?}, which bco does not write (bco's are \"{FORMAT_KEY}\", \"{HEADER_KEY}\" and \"{CHECKSUM_KEY}\"): the file is damaged, or was changed by another tool"
+        ));
+    }
     let header_text = info
         .and_then(|m| m.get(HEADER_KEY))
         .ok_or_else(|| format!("no \"{HEADER_KEY}\" header in its metadata"))?;
@@ -505,9 +516,26 @@ mod tests {
         eprintln!("network file fuzz: {tally:?}, failures {}", tally.changed);
         assert_eq!(tally.changed, 0, "{tally:?}");
         assert_eq!(tally.cut_errors, tally.cuts, "{tally:?}");
-        // The rest load as the same network: a changed space of the header's padding, a
-        // changed name of the checksum's key.
+        // The rest load as the same network: a changed space of the header's padding.
         assert!(tally.flip_errors * 100 >= tally.flips * 99, "{tally:?}");
+    }
+
+    /// A damaged name of the checksum's key would leave the file unchecked: an error.
+    #[test]
+    fn a_damaged_key_name_is_an_error() {
+        let net = nets().remove(0);
+        let bytes = saved(&net, &serde_json::json!({"a": 1}));
+        let at = bytes
+            .windows(CHECKSUM_KEY.len())
+            .position(|w| w == CHECKSUM_KEY.as_bytes())
+            .expect("the checksum's key");
+        let mut damaged = bytes.clone();
+        damaged[at + CHECKSUM_KEY.len() - 1] ^= 0x5a;
+        let err = parse(&damaged).unwrap_err();
+        assert!(
+            err.contains("which bco does not write") && err.contains("damaged"),
+            "{err}"
+        );
     }
 
     #[test]
