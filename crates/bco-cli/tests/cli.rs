@@ -974,7 +974,7 @@ fn expert_train_then_eval_and_collect_with_the_expert() {
         "policy.safetensors",
         "policy_best.safetensors",
         "summary.json",
-        "checkpoint/state.json",
+        "checkpoints/state.json",
     ] {
         assert!(out.join(f).exists(), "no {f}");
     }

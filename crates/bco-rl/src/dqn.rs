@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::off_policy::{self, OffPolicy};
 use crate::run::{
-    ExpertRun, ExpertSummary, Learner, StepLosses, checkpoint_bytes, checkpoint_scalars,
+    ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
 use crate::{Batch, Error, Observer};
 use bco_nn::mlp::argmax;
@@ -291,7 +291,7 @@ impl Dqn {
     }
 }
 
-impl Learner for Dqn {
+impl ExpertLearner for Dqn {
     fn policy(&self) -> Result<Net, Error> {
         Dqn::policy(self)
     }

@@ -6,11 +6,13 @@ use std::path::Path;
 
 use bco_envs::{Action, Env, EnvRng};
 
-use crate::run::{Bookkeeping, ExpertRun, ExpertSummary, Learner, StepLosses, episode_reset_seed};
+use crate::run::{
+    Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary, StepLosses, episode_reset_seed,
+};
 use crate::{Batch, Error, Observer, ReplayBuffer};
 
 /// What the off-policy loop asks of a learner (SAC, DQN), beside what every expert run does.
-pub trait OffPolicy: Learner {
+pub trait OffPolicy: ExpertLearner {
     /// The action at `obs`, before environment step `env_steps + 1` of `total_steps`: the one
     /// the environment takes and the one the replay buffer keeps.
     fn act(

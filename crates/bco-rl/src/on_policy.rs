@@ -8,7 +8,7 @@ use bco_envs::EnvRng;
 use bco_nn::Net;
 
 use crate::ppo::{Ppo, PpoConfig};
-use crate::run::{Bookkeeping, ExpertRun, ExpertSummary, Learner, StepLosses};
+use crate::run::{Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
 use crate::workers::Workers;
 use crate::{Error, Observer};
 
@@ -92,7 +92,7 @@ struct PpoWithWorkers<'a> {
     workers: &'a Workers,
 }
 
-impl Learner for PpoWithWorkers<'_> {
+impl ExpertLearner for PpoWithWorkers<'_> {
     fn policy(&self) -> Result<Net, Error> {
         self.ppo.policy()
     }

@@ -12,5 +12,5 @@ mod seeds;
 pub use error::Error;
 pub use kwargs::env_kwargs;
 pub use observer::{Observer, Quiet, Row};
-pub use rundir::{CONFIG, Opened, Reopen, RunCore, in_use, run_error};
+pub use rundir::{CHECKPOINTS, CONFIG, Opened, Reopen, RunCore, in_use, run_error};
 pub use seeds::{Stage, stage_rng};

@@ -16,6 +16,8 @@ use crate::Error;
 
 /// The config file of every run directory.
 pub const CONFIG: &str = "config.toml";
+/// The checkpoint folder of every run directory, a learner's or an expert's.
+pub const CHECKPOINTS: &str = "checkpoints";
 /// The lock file: held exclusively while a process has the run open.
 const LOCK: &str = ".lock";
 

@@ -328,7 +328,7 @@ pub fn run_learner(
     let keys = |text: &str, path: &Path| keys_of(text, learner, path);
     let (run, resumed) = RunDir::open(out, setup, learner, keys, &dataset)?;
     let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
-    state.learner_dir = Some(run.path.join("checkpoints").join("learner"));
+    state.learner_dir = Some(run.path.join(bco_run::CHECKPOINTS).join("learner"));
 
     observer.status("normalization constants");
     let demos_return = crate::data::mean_return(&dataset);

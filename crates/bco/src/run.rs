@@ -64,7 +64,9 @@ struct Resume {
 /// The folder of the nets a resume starts from, as of committed iteration `k`: written before
 /// `state.json`, so that a kill between the two leaves the previous iteration's folder whole.
 fn resume_dir(run: &RunDir, k: usize) -> PathBuf {
-    run.path.join("checkpoints").join(format!("iteration-{k}"))
+    run.path
+        .join(bco_run::CHECKPOINTS)
+        .join(format!("iteration-{k}"))
 }
 
 /// `summary.json`.
@@ -100,7 +102,7 @@ impl RunDir {
     }
     pub fn checkpoint(&self, name: &str) -> PathBuf {
         self.path
-            .join("checkpoints")
+            .join(bco_run::CHECKPOINTS)
             .join(format!("{name}.safetensors"))
     }
     fn interactions_path(&self) -> PathBuf {
@@ -254,7 +256,7 @@ impl RunDir {
     /// The same for a learner's own state (`checkpoints/learner/iter-K/`, GAIL's and
     /// Value-DICE's).
     fn remove_uncommitted(&self, next_iteration: usize) {
-        let checkpoints = self.path.join("checkpoints");
+        let checkpoints = self.path.join(bco_run::CHECKPOINTS);
         for (dir, prefix) in [
             (checkpoints.clone(), "iteration-"),
             (checkpoints.join("learner"), "iter-"),

@@ -9,8 +9,9 @@ use super::{ExpertRun, ExpertSummary, LoopState};
 use crate::{Error, Observer, ReplayBuffer};
 use bco_nn::Net;
 
-/// What the expert run needs of a learner (SAC, DQN; PPO with its workers).
-pub trait Learner {
+/// What the expert run needs of an expert learner (SAC, DQN; PPO with its workers); the
+/// imitation learners have their own trait, `bco::learner::Learner`.
+pub trait ExpertLearner {
     /// The policy it would act with now, deterministically.
     fn policy(&self) -> Result<Net, Error>;
     fn gradient_steps(&self) -> u64;
@@ -64,7 +65,7 @@ impl<'a> Bookkeeping<'a> {
         &mut self,
         state: &mut LoopState,
         advanced: u64,
-        learner: &impl Learner,
+        learner: &impl ExpertLearner,
         exploration_rate: Option<f64>,
     ) -> Result<(), Error> {
         let cfg = &self.run.config;
@@ -109,7 +110,7 @@ impl<'a> Bookkeeping<'a> {
         &mut self,
         state: &mut LoopState,
         rng: &EnvRng,
-        learner: &impl Learner,
+        learner: &impl ExpertLearner,
         buffer: Option<&ReplayBuffer>,
     ) -> Result<(), Error> {
         let every = self.run.config.checkpoint_freq;
@@ -133,7 +134,7 @@ impl<'a> Bookkeeping<'a> {
     pub fn finish(
         self,
         state: &mut LoopState,
-        learner: &impl Learner,
+        learner: &impl ExpertLearner,
     ) -> Result<ExpertSummary, Error> {
         state.seconds = self.seconds();
         self.run.finish(&learner.policy()?, state)

@@ -1,7 +1,7 @@
 //! The checkpoint folder: written whole and swapped in, read back to resume; and the
 //! helpers the learners read their own files of it with.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use bco_demos::checksum::{self, Manifest};
 use bco_envs::EnvRng;
@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::{ExpertRun, LoopState};
 use crate::{Error, Observer, ReplayBuffer};
 use bco_nn::Net;
-use bco_run::{Stage, run_error, stage_rng};
+use bco_run::{CHECKPOINTS, Stage, run_error, stage_rng};
 
 /// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
 pub fn checkpoint_net(dir: &Path, name: &str, in_dim: usize, env: &str) -> Result<Net, Error> {
@@ -46,9 +46,12 @@ pub fn checkpoint_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, Error> {
 
 /// The checkpoint's file names.
 const STATE: &str = "state.json";
+/// The checkpoint folder's name in runs begun before it was [`CHECKPOINTS`]: read, and
+/// removed once `checkpoints/` is written.
+const LEGACY_CHECKPOINT: &str = "checkpoint";
 const REPLAY: &str = "replay.safetensors";
 
-/// `checkpoint/state.json`: the loop's state and the learner's own (scalars, file names),
+/// `checkpoints/state.json`: the loop's state and the learner's own (scalars, file names),
 /// sealed with its own SHA-256 (`bco_demos::checksum::seal_json`).
 #[derive(Serialize, Deserialize)]
 struct Saved {
@@ -67,7 +70,7 @@ struct Saved {
 impl ExpertRun {
     /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it
     /// is given), the replay buffer (an off-policy learner's) and the loop state into
-    /// `checkpoint.tmp/`, then swapped in for `checkpoint/`; and the latest actor as
+    /// `checkpoints.tmp/`, then swapped in for `checkpoints/`; and the latest actor as
     /// `policy.safetensors`.
     pub fn save_checkpoint(
         &self,
@@ -77,8 +80,8 @@ impl ExpertRun {
         state: &LoopState,
     ) -> Result<(), Error> {
         let dir = self.checkpoint_dir();
-        let tmp = self.path.join("checkpoint.tmp");
-        let old = self.path.join("checkpoint.old");
+        let tmp = self.path.join(format!("{CHECKPOINTS}.tmp"));
+        let old = self.path.join(format!("{CHECKPOINTS}.old"));
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
         let meta = self.metadata(state.env_steps);
@@ -102,7 +105,7 @@ impl ExpertRun {
         .map_err(|e| run_error(&tmp, e))?;
         let json = checksum::seal_json(&json);
         bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
-        // The swap: at every moment `checkpoint/` or `checkpoint.old/` is complete.
+        // The swap: at every moment `checkpoints/` or `checkpoints.old/` is complete.
         let _ = std::fs::remove_dir_all(&old);
         if dir.exists() {
             std::fs::rename(&dir, &old).map_err(|e| run_error(&dir, e))?;
@@ -112,6 +115,10 @@ impl ExpertRun {
         bco_demos::failpoint::hit("expert checkpoint: new in place");
         let _ = std::fs::remove_dir_all(&old);
         bco_demos::failpoint::hit("expert checkpoint: checkpoint.old removed");
+        // A run begun when the folder was `checkpoint/` goes on in `checkpoints/` alone.
+        for name in [LEGACY_CHECKPOINT, &format!("{LEGACY_CHECKPOINT}.old")] {
+            let _ = std::fs::remove_dir_all(self.path.join(name));
+        }
         policy.save(&self.policy_path(), &meta)?;
         Ok(())
     }
@@ -152,18 +159,13 @@ impl ExpertRun {
         replay: Option<(usize, usize)>,
         read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
     ) -> Result<Option<(L, Option<ReplayBuffer>, LoopState)>, Error> {
-        let mut dir = self.checkpoint_dir();
-        let _ = std::fs::remove_dir_all(self.path.join("checkpoint.tmp"));
-        if dir.join(STATE).exists() {
-            // Interrupted after the swap, before the old one was removed.
-            let _ = std::fs::remove_dir_all(self.path.join("checkpoint.old"));
-        } else {
-            // Interrupted between the two renames of a swap.
-            dir = self.path.join("checkpoint.old");
-            if !dir.join(STATE).exists() {
-                return Ok(None);
-            }
-        }
+        // `checkpoints/` (or, a run begun when the folder was named so, `checkpoint/`).
+        let Some(dir) = [CHECKPOINTS, LEGACY_CHECKPOINT]
+            .into_iter()
+            .find_map(|name| self.complete_checkpoint(name))
+        else {
+            return Ok(None);
+        };
         let state_path = dir.join(STATE);
         let corrupt = |why: String| {
             run_error(
@@ -198,6 +200,21 @@ impl ExpertRun {
             None => self.truncate_progress(saved.state.env_steps)?,
         }
         Ok(Some((learner, buffer, saved.state)))
+    }
+
+    /// The complete checkpoint folder of this name: `NAME/`, or `NAME.old/` where a save was
+    /// interrupted between the two renames of its swap; the half-written `NAME.tmp/` and, once
+    /// `NAME/` is complete, a leftover `NAME.old/` are removed.
+    fn complete_checkpoint(&self, name: &str) -> Option<PathBuf> {
+        let _ = std::fs::remove_dir_all(self.path.join(format!("{name}.tmp")));
+        let (dir, old) = (self.path.join(name), self.path.join(format!("{name}.old")));
+        if dir.join(STATE).exists() {
+            // Interrupted after the swap, before the old one was removed.
+            let _ = std::fs::remove_dir_all(&old);
+            Some(dir)
+        } else {
+            old.join(STATE).exists().then_some(old)
+        }
     }
 
     /// A network file of a checkpoint folder, checked to take `in_dim` inputs.

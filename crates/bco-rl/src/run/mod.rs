@@ -6,12 +6,12 @@
 //! RUN/policy.safetensors           the latest actor (`bco eval --policy`, `--expert PATH`)
 //! RUN/policy_best.safetensors      the actor of the best periodic evaluation
 //! RUN/summary.json                 the final evaluation, written at the end
-//! RUN/checkpoint/                  weights, optimizer states, replay buffer (SAC, DQN), state.json
+//! RUN/checkpoints/                 weights, optimizer states, replay buffer (SAC, DQN), state.json
 //! ```
 //!
 //! A checkpoint is taken at the first episode end after every `checkpoint_freq` steps (and
 //! at the end): episodes start from seeded resets, so nothing of the environment needs
-//! saving (PPO's: at the end of that iteration, with each environment's state). It is written whole into `checkpoint.tmp/` and then swapped in by renames, so an
+//! saving (PPO's: at the end of that iteration, with each environment's state). It is written whole into `checkpoints.tmp/` and then swapped in by renames, so an
 //! interruption at any moment leaves one complete checkpoint. Running the same command again
 //! goes on from it; `progress.csv` is cut back to the checkpoint's step. A larger
 //! `total_steps` with an otherwise equal config extends a finished run.
@@ -28,10 +28,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use bco_nn::{Net, NetPolicy};
+use bco_run::{CHECKPOINTS, Reopen, RunCore, run_error};
 pub use bco_run::{Observer, Quiet};
-use bco_run::{Reopen, RunCore, run_error};
 
-pub use bookkeeping::{Bookkeeping, Learner};
+pub use bookkeeping::{Bookkeeping, ExpertLearner};
 pub use checkpoint::{checkpoint_bytes, checkpoint_net, checkpoint_scalars};
 pub use progress::{LoopState, ProgressRow, StepLosses, Window};
 
@@ -151,7 +151,7 @@ impl ExpertRun {
         self.path.join("summary.json")
     }
     fn checkpoint_dir(&self) -> PathBuf {
-        self.path.join("checkpoint")
+        self.path.join(CHECKPOINTS)
     }
 
     fn metadata(&self, env_steps: u64) -> serde_json::Value {

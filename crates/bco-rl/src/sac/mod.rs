@@ -37,7 +37,7 @@ use bco_envs::{Action, Env, EnvRng, Space};
 
 use crate::off_policy::{self, OffPolicy};
 use crate::pair::Pair;
-use crate::run::{ExpertRun, ExpertSummary, Learner, StepLosses};
+use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
 use crate::{Batch, Error, Observer};
 use bco_nn::{
     BurnMlp, Head, Net, init_layers, read, sample_squashed, select_device, squash, tensor2,
@@ -289,7 +289,7 @@ impl Sac {
     }
 }
 
-impl Learner for Sac {
+impl ExpertLearner for Sac {
     fn policy(&self) -> Result<Net, Error> {
         Sac::policy(self)
     }
