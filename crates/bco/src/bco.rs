@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_nn::{NetConfig, NetPolicy};
 
 /// BCO's hyperparameters.
@@ -79,22 +79,7 @@ impl Learner for BcoConfig {
     fn validate(&self) -> Result<(), Error> {
         BcoConfig::validate(self)
     }
-    fn budget(&self) -> Option<Budget> {
-        Some(Budget::Iterations(self.max_iterations))
-    }
-    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        match budget {
-            Budget::Iterations(n) => self.max_iterations = n,
-            other => return Err(wrong_budget(self, other)),
-        }
-        Ok(())
-    }
-    fn eval_episodes(&self) -> usize {
-        self.eval_episodes
-    }
-    fn set_eval_episodes(&mut self, n: usize) {
-        self.eval_episodes = n;
-    }
+    budget_and_eval_episodes!(Iterations, max_iterations; eval_episodes);
     fn labels(&self) -> Labels {
         Labels::Unused
     }

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_nn::NetConfig;
 
 /// BCO*'s hyperparameters, with the paper's defaults.
@@ -121,24 +121,9 @@ impl Learner for BcoStarConfig {
     fn validate(&self) -> Result<(), Error> {
         BcoStarConfig::validate(self)
     }
-    fn budget(&self) -> Option<Budget> {
-        Some(Budget::Iterations(self.max_iterations))
-    }
-    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        match budget {
-            Budget::Iterations(n) => self.max_iterations = n,
-            other => return Err(wrong_budget(self, other)),
-        }
-        Ok(())
-    }
+    budget_and_eval_episodes!(Iterations, max_iterations; eval_episodes);
     fn growable(&self) -> &'static [&'static str] {
         &["max_iterations"]
-    }
-    fn eval_episodes(&self) -> usize {
-        self.eval_episodes
-    }
-    fn set_eval_episodes(&mut self, n: usize) {
-        self.eval_episodes = n;
     }
     fn labels(&self) -> Labels {
         Labels::Required

@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_nn::mlp::Dense;
 use bco_nn::{BurnMlp, init_layers, read};
 use bco_nn::{FitReport, Head, Net, select_device};
@@ -220,22 +220,7 @@ macro_rules! adversarial_learner {
             fn validate(&self) -> Result<(), Error> {
                 self.0.validate()
             }
-            fn budget(&self) -> Option<Budget> {
-                Some(Budget::EnvSteps(self.0.total_steps))
-            }
-            fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-                match budget {
-                    Budget::EnvSteps(n) => self.0.total_steps = n,
-                    other => return Err(wrong_budget(self, other)),
-                }
-                Ok(())
-            }
-            fn eval_episodes(&self) -> usize {
-                self.0.eval_episodes
-            }
-            fn set_eval_episodes(&mut self, n: usize) {
-                self.0.eval_episodes = n;
-            }
+            budget_and_eval_episodes!(EnvSteps, 0.total_steps; 0.eval_episodes);
             fn labels(&self) -> Labels {
                 $labels
             }

@@ -88,6 +88,38 @@ pub trait Learner: Section + Send + Sync {
     ) -> Result<State, Error>;
 }
 
+/// The budget and evaluation accessors of an `impl Learner` whose budget is `Budget::$kind`
+/// kept in the field `$budget` and whose evaluation episodes are the field `$eval` (paths
+/// from `self`, `0.total_steps` for a newtype): what every learner but BC has, written once.
+///
+/// ```ignore
+/// impl Learner for BcoStarConfig {
+///     budget_and_eval_episodes!(Iterations, max_iterations; eval_episodes);
+///     ...
+/// }
+/// ```
+macro_rules! budget_and_eval_episodes {
+    ($kind:ident, $($budget:tt).+ ; $($eval:tt).+) => {
+        fn budget(&self) -> Option<$crate::learner::Budget> {
+            Some($crate::learner::Budget::$kind(self.$($budget).+))
+        }
+        fn set_budget(&mut self, budget: $crate::learner::Budget) -> Result<(), $crate::Error> {
+            match budget {
+                $crate::learner::Budget::$kind(n) => self.$($budget).+ = n,
+                other => return Err($crate::learner::wrong_budget(self, other)),
+            }
+            Ok(())
+        }
+        fn eval_episodes(&self) -> usize {
+            self.$($eval).+
+        }
+        fn set_eval_episodes(&mut self, n: usize) {
+            self.$($eval).+ = n;
+        }
+    };
+}
+pub(crate) use budget_and_eval_episodes;
+
 /// The error for a budget a learner does not take.
 pub fn wrong_budget(learner: &dyn Learner, given: Budget) -> Error {
     let hint = match learner.budget() {

@@ -9,7 +9,7 @@ use crate::Error;
 use crate::algo::{Commit, Demonstrations, State};
 use crate::evaluation::Evaluator;
 use crate::gail::{AdversarialConfig, train_generator};
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_rl::ppo::PpoConfig;
 
 /// PPO on the environment's reward, as an experiment (`bco train --algo ppo`): the generator
@@ -76,22 +76,7 @@ impl Learner for PpoRunConfig {
     fn validate(&self) -> Result<(), Error> {
         PpoRunConfig::validate(self)
     }
-    fn budget(&self) -> Option<Budget> {
-        Some(Budget::EnvSteps(self.total_steps))
-    }
-    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        match budget {
-            Budget::EnvSteps(n) => self.total_steps = n,
-            other => return Err(wrong_budget(self, other)),
-        }
-        Ok(())
-    }
-    fn eval_episodes(&self) -> usize {
-        self.eval_episodes
-    }
-    fn set_eval_episodes(&mut self, n: usize) {
-        self.eval_episodes = n;
-    }
+    budget_and_eval_episodes!(EnvSteps, total_steps; eval_episodes);
     fn labels(&self) -> Labels {
         Labels::Unused
     }

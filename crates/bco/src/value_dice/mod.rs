@@ -49,7 +49,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
 use bco_nn::FitPool;
 use bco_nn::FitReport;
@@ -185,22 +185,7 @@ impl Learner for ValueDiceConfig {
     fn validate(&self) -> Result<(), Error> {
         ValueDiceConfig::validate(self)
     }
-    fn budget(&self) -> Option<Budget> {
-        Some(Budget::EnvSteps(self.total_steps))
-    }
-    fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        match budget {
-            Budget::EnvSteps(n) => self.total_steps = n,
-            other => return Err(wrong_budget(self, other)),
-        }
-        Ok(())
-    }
-    fn eval_episodes(&self) -> usize {
-        self.eval_episodes
-    }
-    fn set_eval_episodes(&mut self, n: usize) {
-        self.eval_episodes = n;
-    }
+    budget_and_eval_episodes!(EnvSteps, total_steps; eval_episodes);
     fn labels(&self) -> Labels {
         Labels::Required
     }
