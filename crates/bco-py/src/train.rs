@@ -211,6 +211,35 @@ fn unused_key(user: &toml::Table, resolved: &toml::Table, prefix: &str) -> Optio
     None
 }
 
+/// serde's "unknown field `x`, expected one of `a`, `b`" for the config merged from `user`,
+/// said of the user's own dotted key (`bco_star.max_iteratons`), not of a line of the merged
+/// TOML text, which the caller never wrote.
+fn named_unknown_key(e: &bco::Error, user: &toml::Table) -> Option<PyErr> {
+    let why = e.to_string();
+    let (_, rest) = why.split_once("unknown field `")?;
+    let (field, rest) = rest.split_once('`')?;
+    let expected = rest
+        .split_once("expected ")
+        .map(|(_, x)| x.lines().next().unwrap_or_default().trim().to_string());
+    let key = leaf_named(user, field, "")?;
+    let section = key.rsplit_once('.').map_or("the top level", |(s, _)| s);
+    Some(PyKeyError::new_err(match expected {
+        Some(x) => format!("config key `{key}` is not a key of {section}: expected {x}"),
+        None => format!("config key `{key}` is not a key of {section}"),
+    }))
+}
+
+/// The dotted path of a key of `table` named `name`, at any depth.
+fn leaf_named(table: &toml::Table, name: &str, prefix: &str) -> Option<String> {
+    table.iter().find_map(|(key, value)| {
+        let path = format!("{prefix}{key}");
+        match value {
+            toml::Value::Table(t) => leaf_named(t, name, &format!("{path}.")),
+            _ => (key == name).then_some(path),
+        }
+    })
+}
+
 /// The experiment `bco train` would run with these flags, then `config` (the TOML layout of
 /// `bco run`'s files, as a JSON object) merged over it.
 #[allow(clippy::too_many_arguments)]
@@ -258,7 +287,8 @@ fn experiment(
         .map_err(|e| PyValueError::new_err(format!("internal: {e}")))?;
     merge(&mut merged, user.clone());
     let text = toml::to_string(&merged).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let c = ExperimentConfig::from_toml(&text, Path::new("config")).map_err(to_py)?;
+    let c = ExperimentConfig::from_toml(&text, Path::new("config"))
+        .map_err(|e| named_unknown_key(&e, &user).unwrap_or_else(|| to_py(e)))?;
     let resolved: toml::Table = toml::from_str(&c.to_toml())
         .map_err(|e| PyValueError::new_err(format!("internal: {e}")))?;
     if let Some(key) = unused_key(&user, &resolved, "") {

@@ -356,6 +356,9 @@ def test_from_episodes_takes_ragged_and_observation_only_episodes(tmp_path):
         threads=1, config=TINY_STAR, verbose=0, expert="demos",
     )
     assert len(run.progress) == 2 and (run.path / "summary.json").is_file()
+    # In-memory demonstrations are cached under a folder name without the id's colon.
+    cached = Path(run.config["demos"]).name
+    assert cached.startswith("py_PointMass-v0-") and ":" not in cached, cached
 
 
 def test_from_episodes_takes_parallel_lists_of_observations_and_actions():

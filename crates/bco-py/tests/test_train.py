@@ -133,9 +133,19 @@ def test_errors_are_python_exceptions(mountaincar_demos, tmp_path):
         bco.train("bcq", "MountainCar-v0", demos, out=tmp_path / "b", verbose=0)
     with pytest.raises(ValueError, match="CartPole-v1"):
         bco.train("bc", "CartPole-v1", demos, out=tmp_path / "c", verbose=0)
-    with pytest.raises(KeyError, match="learning_rat"):
+    with pytest.raises(KeyError, match="learning_rat") as e:
         bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "d", verbose=0,
                   config={"bc": {"learning_rat": 0.1}})
+    # Said of the caller's own key, not of a line of the TOML bco merged it into.
+    message = str(e.value)
+    assert message.startswith(
+        "'config key `bc.learning_rat` is not a key of bc: expected `eval_episodes` or "
+        "`policy_net`"), message
+    assert "line" not in message and "\\n" not in message, message
+    with pytest.raises(KeyError, match="config key `bco_star.policy_net.max_epoch` is not a key "
+                       "of bco_star.policy_net: expected one of"):
+        bco.train("bco-star", "MountainCar-v0", demos, out=tmp_path / "f", verbose=0,
+                  config={"bco_star": {"policy_net": {"max_epoch": 3}}})
     with pytest.raises(KeyError, match="bco_star"):
         bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "e", verbose=0,
                   config={"bco_star": {"max_iterations": 3}})

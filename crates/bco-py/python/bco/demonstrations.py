@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -224,7 +225,16 @@ class Demonstrations:
                 "these demonstrations are in memory and there is no cache directory "
                 "(no HOME): save them first, demos = demos.save(path)"
             )
-        folder = Path(cache) / "demonstrations" / f"{self.env_id}-{self._content_key()}"
+        name = f"{self.env_id}-{self._content_key()}"
+        # A file name of letters, digits, '.', '_' and '-' only (`py:MyRobot-v0` would put a
+        # colon in it, which some file systems and tools refuse); a folder cached under the
+        # former name is kept, so that the runs that name it resume.
+        base = Path(cache) / "demonstrations"
+        folder = base / re.sub(r"[^A-Za-z0-9._-]", "_", name)
+        if not (folder / "data" / "metadata.json").exists() and (
+            base / name / "data" / "metadata.json"
+        ).exists():
+            folder = base / name
         if not (folder / "data" / "metadata.json").exists():
             self._core.save(str(folder))
         return folder
