@@ -24,14 +24,14 @@
 //! networks, Adam state, every environment's state) and the discriminator are saved in the
 //! run directory's `checkpoints/learner/iter-K/` before the iteration is committed.
 
-use std::path::Path;
+mod checkpoint;
+mod discriminator;
+#[cfg(test)]
+mod tests;
+
 use std::time::Instant;
 
 use bco_demos::{Actions, Dataset};
-use bco_envs::Space;
-use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -39,10 +39,12 @@ use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
-use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, init_layers, read};
-use bco_nn::{FitReport, Head, Net, select_device};
+use bco_nn::FitReport;
 use bco_rl::ppo::{Ppo, PpoConfig, Workers};
+use checkpoint::{load_learner, save_learner};
+use discriminator::Discriminator;
+
+pub use discriminator::Input;
 
 /// GAIL's and GAIfO's hyperparameters: `imitation`'s defaults where it has them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -240,218 +242,6 @@ macro_rules! adversarial_learner {
 adversarial_learner!(Gail, "gail", Input::StateAction, Labels::Required);
 adversarial_learner!(Gaifo, "gaifo", Input::StateNextState, Labels::Optional);
 
-/// What the discriminator looks at.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Input {
-    /// GAIL: `(s, a)`, a discrete action one-hot.
-    StateAction,
-    /// GAIfO: `(s, s')`.
-    StateNextState,
-}
-
-const DISC_IDS: u64 = 5_000;
-
-/// The discriminator `D(x)` (a logit; high = expert) and its optimizer.
-struct Discriminator {
-    input: Input,
-    obs_dim: usize,
-    /// Discrete actions: their count (one-hot); continuous: 0.
-    n_actions: usize,
-    in_dim: usize,
-    ad: Device,
-    plain: Device,
-    net: BurnMlp,
-    optim: ModuleOptimizer,
-}
-
-impl Discriminator {
-    fn new(
-        cfg: &AdversarialConfig,
-        input: Input,
-        obs_dim: usize,
-        actions: &Space,
-        rng: &mut bco_envs::EnvRng,
-    ) -> Result<Self, Error> {
-        let in_dim = Self::in_dim(input, obs_dim, actions);
-        let dims: Vec<usize> = std::iter::once(in_dim)
-            .chain(cfg.disc_hidden.iter().copied())
-            .chain([1])
-            .collect();
-        Self::from_parts(
-            cfg,
-            input,
-            obs_dim,
-            actions,
-            &init_layers(&dims, rng),
-            Vec::new(),
-        )
-    }
-
-    fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {
-        match (input, actions) {
-            (Input::StateNextState, _) => 2 * obs_dim,
-            (Input::StateAction, Space::Discrete { n }) => obs_dim + n,
-            (Input::StateAction, Space::Box { low, .. }) => obs_dim + low.len(),
-        }
-    }
-
-    fn from_parts(
-        cfg: &AdversarialConfig,
-        input: Input,
-        obs_dim: usize,
-        actions: &Space,
-        layers: &[Dense],
-        optim: Vec<u8>,
-    ) -> Result<Self, Error> {
-        let n_actions = match actions {
-            Space::Discrete { n } => *n,
-            Space::Box { .. } => 0,
-        };
-        let in_dim = Self::in_dim(input, obs_dim, actions);
-        if layers.first().map(|l| l.in_dim) != Some(in_dim) {
-            return Err(Error::Config(format!(
-                "gail/gaifo: the saved discriminator does not take {in_dim} inputs; remove the run directory to start again"
-            )));
-        }
-        let plain = select_device(&cfg.ppo.device)?;
-        let ad = plain.clone().autodiff();
-        let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
-        let adam = bco_nn::adam(1e-8, optim)?;
-        Ok(Self {
-            input,
-            obs_dim,
-            n_actions,
-            in_dim,
-            ad,
-            plain,
-            net,
-            optim: adam,
-        })
-    }
-
-    /// One feature row: `s` then `a` (one-hot if discrete) or `s'`.
-    fn push(&self, s: &[f32], a: &[f32], next: &[f32], out: &mut Vec<f32>) {
-        out.extend_from_slice(s);
-        match self.input {
-            Input::StateNextState => out.extend_from_slice(next),
-            Input::StateAction if self.n_actions > 0 => {
-                let k = (a[0] as usize).min(self.n_actions - 1);
-                out.extend((0..self.n_actions).map(|i| if i == k { 1.0 } else { 0.0 }));
-            }
-            Input::StateAction => out.extend_from_slice(a),
-        }
-    }
-
-    /// The generator's rewards `softplus(D(x))` for `rows` feature rows.
-    fn rewards(&self, x: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
-        let t = Tensor::<2>::from_data(
-            TensorData::new(x.to_vec(), [rows, self.in_dim]),
-            &self.plain,
-        );
-        let logits = read(self.net.valid().forward(t))?;
-        Ok(logits.iter().map(|&l| softplus(l)).collect())
-    }
-
-    /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
-    /// the loss and the discriminator's accuracy on the batch.
-    fn step(&mut self, expert: &[f32], generator: &[f32], lr: f64) -> Result<(f64, f64), Error> {
-        let _flush = bco_nn::FlushSubnormals::new();
-        let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
-        let mut x = expert.to_vec();
-        x.extend_from_slice(generator);
-        let labels: Vec<f32> = (0..ne + ng)
-            .map(|i| if i < ne { 1.0 } else { 0.0 })
-            .collect();
-        let n = ne + ng;
-        let xt = Tensor::<2>::from_data(TensorData::new(x, [n, self.in_dim]), &self.ad);
-        let y = Tensor::<2>::from_data(TensorData::new(labels.clone(), [n, 1]), &self.ad);
-        let logits = self.net.forward(xt);
-        // BCE with logits, stably: softplus(z) - y z = max(z, 0) - y z + log(1 + exp(-|z|)).
-        let loss = (logits.clone().clamp_min(0.0) - logits.clone() * y
-            + logits.clone().abs().neg().exp().add_scalar(1.0).log())
-        .mean();
-        let loss_value = read(loss.clone().detach())?[0] as f64;
-        let z = read(logits.detach())?;
-        let correct = z
-            .iter()
-            .zip(&labels)
-            .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
-            .count();
-        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
-        // The optimizer gets the only handle, so that it updates the weights in place.
-        let net = std::mem::replace(&mut self.net, BurnMlp::empty());
-        self.net = self.optim.step(lr, net, grads);
-        Ok((loss_value, correct as f64 / n as f64))
-    }
-}
-
-/// The generator and the discriminator, saved at the end of each iteration into
-/// `learner_dir/iter-K/` (written as `iter-K.tmp/`, then renamed: a folder is whole or absent).
-fn save_learner(
-    dir: &Path,
-    i: usize,
-    ppo: &Ppo,
-    workers: &mut Workers,
-    disc: Option<&Discriminator>,
-) -> Result<(), Error> {
-    let err = |p: &Path, e: std::io::Error| Error::Run {
-        path: p.to_path_buf(),
-        why: e.to_string(),
-    };
-    let tmp = dir.join(format!("iter-{i}.tmp"));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
-    let meta = serde_json::json!({"role": "gail learner state", "iteration": i});
-    let scalars = workers.snapshot(ppo.gradient_steps)?;
-    let generator = ppo.save_to(&tmp, &meta, &scalars)?;
-    let text =
-        serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
-    bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
-    if let Some(disc) = disc {
-        let d = Net::plain(disc.net.to_dense()?, Head::value());
-        d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-        let bytes = bco_nn::adam_bytes(&disc.optim)?;
-        bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
-    }
-    let done = dir.join(format!("iter-{i}"));
-    let _ = std::fs::remove_dir_all(&done);
-    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
-}
-
-/// What [`save_learner`] wrote for iteration `i`.
-#[allow(clippy::too_many_arguments)]
-fn load_learner(
-    dir: &Path,
-    i: usize,
-    config: &AdversarialConfig,
-    input: Option<Input>,
-    env: &str,
-    obs_dim: usize,
-    space: &Space,
-    seed: u64,
-) -> Result<(Ppo, Workers, Option<Discriminator>), Error> {
-    let folder = dir.join(format!("iter-{i}"));
-    let missing = |why: String| Error::Run {
-        path: folder.clone(),
-        why: format!(
-            "cannot resume the gail/gaifo run ({why}); remove the run directory to start again"
-        ),
-    };
-    let text = std::fs::read_to_string(folder.join("generator.json"))
-        .map_err(|e| missing(e.to_string()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
-    let (ppo, scalars) = Ppo::load_from(&config.ppo, env, &folder, v, obs_dim, space)?;
-    let workers = Workers::restore(env, scalars, seed)?;
-    let Some(input) = input else {
-        return Ok((ppo, workers, None));
-    };
-    let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
-    let optim = std::fs::read(folder.join("discriminator_optim.bpk"))
-        .map_err(|e| missing(e.to_string()))?;
-    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, optim)?;
-    Ok((ppo, workers, Some(disc)))
-}
-
 /// The labeled demonstrations' `(s, a)` rows (a discrete action as its index), for the
 /// behavioral-cloning warm start.
 fn labeled_rows(labeled: &Dataset, obs_dim: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
@@ -475,11 +265,6 @@ fn labeled_rows(labeled: &Dataset, obs_dim: usize) -> Result<(Vec<f32>, Vec<f32>
         ));
     }
     Ok((obs, actions))
-}
-
-/// `log(1 + e^x)`, without overflow.
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
 
 /// The expert's feature rows for the discriminator.
@@ -693,63 +478,4 @@ pub(crate) fn train_generator(
         algo::commit_learner_iteration(&state, observer)?;
     }
     Ok(state)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The discriminator learns to tell two clouds apart, and its reward `softplus(D)` is then
-    /// higher on the expert's side.
-    #[test]
-    fn discriminator_separates_expert_from_generator() {
-        let cfg = AdversarialConfig::default();
-        let space = Space::Discrete { n: 2 };
-        let mut rng = bco_envs::seeded_rng(3);
-        let mut d =
-            Discriminator::new(&cfg, Input::StateNextState, 2, &space, &mut rng).expect("disc");
-        let cloud = |c: f32, rng: &mut bco_envs::EnvRng| -> Vec<f32> {
-            (0..64 * 4)
-                .map(|_| c + rng.random_range(-0.5..0.5))
-                .collect()
-        };
-        let mut acc = 0.0;
-        for _ in 0..200 {
-            let (e, g) = (cloud(1.0, &mut rng), cloud(-1.0, &mut rng));
-            acc = d.step(&e, &g, 1e-2).expect("step").1;
-        }
-        assert!(acc > 0.99, "accuracy {acc}");
-        let r = d
-            .rewards(&[1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0], 2)
-            .expect("rewards");
-        assert!(r[0] > 1.0 && r[1] < 0.1, "{r:?}");
-    }
-
-    #[test]
-    fn gail_features_one_hot_discrete_actions() {
-        let cfg = AdversarialConfig::default();
-        let mut rng = bco_envs::seeded_rng(0);
-        let d = Discriminator::new(
-            &cfg,
-            Input::StateAction,
-            2,
-            &Space::Discrete { n: 3 },
-            &mut rng,
-        )
-        .expect("disc");
-        let mut x = Vec::new();
-        d.push(&[0.5, -0.5], &[2.0], &[9.0, 9.0], &mut x);
-        assert_eq!(x, vec![0.5, -0.5, 0.0, 0.0, 1.0]);
-        let d = Discriminator::new(
-            &cfg,
-            Input::StateNextState,
-            2,
-            &Space::Discrete { n: 3 },
-            &mut rng,
-        )
-        .expect("disc");
-        x.clear();
-        d.push(&[0.5, -0.5], &[2.0], &[9.0, 8.0], &mut x);
-        assert_eq!(x, vec![0.5, -0.5, 9.0, 8.0]);
-    }
 }

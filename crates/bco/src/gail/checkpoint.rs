@@ -1,0 +1,78 @@
+//! The generator and the discriminator saved at the end of each iteration, and read back to
+//! resume.
+
+use std::path::Path;
+
+use super::AdversarialConfig;
+use super::discriminator::{Discriminator, Input};
+use crate::Error;
+use bco_envs::Space;
+use bco_nn::{Head, Net};
+use bco_rl::ppo::{Ppo, Workers};
+
+/// The generator and the discriminator, saved at the end of each iteration into
+/// `learner_dir/iter-K/` (written as `iter-K.tmp/`, then renamed: a folder is whole or absent).
+pub(super) fn save_learner(
+    dir: &Path,
+    i: usize,
+    ppo: &Ppo,
+    workers: &mut Workers,
+    disc: Option<&Discriminator>,
+) -> Result<(), Error> {
+    let err = |p: &Path, e: std::io::Error| Error::Run {
+        path: p.to_path_buf(),
+        why: e.to_string(),
+    };
+    let tmp = dir.join(format!("iter-{i}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+    let meta = serde_json::json!({"role": "gail learner state", "iteration": i});
+    let scalars = workers.snapshot(ppo.gradient_steps)?;
+    let generator = ppo.save_to(&tmp, &meta, &scalars)?;
+    let text =
+        serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
+    bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
+    if let Some(disc) = disc {
+        let d = Net::plain(disc.net.to_dense()?, Head::value());
+        d.save(&tmp.join("discriminator.safetensors"), &meta)?;
+        let bytes = bco_nn::adam_bytes(&disc.optim)?;
+        bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
+    }
+    let done = dir.join(format!("iter-{i}"));
+    let _ = std::fs::remove_dir_all(&done);
+    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
+}
+
+/// What [`save_learner`] wrote for iteration `i`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn load_learner(
+    dir: &Path,
+    i: usize,
+    config: &AdversarialConfig,
+    input: Option<Input>,
+    env: &str,
+    obs_dim: usize,
+    space: &Space,
+    seed: u64,
+) -> Result<(Ppo, Workers, Option<Discriminator>), Error> {
+    let folder = dir.join(format!("iter-{i}"));
+    let missing = |why: String| Error::Run {
+        path: folder.clone(),
+        why: format!(
+            "cannot resume the gail/gaifo run ({why}); remove the run directory to start again"
+        ),
+    };
+    let text = std::fs::read_to_string(folder.join("generator.json"))
+        .map_err(|e| missing(e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
+    let (ppo, scalars) = Ppo::load_from(&config.ppo, env, &folder, v, obs_dim, space)?;
+    let workers = Workers::restore(env, scalars, seed)?;
+    let Some(input) = input else {
+        return Ok((ppo, workers, None));
+    };
+    let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
+    let optim = std::fs::read(folder.join("discriminator_optim.bpk"))
+        .map_err(|e| missing(e.to_string()))?;
+    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, optim)?;
+    Ok((ppo, workers, Some(disc)))
+}

@@ -1,0 +1,167 @@
+//! The discriminator `D(x)`: its input rows (`(s, a)` for GAIL, `(s, s')` for GAIfO), its
+//! reward `softplus(D)`, its binary cross-entropy step.
+
+use bco_envs::Space;
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use super::AdversarialConfig;
+use crate::Error;
+use bco_nn::mlp::Dense;
+use bco_nn::{BurnMlp, init_layers, read, select_device};
+
+/// What the discriminator looks at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Input {
+    /// GAIL: `(s, a)`, a discrete action one-hot.
+    StateAction,
+    /// GAIfO: `(s, s')`.
+    StateNextState,
+}
+
+pub(super) const DISC_IDS: u64 = 5_000;
+
+/// The discriminator `D(x)` (a logit; high = expert) and its optimizer.
+pub(super) struct Discriminator {
+    pub(super) input: Input,
+    pub(super) obs_dim: usize,
+    /// Discrete actions: their count (one-hot); continuous: 0.
+    pub(super) n_actions: usize,
+    pub(super) in_dim: usize,
+    pub(super) ad: Device,
+    pub(super) plain: Device,
+    pub(super) net: BurnMlp,
+    pub(super) optim: ModuleOptimizer,
+}
+
+impl Discriminator {
+    pub(super) fn new(
+        cfg: &AdversarialConfig,
+        input: Input,
+        obs_dim: usize,
+        actions: &Space,
+        rng: &mut bco_envs::EnvRng,
+    ) -> Result<Self, Error> {
+        let in_dim = Self::in_dim(input, obs_dim, actions);
+        let dims: Vec<usize> = std::iter::once(in_dim)
+            .chain(cfg.disc_hidden.iter().copied())
+            .chain([1])
+            .collect();
+        Self::from_parts(
+            cfg,
+            input,
+            obs_dim,
+            actions,
+            &init_layers(&dims, rng),
+            Vec::new(),
+        )
+    }
+
+    pub(super) fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {
+        match (input, actions) {
+            (Input::StateNextState, _) => 2 * obs_dim,
+            (Input::StateAction, Space::Discrete { n }) => obs_dim + n,
+            (Input::StateAction, Space::Box { low, .. }) => obs_dim + low.len(),
+        }
+    }
+
+    pub(super) fn from_parts(
+        cfg: &AdversarialConfig,
+        input: Input,
+        obs_dim: usize,
+        actions: &Space,
+        layers: &[Dense],
+        optim: Vec<u8>,
+    ) -> Result<Self, Error> {
+        let n_actions = match actions {
+            Space::Discrete { n } => *n,
+            Space::Box { .. } => 0,
+        };
+        let in_dim = Self::in_dim(input, obs_dim, actions);
+        if layers.first().map(|l| l.in_dim) != Some(in_dim) {
+            return Err(Error::Config(format!(
+                "gail/gaifo: the saved discriminator does not take {in_dim} inputs; remove the run directory to start again"
+            )));
+        }
+        let plain = select_device(&cfg.ppo.device)?;
+        let ad = plain.clone().autodiff();
+        let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
+        let adam = bco_nn::adam(1e-8, optim)?;
+        Ok(Self {
+            input,
+            obs_dim,
+            n_actions,
+            in_dim,
+            ad,
+            plain,
+            net,
+            optim: adam,
+        })
+    }
+
+    /// One feature row: `s` then `a` (one-hot if discrete) or `s'`.
+    pub(super) fn push(&self, s: &[f32], a: &[f32], next: &[f32], out: &mut Vec<f32>) {
+        out.extend_from_slice(s);
+        match self.input {
+            Input::StateNextState => out.extend_from_slice(next),
+            Input::StateAction if self.n_actions > 0 => {
+                let k = (a[0] as usize).min(self.n_actions - 1);
+                out.extend((0..self.n_actions).map(|i| if i == k { 1.0 } else { 0.0 }));
+            }
+            Input::StateAction => out.extend_from_slice(a),
+        }
+    }
+
+    /// The generator's rewards `softplus(D(x))` for `rows` feature rows.
+    pub(super) fn rewards(&self, x: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
+        let t = Tensor::<2>::from_data(
+            TensorData::new(x.to_vec(), [rows, self.in_dim]),
+            &self.plain,
+        );
+        let logits = read(self.net.valid().forward(t))?;
+        Ok(logits.iter().map(|&l| softplus(l)).collect())
+    }
+
+    /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
+    /// the loss and the discriminator's accuracy on the batch.
+    pub(super) fn step(
+        &mut self,
+        expert: &[f32],
+        generator: &[f32],
+        lr: f64,
+    ) -> Result<(f64, f64), Error> {
+        let _flush = bco_nn::FlushSubnormals::new();
+        let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
+        let mut x = expert.to_vec();
+        x.extend_from_slice(generator);
+        let labels: Vec<f32> = (0..ne + ng)
+            .map(|i| if i < ne { 1.0 } else { 0.0 })
+            .collect();
+        let n = ne + ng;
+        let xt = Tensor::<2>::from_data(TensorData::new(x, [n, self.in_dim]), &self.ad);
+        let y = Tensor::<2>::from_data(TensorData::new(labels.clone(), [n, 1]), &self.ad);
+        let logits = self.net.forward(xt);
+        // BCE with logits, stably: softplus(z) - y z = max(z, 0) - y z + log(1 + exp(-|z|)).
+        let loss = (logits.clone().clamp_min(0.0) - logits.clone() * y
+            + logits.clone().abs().neg().exp().add_scalar(1.0).log())
+        .mean();
+        let loss_value = read(loss.clone().detach())?[0] as f64;
+        let z = read(logits.detach())?;
+        let correct = z
+            .iter()
+            .zip(&labels)
+            .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
+            .count();
+        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        // The optimizer gets the only handle, so that it updates the weights in place.
+        let net = std::mem::replace(&mut self.net, BurnMlp::empty());
+        self.net = self.optim.step(lr, net, grads);
+        Ok((loss_value, correct as f64 / n as f64))
+    }
+}
+
+/// `log(1 + e^x)`, without overflow.
+pub(super) fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
