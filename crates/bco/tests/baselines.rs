@@ -84,7 +84,7 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
 ///
 /// CartPole rewards survival, and GAIL's reward `softplus(D) > 0` does too (`imitation`'s
 /// reward form has this bias), so this is an easy task for them; the discriminator's own
-/// learning is checked apart (gail.rs's unit tests).
+/// learning is checked apart (the unit tests of gail/).
 #[test]
 #[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
 fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
