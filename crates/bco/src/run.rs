@@ -45,13 +45,13 @@ struct Resume {
     env_steps: usize,
     eval_steps: usize,
     /// Episodes of `interactions/` that belong to the committed iterations: a kill after the
-    /// dataset was saved but before this file leaves more, which a resume drops (older runs
-    /// have no count: all).
+    /// dataset was saved but before this file leaves more, which a resume drops (a state
+    /// without the count: all).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     interaction_episodes: Option<usize>,
     /// The SHA-256 of every file the next iteration starts from (the resume folder's nets,
     /// the learner's own state), checked before a resume reads any of them. The dataset of
-    /// `interactions/` checks itself. Older runs have none.
+    /// `interactions/` checks itself; a state without it is read unchecked.
     #[serde(default, skip_serializing_if = "Manifest::is_empty")]
     files: Manifest,
     /// The SHA-256 of `progress.csv`'s header and committed rows: the file is rewritten

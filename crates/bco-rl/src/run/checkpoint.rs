@@ -58,11 +58,12 @@ struct Saved {
     state: LoopState,
     learner: serde_json::Value,
     /// The SHA-256 of every other file of the checkpoint folder (nets, optimizer records, the
-    /// replay buffer), checked before a resume reads any of them. Older runs have none.
+    /// replay buffer), checked before a resume reads any of them; a checkpoint without it is
+    /// read unchecked.
     #[serde(default, skip_serializing_if = "Manifest::is_empty")]
     files: Manifest,
     /// `progress.csv` as of the checkpoint: its lines (header and rows) and their SHA-256.
-    /// A resume keeps exactly these lines (older runs: the rows up to the checkpoint's step).
+    /// A resume keeps exactly these lines (without it: the rows up to the checkpoint's step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     progress_sha256: Option<(usize, String)>,
 }

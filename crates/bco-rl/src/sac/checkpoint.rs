@@ -101,7 +101,7 @@ impl Sac {
         let critic_optim = if dir.join("critic_optim_1.bpk").exists() {
             [bytes("critic_optim_1.bpk")?, bytes("critic_optim_2.bpk")?]
         } else {
-            // A checkpoint from before each critic had its own Adam: one record for both.
+            // A checkpoint with one Adam record for both critics.
             let device = select_device(&cfg.device)?;
             let [q1, q2] = [0, 1]
                 .map(|k| BurnMlp::from_dense_with_ids(&critics[k].layers, &device, CRITIC_IDS[k]));
@@ -122,8 +122,8 @@ impl Sac {
     }
 }
 
-/// Each critic's Adam record from one saved for both critics (checkpoints from before each
-/// critic had its own Adam): the record loaded, pruned of the other critic's moments (a new
+/// Each critic's Adam record from one saved for both critics (`critic_optim.bpk`): the record
+/// loaded, pruned of the other critic's moments (a new
 /// parameter group resets their state), and saved again.
 pub(super) fn split_critic_record(
     both: &[u8],

@@ -57,7 +57,7 @@ fn mlp_backward_gives_autodiffs_bits() {
     }
 }
 
-/// A checkpoint from before each critic had its own Adam (one record for both) resumes
+/// A checkpoint with one Adam record for both critics (`critic_optim.bpk`) resumes
 /// each critic's moments: the next step is the one the split optimizers take.
 #[test]
 fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
