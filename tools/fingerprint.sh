@@ -4,8 +4,8 @@
 # its wall-time keys, and of every checkpoint file. Two builds whose arithmetic is the same
 # print the same lines, so a change that should not move a number is checked with
 #
-#   tools/fingerprint.sh OLD_BCO /tmp/fp-old > old.txt
-#   tools/fingerprint.sh target/release/bco /tmp/fp-new > new.txt
+#   tools/fingerprint.sh OLD_BCO runs/fp-old > old.txt
+#   tools/fingerprint.sh target/release/bco runs/fp-new > new.txt
 #   diff old.txt new.txt
 #
 # About 3 minutes on 2 cores. OUT is emptied first.

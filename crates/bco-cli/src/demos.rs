@@ -83,9 +83,6 @@ pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
 }
 
 fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
-    if args.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
     refuse_overwrite(&args.out, args.force)?;
     let collect = Collect {
         env: args.env,
@@ -143,13 +140,7 @@ fn refuse_overwrite(path: &Path, force: bool) -> Result<()> {
     let exists = if is_npz(path) {
         path.exists()
     } else {
-        // A save killed between its two renames leaves the dataset in `.data.old` (the next
-        // load puts it back): a dataset all the same.
-        path.join("data").join("main_data.hdf5").exists()
-            || path
-                .join(bco_demos::minari::OLD_DIR)
-                .join("main_data.hdf5")
-                .exists()
+        bco_demos::minari::holds_dataset(path)
     };
     if exists && !force {
         bail!(

@@ -19,6 +19,7 @@
 //! it without arithmetic. So the bits do not depend on the thread count (tested:
 //! `a_fit_gives_the_same_bits_on_one_and_two_threads`).
 
+#[cfg(feature = "record-products")]
 use std::cell::RefCell;
 
 use crate::mlp::Dense;
@@ -148,12 +149,15 @@ impl Product {
     }
 }
 
+#[cfg(feature = "record-products")]
 thread_local! {
     static RECORDED: RefCell<Option<Vec<Product>>> = const { RefCell::new(None) };
 }
 
 /// Run `f` and list the products [`product`] ran on this thread meanwhile, in order: what the
-/// bound benchmarks time (an update that did nothing but its products).
+/// bound benchmarks time (an update that did nothing but its products). With the feature
+/// `record-products` only (the tests'), so that no product pays for the check otherwise.
+#[cfg(feature = "record-products")]
 pub fn record_products<R>(f: impl FnOnce() -> R) -> (R, Vec<Product>) {
     RECORDED.with(|r| *r.borrow_mut() = Some(Vec::new()));
     let out = f();
@@ -163,7 +167,7 @@ pub fn record_products<R>(f: impl FnOnce() -> R) -> (R, Vec<Product>) {
     )
 }
 
-/// [`matmul_on`], listed while [`record_products`] runs.
+/// [`matmul_on`], listed while `record_products` runs (feature `record-products`).
 pub fn product(
     out: &mut [f32],
     mkn: (usize, usize, usize),
@@ -173,6 +177,7 @@ pub fn product(
     b_strides: (usize, usize),
     par: Parallelism,
 ) {
+    #[cfg(feature = "record-products")]
     RECORDED.with(|r| {
         if let Some(v) = r.borrow_mut().as_mut() {
             v.push(Product {

@@ -321,11 +321,6 @@ pub fn collect(
     dataset_id: Option<String>,
     threads: Option<usize>,
 ) -> PyResult<DatasetCore> {
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
-
-    use crate::train::{Stopped, wait_interruptibly};
-
     guard(|| {
         let collect = bco::collect::Collect {
             env,
@@ -336,29 +331,16 @@ pub fn collect(
             seed,
             dataset_id,
         };
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let (result, interrupt) = wait_interruptibly(py, &stop, move || {
-            // Unwinds out of the rollouts after the episodes in flight.
-            let stop_after_episode = |_: &Episode| {
-                if flag.load(Ordering::Relaxed) {
-                    std::panic::resume_unwind(Box::new(Stopped));
-                }
-            };
-            collect.run(threads, &stop_after_episode)
+        let dataset = crate::train::interruptible_rollouts(py, move |on_episode| {
+            collect.run(threads, on_episode)
         })?;
-        match result {
-            Ok(Ok(dataset)) => Ok(DatasetCore::from_dataset(dataset)),
-            _ if interrupt.is_some() => Err(interrupt
-                .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("interrupted"))),
-            Ok(Err(e)) => Err(to_py(e)),
-            Err(payload) => Err(crate::errors::panic_error(payload.as_ref())),
-        }
+        Ok(DatasetCore { dataset })
     })
 }
 
-impl DatasetCore {
-    fn from_dataset(dataset: Dataset) -> Self {
-        Self { dataset }
-    }
+/// Whether `path` holds a dataset ([`bco_demos::minari::holds_dataset`]): what
+/// `bco.collect(out=...)` refuses to replace without `force`.
+#[pyfunction]
+pub fn holds_dataset(path: PathBuf) -> bool {
+    bco_demos::minari::holds_dataset(&path)
 }

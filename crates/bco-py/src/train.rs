@@ -45,41 +45,47 @@ pub fn evaluate(
         let noise = bco_demos::policy::ActionNoise::from_options(epsilon, noise_variance)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let (env, policy) = (env.to_string(), policy.to_string());
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let (result, interrupt) = wait_interruptibly(py, &stop, move || {
-            // Unwinds out of the rollouts after the episodes in flight (see `PyObserver::check`).
-            let stop_after_episode = |_: &bco_demos::Episode| {
-                if flag.load(Ordering::Relaxed) {
-                    std::panic::resume_unwind(Box::new(Stopped));
-                }
-            };
+        let s = interruptible_rollouts(py, move |on_episode| {
             bco::normalize::policy_return(
-                &env,
-                &policy,
-                noise,
-                episodes,
-                seed,
-                threads,
-                false,
-                &stop_after_episode,
+                &env, &policy, noise, episodes, seed, threads, false, on_episode,
             )
         })?;
-        match result {
-            Ok(Ok(s)) => Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps)),
-            _ if interrupt.is_some() => {
-                Err(interrupt.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
-            }
-            Ok(Err(e)) => Err(to_py(e)),
-            Err(payload) => Err(panic_error(payload.as_ref())),
-        }
+        Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps))
     })
+}
+
+/// Rollouts `work` on a worker thread with the GIL released (see [`wait_interruptibly`]);
+/// `work` calls the callback it is given after each episode, which Ctrl-C turns into a stop
+/// after the episodes in flight, raised as `KeyboardInterrupt`.
+pub(crate) fn interruptible_rollouts<T: Send + 'static>(
+    py: Python<'_>,
+    work: impl FnOnce(&(dyn Fn(&bco_demos::Episode) + Sync)) -> Result<T, bco::Error> + Send + 'static,
+) -> PyResult<T> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let (result, interrupt) = wait_interruptibly(py, &stop, move || {
+        // Unwinds out of the rollouts after the episodes in flight (see `PyObserver::check`).
+        let stop_after_episode = |_: &bco_demos::Episode| {
+            if flag.load(Ordering::Relaxed) {
+                std::panic::resume_unwind(Box::new(Stopped));
+            }
+        };
+        work(&stop_after_episode)
+    })?;
+    match result {
+        Ok(Ok(value)) => Ok(value),
+        _ if interrupt.is_some() => {
+            Err(interrupt.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
+        }
+        Ok(Err(e)) => Err(to_py(e)),
+        Err(payload) => Err(panic_error(payload.as_ref())),
+    }
 }
 
 /// Run `work` on a worker thread while this one waits with the GIL released, waking every
 /// 100 ms to let Python run its signal handlers: Ctrl-C there sets `stop` (which `work`
 /// answers by stopping soon) and is returned beside `work`'s outcome (a panic as its payload).
-pub(crate) fn wait_interruptibly<T: Send + 'static>(
+fn wait_interruptibly<T: Send + 'static>(
     py: Python<'_>,
     stop: &AtomicBool,
     work: impl FnOnce() -> T + Send + 'static,
@@ -140,7 +146,7 @@ struct PyObserver {
 }
 
 /// Unwound from an observer call to stop a learner between two of its commits.
-pub(crate) struct Stopped;
+struct Stopped;
 
 impl PyObserver {
     /// Learners poll for interruption only when they commit an iteration, which can be

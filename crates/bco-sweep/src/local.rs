@@ -38,15 +38,10 @@ pub struct Summary {
 /// collect` does).
 pub type MakeInput<'a> = &'a (dyn Fn(&PlannedInput) -> Result<(), String> + Sync);
 
-/// Whether an input's dataset is there (as `bco demos collect` sees it: a save killed between
-/// its renames leaves it in `.data.old`, a dataset all the same).
+/// Whether an input's dataset is there (as `bco demos collect` sees it:
+/// [`bco_demos::minari::holds_dataset`]).
 pub fn input_exists(input: &PlannedInput) -> bool {
-    input.out.join("data").join("main_data.hdf5").exists()
-        || input
-            .out
-            .join(bco_demos::minari::OLD_DIR)
-            .join("main_data.hdf5")
-            .exists()
+    bco_demos::minari::holds_dataset(&input.out)
 }
 
 /// Make every missing input, in order.

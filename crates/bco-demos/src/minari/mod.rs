@@ -104,6 +104,16 @@ pub use space::{deserialize_space, serialize_space};
 pub use swap::OLD_DIR;
 pub use write::{env_spec_json, save};
 
+/// Whether `dir` holds a dataset: `data/main_data.hdf5`, or a save killed between its two
+/// renames, which leaves it in `.data.old` (the next load puts it back): a dataset all the
+/// same. What `bco demos collect` refuses to replace without `--force`, and a sweep's input
+/// that is there.
+pub fn holds_dataset(dir: &std::path::Path) -> bool {
+    [DATA_DIR, OLD_DIR]
+        .iter()
+        .any(|d| dir.join(d).join(MAIN_FILE).exists())
+}
+
 /// The folder inside a dataset directory that holds the files.
 pub const DATA_DIR: &str = "data";
 /// The HDF5 file's name, as Minari names it.

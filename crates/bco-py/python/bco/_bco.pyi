@@ -33,6 +33,7 @@ def collect(
     dataset_id: Optional[str] = None,
     threads: Optional[int] = None,
 ) -> "DatasetCore": ...
+def holds_dataset(path: str) -> bool: ...
 def train(
     algo: str,
     env: str,

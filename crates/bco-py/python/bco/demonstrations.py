@@ -268,13 +268,10 @@ def collect(
     """
     from bco.envs import learner_env
 
-    if out is not None and not force:
-        target = Path(out)
-        if (target / "data" / "main_data.hdf5").exists():
-            raise FileExistsError(
-                f"{target} already holds a dataset; pass force=True to replace it, "
-                "or choose another out"
-            )
+    if out is not None and not force and _bco.holds_dataset(os.fspath(out)):
+        raise FileExistsError(
+            f"{out} already holds a dataset; pass force=True to replace it, or choose another out"
+        )
     core = _bco.collect(
         learner_env(env),
         os.fspath(expert),

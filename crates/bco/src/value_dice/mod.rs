@@ -99,7 +99,7 @@ pub struct ValueDiceConfig {
     /// `STD_FLOOR`) unscaled, only shifted by their mean, instead of the release's scale
     /// `1 / (0 + 1e-3) = 1000` (false: the release's rule). That rule is harmless where such
     /// a dimension is constant for every policy, as the release's Ant-v2 contact forces were
-    /// (always 0 with MuJoCo 2.0: openai/gym issue 1541). In Ant-v5 they are real: 54 of its
+    /// (always 0 with MuJoCo 2.0, openai/gym#1541). In Ant-v5 they are real: 54 of its
     /// 105 dimensions are 0 in the SAC expert's episodes and up to 1 in a falling agent's,
     /// 1000 once standardized. bco's other learners floor such a std to 1 as well. On Ant it
     /// did not make Value-DICE learn (docs/results/comparison).
