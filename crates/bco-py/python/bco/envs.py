@@ -25,7 +25,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from bco import _bco
+from bco import _bco, render
 
 __all__ = ["BcoEnv", "BcoVectorEnv", "make_vec", "env_ids", "learner_env", "NAMESPACE"]
 
@@ -103,8 +103,9 @@ def _check_seed(seed: Optional[int]) -> Optional[int]:
 def _check_render_mode(render_mode: Optional[str]) -> None:
     if render_mode is not None:
         raise ValueError(
-            f"bco's environments do not render (render_mode={render_mode!r}): "
-            "use render_mode=None, or Gymnasium's own env to watch an episode"
+            f"bco's vector env does not render (render_mode={render_mode!r}): render one env "
+            "(gymnasium.make(\"bco/ID\", render_mode=...)), or a vector of them with "
+            "gymnasium.make_vec(\"bco/ID\", vectorization_mode=\"sync\", render_mode=...)"
         )
 
 
@@ -125,9 +126,14 @@ class BcoEnv(gym.Env):
 
     Classic-control envs expose Gymnasium's ``unwrapped.state`` (a float64 array, settable);
     MuJoCo envs ``set_state(qpos, qvel)``, ``qpos``, ``qvel`` and ``state_vector()``.
+
+    ``render_mode`` is one of Gymnasium's env of the same id (``metadata["render_modes"]``:
+    ``"human"``, ``"rgb_array"``; MuJoCo also ``"depth_array"``, ``"rgbd_tuple"``): frames
+    are drawn by that env with this env's exact state copied into it (:mod:`bco.render`).
     """
 
-    metadata = {"render_modes": []}
+    # Every mode of some env, for gymnasium.make; each env's own metadata is its id's.
+    metadata = {"render_modes": render.RENDER_MODES}
 
     def __init__(
         self,
@@ -135,12 +141,17 @@ class BcoEnv(gym.Env):
         render_mode: Optional[str] = None,
         max_episode_steps: Optional[int] = None,
     ) -> None:
-        _check_render_mode(render_mode)
         self.env_id = _bare_id(env_id)
         self._core = _bco.EnvCore(self.env_id, max_episode_steps)
         self.observation_space = _space(self._core.observation_space)
         self.action_space = _space(self._core.action_space)
-        self.render_mode = None
+        self.metadata = render.metadata(self.env_id)
+        render.check_render_mode(self.env_id, render_mode)
+        self.render_mode = render_mode
+        self._renderer = (
+            None if render_mode is None
+            else render.Renderer(self.env_id, render_mode, self._core.get_state)
+        )
 
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[dict] = None
@@ -148,10 +159,33 @@ class BcoEnv(gym.Env):
         seed = _check_seed(seed)
         super().reset(seed=seed)
         _check_options(options)
-        return self._core.reset(seed), {}
+        obs = self._core.reset(seed)
+        if self._renderer is not None:
+            self._renderer.reset()
+        return obs, {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
-        return self._core.step(action)
+        out = self._core.step(action)
+        if self._renderer is not None:
+            self._renderer.stepped(action)
+        return out
+
+    def render(self) -> Any:
+        """Gymnasium's frame of this env's state in ``render_mode`` (``"rgb_array"``: an
+        ``(H, W, 3)`` uint8 array; ``"human"``: drawn in a window, ``None``). The first frame
+        starts the renderer; where it cannot start, a ``RuntimeError`` says what to install."""
+        if self._renderer is None:
+            gym.logger.warn(
+                f"{self.env_id}: render() without a render_mode draws nothing: give one, "
+                f'e.g. gymnasium.make("bco/{self.env_id}", render_mode="rgb_array")'
+            )
+            return None
+        return self._renderer.render()
+
+    def close(self) -> None:
+        """Close the renderer's window or GL context, if one was started."""
+        if self._renderer is not None:
+            self._renderer.close()
 
     def _physical(self, key: str) -> np.ndarray:
         state = self._core.get_state()

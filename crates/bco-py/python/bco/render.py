@@ -1,0 +1,214 @@
+"""Frames of bco's environments, drawn by Gymnasium's own env of the same id.
+
+bco steps its envs in Rust and draws nothing itself: at the first ``render()`` it makes
+Gymnasium's env of the same id with the same ``render_mode``, and before each frame copies
+bco's exact physical state into it (classic control: ``unwrapped.state``, with Pendulum's last
+torque for its arrow; MuJoCo: ``set_state(qpos, qvel)``). A frame of ``bco/ID`` is therefore
+Gymnasium's frame of the same state, pixel for pixel, and the envs render in the modes and at
+the frame rates Gymnasium's do (:data:`METADATA`).
+
+Gymnasium's renderers need what Gymnasium's do: pygame (``pip install
+"gymnasium[classic-control]"``) for the classic-control envs, and for the MuJoCo envs an
+OpenGL backend chosen by ``MUJOCO_GL`` before ``mujoco`` is first imported: ``glfw`` (the
+default) needs a display; without one, ``MUJOCO_GL=egl`` (a GPU's EGL, or Mesa's) or
+``MUJOCO_GL=osmesa`` (software). Where none can start, the first ``render()`` says which to
+install; making the env never fails for that.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, Callable, Optional
+
+import numpy as np
+import gymnasium as gym
+
+__all__ = ["METADATA", "RENDER_MODES", "metadata", "check_render_mode", "Renderer"]
+
+_CLASSIC_MODES = ["human", "rgb_array"]
+_MUJOCO_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
+
+#: Gymnasium 1.4's ``metadata`` of its env of each id (``render_fps`` of the MuJoCo envs as
+#: their instances give it: one frame per step of ``dt`` seconds).
+METADATA: dict[str, dict[str, Any]] = {
+    "CartPole-v1": {"render_modes": _CLASSIC_MODES, "render_fps": 50},
+    "MountainCar-v0": {"render_modes": _CLASSIC_MODES, "render_fps": 30},
+    "MountainCarContinuous-v0": {"render_modes": _CLASSIC_MODES, "render_fps": 30},
+    "Pendulum-v1": {"render_modes": _CLASSIC_MODES, "render_fps": 30},
+    "Acrobot-v1": {"render_modes": _CLASSIC_MODES, "render_fps": 15},
+    "HalfCheetah-v5": {"render_modes": _MUJOCO_MODES, "render_fps": 20},
+    "Ant-v5": {"render_modes": _MUJOCO_MODES, "render_fps": 20},
+    "Hopper-v5": {"render_modes": _MUJOCO_MODES, "render_fps": 125},
+    "Walker2d-v5": {"render_modes": _MUJOCO_MODES, "render_fps": 125},
+}
+
+#: Every render mode of some env of bco's (``BcoEnv.metadata`` of the class, which
+#: ``gymnasium.make`` reads before an env exists; each env's own lists its modes).
+RENDER_MODES = list(_MUJOCO_MODES)
+
+# The dtype Gymnasium's env keeps its state in, after a reset and after a step, where it is
+# not float64: the frame is drawn from it, and float32 arithmetic can move a pixel.
+_STATE_DTYPES = {
+    "MountainCarContinuous-v0": (np.float64, np.float32),
+    "Acrobot-v1": (np.float32, np.float64),
+}
+
+_MUJOCO_GL_BACKENDS = ("glfw", "egl", "osmesa")
+
+_OFFSCREEN_HELP = (
+    "MuJoCo draws off-screen through the OpenGL backend that MUJOCO_GL names, read when "
+    "mujoco is first imported: without a display set MUJOCO_GL=egl (a GPU driver's EGL, or "
+    "Mesa's: Debian's libegl1 and libegl-mesa0) or MUJOCO_GL=osmesa (software: Debian's "
+    "libosmesa6) in the environment of the process"
+)
+
+
+def metadata(env_id: str) -> dict[str, Any]:
+    """Gymnasium's ``metadata`` of its env ``env_id`` (a copy): ``render_modes`` and
+    ``render_fps``; no render modes for an id bco cannot draw."""
+    m = METADATA.get(env_id, {"render_modes": []})
+    return {"render_modes": list(m["render_modes"]), "render_fps": m.get("render_fps")}
+
+
+def check_render_mode(env_id: str, render_mode: Optional[str]) -> None:
+    """A ``ValueError`` unless ``env_id`` renders in ``render_mode`` (``None`` always does)."""
+    if render_mode is None:
+        return
+    modes = metadata(env_id)["render_modes"]
+    if render_mode not in modes:
+        raise ValueError(
+            f"{env_id} does not render in render_mode={render_mode!r}: "
+            f"give one of {modes} (as Gymnasium's {env_id}), or None"
+        )
+
+
+def _has_display() -> bool:
+    # Only X11 and Wayland need one named; elsewhere windows open without.
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class Renderer:
+    """Draws one of bco's envs by Gymnasium's env of the same id, made at the first frame.
+
+    ``get_state`` gives bco's env's physical state (``EnvCore.get_state``); the env tells
+    the renderer of its resets and steps (:meth:`reset`, :meth:`stepped`), after which a
+    ``"human"`` renderer draws, as Gymnasium's envs do.
+    """
+
+    def __init__(
+        self, env_id: str, render_mode: str, get_state: Callable[[], dict[str, np.ndarray]]
+    ) -> None:
+        check_render_mode(env_id, render_mode)
+        self.env_id = env_id
+        self.render_mode = render_mode
+        self._get_state = get_state
+        self._env: Optional[gym.Env] = None
+        self._started = False
+        self._stepped = False
+        self._last_action: Optional[np.ndarray] = None
+
+    def reset(self) -> None:
+        """The env was reset."""
+        self._stepped = False
+        self._last_action = None
+        if self.render_mode == "human":
+            self.render()
+
+    def stepped(self, action: Any) -> None:
+        """The env took ``action``."""
+        self._stepped = True
+        if self.env_id == "Pendulum-v1":
+            # Gymnasium's Pendulum draws its last torque as an arrow.
+            self._last_action = np.array(action, copy=True)
+        if self.render_mode == "human":
+            self.render()
+
+    def render(self) -> Any:
+        """Gymnasium's frame of bco's env's state: what Gymnasium's ``render()`` gives in
+        this render mode (an ``(H, W, 3)`` uint8 array for ``"rgb_array"``, ``None`` for
+        ``"human"``)."""
+        state = self._get_state()
+        if all(np.size(v) == 0 for v in state.values()):
+            raise gym.error.ResetNeeded(f"{self.env_id}: call reset() before render()")
+        if self._started:
+            self._copy_state(state)
+            return self._env.unwrapped.render()
+        # The first frame starts the renderer (a window, a GL context): its failures are
+        # explained here.
+        self._check_can_start("qpos" in state)
+        try:
+            if self._env is None:
+                self._env = gym.make(self.env_id, render_mode=self.render_mode)
+            self._copy_state(state)
+            frame = self._env.unwrapped.render()
+        except gym.error.DependencyNotInstalled as err:
+            self.close()
+            raise gym.error.DependencyNotInstalled(
+                f"bco draws {self.env_id} with Gymnasium's own {self.env_id}, which needs "
+                f"more installed: {err}"
+            ) from err
+        except Exception as err:
+            self.close()
+            raise RuntimeError(self._start_failure(err, "qpos" in state)) from err
+        self._started = True
+        return frame
+
+    def close(self) -> None:
+        """Close Gymnasium's env (its window or GL context), if made."""
+        if self._env is not None:
+            env, self._env, self._started = self._env, None, False
+            env.close()
+
+    def _copy_state(self, state: dict[str, np.ndarray]) -> None:
+        env = self._env.unwrapped
+        if "qpos" in state:
+            env.set_state(state["qpos"], state["qvel"])
+            return
+        after_reset, after_step = _STATE_DTYPES.get(self.env_id, (np.float64, np.float64))
+        env.state = np.asarray(state["state"], dtype=after_step if self._stepped else after_reset)
+        if self.env_id == "Pendulum-v1":
+            # As Gymnasium's Pendulum.step computes it, from the action as given.
+            u = self._last_action
+            env.last_u = None if u is None else np.clip(u, -env.max_torque, env.max_torque)[0]
+
+    def _check_can_start(self, mujoco: bool) -> None:
+        """Refuse what would fail inside a C library (a missing display aborts GLFW)."""
+        if self.render_mode == "human":
+            if not _has_display():
+                raise RuntimeError(
+                    f"{self.env_id} with render_mode='human' opens a window, and no display "
+                    "is set (DISPLAY, WAYLAND_DISPLAY): run where there is one, or draw "
+                    "off-screen with render_mode='rgb_array' (gymnasium.wrappers.RecordVideo "
+                    "writes those frames to an mp4)"
+                )
+            return
+        if not mujoco:
+            return
+        backend = os.environ.get("MUJOCO_GL")
+        if backend is not None and backend.lower() not in _MUJOCO_GL_BACKENDS:
+            raise RuntimeError(
+                f"cannot render {self.env_id}: MUJOCO_GL={backend!r} is not one of "
+                f"{', '.join(_MUJOCO_GL_BACKENDS)}. {_OFFSCREEN_HELP}"
+            )
+        if (backend is None or backend.lower() == "glfw") and not _has_display():
+            raise RuntimeError(
+                f"cannot render {self.env_id}: MUJOCO_GL is "
+                f"{'unset (glfw)' if backend is None else repr(backend)}, which needs a "
+                f"display, and none is set (DISPLAY, WAYLAND_DISPLAY). {_OFFSCREEN_HELP}"
+            )
+
+    def _start_failure(self, err: Exception, mujoco: bool) -> str:
+        what = f"{type(err).__name__}: {err}"
+        if mujoco:
+            backend = os.environ.get("MUJOCO_GL", "glfw")
+            return (
+                f"cannot start MuJoCo's renderer for {self.env_id} (MUJOCO_GL={backend}): "
+                f"{what}. {_OFFSCREEN_HELP}"
+            )
+        return (
+            f"cannot start pygame's renderer for {self.env_id} "
+            f"(render_mode={self.render_mode!r}): {what}"
+        )
