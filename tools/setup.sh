@@ -22,14 +22,28 @@ if ! cmp -s tools/requirements-build.txt "$venv/requirements-build.txt" 2>/dev/n
   cp tools/requirements-build.txt "$venv/requirements-build.txt"
 fi
 
+# Debian packages, as root (sudo otherwise); the package lists are updated once.
+apt_updated=""
+apt_install() {
+  local SUDO=""
+  if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+  if [ -z "$apt_updated" ]; then $SUDO apt-get update -qq; apt_updated=1; fi
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "$@" >/dev/null
+}
+
 # The CLI's `python` feature (Gymnasium envs in Python, `--env py:MODULE:ID`; tools/test_python.sh
 # builds it) links libpython: Debian's python3 has it only with python3-dev.
 if command -v python3 >/dev/null 2>&1 && ! python3 -c 'import os, sysconfig as s; exit(not os.path.exists(os.path.join(s.get_config_var("LIBDIR"), s.get_config_var("LDLIBRARY"))))' 2>/dev/null; then
   say "installing python3-dev (libpython, for the CLI's python feature)"
-  SUDO=""
-  if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq python3-dev >/dev/null
+  apt_install python3-dev
+fi
+
+# The Python tests draw MuJoCo frames off-screen in software (MUJOCO_GL=osmesa;
+# crates/bco-py/tests/test_render.py): Mesa's OSMesa library.
+if command -v dpkg-query >/dev/null 2>&1 \
+    && [ "$(dpkg-query -W -f='${Status}' libosmesa6 2>/dev/null)" != "install ok installed" ]; then
+  say "installing libosmesa6 (off-screen OpenGL, for the MuJoCo rendering tests)"
+  apt_install libosmesa6
 fi
 
 # libmujoco.so and the model XMLs into third_party/mujoco/ (needs only `pip download`).

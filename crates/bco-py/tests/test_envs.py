@@ -162,12 +162,15 @@ def test_bad_actions_are_value_errors():
         cheetah.step(np.zeros(5, dtype=np.float32))
 
 
-def test_step_before_reset_and_rendering_are_refused():
+def test_step_before_reset_and_unknown_render_modes_are_refused():
     env = bco.BcoEnv("MountainCar-v0")
     with pytest.raises(ValueError, match="reset"):
         env.step(0)
+    # (test_render.py: the modes each env renders in)
     with pytest.raises(ValueError, match="render"):
-        bco.BcoEnv("MountainCar-v0", render_mode="human")
+        bco.BcoEnv("MountainCar-v0", render_mode="depth_array")
+    with pytest.raises(ValueError, match="render"):
+        bco.BcoVectorEnv("MountainCar-v0", render_mode="rgb_array")
 
 
 def test_seeded_resets_repeat():

@@ -96,7 +96,17 @@ class Renderer:
     ``get_state`` gives bco's env's physical state (``EnvCore.get_state``); the env tells
     the renderer of its resets and steps (:meth:`reset`, :meth:`stepped`), after which a
     ``"human"`` renderer draws, as Gymnasium's envs do.
+
+    A MuJoCo frame after a step shows the bodies where the step's last substep found them
+    (``mj_step`` computes positions before it integrates), not where ``set_state`` of the
+    state after the step would put them. So that the frame is Gymnasium's, Gymnasium's env
+    replays the steps taken since the last frame (up to :attr:`REPLAYED_STEPS`), as its own
+    reset and steps would have gone, and is checked to have reached bco's state bit for bit;
+    otherwise (more steps, or a state set by hand) it is put in bco's state by ``set_state``.
     """
+
+    #: The most steps a MuJoCo frame replays (their actions are kept until the next frame).
+    REPLAYED_STEPS = 1000
 
     def __init__(
         self, env_id: str, render_mode: str, get_state: Callable[[], dict[str, np.ndarray]]
@@ -105,15 +115,23 @@ class Renderer:
         self.env_id = env_id
         self.render_mode = render_mode
         self._get_state = get_state
+        self._mujoco = "qpos" in get_state()
         self._env: Optional[gym.Env] = None
         self._started = False
         self._stepped = False
         self._last_action: Optional[np.ndarray] = None
+        # MuJoCo: the state a reset left (None: no reset since the last frame) and the
+        # actions since then or since the last frame (None: more than REPLAYED_STEPS).
+        self._reset_state: Optional[dict[str, np.ndarray]] = None
+        self._actions: Optional[list[np.ndarray]] = []
 
     def reset(self) -> None:
         """The env was reset."""
         self._stepped = False
         self._last_action = None
+        if self._mujoco:
+            self._reset_state = self._get_state()
+            self._actions = []
         if self.render_mode == "human":
             self.render()
 
@@ -123,6 +141,11 @@ class Renderer:
         if self.env_id == "Pendulum-v1":
             # Gymnasium's Pendulum draws its last torque as an arrow.
             self._last_action = np.array(action, copy=True)
+        if self._mujoco and self._actions is not None:
+            if len(self._actions) < self.REPLAYED_STEPS:
+                self._actions.append(np.array(action, copy=True))
+            else:
+                self._actions = None
         if self.render_mode == "human":
             self.render()
 
@@ -138,21 +161,22 @@ class Renderer:
             return self._env.unwrapped.render()
         # The first frame starts the renderer (a window, a GL context): its failures are
         # explained here.
-        self._check_can_start("qpos" in state)
+        self._check_can_start()
         try:
             if self._env is None:
                 self._env = gym.make(self.env_id, render_mode=self.render_mode)
             self._copy_state(state)
             frame = self._env.unwrapped.render()
-        except gym.error.DependencyNotInstalled as err:
-            self.close()
-            raise gym.error.DependencyNotInstalled(
-                f"bco draws {self.env_id} with Gymnasium's own {self.env_id}, which needs "
-                f"more installed: {err}"
-            ) from err
         except Exception as err:
             self.close()
-            raise RuntimeError(self._start_failure(err, "qpos" in state)) from err
+            if isinstance(err, gym.error.DependencyNotInstalled) and not self._mujoco:
+                raise gym.error.DependencyNotInstalled(
+                    f"bco draws {self.env_id} with Gymnasium's own {self.env_id}, which "
+                    f"needs more installed: {err}"
+                ) from err
+            # (Gymnasium's MuJoCo envs say DependencyNotInstalled also where `import mujoco`
+            # fails for its GL backend.)
+            raise RuntimeError(self._start_failure(err)) from err
         self._started = True
         return frame
 
@@ -164,8 +188,8 @@ class Renderer:
 
     def _copy_state(self, state: dict[str, np.ndarray]) -> None:
         env = self._env.unwrapped
-        if "qpos" in state:
-            env.set_state(state["qpos"], state["qvel"])
+        if self._mujoco:
+            self._replay(env, state)
             return
         after_reset, after_step = _STATE_DTYPES.get(self.env_id, (np.float64, np.float64))
         env.state = np.asarray(state["state"], dtype=after_step if self._stepped else after_reset)
@@ -174,10 +198,30 @@ class Renderer:
             u = self._last_action
             env.last_u = None if u is None else np.clip(u, -env.max_torque, env.max_torque)[0]
 
-    def _check_can_start(self, mujoco: bool) -> None:
+    def _replay(self, env: Any, state: dict[str, np.ndarray]) -> None:
+        import mujoco  # imported by Gymnasium's env already
+
+        actions = self._actions or []
+        if self._reset_state is not None:
+            # As Gymnasium's reset: cleared data (solver warm start included), then the state.
+            start = self._reset_state if actions else state
+            mujoco.mj_resetData(env.model, env.data)
+            env.set_state(start["qpos"], start["qvel"])
+        for action in actions:
+            env.do_simulation(action, env.frame_skip)
+        self._reset_state, self._actions = None, []
+        if not (
+            np.array_equal(env.data.qpos, state["qpos"])
+            and np.array_equal(env.data.qvel, state["qvel"])
+        ):
+            env.set_state(state["qpos"], state["qvel"])
+
+    def _check_can_start(self) -> None:
         """Refuse what would fail inside a C library (a missing display aborts GLFW)."""
         if self.render_mode == "human":
-            if not _has_display():
+            # pygame opens its window where SDL_VIDEODRIVER says, if set (e.g. "dummy").
+            chosen = not self._mujoco and os.environ.get("SDL_VIDEODRIVER")
+            if not chosen and not _has_display():
                 raise RuntimeError(
                     f"{self.env_id} with render_mode='human' opens a window, and no display "
                     "is set (DISPLAY, WAYLAND_DISPLAY): run where there is one, or draw "
@@ -185,24 +229,27 @@ class Renderer:
                     "writes those frames to an mp4)"
                 )
             return
-        if not mujoco:
+        if not self._mujoco:
             return
         backend = os.environ.get("MUJOCO_GL")
-        if backend is not None and backend.lower() not in _MUJOCO_GL_BACKENDS:
+        # Gymnasium's MuJoCo renderer takes these names only, as spelled here.
+        if backend is not None and backend not in _MUJOCO_GL_BACKENDS:
             raise RuntimeError(
                 f"cannot render {self.env_id}: MUJOCO_GL={backend!r} is not one of "
                 f"{', '.join(_MUJOCO_GL_BACKENDS)}. {_OFFSCREEN_HELP}"
             )
-        if (backend is None or backend.lower() == "glfw") and not _has_display():
+        if backend in (None, "glfw") and not _has_display():
             raise RuntimeError(
                 f"cannot render {self.env_id}: MUJOCO_GL is "
                 f"{'unset (glfw)' if backend is None else repr(backend)}, which needs a "
                 f"display, and none is set (DISPLAY, WAYLAND_DISPLAY). {_OFFSCREEN_HELP}"
             )
 
-    def _start_failure(self, err: Exception, mujoco: bool) -> str:
-        what = f"{type(err).__name__}: {err}"
-        if mujoco:
+    def _start_failure(self, err: Exception) -> str:
+        what = f"{type(err).__name__}: {str(err).rstrip('.')}"
+        if err.__cause__ is not None:
+            what += f" ({type(err.__cause__).__name__}: {str(err.__cause__).rstrip('.')})"
+        if self._mujoco:
             backend = os.environ.get("MUJOCO_GL", "glfw")
             return (
                 f"cannot start MuJoCo's renderer for {self.env_id} (MUJOCO_GL={backend}): "
