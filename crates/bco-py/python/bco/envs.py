@@ -221,10 +221,13 @@ class BcoEnv(gym.Env):
     def set_state(self, qpos: Sequence[float], qvel: Sequence[float]) -> np.ndarray:
         """Put a MuJoCo env in the state ``(qpos, qvel)``; returns the observation there."""
         self._physical("qpos")
-        return self._core.set_state(
+        obs = self._core.set_state(
             [float(x) for x in np.asarray(qpos, dtype=np.float64).ravel()],
             [float(x) for x in np.asarray(qvel, dtype=np.float64).ravel()],
         )
+        if self._renderer is not None:
+            self._renderer.state_set()
+        return obs
 
 
 class BcoVectorEnv(VectorEnv):

@@ -100,9 +100,10 @@ class Renderer:
     A MuJoCo frame after a step shows the bodies where the step's last substep found them
     (``mj_step`` computes positions before it integrates), not where ``set_state`` of the
     state after the step would put them. So that the frame is Gymnasium's, Gymnasium's env
-    replays the steps taken since the last frame (up to :attr:`REPLAYED_STEPS`), as its own
-    reset and steps would have gone, and is checked to have reached bco's state bit for bit;
-    otherwise (more steps, or a state set by hand) it is put in bco's state by ``set_state``.
+    replays what happened since the last frame: the last reset or state set by hand (the env
+    tells of those with :meth:`reset`, :meth:`state_set`) and the steps since (up to
+    :attr:`REPLAYED_STEPS`), as they would have gone in Gymnasium's env, and is checked to
+    have reached bco's state bit for bit; otherwise it is put in bco's state by ``set_state``.
     """
 
     #: The most steps a MuJoCo frame replays (their actions are kept until the next frame).
@@ -120,9 +121,10 @@ class Renderer:
         self._started = False
         self._stepped = False
         self._last_action: Optional[np.ndarray] = None
-        # MuJoCo: the state a reset left (None: no reset since the last frame) and the
-        # actions since then or since the last frame (None: more than REPLAYED_STEPS).
-        self._reset_state: Optional[dict[str, np.ndarray]] = None
+        # MuJoCo, since the last frame: the state the last reset or state_set left (None:
+        # neither), whether a reset came, and the actions since (None: over REPLAYED_STEPS).
+        self._origin: Optional[dict[str, np.ndarray]] = None
+        self._was_reset = False
         self._actions: Optional[list[np.ndarray]] = []
 
     def reset(self) -> None:
@@ -130,10 +132,16 @@ class Renderer:
         self._stepped = False
         self._last_action = None
         if self._mujoco:
-            self._reset_state = self._get_state()
-            self._actions = []
+            self._was_reset = True
+            self.state_set()
         if self.render_mode == "human":
             self.render()
+
+    def state_set(self) -> None:
+        """The env's state was set by hand (``set_state``, ``state = ...``)."""
+        if self._mujoco:
+            self._origin = self._get_state()
+            self._actions = []
 
     def stepped(self, action: Any) -> None:
         """The env took ``action``."""
@@ -201,15 +209,14 @@ class Renderer:
     def _replay(self, env: Any, state: dict[str, np.ndarray]) -> None:
         import mujoco  # imported by Gymnasium's env already
 
-        actions = self._actions or []
-        if self._reset_state is not None:
-            # As Gymnasium's reset: cleared data (solver warm start included), then the state.
-            start = self._reset_state if actions else state
-            mujoco.mj_resetData(env.model, env.data)
-            env.set_state(start["qpos"], start["qvel"])
-        for action in actions:
+        if self._origin is not None:
+            if self._was_reset:
+                # As Gymnasium's reset: cleared data (solver warm start included).
+                mujoco.mj_resetData(env.model, env.data)
+            env.set_state(self._origin["qpos"], self._origin["qvel"])
+        for action in self._actions or []:
             env.do_simulation(action, env.frame_skip)
-        self._reset_state, self._actions = None, []
+        self._origin, self._was_reset, self._actions = None, False, []
         if not (
             np.array_equal(env.data.qpos, state["qpos"])
             and np.array_equal(env.data.qvel, state["qvel"])
