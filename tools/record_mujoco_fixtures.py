@@ -24,6 +24,12 @@ observations with these cast to float32, and also compares its float64 `state()`
 obs[:nq - 2]`; Hopper and Walker2d clip the observed qvel, so their per-step `qvels` are
 recorded). Rewards are float64 `repr`s (exact);
 actions are `repr(float(np.float32(x)))`, which parse back to the same float32.
+
+Info: `info_keys` and `info_kinds` (each value's Python type: `float64`, `float32` or
+`float`) of a step's info, the same on every step, and per step `infos`, the values in that
+order (float32 ones as the Python float that holds them exactly); `reset_info` is
+`_get_reset_info()` at the episode's start (after the perturbation, where there is one:
+what a reset into that state reports), `reset_info_keys`/`reset_info_kinds` its layout.
 """
 
 import argparse
@@ -100,10 +106,16 @@ SKIPPED_QPOS = {"HalfCheetah-v5": 1, "Ant-v5": 2, "Hopper-v5": 1, "Walker2d-v5":
 CLIPS_QVEL = {"Hopper-v5", "Walker2d-v5"}
 
 
+def info_layout(info):
+    """The keys of an info dict and each value's Python type."""
+    kinds = {float: "float", np.float64: "float64", np.float32: "float32"}
+    return list(info), [kinds[type(v)] for v in info.values()]
+
+
 def record_episode(env_id, index, name, seed, perturb, wide, steps):
     env = gym.make(env_id)
     u = env.unwrapped
-    reset_obs, _ = env.reset(seed=seed)
+    reset_obs, first_info = env.reset(seed=seed)
     episode = {"name": name, "seed": seed, "source": "reset" if perturb is None else "set_state"}
     rng = np.random.default_rng(1000 * index + seed)
     if perturb is not None:
@@ -116,17 +128,26 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
         obs = u._get_obs()
     else:
         obs = reset_obs
+    reset_info = u._get_reset_info()
+    if perturb is None:
+        assert info_layout(reset_info) == info_layout(first_info)
+        assert [float(v) for v in reset_info.values()] == [float(v) for v in first_info.values()]
+    episode["reset_info_keys"], episode["reset_info_kinds"] = info_layout(reset_info)
+    episode["reset_info"] = [float(v) for v in reset_info.values()]
     episode["qpos"] = f64s(u.data.qpos)
     episode["qvel"] = f64s(u.data.qvel)
     episode["obs"] = f64s(obs)
 
     act = random_actions(rng, env.action_space.shape[0], wide)
     actions, observations, rewards, x_positions, terminated, truncated = [], [], [], [], [], []
-    y_positions, qvels = [], []
+    y_positions, qvels, infos, layout = [], [], [], None
     while True:
         a = act()
         obs, r, te, tr, info = env.step(a)
         assert obs.dtype == np.float64 and isinstance(r, (float, np.floating)), (obs.dtype, type(r))
+        layout = layout or info_layout(info)
+        assert info_layout(info) == layout, (info_layout(info), layout)
+        infos.append([float(v) for v in info.values()])
         actions.append([f32(x) for x in a.tolist()])
         observations.append(f64s(obs))
         rewards.append(float(r))
@@ -146,6 +167,9 @@ def record_episode(env_id, index, name, seed, perturb, wide, steps):
         truncated=truncated,
         final_qpos=f64s(u.data.qpos),
         final_qvel=f64s(u.data.qvel),
+        info_keys=layout[0],
+        info_kinds=layout[1],
+        infos=infos,
     )
     if SKIPPED_QPOS[env_id] == 2:
         episode["y_positions"] = y_positions

@@ -67,6 +67,29 @@ impl Step {
     }
 }
 
+/// The Python type Gymnasium gives an info value, so that bco's Python envs give the same type
+/// (and a vector env's batched array the same dtype, which `SyncVectorEnv` takes from it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InfoKind {
+    /// `np.float64` (a value read from MuJoCo's data, or computed from one).
+    Float64,
+    /// `np.float32` (a float32 control cost); the value is exactly a float32.
+    Float32,
+    /// A Python `float`.
+    Float,
+}
+
+/// One entry of Gymnasium's `info` dict.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InfoItem {
+    pub key: &'static str,
+    pub value: f64,
+    pub kind: InfoKind,
+}
+
+/// Gymnasium's `info` dict of a reset or a step, in Gymnasium's key order.
+pub type Info = Vec<InfoItem>;
+
 /// The exact physical state of an environment, for replay and tests.
 ///
 /// In JSON it is `{"state": [...]}` (Gymnasium's `env.unwrapped.state`, float64) for classic
@@ -124,6 +147,13 @@ pub trait Env: Send {
     fn max_episode_steps(&self) -> Option<usize> {
         None
     }
+
+    /// Gymnasium's `info` of the last `reset` or `step` (after `set_state`, the keys of a
+    /// reset's info), computed on request from what the step kept, so that stepping without
+    /// asking for it costs nothing. Empty for an env whose Gymnasium info is `{}`.
+    fn info(&self) -> Info {
+        Info::new()
+    }
 }
 
 impl<E: Env + ?Sized> Env for Box<E> {
@@ -150,6 +180,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn max_episode_steps(&self) -> Option<usize> {
         (**self).max_episode_steps()
+    }
+    fn info(&self) -> Info {
+        (**self).info()
     }
 }
 

@@ -27,7 +27,7 @@ mod registry;
 mod spaces;
 mod time_limit;
 
-pub use env::{Action, Env, EnvRng, PhysicalState, Step, seeded_rng};
+pub use env::{Action, Env, EnvRng, Info, InfoItem, InfoKind, PhysicalState, Step, seeded_rng};
 pub use error::{EnvError, ForeignError};
 pub use registry::{
     EnvFactory, EnvSpec, PYTHON_PREFIX, Registration, gymnasium_name, make, register, registry,

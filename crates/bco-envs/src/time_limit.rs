@@ -1,6 +1,6 @@
 //! The wrapper `gym.make` puts around an env: `TimeLimit` plus `OrderEnforcing`.
 
-use crate::{Action, Env, EnvError, PhysicalState, Space, Step};
+use crate::{Action, Env, EnvError, Info, PhysicalState, Space, Step};
 
 /// Sets `truncated` once `max_episode_steps` steps have passed since the last reset (or
 /// `set_state`), and refuses `step` before the first reset, as Gymnasium's `TimeLimit` and
@@ -71,5 +71,8 @@ impl<E: Env> Env for TimeLimit<E> {
     }
     fn max_episode_steps(&self) -> Option<usize> {
         Some(self.max_episode_steps)
+    }
+    fn info(&self) -> Info {
+        self.env.info()
     }
 }

@@ -7,13 +7,16 @@
 //! (Ant, which leaves out x and y: `[x_position, y_position] + obs[..nq - 2]`; Hopper and
 //! Walker2d, which clip the observed qvel: the recorded per-step `qvels`).
 //!
+//! Each step's `info` (and, after `set_state`, the reset's `info`) must have Gymnasium's keys
+//! in Gymnasium's order, each value's Python type and its value, bit for bit.
+//!
 //! Needs `tools/setup_mujoco.sh` (the library and the model XMLs) and
 //! `cargo test -p bco-envs --features mujoco`.
 #![cfg(feature = "mujoco")]
 
 use std::path::PathBuf;
 
-use bco_envs::{Action, Env, PhysicalState, Space, make};
+use bco_envs::{Action, Env, Info, InfoKind, PhysicalState, Space, make};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -65,6 +68,41 @@ struct Episode {
     truncated: Vec<bool>,
     final_qpos: Vec<f64>,
     final_qvel: Vec<f64>,
+    /// A step's info: its keys, each value's Python type, and per step the values.
+    info_keys: Vec<String>,
+    info_kinds: Vec<String>,
+    infos: Vec<Vec<f64>>,
+    /// `_get_reset_info()` at the episode's start.
+    reset_info_keys: Vec<String>,
+    reset_info_kinds: Vec<String>,
+    reset_info: Vec<f64>,
+}
+
+fn kind_name(kind: InfoKind) -> &'static str {
+    match kind {
+        InfoKind::Float64 => "float64",
+        InfoKind::Float32 => "float32",
+        InfoKind::Float => "float",
+    }
+}
+
+/// Where `info` differs from Gymnasium's recorded `keys`, `kinds` and `values`, if it does.
+fn info_mismatch(info: &Info, keys: &[String], kinds: &[String], values: &[f64]) -> Option<String> {
+    let got_keys: Vec<&str> = info.iter().map(|i| i.key).collect();
+    let got_kinds: Vec<&str> = info.iter().map(|i| kind_name(i.kind)).collect();
+    let got: Vec<f64> = info.iter().map(|i| i.value).collect();
+    if got_keys != keys || got_kinds != kinds {
+        return Some(format!(
+            "info keys {got_keys:?} of types {got_kinds:?}, Gymnasium has {keys:?} of {kinds:?}"
+        ));
+    }
+    if info
+        .iter()
+        .any(|i| i.kind == InfoKind::Float32 && f64::from(i.value as f32) != i.value)
+    {
+        return Some(format!("a float32 info value is not a float32: {info:?}"));
+    }
+    (!same_f64(&got, values)).then(|| format!("info values {got:?}, Gymnasium has {values:?}"))
 }
 
 fn load(id: &str) -> Fixture {
@@ -146,6 +184,7 @@ fn replay(id: &str) -> usize {
                 ep.observations.len(),
                 ep.rewards.len(),
                 ep.x_positions.len(),
+                ep.infos.len(),
                 ep.terminated.len(),
                 ep.truncated.len()
             ]
@@ -168,6 +207,15 @@ fn replay(id: &str) -> usize {
                 "{id}/{} initial obs: expected {:?} got {obs:?}",
                 ep.name, ep.obs
             ));
+            continue;
+        }
+        if let Some(m) = info_mismatch(
+            &env.info(),
+            &ep.reset_info_keys,
+            &ep.reset_info_kinds,
+            &ep.reset_info,
+        ) {
+            failures.push(format!("{id}/{} reset info: {m}", ep.name));
             continue;
         }
         let mut ok = true;
@@ -212,6 +260,10 @@ fn replay(id: &str) -> usize {
                     step.reward,
                     step.reward.to_bits()
                 ));
+            }
+            if let Some(m) = info_mismatch(&env.info(), &ep.info_keys, &ep.info_kinds, &ep.infos[t])
+            {
+                msgs.push(m);
             }
             if step.terminated != ep.terminated[t] || step.truncated != ep.truncated[t] {
                 msgs.push(format!(

@@ -16,7 +16,9 @@
 //! terminates when not healthy. Reset: `qpos = init_qpos + U(-0.1, 0.1)`,
 //! `qvel = init_qvel + 0.1 * N(0, 1)`.
 
-use super::{Locomotion, ResetNoise, Sim, Task, control_cost, np_sum_f64};
+use super::locomotion::{ctrl_item, f64_item};
+use super::{Locomotion, ResetNoise, RewardTerms, Sim, StepTerms, Task, control_cost, np_sum_f64};
+use crate::Info;
 
 /// `main_body`: the torso.
 const MAIN_BODY: usize = 1;
@@ -79,19 +81,52 @@ impl Task for AntV5 {
             .collect()
     }
 
-    /// `data.xpos[main_body][0]`.
-    fn x_position(sim: &Sim) -> f64 {
-        sim.body_xpos(MAIN_BODY)[0]
+    /// `data.xpos[main_body][:2]`.
+    fn xy_position(sim: &Sim) -> [f64; 2] {
+        let xpos = sim.body_xpos(MAIN_BODY);
+        [xpos[0], xpos[1]]
     }
 
     /// `(forward_reward + healthy_reward) - (ctrl_cost + contact_cost)`; terminates when not
     /// healthy.
-    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool) {
+    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool, RewardTerms) {
         let healthy = is_healthy(sim);
         let forward_reward = x_velocity * FORWARD_REWARD_WEIGHT;
         let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
         let rewards = forward_reward + healthy_reward;
-        let costs = f64::from(control_cost(CTRL_COST_WEIGHT, action)) + contact_cost(sim);
-        (rewards - costs, !healthy)
+        let ctrl_cost = control_cost(CTRL_COST_WEIGHT, action);
+        let contact_cost = contact_cost(sim);
+        let costs = f64::from(ctrl_cost) + contact_cost;
+        let terms = RewardTerms {
+            forward: forward_reward,
+            ctrl_cost,
+            contact_cost,
+            healthy_reward,
+        };
+        (rewards - costs, !healthy, terms)
+    }
+
+    /// `x_position`, `y_position` (`qpos[0]`, `qpos[1]`: the free joint's, not the torso
+    /// frame's the velocities come from) and `distance_from_origin` (`np.linalg.norm` of both:
+    /// `sqrt(x * x + y * y)`, its dot-product path); a step's adds `x_velocity`, `y_velocity`,
+    /// `reward_forward`, `reward_ctrl`, `reward_contact`, `reward_survive`.
+    fn info(sim: &Sim, step: Option<&StepTerms>) -> Info {
+        let (x, y) = (sim.qpos()[0], sim.qpos()[1]);
+        let mut info = vec![
+            f64_item("x_position", x),
+            f64_item("y_position", y),
+            f64_item("distance_from_origin", (x * x + y * y).sqrt()),
+        ];
+        if let Some(s) = step {
+            info.extend([
+                f64_item("x_velocity", s.x_velocity),
+                f64_item("y_velocity", s.y_velocity),
+                f64_item("reward_forward", s.reward.forward),
+                ctrl_item(s.reward.ctrl_cost),
+                f64_item("reward_contact", -s.reward.contact_cost),
+                f64_item("reward_survive", s.reward.healthy_reward),
+            ]);
+        }
+        info
     }
 }

@@ -7,7 +7,9 @@
 //! (NEP 50) and is widened only when it is subtracted. Never terminates. Reset:
 //! `qpos = init_qpos + U(-0.1, 0.1)`, `qvel = init_qvel + 0.1 * N(0, 1)`.
 
-use super::{Locomotion, ResetNoise, Sim, Task, control_cost};
+use super::locomotion::{ctrl_item, f64_item};
+use super::{Locomotion, ResetNoise, RewardTerms, Sim, StepTerms, Task, control_cost};
+use crate::Info;
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
 const CTRL_COST_WEIGHT: f64 = 0.1;
@@ -35,9 +37,27 @@ impl Task for HalfCheetahV5 {
     }
 
     /// `forward_reward - ctrl_cost`; never terminates.
-    fn reward(_sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool) {
+    fn reward(_sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool, RewardTerms) {
         let forward_reward = FORWARD_REWARD_WEIGHT * x_velocity;
         let ctrl_cost = control_cost(CTRL_COST_WEIGHT, action);
-        (forward_reward - f64::from(ctrl_cost), false)
+        let terms = RewardTerms {
+            forward: forward_reward,
+            ctrl_cost,
+            ..RewardTerms::default()
+        };
+        (forward_reward - f64::from(ctrl_cost), false, terms)
+    }
+
+    /// `x_position` (`qpos[0]`); a step's adds `x_velocity`, `reward_forward`, `reward_ctrl`.
+    fn info(sim: &Sim, step: Option<&StepTerms>) -> Info {
+        let mut info = vec![f64_item("x_position", sim.qpos()[0])];
+        if let Some(s) = step {
+            info.extend([
+                f64_item("x_velocity", s.x_velocity),
+                f64_item("reward_forward", s.reward.forward),
+                ctrl_item(s.reward.ctrl_cost),
+            ]);
+        }
+        info
     }
 }

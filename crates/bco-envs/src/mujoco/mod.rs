@@ -42,7 +42,7 @@ mod sim;
 
 pub use ant::{Ant, AntV5};
 pub use half_cheetah::{HalfCheetah, HalfCheetahV5};
-pub use locomotion::{Locomotion, Task};
+pub use locomotion::{Locomotion, RewardTerms, StepTerms, Task};
 pub use planar::{Hopper, HopperV5, Planar, PlanarSpec, Walker2d, Walker2dV5};
 pub use sim::ResetNoise;
 

@@ -11,7 +11,9 @@
 //! `qpos = init_qpos + U(-5e-3, 5e-3)`, `qvel = init_qvel + U(-5e-3, 5e-3)` (uniform on both,
 //! unlike HalfCheetah and Ant).
 
-use super::{Locomotion, ResetNoise, Sim, Task, control_cost};
+use super::locomotion::{ctrl_item, f64_item};
+use super::{Locomotion, ResetNoise, RewardTerms, Sim, StepTerms, Task, control_cost};
+use crate::{Info, InfoItem, InfoKind};
 
 const FRAME_SKIP: usize = 4;
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
@@ -24,6 +26,9 @@ const VELOCITY_CLIP: f64 = 10.0;
 pub trait PlanarSpec: Send + 'static {
     const ID: &'static str;
     const XML: &'static str;
+    /// The type of `info["reward_survive"]`: a Python float where `is_healthy` is a Python
+    /// bool (Hopper's `all(...)`), `np.float64` where it is an `np.bool_` (Walker2d's `and`).
+    const SURVIVE_KIND: InfoKind;
     /// `is_healthy` from the float64 `qpos` and `qvel`.
     fn is_healthy(qpos: &[f64], qvel: &[f64]) -> bool;
 }
@@ -34,6 +39,7 @@ pub enum HopperV5 {}
 impl PlanarSpec for HopperV5 {
     const ID: &'static str = "Hopper-v5";
     const XML: &'static str = "hopper.xml";
+    const SURVIVE_KIND: InfoKind = InfoKind::Float;
 
     /// Every value of `state_vector()[2:]` (`qpos[2:]`, then `qvel`) strictly inside
     /// (-100, 100) (so not NaN), `0.7 < qpos[1] < inf` and `-0.2 < qpos[2] < 0.2`.
@@ -53,6 +59,7 @@ pub enum Walker2dV5 {}
 impl PlanarSpec for Walker2dV5 {
     const ID: &'static str = "Walker2d-v5";
     const XML: &'static str = "walker2d_v5.xml";
+    const SURVIVE_KIND: InfoKind = InfoKind::Float64;
 
     /// `0.8 < qpos[1] < 2.0` and `-1.0 < qpos[2] < 1.0` (no check on the velocities).
     fn is_healthy(qpos: &[f64], _qvel: &[f64]) -> bool {
@@ -90,14 +97,44 @@ impl<S: PlanarSpec> Task for S {
     }
 
     /// `(forward_reward + healthy_reward) - ctrl_cost`; terminates when not healthy.
-    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool) {
+    fn reward(sim: &Sim, x_velocity: f64, action: &[f32]) -> (f64, bool, RewardTerms) {
         let healthy = S::is_healthy(sim.qpos(), sim.qvel());
         let forward_reward = FORWARD_REWARD_WEIGHT * x_velocity;
         let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
         let ctrl_cost = control_cost(CTRL_COST_WEIGHT, action);
+        let terms = RewardTerms {
+            forward: forward_reward,
+            ctrl_cost,
+            healthy_reward,
+            ..RewardTerms::default()
+        };
         (
             (forward_reward + healthy_reward) - f64::from(ctrl_cost),
             !healthy,
+            terms,
         )
+    }
+
+    /// `x_position` and `z_distance_from_origin` (`qpos[1] - init_qpos[1]`); a step's adds
+    /// `x_velocity`, `reward_forward`, `reward_ctrl`, `reward_survive`.
+    fn info(sim: &Sim, step: Option<&StepTerms>) -> Info {
+        let qpos = sim.qpos();
+        let mut info = vec![
+            f64_item("x_position", qpos[0]),
+            f64_item("z_distance_from_origin", qpos[1] - sim.init_qpos[1]),
+        ];
+        if let Some(s) = step {
+            info.extend([
+                f64_item("x_velocity", s.x_velocity),
+                f64_item("reward_forward", s.reward.forward),
+                ctrl_item(s.reward.ctrl_cost),
+                InfoItem {
+                    key: "reward_survive",
+                    value: s.reward.healthy_reward,
+                    kind: S::SURVIVE_KIND,
+                },
+            ]);
+        }
+        info
     }
 }
