@@ -4,10 +4,13 @@ says what to install, at the first frame.
 
 MuJoCo draws off-screen here with OSMesa (software: Debian's libosmesa6, which tools/setup.sh
 installs), chosen by MUJOCO_GL, which mujoco reads once, when first imported: it is set below,
-before any test imports it (Gymnasium imports mujoco only when a MuJoCo env is made). Where a
-renderer is missing the tests skip, except under BCO_REQUIRE_INTEROP=1 (CI), where they fail.
+at collection, before any test imports mujoco (Gymnasium imports it only when a MuJoCo env is
+made), unless MUJOCO_GL is set already or OSMesa is missing (the other tests' MuJoCo envs do not
+draw, and need no GL backend). Where a renderer is missing the tests skip, saying why, except
+under BCO_REQUIRE_INTEROP=1 (CI), where they fail.
 """
 
+import ctypes.util
 import functools
 import json
 import os
@@ -16,7 +19,8 @@ import sys
 import textwrap
 from typing import Optional
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
+if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
+    os.environ["MUJOCO_GL"] = "osmesa"
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
@@ -47,7 +51,7 @@ def _mujoco_cannot_render() -> Optional[str]:
         probe.reset(seed=0)
         probe.render()
     except Exception as err:  # noqa: BLE001 (any GL failure)
-        return f"MuJoCo cannot render with MUJOCO_GL={os.environ['MUJOCO_GL']}: {err}"
+        return f"MuJoCo cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL')}: {err}"
     finally:
         probe.close()
     return None

@@ -138,7 +138,7 @@ class Renderer:
             self.render()
 
     def state_set(self) -> None:
-        """The env's state was set by hand (``set_state``, ``state = ...``)."""
+        """The env's state was set by hand (``set_state``)."""
         if self._mujoco:
             self._origin = self._get_state()
             self._actions = []
