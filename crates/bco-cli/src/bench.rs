@@ -75,13 +75,14 @@ pub fn run(args: Args) -> Result<()> {
         let mut steps = 0;
         for _ in 0..args.repeats.max(1) {
             for (k, &threads) in args.rollout_threads.iter().enumerate() {
-                let config = RolloutConfig {
-                    threads: Some(threads),
-                    ..RolloutConfig::new(args.rollout_episodes, 0)
-                };
-                let start = Instant::now();
-                let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {})?;
-                seconds[k].push(start.elapsed().as_secs_f64());
+                let config = RolloutConfig::new(args.rollout_episodes, 0);
+                let (eps, elapsed) = bco_demos::threads::install(Some(threads), || {
+                    let start = Instant::now();
+                    let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {});
+                    (eps, start.elapsed().as_secs_f64())
+                });
+                let eps = eps?;
+                seconds[k].push(elapsed);
                 steps = eps.iter().map(|e| e.len()).sum();
             }
         }

@@ -74,15 +74,15 @@ pub struct ConvertArgs {
     force: bool,
 }
 
-pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
+pub fn run(command: Command) -> Result<()> {
     match command {
-        Command::Collect(a) => collect(a, threads),
+        Command::Collect(a) => collect(a),
         Command::Info(a) => info(a),
         Command::Convert(a) => convert(a),
     }
 }
 
-fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
+fn collect(args: CollectArgs) -> Result<()> {
     refuse_overwrite(&args.out, args.force)?;
     let collect = Collect {
         env: args.env,
@@ -93,14 +93,14 @@ fn collect(args: CollectArgs, threads: Option<usize>) -> Result<()> {
         seed: args.seed,
         dataset_id: args.dataset_id,
     };
-    collect_into(&collect, &args.out, threads)
+    collect_into(&collect, &args.out)
 }
 
 /// Record `collect`'s episodes as a Minari dataset in `out`, with a progress bar and a line
 /// saying what was written (`bco demos collect`, a sweep's inputs).
-pub fn collect_into(collect: &Collect, out: &Path, threads: Option<usize>) -> Result<()> {
+pub fn collect_into(collect: &Collect, out: &Path) -> Result<()> {
     let bar = progress::episodes(collect.episodes, "collect");
-    let dataset = collect.run(threads, &|_| bar.inc(1))?;
+    let dataset = collect.run(&|_| bar.inc(1))?;
     bar.finish_and_clear();
     bco_demos::minari::save(&dataset, out)?;
     let stats = ReturnStats::from_episodes(&dataset.episodes);

@@ -33,7 +33,7 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
+pub fn run(args: Args) -> Result<()> {
     if args.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1: no episodes have no return to report");
     }
@@ -47,14 +47,13 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
             noise,
             args.episodes,
             args.seed,
-            threads,
             !args.no_cache,
             &|_| bar.inc(1),
         )?;
         bar.finish_and_clear();
         (stats, bco_demos::policy::describe(&args.policy, noise))
     } else {
-        (checkpoint_return(&args, threads)?, args.policy.clone())
+        (checkpoint_return(&args)?, args.policy.clone())
     };
     if args.json {
         println!(
@@ -78,15 +77,12 @@ pub fn run(args: Args, threads: Option<usize>) -> Result<()> {
 }
 
 /// Evaluate a policy checkpoint (optionally as an epsilon-expert).
-fn checkpoint_return(args: &Args, threads: Option<usize>) -> Result<ReturnStats> {
+fn checkpoint_return(args: &Args) -> Result<ReturnStats> {
     let spec = bco_envs::spec(&args.env)?;
     let action_space = spec.make()?.action_space().clone();
     let (policy, _) = crate::policies::build(&args.policy, spec.id, &action_space, &args.noise)?;
     let bar = progress::episodes(args.episodes, "eval");
-    let config = RolloutConfig {
-        threads,
-        ..RolloutConfig::new(args.episodes, args.seed)
-    };
+    let config = RolloutConfig::new(args.episodes, args.seed);
     let stats = evaluate(|| spec.make(), policy.as_ref(), &config, &|_| bar.inc(1))?;
     bar.finish_and_clear();
     Ok(stats)

@@ -55,13 +55,13 @@ pub struct TrainArgs {
     device: Option<String>,
 }
 
-pub fn run(command: Command, threads: Option<usize>) -> Result<()> {
+pub fn run(command: Command) -> Result<()> {
     match command {
-        Command::Train(args) => train(args, threads),
+        Command::Train(args) => train(args),
     }
 }
 
-fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
+fn train(args: TrainArgs) -> Result<()> {
     let algo: Option<ExpertAlgo> = args.algo.as_deref().map(str::parse).transpose()?;
     let mut config = match (&args.config, algo) {
         (Some(path), _) => {
@@ -101,7 +101,6 @@ fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
         config.set_device(device);
     }
     let mut run = ExpertRun::open(&args.out, &config)?;
-    run.threads = threads;
     let mut bar = Bar::new(config.total_steps);
     let summary = bco_rl::train(&mut run, &config, &mut bar)?;
     bar.bar.finish_and_clear();

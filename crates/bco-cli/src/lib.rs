@@ -62,16 +62,14 @@ enum Command {
     Sweep(sweep::Command),
 }
 
-/// `--threads`: 1 ..= [`bco_demos::rollout::MAX_THREADS`] (results do not depend on it, and
-/// each thread has a stack: a count in the thousands only exhausts the machine).
+/// `--threads`: [`bco_demos::threads::check`]'s bounds.
 fn parse_threads(text: &str) -> Result<usize, String> {
-    let max = bco_demos::rollout::MAX_THREADS;
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match text.trim().parse::<usize>() {
-        Ok(n) if (1..=max).contains(&n) => Ok(n),
-        _ => Err(format!(
-            "`{text}` is not a thread count from 1 to {max} (this machine has {cores} cores; \
-             leave --threads out to use them all)"
+        Ok(n) => bco_demos::threads::check(n).map_err(|e| format!("--threads: {e}")),
+        Err(_) => Err(format!(
+            "--threads `{text}` is not a whole number of threads: give 1 to {} (leave \
+             --threads out to use every core)",
+            bco_demos::threads::MAX_THREADS
         )),
     }
 }
@@ -113,18 +111,22 @@ pub fn run(args: Vec<OsString>, exe: Option<PathBuf>) -> u8 {
     // `--env py:MODULE:ID`: the interpreter starts when such an id is first made.
     #[cfg(feature = "python")]
     bco_gym::install_resolver();
-    let result = match cli.command {
+    // Every command runs on one pool of --threads workers; below, nothing takes a count.
+    // `bco run` also records it in the run's config (over the file's), and sweeps share the
+    // cores out among their jobs.
+    let threads = cli.threads;
+    let result = bco_demos::threads::install(threads, || match cli.command {
         Command::Envs(a) => envs::run(a),
         Command::Replay(a) => replay::run(a),
-        Command::Demos(c) => demos::run(c, cli.threads),
-        Command::Eval(a) => eval::run(a, cli.threads),
-        Command::Expert(c) => expert::run(c, cli.threads),
-        Command::Train(a) => train::train(a, cli.threads),
-        Command::Run(a) => train::run(a, cli.threads),
+        Command::Demos(c) => demos::run(c),
+        Command::Eval(a) => eval::run(a),
+        Command::Expert(c) => expert::run(c),
+        Command::Train(a) => train::train(a, threads),
+        Command::Run(a) => train::run(a, threads),
         Command::Report(a) => report::run(a),
         Command::Bench(a) => bench::run(a),
-        Command::Sweep(c) => sweep::run(c, cli.threads, exe),
-    };
+        Command::Sweep(c) => sweep::run(c, threads, exe),
+    });
     match result {
         Ok(()) => 0,
         Err(e) => {

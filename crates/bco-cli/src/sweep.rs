@@ -123,13 +123,13 @@ fn load(file: &std::path::Path) -> Result<Plan> {
 }
 
 /// An input made as `bco demos collect` makes it, in this process.
-fn make_input(input: &PlannedInput, threads: Option<usize>) -> Result<(), String> {
+fn make_input(input: &PlannedInput) -> Result<(), String> {
     eprintln!(
         "input {}: {}",
         input.name,
         input.collect.command_line(&input.out)
     );
-    crate::demos::collect_into(&input.collect, &input.out, threads).map_err(|e| format!("{e:#}"))
+    crate::demos::collect_into(&input.collect, &input.out).map_err(|e| format!("{e:#}"))
 }
 
 fn plan(args: PlanArgs) -> Result<()> {
@@ -219,8 +219,7 @@ fn run_local(args: RunArgs, threads: Option<usize>) -> Result<()> {
         jobs: args.jobs as usize,
         threads,
     };
-    let make = |input: &PlannedInput| make_input(input, threads);
-    let summary = local::run(&plan, only.as_deref(), &options, &make)?;
+    let summary = local::run(&plan, only.as_deref(), &options, &make_input)?;
     println!(
         "{} runs: {} run now, {} already done, {} failed",
         summary.total,
@@ -291,7 +290,7 @@ fn submit(args: SubmitArgs, exe: Option<PathBuf>) -> Result<()> {
 fn task(args: TaskArgs, threads: Option<usize>) -> Result<()> {
     let plan = load(&args.file)?;
     if args.inputs {
-        local::make_inputs(&plan, &|input| make_input(input, threads))?;
+        local::make_inputs(&plan, &make_input)?;
         println!("inputs ready");
         return Ok(());
     }

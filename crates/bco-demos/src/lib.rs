@@ -3,6 +3,7 @@
 //! - [`policy`]: the [`Policy`] trait, the random policy, the scripted MountainCar expert and
 //!   the paper's epsilon-expert wrapper;
 //! - [`rollout`]: collecting episodes from a policy in parallel, deterministically;
+//! - [`threads`]: the one rayon pool each entry point installs, which all the work below runs on;
 //! - [`dataset`]: demonstration datasets, observation-only versions and the labeled split `D0`;
 //! - [`minari`] and [`npz`]: the files the field uses (Minari's HDF5 layout, Stable-Baselines'
 //!   expert `.npz`).
@@ -16,6 +17,7 @@ pub mod minari;
 pub mod npz;
 pub mod policy;
 pub mod rollout;
+pub mod threads;
 
 pub use dataset::{Actions, Dataset, DatasetInfo, Episode};
 pub use error::DataError;

@@ -14,10 +14,6 @@ use rayon::prelude::*;
 
 use crate::{Actions, DataError, Episode, Policy};
 
-/// The most worker threads a rollout pool gets; a larger count is taken as this many (results
-/// do not depend on the count). `bco --threads` refuses more.
-pub const MAX_THREADS: usize = 1024;
-
 /// The most episodes one [`collect_episodes`] call holds in memory, unless the environment
 /// variable [`MAX_EPISODES_VAR`] sets another limit.
 pub const DEFAULT_MAX_EPISODES: usize = 100_000;
@@ -60,32 +56,12 @@ fn too_many(what: String) -> DataError {
     DataError::Limit(what)
 }
 
-/// `config.threads` as a pool size: at least 1, at most [`MAX_THREADS`].
-fn pool_threads(threads: usize) -> usize {
-    threads.clamp(1, MAX_THREADS)
-}
-
-/// Run `work` on `threads` workers (rayon's global pool for `None`).
-fn on_threads<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send) -> T {
-    match threads {
-        None => work(),
-        Some(n) => match rayon::ThreadPoolBuilder::new()
-            .num_threads(pool_threads(n))
-            .build()
-        {
-            Ok(pool) => pool.install(work),
-            Err(_) => work(),
-        },
-    }
-}
-
-/// How many episodes to run, from which seed, on how many threads.
+/// How many episodes to run, from which seed. They run on rayon's current pool
+/// ([`crate::threads`]).
 #[derive(Clone, Debug)]
 pub struct RolloutConfig {
     pub episodes: usize,
     pub seed: u64,
-    /// Worker threads; `None` uses rayon's global pool (all cores, or `RAYON_NUM_THREADS`).
-    pub threads: Option<usize>,
     /// Keep observations and actions (for datasets); `false` keeps only rewards and flags,
     /// which is all an evaluation needs.
     pub record: bool,
@@ -96,7 +72,6 @@ impl RolloutConfig {
         Self {
             episodes,
             seed,
-            threads: None,
             record: true,
         }
     }
@@ -171,16 +146,13 @@ where
     F: Fn() -> Result<E, EnvError> + Sync,
 {
     check_episode_count(config.episodes)?;
-    let episodes = on_threads(config.threads, || {
-        run_range(
-            &make_env,
-            policy,
-            config,
-            0..config.episodes as u64,
-            on_episode,
-        )
-    })?;
-    Ok(episodes)
+    Ok(run_range(
+        &make_env,
+        policy,
+        config,
+        0..config.episodes as u64,
+        on_episode,
+    )?)
 }
 
 /// Episodes `range` of the collection `config` describes, in index order.
@@ -330,28 +302,26 @@ where
     F: Fn() -> Result<E, EnvError> + Sync,
 {
     let total = config.episodes as u64;
-    on_threads(config.threads, || {
-        let mut sums = ReturnSums::new();
-        let mut start = 0;
-        while start < total {
-            let end = total.min(start.saturating_add(block.max(1)));
-            let returns: Vec<(f64, usize)> = (start..end)
-                .into_par_iter()
-                .map_init(&make_env, |env, i| {
-                    let env = env.as_mut().map_err(|e| e.clone())?;
-                    let (reset_seed, mut rng) = episode_seeds(config.seed, i);
-                    let episode = run_episode(env, policy, reset_seed, &mut rng, false)?;
-                    on_episode(&episode);
-                    Ok((episode.episode_return(), episode.len()))
-                })
-                .collect::<Result<_, EnvError>>()?;
-            for (r, steps) in returns {
-                sums.add(r, steps);
-            }
-            start = end;
+    let mut sums = ReturnSums::new();
+    let mut start = 0;
+    while start < total {
+        let end = total.min(start.saturating_add(block.max(1)));
+        let returns: Vec<(f64, usize)> = (start..end)
+            .into_par_iter()
+            .map_init(&make_env, |env, i| {
+                let env = env.as_mut().map_err(|e| e.clone())?;
+                let (reset_seed, mut rng) = episode_seeds(config.seed, i);
+                let episode = run_episode(env, policy, reset_seed, &mut rng, false)?;
+                on_episode(&episode);
+                Ok((episode.episode_return(), episode.len()))
+            })
+            .collect::<Result<_, EnvError>>()?;
+        for (r, steps) in returns {
+            sums.add(r, steps);
         }
-        Ok(sums.stats())
-    })
+        start = end;
+    }
+    Ok(sums.stats())
 }
 
 #[cfg(test)]
@@ -370,11 +340,10 @@ mod tests {
         let held = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
         let want = ReturnStats::from_episodes(&held);
         for (block, threads) in [(1, Some(1)), (7, Some(3)), (64, None), (1 << 16, Some(2))] {
-            let config = RolloutConfig {
-                threads,
-                ..config.clone()
-            };
-            let got = evaluate_in_blocks(|| spec.make(), &policy, &config, &|_| {}, block).unwrap();
+            let got = crate::threads::install(threads, || {
+                evaluate_in_blocks(|| spec.make(), &policy, &config, &|_| {}, block)
+            })
+            .unwrap();
             assert_eq!(
                 (
                     got.episodes,
@@ -404,12 +373,5 @@ mod tests {
         let got = evaluate_in_blocks(|| mc.make(), &random, &RolloutConfig::new(9, 0), &|_| {}, 2)
             .unwrap();
         assert_eq!((got.mean, got.std, got.steps), (-200.0, 0.0, 9 * 200));
-    }
-
-    #[test]
-    fn thread_counts_are_clamped() {
-        assert_eq!(pool_threads(0), 1);
-        assert_eq!(pool_threads(8), 8);
-        assert_eq!(pool_threads(100_000), MAX_THREADS);
     }
 }

@@ -43,9 +43,11 @@ fn collected(env_id: &str, episodes: usize, seed: u64) -> Dataset {
     let spec = bco_envs::spec(env_id).unwrap();
     let env = spec.make().unwrap();
     let policy = RandomPolicy::new(env.action_space().clone());
-    let mut config = RolloutConfig::new(episodes, seed);
-    config.threads = Some(1);
-    let episodes = bco_demos::collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
+    let config = RolloutConfig::new(episodes, seed);
+    let episodes = bco_demos::threads::install(Some(1), || {
+        bco_demos::collect_episodes(|| spec.make(), &policy, &config, &|_| {})
+    })
+    .unwrap();
     Dataset {
         env_id: spec.id.to_string(),
         observation_space: env.observation_space().clone(),

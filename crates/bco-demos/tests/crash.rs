@@ -25,9 +25,11 @@ fn cartpole(episodes: usize, seed: u64, dataset_id: &str) -> Dataset {
     let spec = bco_envs::spec("CartPole-v1").unwrap();
     let env = spec.make().unwrap();
     let policy = RandomPolicy::new(env.action_space().clone());
-    let mut config = RolloutConfig::new(episodes, seed);
-    config.threads = Some(1);
-    let episodes = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap();
+    let config = RolloutConfig::new(episodes, seed);
+    let episodes = bco_demos::threads::install(Some(1), || {
+        collect_episodes(|| spec.make(), &policy, &config, &|_| {})
+    })
+    .unwrap();
     Dataset {
         env_id: spec.id.to_string(),
         observation_space: env.observation_space().clone(),

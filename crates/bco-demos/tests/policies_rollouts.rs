@@ -49,11 +49,11 @@ fn rollouts_are_identical_whatever_the_thread_count() {
     let spec = spec("CartPole-v1").unwrap();
     let policy = RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let run = |threads| {
-        let config = RolloutConfig {
-            threads: Some(threads),
-            ..RolloutConfig::new(64, 11)
-        };
-        collect_episodes(|| spec.make(), &policy, &config, &|_| {}).unwrap()
+        let config = RolloutConfig::new(64, 11);
+        bco_demos::threads::install(Some(threads), || {
+            collect_episodes(|| spec.make(), &policy, &config, &|_| {})
+        })
+        .unwrap()
     };
     let one = run(1);
     assert_eq!(one, run(2));

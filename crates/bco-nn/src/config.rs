@@ -31,14 +31,6 @@ pub struct NetConfig {
     pub min_delta: f64,
     /// The burn device to train on; see [`select_device`].
     pub device: String,
-    /// The threads a fit on the CPU device may use: `Some(1)` keeps it on the calling thread;
-    /// `Some(n)` gives it a pool of `n`; `None` uses rayon's current pool (the global one, of
-    /// all cores, unless called inside another). Its large products are split over them (see
-    /// [`crate::cpu_fit`]), and the bits do not depend on the count, so config files do not
-    /// hold it: `bco`'s `--threads` sets it with the rollouts' threads. Other devices ignore
-    /// it.
-    #[serde(skip)]
-    pub threads: Option<usize>,
 }
 
 impl Default for NetConfig {
@@ -52,7 +44,6 @@ impl Default for NetConfig {
             patience: 20,
             min_delta: 1e-4,
             device: "cpu".to_string(),
-            threads: None,
         }
     }
 }

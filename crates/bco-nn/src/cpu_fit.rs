@@ -16,9 +16,9 @@
 //! taken by autodiff through burn's operations, and the losses are summed in f64, so fits
 //! differ from the burn path's in the last bits (the tests compare both on the same data).
 //!
-//! Threads: with one thread (`NetConfig::threads = Some(1)`) every product runs on the calling
-//! thread; with more, the large ones are split over rayon's pool, the same bits on any count
-//! ([`crate::kernel`]).
+//! Threads: on a pool of one thread ([`bco_demos::threads`]) every product runs on the calling
+//! thread; with more, the large ones are split over rayon's current pool, the same bits on any
+//! count ([`crate::kernel`]).
 
 use crate::kernel::{self, LayerGrad};
 use crate::mlp::Dense;

@@ -18,7 +18,7 @@ pub fn available_devices() -> Vec<&'static str> {
 /// The burn device called `name` (without autodiff; training adds it):
 ///
 /// * `"cpu"` (the default) or `"flex"`: the CPU. [`Net::fit`](crate::Net::fit) trains there with
-///   [`crate::cpu_fit`], on [`NetConfig::threads`](crate::NetConfig::threads) threads (one
+///   [`crate::cpu_fit`], on rayon's current pool ([`bco_demos::threads`]; a pool of one
 ///   keeps it on the calling thread; the bits do not depend on the count); inference is
 ///   single-threaded;
 /// * `"cuda"` / `"cuda:N"`: the CUDA backend, with the `cuda` feature;

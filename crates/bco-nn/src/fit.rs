@@ -204,7 +204,7 @@ impl Net {
                 Targets::Continuous { .. } => (Loss::Mse, y),
             };
             let rows = cfg.batch_size.max(n_val.min(VAL_CHUNK));
-            let pool = FitPool::new(cfg.threads);
+            let pool = FitPool::current();
             let par = pool.parallelism();
             // A second net for validating one epoch's weights while the next epoch trains,
             // where there is a second thread to do it on.

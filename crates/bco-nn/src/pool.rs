@@ -1,28 +1,20 @@
-//! Where a CPU fit's work runs: the calling thread, rayon's current pool, or a pool of its own.
+//! Where a CPU fit's work runs: the calling thread, or rayon's current pool
+//! ([`bco_demos::threads`]).
 
-/// Where a CPU fit's epochs run ([`NetConfig::threads`]); Value-DICE's CPU update too.
+/// Where a CPU fit's epochs run; Value-DICE's CPU update too.
 pub enum FitPool {
-    /// On the calling thread, every product too.
+    /// On the calling thread, every product too (a pool of one thread).
     Calling,
     /// On a worker of rayon's current pool, which has `threads` threads.
     Current { threads: usize },
-    /// On a pool of its own.
-    Own(rayon::ThreadPool),
 }
 
 impl FitPool {
-    pub fn new(threads: Option<usize>) -> Self {
-        match threads {
-            None => match rayon::current_num_threads() {
-                1 => FitPool::Calling,
-                threads => FitPool::Current { threads },
-            },
-            Some(0 | 1) => FitPool::Calling,
-            // A pool that cannot be made (no threads left) costs speed, not results.
-            Some(n) => match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
-                Ok(pool) => FitPool::Own(pool),
-                Err(_) => FitPool::Calling,
-            },
+    /// The current pool's ([`bco_demos::threads::install`]).
+    pub fn current() -> Self {
+        match bco_demos::threads::current() {
+            1 => FitPool::Calling,
+            threads => FitPool::Current { threads },
         }
     }
 
@@ -30,7 +22,6 @@ impl FitPool {
         match self {
             FitPool::Calling => gemm::Parallelism::None,
             FitPool::Current { threads } => gemm::Parallelism::Rayon(*threads),
-            FitPool::Own(pool) => gemm::Parallelism::Rayon(pool.current_num_threads()),
         }
     }
 
@@ -41,7 +32,6 @@ impl FitPool {
         match self {
             FitPool::Calling => work(),
             FitPool::Current { .. } => rayon::scope(|_| work()),
-            FitPool::Own(pool) => pool.install(work),
         }
     }
 }

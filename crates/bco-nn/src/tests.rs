@@ -314,8 +314,8 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
     }
 }
 
-/// A fit on the CPU gives the same weights and report, bit for bit, on one thread, on two (its
-/// own pool) and on rayon's current pool: the paper's 300-200 net at batch 128, whose hidden
+/// A fit on the CPU gives the same weights and report, bit for bit, on pools of one, two and
+/// three threads and on rayon's global pool: the paper's 300-200 net at batch 128, whose hidden
 /// products are above gemm's threading threshold, with a validation split and early stopping.
 #[test]
 fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
@@ -328,11 +328,13 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
             let cfg = NetConfig {
                 max_epochs: 8,
                 patience: 2,
-                threads,
                 ..NetConfig::default()
             };
             let mut rng = seeded_rng(14);
-            let (net, report) = Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng).expect("fit");
+            let (net, report) = bco_demos::threads::install(threads, || {
+                Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng)
+            })
+            .expect("fit");
             // The caller's generator is left where a one-thread fit leaves it.
             (net, report, rng.random::<u64>())
         };
@@ -340,7 +342,7 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
         // Random targets: the validation loss soon rises, and the fit stops early, so the
         // epoch the two-thread fit trains ahead is dropped (and its shuffle undone).
         assert!(report1.stopped_early, "{report1:?}");
-        for threads in [Some(2), None] {
+        for threads in [Some(2), Some(3), None] {
             let (net, report, after) = fit(threads);
             assert_eq!(report, report1, "{threads:?}");
             assert_eq!(after, after1, "{threads:?}");

@@ -331,8 +331,8 @@ pub fn collect(
             seed,
             dataset_id,
         };
-        let dataset = crate::train::interruptible_rollouts(py, move |on_episode| {
-            collect.run(threads, on_episode)
+        let dataset = crate::train::interruptible_rollouts(py, threads, move |on_episode| {
+            collect.run(on_episode)
         })?;
         Ok(DatasetCore { dataset })
     })

@@ -45,22 +45,22 @@ pub fn evaluate(
         let noise = bco_demos::policy::ActionNoise::from_options(epsilon, noise_variance)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let (env, policy) = (env.to_string(), policy.to_string());
-        let s = interruptible_rollouts(py, move |on_episode| {
-            bco::normalize::policy_return(
-                &env, &policy, noise, episodes, seed, threads, false, on_episode,
-            )
+        let s = interruptible_rollouts(py, threads, move |on_episode| {
+            bco::normalize::policy_return(&env, &policy, noise, episodes, seed, false, on_episode)
         })?;
         Ok((s.episodes, s.mean, s.std, s.min, s.max, s.steps))
     })
 }
 
-/// Rollouts `work` on a worker thread with the GIL released (see [`wait_interruptibly`]);
-/// `work` calls the callback it is given after each episode, which Ctrl-C turns into a stop
-/// after the episodes in flight, raised as `KeyboardInterrupt`.
+/// Rollouts `work` on a pool of `threads` workers (`None`: every core) with the GIL released
+/// (see [`wait_interruptibly`]); `work` calls the callback it is given after each episode,
+/// which Ctrl-C turns into a stop after the episodes in flight, raised as `KeyboardInterrupt`.
 pub(crate) fn interruptible_rollouts<T: Send + 'static>(
     py: Python<'_>,
+    threads: Option<usize>,
     work: impl FnOnce(&(dyn Fn(&bco_demos::Episode) + Sync)) -> Result<T, bco::Error> + Send + 'static,
 ) -> PyResult<T> {
+    checked_threads(threads)?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let (result, interrupt) = wait_interruptibly(py, &stop, move || {
@@ -70,7 +70,7 @@ pub(crate) fn interruptible_rollouts<T: Send + 'static>(
                 std::panic::resume_unwind(Box::new(Stopped));
             }
         };
-        work(&stop_after_episode)
+        bco_demos::threads::install(threads, || work(&stop_after_episode))
     })?;
     match result {
         Ok(Ok(value)) => Ok(value),
@@ -79,6 +79,16 @@ pub(crate) fn interruptible_rollouts<T: Send + 'static>(
         }
         Ok(Err(e)) => Err(to_py(e)),
         Err(payload) => Err(panic_error(payload.as_ref())),
+    }
+}
+
+/// `threads=` within [`bco_demos::threads::check`]'s bounds, or a `ValueError` that says them.
+pub(crate) fn checked_threads(threads: Option<usize>) -> PyResult<()> {
+    match threads {
+        Some(n) => bco_demos::threads::check(n)
+            .map(|_| ())
+            .map_err(|e| PyValueError::new_err(format!("threads={n}: {e}"))),
+        None => Ok(()),
     }
 }
 

@@ -36,8 +36,8 @@ fn train(dir: &Path, cfg: &ExpertConfig) -> bco_rl::run::ExpertSummary {
 
 fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco_rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
-    run.threads = Some(threads);
-    bco_rl::train(&mut run, cfg, &mut Quiet).expect("train")
+    bco_demos::threads::install(Some(threads), || bco_rl::train(&mut run, cfg, &mut Quiet))
+        .expect("train")
 }
 
 fn small_dqn(total_steps: u64) -> ExpertConfig {
@@ -82,8 +82,9 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     // steps, or after 300), then goes on from that checkpoint, redoing the steps after it.
     let cfg = small_dqn(1600);
     let mut run = ExpertRun::open(&b, &cfg).expect("open");
-    run.threads = Some(1);
-    let err = bco_rl::train(&mut run, &cfg, &mut StopAt(700)).expect_err("interrupted");
+    let err =
+        bco_demos::threads::install(Some(1), || bco_rl::train(&mut run, &cfg, &mut StopAt(700)))
+            .expect_err("interrupted");
     assert!(matches!(err, bco_rl::Error::Interrupted(700)), "{err}");
     drop(run); // the interrupted process ends, and with it its lock on the run directory
     train(&b, &cfg);
@@ -215,8 +216,9 @@ fn a_run_with_the_former_checkpoint_folder_name_resumes() {
     }
     let mut said = Said(Vec::new());
     let mut run = ExpertRun::open(&b, &small(1000)).expect("open");
-    run.threads = Some(1);
-    let resumed = bco_rl::train(&mut run, &small(1000), &mut said).expect("train");
+    let resumed =
+        bco_demos::threads::install(Some(1), || bco_rl::train(&mut run, &small(1000), &mut said))
+            .expect("train");
     assert!(
         said.0.iter().any(|m| m == "resuming at step 600"),
         "{:?}",
@@ -359,8 +361,10 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         let cfg = small_ppo(env);
         train(&a, &cfg);
         let mut run = ExpertRun::open(&b, &cfg).expect("open");
-        run.threads = Some(1);
-        let err = bco_rl::train(&mut run, &cfg, &mut StopAt(1000)).expect_err("interrupted");
+        let err = bco_demos::threads::install(Some(1), || {
+            bco_rl::train(&mut run, &cfg, &mut StopAt(1000))
+        })
+        .expect_err("interrupted");
         assert!(matches!(err, bco_rl::Error::Interrupted(1024)), "{err}");
         drop(run); // the interrupted process ends, and with it its lock on the run directory
         train(&b, &cfg);

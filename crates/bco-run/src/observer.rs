@@ -17,7 +17,8 @@ pub trait Row {
 }
 
 /// What a training run reports as it goes. Every method has a default that does nothing.
-pub trait Observer {
+/// `Send`, so that a run can move onto the pool of threads it installs.
+pub trait Observer: Send {
     /// A row is committed to the run directory (it is on disk: a kill from here on resumes
     /// after it). An error stops the run (the tests use it to simulate an interruption).
     fn committed(&mut self, _row: &dyn Row) -> Result<(), Error> {

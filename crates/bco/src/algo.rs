@@ -181,12 +181,10 @@ pub fn commit_learner_iteration(state: &State, observer: &mut dyn Commit) -> Res
     Ok(())
 }
 
-/// modelLearning(D): fit the inverse dynamics model on labeled transitions, on `threads`
-/// threads (the run's: [`NetConfig::threads`]; the result does not depend on them).
+/// modelLearning(D): fit the inverse dynamics model on labeled transitions.
 pub fn fit_inverse(
     transitions: &[&Dataset],
     config: &NetConfig,
-    threads: Option<usize>,
     init: Option<&Net>,
     rng: &mut EnvRng,
     observer: &mut dyn Commit,
@@ -201,10 +199,7 @@ pub fn fit_inverse(
         &s.inputs,
         s.in_dim,
         &s.targets,
-        &NetConfig {
-            threads,
-            ..config.clone()
-        },
+        config,
         init,
         rng,
         &mut |p| observer.epoch("inverse dynamics model", p),
@@ -228,12 +223,10 @@ pub fn label(inverse: &Net, demos: &Demonstrations) -> (Dataset, Option<LabelQua
     (data::with_labels(&demos.unlabeled, &labels), quality)
 }
 
-/// Behavioral cloning: fit the policy on labeled demonstrations, on `threads` threads (as
-/// [`fit_inverse`]).
+/// Behavioral cloning: fit the policy on labeled demonstrations.
 pub fn fit_policy(
     labeled: &[&Dataset],
     config: &NetConfig,
-    threads: Option<usize>,
     rng: &mut EnvRng,
     observer: &mut dyn Commit,
 ) -> Result<(Net, FitReport), Error> {
@@ -247,10 +240,7 @@ pub fn fit_policy(
         &s.inputs,
         s.in_dim,
         &s.targets,
-        &NetConfig {
-            threads,
-            ..config.clone()
-        },
+        config,
         None,
         rng,
         &mut |p| observer.epoch("policy", p),
@@ -264,7 +254,6 @@ pub fn rollouts(
     exploration: Option<ActionNoise>,
     episodes: usize,
     seed: u64,
-    threads: Option<usize>,
 ) -> Result<Vec<Episode>, Error> {
     let spec = bco_envs::spec(env_id)?;
     let greedy = NetPolicy::new(policy.clone());
@@ -278,10 +267,7 @@ pub fn rollouts(
             )
         }
     };
-    let config = RolloutConfig {
-        threads,
-        ..RolloutConfig::new(episodes, seed)
-    };
+    let config = RolloutConfig::new(episodes, seed);
     Ok(collect_episodes(|| spec.make(), &policy, &config, &|_| {})?)
 }
 
@@ -292,7 +278,6 @@ pub fn rollout_steps(
     policy: &dyn Policy,
     steps: usize,
     seed: u64,
-    threads: Option<usize>,
 ) -> Result<Vec<Episode>, Error> {
     let spec = bco_envs::spec(env_id)?;
     let mut episodes = Vec::new();
@@ -301,10 +286,7 @@ pub fn rollout_steps(
     while taken < steps {
         // Enough episodes for the rest if each ran to its time limit, and at least one.
         let n = (steps - taken).div_ceil(spec.max_episode_steps).max(1);
-        let config = RolloutConfig {
-            threads,
-            ..RolloutConfig::new(n, seeded_rng(seed ^ chunk).next_u64())
-        };
+        let config = RolloutConfig::new(n, seeded_rng(seed ^ chunk).next_u64());
         let more = collect_episodes(|| spec.make(), policy, &config, &|_| {})?;
         taken += more.iter().map(Episode::len).sum::<usize>();
         episodes.extend(more);

@@ -89,13 +89,7 @@ pub fn train(
     let start = Instant::now();
     observer.status("policy");
     let mut rng = stage_rng(seed, Stage::PolicyFit, 0);
-    let policy = algo::fit_policy(
-        &[&demos.labeled],
-        &config.policy_net,
-        evaluator.threads,
-        &mut rng,
-        observer,
-    )?;
+    let policy = algo::fit_policy(&[&demos.labeled], &config.policy_net, &mut rng, observer)?;
     algo::finish_iteration(&mut state, evaluator, observer, policy, None, start)?;
     observer.iteration_done(&state)?;
     Ok(state)

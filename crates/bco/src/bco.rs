@@ -117,13 +117,7 @@ pub fn train(
             observer.status("pre-demonstration interaction (random policy)");
             let spec = bco_envs::spec(&env_id)?;
             let random = RandomPolicy::new(spec.make()?.action_space().clone());
-            algo::rollout_steps(
-                &env_id,
-                &random,
-                config.pre_demo_steps,
-                interaction_seed,
-                evaluator.threads,
-            )?
+            algo::rollout_steps(&env_id, &random, config.pre_demo_steps, interaction_seed)?
         } else {
             observer.status(&format!("iteration {i}: post-demonstration interaction"));
             let steps = ((config.pre_demo_steps as f64) * config.alpha).ceil() as usize;
@@ -136,7 +130,6 @@ pub fn train(
                 &NetPolicy::new(policy),
                 steps.max(1),
                 interaction_seed,
-                evaluator.threads,
             )?
         };
         state.env_steps += new.iter().map(|e| e.len()).sum::<usize>();
@@ -148,7 +141,6 @@ pub fn train(
         let (inverse, inverse_fit) = algo::fit_inverse(
             &[&state.interactions],
             &config.inverse_net,
-            evaluator.threads,
             None,
             &mut rng,
             observer,
@@ -156,13 +148,7 @@ pub fn train(
         let (labeled_demo, quality) = algo::label(&inverse, demos);
         observer.status(&format!("iteration {i}: policy"));
         let mut rng = stage_rng(seed, Stage::PolicyFit, i);
-        let policy = algo::fit_policy(
-            &[&labeled_demo],
-            &config.policy_net,
-            evaluator.threads,
-            &mut rng,
-            observer,
-        )?;
+        let policy = algo::fit_policy(&[&labeled_demo], &config.policy_net, &mut rng, observer)?;
 
         let inverse = algo::InverseStep {
             model: inverse,

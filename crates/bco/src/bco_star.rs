@@ -160,7 +160,6 @@ fn add_rollouts(
         exploration,
         config.rollouts_per_iteration,
         rollout_seed,
-        evaluator.threads,
     )?;
     state.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
     state.interactions.episodes.extend(episodes);
@@ -210,7 +209,6 @@ pub fn train(
         let (inverse, inverse_fit) = algo::fit_inverse(
             &[d0, &state.interactions],
             &net(&config.inverse_net),
-            evaluator.threads,
             init,
             &mut rng,
             observer,
@@ -228,13 +226,7 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let policy = algo::fit_policy(
-            &training,
-            &net(&config.policy_net),
-            evaluator.threads,
-            &mut rng,
-            observer,
-        )?;
+        let policy = algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?;
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

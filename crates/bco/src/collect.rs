@@ -28,13 +28,9 @@ pub struct Collect {
 }
 
 impl Collect {
-    /// The episodes, as a dataset of the env's spaces, on `threads` threads (`None`: rayon's
-    /// current pool); `on_episode` is called as each one ends (a progress bar).
-    pub fn run(
-        &self,
-        threads: Option<usize>,
-        on_episode: &(dyn Fn(&Episode) + Sync),
-    ) -> Result<Dataset, Error> {
+    /// The episodes, as a dataset of the env's spaces, on rayon's current pool
+    /// ([`bco_demos::threads`]); `on_episode` is called as each one ends (a progress bar).
+    pub fn run(&self, on_episode: &(dyn Fn(&Episode) + Sync)) -> Result<Dataset, Error> {
         if self.episodes == 0 {
             return Err(Error::Config("episodes must be at least 1".into()));
         }
@@ -48,10 +44,7 @@ impl Collect {
         );
         let (policy, described) =
             crate::policies::resolve(&self.expert, spec.id, &action_space, noise)?;
-        let config = RolloutConfig {
-            threads,
-            ..RolloutConfig::new(self.episodes, self.seed)
-        };
+        let config = RolloutConfig::new(self.episodes, self.seed);
         let episodes = collect_episodes(|| spec.make(), &policy, &config, on_episode)?;
         Ok(Dataset {
             env_id: spec.id.to_string(),

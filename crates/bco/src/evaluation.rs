@@ -16,7 +16,6 @@ pub struct Evaluator {
     pub env_id: String,
     pub episodes: usize,
     pub seed: u64,
-    pub threads: Option<usize>,
     pub normalization: Normalization,
 }
 
@@ -33,10 +32,7 @@ pub struct Evaluation {
 impl Evaluator {
     pub fn evaluate(&self, policy: &dyn Policy) -> Result<Evaluation, Error> {
         let spec = bco_envs::spec(&self.env_id)?;
-        let config = RolloutConfig {
-            threads: self.threads,
-            ..RolloutConfig::new(self.episodes, self.seed)
-        };
+        let config = RolloutConfig::new(self.episodes, self.seed);
         let stats = evaluate(|| spec.make(), policy, &config, &|_| {})?;
         Ok(Evaluation {
             return_mean: stats.mean,

@@ -297,7 +297,7 @@ pub fn run(
 /// Run (or resume) any learner in the run directory `out`: validate everything, load and
 /// split the demonstrations as the learner uses them, open the run directory (resuming from
 /// its last finished iteration), measure the normalization constants, train, and write the
-/// summary.
+/// summary. It all runs on a pool of the setup's `threads` ([`bco_demos::threads`]).
 pub fn run_learner(
     setup: &Setup,
     learner: &dyn Learner,
@@ -306,6 +306,18 @@ pub fn run_learner(
 ) -> Result<Outcome, Error> {
     let setup = &setup.with_env_kwargs()?;
     setup.validate(learner)?;
+    bco_demos::threads::install(setup.threads, || {
+        train_learner(setup, learner, out, observer)
+    })
+}
+
+/// [`run_learner`] on the pool it installed.
+fn train_learner(
+    setup: &Setup,
+    learner: &dyn Learner,
+    out: &Path,
+    observer: &mut dyn Observer,
+) -> Result<Outcome, Error> {
     let mut dataset = bco_demos::minari::load(&setup.demos)?;
     let spec = bco_envs::spec(&setup.env)?;
     dataset.check_env(spec.make()?.as_ref())?;
@@ -332,18 +344,12 @@ pub fn run_learner(
 
     observer.status("normalization constants");
     let demos_return = crate::data::mean_return(&dataset);
-    let normalization = normalize::constants(
-        &setup.env,
-        &setup.normalization,
-        demos_return,
-        setup.threads,
-    )?;
+    let normalization = normalize::constants(&setup.env, &setup.normalization, demos_return)?;
     let evaluator = Evaluator {
         env_id: setup.env.clone(),
         episodes: learner.eval_episodes(),
         // Evaluation episodes start from seeds apart from everything the learner draws.
         seed: setup.seed.wrapping_add(1_000_003),
-        threads: setup.threads,
         normalization: normalization.clone(),
     };
     let mut persist = run.observer(observer, setup, learner);

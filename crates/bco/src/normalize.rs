@@ -99,7 +99,6 @@ pub fn constants(
     env_id: &str,
     config: &NormalizationConfig,
     demos_return: f64,
-    threads: Option<usize>,
 ) -> Result<Normalization, Error> {
     let random = policy_return(
         env_id,
@@ -107,7 +106,6 @@ pub fn constants(
         None,
         config.episodes,
         config.seed,
-        threads,
         true,
         &|_| {},
     )?;
@@ -121,7 +119,6 @@ pub fn constants(
             noise,
             config.episodes,
             config.seed,
-            threads,
             true,
             &|_| {},
         )?;
@@ -141,14 +138,12 @@ pub fn constants(
 /// The return statistics of a named policy, from the cache (if `use_cache`) or by running it
 /// (`on_episode` hears of each episode: a progress bar, or a caller that stops the work by
 /// unwinding from it); a fresh measurement is always written to the cache.
-#[allow(clippy::too_many_arguments)]
 pub fn policy_return(
     env_id: &str,
     name: &str,
     noise: Option<ActionNoise>,
     episodes: usize,
     seed: u64,
-    threads: Option<usize>,
     use_cache: bool,
     on_episode: &(dyn Fn(&bco_demos::Episode) + Sync),
 ) -> Result<ReturnStats, Error> {
@@ -172,10 +167,7 @@ pub fn policy_return(
     }
     let action_space = spec.make()?.action_space().clone();
     let policy = policy::by_name(name, env_id, &action_space, noise)?;
-    let config = RolloutConfig {
-        threads,
-        ..RolloutConfig::new(episodes, seed)
-    };
+    let config = RolloutConfig::new(episodes, seed);
     let stats = evaluate(|| spec.make(), &policy, &config, on_episode)?;
     if let Some(path) = path.filter(|_| spec.is_builtin()) {
         cache.insert(key, stats.clone());

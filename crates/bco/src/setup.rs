@@ -110,6 +110,10 @@ impl Setup {
             ));
         }
         self.normalization.noise()?;
+        if let Some(n) = self.threads {
+            bco_demos::threads::check(n)
+                .map_err(|e| Error::Config(format!("threads (--threads): {e}")))?;
+        }
         learner.validate()?;
         // Refused here, not after the first iteration's training.
         bco_demos::rollout::check_evaluation_count(self.normalization.episodes)

@@ -27,11 +27,11 @@ fn expert_demos(dir: &Path, expert: &str, env: &str, episodes: usize) -> PathBuf
     let (net, _) = Net::load(&file).expect("the committed expert");
     let policy = NetPolicy::new(net);
     let spec = bco_envs::spec(env).expect("spec");
-    let config = RolloutConfig {
-        threads: Some(1),
-        ..RolloutConfig::new(episodes, 0)
-    };
-    let eps = collect_episodes(|| spec.make(), &policy, &config, &|_| {}).expect("collect");
+    let config = RolloutConfig::new(episodes, 0);
+    let eps = bco_demos::threads::install(Some(1), || {
+        collect_episodes(|| spec.make(), &policy, &config, &|_| {})
+    })
+    .expect("collect");
     let dataset = dataset(env, &format!("{expert}/expert-v0"), eps);
     let out = dir.join(format!("demos-{expert}"));
     bco_demos::minari::save(&dataset, &out).expect("save");

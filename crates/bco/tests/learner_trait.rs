@@ -69,13 +69,7 @@ impl Learner for RepeatedBc {
         while state.next_iteration <= self.iterations {
             let start = Instant::now();
             let mut rng = stage_rng(seed, Stage::PolicyFit, state.next_iteration);
-            let policy = algo::fit_policy(
-                &[&demos.labeled],
-                &self.policy_net,
-                evaluator.threads,
-                &mut rng,
-                commit,
-            )?;
+            let policy = algo::fit_policy(&[&demos.labeled], &self.policy_net, &mut rng, commit)?;
             algo::finish_iteration(&mut state, evaluator, commit, policy, None, start)?;
             commit.iteration_done(&state)?;
         }

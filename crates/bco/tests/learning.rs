@@ -108,8 +108,8 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
 fn inverse_model_labels_random_transitions_95_percent_right() {
     let spec = bco_envs::spec("MountainCar-v0").unwrap();
     let random = RandomPolicy::new(spec.make().unwrap().action_space().clone());
-    let train = bco::algo::rollout_steps(spec.id, &random, 8_000, 1, None).unwrap();
-    let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2, None).unwrap();
+    let train = bco::algo::rollout_steps(spec.id, &random, 8_000, 1).unwrap();
+    let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2).unwrap();
     let as_dataset = |episodes| Dataset {
         env_id: spec.id.into(),
         observation_space: spec.make().unwrap().observation_space().clone(),
@@ -125,7 +125,7 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
         ..NetConfig::default()
     };
     let (model, _) =
-        bco::algo::fit_inverse(&[&train], &net, None, None, &mut rng, &mut NoObserver).unwrap();
+        bco::algo::fit_inverse(&[&train], &net, None, &mut rng, &mut NoObserver).unwrap();
     let demos = Demonstrations::all_unlabeled(&test);
     let (_, quality) = bco::algo::label(&model, &demos);
     let accuracy = quality.unwrap().value();

@@ -110,9 +110,6 @@ pub struct ExpertSummary {
 pub struct ExpertRun {
     pub path: PathBuf,
     pub config: RunSettings,
-    /// Threads for evaluation episodes and for SAC's twin critics (`None`: every core); the
-    /// numbers do not depend on it.
-    pub threads: Option<usize>,
     /// The folder's lock, held while the run is open.
     _core: RunCore,
 }
@@ -130,7 +127,6 @@ impl ExpertRun {
         Ok(Self {
             path: path.to_path_buf(),
             config: settings,
-            threads: None,
             _core: core,
         })
     }
@@ -182,10 +178,7 @@ impl ExpertRun {
     ) -> Result<bco_demos::rollout::ReturnStats, Error> {
         let env = self.config.env.clone();
         let policy = NetPolicy::new(policy.clone());
-        let rollout = RolloutConfig {
-            threads: self.threads,
-            ..RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET))
-        };
+        let rollout = RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET));
         Ok(evaluate(
             || bco_envs::make(&env),
             &policy,

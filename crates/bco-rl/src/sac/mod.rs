@@ -20,7 +20,8 @@
 //! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run without autodiff
 //! and their backward passes are written out with the operations burn's autodiff runs, so the
 //! same bits (tested), which lets the twin critics, and each actor layer's weight and input
-//! gradients, run on two threads ([`Sac::set_threads`]).
+//! gradients, run on two threads where the current pool has two or more
+//! ([`bco_demos::threads`]).
 
 mod checkpoint;
 #[cfg(test)]
@@ -172,7 +173,8 @@ pub struct Sac {
     pub ent_coef_optim: ScalarAdam,
     /// Gradient steps taken.
     pub gradient_steps: u64,
-    /// A second thread for the twin critics ([`Sac::set_threads`]); `None`: one thread.
+    /// A second thread for the twin critics, where the pool the learner was made on has two
+    /// threads or more; `None`: one thread.
     pair: Option<Pair>,
 }
 
@@ -252,7 +254,13 @@ impl Sac {
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
-            pair: None,
+            // The numbers are the same bits either way: each thread computes what the single
+            // thread would, in the same order.
+            pair: if bco_demos::threads::current() >= 2 {
+                Pair::new()
+            } else {
+                None
+            },
             low,
             high,
             plain,
@@ -277,15 +285,6 @@ impl Sac {
     pub fn actor_outputs(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
         let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
         Ok(read(self.actor.valid().forward(x))?)
-    }
-
-    /// Work on the twin critics on two threads (and the actor's beside them) when `threads` is
-    /// at least 2 (`None`: every core). The numbers are the same bits either way: each thread
-    /// computes what the single thread would, in the same order.
-    pub fn set_threads(&mut self, threads: Option<usize>) {
-        let threads =
-            threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        self.pair = if threads >= 2 { Pair::new() } else { None };
     }
 }
 
@@ -369,18 +368,13 @@ pub fn train(
         }
     };
     let obs_dim = env.observation_space().flat_dim();
-    let threads = run.threads;
-    let on_threads = move |mut sac: Sac| {
-        sac.set_threads(threads);
-        sac
-    };
     off_policy::train(
         run,
         env,
         low.len(),
         cfg.buffer_size,
-        |dir, scalars| Sac::load_from(cfg, run, dir, scalars, obs_dim).map(on_threads),
-        |rng| Sac::new(cfg, obs_dim, &low, &high, rng).map(on_threads),
+        |dir, scalars| Sac::load_from(cfg, run, dir, scalars, obs_dim),
+        |rng| Sac::new(cfg, obs_dim, &low, &high, rng),
         observer,
     )
 }

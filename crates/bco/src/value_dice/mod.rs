@@ -51,7 +51,6 @@ use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
-use bco_nn::FitPool;
 use bco_nn::FitReport;
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
@@ -269,7 +268,6 @@ pub fn train(
             ));
         }
     };
-    vd.pool = FitPool::new(evaluator.threads);
     let mut obs = match &agent.env {
         Some((physical, obs)) => {
             env.set_state(physical)?;

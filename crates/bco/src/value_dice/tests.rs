@@ -249,11 +249,11 @@ fn cpu_gradients_do_not_depend_on_the_thread_count() {
     let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
     let run = |threads: usize| {
         let mut vd = perturbed_learner(&cfg);
-        vd.pool = FitPool::new(Some(threads));
         let mut rng = bco_envs::seeded_rng(9);
-        let (losses, nu, actor) = vd
-            .cpu_gradients(&expert, &replay, &mut rng)
-            .expect("gradients");
+        let (losses, nu, actor) = bco_demos::threads::install(Some(threads), || {
+            vd.cpu_gradients(&expert, &replay, &mut rng)
+        })
+        .expect("gradients");
         let bits = |g: &GradientsParams, first_id: u64, biases: usize| -> Vec<u32> {
             let mut out = Vec::new();
             for k in 0..3u64 {

@@ -46,9 +46,8 @@ pub(super) struct ValueDice {
     pub(super) nu: BurnMlp,
     pub(super) actor_optim: ModuleOptimizer,
     pub(super) nu_optim: ModuleOptimizer,
-    /// The CPU update's buffers (made at the first update on the flex device) and threads.
+    /// The CPU update's buffers (made at the first update on the flex device).
     pub(super) cpu: Option<cpu::CpuUpdate>,
-    pub(super) pool: FitPool,
 }
 
 /// The actor's reparameterized draws at `states` with noise `eps`: `tanh(mu + std * eps)`, the
@@ -153,7 +152,6 @@ impl ValueDice {
             actor_optim: bco_nn::adam(1e-7, actor_optim)?,
             nu_optim: bco_nn::adam(1e-7, nu_optim)?,
             cpu: None,
-            pool: FitPool::new(None),
             ad,
             plain,
         })
@@ -197,9 +195,10 @@ impl ValueDice {
         // Two independent element-wise steps: on the CPU (flex) device, side by side on two
         // threads or more (the same numbers: each weight's step is its own). Other devices
         // queue them in turn.
-        let side_by_side = !matches!(self.pool, FitPool::Calling) && self.plain == Device::flex();
+        let pool = FitPool::current();
+        let side_by_side = !matches!(pool, FitPool::Calling) && self.plain == Device::flex();
         (self.nu, self.actor) = if side_by_side {
-            self.pool.run(|| rayon::join(nu_step, actor_step))
+            pool.run(|| rayon::join(nu_step, actor_step))
         } else {
             (nu_step(), actor_step())
         };
@@ -242,9 +241,10 @@ impl ValueDice {
             .get_or_insert_with(|| cpu::CpuUpdate::new(&actor, &nu, b, a));
         // With several threads (`--threads`, all cores by default) the update's halves run
         // side by side on the pool, from one of its workers (cpu.rs).
-        cpu.par = self.pool.parallelism();
+        let pool = FitPool::current();
+        cpu.par = pool.parallelism();
         // The worker that runs it flushes subnormals as the caller does (`update`).
-        let losses = self.pool.run(|| {
+        let losses = pool.run(|| {
             let _flush = bco_nn::FlushSubnormals::new();
             cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients)
         });
