@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use bco_rl::Observer;
+use bco_rl::config::ExpertAlgo;
 use bco_rl::config::ExpertConfig;
-use bco_rl::run::{ExpertAlgo, ExpertRun, ProgressRow};
+use bco_rl::run::{ExpertRun, ProgressRow};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]

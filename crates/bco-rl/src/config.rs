@@ -10,41 +10,146 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::dqn::DqnConfig;
+use crate::expert::ExpertAlgorithm;
 use crate::ppo::PpoConfig;
-use crate::run::{ExpertAlgo, ExpertRun, RunSettings};
+use crate::run::{ExpertRun, RunSettings};
 use crate::sac::SacConfig;
 
-/// `config.toml` of an expert run: the loop's settings and the chosen algorithm's section
-/// (the others are dropped when it is resolved, so that the file records what ran).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ExpertConfig {
-    #[serde(default)]
-    pub algo: ExpertAlgo,
-    #[serde(default)]
-    pub env: String,
-    /// A Python env's keyword arguments, as JSON (recorded when the run starts: see
-    /// `bco_run::env_kwargs`); none for bco's own envs.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub env_kwargs: Option<String>,
-    #[serde(default)]
-    pub seed: u64,
-    #[serde(default = "defaults::total_steps")]
-    pub total_steps: u64,
-    /// Environment steps between deterministic evaluations (a multiple of `log_interval`).
-    #[serde(default = "defaults::eval_freq")]
-    pub eval_freq: u64,
-    #[serde(default = "defaults::eval_episodes")]
-    pub eval_episodes: usize,
-    /// Environment steps between checkpoints (taken at the next episode end).
-    #[serde(default = "defaults::checkpoint_freq")]
-    pub checkpoint_freq: u64,
-    /// Environment steps between rows of `progress.csv`.
-    #[serde(default = "defaults::log_interval")]
-    pub log_interval: u64,
-    pub sac: Option<SacConfig>,
-    pub dqn: Option<DqnConfig>,
-    pub ppo: Option<PpoConfig>,
+/// The built-in expert trainers: one line each (its [`ExpertAlgo`] variant, `--algo` name and
+/// the actions it takes, its config section and type, which implements [`ExpertAlgorithm`]).
+/// The macro writes [`ExpertAlgo`], the sections of [`ExpertConfig`] and the one `match` that
+/// picks the trainer.
+macro_rules! experts {
+    ($($(#[$doc:meta])* $variant:ident, $name:literal ($actions:literal), $field:ident: $config:ty;)+) => {
+        /// The expert trainers `bco expert train --algo` knows.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+        pub enum ExpertAlgo {
+            $($(#[$doc])* #[serde(rename = $name)] $variant,)+
+        }
+
+        impl ExpertAlgo {
+            pub const ALL: &[ExpertAlgo] = &[$(ExpertAlgo::$variant),+];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(ExpertAlgo::$variant => $name,)+
+                }
+            }
+        }
+
+        impl std::str::FromStr for ExpertAlgo {
+            type Err = Error;
+            fn from_str(s: &str) -> Result<Self, Error> {
+                match s {
+                    $($name => Ok(Self::$variant),)+
+                    other => Err(Error::Config(format!(
+                        "unknown expert algorithm {other:?}; known: {}",
+                        [$(concat!($name, " (", $actions, ")")),+].join(", ")
+                    ))),
+                }
+            }
+        }
+
+        /// `config.toml` of an expert run: the loop's settings and the chosen algorithm's
+        /// section (the others are dropped when it is resolved, so that the file records what
+        /// ran).
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct ExpertConfig {
+            #[serde(default)]
+            pub algo: ExpertAlgo,
+            #[serde(default)]
+            pub env: String,
+            /// A Python env's keyword arguments, as JSON (recorded when the run starts: see
+            /// `bco_run::env_kwargs`); none for bco's own envs.
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            pub env_kwargs: Option<String>,
+            #[serde(default)]
+            pub seed: u64,
+            #[serde(default = "defaults::total_steps")]
+            pub total_steps: u64,
+            /// Environment steps between deterministic evaluations (a multiple of
+            /// `log_interval`).
+            #[serde(default = "defaults::eval_freq")]
+            pub eval_freq: u64,
+            #[serde(default = "defaults::eval_episodes")]
+            pub eval_episodes: usize,
+            /// Environment steps between checkpoints (taken at the next episode end).
+            #[serde(default = "defaults::checkpoint_freq")]
+            pub checkpoint_freq: u64,
+            /// Environment steps between rows of `progress.csv`.
+            #[serde(default = "defaults::log_interval")]
+            pub log_interval: u64,
+            $(pub $field: Option<$config>,)+
+        }
+
+        impl ExpertConfig {
+            /// The defaults for `algo` on `env`.
+            pub fn new(algo: ExpertAlgo, env: &str) -> Self {
+                Self {
+                    algo,
+                    env: env.to_string(),
+                    env_kwargs: None,
+                    seed: 0,
+                    total_steps: defaults::total_steps(),
+                    eval_freq: defaults::eval_freq(),
+                    eval_episodes: defaults::eval_episodes(),
+                    checkpoint_freq: defaults::checkpoint_freq(),
+                    log_interval: defaults::log_interval(),
+                    $($field: None,)+
+                }
+                .resolved()
+            }
+
+            /// Fill the chosen algorithm's section with its defaults and drop the others.
+            pub fn resolved(mut self) -> Self {
+                $(let $field = self.$field.take();)+
+                match self.algo {
+                    $(ExpertAlgo::$variant => self.$field = Some($field.unwrap_or_default()),)+
+                }
+                self
+            }
+
+            /// The chosen algorithm's section (its defaults where the config has none).
+            pub fn algorithm(&self) -> &dyn ExpertAlgorithm {
+                match self.algo {
+                    $(ExpertAlgo::$variant => {
+                        static DEFAULT: std::sync::LazyLock<$config> =
+                            std::sync::LazyLock::new(Default::default);
+                        self.$field.as_ref().unwrap_or(&DEFAULT)
+                    })+
+                }
+            }
+
+            /// The chosen algorithm's section, made from its defaults if the config has none.
+            fn algorithm_mut(&mut self) -> &mut dyn ExpertAlgorithm {
+                match self.algo {
+                    $(ExpertAlgo::$variant => self.$field.get_or_insert_with(Default::default),)+
+                }
+            }
+        }
+    };
+}
+
+experts! {
+    /// Soft Actor-Critic: continuous (Box) actions; the default when a config names none.
+    Sac, "sac" ("continuous actions"), sac: SacConfig;
+    /// DQN: discrete actions.
+    Dqn, "dqn" ("discrete"), dqn: DqnConfig;
+    /// PPO: both.
+    Ppo, "ppo" ("both"), ppo: PpoConfig;
+}
+
+impl Default for ExpertAlgo {
+    fn default() -> Self {
+        ExpertAlgo::ALL[0]
+    }
+}
+
+impl std::fmt::Display for ExpertAlgo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The loop's defaults (Stable-Baselines3's and rl-zoo's).
@@ -73,44 +178,7 @@ impl Default for ExpertConfig {
     }
 }
 
-/// The chosen algorithm's config.
-pub enum AlgoConfig<'a> {
-    Sac(&'a SacConfig),
-    Dqn(&'a DqnConfig),
-    Ppo(&'a PpoConfig),
-}
-
 impl ExpertConfig {
-    /// The defaults for `algo` on `env`.
-    pub fn new(algo: ExpertAlgo, env: &str) -> Self {
-        Self {
-            algo,
-            env: env.to_string(),
-            env_kwargs: None,
-            seed: 0,
-            total_steps: defaults::total_steps(),
-            eval_freq: defaults::eval_freq(),
-            eval_episodes: defaults::eval_episodes(),
-            checkpoint_freq: defaults::checkpoint_freq(),
-            log_interval: defaults::log_interval(),
-            sac: None,
-            dqn: None,
-            ppo: None,
-        }
-        .resolved()
-    }
-
-    /// Fill the chosen algorithm's section with its defaults and drop the others.
-    pub fn resolved(mut self) -> Self {
-        let (sac, dqn, ppo) = (self.sac.take(), self.dqn.take(), self.ppo.take());
-        match self.algo {
-            ExpertAlgo::Sac => self.sac = Some(sac.unwrap_or_default()),
-            ExpertAlgo::Dqn => self.dqn = Some(dqn.unwrap_or_default()),
-            ExpertAlgo::Ppo => self.ppo = Some(ppo.unwrap_or_default()),
-        }
-        self
-    }
-
     /// Change the algorithm (`--algo` over a config file's): its section starts from its
     /// defaults unless the file has one.
     pub fn with_algo(mut self, algo: ExpertAlgo) -> Self {
@@ -118,68 +186,28 @@ impl ExpertConfig {
         self.resolved()
     }
 
-    /// The chosen algorithm's section.
-    pub fn algo_config(&self) -> AlgoConfig<'_> {
-        static SAC: std::sync::LazyLock<SacConfig> = std::sync::LazyLock::new(SacConfig::default);
-        static DQN: std::sync::LazyLock<DqnConfig> = std::sync::LazyLock::new(DqnConfig::default);
-        static PPO: std::sync::LazyLock<PpoConfig> = std::sync::LazyLock::new(PpoConfig::default);
-        match self.algo {
-            ExpertAlgo::Sac => AlgoConfig::Sac(self.sac.as_ref().unwrap_or(&SAC)),
-            ExpertAlgo::Dqn => AlgoConfig::Dqn(self.dqn.as_ref().unwrap_or(&DQN)),
-            ExpertAlgo::Ppo => AlgoConfig::Ppo(self.ppo.as_ref().unwrap_or(&PPO)),
-        }
-    }
-
     /// Set the random steps before learning starts (`--learning-starts`): SAC's and DQN's.
     pub fn set_learning_starts(&mut self, n: usize) -> Result<(), Error> {
-        match self.algo {
-            ExpertAlgo::Sac => {
-                self.sac
-                    .get_or_insert_with(Default::default)
-                    .learning_starts = n
-            }
-            ExpertAlgo::Dqn => {
-                self.dqn
-                    .get_or_insert_with(Default::default)
-                    .learning_starts = n
-            }
-            ExpertAlgo::Ppo => {
-                return Err(Error::Config(
-                    "ppo does not take --learning-starts (an on-policy learner learns from its first rollout)".into(),
-                ));
-            }
-        }
-        Ok(())
+        let algo = self.algo;
+        self.algorithm_mut()
+            .set_learning_starts(n)
+            .map_err(|e| match e {
+                Error::Config(why) => Error::Config(format!("{algo} {why}")),
+                e => e,
+            })
     }
 
     /// Set the burn device of the chosen algorithm's networks (`--device`).
     pub fn set_device(&mut self, device: &str) {
-        match self.algo {
-            ExpertAlgo::Sac => self.sac.get_or_insert_with(Default::default).device = device.into(),
-            ExpertAlgo::Dqn => self.dqn.get_or_insert_with(Default::default).device = device.into(),
-            ExpertAlgo::Ppo => self.ppo.get_or_insert_with(Default::default).device = device.into(),
-        }
+        self.algorithm_mut().set_device(device);
     }
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
         let env = bco_envs::spec(&self.env)?.make()?;
         // Checked here, before a run directory is made for a config that cannot run.
-        match (self.algo, env.action_space()) {
-            (ExpertAlgo::Sac, space) if !matches!(space, bco_envs::Space::Box { .. }) => {
-                return bad(format!(
-                    "SAC needs a continuous (Box) action space; {} has {space:?}; use --algo dqn or ppo",
-                    self.env
-                ));
-            }
-            (ExpertAlgo::Dqn, space) if !matches!(space, bco_envs::Space::Discrete { .. }) => {
-                return bad(format!(
-                    "DQN needs a discrete action space; {} has {space:?}; use --algo sac or ppo",
-                    self.env
-                ));
-            }
-            _ => {}
-        }
+        self.algorithm()
+            .check_action_space(&self.env, env.action_space())?;
         if self.log_interval == 0 || self.eval_freq == 0 || self.checkpoint_freq == 0 {
             return bad("log_interval, eval_freq and checkpoint_freq must be at least 1".into());
         }
@@ -194,11 +222,7 @@ impl ExpertConfig {
         }
         bco_demos::rollout::check_evaluation_count(self.eval_episodes)
             .map_err(|e| Error::Config(format!("eval_episodes: {e}")))?;
-        match self.algo_config() {
-            AlgoConfig::Sac(c) => c.validate(),
-            AlgoConfig::Ppo(c) => c.validate(),
-            AlgoConfig::Dqn(c) => c.validate(),
-        }
+        self.algorithm().validate()
     }
 
     pub fn to_toml(&self) -> String {
@@ -220,7 +244,7 @@ impl ExpertConfig {
     /// The loop's settings.
     pub fn settings(&self) -> RunSettings {
         RunSettings {
-            algo: self.algo,
+            algo: self.algo.name(),
             env: self.env.clone(),
             seed: self.seed,
             total_steps: self.total_steps,

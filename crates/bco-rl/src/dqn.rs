@@ -19,6 +19,7 @@ use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::expert::ExpertAlgorithm;
 use crate::off_policy::{self, OffPolicy};
 use crate::run::{
     ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_bytes, checkpoint_scalars,
@@ -141,6 +142,30 @@ impl DqnConfig {
                 + progress * (self.exploration_final_eps - self.exploration_initial_eps)
                     / self.exploration_fraction
         }
+    }
+}
+
+impl ExpertAlgorithm for DqnConfig {
+    fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
+        match space {
+            Space::Discrete { .. } => Ok(()),
+            _ => Err(Error::Config(format!(
+                "DQN needs a discrete action space; {env} has {space:?}; use --algo sac or ppo"
+            ))),
+        }
+    }
+    fn validate(&self) -> Result<(), Error> {
+        DqnConfig::validate(self)
+    }
+    fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
+        self.learning_starts = steps;
+        Ok(())
+    }
+    fn set_device(&mut self, device: &str) {
+        self.device = device.into();
+    }
+    fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
+        train(run, self, observer)
     }
 }
 

@@ -2,7 +2,8 @@
 //! for discrete ones, PPO for both) with Stable-Baselines3's defaults, each training in a
 //! resumable expert run directory; PPO is also GAIL's and GAIfO's generator.
 //!
-//! * [`sac`], [`dqn`], [`ppo`]: the algorithms, each with its config at the top of its file.
+//! * [`sac`], [`dqn`], [`ppo`]: the algorithms, each with its config at the top of its file;
+//!   [`expert`]: what a config is to the run loop, and [`config`]: the list of them.
 //! * [`off_policy`]: the loop SAC and DQN share; [`on_policy`]: PPO's.
 //! * [`ReplayBuffer`]: uniform experience replay that bootstraps through time-limit
 //!   truncations (only `terminated` transitions cut the return).
@@ -17,6 +18,7 @@
 
 pub mod config;
 pub mod dqn;
+pub mod expert;
 pub mod off_policy;
 pub mod on_policy;
 mod pair;
@@ -29,11 +31,11 @@ pub mod workers;
 pub use bco_run::{Error, Observer};
 pub use replay::{Batch, ReplayBuffer};
 
-use config::{AlgoConfig, ExpertConfig};
+use config::ExpertConfig;
 use run::{ExpertRun, ExpertSummary};
 
 /// Train the expert of `config` in `run` (opened for it: [`ExpertRun::open`]) with its
-/// algorithm, going on from the run's last checkpoint; the one place that picks the algorithm.
+/// algorithm ([`expert::ExpertAlgorithm`]), going on from the run's last checkpoint.
 pub fn train(
     run: &mut ExpertRun,
     config: &ExpertConfig,
@@ -44,9 +46,5 @@ pub fn train(
             "the run directory was opened for another config".into(),
         ));
     }
-    match config.algo_config() {
-        AlgoConfig::Sac(c) => sac::train(run, c, observer),
-        AlgoConfig::Dqn(c) => dqn::train(run, c, observer),
-        AlgoConfig::Ppo(c) => on_policy::train(run, c, observer),
-    }
+    config.algorithm().train(run, observer)
 }

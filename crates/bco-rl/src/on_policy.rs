@@ -7,6 +7,7 @@ use std::path::Path;
 use bco_envs::EnvRng;
 use bco_nn::Net;
 
+use crate::expert::ExpertAlgorithm;
 use crate::ppo::{Ppo, PpoConfig};
 use crate::run::{Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
 use crate::workers::Workers;
@@ -102,5 +103,17 @@ impl ExpertLearner for PpoWithWorkers<'_> {
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
         let workers = self.workers.snapshot(self.ppo.gradient_steps)?;
         self.ppo.save_to(dir, meta, &workers)
+    }
+}
+
+impl ExpertAlgorithm for PpoConfig {
+    fn validate(&self) -> Result<(), Error> {
+        PpoConfig::validate(self)
+    }
+    fn set_device(&mut self, device: &str) {
+        self.device = device.into();
+    }
+    fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
+        train(run, self, observer)
     }
 }

@@ -5,10 +5,11 @@
 use std::path::Path;
 
 use bco_nn::{Head, Net};
+use bco_rl::config::ExpertAlgo;
 use bco_rl::config::ExpertConfig;
 use bco_rl::dqn::DqnConfig;
 use bco_rl::ppo::PpoConfig;
-use bco_rl::run::{ExpertAlgo, ExpertRun, Quiet};
+use bco_rl::run::{ExpertRun, Quiet};
 use bco_rl::sac::SacConfig;
 
 fn small(total_steps: u64) -> ExpertConfig {

@@ -35,48 +35,12 @@ pub use bookkeeping::{Bookkeeping, ExpertLearner};
 pub use checkpoint::{checkpoint_bytes, checkpoint_net, checkpoint_scalars};
 pub use progress::{LoopState, ProgressRow, StepLosses, Window};
 
-/// The expert trainers `bco expert train --algo` knows.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ExpertAlgo {
-    /// Soft Actor-Critic: continuous (Box) actions; the default when a config names none.
-    #[default]
-    Sac,
-    /// DQN: discrete actions.
-    Dqn,
-    /// PPO: both.
-    Ppo,
-}
-
-impl std::str::FromStr for ExpertAlgo {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        match s {
-            "sac" => Ok(Self::Sac),
-            "dqn" => Ok(Self::Dqn),
-            "ppo" => Ok(Self::Ppo),
-            other => Err(Error::Config(format!(
-                "unknown expert algorithm {other:?}; known: sac (continuous actions), dqn (discrete), ppo (both)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for ExpertAlgo {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Sac => "sac",
-            Self::Dqn => "dqn",
-            Self::Ppo => "ppo",
-        })
-    }
-}
-
 /// The loop's settings of an expert run (its `config.toml` less the algorithm's section), what
 /// the run directory and the loops need of the config.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSettings {
-    pub algo: ExpertAlgo,
+    /// The algorithm's `--algo` name.
+    pub algo: &'static str,
     pub env: String,
     pub seed: u64,
     pub total_steps: u64,

@@ -36,6 +36,7 @@ use serde::{Deserialize, Serialize};
 
 use bco_envs::{Action, Env, EnvRng, Space};
 
+use crate::expert::ExpertAlgorithm;
 use crate::off_policy::{self, OffPolicy};
 use crate::pair::Pair;
 use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
@@ -125,6 +126,30 @@ impl SacConfig {
             return bad("target_update_interval must be at least 1");
         }
         Ok(())
+    }
+}
+
+impl ExpertAlgorithm for SacConfig {
+    fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
+        match space {
+            Space::Box { .. } => Ok(()),
+            _ => Err(Error::Config(format!(
+                "SAC needs a continuous (Box) action space; {env} has {space:?}; use --algo dqn or ppo"
+            ))),
+        }
+    }
+    fn validate(&self) -> Result<(), Error> {
+        SacConfig::validate(self)
+    }
+    fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
+        self.learning_starts = steps;
+        Ok(())
+    }
+    fn set_device(&mut self, device: &str) {
+        self.device = device.into();
+    }
+    fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
+        train(run, self, observer)
     }
 }
 
