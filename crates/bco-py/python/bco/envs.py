@@ -162,7 +162,7 @@ class BcoEnv(gym.Env):
         obs = self._core.reset(seed)
         if self._renderer is not None:
             self._renderer.reset()
-        return obs, {}
+        return obs, self._core.info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         out = self._core.step(action)
@@ -234,10 +234,28 @@ class BcoVectorEnv(VectorEnv):
     """``num_envs`` copies of one of bco's environments, stepped in Rust.
 
     Steps release the GIL; MuJoCo envs step on ``num_threads`` threads (default: all cores).
-    Autoreset is Gymnasium 1.x's next-step mode: after a sub-env's episode ends, its next
-    ``step`` resets it, ignores its action, and returns the first observation with reward 0
-    and both flags false. ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``, as
-    ``SyncVectorEnv`` does. Each step returns new arrays, written in place by the sub-envs.
+    ``autoreset_mode`` is one of Gymnasium 1.x's, and behaves as ``SyncVectorEnv``'s:
+
+    - ``AutoresetMode.NEXT_STEP`` (the default): after a sub-env's episode ends, its next
+      ``step`` resets it, ignores its action, and returns the first observation with reward 0
+      and both flags false;
+    - ``AutoresetMode.SAME_STEP``: the step that ends an episode resets the sub-env and
+      returns the first observation of the next one; the last observation and info are in
+      ``infos["final_obs"]`` and ``infos["final_info"]`` (masks ``_final_obs``,
+      ``_final_info``);
+    - ``AutoresetMode.DISABLED``: a sub-env whose episode ended must be reset with
+      ``reset(options={"reset_mask": mask})`` before its next step.
+
+    ``reset(options={"reset_mask": mask})`` (a bool array, one per sub-env) resets only those
+    sub-envs, in any mode. ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``, as
+    ``SyncVectorEnv`` does. Infos are batched as ``SyncVectorEnv`` batches them: an array per
+    key and a ``_key`` mask of the sub-envs that gave it. Each step returns new arrays,
+    written in place by the sub-envs.
+
+    With ``gymnasium.make_vec``, the mode is a keyword argument:
+    ``gymnasium.make_vec("bco/ID", num_envs=8, autoreset_mode=AutoresetMode.SAME_STEP)``
+    (Gymnasium passes ``vector_kwargs`` only to its own vector envs: with
+    ``vectorization_mode="sync"`` those give ``SyncVectorEnv`` over :class:`BcoEnv`).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -249,10 +267,16 @@ class BcoVectorEnv(VectorEnv):
         num_threads: Optional[int] = None,
         max_episode_steps: Optional[int] = None,
         render_mode: Optional[str] = None,
+        autoreset_mode: Union[AutoresetMode, str] = AutoresetMode.NEXT_STEP,
     ) -> None:
         _check_render_mode(render_mode)
         self.env_id = _bare_id(env_id)
-        self._core = _bco.VecEnvCore(self.env_id, num_envs, num_threads, max_episode_steps)
+        mode = _autoreset_mode(autoreset_mode)
+        self._core = _bco.VecEnvCore(
+            self.env_id, num_envs, num_threads, max_episode_steps, mode.value
+        )
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode
         self.num_envs = num_envs
         self.single_observation_space = _space(self._core.observation_space)
         self.single_action_space = _space(self._core.action_space)
@@ -267,6 +291,10 @@ class BcoVectorEnv(VectorEnv):
         seed: Optional[Union[int, Sequence[Optional[int]]]] = None,
         options: Optional[dict] = None,
     ) -> tuple[np.ndarray, dict]:
+        mask = None
+        if options and "reset_mask" in options:
+            mask = _check_reset_mask(options["reset_mask"], self.num_envs)
+            options = {k: v for k, v in options.items() if k != "reset_mask"}
         _check_options(options)
         if seed is None:
             seeds = [None] * self.num_envs if self._seeded else list(range(self.num_envs))
@@ -281,13 +309,44 @@ class BcoVectorEnv(VectorEnv):
                 next((s for s in seeds if s is not None), None)
             )
         self._seeded = True
-        return self._core.reset(seeds), {}
+        return self._core.reset(seeds, mask)
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        obs, rewards, terminated, truncated = self._core.step(actions)
-        return obs, rewards, terminated, truncated, {}
+        return self._core.step(actions)
+
+
+def _autoreset_mode(mode: Union[AutoresetMode, str]) -> AutoresetMode:
+    """An ``AutoresetMode``, from one or its value (``"NextStep"``, ``"SameStep"``,
+    ``"Disabled"``)."""
+    try:
+        return AutoresetMode(mode)
+    except ValueError:
+        raise ValueError(
+            f"autoreset_mode={mode!r}: give a gymnasium.vector.AutoresetMode "
+            f"({', '.join(m.name for m in AutoresetMode)}) or its value "
+            f"({', '.join(repr(m.value) for m in AutoresetMode)})"
+        ) from None
+
+
+def _check_reset_mask(mask: Any, num_envs: int) -> list[bool]:
+    """``options["reset_mask"]``, checked as ``SyncVectorEnv`` checks it."""
+    if not isinstance(mask, np.ndarray):
+        raise TypeError(
+            f"options['reset_mask'] must be a numpy array of {num_envs} bools, "
+            f"not {type(mask).__name__}"
+        )
+    if mask.shape != (num_envs,):
+        raise ValueError(
+            f"options['reset_mask'] must have shape ({num_envs},), one per sub-env, "
+            f"not {mask.shape}"
+        )
+    if mask.dtype != np.bool_:
+        raise TypeError(f"options['reset_mask'] must have dtype bool, not {mask.dtype}")
+    if not mask.any():
+        raise ValueError("options['reset_mask'] resets nothing: set at least one value True")
+    return [bool(m) for m in mask]
 
 
 def make_vec(
@@ -295,10 +354,14 @@ def make_vec(
     num_envs: int = 1,
     num_threads: Optional[int] = None,
     max_episode_steps: Optional[int] = None,
+    autoreset_mode: Union[AutoresetMode, str] = AutoresetMode.NEXT_STEP,
 ) -> BcoVectorEnv:
     """A vector env of ``num_envs`` copies of ``env_id`` (``bco/ID`` or ``ID``), stepped in
-    Rust on ``num_threads`` threads (default: all cores)."""
-    return BcoVectorEnv(env_id, num_envs, num_threads, max_episode_steps)
+    Rust on ``num_threads`` threads (default: all cores), with Gymnasium's ``autoreset_mode``
+    (see :class:`BcoVectorEnv`)."""
+    return BcoVectorEnv(
+        env_id, num_envs, num_threads, max_episode_steps, autoreset_mode=autoreset_mode
+    )
 
 
 def env_ids() -> list[str]:
