@@ -7,8 +7,9 @@
   minari_interop.py check DIR EXPECTED.json [DIR EXPECTED.json ...]
       Open each dataset bco wrote in DIR with `minari.MinariDataset(DIR/data)` (and with
       `minari.load_dataset` when DIR is MINARI_DATASETS_PATH/<dataset_id>) and compare it
-      with EXPECTED.json, written by the test: counts, spaces, env spec, dtypes, shapes and
-      every value.
+      with EXPECTED.json, written by the test: counts, spaces, env spec, dtypes (the
+      observations' the env's: float64 for Gymnasium's MuJoCo envs), shapes and every value,
+      and make the env with `recover_environment()`.
   minari_interop.py create ROOT EPISODES SEED REPORT.json ENV_ID=DATASET_ID [...]
       For each env, collect EPISODES episodes of a seeded random policy with
       `minari.DataCollector`, create the dataset under ROOT (as MINARI_DATASETS_PATH), and
@@ -22,6 +23,11 @@
   minari_interop.py npz-create DIR EPISODES SEED REPORT.json ENV_ID [...]
       For each env, record a seeded random policy as stable_baselines' `generate_expert_traj`
       does, save it to DIR/ENV_ID.npz with `np.savez`, and report the arrays' facts (a list).
+  minari_interop.py flips DIR SEED
+      Collect 2 episodes of CartPole-v1 (a random policy seeded with SEED) with
+      `minari.DataCollector` into DIR/data, as Minari writes it (no `bco_sha256`), then flip
+      each byte of DIR/data/main_data.hdf5 in turn (XOR 0xFF) and write what h5py reads of the
+      damaged file to DIR/h5py_flips.json (see `flips`).
 
 Every command exits with status 3, printing the import error, when the packages it needs are
 missing; install them with `pip install -r tools/requirements-interop.txt`.
@@ -122,11 +128,13 @@ def check(directory, expected_path):
     with h5py.File(os.path.join(data_path, "main_data.hdf5"), "r") as h5:
         for i, (ep, w, m) in enumerate(zip(episodes, want["episodes"], metas)):
             t = len(w["rewards"])
-            obs = np.asarray(w["observations"], dtype=np.float32).reshape(
+            # float32 for bco's envs, float64 for Gymnasium's MuJoCo envs: the env's dtype.
+            obs_dtype = env.observation_space.dtype
+            obs = np.asarray(w["observations"], dtype=obs_dtype).reshape(
                 (t + 1,) + env.observation_space.shape
             )
             same(f"episode {i} id", ep.id, i)
-            same(f"episode {i} observations dtype", ep.observations.dtype, np.float32)
+            same(f"episode {i} observations dtype", ep.observations.dtype, obs_dtype)
             same(f"episode {i} observations shape", ep.observations.shape, obs.shape)
             if not np.array_equal(ep.observations, obs):
                 fail(f"episode {i}: observations differ")
@@ -197,7 +205,13 @@ def create(root, episodes, seed, report_path, pairs):
     reports = []
     for pair in pairs:
         env_id, dataset_id = pair.split("=", 1)
-        env = DataCollector(gym.make(env_id), record_infos=True)
+        # Minari records infos only where reset's have the keys step's have (MuJoCo's
+        # reset info is empty, its step info is not).
+        probe = gym.make(env_id)
+        reset_keys = set(probe.reset(seed=seed)[1])
+        step_keys = set(probe.step(probe.action_space.sample())[4])
+        probe.close()
+        env = DataCollector(gym.make(env_id), record_infos=reset_keys == step_keys)
         policy = random_policy(env, seed)
         for i in range(episodes):
             obs, _ = env.reset(seed=seed + i)
@@ -241,6 +255,111 @@ def create(root, episodes, seed, report_path, pairs):
         print(f"created {ds.id}: {ds.total_episodes} episodes, {ds.total_steps} steps")
     with open(report_path, "w") as f:
         json.dump(reports, f)
+
+
+def h5py_digest(path, total_episodes, total_steps):
+    """What h5py reads of the parts of `main_data.hdf5` bco reads, as one SHA-256, or None when
+    h5py refuses any of them. Per episode, in order: observations as little-endian float32
+    (bco's learners' dtype), actions as int64, rewards as float64, terminations and truncations
+    as one byte each, then the `seed` attribute as int64 (8 bytes of 0xFF when absent), each
+    array preceded by its length as 8 little-endian bytes."""
+    import h5py
+    import numpy as np
+
+    h = hashlib.sha256()
+
+    def put(a, dtype):
+        a = np.ascontiguousarray(np.asarray(a).astype(dtype, casting="unsafe").ravel())
+        h.update(len(a).to_bytes(8, "little"))
+        h.update(a.tobytes())
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with h5py.File(path, "r") as f:
+                for i in range(total_episodes):
+                    g = f[f"episode_{i}"]
+                    # A shape no episode of the metadata's total_steps can have is refused
+                    # before it is read (as bco does): a damaged one can ask for terabytes.
+                    for key in ("observations", "actions", "rewards", "terminations", "truncations"):
+                        shape = g[key].shape
+                        if not shape or shape[0] > total_steps + 1 or g[key].size > 1 << 24:
+                            return None
+                    obs = g["observations"][()]
+                    if obs.dtype.kind != "f":
+                        return None
+                    put(obs, "<f4")
+                    actions = g["actions"][()]
+                    if actions.dtype.kind not in "iu":
+                        return None
+                    put(actions, "<i8")
+                    put(g["rewards"][()], "<f8")
+                    for key in ("terminations", "truncations"):
+                        put(g[key][()], "u1")
+                    seed = g.attrs.get("seed")
+                    h.update(b"\xff" * 8 if seed is None else int(seed).to_bytes(8, "little", signed=True))
+    except Exception:  # anything h5py refuses to read is a refusal
+        return None
+    return h.hexdigest()
+
+
+def flips(directory, seed):
+    """The fixture of bco's test that damaged datasets Minari wrote read as h5py reads them
+    (crates/bco-demos/tests/corruption.rs): DIR/data as DataCollector leaves it, and
+    DIR/h5py_flips.json: {"sha256": the intact file's, "intact": its h5py_digest, "flips":
+    {offset: digest, or null where h5py refuses it}} for the offsets whose digest differs from
+    the intact file's."""
+    import shutil
+    import tempfile
+
+    import gymnasium as gym
+    from minari import DataCollector
+
+    with tempfile.TemporaryDirectory() as root:
+        os.environ["MINARI_DATASETS_PATH"] = root
+        env = DataCollector(gym.make("CartPole-v1"))
+        policy = random_policy(env, seed)
+        for i in range(2):
+            obs, _ = env.reset(seed=seed + i)
+            while True:
+                obs, _, terminated, truncated, _ = env.step(policy(obs))
+                if terminated or truncated:
+                    break
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            env.create_dataset(dataset_id="cartpole/flips-v0", algorithm_name="random")
+        env.close()
+        data = os.path.join(directory, "data")
+        shutil.rmtree(data, ignore_errors=True)
+        shutil.copytree(os.path.join(root, "cartpole", "flips-v0", "data"), data)
+    main = os.path.join(data, "main_data.hdf5")
+    with open(os.path.join(data, "metadata.json")) as f:
+        meta = json.load(f)
+    total = (meta["total_episodes"], meta["total_steps"])
+    with open(main, "rb") as f:
+        original = f.read()
+    intact = h5py_digest(main, *total)
+    if intact is None:
+        fail("h5py cannot read the dataset Minari wrote")
+    out = {}
+    with tempfile.TemporaryDirectory(dir="/dev/shm" if os.path.isdir("/dev/shm") else None) as tmp:
+        damaged = os.path.join(tmp, "main_data.hdf5")
+        for offset in range(len(original)):
+            b = bytearray(original)
+            b[offset] ^= 0xFF
+            with open(damaged, "wb") as f:
+                f.write(b)
+            digest = h5py_digest(damaged, *total)
+            if digest != intact:
+                out[str(offset)] = digest
+    with open(os.path.join(directory, "h5py_flips.json"), "w") as f:
+        json.dump(
+            {"sha256": hashlib.sha256(original).hexdigest(), "intact": intact, "flips": out},
+            f,
+            indent=0,
+        )
+    refused = sum(1 for d in out.values() if d is None)
+    print(f"{len(original)} flips: {refused} refused by h5py, {len(out) - refused} read as other numbers")
 
 
 def combine(root, new_id, ids):
@@ -399,6 +518,9 @@ def main(argv):
     elif cmd == "create" and len(args) >= 5:
         need("collector")
         create(args[0], int(args[1]), int(args[2]), args[3], args[4:])
+    elif cmd == "flips" and len(args) == 2:
+        need("collector")
+        flips(args[0], int(args[1]))
     elif cmd == "combine" and len(args) >= 3:
         need()
         combine(args[0], args[1], args[2:])

@@ -288,3 +288,159 @@ impl Dataset {
         Ok(())
     }
 }
+
+/// The element type of a dataset's Box observations in its file, as Gymnasium names a Box's
+/// `dtype`: bco's own envs give float32, Gymnasium's MuJoCo envs float64.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationDtype {
+    #[default]
+    Float32,
+    Float64,
+}
+
+impl ObservationDtype {
+    /// NumPy's name: `float32`, `float64`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ObservationDtype::Float32 => "float32",
+            ObservationDtype::Float64 => "float64",
+        }
+    }
+}
+
+/// A [`Dataset`] with its observations as its file holds them. Learners compute in float32:
+/// they take [`StoredDataset::dataset`], whose observations are the file's cast to float32
+/// (rounded to nearest) where the file's are float64. The float64 values themselves are kept,
+/// so that a dataset saved back ([`crate::minari::save`]) holds the numbers and the dtype it
+/// was read with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredDataset {
+    /// The dataset learners take.
+    pub dataset: Dataset,
+    /// Each episode's `(T + 1) * obs_dim` observations as float64, where the file's are
+    /// float64; `None` for float32 ones (and Discrete observation spaces).
+    pub float64_observations: Option<Vec<Vec<f64>>>,
+    /// The file's `env_spec` (Gymnasium's `EnvSpec.to_json()`), written back for an env this
+    /// process has no spec of (Gymnasium's Reacher-v5, a user's env), so that Minari's
+    /// `recover_environment()` still makes it.
+    pub env_spec: Option<String>,
+}
+
+impl From<Dataset> for StoredDataset {
+    fn from(dataset: Dataset) -> Self {
+        StoredDataset {
+            dataset,
+            float64_observations: None,
+            env_spec: None,
+        }
+    }
+}
+
+impl StoredDataset {
+    /// A dataset whose observations are `observations` (one `(T + 1) * obs_dim` vector per
+    /// episode of `dataset`, float64), `dataset`'s own replaced by their float32 casts.
+    pub fn with_float64_observations(
+        mut dataset: Dataset,
+        observations: Vec<Vec<f64>>,
+    ) -> Result<Self, DataError> {
+        if observations.len() != dataset.episodes.len() {
+            return Err(DataError::Inconsistent {
+                episode: observations.len().min(dataset.episodes.len()),
+                what: format!(
+                    "{} episodes of float64 observations for {} episodes",
+                    observations.len(),
+                    dataset.episodes.len()
+                ),
+            });
+        }
+        for (i, (e, obs)) in dataset.episodes.iter_mut().zip(&observations).enumerate() {
+            // A float64 too large for float32 would become infinite: refused by name, not
+            // passed to a learner as infinity.
+            if let Some(pos) = obs
+                .iter()
+                .position(|x| x.is_finite() && !(*x as f32).is_finite())
+            {
+                let d = (obs.len() / (e.len() + 1)).max(1);
+                return Err(DataError::Inconsistent {
+                    episode: i,
+                    what: format!(
+                        "observation {} at step {} is {}, beyond float32's range, which \
+                         bco's learners compute in",
+                        pos % d,
+                        pos / d,
+                        obs[pos]
+                    ),
+                });
+            }
+            e.observations = obs.iter().map(|&x| x as f32).collect();
+        }
+        Ok(StoredDataset {
+            dataset,
+            float64_observations: Some(observations),
+            env_spec: None,
+        })
+    }
+
+    /// The dtype of the observations as stored.
+    pub fn observation_dtype(&self) -> ObservationDtype {
+        if self.float64_observations.is_some() {
+            ObservationDtype::Float64
+        } else {
+            ObservationDtype::Float32
+        }
+    }
+
+    /// The observation-only version (the paper's `D_demo`), in the same dtype.
+    pub fn without_actions(&self) -> StoredDataset {
+        StoredDataset {
+            dataset: self.dataset.without_actions(),
+            float64_observations: self.float64_observations.clone(),
+            env_spec: self.env_spec.clone(),
+        }
+    }
+
+    /// The first `n` episodes.
+    pub fn head(&self, n: usize) -> Result<StoredDataset, DataError> {
+        if n > self.dataset.episodes.len() {
+            return Err(DataError::TooFewEpisodes {
+                wanted: n,
+                have: self.dataset.episodes.len(),
+            });
+        }
+        let mut out = self.clone();
+        out.dataset.episodes.truncate(n);
+        if let Some(obs) = &mut out.float64_observations {
+            obs.truncate(n);
+        }
+        Ok(out)
+    }
+
+    /// [`Dataset::validate`], and float64 observations that are those the dataset's float32
+    /// ones were cast from.
+    pub fn validate(&self) -> Result<(), DataError> {
+        self.dataset.validate()?;
+        if let Some(all) = &self.float64_observations {
+            for (i, (e, obs)) in self.dataset.episodes.iter().zip(all).enumerate() {
+                let cast = obs.len() == e.observations.len()
+                    && obs
+                        .iter()
+                        .zip(&e.observations)
+                        .all(|(&x, &y)| (x as f32).to_bits() == y.to_bits());
+                if !cast {
+                    return Err(DataError::Inconsistent {
+                        episode: i,
+                        what: "float64 observations that are not those of the float32 ones".into(),
+                    });
+                }
+            }
+            if all.len() != self.dataset.episodes.len() {
+                return Err(DataError::Inconsistent {
+                    episode: all.len().min(self.dataset.episodes.len()),
+                    what: "float64 observations of another number of episodes".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}

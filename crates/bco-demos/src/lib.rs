@@ -19,7 +19,7 @@ pub mod policy;
 pub mod rollout;
 pub mod threads;
 
-pub use dataset::{Actions, Dataset, DatasetInfo, Episode};
+pub use dataset::{Actions, Dataset, DatasetInfo, Episode, ObservationDtype, StoredDataset};
 pub use error::DataError;
 pub use policy::{EpsilonExpert, Policy, RandomPolicy, ScriptedMountainCar};
 pub use rollout::{ReturnStats, RolloutConfig, collect_episodes, evaluate};

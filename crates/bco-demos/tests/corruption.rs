@@ -356,3 +356,122 @@ fn a_dataset_bco_wrote_and_another_program_changed() {
     assert!(err.contains("SHA-256"), "{err}");
     assert!(err.contains("collect"), "{err}");
 }
+
+/// [`h5py_digest`]'s fixture: a dataset Minari 0.5.4's `DataCollector` wrote (2 episodes of
+/// CartPole-v1, no `bco_sha256`), and what h5py reads of it with each byte flipped
+/// (`tools/minari_interop.py flips DIR 0`, which writes it).
+const FLIPS_FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/minari-flips");
+
+/// What bco read, digested as `minari_interop.py`'s `h5py_digest` digests what h5py reads.
+fn h5py_digest(ds: &Dataset) -> String {
+    fn put<T: Copy, const N: usize>(bytes: &mut Vec<u8>, values: &[T], le: impl Fn(T) -> [u8; N]) {
+        bytes.extend_from_slice(&(values.len() as u64).to_le_bytes());
+        values.iter().for_each(|&v| bytes.extend_from_slice(&le(v)));
+    }
+    let mut bytes = Vec::new();
+    for e in &ds.episodes {
+        put(&mut bytes, &e.observations, f32::to_le_bytes);
+        let actions: Vec<i64> = match &e.actions {
+            Some(bco_demos::Actions::Discrete(a)) => a.iter().map(|&x| x as i64).collect(),
+            // All -1 in the file: placeholders, which bco reads as no actions.
+            None => vec![-1; e.len()],
+            Some(other) => panic!("CartPole's actions are Discrete: {other:?}"),
+        };
+        put(&mut bytes, &actions, i64::to_le_bytes);
+        put(&mut bytes, &e.rewards, f64::to_le_bytes);
+        for flags in [&e.terminations, &e.truncations] {
+            put(&mut bytes, flags, |x| [u8::from(x)]);
+        }
+        bytes.extend_from_slice(&e.seed.map_or([0xff; 8], u64::to_le_bytes));
+    }
+    bco_demos::checksum::sha256_hex(&bytes)
+}
+
+/// Flip every byte of the fixture's `main_data.hdf5` at the offsets `pick` takes (`flipped`:
+/// whether h5py reads that flip otherwise than the intact file), one at a time, loading each,
+/// and check every outcome against h5py's: an error, or exactly h5py's numbers; never a crash,
+/// other numbers, or numbers where h5py refuses the file.
+fn flips_of_a_dataset_minari_wrote(pick: impl Fn(usize, bool) -> bool) {
+    let start = std::time::Instant::now();
+    let fixture = Path::new(FLIPS_FIXTURE);
+    let verdicts: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture.join("h5py_flips.json")).unwrap())
+            .unwrap();
+    let original = std::fs::read(fixture.join("data/main_data.hdf5")).unwrap();
+    assert_eq!(
+        bco_demos::checksum::sha256_hex(&original),
+        verdicts["sha256"].as_str().unwrap(),
+        "the fixture's verdicts are of its main_data.hdf5"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("data")).unwrap();
+    std::fs::copy(
+        fixture.join("data/metadata.json"),
+        dir.path().join("data/metadata.json"),
+    )
+    .unwrap();
+    let h5 = dir.path().join("data/main_data.hdf5");
+    std::fs::write(&h5, &original).unwrap();
+    let intact = verdicts["intact"].as_str().unwrap();
+    assert_eq!(h5py_digest(&minari::load(dir.path()).unwrap()), intact);
+
+    let (mut errors, mut same, mut other) = (0, 0, 0);
+    let mut wrong = Vec::new();
+    for offset in 0..original.len() {
+        let verdict = verdicts["flips"].get(offset.to_string());
+        if !pick(offset, verdict.is_some()) {
+            continue;
+        }
+        // h5py's digest of the damaged file; None where h5py refuses it.
+        let h5py = verdict.map_or(Some(intact), |v| v.as_str());
+        let mut bytes = original.clone();
+        bytes[offset] ^= 0xff;
+        std::fs::write(&h5, &bytes).unwrap();
+        match (minari::load(dir.path()), h5py) {
+            // Damage, or numbers the dataset's checks refuse (an action outside the space).
+            (Err(_), _) => errors += 1,
+            (Ok(ds), Some(want)) if h5py_digest(&ds) == want => {
+                if want == intact {
+                    same += 1;
+                } else {
+                    other += 1;
+                }
+            }
+            (Ok(_), Some(_)) => wrong.push(format!("byte {offset}: other numbers than h5py's")),
+            (Ok(_), None) => wrong.push(format!("byte {offset}: read where h5py refuses it")),
+        }
+    }
+    eprintln!(
+        "{} flips of a dataset Minari wrote: {errors} errors, {same} read as the intact file, \
+         {other} read as h5py reads the damaged one, {} wrong, {:.1} s",
+        errors + same + other + wrong.len(),
+        wrong.len(),
+        start.elapsed().as_secs_f64()
+    );
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    assert!(
+        errors > 0 && other > 0,
+        "the sample reaches HDF5's structures and its numbers"
+    );
+}
+
+/// A dataset Minari wrote has no `bco_sha256`, so libhdf5 parses it however it is damaged:
+/// every third flip that h5py reads otherwise than the intact file (the datatype messages,
+/// the link names, the numbers) and every 32nd of the rest; the ignored
+/// `flips_of_every_byte_of_a_dataset_minari_wrote` tries them all.
+#[test]
+fn damaged_datasets_minari_wrote_read_as_h5py_reads_them() {
+    flips_of_a_dataset_minari_wrote(|offset, flipped| {
+        if flipped {
+            offset % 3 == 0
+        } else {
+            offset % 32 == 0
+        }
+    });
+}
+
+#[test]
+#[ignore = "a minute and a half (each of the 34,936 bytes); run with --ignored"]
+fn flips_of_every_byte_of_a_dataset_minari_wrote() {
+    flips_of_a_dataset_minari_wrote(|_, _| true);
+}

@@ -9,7 +9,9 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use bco_demos::{Actions, DataError, Dataset, DatasetInfo, Episode, minari, npz};
+use bco_demos::{
+    Actions, DataError, Dataset, DatasetInfo, Episode, ObservationDtype, StoredDataset, minari, npz,
+};
 use serde_json::{Value, json};
 
 mod common;
@@ -934,4 +936,135 @@ fn rust_reads_stable_baselines_npz_made_by_numpy() {
             }
         }
     }
+}
+
+/// Datasets Minari's `DataCollector` records of Gymnasium's own MuJoCo envs (float64
+/// observations; Reacher-v5 and InvertedPendulum-v5, which bco has no env of) load with their
+/// float64 observations exactly, cast to float32 for learners, and save back as float64 with
+/// the source's env spec: Minari reads them as Gymnasium's env gives them, and
+/// `recover_environment()` makes the env.
+#[test]
+fn float64_datasets_minari_collects_of_mujoco_envs_load_and_save_back() {
+    let test = "float64_datasets_minari_collects_of_mujoco_envs_load_and_save_back";
+    let root = tmp();
+    let report_path = root.path().join("report.json");
+    let envs = [
+        ("Reacher-v5", "interop/reacher-random-v0"),
+        ("InvertedPendulum-v5", "interop/invertedpendulum-random-v0"),
+    ];
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "create".into(),
+        root.path().into(),
+        "2".into(),
+        "5".into(),
+        report_path.clone().into(),
+    ];
+    args.extend(envs.iter().map(|(e, d)| format!("{e}={d}").into()));
+    if !run_tool(test, &os(&args), &[]) {
+        return;
+    }
+    let reports: Value =
+        serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    let again = root.path().join("again");
+    let mut check: Vec<std::ffi::OsString> = vec!["check".into()];
+    for (k, ((env_id, dataset_id), report)) in
+        envs.iter().zip(reports.as_array().unwrap()).enumerate()
+    {
+        let dir = PathBuf::from(report["path"].as_str().unwrap());
+        let stored = minari::read(&dir).unwrap();
+        assert_eq!(stored.observation_dtype(), ObservationDtype::Float64);
+        let ds = &stored.dataset;
+        assert_eq!(ds.env_id, *env_id);
+        assert_eq!(ds.info.dataset_id, *dataset_id);
+        assert_eq!(
+            ds.total_steps() as u64,
+            report["total_steps"].as_u64().unwrap()
+        );
+        // What learners take is the same dataset, cast: `load` agrees with `read`.
+        assert_eq!(&minari::load(&dir).unwrap(), ds);
+        let d = ds.obs_dim();
+        let all = stored.float64_observations.as_ref().unwrap();
+        for ((e, obs), r) in ds
+            .episodes
+            .iter()
+            .zip(all)
+            .zip(report["episodes"].as_array().unwrap())
+        {
+            let float64s = |v: &Value| -> Vec<f64> {
+                v.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            };
+            assert_eq!(e.len() as u64, r["steps"].as_u64().unwrap());
+            assert_eq!(e.episode_return(), r["return"].as_f64().unwrap());
+            assert_eq!(obs[..d], float64s(&r["first_observation"])[..]);
+            assert_eq!(obs[obs.len() - d..], float64s(&r["last_observation"])[..]);
+            let cast: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+            assert_eq!(e.observations, cast);
+            assert!(e.actions.is_some());
+        }
+        // Saved back under a new id: float64, every value as read.
+        let mut out = stored.clone();
+        out.dataset.info.dataset_id = format!("interop/{}-copy-v0", k);
+        let to = again.join(&out.dataset.info.dataset_id);
+        minari::save(&out, &to).unwrap();
+        assert_eq!(minari::read(&to).unwrap(), out);
+        let mut expected = expected_json(&out.dataset);
+        for (e, obs) in expected["episodes"]
+            .as_array_mut()
+            .unwrap()
+            .iter_mut()
+            .zip(all)
+        {
+            e["observations"] = json!(obs);
+        }
+        let path = again.join(format!("expected-{k}.json"));
+        std::fs::write(&path, expected.to_string()).unwrap();
+        check.push(to.into_os_string());
+        check.push(path.into_os_string());
+    }
+    run_tool(test, &os(&check), &[]);
+}
+
+/// A float32 dataset stays float32, and float64 observations too large for float32 are
+/// refused by name rather than handed to a learner as infinity.
+#[test]
+fn stored_datasets_keep_their_dtype_and_refuse_what_float32_cannot_hold() {
+    let ds = mountain_car(true);
+    let dir = tmp();
+    minari::save(&ds, dir.path()).unwrap();
+    let stored = minari::read(dir.path()).unwrap();
+    assert_eq!(stored.observation_dtype(), ObservationDtype::Float32);
+    assert_eq!(stored.dataset, ds);
+
+    let obs: Vec<Vec<f64>> = ds
+        .episodes
+        .iter()
+        .map(|e| {
+            e.observations
+                .iter()
+                .map(|&x| f64::from(x) + 1e-9)
+                .collect()
+        })
+        .collect();
+    let stored = StoredDataset::with_float64_observations(ds.clone(), obs.clone()).unwrap();
+    minari::save(&stored, dir.path()).unwrap();
+    let md = std::fs::read_to_string(dir.path().join("data/metadata.json")).unwrap();
+    assert!(md.contains(r#"\"dtype\": \"float64\""#), "{md}");
+    let back = minari::read(dir.path()).unwrap();
+    assert_eq!(back.float64_observations.as_ref(), Some(&obs));
+    assert_eq!(back.dataset, stored.dataset);
+    assert_eq!(back.head(1).unwrap().float64_observations.unwrap().len(), 1);
+
+    let mut huge = obs;
+    huge[1][3] = 1e300;
+    let err = StoredDataset::with_float64_observations(ds, huge)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("episode 1") && err.contains("float32"),
+        "{err}"
+    );
 }

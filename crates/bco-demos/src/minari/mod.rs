@@ -15,8 +15,9 @@
 //!   (population), `rewards_max`, `rewards_min` (float64);
 //! - datasets, chunked and resizable along the first axis as h5py makes them, each with the
 //!   Fletcher32 filter (see Checksums below):
-//!   `observations` `(T+1, *obs_shape)` float32 (`(T+1,)` int64 for a `Discrete` observation
-//!   space), `actions` `(T,)` int64 for `Discrete` or `(T, *act_shape)` float32 for a `Box`,
+//!   `observations` `(T+1, *obs_shape)` float32, or float64 for a [`StoredDataset`](crate::StoredDataset) of
+//!   float64 observations (`(T+1,)` int64 for a `Discrete` observation space), `actions`
+//!   `(T,)` int64 for `Discrete` or `(T, *act_shape)` float32 for a `Box`,
 //!   `rewards` `(T,)` float64, `terminations` and `truncations` `(T,)` bool (HDF5 enum
 //!   `FALSE = 0, TRUE = 1` on int8, as h5py writes numpy booleans);
 //! - an empty group `infos` (the classic-control envs report no info keys).
@@ -39,6 +40,9 @@
 //! env), `dataset_size` (MB, one decimal), `dataset_id`, `author` (a list), `algorithm_name`,
 //! `description` (each only where set) and `minari_version` (`"0.5.4"`). The env id is read
 //! back from `env_spec`; [`load`] accepts Python's `NaN`/`Infinity`/`-Infinity` tokens anywhere.
+//! For an env this process has no spec of (Gymnasium's Reacher-v5, a user's env), a
+//! [`StoredDataset`](crate::StoredDataset) read from a file writes back that file's `env_spec`, which
+//! `recover_environment()` makes the env from.
 //!
 //! bco adds one key, `bco_sha256` (Minari keeps keys it does not know, and ignores them):
 //! `{"main_data.hdf5": <hex SHA-256 of the whole file>, "total_episodes", "total_steps": the
@@ -56,13 +60,27 @@
 //!
 //! # Loading
 //!
-//! The env id comes from `env_spec` and must be registered in `bco_envs`. The spaces are the
-//! metadata's (the env's where the metadata has none); their kind and shape (and a
-//! `Discrete`'s `n`) must be the registered env's, their bounds are kept as written. Every
-//! dataset's shape and dtype is checked against them, `total_episodes`/`total_steps` against
-//! the file, and the result with [`Dataset::validate`](crate::Dataset::validate). Unknown metadata fields (Minari's
+//! The env id comes from `env_spec`. The spaces are the metadata's (the env's where the
+//! metadata has none); where the env is registered in `bco_envs`, their kind and shape (and a
+//! `Discrete`'s `n`) must be its, their bounds are kept as written. A Box space may be float32
+//! or float64 (every Gymnasium MuJoCo env's observations; float64 actions are read as
+//! float32); integer datasets of any width are read as int64. [`read`] keeps float64
+//! observations exactly (a [`StoredDataset`](crate::StoredDataset)), beside their float32 casts, which learners take
+//! ([`load`] returns those alone); [`save`] of a `StoredDataset` writes them back as float64.
+//! Every dataset's shape and dtype is checked against the spaces, `total_episodes`/
+//! `total_steps` against the file, and the result with
+//! [`Dataset::validate`](crate::Dataset::validate). Unknown metadata fields (Minari's
 //! `code_permalink`, `combined_datasets`, `ref_*_score`, ...), `infos` and `options` are
 //! ignored.
+//!
+//! A file without bco's checksum is parsed by libhdf5 however it is damaged, so what it
+//! reports is checked before anything is read: each episode's length against what is left of
+//! `total_steps` (a damaged shape can ask for terabytes), every element type against HDF5's
+//! standard ones (a damaged float type converts into other numbers where h5py refuses the
+//! file), flags against 0 and 1 (h5py's bool enum is read into a byte, not into a Rust
+//! `bool`), and the group's links as listed (a damaged `actions` name is not read as an
+//! observation-only episode). `tests/corruption.rs` flips every byte of a file Minari wrote
+//! and compares each load with what h5py reads.
 //!
 //! # Checksums
 //!
@@ -99,10 +117,10 @@ mod space;
 mod swap;
 mod write;
 
-pub use read::load;
+pub use read::{load, read};
 pub use space::{deserialize_space, serialize_space};
 pub use swap::OLD_DIR;
-pub use write::{env_spec_json, save};
+pub use write::{ToSave, default_dataset_id, env_spec_json, save};
 
 /// Whether `dir` holds a dataset: `data/main_data.hdf5`, or a save killed between its two
 /// renames, which leaves it in `.data.old` (the next load puts it back): a dataset all the

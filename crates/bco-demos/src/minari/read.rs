@@ -6,13 +6,13 @@ use bco_envs::{EnvError, Space};
 use hdf5::types::TypeDescriptor;
 use serde_json::Value;
 
-use super::space::deserialize_space;
+use super::space::parse_space;
 use super::{
     CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, OBSERVATION_ONLY_ATTR, check_spaces,
     metadata_digest, pyjson, space_shape, swap,
 };
 use crate::checksum::sha256_file;
-use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
+use crate::{Actions, DataError, Dataset, DatasetInfo, Episode, ObservationDtype, StoredDataset};
 
 /// Read the dataset in `dir` (or in `dir` itself when it is a Minari `data` folder).
 ///
@@ -28,6 +28,12 @@ use crate::{Actions, DataError, Dataset, DatasetInfo, Episode};
 /// that save or after it, and removes bco's stale temporaries. That holds for `dir/data` named
 /// directly too; a data folder of another name is read as it is.
 pub fn load(dir: &Path) -> Result<Dataset, DataError> {
+    read(dir).map(|stored| stored.dataset)
+}
+
+/// [`load`], keeping the observations as the file holds them: float64 ones exactly (see
+/// [`StoredDataset`]), beside their float32 casts, which learners take.
+pub fn read(dir: &Path) -> Result<StoredDataset, DataError> {
     let named_data = dir.file_name().is_some_and(|n| n == DATA_DIR);
     let parent = dir.parent().filter(|p| !p.as_os_str().is_empty());
     let is_data_folder = !dir.join(DATA_DIR).is_dir() && dir.join(METADATA_FILE).is_file();
@@ -141,11 +147,15 @@ pub fn load(dir: &Path) -> Result<Dataset, DataError> {
             ));
         }
     }
-    let episodes = read_hdf5(
+    let float64 = meta.observation_dtype == ObservationDtype::Float64
+        && matches!(observation_space, Space::Box { .. });
+    let (episodes, float64_observations) = read_hdf5(
         &h5_path,
         meta.total_episodes,
+        meta.total_steps,
         &observation_space,
         &action_space,
+        float64,
     )
     .map_err(|why| corrupt(&h5_path, why))?;
     let steps: usize = episodes.iter().map(Episode::len).sum();
@@ -165,8 +175,14 @@ pub fn load(dir: &Path) -> Result<Dataset, DataError> {
         episodes,
         info: meta.info,
     };
-    dataset.validate()?;
-    Ok(dataset)
+    let mut stored = if float64 {
+        StoredDataset::with_float64_observations(dataset, float64_observations)?
+    } else {
+        StoredDataset::from(dataset)
+    };
+    stored.env_spec = Some(meta.env_spec);
+    stored.validate()?;
+    Ok(stored)
 }
 
 fn corrupt(path: &Path, why: impl ToString) -> DataError {
@@ -179,9 +195,13 @@ fn corrupt(path: &Path, why: impl ToString) -> DataError {
 /// What `metadata.json` says.
 struct Metadata {
     env_id: String,
+    /// `env_spec` as written.
+    env_spec: String,
     total_episodes: usize,
     total_steps: usize,
     observation_space: Option<Space>,
+    /// The observation space's dtype (float32 where the metadata records no space).
+    observation_dtype: ObservationDtype,
     action_space: Option<Space>,
     info: DatasetInfo,
     /// bco's checksum record, where the file has one.
@@ -264,20 +284,24 @@ fn parse_metadata(text: &str) -> Result<Metadata, String> {
     let total_steps = count("total_steps")?;
     let env_spec = string("env_spec")?
         .ok_or("no `env_spec`: cannot tell which environment the dataset is of".to_string())?;
-    let env_spec: Value = serde_json::from_str(&pyjson::sanitize(&env_spec))
+    let env_spec_value: Value = serde_json::from_str(&pyjson::sanitize(&env_spec))
         .map_err(|e| format!("env_spec is not valid JSON: {e}"))?;
-    let env_id = env_spec
+    let env_id = env_spec_value
         .get("id")
         .and_then(Value::as_str)
         .ok_or("env_spec has no `id`".to_string())?
         .to_string();
-    let space = |key: &str| -> Result<Option<Space>, String> {
+    let space = |key: &str| -> Result<Option<(Space, ObservationDtype)>, String> {
         string(key)?
-            .map(|s| deserialize_space(&s).map_err(|e| format!("{key}: {e}")))
+            .map(|s| parse_space(&s).map_err(|e| format!("{key}: {e}")))
             .transpose()
     };
-    let observation_space = space("observation_space")?;
-    let action_space = space("action_space")?;
+    let (observation_space, observation_dtype) = match space("observation_space")? {
+        Some((space, dtype)) => (Some(space), dtype),
+        None => (None, ObservationDtype::Float32),
+    };
+    // A float64 Box of actions is read as float32, which learners and envs take.
+    let action_space = space("action_space")?.map(|(space, _)| space);
     let author = match obj.get("author") {
         None | Some(Value::Null) => None,
         Some(Value::String(s)) => Some(s.clone()),
@@ -300,9 +324,11 @@ fn parse_metadata(text: &str) -> Result<Metadata, String> {
         .transpose()?;
     Ok(Metadata {
         env_id,
+        env_spec,
         total_episodes,
         total_steps,
         observation_space,
+        observation_dtype,
         action_space,
         info,
         checksum,
@@ -312,26 +338,102 @@ fn parse_metadata(text: &str) -> Result<Metadata, String> {
 fn read_hdf5(
     path: &Path,
     total_episodes: usize,
+    total_steps: usize,
     observation_space: &Space,
     action_space: &Space,
-) -> Result<Vec<Episode>, String> {
+    float64: bool,
+) -> Result<(Vec<Episode>, Vec<Vec<f64>>), String> {
     let file = hdf5::File::open(path).map_err(|e| format!("not a readable HDF5 file: {e}"))?;
-    (0..total_episodes)
-        .map(|i| read_episode(&file, i, total_episodes, observation_space, action_space))
-        .collect()
+    let mut episodes = Vec::with_capacity(total_episodes.min(1 << 20));
+    let mut float64_observations = Vec::new();
+    let mut steps = 0;
+    for i in 0..total_episodes {
+        // What is left of metadata.json's total_steps bounds each episode's length before
+        // anything is read: a damaged shape can ask for terabytes.
+        let (e, obs64) = read_episode(
+            &file,
+            i,
+            total_episodes,
+            total_steps - steps,
+            observation_space,
+            action_space,
+            float64,
+        )?;
+        steps += e.len();
+        episodes.push(e);
+        float64_observations.extend(obs64);
+    }
+    Ok((episodes, float64_observations))
 }
 
-fn descriptor(ds: &hdf5::Dataset) -> hdf5::Result<TypeDescriptor> {
-    ds.dtype()?.to_descriptor()
+/// The links of an episode group that Minari writes.
+const EPISODE_LINKS: [&str; 6] = [
+    "observations",
+    "actions",
+    "rewards",
+    "terminations",
+    "truncations",
+    "infos",
+];
+
+/// A dataset's element type, where it is one of HDF5's standard types (see [`standard_type`]).
+fn descriptor(ds: &hdf5::Dataset) -> Result<TypeDescriptor, String> {
+    standard_type(ds.dtype())
+}
+
+/// The element type of a dataset or attribute, where it is one of HDF5's standard types in this
+/// machine's byte order: IEEE floats, two's-complement integers, h5py's bool enum (`FALSE = 0,
+/// TRUE = 1` on int8), as Minari and h5py write them. A damaged datatype message can describe
+/// a float with its fields elsewhere or an integer of another precision, which libhdf5
+/// converts into other numbers where h5py refuses the file: such a type is refused. Other
+/// classes are returned as they are, for the caller to refuse by name.
+fn standard_type(dtype: hdf5::Result<hdf5::Datatype>) -> Result<TypeDescriptor, String> {
+    let dtype = dtype.map_err(|e| e.to_string())?;
+    let td = dtype.to_descriptor().map_err(|e| e.to_string())?;
+    match td {
+        TypeDescriptor::Integer(_)
+        | TypeDescriptor::Unsigned(_)
+        | TypeDescriptor::Float(_)
+        | TypeDescriptor::Boolean => {
+            let standard = hdf5::Datatype::from_descriptor(&td).map_err(|e| e.to_string())?;
+            if dtype == standard {
+                Ok(td)
+            } else {
+                Err(format!(
+                    "its {td} type is not the standard one (IEEE float, two's-complement \
+                     integer or h5py's bool, in little-endian order): the file is damaged, or \
+                     was written by a program bco cannot read"
+                ))
+            }
+        }
+        other => Ok(other),
+    }
+}
+
+/// A flag as h5py stores a numpy bool: the bool enum, read into a byte that may hold any value,
+/// so that a damaged one (libhdf5 writes `0xFF` for a value no member has) is seen, not read
+/// as a Rust `bool` it is not.
+#[derive(Clone, Copy)]
+#[repr(transparent)]
+struct FlagByte(i8);
+
+// SAFETY: the memory type is the bool enum on int8, one byte wide as `FlagByte` is, and every
+// byte is a valid `i8`.
+unsafe impl hdf5::H5Type for FlagByte {
+    fn type_descriptor() -> TypeDescriptor {
+        TypeDescriptor::Boolean
+    }
 }
 
 fn read_episode(
     file: &hdf5::File,
     i: usize,
     total: usize,
+    max_steps: usize,
     observation_space: &Space,
     action_space: &Space,
-) -> Result<Episode, String> {
+    float64: bool,
+) -> Result<(Episode, Option<Vec<f64>>), String> {
     let name = format!("episode_{i}");
     let group = file.group(&name).map_err(|e| {
         format!("no group `{name}` (metadata.json says there are {total} episodes): {e}")
@@ -346,23 +448,30 @@ fn read_episode(
     // Rewards fix T.
     let rewards_ds = dataset("rewards")?;
     let t = match rewards_ds.shape().as_slice() {
-        [t] => *t,
+        [t] if *t <= max_steps => *t,
+        [t] => {
+            return Err(format!(
+                "`{name}/rewards` has {t} steps, more than are left of metadata.json's \
+                 total_steps ({max_steps})"
+            ));
+        }
         other => {
             return Err(format!(
                 "`{name}/rewards` has shape {other:?}, expected (T,)"
             ));
         }
     };
-    let rewards: Vec<f64> = match descriptor(&rewards_ds).map_err(|e| err("rewards", e))? {
-        TypeDescriptor::Float(_) | TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
-            rewards_ds.read_raw().map_err(|e| err("rewards", e))?
-        }
-        other => {
-            return Err(format!(
-                "`{name}/rewards` has dtype {other}, expected float64"
-            ));
-        }
-    };
+    let rewards: Vec<f64> =
+        match descriptor(&rewards_ds).map_err(|e| format!("`{name}/rewards`: {e}"))? {
+            TypeDescriptor::Float(_) | TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
+                rewards_ds.read_raw().map_err(|e| err("rewards", e))?
+            }
+            other => {
+                return Err(format!(
+                    "`{name}/rewards` has dtype {other}, expected float64"
+                ));
+            }
+        };
     let flags = |key: &str| -> Result<Vec<bool>, String> {
         let ds = dataset(key)?;
         if ds.shape() != [t] {
@@ -371,16 +480,29 @@ fn read_episode(
                 ds.shape()
             ));
         }
-        match descriptor(&ds).map_err(|e| err(key, e))? {
-            TypeDescriptor::Boolean => ds.read_raw::<bool>().map_err(|e| err(key, e)),
-            TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => Ok(ds
-                .read_raw::<i64>()
+        let values: Vec<i64> = match descriptor(&ds).map_err(|e| format!("`{name}/{key}`: {e}"))? {
+            TypeDescriptor::Boolean => ds
+                .read_raw::<FlagByte>()
                 .map_err(|e| err(key, e))?
                 .into_iter()
-                .map(|x| x != 0)
-                .collect()),
-            other => Err(format!("`{name}/{key}` has dtype {other}, expected bool")),
-        }
+                .map(|FlagByte(x)| i64::from(x))
+                .collect(),
+            TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
+                ds.read_raw::<i64>().map_err(|e| err(key, e))?
+            }
+            other => return Err(format!("`{name}/{key}` has dtype {other}, expected bool")),
+        };
+        values
+            .into_iter()
+            .enumerate()
+            .map(|(step, x)| match x {
+                0 => Ok(false),
+                1 => Ok(true),
+                _ => Err(format!(
+                    "`{name}/{key}` holds {x} at step {step}, neither false (0) nor true (1)"
+                )),
+            })
+            .collect()
     };
     let terminations = flags("terminations")?;
     let truncations = flags("truncations")?;
@@ -395,10 +517,21 @@ fn read_episode(
             observation_space.describe()
         ));
     }
+    let mut observations64 = None;
     let observations: Vec<f32> = match (
         observation_space,
-        descriptor(&obs_ds).map_err(|e| err("observations", e))?,
+        descriptor(&obs_ds).map_err(|e| format!("`{name}/observations`: {e}"))?,
     ) {
+        // float64 values are kept as read; their float32 casts are made once, for all
+        // episodes (`StoredDataset::with_float64_observations`).
+        (Space::Box { .. }, TypeDescriptor::Float(_)) if float64 => {
+            observations64 = Some(
+                obs_ds
+                    .read_raw::<f64>()
+                    .map_err(|e| err("observations", e))?,
+            );
+            Vec::new()
+        }
         (Space::Box { .. }, TypeDescriptor::Float(_)) => {
             obs_ds.read_raw().map_err(|e| err("observations", e))?
         }
@@ -425,7 +558,20 @@ fn read_episode(
         .any(|a| a == OBSERVATION_ONLY_ATTR)
         && read_bool_attr(&group, OBSERVATION_ONLY_ATTR)
             .map_err(|e| format!("`{name}` attribute {OBSERVATION_ONLY_ATTR}: {e}"))?;
-    let actions = if observation_only || !group.link_exists("actions") {
+    // The links as the group lists them (`link_exists` reads a damaged name as absent): an
+    // episode without `actions` is observation-only only where every link is one Minari writes.
+    let links = group
+        .member_names()
+        .map_err(|e| format!("`{name}`'s links cannot be listed: {e}"))?;
+    let has_actions = links.iter().any(|l| l == "actions");
+    if !has_actions && let Some(other) = links.iter().find(|l| !EPISODE_LINKS.contains(&l.as_str()))
+    {
+        return Err(format!(
+            "`{name}` has no `actions` but a link {other:?}, which Minari does not write: \
+             the file is damaged"
+        ));
+    }
+    let actions = if observation_only || !has_actions {
         None
     } else {
         read_actions(&dataset("actions")?, &name, t, action_space)?
@@ -446,14 +592,15 @@ fn read_episode(
             ));
         }
     }
-    Ok(Episode {
+    let episode = Episode {
         seed,
         observations,
         actions,
         rewards,
         terminations,
         truncations,
-    })
+    };
+    Ok((episode, observations64))
 }
 
 /// An episode's actions; `None` when they are all placeholders (`-1`, NaN) even though the
@@ -476,7 +623,7 @@ fn read_actions(
         ));
     }
     let err = |e: hdf5::Error| format!("`{name}/actions`: {e}");
-    let dtype = descriptor(ds).map_err(err)?;
+    let dtype = descriptor(ds).map_err(|e| format!("`{name}/actions`: {e}"))?;
     match (action_space, dtype) {
         (Space::Discrete { .. }, TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_)) => {
             let raw = ds.read_raw::<i64>().map_err(err)?;
@@ -511,12 +658,13 @@ fn read_actions(
 
 fn read_bool_attr(group: &hdf5::Group, key: &str) -> Result<bool, String> {
     let attr = group.attr(key).map_err(|e| e.to_string())?;
-    match attr
-        .dtype()
-        .and_then(|d| d.to_descriptor())
-        .map_err(|e| e.to_string())?
-    {
-        TypeDescriptor::Boolean => attr.read_scalar::<bool>().map_err(|e| e.to_string()),
+    match standard_type(attr.dtype())? {
+        TypeDescriptor::Boolean => match attr.read_scalar::<FlagByte>() {
+            Ok(FlagByte(0)) => Ok(false),
+            Ok(FlagByte(1)) => Ok(true),
+            Ok(FlagByte(x)) => Err(format!("{x}, neither false (0) nor true (1)")),
+            Err(e) => Err(e.to_string()),
+        },
         TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => attr
             .read_scalar::<i64>()
             .map(|x| x != 0)
@@ -530,11 +678,7 @@ fn read_int_attr(group: &hdf5::Group, key: &str) -> Result<i128, String> {
     if !attr.is_scalar() && attr.size() != 1 {
         return Err(format!("shape {:?}, expected a scalar", attr.shape()));
     }
-    let values: Vec<i128> = match attr
-        .dtype()
-        .and_then(|d| d.to_descriptor())
-        .map_err(|e| e.to_string())?
-    {
+    let values: Vec<i128> = match standard_type(attr.dtype())? {
         TypeDescriptor::Integer(_) => attr
             .read_raw::<i64>()
             .map_err(|e| e.to_string())?

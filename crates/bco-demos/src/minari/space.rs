@@ -5,9 +5,16 @@ use bco_envs::Space;
 use serde_json::Value;
 
 use super::pyjson;
+use crate::ObservationDtype;
 
-/// `minari.serialization.serialize_space`, as a JSON string.
+/// `minari.serialization.serialize_space`, as a JSON string, of a float32 Box or a Discrete.
 pub fn serialize_space(space: &Space) -> String {
+    serialize_space_as(space, ObservationDtype::Float32)
+}
+
+/// [`serialize_space`] of a Box whose values are of `dtype` (a Discrete is int64 whatever
+/// `dtype` says).
+pub(crate) fn serialize_space_as(space: &Space, dtype: ObservationDtype) -> String {
     match space {
         Space::Discrete { n } => pyjson::object(&[
             ("type", pyjson::string("Discrete")),
@@ -23,7 +30,7 @@ pub fn serialize_space(space: &Space) -> String {
             let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
             pyjson::object(&[
                 ("type", pyjson::string("Box")),
-                ("dtype", pyjson::string("float32")),
+                ("dtype", pyjson::string(dtype.name())),
                 ("shape", format!("[{}]", dims.join(", "))),
                 ("low", list(low)),
                 ("high", list(high)),
@@ -49,8 +56,13 @@ fn nest(items: &[String], shape: &[usize]) -> String {
 }
 
 /// `minari.serialization.deserialize_space`, for the spaces bco has (`Discrete` starting at
-/// 0, float32 `Box`).
+/// 0, `Box` of float32 or float64, its bounds as float32).
 pub fn deserialize_space(text: &str) -> Result<Space, String> {
+    parse_space(text).map(|(space, _)| space)
+}
+
+/// [`deserialize_space`], and the dtype of a Box's values (float32 for a Discrete).
+pub(crate) fn parse_space(text: &str) -> Result<(Space, ObservationDtype), String> {
     let v: Value = serde_json::from_str(&pyjson::sanitize(text))
         .map_err(|e| format!("not valid JSON: {e}"))?;
     let kind = v
@@ -72,15 +84,18 @@ pub fn deserialize_space(text: &str) -> Result<Space, String> {
                     v.get("start").map_or(String::new(), Value::to_string)
                 ));
             }
-            Ok(Space::Discrete { n })
+            Ok((Space::Discrete { n }, ObservationDtype::Float32))
         }
         "Box" => {
-            let dtype = v.get("dtype").and_then(Value::as_str).unwrap_or("float32");
-            if dtype != "float32" {
-                return Err(format!(
-                    "Box of dtype {dtype}: only float32 boxes are supported"
-                ));
-            }
+            let dtype = match v.get("dtype").and_then(Value::as_str).unwrap_or("float32") {
+                "float32" => ObservationDtype::Float32,
+                "float64" => ObservationDtype::Float64,
+                other => {
+                    return Err(format!(
+                        "Box of dtype {other}: bco reads float32 and float64 boxes"
+                    ));
+                }
+            };
             let shape: Option<Vec<usize>> =
                 v.get("shape").and_then(Value::as_array).and_then(|a| {
                     a.iter()
@@ -106,7 +121,7 @@ pub fn deserialize_space(text: &str) -> Result<Space, String> {
             };
             let low = bound("low")?;
             let high = bound("high")?;
-            Ok(Space::Box { low, high, shape })
+            Ok((Space::Box { low, high, shape }, dtype))
         }
         other => Err(format!(
             "{other} spaces are not supported (only Discrete and Box)"
@@ -170,12 +185,25 @@ mod tests {
         let s = deserialize_space(cp).unwrap();
         assert_eq!(s.flat_dim(), 4);
         assert!(deserialize_space(r#"{"type": "Discrete", "n": 3, "start": 1}"#).is_err());
-        assert!(
-            deserialize_space(
-                r#"{"type": "Box", "dtype": "float64", "shape": [1], "low": [0.0], "high": [1.0]}"#
+        // Gymnasium's MuJoCo envs: float64, kept as the dtype, bounds as float32.
+        let f64_box = r#"{"type": "Box", "dtype": "float64", "shape": [2], "low": [-Infinity, 0.5], "high": [Infinity, 1.0]}"#;
+        assert_eq!(
+            parse_space(f64_box).unwrap(),
+            (
+                Space::boxed(vec![f32::NEG_INFINITY, 0.5], vec![f32::INFINITY, 1.0]),
+                ObservationDtype::Float64
             )
-            .is_err()
         );
+        let space = deserialize_space(f64_box).unwrap();
+        assert_eq!(
+            parse_space(&serialize_space_as(&space, ObservationDtype::Float64)).unwrap(),
+            (space, ObservationDtype::Float64)
+        );
+        let err = deserialize_space(
+            r#"{"type": "Box", "dtype": "int8", "shape": [1], "low": [0], "high": [1]}"#,
+        )
+        .unwrap_err();
+        assert!(err.contains("int8"), "{err}");
         assert!(
             deserialize_space(r#"{"type": "Box", "shape": [2], "low": [0.0], "high": [1.0, 1.0]}"#)
                 .is_err()

@@ -5,13 +5,72 @@ use std::path::Path;
 
 use bco_envs::{EnvError, EnvSpec, Space};
 
-use super::space::serialize_space;
+use super::space::{serialize_space, serialize_space_as};
 use super::{
     CHECKSUM_KEY, DATA_DIR, MAIN_FILE, METADATA_FILE, MINARI_VERSION, OBSERVATION_ONLY_ATTR,
     check_spaces, metadata_digest, pyjson, space_shape, swap,
 };
 use crate::checksum::sha256_file;
-use crate::{Actions, DataError, Dataset, Episode, failpoint};
+use crate::{Actions, DataError, Dataset, Episode, ObservationDtype, StoredDataset, failpoint};
+
+/// What [`save`] writes: a [`Dataset`] (float32 observations, as bco's envs give them) or a
+/// [`StoredDataset`] (its observations in their own dtype).
+#[derive(Clone, Copy, Debug)]
+pub enum ToSave<'a> {
+    Float32(&'a Dataset),
+    Stored(&'a StoredDataset),
+}
+
+impl<'a> From<&'a Dataset> for ToSave<'a> {
+    fn from(dataset: &'a Dataset) -> Self {
+        ToSave::Float32(dataset)
+    }
+}
+
+impl<'a> From<&'a StoredDataset> for ToSave<'a> {
+    fn from(stored: &'a StoredDataset) -> Self {
+        ToSave::Stored(stored)
+    }
+}
+
+impl ToSave<'_> {
+    fn dataset(&self) -> &Dataset {
+        match self {
+            ToSave::Float32(d) => d,
+            ToSave::Stored(s) => &s.dataset,
+        }
+    }
+
+    fn float64_observations(&self) -> Option<&[Vec<f64>]> {
+        match self {
+            ToSave::Float32(_) => None,
+            ToSave::Stored(s) => s.float64_observations.as_deref(),
+        }
+    }
+
+    fn observation_dtype(&self) -> ObservationDtype {
+        match self {
+            ToSave::Float32(_) => ObservationDtype::Float32,
+            ToSave::Stored(s) => s.observation_dtype(),
+        }
+    }
+
+    /// The `env_spec` to write for an env this process has no spec of: the file's, where the
+    /// dataset was read from one.
+    fn env_spec(&self) -> Option<&str> {
+        match self {
+            ToSave::Float32(_) => None,
+            ToSave::Stored(s) => s.env_spec.as_deref(),
+        }
+    }
+
+    fn validate(&self) -> Result<(), DataError> {
+        match self {
+            ToSave::Float32(d) => d.validate(),
+            ToSave::Stored(s) => s.validate(),
+        }
+    }
+}
 
 /// Write `dataset` to `dir` (`dir/data/main_data.hdf5` and `dir/data/metadata.json`),
 /// replacing the whole `data` folder in one atomic step.
@@ -20,8 +79,14 @@ use crate::{Actions, DataError, Dataset, Episode, failpoint};
 /// swapped in by renames (see `swap.rs`): killed at any instant, a save leaves the previous
 /// dataset or the new one, complete, and the next save or [`load`](super::load) removes what it
 /// left. Anything else in `dir/data` does not survive a save.
-pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
-    dataset.validate()?;
+///
+/// A [`StoredDataset`] of float64 observations is written as float64, with a float64
+/// `observation_space`: what Minari's `recover_environment()` gives for Gymnasium's MuJoCo
+/// envs.
+pub fn save<'a>(dataset: impl Into<ToSave<'a>>, dir: &Path) -> Result<(), DataError> {
+    let to_save: ToSave<'a> = dataset.into();
+    to_save.validate()?;
+    let dataset = to_save.dataset();
     // An env this process cannot make (a user's env recorded elsewhere): the dataset's own
     // spaces stand.
     let spec = match bco_envs::spec(&dataset.env_id) {
@@ -51,7 +116,8 @@ pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
     }
     swap::replace(dir, |temp| {
         let h5_temp = temp.join(MAIN_FILE);
-        write_hdf5(dataset, &h5_temp).map_err(|e| write_error(&h5_path, e))?;
+        write_hdf5(dataset, to_save.float64_observations(), &h5_temp)
+            .map_err(|e| write_error(&h5_path, e))?;
         sync_file(&h5_temp).map_err(|e| write_error(&h5_path, e))?;
         failpoint::hit("minari save: main_data.hdf5 written aside");
         let h5_bytes = std::fs::metadata(&h5_temp)
@@ -60,11 +126,16 @@ pub fn save(dataset: &Dataset, dir: &Path) -> Result<(), DataError> {
         // The file as it is on disk: what a load will hash.
         let h5_sha256 = sha256_file(&h5_temp).map_err(|e| write_error(&h5_path, e))?;
         // Minari's `dataset_size` counts every file in the data folder, metadata.json too.
-        let draft = metadata_json(dataset, spec, &dataset_id, 0.0, &h5_sha256)
+        let dtype = to_save.observation_dtype();
+        let env_spec = match (spec, to_save.env_spec()) {
+            (None, Some(read)) => read.to_string(),
+            _ => env_spec_json(&dataset.env_id, spec),
+        };
+        let draft = metadata_json(dataset, dtype, &env_spec, &dataset_id, 0.0, &h5_sha256)
             .map_err(|e| write_error(&md_path, e))?;
         let mb = (h5_bytes as f64 + draft.len() as f64) / 1e6;
         let size_mb = (mb * 10.0).round() / 10.0;
-        let text = metadata_json(dataset, spec, &dataset_id, size_mb, &h5_sha256)
+        let text = metadata_json(dataset, dtype, &env_spec, &dataset_id, size_mb, &h5_sha256)
             .map_err(|e| write_error(&md_path, e))?;
         write_file(&temp.join(METADATA_FILE), text.as_bytes())
             .map_err(|e| write_error(&md_path, e))?;
@@ -92,7 +163,7 @@ fn write_error(path: &Path, why: impl ToString) -> DataError {
 }
 
 /// The id used when a dataset has none: `bco/<env name, lowercase>-v0`.
-fn default_dataset_id(env_id: &str) -> String {
+pub fn default_dataset_id(env_id: &str) -> String {
     let env_id = bco_envs::gymnasium_name(env_id);
     let name = env_id.rsplit_once("-v").map_or(env_id, |(n, _)| n);
     let name: String = name
@@ -141,10 +212,17 @@ fn check_dataset_id(id: &str) -> Result<(), String> {
     Ok(())
 }
 
-fn write_hdf5(dataset: &Dataset, path: &Path) -> hdf5::Result<()> {
+fn write_hdf5(
+    dataset: &Dataset,
+    float64_observations: Option<&[Vec<f64>]>,
+    path: &Path,
+) -> hdf5::Result<()> {
     let file = hdf5::File::create(path)?;
     for (i, episode) in dataset.episodes.iter().enumerate() {
-        write_episode(&file, i, episode, dataset)?;
+        let obs64 = float64_observations
+            .and_then(|o| o.get(i))
+            .map(Vec::as_slice);
+        write_episode(&file, i, episode, obs64, dataset)?;
     }
     file.flush()?;
     file.close()
@@ -183,6 +261,7 @@ fn write_episode(
     file: &hdf5::File,
     i: usize,
     episode: &Episode,
+    observations64: Option<&[f64]>,
     dataset: &Dataset,
 ) -> hdf5::Result<()> {
     let t = episode.len();
@@ -210,9 +289,10 @@ fn write_episode(
     }
 
     match &dataset.observation_space {
-        Space::Box { shape, .. } => {
-            array(&group, "observations", t + 1, shape, &episode.observations)?;
-        }
+        Space::Box { shape, .. } => match observations64 {
+            Some(obs) => array(&group, "observations", t + 1, shape, obs)?,
+            None => array(&group, "observations", t + 1, shape, &episode.observations)?,
+        },
         Space::Discrete { .. } => {
             let obs: Vec<i64> = episode.observations.iter().map(|&x| x as i64).collect();
             array(&group, "observations", t + 1, &[], &obs)?;
@@ -249,7 +329,8 @@ fn write_episode(
 /// `metadata.json`'s text, bco's checksum key last (see `mod.rs`).
 fn metadata_json(
     dataset: &Dataset,
-    spec: Option<&EnvSpec>,
+    observation_dtype: ObservationDtype,
+    env_spec: &str,
     dataset_id: &str,
     size_mb: f64,
     h5_sha256: &str,
@@ -261,16 +342,16 @@ fn metadata_json(
         ("jpeg_encoding", "false".to_string()),
         (
             "observation_space",
-            pyjson::string(&serialize_space(&dataset.observation_space)),
+            pyjson::string(&serialize_space_as(
+                &dataset.observation_space,
+                observation_dtype,
+            )),
         ),
         (
             "action_space",
             pyjson::string(&serialize_space(&dataset.action_space)),
         ),
-        (
-            "env_spec",
-            pyjson::string(&env_spec_json(&dataset.env_id, spec)),
-        ),
+        ("env_spec", pyjson::string(env_spec)),
         ("dataset_size", pyjson::float(size_mb)),
         ("dataset_id", pyjson::string(dataset_id)),
     ];
