@@ -45,8 +45,8 @@ TOML
 bco() {
   rm -rf "$tmp/run"
   ./target/release/bco --threads "$1" run "$tmp/bench.toml" --out "$tmp/run" >/dev/null 2>&1
-  # Rows of iterations 2-4: updates (policy_epochs) over seconds.
-  awk -F, 'NR==1{for(i=1;i<=NF;i++){if($i=="policy_epochs")u=i; if($i=="seconds")s=i}}
+  # Rows of iterations 2-4: updates over seconds.
+  awk -F, 'NR==1{for(i=1;i<=NF;i++){if($i=="updates")u=i; if($i=="seconds")s=i}}
     NR>=4&&NR<=6{n+=$u; t+=$s} END{printf "%.1f", n/t}' "$tmp/run/progress.csv"
 }
 torch_vd() {

@@ -13,7 +13,7 @@ pub use bco_run::Observer;
 pub use bco_run::{Stage, stage_rng};
 use std::time::Instant;
 
-use crate::evaluation::{Evaluator, IterationRecord};
+use crate::evaluation::{Evaluator, IterationRecord, Metrics};
 use bco_nn::{FitReport, Net, NetConfig, NetPolicy};
 
 /// The demonstrations as the paper splits them.
@@ -144,21 +144,45 @@ pub struct InverseStep {
     pub quality: Option<LabelQuality>,
 }
 
+/// An iteration's policy: fitted by behavioral cloning ([`fit_policy`]'s `(Net, FitReport)`),
+/// or learned otherwise, with the learner's own measurements.
+pub struct PolicyStep {
+    pub policy: Net,
+    pub fit: Option<FitReport>,
+    pub metrics: Metrics,
+}
+
+impl From<(Net, FitReport)> for PolicyStep {
+    fn from((policy, fit): (Net, FitReport)) -> Self {
+        Self {
+            policy,
+            fit: Some(fit),
+            metrics: Metrics::new(),
+        }
+    }
+}
+
 /// The end of every iteration: evaluate its policy, record it, and make it the state's.
 pub fn finish_iteration(
     state: &mut State,
     evaluator: &Evaluator,
     observer: &mut dyn Commit,
-    policy: (Net, FitReport),
+    policy: impl Into<PolicyStep>,
     inverse: Option<InverseStep>,
     start: Instant,
 ) -> Result<(), Error> {
     let i = state.next_iteration;
     observer.status(&format!("iteration {i}: evaluation"));
-    let (policy, policy_fit) = policy;
+    let PolicyStep {
+        policy,
+        fit,
+        metrics,
+    } = policy.into();
     let eval = evaluator.evaluate(&NetPolicy::new(policy.clone()))?;
     state.eval_steps += eval.steps;
-    let mut record = IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, &policy_fit);
+    let mut record =
+        IterationRecord::new(i, state.env_steps, &eval, state.eval_steps, fit.as_ref());
+    record.metrics = metrics;
     if let Some(m) = inverse {
         record = record.with_inverse(&m.fit, m.quality);
         state.inverse = Some(m.model);

@@ -64,13 +64,21 @@ pub struct IterationRecord {
     pub inverse_samples: Option<usize>,
     pub inverse_epochs: Option<usize>,
     pub inverse_val_loss: Option<f64>,
-    /// Samples (state, action) the policy was trained on.
-    pub policy_samples: usize,
-    pub policy_epochs: usize,
+    /// Samples (state, action) the policy was fitted on (behavioral cloning's fits; empty
+    /// for a learner whose policy learns otherwise).
+    pub policy_samples: Option<usize>,
+    pub policy_epochs: Option<usize>,
     pub policy_val_loss: Option<f64>,
     /// Wall time of the iteration.
     pub seconds: f64,
+    /// The learner's own measurements of the iteration, by name (Value-DICE's updates and
+    /// losses, the GAIL discriminator's): `progress.csv`'s columns after the shared ones.
+    #[serde(default, skip_serializing_if = "Metrics::is_empty")]
+    pub metrics: Metrics,
 }
+
+/// A learner's own measurements of an iteration (as Stable-Baselines3's `logger.record`).
+pub type Metrics = std::collections::BTreeMap<String, f64>;
 
 impl bco_run::Row for IterationRecord {
     fn env_steps(&self) -> u64 {
@@ -92,13 +100,13 @@ impl bco_run::Row for IterationRecord {
 }
 
 impl IterationRecord {
-    /// A record from an evaluation and the fits that made the policy.
+    /// A record from an evaluation and the fit that made the policy, if it was fitted.
     pub fn new(
         iteration: usize,
         env_steps: usize,
         eval: &Evaluation,
         eval_steps: usize,
-        policy_fit: &FitReport,
+        policy_fit: Option<&FitReport>,
     ) -> Self {
         Self {
             iteration,
@@ -107,9 +115,9 @@ impl IterationRecord {
             return_std: eval.return_std,
             normalized_reward: eval.normalized_reward,
             eval_steps,
-            policy_samples: policy_fit.train_samples + policy_fit.val_samples,
-            policy_epochs: policy_fit.epochs,
-            policy_val_loss: policy_fit.best_val_loss,
+            policy_samples: policy_fit.map(|f| f.train_samples + f.val_samples),
+            policy_epochs: policy_fit.map(|f| f.epochs),
+            policy_val_loss: policy_fit.and_then(|f| f.best_val_loss),
             ..Default::default()
         }
     }

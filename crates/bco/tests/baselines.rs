@@ -151,12 +151,31 @@ impl bco::algo::Observer for StopAfter {
     }
 }
 
-/// progress.csv without the wall-time column.
+/// progress.csv without the wall-time column (`seconds`, which the learner's metrics follow).
 fn progress(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("progress.csv"))
-        .expect("progress")
+    let text = std::fs::read_to_string(run.join("progress.csv")).expect("progress");
+    let column = text
         .lines()
-        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string())
+        .next()
+        .and_then(|h| h.split(',').position(|c| c == "seconds"))
+        .expect("a seconds column");
+    text.lines()
+        .map(|l| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            cells.remove(column);
+            cells.join(",")
+        })
+        .collect()
+}
+
+/// The column `name` of progress.csv, a cell a row.
+fn column(run: &Path, name: &str) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("progress.csv")).expect("progress");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let k = header.iter().position(|c| *c == name).expect(name);
+    lines
+        .map(|l| l.split(',').nth(k).unwrap_or("").to_string())
         .collect()
 }
 
@@ -205,6 +224,21 @@ fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
         let resumed = experiment::run(&c, &b, &mut NoObserver).expect("b");
         assert_eq!(resumed.state.records.len(), 3);
         assert_eq!(progress(&a), progress(&b), "{algo}");
+        // The generator's own measurements, not a behavioral-cloning fit's.
+        assert!(column(&a, "policy_epochs").iter().all(String::is_empty));
+        assert!(
+            column(&a, "ppo_epochs").iter().all(|e| e == "4.0"),
+            "{algo}"
+        );
+        if algo == "gaifo" {
+            let discriminator = column(&a, "discriminator_accuracy");
+            assert!(
+                discriminator
+                    .iter()
+                    .all(|a| a.parse::<f64>().is_ok_and(|a| (0.0..=1.0).contains(&a))),
+                "{discriminator:?}"
+            );
+        }
         let pa = Net::load(&a.join("checkpoints/policy.safetensors"))
             .expect("a")
             .0;
@@ -300,6 +334,18 @@ fn value_dice_interrupted_and_resumed_equals_uninterrupted() {
     assert_eq!(resumed.state.records.len(), 3);
     assert_eq!(resumed.state.env_steps, 300);
     assert_eq!(progress(&a), progress(&b));
+    // Value-DICE's own measurements: its updates an iteration and their mean losses.
+    let updates = column(&a, "updates");
+    assert!(
+        updates.iter().all(|u| u.parse::<f64>().is_ok()),
+        "{updates:?}"
+    );
+    assert!(
+        column(&a, "objective")
+            .iter()
+            .skip(1)
+            .all(|o| o.parse::<f64>().is_ok_and(f64::is_finite))
+    );
     let policy = |run: &Path| {
         Net::load(&run.join("checkpoints/policy.safetensors"))
             .expect("policy")

@@ -240,11 +240,11 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     short.bco_star.as_mut().unwrap().retrain_max_epochs = Some(2);
     let capped = experiment::run(&short, &dir.path().join("short"), &mut NoObserver).unwrap();
     let (first, later) = capped.state.records.split_first().unwrap();
-    assert!(first.policy_epochs > 2, "{first:?}");
+    assert!(first.policy_epochs.is_some_and(|e| e > 2), "{first:?}");
     assert!(!later.is_empty());
     for r in later {
         assert!(
-            r.policy_epochs <= 2 && r.inverse_epochs.is_some_and(|e| e <= 2),
+            r.policy_epochs.is_some_and(|e| e <= 2) && r.inverse_epochs.is_some_and(|e| e <= 2),
             "{r:?}"
         );
     }

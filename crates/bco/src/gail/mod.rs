@@ -36,10 +36,9 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
-use crate::evaluation::Evaluator;
+use crate::algo::{self, Commit, Demonstrations, PolicyStep, Stage, State, stage_rng};
+use crate::evaluation::{Evaluator, Metrics};
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
-use bco_nn::FitReport;
 use bco_rl::ppo::{Ppo, PpoConfig, Workers};
 use checkpoint::{load_learner, save_learner};
 use discriminator::Discriminator;
@@ -452,18 +451,22 @@ pub(crate) fn train_generator(
             disc_accuracy = disc_stats.1 / k,
             "generator rounds"
         );
-        // The policy's "fit": PPO's epochs over this iteration's generator samples.
-        let fit = FitReport {
-            epochs: config.ppo.n_epochs * config.rounds_per_iteration,
-            best_epoch: 0,
-            best_val_loss: None,
-            final_train_loss: None,
-            stopped_early: false,
-            train_samples: per_round * config.rounds_per_iteration,
-            val_samples: 0,
-            val_losses: Vec::new(),
-            train_losses: Vec::new(),
-        };
+        // PPO's epochs over this iteration's generator samples, and the discriminator's
+        // mean loss and accuracy over its updates.
+        let mut metrics = Metrics::from([
+            (
+                "ppo_epochs".to_string(),
+                (config.ppo.n_epochs * config.rounds_per_iteration) as f64,
+            ),
+            (
+                "ppo_samples".to_string(),
+                (per_round * config.rounds_per_iteration) as f64,
+            ),
+        ]);
+        if disc_stats.2 > 0 {
+            metrics.insert("discriminator_loss".into(), disc_stats.0 / k);
+            metrics.insert("discriminator_accuracy".into(), disc_stats.1 / k);
+        }
         if let Some(dir) = &state.learner_dir {
             save_learner(dir, i, &ppo, &mut workers, disc.as_ref())?;
         }
@@ -471,7 +474,11 @@ pub(crate) fn train_generator(
             &mut state,
             evaluator,
             observer,
-            (ppo.policy()?, fit),
+            PolicyStep {
+                policy: ppo.policy()?,
+                fit: None,
+                metrics,
+            },
             None,
             start,
         )?;

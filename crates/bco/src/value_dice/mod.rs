@@ -47,11 +47,10 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
-use crate::evaluation::Evaluator;
+use crate::algo::{self, Commit, Demonstrations, PolicyStep, Stage, State, stage_rng};
+use crate::evaluation::{Evaluator, Metrics};
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
-use bco_nn::FitReport;
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
 use checkpoint::{Agent, export_policy, load_learner, save_learner};
@@ -354,17 +353,11 @@ pub fn train(
             gradient_penalty = penalty / k,
             "value-dice updates"
         );
-        let fit = FitReport {
-            epochs: updates,
-            best_epoch: 0,
-            best_val_loss: None,
-            final_train_loss: (updates > 0).then_some(objective / k),
-            stopped_early: false,
-            train_samples: expert.len(),
-            val_samples: 0,
-            val_losses: Vec::new(),
-            train_losses: Vec::new(),
-        };
+        let mut metrics = Metrics::from([("updates".to_string(), updates as f64)]);
+        if updates > 0 {
+            metrics.insert("objective".into(), objective / k);
+            metrics.insert("gradient_penalty".into(), penalty / k);
+        }
         agent.env = match &obs {
             Some(o) => Some((env.state()?, o.clone())),
             None => None,
@@ -376,7 +369,11 @@ pub fn train(
             &mut state,
             evaluator,
             observer,
-            (export_policy(&vd, &states, &low, &high)?, fit),
+            PolicyStep {
+                policy: export_policy(&vd, &states, &low, &high)?,
+                fit: None,
+                metrics,
+            },
             None,
             start,
         )?;
