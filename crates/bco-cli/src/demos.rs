@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use bco::collect::Collect;
-use bco_demos::Dataset;
+use bco_demos::StoredDataset;
 use bco_demos::rollout::ReturnStats;
 
 use crate::policies::NoiseArgs;
@@ -69,6 +69,10 @@ pub struct ConvertArgs {
     /// The env of a `.npz` source (the format does not record it).
     #[arg(long)]
     env: Option<String>,
+    /// The Minari dataset id of a Minari destination (default `bco/<env>-v0`: the source's
+    /// names the source).
+    #[arg(long)]
+    dataset_id: Option<String>,
     /// Replace an existing destination.
     #[arg(long)]
     force: bool,
@@ -121,8 +125,8 @@ fn is_npz(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("npz"))
 }
 
-/// Load a Minari folder, or a `.npz` file given its env.
-fn load_any(path: &Path, env: Option<&str>) -> Result<Dataset> {
+/// Load a Minari folder (its observations in their dtype), or a `.npz` file given its env.
+fn load_any(path: &Path, env: Option<&str>) -> Result<StoredDataset> {
     if is_npz(path) {
         let Some(env) = env else {
             bail!(
@@ -130,9 +134,9 @@ fn load_any(path: &Path, env: Option<&str>) -> Result<Dataset> {
                 path.display()
             );
         };
-        Ok(bco_demos::npz::load(path, env)?)
+        Ok(bco_demos::npz::load(path, env)?.into())
     } else {
-        Ok(bco_demos::minari::load(path)?)
+        Ok(bco_demos::minari::read(path)?)
     }
 }
 
@@ -152,7 +156,9 @@ fn refuse_overwrite(path: &Path, force: bool) -> Result<()> {
 }
 
 fn info(args: InfoArgs) -> Result<()> {
-    let d = load_any(&args.path, args.env.as_deref())?;
+    let stored = load_any(&args.path, args.env.as_deref())?;
+    let dtype = stored.observation_dtype();
+    let d = &stored.dataset;
     let stats = ReturnStats::from_episodes(&d.episodes);
     let labeled = d.episodes.iter().filter(|e| e.actions.is_some()).count();
     if args.json {
@@ -164,6 +170,7 @@ fn info(args: InfoArgs) -> Result<()> {
             "labeled_episodes": labeled,
             "return": stats,
             "observation_space": d.observation_space,
+            "observation_dtype": dtype,
             "action_space": d.action_space,
             "algorithm_name": d.info.algorithm_name,
         });
@@ -172,7 +179,13 @@ fn info(args: InfoArgs) -> Result<()> {
     }
     println!("dataset       {}", d.info.dataset_id);
     println!("env           {}", d.env_id);
-    println!("observations  {}", d.observation_space.describe());
+    // `describe` names a Box float32, the dtype learners take; the file's may be float64.
+    let observations = d.observation_space.describe();
+    let observations = match observations.strip_suffix(", float32)") {
+        Some(head) if !d.observation_space.is_discrete() => format!("{head}, {})", dtype.name()),
+        _ => observations,
+    };
+    println!("observations  {observations}");
     println!("actions       {}", d.action_space.describe());
     if let Some(a) = &d.info.algorithm_name {
         println!("collected by  {a}");
@@ -192,11 +205,17 @@ fn info(args: InfoArgs) -> Result<()> {
 
 fn convert(args: ConvertArgs) -> Result<()> {
     refuse_overwrite(&args.to, args.force)?;
-    let d = load_any(&args.from, args.env.as_deref())?;
+    let mut stored = load_any(&args.from, args.env.as_deref())?;
+    let d = &mut stored.dataset;
+    d.info.dataset_id = match args.dataset_id {
+        Some(id) => id,
+        None => bco_demos::minari::default_dataset_id(&d.env_id),
+    };
+    let d = &stored.dataset;
     if is_npz(&args.to) {
-        bco_demos::npz::save(&d, &args.to)
+        bco_demos::npz::save(d, &args.to)
     } else {
-        bco_demos::minari::save(&d, &args.to)
+        bco_demos::minari::save(&stored, &args.to)
     }
     .with_context(|| format!("cannot write {}", args.to.display()))?;
     println!(

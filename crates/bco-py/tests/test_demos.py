@@ -1,5 +1,7 @@
 """Datasets: bco's Minari files in Minari, Minari's in bco, NumPy episodes, errors."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -140,3 +142,69 @@ def test_collect_names_what_is_wrong(tmp_path):
         bco.collect("MountainCar-v0", str(tmp_path / "missing.safetensors"), 2)
     with pytest.raises(ValueError, match="scripted"):
         bco.collect("CartPole-v1", "scripted", 2)
+
+
+def _collector_dataset(env_id, dataset_id, episodes=2, seed=0):
+    """A dataset of a seeded random policy recorded by Minari's own DataCollector on
+    Gymnasium's env, as anyone records one (MuJoCo: float64 observations)."""
+    env = minari.DataCollector(gym.make(env_id))
+    env.action_space.seed(seed)
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(env.action_space.sample())
+            done = term or trunc
+    dataset = env.create_dataset(dataset_id=dataset_id, algorithm_name="random")
+    env.close()
+    return dataset
+
+
+@pytest.mark.parametrize("env_id", ["Reacher-v5", "InvertedPendulum-v5"])
+def test_minari_float64_datasets_load_through_every_path(env_id, tmp_path, monkeypatch):
+    """A DataCollector dataset of a Gymnasium MuJoCo env loads by path (bco demos info,
+    Demonstrations.load, bco train --demos), keeps its float64 observations, and saves back
+    as float64 under a new id, which Minari reads as the env's dtype and recovers the env of."""
+    from conftest import run_cli
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    name = env_id.split("-")[0].lower()
+    source = _collector_dataset(env_id, f"{name}/random-v0")
+    folder = tmp_path / "minari" / name / "random-v0"
+    gym_space = gym.make(env_id).observation_space
+    assert gym_space.dtype == np.float64
+
+    info = json.loads(run_cli("demos", "info", "--json", str(folder)).stdout)
+    assert info["episodes"] == 2 and info["steps"] == source.total_steps
+    assert info["observation_dtype"] == "float64" and info["env_id"] == env_id
+    assert "float64" in run_cli("demos", "info", str(folder)).stdout
+
+    demos = bco.Demonstrations.load(folder)
+    assert demos.observation_dtype == np.float64 and demos.dataset_id == f"{name}/random-v0"
+    for ours, theirs in zip(demos, source.iterate_episodes()):
+        assert ours.observations.dtype == np.float64
+        np.testing.assert_array_equal(ours.observations, theirs.observations)
+        np.testing.assert_array_equal(ours.actions, theirs.actions)
+        np.testing.assert_array_equal(ours.rewards, theirs.rewards)
+    assert bco.Demonstrations.from_minari(source).observation_dtype == np.float64
+
+    saved = demos.head(1).save(tmp_path / "copy")
+    assert saved.dataset_id == f"bco/{name}-v0" and saved.observation_dtype == np.float64
+    back = minari.MinariDataset(str(tmp_path / "copy" / "data"))
+    assert back.id == f"bco/{name}-v0" and back.total_episodes == 1
+    assert back.observation_space == gym_space and back.observation_space.dtype == np.float64
+    np.testing.assert_array_equal(
+        next(iter(back.iterate_episodes())).observations, demos[0].observations
+    )
+    back.recover_environment().close()
+    assert demos.save(tmp_path / "named", dataset_id=f"{name}/mine-v1").dataset_id == (
+        f"{name}/mine-v1"
+    )
+
+    # The CLI trains on it, the learner taking the observations as float32.
+    run_cli(
+        "--threads", "1", "train", "--algo", "bc", "--env", f"py:{env_id}", "--demos",
+        str(folder), "--labeled", "2", "--seed", "0", "--out", str(tmp_path / "run"),
+        "--eval-episodes", "2",
+    )
+    assert (tmp_path / "run" / "summary.json").is_file()

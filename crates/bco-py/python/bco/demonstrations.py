@@ -24,7 +24,7 @@ class Episode:
     """One episode: ``T + 1`` observations and ``T`` of everything else, as Minari's."""
 
     observations: np.ndarray
-    """(T + 1, obs_dim) float32."""
+    """(T + 1, obs_dim), float32 or float64 as stored (:attr:`Demonstrations.observation_dtype`)."""
     actions: Optional[np.ndarray]
     """(T,) int64 (Discrete) or (T, act_dim) float32 (Box); None for observation-only data."""
     rewards: np.ndarray
@@ -52,6 +52,10 @@ class Demonstrations:
     Make one with :meth:`load` (a Minari dataset folder), :meth:`from_minari` (a
     ``minari.MinariDataset``) or :meth:`from_episodes` (NumPy arrays); give it to
     :func:`bco.train` as ``demos``.
+
+    Observations keep their dtype: a dataset of float64 observations (every Gymnasium MuJoCo
+    env's) gives float64 arrays and saves as float64. bco's learners compute in float32, and
+    cast the observations as they take them.
     """
 
     def __init__(self, core: "_bco.DatasetCore", path: Optional[Path] = None) -> None:
@@ -60,7 +64,9 @@ class Demonstrations:
 
     @classmethod
     def load(cls, path: PathLike) -> "Demonstrations":
-        """A Minari dataset folder: ``path/data/main_data.hdf5`` and ``metadata.json``."""
+        """A Minari dataset folder: ``path/data/main_data.hdf5`` and ``metadata.json``, as
+        ``bco demos collect`` or Minari (``DataCollector``, ``create_dataset_from_buffers``)
+        writes it; float32 or float64 observations."""
         path = Path(path)
         return cls(_bco.DatasetCore.load(str(path)), path)
 
@@ -77,6 +83,7 @@ class Demonstrations:
         algorithm_name: Optional[str] = None,
         author: Optional[str] = None,
         description: Optional[str] = None,
+        observation_dtype: Any = np.float32,
     ) -> "Demonstrations":
         """Episodes of ``env_id`` (any env :func:`bco.train` takes: the spaces are its) from
         arrays: each a mapping (or an object with attributes, such as Minari's
@@ -87,10 +94,48 @@ class Demonstrations:
         differ in length. Without actions an episode is observation-only; without rewards its
         return is 0 (then normalize with ``expert="scripted"``, or give the rewards); without
         flags it ends truncated. NaN or infinity in an observation is an error naming the
-        episode and step.
+        episode and step. ``observation_dtype``: ``np.float32`` (bco's envs) or
+        ``np.float64`` (Gymnasium's MuJoCo envs), what the observations are kept and saved as.
         """
+        return cls._from_arrays(
+            env_id,
+            episodes,
+            observations=observations,
+            actions=actions,
+            rewards=rewards,
+            dataset_id=dataset_id,
+            algorithm_name=algorithm_name,
+            author=author,
+            description=description,
+            observation_dtype=observation_dtype,
+            from_source=False,
+        )
+
+    @classmethod
+    def _from_arrays(
+        cls,
+        env_id: Any,
+        episodes: Optional[Iterable[Any]],
+        *,
+        observations: Optional[Sequence[Any]],
+        actions: Optional[Sequence[Any]],
+        rewards: Optional[Sequence[Any]],
+        dataset_id: Optional[str],
+        algorithm_name: Optional[str],
+        author: Optional[str],
+        description: Optional[str],
+        observation_dtype: Any,
+        from_source: bool,
+    ) -> "Demonstrations":
+        """:meth:`from_episodes`; ``from_source``: the arrays are another dataset's, whose
+        ``dataset_id`` :meth:`save` does not reuse."""
         from bco.envs import learner_env
 
+        dtype = np.dtype(observation_dtype)
+        if dtype not in (np.float32, np.float64):
+            raise ValueError(
+                f"observation_dtype {dtype}: bco keeps observations as float32 or float64"
+            )
         if observations is not None:
             if episodes is not None:
                 raise ValueError("give either episodes or observations=[...], not both")
@@ -119,7 +164,7 @@ class Demonstrations:
                 raise ValueError("every episode needs `observations`, an array (T + 1, obs_dim)")
             arrays.append(
                 {
-                    "observations": np.asarray(obs, dtype=np.float32),
+                    "observations": np.asarray(obs, dtype=dtype),
                     "actions": _field(e, "actions"),
                     "rewards": _field(e, "rewards"),
                     "terminations": _field(e, "terminations"),
@@ -127,13 +172,21 @@ class Demonstrations:
                 }
             )
         core = _bco.DatasetCore.from_episodes(
-            learner_env(env_id), arrays, dataset_id, algorithm_name, author, description
+            learner_env(env_id),
+            arrays,
+            dataset_id,
+            algorithm_name,
+            author,
+            description,
+            dtype.name,
+            from_source,
         )
         return cls(core)
 
     @classmethod
     def from_minari(cls, dataset: Any) -> "Demonstrations":
-        """A ``minari.MinariDataset`` (any of Minari's storage backends), actions and all."""
+        """A ``minari.MinariDataset`` (any of Minari's storage backends), actions and all, its
+        observations in the dtype of its observation space."""
         spec = getattr(dataset, "env_spec", None) or dataset.spec.env_spec
         if spec is None:
             raise ValueError(
@@ -141,15 +194,35 @@ class Demonstrations:
                 "Demonstrations.from_episodes(env_id, dataset.iterate_episodes())"
             )
         dataset_id = getattr(getattr(dataset, "spec", None), "dataset_id", None)
-        return cls.from_episodes(
-            spec.id, dataset.iterate_episodes(), dataset_id=dataset_id
+        space_dtype = getattr(dataset.observation_space, "dtype", None)
+        return cls._from_arrays(
+            spec.id,
+            dataset.iterate_episodes(),
+            observations=None,
+            actions=None,
+            rewards=None,
+            dataset_id=dataset_id,
+            algorithm_name=None,
+            author=None,
+            description=None,
+            observation_dtype=np.float64 if space_dtype == np.float64 else np.float32,
+            from_source=True,
         )
 
-    def save(self, path: PathLike) -> "Demonstrations":
-        """Write a Minari dataset folder (replacing what was there in one atomic step);
-        returns the demonstrations read from there."""
-        self._core.save(str(path))
-        return Demonstrations(self._core, Path(path))
+    def save(self, path: PathLike, *, dataset_id: Optional[str] = None) -> "Demonstrations":
+        """Write a Minari dataset folder (replacing what was there in one atomic step), the
+        observations in their dtype; returns the demonstrations as saved there.
+
+        ``dataset_id``: the Minari id written. By default these demonstrations' own, except
+        for demonstrations read from a folder or a Minari dataset, whose id names that
+        source: they are saved as bco's default, ``bco/<env>-v0`` (a subset or a copy saved
+        elsewhere is not the source)."""
+        return Demonstrations(self._core.save(str(path), dataset_id), Path(path))
+
+    @property
+    def observation_dtype(self) -> np.dtype:
+        """The observations' dtype as stored: float32, or float64 (Gymnasium's MuJoCo envs)."""
+        return np.dtype(self._core.observation_dtype)
 
     @property
     def path(self) -> Optional[Path]:
