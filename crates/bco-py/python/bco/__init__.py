@@ -3,7 +3,9 @@ baselines, with a Rust core.
 
 ``import bco`` registers bco's environments with Gymnasium as ``bco/ID``. Then:
 
-- environments: ``gymnasium.make("bco/MountainCar-v0")``, :func:`make_vec`;
+- environments: ``gymnasium.make("bco/MountainCar-v0")``, :func:`make_vec` (Gymnasium's three
+  autoreset modes), :func:`bco.sb3.make_vec_env` (a Stable-Baselines3 ``VecEnv`` stepped in
+  Rust; ``import bco.sb3``, which needs stable-baselines3);
 - demonstrations: :func:`collect` (from an expert or an epsilon-expert), :class:`Demonstrations`
   (Minari folders and objects, NumPy episodes);
 - learners: :func:`train` (BC, BCO, BCO*, GAIL, GAIfO, Value-DICE, PPO), giving a :class:`Run`;
