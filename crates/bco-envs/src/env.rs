@@ -148,6 +148,13 @@ pub trait Env: Send {
         None
     }
 
+    /// The current observation in float64, for an env whose Gymnasium observations are
+    /// float64 (the MuJoCo envs): the values the float32 observation rounds, computed on
+    /// request. `None` for the others.
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        None
+    }
+
     /// Gymnasium's `info` of the last `reset` or `step` (after `set_state`, the keys of a
     /// reset's info), computed on request from what the step kept, so that stepping without
     /// asking for it costs nothing. Empty for an env whose Gymnasium info is `{}`.
@@ -180,6 +187,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn max_episode_steps(&self) -> Option<usize> {
         (**self).max_episode_steps()
+    }
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        (**self).obs_f64()
     }
     fn info(&self) -> Info {
         (**self).info()

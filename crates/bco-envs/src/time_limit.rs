@@ -72,6 +72,9 @@ impl<E: Env> Env for TimeLimit<E> {
     fn max_episode_steps(&self) -> Option<usize> {
         Some(self.max_episode_steps)
     }
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        self.env.obs_f64()
+    }
     fn info(&self) -> Info {
         self.env.info()
     }

@@ -7,6 +7,8 @@
 //! (Ant, which leaves out x and y: `[x_position, y_position] + obs[..nq - 2]`; Hopper and
 //! Walker2d, which clip the observed qvel: the recorded per-step `qvels`).
 //!
+//! `obs_f64()` must be the recorded float64 observation itself, bit for bit.
+//!
 //! Each step's `info` (and, after `set_state`, the reset's `info`) must have Gymnasium's keys
 //! in Gymnasium's order, each value's Python type and its value, bit for bit.
 //!
@@ -209,6 +211,10 @@ fn replay(id: &str) -> usize {
             ));
             continue;
         }
+        if !env.obs_f64().is_some_and(|o| same_f64(&o, &ep.obs)) {
+            failures.push(format!("{id}/{} initial float64 obs differs", ep.name));
+            continue;
+        }
         if let Some(m) = info_mismatch(
             &env.info(),
             &ep.reset_info_keys,
@@ -240,6 +246,12 @@ fn replay(id: &str) -> usize {
                 None => &want[nq - skipped..][..nv],
             };
             let mut msgs = Vec::new();
+            if !env.obs_f64().is_some_and(|o| same_f64(&o, want)) {
+                msgs.push(format!(
+                    "float64 obs expected {want:?} got {:?}",
+                    env.obs_f64()
+                ));
+            }
             if !same_f32(&step.obs, &as_f32(want)) {
                 msgs.push(format!(
                     "obs expected {:?} got {:?}",

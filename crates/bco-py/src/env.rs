@@ -169,13 +169,7 @@ fn info_dict<'py>(py: Python<'py>, info: &Info) -> PyResult<Bound<'py, PyDict>> 
 }
 
 /// What `EnvCore.step` returns to Python.
-type StepTuple<'py> = (
-    Bound<'py, PyArray1<f32>>,
-    f64,
-    bool,
-    bool,
-    Bound<'py, PyDict>,
-);
+type StepTuple<'py> = (Bound<'py, PyAny>, f64, bool, bool, Bound<'py, PyDict>);
 
 /// One environment. Steps hold the GIL: a step costs less than releasing it.
 #[pyclass(module = "bco._bco")]
@@ -183,6 +177,8 @@ pub struct EnvCore {
     env: Mutex<Box<dyn Env>>,
     observation_space: Space,
     action_space: Space,
+    /// Observations in float64 (Gymnasium's MuJoCo dtype), not float32.
+    float64: bool,
 }
 
 impl EnvCore {
@@ -191,23 +187,62 @@ impl EnvCore {
         // happened or did not), so a poisoned lock is taken over.
         self.env.lock().unwrap_or_else(|p| p.into_inner())
     }
+
+    /// The observation `env` just gave as `obs`, as an array of this env's dtype.
+    fn obs_array<'py>(
+        &self,
+        py: Python<'py>,
+        env: &dyn Env,
+        obs: Vec<f32>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        if !self.float64 {
+            return Ok(obs.into_pyarray(py).into_any());
+        }
+        let exact = env.obs_f64().ok_or_else(|| {
+            PyValueError::new_err(format!("{}: no float64 observations", env.id()))
+        })?;
+        Ok(exact.into_pyarray(py).into_any())
+    }
 }
 
 #[pymethods]
 impl EnvCore {
     /// `max_episode_steps`: a time limit applied here (`None` under `gym.make`, which adds
-    /// Gymnasium's `TimeLimit`).
+    /// Gymnasium's `TimeLimit`); `dtype`: of the observations, `"float32"` or `"float64"`
+    /// (MuJoCo envs only: Gymnasium's own values).
     #[new]
-    #[pyo3(signature = (env_id, max_episode_steps = None))]
-    fn new(env_id: &str, max_episode_steps: Option<usize>) -> PyResult<Self> {
+    #[pyo3(signature = (env_id, max_episode_steps = None, dtype = "float32"))]
+    fn new(env_id: &str, max_episode_steps: Option<usize>, dtype: &str) -> PyResult<Self> {
         guard(|| {
             let env = new_env(env_id, max_episode_steps).map_err(to_py)?;
+            let float64 = match dtype {
+                "float32" => false,
+                "float64" if env.obs_f64().is_some() => true,
+                "float64" => {
+                    return Err(PyValueError::new_err(format!(
+                        "{env_id}: observations are float32 here, as in Gymnasium (float64 \
+                         is for the MuJoCo envs, whose Gymnasium observations are float64)"
+                    )));
+                }
+                other => {
+                    return Err(PyValueError::new_err(format!(
+                        "observation dtype {other:?}: give float32 or float64"
+                    )));
+                }
+            };
             Ok(Self {
                 observation_space: env.observation_space().clone(),
                 action_space: env.action_space().clone(),
                 env: Mutex::new(env),
+                float64,
             })
         })
+    }
+
+    /// The observations' dtype: `"float32"` or `"float64"`.
+    #[getter]
+    fn dtype(&self) -> &'static str {
+        if self.float64 { "float64" } else { "float32" }
     }
 
     #[getter]
@@ -221,12 +256,12 @@ impl EnvCore {
     }
 
     #[pyo3(signature = (seed = None))]
-    fn reset<'py>(
-        &self,
-        py: Python<'py>,
-        seed: Option<u64>,
-    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        guard(|| Ok(self.env().reset(seed).map_err(to_py)?.into_pyarray(py)))
+    fn reset<'py>(&self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyAny>> {
+        guard(|| {
+            let mut env = self.env();
+            let obs = env.reset(seed).map_err(to_py)?;
+            self.obs_array(py, &**env, obs)
+        })
     }
 
     /// `(observation, reward, terminated, truncated, info)`, as `gymnasium.Env.step`.
@@ -237,7 +272,7 @@ impl EnvCore {
             let step = env.step(&action).map_err(to_py)?;
             let info = info_dict(py, &env.info())?;
             Ok((
-                step.obs.into_pyarray(py),
+                self.obs_array(py, &**env, step.obs)?,
                 step.reward,
                 step.terminated,
                 step.truncated,
@@ -277,17 +312,15 @@ impl EnvCore {
         py: Python<'py>,
         state: Vec<f64>,
         qvel: Option<Vec<f64>>,
-    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         guard(|| {
             let state = match qvel {
                 None => PhysicalState::Classic { state },
                 Some(qvel) => PhysicalState::Mujoco { qpos: state, qvel },
             };
-            Ok(self
-                .env()
-                .set_state(&state)
-                .map_err(to_py)?
-                .into_pyarray(py))
+            let mut env = self.env();
+            let obs = env.set_state(&state).map_err(to_py)?;
+            self.obs_array(py, &**env, obs)
         })
     }
 }

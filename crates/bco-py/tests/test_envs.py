@@ -180,3 +180,48 @@ def test_seeded_resets_repeat():
     c, _ = env.reset(seed=43)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("env_id", MUJOCO + ["Hopper-v5", "Walker2d-v5"])
+def test_float64_observations_are_gymnasiums_bit_for_bit(env_id):
+    """``dtype=np.float64``: Gymnasium's observation space, and from the same state and
+    actions Gymnasium's float64 observations themselves, through episode ends."""
+    ours, theirs = gym.make(f"bco/{env_id}", dtype=np.float64), gym.make(env_id)
+    assert ours.observation_space == theirs.observation_space
+    check_env(ours.unwrapped, skip_render_check=True)
+    theirs.action_space.seed(4)
+    steps = 0
+    for episode in range(2):
+        obs, _ = ours.reset(seed=episode)
+        theirs.reset(seed=episode)
+        want = theirs.unwrapped.set_state(ours.unwrapped.qpos, ours.unwrapped.qvel)
+        assert want is None
+        np.testing.assert_array_equal(obs, theirs.unwrapped._get_obs())
+        for _ in range(200):
+            action = theirs.action_space.sample()
+            o1, r1, te1, tr1, _ = ours.step(action)
+            o2, r2, te2, tr2, _ = theirs.step(action)
+            assert o1.dtype == o2.dtype == np.float64
+            assert o1.tobytes() == o2.tobytes(), f"step {steps}"
+            assert (r1, te1, tr1) == (r2, te2, tr2)
+            steps += 1
+            if te1 or tr1:
+                break
+    assert steps >= 40
+
+
+def test_float64_is_for_the_mujoco_single_env():
+    with pytest.raises(ValueError, match="float32 here"):
+        gym.make("bco/CartPole-v1", dtype=np.float64)
+    with pytest.raises(ValueError, match="vectorization_mode"):
+        gym.make_vec("bco/HalfCheetah-v5", num_envs=2, dtype=np.float64)
+    with pytest.raises(ValueError, match="float32 or np.float64"):
+        gym.make("bco/HalfCheetah-v5", dtype="float6")
+    venv = gym.make_vec("bco/HalfCheetah-v5", num_envs=2, vectorization_mode="sync",
+                        dtype=np.float64)
+    obs, _ = venv.reset(seed=0)
+    assert obs.dtype == np.float64
+    # set_state gives the float64 observation too.
+    env = bco.BcoEnv("HalfCheetah-v5", dtype=np.float64)
+    env.reset(seed=1)
+    assert env.set_state(env.qpos, env.qvel).dtype == np.float64

@@ -69,16 +69,14 @@ impl Task for AntV5 {
     const CONTACT_FORCES: bool = true;
     const RESET_NOISE: ResetNoise = ResetNoise::UniformNormal(RESET_NOISE_SCALE);
 
-    /// `np.concatenate((qpos[2:], qvel, contact_forces[1:].flatten()))`, rounded to float32.
-    fn obs(sim: &Sim) -> Vec<f32> {
+    /// `np.concatenate((qpos[2:], qvel, contact_forces[1:].flatten()))`.
+    fn obs_values(sim: &Sim) -> impl Iterator<Item = f64> {
         let forces = sim.cfrc_ext()[1..].iter().flatten().map(|&f| clip_force(f));
         sim.qpos()[2..]
             .iter()
             .chain(sim.qvel())
             .copied()
             .chain(forces)
-            .map(|x| x as f32)
-            .collect()
     }
 
     /// `data.xpos[main_body][:2]`.

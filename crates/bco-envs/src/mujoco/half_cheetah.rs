@@ -27,13 +27,9 @@ impl Task for HalfCheetahV5 {
     const FRAME_SKIP: usize = 5;
     const RESET_NOISE: ResetNoise = ResetNoise::UniformNormal(RESET_NOISE_SCALE);
 
-    /// `np.concatenate((qpos[1:], qvel))`, rounded to float32.
-    fn obs(sim: &Sim) -> Vec<f32> {
-        sim.qpos()[1..]
-            .iter()
-            .chain(sim.qvel())
-            .map(|&x| x as f32)
-            .collect()
+    /// `np.concatenate((qpos[1:], qvel))`.
+    fn obs_values(sim: &Sim) -> impl Iterator<Item = f64> {
+        sim.qpos()[1..].iter().chain(sim.qvel()).copied()
     }
 
     /// `forward_reward - ctrl_cost`; never terminates.

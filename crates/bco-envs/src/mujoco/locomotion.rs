@@ -72,8 +72,9 @@ pub trait Task: Send + 'static {
     /// The noise `reset_model` adds to `init_qpos` and `init_qvel`.
     const RESET_NOISE: ResetNoise;
 
-    /// The observation, rounded to float32 (its length is the observation space's).
-    fn obs(sim: &Sim) -> Vec<f32>;
+    /// The observation's values, float64 as Gymnasium's (their number is the observation
+    /// space's); bco's float32 observation rounds each.
+    fn obs_values(sim: &Sim) -> impl Iterator<Item = f64>;
 
     /// The (x, y) position whose change over a step, divided by `dt`, is
     /// `(x_velocity, y_velocity)`: `(qpos[0], 0)` unless the env says otherwise (the planar
@@ -89,6 +90,11 @@ pub trait Task: Send + 'static {
     /// Gymnasium's `info`: of the step that kept `step`, or, with `None`, of a reset
     /// (`_get_reset_info`).
     fn info(sim: &Sim, step: Option<&StepTerms>) -> Info;
+}
+
+/// The float32 observation: each of [`Task::obs_values`] rounded.
+fn obs<T: Task>(sim: &Sim) -> Vec<f32> {
+    T::obs_values(sim).map(|x| x as f32).collect()
 }
 
 /// A Gymnasium v5 locomotion env: the [`Task`] `T` on its MuJoCo model.
@@ -111,7 +117,7 @@ impl<T: Task> Locomotion<T> {
             sim = sim.without_contact_forces();
         }
         let (low, high) = sim.ctrl_bounds();
-        let obs_dim = T::obs(&sim).len();
+        let obs_dim = obs::<T>(&sim).len();
         Ok(Self {
             observation_space: Space::uniform_box(f32::NEG_INFINITY, f32::INFINITY, obs_dim),
             action_space: Space::boxed(low, high),
@@ -145,7 +151,7 @@ impl<T: Task> Env for Locomotion<T> {
         self.sim.reset_to(&qpos, &qvel);
         self.started = true;
         self.last_step = None;
-        Ok(T::obs(&self.sim))
+        Ok(obs::<T>(&self.sim))
     }
 
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
@@ -165,7 +171,7 @@ impl<T: Task> Env for Locomotion<T> {
             reward: terms,
         });
         Ok(Step {
-            obs: T::obs(&self.sim),
+            obs: obs::<T>(&self.sim),
             reward,
             terminated,
             truncated: false,
@@ -190,7 +196,12 @@ impl<T: Task> Env for Locomotion<T> {
         self.sim.reset_to(qpos, qvel);
         self.started = true;
         self.last_step = None;
-        Ok(T::obs(&self.sim))
+        Ok(obs::<T>(&self.sim))
+    }
+
+    /// Gymnasium's float64 observation of the current state.
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        Some(T::obs_values(&self.sim).collect())
     }
 
     /// Empty before the first reset or `set_state`.

@@ -26,8 +26,9 @@
 //! what is its own ([`Task`]: model, observation, reward terms, termination, defaults):
 //! `half_cheetah.rs`, `ant.rs`, `planar.rs` (Hopper and Walker2d).
 //!
-//! Gymnasium's MuJoCo observations are float64; ours are float32, their values rounded
-//! (`state()` gives the exact float64 `qpos`/`qvel`).
+//! Gymnasium's MuJoCo observations are float64; `step` and `reset` give them rounded to
+//! float32 (what bco's learners and datasets take), and `obs_f64()` gives Gymnasium's float64
+//! values exactly (`state()` the exact `qpos`/`qvel`).
 //!
 //! Where the files are: the library is found through the rpath that `crates/bco-build` gives
 //! each linking package (`$ORIGIN/../lib` first, for an installed `bco`; the clone's

@@ -82,18 +82,13 @@ impl<S: PlanarSpec> Task for S {
     const FRAME_SKIP: usize = FRAME_SKIP;
     const RESET_NOISE: ResetNoise = ResetNoise::Uniform(RESET_NOISE_SCALE);
 
-    /// `np.concatenate((qpos[1:], np.clip(qvel, -10, 10)))`, rounded to float32.
-    fn obs(sim: &Sim) -> Vec<f32> {
+    /// `np.concatenate((qpos[1:], np.clip(qvel, -10, 10)))`.
+    fn obs_values(sim: &Sim) -> impl Iterator<Item = f64> {
         let qvel = sim
             .qvel()
             .iter()
             .map(|&v| v.clamp(-VELOCITY_CLIP, VELOCITY_CLIP));
-        sim.qpos()[1..]
-            .iter()
-            .copied()
-            .chain(qvel)
-            .map(|x| x as f32)
-            .collect()
+        sim.qpos()[1..].iter().copied().chain(qvel)
     }
 
     /// `(forward_reward + healthy_reward) - ctrl_cost`; terminates when not healthy.

@@ -33,16 +33,24 @@ __all__ = ["BcoEnv", "BcoVectorEnv", "make_vec", "env_ids", "learner_env", "NAME
 NAMESPACE = "bco"
 
 
-def _space(d: dict) -> gym.Space:
+def _space(d: dict, dtype: Any = np.float32) -> gym.Space:
     if d["type"] == "Discrete":
         return spaces.Discrete(d["n"])
     shape = tuple(d["shape"])
     return spaces.Box(
-        low=np.asarray(d["low"], dtype=np.float32).reshape(shape),
-        high=np.asarray(d["high"], dtype=np.float32).reshape(shape),
+        low=np.asarray(d["low"], dtype=np.float32).reshape(shape).astype(dtype),
+        high=np.asarray(d["high"], dtype=np.float32).reshape(shape).astype(dtype),
         shape=shape,
-        dtype=np.float32,
+        dtype=dtype,
     )
+
+
+def _obs_dtype(dtype: Any) -> str:
+    """The name of an observation dtype (``np.float32``, ``"float64"``, ...)."""
+    try:
+        return np.dtype(dtype).name
+    except TypeError:
+        raise ValueError(f"dtype={dtype!r}: give np.float32 or np.float64") from None
 
 
 def _bare_id(env_id: str) -> str:
@@ -127,6 +135,10 @@ class BcoEnv(gym.Env):
     Classic-control envs expose Gymnasium's ``unwrapped.state`` (a float64 array, settable);
     MuJoCo envs ``set_state(qpos, qvel)``, ``qpos``, ``qvel`` and ``state_vector()``.
 
+    ``dtype`` is the observations': ``np.float32`` (the default: what bco's learners and
+    datasets take) or, for the MuJoCo envs, ``np.float64``, Gymnasium's own observations
+    bit for bit (``gymnasium.make("bco/HalfCheetah-v5", dtype=np.float64)``).
+
     ``render_mode`` is one of Gymnasium's env of the same id (``metadata["render_modes"]``:
     ``"human"``, ``"rgb_array"``; MuJoCo also ``"depth_array"``, ``"rgbd_tuple"``): frames
     are drawn by that env with this env's exact state copied into it (:mod:`bco.render`).
@@ -140,10 +152,11 @@ class BcoEnv(gym.Env):
         env_id: str,
         render_mode: Optional[str] = None,
         max_episode_steps: Optional[int] = None,
+        dtype: Any = np.float32,
     ) -> None:
         self.env_id = _bare_id(env_id)
-        self._core = _bco.EnvCore(self.env_id, max_episode_steps)
-        self.observation_space = _space(self._core.observation_space)
+        self._core = _bco.EnvCore(self.env_id, max_episode_steps, _obs_dtype(dtype))
+        self.observation_space = _space(self._core.observation_space, self._core.dtype)
         self.action_space = _space(self._core.action_space)
         self.metadata = render.metadata(self.env_id)
         render.check_render_mode(self.env_id, render_mode)
@@ -268,8 +281,15 @@ class BcoVectorEnv(VectorEnv):
         max_episode_steps: Optional[int] = None,
         render_mode: Optional[str] = None,
         autoreset_mode: Union[AutoresetMode, str] = AutoresetMode.NEXT_STEP,
+        dtype: Any = np.float32,
     ) -> None:
         _check_render_mode(render_mode)
+        if _obs_dtype(dtype) != "float32":
+            raise ValueError(
+                f"bco's vector env gives float32 observations (dtype={dtype!r}): for "
+                "Gymnasium's float64 ones, vectorize the single env: gymnasium.make_vec"
+                '("bco/ID", vectorization_mode="sync", dtype=np.float64)'
+            )
         self.env_id = _bare_id(env_id)
         mode = _autoreset_mode(autoreset_mode)
         self._core = _bco.VecEnvCore(
