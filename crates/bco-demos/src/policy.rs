@@ -91,8 +91,12 @@ impl ActionNoise {
         epsilon: Option<f64>,
         variance: Option<f64>,
     ) -> Result<Option<Self>, NoiseError> {
+        // The ranges are checked here, where a config or a flag is read, not when the noise
+        // is first drawn.
         match (epsilon, variance) {
             (Some(_), Some(_)) => Err(NoiseError::Both),
+            (Some(e), None) if !(0.0..=1.0).contains(&e) => Err(NoiseError::Epsilon(e)),
+            (None, Some(v)) if !v.is_finite() || v < 0.0 => Err(NoiseError::Variance(v)),
             (Some(e), None) => Ok(Some(ActionNoise::Epsilon(e))),
             (None, Some(v)) => Ok(Some(ActionNoise::Gaussian { variance: v })),
             (None, None) => Ok(None),

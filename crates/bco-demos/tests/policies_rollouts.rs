@@ -223,3 +223,29 @@ fn return_stats_use_the_population_std() {
     let s = ReturnStats::from_returns(&[1.0, 3.0]);
     assert_eq!((s.mean, s.std, s.min, s.max), (2.0, 1.0, 1.0, 3.0));
 }
+
+/// Noise out of range is refused where the options are read (a config, a flag), naming the
+/// value, not later when the first action is drawn.
+#[test]
+fn noise_options_out_of_range_are_refused_when_read() {
+    let nan = ActionNoise::from_options(None, Some(f64::NAN)).expect_err("NaN variance");
+    assert!(
+        matches!(nan, NoiseError::Variance(v) if v.is_nan()),
+        "{nan}"
+    );
+    assert!(nan.to_string().contains("finite"), "{nan}");
+    for v in [-0.1, f64::INFINITY] {
+        assert_eq!(
+            ActionNoise::from_options(None, Some(v)),
+            Err(NoiseError::Variance(v))
+        );
+    }
+    for e in [-0.01, 1.5, f64::NAN] {
+        let err = ActionNoise::from_options(Some(e), None).expect_err("epsilon");
+        assert!(err.to_string().contains("[0, 1]"), "{err}");
+    }
+    assert_eq!(
+        ActionNoise::from_options(Some(0.01), None),
+        Ok(Some(ActionNoise::Epsilon(0.01)))
+    );
+}

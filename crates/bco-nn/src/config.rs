@@ -48,6 +48,17 @@ impl Default for NetConfig {
     }
 }
 
+/// The largest minibatch a config may ask for: a fit holds a batch's activations and
+/// gradients for every layer, and a million rows is past any use a batch has here.
+pub const MAX_BATCH_SIZE: usize = 1 << 20;
+
+/// The most hidden activations one minibatch may hold (batch size times hidden units): 2 GiB of
+/// `f32` activations, as much again of gradients.
+pub const MAX_BATCH_ACTIVATIONS: usize = 1 << 29;
+
+/// The most epochs a fit may be asked for.
+pub const MAX_EPOCHS: usize = 1_000_000;
+
 /// The widest hidden layer a config may ask for.
 pub const MAX_HIDDEN_WIDTH: usize = 65_536;
 
@@ -113,8 +124,17 @@ impl NetConfig {
 
     pub(crate) fn check(&self) -> Result<(), String> {
         let bad = |s: String| Err(s);
-        if self.batch_size == 0 {
-            return bad("batch_size must be at least 1".into());
+        if !(1..=MAX_BATCH_SIZE).contains(&self.batch_size) {
+            return bad(format!(
+                "batch_size = {} is outside 1 ..= {MAX_BATCH_SIZE}",
+                self.batch_size
+            ));
+        }
+        if !(1..=MAX_EPOCHS).contains(&self.max_epochs) {
+            return bad(format!(
+                "max_epochs = {} is outside 1 ..= {MAX_EPOCHS}",
+                self.max_epochs
+            ));
         }
         if !(self.validation_fraction >= 0.0 && self.validation_fraction < 1.0) {
             return bad(format!(
@@ -134,7 +154,18 @@ impl NetConfig {
                 self.learning_rate
             ));
         }
-        check_hidden("hidden", &self.hidden)
+        check_hidden("hidden", &self.hidden)?;
+        let units = self.hidden.iter().sum::<usize>().max(1);
+        if self.batch_size.saturating_mul(units) > MAX_BATCH_ACTIVATIONS {
+            return bad(format!(
+                "batch_size = {} with {units} hidden units holds {} activations a batch, past \
+                 the limit of {MAX_BATCH_ACTIVATIONS} (a fit keeps them and their gradients: \
+                 4 GiB); ask for a smaller batch or narrower layers",
+                self.batch_size,
+                self.batch_size.saturating_mul(units)
+            ));
+        }
+        Ok(())
     }
 }
 

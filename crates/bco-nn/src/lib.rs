@@ -57,8 +57,9 @@ mod tests;
 pub use burn::tensor::Device;
 pub use burn_mlp::{BurnMlp, LayerGrads, ParamRank, read, tensor2};
 pub use config::{
-    EpochProgress, FitReport, MAX_HIDDEN_LAYERS, MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH,
-    MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets, check_hidden,
+    EpochProgress, FitReport, MAX_BATCH_ACTIVATIONS, MAX_BATCH_SIZE, MAX_EPOCHS, MAX_HIDDEN_LAYERS,
+    MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets,
+    check_hidden,
 };
 pub use device::{available_devices, select_device};
 pub use error::NnError;

@@ -358,3 +358,66 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
         }
     }
 }
+
+/// Every count and size of a net's config is bounded before anything is allocated: a batch
+/// past a million rows, a batch whose activations would not fit in memory, no epochs at all,
+/// each refused naming the key, what was given and what is allowed.
+#[test]
+fn a_configs_batch_size_and_epochs_are_bounded() {
+    use super::{MAX_BATCH_ACTIVATIONS, MAX_BATCH_SIZE, NetConfig};
+    let refused = |cfg: NetConfig, words: &[&str]| {
+        let e = cfg
+            .validate("bco_star.policy_net")
+            .expect_err("refused")
+            .to_string();
+        for w in words {
+            assert!(e.contains(w), "{e} lacks {w}");
+        }
+    };
+    refused(
+        NetConfig {
+            batch_size: 1 << 40,
+            ..NetConfig::default()
+        },
+        &[
+            "[bco_star.policy_net]",
+            "batch_size = 1099511627776",
+            "1 ..= 1048576",
+        ],
+    );
+    refused(
+        NetConfig {
+            batch_size: 0,
+            ..NetConfig::default()
+        },
+        &["batch_size = 0"],
+    );
+    refused(
+        NetConfig {
+            max_epochs: 0,
+            ..NetConfig::default()
+        },
+        &["max_epochs = 0", "1 ..= 1000000"],
+    );
+    let wide = NetConfig {
+        batch_size: MAX_BATCH_SIZE,
+        hidden: vec![1024, 1024],
+        ..NetConfig::default()
+    };
+    refused(
+        wide,
+        &[
+            "2048 hidden units",
+            &MAX_BATCH_ACTIVATIONS.to_string(),
+            "smaller batch",
+        ],
+    );
+    // The paper's net at its batch sizes is well inside.
+    for batch_size in [32, 128, 65_536] {
+        let cfg = NetConfig {
+            batch_size,
+            ..NetConfig::default()
+        };
+        cfg.validate("policy_net").expect("within bounds");
+    }
+}

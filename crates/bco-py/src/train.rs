@@ -245,6 +245,19 @@ fn named_unknown_key(e: &bco::Error, user: &toml::Table) -> Option<PyErr> {
     }))
 }
 
+/// A `config` the learner cannot read: another learner's section is a key it does not take
+/// (`KeyError`), anything else a bad value or type (`ValueError`); never the
+/// `FileNotFoundError` of a config file, which a dict is not.
+fn config_error(e: bco::Error) -> PyErr {
+    match e {
+        bco::Error::Run { why, .. } if why.contains(" section, but algo") => {
+            PyKeyError::new_err(format!("config: {why}"))
+        }
+        bco::Error::Run { why, .. } => PyValueError::new_err(format!("config: {why}")),
+        e => to_py(e),
+    }
+}
+
 /// The dotted path of a key of `table` named `name`, at any depth.
 fn leaf_named(table: &toml::Table, name: &str, prefix: &str) -> Option<String> {
     table.iter().find_map(|(key, value)| {
@@ -304,7 +317,57 @@ fn experiment(
     merge(&mut merged, user.clone());
     let text = toml::to_string(&merged).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let c = ExperimentConfig::from_toml(&text, Path::new("config"))
-        .map_err(|e| named_unknown_key(&e, &user).unwrap_or_else(|| to_py(e)))?;
+        .map_err(|e| named_unknown_key(&e, &user).unwrap_or_else(|| config_error(e)))?;
+    // A keyword and `config` that set the same thing must agree: neither wins in silence.
+    let disagree = |keyword: String, config: String| {
+        Err(PyValueError::new_err(format!(
+            "{keyword} and config's {config} disagree: give the value once, as the keyword or \
+             in config"
+        )))
+    };
+    let budget = c.learner().budget();
+    let in_config = match budget {
+        Some(Budget::Iterations(n)) => format!("max_iterations = {n}"),
+        Some(Budget::EnvSteps(n)) => format!("total_steps = {n}"),
+        None => "budget (none: one iteration)".to_string(),
+    };
+    if let Some(n) = steps
+        && budget != Some(Budget::EnvSteps(n))
+    {
+        return disagree(format!("steps={n}"), in_config);
+    }
+    if let Some(n) = max_iterations
+        && budget != Some(Budget::Iterations(n))
+    {
+        return disagree(format!("max_iterations={n}"), in_config);
+    }
+    if let Some(n) = eval_episodes
+        && c.learner().eval_episodes() != n
+    {
+        let got = c.learner().eval_episodes();
+        return disagree(
+            format!("eval_episodes={n}"),
+            format!("eval_episodes = {got}"),
+        );
+    }
+    if demonstrations.is_some() && c.demonstrations != demonstrations {
+        return disagree(
+            format!("demonstrations={demonstrations:?}"),
+            format!("demonstrations = {:?}", c.demonstrations),
+        );
+    }
+    if threads.is_some() && c.threads != threads {
+        return disagree(
+            format!("threads={threads:?}"),
+            format!("threads = {:?}", c.threads),
+        );
+    }
+    if expert_epsilon.is_some() && c.normalization.epsilon != expert_epsilon {
+        return disagree(
+            format!("expert_epsilon={expert_epsilon:?}"),
+            format!("normalization.epsilon = {:?}", c.normalization.epsilon),
+        );
+    }
     let resolved: toml::Table = toml::from_str(&c.to_toml())
         .map_err(|e| PyValueError::new_err(format!("internal: {e}")))?;
     if let Some(key) = unused_key(&user, &resolved, "") {

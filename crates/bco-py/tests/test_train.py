@@ -155,3 +155,33 @@ def test_errors_are_python_exceptions(mountaincar_demos, tmp_path):
         bco.Policy.load(tmp_path / "no-policy.safetensors")
     with pytest.raises(ValueError, match="max-iterations"):
         bco.train("bc", "MountainCar-v0", demos, out=tmp_path / "g", verbose=0, max_iterations=3)
+
+
+def test_keywords_and_config_that_disagree_and_bad_values_are_refused(mountaincar_demos, tmp_path):
+    """A keyword and `config` that set the same thing must agree; a bad value or type is a
+    ValueError, another learner's section a KeyError, and nothing is written before."""
+    demos = bco.Demonstrations.load(mountaincar_demos)
+
+    def train(out, **kw):
+        return bco.train("bco-star", "MountainCar-v0", demos, out=tmp_path / out, verbose=0, **kw)
+
+    with pytest.raises(ValueError, match=r"max_iterations=3 and config's max_iterations = 1 disagree"):
+        train("a", max_iterations=3, config={"bco_star": {"max_iterations": 1}})
+    with pytest.raises(ValueError, match=r"eval_episodes=0 and config's eval_episodes = 5"):
+        train("b", eval_episodes=0, config={"bco_star": {"eval_episodes": 5}})
+    with pytest.raises(ValueError, match="threads=Some\\(2\\) and config's threads = Some\\(1\\)"):
+        train("c", threads=2, config={"threads": 1})
+    with pytest.raises(ValueError, match="invalid type"):
+        train("d", config={"bco_star": {"eval_episodes": "3"}})
+    with pytest.raises(KeyError, match=r"\[bc\] section"):
+        train("e", config={"bc": {"eval_episodes": 500}})
+    for threads in (0, 100_000):
+        with pytest.raises(ValueError, match="from 1 to 1024"):
+            train("f", threads=threads)
+    with pytest.raises(ValueError, match="batch_size = 1099511627776"):
+        train("g", config={"bco_star": {"policy_net": {"batch_size": 2**40}}})
+    # Equal values are no conflict.
+    with pytest.raises(ValueError, match="max_epochs = 0"):
+        train("h", max_iterations=1, config={"bco_star": {"max_iterations": 1,
+                                                          "inverse_net": {"max_epochs": 0}}})
+    assert not any((tmp_path / n).exists() for n in "abcdefgh")

@@ -106,6 +106,15 @@ macro_rules! learners {
                 self
             }
 
+            /// The sections of learners other than the chosen one that the config fills in.
+            fn other_sections(&self) -> Vec<&'static str> {
+                let mut others = Vec::new();
+                $( if self.$field.is_some() && self.algo != Algo::$variant {
+                    others.push(stringify!($field));
+                } )*
+                others
+            }
+
             /// `setup` with `algo`'s learner, its section not filled in yet.
             pub fn from_setup(algo: Algo, s: Setup) -> Self {
                 Self {
@@ -183,6 +192,18 @@ impl ExperimentConfig {
             path: origin.to_path_buf(),
             why: format!("invalid config: {e}"),
         })?;
+        // A section for another learner would be silently dropped: say so instead.
+        if let Some(other) = config.other_sections().first() {
+            return Err(Error::Run {
+                path: origin.to_path_buf(),
+                why: format!(
+                    "invalid config: it has a [{other}] section, but algo = \"{}\" reads only \
+                     [{}]; move its keys there, or set algo to the learner that section is for",
+                    config.algo,
+                    section_name(config.algo.name())
+                ),
+            });
+        }
         Ok(config.resolved())
     }
 
@@ -367,6 +388,21 @@ fn train_learner(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A section of another learner is an error naming it and the section the config's learner
+    /// reads, not a section silently dropped.
+    #[test]
+    fn another_learners_section_is_refused() {
+        let text = "algo = \"bco-star\"\nenv = \"MountainCar-v0\"\ndemos = \"d\"\nlabeled = 2\n\
+                    seed = 0\n\n[bc]\neval_episodes = 500\n";
+        let e = ExperimentConfig::from_toml(text, Path::new("c.toml"))
+            .expect_err("refused")
+            .to_string();
+        assert!(e.contains("[bc]") && e.contains("[bco_star]"), "{e}");
+        let own = text.replace("[bc]", "[bco_star]");
+        let c = ExperimentConfig::from_toml(&own, Path::new("c.toml")).expect(&own);
+        assert_eq!(c.learner().eval_episodes(), 500);
+    }
 
     /// config.toml is composed from the setup and the learner's section; it must read back
     /// as the same config for every built-in learner.
