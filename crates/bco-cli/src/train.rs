@@ -28,7 +28,7 @@ pub struct TrainArgs {
     /// Use only the first N demonstrations.
     #[arg(long)]
     demonstrations: Option<usize>,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = parse_seed)]
     seed: u64,
     /// The run directory (resumed if it holds the same experiment).
     #[arg(long)]
@@ -64,13 +64,26 @@ pub struct RunArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Override the config's seed.
-    #[arg(long, conflicts_with = "seeds")]
+    #[arg(long, conflicts_with = "seeds", value_parser = parse_seed)]
     seed: Option<u64>,
     /// Run the experiment once per seed, side by side, then print the normalized reward's mean
     /// ± std over them: a list (`0,1,2`) or a range (`0-4`).
     #[arg(long, value_parser = parse_seeds)]
     seeds: Option<Seeds>,
 }
+
+/// `--seed`: a seed a config can record ([`bco::setup::check_seed`]).
+fn parse_seed(text: &str) -> Result<u64, String> {
+    let seed = text
+        .trim()
+        .parse::<u64>()
+        .map_err(|_| format!("`{text}` is not a seed: give a whole number from 0"))?;
+    bco::setup::check_seed(seed).map_err(|e| e.to_string())?;
+    Ok(seed)
+}
+
+/// The most seeds one `--seeds` runs.
+const MAX_SEEDS: u64 = 1_000;
 
 /// The seeds of `--seeds`.
 #[derive(Clone, Debug)]
@@ -87,6 +100,12 @@ fn parse_seeds(text: &str) -> Result<Seeds, String> {
             if a > b {
                 return Err(bad());
             }
+            if b - a >= MAX_SEEDS {
+                return Err(format!(
+                    "seeds {text:?} name {} seeds: at most {MAX_SEEDS} run at once",
+                    u128::from(b - a) + 1
+                ));
+            }
             (a..=b).collect()
         }
         None => text
@@ -99,6 +118,9 @@ fn parse_seeds(text: &str) -> Result<Seeds, String> {
     unique.dedup();
     if unique.len() != seeds.len() {
         return Err(format!("seeds {text:?} name a seed twice"));
+    }
+    if let Some(&last) = seeds.iter().max() {
+        bco::setup::check_seed(last).map_err(|e| e.to_string())?;
     }
     Ok(Seeds(seeds))
 }

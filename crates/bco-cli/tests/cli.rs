@@ -1140,6 +1140,25 @@ fn counts_and_sizes_are_bounded() {
         &["100000", "from 1 to 1024"],
     );
     fails(&["envs", "--threads", "0"], &["from 1 to 1024"]);
+    // A seed a config cannot record, and more seeds than one machine runs, before any work.
+    fails(
+        &[
+            "run",
+            "configs/mountaincar-demo.toml",
+            "--seed",
+            "18446744073709551615",
+        ],
+        &["largest integer a TOML config holds"],
+    );
+    fails(
+        &[
+            "run",
+            "configs/mountaincar-demo.toml",
+            "--seeds",
+            "0-18446744073709551615",
+        ],
+        &["at most 1000 run at once"],
+    );
     assert!(ok(&["--threads", "1024", "envs"]).contains("CartPole-v1"));
 
     let dir = tempfile::tempdir().unwrap();
@@ -1247,7 +1266,14 @@ fn counts_and_sizes_are_bounded() {
             "bco_star.policy_net",
             "batch_size",
             "0",
-            &["[bco_star.policy_net] batch_size must be at least 1"][..],
+            &["[bco_star.policy_net] batch_size = 0 is outside 1 ..= 1048576"][..],
+        ),
+        // Once an allocation of 8 TB that aborted the process.
+        (
+            "bco_star.policy_net",
+            "batch_size",
+            "1099511627776",
+            &["batch_size = 1099511627776 is outside 1 ..= 1048576"][..],
         ),
     ] {
         let c = config(section, key, widths);

@@ -287,6 +287,7 @@ fn experiment(
     threads: Option<usize>,
 ) -> PyResult<ExperimentConfig> {
     let algo: Algo = algo.parse().map_err(to_py)?;
+    bco::setup::check_seed(seed).map_err(to_py)?;
     let mut c = ExperimentConfig::new(algo, env, demos, labeled, seed);
     c.demonstrations = demonstrations;
     c.threads = threads;

@@ -110,6 +110,7 @@ impl Setup {
             ));
         }
         self.normalization.noise()?;
+        check_seed(self.seed)?;
         if let Some(n) = self.threads {
             bco_demos::threads::check(n)
                 .map_err(|e| Error::Config(format!("threads (--threads): {e}")))?;
@@ -126,6 +127,20 @@ impl Setup {
         })?;
         learner.check_env(spec.make()?.as_ref())
     }
+}
+
+/// The largest seed a config holds: TOML's integers are 64-bit signed.
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
+/// A seed a config can record, or an error that says the bound.
+pub fn check_seed(seed: u64) -> Result<(), Error> {
+    if seed > MAX_SEED {
+        return Err(Error::Config(format!(
+            "seed = {seed} is past {MAX_SEED}, the largest integer a TOML config holds; give a \
+             smaller seed"
+        )));
+    }
+    Ok(())
 }
 
 fn toml_text(table: &toml::Table) -> String {
