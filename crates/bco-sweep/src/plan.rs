@@ -122,6 +122,9 @@ impl Plan {
 const CONFIG_AXIS: &str = "config";
 const ALGO: &str = "algo";
 
+/// The most runs one sweep file plans (each is a run directory and a line of its plan).
+pub const MAX_RUNS: usize = 100_000;
+
 fn expand(file: SweepFile, path: &Path) -> Result<Plan, SweepError> {
     let bad = |why: String| SweepError::invalid(path, why);
     if file.experiments.is_empty() {
@@ -202,6 +205,20 @@ fn expand(file: SweepFile, path: &Path) -> Result<Plan, SweepError> {
             .clone()
             .or_else(|| file.run.clone())
             .unwrap_or_else(|| default_template(&axes));
+        // Counted before the grid is made: a grid of millions is refused, not built.
+        let count = axes
+            .iter()
+            .try_fold(1usize, |n, (_, values)| n.checked_mul(values.len()))
+            .and_then(|n| n.checked_add(runs.len()))
+            .filter(|&n| n <= MAX_RUNS);
+        if count.is_none() {
+            let sizes: Vec<String> = axes.iter().map(|(_, v)| v.len().to_string()).collect();
+            return Err(ctx(format!(
+                "its axes make {} runs, which with the sweep's other experiments is past the \
+                 limit of {MAX_RUNS} runs one sweep plans; split the grid into several sweep files",
+                sizes.join(" x ")
+            )));
+        }
         for coordinates in cross(&axes) {
             let base = match coordinates.iter().find(|(k, _)| k == CONFIG_AXIS) {
                 Some((_, toml::Value::String(s))) => PathBuf::from(s),
@@ -530,4 +547,29 @@ fn check_relative(path: &Path) -> Result<(), String> {
 /// The comparable text of a config: what `bco run` compares on resume (not `threads`).
 pub fn comparable(config: &ExperimentConfig) -> String {
     experiment::comparable(config)
+}
+
+#[cfg(test)]
+mod size_tests {
+    use super::*;
+
+    /// A grid past [`MAX_RUNS`] is refused by its size before it is built (once, a 10^6-run
+    /// grid took minutes and 2.4 GB to plan), naming the axes' sizes.
+    #[test]
+    fn a_grid_past_the_run_limit_is_refused_before_it_is_built() {
+        let seeds: Vec<String> = (0..1000).map(|s| s.to_string()).collect();
+        let text = format!(
+            "root = \"runs/huge\"\n[axes]\nseed = [{0}]\nbco_star.eval_episodes = [{0}]\n\
+             [[experiment]]\nname = \"e\"\nconfig = \"configs/mountaincar-demo.toml\"\n",
+            seeds.join(", ")
+        );
+        let e = Plan::from_toml(&text, Path::new("huge.toml"))
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            e.contains("1000 x 1000") && e.contains("limit of 100000 runs"),
+            "{e}"
+        );
+    }
 }
