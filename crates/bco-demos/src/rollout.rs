@@ -95,6 +95,7 @@ pub fn run_episode(
     record: bool,
 ) -> Result<Episode, EnvError> {
     let mut obs = env.reset(Some(reset_seed))?;
+    check_finite(env, &obs, None, 0, reset_seed)?;
     let mut episode = Episode {
         seed: Some(reset_seed),
         observations: Vec::new(),
@@ -109,6 +110,8 @@ pub fn run_episode(
     loop {
         let action = policy.act(&obs, rng);
         let step = env.step(&action)?;
+        let n = episode.rewards.len() + 1;
+        check_finite(env, &step.obs, Some(step.reward), n, reset_seed)?;
         if let Some(actions) = &mut episode.actions {
             actions.push(&action);
         }
@@ -123,6 +126,31 @@ pub fn run_episode(
         if done {
             return Ok(episode);
         }
+    }
+}
+
+/// Refuse a NaN or infinite observation or reward, naming the env, the step and the episode's
+/// reset seed: in rollouts and in evaluations alike, the env is blamed for what it returned.
+fn check_finite(
+    env: &dyn Env,
+    obs: &[f32],
+    reward: Option<f64>,
+    step: usize,
+    seed: u64,
+) -> Result<(), EnvError> {
+    let bad = |what, value: f64| EnvError::NotFinite {
+        env: env.id().to_string(),
+        what,
+        value,
+        step,
+        seed,
+    };
+    if let Some(r) = reward.filter(|r| !r.is_finite()) {
+        return Err(bad("reward", r));
+    }
+    match obs.iter().find(|x| !x.is_finite()) {
+        Some(&x) => Err(bad("observation", f64::from(x))),
+        None => Ok(()),
     }
 }
 

@@ -249,3 +249,85 @@ fn noise_options_out_of_range_are_refused_when_read() {
         Ok(Some(ActionNoise::Epsilon(0.01)))
     );
 }
+
+/// CartPole, but its `at`-th step of every episode returns `reward` and, with `obs`, a NaN in
+/// the observation.
+struct Broken {
+    inner: Box<dyn bco_envs::Env>,
+    at: usize,
+    steps: usize,
+    reward: f64,
+    obs: bool,
+}
+
+impl bco_envs::Env for Broken {
+    fn id(&self) -> &str {
+        "Broken-v0"
+    }
+    fn observation_space(&self) -> &Space {
+        self.inner.observation_space()
+    }
+    fn action_space(&self) -> &Space {
+        self.inner.action_space()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, bco_envs::EnvError> {
+        self.steps = 0;
+        self.inner.reset(seed)
+    }
+    fn step(&mut self, action: &Action) -> Result<bco_envs::Step, bco_envs::EnvError> {
+        let mut step = self.inner.step(action)?;
+        self.steps += 1;
+        if self.steps == self.at {
+            step.reward = self.reward;
+            if self.obs {
+                step.obs[1] = f32::NAN;
+            }
+        }
+        Ok(step)
+    }
+    fn state(&self) -> Result<bco_envs::PhysicalState, bco_envs::EnvError> {
+        self.inner.state()
+    }
+    fn set_state(
+        &mut self,
+        state: &bco_envs::PhysicalState,
+    ) -> Result<Vec<f32>, bco_envs::EnvError> {
+        self.inner.set_state(state)
+    }
+}
+
+/// A NaN or infinite reward or observation is the env's error, in a collection and in an
+/// evaluation alike, naming the env, the step and the episode.
+#[test]
+fn an_env_that_returns_nan_or_infinity_is_blamed_for_it() {
+    let broken = |reward: f64, obs: bool| {
+        move || -> Result<Broken, bco_envs::EnvError> {
+            Ok(Broken {
+                inner: make("CartPole-v1")?,
+                at: 3,
+                steps: 0,
+                reward,
+                obs,
+            })
+        }
+    };
+    let space = make("CartPole-v1").unwrap().action_space().clone();
+    let policy = RandomPolicy::new(space);
+    let config = RolloutConfig::new(4, 0);
+    for (reward, obs, what) in [
+        (f64::NAN, false, "non-finite reward (NaN)"),
+        (f64::INFINITY, false, "non-finite reward (inf)"),
+        (1.0, true, "non-finite observation (NaN)"),
+    ] {
+        let collected = collect_episodes(broken(reward, obs), &policy, &config, &|_| {});
+        let evaluated = evaluate(broken(reward, obs), &policy, &config, &|_| {});
+        for e in [collected.err(), evaluated.err()] {
+            let e = e.expect("refused").to_string();
+            assert!(
+                e.contains("Broken-v0") && e.contains(what) && e.contains("at step 3"),
+                "{e}"
+            );
+            assert!(e.contains("fix the env"), "{e}");
+        }
+    }
+}

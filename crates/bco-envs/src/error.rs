@@ -57,6 +57,20 @@ pub enum EnvError {
         error: ForeignError,
     },
 
+    /// The env returned a NaN or an infinity, which no learner can use: the env's fault, said
+    /// where it happened.
+    #[error(
+        "{env} returned a non-finite {what} ({value}) at step {step} of the episode reset with \
+         seed {seed}; fix the env (a NaN or infinite reward or observation cannot be learned from)"
+    )]
+    NotFinite {
+        env: String,
+        what: &'static str,
+        value: f64,
+        step: usize,
+        seed: u64,
+    },
+
     /// The env cannot do what was asked of it, and why.
     #[error("{env} cannot {what}: {why}")]
     Unsupported {
