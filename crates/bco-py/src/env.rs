@@ -391,24 +391,10 @@ struct Out<'a> {
 }
 
 impl SubEnv {
-    fn step(
-        &mut self,
-        index: usize,
-        mode: Autoreset,
-        action: Action,
-        out: Out<'_>,
-    ) -> Result<(), EnvError> {
+    /// Disabled mode: `VecEnvCore::step` refuses the batch before any sub-env steps when one
+    /// of them needs a reset, so it never gets here with `needs_reset`.
+    fn step(&mut self, mode: Autoreset, action: Action, out: Out<'_>) -> Result<(), EnvError> {
         if self.needs_reset {
-            if mode == Autoreset::Disabled {
-                return Err(EnvError::Unsupported {
-                    env: self.env.id().to_string(),
-                    what: "step a sub-env whose episode ended",
-                    why: format!(
-                        "autoreset is disabled: reset sub-env {index} first, with \
-                         reset(options={{\"reset_mask\": mask}})"
-                    ),
-                });
-            }
             self.needs_reset = false;
             self.obs = self.env.reset(None)?;
             out.obs.copy_from_slice(&self.obs);
@@ -770,6 +756,16 @@ impl VecEnvCore {
             let mut envs = self.envs();
             let n = envs.len();
             let actions = self.actions(actions, n)?;
+            if self.autoreset == Autoreset::Disabled
+                && let Some(i) = envs.iter().position(|sub| sub.needs_reset)
+            {
+                // Before any sub-env steps, so that a refused batch changes nothing.
+                return Err(PyValueError::new_err(format!(
+                    "{}: sub-env {i}'s episode ended and autoreset is disabled: reset it \
+                     first, with reset(options={{\"reset_mask\": mask}})",
+                    envs[i].env.id()
+                )));
+            }
             let d = self.obs_dim;
             let mode = self.autoreset;
             let mut obs = vec![0f32; n * d];
@@ -787,10 +783,8 @@ impl VecEnvCore {
                     .zip(rewards.iter_mut())
                     .zip(terminated.iter_mut().zip(truncated.iter_mut()))
                     .zip(infos.iter_mut().zip(lasts.iter_mut()))
-                    .enumerate()
-                    .map(|(i, (((((sub, a), o), r), (te, tr)), (info, last)))| {
+                    .map(|(((((sub, a), o), r), (te, tr)), (info, last))| {
                         (
-                            i,
                             sub,
                             a,
                             Out {
@@ -805,7 +799,7 @@ impl VecEnvCore {
                     });
                 match &self.pool {
                     None => jobs
-                        .map(|(i, sub, a, out)| sub.step(i, mode, a, out))
+                        .map(|(sub, a, out)| sub.step(mode, a, out))
                         .collect::<Result<Vec<()>, EnvError>>(),
                     Some(pool) => {
                         let jobs: Vec<_> = jobs.collect();
@@ -815,7 +809,7 @@ impl VecEnvCore {
                         pool.install(|| {
                             jobs.into_par_iter()
                                 .with_max_len(1)
-                                .map(|(i, sub, a, out)| sub.step(i, mode, a, out))
+                                .map(|(sub, a, out)| sub.step(mode, a, out))
                                 .collect::<Result<Vec<()>, EnvError>>()
                         })
                     }

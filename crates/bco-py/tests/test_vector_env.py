@@ -162,7 +162,7 @@ def test_autoreset_errors_are_clear():
     venv.reset(seed=0)
     done = np.zeros(2, dtype=bool)
     while not done.any():
-        *_, te, tr, _ = venv.step(np.zeros(2, dtype=np.int64))
+        last, _, te, tr, _ = venv.step(np.zeros(2, dtype=np.int64))
         done = te | tr
     with pytest.raises(ValueError, match="reset_mask"):
         venv.step(np.zeros(2, dtype=np.int64))
@@ -176,5 +176,7 @@ def test_autoreset_errors_are_clear():
         venv.reset(options={"reset_mask": np.array([False, False])})
     with pytest.raises(ValueError, match="reset options"):
         venv.reset(options={"reset_mask": done, "low": 0.1})
-    venv.reset(options={"reset_mask": done})
+    obs, _ = venv.reset(options={"reset_mask": done})
+    # The refused step stepped no sub-env: the one still running is where it was.
+    np.testing.assert_array_equal(obs[~done], last[~done])
     venv.step(np.zeros(2, dtype=np.int64))
