@@ -225,3 +225,17 @@ def test_float64_is_for_the_mujoco_single_env():
     env = bco.BcoEnv("HalfCheetah-v5", dtype=np.float64)
     env.reset(seed=1)
     assert env.set_state(env.qpos, env.qvel).dtype == np.float64
+
+
+def test_bco_sb3_without_stable_baselines3_says_what_to_install(monkeypatch):
+    import importlib
+    import sys
+
+    # As if Stable-Baselines3 were not installed: its import (and its modules'
+    # another test loaded) fails.
+    for name in [m for m in sys.modules if m.split(".")[0] == "stable_baselines3"]:
+        monkeypatch.setitem(sys.modules, name, None)
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)
+    monkeypatch.delitem(sys.modules, "bco.sb3", raising=False)
+    with pytest.raises(ImportError, match="pip install stable-baselines3"):
+        importlib.import_module("bco.sb3")
