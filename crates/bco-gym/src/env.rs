@@ -4,7 +4,7 @@
 use bco_envs::{Action, Env, EnvError, PhysicalState, Space, Step};
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::{PyBool, PyDict, PyTuple};
 
 use crate::arrays::{NumpyTypes, reusable};
 use crate::error::{foreign, repr, unusable};
@@ -110,7 +110,7 @@ impl GymEnv {
     }
 
     /// An observation as float32 values: float32 and float64 arrays are read directly,
-    /// anything else through `numpy.asarray(obs, dtype=numpy.float32)`.
+    /// anything else through `numpy.asarray(obs)` if it holds real numbers, cast to float32.
     fn observation(&self, obs: &Bound<'_, PyAny>) -> Result<Vec<f32>, EnvError> {
         // Read without numpy's borrow tracking (a global registry, a few hundred ns a step):
         // the array is copied at once, with the GIL held, and nothing in Rust writes to it.
@@ -134,21 +134,37 @@ impl GymEnv {
         } else {
             let py = obs.py();
             let np = py.import("numpy").map_err(|e| foreign(&self.id, e))?;
-            let kwargs = PyDict::new(py);
-            kwargs
-                .set_item(
-                    "dtype",
-                    np.getattr("float32").map_err(|e| foreign(&self.id, e))?,
+            let not_numbers = || {
+                unusable(
+                    &self.id,
+                    format!("its observation {} is not an array of numbers", repr(obs)),
                 )
-                .map_err(|e| foreign(&self.id, e))?;
-            let cast = np
-                .call_method("asarray", (obs,), Some(&kwargs))
-                .map_err(|_| {
-                    unusable(
-                        &self.id,
-                        format!("its observation {} is not an array of numbers", repr(obs)),
-                    )
-                })?;
+            };
+            // numpy would cast a complex array to float32 by dropping its imaginary parts,
+            // and strings or objects that parse: only real numbers are an observation.
+            let array = np
+                .call_method1("asarray", (obs,))
+                .map_err(|_| not_numbers())?;
+            let kind: String = array
+                .getattr("dtype")
+                .and_then(|d| d.getattr("kind"))
+                .and_then(|k| k.extract())
+                .map_err(|_| not_numbers())?;
+            if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
+                let dtype = array.getattr("dtype").map_or("?".into(), |d| repr(&d));
+                return Err(unusable(
+                    &self.id,
+                    format!(
+                        "its observation {} has dtype {dtype}: give real numbers (an array \
+                         of the observation space's dtype)",
+                        repr(obs)
+                    ),
+                ));
+            }
+            let float32 = np.getattr("float32").map_err(|e| foreign(&self.id, e))?;
+            let cast = array
+                .call_method1("astype", (float32,))
+                .map_err(|_| not_numbers())?;
             return self.observation(&cast);
         };
         let expected = self.observation_space.flat_dim();
@@ -347,14 +363,30 @@ impl Env for GymEnv {
             }
             let item = |i| out.get_borrowed_item(i).map_err(|_| malformed());
             let obs = self.observation(&*item(0)?)?;
-            let flag = |i| -> Result<bool, EnvError> {
-                item(i)?.is_truthy().map_err(|e| foreign(&self.id, e))
+            // Gymnasium's own check: a flag is a bool or a numpy bool, not anything truthy
+            // (`"no"` would count as true).
+            let flag = |i, name: &str| -> Result<bool, EnvError> {
+                let v = item(i)?;
+                let ty = v.get_type();
+                let numpy_bool = ty.name().is_ok_and(|n| n == "bool" || n == "bool_")
+                    && ty.module().is_ok_and(|m| m == "numpy");
+                if !(v.is_instance_of::<PyBool>() || numpy_bool) {
+                    return Err(unusable(
+                        &self.id,
+                        format!(
+                            "its step() returned {name} = {} ({}): give a bool",
+                            repr(&v),
+                            ty.name().map_or("?".into(), |n| n.to_string())
+                        ),
+                    ));
+                }
+                v.is_truthy().map_err(|e| foreign(&self.id, e))
             };
             Ok(Step {
                 obs,
                 reward: item(1)?.extract::<f64>().map_err(|_| malformed())?,
-                terminated: flag(2)?,
-                truncated: flag(3)?,
+                terminated: flag(2, "terminated")?,
+                truncated: flag(3, "truncated")?,
             })
         })?;
         if self.reset_seed.is_some() {

@@ -5,6 +5,7 @@ other learners end to end, NumPy episodes, an env that raises, env kwargs in the
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -575,3 +576,34 @@ def test_the_cli_prints_the_traceback_of_an_exception_in_the_users_env(point_mas
     assert "Traceback (most recent call last)" in err, err
     assert "point_mass.py" in err and "in step" in err, err
     assert "RuntimeError: boom at episode 7" in err, err
+
+
+class _Malformed(gym.Env):
+    """A one-dimensional env whose step returns what Gymnasium's checker refuses: a flag
+    that is not a bool, or a complex observation."""
+
+    def __init__(self, flag=False, obs_dtype=np.float32):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.flag, self.obs_dtype = flag, obs_dtype
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.full(1, 0.5, self.obs_dtype), 1.0, self.flag, False, {}
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda: _Malformed(flag="no"), "returned terminated = 'no' (str): give a bool"),
+    (lambda: _Malformed(flag=None), "returned terminated = None (NoneType): give a bool"),
+    (lambda: _Malformed(obs_dtype=np.complex64), "has dtype dtype('complex64'): give real numbers"),
+])
+def test_a_malformed_step_is_refused_not_coerced(make, words):
+    """A flag that is not a bool is not read as truthy, and a complex observation does not
+    lose its imaginary part: each is an error naming what the env returned."""
+    env_id = f"Malformed{abs(hash(words))}-v0"
+    gym.register(env_id, entry_point=make, max_episode_steps=5)
+    with pytest.raises(ValueError, match=re.escape(words)):
+        bco.collect(env_id, "random", 1, seed=0)
