@@ -475,3 +475,85 @@ fn damaged_datasets_minari_wrote_read_as_h5py_reads_them() {
 fn flips_of_every_byte_of_a_dataset_minari_wrote() {
     flips_of_a_dataset_minari_wrote(|_, _| true);
 }
+
+/// A dataset bco wrote, its `bco_sha256` removed (what bco's error message says to do for a
+/// dataset changed on purpose): libhdf5 then parses `main_data.hdf5` unchecked.
+fn unchecked_dataset() -> (tempfile::TempDir, Dataset, Vec<u8>) {
+    let ds = collected("CartPole-v1", 2, 3);
+    let dir = tempfile::tempdir().unwrap();
+    minari::save(&ds, dir.path()).unwrap();
+    let md_path = dir.path().join("data/metadata.json");
+    let mut md: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&md_path).unwrap()).unwrap();
+    md.as_object_mut().unwrap().remove(minari::CHECKSUM_KEY);
+    std::fs::write(&md_path, md.to_string()).unwrap();
+    let original = std::fs::read(dir.path().join("data/main_data.hdf5")).unwrap();
+    (dir, ds, original)
+}
+
+/// Flip `mask` into each byte at `offsets` of an unchecked dataset bco wrote, loading each:
+/// the process survives every one (libhdf5's Fletcher32 filter crashed it, and h5py, on a
+/// chunk recorded as shorter than its checksum). Returns (errors, loads).
+fn flips_of_an_unchecked_dataset(
+    offsets: impl Iterator<Item = usize>,
+    masks: &[u8],
+) -> (usize, usize) {
+    let (dir, _, original) = unchecked_dataset();
+    let h5 = dir.path().join("data/main_data.hdf5");
+    let (mut errors, mut loads) = (0, 0);
+    for offset in offsets.take_while(|&o| o < original.len()) {
+        for &mask in masks {
+            let mut bytes = original.clone();
+            bytes[offset] ^= mask;
+            std::fs::write(&h5, &bytes).unwrap();
+            match minari::load(dir.path()) {
+                Ok(_) => loads += 1,
+                Err(_) => errors += 1,
+            }
+        }
+    }
+    (errors, loads)
+}
+
+#[test]
+fn a_chunk_recorded_shorter_than_its_checksum_is_an_error_not_a_crash() {
+    let (dir, ds, original) = unchecked_dataset();
+    assert_eq!(minari::load(dir.path()).unwrap(), ds);
+    // The chunk index's record of an episode's terminations (15 bools, 15 + 4 bytes with
+    // Fletcher32): its size (u32), filter mask (u32) and offset (0, and 0 for the element).
+    let t = ds.episodes[0].len() as u32;
+    let mut record = (t + 4).to_le_bytes().to_vec();
+    record.extend_from_slice(&[0; 4 + 16]);
+    let at = original
+        .windows(record.len())
+        .position(|w| w == record.as_slice())
+        .expect("the chunk index records the flags' chunk");
+    let mut bytes = original.clone();
+    bytes[at..at + 4].copy_from_slice(&3u32.to_le_bytes());
+    std::fs::write(dir.path().join("data/main_data.hdf5"), &bytes).unwrap();
+    let err = minari::load(dir.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("Fletcher32") && err.contains("damaged"),
+        "{err}"
+    );
+    assert!(err.contains("main_data.hdf5"), "{err}");
+}
+
+/// Every 13th byte (and, ignored, every byte) of an unchecked dataset bco wrote, flipped.
+#[test]
+fn damaged_unchecked_datasets_bco_wrote_do_not_crash() {
+    let start = std::time::Instant::now();
+    let (errors, loads) = flips_of_an_unchecked_dataset((0..).step_by(13), &[0x10]);
+    eprintln!(
+        "unchecked dataset: {errors} errors, {loads} loads, {:.1} s",
+        start.elapsed().as_secs_f64()
+    );
+    assert!(errors > 100 && loads > 100, "{errors} {loads}");
+}
+
+#[test]
+#[ignore = "two minutes (each byte, three masks); run with --ignored"]
+fn damaged_unchecked_datasets_bco_wrote_do_not_crash_long() {
+    let (errors, loads) = flips_of_an_unchecked_dataset(0.., &[0x01, 0x10, 0x80]);
+    eprintln!("unchecked dataset, every byte: {errors} errors, {loads} loads");
+}

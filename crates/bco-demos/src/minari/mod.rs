@@ -77,10 +77,13 @@
 //! reports is checked before anything is read: each episode's length against what is left of
 //! `total_steps` (a damaged shape can ask for terabytes), every element type against HDF5's
 //! standard ones (a damaged float type converts into other numbers where h5py refuses the
-//! file), flags against 0 and 1 (h5py's bool enum is read into a byte, not into a Rust
+//! file), each chunk's record in the chunk index (inside the file, every chunk of the extent
+//! there, and at least Fletcher32's 4 bytes long: libhdf5's Fletcher32 filter, h5py's too,
+//! crashes on a shorter one), flags against 0 and 1 (h5py's bool enum is read into a byte, not into a Rust
 //! `bool`), and the group's links as listed (a damaged `actions` name is not read as an
 //! observation-only episode). `tests/corruption.rs` flips every byte of a file Minari wrote
-//! and compares each load with what h5py reads.
+//! and compares each load with what h5py reads, and flips bytes of a file bco wrote with its
+//! checksum removed.
 //!
 //! # Checksums
 //!

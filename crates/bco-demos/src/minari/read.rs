@@ -343,6 +343,9 @@ fn read_hdf5(
     action_space: &Space,
     float64: bool,
 ) -> Result<(Vec<Episode>, Vec<Vec<f64>>), String> {
+    let file_len = std::fs::metadata(path)
+        .map_err(|e| format!("cannot read: {e}"))?
+        .len();
     let file = hdf5::File::open(path).map_err(|e| format!("not a readable HDF5 file: {e}"))?;
     let mut episodes = Vec::with_capacity(total_episodes.min(1 << 20));
     let mut float64_observations = Vec::new();
@@ -358,12 +361,96 @@ fn read_hdf5(
             observation_space,
             action_space,
             float64,
+            file_len,
         )?;
         steps += e.len();
         episodes.push(e);
         float64_observations.extend(obs64);
     }
     Ok((episodes, float64_observations))
+}
+
+/// Check a chunked dataset's chunks as its chunk index records them, before libhdf5 reads
+/// one: each inside the file, and where the Fletcher32 filter applies (bco writes it on every
+/// dataset), at least its 4-byte checksum long; with Fletcher32 the only filter, exactly a
+/// chunk's bytes and the checksum. libhdf5's Fletcher32 filter takes a chunk recorded as
+/// shorter than 4 bytes for one of nearly 2^64 bytes, and crashes the process (h5py's
+/// libhdf5 too): a damaged size is refused here instead. And every chunk of the extent is
+/// there, each once, where a chunk of its shape can start.
+fn check_chunks(ds: &hdf5::Dataset, file_len: u64) -> Result<(), String> {
+    use hdf5::filters::Filter;
+    let Some(chunk) = ds.chunk() else {
+        return Ok(());
+    };
+    let filters = ds.filters();
+    let fletcher32 = filters.iter().position(|f| matches!(f, Filter::Fletcher32));
+    let element = ds.dtype().map_err(|e| e.to_string())?.size() as u64;
+    let chunk_bytes = chunk
+        .iter()
+        .try_fold(element, |acc, &d| acc.checked_mul(d as u64))
+        .ok_or_else(|| format!("chunks of impossible shape {chunk:?}"))?;
+    // Every chunk of the extent is written (h5py and bco write every value): a chunk missing
+    // from a damaged index would read as the fill value, zeros, where numbers were.
+    let shape = ds.shape();
+    let grid: Vec<u64> = shape
+        .iter()
+        .zip(&chunk)
+        .map(|(&n, &c)| (n as u64).div_ceil((c as u64).max(1)))
+        .collect();
+    let expected: u64 = grid.iter().product();
+    let mut seen = 0u64;
+    let mut bad = None;
+    let visited = ds.chunks_visit(|info| {
+        seen += 1;
+        let applied = |k: usize| info.filter_mask & (1 << k) == 0;
+        let end = info.addr.checked_add(info.size);
+        let placed = info.offset.len() == chunk.len()
+            && info
+                .offset
+                .iter()
+                .zip(&chunk)
+                .zip(&shape)
+                .all(|((&o, &c), &n)| o % (c as u64).max(1) == 0 && o < n as u64);
+        let why = if !placed {
+            Some(format!(
+                "a chunk at {:?}, not a chunk of shape {chunk:?} inside {shape:?}",
+                info.offset
+            ))
+        } else if end.is_none_or(|end| end > file_len) {
+            Some(format!(
+                "a chunk at byte {} of {} bytes ends past the file's {file_len} bytes",
+                info.addr, info.size
+            ))
+        } else if let Some(k) = fletcher32.filter(|&k| applied(k)) {
+            let only = filters.len() == 1 && k == 0;
+            if info.size < 4 || (only && info.size != chunk_bytes + 4) {
+                Some(format!(
+                    "a chunk of {} bytes, where its {chunk_bytes} bytes and Fletcher32's 4 \
+                     are stored",
+                    info.size
+                ))
+            } else {
+                None
+            }
+        } else {
+            None
+        };
+        match why {
+            Some(why) => {
+                bad = Some(why);
+                1
+            }
+            None => 0,
+        }
+    });
+    match (bad, visited) {
+        (Some(why), _) => Err(format!("{why}: the file is damaged")),
+        (None, Err(e)) => Err(format!("its chunk index cannot be read: {e}")),
+        (None, Ok(())) if seen != expected => Err(format!(
+            "{seen} chunks are recorded where its shape {shape:?} has {expected}: the file is damaged"
+        )),
+        (None, Ok(())) => Ok(()),
+    }
 }
 
 /// The links of an episode group that Minari writes.
@@ -425,6 +512,7 @@ unsafe impl hdf5::H5Type for FlagByte {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn read_episode(
     file: &hdf5::File,
     i: usize,
@@ -433,15 +521,18 @@ fn read_episode(
     observation_space: &Space,
     action_space: &Space,
     float64: bool,
+    file_len: u64,
 ) -> Result<(Episode, Option<Vec<f64>>), String> {
     let name = format!("episode_{i}");
     let group = file.group(&name).map_err(|e| {
         format!("no group `{name}` (metadata.json says there are {total} episodes): {e}")
     })?;
     let dataset = |key: &str| -> Result<hdf5::Dataset, String> {
-        group
+        let ds = group
             .dataset(key)
-            .map_err(|e| format!("`{name}/{key}` is missing or unreadable: {e}"))
+            .map_err(|e| format!("`{name}/{key}` is missing or unreadable: {e}"))?;
+        check_chunks(&ds, file_len).map_err(|e| format!("`{name}/{key}`: {e}"))?;
+        Ok(ds)
     };
     let err = |key: &str, e: hdf5::Error| format!("`{name}/{key}`: {e}");
 
