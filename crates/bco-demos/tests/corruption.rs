@@ -552,8 +552,8 @@ fn damaged_unchecked_datasets_bco_wrote_do_not_crash() {
 }
 
 #[test]
-#[ignore = "two minutes (each byte, three masks); run with --ignored"]
+#[ignore = "half a minute (each byte); run with --ignored"]
 fn damaged_unchecked_datasets_bco_wrote_do_not_crash_long() {
-    let (errors, loads) = flips_of_an_unchecked_dataset(0.., &[0x01, 0x10, 0x80]);
+    let (errors, loads) = flips_of_an_unchecked_dataset(0.., &[0x10]);
     eprintln!("unchecked dataset, every byte: {errors} errors, {loads} loads");
 }

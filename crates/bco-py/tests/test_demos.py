@@ -201,6 +201,14 @@ def test_minari_float64_datasets_load_through_every_path(env_id, tmp_path, monke
         f"{name}/mine-v1"
     )
 
+    # `bco demos convert` keeps the dtype too, under a new id.
+    run_cli("demos", "convert", str(folder), str(tmp_path / "converted"))
+    converted = minari.MinariDataset(str(tmp_path / "converted" / "data"))
+    assert converted.id == f"bco/{name}-v0" and converted.observation_space == gym_space
+    np.testing.assert_array_equal(
+        next(iter(converted.iterate_episodes())).observations, demos[0].observations
+    )
+
     # The CLI trains on it, the learner taking the observations as float32.
     run_cli(
         "--threads", "1", "train", "--algo", "bc", "--env", f"py:{env_id}", "--demos",
