@@ -564,8 +564,7 @@ mod size_tests {
             seeds.join(", ")
         );
         let e = Plan::from_toml(&text, Path::new("huge.toml"))
-            .err()
-            .expect("refused")
+            .expect_err("refused")
             .to_string();
         assert!(
             e.contains("1000 x 1000") && e.contains("limit of 100000 runs"),
