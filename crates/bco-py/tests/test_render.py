@@ -45,7 +45,7 @@ def _require(module: str) -> None:
 @functools.lru_cache(maxsize=None)
 def _mujoco_cannot_render() -> Optional[str]:
     """Why MuJoCo cannot draw here with this MUJOCO_GL (None where it can): one frame of a
-    throwaway env, once per session."""
+    throwaway env, once per pytest run."""
     probe = gym.make("HalfCheetah-v5", render_mode="rgb_array")
     try:
         probe.reset(seed=0)

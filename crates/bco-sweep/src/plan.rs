@@ -7,8 +7,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use bco::experiment::{self, ExperimentConfig};
-use bco::learner::Budget;
+use bco::experiment::{self, Algo, ExperimentConfig};
+use bco::learner::{Budget, section_name};
 
 use crate::SweepError;
 use crate::spec::{Experiment, SweepFile, leaves};
@@ -404,6 +404,13 @@ fn configure(
     let mut table = base.clone();
     if let Some((_, algo)) = given.iter().find(|(k, _)| k == ALGO) {
         table.insert(ALGO.into(), algo.clone());
+        // The base config's learner section is for the learner the sweep's `algo` replaces:
+        // dropped, where `bco run` refuses a section of another learner.
+        if let Some(new) = algo.as_str().and_then(|a| a.parse::<Algo>().ok()) {
+            for other in Algo::ALL.iter().filter(|a| **a != new) {
+                table.remove(&section_name(other.name()));
+            }
+        }
     }
     let parse = |table: &toml::Table| -> Result<ExperimentConfig, String> {
         let text = toml::to_string(table).map_err(|e| e.to_string())?;
@@ -417,9 +424,20 @@ fn configure(
             toml::Value::String(demos.display().to_string()),
         );
     }
+    let not_a_key = |key: &str, algo: Algo| {
+        format!(
+            "`{key}` is not a key of the resolved {algo} config (a section of another learner, \
+             or a misspelling): see `bco train --algo {algo} --dry-run` for its keys"
+        )
+    };
     for (key, value) in &given {
         if key == ALGO {
             continue;
+        }
+        let section = key.split('.').next().unwrap_or(key);
+        let others = Algo::ALL.iter().filter(|a| **a != resolved.algo);
+        if others.map(|a| section_name(a.name())).any(|s| s == section) {
+            return Err(not_a_key(key, resolved.algo));
         }
         set_dotted(&mut table, key, value.clone())?;
     }
@@ -427,11 +445,7 @@ fn configure(
     let back: toml::Table = toml::from_str(&config.to_toml()).map_err(|e| e.to_string())?;
     for (key, _) in &given {
         if get_dotted(&back, key).is_none() {
-            return Err(format!(
-                "`{key}` is not a key of the resolved {} config (a section of another learner, \
-                 or a misspelling): see `bco train --algo {} --dry-run` for its keys",
-                config.algo, config.algo
-            ));
+            return Err(not_a_key(key, config.algo));
         }
     }
     config.validate().map_err(|e| e.to_string())?;
