@@ -130,9 +130,10 @@ impl NetConfig {
                 self.batch_size
             ));
         }
-        if !(1..=MAX_EPOCHS).contains(&self.max_epochs) {
+        // No epochs is a fit that keeps the initial weights (what a best epoch of 0 means).
+        if self.max_epochs > MAX_EPOCHS {
             return bad(format!(
-                "max_epochs = {} is outside 1 ..= {MAX_EPOCHS}",
+                "max_epochs = {} is past {MAX_EPOCHS}",
                 self.max_epochs
             ));
         }

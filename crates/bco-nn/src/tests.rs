@@ -360,8 +360,8 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
 }
 
 /// Every count and size of a net's config is bounded before anything is allocated: a batch
-/// past a million rows, a batch whose activations would not fit in memory, no epochs at all,
-/// each refused naming the key, what was given and what is allowed.
+/// past a million rows, a batch whose activations would not fit in memory, epochs without
+/// end, each refused naming the key, what was given and what is allowed.
 #[test]
 fn a_configs_batch_size_and_epochs_are_bounded() {
     use super::{MAX_BATCH_ACTIVATIONS, MAX_BATCH_SIZE, NetConfig};
@@ -394,10 +394,10 @@ fn a_configs_batch_size_and_epochs_are_bounded() {
     );
     refused(
         NetConfig {
-            max_epochs: 0,
+            max_epochs: 1 << 40,
             ..NetConfig::default()
         },
-        &["max_epochs = 0", "1 ..= 1000000"],
+        &["max_epochs = 1099511627776", "past 1000000"],
     );
     let wide = NetConfig {
         batch_size: MAX_BATCH_SIZE,

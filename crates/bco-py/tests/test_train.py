@@ -183,7 +183,7 @@ def test_keywords_and_config_that_disagree_and_bad_values_are_refused(mountainca
     with pytest.raises(ValueError, match="largest integer a TOML config holds"):
         train("i", seed=2**64 - 1)
     # Equal values are no conflict.
-    with pytest.raises(ValueError, match="max_epochs = 0"):
+    with pytest.raises(ValueError, match="max_epochs = 1099511627776 is past 1000000"):
         train("h", max_iterations=1, config={"bco_star": {"max_iterations": 1,
-                                                          "inverse_net": {"max_epochs": 0}}})
+                                                          "inverse_net": {"max_epochs": 2**40}}})
     assert not any((tmp_path / n).exists() for n in "abcdefghi")
