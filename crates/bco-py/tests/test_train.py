@@ -180,10 +180,13 @@ def test_keywords_and_config_that_disagree_and_bad_values_are_refused(mountainca
             train("f", threads=threads)
     with pytest.raises(ValueError, match="batch_size = 1099511627776"):
         train("g", config={"bco_star": {"policy_net": {"batch_size": 2**40}}})
+    with pytest.raises(ValueError, match=r"config key bco_star.policy_net.learning_rate = nan: "
+                       "give a finite number"):
+        train("j", config={"bco_star": {"policy_net": {"learning_rate": float("nan")}}})
     with pytest.raises(ValueError, match="largest integer a TOML config holds"):
         train("i", seed=2**64 - 1)
     # Equal values are no conflict.
     with pytest.raises(ValueError, match="max_epochs = 1099511627776 is past 1000000"):
         train("h", max_iterations=1, config={"bco_star": {"max_iterations": 1,
                                                           "inverse_net": {"max_epochs": 2**40}}})
-    assert not any((tmp_path / n).exists() for n in "abcdefghi")
+    assert not any((tmp_path / n).exists() for n in "abcdefghij")

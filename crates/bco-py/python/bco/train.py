@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import warnings
 from pathlib import Path
@@ -102,6 +103,32 @@ def evaluate(
     return dict(zip(keys, values))
 
 
+def _non_finite_key(value: Any, prefix: str = "") -> Optional[str]:
+    """The dotted key of the first NaN or infinity in ``value``, if any."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            found = _non_finite_key(v, f"{prefix}{k}.")
+            if found:
+                return found
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = _non_finite_key(v, f"{prefix}{i}.")
+            if found:
+                return found
+    elif isinstance(value, float) and not math.isfinite(value):
+        return f"{prefix[:-1]} = {value}"
+    return None
+
+
+def _config_json(config: dict) -> str:
+    """``config`` as the JSON the learner reads; a NaN or infinity (no key of any learner takes
+    one, and JSON has none) is a ValueError naming its key."""
+    bad = _non_finite_key(config)
+    if bad is not None:
+        raise ValueError(f"config key {bad}: give a finite number")
+    return json.dumps(config)
+
+
 def train(
     algo: str,
     env: Union[str, Callable[[], Any]],
@@ -157,7 +184,7 @@ def train(
         str(out),
         labeled,
         seed,
-        None if config is None else json.dumps(config),
+        None if config is None else _config_json(config),
         demonstrations=demonstrations,
         expert=expert,
         expert_epsilon=expert_epsilon,
