@@ -4,6 +4,9 @@
 //! evaluations, checkpoints, resume after an interruption equal to the uninterrupted run, the
 //! final policy and summary.
 
+mod common;
+use common::progress;
+
 use std::path::Path;
 
 use bco_envs::{Action, EnvRng, Space};
@@ -203,18 +206,6 @@ impl Observer for StopAt {
         }
         Ok(())
     }
-}
-
-fn progress(dir: &Path) -> Vec<String> {
-    // Every column but the two of wall time (steps per second, seconds), the last two.
-    std::fs::read_to_string(dir.join("progress.csv"))
-        .expect("progress.csv")
-        .lines()
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            f[..f.len() - 2].join(",")
-        })
-        .collect()
 }
 
 #[test]

@@ -2,6 +2,9 @@
 //! (and SAC on two threads the one on one);
 //! SAC learns Pendulum-v1 and DQN MountainCar-v0; bad settings are refused with a clear error.
 
+mod common;
+use common::progress;
+
 use std::path::Path;
 
 use bco_nn::{Head, Net};
@@ -153,18 +156,6 @@ fn dqn_learns_mountain_car() {
         "DQN reached only {:.1} on MountainCar-v0",
         summary.final_eval.mean
     );
-}
-
-/// progress.csv without the timing columns.
-fn progress(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("progress.csv"))
-        .expect("progress.csv")
-        .lines()
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            f[..f.len() - 2].join(",")
-        })
-        .collect()
 }
 
 #[test]

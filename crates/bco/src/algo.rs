@@ -162,6 +162,18 @@ impl From<(Net, FitReport)> for PolicyStep {
     }
 }
 
+/// A policy learned otherwise than by a fit (GAIL's generator, Value-DICE's actor), with the
+/// learner's own measurements.
+impl From<(Net, Metrics)> for PolicyStep {
+    fn from((policy, metrics): (Net, Metrics)) -> Self {
+        Self {
+            policy,
+            fit: None,
+            metrics,
+        }
+    }
+}
+
 /// The end of every iteration: evaluate its policy, record it, and make it the state's.
 pub fn finish_iteration(
     state: &mut State,

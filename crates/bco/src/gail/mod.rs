@@ -36,7 +36,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Commit, Demonstrations, PolicyStep, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::{Evaluator, Metrics};
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_rl::ppo::{Ppo, PpoConfig, Workers};
@@ -474,11 +474,7 @@ pub(crate) fn train_generator(
             &mut state,
             evaluator,
             observer,
-            PolicyStep {
-                policy: ppo.policy()?,
-                fit: None,
-                metrics,
-            },
+            (ppo.policy()?, metrics),
             None,
             start,
         )?;

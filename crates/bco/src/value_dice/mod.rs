@@ -47,7 +47,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::{self, Commit, Demonstrations, PolicyStep, Stage, State, stage_rng};
+use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::{Evaluator, Metrics};
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
@@ -369,11 +369,7 @@ pub fn train(
             &mut state,
             evaluator,
             observer,
-            PolicyStep {
-                policy: export_policy(&vd, &states, &low, &high)?,
-                fit: None,
-                metrics,
-            },
+            (export_policy(&vd, &states, &low, &high)?, metrics),
             None,
             start,
         )?;
