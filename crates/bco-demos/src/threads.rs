@@ -26,6 +26,12 @@ pub fn check(threads: usize) -> Result<usize, String> {
 /// in place (rayon's global pool, of all cores or `RAYON_NUM_THREADS`, outside any other). A
 /// count past the bounds is taken as the nearest bound ([`check`] is the place to refuse it),
 /// and a pool that cannot be started costs speed, not results: `work` then runs in place.
+///
+/// A pool outlives its call, as rayon's global pool does: the next call of its size takes it
+/// again, and calls at the same time get pools of their own. Its workers never end before the
+/// process does, because a worker that stepped a Python env keeps a Python thread state (see
+/// bco-gym's interpreter), and a thread ending while the interpreter finalizes (the `bco`
+/// command run inside Python, exiting) would free that state under it.
 pub fn install<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send) -> T {
     let Some(n) = threads.map(|n| n.clamp(1, MAX_THREADS)) else {
         return work();
@@ -33,9 +39,49 @@ pub fn install<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send)
     if rayon::current_thread_index().is_some() && rayon::current_num_threads() == n {
         return work();
     }
-    match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
-        Ok(pool) => pool.install(work),
-        Err(_) => work(),
+    match Lent::take(n) {
+        Some(lent) => lent.pool().install(work),
+        None => work(),
+    }
+}
+
+/// The pools no call is running on, to be lent again.
+static IDLE: std::sync::Mutex<Vec<rayon::ThreadPool>> = std::sync::Mutex::new(Vec::new());
+
+/// A pool lent to one call of [`install`]; back among the idle ones when the call ends,
+/// unwinding included.
+struct Lent(Option<rayon::ThreadPool>);
+
+impl Lent {
+    /// An idle pool of `n` workers, else a new one (`None` where none can be started).
+    fn take(n: usize) -> Option<Lent> {
+        let idle = {
+            // A poisoned lock only means a panic elsewhere; the list itself stays whole.
+            let mut idle = IDLE.lock().unwrap_or_else(|e| e.into_inner());
+            idle.iter()
+                .position(|p| p.current_num_threads() == n)
+                .map(|i| idle.swap_remove(i))
+        };
+        let pool = match idle {
+            Some(pool) => pool,
+            None => rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .ok()?,
+        };
+        Some(Lent(Some(pool)))
+    }
+
+    fn pool(&self) -> &rayon::ThreadPool {
+        self.0.as_ref().expect("a lent pool is held until dropped")
+    }
+}
+
+impl Drop for Lent {
+    fn drop(&mut self) {
+        if let Some(pool) = self.0.take() {
+            IDLE.lock().unwrap_or_else(|e| e.into_inner()).push(pool);
+        }
     }
 }
 
@@ -58,6 +104,39 @@ mod tests {
         assert!(outer);
         assert_eq!(install(None, current), rayon::current_num_threads());
         assert_eq!(install(Some(0), current), 1);
+    }
+
+    /// The ids of the current pool's workers' threads, by index.
+    fn workers() -> Vec<std::thread::ThreadId> {
+        let n = current();
+        let ids = std::sync::Mutex::new(vec![None; n]);
+        rayon::broadcast(|ctx| {
+            ids.lock().unwrap()[ctx.index()] = Some(std::thread::current().id());
+        });
+        ids.into_inner()
+            .unwrap()
+            .into_iter()
+            .map(Option::unwrap)
+            .collect()
+    }
+
+    #[test]
+    fn a_pool_is_lent_again_and_never_shared_by_two_calls_at_once() {
+        // Sizes no other test here asks for, so that tests running beside this one do not
+        // borrow these pools.
+        let first = install(Some(7), workers);
+        let again = install(Some(7), workers);
+        assert_eq!(first.len(), 7);
+        // The same threads: the pool lived on, its workers did not end.
+        assert_eq!(first, again);
+        // Two calls at once: two pools.
+        let (outer, inner) = install(Some(5), || {
+            let outer = workers();
+            let inner =
+                std::thread::scope(|s| s.spawn(|| install(Some(5), workers)).join().unwrap());
+            (outer, inner)
+        });
+        assert!(outer.iter().all(|t| !inner.contains(t)));
     }
 
     #[test]
