@@ -1,10 +1,11 @@
-//! [`ValueDice::update`](super::ValueDice)'s gradients on the CPU: both networks' forward
-//! and backward passes through bco's MLP kernel ([`bco_nn::kernel`]), the gradient penalty's
-//! double backward and the orthogonal regularization's gradient in plain Rust on buffers
-//! allocated once per learner, the work split over `--threads`' threads in halves (the same bits on any count). burn's
-//! Adam then steps the modules with these gradients, so the optimizer state, the checkpoints
-//! and resuming are those of the burn path (`ValueDice::burn_gradients`, which other devices keep and which the
-//! tests compare this with: the same losses and gradients to about 1e-6 relative).
+//! [`ValueDice::update`](super::ValueDice)'s gradients: both networks' forward and backward
+//! passes through bco's MLP kernel ([`bco_nn::kernel`]), the gradient penalty's double
+//! backward and the orthogonal regularization's gradient in plain Rust on buffers allocated
+//! once per learner, the work split over the pool's threads in halves (the same bits on any
+//! count). burn's Adam then steps the modules with these gradients on their device, so the
+//! optimizer state, the checkpoints and resuming are burn's. The tests hold the same
+//! objective through burn's autodiff and compare: the same losses and gradients to about 1e-6
+//! relative.
 //!
 //! Why: on the flex backend a third of burn's update went to copies, element-wise passes and
 //! the autodiff graph around the ~600 M multiply-adds of the products; here gemm's

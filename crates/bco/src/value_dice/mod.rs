@@ -106,7 +106,8 @@ pub struct ValueDiceConfig {
     pub steps_per_iteration: usize,
     /// Evaluation episodes (the release's 10).
     pub eval_episodes: usize,
-    /// The burn device to train on.
+    /// The burn device that holds the networks and steps Adam (the gradients are computed
+    /// on the CPU kernel whatever the device).
     pub device: String,
 }
 

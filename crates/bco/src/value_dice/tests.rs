@@ -3,11 +3,13 @@ use super::checkpoint::*;
 use super::update::*;
 use super::*;
 use bco_demos::Actions;
+use bco_nn::BurnMlp;
 use bco_nn::mlp::Dense;
 use bco_nn::read;
 use bco_nn::{select_device, tensor2};
 use burn::module::ParamId;
 use burn::optim::GradientsParams;
+use burn::tensor::Tensor;
 use rand_distr::StandardNormal;
 
 #[test]
@@ -98,7 +100,7 @@ fn one_update_gradients(
     if burn {
         vd.burn_gradients(expert, replay, &mut rng)
     } else {
-        vd.cpu_gradients(expert, replay, &mut rng)
+        vd.gradients(expert, replay, &mut rng)
     }
     .expect("gradients")
 }
@@ -157,7 +159,7 @@ fn gradient_gap(
 /// nu's gradients by 1.02 of that scale, the orthogonal regularization the actor's by
 /// 0.07.
 #[test]
-fn cpu_gradients_match_burn_autodiff() {
+fn gradients_match_burn_autodiff() {
     let cfg = hidden_256();
     let mut data = bco_envs::seeded_rng(3);
     let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
@@ -196,14 +198,14 @@ fn cpu_gradients_match_burn_autodiff() {
     assert!(gp_share > 100.0 * tolerance && ortho_share > 100.0 * tolerance);
 }
 
-/// As [`cpu_gradients_match_burn_autodiff`] at Pendulum's sizes and
+/// As [`gradients_match_burn_autodiff`] at Pendulum's sizes and
 /// configs/pendulum-value-dice.toml's networks (4 state inputs, 1 action, 64-64), every
 /// term on; and with one and three hidden layers, whose nu backward passes the update
 /// splits differently (cpu.rs: the last hidden layer's weight gradients go to the
 /// penalty's side). Observed (2026-12-18, 64-64): gradients within 7.6e-7 of each tensor's
 /// largest entry.
 #[test]
-fn cpu_gradients_match_burn_autodiff_on_small_networks() {
+fn gradients_match_burn_autodiff_on_small_networks() {
     let mut data = bco_envs::seeded_rng(13);
     let (expert, replay) = (
         random_batch_of(256, 4, 1, &mut data),
@@ -243,17 +245,16 @@ fn cpu_gradients_match_burn_autodiff_on_small_networks() {
 /// The hand-written gradients are the same bits whether the update runs on the calling
 /// thread (`--threads 1`) or is split over two or four.
 #[test]
-fn cpu_gradients_do_not_depend_on_the_thread_count() {
+fn gradients_do_not_depend_on_the_thread_count() {
     let cfg = hidden_256();
     let mut data = bco_envs::seeded_rng(8);
     let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
     let run = |threads: usize| {
         let mut vd = perturbed_learner(&cfg);
         let mut rng = bco_envs::seeded_rng(9);
-        let (losses, nu, actor) = bco_demos::threads::install(Some(threads), || {
-            vd.cpu_gradients(&expert, &replay, &mut rng)
-        })
-        .expect("gradients");
+        let (losses, nu, actor) =
+            bco_demos::threads::install(Some(threads), || vd.gradients(&expert, &replay, &mut rng))
+                .expect("gradients");
         let bits = |g: &GradientsParams, first_id: u64, biases: usize| -> Vec<u32> {
             let mut out = Vec::new();
             for k in 0..3u64 {
@@ -286,7 +287,7 @@ fn cpu_gradients_do_not_depend_on_the_thread_count() {
 /// 5.0e-7 (Adam's first steps divide by small second moments), against 5e-5 (actor) and
 /// 5e-3 (nu) moved by the updates and weight scales of about 0.3.
 #[test]
-fn cpu_updates_match_burn_updates() {
+fn updates_match_burn_autodiff_updates() {
     let cfg = hidden_256();
     let mut data = bco_envs::seeded_rng(4);
     let batches: Vec<(Batch, Batch)> = (0..5)
@@ -517,4 +518,148 @@ fn exported_policy_folds_in_the_standardization() {
         panic!("continuous action expected");
     };
     assert!((got[0] - want).abs() < 1e-5, "{got:?} vs {want}");
+}
+
+// The reference: the same objective through burn's autodiff, what the kernel's gradients
+// (`ValueDice::gradients`, cpu.rs) are checked against.
+
+/// The actor's reparameterized draws at `states` with noise `eps`: `tanh(mu + std * eps)`, the
+/// log std squashed into `[LOG_STD_MIN, LOG_STD_MAX]` by a tanh (the release's `Actor`).
+fn sample_actions(actor: &BurnMlp, states: Tensor<2>, eps: Tensor<2>, act_dim: usize) -> Tensor<2> {
+    let out = actor.forward(states);
+    let mu = out.clone().narrow(1, 0, act_dim);
+    let log_std = out
+        .narrow(1, act_dim, act_dim)
+        .tanh()
+        .add_scalar(1.0)
+        .mul_scalar(0.5 * (LOG_STD_MAX - LOG_STD_MIN))
+        .add_scalar(LOG_STD_MIN);
+    (mu + log_std.exp() * eps).tanh()
+}
+
+/// The same values, with the gradient reversed on the way back: `nu` descends the objective
+/// while the actor ascends it, and one backward pass serves both.
+fn reverse_gradient(t: Tensor<2>) -> Tensor<2> {
+    t.clone().detach().mul_scalar(2.0) - t
+}
+
+impl ValueDice {
+    /// One update's losses and the gradients of `nu` and of the actor, through burn's
+    /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order.
+    fn burn_gradients(
+        &mut self,
+        expert: &Batch,
+        replay: &Batch,
+        rng: &mut impl Rng,
+    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
+        let (b, s, a) = (expert.size, self.state_dim, self.act_dim);
+        let (gamma, r) = (
+            self.cfg.discount as f32,
+            self.cfg.replay_regularization as f32,
+        );
+        let ad = &self.plain.clone().autodiff();
+        let t = |v: &[f32], cols: usize| tensor2(v.to_vec(), b, cols, ad);
+        let (e_s, e_a, e_next) = (
+            t(&expert.obs, s),
+            t(&expert.actions, a),
+            t(&expert.next_obs, s),
+        );
+        let (r_s, r_a, r_next) = (
+            t(&replay.obs, s),
+            t(&replay.actions, a),
+            t(&replay.next_obs, s),
+        );
+
+        // The actor's actions at the expert's next states, the replay's next states and the
+        // initial states (the expert batch's states), in one forward pass.
+        let noise: Vec<f32> = (0..3 * b * a).map(|_| rng.sample(StandardNormal)).collect();
+        let pi = sample_actions(
+            &self.actor,
+            Tensor::cat(vec![e_next.clone(), r_next.clone(), e_s.clone()], 0),
+            tensor2(noise, 3 * b, a, ad),
+            a,
+        );
+        let (pi_e_next, pi_r_next, pi_init) = (
+            pi.clone().narrow(0, 0, b),
+            pi.clone().narrow(0, b, b),
+            pi.narrow(0, 2 * b, b),
+        );
+
+        // nu at the five kinds of input, in one forward pass.
+        let sa = |s: &Tensor<2>, a: Tensor<2>| Tensor::cat(vec![s.clone(), a], 1);
+        let nu = self.nu.forward(Tensor::cat(
+            vec![
+                sa(&e_s, reverse_gradient(pi_init)),
+                sa(&e_s, e_a.clone()),
+                sa(&e_next, reverse_gradient(pi_e_next.clone())),
+                sa(&r_s, r_a.clone()),
+                sa(&r_next, reverse_gradient(pi_r_next.clone())),
+            ],
+            0,
+        ));
+        let part = |k: usize| nu.clone().narrow(0, k * b, b);
+        let (nu_init, nu_e, nu_e_next, nu_r, nu_r_next) =
+            (part(0), part(1), part(2), part(3), part(4));
+        let expert_diff = nu_e - nu_e_next.mul_scalar(gamma);
+        let replay_diff = nu_r - nu_r_next.mul_scalar(gamma);
+
+        // The log-sum-exp part, its softmax weights held fixed.
+        let diff = Tensor::cat(vec![expert_diff, replay_diff.clone()], 0);
+        let x = read(diff.clone().detach())?;
+        let w: Vec<f32> = (0..2 * b)
+            .map(|i| (if i < b { 1.0 - r } else { r }) / b as f32)
+            .collect();
+        let softmax = tensor2(weighted_softmax(&x, &w), 2 * b, 1, ad);
+        let non_linear = (softmax * diff).sum();
+        let linear =
+            nu_init.mean().mul_scalar((1.0 - gamma) * (1.0 - r)) + replay_diff.mean().mul_scalar(r);
+        let objective = non_linear - linear;
+
+        // Gradient penalty on interpolations of expert and replay inputs (current and next).
+        let alpha: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
+        let alpha = tensor2(alpha, b, 1, ad);
+        let mix = |e: Tensor<2>, r: Tensor<2>| {
+            e * alpha.clone() + r * alpha.clone().neg().add_scalar(1.0)
+        };
+        let inter = Tensor::cat(
+            vec![
+                mix(sa(&e_s, e_a), sa(&r_s, r_a)),
+                mix(
+                    sa(&e_next, pi_e_next.detach()),
+                    sa(&r_next, pi_r_next.detach()),
+                ),
+            ],
+            0,
+        )
+        .detach();
+        let grad = self.nu.input_gradient(inter).add_scalar(EPS);
+        let penalty = (grad.square().sum_dim(1).sqrt().sub_scalar(1.0))
+            .square()
+            .mean();
+
+        // The actor's orthogonal regularization: sum over layers of |W^T W - diag|^2.
+        let mut orthogonal = Tensor::<2>::zeros([1, 1], ad);
+        for w in self.actor.weights() {
+            let n = w.dims()[1];
+            let off_diagonal = Tensor::<2>::eye(n, ad).neg().add_scalar(1.0);
+            let prod = w.clone().transpose().matmul(w) * off_diagonal;
+            orthogonal = orthogonal + prod.square().sum().reshape([1, 1]);
+        }
+
+        let objective_value = read(objective.clone().detach())?[0] as f64;
+        let penalty_value = read(penalty.clone().detach())?[0] as f64;
+        let total = objective.reshape([1, 1])
+            + penalty
+                .reshape([1, 1])
+                .mul_scalar(self.cfg.gradient_penalty as f32)
+            + orthogonal.mul_scalar(self.cfg.orthogonal_regularization as f32);
+        let mut grads = total.backward();
+        let nu_grads = GradientsParams::from_module(&mut grads, &self.nu);
+        let actor_grads = GradientsParams::from_module(&mut grads, &self.actor);
+        let losses = Losses {
+            objective: objective_value,
+            gradient_penalty: penalty_value,
+        };
+        Ok((losses, nu_grads, actor_grads))
+    }
 }
