@@ -364,10 +364,7 @@ impl OffPolicy for Dqn {
     }
 
     fn train_on(&mut self, batch: &Batch, _rng: &mut EnvRng) -> Result<StepLosses, Error> {
-        Ok(StepLosses {
-            critic: self.update(batch)?,
-            ..StepLosses::default()
-        })
+        Ok(vec![("critic_loss", self.update(batch)?)])
     }
 
     /// The target update, every `target_update_interval` environment steps.

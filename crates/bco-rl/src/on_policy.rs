@@ -9,7 +9,7 @@ use bco_nn::Net;
 
 use crate::expert::ExpertAlgorithm;
 use crate::ppo::{Ppo, PpoConfig};
-use crate::run::{Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
+use crate::run::{Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary};
 use crate::workers::Workers;
 use crate::{Error, Observer};
 
@@ -61,12 +61,9 @@ pub fn train(
         state.env_steps += steps;
         let (policy_loss, value_loss, _entropy) =
             ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
-        state.window.add(&StepLosses {
-            critic: value_loss,
-            actor: Some(policy_loss),
-            ent_coef: None,
-            ent_coef_loss: None,
-        });
+        state
+            .window
+            .add(&[("critic_loss", value_loss), ("actor_loss", policy_loss)]);
 
         // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
         let learner = PpoWithWorkers {

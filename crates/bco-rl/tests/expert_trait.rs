@@ -155,10 +155,7 @@ impl OffPolicy for LinearQ {
         self.q.w.iter_mut().zip(&w).for_each(|(p, g)| *p -= lr * g);
         self.q.b.iter_mut().zip(&b).for_each(|(p, g)| *p -= lr * g);
         self.steps += 1;
-        Ok(StepLosses {
-            critic: loss / batch.size as f64,
-            ..StepLosses::default()
-        })
+        Ok(vec![("critic_loss", loss / batch.size as f64)])
     }
 }
 

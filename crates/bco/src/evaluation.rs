@@ -78,7 +78,16 @@ pub struct IterationRecord {
 }
 
 /// A learner's own measurements of an iteration (as Stable-Baselines3's `logger.record`).
-pub type Metrics = std::collections::BTreeMap<String, f64>;
+pub use bco_run::Metrics;
+
+impl bco_run::progress::Record for IterationRecord {
+    fn metrics(&self) -> &Metrics {
+        &self.metrics
+    }
+    fn metrics_mut(&mut self) -> &mut Metrics {
+        &mut self.metrics
+    }
+}
 
 impl bco_run::Row for IterationRecord {
     fn env_steps(&self) -> u64 {

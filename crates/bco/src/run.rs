@@ -167,19 +167,14 @@ impl RunDir {
         let resume: Resume = serde_json::from_str(&text).map_err(|e| damaged(e.to_string()))?;
         checksum::verify(&self.path, &resume.files, &self.state_path())?;
         if let Some(digest) = &resume.progress_sha256 {
-            let bytes = std::fs::read(self.progress_path())
-                .map_err(|e| run_error(&self.progress_path(), e))?;
-            let header_and_rows = checksum::lines_digest(&bytes, resume.next_iteration + 1);
-            if header_and_rows.map(|(_, d)| d).as_ref() != Some(digest) {
-                return Err(run_error(
-                    &self.progress_path(),
-                    format!(
-                        "damaged: its first {} rows are not the ones {} records; restore the file from a backup, or delete the run directory (or choose another --out) to start afresh",
-                        resume.next_iteration,
-                        self.state_path().display()
-                    ),
-                ));
-            }
+            // The header and the committed rows.
+            let lines = resume.next_iteration + 1;
+            bco_run::progress::keep_committed(
+                &self.progress_path(),
+                lines,
+                digest,
+                &self.state_path(),
+            )?;
         }
         let mut state = State::new(demos);
         state.next_iteration = resume.next_iteration;
@@ -344,75 +339,15 @@ impl RunDir {
     }
 }
 
-/// The columns every learner's `progress.csv` has, in order: [`IterationRecord`]'s fields
-/// but its learner's own metrics, which follow them.
-fn shared_columns() -> Result<csv::StringRecord, csv::Error> {
-    let mut writer = csv::Writer::from_writer(Vec::new());
-    writer.serialize(IterationRecord::default())?;
-    let bytes = writer.into_inner().map_err(|e| e.into_error())?;
-    Ok(csv::Reader::from_reader(&bytes[..]).headers()?.clone())
-}
-
-/// Read `progress.csv`: the shared columns by name, the others as the learner's metrics (an
-/// empty cell: not measured in that iteration).
+/// Read `progress.csv` ([`bco_run::progress`]: the shared columns by name, the others as the
+/// learner's metrics).
 pub fn read_progress(path: &Path) -> Result<Vec<IterationRecord>, Error> {
-    let corrupt =
-        |e: &dyn std::fmt::Display| run_error(path, format!("corrupt progress file: {e}"));
-    let mut reader = csv::Reader::from_path(path).map_err(|e| run_error(path, e))?;
-    let headers = reader.headers().map_err(|e| corrupt(&e))?.clone();
-    let shared = shared_columns().map_err(|e| corrupt(&e))?;
-    let mut records = Vec::new();
-    for row in reader.records() {
-        let row = row.map_err(|e| corrupt(&e))?;
-        let mut record: IterationRecord =
-            row.deserialize(Some(&headers)).map_err(|e| corrupt(&e))?;
-        for (name, cell) in headers.iter().zip(row.iter()) {
-            if cell.is_empty() || shared.iter().any(|s| s == name) {
-                continue;
-            }
-            let value = cell
-                .parse()
-                .map_err(|_| corrupt(&format!("{name} = {cell:?} is not a number")))?;
-            record.metrics.insert(name.to_string(), value);
-        }
-        records.push(record);
-    }
-    Ok(records)
+    bco_run::progress::read(path)
 }
 
-/// Write `progress.csv` (atomically): the shared columns, then every metric any record has
-/// (by name); returns what was written.
+/// Write `progress.csv` whole (atomically; [`bco_run::progress`]); returns what was written.
 pub fn write_progress(path: &Path, records: &[IterationRecord]) -> Result<Vec<u8>, Error> {
-    let names: std::collections::BTreeSet<&String> =
-        records.iter().flat_map(|r| r.metrics.keys()).collect();
-    let mut writer = csv::WriterBuilder::new()
-        .has_headers(names.is_empty())
-        .from_writer(Vec::new());
-    if !names.is_empty() {
-        let mut header = shared_columns().map_err(|e| run_error(path, e))?;
-        header.extend(names.iter().map(|n| n.as_str()));
-        writer
-            .write_record(&header)
-            .map_err(|e| run_error(path, e))?;
-    }
-    for r in records {
-        let written = if names.is_empty() {
-            writer.serialize(r)
-        } else {
-            // The shared fields as serde writes them, then the metrics in the header's order.
-            let shared = IterationRecord {
-                metrics: Default::default(),
-                ..r.clone()
-            };
-            let metrics: Vec<Option<f64>> =
-                names.iter().map(|n| r.metrics.get(*n).copied()).collect();
-            writer.serialize((shared, metrics))
-        };
-        written.map_err(|e| run_error(path, e))?;
-    }
-    let bytes = writer.into_inner().map_err(|e| run_error(path, e))?;
-    bco_demos::atomic::write_bytes(path, &bytes)?;
-    Ok(bytes)
+    bco_run::progress::write(path, records)
 }
 
 /// Persists each iteration in the run directory, then tells the inner observer.
@@ -499,59 +434,5 @@ impl Observer for Persist<'_> {
 
     fn interrupted(&mut self) -> bool {
         self.inner.interrupted()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn record(iteration: usize, metrics: &[(&str, f64)]) -> IterationRecord {
-        IterationRecord {
-            iteration,
-            env_steps: 100 * iteration,
-            return_mean: -0.1 * iteration as f64,
-            normalized_reward: 1e-7,
-            policy_samples: (iteration > 0).then_some(30),
-            label_accuracy: Some(0.75),
-            metrics: metrics.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
-            seconds: 0.25,
-            ..Default::default()
-        }
-    }
-
-    /// The learner's own metrics follow the shared columns, by name, and read back as written
-    /// (a metric missing from an iteration: an empty cell); without metrics the file is the
-    /// shared columns alone, as serde writes the record.
-    #[test]
-    fn progress_with_a_learners_metrics_reads_back_as_written() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("progress.csv");
-        let records = vec![
-            record(0, &[("updates", 50.0)]),
-            record(1, &[("updates", 50.0), ("objective", -1.0 / 3.0)]),
-        ];
-        let bytes = write_progress(&path, &records).expect("write");
-        let text = String::from_utf8(bytes).expect("utf-8");
-        let header = text.lines().next().expect("header");
-        assert!(header.ends_with(",seconds,objective,updates"), "{header}");
-        assert!(
-            text.lines().nth(1).expect("row").ends_with(",0.25,,50.0"),
-            "{text}"
-        );
-        assert_eq!(read_progress(&path).expect("read"), records);
-
-        let plain = vec![record(0, &[]), record(1, &[])];
-        let bytes = write_progress(&path, &plain).expect("write");
-        let mut serde = csv::Writer::from_writer(Vec::new());
-        for r in &plain {
-            serde.serialize(r).expect("serialize");
-        }
-        assert_eq!(bytes, serde.into_inner().expect("bytes"));
-        assert_eq!(read_progress(&path).expect("read"), plain);
-
-        std::fs::write(&path, format!("{header}\n{}", "0,".repeat(16) + "x\n")).expect("write");
-        let e = read_progress(&path).expect_err("a metric that is not a number");
-        assert!(e.to_string().contains("corrupt progress file"), "{e}");
     }
 }

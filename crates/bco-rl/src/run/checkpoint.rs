@@ -90,13 +90,7 @@ impl ExpertRun {
         if let Some(buffer) = buffer {
             buffer.save(&tmp.join(REPLAY))?;
         }
-        let progress = match std::fs::read(self.progress_path()) {
-            Ok(bytes) => {
-                let lines = bytes.iter().filter(|&&b| b == b'\n').count();
-                checksum::lines_digest(&bytes, lines).map(|(_, digest)| (lines, digest))
-            }
-            Err(_) => None,
-        };
+        let progress = bco_run::progress::committed_lines(&self.progress_path());
         let json = serde_json::to_string_pretty(&Saved {
             state: state.clone(),
             learner,
@@ -197,7 +191,9 @@ impl ExpertRun {
             .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
             .transpose()?;
         match &saved.progress_sha256 {
-            Some((lines, digest)) => self.keep_progress_lines(*lines, digest, &state_path)?,
+            Some((lines, digest)) => {
+                bco_run::progress::keep_committed(&self.progress_path(), *lines, digest, &state_path)?
+            }
             None => self.truncate_progress(saved.state.env_steps)?,
         }
         Ok(Some((learner, buffer, saved.state)))

@@ -1,55 +1,94 @@
-//! `progress.csv`: the losses of each row's gradient steps, the loop's counters that make a
-//! row, and the file itself (appended to, and cut back on a resume).
+//! `progress.csv`'s rows: the losses of each row's gradient steps, the loop's counters that
+//! make a row ([`bco_run::progress`] writes the file, appended to and cut back on a resume).
 
 use std::collections::VecDeque;
-use std::path::Path;
 
-use bco_demos::checksum;
 use bco_envs::{EnvRng, seeded_rng};
 use serde::{Deserialize, Serialize};
 
 use super::ExpertRun;
 use crate::Error;
-use bco_run::run_error;
+use bco_run::Metrics;
 
-/// What one gradient step reports: the TD loss (SAC's critics, DQN's Q-network) and, for
-/// SAC, the actor's loss and the entropy coefficient.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StepLosses {
-    pub critic: f64,
-    pub actor: Option<f64>,
-    pub ent_coef: Option<f64>,
-    pub ent_coef_loss: Option<f64>,
-}
+/// What one gradient step (or PPO iteration) reports, by name: `critic_loss` (SAC's critics,
+/// DQN's Q-network, PPO's value function), `actor_loss`, SAC's `ent_coef` and
+/// `ent_coef_loss`. A row of `progress.csv` has their means over its steps.
+pub type StepLosses = Vec<(&'static str, f64)>;
 
-/// Losses summed over the gradient steps since the last row.
+/// Losses summed over the gradient steps since the last row, by name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(from = "WindowFile")]
 pub struct Window {
     steps: u64,
-    critic: f64,
-    actor: Option<f64>,
-    ent_coef: Option<f64>,
-    ent_coef_loss: Option<f64>,
+    sums: Metrics,
 }
 
-impl Window {
-    pub fn add(&mut self, l: &StepLosses) {
-        let add = |sum: &mut Option<f64>, v: Option<f64>| {
-            if let Some(v) = v {
-                *sum = Some(sum.unwrap_or(0.0) + v);
+/// A [`Window`] as checkpoints hold it: by name, or in the fixed fields of a checkpoint
+/// written before losses were reported by name (read, then written by name).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum WindowFile {
+    Named {
+        steps: u64,
+        sums: Metrics,
+    },
+    Fixed {
+        steps: u64,
+        critic: f64,
+        actor: Option<f64>,
+        ent_coef: Option<f64>,
+        ent_coef_loss: Option<f64>,
+    },
+}
+
+impl From<WindowFile> for Window {
+    fn from(file: WindowFile) -> Self {
+        match file {
+            WindowFile::Named { steps, sums } => Window { steps, sums },
+            WindowFile::Fixed {
+                steps,
+                critic,
+                actor,
+                ent_coef,
+                ent_coef_loss,
+            } => {
+                let mut sums = Metrics::new();
+                if steps > 0 {
+                    sums.insert("critic_loss".into(), critic);
+                }
+                for (name, sum) in [
+                    ("actor_loss", actor),
+                    ("ent_coef", ent_coef),
+                    ("ent_coef_loss", ent_coef_loss),
+                ] {
+                    if let Some(sum) = sum {
+                        sums.insert(name.into(), sum);
+                    }
+                }
+                Window { steps, sums }
             }
-        };
-        self.steps += 1;
-        self.critic += l.critic;
-        add(&mut self.actor, l.actor);
-        add(&mut self.ent_coef, l.ent_coef);
-        add(&mut self.ent_coef_loss, l.ent_coef_loss);
+        }
     }
 }
 
-/// One row of `progress.csv`. Loss columns are means over the row's gradient steps (empty
-/// before learning starts); evaluation columns are filled every `eval_freq` steps.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+impl Window {
+    pub fn add(&mut self, losses: &[(&'static str, f64)]) {
+        self.steps += 1;
+        for &(name, value) in losses {
+            match self.sums.get_mut(name) {
+                Some(sum) => *sum += value,
+                None => {
+                    self.sums.insert(name.to_string(), value);
+                }
+            }
+        }
+    }
+}
+
+/// One row of `progress.csv`: the loop's counters and evaluations, then the trainer's metrics
+/// (its losses' means over the row's gradient steps, none before learning starts; DQN's
+/// `exploration_rate`). Evaluation columns are filled every `eval_freq` steps.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ProgressRow {
     pub env_steps: u64,
     pub episodes: u64,
@@ -57,12 +96,6 @@ pub struct ProgressRow {
     /// Mean return and length of the last 100 training episodes (SB3's `ep_rew_mean`).
     pub ep_return_mean: Option<f64>,
     pub ep_length_mean: Option<f64>,
-    pub critic_loss: Option<f64>,
-    pub actor_loss: Option<f64>,
-    pub ent_coef: Option<f64>,
-    pub ent_coef_loss: Option<f64>,
-    /// DQN: the probability of a random action at this step.
-    pub exploration_rate: Option<f64>,
     /// Deterministic evaluation: mean and (population) std of `eval_episodes` returns.
     pub eval_return_mean: Option<f64>,
     pub eval_return_std: Option<f64>,
@@ -70,6 +103,18 @@ pub struct ProgressRow {
     pub steps_per_second: f64,
     /// Wall time of the run so far, resumptions added up.
     pub seconds: f64,
+    /// The trainer's own measurements, by name: `progress.csv`'s columns after these.
+    #[serde(default, skip_serializing_if = "Metrics::is_empty")]
+    pub metrics: Metrics,
+}
+
+impl bco_run::progress::Record for ProgressRow {
+    fn metrics(&self) -> &Metrics {
+        &self.metrics
+    }
+    fn metrics_mut(&mut self) -> &mut Metrics {
+        &mut self.metrics
+    }
 }
 
 /// The training loop's counters, saved with each checkpoint.
@@ -133,8 +178,14 @@ impl LoopState {
         steps_per_second: f64,
     ) -> ProgressRow {
         let w = std::mem::take(&mut self.window);
-        let mean = |x: f64| (w.steps > 0).then(|| x / w.steps as f64);
-        let mean_of = |x: Option<f64>| x.and_then(mean);
+        let mut metrics: Metrics = w
+            .sums
+            .into_iter()
+            .map(|(name, sum)| (name, sum / w.steps as f64))
+            .collect();
+        if let Some(rate) = exploration_rate {
+            metrics.insert("exploration_rate".into(), rate);
+        }
         let n = self.recent.len();
         ProgressRow {
             env_steps: self.env_steps,
@@ -144,15 +195,11 @@ impl LoopState {
                 .then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / n as f64),
             ep_length_mean: (n > 0)
                 .then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
-            critic_loss: mean(w.critic),
-            actor_loss: mean_of(w.actor),
-            ent_coef: mean_of(w.ent_coef),
-            ent_coef_loss: mean_of(w.ent_coef_loss),
-            exploration_rate,
             eval_return_mean: eval.map(|e| e.0),
             eval_return_std: eval.map(|e| e.1),
             steps_per_second,
             seconds,
+            metrics,
         }
     }
 }
@@ -179,101 +226,65 @@ impl bco_run::Row for ProgressRow {
 }
 
 impl ExpertRun {
-    /// Append a row to `progress.csv` (with the header when the file is new).
+    /// Append a row to `progress.csv` ([`bco_run::progress::append`]).
     pub fn append_row(&self, row: &ProgressRow) -> Result<(), Error> {
-        let path = self.progress_path();
-        let fresh = !path.exists();
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(|e| run_error(&path, e))?;
-        let mut w = csv::WriterBuilder::new()
-            .has_headers(fresh)
-            .from_writer(file);
-        w.serialize(row).map_err(|e| run_error(&path, e))?;
-        w.flush().map_err(|e| run_error(&path, e))?;
-        bco_demos::failpoint::hit("expert progress: a row appended");
-        Ok(())
-    }
-
-    /// Keep the first `lines` lines of `progress.csv`, the header and rows a checkpoint
-    /// recorded (`record` holds their SHA-256, `digest`): rows appended after it are done
-    /// again. Lines that differ from the recorded ones are an error naming the file.
-    pub(super) fn keep_progress_lines(
-        &self,
-        lines: usize,
-        digest: &str,
-        record: &Path,
-    ) -> Result<(), Error> {
-        let path = self.progress_path();
-        let bytes = std::fs::read(&path).unwrap_or_default();
-        match checksum::lines_digest(&bytes, lines) {
-            Some((end, d)) if d == digest => {
-                if end < bytes.len() {
-                    bco_demos::atomic::write_bytes(&path, &bytes[..end])?;
-                }
-                Ok(())
-            }
-            _ => Err(run_error(
-                &path,
-                format!(
-                    "damaged: its first {lines} lines are not the ones {} records; restore the file from a backup, or delete the run directory (or choose another --out) to start afresh",
-                    record.display()
-                ),
-            )),
-        }
+        bco_run::progress::append(&self.progress_path(), row)
     }
 
     /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint that does not record the
-    /// file's lines).
+    /// file's lines), written in today's columns.
     pub(super) fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
         let path = self.progress_path();
-        if !path.exists() {
+        let Ok(bytes) = std::fs::read(&path) else {
             return Ok(());
+        };
+        // A torn last line (an interruption mid-append) is dropped with the rest.
+        let mut reader = csv::Reader::from_reader(&bytes[..]);
+        let mut end = reader.position().byte() as usize;
+        let mut record = csv::StringRecord::new();
+        while let Ok(true) = reader.read_record(&mut record) {
+            end = reader.position().byte() as usize;
         }
-        // Rows are read by column name and written in today's columns, so that a file without
-        // the newer columns goes on as one consistent file.
-        let mut reader = csv::Reader::from_path(&path).map_err(|e| run_error(&path, e))?;
-        let old: Vec<String> = reader
-            .headers()
-            .map_err(|e| run_error(&path, e))?
-            .iter()
-            .map(str::to_string)
+        bco_demos::atomic::write_bytes(&path, &bytes[..end.min(bytes.len())])?;
+        let rows: Vec<ProgressRow> = bco_run::progress::read(&path)?;
+        let kept: Vec<ProgressRow> = rows
+            .into_iter()
+            .filter(|r| r.env_steps <= env_steps)
             .collect();
-        let mut header_only = csv::Writer::from_writer(Vec::new());
-        header_only
-            .serialize(LoopState::new(0, 1).row(0, None, None, 0.0, 0.0))
-            .map_err(|e| run_error(&path, e))?;
-        let header_text = header_only.into_inner().map_err(|e| run_error(&path, e))?;
-        let header_line = String::from_utf8_lossy(&header_text);
-        let columns: Vec<&str> = header_line
-            .lines()
-            .next()
-            .unwrap_or_default()
-            .split(',')
-            .collect();
-        let mut out = csv::Writer::from_writer(Vec::new());
-        out.write_record(&columns)
-            .map_err(|e| run_error(&path, e))?;
-        for record in reader.records() {
-            // A torn last line (an interruption mid-write) is dropped with the rest.
-            let Ok(record) = record else { break };
-            let step = record.get(0).and_then(|f| f.parse::<u64>().ok());
-            if step.is_none_or(|s| s > env_steps) {
-                continue;
-            }
-            let field = |c: &str| {
-                old.iter()
-                    .position(|o| o == c)
-                    .and_then(|k| record.get(k))
-                    .unwrap_or("")
-            };
-            out.write_record(columns.iter().map(|c| field(c)))
-                .map_err(|e| run_error(&path, e))?;
-        }
-        let bytes = out.into_inner().map_err(|e| run_error(&path, e))?;
-        bco_demos::atomic::write_bytes(&path, &bytes)?;
+        bco_run::progress::write(&path, &kept)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A checkpoint's window in the fixed fields of before is read by name, to the rows one
+    /// run by name gives.
+    #[test]
+    fn a_window_of_fixed_fields_reads_by_name() {
+        let old: Window = serde_json::from_str(
+            r#"{"steps":2,"critic":3.0,"actor":-1.0,"ent_coef":null,"ent_coef_loss":null}"#,
+        )
+        .expect("old window");
+        let mut new = Window::default();
+        new.add(&[("critic_loss", 1.0), ("actor_loss", -0.25)]);
+        new.add(&[("critic_loss", 2.0), ("actor_loss", -0.75)]);
+        assert_eq!(old, new);
+        let json = serde_json::to_string(&new).expect("json");
+        assert_eq!(serde_json::from_str::<Window>(&json).expect("new window"), new);
+        let empty: Window = serde_json::from_str(
+            r#"{"steps":0,"critic":0.0,"actor":null,"ent_coef":null,"ent_coef_loss":null}"#,
+        )
+        .expect("empty window");
+        assert_eq!(empty, Window::default());
+
+        let mut state = LoopState::new(0, 1);
+        state.window = old;
+        let row = state.row(2, Some(0.5), None, 1.0, 2.0);
+        let names: Vec<&str> = row.metrics.keys().map(String::as_str).collect();
+        assert_eq!(names, ["actor_loss", "critic_loss", "exploration_rate"]);
+        assert_eq!(row.metrics["critic_loss"], 1.5);
     }
 }

@@ -365,12 +365,12 @@ impl OffPolicy for Sac {
 
     fn train_on(&mut self, batch: &Batch, rng: &mut EnvRng) -> Result<StepLosses, Error> {
         let l = self.update(batch, rng)?;
-        Ok(StepLosses {
-            critic: l.critic,
-            actor: Some(l.actor),
-            ent_coef: Some(l.ent_coef),
-            ent_coef_loss: Some(l.ent_coef_loss),
-        })
+        Ok(vec![
+            ("critic_loss", l.critic),
+            ("actor_loss", l.actor),
+            ("ent_coef", l.ent_coef),
+            ("ent_coef_loss", l.ent_coef_loss),
+        ])
     }
 }
 

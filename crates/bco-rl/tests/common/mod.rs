@@ -2,14 +2,22 @@
 
 use std::path::Path;
 
-/// `progress.csv` without its two timing columns (steps per second, seconds: the last two).
+/// `progress.csv` without its two timing columns (steps per second, seconds).
 pub fn progress(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("progress.csv"))
-        .expect("progress.csv")
-        .lines()
+    let text = std::fs::read_to_string(dir.join("progress.csv")).expect("progress.csv");
+    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
+    let clocks: Vec<usize> = ["steps_per_second", "seconds"]
+        .iter()
+        .filter_map(|c| header.iter().position(|h| h == c))
+        .collect();
+    text.lines()
         .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            f[..f.len() - 2].join(",")
+            l.split(',')
+                .enumerate()
+                .filter(|(k, _)| !clocks.contains(k))
+                .map(|(_, f)| f)
+                .collect::<Vec<_>>()
+                .join(",")
         })
         .collect()
 }
