@@ -2,8 +2,9 @@
 //! (`bco-rl`): the [`Error`], the [`Observer`] that shows progress, the seeding of a run's
 //! stages ([`stage_rng`]), the run-directory core ([`RunCore`]: open or resume a folder for
 //! one config, refuse another, an exclusive lock against a second process, atomic commits)
-//! and its [`progress`] file.
+//! with its [`progress`] file and [`commit`] record.
 
+pub mod commit;
 mod error;
 mod kwargs;
 mod observer;

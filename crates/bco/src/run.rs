@@ -18,7 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use bco_demos::Dataset;
-use bco_demos::checksum::{self, Manifest};
+use bco_demos::checksum;
 use serde::{Deserialize, Serialize};
 
 use bco_run::{Reopen, RunCore, run_error};
@@ -38,7 +38,8 @@ pub struct RunDir {
     _core: RunCore,
 }
 
-/// `state.json`.
+/// `state.json`'s state: where to resume ([`bco_run::commit`] adds the SHA-256 of the resume
+/// folder's nets, the learner's own state and `progress.csv`'s committed rows).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Resume {
     next_iteration: usize,
@@ -49,16 +50,6 @@ struct Resume {
     /// without the count: all).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     interaction_episodes: Option<usize>,
-    /// The SHA-256 of every file the next iteration starts from (the resume folder's nets,
-    /// the learner's own state), checked before a resume reads any of them. The dataset of
-    /// `interactions/` checks itself; a state without it is read unchecked.
-    #[serde(default, skip_serializing_if = "Manifest::is_empty")]
-    files: Manifest,
-    /// The SHA-256 of `progress.csv`'s header and committed rows: the file is rewritten
-    /// whole by each iteration, so a kill before this file leaves a row more, which is not
-    /// part of the digest.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    progress_sha256: Option<String>,
 }
 
 /// The folder of the nets a resume starts from, as of committed iteration `k`: written before
@@ -152,29 +143,16 @@ impl RunDir {
 
     /// The state after the last finished iteration, if any.
     fn load_state(&self, demos: &Dataset) -> Result<Option<State>, Error> {
-        let Ok(text) = std::fs::read_to_string(self.state_path()) else {
+        let Some(record) =
+            bco_run::commit::read::<Resume>(&self.state_path(), &self.path, "resume state")?
+        else {
             return Ok(None);
         };
-        let damaged = |why: String| {
-            run_error(
-                &self.state_path(),
-                format!(
-                    "corrupt resume state: {why}; delete the run directory (or choose another --out) to start afresh"
-                ),
-            )
-        };
-        let text = checksum::unseal_json(&text).map_err(damaged)?;
-        let resume: Resume = serde_json::from_str(&text).map_err(|e| damaged(e.to_string()))?;
-        checksum::verify(&self.path, &resume.files, &self.state_path())?;
-        if let Some(digest) = &resume.progress_sha256 {
+        let resume = record.state;
+        if let Some(committed) = &record.progress {
             // The header and the committed rows.
             let lines = resume.next_iteration + 1;
-            bco_run::progress::keep_committed(
-                &self.progress_path(),
-                lines,
-                digest,
-                &self.state_path(),
-            )?;
+            committed.keep(&self.progress_path(), lines, &self.state_path())?;
         }
         let mut state = State::new(demos);
         state.next_iteration = resume.next_iteration;
@@ -392,23 +370,23 @@ impl Commit for Persist<'_> {
                 net.save(&resume_from.join(format!("{name}.safetensors")), &meta)?;
             }
         }
-        let progress = write_progress(&run.progress_path(), &state.records)?;
+        write_progress(&run.progress_path(), &state.records)?;
         let resume_files = [
             checksum::files_under(&run.path, &format!("checkpoints/iteration-{iteration}")),
             checksum::files_under(&run.path, &format!("checkpoints/learner/iter-{iteration}")),
         ];
         // The commit point: everything above is in place.
-        let resume = Resume {
-            next_iteration: state.next_iteration,
-            env_steps: state.env_steps,
-            eval_steps: state.eval_steps,
-            interaction_episodes: Some(state.interactions.episodes.len()),
+        let record = bco_run::commit::CommitRecord {
+            state: Resume {
+                next_iteration: state.next_iteration,
+                env_steps: state.env_steps,
+                eval_steps: state.eval_steps,
+                interaction_episodes: Some(state.interactions.episodes.len()),
+            },
             files: checksum::manifest(&run.path, resume_files.into_iter().flatten())?,
-            progress_sha256: (!progress.is_empty()).then(|| checksum::sha256_hex(&progress)),
+            progress: bco_run::commit::Committed::of(&run.progress_path()),
         };
-        let text = serde_json::to_string(&resume).map_err(|e| run_error(&run.state_path(), e))?;
-        let text = checksum::seal_json(&text);
-        bco_demos::atomic::write_bytes(&run.state_path(), text.as_bytes())?;
+        bco_run::commit::write(&run.state_path(), &record)?;
         if let Some(previous) = iteration.checked_sub(1) {
             let _ = std::fs::remove_dir_all(resume_dir(run, previous));
         }

@@ -3,8 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
-use bco_demos::checksum::{self, Manifest};
+use bco_demos::checksum;
 use bco_envs::EnvRng;
+use bco_run::commit::{CommitRecord, Committed};
 use serde::{Deserialize, Serialize};
 
 use super::{ExpertRun, LoopState};
@@ -51,21 +52,14 @@ const STATE: &str = "state.json";
 const LEGACY_CHECKPOINT: &str = "checkpoint";
 const REPLAY: &str = "replay.safetensors";
 
-/// `checkpoints/state.json`: the loop's state and the learner's own (scalars, file names),
-/// sealed with its own SHA-256 (`bco_demos::checksum::seal_json`).
+/// `checkpoints/state.json`'s state: the loop's and the learner's own (scalars, file names);
+/// [`bco_run::commit`] adds the SHA-256 of every other file of the folder (nets, optimizer
+/// records, the replay buffer) and `progress.csv`'s lines as of the checkpoint (a resume keeps
+/// exactly these; a checkpoint without them: the rows up to its step).
 #[derive(Serialize, Deserialize)]
 struct Saved {
     state: LoopState,
     learner: serde_json::Value,
-    /// The SHA-256 of every other file of the checkpoint folder (nets, optimizer records, the
-    /// replay buffer), checked before a resume reads any of them; a checkpoint without it is
-    /// read unchecked.
-    #[serde(default, skip_serializing_if = "Manifest::is_empty")]
-    files: Manifest,
-    /// `progress.csv` as of the checkpoint: its lines (header and rows) and their SHA-256.
-    /// A resume keeps exactly these lines (without it: the rows up to the checkpoint's step).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    progress_sha256: Option<(usize, String)>,
 }
 
 impl ExpertRun {
@@ -90,16 +84,15 @@ impl ExpertRun {
         if let Some(buffer) = buffer {
             buffer.save(&tmp.join(REPLAY))?;
         }
-        let progress = bco_run::progress::committed_lines(&self.progress_path());
-        let json = serde_json::to_string_pretty(&Saved {
-            state: state.clone(),
-            learner,
+        let record = CommitRecord {
+            state: Saved {
+                state: state.clone(),
+                learner,
+            },
             files: checksum::manifest(&tmp, checksum::files_under(&tmp, ""))?,
-            progress_sha256: progress,
-        })
-        .map_err(|e| run_error(&tmp, e))?;
-        let json = checksum::seal_json(&json);
-        bco_demos::atomic::write_bytes(&tmp.join(STATE), json.as_bytes())?;
+            progress: Committed::of(&self.progress_path()),
+        };
+        bco_run::commit::write(&tmp.join(STATE), &record)?;
         // The swap: at every moment `checkpoints/` or `checkpoints.old/` is complete.
         let _ = std::fs::remove_dir_all(&old);
         if dir.exists() {
@@ -162,18 +155,9 @@ impl ExpertRun {
             return Ok(None);
         };
         let state_path = dir.join(STATE);
-        let corrupt = |why: String| {
-            run_error(
-                &state_path,
-                format!(
-                    "corrupt checkpoint state: {why}; delete the run directory (or choose another --out) to start afresh"
-                ),
-            )
-        };
-        let text = std::fs::read_to_string(&state_path).map_err(|e| corrupt(e.to_string()))?;
-        let text = checksum::unseal_json(&text).map_err(corrupt)?;
-        let saved: Saved = serde_json::from_str(&text).map_err(|e| corrupt(e.to_string()))?;
-        checksum::verify(&dir, &saved.files, &state_path)?;
+        let record = bco_run::commit::read::<Saved>(&state_path, &dir, "checkpoint state")?
+            .ok_or_else(|| run_error(&state_path, "cannot be read; delete the run directory (or choose another --out) to start afresh"))?;
+        let saved = record.state;
         // The best actor is not a resume's input, but a damaged one would stay: say so now.
         let best = self.best_policy_path();
         if best.exists() {
@@ -190,10 +174,8 @@ impl ExpertRun {
         let buffer = replay
             .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
             .transpose()?;
-        match &saved.progress_sha256 {
-            Some((lines, digest)) => {
-                bco_run::progress::keep_committed(&self.progress_path(), *lines, digest, &state_path)?
-            }
+        match &record.progress {
+            Some(committed) => committed.keep(&self.progress_path(), 0, &state_path)?,
             None => self.truncate_progress(saved.state.env_steps)?,
         }
         Ok(Some((learner, buffer, saved.state)))
