@@ -116,6 +116,7 @@ impl Setup {
                 .map_err(|e| Error::Config(format!("threads (--threads): {e}")))?;
         }
         learner.validate()?;
+        check_devices(&learner.section_value()?, &section_name(learner.name()))?;
         // Refused here, not after the first iteration's training.
         bco_demos::rollout::check_evaluation_count(self.normalization.episodes)
             .map_err(|e| Error::Config(format!("normalization.episodes: {e}")))?;
@@ -125,8 +126,46 @@ impl Setup {
                 learner.name()
             ))
         })?;
-        learner.check_env(spec.make()?.as_ref())
+        let env = spec.make()?;
+        // The expert of normalized reward is run after the run directory is written: a name
+        // it cannot run would leave a run that the corrected config may not resume.
+        if self.normalization.expert != "demos" {
+            bco_demos::policy::by_name(
+                &self.normalization.expert,
+                &self.env,
+                env.action_space(),
+                self.normalization.noise()?,
+            )
+            .map_err(|e| {
+                Error::Config(format!(
+                    "normalization.expert (--expert) = {:?}: {e}, or `demos` (the \
+                     demonstrations' mean return)",
+                    self.normalization.expert
+                ))
+            })?;
+        }
+        learner.check_env(env.as_ref())
     }
+}
+
+/// Every `device` key of a learner's section (its nets', its PPO's) names a device of this
+/// build: the device is otherwise first made when training starts, after the run directory is
+/// written.
+fn check_devices(value: &toml::Value, at: &str) -> Result<(), Error> {
+    let toml::Value::Table(table) = value else {
+        return Ok(());
+    };
+    for (key, v) in table {
+        match v {
+            toml::Value::String(name) if key == "device" => {
+                bco_nn::select_device(name)
+                    .map_err(|e| Error::Config(format!("[{at}] device = {name:?}: {e}")))?;
+            }
+            toml::Value::Table(_) => check_devices(v, &format!("{at}.{key}"))?,
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// The largest seed a config holds: TOML's integers are 64-bit signed.
