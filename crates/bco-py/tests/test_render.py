@@ -135,6 +135,89 @@ def test_mujoco_depth_frames_are_gymnasiums(mode):
     theirs.close()
 
 
+@pytest.mark.parametrize("mode", ["rgb_array", "rgbd_tuple"])
+def test_mujoco_render_options_go_to_gymnasiums_renderer(mode):
+    """width, height and camera_id reach the Gymnasium env that draws: a 64 x 48 frame,
+    Gymnasium's with the same options pixel for pixel, another with camera 0; the dynamics
+    do not see them."""
+    _require_renderer("HalfCheetah-v5")
+    options = dict(width=64, height=48)
+    ours = gym.make("bco/HalfCheetah-v5", render_mode=mode, **options)
+    tracked = gym.make("bco/HalfCheetah-v5", render_mode=mode, camera_id=0, **options)
+    plain = gym.make("bco/HalfCheetah-v5")
+    theirs = gym.make("HalfCheetah-v5", render_mode=mode, **options)
+    theirs_tracked = gym.make("HalfCheetah-v5", render_mode=mode, camera_id=0, **options)
+    for env in (theirs, theirs_tracked):
+        env.reset(seed=3)
+    data = theirs.unwrapped.data
+    for env in (ours, tracked, plain):
+        env.reset(seed=3)
+        env.unwrapped.set_state(data.qpos.copy(), data.qvel.copy())
+    theirs_tracked.unwrapped.set_state(data.qpos.copy(), data.qvel.copy())
+    action = np.linspace(-1, 1, 6, dtype=np.float32)
+    for t in range(3):
+        frames = [env.render() for env in (ours, theirs, tracked, theirs_tracked)]
+        if mode == "rgbd_tuple":
+            assert frames[0][1].shape == (48, 64)
+            frames = [rgb for rgb, _ in frames]
+        a, b, c, d = frames
+        assert a.shape == (48, 64, 3) and a.dtype == np.uint8, f"step {t}: {a.shape}"
+        np.testing.assert_array_equal(a, b, err_msg=f"step {t}")
+        np.testing.assert_array_equal(c, d, err_msg=f"step {t}, camera 0")
+        # The model's tracking camera sees the cheetah elsewhere than the free camera.
+        assert (a != c).mean() > 0.1, f"step {t}"
+        obs = [env.step(action)[0] for env in (ours, tracked, plain)]
+        np.testing.assert_array_equal(obs[0], obs[2])
+        np.testing.assert_array_equal(obs[1], obs[2])
+        for env in (theirs, theirs_tracked):
+            env.step(action)
+    for env in (ours, tracked, plain, theirs, theirs_tracked):
+        env.close()
+
+
+def test_render_options_are_refused_clearly():
+    """A keyword bco's env does not take is a TypeError, as Gymnasium's; a bad value is
+    refused at make, or at the first frame where the model decides (a camera id past the
+    model's cameras would abort the process inside MuJoCo)."""
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'forward_reward_weight'"
+                       r".*width, height, camera_id"):
+        gym.make("bco/HalfCheetah-v5", forward_reward_weight=2.0)
+    with pytest.raises(TypeError, match=r"CartPole-v1 got an unexpected keyword argument "
+                       r"'width'.*MuJoCo envs"):
+        gym.make("bco/CartPole-v1", render_mode="rgb_array", width=64)
+    with pytest.raises(ValueError, match="give one of them, not both"):
+        gym.make("bco/Hopper-v5", render_mode="rgb_array", camera_id=0, camera_name="track")
+    with pytest.raises(ValueError, match="width=0: give a positive int"):
+        gym.make("bco/Ant-v5", render_mode="rgb_array", width=0)
+    with pytest.raises(TypeError, match="height must be an int"):
+        gym.make("bco/Ant-v5", render_mode="rgb_array", height=48.0)
+    with pytest.raises(TypeError, match="visual_options must be a dict"):
+        gym.make("bco/Ant-v5", render_mode="rgb_array", visual_options=[1])
+    _require_renderer("HalfCheetah-v5")
+    for options, words in [
+        (dict(camera_id=1), r"camera_id=1: HalfCheetah-v5's model has 1 camera\(s\): 0 \(track\)"),
+        (dict(camera_name="side"), "camera_name='side': .* no such camera; its cameras: 0"),
+        (dict(visual_options={99: True}), "visual_options key 99: give a mujoco.mjtVisFlag"),
+        (dict(default_camera_config={"zoom": 2.0}), "'zoom': give attributes of mujoco.MjvCamera"),
+    ]:
+        env = gym.make("bco/HalfCheetah-v5", render_mode="rgb_array", **options)
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match=words):
+            env.render()
+        env.step(env.action_space.sample())  # the env still steps
+        env.close()
+    # The names Gymnasium's renderer takes are taken: the model's camera by name, a flag.
+    import mujoco
+
+    env = gym.make("bco/HalfCheetah-v5", render_mode="rgb_array", width=32, height=32,
+                   camera_name="track", max_geom=500,
+                   visual_options={mujoco.mjtVisFlag.mjVIS_CONTACTPOINT: True},
+                   default_camera_config={"distance": 2.0})
+    env.reset(seed=0)
+    assert env.render().shape == (32, 32, 3)
+    env.close()
+
+
 def test_an_env_made_directly_renders_and_says_when_it_cannot():
     _require("pygame")
     env = bco.BcoEnv("Pendulum-v1", render_mode="rgb_array")

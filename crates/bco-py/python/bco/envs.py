@@ -142,6 +142,10 @@ class BcoEnv(gym.Env):
     ``render_mode`` is one of Gymnasium's env of the same id (``metadata["render_modes"]``:
     ``"human"``, ``"rgb_array"``; MuJoCo also ``"depth_array"``, ``"rgbd_tuple"``): frames
     are drawn by that env with this env's exact state copied into it (:mod:`bco.render`).
+    The MuJoCo envs also take Gymnasium's render options (``width``, ``height``,
+    ``camera_id``, ``camera_name``, ``default_camera_config``, ``max_geom``,
+    ``visual_options``), which go to that env only; any other keyword is a ``TypeError``, as
+    in Gymnasium.
     """
 
     # Every mode of some env, for gymnasium.make; each env's own metadata is its id's.
@@ -153,8 +157,11 @@ class BcoEnv(gym.Env):
         render_mode: Optional[str] = None,
         max_episode_steps: Optional[int] = None,
         dtype: Any = np.float32,
+        **render_options: Any,
     ) -> None:
         self.env_id = _bare_id(env_id)
+        # Before the core: a keyword bco does not take is refused before anything is made.
+        render_options = render.check_render_options(self.env_id, render_options)
         self._core = _bco.EnvCore(self.env_id, max_episode_steps, _obs_dtype(dtype))
         self.observation_space = _space(self._core.observation_space, self._core.dtype)
         self.action_space = _space(self._core.action_space)
@@ -163,7 +170,9 @@ class BcoEnv(gym.Env):
         self.render_mode = render_mode
         self._renderer = (
             None if render_mode is None
-            else render.Renderer(self.env_id, render_mode, self._core.get_state)
+            else render.Renderer(
+                self.env_id, render_mode, self._core.get_state, render_options
+            )
         )
 
     def reset(

@@ -7,6 +7,12 @@ torque for its arrow; MuJoCo: ``set_state(qpos, qvel)``). A frame of ``bco/ID`` 
 Gymnasium's frame of the same state, pixel for pixel, and the envs render in the modes and at
 the frame rates Gymnasium's do (:data:`METADATA`).
 
+The MuJoCo envs take Gymnasium's render options at make (:data:`MUJOCO_RENDER_OPTIONS`:
+``width``, ``height``, ``camera_id``, ``camera_name``, ``default_camera_config``, ``max_geom``,
+``visual_options``), which go to Gymnasium's env that draws and nowhere else: bco's dynamics
+do not see them. ``gymnasium.make("bco/HalfCheetah-v5", render_mode="rgb_array", width=64,
+height=48, camera_id=0)`` draws Gymnasium's 64 x 48 frame from the model's camera 0.
+
 Gymnasium's renderers need what Gymnasium's do: pygame (``pip install
 "gymnasium[classic-control]"``) for the classic-control envs, and for the MuJoCo envs an
 OpenGL backend chosen by ``MUJOCO_GL`` before ``mujoco`` is first imported: ``glfw`` (the
@@ -17,14 +23,23 @@ install; making the env never fails for that.
 
 from __future__ import annotations
 
+import operator
 import os
 import sys
-from typing import Any, Callable, Optional
+from typing import Any, Callable, NoReturn, Optional
 
 import numpy as np
 import gymnasium as gym
 
-__all__ = ["METADATA", "RENDER_MODES", "metadata", "check_render_mode", "Renderer"]
+__all__ = [
+    "METADATA",
+    "RENDER_MODES",
+    "MUJOCO_RENDER_OPTIONS",
+    "metadata",
+    "check_render_mode",
+    "check_render_options",
+    "Renderer",
+]
 
 _CLASSIC_MODES = ["human", "rgb_array"]
 _MUJOCO_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
@@ -56,6 +71,18 @@ _STATE_DTYPES = {
 
 _MUJOCO_GL_BACKENDS = ("glfw", "egl", "osmesa")
 
+#: The keywords of Gymnasium's ``MujocoEnv`` that only its renderer reads, which bco's MuJoCo
+#: envs pass to the Gymnasium env that draws their frames.
+MUJOCO_RENDER_OPTIONS = (
+    "width",
+    "height",
+    "camera_id",
+    "camera_name",
+    "default_camera_config",
+    "max_geom",
+    "visual_options",
+)
+
 _OFFSCREEN_HELP = (
     "MuJoCo draws off-screen through the OpenGL backend that MUJOCO_GL names, read when "
     "mujoco is first imported: without a display set MUJOCO_GL=egl (a GPU driver's EGL, or "
@@ -83,6 +110,109 @@ def check_render_mode(env_id: str, render_mode: Optional[str]) -> None:
         )
 
 
+def _is_mujoco(env_id: str) -> bool:
+    return "depth_array" in METADATA.get(env_id, {"render_modes": []})["render_modes"]
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, not {type(value).__name__}")
+    if value <= 0:
+        raise ValueError(f"{name}={value}: give a positive int")
+
+
+def check_render_options(env_id: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The render options of ``env_id``, checked (a copy): a ``TypeError`` for a keyword its
+    env does not take, as Gymnasium's env of that id would raise, and for a value of the
+    wrong type; a ``ValueError`` for a value out of range. Checks that need the model (a
+    camera's id or name, a visual flag) come at the first frame."""
+    options = dict(options)
+    taken = "render_mode, max_episode_steps"
+    if not _is_mujoco(env_id):
+        if options:
+            raise TypeError(
+                f"{env_id} got an unexpected keyword argument {sorted(options)[0]!r}: it takes "
+                f"{taken} (Gymnasium's {env_id} draws at one size; the render options "
+                f"{', '.join(MUJOCO_RENDER_OPTIONS)} are the MuJoCo envs')"
+            )
+        return options
+    unknown = sorted(k for k in options if k not in MUJOCO_RENDER_OPTIONS)
+    if unknown:
+        raise TypeError(
+            f"{env_id} got an unexpected keyword argument {unknown[0]!r}: it takes {taken}, "
+            f"dtype and Gymnasium's render options {', '.join(MUJOCO_RENDER_OPTIONS)}. "
+            f"Gymnasium's keywords of the model, the dynamics or the reward (xml_file, "
+            f"frame_skip, the reward weights, reset_noise_scale, ...) are not bco's: its "
+            f"{env_id} is Gymnasium's with their defaults"
+        )
+    for name in ("width", "height", "max_geom"):
+        if name in options:
+            _positive_int(name, options[name])
+    camera_id, camera_name = options.get("camera_id"), options.get("camera_name")
+    if camera_id is not None:
+        if isinstance(camera_id, bool) or not isinstance(camera_id, (int, np.integer)):
+            raise TypeError(f"camera_id must be an int or None, not {type(camera_id).__name__}")
+        if camera_id < -1:
+            raise ValueError(
+                f"camera_id={camera_id}: give -1 (the free camera) or a camera of the model "
+                "(0, 1, ...)"
+            )
+    if camera_name is not None and not isinstance(camera_name, str):
+        raise TypeError(f"camera_name must be a str or None, not {type(camera_name).__name__}")
+    if camera_id is not None and camera_name is not None:
+        # Gymnasium's MujocoRenderer refuses both, with a ValueError.
+        raise ValueError(
+            f"camera_id={camera_id} and camera_name={camera_name!r}: give one of them, "
+            "not both"
+        )
+    for name in ("default_camera_config", "visual_options"):
+        value = options.get(name)
+        if value is not None and not isinstance(value, dict):
+            raise TypeError(f"{name} must be a dict or None, not {type(value).__name__}")
+    return options
+
+
+def _check_against_model(env_id: str, env: Any, options: dict[str, Any]) -> None:
+    """What the model decides: a camera id past the model's cameras (MuJoCo would abort the
+    process at the frame), a camera name it lacks (Gymnasium would draw the free camera
+    instead, silently), a visual flag or camera setting MuJoCo does not have."""
+    import mujoco  # imported by Gymnasium's env already
+
+    model = env.model
+    cameras = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+    listed = ", ".join(f"{i} ({name})" for i, name in enumerate(cameras)) or "none"
+    camera_id, camera_name = options.get("camera_id"), options.get("camera_name")
+    if camera_id is not None and camera_id >= model.ncam:
+        raise ValueError(
+            f"camera_id={camera_id}: {env_id}'s model has {model.ncam} camera(s): {listed}; "
+            "or -1, the free camera"
+        )
+    if camera_name is not None and camera_name not in cameras:
+        raise ValueError(
+            f"camera_name={camera_name!r}: {env_id}'s model has no such camera; its cameras: "
+            f"{listed}"
+        )
+    flags = int(mujoco.mjtVisFlag.mjNVISFLAG)
+    for flag in options.get("visual_options") or {}:
+        try:
+            # An int or a mujoco.mjtVisFlag, as Gymnasium indexes the flags with it.
+            index = None if isinstance(flag, bool) else operator.index(flag)
+        except TypeError:
+            index = None
+        if index is None or not 0 <= index < flags:
+            raise ValueError(
+                f"visual_options key {flag!r}: give a mujoco.mjtVisFlag (e.g. "
+                f"mujoco.mjtVisFlag.mjVIS_CONTACTPOINT), below {flags}"
+            )
+    camera = mujoco.MjvCamera()
+    for key in options.get("default_camera_config") or {}:
+        if not isinstance(key, str) or key.startswith("_") or not hasattr(camera, key):
+            raise ValueError(
+                f"default_camera_config key {key!r}: give attributes of mujoco.MjvCamera "
+                "(distance, azimuth, elevation, lookat, trackbodyid, type, ...)"
+            )
+
+
 def _has_display() -> bool:
     # Only X11 and Wayland need one named; elsewhere windows open without.
     if not sys.platform.startswith("linux"):
@@ -93,7 +223,9 @@ def _has_display() -> bool:
 class Renderer:
     """Draws one of bco's envs by Gymnasium's env of the same id, made at the first frame.
 
-    ``get_state`` gives bco's env's physical state (``EnvCore.get_state``); the env tells
+    ``get_state`` gives bco's env's physical state (``EnvCore.get_state``); ``options`` are
+    Gymnasium's render options (:func:`check_render_options`), passed to Gymnasium's env when
+    it is made; the env tells
     the renderer of its resets and steps (:meth:`reset`, :meth:`stepped`), after which a
     ``"human"`` renderer draws, as Gymnasium's envs do.
 
@@ -110,11 +242,16 @@ class Renderer:
     REPLAYED_STEPS = 1000
 
     def __init__(
-        self, env_id: str, render_mode: str, get_state: Callable[[], dict[str, np.ndarray]]
+        self,
+        env_id: str,
+        render_mode: str,
+        get_state: Callable[[], dict[str, np.ndarray]],
+        options: Optional[dict[str, Any]] = None,
     ) -> None:
         check_render_mode(env_id, render_mode)
         self.env_id = env_id
         self.render_mode = render_mode
+        self.options = check_render_options(env_id, options or {})
         self._get_state = get_state
         self._mujoco = "qpos" in get_state()
         self._env: Optional[gym.Env] = None
@@ -172,21 +309,34 @@ class Renderer:
         self._check_can_start()
         try:
             if self._env is None:
-                self._env = gym.make(self.env_id, render_mode=self.render_mode)
+                self._env = gym.make(self.env_id, render_mode=self.render_mode, **self.options)
+        except Exception as err:
+            self._failed_to_start(err)
+        if self.options:
+            try:
+                _check_against_model(self.env_id, self._env.unwrapped, self.options)
+            except ValueError:
+                self.close()
+                raise
+        try:
             self._copy_state(state)
             frame = self._env.unwrapped.render()
         except Exception as err:
-            self.close()
-            if isinstance(err, gym.error.DependencyNotInstalled) and not self._mujoco:
-                raise gym.error.DependencyNotInstalled(
-                    f"bco draws {self.env_id} with Gymnasium's own {self.env_id}, which "
-                    f"needs more installed: {err}"
-                ) from err
-            # (Gymnasium's MuJoCo envs say DependencyNotInstalled also where `import mujoco`
-            # fails for its GL backend.)
-            raise RuntimeError(self._start_failure(err)) from err
+            self._failed_to_start(err)
         self._started = True
         return frame
+
+    def _failed_to_start(self, err: Exception) -> NoReturn:
+        """Close what started and say what failed: a missing dependency or GL backend."""
+        self.close()
+        if isinstance(err, gym.error.DependencyNotInstalled) and not self._mujoco:
+            raise gym.error.DependencyNotInstalled(
+                f"bco draws {self.env_id} with Gymnasium's own {self.env_id}, which "
+                f"needs more installed: {err}"
+            ) from err
+        # (Gymnasium's MuJoCo envs say DependencyNotInstalled also where `import mujoco`
+        # fails for its GL backend.)
+        raise RuntimeError(self._start_failure(err)) from err
 
     def close(self) -> None:
         """Close Gymnasium's env (its window or GL context), if made."""
