@@ -273,7 +273,10 @@ mod tests {
         new.add(&[("critic_loss", 2.0), ("actor_loss", -0.75)]);
         assert_eq!(old, new);
         let json = serde_json::to_string(&new).expect("json");
-        assert_eq!(serde_json::from_str::<Window>(&json).expect("new window"), new);
+        assert_eq!(
+            serde_json::from_str::<Window>(&json).expect("new window"),
+            new
+        );
         let empty: Window = serde_json::from_str(
             r#"{"steps":0,"critic":0.0,"actor":null,"ent_coef":null,"ent_coef_loss":null}"#,
         )
