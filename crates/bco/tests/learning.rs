@@ -305,9 +305,10 @@ fn bad_input_gives_clear_errors() {
     // K larger than the number of demonstrations.
     let c = config(Algo::BcoStar, &d, 5);
     assert!(msg(&c, "a").contains("only 3"), "{}", msg(&c, "a"));
-    // Demonstrations of another env.
+    // Demonstrations of another env (with an expert that env has).
     let mut c = config(Algo::Bc, &d, 1);
     c.env = "CartPole-v1".into();
+    c.normalization.expert = "random".into();
     assert!(
         msg(&c, "b").contains("not of this environment"),
         "{}",
