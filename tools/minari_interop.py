@@ -28,6 +28,11 @@
       `minari.DataCollector` into DIR/data, as Minari writes it (no `bco_sha256`), then flip
       each byte of DIR/data/main_data.hdf5 in turn (XOR 0xFF) and write what h5py reads of the
       damaged file to DIR/h5py_flips.json (see `flips`).
+  minari_interop.py truncations DIR SEED EVERY
+      The same dataset into DIR/data, then cut DIR/data/main_data.hdf5 at every EVERY-th
+      length and on either side of each structure's start and end, each cut also with the
+      superblock's end-of-file address set to its length, and write what h5py reads of each
+      to DIR/h5py_truncations.json (see `truncations`).
 
 Every command exits with status 3, printing the import error, when the packages it needs are
 missing; install them with `pip install -r tools/requirements-interop.txt`.
@@ -303,12 +308,10 @@ def h5py_digest(path, total_episodes, total_steps):
     return h.hexdigest()
 
 
-def flips(directory, seed):
-    """The fixture of bco's test that damaged datasets Minari wrote read as h5py reads them
-    (crates/bco-demos/tests/corruption.rs): DIR/data as DataCollector leaves it, and
-    DIR/h5py_flips.json: {"sha256": the intact file's, "intact": its h5py_digest, "flips":
-    {offset: digest, or null where h5py refuses it}} for the offsets whose digest differs from
-    the intact file's."""
+def minari_wrote(directory, seed):
+    """2 episodes of CartPole-v1 (a random policy seeded with SEED) collected with
+    `minari.DataCollector` into DIR/data, as Minari writes it (no `bco_sha256`). Returns the
+    path of its main_data.hdf5, its bytes, and (total_episodes, total_steps)."""
     import shutil
     import tempfile
 
@@ -338,6 +341,18 @@ def flips(directory, seed):
     total = (meta["total_episodes"], meta["total_steps"])
     with open(main, "rb") as f:
         original = f.read()
+    return main, original, total
+
+
+def flips(directory, seed):
+    """The fixture of bco's test that damaged datasets Minari wrote read as h5py reads them
+    (crates/bco-demos/tests/corruption.rs): DIR/data as DataCollector leaves it, and
+    DIR/h5py_flips.json: {"sha256": the intact file's, "intact": its h5py_digest, "flips":
+    {offset: digest, or null where h5py refuses it}} for the offsets whose digest differs from
+    the intact file's."""
+    import tempfile
+
+    main, original, total = minari_wrote(directory, seed)
     intact = h5py_digest(main, *total)
     if intact is None:
         fail("h5py cannot read the dataset Minari wrote")
@@ -360,6 +375,85 @@ def flips(directory, seed):
         )
     refused = sum(1 for d in out.values() if d is None)
     print(f"{len(original)} flips: {refused} refused by h5py, {len(out) - refused} read as other numbers")
+
+
+# Where a version 0 superblock (what h5py writes by default, and so Minari) keeps the file's
+# end-of-file address, 8 little-endian bytes; libhdf5 refuses a file shorter than it.
+EOF_ADDRESS = 40
+
+
+def structure_ends(path):
+    """The offsets where the file's structures begin and end: the superblock's signature and
+    fields, each object header (its prefix and its messages), each chunk of data."""
+    import h5py
+
+    ends = {8, 56, 96}
+    with h5py.File(path, "r") as f:
+        objects = [f]
+        f.visititems(lambda _, obj: objects.append(obj))
+        for obj in objects:
+            info = h5py.h5o.get_info(obj.id)
+            # A version 1 object header: a 16-byte prefix, then its messages.
+            ends.update({info.addr, info.addr + 16, info.addr + 16 + info.hdr.space.total})
+            if isinstance(obj, h5py.Dataset) and obj.chunks:
+                for i in range(obj.id.get_num_chunks()):
+                    chunk = obj.id.get_chunk_info(i)
+                    ends.update({chunk.byte_offset, chunk.byte_offset + chunk.size})
+    return ends
+
+
+def truncations(directory, seed, every):
+    """The fixture of bco's test that truncated datasets Minari wrote read as h5py reads them
+    (crates/bco-demos/tests/truncations.rs): DIR/data as DataCollector leaves it, and
+    DIR/h5py_truncations.json: {"sha256", "intact" (as `flips`), "eof_address": the offset
+    of the superblock's end-of-file address, "cuts": {length: digest, or null where h5py
+    refuses it}, "patched": the same for each cut with the superblock's end-of-file address
+    set to the cut's length}, for every EVERY-th length and those on either side of each
+    structure's start and end (`structure_ends`). A plain cut is refused by libhdf5's check of
+    the end-of-file address; a patched one gets past it, into the structures the cut left out."""
+    import struct
+    import tempfile
+
+    main, original, total = minari_wrote(directory, seed)
+    intact = h5py_digest(main, *total)
+    if intact is None:
+        fail("h5py cannot read the dataset Minari wrote")
+    if original[8] != 0 or struct.unpack_from("<Q", original, EOF_ADDRESS)[0] != len(original):
+        fail("the superblock is not version 0 with the end-of-file address at byte 40")
+    lengths = set(range(0, len(original), every))
+    for end in structure_ends(main):
+        lengths.update({end - 1, end, end + 1})
+    lengths = sorted(n for n in lengths if 0 <= n < len(original))
+    cuts, patched = {}, {}
+    with tempfile.TemporaryDirectory(dir="/dev/shm" if os.path.isdir("/dev/shm") else None) as tmp:
+        damaged = os.path.join(tmp, "main_data.hdf5")
+        for n in lengths:
+            b = bytearray(original[:n])
+            with open(damaged, "wb") as f:
+                f.write(b)
+            cuts[str(n)] = h5py_digest(damaged, *total)
+            if n >= EOF_ADDRESS + 8:
+                struct.pack_into("<Q", b, EOF_ADDRESS, n)
+                with open(damaged, "wb") as f:
+                    f.write(b)
+                patched[str(n)] = h5py_digest(damaged, *total)
+    with open(os.path.join(directory, "h5py_truncations.json"), "w") as f:
+        json.dump(
+            {
+                "sha256": hashlib.sha256(original).hexdigest(),
+                "intact": intact,
+                "eof_address": EOF_ADDRESS,
+                "cuts": cuts,
+                "patched": patched,
+            },
+            f,
+            indent=0,
+        )
+    for name, verdicts in (("cuts", cuts), ("patched cuts", patched)):
+        refused = sum(1 for d in verdicts.values() if d is None)
+        same = sum(1 for d in verdicts.values() if d == intact)
+        print(f"{len(verdicts)} {name}: {refused} refused by h5py, {same} read as the intact "
+              f"file, {len(verdicts) - refused - same} as other numbers")
 
 
 def combine(root, new_id, ids):
@@ -521,6 +615,9 @@ def main(argv):
     elif cmd == "flips" and len(args) == 2:
         need("collector")
         flips(args[0], int(args[1]))
+    elif cmd == "truncations" and len(args) == 3:
+        need("collector")
+        truncations(args[0], int(args[1]), int(args[2]))
     elif cmd == "combine" and len(args) >= 3:
         need()
         combine(args[0], args[1], args[2:])
