@@ -83,11 +83,21 @@ impl EpisodeArrays<'_> {
             Some(a) if a.is_none() => None,
             Some(a) => Some(match action_space {
                 Space::Discrete { n } => {
-                    let a: PyArrayLike1<'_, i64, AllowTypeChange> = a.extract().map_err(|_| {
+                    // Read as float64, so that a cast to integers does not truncate 0.5 (or
+                    // NaN) into an action in silence; every action of a space bco takes is
+                    // exact in a float64.
+                    let a: PyArrayLike1<'_, f64, AllowTypeChange> = a.extract().map_err(|_| {
                         bad("actions of a Discrete env are an integer array of shape (T,)".into())
                     })?;
                     let values = a.as_array();
-                    if let Some(x) = values.iter().find(|&&x| x < 0 || x as u64 >= *n as u64) {
+                    if let Some(x) = values.iter().find(|&&x| x.fract() != 0.0 || !x.is_finite()) {
+                        return Err(bad(format!(
+                            "action {x} is not a whole number: a Discrete env's actions are \
+                             integers from 0 to {}",
+                            n.saturating_sub(1)
+                        )));
+                    }
+                    if let Some(x) = values.iter().find(|&&x| x < 0.0 || x >= *n as f64) {
                         return Err(bad(format!("action {x} is outside Discrete({n})")));
                     }
                     Actions::Discrete(values.iter().map(|&x| x as usize).collect())

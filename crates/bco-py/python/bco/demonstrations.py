@@ -46,6 +46,30 @@ def _field(episode: Any, name: str) -> Any:
     return getattr(episode, name, None)
 
 
+def _numbers(i: int, name: str, values: Any) -> Any:
+    """``values`` (episode ``i``'s ``name``) if they are real numbers; a cast would drop a
+    complex part, or read strings as numbers, in silence."""
+    if values is None:
+        return None
+    a = np.asarray(values)
+    if np.iscomplexobj(a):
+        raise ValueError(f"episode {i}: {name} are complex ({a.dtype}): give real numbers")
+    if a.dtype.kind not in "biuf":
+        raise TypeError(f"episode {i}: {name} have dtype {a.dtype}: give numbers")
+    return values
+
+
+def _flags(i: int, name: str, values: Any) -> Any:
+    """``values`` if they are bools (or 0 and 1), which a cast to bool would not check."""
+    values = _numbers(i, name, values)
+    if values is not None:
+        a = np.asarray(values)
+        if a.size and not np.isin(a, (0, 1)).all():
+            other = a[~np.isin(a, (0, 1))].flat[0]
+            raise ValueError(f"episode {i}: {name} must be bools (or 0 and 1), not {other!r}")
+    return values
+
+
 class Demonstrations:
     """A set of demonstrations of one environment.
 
@@ -131,7 +155,15 @@ class Demonstrations:
         ``dataset_id`` :meth:`save` does not reuse."""
         from bco.envs import learner_env
 
-        dtype = np.dtype(observation_dtype)
+        try:
+            dtype = np.dtype(observation_dtype)
+        except TypeError:
+            # NumPy's TypeError for any name it does not know: a str is a bad value.
+            kind = ValueError if isinstance(observation_dtype, str) else TypeError
+            raise kind(
+                f"observation_dtype {observation_dtype!r} is not a dtype: give np.float32 or "
+                "np.float64"
+            ) from None
         if dtype not in (np.float32, np.float64):
             raise ValueError(
                 f"observation_dtype {dtype}: bco keeps observations as float32 or float64"
@@ -158,17 +190,23 @@ class Demonstrations:
         elif actions is not None or rewards is not None:
             raise ValueError("actions= and rewards= go with observations=[...], not episodes")
         arrays = []
-        for e in episodes:
+        for i, e in enumerate(episodes):
             obs = _field(e, "observations")
             if obs is None:
                 raise ValueError("every episode needs `observations`, an array (T + 1, obs_dim)")
+            obs = np.asarray(_numbers(i, "observations", obs))
+            if obs.ndim != 2:
+                raise ValueError(
+                    f"episode {i}: observations have shape {obs.shape}: give an array "
+                    "(T + 1, obs_dim), one row per observation"
+                )
             arrays.append(
                 {
-                    "observations": np.asarray(obs, dtype=dtype),
-                    "actions": _field(e, "actions"),
-                    "rewards": _field(e, "rewards"),
-                    "terminations": _field(e, "terminations"),
-                    "truncations": _field(e, "truncations"),
+                    "observations": obs.astype(dtype, copy=False),
+                    "actions": _numbers(i, "actions", _field(e, "actions")),
+                    "rewards": _numbers(i, "rewards", _field(e, "rewards")),
+                    "terminations": _flags(i, "terminations", _field(e, "terminations")),
+                    "truncations": _flags(i, "truncations", _field(e, "truncations")),
                 }
             )
         core = _bco.DatasetCore.from_episodes(
@@ -340,6 +378,7 @@ def collect(
     released; Ctrl-C stops them within about a second with KeyboardInterrupt.
     """
     from bco.envs import learner_env
+    from bco.train import _count
 
     if out is not None and not force and _bco.holds_dataset(os.fspath(out)):
         raise FileExistsError(
@@ -348,12 +387,12 @@ def collect(
     core = _bco.collect(
         learner_env(env),
         os.fspath(expert),
-        episodes,
-        seed,
+        _count("episodes", episodes, optional=False),
+        _count("seed", seed, optional=False),
         epsilon,
         noise_variance,
         dataset_id,
-        threads,
+        _count("threads", threads),
     )
     demos = Demonstrations(core)
     return demos.save(out) if out is not None else demos

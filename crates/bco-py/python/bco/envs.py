@@ -17,6 +17,7 @@ Gymnasium's env with the same seed; and an env never seeded behaves as if seeded
 from __future__ import annotations
 
 import functools
+import importlib.util
 from typing import Any, Callable, Optional, Sequence, Union
 
 import numpy as np
@@ -96,8 +97,33 @@ def learner_env(env: Union[str, Callable[[], gym.Env]]) -> str:
             "or give `py:MODULE:ID`"
         )
     env_id = PYTHON_PREFIX + gym_id
-    _bco.register_env(env_id, functools.partial(gym.make, gym_id))
+    _check_gym_id(env, gym_id)
+    try:
+        _bco.register_env(env_id, functools.partial(gym.make, gym_id))
+    except gym.error.UnregisteredEnv as e:
+        # Not in Gymnasium's registry: a bad id, as an unknown id of bco's is.
+        raise ValueError(f"unknown environment id `{env}`: {e}") from e
     return env_id
+
+
+def _check_gym_id(env: str, gym_id: str) -> None:
+    """A ValueError for an id Gymnasium cannot parse, or whose MODULE (``MODULE:ID``) does not
+    exist, rather than Gymnasium's own error types."""
+    module, _, name = gym_id.rpartition(":")
+    try:
+        gym.envs.registration.parse_env_id(name)
+    except gym.error.Error as e:
+        raise ValueError(f"environment id `{env}`: {e}") from None
+    if module:
+        try:
+            found = importlib.util.find_spec(module) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            raise ValueError(
+                f"environment id `{env}`: there is no module {module!r} to import (the MODULE "
+                "of py:MODULE:ID; is it on sys.path?)"
+            )
 
 
 def _check_seed(seed: Optional[int]) -> Optional[int]:

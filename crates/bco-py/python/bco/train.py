@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import operator
 import os
 import warnings
 from pathlib import Path
@@ -98,9 +99,35 @@ def evaluate(
 
     keys = ("episodes", "mean", "std", "min", "max", "steps")
     values = _bco.evaluate(
-        learner_env(env), policy, episodes, seed, threads, epsilon, noise_variance
+        learner_env(env),
+        policy,
+        _count("episodes", episodes, optional=False),
+        _count("seed", seed, optional=False),
+        _count("threads", threads),
+        epsilon,
+        noise_variance,
     )
     return dict(zip(keys, values))
+
+
+def _count(name: str, value: Any, optional: bool = True) -> Optional[int]:
+    """``value`` as the whole number a keyword takes: a TypeError for another type (a bool
+    too), a ValueError for a negative one or one past 64 bits, rather than the
+    OverflowError of the conversion to Rust."""
+    if value is None and optional:
+        return None
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be an int, not a bool")
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise TypeError(
+            f"{name} must be an int{' or None' if optional else ''}, not "
+            f"{type(value).__name__}"
+        ) from None
+    if not 0 <= n < 2**64:
+        raise ValueError(f"{name} = {n}: give a whole number from 0 (below 2**64)")
+    return n
 
 
 def _non_finite_key(value: Any, prefix: str = "") -> Optional[str]:
@@ -123,6 +150,10 @@ def _non_finite_key(value: Any, prefix: str = "") -> Optional[str]:
 def _config_json(config: dict) -> str:
     """``config`` as the JSON the learner reads; a NaN or infinity (no key of any learner takes
     one, and JSON has none) is a ValueError naming its key."""
+    if not isinstance(config, dict):
+        raise TypeError(
+            f"config must be a dict of a config file's sections, not {type(config).__name__}"
+        )
     bad = _non_finite_key(config)
     if bad is not None:
         raise ValueError(f"config key {bad}: give a finite number")
@@ -182,16 +213,16 @@ def train(
         env,
         str(demos_path),
         str(out),
-        labeled,
-        seed,
+        _count("labeled", labeled, optional=False),
+        _count("seed", seed, optional=False),
         None if config is None else _config_json(config),
-        demonstrations=demonstrations,
+        demonstrations=_count("demonstrations", demonstrations),
         expert=expert,
         expert_epsilon=expert_epsilon,
-        eval_episodes=eval_episodes,
-        steps=steps,
-        max_iterations=max_iterations,
-        threads=threads,
+        eval_episodes=_count("eval_episodes", eval_episodes),
+        steps=_count("steps", steps),
+        max_iterations=_count("max_iterations", max_iterations),
+        threads=_count("threads", threads),
         verbose=verbose,
     )
     if note:
