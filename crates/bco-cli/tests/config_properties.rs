@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use bco::experiment::{Algo, ExperimentConfig};
+use bco::experiment::ExperimentConfig;
 use proptest::prelude::*;
 use proptest::sample::Index;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
@@ -708,14 +708,24 @@ fn judge(
                     }
                     let wrote = run_dir.join("config.toml").exists()
                         || run_dir.join("progress.csv").exists();
-                    // Known, and not the readers' to fix: the normalization constants are
-                    // measured after the run directory is written, so an expert whose mean
-                    // return equals the random policy's (`--expert random`) is refused
-                    // there, and the corrected command finds a run of another config.
-                    if wrote && error.is_some_and(|e| e.contains("normalized reward is undefined"))
-                    {
-                        fx.count("known: normalization undefined after the run started", "");
-                        return Ok(());
+                    // A run whose training diverged (a coefficient its validation accepts
+                    // but training cannot take: PPO's ent_coef = 1e300) stops before writing a
+                    // NaN net; its last commit stays whole, so the same command again stops
+                    // the same way, not at a damaged file.
+                    if wrote && stderr.contains("training diverged") {
+                        return match bco(fx, case, args, Some(run_dir)) {
+                            Ended::Exited {
+                                code: Some(2),
+                                stderr: again,
+                                ..
+                            } if again.contains("training diverged") => {
+                                fx.count("diverged", "");
+                                Ok(())
+                            }
+                            other => Err(fail(format!(
+                                "diverged, then the same command again: {other:?}"
+                            ))),
+                        };
                     }
                     if wrote {
                         return Err(fail(format!(
@@ -765,8 +775,8 @@ fn complete(
     }
     let path = run_dir.join("config.toml");
     let text = std::fs::read_to_string(&path).map_err(|e| e.to_string())?;
-    let config = ExperimentConfig::from_toml(&text, &path)
-        .and_then(|c| c.validate().map(|()| c))
+    ExperimentConfig::from_toml(&text, &path)
+        .and_then(|c| c.validate())
         .map_err(|e| format!("its config.toml does not read back: {e}\n{text}"))?;
     let progress =
         std::fs::read_to_string(run_dir.join("progress.csv")).map_err(|e| e.to_string())?;
@@ -779,19 +789,6 @@ fn complete(
         .map_err(|e| format!("summary.json is not JSON: {e}"))?;
     match bco(fx, case, args, None) {
         Ended::Exited { code: Some(0), .. } => {}
-        // Known, and not the readers' to fix: PPO (alone, or as GAIL's and GAIfO's generator)
-        // with a coefficient its validation accepts but training cannot take (ent_coef =
-        // 1e300) diverges, and the run ends with NaN weights in its checkpoints, which bco
-        // then refuses to read: the finished run does not resume.
-        Ended::Exited {
-            code: Some(2),
-            stderr,
-            ..
-        } if matches!(config.algo, Algo::Gail | Algo::Gaifo | Algo::Ppo)
-            && stderr.contains("holds NaN") =>
-        {
-            return Ok("known: PPO diverged to NaN weights");
-        }
         other => return Err(format!("the same command again does not resume: {other:?}")),
     }
     let again = std::fs::read_to_string(run_dir.join("progress.csv")).map_err(|e| e.to_string())?;

@@ -54,4 +54,17 @@ pub enum NnError {
 
     #[error("{path}: could not write network: {why}", path = path.display())]
     Write { path: PathBuf, why: String },
+
+    #[error(
+        "{path}: not written: the network's {tensor} holds {value} at index {index}: its \
+         training diverged; lower the learning rate or the loss coefficients (ent_coef, \
+         vf_coef, ...). What the run committed before is kept",
+        path = path.display()
+    )]
+    Diverged {
+        path: PathBuf,
+        tensor: String,
+        index: usize,
+        value: f32,
+    },
 }

@@ -110,6 +110,20 @@ impl Net {
             path: path.to_path_buf(),
             why,
         };
+        // A file that `load` would refuse is not written: a diverged fit (NaN or infinite
+        // weights) stops the run before its commit, which then still holds finite nets.
+        for (k, l) in self.layers.iter().enumerate() {
+            for (name, v) in [("weight", &l.w), ("bias", &l.b)] {
+                if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+                    return Err(NnError::Diverged {
+                        path: path.to_path_buf(),
+                        tensor: format!("layers.{k}.{name}"),
+                        index,
+                        value: v[index],
+                    });
+                }
+            }
+        }
         let head = match &self.head {
             Head::Discrete { n } => FileHead::Discrete { n: *n },
             Head::Continuous { dim, .. } => FileHead::Continuous { dim: *dim },

@@ -233,6 +233,20 @@ fn save_load_round_trip_is_bit_exact() {
     let (xt, _) = wave(50, 4);
     let bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(net.forward(&xt)), bits(loaded.forward(&xt)));
+
+    // A diverged net (a NaN weight) is not written: the error says so and names the tensor,
+    // and the file already there stays.
+    let mut diverged = net.clone();
+    diverged.layers[0].w[0] = f32::NAN;
+    let e = diverged
+        .save(&path, &serde_json::Value::Null)
+        .expect_err("NaN weights are not written")
+        .to_string();
+    assert!(
+        e.contains("diverged") && e.contains("layers.0.weight") && e.contains("NaN"),
+        "{e}"
+    );
+    assert_eq!(Net::load(&path).unwrap().0, net);
 }
 
 fn load_err(path: &Path) -> String {

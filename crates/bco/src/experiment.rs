@@ -358,14 +358,17 @@ fn train_learner(
         Labels::Optional | Labels::Required => Demonstrations::split(&dataset, setup.labeled)?,
     };
 
+    // Before the run directory: constants that cannot be measured (an expert no better than
+    // the random policy) refuse the config with nothing written (they are cached once measured).
+    observer.status("normalization constants");
+    let demos_return = crate::data::mean_return(&dataset);
+    let normalization = normalize::constants(&setup.env, &setup.normalization, demos_return)?;
+
     let keys = |text: &str, path: &Path| keys_of(text, learner, path);
     let (run, resumed) = RunDir::open(out, setup, learner, keys, &dataset)?;
     let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
     state.learner_dir = Some(run.path.join(bco_run::CHECKPOINTS).join("learner"));
 
-    observer.status("normalization constants");
-    let demos_return = crate::data::mean_return(&dataset);
-    let normalization = normalize::constants(&setup.env, &setup.normalization, demos_return)?;
     let evaluator = Evaluator {
         env_id: setup.env.clone(),
         episodes: learner.eval_episodes(),

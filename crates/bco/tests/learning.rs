@@ -305,6 +305,15 @@ fn bad_input_gives_clear_errors() {
     // K larger than the number of demonstrations.
     let c = config(Algo::BcoStar, &d, 5);
     assert!(msg(&c, "a").contains("only 3"), "{}", msg(&c, "a"));
+    // Normalization constants that cannot be measured: refused before the run is written.
+    let mut c = config(Algo::Bc, &d, 1);
+    c.normalization.expert = "random".into();
+    let e = msg(&c, "n");
+    assert!(e.contains("random policy"), "{e}");
+    assert!(
+        !dir.path().join("n").exists(),
+        "a refused run wrote its directory"
+    );
     // Demonstrations of another env (with an expert that env has).
     let mut c = config(Algo::Bc, &d, 1);
     c.env = "CartPole-v1".into();
