@@ -116,9 +116,9 @@ pub struct EpsilonExpert<P> {
 /// Why an epsilon-expert cannot be built.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum NoiseError {
-    #[error("epsilon must lie in [0, 1], got {0}")]
+    #[error("epsilon must lie in [0, 1], got {0:?}")]
     Epsilon(f64),
-    #[error("noise variance must be finite and >= 0, got {0}")]
+    #[error("noise variance must be finite and >= 0, got {0:?}")]
     Variance(f64),
     #[error("give an epsilon (discrete actions) or a noise variance (continuous), not both")]
     Both,

@@ -172,8 +172,9 @@ impl GymEnv {
             return Err(unusable(
                 &self.id,
                 format!(
-                    "it returned an observation of {} values, but its observation space {} has {expected}",
+                    "it returned an observation of {} value{}, but its observation space {} has {expected}",
                     values.len(),
+                    if values.len() == 1 { "" } else { "s" },
                     self.observation_space.describe()
                 ),
             ));

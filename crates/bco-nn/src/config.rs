@@ -139,19 +139,19 @@ impl NetConfig {
         }
         if !(self.validation_fraction >= 0.0 && self.validation_fraction < 1.0) {
             return bad(format!(
-                "validation_fraction must lie in [0, 1), got {}",
+                "validation_fraction must lie in [0, 1), got {:?}",
                 self.validation_fraction
             ));
         }
         if !(self.min_delta >= 0.0 && self.min_delta.is_finite()) {
             return bad(format!(
-                "min_delta must be >= 0 and finite, got {}",
+                "min_delta must be >= 0 and finite, got {:?}",
                 self.min_delta
             ));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad(format!(
-                "learning_rate must be positive and finite, got {}",
+                "learning_rate must be positive and finite, got {:?}",
                 self.learning_rate
             ));
         }

@@ -142,6 +142,10 @@ def test_collect_names_what_is_wrong(tmp_path):
         bco.collect("MountainCar-v0", str(tmp_path / "missing.safetensors"), 2)
     with pytest.raises(ValueError, match="scripted"):
         bco.collect("CartPole-v1", "scripted", 2)
+    with pytest.raises(TypeError, match="dataset_id must be a str or None, not int"):
+        bco.collect("MountainCar-v0", "random", 2, dataset_id=5)
+    with pytest.raises(ValueError, match=r"epsilon must lie in \[0, 1\], got 5e-324|got -5e-324"):
+        bco.collect("MountainCar-v0", "random", 2, epsilon=-5e-324)
 
 
 def _collector_dataset(env_id, dataset_id, episodes=2, seed=0):

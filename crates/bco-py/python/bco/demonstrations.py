@@ -209,13 +209,15 @@ class Demonstrations:
                     "truncations": _flags(i, "truncations", _field(e, "truncations")),
                 }
             )
+        from bco.train import _text
+
         core = _bco.DatasetCore.from_episodes(
             learner_env(env_id),
             arrays,
-            dataset_id,
-            algorithm_name,
-            author,
-            description,
+            _text("dataset_id", dataset_id),
+            _text("algorithm_name", algorithm_name),
+            _text("author", author),
+            _text("description", description),
             dtype.name,
             from_source,
         )
@@ -255,7 +257,11 @@ class Demonstrations:
         for demonstrations read from a folder or a Minari dataset, whose id names that
         source: they are saved as bco's default, ``bco/<env>-v0`` (a subset or a copy saved
         elsewhere is not the source)."""
-        return Demonstrations(self._core.save(str(path), dataset_id), Path(path))
+        from bco.train import _text
+
+        return Demonstrations(
+            self._core.save(str(path), _text("dataset_id", dataset_id)), Path(path)
+        )
 
     @property
     def observation_dtype(self) -> np.dtype:
@@ -378,7 +384,7 @@ def collect(
     released; Ctrl-C stops them within about a second with KeyboardInterrupt.
     """
     from bco.envs import learner_env
-    from bco.train import _count
+    from bco.train import _count, _text
 
     if out is not None and not force and _bco.holds_dataset(os.fspath(out)):
         raise FileExistsError(
@@ -391,7 +397,7 @@ def collect(
         _count("seed", seed, optional=False),
         epsilon,
         noise_variance,
-        dataset_id,
+        _text("dataset_id", dataset_id),
         _count("threads", threads),
     )
     demos = Demonstrations(core)

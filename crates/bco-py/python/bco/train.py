@@ -130,6 +130,14 @@ def _count(name: str, value: Any, optional: bool = True) -> Optional[int]:
     return n
 
 
+def _text(name: str, value: Any) -> Optional[str]:
+    """``value`` as the optional string a keyword takes: a TypeError naming the keyword for
+    another type, rather than the conversion's message."""
+    if value is None or isinstance(value, str):
+        return value
+    raise TypeError(f"{name} must be a str or None, not {type(value).__name__}")
+
+
 def _non_finite_key(value: Any, prefix: str = "") -> Optional[str]:
     """The dotted key of the first NaN or infinity in ``value``, if any."""
     if isinstance(value, dict):
