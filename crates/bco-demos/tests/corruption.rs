@@ -10,6 +10,8 @@
 //! `metadata.json` of more datasets
 //! (`cargo test --workspace --locked -p bco-demos --test corruption -- --ignored`).
 
+mod common;
+use common::h5py_digest;
 use std::path::Path;
 
 use bco_demos::{DataError, Dataset, DatasetInfo, RandomPolicy, RolloutConfig, minari};
@@ -361,31 +363,6 @@ fn a_dataset_bco_wrote_and_another_program_changed() {
 /// CartPole-v1, no `bco_sha256`), and what h5py reads of it with each byte flipped
 /// (`tools/minari_interop.py flips DIR 0`, which writes it).
 const FLIPS_FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/minari-flips");
-
-/// What bco read, digested as `minari_interop.py`'s `h5py_digest` digests what h5py reads.
-fn h5py_digest(ds: &Dataset) -> String {
-    fn put<T: Copy, const N: usize>(bytes: &mut Vec<u8>, values: &[T], le: impl Fn(T) -> [u8; N]) {
-        bytes.extend_from_slice(&(values.len() as u64).to_le_bytes());
-        values.iter().for_each(|&v| bytes.extend_from_slice(&le(v)));
-    }
-    let mut bytes = Vec::new();
-    for e in &ds.episodes {
-        put(&mut bytes, &e.observations, f32::to_le_bytes);
-        let actions: Vec<i64> = match &e.actions {
-            Some(bco_demos::Actions::Discrete(a)) => a.iter().map(|&x| x as i64).collect(),
-            // All -1 in the file: placeholders, which bco reads as no actions.
-            None => vec![-1; e.len()],
-            Some(other) => panic!("CartPole's actions are Discrete: {other:?}"),
-        };
-        put(&mut bytes, &actions, i64::to_le_bytes);
-        put(&mut bytes, &e.rewards, f64::to_le_bytes);
-        for flags in [&e.terminations, &e.truncations] {
-            put(&mut bytes, flags, |x| [u8::from(x)]);
-        }
-        bytes.extend_from_slice(&e.seed.map_or([0xff; 8], u64::to_le_bytes));
-    }
-    bco_demos::checksum::sha256_hex(&bytes)
-}
 
 /// Flip every byte of the fixture's `main_data.hdf5` at the offsets `pick` takes (`flipped`:
 /// whether h5py reads that flip otherwise than the intact file), one at a time, loading each,

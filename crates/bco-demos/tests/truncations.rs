@@ -7,40 +7,16 @@
 //! verdicts are h5py's, recorded with the fixture by `tools/minari_interop.py truncations DIR
 //! 0 16`, as `corruption.rs`'s flips are.
 
+mod common;
+use common::h5py_digest;
 use std::path::Path;
 
-use bco_demos::{Dataset, minari};
+use bco_demos::minari;
 
 const FIXTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/fixtures/minari-truncations"
 );
-
-/// What bco read, digested as `minari_interop.py`'s `h5py_digest` digests what h5py reads
-/// (as `corruption.rs` does for its flips).
-fn h5py_digest(ds: &Dataset) -> String {
-    fn put<T: Copy, const N: usize>(bytes: &mut Vec<u8>, values: &[T], le: impl Fn(T) -> [u8; N]) {
-        bytes.extend_from_slice(&(values.len() as u64).to_le_bytes());
-        values.iter().for_each(|&v| bytes.extend_from_slice(&le(v)));
-    }
-    let mut bytes = Vec::new();
-    for e in &ds.episodes {
-        put(&mut bytes, &e.observations, f32::to_le_bytes);
-        let actions: Vec<i64> = match &e.actions {
-            Some(bco_demos::Actions::Discrete(a)) => a.iter().map(|&x| x as i64).collect(),
-            // All -1 in the file: placeholders, which bco reads as no actions.
-            None => vec![-1; e.len()],
-            Some(other) => panic!("CartPole's actions are Discrete: {other:?}"),
-        };
-        put(&mut bytes, &actions, i64::to_le_bytes);
-        put(&mut bytes, &e.rewards, f64::to_le_bytes);
-        for flags in [&e.terminations, &e.truncations] {
-            put(&mut bytes, flags, |x| [u8::from(x)]);
-        }
-        bytes.extend_from_slice(&e.seed.map_or([0xff; 8], u64::to_le_bytes));
-    }
-    bco_demos::checksum::sha256_hex(&bytes)
-}
 
 /// Outcomes of one family of cuts.
 #[derive(Debug, Default)]

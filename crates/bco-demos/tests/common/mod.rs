@@ -1,4 +1,6 @@
-//! What the test binaries share: spawning a child process that inherits no open file.
+//! What the test binaries share: spawning a child process that inherits no open file, and
+//! digesting a dataset as h5py's reader is digested. Each binary uses part of it.
+#![allow(dead_code)]
 
 use std::process::Command;
 
@@ -71,4 +73,30 @@ fn cloexec_above_stderr() {
             }
         }
     }
+}
+
+/// What bco read of a CartPole-v1 dataset, digested as `tools/minari_interop.py`'s
+/// `h5py_digest` digests what h5py reads (the flips and truncations fixtures' verdicts).
+pub fn h5py_digest(ds: &bco_demos::Dataset) -> String {
+    fn put<T: Copy, const N: usize>(bytes: &mut Vec<u8>, values: &[T], le: impl Fn(T) -> [u8; N]) {
+        bytes.extend_from_slice(&(values.len() as u64).to_le_bytes());
+        values.iter().for_each(|&v| bytes.extend_from_slice(&le(v)));
+    }
+    let mut bytes = Vec::new();
+    for e in &ds.episodes {
+        put(&mut bytes, &e.observations, f32::to_le_bytes);
+        let actions: Vec<i64> = match &e.actions {
+            Some(bco_demos::Actions::Discrete(a)) => a.iter().map(|&x| x as i64).collect(),
+            // All -1 in the file: placeholders, which bco reads as no actions.
+            None => vec![-1; e.len()],
+            Some(other) => panic!("CartPole's actions are Discrete: {other:?}"),
+        };
+        put(&mut bytes, &actions, i64::to_le_bytes);
+        put(&mut bytes, &e.rewards, f64::to_le_bytes);
+        for flags in [&e.terminations, &e.truncations] {
+            put(&mut bytes, flags, |x| [u8::from(x)]);
+        }
+        bytes.extend_from_slice(&e.seed.map_or([0xff; 8], u64::to_le_bytes));
+    }
+    bco_demos::checksum::sha256_hex(&bytes)
 }
