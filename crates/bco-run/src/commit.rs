@@ -47,6 +47,12 @@ impl Committed {
         progress::committed_lines(progress_path).map(|(lines, d)| Committed::Lines(lines, d))
     }
 
+    /// The committed lines of a `progress.csv` just written as `bytes`.
+    pub fn of_written(bytes: &[u8]) -> Committed {
+        let (lines, digest) = progress::lines_of(bytes);
+        Committed::Lines(lines, digest)
+    }
+
     /// Cut `progress.csv` back to these lines ([`progress::keep_committed`]); a record that
     /// holds the digest alone counts `lines` of them.
     pub fn keep(&self, progress_path: &Path, lines: usize, record: &Path) -> Result<(), Error> {

@@ -8,7 +8,7 @@
 //! ([`keep_committed`]), so rows appended after the last commit are done again.
 
 use std::collections::BTreeMap;
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 use bco_demos::checksum;
@@ -109,14 +109,21 @@ pub fn write<R: Record>(path: &Path, rows: &[R]) -> Result<Vec<u8>, Error> {
 /// metric the header lacks grows it: the file is written again whole, the rows read back by
 /// column name.
 pub fn append<R: Record>(path: &Path, row: &R) -> Result<(), Error> {
-    let header = match std::fs::read(path) {
-        Ok(bytes) if !bytes.is_empty() => Some(
-            csv::Reader::from_reader(&bytes[..])
+    // The header line alone: a row is appended without reading the rows before it.
+    let mut first = String::new();
+    if let Ok(file) = std::fs::File::open(path) {
+        std::io::BufReader::new(file)
+            .read_line(&mut first)
+            .map_err(|e| run_error(path, e))?;
+    }
+    let header = match first.is_empty() {
+        true => None,
+        false => Some(
+            csv::Reader::from_reader(first.as_bytes())
                 .headers()
                 .map_err(|e| corrupt(path, &e))?
                 .clone(),
         ),
-        _ => None,
     };
     let Some(header) = header else {
         return write(path, std::slice::from_ref(row)).map(drop);
@@ -180,9 +187,15 @@ pub fn read<R: Record>(path: &Path) -> Result<Vec<R>, Error> {
 /// The lines of `progress.csv` now (header and rows) and their SHA-256: what a commit record
 /// keeps. `None` for a missing file.
 pub fn committed_lines(path: &Path) -> Option<(usize, String)> {
-    let bytes = std::fs::read(path).ok()?;
+    Some(lines_of(&std::fs::read(path).ok()?))
+}
+
+/// The lines of a `progress.csv` whose bytes are `bytes` (what [`write`] returned) and their
+/// SHA-256.
+pub fn lines_of(bytes: &[u8]) -> (usize, String) {
     let lines = bytes.iter().filter(|&&b| b == b'\n').count();
-    checksum::lines_digest(&bytes, lines).map(|(_, digest)| (lines, digest))
+    let end = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    (lines, checksum::sha256_hex(&bytes[..end]))
 }
 
 /// Keep the first `lines` lines of `progress.csv`, those `record` (a commit record) holds the

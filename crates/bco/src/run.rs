@@ -370,7 +370,7 @@ impl Commit for Persist<'_> {
                 net.save(&resume_from.join(format!("{name}.safetensors")), &meta)?;
             }
         }
-        write_progress(&run.progress_path(), &state.records)?;
+        let progress = write_progress(&run.progress_path(), &state.records)?;
         let resume_files = [
             checksum::files_under(&run.path, &format!("checkpoints/iteration-{iteration}")),
             checksum::files_under(&run.path, &format!("checkpoints/learner/iter-{iteration}")),
@@ -384,7 +384,7 @@ impl Commit for Persist<'_> {
                 interaction_episodes: Some(state.interactions.episodes.len()),
             },
             files: checksum::manifest(&run.path, resume_files.into_iter().flatten())?,
-            progress: bco_run::commit::Committed::of(&run.progress_path()),
+            progress: Some(bco_run::commit::Committed::of_written(&progress)),
         };
         bco_run::commit::write(&run.state_path(), &record)?;
         if let Some(previous) = iteration.checked_sub(1) {

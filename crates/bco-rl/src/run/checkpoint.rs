@@ -175,6 +175,7 @@ impl ExpertRun {
             .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
             .transpose()?;
         match &record.progress {
+            // (An expert's record always counts its lines; the count given is unused.)
             Some(committed) => committed.keep(&self.progress_path(), 0, &state_path)?,
             None => self.truncate_progress(saved.state.env_steps)?,
         }
