@@ -12,6 +12,11 @@ import os
 import signal
 import sys
 
+# Imported here, on the main thread, before the command runs on its worker threads: the thread
+# that first imports `threading` is the one Python waits for at exit, and a worker that steps
+# a `py:` env (importing Gymnasium, which imports threading) lives as long as the process.
+import threading  # noqa: F401
+
 
 #: What to do when a MuJoCo model XML is missing from the installed gymnasium.
 MODELS_REMEDY = (
