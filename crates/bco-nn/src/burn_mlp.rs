@@ -1,6 +1,5 @@
-//! [`BurnMlp`], the burn twin of [`Net`](crate::Net)'s layers: training on burn's devices
-//! (autodiff), and the hand-written pieces of a backward pass the off-policy learners take
-//! from it.
+//! [`BurnMlp`], the burn twin of [`Net`](crate::Net)'s layers: the trained weights on burn's
+//! devices (autodiff, burn's optimizers), and the kernel's gradients filed for their steps.
 
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
@@ -8,6 +7,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData, activation};
 
 use crate::NnError;
+use crate::kernel::LayerGrad;
 use crate::mlp::{Activation, Dense};
 
 /// A `[rows, cols]` tensor of row-major `v` on `device`.
@@ -20,21 +20,6 @@ pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor
 pub enum ParamRank {
     One,
     Two,
-}
-
-/// One layer's parameter gradients ([`BurnMlp::param_grads`]).
-pub struct LayerGrads {
-    pub weight: (ParamId, Tensor<2>),
-    pub bias: Option<(ParamId, Tensor<1>)>,
-}
-
-impl LayerGrads {
-    pub fn register_in(self, grads: &mut GradientsParams) {
-        grads.register(self.weight.0, self.weight.1);
-        if let Some((id, g)) = self.bias {
-            grads.register(id, g);
-        }
-    }
 }
 
 /// The burn twin of [`Net`]'s layers, for training.
@@ -169,18 +154,6 @@ impl BurnMlp {
         }
     }
 
-    /// [`BurnMlp::forward`] keeping what each layer took in (`inputs[k]` entered layer `k`),
-    /// for a backward pass written out with [`BurnMlp::param_grads`] and
-    /// [`BurnMlp::grad_below`]. Call it on a copy without autodiff ([`Module::valid`]).
-    pub fn forward_keeping_inputs(&self, mut x: Tensor<2>) -> (Vec<Tensor<2>>, Tensor<2>) {
-        let mut inputs = Vec::with_capacity(self.layers.len());
-        for k in 0..self.layers.len() {
-            inputs.push(x.clone());
-            x = self.layer_forward(k, x);
-        }
-        (inputs, x)
-    }
-
     /// No layers: a stand-in for a module taken out of its place for a moment.
     pub fn empty() -> Self {
         Self {
@@ -193,32 +166,20 @@ impl BurnMlp {
         self.layers.len()
     }
 
-    /// Layer `k`'s parameter gradients, given what it took in (`input`) and the gradient at
-    /// its output: `d weight = input^T grad` and `d bias = grad` summed over the rows, each
-    /// with its parameter id. The very operations burn's autodiff runs for a `Linear`
-    /// (`linear_weight_backward`, `linear_bias_backward`), so the same bits.
-    pub fn param_grads(&self, k: usize, input: Tensor<2>, grad: &Tensor<2>) -> LayerGrads {
-        let layer = &self.layers[k];
-        let out = grad.dims()[1];
-        LayerGrads {
-            weight: (layer.weight.id, input.swap_dims(0, 1).matmul(grad.clone())),
-            bias: layer
-                .bias
-                .as_ref()
-                .map(|b| (b.id, grad.clone().sum_dim(0).reshape([out]))),
+    /// The kernel's gradients of these layers ([`crate::kernel::backward`]: `grads[k]` is
+    /// layer `k`'s) filed under this module's parameter ids on `device`, for its optimizer's
+    /// step; a layer without a bias takes none.
+    pub fn gradients(&self, grads: &[LayerGrad], device: &Device) -> GradientsParams {
+        let mut params = GradientsParams::new();
+        for (l, g) in self.layers.iter().zip(grads) {
+            let [i, o] = l.weight.dims();
+            params.register(l.weight.id, tensor2(g.w.clone(), i, o, device));
+            if let Some(b) = &l.bias {
+                let bias = TensorData::new(g.b.clone(), [o]);
+                params.register(b.id, Tensor::<1>::from_data(bias, device));
+            }
         }
-    }
-
-    /// The gradient at the output of layer `k - 1` (`below`, after its ReLU) from the gradient
-    /// at layer `k`'s output: `grad weight^T` (burn's `linear_x_backward`), times the ReLU's
-    /// slope (1 where `below > 0`, else 0). burn's own ReLU backward gives the same values,
-    /// its zeros signed `+0` where this may give `-0`, which no sum or Adam step tells apart;
-    /// a multiply because flex's `mask_fill` and `sign` are scalar loops (6% of a SAC step).
-    /// ReLU networks only.
-    pub fn grad_below(&self, k: usize, below: &Tensor<2>, grad: Tensor<2>) -> Tensor<2> {
-        debug_assert_eq!(self.activation, Activation::Relu);
-        let g = grad.matmul(self.layers[k].weight.val().swap_dims(0, 1));
-        g * below.clone().greater_elem(0.0).float()
+        params
     }
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved

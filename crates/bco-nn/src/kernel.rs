@@ -323,3 +323,90 @@ pub fn backward(
     }
     weight_gradients(par, &layers[0], &acts[0], grad, rows, &mut grads[0]);
 }
+
+/// One network's forward pass keeping its activations, and its backward pass into parameter
+/// gradients, on buffers kept from call to call (an update allocates them at its first step,
+/// again only when the shapes change).
+#[derive(Clone, Debug, Default)]
+pub struct Pass {
+    /// `acts[0]` the inputs, `acts[k]` layer `k - 1`'s outputs ([`activations`]).
+    pub acts: Vec<Vec<f32>>,
+    /// Each layer's parameter gradients from the last [`Pass::backward`].
+    pub grads: Vec<LayerGrad>,
+    /// The gradient passed down the layers, and its scratch twin.
+    pub grad: Vec<f32>,
+    pub below: Vec<f32>,
+}
+
+impl Pass {
+    /// The forward pass through `layers` on the first `rows` rows of `input`; returns the
+    /// outputs.
+    pub fn forward(
+        &mut self,
+        par: Parallelism,
+        layers: &[Dense],
+        input: &[f32],
+        rows: usize,
+    ) -> &[f32] {
+        let shaped = self.acts.len() == layers.len() + 1
+            && self.acts[0].len() == rows * layers[0].in_dim
+            && layers
+                .iter()
+                .zip(&self.acts[1..])
+                .all(|(l, a)| a.len() == rows * l.out_dim);
+        if !shaped {
+            self.acts = activations(layers, rows);
+        }
+        let n = self.acts[0].len();
+        self.acts[0].copy_from_slice(&input[..n]);
+        forward(par, layers, &mut self.acts, rows, layers.len());
+        self.outputs()
+    }
+
+    /// The outputs of the last [`Pass::forward`].
+    pub fn outputs(&self) -> &[f32] {
+        self.acts.last().map_or(&[], |a| a.as_slice())
+    }
+
+    /// The gradient buffers sized for `layers` on `rows` rows, `grad` starting with `d_out`
+    /// (the gradient at the outputs).
+    pub fn start_backward(&mut self, layers: &[Dense], rows: usize, d_out: &[f32]) {
+        let shaped = self.grads.len() == layers.len()
+            && layers
+                .iter()
+                .zip(&self.grads)
+                .all(|(l, g)| g.w.len() == l.w.len());
+        if !shaped {
+            self.grads = layer_grads(layers);
+        }
+        let widest = layers
+            .iter()
+            .map(|l| l.in_dim.max(l.out_dim))
+            .max()
+            .unwrap_or(0);
+        for buffer in [&mut self.grad, &mut self.below] {
+            buffer.resize(rows * widest, 0.0);
+        }
+        self.grad[..d_out.len()].copy_from_slice(d_out);
+    }
+
+    /// Every layer's parameter gradients from `d_out`, after [`Pass::forward`] on the same
+    /// layers and rows ([`backward`]).
+    pub fn backward(
+        &mut self,
+        par: Parallelism,
+        layers: &[Dense],
+        rows: usize,
+        d_out: &[f32],
+    ) -> &[LayerGrad] {
+        self.start_backward(layers, rows, d_out);
+        let Self {
+            acts,
+            grads,
+            grad,
+            below,
+        } = self;
+        backward(par, layers, acts, rows, grad, below, grads);
+        &self.grads
+    }
+}

@@ -137,6 +137,16 @@ impl Dense {
     }
 }
 
+/// `target <- (1 - tau) target + tau source`, weight by weight (a target network's Polyak
+/// update; the same f32 operations as burn's `t * (1 - tau) + s * tau`).
+pub fn polyak(target: &mut [Dense], source: &[Dense], tau: f32) {
+    for (t, s) in target.iter_mut().zip(source) {
+        for (t, &s) in t.w.iter_mut().zip(&s.w).chain(t.b.iter_mut().zip(&s.b)) {
+            *t = *t * (1.0 - tau) + s * tau;
+        }
+    }
+}
+
 /// The nonlinearity after each hidden layer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -3,9 +3,10 @@
 use burn::module::ParamGroup;
 use serde::{Deserialize, Serialize};
 
-use super::{CRITIC_IDS, Sac, SacConfig, ScalarAdam, TwinCritic};
+use super::{CRITIC_IDS, Sac, SacConfig, ScalarAdam};
 use crate::Error;
 use crate::run::{ExpertRun, checkpoint_bytes, checkpoint_scalars};
+use bco_nn::mlp::Dense;
 use bco_nn::{BurnMlp, Head, Net, select_device};
 
 /// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
@@ -32,16 +33,12 @@ impl Sac {
     /// Everything needed to resume.
     pub fn state(&self) -> Result<SacState, Error> {
         let optim_bytes = bco_nn::adam_bytes;
-        let critic_nets = |c: &TwinCritic| -> Result<[Net; 2], Error> {
-            Ok([
-                Net::plain(c.q1.to_dense()?, Head::value()),
-                Net::plain(c.q2.to_dense()?, Head::value()),
-            ])
-        };
+        let critic_nets =
+            |[q1, q2]: &[Vec<Dense>; 2]| [q1, q2].map(|q| Net::plain(q.clone(), Head::value()));
         Ok(SacState {
             actor: self.policy()?,
-            critics: critic_nets(&self.critic)?,
-            critic_targets: critic_nets(&self.critic_target)?,
+            critics: critic_nets(&self.weights.critics),
+            critic_targets: critic_nets(&self.weights.critic_targets),
             actor_optim: optim_bytes(&self.actor_optim)?,
             critic_optim: [
                 optim_bytes(&self.critic_optim[0])?,

@@ -17,11 +17,11 @@
 //! The loop around it (acting, the replay buffer, the run's bookkeeping) is
 //! [`crate::off_policy`]'s, which [`Sac`] plugs into.
 //!
-//! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run without autodiff
-//! and their backward passes are written out with the operations burn's autodiff runs, so the
-//! same bits (tested), which lets the twin critics, and each actor layer's weight and input
-//! gradients, run on two threads where the current pool has two or more
-//! ([`bco_demos::threads`]).
+//! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run forward and
+//! backward on bco's MLP kernel ([`bco_nn::kernel`]) from a copy of their weights, and the
+//! gradients go back to burn's Adam where the trained weights live; the twin critics, and each
+//! actor layer's weight and input gradients, run on two threads where the current pool has
+//! two or more ([`bco_demos::threads`]).
 
 mod checkpoint;
 #[cfg(test)]
@@ -41,9 +41,8 @@ use crate::off_policy::{self, OffPolicy};
 use crate::pair::Pair;
 use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
 use crate::{Batch, Error, Observer};
-use bco_nn::{
-    BurnMlp, Head, Net, init_layers, read, sample_squashed, select_device, squash, tensor2,
-};
+use bco_nn::mlp::Dense;
+use bco_nn::{BurnMlp, Head, Net, init_layers, kernel, sample_squashed, select_device, squash};
 
 pub use checkpoint::{SacScalars, SacState};
 pub use update::{Losses, ScalarAdam};
@@ -175,6 +174,15 @@ impl TwinCritic {
     }
 }
 
+/// The networks' weights as the kernel reads them: the trained actor's and critics' (read back
+/// from the device after each of their Adam steps) and the target critics' (kept here only:
+/// they are never trained).
+struct Weights {
+    actor: Vec<Dense>,
+    critics: [Vec<Dense>; 2],
+    critic_targets: [Vec<Dense>; 2],
+}
+
 /// The learner: actor, critics, target critics, their optimizers, the entropy coefficient.
 pub struct Sac {
     cfg: SacConfig,
@@ -183,13 +191,14 @@ pub struct Sac {
     low: Vec<f32>,
     high: Vec<f32>,
     target_entropy: f64,
-    /// The device every forward and backward pass runs on, without autodiff (the backward
-    /// passes are written out); the trained modules live on its autodiff twin, where burn's
-    /// optimizers step them.
+    /// The device the gradients are handed to; the trained modules live on its autodiff twin,
+    /// where burn's optimizers step them.
     plain: Device,
     actor: BurnMlp,
     critic: TwinCritic,
-    critic_target: TwinCritic,
+    weights: Weights,
+    /// The kernel's buffers.
+    passes: update::Passes,
     actor_optim: ModuleOptimizer,
     /// One Adam per critic, so that each steps on its own thread (SB3's one Adam over both
     /// critics updates each parameter on its own: the same numbers).
@@ -265,6 +274,7 @@ impl Sac {
             q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
             q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
         };
+        let layers = |[a, b]: [Net; 2]| [a.layers, b.layers];
         let [saved_1, saved_2] = state.critic_optim;
         Ok(Self {
             cfg: cfg.clone(),
@@ -273,7 +283,12 @@ impl Sac {
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
             actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
             critic: twin(&state.critics, &ad),
-            critic_target: twin(&state.critic_targets, &plain),
+            weights: Weights {
+                actor: state.actor.layers,
+                critics: layers(state.critics),
+                critic_targets: layers(state.critic_targets),
+            },
+            passes: update::Passes::default(),
             actor_optim: bco_nn::adam(1e-8, state.actor_optim)?,
             critic_optim: [bco_nn::adam(1e-8, saved_1)?, bco_nn::adam(1e-8, saved_2)?],
             log_ent_coef: state.scalars.log_ent_coef,
@@ -299,7 +314,7 @@ impl Sac {
             low: self.low.clone(),
             high: self.high.clone(),
         };
-        Ok(Net::plain(self.actor.to_dense()?, head))
+        Ok(Net::plain(self.weights.actor.clone(), head))
     }
 
     pub fn act_dim(&self) -> usize {
@@ -308,8 +323,9 @@ impl Sac {
 
     /// The actor's raw outputs (means, log stds) at one observation.
     pub fn actor_outputs(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
-        let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
-        Ok(read(self.actor.valid().forward(x))?)
+        let par = kernel::Parallelism::None;
+        let mut pass = kernel::Pass::default();
+        Ok(pass.forward(par, &self.weights.actor, obs, 1).to_vec())
     }
 }
 

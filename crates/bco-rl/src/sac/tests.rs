@@ -1,4 +1,4 @@
-//! SAC's written-out passes against burn's autodiff, and the critics' split Adam records.
+//! SAC's passes on the kernel against burn's autodiff, and the critics' split Adam records.
 
 use burn::module::{Module, ParamId};
 use burn::optim::GradientsParams;
@@ -6,34 +6,33 @@ use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
 use super::checkpoint::split_critic_record;
-use super::update::{Draws, HALF_LOG_2PI, gradients, mlp_backward};
+use super::update::{Draws, HALF_LOG_2PI, split_backward};
 use super::{CRITIC_IDS, TwinCritic};
 use crate::pair::Pair;
 use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
 
-/// The written-out backward pass (the actor's, the critics') gives burn autodiff's
-/// parameter gradients to the bit, on one thread and on two.
+/// The kernel's backward pass split over two threads (the actor's) gives burn autodiff's
+/// parameter gradients to the bit, on one thread and on two, and so does the kernel's own
+/// (the critics').
 #[test]
-fn mlp_backward_gives_autodiffs_bits() {
+fn kernel_backward_gives_autodiffs_bits() {
     let (dims, rows) = ([17, 64, 48, 12], 40);
     let mut rng = bco_envs::seeded_rng(21);
     let layers = init_layers(&dims, &mut rng);
     let mut uniform =
         |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    let (x, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
+    let (x_rows, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
     let ad = select_device("cpu").expect("cpu").autodiff();
     let model = BurnMlp::from_dense_with_ids(&layers, &ad, 100);
-    let x = Tensor::<2>::from_data(TensorData::new(x, [rows, dims[0]]), &ad);
+    let x = Tensor::<2>::from_data(TensorData::new(x_rows.clone(), [rows, dims[0]]), &ad);
     // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
     let c = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &ad);
     let loss = (model.forward(x.clone()) * c.clone()).sum();
     let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
 
-    let plain = model.valid();
-    let (inputs, _) = plain.forward_keeping_inputs(x.inner());
     let bits = |grads: &mut GradientsParams| -> Vec<Vec<u32>> {
         let to_bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect();
-        (0..plain.num_layers() as u64)
+        (0..layers.len() as u64)
             .flat_map(|k| {
                 let w = grads
                     .remove::<2>(ParamId::from(100 + 2 * k))
@@ -45,16 +44,24 @@ fn mlp_backward_gives_autodiffs_bits() {
             .collect()
     };
     let want = bits(&mut autodiff);
+    let none = bco_nn::kernel::Parallelism::None;
+    let mut pass = bco_nn::kernel::Pass::default();
+    pass.forward(none, &layers, &x_rows, rows);
+    let d_out: Vec<f32> = c.into_data().try_into_vec().expect("f32");
+    let plain = model.valid();
+    let device = select_device("cpu").expect("cpu");
     let pair = Pair::new().expect("a thread");
     for par in [None, Some(&pair)] {
-        let mut grads = gradients(mlp_backward(par, &plain, &inputs, c.clone().inner()));
+        let grads = split_backward(par, &layers, &mut pass, rows, &d_out);
         assert_eq!(
-            bits(&mut grads),
+            bits(&mut plain.gradients(grads, &device)),
             want,
             "threads: {}",
             1 + par.is_some() as usize
         );
     }
+    let grads = pass.backward(none, &layers, rows, &d_out);
+    assert_eq!(bits(&mut plain.gradients(grads, &device)), want);
 }
 
 /// A checkpoint with one Adam record for both critics (`critic_optim.bpk`) resumes

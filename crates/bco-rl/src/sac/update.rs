@@ -1,10 +1,7 @@
 //! One gradient step (the module doc's steps 1-6): the squashed Gaussian's draws and their
-//! backward pass, the networks' written-out backward passes, the entropy coefficient's Adam,
-//! and the work shared between two threads.
+//! backward pass, the losses' gradients through the networks on bco's MLP kernel, the
+//! entropy coefficient's Adam, and the work shared between two threads.
 
-use burn::module::Module;
-use burn::optim::GradientsParams;
-use burn::tensor::Tensor;
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -12,7 +9,13 @@ use serde::{Deserialize, Serialize};
 use super::{Sac, TwinCritic};
 use crate::pair::Pair;
 use crate::{Batch, Error};
-use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, LayerGrads, read, tensor2};
+use bco_nn::kernel::{self, LayerGrad, Pass};
+use bco_nn::mlp::Dense;
+use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN};
+
+/// Every product of a step runs on the thread that calls it; the step's halves are what run
+/// side by side ([`both`]).
+const ONE: kernel::Parallelism = kernel::Parallelism::None;
 
 /// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
 /// a one-number burn module would cost a module, an optimizer record and a device round trip
@@ -135,40 +138,91 @@ impl Draws {
     }
 }
 
-/// A ReLU network's parameter gradients, layer by layer, from the gradient `d_out` at its
-/// outputs, by hand ([`BurnMlp::param_grads`], [`BurnMlp::grad_below`]: the same operations,
-/// so the same bits, as burn's autodiff) so that each layer's weight gradient can run on
-/// `pair` beside the gradient passed down to the layer below. `inputs` are what
-/// [`BurnMlp::forward_keeping_inputs`] kept. Plain tensors, not [`GradientsParams`], so that a
-/// helper thread can compute them; [`LayerGrads::register_in`] files them.
-pub(super) fn mlp_backward(
-    pair: Option<&Pair>,
-    net: &BurnMlp,
-    inputs: &[Tensor<2>],
-    d_out: Tensor<2>,
-) -> Vec<LayerGrads> {
-    let mut layers = Vec::with_capacity(net.num_layers());
-    let mut g = d_out;
-    for k in (1..net.num_layers()).rev() {
-        let (below, layer) = both(
-            pair,
-            || net.grad_below(k, &inputs[k], g.clone()),
-            || net.param_grads(k, inputs[k].clone(), &g),
-        );
-        layers.push(layer);
-        g = below;
-    }
-    layers.push(net.param_grads(0, inputs[0].clone(), &g));
-    layers
+/// The kernel's passes of a gradient step, their buffers kept from step to step.
+#[derive(Default)]
+pub(super) struct Passes {
+    /// `pi(.|s)`, kept for the actor's backward pass, and `pi(.|s')`.
+    actor: Pass,
+    actor_next: Pass,
+    /// `Q_i(s, a)`, kept for the critics' backward passes.
+    critics: [Pass; 2],
+    /// `Q'_i(s', a')`.
+    targets: [Pass; 2],
+    /// `Q_i(s, a~)` through the updated critics, for the actor's loss.
+    frozen: [Pass; 2],
 }
 
-/// [`mlp_backward`]'s gradients filed for an optimizer step.
-pub(super) fn gradients(layers: Vec<LayerGrads>) -> GradientsParams {
-    let mut grads = GradientsParams::new();
-    for layer in layers {
-        layer.register_in(&mut grads);
+/// A ReLU network's parameter gradients from the gradient `d_out` at its outputs, after
+/// `pass`'s forward pass, each layer's weight gradient on `pair` beside the gradient passed
+/// down to the layer below (the kernel's [`kernel::backward`] split over two threads: the same
+/// products, so the same bits).
+pub(super) fn split_backward<'p>(
+    pair: Option<&Pair>,
+    layers: &[Dense],
+    pass: &'p mut Pass,
+    rows: usize,
+    d_out: &[f32],
+) -> &'p [LayerGrad] {
+    pass.start_backward(layers, rows, d_out);
+    let Pass {
+        acts,
+        grads,
+        grad,
+        below,
+    } = pass;
+    for k in (1..layers.len()).rev() {
+        let (l, input, g, grads_k) = (&layers[k], &acts[k], &*grad, &mut grads[k]);
+        both(
+            pair,
+            || kernel::input_gradient(ONE, l, input, g, rows, below),
+            || kernel::weight_gradients(ONE, l, input, g, rows, grads_k),
+        );
+        std::mem::swap(grad, below);
     }
+    kernel::weight_gradients(ONE, &layers[0], &acts[0], grad, rows, &mut grads[0]);
     grads
+}
+
+/// Each row of `x` (`[rows, a]`) after the same row of `obs` (`[rows, o]`): a critic's input.
+pub(super) fn beside(obs: &[f32], o: usize, x: &[f32], a: usize) -> Vec<f32> {
+    obs.chunks_exact(o)
+        .zip(x.chunks_exact(a))
+        .flat_map(|(s, x)| s.iter().chain(x).copied())
+        .collect()
+}
+
+/// `(Q(s, a), d sum(Q) / d a)` row by row for a critic on the rows of `sa`, its layers held
+/// fixed: the gradient passed down the layers, then through the first layer's rows for the
+/// action inputs (those after the `o` observation inputs).
+fn value_and_action_slope(
+    critic: &[Dense],
+    pass: &mut Pass,
+    sa: &[f32],
+    rows: usize,
+    o: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let _flush = bco_nn::FlushSubnormals::new();
+    let q = pass.forward(ONE, critic, sa, rows).to_vec();
+    pass.start_backward(critic, rows, &vec![1.0; rows]);
+    for k in (1..critic.len()).rev() {
+        let l = &critic[k];
+        kernel::input_gradient(ONE, l, &pass.acts[k], &pass.grad, rows, &mut pass.below);
+        std::mem::swap(&mut pass.grad, &mut pass.below);
+    }
+    let first = &critic[0];
+    let (h, a) = (first.out_dim, first.in_dim - o);
+    let mut slope = vec![0f32; rows * a];
+    let w_actions = &first.w[o * h..];
+    kernel::product(
+        &mut slope,
+        (rows, h, a),
+        &pass.grad,
+        (h, 1),
+        w_actions,
+        (1, h),
+        ONE,
+    );
+    (q, slope)
 }
 
 impl Sac {
@@ -189,40 +243,34 @@ impl Sac {
         let par = self.pair.as_ref();
         let _flush = bco_nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
-        let plain = &self.plain;
-        let obs = tensor2(batch.obs.clone(), b, o, plain);
-        let sa = Tensor::cat(
-            vec![obs.clone(), tensor2(batch.actions.clone(), b, a, plain)],
-            1,
-        );
-        let next_obs = tensor2(batch.next_obs.clone(), b, o, plain);
+        let sa = beside(&batch.obs, o, &batch.actions, a);
+        let (actor, critics) = (&self.weights.actor, &self.weights.critics);
+        let Passes {
+            actor: actor_pass,
+            actor_next,
+            critics: [pass_1, pass_2],
+            targets: [target_1, target_2],
+            frozen: [frozen_1, frozen_2],
+        } = &mut self.passes;
 
         // 1. a~ ~ pi(.|s), reparameterized, and a' ~ pi(.|s') for the target; beside the
         //    actor's forward passes the critics' of step 4 (it needs nothing from steps 1-3),
         //    then the two draws side by side (their exp, tanh and log take 70 us each).
-        let (actor_weights, critic_weights) = (self.actor.valid(), self.critic.valid());
-        let (actor_plain, critic) = (&actor_weights, &critic_weights);
-        //    Every network runs without autodiff, keeping its layers' inputs: the backward
-        //    passes are written out (the actor's split between two threads).
-        let (actor_side, (q1, q2)) = both(
+        let ((out, out_next), ()) = both(
             par,
-            || -> Result<_, Error> {
-                let (inputs, out) = actor_plain.forward_keeping_inputs(obs.clone());
-                let out_next = actor_plain.forward(next_obs.clone());
-                Ok((inputs, read(out)?, read(out_next)?))
+            || {
+                let out = actor_pass.forward(ONE, actor, &batch.obs, b);
+                (out, actor_next.forward(ONE, actor, &batch.next_obs, b))
             },
             || {
-                (
-                    critic.q1.forward_keeping_inputs(sa.clone()),
-                    critic.q2.forward_keeping_inputs(sa),
-                )
+                pass_1.forward(ONE, &critics[0], &sa, b);
+                pass_2.forward(ONE, &critics[1], &sa, b);
             },
         );
-        let (actor_inputs, out, out_next) = actor_side?;
         let (pi, next) = both(
             par,
-            || Draws::new(&out, &eps, a),
-            || Draws::new(&out_next, &eps_next, a),
+            || Draws::new(out, &eps, a),
+            || Draws::new(out_next, &eps_next, a),
         );
 
         // 2. The entropy coefficient this step uses, then its update.
@@ -235,77 +283,80 @@ impl Sac {
                 .step(&mut self.log_ent_coef, grad, self.cfg.learning_rate);
         }
 
-        // 3. The soft Bellman target, without gradients.
-        let sa_next = Tensor::cat(vec![next_obs, tensor2(next.actions, b, a, plain)], 1);
-        let target = &self.critic_target;
+        // 3. The soft Bellman target, without gradients:
+        //    y = r + gamma (1 - terminated) (min_i Q'_i(s', a') - alpha log pi(a'|s')).
+        let sa_next = beside(&batch.next_obs, o, &next.actions, a);
+        let targets = &self.weights.critic_targets;
         let (q1_next, q2_next) = both(
             par,
-            || target.q1.forward(sa_next.clone()),
-            || target.q2.forward(sa_next.clone()),
+            || target_1.forward(ONE, &targets[0], &sa_next, b),
+            || target_2.forward(ONE, &targets[1], &sa_next, b),
         );
-        let log_prob_next = tensor2(next.log_prob, b, 1, plain);
-        let q_next = q1_next.min_pair(q2_next) - log_prob_next.mul_scalar(ent_coef);
-        let reward = tensor2(batch.rewards.clone(), b, 1, plain);
-        let not_done = tensor2(batch.terminated.clone(), b, 1, plain)
-            .neg()
-            .add_scalar(1.0);
-        let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
+        let (alpha, gamma) = (ent_coef as f32, self.cfg.gamma as f32);
+        let y: Vec<f32> = (0..b)
+            .map(|r| {
+                let min_q = if q2_next[r] < q1_next[r] {
+                    q2_next[r]
+                } else {
+                    q1_next[r]
+                };
+                let q_next = min_q - next.log_prob[r] * alpha;
+                batch.rewards[r] + (1.0 - batch.terminated[r]) * (q_next * gamma)
+            })
+            .collect();
 
         // 4. Critics: 0.5 * sum_i mean (Q_i - y)^2, each critic's half on its own thread (its
         //    gradient is its own term's), then each critic's Adam step on its thread.
         //    d/dQ_i of 0.5 mean (Q_i - y)^2 is (Q_i - y) / B.
-        let half_loss = |(inputs, q): (Vec<Tensor<2>>, Tensor<2>), net: &BurnMlp| {
+        let half_loss = |pass: &mut Pass, layers: &[Dense]| {
             let _flush = bco_nn::FlushSubnormals::new();
-            let diff = q - y.clone();
-            let mse = read(diff.clone().square().mean())?[0];
-            let layers = mlp_backward(None, net, &inputs, diff.div_scalar(b as f32));
-            Ok::<_, Error>((mse, layers))
+            let diff: Vec<f32> = pass.outputs().iter().zip(&y).map(|(q, y)| q - y).collect();
+            let mse = diff.iter().map(|d| (d * d) as f64).sum::<f64>() / b as f64;
+            let d_q: Vec<f32> = diff.iter().map(|d| d / b as f32).collect();
+            pass.backward(ONE, layers, b, &d_q);
+            mse
         };
-        let (r1, r2) = both(
+        let (mse1, mse2) = both(
             par,
-            || half_loss(q1, &critic.q1),
-            || half_loss(q2, &critic.q2),
+            || half_loss(pass_1, &critics[0]),
+            || half_loss(pass_2, &critics[1]),
         );
-        let ((mse1, layers_1), (mse2, layers_2)) = (r1?, r2?);
-        let (grads_1, grads_2) = (gradients(layers_1), gradients(layers_2));
-        let critic_loss_value = ((mse1 + mse2) * 0.5) as f64;
-        drop(critic_weights);
-        // Each optimizer gets the only handle on its critic's weights, so that it updates them
-        // in place instead of copying each (a shared tensor is copied on write).
-        let TwinCritic { q1, q2 } = std::mem::replace(&mut self.critic, TwinCritic::empty());
+        let critic_loss_value = (mse1 + mse2) * 0.5;
         let (lr, [optim_1, optim_2]) = (self.cfg.learning_rate, &mut self.critic_optim);
-        let (q1, q2) = both(
+        // Each optimizer gets the only handle on its critic's weights, so that it updates them
+        // in place instead of copying each (a shared tensor is copied on write); the kernel's
+        // copy of each is read back beside.
+        let TwinCritic { q1, q2 } = std::mem::replace(&mut self.critic, TwinCritic::empty());
+        let plain = &self.plain;
+        let step = |optim: &mut burn::optim::ModuleOptimizer, net: BurnMlp, grads: &[LayerGrad]| {
+            let grads = net.gradients(grads, plain);
+            let net = optim.step(lr, net, grads);
+            let dense = net.to_dense();
+            (net, dense)
+        };
+        let ((q1, dense_1), (q2, dense_2)) = both(
             par,
-            || optim_1.step(lr, q1, grads_1),
-            || optim_2.step(lr, q2, grads_2),
+            || step(optim_1, q1, &pass_1.grads),
+            || step(optim_2, q2, &pass_2.grads),
         );
         self.critic = TwinCritic { q1, q2 };
+        self.weights.critics = [dense_1?, dense_2?];
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
         //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; then the
         //    loss's gradient at the actions and log-probabilities, and through the draws to
         //    the actor's outputs.
-        let frozen = self.critic.valid();
-        let sa_pi = Tensor::cat(vec![obs, tensor2(pi.actions.clone(), b, a, plain)], 1);
-        let q_and_slope = |net: &BurnMlp| -> Result<(Vec<f32>, Vec<f32>), Error> {
-            let _flush = bco_nn::FlushSubnormals::new();
-            let (inputs, q) = net.forward_keeping_inputs(sa_pi.clone());
-            // d sum(Q) / d a~: passed down the layers, then through the first layer's rows
-            // for the action inputs.
-            let mut g = Tensor::<2>::ones([b, 1], plain);
-            for k in (1..net.num_layers()).rev() {
-                g = net.grad_below(k, &inputs[k], g);
-            }
-            let first = net.weights().swap_remove(0).narrow(0, o, a);
-            Ok((read(q)?, read(g.matmul(first.swap_dims(0, 1)))?))
-        };
-        let (r1, r2) = both(par, || q_and_slope(&frozen.q1), || q_and_slope(&frozen.q2));
-        let ((q1_pi, slope1), (q2_pi, slope2)) = (r1?, r2?);
-        let alpha = ent_coef as f32;
+        let frozen = &self.weights.critics;
+        let sa_pi = beside(&batch.obs, o, &pi.actions, a);
+        let ((q1_pi, slope1), (q2_pi, slope2)) = both(
+            par,
+            || value_and_action_slope(&frozen[0], frozen_1, &sa_pi, b, o),
+            || value_and_action_slope(&frozen[1], frozen_2, &sa_pi, b, o),
+        );
         let mut actor_loss_value = 0.0f64;
         let mut d_actions = vec![0.0f32; b * a];
         for r in 0..b {
-            // `min_pair`'s choice: Q_2 where it is strictly lower.
+            // Q_2 where it is strictly lower, as the target's minimum.
             let (min_q, slope) = if q2_pi[r] < q1_pi[r] {
                 (q2_pi[r], &slope2)
             } else {
@@ -317,39 +368,39 @@ impl Sac {
             }
         }
         actor_loss_value /= b as f64;
-        let d_out = pi.backward(&out, &eps, &d_actions, &vec![alpha / b as f32; b]);
+        let d_out = pi.backward(
+            actor_pass.outputs(),
+            &eps,
+            &d_actions,
+            &vec![alpha / b as f32; b],
+        );
 
         // 6. Target critics (beside the actor's Adam step: they need only step 4).
         self.gradient_steps += 1;
         let update_target = self
             .gradient_steps
             .is_multiple_of(self.cfg.target_update_interval as u64);
-        let (tau, source) = (self.cfg.tau as f32, &self.critic);
         // The actor's backward pass through its layers, each layer's weight gradient beside
         // the gradient passed down.
-        let d_out = tensor2(d_out, b, 2 * a, plain);
-        let grads = gradients(mlp_backward(par, actor_plain, &actor_inputs, d_out));
-        // As the critics': the optimizer and the Polyak update get the only handles.
-        drop((actor_inputs, actor_weights));
-        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
-        let (lr, optim) = (self.cfg.learning_rate, &mut self.actor_optim);
-        let target = std::mem::replace(&mut self.critic_target, TwinCritic::empty());
-        let (new_actor, new_target) = both(
+        let grads = split_backward(par, actor, actor_pass, b, &d_out);
+        // As the critics': the optimizer gets the only handle.
+        let new_actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
+        let (optim, tau) = (&mut self.actor_optim, self.cfg.tau as f32);
+        let weights = &mut self.weights;
+        let (targets, critics) = (&mut weights.critic_targets, &weights.critics);
+        let (new_actor, ()) = both(
             par,
-            || optim.step(lr, actor, grads),
+            || step(optim, new_actor, grads),
             || {
-                if !update_target {
-                    return target;
-                }
-                let source = source.valid();
-                TwinCritic {
-                    q1: target.q1.polyak(&source.q1, tau),
-                    q2: target.q2.polyak(&source.q2, tau),
+                if update_target {
+                    for (t, s) in targets.iter_mut().zip(critics) {
+                        bco_nn::polyak(t, s, tau);
+                    }
                 }
             },
         );
-        self.actor = new_actor;
-        self.critic_target = new_target;
+        self.actor = new_actor.0;
+        self.weights.actor = new_actor.1?;
         Ok(Losses {
             critic: critic_loss_value,
             actor: actor_loss_value,

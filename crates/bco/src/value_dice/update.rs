@@ -1,9 +1,9 @@
 //! One Value-DICE update: `nu`, the actor and their optimizers, the objective's gradients on
 //! bco's MLP kernel ([`super::cpu`]) and the Adam steps.
 
-use burn::module::{Module, ParamId};
+use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
@@ -218,27 +218,10 @@ impl ValueDice {
             let _flush = bco_nn::FlushSubnormals::new();
             cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients)
         });
-        let params =
-            |grads: &[bco_nn::kernel::LayerGrad], layers: &[Dense], first_id: u64, output_bias| {
-                let mut params = GradientsParams::new();
-                for (k, (g, l)) in grads.iter().zip(layers).enumerate() {
-                    let id = first_id + 2 * k as u64;
-                    let w = tensor2(g.w.clone(), l.in_dim, l.out_dim, &self.plain);
-                    params.register(ParamId::from(id), w);
-                    if output_bias || k + 1 < layers.len() {
-                        let b = TensorData::new(g.b.clone(), [l.out_dim]);
-                        params.register(
-                            ParamId::from(id + 1),
-                            Tensor::<1>::from_data(b, &self.plain),
-                        );
-                    }
-                }
-                params
-            };
         Ok((
             losses,
-            params(&cpu.nu_grads, &nu, NU_IDS, false),
-            params(&cpu.actor_grads, &actor, ACTOR_IDS, true),
+            self.nu.gradients(&cpu.nu_grads, &self.plain),
+            self.actor.gradients(&cpu.actor_grads, &self.plain),
         ))
     }
 }
