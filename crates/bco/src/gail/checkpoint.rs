@@ -33,9 +33,9 @@ pub(super) fn save_learner(
         serde_json::to_string(&generator).map_err(|e| Error::Config(format!("gail state: {e}")))?;
     bco_demos::atomic::write_bytes(&tmp.join("generator.json"), text.as_bytes())?;
     if let Some(disc) = disc {
-        let d = Net::plain(disc.net.to_dense()?, Head::value());
+        let d = Net::plain(disc.layers.clone(), Head::value());
         d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-        let bytes = bco_nn::adam_bytes(&disc.optim)?;
+        let bytes = bco_nn::adam_bytes(disc.optim())?;
         bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
     }
     let done = dir.join(format!("iter-{i}"));

@@ -1,15 +1,16 @@
 //! The discriminator `D(x)`: its input rows (`(s, a)` for GAIL, `(s, s')` for GAIfO), its
-//! reward `softplus(D)`, its binary cross-entropy step.
+//! reward `softplus(D)`, its binary cross-entropy step (the loss's gradient through the net on
+//! bco's MLP kernel, burn's Adam where the weights live).
 
 use bco_envs::Space;
-use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::optim::ModuleOptimizer;
+use burn::tensor::Device;
 
 use super::AdversarialConfig;
 use crate::Error;
+use bco_nn::kernel::{Parallelism, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, init_layers, read, select_device};
+use bco_nn::{BurnMlp, init_layers, select_device};
 
 /// What the discriminator looks at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,10 +30,13 @@ pub(super) struct Discriminator {
     /// Discrete actions: their count (one-hot); continuous: 0.
     pub(super) n_actions: usize,
     pub(super) in_dim: usize,
-    pub(super) ad: Device,
-    pub(super) plain: Device,
-    pub(super) net: BurnMlp,
-    pub(super) optim: ModuleOptimizer,
+    /// The device the gradients are handed to; the trained weights live on its autodiff twin.
+    plain: Device,
+    net: BurnMlp,
+    optim: ModuleOptimizer,
+    /// The weights as the kernel reads them, read back after each Adam step.
+    pub(super) layers: Vec<Dense>,
+    pass: Pass,
 }
 
 impl Discriminator {
@@ -85,18 +89,18 @@ impl Discriminator {
             )));
         }
         let plain = select_device(&cfg.ppo.device)?;
-        let ad = plain.clone().autodiff();
-        let net = BurnMlp::from_dense_with_ids(layers, &ad, DISC_IDS);
+        let net = BurnMlp::from_dense_with_ids(layers, &plain.clone().autodiff(), DISC_IDS);
         let adam = bco_nn::adam(1e-8, optim)?;
         Ok(Self {
             input,
             obs_dim,
             n_actions,
             in_dim,
-            ad,
             plain,
             net,
             optim: adam,
+            layers: layers.to_vec(),
+            pass: Pass::default(),
         })
     }
 
@@ -115,11 +119,8 @@ impl Discriminator {
 
     /// The generator's rewards `softplus(D(x))` for `rows` feature rows.
     pub(super) fn rewards(&self, x: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
-        let t = Tensor::<2>::from_data(
-            TensorData::new(x.to_vec(), [rows, self.in_dim]),
-            &self.plain,
-        );
-        let logits = read(self.net.valid().forward(t))?;
+        let mut pass = Pass::default();
+        let logits = pass.forward(Parallelism::None, &self.layers, x, rows);
         Ok(logits.iter().map(|&l| softplus(l)).collect())
     }
 
@@ -132,32 +133,54 @@ impl Discriminator {
         lr: f64,
     ) -> Result<(f64, f64), Error> {
         let _flush = bco_nn::FlushSubnormals::new();
-        let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
-        let mut x = expert.to_vec();
-        x.extend_from_slice(generator);
-        let labels: Vec<f32> = (0..ne + ng)
-            .map(|i| if i < ne { 1.0 } else { 0.0 })
-            .collect();
-        let n = ne + ng;
-        let xt = Tensor::<2>::from_data(TensorData::new(x, [n, self.in_dim]), &self.ad);
-        let y = Tensor::<2>::from_data(TensorData::new(labels.clone(), [n, 1]), &self.ad);
-        let logits = self.net.forward(xt);
-        // BCE with logits, stably: softplus(z) - y z = max(z, 0) - y z + log(1 + exp(-|z|)).
-        let loss = (logits.clone().clamp_min(0.0) - logits.clone() * y
-            + logits.clone().abs().neg().exp().add_scalar(1.0).log())
-        .mean();
-        let loss_value = read(loss.clone().detach())?[0] as f64;
-        let z = read(logits.detach())?;
-        let correct = z
-            .iter()
-            .zip(&labels)
-            .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
-            .count();
-        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        let (loss, accuracy) = self.gradients(expert, generator);
+        let grads = self.net.gradients(&self.pass.grads, &self.plain);
         // The optimizer gets the only handle, so that it updates the weights in place.
         let net = std::mem::replace(&mut self.net, BurnMlp::empty());
         self.net = self.optim.step(lr, net, grads);
-        Ok((loss_value, correct as f64 / n as f64))
+        self.layers = self.net.to_dense()?;
+        Ok((loss, accuracy))
+    }
+
+    /// The loss, the accuracy and (left in `self.pass.grads`) the gradients of a step.
+    pub(super) fn gradients(&mut self, expert: &[f32], generator: &[f32]) -> (f64, f64) {
+        let (ne, ng) = (expert.len() / self.in_dim, generator.len() / self.in_dim);
+        let n = ne + ng;
+        let mut x = expert.to_vec();
+        x.extend_from_slice(generator);
+        let z = self.pass.forward(Parallelism::None, &self.layers, &x, n);
+        // BCE with logits, stably: softplus(z) - y z; its gradient at z is sigmoid(z) - y.
+        let (mut loss, mut correct) = (0f64, 0usize);
+        let mut d_z = vec![0f32; n];
+        for (i, (&z, d)) in z.iter().zip(&mut d_z).enumerate() {
+            let y = if i < ne { 1.0 } else { 0.0 };
+            loss += (softplus(z) - y * z) as f64;
+            correct += usize::from((z > 0.0) == (y > 0.5));
+            *d = (sigmoid(z) - y) / n as f32;
+        }
+        self.pass.backward(Parallelism::None, &self.layers, n, &d_z);
+        (loss / n as f64, correct as f64 / n as f64)
+    }
+
+    /// The gradients the last [`Discriminator::gradients`] left.
+    #[cfg(test)]
+    pub(super) fn last_gradients(&self) -> &[bco_nn::kernel::LayerGrad] {
+        &self.pass.grads
+    }
+
+    /// The optimizer, for a checkpoint.
+    pub(super) fn optim(&self) -> &ModuleOptimizer {
+        &self.optim
+    }
+}
+
+/// `1 / (1 + e^-x)`, without overflow.
+fn sigmoid(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
     }
 }
 

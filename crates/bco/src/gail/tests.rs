@@ -54,3 +54,63 @@ fn gail_features_one_hot_discrete_actions() {
     d.push(&[0.5, -0.5], &[2.0], &[9.0, 8.0], &mut x);
     assert_eq!(x, vec![0.5, -0.5, 9.0, 8.0]);
 }
+
+/// A step's gradients (the kernel's, from `sigmoid(z) - y` at the logits) agree with burn's
+/// autodiff of the binary cross-entropy written as burn's operations, the reference.
+#[test]
+fn the_discriminators_gradients_agree_with_burns_autodiff() {
+    use burn::tensor::{Tensor, TensorData};
+    let mut rng = bco_envs::seeded_rng(3);
+    let space = bco_envs::Space::Box {
+        low: vec![-1.0; 2],
+        high: vec![1.0; 2],
+        shape: vec![2],
+    };
+    let cfg = AdversarialConfig::default();
+    let mut d = Discriminator::new(&cfg, Input::StateNextState, 2, &space, &mut rng).expect("disc");
+    let (ne, ng) = (20, 12);
+    let mut uniform = |n: usize| -> Vec<f32> {
+        use rand::Rng;
+        (0..n).map(|_| rng.random_range(-3.0f32..3.0)).collect()
+    };
+    let (expert, generator) = (uniform(ne * 4), uniform(ng * 4));
+    let (loss, _) = d.gradients(&expert, &generator);
+
+    let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
+    let net = bco_nn::BurnMlp::from_dense_with_ids(&d.layers, &ad, 0);
+    let n = ne + ng;
+    let x: Vec<f32> = expert.iter().chain(&generator).copied().collect();
+    let y: Vec<f32> = (0..n).map(|i| if i < ne { 1.0 } else { 0.0 }).collect();
+    let x = Tensor::<2>::from_data(TensorData::new(x, [n, 4]), &ad);
+    let y = Tensor::<2>::from_data(TensorData::new(y, [n, 1]), &ad);
+    let z = net.forward(x);
+    let bce = (z.clone().clamp_min(0.0) - z.clone() * y
+        + z.abs().neg().exp().add_scalar(1.0).log())
+    .mean();
+    let want_loss = bco_nn::read(bce.clone().detach()).expect("loss")[0] as f64;
+    assert!(
+        (loss - want_loss).abs() < 1e-5,
+        "{loss} against {want_loss}"
+    );
+    let mut want = burn::optim::GradientsParams::from_grads(bce.backward(), &net);
+    let plain = bco_nn::select_device("cpu").expect("cpu");
+    let mut got = net.gradients(d.last_gradients(), &plain);
+    for k in 0..d.layers.len() as u64 {
+        for (id, rank) in [(2 * k, 2), (2 * k + 1, 1)] {
+            let id = burn::module::ParamId::from(id);
+            let read = |g: &mut burn::optim::GradientsParams| -> Vec<f32> {
+                if rank == 2 {
+                    bco_nn::read(g.remove::<2>(id).expect("a weight gradient")).expect("read")
+                } else {
+                    bco_nn::read(g.remove::<1>(id).expect("a bias gradient")).expect("read")
+                }
+            };
+            for (g, w) in read(&mut got).iter().zip(read(&mut want)) {
+                assert!(
+                    (g - w).abs() <= 1e-6 * w.abs().max(1e-2),
+                    "layer {k}: {g} against {w}"
+                );
+            }
+        }
+    }
+}
