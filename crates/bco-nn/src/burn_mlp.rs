@@ -86,37 +86,6 @@ impl BurnMlp {
         }
     }
 
-    /// `self * (1 - tau) + source * tau`, parameter by parameter (a target network's Polyak
-    /// update); both must have the same shape, and `source` is read without gradients.
-    pub fn polyak(self, source: &BurnMlp, tau: f32) -> Self {
-        // `consume`: a weight nobody else holds is updated in place.
-        fn mix<const D: usize>(
-            t: Param<Tensor<D>>,
-            s: &Param<Tensor<D>>,
-            tau: f32,
-        ) -> Param<Tensor<D>> {
-            let (id, t, _) = t.consume();
-            let v = t.mul_scalar(1.0 - tau) + s.val().detach().mul_scalar(tau);
-            Param::initialized(id, v)
-        }
-        let layers = self
-            .layers
-            .into_iter()
-            .zip(&source.layers)
-            .map(|(t, s)| Linear {
-                weight: mix(t.weight, &s.weight, tau),
-                bias: match (t.bias, &s.bias) {
-                    (Some(tb), Some(sb)) => Some(mix(tb, sb, tau)),
-                    _ => None,
-                },
-            })
-            .collect();
-        Self {
-            layers,
-            activation: Activation::Relu,
-        }
-    }
-
     /// The same layers with another hidden-layer nonlinearity.
     pub fn with_activation(mut self, activation: Activation) -> Self {
         self.activation = activation;

@@ -410,3 +410,24 @@ impl Pass {
         &self.grads
     }
 }
+
+/// Scale `grads` so that their global L2 norm is at most `max_norm` (PyTorch's
+/// `clip_grad_norm_`, which Stable-Baselines3 applies: the coefficient
+/// `max_norm / (norm + 1e-6)` where it is below 1).
+pub fn clip_grad_norm(grads: &mut [LayerGrad], max_norm: f64) {
+    let squares = |v: &[f32]| v.iter().map(|&g| (g as f64) * (g as f64)).sum::<f64>();
+    let norm = grads
+        .iter()
+        .map(|g| squares(&g.w) + squares(&g.b))
+        .sum::<f64>()
+        .sqrt();
+    let coef = max_norm / (norm + 1e-6);
+    if coef < 1.0 {
+        let coef = coef as f32;
+        for g in grads {
+            g.w.iter_mut()
+                .chain(g.b.iter_mut())
+                .for_each(|v| *v *= coef);
+        }
+    }
+}

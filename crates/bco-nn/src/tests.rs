@@ -421,3 +421,36 @@ fn a_configs_batch_size_and_epochs_are_bounded() {
         cfg.validate("policy_net").expect("within bounds");
     }
 }
+
+/// The global-norm clip scales gradients above the bound onto it (PyTorch's coefficient
+/// `max_norm / (norm + 1e-6)`) and leaves those below it untouched.
+#[test]
+fn clip_grad_norm_bounds_the_global_norm() {
+    use crate::kernel::{LayerGrad, clip_grad_norm};
+    let norm = |g: &[LayerGrad]| -> f64 {
+        g.iter()
+            .flat_map(|l| l.w.iter().chain(&l.b))
+            .map(|&v| (v as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let grads = vec![
+        LayerGrad {
+            w: vec![3.0, 0.0, -1.0, 2.0],
+            b: vec![1.0, -1.0],
+        },
+        LayerGrad {
+            w: vec![0.5, -4.0],
+            b: vec![2.0],
+        },
+    ];
+    let before = norm(&grads);
+    let mut clipped = grads.clone();
+    clip_grad_norm(&mut clipped, 2.0);
+    assert!((norm(&clipped) - 2.0 * before / (before + 1e-6)).abs() < 1e-5);
+    let ratio = clipped[1].w[1] / grads[1].w[1];
+    assert!((ratio as f64 - 2.0 / (before + 1e-6)).abs() < 1e-6);
+    let mut kept = grads.clone();
+    clip_grad_norm(&mut kept, before * 2.0);
+    assert_eq!(kept, grads);
+}

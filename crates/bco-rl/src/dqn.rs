@@ -13,9 +13,8 @@
 use std::path::Path;
 
 use bco_envs::{Action, Env, EnvRng, Space};
-use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor};
+use burn::optim::ModuleOptimizer;
+use burn::tensor::Device;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -25,9 +24,9 @@ use crate::run::{
     ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
 use crate::{Batch, Error, Observer};
-use bco_nn::mlp::argmax;
-use bco_nn::{BurnMlp, init_layers, read};
-use bco_nn::{Head, Net, clip_grad_norm, select_device, tensor2};
+use bco_nn::kernel::{self, Parallelism, Pass};
+use bco_nn::mlp::{Dense, argmax};
+use bco_nn::{BurnMlp, Head, Net, init_layers, select_device};
 
 /// DQN's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -171,16 +170,22 @@ impl ExpertAlgorithm for DqnConfig {
 
 const Q_IDS: u64 = 1_000;
 
-/// The learner: Q-network, target network, optimizer.
+/// The learner: Q-network, target network, optimizer. The losses' gradients run on bco's MLP
+/// kernel from a copy of the weights; burn's Adam steps the Q-network where it lives.
 pub struct Dqn {
     cfg: DqnConfig,
-    obs_dim: usize,
     n: usize,
-    ad: Device,
+    /// The device the gradients are handed to; `q` lives on its autodiff twin.
     plain: Device,
     q: BurnMlp,
-    q_target: BurnMlp,
     optim: ModuleOptimizer,
+    /// `q`'s weights as the kernel reads them (read back after each Adam step), and the
+    /// target network's (never trained: kept here only).
+    q_layers: Vec<Dense>,
+    target: Vec<Dense>,
+    /// The kernel's buffers: `Q(s, .)` and `Q'(s', .)`.
+    pass: Pass,
+    target_pass: Pass,
     pub gradient_steps: u64,
 }
 
@@ -220,67 +225,72 @@ impl Dqn {
         let adam = bco_nn::adam(1e-8, optim)?;
         Ok(Self {
             cfg: cfg.clone(),
-            obs_dim: q.in_dim(),
             n: q.out_dim(),
             q: BurnMlp::from_dense_with_ids(&q.layers, &ad, Q_IDS),
-            q_target: BurnMlp::from_dense_with_ids(&q_target.layers, &plain, Q_IDS),
             optim: adam,
+            q_layers: q.layers.clone(),
+            target: q_target.layers.clone(),
+            pass: Pass::default(),
+            target_pass: Pass::default(),
             gradient_steps,
-            ad,
             plain,
         })
     }
 
     /// The greedy policy: argmax of the Q-values.
     pub fn policy(&self) -> Result<Net, Error> {
-        Ok(Net::plain(self.q.to_dense()?, Head::Discrete { n: self.n }))
+        Ok(Net::plain(
+            self.q_layers.clone(),
+            Head::Discrete { n: self.n },
+        ))
     }
 
     /// The Q-values at one observation.
     pub fn q_values(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
-        let x = tensor2(obs.to_vec(), 1, self.obs_dim, &self.plain);
-        Ok(read(self.q.valid().forward(x))?)
+        let mut pass = Pass::default();
+        Ok(pass
+            .forward(Parallelism::None, &self.q_layers, obs, 1)
+            .to_vec())
     }
 
     /// One gradient step; returns the Huber loss.
     pub fn update(&mut self, batch: &Batch) -> Result<f64, Error> {
         let _flush = bco_nn::FlushSubnormals::new();
-        let (b, o, n) = (batch.size, self.obs_dim, self.n);
-        // The target, without gradients.
-        let next_obs = tensor2(batch.next_obs.clone(), b, o, &self.plain);
-        let q_next = self.q_target.forward(next_obs).max_dim(1);
-        let reward = tensor2(batch.rewards.clone(), b, 1, &self.plain);
-        let not_done = tensor2(batch.terminated.clone(), b, 1, &self.plain)
-            .neg()
-            .add_scalar(1.0);
-        let y = reward + not_done * q_next.mul_scalar(self.cfg.gamma);
-        let y = Tensor::<2>::from_data(y.into_data(), &self.ad);
-
-        // Q(s, a) through a one-hot mask of the taken actions.
-        let mut one_hot = vec![0f32; b * n];
-        for (row, &a) in one_hot.chunks_exact_mut(n).zip(&batch.actions) {
-            row[(a as usize).min(n - 1)] = 1.0;
+        let (b, n, one) = (batch.size, self.n, Parallelism::None);
+        // The target y = r + gamma (1 - terminated) max_a' Q'(s', a'), without gradients.
+        let q_next = self
+            .target_pass
+            .forward(one, &self.target, &batch.next_obs, b);
+        let gamma = self.cfg.gamma as f32;
+        let y = q_next.chunks_exact(n).enumerate().map(|(r, row)| {
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            batch.rewards[r] + (1.0 - batch.terminated[r]) * (max * gamma)
+        });
+        // The Huber loss (smooth L1, beta 1) of Q(s, a) - y, its gradient clamp(d, -1, 1) / B
+        // at the taken action's output, zero at the others.
+        let q = self.pass.forward(one, &self.q_layers, &batch.obs, b);
+        let (mut loss, mut d_out) = (0f64, vec![0f32; b * n]);
+        for (r, y) in y.enumerate() {
+            let i = r * n + (batch.actions[r] as usize).min(n - 1);
+            let d = q[i] - y;
+            let small = d.abs().min(1.0);
+            loss += (0.5 * small * small + (d.abs() - small)) as f64;
+            d_out[i] = d.clamp(-1.0, 1.0) / b as f32;
         }
-        let obs = tensor2(batch.obs.clone(), b, o, &self.ad);
-        let q = (self.q.forward(obs) * tensor2(one_hot, b, n, &self.ad)).sum_dim(1);
-        // Huber (smooth L1, beta 1): 0.5 min(|d|, 1)^2 + (|d| - min(|d|, 1)).
-        let d = (q - y).abs();
-        let small = d.clone().clamp_max(1.0);
-        let loss = (small.clone().square().mul_scalar(0.5) + d - small).mean();
-        let loss_value = read(loss.clone().detach())?[0] as f64;
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.q);
-        clip_grad_norm(&mut grads, &self.q.param_ids(Q_IDS), self.cfg.max_grad_norm)?;
+        self.pass.backward(one, &self.q_layers, b, &d_out);
+        kernel::clip_grad_norm(&mut self.pass.grads, self.cfg.max_grad_norm);
+        let grads = self.q.gradients(&self.pass.grads, &self.plain);
         // The optimizer gets the only handle, so that it updates the weights in place.
         let q = std::mem::replace(&mut self.q, BurnMlp::empty());
         self.q = self.optim.step(self.cfg.learning_rate, q, grads);
+        self.q_layers = self.q.to_dense()?;
         self.gradient_steps += 1;
-        Ok(loss_value)
+        Ok(loss / b as f64)
     }
 
     /// `Q' <- (1 - tau) Q' + tau Q`.
     pub fn update_target(&mut self) {
-        let source = self.q.valid();
-        self.q_target = self.q_target.clone().polyak(&source, self.cfg.tau as f32);
+        bco_nn::polyak(&mut self.target, &self.q_layers, self.cfg.tau as f32);
     }
 
     /// Write the learner into a checkpoint folder.
@@ -290,7 +300,7 @@ impl Dqn {
         meta: &serde_json::Value,
     ) -> Result<serde_json::Value, Error> {
         self.policy()?.save(&dir.join("q.safetensors"), meta)?;
-        let target = Net::plain(self.q_target.to_dense()?, Head::Discrete { n: self.n });
+        let target = Net::plain(self.target.clone(), Head::Discrete { n: self.n });
         target.save(&dir.join("q_target.safetensors"), meta)?;
         let bytes = bco_nn::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("q_optim.bpk"), &bytes)?;
