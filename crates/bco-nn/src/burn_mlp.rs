@@ -15,13 +15,6 @@ pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor
     Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
-/// The rank of a parameter tensor (weights are matrices, biases and log stds vectors).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ParamRank {
-    One,
-    Two,
-}
-
 /// The burn twin of [`Net`]'s layers, for training.
 #[derive(Module, Debug)]
 pub struct BurnMlp {
@@ -92,18 +85,6 @@ impl BurnMlp {
         self
     }
 
-    /// The parameter ids given by [`BurnMlp::from_dense_with_ids`] from `first_id`.
-    pub fn param_ids(&self, first_id: u64) -> Vec<(ParamId, ParamRank)> {
-        (0..self.layers.len() as u64)
-            .flat_map(|k| {
-                [
-                    (ParamId::from(first_id + 2 * k), ParamRank::Two),
-                    (ParamId::from(first_id + 2 * k + 1), ParamRank::One),
-                ]
-            })
-            .collect()
-    }
-
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         for k in 0..self.layers.len() {
             x = self.layer_forward(k, x);
@@ -140,6 +121,17 @@ impl BurnMlp {
     /// step; a layer without a bias takes none.
     pub fn gradients(&self, grads: &[LayerGrad], device: &Device) -> GradientsParams {
         let mut params = GradientsParams::new();
+        self.file_gradients(grads, device, &mut params);
+        params
+    }
+
+    /// [`BurnMlp::gradients`] added to `params` (a module of several nets files each's).
+    pub fn file_gradients(
+        &self,
+        grads: &[LayerGrad],
+        device: &Device,
+        params: &mut GradientsParams,
+    ) {
         for (l, g) in self.layers.iter().zip(grads) {
             let [i, o] = l.weight.dims();
             params.register(l.weight.id, tensor2(g.w.clone(), i, o, device));
@@ -148,7 +140,6 @@ impl BurnMlp {
                 params.register(b.id, Tensor::<1>::from_data(bias, device));
             }
         }
-        params
     }
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved

@@ -21,7 +21,10 @@
 //! count ([`crate::kernel`]).
 
 use crate::kernel::{self, LayerGrad};
-use crate::mlp::Dense;
+use crate::mlp::{Activation, Dense};
+
+/// The fitted nets' hidden layers: the paper's ReLU MLPs.
+const RELU: Activation = Activation::Relu;
 
 /// How many threads the kernel splits a product over.
 pub use crate::kernel::{Parallelism, matmul, matmul_on};
@@ -123,7 +126,7 @@ impl CpuMlp {
     /// The forward pass of the `rows` rows in `acts[0]`.
     fn forward(&mut self, rows: usize) {
         let layers = self.layers.len();
-        kernel::forward(self.par, &self.layers, &mut self.acts, rows, layers);
+        kernel::forward(self.par, &self.layers, RELU, &mut self.acts, rows, layers);
     }
 
     /// The summed loss of the `rows` outputs in `acts[L]` against targets `y` (class labels as
@@ -180,6 +183,7 @@ impl CpuMlp {
         kernel::backward(
             self.par,
             &self.layers,
+            RELU,
             &self.acts,
             rows,
             &mut self.grad,

@@ -22,7 +22,7 @@
 #[cfg(feature = "record-products")]
 use std::cell::RefCell;
 
-use crate::mlp::Dense;
+use crate::mlp::{Activation, Dense};
 
 /// How many threads [`matmul_on`] splits a product over.
 pub use gemm::Parallelism;
@@ -219,10 +219,11 @@ pub fn activations(layers: &[Dense], rows: usize) -> Vec<Vec<f32>> {
 }
 
 /// Layers `0..upto` on the `rows` rows of `acts[0]`, each output kept in `acts[k + 1]`: the
-/// product, then the bias and (hidden layers) the ReLU in one pass.
+/// product, then the bias and (hidden layers) the nonlinearity in one pass.
 pub fn forward<A: AsRef<[f32]> + AsMut<[f32]>>(
     par: Parallelism,
     layers: &[Dense],
+    activation: Activation,
     acts: &mut [A],
     rows: usize,
     upto: usize,
@@ -234,7 +235,11 @@ pub fn forward<A: AsRef<[f32]> + AsMut<[f32]>>(
         let (i, o) = (l.in_dim, l.out_dim);
         product(out, (rows, i, o), x, (i, 1), &l.w, (o, 1), par);
         for row in out[..rows * o].chunks_exact_mut(o) {
-            if k < last {
+            if k < last && activation == Activation::Tanh {
+                for (v, &b) in row.iter_mut().zip(&l.b) {
+                    *v = (*v + b).tanh();
+                }
+            } else if k < last {
                 for (v, &b) in row.iter_mut().zip(&l.b) {
                     *v = (*v + b).max(0.0);
                 }
@@ -268,10 +273,12 @@ pub fn weight_gradients(
 }
 
 /// The gradient at a layer's input, which is a hidden layer's output: `G W^T` times the
-/// ReLU's slope there (1 where its output was positive), into `below`.
+/// nonlinearity's slope there (ReLU: 1 where its output was positive; tanh: `1 - a^2`), into
+/// `below`.
 pub fn input_gradient(
     par: Parallelism,
     l: &Dense,
+    activation: Activation,
     input: &[f32],
     g: &[f32],
     rows: usize,
@@ -279,14 +286,24 @@ pub fn input_gradient(
 ) {
     let (i, o) = (l.in_dim, l.out_dim);
     product(below, (rows, o, i), g, (o, 1), &l.w, (1, o), par);
-    relu_slope(&mut below[..rows * i], &input[..rows * i]);
+    let (below, input) = (&mut below[..rows * i], &input[..rows * i]);
+    match activation {
+        Activation::Relu => relu_slope(below, input),
+        Activation::Tanh => {
+            for (g, &a) in below.iter_mut().zip(input) {
+                *g *= 1.0 - a * a;
+            }
+        }
+    }
 }
 
 /// One step of a backward pass through a layer above a hidden one: its parameter gradients,
 /// then the gradient at its input, which `grad` holds on return (`grad_below` is scratch).
+#[allow(clippy::too_many_arguments)]
 pub fn step_down(
     par: Parallelism,
     l: &Dense,
+    activation: Activation,
     input: &[f32],
     rows: usize,
     grad: &mut Vec<f32>,
@@ -294,16 +311,18 @@ pub fn step_down(
     lg: &mut LayerGrad,
 ) {
     weight_gradients(par, l, input, grad, rows, lg);
-    input_gradient(par, l, input, grad, rows, grad_below);
+    input_gradient(par, l, activation, input, grad, rows, grad_below);
     std::mem::swap(grad, grad_below);
 }
 
 /// The backward pass from `grad` (d loss / d outputs, `rows` rows) to every layer's
 /// parameters, written into `grads`, from the activations [`forward`] kept; on return `grad`
 /// holds the gradient at layer 0's output (below it, the inputs' gradient is `grad W_0^T`).
+#[allow(clippy::too_many_arguments)]
 pub fn backward(
     par: Parallelism,
     layers: &[Dense],
+    activation: Activation,
     acts: &[Vec<f32>],
     rows: usize,
     grad: &mut Vec<f32>,
@@ -314,6 +333,7 @@ pub fn backward(
         step_down(
             par,
             &layers[k],
+            activation,
             &acts[k],
             rows,
             grad,
@@ -329,6 +349,8 @@ pub fn backward(
 /// again only when the shapes change).
 #[derive(Clone, Debug, Default)]
 pub struct Pass {
+    /// The hidden layers' nonlinearity (ReLU unless set).
+    pub activation: Activation,
     /// `acts[0]` the inputs, `acts[k]` layer `k - 1`'s outputs ([`activations`]).
     pub acts: Vec<Vec<f32>>,
     /// Each layer's parameter gradients from the last [`Pass::backward`].
@@ -359,7 +381,14 @@ impl Pass {
         }
         let n = self.acts[0].len();
         self.acts[0].copy_from_slice(&input[..n]);
-        forward(par, layers, &mut self.acts, rows, layers.len());
+        forward(
+            par,
+            layers,
+            self.activation,
+            &mut self.acts,
+            rows,
+            layers.len(),
+        );
         self.outputs()
     }
 
@@ -401,12 +430,13 @@ impl Pass {
     ) -> &[LayerGrad] {
         self.start_backward(layers, rows, d_out);
         let Self {
+            activation,
             acts,
             grads,
             grad,
             below,
         } = self;
-        backward(par, layers, acts, rows, grad, below, grads);
+        backward(par, layers, *activation, acts, rows, grad, below, grads);
         &self.grads
     }
 }
@@ -414,20 +444,26 @@ impl Pass {
 /// Scale `grads` so that their global L2 norm is at most `max_norm` (PyTorch's
 /// `clip_grad_norm_`, which Stable-Baselines3 applies: the coefficient
 /// `max_norm / (norm + 1e-6)` where it is below 1).
-pub fn clip_grad_norm(grads: &mut [LayerGrad], max_norm: f64) {
-    let squares = |v: &[f32]| v.iter().map(|&g| (g as f64) * (g as f64)).sum::<f64>();
+pub fn clip_grad_norm<'a>(grads: impl IntoIterator<Item = &'a mut [f32]>, max_norm: f64) {
+    let mut grads: Vec<&mut [f32]> = grads.into_iter().collect();
     let norm = grads
         .iter()
-        .map(|g| squares(&g.w) + squares(&g.b))
+        .flat_map(|g| g.iter())
+        .map(|&g| (g as f64) * (g as f64))
         .sum::<f64>()
         .sqrt();
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
         let coef = coef as f32;
-        for g in grads {
-            g.w.iter_mut()
-                .chain(g.b.iter_mut())
-                .for_each(|v| *v *= coef);
+        for g in &mut grads {
+            g.iter_mut().for_each(|v| *v *= coef);
         }
+    }
+}
+
+impl LayerGrad {
+    /// The weight and bias gradients.
+    pub fn parts(&mut self) -> [&mut [f32]; 2] {
+        [&mut self.w, &mut self.b]
     }
 }

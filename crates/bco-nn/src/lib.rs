@@ -55,7 +55,7 @@ mod subnormals;
 mod tests;
 
 pub use burn::tensor::Device;
-pub use burn_mlp::{BurnMlp, ParamRank, read, tensor2};
+pub use burn_mlp::{BurnMlp, read, tensor2};
 pub use config::{
     EpochProgress, FitReport, MAX_BATCH_ACTIVATIONS, MAX_BATCH_SIZE, MAX_EPOCHS, MAX_HIDDEN_LAYERS,
     MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets,
@@ -66,7 +66,7 @@ pub use error::NnError;
 pub use init::{init_layers, orthogonal};
 pub use io::FORMAT_VERSION;
 pub use mlp::{Activation, Head, LOG_STD_MAX, LOG_STD_MIN, Net, polyak, sample_squashed, squash};
-pub use optim::{adam, adam_bytes, clip_grad_norm};
+pub use optim::{adam, adam_bytes};
 pub use policy::NetPolicy;
 pub use pool::FitPool;
 pub use subnormals::FlushSubnormals;

@@ -446,11 +446,11 @@ fn clip_grad_norm_bounds_the_global_norm() {
     ];
     let before = norm(&grads);
     let mut clipped = grads.clone();
-    clip_grad_norm(&mut clipped, 2.0);
+    clip_grad_norm(clipped.iter_mut().flat_map(LayerGrad::parts), 2.0);
     assert!((norm(&clipped) - 2.0 * before / (before + 1e-6)).abs() < 1e-5);
     let ratio = clipped[1].w[1] / grads[1].w[1];
     assert!((ratio as f64 - 2.0 / (before + 1e-6)).abs() < 1e-6);
     let mut kept = grads.clone();
-    clip_grad_norm(&mut kept, before * 2.0);
+    clip_grad_norm(kept.iter_mut().flat_map(LayerGrad::parts), before * 2.0);
     assert_eq!(kept, grads);
 }

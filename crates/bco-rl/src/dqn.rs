@@ -24,7 +24,7 @@ use crate::run::{
     ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_bytes, checkpoint_scalars,
 };
 use crate::{Batch, Error, Observer};
-use bco_nn::kernel::{self, Parallelism, Pass};
+use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::{Dense, argmax};
 use bco_nn::{BurnMlp, Head, Net, init_layers, select_device};
 
@@ -278,7 +278,8 @@ impl Dqn {
             d_out[i] = d.clamp(-1.0, 1.0) / b as f32;
         }
         self.pass.backward(one, &self.q_layers, b, &d_out);
-        kernel::clip_grad_norm(&mut self.pass.grads, self.cfg.max_grad_norm);
+        let grads = self.pass.grads.iter_mut().flat_map(LayerGrad::parts);
+        kernel::clip_grad_norm(grads, self.cfg.max_grad_norm);
         let grads = self.q.gradients(&self.pass.grads, &self.plain);
         // The optimizer gets the only handle, so that it updates the weights in place.
         let q = std::mem::replace(&mut self.q, BurnMlp::empty());

@@ -16,6 +16,8 @@ use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN};
 /// Every product of a step runs on the thread that calls it; the step's halves are what run
 /// side by side ([`both`]).
 const ONE: kernel::Parallelism = kernel::Parallelism::None;
+/// SAC's networks: ReLU MLPs.
+const RELU: bco_nn::Activation = bco_nn::Activation::Relu;
 
 /// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
 /// a one-number burn module would cost a module, an optimizer record and a device round trip
@@ -169,12 +171,13 @@ pub(super) fn split_backward<'p>(
         grads,
         grad,
         below,
+        ..
     } = pass;
     for k in (1..layers.len()).rev() {
         let (l, input, g, grads_k) = (&layers[k], &acts[k], &*grad, &mut grads[k]);
         both(
             pair,
-            || kernel::input_gradient(ONE, l, input, g, rows, below),
+            || kernel::input_gradient(ONE, l, RELU, input, g, rows, below),
             || kernel::weight_gradients(ONE, l, input, g, rows, grads_k),
         );
         std::mem::swap(grad, below);
@@ -206,7 +209,15 @@ fn value_and_action_slope(
     pass.start_backward(critic, rows, &vec![1.0; rows]);
     for k in (1..critic.len()).rev() {
         let l = &critic[k];
-        kernel::input_gradient(ONE, l, &pass.acts[k], &pass.grad, rows, &mut pass.below);
+        kernel::input_gradient(
+            ONE,
+            l,
+            RELU,
+            &pass.acts[k],
+            &pass.grad,
+            rows,
+            &mut pass.below,
+        );
         std::mem::swap(&mut pass.grad, &mut pass.below);
     }
     let first = &critic[0];

@@ -19,7 +19,10 @@ use bco_nn::kernel::{
     LayerGrad, Parallelism, activations, backward, forward, input_gradient, layer_grads, product,
     relu_slope, step_down, weight_gradients,
 };
-use bco_nn::mlp::Dense;
+use bco_nn::mlp::{Activation, Dense};
+
+/// Value-DICE's networks: ReLU MLPs.
+const RELU: Activation = Activation::Relu;
 use bco_rl::Batch;
 
 use super::update::{EPS, LOG_STD_MAX, LOG_STD_MIN, Losses, weighted_softmax};
@@ -78,7 +81,7 @@ fn forward_halves(
     upto: usize,
 ) {
     let Some(side_par) = split else {
-        return forward(Parallelism::None, layers, acts, rows, upto);
+        return forward(Parallelism::None, layers, RELU, acts, rows, upto);
     };
     let half = rows / 2;
     let widths = std::iter::once(layers[0].in_dim).chain(layers.iter().map(|l| l.out_dim));
@@ -88,8 +91,8 @@ fn forward_halves(
         .map(|(v, d)| v.split_at_mut(half * d))
         .unzip();
     join(
-        || forward(side_par, layers, &mut top, half, upto),
-        || forward(side_par, layers, &mut bottom, rows - half, upto),
+        || forward(side_par, layers, RELU, &mut top, half, upto),
+        || forward(side_par, layers, RELU, &mut bottom, rows - half, upto),
     );
 }
 
@@ -193,7 +196,7 @@ impl Penalty {
         // (BurnMlp::input_gradient): g_L = 1, u_k = g_{k+1} W_k^T, g_k = u_k o m_{k-1}.
         let rows = 2 * b;
         let last = nu.len() - 1;
-        forward(par, nu, &mut self.acts, rows, last);
+        forward(par, nu, RELU, &mut self.acts, rows, last);
         {
             let w_last = &nu[last].w;
             let gl = &mut self.g[last];
@@ -459,6 +462,7 @@ impl CpuUpdate {
         step_down(
             side_par,
             &nu[last],
+            RELU,
             &self.nu_acts[last],
             5 * b,
             &mut self.grad,
@@ -499,10 +503,11 @@ impl CpuUpdate {
             // nu's gradient at layer 0's output.
             let g0: &[f32] = if hidden > 0 {
                 let l = &nu[hidden];
-                input_gradient(side_par, l, &nu_acts[hidden], grad, 5 * b, grad_below);
+                input_gradient(side_par, l, RELU, &nu_acts[hidden], grad, 5 * b, grad_below);
                 backward(
                     side_par,
                     &nu[..hidden],
+                    RELU,
                     nu_acts,
                     5 * b,
                     grad_below,
@@ -546,6 +551,7 @@ impl CpuUpdate {
             backward(
                 side_par,
                 actor,
+                RELU,
                 actor_acts,
                 3 * b,
                 grad_spare,

@@ -25,7 +25,7 @@
 use bco_envs::{Action, Space};
 use burn::module::{Module, Param, ParamId};
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
@@ -35,11 +35,9 @@ use crate::Error;
 use crate::run::checkpoint_net;
 use crate::workers::{Drawn, RolloutPolicy, WorkersState};
 pub use crate::workers::{Rollout, Workers};
+use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::{
-    Activation, Head, Net, ParamRank, clip_grad_norm, orthogonal, select_device, tensor2,
-};
-use bco_nn::{BurnMlp, read};
+use bco_nn::{Activation, BurnMlp, Head, Net, orthogonal, select_device};
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -166,16 +164,32 @@ enum Dist {
     Gaussian { low: Vec<f32>, high: Vec<f32> },
 }
 
-/// The learner.
+/// The learner. The losses' gradients run on bco's MLP kernel from a copy of the weights;
+/// burn's Adam steps the model where it lives.
 pub struct Ppo {
     cfg: PpoConfig,
     obs_dim: usize,
     dist: Dist,
-    ad: Device,
+    /// The device the gradients are handed to; `model` lives on its autodiff twin.
     plain: Device,
     model: ActorCritic,
     optim: ModuleOptimizer,
+    /// The model's weights as the kernel reads them, read back after each Adam step: the
+    /// actor's, the value network's, the log standard deviation (empty for discrete actions).
+    pi: Vec<Dense>,
+    vf: Vec<Dense>,
+    log_std: Vec<f32>,
+    /// The kernel's buffers for the actor and the value network.
+    passes: [Pass; 2],
     pub gradient_steps: u64,
+}
+
+/// A minibatch's log-probabilities and entropies, row by row, and what their gradients need.
+struct Likelihood {
+    log_prob: Vec<f32>,
+    entropy: Vec<f32>,
+    /// Categorical: `log softmax` of the logits (`[b, n]`); Gaussian: `(a - mean) / std`.
+    inner: Vec<f32>,
 }
 
 fn init_mlp(dims: &[usize], last_gain: f32, rng: &mut impl Rng) -> Vec<Dense> {
@@ -238,6 +252,7 @@ impl Ppo {
         let plain = select_device(&cfg.device)?;
         let ad = plain.clone().autodiff();
         let adam = bco_nn::adam(1e-5, optim)?;
+        let log_std_values = log_std.clone().unwrap_or_default();
         let model = ActorCritic {
             pi: BurnMlp::from_dense_with_ids(pi, &ad, PI_IDS).with_activation(cfg.activation),
             vf: BurnMlp::from_dense_with_ids(vf, &ad, VF_IDS).with_activation(cfg.activation),
@@ -249,14 +264,21 @@ impl Ppo {
                 )
             }),
         };
+        let pass = Pass {
+            activation: cfg.activation,
+            ..Pass::default()
+        };
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
             dist,
             model,
             optim: adam,
+            pi: pi.to_vec(),
+            vf: vf.to_vec(),
+            log_std: log_std_values,
+            passes: [pass.clone(), pass],
             gradient_steps,
-            ad,
             plain,
         })
     }
@@ -274,21 +296,65 @@ impl Ppo {
 
     /// The policy: the actor network, acting with the mode.
     pub fn policy(&self) -> Result<Net, Error> {
-        Ok(Net::plain(self.model.pi.to_dense()?, self.head()).with_activation(self.cfg.activation))
+        Ok(Net::plain(self.pi.clone(), self.head()).with_activation(self.cfg.activation))
     }
 
     fn log_std(&self) -> Result<Vec<f32>, Error> {
-        match &self.model.log_std {
-            Some(p) => Ok(read(p.val())?),
-            None => Ok(Vec::new()),
-        }
+        Ok(self.log_std.clone())
     }
 
     /// Actor outputs and values at `rows` observations, without gradients.
     fn outputs(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
-        let m = self.model.valid();
-        let x = tensor2(obs.to_vec(), rows, self.obs_dim, &self.plain);
-        Ok((read(m.pi.forward(x.clone()))?, read(m.vf.forward(x))?))
+        let mut pass = self.passes[0].clone();
+        let out = pass
+            .forward(Parallelism::None, &self.pi, obs, rows)
+            .to_vec();
+        let values = pass
+            .forward(Parallelism::None, &self.vf, obs, rows)
+            .to_vec();
+        Ok((out, values))
+    }
+
+    /// The model's weights read back after an Adam step.
+    fn read_back(&mut self) -> Result<(), Error> {
+        self.pi = self.model.pi.to_dense()?;
+        self.vf = self.model.vf.to_dense()?;
+        if let Some(p) = &self.model.log_std {
+            self.log_std = bco_nn::read(p.val())?;
+        }
+        Ok(())
+    }
+
+    /// One Adam step with these gradients (the actor's, the value network's if any, the log
+    /// standard deviation's), their global norm clipped to `max_norm` first if given.
+    fn adam_step(
+        &mut self,
+        optim: Option<&mut ModuleOptimizer>,
+        learning_rate: f64,
+        mut pi: Vec<LayerGrad>,
+        mut vf: Vec<LayerGrad>,
+        mut d_log_std: Vec<f32>,
+        max_norm: Option<f64>,
+    ) -> Result<(), Error> {
+        if let Some(max_norm) = max_norm {
+            let parts = pi.iter_mut().chain(&mut vf).flat_map(LayerGrad::parts);
+            kernel::clip_grad_norm(parts.chain([d_log_std.as_mut_slice()]), max_norm);
+        }
+        let mut grads = GradientsParams::new();
+        self.model.pi.file_gradients(&pi, &self.plain, &mut grads);
+        self.model.vf.file_gradients(&vf, &self.plain, &mut grads);
+        if self.model.log_std.is_some() {
+            let n = d_log_std.len();
+            let g = Tensor::<1>::from_data(TensorData::new(d_log_std, [n]), &self.plain);
+            grads.register(ParamId::from(LOG_STD_ID), g);
+        }
+        // The optimizer gets the only handle, so that it updates the weights in place.
+        let model = std::mem::replace(&mut self.model, ActorCritic::empty());
+        self.model = match optim {
+            Some(optim) => optim.step(learning_rate, model, grads),
+            None => self.optim.step(learning_rate, model, grads),
+        };
+        self.read_back()
     }
 
     /// Draw an action from the actor's outputs `out` of one observation: the stored action
@@ -376,71 +442,141 @@ impl Ppo {
                     x.extend_from_slice(&obs[i * o..(i + 1) * o]);
                     y.extend_from_slice(&actions[i * a..(i + 1) * a]);
                 }
-                let out = self.model.pi.forward(tensor2(x, b, o, &self.ad));
-                let (log_prob, entropy) = self.log_prob_entropy(out, &y, b)?;
-                let loss = log_prob.mean().neg() + entropy.mean().mul_scalar(-1e-3);
-                sum += read(loss.clone().detach())?[0] as f64;
+                let mut pass = std::mem::take(&mut self.passes[0]);
+                let out = pass.forward(Parallelism::None, &self.pi, &x, b);
+                // -mean log pi - 1e-3 mean H.
+                let like = self.likelihood(out, &y, b);
+                let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
+                sum += -mean(&like.log_prob) - 1e-3 * mean(&like.entropy);
                 batches += 1;
-                let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-                let model = std::mem::replace(&mut self.model, ActorCritic::empty());
-                self.model = optim.step(learning_rate, model, grads);
+                let (g_lp, g_h) = (vec![-1.0 / b as f32; b], vec![-1e-3 / b as f32; b]);
+                let (d_out, d_log_std) = self.likelihood_backward(&like, out, &y, &g_lp, &g_h);
+                let pi = pass
+                    .backward(Parallelism::None, &self.pi, b, &d_out)
+                    .to_vec();
+                self.passes[0] = pass;
+                self.adam_step(
+                    Some(&mut optim),
+                    learning_rate,
+                    pi,
+                    Vec::new(),
+                    d_log_std,
+                    None,
+                )?;
             }
             last = sum / batches.max(1) as f64;
         }
         Ok(last)
     }
 
-    /// `log pi(a|s)` and the entropy of `pi(.|s)`, `[b, 1]` each, from the actor's outputs
-    /// `out` and the actions `actions` (discrete: indices as floats).
-    fn log_prob_entropy(
-        &self,
-        out: Tensor<2>,
-        actions: &[f32],
-        b: usize,
-    ) -> Result<(Tensor<2>, Tensor<2>), Error> {
-        let ad = &self.ad;
-        Ok(match &self.dist {
+    /// `log pi(a|s)` and the entropy of `pi(.|s)` row by row, from the actor's outputs `out`
+    /// (`[b, n]` logits, or `[b, d]` means) and the actions (discrete: indices as floats).
+    fn likelihood(&self, out: &[f32], actions: &[f32], b: usize) -> Likelihood {
+        let mut like = Likelihood {
+            log_prob: vec![0.0; b],
+            entropy: vec![0.0; b],
+            inner: vec![0.0; out.len()],
+        };
+        match &self.dist {
             Dist::Categorical { n } => {
-                let n = *n;
-                let mut one_hot = vec![0f32; b * n];
-                for (row, &a) in one_hot.chunks_exact_mut(n).zip(actions) {
-                    row[(a as usize).min(n - 1)] = 1.0;
+                for (r, (z, logp)) in out
+                    .chunks_exact(*n)
+                    .zip(like.inner.chunks_exact_mut(*n))
+                    .enumerate()
+                {
+                    let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let lse = max + z.iter().map(|&v| (v - max).exp()).sum::<f32>().ln();
+                    for (l, &v) in logp.iter_mut().zip(z) {
+                        *l = v - lse;
+                    }
+                    like.log_prob[r] = logp[(actions[r] as usize).min(n - 1)];
+                    like.entropy[r] = -logp.iter().map(|&l| l.exp() * l).sum::<f32>();
                 }
-                let logp_all = activation::log_softmax(out, 1);
-                let log_prob = (logp_all.clone() * tensor2(one_hot, b, n, ad)).sum_dim(1);
-                let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg();
-                (log_prob, entropy)
             }
             Dist::Gaussian { low, .. } => {
                 let d = low.len();
-                let log_std = self
-                    .model
-                    .log_std
-                    .as_ref()
-                    .map(|p| p.val())
-                    .ok_or_else(|| Error::Config("ppo: Gaussian policy without log_std".into()))?
-                    .reshape([1, d]);
-                let actions = tensor2(actions.to_vec(), b, d, ad);
-                let z = (actions - out) / log_std.clone().exp();
-                let log_prob =
-                    (z.square().mul_scalar(-0.5) - log_std.clone() - HALF_LOG_2PI).sum_dim(1);
-                let entropy = (log_std.add_scalar(0.5 + HALF_LOG_2PI))
-                    .sum_dim(1)
-                    .repeat_dim(0, b);
-                (log_prob, entropy)
+                let h: f32 = self.log_std.iter().map(|&ls| ls + 0.5 + HALF_LOG_2PI).sum();
+                for r in 0..b {
+                    let mut lp = 0f32;
+                    for j in 0..d {
+                        let i = r * d + j;
+                        let ls = self.log_std[j];
+                        let z = (actions[i] - out[i]) / ls.exp();
+                        like.inner[i] = z;
+                        lp += -0.5 * z * z - ls - HALF_LOG_2PI;
+                    }
+                    like.log_prob[r] = lp;
+                    like.entropy[r] = h;
+                }
             }
-        })
+        }
+        like
+    }
+
+    /// The gradients at the actor's outputs and at the log standard deviation of a loss whose
+    /// gradient is `g_lp` at each row's log-probability and `g_h` at its entropy.
+    fn likelihood_backward(
+        &self,
+        like: &Likelihood,
+        out: &[f32],
+        actions: &[f32],
+        g_lp: &[f32],
+        g_h: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let mut d_out = vec![0f32; out.len()];
+        let mut d_log_std = vec![0f32; self.log_std.len()];
+        match &self.dist {
+            Dist::Categorical { n } => {
+                let rows = d_out.chunks_exact_mut(*n).zip(like.inner.chunks_exact(*n));
+                for (r, (d, logp)) in rows.enumerate() {
+                    // d log p_a / d z_j = 1[j = a] - p_j; d H / d z_j = -p_j (log p_j + H).
+                    let a = (actions[r] as usize).min(n - 1);
+                    for (j, (d, &l)) in d.iter_mut().zip(logp).enumerate() {
+                        let p = l.exp();
+                        let hit = if j == a { 1.0 } else { 0.0 };
+                        *d = g_lp[r] * (hit - p) - g_h[r] * p * (l + like.entropy[r]);
+                    }
+                }
+            }
+            Dist::Gaussian { low, .. } => {
+                let d = low.len();
+                for r in 0..g_lp.len() {
+                    for j in 0..d {
+                        let i = r * d + j;
+                        let z = like.inner[i];
+                        // log p = -z^2 / 2 - log std - c, z = (a - mean) / std.
+                        d_out[i] = g_lp[r] * z / self.log_std[j].exp();
+                        d_log_std[j] += g_lp[r] * (z * z - 1.0) + g_h[r];
+                    }
+                }
+            }
+        }
+        (d_out, d_log_std)
     }
 
     /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
     fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
         let _flush = bco_nn::FlushSubnormals::new();
+        let (losses, pi, vf, d_log_std) = self.gradients(mb);
+        let (lr, max_norm) = (self.cfg.learning_rate, self.cfg.max_grad_norm);
+        self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm))?;
+        self.gradient_steps += 1;
+        Ok(losses)
+    }
+
+    /// A minibatch's losses (policy, value, entropy) and their gradients: the actor's, the
+    /// value network's, the log standard deviation's.
+    #[allow(clippy::type_complexity)]
+    fn gradients(
+        &mut self,
+        mb: &Minibatch,
+    ) -> ((f64, f64, f64), Vec<LayerGrad>, Vec<LayerGrad>, Vec<f32>) {
         let b = mb.advantages.len();
-        let ad = &self.ad;
-        let obs = tensor2(mb.obs.clone(), b, self.obs_dim, ad);
-        let out = self.model.pi.forward(obs.clone());
-        let values = self.model.vf.forward(obs);
-        let (log_prob, entropy) = self.log_prob_entropy(out, &mb.actions, b)?;
+        let one = Parallelism::None;
+        let [mut pi_pass, mut vf_pass] = std::mem::take(&mut self.passes);
+        let out = pi_pass.forward(one, &self.pi, &mb.obs, b);
+        let values = vf_pass.forward(one, &self.vf, &mb.obs, b);
+        let like = self.likelihood(out, &mb.actions, b);
         let mut adv = mb.advantages.clone();
         if self.cfg.normalize_advantage && b > 1 {
             let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / b as f64;
@@ -451,35 +587,37 @@ impl Ppo {
                 *a = ((*a as f64 - mean) / (sd + 1e-8)) as f32;
             }
         }
-        let adv = tensor2(adv, b, 1, ad);
-        let old = tensor2(mb.log_probs.clone(), b, 1, ad);
-        let ratio = (log_prob - old).exp();
+        // The loss: -mean min(A r, A clip(r, 1 - c, 1 + c)) - ent_coef mean H
+        // + vf_coef mean (R - V)^2, r = exp(log pi - log pi_old); its gradient row by row.
         let c = self.cfg.clip_range as f32;
-        let surrogate = (adv.clone() * ratio.clone()).min_pair(adv * ratio.clamp(1.0 - c, 1.0 + c));
-        let policy_loss = surrogate.mean().neg();
-        let returns = tensor2(mb.returns.clone(), b, 1, ad);
-        let value_loss = (returns - values).square().mean();
-        let entropy_mean = entropy.mean();
-        let loss = policy_loss.clone()
-            + entropy_mean.clone().mul_scalar(-self.cfg.ent_coef)
-            + value_loss.clone().mul_scalar(self.cfg.vf_coef);
-        let scalars = (
-            read(policy_loss.detach())?[0] as f64,
-            read(value_loss.detach())?[0] as f64,
-            read(entropy_mean.detach())?[0] as f64,
-        );
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let mut ids = self.model.pi.param_ids(PI_IDS);
-        ids.extend(self.model.vf.param_ids(VF_IDS));
-        if self.model.log_std.is_some() {
-            ids.push((ParamId::from(LOG_STD_ID), ParamRank::One));
+        let (vf_coef, ent_coef) = (self.cfg.vf_coef as f32, self.cfg.ent_coef as f32);
+        let (mut policy_loss, mut value_loss) = (0f64, 0f64);
+        let mut g_lp = vec![0f32; b];
+        let mut d_values = vec![0f32; b];
+        for r in 0..b {
+            let ratio = (like.log_prob[r] - mb.log_probs[r]).exp();
+            let clipped = ratio.clamp(1.0 - c, 1.0 + c);
+            let (a, inside) = (adv[r], (1.0 - c..=1.0 + c).contains(&ratio));
+            // The clipped term passes a gradient only inside the clip range.
+            let (surrogate, slope) = if a * ratio <= a * clipped {
+                (a * ratio, a * ratio)
+            } else {
+                (a * clipped, if inside { a * ratio } else { 0.0 })
+            };
+            policy_loss -= surrogate as f64;
+            g_lp[r] = -slope / b as f32;
+            let diff = values[r] - mb.returns[r];
+            value_loss += (diff * diff) as f64;
+            d_values[r] = vf_coef * 2.0 * diff / b as f32;
         }
-        clip_grad_norm(&mut grads, &ids, self.cfg.max_grad_norm)?;
-        // The optimizer gets the only handle, so that it updates the weights in place.
-        let model = std::mem::replace(&mut self.model, ActorCritic::empty());
-        self.model = self.optim.step(self.cfg.learning_rate, model, grads);
-        self.gradient_steps += 1;
-        Ok(scalars)
+        let entropy = like.entropy.iter().map(|&h| h as f64).sum::<f64>() / b as f64;
+        let g_h = vec![-ent_coef / b as f32; b];
+        let (d_out, d_log_std) = self.likelihood_backward(&like, out, &mb.actions, &g_lp, &g_h);
+        let pi = pi_pass.backward(one, &self.pi, b, &d_out).to_vec();
+        let vf = vf_pass.backward(one, &self.vf, b, &d_values).to_vec();
+        self.passes = [pi_pass, vf_pass];
+        let losses = (policy_loss / b as f64, value_loss / b as f64, entropy);
+        (losses, pi, vf, d_log_std)
     }
 
     pub fn save_to(
@@ -489,8 +627,7 @@ impl Ppo {
         scalars: &WorkersState,
     ) -> Result<serde_json::Value, Error> {
         self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
-        let value = Net::plain(self.model.vf.to_dense()?, Head::value())
-            .with_activation(self.cfg.activation);
+        let value = Net::plain(self.vf.clone(), Head::value()).with_activation(self.cfg.activation);
         value.save(&dir.join("value.safetensors"), meta)?;
         let bytes = bco_nn::adam_bytes(&self.optim)?;
         bco_demos::atomic::write_bytes(&dir.join("optim.bpk"), &bytes)?;
@@ -644,3 +781,6 @@ impl Ppo {
         Ok((sums.0 / k, sums.1 / k, sums.2 / k))
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,175 @@
+//! PPO's loss gradients on the kernel against burn's autodiff of the same loss written as
+//! burn's operations (SB3's formulas), the reference.
+
+use burn::module::ParamId;
+use burn::optim::GradientsParams;
+use burn::tensor::{Tensor, TensorData, activation};
+use rand::Rng;
+
+use super::{Dist, HALF_LOG_2PI, LOG_STD_ID, Minibatch, PI_IDS, Ppo, PpoConfig, VF_IDS};
+use bco_envs::Space;
+use bco_nn::kernel::LayerGrad;
+
+/// The loss of [`Ppo::gradients`] on burn's autodiff device; returns its parameter gradients.
+fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
+    let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
+    let b = mb.advantages.len();
+    let t = |v: &[f32], cols: usize| {
+        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, cols]), &ad)
+    };
+    let model = &ppo.model;
+    let obs = t(&mb.obs, ppo.obs_dim);
+    let out = model.pi.forward(obs.clone());
+    let values = model.vf.forward(obs);
+    let (log_prob, entropy) = match &ppo.dist {
+        Dist::Categorical { n } => {
+            let mut one_hot = vec![0f32; b * n];
+            for (row, &a) in one_hot.chunks_exact_mut(*n).zip(&mb.actions) {
+                row[a as usize] = 1.0;
+            }
+            let logp = activation::log_softmax(out, 1);
+            let log_prob = (logp.clone() * t(&one_hot, *n)).sum_dim(1);
+            (log_prob, (logp.clone().exp() * logp).sum_dim(1).neg())
+        }
+        Dist::Gaussian { low, .. } => {
+            let d = low.len();
+            let log_std = model
+                .log_std
+                .as_ref()
+                .expect("log std")
+                .val()
+                .reshape([1, d]);
+            let z = (t(&mb.actions, d) - out) / log_std.clone().exp();
+            let log_prob =
+                (z.square().mul_scalar(-0.5) - log_std.clone() - HALF_LOG_2PI).sum_dim(1);
+            let entropy = log_std
+                .add_scalar(0.5 + HALF_LOG_2PI)
+                .sum_dim(1)
+                .repeat_dim(0, b);
+            (log_prob, entropy)
+        }
+    };
+    let mean = mb.advantages.iter().map(|&a| a as f64).sum::<f64>() / b as f64;
+    let var = mb
+        .advantages
+        .iter()
+        .map(|&a| (a as f64 - mean).powi(2))
+        .sum::<f64>()
+        / (b - 1) as f64;
+    let adv: Vec<f32> = mb
+        .advantages
+        .iter()
+        .map(|&a| ((a as f64 - mean) / (var.sqrt() + 1e-8)) as f32)
+        .collect();
+    let adv = t(&adv, 1);
+    let ratio = (log_prob - t(&mb.log_probs, 1)).exp();
+    let c = ppo.cfg.clip_range as f32;
+    let surrogate = (adv.clone() * ratio.clone()).min_pair(adv * ratio.clamp(1.0 - c, 1.0 + c));
+    let loss = surrogate.mean().neg()
+        + entropy.mean().mul_scalar(-ppo.cfg.ent_coef)
+        + (t(&mb.returns, 1) - values)
+            .square()
+            .mean()
+            .mul_scalar(ppo.cfg.vf_coef);
+    GradientsParams::from_grads(loss.backward(), model)
+}
+
+fn close(got: &[f32], want: &[f32], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= 2e-5 * w.abs().max(1e-2),
+            "{what}[{k}]: {g} against burn's {w}"
+        );
+    }
+}
+
+fn compare(space: Space, act_dim: usize, discrete: bool) {
+    let cfg = PpoConfig {
+        ent_coef: 0.01,
+        ..PpoConfig::default()
+    };
+    let mut rng = bco_envs::seeded_rng(4);
+    let obs_dim = 5;
+    let mut ppo = Ppo::new(&cfg, obs_dim, &space, &mut rng).expect("ppo");
+    if let Some(p) = &ppo.model.log_std {
+        // A log std away from 0, so that its gradient's terms do not cancel.
+        let v = vec![-0.4f32; act_dim];
+        ppo.model.log_std = Some(burn::module::Param::initialized(
+            p.id,
+            Tensor::from_data(TensorData::new(v.clone(), [act_dim]), &p.val().device())
+                .require_grad(),
+        ));
+        ppo.log_std = v;
+    }
+    let b = 48;
+    let mut uniform =
+        |n: usize, r: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-r..r)).collect() };
+    let obs = uniform(b * obs_dim, 2.0);
+    let actions = if discrete {
+        (0..b).map(|i| (i % 3) as f32).collect()
+    } else {
+        uniform(b * act_dim, 1.0)
+    };
+    let (out, _) = ppo.outputs(&obs, b).expect("outputs");
+    let like = ppo.likelihood(&out, &actions, b);
+    // Old log-probabilities around the new ones, some ratios outside the clip range.
+    let shifts = uniform(b, 0.5);
+    let mb = Minibatch {
+        obs,
+        actions,
+        log_probs: like
+            .log_prob
+            .iter()
+            .zip(&shifts)
+            .map(|(l, s)| l + s)
+            .collect(),
+        advantages: uniform(b, 3.0),
+        returns: uniform(b, 1.0),
+    };
+    let (_, pi, vf, d_log_std) = ppo.gradients(&mb);
+    let mut want = autodiff_gradients(&ppo, &mb);
+    for (grads, first, name) in [(&pi, PI_IDS, "actor"), (&vf, VF_IDS, "value")] {
+        for (k, LayerGrad { w, b }) in grads.iter().enumerate() {
+            let mut read2 =
+                |id: u64| bco_nn::read(want.remove::<2>(ParamId::from(id)).expect("weight"));
+            close(
+                w,
+                &read2(first + 2 * k as u64).expect("read"),
+                &format!("{name} w{k}"),
+            );
+            let mut read1 =
+                |id: u64| bco_nn::read(want.remove::<1>(ParamId::from(id)).expect("bias"));
+            close(
+                b,
+                &read1(first + 2 * k as u64 + 1).expect("read"),
+                &format!("{name} b{k}"),
+            );
+        }
+    }
+    if !d_log_std.is_empty() {
+        let g = bco_nn::read(
+            want.remove::<1>(ParamId::from(LOG_STD_ID))
+                .expect("log std"),
+        )
+        .expect("read");
+        close(&d_log_std, &g, "log_std");
+    }
+}
+
+/// Categorical actions (three), SB3's tanh nets, an entropy bonus.
+#[test]
+fn categorical_gradients_agree_with_burns_autodiff() {
+    compare(Space::Discrete { n: 3 }, 1, true);
+}
+
+/// Gaussian actions (two) with a learned log standard deviation.
+#[test]
+fn gaussian_gradients_agree_with_burns_autodiff() {
+    let space = Space::Box {
+        low: vec![-1.0; 2],
+        high: vec![1.0; 2],
+        shape: vec![2],
+    };
+    compare(space, 2, false);
+}
