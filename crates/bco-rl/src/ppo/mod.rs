@@ -540,13 +540,13 @@ impl Ppo {
             }
             Dist::Gaussian { low, .. } => {
                 let d = low.len();
-                for r in 0..g_lp.len() {
-                    for j in 0..d {
-                        let i = r * d + j;
-                        let z = like.inner[i];
+                let rows = d_out.chunks_exact_mut(d).zip(like.inner.chunks_exact(d));
+                for (r, (d_out, z)) in rows.enumerate() {
+                    let per_dim = d_out.iter_mut().zip(z).zip(&mut d_log_std);
+                    for (((d_mean, &z), d_ls), &ls) in per_dim.zip(&self.log_std) {
                         // log p = -z^2 / 2 - log std - c, z = (a - mean) / std.
-                        d_out[i] = g_lp[r] * z / self.log_std[j].exp();
-                        d_log_std[j] += g_lp[r] * (z * z - 1.0) + g_h[r];
+                        *d_mean = g_lp[r] * z / ls.exp();
+                        *d_ls += g_lp[r] * (z * z - 1.0) + g_h[r];
                     }
                 }
             }
