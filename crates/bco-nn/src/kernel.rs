@@ -1,9 +1,10 @@
-//! The CPU kernel of bco's one MLP (ReLU hidden layers, `x W + b`, `W` stored `[in][out]`
-//! row-major as [`Dense`] keeps it): the forward pass keeping every layer's activations, the
-//! backward pass into each layer's parameter gradients, the gradient at a layer's input, all on
-//! buffers the caller allocates once. [`Net::fit`](crate::Net::fit)'s training step
-//! ([`crate::cpu_fit`]) and the off-policy learners' updates call these; a learner writes only
-//! its loss and the gradient at the outputs.
+//! The CPU kernel of bco's one MLP (ReLU or tanh hidden layers, `x W + b`, `W` stored
+//! `[in][out]` row-major as [`Dense`] keeps it): the forward pass keeping every layer's
+//! activations, the backward pass into each layer's parameter gradients, the gradient at a
+//! layer's input, all on buffers kept from call to call ([`Pass`]). [`Net::fit`](crate::Net::fit)'s
+//! training step ([`crate::cpu_fit`]) and every learner's update (SAC, DQN, PPO, GAIL's
+//! discriminator, Value-DICE) call these; a learner writes only its loss and the gradient at the
+//! outputs, and files the gradients for burn's Adam with [`BurnMlp::gradients`](crate::BurnMlp::gradients).
 //!
 //! Every product goes through [`product`], the gemm crate that burn-flex calls (gemm 0.19,
 //! the same strides: `x W`, `x^T g`, `g W^T`); the bias and the ReLU are fused into one pass
