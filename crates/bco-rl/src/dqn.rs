@@ -99,17 +99,7 @@ impl DqnConfig {
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("dqn: {s}")));
-        if self.hidden.contains(&0) {
-            return bad("hidden layer widths must be positive");
-        }
-        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
-        // allocation failure.
-        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
-            return bad(&why);
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad("learning_rate must be positive");
-        }
+        crate::expert::check_net("dqn", &self.hidden, self.learning_rate)?;
         if self.batch_size == 0 || self.buffer_size == 0 || self.train_freq == 0 {
             return bad("batch_size, buffer_size and train_freq must be at least 1");
         }

@@ -29,3 +29,20 @@ pub trait ExpertAlgorithm: Send + Sync {
     /// run's last checkpoint if it has one; the final deterministic evaluation.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error>;
 }
+
+/// The checks every expert trainer's config makes of its networks and learning rate: positive
+/// widths within the bounds every net of bco has (a clear error, not an allocation failure),
+/// a positive finite learning rate.
+pub(crate) fn check_net(algo: &str, hidden: &[usize], learning_rate: f64) -> Result<(), Error> {
+    let bad = |s: &str| Err(Error::Config(format!("{algo}: {s}")));
+    if hidden.contains(&0) {
+        return bad("hidden layer widths must be positive");
+    }
+    if let Err(why) = bco_nn::check_hidden("hidden", hidden) {
+        return bad(&why);
+    }
+    if !(learning_rate > 0.0 && learning_rate.is_finite()) {
+        return bad("learning_rate must be positive");
+    }
+    Ok(())
+}

@@ -108,17 +108,7 @@ impl PpoConfig {
         if self.n_steps == 0 || self.n_envs == 0 || self.batch_size == 0 || self.n_epochs == 0 {
             return bad("n_steps, n_envs, batch_size and n_epochs must be at least 1");
         }
-        if self.hidden.contains(&0) {
-            return bad("hidden layer widths must be positive");
-        }
-        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
-        // allocation failure.
-        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
-            return bad(&why);
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad("learning_rate must be positive");
-        }
+        crate::expert::check_net("ppo", &self.hidden, self.learning_rate)?;
         let unit = |x: f64| (0.0..=1.0).contains(&x);
         if !(unit(self.gamma) && unit(self.gae_lambda)) {
             return bad("gamma and gae_lambda must lie in [0, 1]");
