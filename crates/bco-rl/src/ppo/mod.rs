@@ -295,7 +295,10 @@ impl Ppo {
 
     /// Actor outputs and values at `rows` observations, without gradients.
     fn outputs(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
-        let mut pass = self.passes[0].clone();
+        let mut pass = Pass {
+            activation: self.cfg.activation,
+            ..Pass::default()
+        };
         let out = pass
             .forward(Parallelism::None, &self.pi, obs, rows)
             .to_vec();
