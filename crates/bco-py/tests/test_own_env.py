@@ -607,3 +607,36 @@ def test_a_malformed_step_is_refused_not_coerced(make, words):
     gym.register(env_id, entry_point=make, max_episode_steps=5)
     with pytest.raises(ValueError, match=re.escape(words)):
         bco.collect(env_id, "random", 1, seed=0)
+
+
+def test_the_bco_command_exits_where_python_started_without_threading(tmp_path):
+    """The package's `bco` command on a `py:` env ends, in an interpreter that did not import
+    `threading` at start-up (a fresh virtual environment's; here `python -S`, which skips the
+    site start-up that imports it). The env's Gymnasium imports `threading` on a worker
+    thread, and Python waits at exit for the thread that first imported it, a worker that lives
+    as long as the process: the command imports it on the main thread first."""
+    import importlib.util
+    import site
+
+    assert importlib.util.find_spec("_bco_cli"), "the bco-rl package ships _bco_cli"
+    paths = [str(TESTS), *site.getsitepackages(), site.getusersitepackages()]
+    out = tmp_path / "demos"
+    argv = ["bco", "--threads", "2", "demos", "collect", "--env", PY_ENV, "--expert", "random",
+            "--episodes", "2", "--seed", "0", "--out", str(out)]
+    code = (
+        "import sys\n"
+        f"sys.path[:0] = {paths!r}\n"
+        "assert 'threading' not in sys.modules, 'threading imported at start-up'\n"
+        "import _bco_cli\n"
+        f"sys.argv = {argv!r}\n"
+        "sys.exit(_bco_cli.main())\n"
+    )
+    try:
+        done = subprocess.run(
+            [sys.executable, "-S", "-c", code], capture_output=True, text=True, timeout=120,
+            cwd=TESTS,
+        )
+    except subprocess.TimeoutExpired as e:
+        pytest.fail(f"the bco command did not exit within 120 s: {e.stderr}")
+    assert done.returncode == 0, done.stderr
+    assert (out / "data" / "main_data.hdf5").is_file()
