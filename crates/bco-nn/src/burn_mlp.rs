@@ -3,7 +3,7 @@
 
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
-use burn::optim::GradientsParams;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData, activation};
 
 use crate::NnError;
@@ -123,6 +123,22 @@ impl BurnMlp {
         let mut params = GradientsParams::new();
         self.file_gradients(grads, device, &mut params);
         params
+    }
+
+    /// One step of `optim` on these layers with the kernel's gradients; returns their new
+    /// weights as the kernel reads them. The optimizer gets the only handle on the weights, so
+    /// that it updates them in place (a shared tensor is copied on write).
+    pub fn step(
+        &mut self,
+        optim: &mut ModuleOptimizer,
+        learning_rate: f64,
+        grads: &[LayerGrad],
+        device: &Device,
+    ) -> Result<Vec<Dense>, NnError> {
+        let grads = self.gradients(grads, device);
+        let net = std::mem::replace(self, BurnMlp::empty());
+        *self = optim.step(learning_rate, net, grads);
+        self.to_dense()
     }
 
     /// [`BurnMlp::gradients`] added to `params` (a module of several nets files each's).

@@ -270,11 +270,10 @@ impl Dqn {
         self.pass.backward(one, &self.q_layers, b, &d_out);
         let grads = self.pass.grads.iter_mut().flat_map(LayerGrad::parts);
         kernel::clip_grad_norm(grads, self.cfg.max_grad_norm);
-        let grads = self.q.gradients(&self.pass.grads, &self.plain);
-        // The optimizer gets the only handle, so that it updates the weights in place.
-        let q = std::mem::replace(&mut self.q, BurnMlp::empty());
-        self.q = self.optim.step(self.cfg.learning_rate, q, grads);
-        self.q_layers = self.q.to_dense()?;
+        let lr = self.cfg.learning_rate;
+        self.q_layers = self
+            .q
+            .step(&mut self.optim, lr, &self.pass.grads, &self.plain)?;
         self.gradient_steps += 1;
         Ok(loss / b as f64)
     }

@@ -164,16 +164,6 @@ struct TwinCritic {
     q2: BurnMlp,
 }
 
-impl TwinCritic {
-    /// A stand-in while the optimizer holds the critics.
-    fn empty() -> Self {
-        Self {
-            q1: BurnMlp::empty(),
-            q2: BurnMlp::empty(),
-        }
-    }
-}
-
 /// The networks' weights as the kernel reads them: the trained actor's and critics' (read back
 /// from the device after each of their Adam steps) and the target critics' (kept here only:
 /// they are never trained).

@@ -11,7 +11,7 @@ use crate::pair::Pair;
 use crate::{Batch, Error};
 use bco_nn::kernel::{self, LayerGrad, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN};
+use bco_nn::{LOG_STD_MAX, LOG_STD_MIN};
 
 /// Every product of a step runs on the thread that calls it; the step's halves are what run
 /// side by side ([`both`]).
@@ -334,23 +334,12 @@ impl Sac {
         );
         let critic_loss_value = (mse1 + mse2) * 0.5;
         let (lr, [optim_1, optim_2]) = (self.cfg.learning_rate, &mut self.critic_optim);
-        // Each optimizer gets the only handle on its critic's weights, so that it updates them
-        // in place instead of copying each (a shared tensor is copied on write); the kernel's
-        // copy of each is read back beside.
-        let TwinCritic { q1, q2 } = std::mem::replace(&mut self.critic, TwinCritic::empty());
-        let plain = &self.plain;
-        let step = |optim: &mut burn::optim::ModuleOptimizer, net: BurnMlp, grads: &[LayerGrad]| {
-            let grads = net.gradients(grads, plain);
-            let net = optim.step(lr, net, grads);
-            let dense = net.to_dense();
-            (net, dense)
-        };
-        let ((q1, dense_1), (q2, dense_2)) = both(
+        let (TwinCritic { q1, q2 }, plain) = (&mut self.critic, &self.plain);
+        let (dense_1, dense_2) = both(
             par,
-            || step(optim_1, q1, &pass_1.grads),
-            || step(optim_2, q2, &pass_2.grads),
+            || q1.step(optim_1, lr, &pass_1.grads, plain),
+            || q2.step(optim_2, lr, &pass_2.grads, plain),
         );
-        self.critic = TwinCritic { q1, q2 };
         self.weights.critics = [dense_1?, dense_2?];
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
@@ -394,14 +383,12 @@ impl Sac {
         // The actor's backward pass through its layers, each layer's weight gradient beside
         // the gradient passed down.
         let grads = split_backward(par, actor, actor_pass, b, &d_out);
-        // As the critics': the optimizer gets the only handle.
-        let new_actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
-        let (optim, tau) = (&mut self.actor_optim, self.cfg.tau as f32);
-        let weights = &mut self.weights;
+        let (optim, tau, plain) = (&mut self.actor_optim, self.cfg.tau as f32, &self.plain);
+        let (net, weights) = (&mut self.actor, &mut self.weights);
         let (targets, critics) = (&mut weights.critic_targets, &weights.critics);
         let (new_actor, ()) = both(
             par,
-            || step(optim, new_actor, grads),
+            || net.step(optim, lr, grads, plain),
             || {
                 if update_target {
                     for (t, s) in targets.iter_mut().zip(critics) {
@@ -410,8 +397,7 @@ impl Sac {
                 }
             },
         );
-        self.actor = new_actor.0;
-        self.weights.actor = new_actor.1?;
+        self.weights.actor = new_actor?;
         Ok(Losses {
             critic: critic_loss_value,
             actor: actor_loss_value,

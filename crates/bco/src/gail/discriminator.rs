@@ -134,11 +134,9 @@ impl Discriminator {
     ) -> Result<(f64, f64), Error> {
         let _flush = bco_nn::FlushSubnormals::new();
         let (loss, accuracy) = self.gradients(expert, generator);
-        let grads = self.net.gradients(&self.pass.grads, &self.plain);
-        // The optimizer gets the only handle, so that it updates the weights in place.
-        let net = std::mem::replace(&mut self.net, BurnMlp::empty());
-        self.net = self.optim.step(lr, net, grads);
-        self.layers = self.net.to_dense()?;
+        self.layers = self
+            .net
+            .step(&mut self.optim, lr, &self.pass.grads, &self.plain)?;
         Ok((loss, accuracy))
     }
 
