@@ -41,7 +41,6 @@ enum Content {
         BTreeMap<String, (String, Vec<usize>, Vec<u8>)>,
     ),
     Dataset(String),
-    Burnpack(BTreeMap<String, (String, Vec<u8>)>),
     Toml(toml::Table),
 }
 
@@ -99,9 +98,6 @@ fn read(path: &Path) -> Content {
             .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect());
         return Content::Tensors(meta, all);
     }
-    if name.ends_with(".bpk") {
-        return burnpack(&bytes);
-    }
     if name.ends_with(".json") {
         return Content::Json(without_clocks(
             serde_json::from_slice(&bytes).expect("json"),
@@ -134,48 +130,6 @@ fn read(path: &Path) -> Content {
         return Content::Csv(rows);
     }
     Content::Bytes(bytes)
-}
-
-/// burn's record file: `NRUB`, a u16 version, a u32 header length, a CBOR header (a map of
-/// tensors to dtype, shape, data offsets, and more), the data at a 256-byte boundary. Its maps come in any order:
-/// each tensor's header entry (less its offsets) and bytes, by name.
-fn burnpack(bytes: &[u8]) -> Content {
-    use ciborium::Value;
-    assert_eq!(&bytes[..4], b"NRUB", "not a burnpack file");
-    let len = u32::from_le_bytes([bytes[6], bytes[7], bytes[8], bytes[9]]) as usize;
-    let header: Value = ciborium::from_reader(&bytes[10..10 + len]).expect("burnpack header");
-    // The data section starts at the next multiple of 256 bytes (burn-pack's alignment).
-    let data = &bytes[(10 + len).div_ceil(256) * 256..];
-    let mut out = BTreeMap::new();
-    let entries = header.as_map().cloned().unwrap_or_default();
-    for (key, value) in entries {
-        if key.as_text() != Some("tensors") {
-            out.insert(format!("{key:?}"), (format!("{value:?}"), Vec::new()));
-            continue;
-        }
-        for (name, tensor) in value.as_map().cloned().unwrap_or_default() {
-            let mut fields = tensor.as_map().cloned().unwrap_or_default();
-            let offsets = fields
-                .iter()
-                .find(|(k, _)| k.as_text() == Some("data_offsets"))
-                .and_then(|(_, v)| v.as_array().cloned())
-                .unwrap_or_default();
-            fields.retain(|(k, _)| k.as_text() != Some("data_offsets"));
-            fields.sort_by_key(|(k, _)| format!("{k:?}"));
-            let at = |i: usize| {
-                offsets
-                    .get(i)
-                    .and_then(|v| v.as_integer())
-                    .and_then(|n| usize::try_from(n).ok())
-            };
-            let chunk = match (at(0), at(1)) {
-                (Some(a), Some(b)) if a <= b => data.get(a..b).unwrap_or_default().to_vec(),
-                _ => Vec::new(),
-            };
-            out.insert(format!("{name:?}"), (format!("{fields:?}"), chunk));
-        }
-    }
-    Content::Burnpack(out)
 }
 
 /// Every file of a run directory by its path inside it, read by content. A Minari dataset

@@ -1,53 +1,35 @@
-//! Adam, fused into one pass over each parameter on the CPU.
+//! Adam, the one optimizer of every network bco trains on its MLP kernel: the moments kept
+//! beside the weights in plain `Vec`s and stepped in one pass over each parameter's memory.
 //!
-//! burn's `Adam` spends about 13 tensor operations (and five fresh buffers) per parameter per
-//! step; at our network sizes that was 16% of a SAC gradient step on the flex backend. This is
-//! the same optimizer with the same arithmetic, operation for operation in f32 (so it gives the
-//! same bits as burn's), and the same state type (so optimizer records saved by either load in
-//! the other), done in one loop over the parameter's memory. On any other device it hands the
-//! step to burn's `Adam` unchanged.
+//! The arithmetic is PyTorch's and burn's Adam operation for operation in f32 (betas 0.9 /
+//! 0.999, no weight decay, no AMSGrad): the bias corrections folded into one factor and into
+//! epsilon as burn folds them, so a run trained before on burn's Adam goes on with the same
+//! bits ([`Adam::from_burn_record`] reads its saved state).
+//!
+//! Parameters are identified by their place: the order in which a learner hands its slices to
+//! [`Adam::step`] (layer by layer, weight then bias), as PyTorch's `optimizer.state_dict()`
+//! numbers them; the saved state ([`Adam::save`]) keeps that order.
 
-use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRate, Optimizer};
-use burn::tensor::{DType, Device, Tensor, TensorData};
+use std::path::Path;
 
-/// Adam (PyTorch's betas 0.9 / 0.999) with this epsilon, no weight decay, no AMSGrad.
-#[derive(Clone)]
-pub struct FusedAdam {
-    beta_1: f32,
-    beta_2: f32,
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+
+use crate::NnError;
+use crate::kernel::LayerGrad;
+use crate::mlp::Dense;
+
+/// The `format` of a saved state's metadata.
+const FORMAT: &str = "bco-adam";
+
+/// Adam's state for a list of parameter slices: the steps taken and each slice's moments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
     epsilon: f32,
-    /// burn's Adam with the same settings, for devices other than the CPU.
-    fallback: Adam,
-}
-
-impl FusedAdam {
-    pub fn new(epsilon: f32) -> Self {
-        Self {
-            beta_1: 0.9,
-            beta_2: 0.999,
-            epsilon,
-            fallback: AdamConfig::new().with_epsilon(epsilon).build(),
-        }
-    }
-
-    /// burn's module optimizer stepping every parameter with this Adam.
-    pub fn module_optimizer(epsilon: f32) -> burn::optim::ModuleOptimizer {
-        burn::optim::ModuleOptimizer::from(Self::new(epsilon))
-    }
-}
-
-/// The values of a tensor's data (`into_data` takes over its memory without a copy where the
-/// backend allows: flex does for a contiguous tensor nobody else holds). The step writes the
-/// new values into that memory and hands the same buffers back, where copying each parameter,
-/// gradient and moment out to a `Vec` and back cost more than the update itself.
-fn f32s(data: &TensorData) -> &[f32] {
-    data.as_slice()
-        .expect("FusedAdam::step checked that every tensor is f32")
-}
-
-fn f32s_mut(data: &mut TensorData) -> &mut [f32] {
-    data.as_mut_slice()
-        .expect("FusedAdam::step checked that every tensor is f32")
+    /// Steps taken; the next step's bias corrections use `time + 1`.
+    time: usize,
+    /// First and second moments, one pair per parameter slice, in the order stepped.
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
 }
 
 /// The per-step scalars of [`adam_loop`].
@@ -61,7 +43,7 @@ struct Constants {
     lr: f32,
 }
 
-/// burn's Adam update, element by element, operation for operation.
+/// Adam's update, element by element, operation for operation as burn's and PyTorch's.
 #[inline(always)]
 fn adam_elements(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
     for (((p, &g), m), v) in param.iter_mut().zip(grad).zip(m).zip(v) {
@@ -116,200 +98,398 @@ fn adam_loop(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &
     adam_elements(param, grad, m, v, c)
 }
 
-/// One Adam step of PyTorch's defaults (betas 0.9 / 0.999, no weight decay) on plain slices,
-/// `time` counting from 1: the arithmetic of [`FusedAdam`]'s step, for the CPU trainer
-/// (`crate::cpu_fit`), which keeps its parameters and moments in `Vec`s.
-pub(crate) fn adam_slices(
-    param: &mut [f32],
-    grad: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-    time: usize,
-    lr: f32,
-    epsilon: f32,
-) {
-    let (beta_1, beta_2) = (0.9f32, 0.999f32);
-    let bias_correction2_sqrt = (1.0 - beta_2.powi(time as i32)).sqrt();
-    let c = Constants {
-        beta_1,
-        beta_2,
-        f1: 1.0 - beta_1,
-        f2: 1.0 - beta_2,
-        combined_factor: bias_correction2_sqrt / (1.0 - beta_1.powi(time as i32)),
-        eps: epsilon * bias_correction2_sqrt,
-        lr,
-    };
-    adam_loop(param, grad, m, v, &c);
-}
-
-impl Optimizer for FusedAdam {
-    type State<const D: usize> = AdamState<D>;
-
-    fn step<const D: usize>(
-        &self,
-        lr: LearningRate,
-        tensor: Tensor<D>,
-        grad: Tensor<D>,
-        state: Option<Self::State<D>>,
-    ) -> (Tensor<D>, Option<Self::State<D>>) {
-        let device = tensor.device();
-        let f32_state = state.as_ref().is_none_or(|s| {
-            s.momentum.max_moment_2.is_none()
-                && s.momentum.moment_1.dtype() == DType::F32
-                && s.momentum.moment_2.dtype() == DType::F32
-        });
-        if device != Device::flex()
-            || tensor.dtype() != DType::F32
-            || grad.dtype() != DType::F32
-            || !f32_state
-        {
-            return self.fallback.step(lr, tensor, grad, state);
+impl Adam {
+    /// Zero moments for parameter slices of these lengths.
+    pub fn new(epsilon: f32, sizes: impl IntoIterator<Item = usize>) -> Self {
+        let m: Vec<Vec<f32>> = sizes.into_iter().map(|n| vec![0.0; n]).collect();
+        Self {
+            epsilon,
+            time: 0,
+            v: m.clone(),
+            m,
         }
-        let shape = tensor.shape();
-        let (time, mut m, mut v) = match state {
-            Some(s) => (
-                s.momentum.time + 1,
-                s.momentum.moment_1.into_data(),
-                s.momentum.moment_2.into_data(),
-            ),
-            // burn's first step, m = g (1 - beta_1), is this loop's from zero moments.
-            None => (
-                1,
-                TensorData::zeros::<f32, _>(shape.clone()),
-                TensorData::zeros::<f32, _>(shape.clone()),
-            ),
-        };
-        let mut param = tensor.into_data();
-        let grad = grad.into_data();
-        // burn's scalars, computed as burn computes them.
-        let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
-        let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32));
-        let eps = self.epsilon * bias_correction2_sqrt;
-        let c = Constants {
-            beta_1: self.beta_1,
-            beta_2: self.beta_2,
-            f1: 1.0 - self.beta_1,
-            f2: 1.0 - self.beta_2,
-            combined_factor,
-            eps,
-            lr: lr as f32,
-        };
-        let _flush = super::FlushSubnormals::new();
-        adam_loop(
-            f32s_mut(&mut param),
-            f32s(&grad),
-            f32s_mut(&mut m),
-            f32s_mut(&mut v),
-            &c,
-        );
-        let tensor = |data: TensorData| Tensor::from_data(data, &device);
-        let state = AdamState::new(AdaptiveMomentumState::new(time, tensor(m), tensor(v)));
-        (tensor(param), Some(state))
     }
 
-    fn to_device<const D: usize>(state: Self::State<D>, device: &Device) -> Self::State<D> {
-        <Adam as Optimizer>::to_device(state, device)
+    /// Zero moments for one net's layers (weight, then bias, layer by layer).
+    pub fn for_layers(epsilon: f32, layers: &[Dense]) -> Self {
+        Self::new(epsilon, slice_sizes(layers))
+    }
+
+    /// Steps taken.
+    pub fn time(&self) -> usize {
+        self.time
+    }
+
+    /// The lengths of the slices this state steps, in order.
+    pub fn sizes(&self) -> Vec<usize> {
+        self.m.iter().map(Vec::len).collect()
+    }
+
+    /// One step of every slice: `params[i] -= lr * m_hat / (sqrt(v_hat) + eps)` with `grads[i]`,
+    /// subnormals flushed (as every gradient step of bco is, [`crate::FlushSubnormals`]).
+    pub fn step<'p, 'g>(
+        &mut self,
+        lr: f64,
+        params: impl IntoIterator<Item = &'p mut [f32]>,
+        grads: impl IntoIterator<Item = &'g [f32]>,
+    ) {
+        let _flush = crate::FlushSubnormals::new();
+        self.time += 1;
+        let c = Constants::at(self.time, lr as f32, self.epsilon);
+        let mut n = 0;
+        for (((p, g), m), v) in params
+            .into_iter()
+            .zip(grads)
+            .zip(&mut self.m)
+            .zip(&mut self.v)
+        {
+            debug_assert!(p.len() == g.len() && p.len() == m.len());
+            adam_loop(p, g, m, v, &c);
+            n += 1;
+        }
+        debug_assert_eq!(n, self.m.len(), "one gradient per parameter slice");
+    }
+
+    /// One step of one net's layers with the kernel's gradients (`grads[k]`: layer `k`'s).
+    pub fn step_layers(&mut self, lr: f64, layers: &mut [Dense], grads: &[LayerGrad]) {
+        let params = layers.iter_mut().flat_map(|l| [&mut l.w[..], &mut l.b[..]]);
+        self.step(lr, params, grads.iter().flat_map(|g| [&g.w[..], &g.b[..]]));
+    }
+
+    /// The state as a safetensors file: `{i}.exp_avg` and `{i}.exp_avg_sq` (PyTorch's names
+    /// for the moments) for slice `i`, the step count in the metadata.
+    pub fn save(&self, path: &Path) -> Result<(), NnError> {
+        let write_err = |why: String| NnError::Write {
+            path: path.to_path_buf(),
+            why,
+        };
+        let bytes: Vec<(String, Vec<u8>)> = self
+            .m
+            .iter()
+            .zip(&self.v)
+            .enumerate()
+            .flat_map(|(i, (m, v))| {
+                [(format!("{i}.exp_avg"), m), (format!("{i}.exp_avg_sq"), v)]
+                    .map(|(name, x)| (name, x.iter().flat_map(|f| f.to_le_bytes()).collect()))
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(name, b)| {
+                TensorView::new(Dtype::F32, vec![b.len() / 4], b)
+                    .map(|view| (name.clone(), view))
+                    .map_err(|e| write_err(e.to_string()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let metadata = [
+            ("format".to_string(), FORMAT.to_string()),
+            ("step".to_string(), self.time.to_string()),
+            ("params".to_string(), self.m.len().to_string()),
+        ];
+        let data = safetensors::serialize(views, Some(metadata.into_iter().collect()))
+            .map_err(|e| write_err(e.to_string()))?;
+        bco_demos::atomic::write_bytes(path, &data).map_err(|e| write_err(e.to_string()))
+    }
+
+    /// A state saved by [`Adam::save`], checked to step slices of these lengths.
+    pub fn load(path: &Path, epsilon: f32, sizes: &[usize]) -> Result<Self, NnError> {
+        let bad = |why: String| NnError::Corrupt {
+            path: path.to_path_buf(),
+            why: format!("{why}; delete the checkpoint to start the run afresh"),
+        };
+        let bytes = std::fs::read(path).map_err(|e| NnError::Read {
+            path: path.to_path_buf(),
+            why: e.to_string(),
+        })?;
+        let (_, header) = SafeTensors::read_metadata(&bytes)
+            .map_err(|e| bad(format!("not an optimizer state ({e})")))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        if meta.get("format").map(String::as_str) != Some(FORMAT) {
+            return Err(bad(format!("not a {FORMAT} optimizer state")));
+        }
+        let count = |key: &str| -> Result<usize, NnError> {
+            meta.get(key)
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| bad(format!("its metadata lacks a whole number \"{key}\"")))
+        };
+        let (time, params) = (count("step")?, count("params")?);
+        if params != sizes.len() {
+            return Err(bad(format!(
+                "it holds {params} parameters' moments, the networks have {}",
+                sizes.len()
+            )));
+        }
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
+        let read = |name: String, len: usize| -> Result<Vec<f32>, NnError> {
+            let t = st
+                .tensor(&name)
+                .map_err(|_| bad(format!("it has no tensor {name}")))?;
+            if t.dtype() != Dtype::F32 || t.data().len() != 4 * len {
+                return Err(bad(format!(
+                    "{name} is not {len} float32 values: the networks have changed shape"
+                )));
+            }
+            Ok(t.data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect())
+        };
+        let mut state = Self::new(epsilon, sizes.iter().copied());
+        state.time = time;
+        for (i, &len) in sizes.iter().enumerate() {
+            state.m[i] = read(format!("{i}.exp_avg"), len)?;
+            state.v[i] = read(format!("{i}.exp_avg_sq"), len)?;
+        }
+        Ok(state)
+    }
+
+    /// The state a checkpoint folder `dir` holds for slices of these lengths: `name`
+    /// ([`Adam::save`]), or in a checkpoint written while burn's Adam held it, burn's record
+    /// `legacy.0` of parameter ids `legacy.1` ([`Adam::from_burn_record`]).
+    pub fn restore(
+        dir: &Path,
+        name: &str,
+        legacy: (&str, &[u64]),
+        epsilon: f32,
+        sizes: &[usize],
+    ) -> Result<Self, NnError> {
+        let (path, old) = (dir.join(name), dir.join(legacy.0));
+        if !path.exists() && old.exists() {
+            return Self::from_burn_record(&old, epsilon, legacy.1, sizes);
+        }
+        Self::load(&path, epsilon, sizes)
+    }
+
+    /// The state of burn's Adam saved as an optimizer record (burnpack bytes), as checkpoints
+    /// written before this optimizer held it: `ids[i]` is the burn parameter id slice `i` was
+    /// trained under, `sizes[i]` its length. A parameter without a saved state starts from
+    /// zero moments, as burn's would.
+    pub fn from_burn_record(
+        path: &Path,
+        epsilon: f32,
+        ids: &[u64],
+        sizes: &[usize],
+    ) -> Result<Self, NnError> {
+        let bad = |why: String| NnError::Corrupt {
+            path: path.to_path_buf(),
+            why: format!(
+                "an optimizer record that cannot be read ({why}); delete the checkpoint to start the run afresh"
+            ),
+        };
+        let bytes = std::fs::read(path).map_err(|e| NnError::Read {
+            path: path.to_path_buf(),
+            why: e.to_string(),
+        })?;
+        let reader = burn_pack::Reader::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+            .map_err(|e| bad(e.to_string()))?;
+        let times: Vec<Option<usize>> = ids
+            .iter()
+            .map(|id| {
+                reader
+                    .scalars()
+                    .get(&format!("{id}.momentum.time"))
+                    .and_then(|s| usize::try_from(*s).ok())
+            })
+            .collect();
+        let mut tensors = std::collections::HashMap::new();
+        for t in reader.into_tensors().map_err(|e| bad(e.to_string()))? {
+            let (name, dtype, _, _, data) = t.into_parts().map_err(|e| bad(e.to_string()))?;
+            if dtype == burn::tensor::DType::F32 {
+                tensors.insert(name, data);
+            }
+        }
+        let mut state = Self::new(epsilon, sizes.iter().copied());
+        let mut time = None;
+        for (i, (&id, &len)) in ids.iter().zip(sizes).enumerate() {
+            let Some(t) = times[i] else { continue };
+            if time.is_some_and(|time| time != t) {
+                return Err(bad(
+                    "its parameters have taken different numbers of steps".into()
+                ));
+            }
+            time = Some(t);
+            for (name, out) in [("moment_1", &mut state.m[i]), ("moment_2", &mut state.v[i])] {
+                let key = format!("{id}.momentum.{name}");
+                let data = tensors
+                    .get(&key)
+                    .filter(|d| d.len() == 4 * len)
+                    .ok_or_else(|| bad(format!("no {len} float32 values under {key}")))?;
+                for (o, b) in out.iter_mut().zip(data.chunks_exact(4)) {
+                    *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            }
+        }
+        state.time = time.unwrap_or(0);
+        Ok(state)
+    }
+}
+
+/// The burn parameter ids `first, first + 1, ...` of `count` slices, as modules were made
+/// before this optimizer held their state (weight, then bias, layer by layer).
+pub fn burn_ids(first: u64, count: usize) -> Vec<u64> {
+    (first..first + count as u64).collect()
+}
+
+/// The lengths of one net's parameter slices: weight, then bias, layer by layer.
+pub fn slice_sizes(layers: &[Dense]) -> impl Iterator<Item = usize> + '_ {
+    layers.iter().flat_map(|l| [l.w.len(), l.b.len()])
+}
+
+impl Constants {
+    /// The scalars of step `time` (counting from 1), computed as burn computes them.
+    fn at(time: usize, lr: f32, epsilon: f32) -> Self {
+        let (beta_1, beta_2) = (0.9f32, 0.999f32);
+        let bias_correction2_sqrt = (1.0 - beta_2.powi(time as i32)).sqrt();
+        Self {
+            beta_1,
+            beta_2,
+            f1: 1.0 - beta_1,
+            f2: 1.0 - beta_2,
+            combined_factor: bias_correction2_sqrt / (1.0 - beta_1.powi(time as i32)),
+            eps: epsilon * bias_correction2_sqrt,
+            lr,
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-    use burn::tensor::{Device, Tensor, TensorData};
-    use rand::Rng;
+    use burn::optim::{AdamConfig, ModuleOptimizer};
+    use burn::tensor::Device;
 
-    use super::FusedAdam;
+    use super::{Adam, slice_sizes};
     use crate::BurnMlp;
+    use crate::kernel::LayerGrad;
     use crate::mlp::Dense;
 
-    fn model(seed: u64, device: &Device) -> BurnMlp {
-        let mut rng = bco_envs::seeded_rng(seed);
-        let layers: Vec<Dense> = [(5, 7), (7, 3)]
-            .iter()
-            .map(|&(i, o)| Dense {
-                in_dim: i,
-                out_dim: o,
-                w: (0..i * o).map(|_| rng.random_range(-0.5..0.5)).collect(),
-                b: (0..o).map(|_| rng.random_range(-0.5..0.5)).collect(),
-            })
-            .collect();
-        BurnMlp::from_dense_with_ids(&layers, device, 10)
+    const FIRST_ID: u64 = 10;
+
+    fn layers() -> Vec<Dense> {
+        let mut rng = bco_envs::seeded_rng(1);
+        crate::init_layers(&[5, 7, 3], &mut rng)
     }
 
-    /// `steps` Adam steps on a squared-output loss whose inputs change with the step.
-    fn train(
-        mut m: BurnMlp,
+    /// Step `t`'s gradients: values of both signs and many magnitudes.
+    fn grads(layers: &[Dense], t: usize) -> Vec<LayerGrad> {
+        let g = |n: usize, k: usize| -> Vec<f32> {
+            (0..n)
+                .map(|i| ((i * 7 + k * 13 + t * 3) as f32).sin() * 10f32.powi((i % 5) as i32 - 3))
+                .collect()
+        };
+        layers
+            .iter()
+            .enumerate()
+            .map(|(k, l)| LayerGrad {
+                w: g(l.w.len(), 2 * k),
+                b: g(l.b.len(), 2 * k + 1),
+            })
+            .collect()
+    }
+
+    fn burn_steps(
+        net: &mut BurnMlp,
         optim: &mut ModuleOptimizer,
         steps: std::ops::Range<usize>,
-    ) -> BurnMlp {
+    ) -> Vec<Dense> {
         let device = Device::flex().autodiff();
-        for step in steps {
-            let x: Vec<f32> = (0..4 * 5)
-                .map(|i| ((i * 7 + step * 3) % 11) as f32 / 5.0 - 1.0)
-                .collect();
-            let x = Tensor::<2>::from_data(TensorData::new(x, [4, 5]), &device);
-            let loss = m.forward(x).square().mean();
-            let grads = GradientsParams::from_grads(loss.backward(), &m);
-            m = optim.step(1e-2, m, grads);
+        let mut dense = net.to_dense().expect("read weights");
+        for t in steps {
+            let g = net.gradients(&grads(&dense, t), &device);
+            *net = optim.step(1e-2, net.clone(), g);
+            dense = net.to_dense().expect("read weights");
         }
-        m
+        dense
     }
 
-    fn weights(m: &BurnMlp) -> Vec<f32> {
-        m.to_dense()
-            .expect("read weights")
-            .into_iter()
-            .flat_map(|d| d.w.into_iter().chain(d.b))
+    fn bits(layers: &[Dense]) -> Vec<u32> {
+        layers
+            .iter()
+            .flat_map(|l| l.w.iter().chain(&l.b).map(|x| x.to_bits()))
             .collect()
     }
 
     #[test]
-    fn fused_adam_gives_burns_adam_bits_and_reads_its_records() {
+    fn adam_gives_burns_bits_and_goes_on_from_its_record() {
         let device = Device::flex().autodiff();
-        let burn_adam = || AdamConfig::new().with_epsilon(1e-8).init();
-        let mut reference = burn_adam();
-        let expected = train(model(1, &device), &mut reference, 0..6);
+        let burn_adam = || -> ModuleOptimizer { AdamConfig::new().with_epsilon(1e-8).init() };
+        let start = layers();
+        let mut net = BurnMlp::from_dense_with_ids(&start, &device, FIRST_ID);
+        let expected = burn_steps(&mut net, &mut burn_adam(), 0..6);
 
-        let mut fused = FusedAdam::module_optimizer(1e-8);
-        let got = train(model(1, &device), &mut fused, 0..6);
-        assert_eq!(
-            weights(&got),
-            weights(&expected),
-            "same arithmetic, same bits"
-        );
+        let mut ours = start.clone();
+        let mut adam = Adam::for_layers(1e-8, &ours);
+        for t in 0..6 {
+            let g = grads(&ours, t);
+            adam.step_layers(1e-2, &mut ours, &g);
+        }
+        assert_eq!(bits(&ours), bits(&expected), "same arithmetic, same bits");
 
-        // A record saved by burn's Adam goes on in the fused one, and back.
-        let mut reference = burn_adam();
-        let half = train(model(1, &device), &mut reference, 0..3);
-        let bytes = reference.into_bytes().expect("save");
-        let mut fused = FusedAdam::module_optimizer(1e-8)
-            .from_bytes(bytes)
-            .expect("load");
-        let resumed = train(half, &mut fused, 3..6);
-        assert_eq!(weights(&resumed), weights(&expected));
-        let mut fused = FusedAdam::module_optimizer(1e-8);
-        let half = train(model(1, &device), &mut fused, 0..3);
-        let bytes = fused.into_bytes().expect("save");
-        let mut reference = burn_adam().from_bytes(bytes).expect("load");
-        assert_eq!(
-            weights(&train(half, &mut reference, 3..6)),
-            weights(&expected)
-        );
+        // Three steps on burn, saved; three more here from that record.
+        let mut optim = burn_adam();
+        let mut net = BurnMlp::from_dense_with_ids(&start, &device, FIRST_ID);
+        let mut half = burn_steps(&mut net, &mut optim, 0..3);
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("optim.bpk");
+        std::fs::write(&path, optim.into_bytes().expect("save").to_vec()).expect("write");
+        let sizes: Vec<usize> = slice_sizes(&start).collect();
+        let ids: Vec<u64> = (0..sizes.len() as u64).map(|i| FIRST_ID + i).collect();
+        let mut adam = Adam::from_burn_record(&path, 1e-8, &ids, &sizes).expect("read record");
+        assert_eq!(adam.time(), 3);
+        for t in 3..6 {
+            let g = grads(&half, t);
+            adam.step_layers(1e-2, &mut half, &g);
+        }
+        assert_eq!(bits(&half), bits(&expected), "resumed from burn's record");
+
+        // Another net's ids find nothing of it.
+        let other: Vec<u64> = ids.iter().map(|i| i + 1000).collect();
+        let fresh = Adam::from_burn_record(&path, 1e-8, &other, &sizes).expect("read record");
+        assert_eq!(fresh, Adam::for_layers(1e-8, &start));
     }
 
     #[test]
-    fn the_cpu_takes_the_fused_path() {
-        use burn::optim::Optimizer;
-        // A gradient of 1e-38 makes a subnormal first moment (1e-39): burn's Adam keeps it,
-        // the fused loop flushes it, so a zero shows that the fused path ran.
-        let device = Device::flex();
-        let t = |v: f32| Tensor::<1>::from_data(TensorData::new(vec![v], [1]), &device);
-        let (_, state) = FusedAdam::new(1e-8).step(1e-3, t(1.0), t(1e-38), None);
-        let m = state.expect("a state").momentum.moment_1.into_data();
-        assert_eq!(m.as_slice::<f32>().expect("f32"), &[0.0]);
-        let (_, state) = AdamConfig::new().build().step(1e-3, t(1.0), t(1e-38), None);
-        let m = state.expect("a state").momentum.moment_1.into_data();
-        assert!(m.as_slice::<f32>().expect("f32")[0] > 0.0);
+    fn a_saved_state_loads_back_and_a_misfit_one_is_refused() {
+        let mut net = layers();
+        let mut adam = Adam::for_layers(1e-7, &net);
+        for t in 0..3 {
+            let g = grads(&net, t);
+            adam.step_layers(1e-3, &mut net, &g);
+        }
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("adam.safetensors");
+        adam.save(&path).expect("save");
+        let sizes = adam.sizes();
+        assert_eq!(Adam::load(&path, 1e-7, &sizes).expect("load"), adam);
+
+        let err = Adam::load(&path, 1e-7, &sizes[..2]).expect_err("fewer slices");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("holds 4 parameters' moments, the networks have 2"),
+            "{msg}"
+        );
+        assert!(msg.contains("delete the checkpoint"), "{msg}");
+        let mut wider = sizes.clone();
+        wider[0] += 1;
+        let msg = Adam::load(&path, 1e-7, &wider)
+            .expect_err("wider")
+            .to_string();
+        assert!(msg.contains("0.exp_avg is not 36 float32 values"), "{msg}");
+        std::fs::write(&path, b"not safetensors").expect("write");
+        let msg = Adam::load(&path, 1e-7, &sizes)
+            .expect_err("junk")
+            .to_string();
+        assert!(msg.contains("not an optimizer state"), "{msg}");
+    }
+
+    #[test]
+    fn a_step_flushes_subnormals() {
+        // A gradient of 1e-38 makes a subnormal first moment (1e-39), flushed to zero.
+        let mut adam = Adam::new(1e-8, [1]);
+        let mut p = [1.0f32];
+        adam.step(1e-3, [&mut p[..]], [&[1e-38f32][..]]);
+        if cfg!(target_arch = "x86_64") {
+            assert_eq!(adam.m[0], [0.0]);
+        }
     }
 
     #[test]

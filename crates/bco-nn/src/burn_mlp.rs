@@ -1,9 +1,10 @@
-//! [`BurnMlp`], the burn twin of [`Net`](crate::Net)'s layers: the trained weights on burn's
-//! devices (autodiff, burn's optimizers), and the kernel's gradients filed for their steps.
+//! [`BurnMlp`], the burn twin of [`Net`](crate::Net)'s layers: [`Net::fit`](crate::Net::fit)'s
+//! training on devices other than the CPU (burn's autodiff and Adam), and the reference the
+//! tests check the kernel's passes against.
 
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData, activation};
 
 use crate::NnError;
@@ -15,7 +16,7 @@ pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor
     Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
-/// The burn twin of [`Net`]'s layers, for training.
+/// The burn twin of [`Net`]'s layers.
 #[derive(Module, Debug)]
 pub struct BurnMlp {
     layers: Vec<Linear>,
@@ -123,22 +124,6 @@ impl BurnMlp {
         let mut params = GradientsParams::new();
         self.file_gradients(grads, device, &mut params);
         params
-    }
-
-    /// One step of `optim` on these layers with the kernel's gradients; returns their new
-    /// weights as the kernel reads them. The optimizer gets the only handle on the weights, so
-    /// that it updates them in place (a shared tensor is copied on write).
-    pub fn step(
-        &mut self,
-        optim: &mut ModuleOptimizer,
-        learning_rate: f64,
-        grads: &[LayerGrad],
-        device: &Device,
-    ) -> Result<Vec<Dense>, NnError> {
-        let grads = self.gradients(grads, device);
-        let net = std::mem::replace(self, BurnMlp::empty());
-        *self = optim.step(learning_rate, net, grads);
-        self.to_dense()
     }
 
     /// [`BurnMlp::gradients`] added to `params` (a module of several nets files each's).

@@ -8,7 +8,7 @@
 //! one), the graph, separate passes for the bias and the ReLU, a scalar `mask_fill` for the
 //! ReLU's backward pass, `log_softmax` in five passes. The kernel runs the same products
 //! through the same gemm crate that burn-flex calls and fuses the bias and the ReLU, and Adam
-//! steps with [`FusedAdam`](crate::adam::FusedAdam)'s arithmetic. Other devices (`cuda`,
+//! steps with [`Adam`]. Other devices (`cuda`,
 //! `tch`) keep burn's autodiff ([`crate::BurnMlp`]).
 //!
 //! The products are the same bits as burn's; the loss gradient is written as
@@ -20,6 +20,7 @@
 //! thread; with more, the large ones are split over rayon's current pool, the same bits on any
 //! count ([`crate::kernel`]).
 
+use crate::adam::Adam;
 use crate::kernel::{self, LayerGrad};
 use crate::mlp::{Activation, Dense};
 
@@ -38,18 +39,10 @@ pub(crate) enum Loss {
     Mse,
 }
 
-/// One layer's Adam moments.
-struct Moments {
-    m_w: Vec<f32>,
-    v_w: Vec<f32>,
-    m_b: Vec<f32>,
-    v_b: Vec<f32>,
-}
-
 /// A ReLU MLP being trained with Adam on the CPU.
 pub(crate) struct CpuMlp {
     layers: Vec<Dense>,
-    moments: Vec<Moments>,
+    adam: Adam,
     /// This step's gradients.
     grads: Vec<LayerGrad>,
     loss: Loss,
@@ -60,9 +53,6 @@ pub(crate) struct CpuMlp {
     grad: Vec<f32>,
     grad_below: Vec<f32>,
     rows: usize,
-    /// Adam steps taken.
-    time: usize,
-    epsilon: f32,
     /// The threads the products run on.
     par: Parallelism,
 }
@@ -74,23 +64,13 @@ impl CpuMlp {
         let widest = layers.iter().map(|l| l.out_dim).max().unwrap_or(0);
         Self {
             layers: layers.to_vec(),
-            moments: layers
-                .iter()
-                .map(|l| Moments {
-                    m_w: vec![0.0; l.w.len()],
-                    v_w: vec![0.0; l.w.len()],
-                    m_b: vec![0.0; l.b.len()],
-                    v_b: vec![0.0; l.b.len()],
-                })
-                .collect(),
+            adam: Adam::for_layers(epsilon, layers),
             grads: kernel::layer_grads(layers),
             loss,
             acts: kernel::activations(layers, rows),
             grad: vec![0.0; rows * widest],
             grad_below: vec![0.0; rows * widest],
             rows,
-            time: 0,
-            epsilon,
             par,
         }
     }
@@ -190,17 +170,8 @@ impl CpuMlp {
             &mut self.grad_below,
             &mut self.grads,
         );
-        self.time += 1;
-        let (t, e) = (self.time, self.epsilon);
-        for ((l, g), m) in self
-            .layers
-            .iter_mut()
-            .zip(&self.grads)
-            .zip(&mut self.moments)
-        {
-            crate::adam::adam_slices(&mut l.w, &g.w, &mut m.m_w, &mut m.v_w, t, lr, e);
-            crate::adam::adam_slices(&mut l.b, &g.b, &mut m.m_b, &mut m.v_b, t, lr, e);
-        }
+        self.adam
+            .step_layers(lr as f64, &mut self.layers, &self.grads);
         loss
     }
 

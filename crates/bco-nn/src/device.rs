@@ -62,3 +62,15 @@ pub fn select_device(name: &str) -> Result<Device, NnError> {
     }
     Err(unknown())
 }
+
+/// Checks that `name` is the CPU, for `learner`, whose updates run on bco's MLP kernel on the
+/// host whatever the device (so another device would be a setting that does nothing).
+pub fn host_device(learner: &str, name: &str) -> Result<(), NnError> {
+    if select_device(name)? == Device::flex() {
+        return Ok(());
+    }
+    Err(NnError::BadConfig(format!(
+        "{learner} trains on the CPU (bco's MLP kernel); device {name:?} serves the fits of \
+         bc, bco and bco-star only: set device = \"cpu\""
+    )))
+}

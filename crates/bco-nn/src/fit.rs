@@ -209,9 +209,9 @@ impl Net {
             // A second net for validating one epoch's weights while the next epoch trains,
             // where there is a second thread to do it on.
             let validator = (n_val > 0 && !matches!(pool, FitPool::Calling))
-                .then(|| CpuMlp::new(&layers, loss, n_val.min(VAL_CHUNK), 1e-8, par));
+                .then(|| Box::new(CpuMlp::new(&layers, loss, n_val.min(VAL_CHUNK), 1e-8, par)));
             Trainer::Cpu {
-                mlp: CpuMlp::new(&layers, loss, rows, 1e-8, par),
+                mlp: Box::new(CpuMlp::new(&layers, loss, rows, 1e-8, par)),
                 y,
                 pool,
                 validator,
@@ -230,7 +230,7 @@ impl Net {
                 .collect();
             Trainer::Burn {
                 model: BurnMlp::from_dense(&layers, &ad),
-                optim: super::adam::FusedAdam::module_optimizer(1e-8),
+                optim: burn::optim::AdamConfig::new().with_epsilon(1e-8).init(),
                 ad,
                 val_chunks,
                 y,
@@ -375,13 +375,13 @@ impl Net {
 /// autodiff on other devices.
 enum Trainer {
     Cpu {
-        mlp: CpuMlp,
+        mlp: Box<CpuMlp>,
         /// Class labels as floats, or the regression targets' rows.
         y: Vec<f32>,
         pool: FitPool,
         /// With more than one thread: the net that validates a copy of `mlp`'s weights while
         /// `mlp` trains on.
-        validator: Option<CpuMlp>,
+        validator: Option<Box<CpuMlp>>,
     },
     Burn {
         model: BurnMlp,

@@ -4,7 +4,7 @@
 //! layer's input, all on buffers kept from call to call ([`Pass`]). [`Net::fit`](crate::Net::fit)'s
 //! training step ([`crate::cpu_fit`]) and every learner's update (SAC, DQN, PPO, GAIL's
 //! discriminator, Value-DICE) call these; a learner writes only its loss and the gradient at the
-//! outputs, and files the gradients for burn's Adam with [`BurnMlp::gradients`](crate::BurnMlp::gradients).
+//! outputs, and steps with [`Adam`](crate::Adam).
 //!
 //! Every product goes through [`product`], the gemm crate that burn-flex calls (gemm 0.19,
 //! the same strides: `x W`, `x^T g`, `g W^T`); the bias and the ReLU are fused into one pass

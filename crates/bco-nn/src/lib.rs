@@ -46,7 +46,6 @@ mod init;
 mod io;
 pub mod kernel;
 pub mod mlp;
-mod optim;
 mod policy;
 mod pool;
 mod subnormals;
@@ -54,6 +53,7 @@ mod subnormals;
 #[cfg(test)]
 mod tests;
 
+pub use adam::Adam;
 pub use burn::tensor::Device;
 pub use burn_mlp::{BurnMlp, read, tensor2};
 pub use config::{
@@ -61,12 +61,11 @@ pub use config::{
     MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets,
     check_hidden,
 };
-pub use device::{available_devices, select_device};
+pub use device::{available_devices, host_device, select_device};
 pub use error::NnError;
 pub use init::{init_layers, orthogonal};
 pub use io::FORMAT_VERSION;
 pub use mlp::{Activation, Head, LOG_STD_MAX, LOG_STD_MIN, Net, polyak, sample_squashed, squash};
-pub use optim::{adam, adam_bytes};
 pub use policy::NetPolicy;
 pub use pool::FitPool;
 pub use subnormals::FlushSubnormals;

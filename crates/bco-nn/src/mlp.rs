@@ -98,6 +98,11 @@ pub struct Dense {
 }
 
 impl Dense {
+    /// The weights and the bias, as the optimizer steps them.
+    pub fn parts_mut(&mut self) -> [&mut [f32]; 2] {
+        [&mut self.w, &mut self.b]
+    }
+
     /// `out = x W + b` for one sample. `nz` is scratch space.
     ///
     /// Exact zeros in `x` (half the units after a ReLU) are skipped: that changes nothing but

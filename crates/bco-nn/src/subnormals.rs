@@ -8,7 +8,7 @@
 /// subnormal takes a microcode assist of about a hundred cycles; in SAC on HalfCheetah that
 /// made Adam a fifth of the gradient step (the whole step ran 120 steps/s with IEEE
 /// subnormals, 150 with them flushed). TensorFlow and XLA train with these bits set; PyTorch
-/// offers `torch.set_flush_denormal`. Held by each gradient step (and by `FusedAdam`), never
+/// offers `torch.set_flush_denormal`. Held by each gradient step (and by [`crate::Adam`]'s), never
 /// around environment steps, so that the physics keeps IEEE arithmetic (its agreement with
 /// Gymnasium is exact).
 /// Written by hand: two instructions, no maintained crate for it in the registries here.

@@ -13,20 +13,17 @@
 use std::path::Path;
 
 use bco_envs::{Action, Env, EnvRng, Space};
-use burn::optim::ModuleOptimizer;
-use burn::tensor::Device;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::expert::ExpertAlgorithm;
 use crate::off_policy::{self, OffPolicy};
-use crate::run::{
-    ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_bytes, checkpoint_scalars,
-};
+use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_scalars};
 use crate::{Batch, Error, Observer};
+use bco_nn::adam::{burn_ids, slice_sizes};
 use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::{Dense, argmax};
-use bco_nn::{BurnMlp, Head, Net, init_layers, select_device};
+use bco_nn::{Adam, Head, Net, init_layers};
 
 /// DQN's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -158,20 +155,19 @@ impl ExpertAlgorithm for DqnConfig {
     }
 }
 
-const Q_IDS: u64 = 1_000;
+/// The burn parameter ids of the Q-network in checkpoints written while burn's Adam held its
+/// state (`q_optim.bpk`).
+const LEGACY_Q_IDS: u64 = 1_000;
+/// The optimizer state's file in a checkpoint folder.
+const OPTIM: &str = "q_adam.safetensors";
 
-/// The learner: Q-network, target network, optimizer. The losses' gradients run on bco's MLP
-/// kernel from a copy of the weights; burn's Adam steps the Q-network where it lives.
+/// The learner: Q-network, target network, optimizer, all on bco's MLP kernel.
 pub struct Dqn {
     cfg: DqnConfig,
     n: usize,
-    /// The device the gradients are handed to; `q` lives on its autodiff twin.
-    plain: Device,
-    q: BurnMlp,
-    optim: ModuleOptimizer,
-    /// `q`'s weights as the kernel reads them (read back after each Adam step), and the
-    /// target network's (never trained: kept here only).
-    q_layers: Vec<Dense>,
+    q: Vec<Dense>,
+    adam: Adam,
+    /// The target network (never trained, only moved towards `q`).
     target: Vec<Dense>,
     /// The kernel's buffers: `Q(s, .)` and `Q'(s', .)`.
     pass: Pass,
@@ -199,48 +195,39 @@ impl Dqn {
             .chain([n])
             .collect();
         let q = Net::plain(init_layers(&dims, rng), Head::Discrete { n });
-        Self::from_parts(cfg, &q, &q.clone(), Vec::new(), 0)
+        Self::from_parts(cfg, &q, &q.clone(), None, 0)
     }
 
     fn from_parts(
         cfg: &DqnConfig,
         q: &Net,
         q_target: &Net,
-        optim: Vec<u8>,
+        adam: Option<Adam>,
         gradient_steps: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        let plain = select_device(&cfg.device)?;
-        let ad = plain.clone().autodiff();
-        let adam = bco_nn::adam(1e-8, optim)?;
+        bco_nn::host_device("dqn", &cfg.device)?;
         Ok(Self {
             cfg: cfg.clone(),
             n: q.out_dim(),
-            q: BurnMlp::from_dense_with_ids(&q.layers, &ad, Q_IDS),
-            optim: adam,
-            q_layers: q.layers.clone(),
+            adam: adam.unwrap_or_else(|| Adam::for_layers(1e-8, &q.layers)),
+            q: q.layers.clone(),
             target: q_target.layers.clone(),
             pass: Pass::default(),
             target_pass: Pass::default(),
             gradient_steps,
-            plain,
         })
     }
 
     /// The greedy policy: argmax of the Q-values.
     pub fn policy(&self) -> Result<Net, Error> {
-        Ok(Net::plain(
-            self.q_layers.clone(),
-            Head::Discrete { n: self.n },
-        ))
+        Ok(Net::plain(self.q.clone(), Head::Discrete { n: self.n }))
     }
 
     /// The Q-values at one observation.
     pub fn q_values(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
         let mut pass = Pass::default();
-        Ok(pass
-            .forward(Parallelism::None, &self.q_layers, obs, 1)
-            .to_vec())
+        Ok(pass.forward(Parallelism::None, &self.q, obs, 1).to_vec())
     }
 
     /// One gradient step; returns the Huber loss.
@@ -258,7 +245,7 @@ impl Dqn {
         });
         // The Huber loss (smooth L1, beta 1) of Q(s, a) - y, its gradient clamp(d, -1, 1) / B
         // at the taken action's output, zero at the others.
-        let q = self.pass.forward(one, &self.q_layers, &batch.obs, b);
+        let q = self.pass.forward(one, &self.q, &batch.obs, b);
         let (mut loss, mut d_out) = (0f64, vec![0f32; b * n]);
         for (r, y) in y.enumerate() {
             let i = r * n + (batch.actions[r] as usize).min(n - 1);
@@ -267,20 +254,18 @@ impl Dqn {
             loss += (0.5 * small * small + (d.abs() - small)) as f64;
             d_out[i] = d.clamp(-1.0, 1.0) / b as f32;
         }
-        self.pass.backward(one, &self.q_layers, b, &d_out);
+        self.pass.backward(one, &self.q, b, &d_out);
         let grads = self.pass.grads.iter_mut().flat_map(LayerGrad::parts);
         kernel::clip_grad_norm(grads, self.cfg.max_grad_norm);
         let lr = self.cfg.learning_rate;
-        self.q_layers = self
-            .q
-            .step(&mut self.optim, lr, &self.pass.grads, &self.plain)?;
+        self.adam.step_layers(lr, &mut self.q, &self.pass.grads);
         self.gradient_steps += 1;
         Ok(loss / b as f64)
     }
 
     /// `Q' <- (1 - tau) Q' + tau Q`.
     pub fn update_target(&mut self) {
-        bco_nn::polyak(&mut self.target, &self.q_layers, self.cfg.tau as f32);
+        bco_nn::polyak(&mut self.target, &self.q, self.cfg.tau as f32);
     }
 
     /// Write the learner into a checkpoint folder.
@@ -292,8 +277,7 @@ impl Dqn {
         self.policy()?.save(&dir.join("q.safetensors"), meta)?;
         let target = Net::plain(self.target.clone(), Head::Discrete { n: self.n });
         target.save(&dir.join("q_target.safetensors"), meta)?;
-        let bytes = bco_nn::adam_bytes(&self.optim)?;
-        bco_demos::atomic::write_bytes(&dir.join("q_optim.bpk"), &bytes)?;
+        self.adam.save(&dir.join(OPTIM))?;
         serde_json::to_value(DqnScalars {
             gradient_steps: self.gradient_steps,
         })
@@ -311,8 +295,10 @@ impl Dqn {
         let scalars: DqnScalars = checkpoint_scalars(dir, scalars, "DQN")?;
         let q = run.checkpoint_net(dir, "q.safetensors", obs_dim)?;
         let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
-        let optim = checkpoint_bytes(dir, "q_optim.bpk")?;
-        Self::from_parts(cfg, &q, &q_target, optim, scalars.gradient_steps)
+        let sizes: Vec<usize> = slice_sizes(&q.layers).collect();
+        let legacy = burn_ids(LEGACY_Q_IDS, sizes.len());
+        let adam = Adam::restore(dir, OPTIM, ("q_optim.bpk", &legacy), 1e-8, &sizes)?;
+        Self::from_parts(cfg, &q, &q_target, Some(adam), scalars.gradient_steps)
     }
 }
 

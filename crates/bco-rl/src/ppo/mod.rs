@@ -23,9 +23,6 @@
 //! the mode (argmax, or the mean clipped to the action bounds).
 
 use bco_envs::{Action, Space};
-use burn::module::{Module, Param, ParamId};
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
@@ -35,9 +32,10 @@ use crate::Error;
 use crate::run::checkpoint_net;
 use crate::workers::{Drawn, RolloutPolicy, WorkersState};
 pub use crate::workers::{Rollout, Workers};
+use bco_nn::adam::{burn_ids, slice_sizes};
 use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::{Activation, BurnMlp, Head, Net, orthogonal, select_device};
+use bco_nn::{Activation, Adam, Head, Net, orthogonal};
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -123,29 +121,13 @@ impl PpoConfig {
     }
 }
 
-const PI_IDS: u64 = 1_000;
-const VF_IDS: u64 = 2_000;
-const LOG_STD_ID: u64 = 3_000;
-
-/// Actor, value network and (continuous actions) the log standard deviation: one module, one
-/// Adam, as SB3's policy.
-#[derive(Module, Debug)]
-struct ActorCritic {
-    pi: BurnMlp,
-    vf: BurnMlp,
-    log_std: Option<Param<Tensor<1>>>,
-}
-
-impl ActorCritic {
-    /// A stand-in while the optimizer holds the model.
-    fn empty() -> Self {
-        Self {
-            pi: BurnMlp::empty(),
-            vf: BurnMlp::empty(),
-            log_std: None,
-        }
-    }
-}
+/// The burn parameter ids of the actor, the value network and the log standard deviation in
+/// checkpoints written while burn's Adam held their state (`optim.bpk`).
+const LEGACY_PI_IDS: u64 = 1_000;
+const LEGACY_VF_IDS: u64 = 2_000;
+const LEGACY_LOG_STD_ID: u64 = 3_000;
+/// The optimizer state's file in a checkpoint folder.
+const OPTIM: &str = "adam.safetensors";
 
 /// The action distribution's kind.
 #[derive(Clone, Debug, PartialEq)]
@@ -154,18 +136,16 @@ enum Dist {
     Gaussian { low: Vec<f32>, high: Vec<f32> },
 }
 
-/// The learner. The losses' gradients run on bco's MLP kernel from a copy of the weights;
-/// burn's Adam steps the model where it lives.
+/// The learner, on bco's MLP kernel: actor, value network and (continuous actions) the log
+/// standard deviation, under one Adam, as SB3's policy.
 pub struct Ppo {
     cfg: PpoConfig,
     obs_dim: usize,
     dist: Dist,
-    /// The device the gradients are handed to; `model` lives on its autodiff twin.
-    plain: Device,
-    model: ActorCritic,
-    optim: ModuleOptimizer,
-    /// The model's weights as the kernel reads them, read back after each Adam step: the
-    /// actor's, the value network's, the log standard deviation (empty for discrete actions).
+    /// Over the actor's slices, the value network's, then the log standard deviation.
+    adam: Adam,
+    /// The actor's weights, the value network's, the log standard deviation (empty for
+    /// discrete actions).
     pi: Vec<Dense>,
     vf: Vec<Dense>,
     log_std: Vec<f32>,
@@ -190,6 +170,14 @@ fn init_mlp(dims: &[usize], last_gain: f32, rng: &mut impl Rng) -> Vec<Dense> {
             let gain = if k == last { last_gain } else { 2f32.sqrt() };
             orthogonal(d[0], d[1], gain, rng)
         })
+        .collect()
+}
+
+/// The lengths of the slices PPO's Adam steps: the actor's, the value network's, the log
+/// standard deviation unless empty.
+fn param_sizes(pi: &[Dense], vf: &[Dense], log_std: &[f32]) -> Vec<usize> {
+    let nets = slice_sizes(pi).chain(slice_sizes(vf));
+    nets.chain((!log_std.is_empty()).then_some(log_std.len()))
         .collect()
 }
 
@@ -224,7 +212,7 @@ impl Ppo {
         let vf = init_mlp(&dims(1), 1.0, rng);
         let log_std =
             matches!(dist, Dist::Gaussian { .. }).then(|| vec![cfg.log_std_init as f32; out]);
-        Self::from_parts(cfg, obs_dim, dist, &pi, &vf, log_std, Vec::new(), 0)
+        Self::from_parts(cfg, obs_dim, dist, &pi, &vf, log_std, None, 0)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -235,25 +223,13 @@ impl Ppo {
         pi: &[Dense],
         vf: &[Dense],
         log_std: Option<Vec<f32>>,
-        optim: Vec<u8>,
+        adam: Option<Adam>,
         gradient_steps: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        let plain = select_device(&cfg.device)?;
-        let ad = plain.clone().autodiff();
-        let adam = bco_nn::adam(1e-5, optim)?;
-        let log_std_values = log_std.clone().unwrap_or_default();
-        let model = ActorCritic {
-            pi: BurnMlp::from_dense_with_ids(pi, &ad, PI_IDS).with_activation(cfg.activation),
-            vf: BurnMlp::from_dense_with_ids(vf, &ad, VF_IDS).with_activation(cfg.activation),
-            log_std: log_std.map(|v| {
-                let n = v.len();
-                Param::initialized(
-                    ParamId::from(LOG_STD_ID),
-                    Tensor::from_data(TensorData::new(v, [n]), &ad).require_grad(),
-                )
-            }),
-        };
+        bco_nn::host_device("ppo", &cfg.device)?;
+        let log_std = log_std.unwrap_or_default();
+        let adam = adam.unwrap_or_else(|| Adam::new(1e-5, param_sizes(pi, vf, &log_std)));
         let pass = Pass {
             activation: cfg.activation,
             ..Pass::default()
@@ -262,14 +238,12 @@ impl Ppo {
             cfg: cfg.clone(),
             obs_dim,
             dist,
-            model,
-            optim: adam,
+            adam,
             pi: pi.to_vec(),
             vf: vf.to_vec(),
-            log_std: log_std_values,
+            log_std,
             passes: [pass.clone(), pass],
             gradient_steps,
-            plain,
         })
     }
 
@@ -308,46 +282,36 @@ impl Ppo {
         Ok((out, values))
     }
 
-    /// The model's weights read back after an Adam step.
-    fn read_back(&mut self) -> Result<(), Error> {
-        self.pi = self.model.pi.to_dense()?;
-        self.vf = self.model.vf.to_dense()?;
-        if let Some(p) = &self.model.log_std {
-            self.log_std = bco_nn::read(p.val())?;
-        }
-        Ok(())
-    }
-
-    /// One Adam step with these gradients (the actor's, the value network's if any, the log
-    /// standard deviation's), their global norm clipped to `max_norm` first if given.
+    /// One step of `adam` (PPO's own if `None`) with these gradients: the actor's, the value
+    /// network's (none: its weights stay), the log standard deviation's; their global norm
+    /// clipped to `max_norm` first if given.
     fn adam_step(
         &mut self,
-        optim: Option<&mut ModuleOptimizer>,
+        adam: Option<&mut Adam>,
         learning_rate: f64,
         mut pi: Vec<LayerGrad>,
         mut vf: Vec<LayerGrad>,
         mut d_log_std: Vec<f32>,
         max_norm: Option<f64>,
-    ) -> Result<(), Error> {
+    ) {
         if let Some(max_norm) = max_norm {
             let parts = pi.iter_mut().chain(&mut vf).flat_map(LayerGrad::parts);
             kernel::clip_grad_norm(parts.chain([d_log_std.as_mut_slice()]), max_norm);
         }
-        let mut grads = GradientsParams::new();
-        self.model.pi.file_gradients(&pi, &self.plain, &mut grads);
-        self.model.vf.file_gradients(&vf, &self.plain, &mut grads);
-        if self.model.log_std.is_some() {
-            let n = d_log_std.len();
-            let g = Tensor::<1>::from_data(TensorData::new(d_log_std, [n]), &self.plain);
-            grads.register(ParamId::from(LOG_STD_ID), g);
-        }
-        // The optimizer gets the only handle, so that it updates the weights in place.
-        let model = std::mem::replace(&mut self.model, ActorCritic::empty());
-        self.model = match optim {
-            Some(optim) => optim.step(learning_rate, model, grads),
-            None => self.optim.step(learning_rate, model, grads),
+        let adam = adam.unwrap_or(&mut self.adam);
+        let vf_layers = match vf.is_empty() {
+            true => &mut [][..],
+            false => &mut self.vf[..],
         };
-        self.read_back()
+        let params = self
+            .pi
+            .iter_mut()
+            .chain(vf_layers)
+            .flat_map(Dense::parts_mut);
+        let log_std = (!self.log_std.is_empty()).then_some(&mut self.log_std[..]);
+        let grads = pi.iter().chain(&vf).flat_map(|g| [&g.w[..], &g.b[..]]);
+        let d_log_std = (!d_log_std.is_empty()).then_some(&d_log_std[..]);
+        adam.step(learning_rate, params.chain(log_std), grads.chain(d_log_std));
     }
 
     /// Draw an action from the actor's outputs `out` of one observation: the stored action
@@ -421,7 +385,7 @@ impl Ppo {
         let _flush = bco_nn::FlushSubnormals::new();
         let (o, a) = (self.obs_dim, self.act_dim());
         let n = obs.len() / o;
-        let mut optim = bco_nn::adam(1e-8, Vec::new())?;
+        let mut adam = Adam::new(1e-8, param_sizes(&self.pi, &[], &self.log_std));
         let mut order: Vec<usize> = (0..n).collect();
         let mut last = f64::NAN;
         for _ in 0..epochs {
@@ -449,13 +413,13 @@ impl Ppo {
                     .to_vec();
                 self.passes[0] = pass;
                 self.adam_step(
-                    Some(&mut optim),
+                    Some(&mut adam),
                     learning_rate,
                     pi,
                     Vec::new(),
                     d_log_std,
                     None,
-                )?;
+                );
             }
             last = sum / batches.max(1) as f64;
         }
@@ -552,7 +516,7 @@ impl Ppo {
         let _flush = bco_nn::FlushSubnormals::new();
         let (losses, pi, vf, d_log_std) = self.gradients(mb);
         let (lr, max_norm) = (self.cfg.learning_rate, self.cfg.max_grad_norm);
-        self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm))?;
+        self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm));
         self.gradient_steps += 1;
         Ok(losses)
     }
@@ -622,8 +586,7 @@ impl Ppo {
         self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
         let value = Net::plain(self.vf.clone(), Head::value()).with_activation(self.cfg.activation);
         value.save(&dir.join("value.safetensors"), meta)?;
-        let bytes = bco_nn::adam_bytes(&self.optim)?;
-        bco_demos::atomic::write_bytes(&dir.join("optim.bpk"), &bytes)?;
+        self.adam.save(&dir.join(OPTIM))?;
         let mut v =
             serde_json::to_value(scalars).map_err(|e| Error::Config(format!("ppo state: {e}")))?;
         v["log_std"] = serde_json::json!(self.log_std()?);
@@ -648,7 +611,14 @@ impl Ppo {
             serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
         let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
-        let optim = std::fs::read(dir.join("optim.bpk")).map_err(|e| corrupt(e.to_string()))?;
+        let sizes = param_sizes(&actor.layers, &value.layers, &log_std);
+        let legacy: Vec<u64> = [
+            burn_ids(LEGACY_PI_IDS, 2 * actor.layers.len()),
+            burn_ids(LEGACY_VF_IDS, 2 * value.layers.len()),
+            burn_ids(LEGACY_LOG_STD_ID, (!log_std.is_empty()) as usize),
+        ]
+        .concat();
+        let adam = Adam::restore(dir, OPTIM, ("optim.bpk", &legacy), 1e-5, &sizes)?;
         let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
         let log_std = (!log_std.is_empty()).then_some(log_std);
         let ppo = Self::from_parts(
@@ -658,7 +628,7 @@ impl Ppo {
             &actor.layers,
             &value.layers,
             log_std,
-            optim,
+            Some(adam),
             scalars.gradient_steps,
         )?;
         Ok((ppo, scalars))

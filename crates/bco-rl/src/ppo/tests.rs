@@ -1,14 +1,27 @@
 //! PPO's loss gradients on the kernel against burn's autodiff of the same loss written as
 //! burn's operations (SB3's formulas), the reference.
 
-use burn::module::ParamId;
+use burn::module::{Module, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData, activation};
 use rand::Rng;
 
-use super::{Dist, HALF_LOG_2PI, LOG_STD_ID, Minibatch, PI_IDS, Ppo, PpoConfig, VF_IDS};
+use super::{Dist, HALF_LOG_2PI, Minibatch, Ppo, PpoConfig};
 use bco_envs::Space;
+use bco_nn::BurnMlp;
 use bco_nn::kernel::LayerGrad;
+
+const PI_IDS: u64 = 1_000;
+const VF_IDS: u64 = 2_000;
+const LOG_STD_ID: u64 = 3_000;
+
+/// PPO's networks and log standard deviation as a burn module, for its autodiff.
+#[derive(Module, Debug)]
+struct ActorCritic {
+    pi: BurnMlp,
+    vf: BurnMlp,
+    log_std: Option<Param<Tensor<1>>>,
+}
 
 /// The loss of [`Ppo::gradients`] on burn's autodiff device; returns its parameter gradients.
 fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
@@ -17,7 +30,21 @@ fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
     let t = |v: &[f32], cols: usize| {
         Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, cols]), &ad)
     };
-    let model = &ppo.model;
+    let net = |layers, id| {
+        BurnMlp::from_dense_with_ids(layers, &ad, id).with_activation(ppo.cfg.activation)
+    };
+    let model = &ActorCritic {
+        pi: net(&ppo.pi, PI_IDS),
+        vf: net(&ppo.vf, VF_IDS),
+        log_std: (!ppo.log_std.is_empty()).then(|| {
+            let n = ppo.log_std.len();
+            let v = TensorData::new(ppo.log_std.clone(), [n]);
+            Param::initialized(
+                ParamId::from(LOG_STD_ID),
+                Tensor::from_data(v, &ad).require_grad(),
+            )
+        }),
+    };
     let obs = t(&mb.obs, ppo.obs_dim);
     let out = model.pi.forward(obs.clone());
     let values = model.vf.forward(obs);
@@ -92,15 +119,9 @@ fn compare(space: Space, act_dim: usize, discrete: bool) {
     let mut rng = bco_envs::seeded_rng(4);
     let obs_dim = 5;
     let mut ppo = Ppo::new(&cfg, obs_dim, &space, &mut rng).expect("ppo");
-    if let Some(p) = &ppo.model.log_std {
+    if !ppo.log_std.is_empty() {
         // A log std away from 0, so that its gradient's terms do not cancel.
-        let v = vec![-0.4f32; act_dim];
-        ppo.model.log_std = Some(burn::module::Param::initialized(
-            p.id,
-            Tensor::from_data(TensorData::new(v.clone(), [act_dim]), &p.val().device())
-                .require_grad(),
-        ));
-        ppo.log_std = v;
+        ppo.log_std = vec![-0.4f32; act_dim];
     }
     let b = 48;
     let mut uniform =

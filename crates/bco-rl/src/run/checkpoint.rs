@@ -39,12 +39,6 @@ pub fn checkpoint_scalars<T: serde::de::DeserializeOwned>(
         .map_err(|e| run_error(dir, format!("corrupt {algo} state: {e}")))
 }
 
-/// The file `dir/name` of a checkpoint folder, whole (an optimizer record).
-pub fn checkpoint_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, Error> {
-    let path = dir.join(name);
-    std::fs::read(&path).map_err(|e| run_error(&path, e))
-}
-
 /// The checkpoint's file names.
 const STATE: &str = "state.json";
 /// The checkpoint folder's name in runs begun before it was [`CHECKPOINTS`]: read, and

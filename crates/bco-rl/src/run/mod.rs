@@ -32,7 +32,7 @@ use bco_run::{CHECKPOINTS, Reopen, RunCore, run_error};
 pub use bco_run::{Observer, Quiet};
 
 pub use bookkeeping::{Bookkeeping, ExpertLearner};
-pub use checkpoint::{checkpoint_bytes, checkpoint_net, checkpoint_scalars};
+pub use checkpoint::{checkpoint_net, checkpoint_scalars};
 pub use progress::{LoopState, ProgressRow, StepLosses, Window};
 
 /// The loop's settings of an expert run (its `config.toml` less the algorithm's section), what

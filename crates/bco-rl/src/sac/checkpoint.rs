@@ -1,13 +1,19 @@
 //! The learner's state: what a checkpoint folder holds and how it is written and read back.
 
-use burn::module::ParamGroup;
 use serde::{Deserialize, Serialize};
 
-use super::{CRITIC_IDS, Sac, SacConfig, ScalarAdam};
+use super::{Sac, SacConfig, ScalarAdam};
 use crate::Error;
-use crate::run::{ExpertRun, checkpoint_bytes, checkpoint_scalars};
+use crate::run::{ExpertRun, checkpoint_scalars};
+use bco_nn::adam::{burn_ids, slice_sizes};
 use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, Head, Net, select_device};
+use bco_nn::{Adam, Head, Net};
+
+/// The burn parameter ids of the actor and the critics in checkpoints written while burn's
+/// Adam held their state (`actor_optim.bpk`, `critic_optim_{1,2}.bpk`, or before those one
+/// `critic_optim.bpk` for both critics).
+const LEGACY_ACTOR_IDS: u64 = 1_000;
+pub(super) const LEGACY_CRITIC_IDS: [u64; 2] = [2_000, 3_000];
 
 /// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
 /// training exactly where it stopped.
@@ -15,9 +21,9 @@ pub struct SacState {
     pub actor: Net,
     pub critics: [Net; 2],
     pub critic_targets: [Net; 2],
-    /// burn's optimizer records (burnpack bytes): the actor's, each critic's.
-    pub actor_optim: Vec<u8>,
-    pub critic_optim: [Vec<u8>; 2],
+    /// The optimizers' states: the actor's, each critic's.
+    pub actor_adam: Adam,
+    pub critic_adam: [Adam; 2],
     pub scalars: SacScalars,
 }
 
@@ -32,18 +38,14 @@ pub struct SacScalars {
 impl Sac {
     /// Everything needed to resume.
     pub fn state(&self) -> Result<SacState, Error> {
-        let optim_bytes = bco_nn::adam_bytes;
         let critic_nets =
             |[q1, q2]: &[Vec<Dense>; 2]| [q1, q2].map(|q| Net::plain(q.clone(), Head::value()));
         Ok(SacState {
             actor: self.policy()?,
             critics: critic_nets(&self.weights.critics),
             critic_targets: critic_nets(&self.weights.critic_targets),
-            actor_optim: optim_bytes(&self.actor_optim)?,
-            critic_optim: [
-                optim_bytes(&self.critic_optim[0])?,
-                optim_bytes(&self.critic_optim[1])?,
-            ],
+            actor_adam: self.actor_adam.clone(),
+            critic_adam: self.critic_adam.clone(),
             scalars: SacScalars {
                 log_ent_coef: self.log_ent_coef,
                 ent_coef_optim: self.ent_coef_optim.clone(),
@@ -52,8 +54,8 @@ impl Sac {
         })
     }
 
-    /// Write the learner into a checkpoint folder: the networks as network files, burn's
-    /// optimizer records; returns the scalars (kept in the checkpoint's `state.json`).
+    /// Write the learner into a checkpoint folder: the networks as network files, the
+    /// optimizers' states; returns the scalars (kept in the checkpoint's `state.json`).
     pub fn save_to(
         &self,
         dir: &std::path::Path,
@@ -68,12 +70,9 @@ impl Sac {
                 meta,
             )?;
         }
-        bco_demos::atomic::write_bytes(&dir.join("actor_optim.bpk"), &s.actor_optim)?;
-        for (k, bytes) in s.critic_optim.iter().enumerate() {
-            bco_demos::atomic::write_bytes(
-                &dir.join(format!("critic_optim_{}.bpk", k + 1)),
-                bytes,
-            )?;
+        s.actor_adam.save(&dir.join("actor_adam.safetensors"))?;
+        for (k, adam) in s.critic_adam.iter().enumerate() {
+            adam.save(&dir.join(format!("critic_adam_{}.safetensors", k + 1)))?;
         }
         serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
     }
@@ -88,51 +87,42 @@ impl Sac {
     ) -> Result<Self, Error> {
         let scalars: SacScalars = checkpoint_scalars(dir, scalars, "SAC")?;
         let net = |name: &str, in_dim: usize| run.checkpoint_net(dir, name, in_dim);
-        let bytes = |name: &str| checkpoint_bytes(dir, name);
+        let adam = |name: &str, legacy: (&str, u64), net: &Net| -> Result<Adam, Error> {
+            let sizes: Vec<usize> = slice_sizes(&net.layers).collect();
+            let ids = burn_ids(legacy.1, sizes.len());
+            Ok(Adam::restore(dir, name, (legacy.0, &ids), 1e-8, &sizes)?)
+        };
         let actor = net("actor.safetensors", obs_dim)?;
         let sa = obs_dim + actor.out_dim() / 2;
         let critics = [
             net("critic_1.safetensors", sa)?,
             net("critic_2.safetensors", sa)?,
         ];
-        let critic_optim = if dir.join("critic_optim_1.bpk").exists() {
-            [bytes("critic_optim_1.bpk")?, bytes("critic_optim_2.bpk")?]
-        } else {
-            // A checkpoint with one Adam record for both critics.
-            let device = select_device(&cfg.device)?;
-            let [q1, q2] = [0, 1]
-                .map(|k| BurnMlp::from_dense_with_ids(&critics[k].layers, &device, CRITIC_IDS[k]));
-            split_critic_record(&bytes("critic_optim.bpk")?, [&q1, &q2])?
+        let critic_adam = |k: usize| {
+            let legacy = format!("critic_optim_{}.bpk", k + 1);
+            // Before those, one record held both critics' moments under their own ids.
+            let legacy = match dir.join(&legacy).exists() {
+                true => legacy,
+                false => "critic_optim.bpk".to_string(),
+            };
+            let name = format!("critic_adam_{}.safetensors", k + 1);
+            adam(&name, (&legacy, LEGACY_CRITIC_IDS[k]), &critics[k])
         };
         let state = SacState {
+            actor_adam: adam(
+                "actor_adam.safetensors",
+                ("actor_optim.bpk", LEGACY_ACTOR_IDS),
+                &actor,
+            )?,
+            critic_adam: [critic_adam(0)?, critic_adam(1)?],
             actor,
             critics,
             critic_targets: [
                 net("critic_target_1.safetensors", sa)?,
                 net("critic_target_2.safetensors", sa)?,
             ],
-            actor_optim: bytes("actor_optim.bpk")?,
-            critic_optim,
             scalars,
         };
         Self::from_state(cfg, state)
     }
-}
-
-/// Each critic's Adam record from one saved for both critics (`critic_optim.bpk`): the record
-/// loaded, pruned of the other critic's moments (a new
-/// parameter group resets their state), and saved again.
-pub(super) fn split_critic_record(
-    both: &[u8],
-    critics: [&BurnMlp; 2],
-) -> Result<[Vec<u8>; 2], Error> {
-    let own = |other: &BurnMlp| -> Result<Vec<u8>, Error> {
-        let optim = bco_nn::adam(1e-8, both.to_vec())?.with_group(
-            ParamGroup::ids_from_module(other.clone()),
-            bco_nn::adam::FusedAdam::new(1e-8),
-            None,
-        );
-        Ok(bco_nn::adam_bytes(&optim)?)
-    };
-    Ok([own(critics[1])?, own(critics[0])?])
 }

@@ -18,8 +18,8 @@
 //! [`crate::off_policy`]'s, which [`Sac`] plugs into.
 //!
 //! Speed (docs/benchmarks.md, "SAC experts"): the networks (ReLU MLPs) run forward and
-//! backward on bco's MLP kernel ([`bco_nn::kernel`]) from a copy of their weights, and the
-//! gradients go back to burn's Adam where the trained weights live; the twin critics, and each
+//! backward on bco's MLP kernel ([`bco_nn::kernel`]) and step with its Adam
+//! ([`bco_nn::Adam`]); the twin critics, and each
 //! actor layer's weight and input gradients, run on two threads where the current pool has
 //! two or more ([`bco_demos::threads`]).
 
@@ -28,9 +28,6 @@ mod checkpoint;
 mod tests;
 mod update;
 
-use burn::module::Module;
-use burn::optim::ModuleOptimizer;
-use burn::tensor::Device;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -42,7 +39,7 @@ use crate::pair::Pair;
 use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
 use crate::{Batch, Error, Observer};
 use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, Head, Net, init_layers, kernel, sample_squashed, select_device, squash};
+use bco_nn::{Adam, Head, Net, init_layers, kernel, sample_squashed, squash};
 
 pub use checkpoint::{SacScalars, SacState};
 pub use update::{Losses, ScalarAdam};
@@ -152,21 +149,8 @@ impl ExpertAlgorithm for SacConfig {
     }
 }
 
-/// Parameter ids of the trained modules (so that saved optimizer states reload; see
-/// [`BurnMlp::from_dense_with_ids`]).
-const ACTOR_IDS: u64 = 1_000;
-const CRITIC_IDS: [u64; 2] = [2_000, 3_000];
-
-/// The twin critics `Q_1, Q_2` of `(s, a)`.
-#[derive(Module, Debug)]
-struct TwinCritic {
-    q1: BurnMlp,
-    q2: BurnMlp,
-}
-
-/// The networks' weights as the kernel reads them: the trained actor's and critics' (read back
-/// from the device after each of their Adam steps) and the target critics' (kept here only:
-/// they are never trained).
+/// The networks' weights: the trained actor's and critics', and the target critics' (never
+/// trained, only moved towards the critics).
 struct Weights {
     actor: Vec<Dense>,
     critics: [Vec<Dense>; 2],
@@ -181,18 +165,13 @@ pub struct Sac {
     low: Vec<f32>,
     high: Vec<f32>,
     target_entropy: f64,
-    /// The device the gradients are handed to; the trained modules live on its autodiff twin,
-    /// where burn's optimizers step them.
-    plain: Device,
-    actor: BurnMlp,
-    critic: TwinCritic,
     weights: Weights,
     /// The kernel's buffers.
     passes: update::Passes,
-    actor_optim: ModuleOptimizer,
+    actor_adam: Adam,
     /// One Adam per critic, so that each steps on its own thread (SB3's one Adam over both
     /// critics updates each parameter on its own: the same numbers).
-    critic_optim: [ModuleOptimizer; 2],
+    critic_adam: [Adam; 2],
     pub log_ent_coef: f64,
     pub ent_coef_optim: ScalarAdam,
     /// Gradient steps taken.
@@ -229,12 +208,13 @@ impl Sac {
             high: high.to_vec(),
         };
         let critic_net = |layers| Net::plain(layers, Head::value());
+        let adam = |layers: &[Dense]| Adam::for_layers(1e-8, layers);
         let state = SacState {
+            actor_adam: adam(&actor),
+            critic_adam: [adam(&q1), adam(&q2)],
             actor: Net::plain(actor, head),
             critics: [critic_net(q1.clone()), critic_net(q2.clone())],
             critic_targets: [critic_net(q1), critic_net(q2)],
-            actor_optim: Vec::new(),
-            critic_optim: [Vec::new(), Vec::new()],
             scalars: SacScalars {
                 log_ent_coef: cfg.ent_coef_init.ln(),
                 ent_coef_optim: ScalarAdam::default(),
@@ -244,7 +224,7 @@ impl Sac {
         Self::from_state(cfg, state)
     }
 
-    /// A learner that goes on from `state` (empty optimizer bytes = fresh optimizers).
+    /// A learner that goes on from `state`.
     pub fn from_state(cfg: &SacConfig, state: SacState) -> Result<Self, Error> {
         cfg.validate()?;
         let Head::TanhGaussian {
@@ -258,29 +238,21 @@ impl Sac {
             ));
         };
         let obs_dim = state.actor.in_dim();
-        let plain = select_device(&cfg.device)?;
-        let ad = plain.clone().autodiff();
-        let twin = |nets: &[Net; 2], device: &Device| TwinCritic {
-            q1: BurnMlp::from_dense_with_ids(&nets[0].layers, device, CRITIC_IDS[0]),
-            q2: BurnMlp::from_dense_with_ids(&nets[1].layers, device, CRITIC_IDS[1]),
-        };
+        bco_nn::host_device("sac", &cfg.device)?;
         let layers = |[a, b]: [Net; 2]| [a.layers, b.layers];
-        let [saved_1, saved_2] = state.critic_optim;
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
             act_dim,
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
-            actor: BurnMlp::from_dense_with_ids(&state.actor.layers, &ad, ACTOR_IDS),
-            critic: twin(&state.critics, &ad),
             weights: Weights {
                 actor: state.actor.layers,
                 critics: layers(state.critics),
                 critic_targets: layers(state.critic_targets),
             },
             passes: update::Passes::default(),
-            actor_optim: bco_nn::adam(1e-8, state.actor_optim)?,
-            critic_optim: [bco_nn::adam(1e-8, saved_1)?, bco_nn::adam(1e-8, saved_2)?],
+            actor_adam: state.actor_adam,
+            critic_adam: state.critic_adam,
             log_ent_coef: state.scalars.log_ent_coef,
             ent_coef_optim: state.scalars.ent_coef_optim,
             gradient_steps: state.scalars.gradient_steps,
@@ -293,7 +265,6 @@ impl Sac {
             },
             low,
             high,
-            plain,
         })
     }
 

@@ -1,15 +1,16 @@
-//! SAC's passes on the kernel against burn's autodiff, and the critics' split Adam records.
+//! SAC's passes on the kernel against burn's autodiff, and the critics' Adam from a record of both.
 
 use burn::module::{Module, ParamId};
-use burn::optim::GradientsParams;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
-use super::checkpoint::split_critic_record;
+use super::checkpoint::LEGACY_CRITIC_IDS;
 use super::update::{Draws, HALF_LOG_2PI, split_backward};
-use super::{CRITIC_IDS, TwinCritic};
 use crate::pair::Pair;
-use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
+use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::kernel::LayerGrad;
+use bco_nn::{Adam, BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
 
 /// The kernel's backward pass split over two threads (the actor's) gives burn autodiff's
 /// parameter gradients to the bit, on one thread and on two, and so does the kernel's own
@@ -64,79 +65,77 @@ fn kernel_backward_gives_autodiffs_bits() {
     assert_eq!(bits(&mut plain.gradients(grads, &device)), want);
 }
 
-/// A checkpoint with one Adam record for both critics (`critic_optim.bpk`) resumes
-/// each critic's moments: the next step is the one the split optimizers take.
+/// A checkpoint with one burn Adam record for both critics (`critic_optim.bpk`) resumes each
+/// critic's moments: each critic's next step is the one burn's Adam over both takes.
 #[test]
 fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
+    #[derive(Module, Debug)]
+    struct TwinCritic {
+        q1: BurnMlp,
+        q2: BurnMlp,
+    }
     let ad = select_device("cpu").expect("cpu").autodiff();
     let mut rng = bco_envs::seeded_rng(5);
     let layers = [
         init_layers(&[5, 8, 1], &mut rng),
         init_layers(&[5, 8, 1], &mut rng),
     ];
-    let twin = || TwinCritic {
-        q1: BurnMlp::from_dense_with_ids(&layers[0], &ad, CRITIC_IDS[0]),
-        q2: BurnMlp::from_dense_with_ids(&layers[1], &ad, CRITIC_IDS[1]),
-    };
     let xs: Vec<Tensor<2>> = (0..2)
         .map(|_| {
             let v = (0..15).map(|_| rng.random_range(-1.0..1.0)).collect();
             Tensor::from_data(TensorData::new(v, [3, 5]), &ad)
         })
         .collect();
-    let grads = |net: &BurnMlp, x: &Tensor<2>| {
-        GradientsParams::from_grads(net.forward(x.clone()).sum().backward(), net)
+    let grads = |c: &TwinCritic, x: &Tensor<2>| {
+        let loss = c.q1.forward(x.clone()).sum() + c.q2.forward(x.clone()).sum();
+        GradientsParams::from_grads(loss.backward(), c)
     };
     let lr = 1e-2;
-    let bits = |net: &BurnMlp| -> Vec<u32> {
-        net.weights()
-            .into_iter()
-            .flat_map(|w| w.into_data().try_into_vec::<f32>().expect("f32"))
-            .map(f32::to_bits)
-            .collect()
+    let twin = TwinCritic {
+        q1: BurnMlp::from_dense_with_ids(&layers[0], &ad, LEGACY_CRITIC_IDS[0]),
+        q2: BurnMlp::from_dense_with_ids(&layers[1], &ad, LEGACY_CRITIC_IDS[1]),
     };
+    let mut burn_adam: ModuleOptimizer = AdamConfig::new().with_epsilon(1e-8).init();
+    let g = grads(&twin, &xs[0]);
+    let after_one = burn_adam.step(lr, twin, g);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let record = dir.path().join("critic_optim.bpk");
+    let bytes = burn_adam.into_bytes().expect("save");
+    std::fs::write(&record, bytes.to_vec()).expect("write");
+    let g = grads(&after_one, &xs[1]);
+    let after_two = burn_adam.step(lr, after_one.clone(), g);
+    let mut g = grads(&after_one, &xs[1]);
 
-    // The old way: one Adam over both critics, saved; then each critic's Adam from it.
-    let c = twin();
-    let both = (c.q1.forward(xs[0].clone()).sum() + c.q2.forward(xs[0].clone()).sum()).backward();
-    let mut combined = bco_nn::adam(1e-8, Vec::new()).expect("adam");
-    let c = combined.step(lr, c.clone(), GradientsParams::from_grads(both, &c));
-    let saved = bco_nn::adam_bytes(&combined).expect("bytes");
-    let [saved_1, saved_2] = split_critic_record(&saved, [&c.q1, &c.q2]).expect("split");
-    let mut o1 = bco_nn::adam(1e-8, saved_1).expect("critic 1's adam");
-    let mut o2 = bco_nn::adam(1e-8, saved_2).expect("critic 2's adam");
-    let old = [
-        o1.step(lr, c.q1.clone(), grads(&c.q1, &xs[1])),
-        o2.step(lr, c.q2.clone(), grads(&c.q2, &xs[1])),
-    ];
-
-    // The new way: an Adam per critic from the start.
-    let fresh = twin();
-    let mut p = [0, 1].map(|_| bco_nn::adam(1e-8, Vec::new()).expect("adam"));
-    let mut q = [fresh.q1, fresh.q2];
-    for x in &xs {
-        for k in 0..2 {
-            let g = grads(&q[k], x);
-            q[k] = p[k].step(lr, q[k].clone(), g);
-        }
-    }
-    for k in 0..2 {
-        assert_eq!(bits(&old[k]), bits(&q[k]), "critic {}", k + 1);
-    }
-    // Each loaded Adam kept only its own critic's moments: stepping the other critic with
-    // it is a first Adam step.
-    let first = |net: &BurnMlp| {
-        let g = grads(net, &xs[0]);
-        bits(
-            &bco_nn::adam(1e-8, Vec::new())
-                .expect("adam")
-                .step(lr, net.clone(), g),
-        )
-    };
-    for (o, other) in [(&o1, &c.q2), (&o2, &c.q1)] {
-        let mut reloaded = bco_nn::adam(1e-8, bco_nn::adam_bytes(o).expect("bytes")).expect("adam");
-        let g = grads(other, &xs[0]);
-        assert_eq!(bits(&reloaded.step(lr, other.clone(), g)), first(other));
+    for (k, (net, want)) in [
+        (&after_one.q1, &after_two.q1),
+        (&after_one.q2, &after_two.q2),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut dense = net.to_dense().expect("weights");
+        let sizes: Vec<usize> = slice_sizes(&dense).collect();
+        let ids = burn_ids(LEGACY_CRITIC_IDS[k], sizes.len());
+        let mut adam = Adam::from_burn_record(&record, 1e-8, &ids, &sizes).expect("record");
+        let layer_grads: Vec<LayerGrad> = (0..dense.len() as u64)
+            .map(|l| {
+                let id = |i: u64| ParamId::from(ids[(2 * l + i) as usize]);
+                let read = |t: Tensor<1>| t.into_data().try_into_vec::<f32>().expect("f32");
+                let w = g.remove::<2>(id(0)).expect("weight");
+                LayerGrad {
+                    w: read(w.flatten::<1>(0, 1)),
+                    b: read(g.remove::<1>(id(1)).expect("bias")),
+                }
+            })
+            .collect();
+        adam.step_layers(lr, &mut dense, &layer_grads);
+        let bits = |d: &[bco_nn::mlp::Dense]| -> Vec<u32> {
+            d.iter()
+                .flat_map(|l| l.w.iter().chain(&l.b).map(|x| x.to_bits()))
+                .collect()
+        };
+        let want = want.to_dense().expect("weights");
+        assert_eq!(bits(&dense), bits(&want), "critic {}", k + 1);
     }
 }
 

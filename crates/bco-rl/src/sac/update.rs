@@ -6,7 +6,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::{Sac, TwinCritic};
+use super::Sac;
 use crate::pair::Pair;
 use crate::{Batch, Error};
 use bco_nn::kernel::{self, LayerGrad, Pass};
@@ -19,9 +19,8 @@ const ONE: kernel::Parallelism = kernel::Parallelism::None;
 /// SAC's networks: ReLU MLPs.
 const RELU: bco_nn::Activation = bco_nn::Activation::Relu;
 
-/// Adam on one scalar, the log entropy coefficient. Written out (PyTorch's formula) because
-/// a one-number burn module would cost a module, an optimizer record and a device round trip
-/// per step for what is five lines of arithmetic.
+/// Adam on one scalar, the log entropy coefficient, in f64 (PyTorch's formula): kept in the
+/// checkpoint's JSON scalars, where [`bco_nn::Adam`] is f32 and a file of its own.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ScalarAdam {
     pub m: f64,
@@ -333,14 +332,13 @@ impl Sac {
             || half_loss(pass_2, &critics[1]),
         );
         let critic_loss_value = (mse1 + mse2) * 0.5;
-        let (lr, [optim_1, optim_2]) = (self.cfg.learning_rate, &mut self.critic_optim);
-        let (TwinCritic { q1, q2 }, plain) = (&mut self.critic, &self.plain);
-        let (dense_1, dense_2) = both(
+        let (lr, [adam_1, adam_2]) = (self.cfg.learning_rate, &mut self.critic_adam);
+        let [q1, q2] = &mut self.weights.critics;
+        both(
             par,
-            || q1.step(optim_1, lr, &pass_1.grads, plain),
-            || q2.step(optim_2, lr, &pass_2.grads, plain),
+            || adam_1.step_layers(lr, q1, &pass_1.grads),
+            || adam_2.step_layers(lr, q2, &pass_2.grads),
         );
-        self.weights.critics = [dense_1?, dense_2?];
 
         // 5. Actor: one Adam step on mean(alpha log pi(a~|s) - min_i Q_i(s, a~)) against the
         //    updated critics held fixed. Each critic's dQ_i/da~ on its own thread; then the
@@ -382,13 +380,16 @@ impl Sac {
             .is_multiple_of(self.cfg.target_update_interval as u64);
         // The actor's backward pass through its layers, each layer's weight gradient beside
         // the gradient passed down.
-        let grads = split_backward(par, actor, actor_pass, b, &d_out);
-        let (optim, tau, plain) = (&mut self.actor_optim, self.cfg.tau as f32, &self.plain);
-        let (net, weights) = (&mut self.actor, &mut self.weights);
-        let (targets, critics) = (&mut weights.critic_targets, &weights.critics);
-        let (new_actor, ()) = both(
+        let grads = split_backward(par, &self.weights.actor, actor_pass, b, &d_out);
+        let (adam, tau) = (&mut self.actor_adam, self.cfg.tau as f32);
+        let super::Weights {
+            actor,
+            critics,
+            critic_targets: targets,
+        } = &mut self.weights;
+        both(
             par,
-            || net.step(optim, lr, grads, plain),
+            || adam.step_layers(lr, actor, grads),
             || {
                 if update_target {
                     for (t, s) in targets.iter_mut().zip(critics) {
@@ -397,7 +398,6 @@ impl Sac {
                 }
             },
         );
-        self.weights.actor = new_actor?;
         Ok(Losses {
             critic: critic_loss_value,
             actor: actor_loss_value,

@@ -4,11 +4,15 @@
 use std::path::Path;
 
 use super::AdversarialConfig;
-use super::discriminator::{Discriminator, Input};
+use super::discriminator::{Discriminator, Input, LEGACY_DISC_IDS};
 use crate::Error;
 use bco_envs::Space;
-use bco_nn::{Head, Net};
+use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::{Adam, Head, Net};
 use bco_rl::ppo::{Ppo, Workers};
+
+/// The discriminator's optimizer state in an iteration's folder.
+const DISC_OPTIM: &str = "discriminator_adam.safetensors";
 
 /// The generator and the discriminator, saved at the end of each iteration into
 /// `learner_dir/iter-K/` (written as `iter-K.tmp/`, then renamed: a folder is whole or absent).
@@ -35,8 +39,7 @@ pub(super) fn save_learner(
     if let Some(disc) = disc {
         let d = Net::plain(disc.layers.clone(), Head::value());
         d.save(&tmp.join("discriminator.safetensors"), &meta)?;
-        let bytes = bco_nn::adam_bytes(disc.optim())?;
-        bco_demos::atomic::write_bytes(&tmp.join("discriminator_optim.bpk"), &bytes)?;
+        disc.adam.save(&tmp.join(DISC_OPTIM))?;
     }
     let done = dir.join(format!("iter-{i}"));
     let _ = std::fs::remove_dir_all(&done);
@@ -71,8 +74,12 @@ pub(super) fn load_learner(
         return Ok((ppo, workers, None));
     };
     let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
-    let optim = std::fs::read(folder.join("discriminator_optim.bpk"))
-        .map_err(|e| missing(e.to_string()))?;
-    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, optim)?;
+    let sizes: Vec<usize> = slice_sizes(&d.layers).collect();
+    let legacy = (
+        "discriminator_optim.bpk",
+        &burn_ids(LEGACY_DISC_IDS, sizes.len())[..],
+    );
+    let adam = Adam::restore(&folder, DISC_OPTIM, legacy, 1e-8, &sizes)?;
+    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, Some(adam))?;
     Ok((ppo, workers, Some(disc)))
 }

@@ -1,16 +1,14 @@
 //! The discriminator `D(x)`: its input rows (`(s, a)` for GAIL, `(s, s')` for GAIfO), its
-//! reward `softplus(D)`, its binary cross-entropy step (the loss's gradient through the net on
-//! bco's MLP kernel, burn's Adam where the weights live).
+//! reward `softplus(D)`, its binary cross-entropy step (the loss's gradient through the net and
+//! Adam, on bco's MLP kernel).
 
 use bco_envs::Space;
-use burn::optim::ModuleOptimizer;
-use burn::tensor::Device;
 
 use super::AdversarialConfig;
 use crate::Error;
 use bco_nn::kernel::{Parallelism, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::{BurnMlp, init_layers, select_device};
+use bco_nn::{Adam, init_layers};
 
 /// What the discriminator looks at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -21,7 +19,9 @@ pub enum Input {
     StateNextState,
 }
 
-pub(super) const DISC_IDS: u64 = 5_000;
+/// The burn parameter ids of the discriminator in checkpoints written while burn's Adam held
+/// its state (`discriminator_optim.bpk`).
+pub(super) const LEGACY_DISC_IDS: u64 = 5_000;
 
 /// The discriminator `D(x)` (a logit; high = expert) and its optimizer.
 pub(super) struct Discriminator {
@@ -30,12 +30,8 @@ pub(super) struct Discriminator {
     /// Discrete actions: their count (one-hot); continuous: 0.
     pub(super) n_actions: usize,
     pub(super) in_dim: usize,
-    /// The device the gradients are handed to; the trained weights live on its autodiff twin.
-    plain: Device,
-    net: BurnMlp,
-    optim: ModuleOptimizer,
-    /// The weights as the kernel reads them, read back after each Adam step.
     pub(super) layers: Vec<Dense>,
+    pub(super) adam: Adam,
     pass: Pass,
 }
 
@@ -52,14 +48,7 @@ impl Discriminator {
             .chain(cfg.disc_hidden.iter().copied())
             .chain([1])
             .collect();
-        Self::from_parts(
-            cfg,
-            input,
-            obs_dim,
-            actions,
-            &init_layers(&dims, rng),
-            Vec::new(),
-        )
+        Self::from_parts(cfg, input, obs_dim, actions, &init_layers(&dims, rng), None)
     }
 
     pub(super) fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {
@@ -76,7 +65,7 @@ impl Discriminator {
         obs_dim: usize,
         actions: &Space,
         layers: &[Dense],
-        optim: Vec<u8>,
+        adam: Option<Adam>,
     ) -> Result<Self, Error> {
         let n_actions = match actions {
             Space::Discrete { n } => *n,
@@ -88,17 +77,13 @@ impl Discriminator {
                 "gail/gaifo: the saved discriminator does not take {in_dim} inputs; remove the run directory to start again"
             )));
         }
-        let plain = select_device(&cfg.ppo.device)?;
-        let net = BurnMlp::from_dense_with_ids(layers, &plain.clone().autodiff(), DISC_IDS);
-        let adam = bco_nn::adam(1e-8, optim)?;
+        bco_nn::host_device("gail/gaifo", &cfg.ppo.device)?;
         Ok(Self {
             input,
             obs_dim,
             n_actions,
             in_dim,
-            plain,
-            net,
-            optim: adam,
+            adam: adam.unwrap_or_else(|| Adam::for_layers(1e-8, layers)),
             layers: layers.to_vec(),
             pass: Pass::default(),
         })
@@ -134,9 +119,8 @@ impl Discriminator {
     ) -> Result<(f64, f64), Error> {
         let _flush = bco_nn::FlushSubnormals::new();
         let (loss, accuracy) = self.gradients(expert, generator);
-        self.layers = self
-            .net
-            .step(&mut self.optim, lr, &self.pass.grads, &self.plain)?;
+        self.adam
+            .step_layers(lr, &mut self.layers, &self.pass.grads);
         Ok((loss, accuracy))
     }
 
@@ -164,11 +148,6 @@ impl Discriminator {
     #[cfg(test)]
     pub(super) fn last_gradients(&self) -> &[bco_nn::kernel::LayerGrad] {
         &self.pass.grads
-    }
-
-    /// The optimizer, for a checkpoint.
-    pub(super) fn optim(&self) -> &ModuleOptimizer {
-        &self.optim
     }
 }
 

@@ -8,10 +8,15 @@ use serde::{Deserialize, Serialize};
 
 use super::ValueDiceConfig;
 use super::absorbing::States;
-use super::update::ValueDice;
+use super::update::{EPSILON, LEGACY_ACTOR_IDS, LEGACY_NU_IDS, ValueDice, param_sizes};
 use crate::Error;
+use bco_nn::adam::burn_ids;
 use bco_nn::mlp::Standardizer;
-use bco_nn::{Head, Net};
+use bco_nn::{Adam, Head, Net};
+
+/// The optimizers' states in an iteration's folder.
+const ACTOR_OPTIM: &str = "actor_adam.safetensors";
+const NU_OPTIM: &str = "nu_adam.safetensors";
 use bco_rl::ReplayBuffer;
 
 /// Where the agent's own environment is between iterations.
@@ -49,14 +54,10 @@ pub(super) fn save_learner(
         low: vec![-1.0; vd.act_dim],
         high: vec![1.0; vd.act_dim],
     };
-    Net::plain(vd.actor.to_dense()?, head).save(&tmp.join("actor.safetensors"), &meta)?;
-    Net::plain(vd.nu.to_dense()?, Head::value()).save(&tmp.join("nu.safetensors"), &meta)?;
-    for (name, optim) in [
-        ("actor_optim.bpk", &vd.actor_optim),
-        ("nu_optim.bpk", &vd.nu_optim),
-    ] {
-        bco_demos::atomic::write_bytes(&tmp.join(name), &bco_nn::adam_bytes(optim)?)?;
-    }
+    Net::plain(vd.actor.clone(), head).save(&tmp.join("actor.safetensors"), &meta)?;
+    Net::plain(vd.nu.clone(), Head::value()).save(&tmp.join("nu.safetensors"), &meta)?;
+    vd.actor_adam.save(&tmp.join(ACTOR_OPTIM))?;
+    vd.nu_adam.save(&tmp.join(NU_OPTIM))?;
     replay.save(&tmp.join("replay.safetensors"))?;
     let text = serde_json::to_string(agent)
         .map_err(|e| Error::Config(format!("value-dice state: {e}")))?;
@@ -83,14 +84,20 @@ pub(super) fn load_learner(
     let bytes = |name: &str| std::fs::read(folder.join(name)).map_err(|e| missing(e.to_string()));
     let (actor, _) = Net::load(&folder.join("actor.safetensors"))?;
     let (nu, _) = Net::load(&folder.join("nu.safetensors"))?;
-    let vd = ValueDice::from_parts(
-        cfg,
-        act_dim,
-        &actor.layers,
-        &nu.layers,
-        bytes("actor_optim.bpk")?,
-        bytes("nu_optim.bpk")?,
-    )?;
+    let [actor_sizes, nu_sizes] = param_sizes(&actor.layers, &nu.layers);
+    let adam = |name: &str, legacy: (&str, u64), sizes: &[usize]| {
+        let ids = burn_ids(legacy.1, sizes.len());
+        Adam::restore(&folder, name, (legacy.0, &ids), EPSILON, sizes)
+    };
+    let adams = [
+        adam(
+            ACTOR_OPTIM,
+            ("actor_optim.bpk", LEGACY_ACTOR_IDS),
+            &actor_sizes,
+        )?,
+        adam(NU_OPTIM, ("nu_optim.bpk", LEGACY_NU_IDS), &nu_sizes)?,
+    ];
+    let vd = ValueDice::from_parts(cfg, act_dim, &actor.layers, &nu.layers, Some(adams))?;
     let replay = ReplayBuffer::load(&folder.join("replay.safetensors"), vd.state_dim, act_dim)?;
     let text = String::from_utf8(bytes("agent.json")?).map_err(|e| missing(e.to_string()))?;
     let agent: Agent = serde_json::from_str(&text).map_err(|e| missing(e.to_string()))?;
@@ -106,7 +113,7 @@ pub(super) fn export_policy(
     low: &[f32],
     high: &[f32],
 ) -> Result<Net, Error> {
-    let mut layers = vd.actor.to_dense()?;
+    let mut layers = vd.actor.clone();
     let first = &mut layers[0];
     first.w.truncate(states.obs_dim * first.out_dim);
     first.in_dim = states.obs_dim;

@@ -2,8 +2,7 @@
 //! passes through bco's MLP kernel ([`bco_nn::kernel`]), the gradient penalty's double
 //! backward and the orthogonal regularization's gradient in plain Rust on buffers allocated
 //! once per learner, the work split over the pool's threads in halves (the same bits on any
-//! count). burn's Adam then steps the modules with these gradients on their device, so the
-//! optimizer state, the checkpoints and resuming are burn's. The tests hold the same
+//! count); [`bco_nn::Adam`] then steps both networks. The tests hold the same
 //! objective through burn's autodiff and compare: the same losses and gradients to about 1e-6
 //! relative.
 //!

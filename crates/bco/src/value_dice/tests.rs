@@ -4,6 +4,7 @@ use super::update::*;
 use super::*;
 use bco_demos::Actions;
 use bco_nn::BurnMlp;
+use bco_nn::kernel::LayerGrad;
 use bco_nn::mlp::Dense;
 use bco_nn::read;
 use bco_nn::{select_device, tensor2};
@@ -46,9 +47,9 @@ fn perturbed_learner_of(cfg: &ValueDiceConfig, s: usize, a: usize) -> ValueDice 
             })
             .collect()
     };
-    let actor = perturb(vd.actor.to_dense().expect("actor"), &mut rng);
-    let nu = perturb(vd.nu.to_dense().expect("nu"), &mut rng);
-    ValueDice::from_parts(cfg, a, &actor, &nu, Vec::new(), Vec::new()).expect("learner")
+    let actor = perturb(vd.actor.clone(), &mut rng);
+    let nu = perturb(vd.nu.clone(), &mut rng);
+    ValueDice::from_parts(cfg, a, &actor, &nu, None).expect("learner")
 }
 
 /// A batch of `b` transitions with standard normal states (absorbing indicator 0 but for
@@ -100,7 +101,7 @@ fn one_update_gradients(
     if burn {
         vd.burn_gradients(expert, replay, &mut rng)
     } else {
-        vd.gradients(expert, replay, &mut rng)
+        vd.kernel_gradients(expert, replay, &mut rng)
     }
     .expect("gradients")
 }
@@ -252,9 +253,10 @@ fn gradients_do_not_depend_on_the_thread_count() {
     let run = |threads: usize| {
         let mut vd = perturbed_learner(&cfg);
         let mut rng = bco_envs::seeded_rng(9);
-        let (losses, nu, actor) =
-            bco_demos::threads::install(Some(threads), || vd.gradients(&expert, &replay, &mut rng))
-                .expect("gradients");
+        let (losses, nu, actor) = bco_demos::threads::install(Some(threads), || {
+            vd.kernel_gradients(&expert, &replay, &mut rng)
+        })
+        .expect("gradients");
         let bits = |g: &GradientsParams, first_id: u64, biases: usize| -> Vec<u32> {
             let mut out = Vec::new();
             for k in 0..3u64 {
@@ -301,15 +303,17 @@ fn updates_match_burn_autodiff_updates() {
             .map(|(e, r)| {
                 if burn {
                     let _flush = bco_nn::FlushSubnormals::new();
-                    let (l, nu, actor) = vd.burn_gradients(e, r, &mut rng).expect("update");
-                    vd.step(nu, actor);
+                    let (l, mut nu, mut actor) = vd.burn_gradients(e, r, &mut rng).expect("update");
+                    let nu = layer_grads(&mut nu, &vd.nu, NU_IDS);
+                    let actor = layer_grads(&mut actor, &vd.actor, ACTOR_IDS);
+                    vd.step(&nu, &actor);
                     l
                 } else {
                     vd.update(e, r, &mut rng).expect("update")
                 }
             })
             .collect();
-        let weights = [vd.actor.to_dense(), vd.nu.to_dense()].map(|l| l.expect("dense"));
+        let weights = [vd.actor.clone(), vd.nu.clone()];
         (losses, weights)
     };
     let (burn_losses, burn_weights) = run(true);
@@ -324,7 +328,7 @@ fn updates_match_burn_autodiff_updates() {
         );
     }
     let initial = perturbed_learner(&cfg);
-    let initial = [initial.actor.to_dense(), initial.nu.to_dense()].map(|l| l.expect("dense"));
+    let initial = [initial.actor.clone(), initial.nu.clone()];
     for ((cpu, burn), init) in cpu_weights.iter().zip(&burn_weights).zip(&initial) {
         for ((c, b), i) in cpu.iter().zip(burn).zip(init) {
             let scale = b.w.iter().fold(0f32, |m, v| m.max(v.abs()));
@@ -543,7 +547,53 @@ fn reverse_gradient(t: Tensor<2>) -> Tensor<2> {
     t.clone().detach().mul_scalar(2.0) - t
 }
 
+/// The burn parameter ids the reference's modules are made with.
+const ACTOR_IDS: u64 = 7_000;
+const NU_IDS: u64 = 8_000;
+
+/// Gradients filed under `first_id, ...` as the kernel's, layer by layer, for nets shaped as
+/// `layers` (an absent bias, `nu`'s output layer's, as zeros).
+fn layer_grads(g: &mut GradientsParams, layers: &[Dense], first_id: u64) -> Vec<LayerGrad> {
+    let k = |k: usize| ParamId::from(first_id + k as u64);
+    (0..layers.len())
+        .map(|l| LayerGrad {
+            w: read(g.remove::<2>(k(2 * l)).expect("w").flatten::<1>(0, 1)).expect("read"),
+            b: match g.remove::<1>(k(2 * l + 1)) {
+                Some(b) => read(b).expect("read"),
+                None => vec![0.0; layers[l].out_dim],
+            },
+        })
+        .collect()
+}
+
 impl ValueDice {
+    /// The actor and `nu` as burn modules, for the reference's autodiff.
+    fn burn_nets(&self) -> (BurnMlp, BurnMlp) {
+        let ad = bco_nn::Device::flex().autodiff();
+        let actor = BurnMlp::from_dense_with_ids(&self.actor, &ad, ACTOR_IDS);
+        let nu = BurnMlp::from_dense_with_ids(&self.nu, &ad, NU_IDS).without_output_bias();
+        (actor, nu)
+    }
+
+    /// [`ValueDice::gradients`] with the kernel's gradients filed as burn's, beside the
+    /// reference's.
+    fn kernel_gradients(
+        &mut self,
+        expert: &Batch,
+        replay: &Batch,
+        rng: &mut impl Rng,
+    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
+        let losses = self.gradients(expert, replay, rng)?;
+        let (actor, nu) = self.burn_nets();
+        let (nu_grads, actor_grads) = self.last_gradients().expect("gradients");
+        let device = bco_nn::Device::flex();
+        Ok((
+            losses,
+            nu.gradients(nu_grads, &device),
+            actor.gradients(actor_grads, &device),
+        ))
+    }
+
     /// One update's losses and the gradients of `nu` and of the actor, through burn's
     /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order.
     fn burn_gradients(
@@ -557,7 +607,8 @@ impl ValueDice {
             self.cfg.discount as f32,
             self.cfg.replay_regularization as f32,
         );
-        let ad = &self.plain.clone().autodiff();
+        let ad = &bco_nn::Device::flex().autodiff();
+        let (actor, nu_net) = self.burn_nets();
         let t = |v: &[f32], cols: usize| tensor2(v.to_vec(), b, cols, ad);
         let (e_s, e_a, e_next) = (
             t(&expert.obs, s),
@@ -574,7 +625,7 @@ impl ValueDice {
         // initial states (the expert batch's states), in one forward pass.
         let noise: Vec<f32> = (0..3 * b * a).map(|_| rng.sample(StandardNormal)).collect();
         let pi = sample_actions(
-            &self.actor,
+            &actor,
             Tensor::cat(vec![e_next.clone(), r_next.clone(), e_s.clone()], 0),
             tensor2(noise, 3 * b, a, ad),
             a,
@@ -587,7 +638,7 @@ impl ValueDice {
 
         // nu at the five kinds of input, in one forward pass.
         let sa = |s: &Tensor<2>, a: Tensor<2>| Tensor::cat(vec![s.clone(), a], 1);
-        let nu = self.nu.forward(Tensor::cat(
+        let nu = nu_net.forward(Tensor::cat(
             vec![
                 sa(&e_s, reverse_gradient(pi_init)),
                 sa(&e_s, e_a.clone()),
@@ -632,14 +683,14 @@ impl ValueDice {
             0,
         )
         .detach();
-        let grad = self.nu.input_gradient(inter).add_scalar(EPS);
+        let grad = nu_net.input_gradient(inter).add_scalar(EPS);
         let penalty = (grad.square().sum_dim(1).sqrt().sub_scalar(1.0))
             .square()
             .mean();
 
         // The actor's orthogonal regularization: sum over layers of |W^T W - diag|^2.
         let mut orthogonal = Tensor::<2>::zeros([1, 1], ad);
-        for w in self.actor.weights() {
+        for w in actor.weights() {
             let n = w.dims()[1];
             let off_diagonal = Tensor::<2>::eye(n, ad).neg().add_scalar(1.0);
             let prod = w.clone().transpose().matmul(w) * off_diagonal;
@@ -654,8 +705,8 @@ impl ValueDice {
                 .mul_scalar(self.cfg.gradient_penalty as f32)
             + orthogonal.mul_scalar(self.cfg.orthogonal_regularization as f32);
         let mut grads = total.backward();
-        let nu_grads = GradientsParams::from_module(&mut grads, &self.nu);
-        let actor_grads = GradientsParams::from_module(&mut grads, &self.actor);
+        let nu_grads = GradientsParams::from_module(&mut grads, &nu_net);
+        let actor_grads = GradientsParams::from_module(&mut grads, &actor);
         let losses = Losses {
             objective: objective_value,
             gradient_penalty: penalty_value,

@@ -1,19 +1,15 @@
 //! One Value-DICE update: `nu`, the actor and their optimizers, the objective's gradients on
 //! bco's MLP kernel ([`super::cpu`]) and the Adam steps.
 
-use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::Device;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
 use super::ValueDiceConfig;
 use super::cpu;
 use crate::Error;
+use bco_nn::kernel::{LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;
-use bco_nn::select_device;
-use bco_nn::tensor2;
-use bco_nn::{BurnMlp, FitPool, read};
+use bco_nn::{Adam, FitPool};
 use bco_rl::Batch;
 
 /// The release's bounds on the actor's log standard deviation (reached through a tanh).
@@ -22,8 +18,23 @@ pub(super) const LOG_STD_MAX: f32 = 2.0;
 /// NumPy's float32 epsilon, added to the input gradient before its norm (as the release).
 pub(super) const EPS: f32 = f32::EPSILON;
 
-pub(super) const ACTOR_IDS: u64 = 7_000;
-pub(super) const NU_IDS: u64 = 8_000;
+/// The burn parameter ids of the actor and of `nu` in checkpoints written while burn's Adam
+/// held their state (`actor_optim.bpk`, `nu_optim.bpk`).
+pub(super) const LEGACY_ACTOR_IDS: u64 = 7_000;
+pub(super) const LEGACY_NU_IDS: u64 = 8_000;
+
+/// Keras' Adam epsilon (the release's optimizers).
+pub(super) const EPSILON: f32 = 1e-7;
+
+/// The lengths of the slices the actor's Adam and `nu`'s step: every one of the actor's,
+/// every one of `nu`'s but its output bias.
+pub(super) fn param_sizes(actor: &[Dense], nu: &[Dense]) -> [Vec<usize>; 2] {
+    let nu_slices = (2 * nu.len()).saturating_sub(1);
+    [
+        bco_nn::adam::slice_sizes(actor).collect(),
+        bco_nn::adam::slice_sizes(nu).take(nu_slices).collect(),
+    ]
+}
 
 /// What one update reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -39,12 +50,12 @@ pub(super) struct ValueDice {
     /// State width (observation + absorbing indicator) and action width.
     pub(super) state_dim: usize,
     pub(super) act_dim: usize,
-    pub(super) plain: Device,
-    pub(super) actor: BurnMlp,
-    pub(super) nu: BurnMlp,
-    pub(super) actor_optim: ModuleOptimizer,
-    pub(super) nu_optim: ModuleOptimizer,
-    /// The CPU update's buffers (made at the first update on the flex device).
+    pub(super) actor: Vec<Dense>,
+    /// `nu`'s output layer has no bias: it stays 0, and its Adam steps every slice but that.
+    pub(super) nu: Vec<Dense>,
+    pub(super) actor_adam: Adam,
+    pub(super) nu_adam: Adam,
+    /// The update's buffers (made at the first update).
     pub(super) cpu: Option<cpu::CpuUpdate>,
 }
 
@@ -94,7 +105,7 @@ impl ValueDice {
         };
         let actor = init(dims(state_dim, 2 * act_dim), rng);
         let nu = init(dims(state_dim + act_dim, 1), rng);
-        Self::from_parts(cfg, act_dim, &actor, &nu, Vec::new(), Vec::new())
+        Self::from_parts(cfg, act_dim, &actor, &nu, None)
     }
 
     pub(super) fn from_parts(
@@ -102,8 +113,7 @@ impl ValueDice {
         act_dim: usize,
         actor: &[Dense],
         nu: &[Dense],
-        actor_optim: Vec<u8>,
-        nu_optim: Vec<u8>,
+        adams: Option<[Adam; 2]>,
     ) -> Result<Self, Error> {
         let state_dim = actor.first().map_or(0, |l| l.in_dim);
         if nu.first().map(|l| l.in_dim) != Some(state_dim + act_dim)
@@ -113,27 +123,34 @@ impl ValueDice {
                 "value-dice: the saved networks do not fit this env; remove the run directory to start again".into(),
             ));
         }
-        let plain = select_device(&cfg.device)?;
-        let ad = plain.clone().autodiff();
-        // Keras' Adam: epsilon 1e-7.
+        bco_nn::host_device("value-dice", &cfg.device)?;
+        let [actor_adam, nu_adam] = adams.unwrap_or_else(|| {
+            let [a, n] = param_sizes(actor, nu);
+            [Adam::new(EPSILON, a), Adam::new(EPSILON, n)]
+        });
+        let mut nu = nu.to_vec();
+        if let Some(last) = nu.last_mut() {
+            last.b.fill(0.0);
+        }
         Ok(Self {
             cfg: cfg.clone(),
             state_dim,
             act_dim,
-            actor: BurnMlp::from_dense_with_ids(actor, &ad, ACTOR_IDS),
-            nu: BurnMlp::from_dense_with_ids(nu, &ad, NU_IDS).without_output_bias(),
-            actor_optim: bco_nn::adam(1e-7, actor_optim)?,
-            nu_optim: bco_nn::adam(1e-7, nu_optim)?,
+            actor: actor.to_vec(),
+            nu,
+            actor_adam,
+            nu_adam,
             cpu: None,
-            plain,
         })
     }
 
     /// The actor's mean action `tanh(mu)` at one (standardized) state.
     pub(super) fn mean_action(&self, state: &[f32]) -> Result<Vec<f32>, Error> {
-        let x = tensor2(state.to_vec(), 1, self.state_dim, &self.plain);
-        let out = read(self.actor.valid().forward(x))?;
-        Ok(out[..self.act_dim].iter().map(|m| m.tanh()).collect())
+        let out = Pass::default().forward(Parallelism::None, &self.actor, state, 1)[..self.act_dim]
+            .iter()
+            .map(|m| m.tanh())
+            .collect();
+        Ok(out)
     }
 
     /// One update of `nu` and of the actor on an expert batch and a replay batch: the
@@ -145,30 +162,35 @@ impl ValueDice {
         rng: &mut impl Rng,
     ) -> Result<Losses, Error> {
         let _flush = bco_nn::FlushSubnormals::new();
-        let (losses, nu_grads, actor_grads) = self.gradients(expert, replay, rng)?;
-        self.step(nu_grads, actor_grads);
+        let losses = self.gradients(expert, replay, rng)?;
+        if let Some(cpu) = self.cpu.take() {
+            self.step(&cpu.nu_grads, &cpu.actor_grads);
+            self.cpu = Some(cpu);
+        }
         Ok(losses)
     }
 
-    /// The optimizers' steps with these gradients.
-    pub(super) fn step(&mut self, nu_grads: GradientsParams, actor_grads: GradientsParams) {
-        // The optimizers get the only handles, so that they update the weights in place.
-        let nu = std::mem::replace(&mut self.nu, BurnMlp::empty());
-        let actor = std::mem::replace(&mut self.actor, BurnMlp::empty());
+    /// The optimizers' steps with these gradients (`nu`'s output bias's is not used).
+    pub(super) fn step(&mut self, nu_grads: &[LayerGrad], actor_grads: &[LayerGrad]) {
         let (nu_lr, actor_lr) = (self.cfg.nu_learning_rate, self.cfg.actor_learning_rate);
-        let (nu_optim, actor_optim) = (&mut self.nu_optim, &mut self.actor_optim);
-        let nu_step = || nu_optim.step(nu_lr, nu, nu_grads);
-        let actor_step = || actor_optim.step(actor_lr, actor, actor_grads);
-        // Two independent element-wise steps: on the CPU (flex) device, side by side on two
-        // threads or more (the same numbers: each weight's step is its own). Other devices
-        // queue them in turn.
-        let pool = FitPool::current();
-        let side_by_side = !matches!(pool, FitPool::Calling) && self.plain == Device::flex();
-        (self.nu, self.actor) = if side_by_side {
-            pool.run(|| rayon::join(nu_step, actor_step))
-        } else {
-            (nu_step(), actor_step())
+        let (nu, nu_adam) = (&mut self.nu, &mut self.nu_adam);
+        let nu_slices = (2 * nu.len()).saturating_sub(1);
+        let mut nu_step = || {
+            let params = nu.iter_mut().flat_map(Dense::parts_mut).take(nu_slices);
+            let grads = nu_grads.iter().flat_map(|g| [&g.w[..], &g.b[..]]);
+            nu_adam.step(nu_lr, params, grads.take(nu_slices));
         };
+        let (actor, actor_adam) = (&mut self.actor, &mut self.actor_adam);
+        let mut actor_step = || actor_adam.step_layers(actor_lr, actor, actor_grads);
+        // Two independent element-wise steps, side by side on two threads or more (the same
+        // numbers: each weight's step is its own).
+        let pool = FitPool::current();
+        if matches!(pool, FitPool::Calling) {
+            nu_step();
+            actor_step();
+        } else {
+            pool.run(|| rayon::join(nu_step, actor_step));
+        }
     }
 
     pub(super) fn coefficients(&self) -> cpu::Coefficients {
@@ -180,17 +202,16 @@ impl ValueDice {
         }
     }
 
-    /// One update's losses and the gradients of `nu` and of the actor ([`cpu::CpuUpdate`]),
-    /// from these draws: the actor's `3b x a` noise, then the penalty's `b` weights. The
-    /// networks' weights are read from the device and the gradients handed back to it, so
-    /// that the optimizers step where the weights live (the tests hold the same objective
-    /// through burn's autodiff, the reference this is checked against).
+    /// One update's losses, and the gradients of `nu` and of the actor left in
+    /// [`cpu::CpuUpdate`], from these draws: the actor's `3b x a` noise, then the penalty's
+    /// `b` weights (the tests hold the same objective through burn's autodiff, the reference
+    /// this is checked against).
     pub(super) fn gradients(
         &mut self,
         expert: &Batch,
         replay: &Batch,
         rng: &mut impl Rng,
-    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
+    ) -> Result<Losses, Error> {
         let (b, a) = (expert.size, self.act_dim);
         if replay.size != b {
             return Err(Error::Config(format!(
@@ -200,15 +221,14 @@ impl ValueDice {
         }
         let noise: Vec<f32> = (0..3 * b * a).map(|_| rng.sample(StandardNormal)).collect();
         let alpha: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
-        let actor = self.actor.to_dense()?;
-        let nu = self.nu.to_dense()?;
-        if !self.cpu.as_ref().is_some_and(|c| c.fits(&actor, &nu, b)) {
+        let (actor, nu) = (&self.actor, &self.nu);
+        if !self.cpu.as_ref().is_some_and(|c| c.fits(actor, nu, b)) {
             self.cpu = None;
         }
         let coefficients = self.coefficients();
         let cpu = self
             .cpu
-            .get_or_insert_with(|| cpu::CpuUpdate::new(&actor, &nu, b, a));
+            .get_or_insert_with(|| cpu::CpuUpdate::new(actor, nu, b, a));
         // With several threads (`--threads`, all cores by default) the update's halves run
         // side by side on the pool, from one of its workers (cpu.rs).
         let pool = FitPool::current();
@@ -216,12 +236,15 @@ impl ValueDice {
         // The worker that runs it flushes subnormals as the caller does (`update`).
         let losses = pool.run(|| {
             let _flush = bco_nn::FlushSubnormals::new();
-            cpu.gradients(&actor, &nu, expert, replay, &noise, &alpha, &coefficients)
+            cpu.gradients(actor, nu, expert, replay, &noise, &alpha, &coefficients)
         });
-        Ok((
-            losses,
-            self.nu.gradients(&cpu.nu_grads, &self.plain),
-            self.actor.gradients(&cpu.actor_grads, &self.plain),
-        ))
+        Ok(losses)
+    }
+
+    /// The last gradients [`ValueDice::gradients`] left: `nu`'s, the actor's.
+    #[cfg(test)]
+    pub(super) fn last_gradients(&self) -> Option<(&[LayerGrad], &[LayerGrad])> {
+        let cpu = self.cpu.as_ref()?;
+        Some((&cpu.nu_grads, &cpu.actor_grads))
     }
 }
