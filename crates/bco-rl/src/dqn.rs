@@ -50,6 +50,8 @@ pub struct DqnConfig {
     pub exploration_final_eps: f64,
     /// Clip the gradient's global norm (PyTorch's `clip_grad_norm_`).
     pub max_grad_norm: f64,
+    /// `"cpu"`, the only device: the updates run on bco's MLP kernel (the key is kept so
+    /// that configs written with it still load; any other device is refused).
     pub device: String,
 }
 

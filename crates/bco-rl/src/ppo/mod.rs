@@ -60,6 +60,8 @@ pub struct PpoConfig {
     pub activation: Activation,
     /// Continuous actions: the initial log standard deviation.
     pub log_std_init: f64,
+    /// `"cpu"`, the only device: the updates run on bco's MLP kernel (the key is kept so
+    /// that configs written with it still load; any other device is refused).
     pub device: String,
 }
 

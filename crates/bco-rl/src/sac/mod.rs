@@ -71,7 +71,8 @@ pub struct SacConfig {
     pub target_entropy: Option<f64>,
     /// Gradient steps between target updates.
     pub target_update_interval: usize,
-    /// The burn device to train on ([`select_device`]).
+    /// `"cpu"`, the only device: the updates run on bco's MLP kernel (the key is kept so
+    /// that configs written with it still load; any other device is refused).
     pub device: String,
 }
 

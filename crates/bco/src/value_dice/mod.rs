@@ -106,8 +106,8 @@ pub struct ValueDiceConfig {
     pub steps_per_iteration: usize,
     /// Evaluation episodes (the release's 10).
     pub eval_episodes: usize,
-    /// The burn device that holds the networks and steps Adam (the gradients are computed
-    /// on the CPU kernel whatever the device).
+    /// `"cpu"`, the only device: the updates run on bco's MLP kernel (the key is kept so
+    /// that configs written with it still load; any other device is refused).
     pub device: String,
 }
 
