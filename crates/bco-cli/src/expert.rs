@@ -51,9 +51,6 @@ pub struct TrainArgs {
     /// Environment steps between rows of progress.csv.
     #[arg(long)]
     log_interval: Option<u64>,
-    /// burn device: cpu (default), cuda, tch...
-    #[arg(long)]
-    device: Option<String>,
 }
 
 pub fn run(command: Command) -> Result<()> {
@@ -97,9 +94,6 @@ fn train(args: TrainArgs) -> Result<()> {
     set!(args.log_interval, config.log_interval);
     if let Some(n) = args.learning_starts {
         config.set_learning_starts(n)?;
-    }
-    if let Some(device) = &args.device {
-        config.set_device(device);
     }
     let mut run = ExpertRun::open(&args.out, &config)?;
     let mut bar = Bar::new(config.total_steps);

@@ -74,3 +74,20 @@ pub fn host_device(learner: &str, name: &str) -> Result<(), NnError> {
          bc, bco and bco-star only: set device = \"cpu\""
     )))
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_kernel_learner_takes_the_cpu_under_either_name_and_refuses_an_unknown_device() {
+        for name in ["cpu", "flex", " cpu "] {
+            super::host_device("sac", name).expect("the CPU");
+        }
+        let msg = super::host_device("sac", "gpu0")
+            .expect_err("unknown")
+            .to_string();
+        assert!(
+            msg.contains("\"gpu0\"") && msg.contains("cpu, flex"),
+            "{msg}"
+        );
+    }
+}

@@ -197,11 +197,6 @@ impl ExpertConfig {
             })
     }
 
-    /// Set the burn device of the chosen algorithm's networks (`--device`).
-    pub fn set_device(&mut self, device: &str) {
-        self.algorithm_mut().set_device(device);
-    }
-
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Config(s));
         let env = bco_envs::spec(&self.env)?.make()?;

@@ -98,6 +98,7 @@ impl DqnConfig {
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("dqn: {s}")));
+        bco_nn::host_device("dqn", &self.device)?;
         crate::expert::check_net("dqn", &self.hidden, self.learning_rate)?;
         if self.batch_size == 0 || self.buffer_size == 0 || self.train_freq == 0 {
             return bad("batch_size, buffer_size and train_freq must be at least 1");
@@ -148,9 +149,6 @@ impl ExpertAlgorithm for DqnConfig {
     fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
         self.learning_starts = steps;
         Ok(())
-    }
-    fn set_device(&mut self, device: &str) {
-        self.device = device.into();
     }
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         train(run, self, observer)
@@ -208,7 +206,6 @@ impl Dqn {
         gradient_steps: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        bco_nn::host_device("dqn", &cfg.device)?;
         Ok(Self {
             cfg: cfg.clone(),
             n: q.out_dim(),

@@ -23,9 +23,6 @@ pub trait ExpertAlgorithm: Send + Sync {
                 .into(),
         ))
     }
-    /// `--device`: kept in the config, which refuses any but the CPU when the learner is made
-    /// (its updates run on bco's MLP kernel, [`bco_nn::host_device`]).
-    fn set_device(&mut self, device: &str);
     /// Train in `run` until `run.config.total_steps` environment steps, going on from the
     /// run's last checkpoint if it has one; the final deterministic evaluation.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error>;

@@ -107,9 +107,6 @@ impl ExpertAlgorithm for PpoConfig {
     fn validate(&self) -> Result<(), Error> {
         PpoConfig::validate(self)
     }
-    fn set_device(&mut self, device: &str) {
-        self.device = device.into();
-    }
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         train(run, self, observer)
     }

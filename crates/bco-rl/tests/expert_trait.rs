@@ -50,7 +50,6 @@ impl ExpertAlgorithm for LinearQConfig {
         }
         Ok(())
     }
-    fn set_device(&mut self, _device: &str) {}
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         let env = bco_envs::make(&run.config.env)?;
         let Space::Discrete { n } = *env.action_space() else {

@@ -105,6 +105,7 @@ impl PpoConfig {
 
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("ppo: {s}")));
+        bco_nn::host_device("ppo", &self.device)?;
         if self.n_steps == 0 || self.n_envs == 0 || self.batch_size == 0 || self.n_epochs == 0 {
             return bad("n_steps, n_envs, batch_size and n_epochs must be at least 1");
         }
@@ -229,7 +230,6 @@ impl Ppo {
         gradient_steps: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        bco_nn::host_device("ppo", &cfg.device)?;
         let log_std = log_std.unwrap_or_default();
         let adam = adam.unwrap_or_else(|| Adam::new(1e-5, param_sizes(pi, vf, &log_std)));
         let pass = Pass {

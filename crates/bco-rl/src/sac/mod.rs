@@ -99,6 +99,7 @@ impl Default for SacConfig {
 impl SacConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("sac: {s}")));
+        bco_nn::host_device("sac", &self.device)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden must list at least one positive width, e.g. [256, 256]");
         }
@@ -141,9 +142,6 @@ impl ExpertAlgorithm for SacConfig {
     fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
         self.learning_starts = steps;
         Ok(())
-    }
-    fn set_device(&mut self, device: &str) {
-        self.device = device.into();
     }
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         train(run, self, observer)
@@ -239,7 +237,6 @@ impl Sac {
             ));
         };
         let obs_dim = state.actor.in_dim();
-        bco_nn::host_device("sac", &cfg.device)?;
         let layers = |[a, b]: [Net; 2]| [a.layers, b.layers];
         Ok(Self {
             cfg: cfg.clone(),

@@ -80,6 +80,6 @@ pub(super) fn load_learner(
         &burn_ids(LEGACY_DISC_IDS, sizes.len())[..],
     );
     let adam = Adam::restore(&folder, DISC_OPTIM, legacy, 1e-8, &sizes)?;
-    let disc = Discriminator::from_parts(config, input, obs_dim, space, &d.layers, Some(adam))?;
+    let disc = Discriminator::from_parts(input, obs_dim, space, &d.layers, Some(adam))?;
     Ok((ppo, workers, Some(disc)))
 }

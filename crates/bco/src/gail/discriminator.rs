@@ -48,7 +48,7 @@ impl Discriminator {
             .chain(cfg.disc_hidden.iter().copied())
             .chain([1])
             .collect();
-        Self::from_parts(cfg, input, obs_dim, actions, &init_layers(&dims, rng), None)
+        Self::from_parts(input, obs_dim, actions, &init_layers(&dims, rng), None)
     }
 
     pub(super) fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {
@@ -60,7 +60,6 @@ impl Discriminator {
     }
 
     pub(super) fn from_parts(
-        cfg: &AdversarialConfig,
         input: Input,
         obs_dim: usize,
         actions: &Space,
@@ -77,7 +76,6 @@ impl Discriminator {
                 "gail/gaifo: the saved discriminator does not take {in_dim} inputs; remove the run directory to start again"
             )));
         }
-        bco_nn::host_device("gail/gaifo", &cfg.ppo.device)?;
         Ok(Self {
             input,
             obs_dim,

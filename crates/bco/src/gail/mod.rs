@@ -95,6 +95,7 @@ impl Default for AdversarialConfig {
 impl AdversarialConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("gail/gaifo: {s}")));
+        bco_nn::host_device("gail/gaifo", &self.ppo.device)?;
         if self.rounds_per_iteration == 0 || self.eval_episodes == 0 {
             return bad("rounds_per_iteration and eval_episodes must be at least 1");
         }

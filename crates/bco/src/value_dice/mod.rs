@@ -140,6 +140,7 @@ impl Default for ValueDiceConfig {
 impl ValueDiceConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("value-dice: {s}")));
+        bco_nn::host_device("value-dice", &self.device)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden must list at least one positive width, e.g. [256, 256]");
         }

@@ -123,7 +123,6 @@ impl ValueDice {
                 "value-dice: the saved networks do not fit this env; remove the run directory to start again".into(),
             ));
         }
-        bco_nn::host_device("value-dice", &cfg.device)?;
         let [actor_adam, nu_adam] = adams.unwrap_or_else(|| {
             let [a, n] = param_sizes(actor, nu);
             [Adam::new(EPSILON, a), Adam::new(EPSILON, n)]
