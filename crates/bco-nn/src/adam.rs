@@ -413,7 +413,7 @@ mod tests {
         let device = Device::flex().autodiff();
         let burn_adam = || -> ModuleOptimizer { AdamConfig::new().with_epsilon(1e-8).init() };
         let start = layers();
-        let mut net = BurnMlp::from_dense_with_ids(&start, &device, FIRST_ID);
+        let mut net = BurnMlp::from_dense(&start, &device, FIRST_ID);
         let expected = burn_steps(&mut net, &mut burn_adam(), 0..6);
 
         let mut ours = start.clone();
@@ -426,7 +426,7 @@ mod tests {
 
         // Three steps on burn, saved; three more here from that record.
         let mut optim = burn_adam();
-        let mut net = BurnMlp::from_dense_with_ids(&start, &device, FIRST_ID);
+        let mut net = BurnMlp::from_dense(&start, &device, FIRST_ID);
         let mut half = burn_steps(&mut net, &mut optim, 0..3);
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("optim.bpk");

@@ -25,30 +25,9 @@ pub struct BurnMlp {
 }
 
 impl BurnMlp {
-    pub fn from_dense(layers: &[Dense], device: &Device) -> Self {
-        let layers = layers
-            .iter()
-            .map(|l| Linear {
-                weight: Param::from_data(
-                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
-                    device,
-                ),
-                bias: Some(Param::from_data(
-                    TensorData::new(l.b.clone(), [l.out_dim]),
-                    device,
-                )),
-            })
-            .collect();
-        Self {
-            layers,
-            activation: Activation::Relu,
-        }
-    }
-
-    /// As [`BurnMlp::from_dense`], with parameter ids `first_id, first_id + 1, ...` (weight,
-    /// bias, layer by layer) instead of random ones, so that an optimizer state saved with one
-    /// run's modules loads into another's (burn keys optimizer state by parameter id).
-    pub fn from_dense_with_ids(layers: &[Dense], device: &Device, first_id: u64) -> Self {
+    /// These layers on `device`, with parameter ids `first_id, first_id + 1, ...` (weight,
+    /// bias, layer by layer), which burn keys gradients and optimizer state by.
+    pub fn from_dense(layers: &[Dense], device: &Device, first_id: u64) -> Self {
         fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
             let t = Tensor::from_data(data, device);
             let t = if device.is_autodiff() {

@@ -229,7 +229,7 @@ impl Net {
                 })
                 .collect();
             Trainer::Burn {
-                model: BurnMlp::from_dense(&layers, &ad),
+                model: BurnMlp::from_dense(&layers, &ad, 0),
                 optim: burn::optim::AdamConfig::new().with_epsilon(1e-8).init(),
                 ad,
                 val_chunks,

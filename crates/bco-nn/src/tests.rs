@@ -86,7 +86,7 @@ fn plain_forward_matches_burn() {
         let ours = net.forward(&x);
 
         let device = select_device("cpu").unwrap();
-        let model = BurnMlp::from_dense(&net.layers, &device);
+        let model = BurnMlp::from_dense(&net.layers, &device, 0);
         let mut xs = vec![0f32; x.len()];
         for (r, o) in x.chunks_exact(dims[0]).zip(xs.chunks_exact_mut(dims[0])) {
             net.standardizer.apply(r, o);
@@ -177,7 +177,7 @@ fn device_names() {
 fn input_gradient_matches_finite_differences() {
     let net = random_net(&[3, 7, 5, 1], 11);
     let device = select_device("cpu").expect("cpu");
-    let burn = BurnMlp::from_dense(&net.layers, &device);
+    let burn = BurnMlp::from_dense(&net.layers, &device, 0);
     let rows = 6;
     let x = random_inputs(rows, 3, 12);
     let g = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 3]), &device);

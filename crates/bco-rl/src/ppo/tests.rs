@@ -30,9 +30,7 @@ fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
     let t = |v: &[f32], cols: usize| {
         Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, cols]), &ad)
     };
-    let net = |layers, id| {
-        BurnMlp::from_dense_with_ids(layers, &ad, id).with_activation(ppo.cfg.activation)
-    };
+    let net = |layers, id| BurnMlp::from_dense(layers, &ad, id).with_activation(ppo.cfg.activation);
     let model = &ActorCritic {
         pi: net(&ppo.pi, PI_IDS),
         vf: net(&ppo.vf, VF_IDS),

@@ -24,7 +24,7 @@ fn kernel_backward_gives_autodiffs_bits() {
         |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
     let (x_rows, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
     let ad = select_device("cpu").expect("cpu").autodiff();
-    let model = BurnMlp::from_dense_with_ids(&layers, &ad, 100);
+    let model = BurnMlp::from_dense(&layers, &ad, 100);
     let x = Tensor::<2>::from_data(TensorData::new(x_rows.clone(), [rows, dims[0]]), &ad);
     // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
     let c = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &ad);
@@ -92,8 +92,8 @@ fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
     };
     let lr = 1e-2;
     let twin = TwinCritic {
-        q1: BurnMlp::from_dense_with_ids(&layers[0], &ad, LEGACY_CRITIC_IDS[0]),
-        q2: BurnMlp::from_dense_with_ids(&layers[1], &ad, LEGACY_CRITIC_IDS[1]),
+        q1: BurnMlp::from_dense(&layers[0], &ad, LEGACY_CRITIC_IDS[0]),
+        q2: BurnMlp::from_dense(&layers[1], &ad, LEGACY_CRITIC_IDS[1]),
     };
     let mut burn_adam: ModuleOptimizer = AdamConfig::new().with_epsilon(1e-8).init();
     let g = grads(&twin, &xs[0]);

@@ -77,7 +77,7 @@ fn the_discriminators_gradients_agree_with_burns_autodiff() {
     let (loss, _) = d.gradients(&expert, &generator);
 
     let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
-    let net = bco_nn::BurnMlp::from_dense_with_ids(&d.layers, &ad, 0);
+    let net = bco_nn::BurnMlp::from_dense(&d.layers, &ad, 0);
     let n = ne + ng;
     let x: Vec<f32> = expert.iter().chain(&generator).copied().collect();
     let y: Vec<f32> = (0..n).map(|i| if i < ne { 1.0 } else { 0.0 }).collect();

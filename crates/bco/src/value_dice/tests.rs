@@ -570,8 +570,8 @@ impl ValueDice {
     /// The actor and `nu` as burn modules, for the reference's autodiff.
     fn burn_nets(&self) -> (BurnMlp, BurnMlp) {
         let ad = bco_nn::Device::flex().autodiff();
-        let actor = BurnMlp::from_dense_with_ids(&self.actor, &ad, ACTOR_IDS);
-        let nu = BurnMlp::from_dense_with_ids(&self.nu, &ad, NU_IDS).without_output_bias();
+        let actor = BurnMlp::from_dense(&self.actor, &ad, ACTOR_IDS);
+        let nu = BurnMlp::from_dense(&self.nu, &ad, NU_IDS).without_output_bias();
         (actor, nu)
     }
 
