@@ -36,6 +36,8 @@ mod checkpoint;
 pub(crate) mod cpu;
 mod products;
 #[cfg(test)]
+mod reference;
+#[cfg(test)]
 mod tests;
 mod update;
 
