@@ -114,6 +114,7 @@ use bco_envs::{Env, Space};
 
 use crate::DataError;
 
+mod metadata;
 pub(crate) mod pyjson;
 mod read;
 mod space;
