@@ -19,13 +19,14 @@ mod env;
 mod errors;
 mod policy;
 mod train;
+mod vec_env;
 
 pub(crate) use errors::{guard, to_py};
 
 #[pymodule]
 fn _bco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::EnvCore>()?;
-    m.add_class::<env::VecEnvCore>()?;
+    m.add_class::<vec_env::VecEnvCore>()?;
     m.add_class::<demos::DatasetCore>()?;
     m.add_class::<policy::PolicyCore>()?;
     m.add_function(wrap_pyfunction!(env::env_specs, m)?)?;
