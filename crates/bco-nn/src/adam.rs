@@ -159,9 +159,9 @@ impl Adam {
     /// The state as a safetensors file: `{i}.exp_avg` and `{i}.exp_avg_sq` (PyTorch's names
     /// for the moments) for slice `i`, the step count in the metadata.
     pub fn save(&self, path: &Path) -> Result<(), NnError> {
-        let write_err = |why: String| NnError::Write {
+        let write_err = |why: String| NnError::OptimizerState {
             path: path.to_path_buf(),
-            why,
+            why: format!("not written: {why}"),
         };
         let bytes: Vec<(String, Vec<u8>)> = self
             .m
@@ -193,14 +193,11 @@ impl Adam {
 
     /// A state saved by [`Adam::save`], checked to step slices of these lengths.
     pub fn load(path: &Path, epsilon: f32, sizes: &[usize]) -> Result<Self, NnError> {
-        let bad = |why: String| NnError::Corrupt {
+        let bad = |why: String| NnError::OptimizerState {
             path: path.to_path_buf(),
             why: format!("{why}; delete the checkpoint to start the run afresh"),
         };
-        let bytes = std::fs::read(path).map_err(|e| NnError::Read {
-            path: path.to_path_buf(),
-            why: e.to_string(),
-        })?;
+        let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
         let (_, header) = SafeTensors::read_metadata(&bytes)
             .map_err(|e| bad(format!("not an optimizer state ({e})")))?;
         let meta = header.metadata().clone().unwrap_or_default();
@@ -270,16 +267,13 @@ impl Adam {
         ids: &[u64],
         sizes: &[usize],
     ) -> Result<Self, NnError> {
-        let bad = |why: String| NnError::Corrupt {
+        let bad = |why: String| NnError::OptimizerState {
             path: path.to_path_buf(),
             why: format!(
-                "an optimizer record that cannot be read ({why}); delete the checkpoint to start the run afresh"
+                "burn's record cannot be read ({why}); delete the checkpoint to start the run afresh"
             ),
         };
-        let bytes = std::fs::read(path).map_err(|e| NnError::Read {
-            path: path.to_path_buf(),
-            why: e.to_string(),
-        })?;
+        let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
         let reader = burn_pack::Reader::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
             .map_err(|e| bad(e.to_string()))?;
         let times: Vec<Option<usize>> = ids
@@ -479,6 +473,10 @@ mod tests {
             .expect_err("junk")
             .to_string();
         assert!(msg.contains("not an optimizer state"), "{msg}");
+        assert!(
+            msg.contains("adam.safetensors: not a usable optimizer state"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -52,6 +52,9 @@ pub enum NnError {
     #[error("{path}: not a valid bco network file: {why}", path = path.display())]
     Corrupt { path: PathBuf, why: String },
 
+    #[error("{path}: not a usable optimizer state: {why}", path = path.display())]
+    OptimizerState { path: PathBuf, why: String },
+
     #[error("{path}: could not write network: {why}", path = path.display())]
     Write { path: PathBuf, why: String },
 
