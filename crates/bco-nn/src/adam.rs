@@ -152,8 +152,8 @@ impl Adam {
 
     /// One step of one net's layers with the kernel's gradients (`grads[k]`: layer `k`'s).
     pub fn step_layers(&mut self, lr: f64, layers: &mut [Dense], grads: &[LayerGrad]) {
-        let params = layers.iter_mut().flat_map(|l| [&mut l.w[..], &mut l.b[..]]);
-        self.step(lr, params, grads.iter().flat_map(|g| [&g.w[..], &g.b[..]]));
+        let params = layers.iter_mut().flat_map(Dense::parts_mut);
+        self.step(lr, params, grads.iter().flat_map(LayerGrad::slices));
     }
 
     /// The state as a safetensors file: `{i}.exp_avg` and `{i}.exp_avg_sq` (PyTorch's names

@@ -467,4 +467,9 @@ impl LayerGrad {
     pub fn parts(&mut self) -> [&mut [f32]; 2] {
         [&mut self.w, &mut self.b]
     }
+
+    /// The weight and bias gradients, as the optimizer reads them.
+    pub fn slices(&self) -> [&[f32]; 2] {
+        [&self.w, &self.b]
+    }
 }

@@ -303,7 +303,7 @@ impl Ppo {
             .chain(vf_layers)
             .flat_map(Dense::parts_mut);
         let log_std = (!self.log_std.is_empty()).then_some(&mut self.log_std[..]);
-        let grads = pi.iter().chain(&vf).flat_map(|g| [&g.w[..], &g.b[..]]);
+        let grads = pi.iter().chain(&vf).flat_map(LayerGrad::slices);
         let d_log_std = (!d_log_std.is_empty()).then_some(&d_log_std[..]);
         adam.step(learning_rate, params.chain(log_std), grads.chain(d_log_std));
     }

@@ -176,7 +176,7 @@ impl ValueDice {
         let nu_slices = (2 * nu.len()).saturating_sub(1);
         let mut nu_step = || {
             let params = nu.iter_mut().flat_map(Dense::parts_mut).take(nu_slices);
-            let grads = nu_grads.iter().flat_map(|g| [&g.w[..], &g.b[..]]);
+            let grads = nu_grads.iter().flat_map(LayerGrad::slices);
             nu_adam.step(nu_lr, params, grads.take(nu_slices));
         };
         let (actor, actor_adam) = (&mut self.actor, &mut self.actor_adam);
