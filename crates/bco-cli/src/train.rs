@@ -198,40 +198,32 @@ fn run_seeds(
     threads: Option<usize>,
     out_of: impl Fn(u64) -> PathBuf + Sync,
 ) -> Result<()> {
-    // Plain threads taking seeds off a counter, not a rayon pool: a run waiting on its own
-    // rollouts inside a pool would let that worker start another seed's run on top of it.
     let workers = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .clamp(1, seeds.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let multi = indicatif::MultiProgress::new();
     let done = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..workers {
-            scope.spawn(|| {
-                while let Some(&seed) =
-                    seeds.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
-                {
-                    let mut config = config.clone();
-                    config.seed = seed;
-                    let out = out_of(seed);
-                    let mut bar = Bar::new();
-                    bar.0 = multi.add(bar.0);
-                    bar.0.set_prefix(format!("seed {seed}: "));
-                    // The finished run's records, as `bco report` would read them back.
-                    let result = experiment::run(&config, &out, &mut bar)
-                        .map(|outcome| bco_report::Run {
-                            dir: out.clone(),
-                            config: config.clone(),
-                            records: outcome.state.records,
-                        })
-                        .map_err(anyhow::Error::from);
-                    bar.0.finish_and_clear();
-                    if let Ok(mut done) = done.lock() {
-                        done.push((seed, out, result));
-                    }
-                }
-            });
+    bco_demos::threads::side_by_side(workers, || {
+        while let Some(&seed) = seeds.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+            let mut config = config.clone();
+            config.seed = seed;
+            let out = out_of(seed);
+            let mut bar = Bar::new();
+            bar.0 = multi.add(bar.0);
+            bar.0.set_prefix(format!("seed {seed}: "));
+            // The finished run's records, as `bco report` would read them back.
+            let result = experiment::run(&config, &out, &mut bar)
+                .map(|outcome| bco_report::Run {
+                    dir: out.clone(),
+                    config: config.clone(),
+                    records: outcome.state.records,
+                })
+                .map_err(anyhow::Error::from);
+            bar.0.finish_and_clear();
+            if let Ok(mut done) = done.lock() {
+                done.push((seed, out, result));
+            }
         }
     });
     let mut outcomes: Vec<(u64, PathBuf, Result<bco_report::Run>)> = done

@@ -85,6 +85,32 @@ impl Drop for Lent {
     }
 }
 
+/// Run `work` on `n` plain threads at once (at least one) and return when every one has
+/// ended, its thread-local destructors included; a panic in one is raised here after.
+///
+/// For whole runs side by side (`bco run --seeds`, a local sweep), each thread taking its
+/// next run off a shared counter: a run waiting on its own rollouts inside a rayon pool would
+/// let that worker start another run on top of it. The threads are joined one by one because
+/// `std::thread::scope` waits for their closures only, and a thread that stepped a Python env
+/// releases its Python thread state afterwards (bco-gym's interpreter): the `bco` command run
+/// inside Python would otherwise exit, finalizing the interpreter, under that release.
+pub fn side_by_side(n: usize, work: impl Fn() + Sync) {
+    let work = &work;
+    let panic = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..n.max(1)).map(|_| scope.spawn(work)).collect();
+        let mut panic = None;
+        for handle in handles {
+            if let Err(payload) = handle.join() {
+                panic.get_or_insert(payload);
+            }
+        }
+        panic
+    });
+    if let Some(payload) = panic {
+        std::panic::resume_unwind(payload);
+    }
+}
+
 /// The number of threads of the current pool.
 pub fn current() -> usize {
     rayon::current_num_threads()
@@ -149,5 +175,57 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    /// What a thread leaves to its end (a Python thread state's release, in bco-gym) is done
+    /// when `side_by_side` returns, however slow; a panic in one thread is raised after all.
+    #[test]
+    fn side_by_side_returns_after_its_threads_have_ended() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        static ENDED: AtomicUsize = AtomicUsize::new(0);
+        struct SlowEnd;
+        impl Drop for SlowEnd {
+            fn drop(&mut self) {
+                std::thread::sleep(std::time::Duration::from_millis(200));
+                ENDED.fetch_add(1, Ordering::SeqCst);
+            }
+        }
+        thread_local! {
+            static END: SlowEnd = const { SlowEnd };
+        }
+        let ran = AtomicUsize::new(0);
+        side_by_side(3, || {
+            END.with(|_| ());
+            ran.fetch_add(1, Ordering::SeqCst);
+        });
+        assert_eq!(ran.load(Ordering::SeqCst), 3);
+        assert_eq!(ENDED.load(Ordering::SeqCst), 3);
+
+        let others = AtomicUsize::new(0);
+        let first = AtomicUsize::new(0);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            side_by_side(2, || {
+                if first.fetch_add(1, Ordering::SeqCst) == 0 {
+                    std::panic::panic_any("one run's bug");
+                }
+                std::thread::sleep(std::time::Duration::from_millis(100));
+                others.fetch_add(1, Ordering::SeqCst);
+            })
+        }));
+        let payload = outcome.expect_err("the panic is raised");
+        assert_eq!(payload.downcast_ref::<&str>(), Some(&"one run's bug"));
+        assert_eq!(
+            others.load(Ordering::SeqCst),
+            1,
+            "the other thread ran to its end"
+        );
+        side_by_side(0, || {
+            ran.fetch_add(1, Ordering::SeqCst);
+        });
+        assert_eq!(
+            ran.load(Ordering::SeqCst),
+            4,
+            "no count still gives one thread"
+        );
     }
 }

@@ -95,13 +95,18 @@ pub(crate) fn checked_threads(threads: Option<usize>) -> PyResult<()> {
 /// Run `work` on a worker thread while this one waits with the GIL released, waking every
 /// 100 ms to let Python run its signal handlers: Ctrl-C there sets `stop` (which `work`
 /// answers by stopping soon) and is returned beside `work`'s outcome (a panic as its payload).
+///
+/// Returns only once the worker has ended, its thread-local destructors included: a worker
+/// that made or stepped a Python env releases its Python thread state there (bco-gym's
+/// interpreter), which takes the GIL. Returned before, a caller that then exits would
+/// finalize the interpreter under that release, and the process dies of it at exit.
 fn wait_interruptibly<T: Send + 'static>(
     py: Python<'_>,
     stop: &AtomicBool,
     work: impl FnOnce() -> T + Send + 'static,
 ) -> PyResult<(std::thread::Result<T>, Option<PyErr>)> {
     let done = Arc::new((Mutex::new(None), Condvar::new()));
-    {
+    let worker = {
         let done = done.clone();
         std::thread::Builder::new()
             .name("bco-worker".into())
@@ -111,8 +116,8 @@ fn wait_interruptibly<T: Send + 'static>(
                 *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(result);
                 signal.notify_all();
             })
-            .map_err(|e| PyValueError::new_err(format!("cannot start a thread: {e}")))?;
-    }
+            .map_err(|e| PyValueError::new_err(format!("cannot start a thread: {e}")))?
+    };
     let mut interrupt: Option<PyErr> = None;
     loop {
         let finished = py.detach(|| {
@@ -124,6 +129,9 @@ fn wait_interruptibly<T: Send + 'static>(
             guard.take()
         });
         if let Some(result) = finished {
+            // With the GIL released: the worker's last act may be to take it. Its outcome is
+            // already in hand; `join` has nothing more to say.
+            let _ = py.detach(|| worker.join());
             return Ok((result, interrupt));
         }
         if let Err(e) = py.check_signals() {

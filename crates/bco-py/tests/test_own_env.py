@@ -640,3 +640,43 @@ def test_the_bco_command_exits_where_python_started_without_threading(tmp_path):
         pytest.fail(f"the bco command did not exit within 120 s: {e.stderr}")
     assert done.returncode == 0, done.stderr
     assert (out / "data" / "main_data.hdf5").is_file()
+
+
+def test_a_call_returns_once_its_worker_thread_has_ended():
+    """A Python call runs its work on a worker thread, which makes the user's env and so holds
+    a Python thread state that it releases as the thread ends. The call returns only after: a
+    script that exits at once would otherwise finalize the interpreter under that release and
+    die of a segmentation fault (some runs in four, on a loaded machine). Counted in CPython's
+    own list of thread states, in fresh interpreters, where the first call is the one that
+    races: never more than the calling thread and the two workers of the rollouts' pool."""
+    code = (
+        "import ctypes, sys\n"
+        "import bco, point_mass\n"
+        "api = ctypes.pythonapi\n"
+        "api.PyInterpreterState_Get.restype = ctypes.c_void_p\n"
+        "api.PyInterpreterState_ThreadHead.restype = ctypes.c_void_p\n"
+        "api.PyInterpreterState_ThreadHead.argtypes = [ctypes.c_void_p]\n"
+        "api.PyThreadState_Next.restype = ctypes.c_void_p\n"
+        "api.PyThreadState_Next.argtypes = [ctypes.c_void_p]\n"
+        "def states():\n"
+        "    n, state = 0, api.PyInterpreterState_ThreadHead(api.PyInterpreterState_Get())\n"
+        "    while state:\n"
+        "        n, state = n + 1, api.PyThreadState_Next(state)\n"
+        "    return n\n"
+        # This thread keeps the GIL after each call, as a script busy in Python would.
+        "sys.setswitchinterval(1.0)\n"
+        "counts = []\n"
+        "for seed in range(3):\n"
+        f"    bco.evaluate({PY_ENV!r}, 'random', episodes=2, seed=seed)\n"
+        "    counts.append(states())\n"
+        "print(counts)\n"
+    )
+    # Without `threads=`, the work runs on the worker thread itself, its rollouts on rayon's
+    # global pool, here of two.
+    env = {**os.environ, "RAYON_NUM_THREADS": "2"}
+    for _ in range(4):
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=120, cwd=TESTS, env=env)
+        assert done.returncode == 0, done.stderr
+        counts = json.loads(done.stdout.strip().splitlines()[-1])
+        assert max(counts) <= 3, f"thread states after each call: {counts}"

@@ -164,36 +164,31 @@ pub fn run(
         total: runs.len(),
         ..Summary::default()
     });
-    // Plain threads taking runs off a counter, as `bco run --seeds` does: a run waiting on
-    // its own rollouts inside a pool would let that worker start another run on top of it.
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| {
-                while let Some(run) = runs.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    let mut bar = RunBar::new(&multi, &run.name);
-                    let result = run_one(plan, run, threads, &mut bar);
-                    bar.0.finish_and_clear();
-                    let mut s = summary.lock().unwrap_or_else(|p| p.into_inner());
-                    match result {
-                        Ok(true) => s.finished += 1,
-                        Ok(false) => s.skipped += 1,
-                        Err(why) => {
-                            let line = why
-                                .lines()
-                                .rev()
-                                .find(|l| !l.trim().is_empty())
-                                .unwrap_or("")
-                                .to_string();
-                            total.println(format!("failed: {}: {line}", run.name));
-                            s.failed.push((run.index, run.name.clone(), line));
-                        }
-                    }
-                    if !s.failed.is_empty() {
-                        total.set_message(format!("({} failed)", s.failed.len()));
-                    }
-                    total.inc(1);
+    // Runs taken off a counter, as `bco run --seeds` takes its seeds.
+    bco_demos::threads::side_by_side(jobs, || {
+        while let Some(run) = runs.get(next.fetch_add(1, Ordering::Relaxed)) {
+            let mut bar = RunBar::new(&multi, &run.name);
+            let result = run_one(plan, run, threads, &mut bar);
+            bar.0.finish_and_clear();
+            let mut s = summary.lock().unwrap_or_else(|p| p.into_inner());
+            match result {
+                Ok(true) => s.finished += 1,
+                Ok(false) => s.skipped += 1,
+                Err(why) => {
+                    let line = why
+                        .lines()
+                        .rev()
+                        .find(|l| !l.trim().is_empty())
+                        .unwrap_or("")
+                        .to_string();
+                    total.println(format!("failed: {}: {line}", run.name));
+                    s.failed.push((run.index, run.name.clone(), line));
                 }
-            });
+            }
+            if !s.failed.is_empty() {
+                total.set_message(format!("({} failed)", s.failed.len()));
+            }
+            total.inc(1);
         }
     });
     total.finish_and_clear();
