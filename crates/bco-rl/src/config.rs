@@ -80,6 +80,13 @@ macro_rules! experts {
             /// Environment steps between rows of `progress.csv`.
             #[serde(default = "defaults::log_interval")]
             pub log_interval: u64,
+            /// TensorBoard event files in the run directory's `tb/` (default: on). Results do
+            /// not depend on it.
+            #[serde(
+                default = "bco_run::tensorboard::on_by_default",
+                skip_serializing_if = "bco_run::tensorboard::is_default"
+            )]
+            pub tensorboard: bool,
             $(pub $field: Option<$config>,)+
         }
 
@@ -96,6 +103,7 @@ macro_rules! experts {
                     eval_episodes: defaults::eval_episodes(),
                     checkpoint_freq: defaults::checkpoint_freq(),
                     log_interval: defaults::log_interval(),
+                    tensorboard: true,
                     $($field: None,)+
                 }
                 .resolved()
@@ -247,14 +255,17 @@ impl ExpertConfig {
             eval_episodes: self.eval_episodes,
             checkpoint_freq: self.checkpoint_freq,
             log_interval: self.log_interval,
+            tensorboard: self.tensorboard,
         }
     }
 }
 
-/// What to compare when reopening: everything but `total_steps`, which may grow.
+/// What to compare when reopening: everything but `total_steps`, which may grow, and
+/// `tensorboard`, which changes no result.
 fn comparable(c: &ExpertConfig) -> ExpertConfig {
     ExpertConfig {
         total_steps: 0,
+        tensorboard: true,
         ..c.clone()
     }
 }

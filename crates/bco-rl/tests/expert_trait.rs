@@ -173,6 +173,7 @@ fn open(dir: &Path, total_steps: u64) -> Result<ExpertRun, Error> {
         eval_freq: 400,
         eval_episodes: 3,
         checkpoint_freq: 300,
+        tensorboard: true,
         log_interval: 200,
     };
     let toml = format!(

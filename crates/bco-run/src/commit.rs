@@ -29,6 +29,10 @@ pub struct CommitRecord<T> {
         skip_serializing_if = "Option::is_none"
     )]
     pub progress: Option<Committed>,
+    /// The TensorBoard event file as of the commit (a record without it: none was written;
+    /// see [`crate::tensorboard`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensorboard: Option<crate::tensorboard::EventsCommitted>,
 }
 
 /// `progress.csv`'s committed lines (header and rows) and their SHA-256.
@@ -118,6 +122,7 @@ mod tests {
             state: Steps { next: 3 },
             files: checksum::manifest(root, ["net.bin".to_string()]).expect("manifest"),
             progress: Committed::of(&root.join("progress.csv")),
+            tensorboard: None,
         };
         write(&path, &record).expect("write");
         let back: CommitRecord<Steps> = read(&path, root, "resume state")

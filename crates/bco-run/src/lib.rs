@@ -11,6 +11,7 @@ mod observer;
 pub mod progress;
 mod rundir;
 mod seeds;
+pub mod tensorboard;
 
 pub use error::Error;
 pub use kwargs::env_kwargs;

@@ -80,6 +80,40 @@ pub struct IterationRecord {
 /// A learner's own measurements of an iteration (as Stable-Baselines3's `logger.record`).
 pub use bco_run::Metrics;
 
+/// TensorBoard's curves of an iteration, at its env steps (the x axis of the paper's figures):
+/// `eval/` the evaluation, `inverse_model/` and `policy/` their fits (`inverse_model/samples`
+/// is the transitions it learned from, BCO*'s |D| with the labeled demonstrations), `time/`
+/// the counters, `train/` the learner's own metrics.
+impl bco_run::tensorboard::ToScalars for IterationRecord {
+    fn scalars(&self) -> bco_run::tensorboard::Scalars {
+        let mut s = bco_run::tensorboard::Scalars::at(self.env_steps as u64);
+        s.add("eval/normalized_reward", self.normalized_reward)
+            .add("eval/return_mean", self.return_mean)
+            .add("eval/return_std", self.return_std)
+            .add("inverse_model/label_accuracy", self.label_accuracy)
+            .add("inverse_model/label_mse", self.label_mse)
+            .add(
+                "inverse_model/samples",
+                self.inverse_samples.map(|n| n as f64),
+            )
+            .add(
+                "inverse_model/epochs",
+                self.inverse_epochs.map(|n| n as f64),
+            )
+            .add("inverse_model/val_loss", self.inverse_val_loss)
+            .add("policy/samples", self.policy_samples.map(|n| n as f64))
+            .add("policy/epochs", self.policy_epochs.map(|n| n as f64))
+            .add("policy/val_loss", self.policy_val_loss)
+            .add("time/iteration", self.iteration as f64)
+            .add("time/eval_steps", self.eval_steps as f64)
+            .add("time/iteration_seconds", self.seconds);
+        for (name, value) in &self.metrics {
+            s.add(&format!("train/{name}"), *value);
+        }
+        s
+    }
+}
+
 impl bco_run::progress::Record for IterationRecord {
     fn metrics(&self) -> &Metrics {
         &self.metrics

@@ -81,6 +81,13 @@ macro_rules! learners {
             /// Worker threads for rollouts and network fits (default: all cores). Results do
             /// not depend on it.
             pub threads: Option<usize>,
+            /// TensorBoard event files in the run directory's `tb/` (default: on). Results do
+            /// not depend on it.
+            #[serde(
+                default = "bco_run::tensorboard::on_by_default",
+                skip_serializing_if = "bco_run::tensorboard::is_default"
+            )]
+            pub tensorboard: bool,
             #[serde(default)]
             pub normalization: NormalizationConfig,
             $( $(#[$doc])* pub $field: Option<$ty>, )*
@@ -126,6 +133,7 @@ macro_rules! learners {
                     labeled: s.labeled,
                     seed: s.seed,
                     threads: s.threads,
+                    tensorboard: s.tensorboard,
                     normalization: s.normalization,
                     $( $field: None, )*
                 }
@@ -182,6 +190,7 @@ impl ExperimentConfig {
             labeled: self.labeled,
             seed: self.seed,
             threads: self.threads,
+            tensorboard: self.tensorboard,
             normalization: self.normalization.clone(),
         }
     }
@@ -240,7 +249,7 @@ impl ExperimentConfig {
     }
 }
 
-/// Compare configs on what changes results (`threads` does not).
+/// Compare configs on what changes results (`threads` and `tensorboard` do not).
 pub fn comparable(config: &ExperimentConfig) -> String {
     config
         .setup()
@@ -251,7 +260,7 @@ pub fn comparable(config: &ExperimentConfig) -> String {
 /// The resume key and the comparable text of a run directory's `config.toml`. A built-in
 /// learner's config is read as [`ExperimentConfig`] (defaults filled in, so that a
 /// `config.toml` without a newer key still resumes); any other learner's is
-/// compared as written, less `threads` and `learner`'s growable keys.
+/// compared as written, less `threads`, `tensorboard` and `learner`'s growable keys.
 fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, String), Error> {
     if let Ok(existing) = ExperimentConfig::from_toml(text, path) {
         let setup = existing.setup();
@@ -264,6 +273,7 @@ fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, St
     let mut table: toml::Table =
         toml::from_str(text).map_err(|e| run_error(path, format!("invalid config: {e}")))?;
     table.remove("threads");
+    table.remove("tensorboard");
     let same = toml::to_string_pretty(&table).unwrap_or_default();
     if let Some(section) = table.get(&section_name(learner.name())) {
         refuse_shrinking(section, learner, path)?;

@@ -10,6 +10,7 @@
 //! RUN/checkpoints/inverse_model.safetensors
 //! RUN/checkpoints/iteration-K/          the nets a resume starts from (the last committed K)
 //! RUN/interactions/                     the learner's rollouts, a Minari dataset
+//! RUN/tb/events.out.tfevents.*          TensorBoard's curves (`tensorboard --logdir RUN`)
 //! ```
 //!
 //! Every file is written atomically, and `state.json` only after the rest of its iteration, so
@@ -21,6 +22,7 @@ use bco_demos::Dataset;
 use bco_demos::checksum;
 use serde::{Deserialize, Serialize};
 
+use bco_run::tensorboard::{Events, EventsCommitted};
 use bco_run::{Reopen, RunCore, run_error};
 
 use crate::Error;
@@ -36,6 +38,8 @@ use bco_nn::Net;
 pub struct RunDir {
     pub path: PathBuf,
     _core: RunCore,
+    /// TensorBoard's event file, written as the run commits.
+    events: std::sync::Mutex<Events>,
 }
 
 /// `state.json`'s state: where to resume ([`bco_run::commit`] adds the SHA-256 of the resume
@@ -133,16 +137,41 @@ impl RunDir {
         let run = RunDir {
             path: path.to_path_buf(),
             _core: core,
+            events: std::sync::Mutex::new(Events::off()),
         };
         let resumed = match opened {
             bco_run::Opened::Fresh => None,
             bco_run::Opened::Existing => run.load_state(demos)?,
         };
-        Ok((run, resumed))
+        if setup.tensorboard {
+            let events = match &resumed {
+                Some((state, committed)) => {
+                    let (mut events, rewrite) = Events::resume(path, committed.as_ref())?;
+                    if rewrite {
+                        for record in &state.records {
+                            events.row(record)?;
+                        }
+                    }
+                    events
+                }
+                None => Events::create(path)?,
+            };
+            *run.events() = events;
+        }
+        Ok((run, resumed.map(|(state, _)| state)))
     }
 
-    /// The state after the last finished iteration, if any.
-    fn load_state(&self, demos: &Dataset) -> Result<Option<State>, Error> {
+    fn events(&self) -> std::sync::MutexGuard<'_, Events> {
+        // A poisoned lock only means a panic elsewhere; the file's state is whole.
+        self.events.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The state after the last finished iteration, if any, and what its commit record keeps
+    /// of the TensorBoard event file.
+    fn load_state(
+        &self,
+        demos: &Dataset,
+    ) -> Result<Option<(State, Option<EventsCommitted>)>, Error> {
         let Some(record) =
             bco_run::commit::read::<Resume>(&self.state_path(), &self.path, "resume state")?
         else {
@@ -221,7 +250,7 @@ impl RunDir {
                 state.interactions.episodes.truncate(n);
             }
         }
-        Ok(Some(state))
+        Ok(Some((state, record.tensorboard)))
     }
 
     /// Remove every resume folder but the committed iteration's: later ones were written by
@@ -261,6 +290,7 @@ impl RunDir {
             inner,
             setup,
             algo: learner.name(),
+            failed: None,
         }
     }
 
@@ -334,10 +364,15 @@ pub struct Persist<'a> {
     inner: &'a mut dyn Observer,
     setup: &'a Setup,
     algo: &'a str,
+    /// A TensorBoard write that failed between two commits, raised at the next.
+    failed: Option<Error>,
 }
 
 impl Commit for Persist<'_> {
     fn iteration_done(&mut self, state: &State) -> Result<(), Error> {
+        if let Some(e) = self.failed.take() {
+            return Err(e);
+        }
         let run = self.run;
         let iteration = state.next_iteration.saturating_sub(1);
         let demos = &state.interactions;
@@ -371,6 +406,13 @@ impl Commit for Persist<'_> {
             }
         }
         let progress = write_progress(&run.progress_path(), &state.records)?;
+        let tensorboard = {
+            let mut events = run.events();
+            if let Some(record) = state.records.last() {
+                events.row(record)?;
+            }
+            events.commit()?
+        };
         let resume_files = [
             checksum::files_under(&run.path, &format!("checkpoints/iteration-{iteration}")),
             checksum::files_under(&run.path, &format!("checkpoints/learner/iter-{iteration}")),
@@ -385,6 +427,7 @@ impl Commit for Persist<'_> {
             },
             files: checksum::manifest(&run.path, resume_files.into_iter().flatten())?,
             progress: Some(bco_run::commit::Committed::of_written(&progress)),
+            tensorboard,
         };
         bco_run::commit::write(&run.state_path(), &record)?;
         if let Some(previous) = iteration.checked_sub(1) {
@@ -403,6 +446,13 @@ impl Observer for Persist<'_> {
     }
 
     fn epoch(&mut self, what: &str, progress: &bco_nn::EpochProgress) {
+        let written = self
+            .run
+            .events()
+            .epoch(what, progress.train_loss, progress.val_loss);
+        if let Err(e) = written {
+            self.failed.get_or_insert(e);
+        }
         self.inner.epoch(what, progress)
     }
 

@@ -27,6 +27,13 @@ pub struct Setup {
     /// Worker threads for rollouts and network fits (default: all cores). Results do not depend
     /// on it.
     pub threads: Option<usize>,
+    /// Write TensorBoard event files into the run directory's `tb/` as the run goes (default:
+    /// on). Like `threads`, it changes nothing of the results.
+    #[serde(
+        default = "bco_run::tensorboard::on_by_default",
+        skip_serializing_if = "bco_run::tensorboard::is_default"
+    )]
+    pub tensorboard: bool,
     pub normalization: NormalizationConfig,
 }
 
@@ -41,6 +48,7 @@ impl Setup {
             labeled,
             seed,
             threads: None,
+            tensorboard: true,
             normalization: NormalizationConfig::default(),
         }
     }
@@ -64,18 +72,20 @@ impl Setup {
         Ok(table)
     }
 
-    /// The config as it decides the results: everything but `threads`.
+    /// The config as it decides the results: everything but `threads` and `tensorboard`.
     pub fn comparable(&self, learner: &dyn Learner) -> Result<String, Error> {
         let mut s = self.clone();
         s.threads = None;
+        s.tensorboard = true;
         s.config_toml(learner)
     }
 
-    /// What must match for a run directory to resume: everything but `threads` (results do
-    /// not depend on it) and the learner's growable keys.
+    /// What must match for a run directory to resume: everything but `threads` and
+    /// `tensorboard` (results do not depend on them) and the learner's growable keys.
     pub fn resume_key(&self, learner: &dyn Learner) -> Result<String, Error> {
         let mut table = self.config_table(learner)?;
         table.remove("threads");
+        table.remove("tensorboard");
         if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
             for key in learner.growable() {
                 section.remove(*key);

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::{ExpertRun, LoopState};
 use crate::{Error, Observer, ReplayBuffer};
 use bco_nn::Net;
+use bco_run::tensorboard::Events;
 use bco_run::{CHECKPOINTS, Stage, run_error, stage_rng};
 
 /// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
@@ -85,6 +86,7 @@ impl ExpertRun {
             },
             files: checksum::manifest(&tmp, checksum::files_under(&tmp, ""))?,
             progress: Committed::of(&self.progress_path()),
+            tensorboard: self.events().commit()?,
         };
         bco_run::commit::write(&tmp.join(STATE), &record)?;
         // The swap: at every moment `checkpoints/` or `checkpoints.old/` is complete.
@@ -126,6 +128,9 @@ impl ExpertRun {
         let progress = self.progress_path();
         if progress.exists() {
             std::fs::remove_file(&progress).map_err(|e| run_error(&progress, e))?;
+        }
+        if self.config.tensorboard {
+            *self.events() = Events::create(&self.path)?;
         }
         let mut init_rng = stage_rng(self.config.seed, Stage::PolicyFit, 0);
         let learner = fresh(&mut init_rng)?;
@@ -172,6 +177,15 @@ impl ExpertRun {
             // (An expert's record always counts its lines; the count given is unused.)
             Some(committed) => committed.keep(&self.progress_path(), 0, &state_path)?,
             None => self.truncate_progress(saved.state.env_steps)?,
+        }
+        if self.config.tensorboard {
+            let (mut events, rewrite) = Events::resume(&self.path, record.tensorboard.as_ref())?;
+            if rewrite && self.progress_path().exists() {
+                for row in bco_run::progress::read::<super::ProgressRow>(&self.progress_path())? {
+                    events.row(&row)?;
+                }
+            }
+            *self.events() = events;
         }
         Ok(Some((learner, buffer, saved.state)))
     }

@@ -7,6 +7,7 @@
 //! RUN/policy_best.safetensors      the actor of the best periodic evaluation
 //! RUN/summary.json                 the final evaluation, written at the end
 //! RUN/checkpoints/                 weights, optimizer states, replay buffer (SAC, DQN), state.json
+//! RUN/tb/events.out.tfevents.*     TensorBoard's curves, in Stable-Baselines3's tags
 //! ```
 //!
 //! A checkpoint is taken at the first episode end after every `checkpoint_freq` steps (and
@@ -28,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use bco_nn::{Net, NetPolicy};
+use bco_run::tensorboard::Events;
 use bco_run::{CHECKPOINTS, Reopen, RunCore, run_error};
 pub use bco_run::{Observer, Quiet};
 
@@ -48,6 +50,8 @@ pub struct RunSettings {
     pub eval_episodes: usize,
     pub checkpoint_freq: u64,
     pub log_interval: u64,
+    /// Write TensorBoard event files (`tb/`).
+    pub tensorboard: bool,
 }
 
 /// The reset seed of episode `episode` of a training run seeded with `seed`.
@@ -76,6 +80,8 @@ pub struct ExpertRun {
     pub config: RunSettings,
     /// The folder's lock, held while the run is open.
     _core: RunCore,
+    /// TensorBoard's event file, opened when training starts or resumes.
+    events: std::sync::Mutex<Events>,
 }
 
 impl ExpertRun {
@@ -92,7 +98,13 @@ impl ExpertRun {
             path: path.to_path_buf(),
             config: settings,
             _core: core,
+            events: std::sync::Mutex::new(Events::off()),
         })
+    }
+
+    fn events(&self) -> std::sync::MutexGuard<'_, Events> {
+        // A poisoned lock only means a panic elsewhere; the file's state is whole.
+        self.events.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     pub fn config_path(&self) -> PathBuf {

@@ -108,6 +108,32 @@ pub struct ProgressRow {
     pub metrics: Metrics,
 }
 
+/// TensorBoard's curves of a row, in Stable-Baselines3's tags where it has them, at the run's
+/// env steps (SB3's `num_timesteps`): `rollout/` the training episodes (and DQN's exploration
+/// rate), `eval/` the deterministic evaluation, `time/` the counters, `train/` the learner's
+/// losses and coefficients by their own names (SAC's `actor_loss`, `critic_loss`, `ent_coef`).
+impl bco_run::tensorboard::ToScalars for ProgressRow {
+    fn scalars(&self) -> bco_run::tensorboard::Scalars {
+        let mut s = bco_run::tensorboard::Scalars::at(self.env_steps);
+        s.add("rollout/ep_rew_mean", self.ep_return_mean)
+            .add("rollout/ep_len_mean", self.ep_length_mean)
+            .add("eval/mean_reward", self.eval_return_mean)
+            .add("eval/std_reward", self.eval_return_std)
+            .add("time/fps", self.steps_per_second)
+            .add("time/episodes", self.episodes as f64)
+            .add("time/time_elapsed", self.seconds)
+            .add("train/n_updates", self.gradient_steps as f64);
+        for (name, value) in &self.metrics {
+            let tag = match name.as_str() {
+                "exploration_rate" => "rollout/exploration_rate".to_string(),
+                other => format!("train/{other}"),
+            };
+            s.add(&tag, *value);
+        }
+        s
+    }
+}
+
 impl bco_run::progress::Record for ProgressRow {
     fn metrics(&self) -> &Metrics {
         &self.metrics
@@ -228,7 +254,8 @@ impl bco_run::Row for ProgressRow {
 impl ExpertRun {
     /// Append a row to `progress.csv` ([`bco_run::progress::append`]).
     pub fn append_row(&self, row: &ProgressRow) -> Result<(), Error> {
-        bco_run::progress::append(&self.progress_path(), row)
+        bco_run::progress::append(&self.progress_path(), row)?;
+        self.events().row(row)
     }
 
     /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint that does not record the

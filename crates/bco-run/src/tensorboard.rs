@@ -1,0 +1,438 @@
+//! TensorBoard's event files: every run directory's `tb/events.out.tfevents.*`, written as the
+//! run's rows are, and cut back with them on a resume.
+//!
+//! A file is a sequence of TFRecords (length, masked CRC32C of the length, an `Event`
+//! protobuf, masked CRC32C of it), the format TensorFlow's `tf.summary` and PyTorch's
+//! `SummaryWriter` write and `tensorboard` reads. The framing's checksum is the `crc32c`
+//! crate's; the messages are the fields of TensorFlow's `event.proto` and `summary.proto`
+//! that scalars need, declared for `prost` (no `protoc` at build time; TensorBoard skips the
+//! fields a writer leaves out).
+//!
+//! Crash safety is the run directory's: the commit record keeps the file's name and committed
+//! length ([`EventsCommitted`]), and a resume cuts the file back to it, so the events of rows
+//! done again after a kill are written once. A record without it (a run begun with TensorBoard
+//! off) starts a new file from the committed rows.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use prost::Message;
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, run_error};
+
+/// The folder of a run directory's event files.
+pub const TB_DIR: &str = "tb";
+
+/// A config's `tensorboard` key when it has none: on.
+pub fn on_by_default() -> bool {
+    true
+}
+
+/// Whether a config's `tensorboard` key is its default, and so left out of `config.toml`
+/// (which then reads as it did before the key existed).
+pub fn is_default(on: &bool) -> bool {
+    *on
+}
+
+/// `tensorboard`'s `Event`: a wall time, a step, and a file version or a summary.
+#[derive(Clone, PartialEq, prost::Message)]
+struct Event {
+    #[prost(double, tag = "1")]
+    wall_time: f64,
+    #[prost(int64, tag = "2")]
+    step: i64,
+    #[prost(oneof = "What", tags = "3, 5")]
+    what: Option<What>,
+}
+
+#[derive(Clone, PartialEq, prost::Oneof)]
+enum What {
+    /// The first event of every file: "brain.Event:2".
+    #[prost(string, tag = "3")]
+    FileVersion(String),
+    #[prost(message, tag = "5")]
+    Summary(Summary),
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+pub(crate) struct Summary {
+    #[prost(message, repeated, tag = "1")]
+    value: Vec<SummaryValue>,
+}
+
+/// One tagged value of a summary: a float32 scalar (`simple_value`), or a plugin's tensor.
+#[derive(Clone, PartialEq, prost::Message)]
+pub(crate) struct SummaryValue {
+    #[prost(string, tag = "1")]
+    tag: String,
+    #[prost(float, optional, tag = "2")]
+    simple_value: Option<f32>,
+    #[prost(message, optional, tag = "9")]
+    metadata: Option<SummaryMetadata>,
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+pub(crate) struct SummaryMetadata {
+    #[prost(message, optional, tag = "1")]
+    plugin_data: Option<PluginData>,
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+pub(crate) struct PluginData {
+    #[prost(string, tag = "1")]
+    plugin_name: String,
+    #[prost(bytes = "vec", tag = "2")]
+    content: Vec<u8>,
+}
+
+/// The frame of one record: its length and data, each followed by its masked CRC32C.
+fn frame(data: &[u8]) -> Vec<u8> {
+    let len = (data.len() as u64).to_le_bytes();
+    let mut out = Vec::with_capacity(data.len() + 16);
+    out.extend_from_slice(&len);
+    out.extend_from_slice(&masked_crc(&len).to_le_bytes());
+    out.extend_from_slice(data);
+    out.extend_from_slice(&masked_crc(data).to_le_bytes());
+    out
+}
+
+/// TFRecord's masked CRC32C: rotated right by 15 bits, plus a constant.
+fn masked_crc(bytes: &[u8]) -> u32 {
+    let crc = crc32c::crc32c(bytes);
+    crc.rotate_right(15).wrapping_add(0xa282_ead8)
+}
+
+fn now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// What a commit record keeps of the event file: its name in `tb/`, its committed length,
+/// and how many epochs of each net's fits its curves hold (their steps go on from there).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EventsCommitted {
+    pub file: String,
+    pub bytes: u64,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub epochs: BTreeMap<String, u64>,
+}
+
+/// One row's values for TensorBoard, by tag, at `step` (the x axis).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Scalars {
+    pub step: u64,
+    pub values: Vec<(String, f64)>,
+}
+
+impl Scalars {
+    pub fn at(step: u64) -> Self {
+        Self {
+            step,
+            values: Vec::new(),
+        }
+    }
+
+    /// Add `value` under `tag` (nothing for `None` or a value that is not finite, as
+    /// `progress.csv`'s empty cell).
+    pub fn add(&mut self, tag: &str, value: impl Into<Option<f64>>) -> &mut Self {
+        if let Some(v) = value.into().filter(|v| v.is_finite()) {
+            self.values.push((tag.to_string(), v));
+        }
+        self
+    }
+}
+
+/// A row type's TensorBoard scalars (a learner's iteration, an expert's log interval).
+pub trait ToScalars {
+    fn scalars(&self) -> Scalars;
+}
+
+/// The name in tags of a fitted net (`what`: "policy", "inverse dynamics model").
+fn fit_name(what: &str) -> String {
+    match what {
+        "inverse dynamics model" => "inverse_model".into(),
+        other => other.replace(' ', "_"),
+    }
+}
+
+/// A run's event file, open for appending; `None` inside when TensorBoard is off.
+#[derive(Debug)]
+pub struct Events {
+    open: Option<OpenFile>,
+}
+
+#[derive(Debug)]
+struct OpenFile {
+    path: PathBuf,
+    file: File,
+    bytes: u64,
+    epochs: BTreeMap<String, u64>,
+}
+
+impl Events {
+    /// No events (TensorBoard off).
+    pub fn off() -> Self {
+        Self { open: None }
+    }
+
+    /// A new event file in `run/tb/` (any the folder held before removed: a run starting
+    /// afresh writes its curves anew).
+    pub fn create(run: &Path) -> Result<Self, Error> {
+        let dir = run.join(TB_DIR);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| run_error(&dir, e))?;
+        }
+        Self::new_file(&dir)
+    }
+
+    fn new_file(dir: &Path) -> Result<Self, Error> {
+        std::fs::create_dir_all(dir).map_err(|e| run_error(dir, e))?;
+        let wall = now();
+        let mut name = format!("events.out.tfevents.{}.bco", wall as u64);
+        // A second file within the same second (a run restarted with TensorBoard turned on).
+        let mut k = 1;
+        while dir.join(&name).exists() {
+            name = format!("events.out.tfevents.{}.bco.{k}", wall as u64);
+            k += 1;
+        }
+        let path = dir.join(&name);
+        let file = File::create(&path).map_err(|e| run_error(&path, e))?;
+        let mut events = Self {
+            open: Some(OpenFile {
+                path,
+                file,
+                bytes: 0,
+                epochs: BTreeMap::new(),
+            }),
+        };
+        events.write(&Event {
+            wall_time: wall,
+            step: 0,
+            what: Some(What::FileVersion("brain.Event:2".into())),
+        })?;
+        Ok(events)
+    }
+
+    /// The event file of a resumed run, cut back to what `committed` says (its events after
+    /// that belong to rows done again now). `None`, or a file that is gone or shorter: a new
+    /// file, and `true`: the caller writes the committed rows into it.
+    pub fn resume(run: &Path, committed: Option<&EventsCommitted>) -> Result<(Self, bool), Error> {
+        let dir = run.join(TB_DIR);
+        if let Some(c) = committed {
+            let path = dir.join(&c.file);
+            let whole = !c.file.contains('/') && !c.file.contains('\\');
+            let len = std::fs::metadata(&path).map(|m| m.len()).ok();
+            if whole && len.is_some_and(|len| len >= c.bytes) {
+                let file = std::fs::OpenOptions::new()
+                    .write(true)
+                    .open(&path)
+                    .map_err(|e| run_error(&path, e))?;
+                file.set_len(c.bytes).map_err(|e| run_error(&path, e))?;
+                let mut file = file;
+                use std::io::Seek;
+                file.seek(std::io::SeekFrom::End(0))
+                    .map_err(|e| run_error(&path, e))?;
+                return Ok((
+                    Self {
+                        open: Some(OpenFile {
+                            path,
+                            file,
+                            bytes: c.bytes,
+                            epochs: c.epochs.clone(),
+                        }),
+                    },
+                    false,
+                ));
+            }
+        }
+        // The file the record names is gone: its curves start again from the committed rows,
+        // beside whatever else the folder holds.
+        Ok((Self::new_file(&dir)?, true))
+    }
+
+    fn write(&mut self, event: &Event) -> Result<(), Error> {
+        let Some(open) = &mut self.open else {
+            return Ok(());
+        };
+        let bytes = frame(&event.encode_to_vec());
+        open.file
+            .write_all(&bytes)
+            .map_err(|e| run_error(&open.path, e))?;
+        open.bytes += bytes.len() as u64;
+        Ok(())
+    }
+
+    fn summary(&mut self, step: u64, value: Vec<SummaryValue>) -> Result<(), Error> {
+        if value.is_empty() {
+            return Ok(());
+        }
+        self.write(&Event {
+            wall_time: now(),
+            step: step as i64,
+            what: Some(What::Summary(Summary { value })),
+        })
+    }
+
+    /// A row's scalars, as float32 (TensorBoard's `simple_value`).
+    pub fn row(&mut self, row: &impl ToScalars) -> Result<(), Error> {
+        let s = row.scalars();
+        let values = s
+            .values
+            .into_iter()
+            .map(|(tag, v)| SummaryValue {
+                tag,
+                simple_value: Some(v as f32),
+                metadata: None,
+            })
+            .collect();
+        self.summary(s.step, values)
+    }
+
+    /// A fit's epoch: its training loss and, with a validation split, its validation loss, at
+    /// the net's epoch count over the run (each fit's curve goes on from the one before).
+    pub fn epoch(
+        &mut self,
+        what: &str,
+        train_loss: f64,
+        val_loss: Option<f64>,
+    ) -> Result<(), Error> {
+        let Some(open) = &mut self.open else {
+            return Ok(());
+        };
+        let name = fit_name(what);
+        let count = open.epochs.entry(name.clone()).or_default();
+        *count += 1;
+        let step = *count;
+        let mut s = Scalars::at(step);
+        s.add(&format!("fit/{name}/train_loss"), train_loss);
+        s.add(&format!("fit/{name}/val_loss"), val_loss);
+        let values = s
+            .values
+            .into_iter()
+            .map(|(tag, v)| SummaryValue {
+                tag,
+                simple_value: Some(v as f32),
+                metadata: None,
+            })
+            .collect();
+        self.summary(step, values)
+    }
+
+    /// A plugin's summary (the HParams plugin's), as TensorBoard's plugins read it: a tensor
+    /// value whose metadata names the plugin and carries its content.
+    pub(crate) fn plugin(
+        &mut self,
+        tag: &str,
+        plugin: &str,
+        content: Vec<u8>,
+    ) -> Result<(), Error> {
+        self.summary(
+            0,
+            vec![SummaryValue {
+                tag: tag.to_string(),
+                simple_value: None,
+                metadata: Some(SummaryMetadata {
+                    plugin_data: Some(PluginData {
+                        plugin_name: plugin.to_string(),
+                        content,
+                    }),
+                }),
+            }],
+        )
+    }
+
+    /// Flush the file to disk and say what a commit record keeps of it (`None`: off).
+    pub fn commit(&mut self) -> Result<Option<EventsCommitted>, Error> {
+        let Some(open) = &mut self.open else {
+            return Ok(None);
+        };
+        open.file
+            .sync_data()
+            .map_err(|e| run_error(&open.path, e))?;
+        let file = open
+            .path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Some(EventsCommitted {
+            file,
+            bytes: open.bytes,
+            epochs: open.epochs.clone(),
+        }))
+    }
+
+    /// The event file's path (`None`: off).
+    pub fn path(&self) -> Option<&Path> {
+        self.open.as_ref().map(|o| o.path.as_path())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// CRC-32C's check value, and a record framed as TensorFlow frames it: the masked CRC of
+    /// the 8 length bytes, then of the data.
+    #[test]
+    fn a_record_is_framed_with_masked_crc32c() {
+        assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
+        let framed = frame(b"abc");
+        assert_eq!(framed.len(), 8 + 4 + 3 + 4);
+        assert_eq!(&framed[..8], &3u64.to_le_bytes());
+        let crc = u32::from_le_bytes(framed[8..12].try_into().unwrap());
+        assert_eq!(crc, masked_crc(&3u64.to_le_bytes()));
+        assert_eq!(&framed[12..15], b"abc");
+        let unmasked = crc32c::crc32c(b"abc");
+        let tail = u32::from_le_bytes(framed[15..].try_into().unwrap());
+        assert_eq!(tail.wrapping_sub(0xa282_ead8).rotate_left(15), unmasked);
+    }
+
+    /// A resume cuts the file back to its committed length and goes on after it; a record
+    /// naming a file that is gone starts a new one and asks for the committed rows.
+    #[test]
+    fn a_resume_cuts_the_file_back_to_its_commit() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut events = Events::create(dir.path()).expect("create");
+        let mut s = Scalars::at(10);
+        s.add("eval/normalized_reward", 0.5);
+        struct Row(Scalars);
+        impl ToScalars for Row {
+            fn scalars(&self) -> Scalars {
+                self.0.clone()
+            }
+        }
+        events.row(&Row(s.clone())).expect("row");
+        events.epoch("policy", 1.0, Some(2.0)).expect("epoch");
+        let committed = events.commit().expect("commit").expect("on");
+        assert_eq!(committed.epochs.get("policy"), Some(&1));
+        events.row(&Row(s.clone())).expect("an uncommitted row");
+        let path = events.path().expect("on").to_path_buf();
+        drop(events);
+        assert!(std::fs::metadata(&path).expect("file").len() > committed.bytes);
+
+        let (mut resumed, backfill) = Events::resume(dir.path(), Some(&committed)).expect("resume");
+        assert!(!backfill);
+        assert_eq!(
+            std::fs::metadata(&path).expect("file").len(),
+            committed.bytes
+        );
+        resumed.epoch("policy", 1.0, None).expect("epoch");
+        let again = resumed.commit().expect("commit").expect("on");
+        assert_eq!(again.epochs.get("policy"), Some(&2), "the curve goes on");
+
+        std::fs::remove_file(&path).expect("remove");
+        let (fresh, backfill) = Events::resume(dir.path(), Some(&again)).expect("resume");
+        assert!(backfill);
+        let new = fresh.path().expect("on");
+        let len = std::fs::metadata(new).expect("a new file").len();
+        assert!(
+            len < again.bytes,
+            "only the file version is in it: {len} bytes"
+        );
+    }
+}
