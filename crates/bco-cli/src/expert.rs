@@ -51,6 +51,9 @@ pub struct TrainArgs {
     /// Environment steps between rows of progress.csv.
     #[arg(long)]
     log_interval: Option<u64>,
+    /// Write no TensorBoard event files (the run directory's `tb/`, on by default).
+    #[arg(long)]
+    no_tensorboard: bool,
 }
 
 pub fn run(command: Command) -> Result<()> {
@@ -92,6 +95,9 @@ fn train(args: TrainArgs) -> Result<()> {
     set!(args.eval_episodes, config.eval_episodes);
     set!(args.checkpoint_freq, config.checkpoint_freq);
     set!(args.log_interval, config.log_interval);
+    if args.no_tensorboard {
+        config.tensorboard = false;
+    }
     if let Some(n) = args.learning_starts {
         config.set_learning_starts(n)?;
     }

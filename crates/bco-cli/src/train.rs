@@ -53,6 +53,9 @@ pub struct TrainArgs {
     /// Print the resolved config and stop.
     #[arg(long)]
     dry_run: bool,
+    /// Write no TensorBoard event files (the run directory's `tb/`, on by default).
+    #[arg(long)]
+    no_tensorboard: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -70,6 +73,9 @@ pub struct RunArgs {
     /// ± std over them: a list (`0,1,2`) or a range (`0-4`).
     #[arg(long, value_parser = parse_seeds)]
     seeds: Option<Seeds>,
+    /// Write no TensorBoard event files (the run directory's `tb/`, on by default).
+    #[arg(long)]
+    no_tensorboard: bool,
 }
 
 /// `--seed`: a seed a config can record ([`bco::setup::check_seed`]).
@@ -130,6 +136,7 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     let mut config = ExperimentConfig::new(algo, &args.env, &args.demos, args.labeled, args.seed);
     config.demonstrations = args.demonstrations;
     config.threads = threads;
+    config.tensorboard = !args.no_tensorboard;
     config.normalization.expert = args.expert.clone();
     config.normalization.epsilon = args.expert_epsilon;
     if let Some(n) = args.eval_episodes {
@@ -165,6 +172,9 @@ pub fn run(args: RunArgs, threads: Option<usize>) -> Result<()> {
     }
     if threads.is_some() {
         config.threads = threads;
+    }
+    if args.no_tensorboard {
+        config.tensorboard = false;
     }
     note_rounding(&config);
     let base = args.out.clone().unwrap_or_else(|| {

@@ -42,6 +42,8 @@ enum Content {
     ),
     Dataset(String),
     Toml(toml::Table),
+    /// A TensorBoard event file's scalars (step, tag, float32 bits): its wall times aside.
+    Events(Vec<(i64, String, u32)>),
 }
 
 /// Keys that hold wall time.
@@ -56,6 +58,10 @@ fn without_clocks(mut v: serde_json::Value) -> serde_json::Value {
         serde_json::Value::Object(map) => {
             for k in CLOCKS.iter().chain(&CHECKSUMS) {
                 map.remove(*k);
+            }
+            // The event file's name holds the time it was made.
+            if let Some(serde_json::Value::Object(tb)) = map.get_mut("tensorboard") {
+                tb.remove("file");
             }
             for value in map.values_mut() {
                 *value = without_clocks(value.take());
@@ -76,6 +82,15 @@ fn read(path: &Path) -> Content {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    if name.contains(".tfevents.") {
+        let scalars = bco_run::tensorboard::read_scalars(path).expect("an event file");
+        return Content::Events(
+            scalars
+                .into_iter()
+                .map(|(step, tag, v)| (step, tag, v.to_bits()))
+                .collect(),
+        );
+    }
     let bytes = std::fs::read(path).expect("read");
     if name.ends_with(".safetensors") {
         let (_, header) =
@@ -159,10 +174,12 @@ fn snapshot(root: &Path) -> BTreeMap<String, Content> {
             if p.is_dir() {
                 walk(root, &p, out);
             } else {
-                out.insert(
-                    p.strip_prefix(root).unwrap_or(&p).display().to_string(),
-                    read(&p),
-                );
+                let mut rel = p.strip_prefix(root).unwrap_or(&p).display().to_string();
+                // One event file a run, named by the time it was made.
+                if name.contains(".tfevents.") {
+                    rel = "tb/events".to_string();
+                }
+                out.insert(rel, read(&p));
             }
         }
     }

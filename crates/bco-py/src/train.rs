@@ -393,7 +393,8 @@ fn experiment(
 #[pyfunction]
 #[pyo3(signature = (algo, env, demos, out, labeled = 1, seed = 0, config = None, *,
     demonstrations = None, expert = "demos", expert_epsilon = None, eval_episodes = None,
-    steps = None, max_iterations = None, threads = None, verbose = 1, dry_run = false))]
+    steps = None, max_iterations = None, threads = None, tensorboard = true, verbose = 1,
+    dry_run = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     py: Python<'_>,
@@ -411,11 +412,12 @@ pub fn train(
     steps: Option<usize>,
     max_iterations: Option<usize>,
     threads: Option<usize>,
+    tensorboard: bool,
     verbose: u8,
     dry_run: bool,
 ) -> PyResult<(PathBuf, Option<String>, String)> {
     crate::guard(|| {
-        let config = experiment(
+        let mut config = experiment(
             algo,
             env,
             &demos,
@@ -429,6 +431,8 @@ pub fn train(
             eval_episodes,
             threads,
         )?;
+        // Off where either the keyword or `config` turns it off.
+        config.tensorboard &= tensorboard;
         let note = config.rounding_note();
         let text = config.to_toml();
         if dry_run {

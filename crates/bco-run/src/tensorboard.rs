@@ -59,34 +59,18 @@ enum What {
 }
 
 #[derive(Clone, PartialEq, prost::Message)]
-pub(crate) struct Summary {
+struct Summary {
     #[prost(message, repeated, tag = "1")]
     value: Vec<SummaryValue>,
 }
 
-/// One tagged value of a summary: a float32 scalar (`simple_value`), or a plugin's tensor.
+/// One tagged value of a summary: here a float32 scalar (`simple_value`).
 #[derive(Clone, PartialEq, prost::Message)]
-pub(crate) struct SummaryValue {
+struct SummaryValue {
     #[prost(string, tag = "1")]
     tag: String,
     #[prost(float, optional, tag = "2")]
     simple_value: Option<f32>,
-    #[prost(message, optional, tag = "9")]
-    metadata: Option<SummaryMetadata>,
-}
-
-#[derive(Clone, PartialEq, prost::Message)]
-pub(crate) struct SummaryMetadata {
-    #[prost(message, optional, tag = "1")]
-    plugin_data: Option<PluginData>,
-}
-
-#[derive(Clone, PartialEq, prost::Message)]
-pub(crate) struct PluginData {
-    #[prost(string, tag = "1")]
-    plugin_name: String,
-    #[prost(bytes = "vec", tag = "2")]
-    content: Vec<u8>,
 }
 
 /// The frame of one record: its length and data, each followed by its masked CRC32C.
@@ -160,6 +144,63 @@ fn fit_name(what: &str) -> String {
     }
 }
 
+/// One scalar of an event file as TensorBoard reads it: step, tag, float32 value.
+pub type ScalarEvent = (i64, String, f32);
+
+/// The records of an event file's first `len` bytes, each checked against its checksums.
+fn records(path: &Path, bytes: &[u8]) -> Result<Vec<Event>, Error> {
+    let damaged = |at: usize, why: &str| {
+        run_error(
+            path,
+            format!(
+                "is damaged ({why} at byte {at}); delete it to write its curves again from \
+                 progress.csv (a fit's epoch curves are not there), or turn TensorBoard off \
+                 with --no-tensorboard"
+            ),
+        )
+    };
+    let mut events = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        let head = bytes
+            .get(at..at + 12)
+            .ok_or_else(|| damaged(at, "a cut record"))?;
+        let (len_bytes, crc) = head.split_at(8);
+        if u32::from_le_bytes(crc.try_into().unwrap_or_default()) != masked_crc(len_bytes) {
+            return Err(damaged(at, "a length that fails its checksum"));
+        }
+        let len = u64::from_le_bytes(len_bytes.try_into().unwrap_or_default()) as usize;
+        let data = bytes
+            .get(at + 12..at + 12 + len)
+            .ok_or_else(|| damaged(at, "a cut record"))?;
+        let crc = bytes
+            .get(at + 12 + len..at + 16 + len)
+            .ok_or_else(|| damaged(at, "a cut record"))?;
+        if u32::from_le_bytes(crc.try_into().unwrap_or_default()) != masked_crc(data) {
+            return Err(damaged(at, "a record that fails its checksum"));
+        }
+        events.push(Event::decode(data).map_err(|e| damaged(at, &e.to_string()))?);
+        at += 16 + len;
+    }
+    Ok(events)
+}
+
+/// Every scalar of the event file at `path`, in the order written (its records checked).
+pub fn read_scalars(path: &Path) -> Result<Vec<ScalarEvent>, Error> {
+    let bytes = std::fs::read(path).map_err(|e| run_error(path, e))?;
+    let mut out = Vec::new();
+    for event in records(path, &bytes)? {
+        if let Some(What::Summary(summary)) = event.what {
+            for v in summary.value {
+                if let Some(x) = v.simple_value {
+                    out.push((event.step, v.tag, x));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// A run's event file, open for appending; `None` inside when TensorBoard is off.
 #[derive(Debug)]
 pub struct Events {
@@ -228,12 +269,14 @@ impl Events {
             let whole = !c.file.contains('/') && !c.file.contains('\\');
             let len = std::fs::metadata(&path).map(|m| m.len()).ok();
             if whole && len.is_some_and(|len| len >= c.bytes) {
-                let file = std::fs::OpenOptions::new()
+                let mut bytes = std::fs::read(&path).map_err(|e| run_error(&path, e))?;
+                bytes.truncate(c.bytes as usize);
+                records(&path, &bytes)?;
+                let mut file = std::fs::OpenOptions::new()
                     .write(true)
                     .open(&path)
                     .map_err(|e| run_error(&path, e))?;
                 file.set_len(c.bytes).map_err(|e| run_error(&path, e))?;
-                let mut file = file;
                 use std::io::Seek;
                 file.seek(std::io::SeekFrom::End(0))
                     .map_err(|e| run_error(&path, e))?;
@@ -267,30 +310,29 @@ impl Events {
         Ok(())
     }
 
-    fn summary(&mut self, step: u64, value: Vec<SummaryValue>) -> Result<(), Error> {
-        if value.is_empty() {
+    /// One event of `s`'s values, as float32 (TensorBoard's `simple_value`).
+    fn scalars(&mut self, s: Scalars) -> Result<(), Error> {
+        if s.values.is_empty() {
             return Ok(());
         }
-        self.write(&Event {
-            wall_time: now(),
-            step: step as i64,
-            what: Some(What::Summary(Summary { value })),
-        })
-    }
-
-    /// A row's scalars, as float32 (TensorBoard's `simple_value`).
-    pub fn row(&mut self, row: &impl ToScalars) -> Result<(), Error> {
-        let s = row.scalars();
-        let values = s
+        let value = s
             .values
             .into_iter()
             .map(|(tag, v)| SummaryValue {
                 tag,
                 simple_value: Some(v as f32),
-                metadata: None,
             })
             .collect();
-        self.summary(s.step, values)
+        self.write(&Event {
+            wall_time: now(),
+            step: s.step as i64,
+            what: Some(What::Summary(Summary { value })),
+        })
+    }
+
+    /// A row's scalars.
+    pub fn row(&mut self, row: &impl ToScalars) -> Result<(), Error> {
+        self.scalars(row.scalars())
     }
 
     /// A fit's epoch: its training loss and, with a validation split, its validation loss, at
@@ -307,43 +349,10 @@ impl Events {
         let name = fit_name(what);
         let count = open.epochs.entry(name.clone()).or_default();
         *count += 1;
-        let step = *count;
-        let mut s = Scalars::at(step);
+        let mut s = Scalars::at(*count);
         s.add(&format!("fit/{name}/train_loss"), train_loss);
         s.add(&format!("fit/{name}/val_loss"), val_loss);
-        let values = s
-            .values
-            .into_iter()
-            .map(|(tag, v)| SummaryValue {
-                tag,
-                simple_value: Some(v as f32),
-                metadata: None,
-            })
-            .collect();
-        self.summary(step, values)
-    }
-
-    /// A plugin's summary (the HParams plugin's), as TensorBoard's plugins read it: a tensor
-    /// value whose metadata names the plugin and carries its content.
-    pub(crate) fn plugin(
-        &mut self,
-        tag: &str,
-        plugin: &str,
-        content: Vec<u8>,
-    ) -> Result<(), Error> {
-        self.summary(
-            0,
-            vec![SummaryValue {
-                tag: tag.to_string(),
-                simple_value: None,
-                metadata: Some(SummaryMetadata {
-                    plugin_data: Some(PluginData {
-                        plugin_name: plugin.to_string(),
-                        content,
-                    }),
-                }),
-            }],
-        )
+        self.scalars(s)
     }
 
     /// Flush the file to disk and say what a commit record keeps of it (`None`: off).
@@ -424,6 +433,23 @@ mod tests {
         resumed.epoch("policy", 1.0, None).expect("epoch");
         let again = resumed.commit().expect("commit").expect("on");
         assert_eq!(again.epochs.get("policy"), Some(&2), "the curve goes on");
+
+        let scalars = read_scalars(&path).expect("read back");
+        assert_eq!(
+            scalars,
+            vec![
+                (10, "eval/normalized_reward".to_string(), 0.5),
+                (1, "fit/policy/train_loss".to_string(), 1.0),
+                (1, "fit/policy/val_loss".to_string(), 2.0),
+                (2, "fit/policy/train_loss".to_string(), 1.0),
+            ]
+        );
+        let mut bytes = std::fs::read(&path).expect("read");
+        bytes[40] ^= 0x5a;
+        std::fs::write(&path, &bytes).expect("write");
+        let err = Events::resume(dir.path(), Some(&again)).expect_err("damage is refused");
+        assert!(err.to_string().contains("is damaged"), "{err}");
+        assert!(err.to_string().contains("delete it"), "{err}");
 
         std::fs::remove_file(&path).expect("remove");
         let (fresh, backfill) = Events::resume(dir.path(), Some(&again)).expect("resume");

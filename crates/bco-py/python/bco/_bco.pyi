@@ -50,6 +50,7 @@ def train(
     steps: Optional[int] = None,
     max_iterations: Optional[int] = None,
     threads: Optional[int] = None,
+    tensorboard: bool = True,
     verbose: int = 1,
     dry_run: bool = False,
 ) -> tuple[str, Optional[str], str]: ...

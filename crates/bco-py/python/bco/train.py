@@ -184,6 +184,7 @@ def train(
     steps: Optional[int] = None,
     max_iterations: Optional[int] = None,
     threads: Optional[int] = None,
+    tensorboard: bool = True,
     verbose: int = 1,
 ) -> Run:
     """Run (or resume) one experiment, as ``bco train`` does, and return its run directory.
@@ -200,7 +201,9 @@ def train(
     the same arguments resumes it, a different config there is refused. ``config``: sections
     and keys of a ``bco run`` TOML file, merged over the defaults, e.g.
     ``{"bco_star": {"max_iterations": 5}}``; a key the learner does not take is a KeyError.
-    The keyword arguments are ``bco train``'s flags. ``verbose``: 0 silent, 1 a line per
+    The keyword arguments are ``bco train``'s flags. ``tensorboard``: write TensorBoard event
+    files into the run directory's ``tb/`` as the run goes (``tensorboard --logdir runs``
+    shows them; off: ``False``, as ``--no-tensorboard``). ``verbose``: 0 silent, 1 a line per
     iteration on stderr, 2 also each phase.
 
     Training runs in Rust with the GIL released; Ctrl-C stops it within about a second with
@@ -231,6 +234,7 @@ def train(
         steps=_count("steps", steps),
         max_iterations=_count("max_iterations", max_iterations),
         threads=_count("threads", threads),
+        tensorboard=bool(tensorboard),
         verbose=verbose,
     )
     if note:

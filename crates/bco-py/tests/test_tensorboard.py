@@ -1,0 +1,143 @@
+"""TensorBoard's event files of a run directory, read by TensorBoard's own EventAccumulator and
+by tbparse: the curves equal progress.csv's values to the float32 bit, at the steps they say."""
+
+import csv
+
+import numpy as np
+import pytest
+from tbparse import SummaryReader
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import bco
+from conftest import run_cli
+
+# BCO* on MountainCar from 1 labeled demonstration, small: a second or two.
+TINY = {
+    "bco_star": {
+        "max_iterations": 2,
+        "patience": 0,
+        "rollouts_per_iteration": 5,
+        "eval_episodes": 5,
+        "policy_net": {"max_epochs": 30, "patience": 5},
+        "inverse_net": {"max_epochs": 20, "patience": 5},
+    },
+    "normalization": {"episodes": 10},
+}
+
+LEARNER_TAGS = {
+    "eval/normalized_reward": "normalized_reward",
+    "eval/return_mean": "return_mean",
+    "eval/return_std": "return_std",
+    "inverse_model/label_accuracy": "label_accuracy",
+    "inverse_model/samples": "inverse_samples",
+    "inverse_model/epochs": "inverse_epochs",
+    "inverse_model/val_loss": "inverse_val_loss",
+    "policy/samples": "policy_samples",
+    "policy/epochs": "policy_epochs",
+    "policy/val_loss": "policy_val_loss",
+    "time/iteration": "iteration",
+    "time/eval_steps": "eval_steps",
+}
+
+EXPERT_TAGS = {
+    "rollout/ep_rew_mean": "ep_return_mean",
+    "rollout/ep_len_mean": "ep_length_mean",
+    "rollout/exploration_rate": "exploration_rate",
+    "eval/mean_reward": "eval_return_mean",
+    "time/fps": "steps_per_second",
+    "time/episodes": "episodes",
+    "train/n_updates": "gradient_steps",
+    "train/loss": "loss",
+}
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _accumulated(tb):
+    ea = EventAccumulator(str(tb), size_guidance={"scalars": 0})
+    ea.Reload()
+    return ea
+
+
+def _bits(x):
+    return np.float32(x).view(np.uint32)
+
+
+def _expect_curves(ea, rows, tags):
+    """Each tag's points: one per row that has its column, at the row's env steps, equal to
+    the column's value as float32."""
+    for tag, column in tags.items():
+        want = [(int(r["env_steps"]), float(r[column])) for r in rows if r.get(column)]
+        assert want, f"progress.csv has no {column}"
+        got = [(e.step, e.value) for e in ea.Scalars(tag)]
+        assert [s for s, _ in got] == [s for s, _ in want], tag
+        for (_, g), (_, w) in zip(got, want):
+            assert _bits(g) == _bits(w), (tag, g, w)
+
+
+def _star(demos, out, **kw):
+    return bco.train(
+        "bco-star", "MountainCar-v0", demos, labeled=1, seed=0, out=out, expert="scripted",
+        expert_epsilon=0.01, threads=1, config=TINY, verbose=0, **kw,
+    )
+
+
+def test_a_learners_curves_equal_its_progress_csv(mountaincar_demos, tmp_path):
+    run = _star(mountaincar_demos, tmp_path / "run")
+    rows = _rows(run.path / "progress.csv")
+    ea = _accumulated(run.path / "tb")
+    _expect_curves(ea, rows, LEARNER_TAGS)
+    # Each fit's epochs, one curve over the run: steps 1, 2, ... as many as progress.csv counts.
+    for net, column in [("policy", "policy_epochs"), ("inverse_model", "inverse_epochs")]:
+        total = sum(int(r[column]) for r in rows)
+        for curve in ("train_loss", "val_loss"):
+            steps = [e.step for e in ea.Scalars(f"fit/{net}/{curve}")]
+            assert steps == list(range(1, total + 1)), (net, curve)
+    # tbparse reads the same file to the same values.
+    df = SummaryReader(str(run.path / "tb")).scalars
+    reward = df[df.tag == "eval/normalized_reward"]
+    assert list(reward.step) == [int(r["env_steps"]) for r in rows]
+    assert [_bits(v) for v in reward.value] == [_bits(float(r["normalized_reward"])) for r in rows]
+
+
+def test_an_experts_curves_carry_stable_baselines3s_tags(tmp_path):
+    out = tmp_path / "dqn"
+    run_cli(
+        "--threads", "1", "expert", "train", "--algo", "dqn", "--env", "CartPole-v1",
+        "--steps", "3000", "--learning-starts", "500", "--log-interval", "500",
+        "--eval-freq", "1500", "--eval-episodes", "3", "--checkpoint-freq", "1000",
+        "--seed", "0", "--out", str(out),
+    )
+    rows = _rows(out / "progress.csv")
+    assert len(rows) == 6
+    _expect_curves(_accumulated(out / "tb"), rows, EXPERT_TAGS)
+
+
+def test_tensorboard_off_writes_no_events_and_on_again_draws_the_committed_rows(
+    mountaincar_demos, tmp_path
+):
+    run = _star(mountaincar_demos, tmp_path / "run", tensorboard=False)
+    assert not (run.path / "tb").exists()
+    assert "tensorboard = false" in (run.path / "config.toml").read_text()
+    # The same run with TensorBoard on resumes (nothing to redo) and draws its committed rows;
+    # the fits' epochs it did not record are not there.
+    again = _star(mountaincar_demos, tmp_path / "run")
+    rows = _rows(again.path / "progress.csv")
+    ea = _accumulated(again.path / "tb")
+    _expect_curves(ea, rows, LEARNER_TAGS)
+    assert not any(t.startswith("fit/") for t in ea.Tags()["scalars"])
+
+
+def test_the_cli_flag_turns_tensorboard_off(mountaincar_demos, tmp_path):
+    out = tmp_path / "bc"
+    run_cli(
+        "--threads", "1", "train", "--algo", "bc", "--env", "MountainCar-v0", "--demos",
+        str(mountaincar_demos), "--expert", "scripted", "--expert-epsilon", "0.01",
+        "--eval-episodes", "3", "--out", str(out), "--no-tensorboard",
+    )
+    assert (out / "progress.csv").is_file() and not (out / "tb").exists()
+    with pytest.raises(Exception):
+        _accumulated(out / "tb").Scalars("eval/normalized_reward")
