@@ -22,7 +22,7 @@ if ! command -v python3 >/dev/null 2>&1; then
   if [ "${CI:-}" = "true" ]; then say "python3 is missing in CI"; exit 1; fi
   say "no python3: the Python package's tests are skipped"; exit 0
 fi
-if ! python3 -c "import pytest, hypothesis, imageio, mujoco, pygame, moviepy, stable_baselines3" >/dev/null 2>&1; then
+if ! python3 -c "import pytest, hypothesis, imageio, mujoco, pygame, moviepy, stable_baselines3, tensorboard, tbparse" >/dev/null 2>&1; then
   say "installing tools/requirements-python.txt"
   python3 -m pip install --quiet --disable-pip-version-check -r tools/requirements-python.txt
 fi

@@ -47,7 +47,7 @@ EXPERT_TAGS = {
     "time/fps": "steps_per_second",
     "time/episodes": "episodes",
     "train/n_updates": "gradient_steps",
-    "train/loss": "loss",
+    "train/critic_loss": "critic_loss",
 }
 
 
