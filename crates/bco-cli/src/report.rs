@@ -24,6 +24,46 @@ pub struct Args {
     /// The plot's title (default: the env id).
     #[arg(long)]
     title: Option<String>,
+    /// First write TensorBoard event files into each run directory that has none (`tb/`,
+    /// drawn from its `progress.csv`: runs begun before bco wrote them, or with TensorBoard
+    /// off), learners' and experts' alike; an expert run is then left out of the table.
+    #[arg(long)]
+    tensorboard: bool,
+}
+
+/// Draw `dir`'s `progress.csv` into `dir/tb/` where it has no event file; says what it did.
+fn draw_tensorboard(dir: &std::path::Path) -> Result<String> {
+    let tb = dir.join(bco_run::tensorboard::TB_DIR);
+    let has_events = std::fs::read_dir(&tb).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .any(|e| e.file_name().to_string_lossy().contains(".tfevents."))
+    });
+    if has_events {
+        return Ok(format!(
+            "{}: has its TensorBoard curves already",
+            dir.display()
+        ));
+    }
+    if let Some(holder) = bco_run::in_use(dir) {
+        anyhow::bail!(
+            "{} is in use by a running bco ({holder}); it writes its own curves",
+            dir.display()
+        );
+    }
+    let progress = dir.join("progress.csv");
+    let header = std::fs::read_to_string(&progress).map_err(|e| {
+        anyhow::anyhow!("{}: {e}; is this a bco run directory?", progress.display())
+    })?;
+    // A learner's rows begin with its iteration, an expert's with its env steps.
+    let path = if header.starts_with("iteration,") {
+        let rows: Vec<bco::evaluation::IterationRecord> = bco_run::progress::read(&progress)?;
+        bco_run::tensorboard::Events::of_rows(dir, &rows)?
+    } else {
+        let rows: Vec<bco_rl::run::ProgressRow> = bco_run::progress::read(&progress)?;
+        bco_run::tensorboard::Events::of_rows(dir, &rows)?
+    };
+    Ok(format!("wrote {}", path.display()))
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -35,6 +75,20 @@ pub fn run(args: Args) -> Result<()> {
             dir.display(),
             first.display()
         );
+    }
+    let mut dirs = dirs;
+    if args.tensorboard {
+        for dir in &dirs {
+            println!("{}", draw_tensorboard(dir)?);
+        }
+        // The table is of learners' runs.
+        dirs.retain(|d| {
+            std::fs::read_to_string(d.join("progress.csv"))
+                .is_ok_and(|h| h.starts_with("iteration,"))
+        });
+        if dirs.is_empty() {
+            return Ok(());
+        }
     }
     let runs = dirs
         .iter()

@@ -141,3 +141,22 @@ def test_the_cli_flag_turns_tensorboard_off(mountaincar_demos, tmp_path):
     assert (out / "progress.csv").is_file() and not (out / "tb").exists()
     with pytest.raises(Exception):
         _accumulated(out / "tb").Scalars("eval/normalized_reward")
+
+
+def test_bco_report_draws_the_curves_of_runs_without_them(mountaincar_demos, tmp_path):
+    learner = _star(mountaincar_demos, tmp_path / "learner", tensorboard=False).path
+    expert = tmp_path / "expert"
+    run_cli(
+        "--threads", "1", "expert", "train", "--algo", "dqn", "--env", "CartPole-v1",
+        "--steps", "2000", "--learning-starts", "500", "--log-interval", "500",
+        "--eval-freq", "1000", "--eval-episodes", "3", "--seed", "0", "--out", str(expert),
+        "--no-tensorboard",
+    )
+    assert not (learner / "tb").exists() and not (expert / "tb").exists()
+    out = run_cli("report", "--tensorboard", str(learner), str(expert)).stdout
+    assert out.count("wrote ") == 2, out
+    assert "bco-star" in out  # the table, of the learner's run
+    _expect_curves(_accumulated(learner / "tb"), _rows(learner / "progress.csv"), LEARNER_TAGS)
+    _expect_curves(_accumulated(expert / "tb"), _rows(expert / "progress.csv"), EXPERT_TAGS)
+    again = run_cli("report", "--tensorboard", str(learner)).stdout
+    assert "has its TensorBoard curves already" in again

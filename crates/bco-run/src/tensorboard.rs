@@ -293,9 +293,20 @@ impl Events {
                 ));
             }
         }
-        // The file the record names is gone: its curves start again from the committed rows,
-        // beside whatever else the folder holds.
-        Ok((Self::new_file(&dir)?, true))
+        // No file the record names: the curves start again from the committed rows, in place
+        // of any file there (written since, or by `bco report --tensorboard`: the same rows).
+        Ok((Self::create(run)?, true))
+    }
+
+    /// An event file of `rows` alone, in place of any in `run/tb/` (a run directory written
+    /// before bco wrote them, drawn from its `progress.csv`); returns its path.
+    pub fn of_rows<R: ToScalars>(run: &Path, rows: &[R]) -> Result<PathBuf, Error> {
+        let mut events = Self::create(run)?;
+        for row in rows {
+            events.row(row)?;
+        }
+        events.commit()?;
+        Ok(events.path().map(Path::to_path_buf).unwrap_or_default())
     }
 
     fn write(&mut self, event: &Event) -> Result<(), Error> {
