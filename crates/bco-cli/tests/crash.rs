@@ -49,6 +49,9 @@ enum Content {
 /// Keys that hold wall time.
 const CLOCKS: [&str; 2] = ["seconds", "steps_per_second"];
 
+/// TensorBoard's tags of those columns.
+const CLOCK_TAGS: [&str; 3] = ["time/iteration_seconds", "time/time_elapsed", "time/fps"];
+
 /// Keys that hold checksums of files, which differ with the files' bytes where their
 /// content does not: wall times, and burn's records list their entries in any order.
 const CHECKSUMS: [&str; 3] = ["bco_sha256", "files", "progress_sha256"];
@@ -87,6 +90,7 @@ fn read(path: &Path) -> Content {
         return Content::Events(
             scalars
                 .into_iter()
+                .filter(|(_, tag, _)| !CLOCK_TAGS.contains(&tag.as_str()))
                 .map(|(step, tag, v)| (step, tag, v.to_bits()))
                 .collect(),
         );

@@ -160,3 +160,40 @@ def test_bco_report_draws_the_curves_of_runs_without_them(mountaincar_demos, tmp
     _expect_curves(_accumulated(expert / "tb"), _rows(expert / "progress.csv"), EXPERT_TAGS)
     again = run_cli("report", "--tensorboard", str(learner)).stdout
     assert "has its TensorBoard curves already" in again
+
+
+def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
+    """Each run of a sweep records the sweep's axes at that run (and its algorithm, env and
+    seed) as the HParams plugin's session start, read back with the plugin's own protobuf."""
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    (tmp_path / "bc.toml").write_text(
+        'algo = "bc"\nenv = "MountainCar-v0"\ndemos = "demos"\nlabeled = 1\nseed = 0\n'
+        "[normalization]\nexpert = \"scripted\"\nepsilon = 0.01\nepisodes = 10\n"
+        "[bc]\neval_episodes = 3\n[bc.policy_net]\nmax_epochs = 20\npatience = 5\n"
+    )
+    (tmp_path / "sweep.toml").write_text(
+        f'root = "{tmp_path / "runs"}"\n'
+        "[[input]]\nname = \"demos\"\n"
+        'collect = { env = "MountainCar-v0", expert = "scripted", epsilon = 0.01, '
+        "episodes = 4, seed = 0 }\n"
+        "[axes]\nlabeled = [1, 2]\n"
+        f'[[experiment]]\nname = "bc"\nconfig = "{tmp_path / "bc.toml"}"\ndemos = "demos"\n'
+    )
+    run_cli("--threads", "2", "sweep", "run", str(tmp_path / "sweep.toml"), "--jobs", "2")
+    dirs = sorted((tmp_path / "runs" / "bc").iterdir())
+    assert len(dirs) == 2, dirs
+    seen = []
+    for d in dirs:
+        ea = _accumulated(d / "tb")
+        content = ea.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+        data = plugin_data_pb2.HParamsPluginData.FromString(content)
+        start = data.session_start_info
+        assert start.group_name == "bc"
+        assert start.hparams["algo"].string_value == "bc"
+        assert start.hparams["env"].string_value == "MountainCar-v0"
+        assert start.hparams["seed"].number_value == 0
+        seen.append(start.hparams["labeled"].number_value)
+        # The run's curves are the plugin's metrics, in the same run (folder).
+        assert "eval/normalized_reward" in ea.Tags()["scalars"]
+    assert sorted(seen) == [1, 2]

@@ -64,13 +64,135 @@ struct Summary {
     value: Vec<SummaryValue>,
 }
 
-/// One tagged value of a summary: here a float32 scalar (`simple_value`).
+/// One tagged value of a summary: a float32 scalar (`simple_value`), or a plugin's data in
+/// its metadata (the HParams plugin's).
 #[derive(Clone, PartialEq, prost::Message)]
 struct SummaryValue {
     #[prost(string, tag = "1")]
     tag: String,
     #[prost(float, optional, tag = "2")]
     simple_value: Option<f32>,
+    #[prost(message, optional, tag = "9")]
+    metadata: Option<SummaryMetadata>,
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+struct SummaryMetadata {
+    #[prost(message, optional, tag = "1")]
+    plugin_data: Option<PluginData>,
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+struct PluginData {
+    #[prost(string, tag = "1")]
+    plugin_name: String,
+    #[prost(bytes = "vec", tag = "2")]
+    content: Vec<u8>,
+}
+
+/// The HParams plugin's `HParamsPluginData` (tensorboard/plugins/hparams/plugin_data.proto),
+/// its session start alone: from those the plugin makes its table of runs by their values.
+#[derive(Clone, PartialEq, prost::Message)]
+struct HParamsPluginData {
+    #[prost(int32, tag = "1")]
+    version: i32,
+    #[prost(message, optional, tag = "3")]
+    session_start_info: Option<SessionStartInfo>,
+}
+
+#[derive(Clone, PartialEq, prost::Message)]
+struct SessionStartInfo {
+    #[prost(btree_map = "string, message", tag = "1")]
+    hparams: BTreeMap<String, ProtoValue>,
+    #[prost(string, tag = "4")]
+    group_name: String,
+    #[prost(double, tag = "5")]
+    start_time_secs: f64,
+}
+
+/// `google.protobuf.Value`: a number, a string or a bool.
+#[derive(Clone, PartialEq, prost::Message)]
+struct ProtoValue {
+    #[prost(oneof = "Kind", tags = "2, 3, 4")]
+    kind: Option<Kind>,
+}
+
+#[derive(Clone, PartialEq, prost::Oneof)]
+enum Kind {
+    #[prost(double, tag = "2")]
+    Number(f64),
+    #[prost(string, tag = "3")]
+    Text(String),
+    #[prost(bool, tag = "4")]
+    Bool(bool),
+}
+
+/// A hyperparameter's value, as the HParams plugin takes it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum HParam {
+    Number(f64),
+    Text(String),
+    Bool(bool),
+}
+
+/// The name of the file in `tb/` that holds a run's hyperparameters (beside its event file,
+/// so that TensorBoard reads both as one run: the plugin finds the run's scalars as its
+/// metrics).
+pub const HPARAMS_FILE: &str = "events.out.tfevents.hparams";
+
+/// Write `run/tb/`'s hyperparameters file (atomically): the HParams plugin's session start
+/// with `hparams` by name, in `group` (the experiment, whose seeds the plugin groups).
+pub fn write_hparams(run: &Path, group: &str, hparams: &[(String, HParam)]) -> Result<(), Error> {
+    let dir = run.join(TB_DIR);
+    std::fs::create_dir_all(&dir).map_err(|e| run_error(&dir, e))?;
+    let start = SessionStartInfo {
+        hparams: hparams
+            .iter()
+            .map(|(name, v)| {
+                let kind = match v {
+                    HParam::Number(x) => Kind::Number(*x),
+                    HParam::Text(t) => Kind::Text(t.clone()),
+                    HParam::Bool(b) => Kind::Bool(*b),
+                };
+                (name.clone(), ProtoValue { kind: Some(kind) })
+            })
+            .collect(),
+        group_name: group.to_string(),
+        start_time_secs: now(),
+    };
+    let content = HParamsPluginData {
+        version: 0,
+        session_start_info: Some(start),
+    }
+    .encode_to_vec();
+    let mut bytes = frame(&file_version(now()).encode_to_vec());
+    let summary = Event {
+        wall_time: now(),
+        step: 0,
+        what: Some(What::Summary(Summary {
+            value: vec![SummaryValue {
+                tag: "_hparams_/session_start_info".into(),
+                simple_value: None,
+                metadata: Some(SummaryMetadata {
+                    plugin_data: Some(PluginData {
+                        plugin_name: "hparams".into(),
+                        content,
+                    }),
+                }),
+            }],
+        })),
+    };
+    bytes.extend(frame(&summary.encode_to_vec()));
+    bco_demos::atomic::write_bytes(&dir.join(HPARAMS_FILE), &bytes)?;
+    Ok(())
+}
+
+fn file_version(wall_time: f64) -> Event {
+    Event {
+        wall_time,
+        step: 0,
+        what: Some(What::FileVersion("brain.Event:2".into())),
+    }
 }
 
 /// The frame of one record: its length and data, each followed by its masked CRC32C.
@@ -221,12 +343,18 @@ impl Events {
         Self { open: None }
     }
 
-    /// A new event file in `run/tb/` (any the folder held before removed: a run starting
-    /// afresh writes its curves anew).
+    /// A new event file in `run/tb/`, in place of any the folder held (a run starting afresh
+    /// writes its curves anew; a sweep's hyperparameters file stays).
     pub fn create(run: &Path) -> Result<Self, Error> {
         let dir = run.join(TB_DIR);
-        if dir.exists() {
-            std::fs::remove_dir_all(&dir).map_err(|e| run_error(&dir, e))?;
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                if name.starts_with("events.out.tfevents.") && name != HPARAMS_FILE {
+                    let path = entry.path();
+                    std::fs::remove_file(&path).map_err(|e| run_error(&path, e))?;
+                }
+            }
         }
         Self::new_file(&dir)
     }
@@ -251,11 +379,7 @@ impl Events {
                 epochs: BTreeMap::new(),
             }),
         };
-        events.write(&Event {
-            wall_time: wall,
-            step: 0,
-            what: Some(What::FileVersion("brain.Event:2".into())),
-        })?;
+        events.write(&file_version(wall))?;
         Ok(events)
     }
 
@@ -332,6 +456,7 @@ impl Events {
             .map(|(tag, v)| SummaryValue {
                 tag,
                 simple_value: Some(v as f32),
+                metadata: None,
             })
             .collect();
         self.write(&Event {

@@ -103,6 +103,9 @@ pub fn run_one(
                     bco::experiment::run(&config, &run.dir, observer)
                 });
                 match std::panic::catch_unwind(go) {
+                    Ok(Ok(_)) if config.tensorboard => {
+                        write_hparams(run).map_err(|e| e.to_string())
+                    }
                     Ok(Ok(_)) => Ok(()),
                     Ok(Err(e)) => Err(e.to_string()),
                     Err(panic) => Err(format!(
@@ -127,6 +130,35 @@ pub fn run_one(
             Err(why)
         }
     }
+}
+
+/// The run's hyperparameters for TensorBoard's HParams tab, in its `tb/`: the sweep's axes at
+/// this run, with its algorithm, env and seed, grouped by experiment (its seeds side by side).
+fn write_hparams(run: &PlannedRun) -> Result<(), bco::Error> {
+    use bco_run::tensorboard::HParam;
+    let of = |v: &toml::Value| match v {
+        toml::Value::Integer(n) => HParam::Number(*n as f64),
+        toml::Value::Float(x) => HParam::Number(*x),
+        toml::Value::Boolean(b) => HParam::Bool(*b),
+        toml::Value::String(t) => HParam::Text(t.clone()),
+        other => HParam::Text(other.to_string()),
+    };
+    let mut hparams = vec![
+        (
+            "algo".to_string(),
+            HParam::Text(run.config.algo.name().to_string()),
+        ),
+        ("env".to_string(), HParam::Text(run.config.env.clone())),
+        ("seed".to_string(), HParam::Number(run.config.seed as f64)),
+    ];
+    for (axis, value) in &run.coordinates {
+        if let Some(slot) = hparams.iter_mut().find(|(name, _)| name == axis) {
+            slot.1 = of(value);
+        } else {
+            hparams.push((axis.clone(), of(value)));
+        }
+    }
+    bco_run::tensorboard::write_hparams(&run.dir, &run.experiment, &hparams)
 }
 
 fn write_error(path: &Path, why: &str) -> Result<(), SweepError> {
