@@ -46,6 +46,13 @@ if command -v dpkg-query >/dev/null 2>&1 \
   apt_install libosmesa6
 fi
 
+# TensorBoard's page of a run, drawn by headless Chromium (crates/bco-py/tests/test_tensorboard.py).
+if command -v dpkg-query >/dev/null 2>&1 \
+    && [ "$(dpkg-query -W -f='${Status}' chromium 2>/dev/null)" != "install ok installed" ]; then
+  say "installing chromium (headless, for the TensorBoard page test)"
+  apt_install chromium
+fi
+
 # libmujoco.so and the model XMLs into third_party/mujoco/ (needs only `pip download`).
 tools/setup_mujoco.sh
 

@@ -197,3 +197,79 @@ def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
         # The run's curves are the plugin's metrics, in the same run (folder).
         assert "eval/normalized_reward" in ea.Tags()["scalars"]
     assert sorted(seen) == [1, 2]
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_tensorboards_page_lists_a_runs_curves(mountaincar_demos, tmp_path):
+    """`tensorboard --logdir RUN` on loopback, its page drawn by headless Chromium: the page's
+    text lists each group of the run's tags with its count of charts, and the eval charts by
+    name; a screenshot is taken too (a PNG of the page, its size checked)."""
+    import os
+    import re
+    import shutil
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        if os.environ.get("BCO_REQUIRE_INTEROP") == "1":
+            pytest.fail("chromium is missing (BCO_REQUIRE_INTEROP=1): tools/setup.sh installs it")
+        pytest.skip("no chromium (tools/setup.sh installs it)")
+    run = _star(mountaincar_demos, tmp_path / "demo")
+    port = _free_port()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "tensorboard.main", "--logdir", str(run.path), "--host",
+         "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    try:
+        url = f"http://127.0.0.1:{port}/"
+        # Up, and the run's event files read (the scalars plugin's own list of tags).
+        for _ in range(120):
+            try:
+                with urllib.request.urlopen(url + "data/plugin/scalars/tags", timeout=1) as r:
+                    if b"eval/normalized_reward" in r.read():
+                        break
+            except OSError:
+                pass
+            time.sleep(0.5)
+        else:
+            pytest.fail("tensorboard did not list the run's tags within a minute")
+        flags = [
+            "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={tmp_path / 'chromium'}", "--virtual-time-budget=15000",
+            "--window-size=1400,1000",
+        ]
+        page = subprocess.run(
+            [chromium, *flags, "--dump-dom", url + "#timeseries"], capture_output=True,
+            text=True, timeout=120,
+        ).stdout
+        shot = tmp_path / "tensorboard.png"
+        subprocess.run([chromium, *flags, f"--screenshot={shot}", url + "#timeseries"],
+                       capture_output=True, timeout=120)
+        assert shot.is_file() and shot.stat().st_size > 10_000
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    text = re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", page))
+    ea = _accumulated(run.path / "tb")
+    groups = {}
+    for tag in ea.Tags()["scalars"]:
+        groups[tag.split("/")[0]] = groups.get(tag.split("/")[0], 0) + 1
+    assert set(groups) == {"eval", "fit", "inverse_model", "policy", "time"}, groups
+    for group, count in groups.items():
+        assert f"{group} {count} card" in text, (group, count, text[:2000])
+    # The first group's charts are drawn, each under its tag (the group name and the rest in
+    # two elements of the title).
+    for tag in ("eval/normalized_reward", "eval/return_mean", "eval/return_std"):
+        assert tag.replace("/", " /") in text, tag
