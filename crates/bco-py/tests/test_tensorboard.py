@@ -164,7 +164,8 @@ def test_bco_report_draws_the_curves_of_runs_without_them(mountaincar_demos, tmp
 
 def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
     """Each run of a sweep records the sweep's axes at that run (and its algorithm, env and
-    seed) as the HParams plugin's session start, read back with the plugin's own protobuf."""
+    seed) as the HParams plugin's session start, read back with the plugin's own protobuf; its
+    group (the sessions the HParams tab averages) is its setting less the seed."""
     from tensorboard.plugins.hparams import plugin_data_pb2
 
     (tmp_path / "bc.toml").write_text(
@@ -189,11 +190,12 @@ def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
         content = ea.PluginTagToContent("hparams")["_hparams_/session_start_info"]
         data = plugin_data_pb2.HParamsPluginData.FromString(content)
         start = data.session_start_info
-        assert start.group_name == "bc"
+        labeled = start.hparams["labeled"].number_value
+        assert start.group_name == f"bc, labeled={labeled:.0f}"
         assert start.hparams["algo"].string_value == "bc"
         assert start.hparams["env"].string_value == "MountainCar-v0"
         assert start.hparams["seed"].number_value == 0
-        seen.append(start.hparams["labeled"].number_value)
+        seen.append(labeled)
         # The run's curves are the plugin's metrics, in the same run (folder).
         assert "eval/normalized_reward" in ea.Tags()["scalars"]
     assert sorted(seen) == [1, 2]

@@ -141,7 +141,7 @@ pub enum HParam {
 pub const HPARAMS_FILE: &str = "events.out.tfevents.hparams";
 
 /// Write `run/tb/`'s hyperparameters file (atomically): the HParams plugin's session start
-/// with `hparams` by name, in `group` (the experiment, whose seeds the plugin groups).
+/// with `hparams` by name, in `group` (the runs the plugin averages: one setting's seeds).
 pub fn write_hparams(run: &Path, group: &str, hparams: &[(String, HParam)]) -> Result<(), Error> {
     let dir = run.join(TB_DIR);
     std::fs::create_dir_all(&dir).map_err(|e| run_error(&dir, e))?;

@@ -133,7 +133,8 @@ pub fn run_one(
 }
 
 /// The run's hyperparameters for TensorBoard's HParams tab, in its `tb/`: the sweep's axes at
-/// this run, with its algorithm, env and seed, grouped by experiment (its seeds side by side).
+/// this run, with its algorithm, env and seed; its group (whose sessions the tab averages) is
+/// its experiment at the axes' values but the seed: `bco-star, labeled=1`.
 fn write_hparams(run: &PlannedRun) -> Result<(), bco::Error> {
     use bco_run::tensorboard::HParam;
     let of = |v: &toml::Value| match v {
@@ -158,7 +159,11 @@ fn write_hparams(run: &PlannedRun) -> Result<(), bco::Error> {
             hparams.push((axis.clone(), of(value)));
         }
     }
-    bco_run::tensorboard::write_hparams(&run.dir, &run.experiment, &hparams)
+    let mut group = run.experiment.clone();
+    for (axis, value) in run.coordinates.iter().filter(|(axis, _)| axis != "seed") {
+        group.push_str(&format!(", {axis}={value}"));
+    }
+    bco_run::tensorboard::write_hparams(&run.dir, &group, &hparams)
 }
 
 fn write_error(path: &Path, why: &str) -> Result<(), SweepError> {
