@@ -163,8 +163,8 @@ def test_bco_report_draws_the_curves_of_runs_without_them(mountaincar_demos, tmp
 
 
 def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
-    """Each run of a sweep records the sweep's axes at that run (and its algorithm, env and
-    seed) as the HParams plugin's session start, read back with the plugin's own protobuf; its
+    """Each run of a sweep records its resolved config (the sweep's axes at that run among its
+    keys) as the HParams plugin's session start, read back with the plugin's own protobuf; its
     group (the sessions the HParams tab averages) is its setting less the seed."""
     from tensorboard.plugins.hparams import plugin_data_pb2
 
@@ -195,6 +195,10 @@ def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
         assert start.hparams["algo"].string_value == "bc"
         assert start.hparams["env"].string_value == "MountainCar-v0"
         assert start.hparams["seed"].number_value == 0
+        # Every key of the resolved config, by its dotted name.
+        assert start.hparams["bc.policy_net.max_epochs"].number_value == 20
+        assert start.hparams["normalization.expert"].string_value == "scripted"
+        assert "threads" not in start.hparams and "tensorboard" not in start.hparams
         seen.append(labeled)
         # The run's curves are the plugin's metrics, in the same run (folder).
         assert "eval/normalized_reward" in ea.Tags()["scalars"]

@@ -132,33 +132,40 @@ pub fn run_one(
     }
 }
 
-/// The run's hyperparameters for TensorBoard's HParams tab, in its `tb/`: the sweep's axes at
-/// this run, with its algorithm, env and seed; its group (whose sessions the tab averages) is
-/// its experiment at the axes' values but the seed: `bco-star, labeled=1`.
+/// The run's hyperparameters for TensorBoard's HParams tab, in its `tb/`: every key of its
+/// resolved config by its dotted name (`bco_star.policy_net.max_epochs`; `threads` and
+/// `tensorboard` aside, which change no result), the sweep's axes among them; its group (whose
+/// sessions the tab averages) is its experiment at the axes' values but the seed:
+/// `bco-star, labeled=1`.
 fn write_hparams(run: &PlannedRun) -> Result<(), bco::Error> {
     use bco_run::tensorboard::HParam;
-    let of = |v: &toml::Value| match v {
-        toml::Value::Integer(n) => HParam::Number(*n as f64),
-        toml::Value::Float(x) => HParam::Number(*x),
-        toml::Value::Boolean(b) => HParam::Bool(*b),
-        toml::Value::String(t) => HParam::Text(t.clone()),
-        other => HParam::Text(other.to_string()),
-    };
-    let mut hparams = vec![
-        (
-            "algo".to_string(),
-            HParam::Text(run.config.algo.name().to_string()),
-        ),
-        ("env".to_string(), HParam::Text(run.config.env.clone())),
-        ("seed".to_string(), HParam::Number(run.config.seed as f64)),
-    ];
-    for (axis, value) in &run.coordinates {
-        if let Some(slot) = hparams.iter_mut().find(|(name, _)| name == axis) {
-            slot.1 = of(value);
-        } else {
-            hparams.push((axis.clone(), of(value)));
+    fn flatten(prefix: &str, table: &toml::Table, out: &mut Vec<(String, HParam)>) {
+        for (key, value) in table {
+            let name = if prefix.is_empty() {
+                key.clone()
+            } else {
+                format!("{prefix}.{key}")
+            };
+            let param = match value {
+                toml::Value::Table(t) => {
+                    flatten(&name, t, out);
+                    continue;
+                }
+                toml::Value::Integer(n) => HParam::Number(*n as f64),
+                toml::Value::Float(x) => HParam::Number(*x),
+                toml::Value::Boolean(b) => HParam::Bool(*b),
+                toml::Value::String(t) => HParam::Text(t.clone()),
+                other => HParam::Text(other.to_string()),
+            };
+            out.push((name, param));
         }
     }
+    let mut config: toml::Table = toml::from_str(&run.config.to_toml())
+        .map_err(|e| bco_run::run_error(&run.dir, format!("its config as TOML: {e}")))?;
+    config.remove("threads");
+    config.remove("tensorboard");
+    let mut hparams = Vec::new();
+    flatten("", &config, &mut hparams);
     let mut group = run.experiment.clone();
     for (axis, value) in run.coordinates.iter().filter(|(axis, _)| axis != "seed") {
         group.push_str(&format!(", {axis}={value}"));
