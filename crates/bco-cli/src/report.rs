@@ -31,6 +31,19 @@ pub struct Args {
     tensorboard: bool,
 }
 
+/// Whether `dir` is a learner's run: its `progress.csv` begins with the iteration (an
+/// expert's with its env steps).
+fn is_learner_run(dir: &std::path::Path) -> Result<bool> {
+    use std::io::BufRead;
+    let progress = dir.join("progress.csv");
+    let file = std::fs::File::open(&progress).map_err(|e| {
+        anyhow::anyhow!("{}: {e}; is this a bco run directory?", progress.display())
+    })?;
+    let mut header = String::new();
+    std::io::BufReader::new(file).read_line(&mut header)?;
+    Ok(header.starts_with("iteration,"))
+}
+
 /// Draw `dir`'s `progress.csv` into `dir/tb/` where it has no event file; says what it did.
 fn draw_tensorboard(dir: &std::path::Path) -> Result<String> {
     let tb = dir.join(bco_run::tensorboard::TB_DIR);
@@ -52,11 +65,7 @@ fn draw_tensorboard(dir: &std::path::Path) -> Result<String> {
         );
     }
     let progress = dir.join("progress.csv");
-    let header = std::fs::read_to_string(&progress).map_err(|e| {
-        anyhow::anyhow!("{}: {e}; is this a bco run directory?", progress.display())
-    })?;
-    // A learner's rows begin with its iteration, an expert's with its env steps.
-    let path = if header.starts_with("iteration,") {
+    let path = if is_learner_run(dir)? {
         let rows: Vec<bco::evaluation::IterationRecord> = bco_run::progress::read(&progress)?;
         bco_run::tensorboard::Events::of_rows(dir, &rows)?
     } else {
@@ -82,10 +91,7 @@ pub fn run(args: Args) -> Result<()> {
             println!("{}", draw_tensorboard(dir)?);
         }
         // The table is of learners' runs.
-        dirs.retain(|d| {
-            std::fs::read_to_string(d.join("progress.csv"))
-                .is_ok_and(|h| h.starts_with("iteration,"))
-        });
+        dirs.retain(|d| is_learner_run(d).unwrap_or(false));
         if dirs.is_empty() {
             return Ok(());
         }

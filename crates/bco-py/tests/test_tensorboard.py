@@ -164,8 +164,8 @@ def test_bco_report_draws_the_curves_of_runs_without_them(mountaincar_demos, tmp
 
 def test_a_sweep_logs_each_runs_axes_for_the_hparams_tab(tmp_path):
     """Each run of a sweep records its resolved config (the sweep's axes at that run among its
-    keys) as the HParams plugin's session start, read back with the plugin's own protobuf; its
-    group (the sessions the HParams tab averages) is its setting less the seed."""
+    keys) as the HParams plugin's `SessionStartInfo`, read back with the plugin's own protobuf;
+    its group (the runs the HParams tab averages) is its setting less the seed."""
     from tensorboard.plugins.hparams import plugin_data_pb2
 
     (tmp_path / "bc.toml").write_text(

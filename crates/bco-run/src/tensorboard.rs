@@ -91,7 +91,7 @@ struct PluginData {
 }
 
 /// The HParams plugin's `HParamsPluginData` (tensorboard/plugins/hparams/plugin_data.proto),
-/// its session start alone: from those the plugin makes its table of runs by their values.
+/// its `SessionStartInfo` alone: from those the plugin makes its table of runs by their values.
 #[derive(Clone, PartialEq, prost::Message)]
 struct HParamsPluginData {
     #[prost(int32, tag = "1")]
@@ -140,7 +140,7 @@ pub enum HParam {
 /// metrics).
 pub const HPARAMS_FILE: &str = "events.out.tfevents.hparams";
 
-/// Write `run/tb/`'s hyperparameters file (atomically): the HParams plugin's session start
+/// Write `run/tb/`'s hyperparameters file (atomically): the HParams plugin's `SessionStartInfo`
 /// with `hparams` by name, in `group` (the runs the plugin averages: one setting's seeds).
 pub fn write_hparams(run: &Path, group: &str, hparams: &[(String, HParam)]) -> Result<(), Error> {
     let dir = run.join(TB_DIR);
@@ -269,7 +269,7 @@ fn fit_name(what: &str) -> String {
 /// One scalar of an event file as TensorBoard reads it: step, tag, float32 value.
 pub type ScalarEvent = (i64, String, f32);
 
-/// The records of an event file's first `len` bytes, each checked against its checksums.
+/// The records of an event file's `bytes` (from `path`), each checked against its checksums.
 fn records(path: &Path, bytes: &[u8]) -> Result<Vec<Event>, Error> {
     let damaged = |at: usize, why: &str| {
         run_error(
@@ -356,20 +356,9 @@ impl Events {
                 }
             }
         }
-        Self::new_file(&dir)
-    }
-
-    fn new_file(dir: &Path) -> Result<Self, Error> {
-        std::fs::create_dir_all(dir).map_err(|e| run_error(dir, e))?;
+        std::fs::create_dir_all(&dir).map_err(|e| run_error(&dir, e))?;
         let wall = now();
-        let mut name = format!("events.out.tfevents.{}.bco", wall as u64);
-        // A second file within the same second (a run restarted with TensorBoard turned on).
-        let mut k = 1;
-        while dir.join(&name).exists() {
-            name = format!("events.out.tfevents.{}.bco.{k}", wall as u64);
-            k += 1;
-        }
-        let path = dir.join(&name);
+        let path = dir.join(format!("events.out.tfevents.{}.bco", wall as u64));
         let file = File::create(&path).map_err(|e| run_error(&path, e))?;
         let mut events = Self {
             open: Some(OpenFile {

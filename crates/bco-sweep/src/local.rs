@@ -135,7 +135,7 @@ pub fn run_one(
 /// The run's hyperparameters for TensorBoard's HParams tab, in its `tb/`: every key of its
 /// resolved config by its dotted name (`bco_star.policy_net.max_epochs`; `threads` and
 /// `tensorboard` aside, which change no result), the sweep's axes among them; its group (whose
-/// sessions the tab averages) is its experiment at the axes' values but the seed:
+/// runs the tab averages) is its experiment at the axes' values but the seed:
 /// `bco-star, labeled=1`.
 fn write_hparams(run: &PlannedRun) -> Result<(), bco::Error> {
     use bco_run::tensorboard::HParam;
