@@ -65,14 +65,15 @@ fn draw_tensorboard(dir: &std::path::Path) -> Result<String> {
         );
     }
     let progress = dir.join("progress.csv");
-    let path = if is_learner_run(dir)? {
+    let mut events = if is_learner_run(dir)? {
         let rows: Vec<bco::evaluation::IterationRecord> = bco_run::progress::read(&progress)?;
         bco_run::tensorboard::Events::of_rows(dir, &rows)?
     } else {
         let rows: Vec<bco_rl::run::ProgressRow> = bco_run::progress::read(&progress)?;
         bco_run::tensorboard::Events::of_rows(dir, &rows)?
     };
-    Ok(format!("wrote {}", path.display()))
+    events.commit()?;
+    Ok(format!("wrote {}", events.path().unwrap_or(dir).display()))
 }
 
 pub fn run(args: Args) -> Result<()> {

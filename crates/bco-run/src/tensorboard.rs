@@ -374,8 +374,12 @@ impl Events {
 
     /// The event file of a resumed run, cut back to what `committed` says (its events after
     /// that belong to rows done again now). `None`, or a file that is gone or shorter: a new
-    /// file, and `true`: the caller writes the committed rows into it.
-    pub fn resume(run: &Path, committed: Option<&EventsCommitted>) -> Result<(Self, bool), Error> {
+    /// file, drawn from the committed rows (`rows`, asked for only then).
+    pub fn resume<R: ToScalars>(
+        run: &Path,
+        committed: Option<&EventsCommitted>,
+        rows: impl FnOnce() -> Result<Vec<R>, Error>,
+    ) -> Result<Self, Error> {
         let dir = run.join(TB_DIR);
         if let Some(c) = committed {
             let path = dir.join(&c.file);
@@ -393,33 +397,30 @@ impl Events {
                 use std::io::Seek;
                 file.seek(std::io::SeekFrom::End(0))
                     .map_err(|e| run_error(&path, e))?;
-                return Ok((
-                    Self {
-                        open: Some(OpenFile {
-                            path,
-                            file,
-                            bytes: c.bytes,
-                            epochs: c.epochs.clone(),
-                        }),
-                    },
-                    false,
-                ));
+                return Ok(Self {
+                    open: Some(OpenFile {
+                        path,
+                        file,
+                        bytes: c.bytes,
+                        epochs: c.epochs.clone(),
+                    }),
+                });
             }
         }
         // No file the record names: the curves start again from the committed rows, in place
         // of any file there (written since, or by `bco report --tensorboard`: the same rows).
-        Ok((Self::create(run)?, true))
+        Self::of_rows(run, &rows()?)
     }
 
-    /// An event file of `rows` alone, in place of any in `run/tb/` (a run directory written
-    /// before bco wrote them, drawn from its `progress.csv`); returns its path.
-    pub fn of_rows<R: ToScalars>(run: &Path, rows: &[R]) -> Result<PathBuf, Error> {
+    /// An event file of `rows` alone, in place of any in `run/tb/` (a resume whose record
+    /// names none, or a run directory written before bco wrote them, drawn from its
+    /// `progress.csv`; see [`Events::path`]).
+    pub fn of_rows<R: ToScalars>(run: &Path, rows: &[R]) -> Result<Self, Error> {
         let mut events = Self::create(run)?;
         for row in rows {
             events.row(row)?;
         }
-        events.commit()?;
-        Ok(events.path().map(Path::to_path_buf).unwrap_or_default())
+        Ok(events)
     }
 
     fn write(&mut self, event: &Event) -> Result<(), Error> {
@@ -549,8 +550,16 @@ mod tests {
         drop(events);
         assert!(std::fs::metadata(&path).expect("file").len() > committed.bytes);
 
-        let (mut resumed, backfill) = Events::resume(dir.path(), Some(&committed)).expect("resume");
-        assert!(!backfill);
+        let asked = std::cell::Cell::new(false);
+        let rows = || {
+            asked.set(true);
+            Ok(vec![Row(s.clone())])
+        };
+        let mut resumed = Events::resume(dir.path(), Some(&committed), rows).expect("resume");
+        assert!(
+            !asked.get(),
+            "the committed file goes on: no rows drawn again"
+        );
         assert_eq!(
             std::fs::metadata(&path).expect("file").len(),
             committed.bytes
@@ -572,18 +581,20 @@ mod tests {
         let mut bytes = std::fs::read(&path).expect("read");
         bytes[40] ^= 0x5a;
         std::fs::write(&path, &bytes).expect("write");
-        let err = Events::resume(dir.path(), Some(&again)).expect_err("damage is refused");
+        let err = Events::resume(dir.path(), Some(&again), || Ok(Vec::<Row>::new()))
+            .expect_err("damage is refused");
         assert!(err.to_string().contains("is damaged"), "{err}");
         assert!(err.to_string().contains("delete it"), "{err}");
 
         std::fs::remove_file(&path).expect("remove");
-        let (fresh, backfill) = Events::resume(dir.path(), Some(&again)).expect("resume");
-        assert!(backfill);
+        let mut fresh =
+            Events::resume(dir.path(), Some(&again), || Ok(vec![Row(s.clone())])).expect("resume");
+        fresh.commit().expect("commit");
         let new = fresh.path().expect("on");
-        let len = std::fs::metadata(new).expect("a new file").len();
-        assert!(
-            len < again.bytes,
-            "only the file version is in it: {len} bytes"
+        assert_eq!(
+            read_scalars(new).expect("a new file"),
+            vec![(10, "eval/normalized_reward".to_string(), 0.5)],
+            "the committed rows drawn again, alone"
         );
     }
 }

@@ -146,13 +146,7 @@ impl RunDir {
         if setup.tensorboard {
             let events = match &resumed {
                 Some((state, committed)) => {
-                    let (mut events, rewrite) = Events::resume(path, committed.as_ref())?;
-                    if rewrite {
-                        for record in &state.records {
-                            events.row(record)?;
-                        }
-                    }
-                    events
+                    Events::resume(path, committed.as_ref(), || Ok(state.records.clone()))?
                 }
                 None => Events::create(path)?,
             };

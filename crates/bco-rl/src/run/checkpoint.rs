@@ -179,13 +179,13 @@ impl ExpertRun {
             None => self.truncate_progress(saved.state.env_steps)?,
         }
         if self.config.tensorboard {
-            let (mut events, rewrite) = Events::resume(&self.path, record.tensorboard.as_ref())?;
-            if rewrite && self.progress_path().exists() {
-                for row in bco_run::progress::read::<super::ProgressRow>(&self.progress_path())? {
-                    events.row(&row)?;
+            let progress = self.progress_path();
+            *self.events() = Events::resume(&self.path, record.tensorboard.as_ref(), || {
+                match progress.exists() {
+                    true => bco_run::progress::read::<super::ProgressRow>(&progress),
+                    false => Ok(Vec::new()),
                 }
-            }
-            *self.events() = events;
+            })?;
         }
         Ok(Some((learner, buffer, saved.state)))
     }
