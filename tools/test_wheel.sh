@@ -6,8 +6,8 @@
 #    python3-venv: no Rust, no C compiler, no libhdf5, no clone of bco), as a non-root user
 #    with a fresh venv, installs the wheel and its dependencies from a local wheel cache and
 #    runs tools/wheel_checks.sh there: the CLI (envs, demos collect, train, report, sweep
-#    submit --dry-run), README's Python snippet, a user's own Gymnasium env, bad input, and
-#    the timings (pip install, `bco --help`, `import bco`);
+#    submit --dry-run), README's and the Python guide's snippets, a user's own Gymnasium
+#    env, bad input, and the timings (pip install, `bco --help`, `import bco`);
 # 2. checks that the installed bco gives the numbers of the clone's build (progress.csv of
 #    configs/mountaincar-demo.toml, every column but the wall time, byte for byte; the clone's
 #    binary is $BCO_BIN, default target/debug/bco, built here if missing);

@@ -69,7 +69,7 @@ bco demos info demos >info.txt
 expect info.txt '^episodes +30 \(30 with actions\)' '^env +MountainCar-v0'
 [[ -f demos/data/main_data.hdf5 ]] || fail "no demos/data/main_data.hdf5"
 
-# README's first experiment, as written there.
+# README's first experiment (and docs/getting-started.md's), as written there.
 bco train --algo bco-star --env MountainCar-v0 --demos demos --labeled 1 --expert scripted \
   --expert-epsilon 0.01 --out runs/star >train.txt 2>&1
 expect train.txt '^iter +env steps +return +normalized' '^ +2 +[0-9]+ +-[0-9.]+ ± [0-9.]+ +[0-9.]+'
@@ -78,6 +78,15 @@ bco report runs/star >report.txt
 expect report.txt 'bco-star K=1 \(seed 0\)' '^ +2 +[0-9]+ +[0-9.]+$'
 say "bco train --algo bco-star from one labeled demonstration, and bco report: ok"
 cat report.txt
+# README's Python lines: the same run, which bco.train resumes (already finished).
+python3 - <<'EOF'
+import bco
+run = bco.train("bco-star", env="MountainCar-v0", demos="demos", labeled=1, seed=0,
+                out="runs/star", expert="scripted", expert_epsilon=0.01)
+print(run.normalized_reward)
+assert run.normalized_reward == run.progress[-1]["normalized_reward"], run.progress
+EOF
+say "README's bco.train: it resumed the CLI's finished run"
 
 # The demo's config, for tools/test_wheel.sh to compare with the clone's build.
 mkdir -p same
@@ -98,7 +107,7 @@ if grep -Eq 'cargo|target/(debug|release)|/opt/bco-test' submit.txt; then
 fi
 say "bco sweep submit --dry-run: the job scripts call $bco"
 
-# ---- Python: README's snippet ----------------------------------------------------------------
+# ---- Python: the Python guide's snippet (docs/guide/python.md) -------------------------------
 python3 - <<'EOF'
 import gymnasium as gym
 import numpy as np
@@ -126,7 +135,7 @@ action, _ = run.policy.predict(obs, deterministic=True)
 policy = bco.Policy.load("runs/py-star/checkpoints/policy.safetensors")
 again, _ = policy.predict(obs, deterministic=True)
 assert int(action) == int(again) and 0 <= int(action) < 3, (action, again)
-print("wheel_checks: README's Python snippet: ok (HalfCheetah-v5, make_vec x16, "
+print("wheel_checks: the Python guide's snippet: ok (HalfCheetah-v5, make_vec x16, "
       f"Demonstrations, train, predict -> {int(action)}, Policy.load)")
 EOF
 

@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Subcommand, Debug)]
 pub enum Command {
-    /// Train an expert with reinforcement learning (SAC or DQN; Stable-Baselines3's defaults,
+    /// Train an expert with reinforcement learning (SAC, DQN or PPO; Stable-Baselines3's defaults,
     /// rl-zoo's presets in configs/experts/).
     Train(TrainArgs),
 }

@@ -60,6 +60,10 @@ enum Command {
     /// A grid of experiments from a sweep file (sweeps/): plan, run here, submit to Slurm.
     #[command(subcommand)]
     Sweep(sweep::Command),
+    /// This command line's reference in Markdown, generated from its own parser (clap-markdown):
+    /// the documentation site's CLI page (tools/docs.sh).
+    #[command(hide = true)]
+    MarkdownHelp,
 }
 
 /// `--threads`: [`bco_demos::threads::check`]'s bounds.
@@ -72,6 +76,14 @@ fn parse_threads(text: &str) -> Result<usize, String> {
             bco_demos::threads::MAX_THREADS
         )),
     }
+}
+
+/// The CLI reference: every verb and flag as [`Cli`] parses them, a page of Markdown.
+fn markdown_help() -> String {
+    let options = clap_markdown::MarkdownOptions::new()
+        .title("CLI reference".to_string())
+        .show_footer(false);
+    clap_markdown::help_markdown_custom::<Cli>(&options)
 }
 
 /// The exit status of a command that failed (clap's own for a usage error is 2 as well).
@@ -126,6 +138,10 @@ pub fn run(args: Vec<OsString>, exe: Option<PathBuf>) -> u8 {
         Command::Report(a) => report::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Sweep(c) => sweep::run(c, threads, exe),
+        Command::MarkdownHelp => {
+            print!("{}", markdown_help());
+            Ok(())
+        }
     });
     match result {
         Ok(()) => 0,

@@ -559,6 +559,47 @@ fn every_verb_has_help() {
     }
 }
 
+/// The documentation site's CLI reference: every verb with its own section, every flag listed,
+/// and the hidden verb itself left out.
+#[test]
+fn markdown_help_lists_every_verb_and_flag() {
+    let page = ok(&["markdown-help"]);
+    for verb in [
+        "bco envs",
+        "bco replay",
+        "bco demos collect",
+        "bco demos info",
+        "bco demos convert",
+        "bco expert train",
+        "bco eval",
+        "bco train",
+        "bco run",
+        "bco report",
+        "bco bench",
+        "bco sweep plan",
+        "bco sweep run",
+        "bco sweep submit",
+        "bco sweep task",
+        "bco sweep status",
+        "bco sweep report",
+    ] {
+        assert!(
+            page.contains(&format!("## `{verb}`")),
+            "no section for {verb}"
+        );
+    }
+    for flag in [
+        "--no-tensorboard",
+        "--labeled",
+        "--throttle",
+        "--threads",
+        "--seeds",
+    ] {
+        assert!(page.contains(&format!("`{flag}")), "no {flag}");
+    }
+    assert!(!page.contains("markdown-help"), "the hidden verb is listed");
+}
+
 #[test]
 fn train_report_and_eval_a_checkpoint() {
     let dir = tempfile::tempdir().unwrap();

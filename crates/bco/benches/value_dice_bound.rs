@@ -2,8 +2,8 @@
 //!
 //! At HalfCheetah-v5's sizes by default (18 state inputs with the absorbing indicator, 6
 //! actions, 256-256 networks, batch 256) this runs every matrix product of one update
-//! ([`bco::value_dice::update_products`], which a unit test checks against the products the
-//! update calls) in turn through the gemm crate ([`bco_nn::cpu_fit::matmul`], the call the
+//! (`update_products` of `src/value_dice/products.rs`, which this bench includes and a unit test
+//! checks against the products the update calls) in turn through the gemm crate ([`bco_nn::cpu_fit::matmul`], the call the
 //! update makes on one thread), on buffers made once and shared by all products, so that they
 //! stay in cache more than the update's own do: a ceiling, not an estimate. It times that list
 //!
@@ -22,8 +22,11 @@
 
 use std::time::Instant;
 
-use bco::value_dice::{Product, update_products};
+#[path = "../src/value_dice/products.rs"]
+mod products;
+
 use bco_nn::cpu_fit::matmul;
+use products::{Product, update_products};
 
 struct Args {
     obs: usize,

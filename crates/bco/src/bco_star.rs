@@ -31,6 +31,8 @@ use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use bco_nn::NetConfig;
 
+// The `--8<--` lines mark what the documentation's Algorithm 1 page includes.
+// --8<-- [start:config]
 /// BCO*'s hyperparameters, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -61,6 +63,7 @@ pub struct BcoStarConfig {
     /// The inverse dynamics model, the same network.
     pub inverse_net: NetConfig,
 }
+// --8<-- [end:config]
 
 /// How BCO* makes its first policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -70,6 +73,7 @@ pub enum InitialPolicy {
     Bco,
 }
 
+// --8<-- [start:defaults]
 impl Default for BcoStarConfig {
     fn default() -> Self {
         Self {
@@ -87,6 +91,7 @@ impl Default for BcoStarConfig {
         }
     }
 }
+// --8<-- [end:defaults]
 
 impl BcoStarConfig {
     pub fn validate(&self) -> Result<(), Error> {
@@ -140,6 +145,7 @@ impl Learner for BcoStarConfig {
     }
 }
 
+// --8<-- [start:rollouts]
 /// Lines 7-9 of iteration `i`: N rollouts of the current policy, appended to D.
 fn add_rollouts(
     config: &BcoStarConfig,
@@ -165,7 +171,9 @@ fn add_rollouts(
     state.interactions.episodes.extend(episodes);
     Ok(())
 }
+// --8<-- [end:rollouts]
 
+// --8<-- [start:train]
 /// Run BCO* from `state` (a fresh [`State::new`] or one restored from a run directory) until
 /// it stops; `observer` sees every finished iteration.
 pub fn train(
@@ -255,6 +263,7 @@ pub fn train(
     }
     Ok(state)
 }
+// --8<-- [end:train]
 
 #[cfg(test)]
 mod tests {

@@ -3,13 +3,15 @@ baselines, with a Rust core.
 
 ``import bco`` registers bco's environments with Gymnasium as ``bco/ID``. Then:
 
-- environments: ``gymnasium.make("bco/MountainCar-v0")``, :func:`make_vec` (Gymnasium's three
-  autoreset modes), :func:`bco.sb3.make_vec_env` (a Stable-Baselines3 ``VecEnv`` stepped in
-  Rust; ``import bco.sb3``, which needs stable-baselines3);
-- demonstrations: :func:`collect` (from an expert or an epsilon-expert), :class:`Demonstrations`
-  (Minari folders and objects, NumPy episodes);
-- learners: :func:`train` (BC, BCO, BCO*, GAIL, GAIfO, Value-DICE, PPO), giving a :class:`Run`;
-- policies: :class:`Policy` with Stable-Baselines3's ``predict``.
+- environments: ``gymnasium.make("bco/MountainCar-v0")``, [`make_vec()`][bco.make_vec]
+  (Gymnasium's three autoreset modes), [`bco.sb3.make_vec_env()`][bco.sb3.make_vec_env] (a
+  Stable-Baselines3 ``VecEnv`` stepped in Rust; ``import bco.sb3``, which needs
+  stable-baselines3);
+- demonstrations: [`collect()`][bco.collect] (from an expert or an epsilon-expert),
+  [`Demonstrations`][bco.Demonstrations] (Minari folders and objects, NumPy episodes);
+- learners: [`train()`][bco.train.train] (BC, BCO, BCO*, GAIL, GAIfO, Value-DICE, PPO), giving a
+  [`Run`][bco.Run];
+- policies: [`Policy`][bco.Policy] with Stable-Baselines3's ``predict``.
 """
 
 import os as _os

@@ -24,7 +24,8 @@ class Episode:
     """One episode: ``T + 1`` observations and ``T`` of everything else, as Minari's."""
 
     observations: np.ndarray
-    """(T + 1, obs_dim), float32 or float64 as stored (:attr:`Demonstrations.observation_dtype`)."""
+    """(T + 1, obs_dim), float32 or float64 as stored
+    ([`Demonstrations.observation_dtype`][bco.Demonstrations.observation_dtype])."""
     actions: Optional[np.ndarray]
     """(T,) int64 (Discrete) or (T, act_dim) float32 (Box); None for observation-only data."""
     rewards: np.ndarray
@@ -73,9 +74,10 @@ def _flags(i: int, name: str, values: Any) -> Any:
 class Demonstrations:
     """A set of demonstrations of one environment.
 
-    Make one with :meth:`load` (a Minari dataset folder), :meth:`from_minari` (a
-    ``minari.MinariDataset``) or :meth:`from_episodes` (NumPy arrays); give it to
-    :func:`bco.train` as ``demos``.
+    Make one with [`load()`][bco.Demonstrations.load] (a Minari dataset folder),
+    [`from_minari()`][bco.Demonstrations.from_minari] (a ``minari.MinariDataset``) or
+    [`from_episodes()`][bco.Demonstrations.from_episodes] (NumPy arrays); give it to
+    [`bco.train()`][bco.train.train] as ``demos``.
 
     Observations keep their dtype: a dataset of float64 observations (every Gymnasium MuJoCo
     env's) gives float64 arrays and saves as float64. bco's learners compute in float32, and
@@ -109,8 +111,8 @@ class Demonstrations:
         description: Optional[str] = None,
         observation_dtype: Any = np.float32,
     ) -> "Demonstrations":
-        """Episodes of ``env_id`` (any env :func:`bco.train` takes: the spaces are its) from
-        arrays: each a mapping (or an object with attributes, such as Minari's
+        """Episodes of ``env_id`` (any env [`bco.train()`][bco.train.train] takes: the spaces are
+        its) from arrays: each a mapping (or an object with attributes, such as Minari's
         ``EpisodeData``) with ``observations`` (T + 1, obs_dim) and optionally ``actions`` (T,)
         or (T, dim), ``rewards`` (T,), ``terminations`` and ``truncations`` (T,). Or, instead
         of ``episodes``, parallel lists: ``observations=[obs0, obs1, ...]``,
@@ -151,8 +153,9 @@ class Demonstrations:
         observation_dtype: Any,
         from_source: bool,
     ) -> "Demonstrations":
-        """:meth:`from_episodes`; ``from_source``: the arrays are another dataset's, whose
-        ``dataset_id`` :meth:`save` does not reuse."""
+        """[`from_episodes()`][bco.Demonstrations.from_episodes]; ``from_source``: the arrays
+        are another dataset's, whose ``dataset_id`` [`save()`][bco.Demonstrations.save] does not
+        reuse."""
         from bco.envs import learner_env
 
         try:
@@ -377,8 +380,8 @@ def collect(
     train``'s ``policy.safetensors``, ``bco train``'s ``checkpoints/policy.safetensors``);
     with ``epsilon`` (discrete actions: a random other action with this probability) or
     ``noise_variance`` (continuous actions: Gaussian noise, the paper's 0.04) it is an
-    epsilon-expert. ``env``: any env :func:`bco.train` takes. Episode ``i`` starts from
-    ``seed``'s ``i``-th reset seed. ``dataset_id``: the Minari id (default
+    epsilon-expert. ``env``: any env [`bco.train()`][bco.train.train] takes. Episode ``i``
+    starts from ``seed``'s ``i``-th reset seed. ``dataset_id``: the Minari id (default
     ``<env>/<expert>-v0``). ``out``: also write the dataset there as a Minari folder (an
     existing dataset is refused unless ``force``). The rollouts run in Rust with the GIL
     released; Ctrl-C stops them within about a second with KeyboardInterrupt.

@@ -1,7 +1,7 @@
 """bco's environments as Gymnasium environments: ``BcoEnv`` (a ``gymnasium.Env``) and
 ``BcoVectorEnv`` (a ``gymnasium.vector.VectorEnv`` that steps its sub-environments in Rust).
 
-Importing :mod:`bco` registers every environment of ``bco envs`` as ``bco/ID``::
+Importing [`bco`][bco] registers every environment of ``bco envs`` as ``bco/ID``::
 
     env = gymnasium.make("bco/CartPole-v1")          # Gymnasium's TimeLimit and checkers
     venv = gymnasium.make_vec("bco/HalfCheetah-v5", num_envs=16)
@@ -167,7 +167,7 @@ class BcoEnv(gym.Env):
 
     ``render_mode`` is one of Gymnasium's env of the same id (``metadata["render_modes"]``:
     ``"human"``, ``"rgb_array"``; MuJoCo also ``"depth_array"``, ``"rgbd_tuple"``): frames
-    are drawn by that env with this env's exact state copied into it (:mod:`bco.render`).
+    are drawn by that env with this env's exact state copied into it (``bco.render``).
     The MuJoCo envs also take Gymnasium's render options (``width``, ``height``,
     ``camera_id``, ``camera_name``, ``default_camera_config``, ``max_geom``,
     ``visual_options``), which go to that env only; any other keyword is a ``TypeError``, as
@@ -303,7 +303,7 @@ class BcoVectorEnv(VectorEnv):
     With ``gymnasium.make_vec``, the mode is a keyword argument:
     ``gymnasium.make_vec("bco/ID", num_envs=8, autoreset_mode=AutoresetMode.SAME_STEP)``
     (Gymnasium passes ``vector_kwargs`` only to its own vector envs: with
-    ``vectorization_mode="sync"`` those give ``SyncVectorEnv`` over :class:`BcoEnv`).
+    ``vectorization_mode="sync"`` those give ``SyncVectorEnv`` over [`BcoEnv`][bco.BcoEnv]).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -413,7 +413,7 @@ def make_vec(
 ) -> BcoVectorEnv:
     """A vector env of ``num_envs`` copies of ``env_id`` (``bco/ID`` or ``ID``), stepped in
     Rust on ``num_threads`` threads (default: all cores), with Gymnasium's ``autoreset_mode``
-    (see :class:`BcoVectorEnv`)."""
+    (see [`BcoVectorEnv`][bco.BcoVectorEnv])."""
     return BcoVectorEnv(
         env_id, num_envs, num_threads, max_episode_steps, autoreset_mode=autoreset_mode
     )

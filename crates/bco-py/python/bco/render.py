@@ -224,17 +224,17 @@ class Renderer:
     """Draws one of bco's envs by Gymnasium's env of the same id, made at the first frame.
 
     ``get_state`` gives bco's env's physical state (``EnvCore.get_state``); ``options`` are
-    Gymnasium's render options (:func:`check_render_options`), passed to Gymnasium's env when
+    Gymnasium's render options (``check_render_options()``), passed to Gymnasium's env when
     it is made; the env tells
-    the renderer of its resets and steps (:meth:`reset`, :meth:`stepped`), after which a
+    the renderer of its resets and steps (``reset()``, ``stepped()``), after which a
     ``"human"`` renderer draws, as Gymnasium's envs do.
 
     A MuJoCo frame after a step shows the bodies where the step's last substep found them
     (``mj_step`` computes positions before it integrates), not where ``set_state`` of the
     state after the step would put them. So that the frame is Gymnasium's, Gymnasium's env
     replays what happened since the last frame: the last reset or state set by hand (the env
-    tells of those with :meth:`reset`, :meth:`state_set`) and the steps since (up to
-    :attr:`REPLAYED_STEPS`), as they would have gone in Gymnasium's env, and is checked to
+    tells of those with ``reset()``, ``state_set()``) and the steps since (up to
+    ``REPLAYED_STEPS``), as they would have gone in Gymnasium's env, and is checked to
     have reached bco's state bit for bit; otherwise it is put in bco's state by ``set_state``.
     """
 

@@ -7,14 +7,14 @@ dependency: ``pip install stable-baselines3``)::
     venv = bco.sb3.make_vec_env("bco/HalfCheetah-v5", n_envs=16, num_threads=2, seed=0)
     model = PPO("MlpPolicy", venv).learn(100_000)
 
-The sub-environments step in Rust on ``num_threads`` threads (:class:`bco.BcoVectorEnv` in
-Gymnasium's same-step autoreset mode), and the ``VecEnv`` gives what SB3's ``DummyVecEnv``
-over ``gymnasium.make("bco/ID")`` gives, step for step: float32 rewards, ``dones``, and per
-sub-env info dicts with ``TimeLimit.truncated`` and, where an episode ended,
-``terminal_observation`` (the episode's last observation; the returned one is the next
-episode's first) and that last step's info; ``reset_infos`` holds each reset's info. Seeds
-are SB3's: ``seed(s)`` makes the next ``reset()`` seed sub-env ``i`` with ``s + i``, once.
-SB3's wrappers (``VecMonitor``, ``VecNormalize``, ``VecFrameStack``, ...) stack on it.
+The sub-environments step in Rust on ``num_threads`` threads
+([`bco.BcoVectorEnv`][bco.BcoVectorEnv] in Gymnasium's same-step autoreset mode), and the
+``VecEnv`` gives what SB3's ``DummyVecEnv`` over ``gymnasium.make("bco/ID")`` gives, step for
+step: float32 rewards, ``dones``, and per sub-env info dicts with ``TimeLimit.truncated`` and,
+where an episode ended, ``terminal_observation`` (the episode's last observation; the returned
+one is the next episode's first) and that last step's info; ``reset_infos`` holds each reset's
+info. Seeds are SB3's: ``seed(s)`` makes the next ``reset()`` seed sub-env ``i`` with ``s + i``,
+once. SB3's wrappers (``VecMonitor``, ``VecNormalize``, ``VecFrameStack``, ...) stack on it.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def _env_info(infos: dict, i: int) -> dict:
 
 class BcoVecEnv(VecEnv):
     """``n_envs`` copies of one of bco's environments as an SB3 ``VecEnv``, stepped in Rust
-    on ``num_threads`` threads (default: all cores). See :mod:`bco.sb3`."""
+    on ``num_threads`` threads (default: all cores). See [`bco.sb3`][bco.sb3]."""
 
     def __init__(
         self,
@@ -152,10 +152,10 @@ def make_vec_env(
     max_episode_steps: Optional[int] = None,
     monitor: bool = True,
 ) -> VecEnv:
-    """SB3's ``make_vec_env`` for bco's environments, stepped in Rust: a :class:`BcoVecEnv`
-    of ``n_envs`` copies of ``env_id`` (``bco/ID`` or ``ID``), seeded as SB3's
-    ``make_vec_env`` seeds (``seed(seed)``: a random seed when ``None``, used at the first
-    ``reset()``), inside a ``VecMonitor`` (``monitor``: episode returns and lengths in
+    """SB3's ``make_vec_env`` for bco's environments, stepped in Rust: a
+    [`BcoVecEnv`][bco.sb3.BcoVecEnv] of ``n_envs`` copies of ``env_id`` (``bco/ID`` or ``ID``),
+    seeded as SB3's ``make_vec_env`` seeds (``seed(seed)``: a random seed when ``None``, used at
+    the first ``reset()``), inside a ``VecMonitor`` (``monitor``: episode returns and lengths in
     ``info["episode"]``, as the ``Monitor`` SB3 puts around each env)."""
     venv = BcoVecEnv(env_id, n_envs, num_threads, max_episode_steps)
     if seed is not None:

@@ -1,4 +1,5 @@
-"""Learners: :func:`train` runs what ``bco train`` runs, in the same run directory."""
+"""Learners: [`train()`][bco.train.train] runs what ``bco train`` runs, in the same run
+directory."""
 
 from __future__ import annotations
 
@@ -93,7 +94,8 @@ def evaluate(
     """What ``bco eval --policy NAME`` measures: the returns of a named policy (``random``, or
     ``scripted`` where bco has one), an epsilon-expert with ``epsilon`` (discrete) or Gaussian
     ``noise_variance`` (continuous), over ``episodes`` seeded episodes of ``env`` (any env
-    :func:`train` takes). Returns ``episodes``, ``mean``, ``std``, ``min``, ``max``, ``steps``.
+    [`train()`][bco.train.train] takes). Returns ``episodes``, ``mean``, ``std``, ``min``, ``max``,
+    ``steps``.
     """
     from bco.envs import learner_env
 
@@ -189,14 +191,14 @@ def train(
 ) -> Run:
     """Run (or resume) one experiment, as ``bco train`` does, and return its run directory.
 
-    ``algo``: one of :func:`algorithms` (``bc``, ``bco``, ``bco-star``, ``gail``, ``gaifo``,
-    ``value-dice``, ``ppo``). ``env``: one of bco's envs (``ID`` or ``bco/ID``), or a
+    ``algo``: one of [`algorithms()`][bco.algorithms] (``bc``, ``bco``, ``bco-star``, ``gail``,
+    ``gaifo``, ``value-dice``, ``ppo``). ``env``: one of bco's envs (``ID`` or ``bco/ID``), or a
     Gymnasium env of your own: its id registered in this process, ``"py:MODULE:ID"``, or a
-    function that makes it (see :func:`bco.envs.learner_env`); a Python exception raised in
-    your env reaches you as itself, and the run resumes from its last finished iteration.
-    ``demos``: a Minari dataset folder
-    or :class:`Demonstrations` (in-memory ones are saved once under bco's cache, named by
-    their content). ``labeled``: K, the demonstrations that keep their actions (D0).
+    function that makes it (see [`bco.envs.learner_env()`][bco.envs.learner_env]); a Python
+    exception raised in your env reaches you as itself, and the run resumes from its last
+    finished iteration. ``demos``: a Minari dataset folder or
+    [`Demonstrations`][bco.Demonstrations] (in-memory ones are saved once under bco's cache,
+    named by their content). ``labeled``: K, the demonstrations that keep their actions (D0).
     ``out``: the run directory (default ``runs/<algo>-<env>-seed<seed>``); calling again with
     the same arguments resumes it, a different config there is refused. ``config``: sections
     and keys of a ``bco run`` TOML file, merged over the defaults, e.g.

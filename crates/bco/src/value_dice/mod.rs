@@ -34,6 +34,9 @@
 mod absorbing;
 mod checkpoint;
 pub(crate) mod cpu;
+// The update's matrix products, listed for benches/value_dice_bound.rs (which includes the file
+// itself) and checked here against those the update calls.
+#[cfg(test)]
 mod products;
 #[cfg(test)]
 mod reference;
@@ -57,8 +60,6 @@ use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
 use checkpoint::{Agent, export_policy, load_learner, save_learner};
 use update::ValueDice;
-
-pub use products::{Product, update_products};
 
 /// Value-DICE's hyperparameters; the defaults are those of the authors' release
 /// (`train_eval.py` and `value_dice.py`).
