@@ -3,6 +3,7 @@ its code from the scripts under docs/tutorials/, and these tests run those scrip
 a fresh folder, with the `bco` under test first on PATH. mkdocs refuses a tutorial page with
 code of its own (tools/mkdocs_hooks.py), so what a reader copies is what ran here."""
 
+import importlib.util
 import os
 import re
 import shutil
@@ -71,6 +72,46 @@ def test_every_tutorial_script_is_run_and_every_page_has_its_scripts():
         text = (DOCS / page).read_text()
         included = set(re.findall(r'--8<-- "docs/tutorials/([\w.]+?)(?::[\w-]+)?"', text))
         assert included == set(needs + scripts), (page, included)
+
+
+def _docs_hooks():
+    """tools/mkdocs_hooks.py, which needs mkdocs (tools/requirements-docs.txt, installed by
+    tools/docs.sh)."""
+    try:
+        import mkdocs  # noqa: F401
+    except ImportError as e:
+        if os.environ.get("BCO_REQUIRE_INTEROP") == "1":
+            pytest.fail(f"mkdocs is missing (BCO_REQUIRE_INTEROP=1): {e}; run tools/docs.sh")
+        pytest.skip("no mkdocs (tools/docs.sh installs it)")
+    spec = importlib.util.spec_from_file_location("mkdocs_hooks", ROOT / "tools" / "mkdocs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    return hooks
+
+
+class _Page:
+    def __init__(self, src_uri):
+        self.file = type("File", (), {"src_uri": src_uri})()
+
+
+def test_the_site_refuses_code_written_into_a_tutorial_page():
+    hooks = _docs_hooks()
+    included = 'Text.\n\n```python\n--8<-- "docs/tutorials/own_env.py:demos"\n```\n'
+    written = included + "\n```sh\nbco train --algo bc\n```\n"
+    assert hooks.on_page_markdown(included, _Page("tutorials/x.md"), None, None) == included
+    with pytest.raises(hooks.PluginError, match=r"tutorials/x.md:7: a sh block written"):
+        hooks.on_page_markdown(written, _Page("tutorials/x.md"), None, None)
+    # Other pages may hold code of their own; a tutorial may show output or config as text.
+    assert hooks.on_page_markdown(written, _Page("guide/cli.md"), None, None) == written
+    shown = included + "\n```text\niter  env steps\n```\n"
+    assert hooks.on_page_markdown(shown, _Page("tutorials/x.md"), None, None) == shown
+
+
+def test_the_cli_reference_is_the_binarys_own(monkeypatch):
+    hooks = _docs_hooks()
+    monkeypatch.setenv("BCO_BIN", bco_cli())
+    page = hooks._cli_reference()
+    assert "## `bco sweep submit`" in page and "`--no-tensorboard`" in page, page[:500]
 
 
 def test_first_experiment(tmp_path):

@@ -39,6 +39,8 @@ pub(crate) mod cpu;
 #[cfg(test)]
 mod products;
 #[cfg(test)]
+mod products_tests;
+#[cfg(test)]
 mod reference;
 #[cfg(test)]
 mod tests;
