@@ -29,6 +29,7 @@ use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
+use crate::semi_supervised::{self, SemiSupervised};
 use bco_nn::NetConfig;
 
 // The `--8<--` lines mark what the documentation's Algorithm 1 page includes.
@@ -62,6 +63,10 @@ pub struct BcoStarConfig {
     pub policy_net: NetConfig,
     /// The inverse dynamics model, the same network.
     pub inverse_net: NetConfig,
+    /// Beyond the paper: the inverse dynamics model learns from `D_demo` too
+    /// ([`crate::semi_supervised`]). Left out: the paper's algorithm.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub semi_supervised: Option<SemiSupervised>,
 }
 // --8<-- [end:config]
 
@@ -88,6 +93,7 @@ impl Default for BcoStarConfig {
             eval_episodes: 50,
             policy_net: NetConfig::default(),
             inverse_net: NetConfig::default(),
+            semi_supervised: None,
         }
     }
 }
@@ -110,6 +116,9 @@ impl BcoStarConfig {
         self.exploration()?;
         self.policy_net.validate("bco_star.policy_net")?;
         self.inverse_net.validate("bco_star.inverse_net")?;
+        if let Some(s) = &self.semi_supervised {
+            s.validate()?;
+        }
         Ok(())
     }
 
@@ -132,6 +141,11 @@ impl Learner for BcoStarConfig {
     }
     fn labels(&self) -> Labels {
         Labels::Required
+    }
+    fn check_env(&self, env: &dyn bco_envs::Env) -> Result<(), Error> {
+        self.semi_supervised
+            .as_ref()
+            .map_or(Ok(()), |s| s.check_env(env))
     }
     fn train(
         &self,
@@ -186,6 +200,10 @@ pub fn train(
 ) -> Result<State, Error> {
     config.validate()?;
     let exploration = config.exploration()?;
+    let pseudo_labels = config
+        .semi_supervised
+        .as_ref()
+        .and_then(|s| s.pseudo_labels.as_ref());
     let d0 = &demos.labeled;
     // A run that ended at a smaller max_iterations and goes on: the rollouts of its last
     // iteration were skipped then (the loop ended there), so collect them now, as one run with
@@ -210,17 +228,18 @@ pub fn train(
             _ => net.clone(),
         };
 
-        // Line 4: improve M by modelLearning(D), D = D0 + the policy's rollouts.
+        // Line 4: improve M by modelLearning(D), D = D0 + the policy's rollouts (beyond the
+        // paper, with D_demo's transitions that the last M labels confidently).
         observer.status(&format!("iteration {i}: inverse dynamics model"));
+        let pseudo = pseudo_labels
+            .zip(state.inverse.as_ref())
+            .map(|(p, m)| semi_supervised::confident_labels(m, demos, p.confidence));
+        let mut d = vec![d0, &state.interactions];
+        d.extend(pseudo.as_ref().map(|p| &p.data));
         let init = state.inverse.as_ref().filter(|_| config.warm_start_inverse);
         let mut rng = stage_rng(seed, Stage::InverseFit, i);
-        let (inverse, inverse_fit) = algo::fit_inverse(
-            &[d0, &state.interactions],
-            &net(&config.inverse_net),
-            init,
-            &mut rng,
-            observer,
-        )?;
+        let (inverse, inverse_fit) =
+            algo::fit_inverse(&d, &net(&config.inverse_net), init, &mut rng, observer)?;
 
         // Line 5: use M to compute label(D_demo).
         let (labeled_demo, quality) = algo::label(&inverse, demos);
@@ -234,7 +253,18 @@ pub fn train(
         } else {
             vec![d0, &labeled_demo]
         };
-        let policy = algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?;
+        let mut policy: algo::PolicyStep =
+            algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?.into();
+        if let Some(p) = &pseudo {
+            policy
+                .metrics
+                .insert("pseudo_labels".into(), p.count as f64);
+            if let Some(accuracy) = p.accuracy {
+                policy
+                    .metrics
+                    .insert("pseudo_label_accuracy".into(), accuracy);
+            }
+        }
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

@@ -22,6 +22,7 @@ pub mod normalize;
 pub mod policies;
 pub mod ppo;
 pub mod run;
+pub mod semi_supervised;
 pub mod setup;
 pub mod value_dice;
 
