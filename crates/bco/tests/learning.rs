@@ -1,11 +1,12 @@
-//! Learning checks with thresholds: BC, the inverse dynamics model and BCO* on MountainCar,
-//! plus resume and bad input. Quick versions run by default; `--ignored` adds the paper-sized
-//! BCO* run.
+//! Learning checks with thresholds: BC, the inverse dynamics model and BCO* on MountainCar
+//! (with its semi-supervised inverse model too), plus resume and bad input. Quick versions run
+//! by default; `--ignored` adds the paper-sized BCO* run.
 
 use std::path::{Path, PathBuf};
 
 use bco::algo::{Demonstrations, NoObserver, Observer};
 use bco::experiment::{self, Algo, ExperimentConfig};
+use bco::semi_supervised::{PseudoLabels, SemiSupervised};
 use bco_demos::policy::ActionNoise;
 use bco_demos::{
     Dataset, DatasetInfo, EpsilonExpert, RandomPolicy, RolloutConfig, ScriptedMountainCar,
@@ -380,4 +381,92 @@ fn bco_star_with_the_paper_settings_reaches_expert_level() {
     let best = out.state.best().unwrap();
     assert!(best.normalized_reward >= 0.95, "best {best:?}");
     assert!(out.state.records.last().unwrap().normalized_reward >= 0.9);
+}
+
+// ---- Beyond the paper: BCO*'s semi-supervised inverse dynamics model (bco::semi_supervised).
+// Confident pseudo-labels learn past a threshold, are right where they join, give the same
+// numbers on one thread and on all; a config without them is the paper's, key for key.
+
+fn pseudo_labels() -> Option<SemiSupervised> {
+    Some(SemiSupervised {
+        pseudo_labels: Some(PseudoLabels::default()),
+    })
+}
+
+/// progress.csv's lines as the run wrote them, the wall-time column aside (its fields are
+/// numbers and names: no quoting).
+fn rows(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep = |line: &str| -> String {
+        let fields = line.split(',').zip(&header);
+        let kept: Vec<&str> = fields
+            .filter(|(_, h)| **h != "seconds")
+            .map(|(v, _)| v)
+            .collect();
+        kept.join(",")
+    };
+    std::iter::once(keep(&header.join(",")))
+        .chain(lines.map(keep))
+        .collect()
+}
+
+#[test]
+fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    c.bco_star.as_mut().unwrap().semi_supervised = pseudo_labels();
+    let all = dir.path().join("all-threads");
+    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let records = &out.state.records;
+    assert_eq!(records.len(), 3);
+    // Iteration 0 has no model before it; then the last model's confident labels join D.
+    assert!(
+        !records[0].metrics.contains_key("pseudo_labels"),
+        "{records:?}"
+    );
+    for r in &records[1..] {
+        let n = r.metrics["pseudo_labels"];
+        // 29 observation-only demonstrations of over 80 steps each: most of them join.
+        assert!(n > 0.5 * 29.0 * 80.0, "{n} pseudo-labels: {r:?}");
+        let accuracy = r.metrics["pseudo_label_accuracy"];
+        assert!(accuracy > 0.97, "pseudo-labels {accuracy} right");
+        // The inverse model's data: D0, the rollouts and the pseudo-labeled transitions.
+        assert!(r.inverse_samples.unwrap() as f64 > n, "{r:?}");
+    }
+    let last = records.last().unwrap();
+    assert!(last.normalized_reward >= 0.8, "{records:?}");
+
+    let one = dir.path().join("one-thread");
+    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
+    assert_eq!(rows(&all), rows(&one));
+    let header = &rows(&all)[0];
+    assert!(
+        header.ends_with("pseudo_label_accuracy,pseudo_labels"),
+        "{header}"
+    );
+}
+
+#[test]
+fn without_semi_supervised_the_config_is_the_papers() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = bco_star_config(dir.path(), 2);
+    let plain = c.to_toml();
+    assert!(!plain.contains("semi_supervised"), "{plain}");
+    c.bco_star.as_mut().unwrap().semi_supervised = pseudo_labels();
+    let on = c.to_toml();
+    assert!(
+        on.contains("[bco_star.semi_supervised.pseudo_labels]") && on.contains("confidence = 0.95"),
+        "{on}"
+    );
+    // Read back, it is the same config; an unknown key in the section is refused.
+    let back = ExperimentConfig::from_toml(&on, Path::new("config.toml")).unwrap();
+    assert_eq!(back.to_toml(), on);
+    let bad = on.replace("confidence = 0.95", "confidence = 0.95\nthreshold = 0.9");
+    let e = ExperimentConfig::from_toml(&bad, Path::new("config.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("threshold"), "{e}");
 }
