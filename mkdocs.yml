@@ -86,6 +86,7 @@ nav:
       - Ant-v5: results/ant/README.md
       - Ant-v5, noiseless expert: results/ant-noiseless/README.md
       - Every learner compared: results/comparison/README.md
+      - Beyond the paper, semi-supervised: results/semi-supervised/README.md
   - Benchmarks: benchmarks.md
   - Reference:
       - Python API: reference/python.md
