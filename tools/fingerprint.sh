@@ -47,19 +47,23 @@ fi
 
 # Wall-time columns and keys vary from run to run, and so do the bytes that only order or
 # checksum them (the order of a safetensors header, an HDF5 file's timestamps and the digests
-# of those files); everything else must not.
+# of those files) and the TensorBoard event file's name (its creation time, in state.json);
+# everything else must not.
 python3 - "$out" <<'EOF'
 import csv, hashlib, json, pathlib, re, struct, sys
 root = pathlib.Path(sys.argv[1])
 timed = lambda k: any(w in k for w in ("time", "wall", "second", "fps"))
 digest = re.compile(r"^[0-9a-f]{64}$")
+event_file = re.compile(r"^events\.out\.tfevents\.[0-9]+\.bco$")
 
 def strip(v):
     if isinstance(v, dict):
         return {k: strip(x) for k, x in v.items() if not timed(k) and "sha256" not in k}
     if isinstance(v, list):
         return [strip(x) for x in v]
-    return "<digest>" if isinstance(v, str) and digest.match(v) else v
+    if isinstance(v, str) and digest.match(v):
+        return "<digest>"
+    return "<event file>" if isinstance(v, str) and event_file.match(v) else v
 
 def safetensors(path):
     raw = path.read_bytes()
