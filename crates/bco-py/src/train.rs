@@ -245,7 +245,7 @@ fn named_unknown_key(e: &bco::Error, user: &toml::Table) -> Option<PyErr> {
     let expected = rest
         .split_once("expected ")
         .map(|(_, x)| x.lines().next().unwrap_or_default().trim().to_string());
-    let key = leaf_named(user, field, "")?;
+    let key = key_named(user, field, "")?;
     let section = key.rsplit_once('.').map_or("the top level", |(s, _)| s);
     Some(PyKeyError::new_err(match expected {
         Some(x) => format!("config key `{key}` is not a key of {section}: expected {x}"),
@@ -266,13 +266,15 @@ fn config_error(e: bco::Error) -> PyErr {
     }
 }
 
-/// The dotted path of a key of `table` named `name`, at any depth.
-fn leaf_named(table: &toml::Table, name: &str, prefix: &str) -> Option<String> {
+/// The dotted path of a key of `table` named `name`, at any depth: a value's, or a section's
+/// (`bco_star.semi_supervised.consistency = {}`).
+fn key_named(table: &toml::Table, name: &str, prefix: &str) -> Option<String> {
     table.iter().find_map(|(key, value)| {
         let path = format!("{prefix}{key}");
         match value {
-            toml::Value::Table(t) => leaf_named(t, name, &format!("{path}.")),
-            _ => (key == name).then_some(path),
+            _ if key == name => Some(path),
+            toml::Value::Table(t) => key_named(t, name, &format!("{path}.")),
+            _ => None,
         }
     })
 }

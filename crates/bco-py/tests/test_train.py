@@ -125,6 +125,30 @@ def test_keyboard_interrupt_stops_a_long_evaluation_within_a_second(sigint_raise
         bco.evaluate("CartPole-v1", "random", episodes=10**12)
 
 
+def test_bco_stars_semi_supervised_inverse_model_from_python(mountaincar_demos, tmp_path):
+    """[bco_star.semi_supervised] as a config dict: pseudo-labels join from iteration 1, are
+    reported in progress.csv, and a bad value or an unknown key is refused naming it."""
+    semi = {"semi_supervised": {"pseudo_labels": {"confidence": 0.95}}}
+    config = {**STAR, "bco_star": {**STAR["bco_star"], **semi}}
+    run = bco.train(
+        "bco-star", "MountainCar-v0", mountaincar_demos, labeled=1, seed=0, out=tmp_path / "ss",
+        expert="scripted", expert_epsilon=0.01, threads=1, config=config, verbose=0,
+    )
+    rows = run.progress
+    assert rows[0]["pseudo_labels"] is None and rows[1]["pseudo_labels"] > 1000, rows
+    assert rows[1]["pseudo_label_accuracy"] > 0.97 and rows[-1]["normalized_reward"] >= 0.8, rows
+    assert run.config["bco_star"]["semi_supervised"] == semi["semi_supervised"]
+    bad = {**STAR, "bco_star": {**STAR["bco_star"], "semi_supervised": {"pseudo_labels": {
+        "confidence": 1.5}}}}
+    with pytest.raises(ValueError, match=r"confidence 1.5 is no probability: give one in \(0, 1\]"):
+        bco.train("bco-star", "MountainCar-v0", mountaincar_demos, out=tmp_path / "bad",
+                  verbose=0, config=bad)
+    unknown = {"bco_star": {"semi_supervised": {"consistency": {}}}}
+    with pytest.raises(KeyError, match="semi_supervised.consistency"):
+        bco.train("bco-star", "MountainCar-v0", mountaincar_demos, out=tmp_path / "unknown",
+                  verbose=0, config=unknown)
+
+
 def test_errors_are_python_exceptions(mountaincar_demos, tmp_path):
     demos = bco.Demonstrations.load(mountaincar_demos)
     with pytest.raises(ValueError, match="Nope-v0"):
