@@ -8,6 +8,8 @@
 # bco's time is the whole command (loading the demonstrations, the run directory's
 # checkpoints and datasets included); the Python script's is its loop (imports excluded).
 # BCO=path/to/bco times another build (default target/release/bco, built here).
+# SEMI_SUPERVISED=pseudo-labels times what an option of [bco_star.semi_supervised] adds instead:
+# the same config with and without [bco_star.semi_supervised.pseudo_labels], alternated.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPEATS=${REPEATS:-3}
@@ -27,6 +29,28 @@ fi
 # The normalization constants are measured once and cached: not part of the timing.
 rm -rf "$DIR/warm" && "$BCO" run configs/mountaincar-bench.toml --threads 1 --out "$DIR/warm" >/dev/null
 echo "machine: $(nproc) cores, $(uptime); THREADS=$THREADS"
+if [ "${SEMI_SUPERVISED:-}" = "pseudo-labels" ]; then
+  { cat configs/mountaincar-bench.toml; printf '\n[bco_star.semi_supervised.pseudo_labels]\nconfidence = 0.95\n'; } \
+    >"$DIR/pseudo-labels.toml"
+  plain=() option=()
+  for r in $(seq "$REPEATS"); do
+    for side in plain option; do
+      config=configs/mountaincar-bench.toml
+      [ "$side" = option ] && config="$DIR/pseudo-labels.toml"
+      rm -rf "$DIR/$side"
+      t0=$(date +%s.%N)
+      "$BCO" run "$config" --threads "$THREADS" --out "$DIR/$side" >/dev/null
+      t=$(echo "$(date +%s.%N) - $t0" | bc)
+      echo "run $r: $side $t s"
+      if [ "$side" = plain ]; then plain+=("$t"); else option+=("$t"); fi
+    done
+  done
+  median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR%2 ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2)}'; }
+  a=$(median "${plain[@]}") b=$(median "${option[@]}")
+  echo "median: plain BCO* $a s, with pseudo-labels $b s: $(echo "scale=3; $b / $a" | bc)x the time"
+  echo "pseudo-labels joined per iteration: $(cut -d, -f17 "$DIR/option/progress.csv" | tail -n +2 | tr '\n' ' ')"
+  exit 0
+fi
 bco_times=() torch_times=()
 for r in $(seq "$REPEATS"); do
   rm -rf "$DIR/bco-run"
