@@ -29,6 +29,7 @@ fi
 # The normalization constants are measured once and cached: not part of the timing.
 rm -rf "$DIR/warm" && "$BCO" run configs/mountaincar-bench.toml --threads 1 --out "$DIR/warm" >/dev/null
 echo "machine: $(nproc) cores, $(uptime); THREADS=$THREADS"
+median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR%2 ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2)}'; }
 if [ "${SEMI_SUPERVISED:-}" = "pseudo-labels" ]; then
   { cat configs/mountaincar-bench.toml; printf '\n[bco_star.semi_supervised.pseudo_labels]\nconfidence = 0.95\n'; } \
     >"$DIR/pseudo-labels.toml"
@@ -45,10 +46,9 @@ if [ "${SEMI_SUPERVISED:-}" = "pseudo-labels" ]; then
       if [ "$side" = plain ]; then plain+=("$t"); else option+=("$t"); fi
     done
   done
-  median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR%2 ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2)}'; }
   a=$(median "${plain[@]}") b=$(median "${option[@]}")
   echo "median: plain BCO* $a s, with pseudo-labels $b s: $(echo "scale=3; $b / $a" | bc)x the time"
-  echo "pseudo-labels joined per iteration: $(cut -d, -f17 "$DIR/option/progress.csv" | tail -n +2 | tr '\n' ' ')"
+  echo "pseudo-labels joined per iteration: $(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "pseudo_labels") c = i; next } { printf "%s ", $c }' "$DIR/option/progress.csv")"
   exit 0
 fi
 bco_times=() torch_times=()
@@ -65,7 +65,6 @@ for r in $(seq "$REPEATS"); do
   echo "run $r: torch ${t%% *} s (iterations: ${t#* })"
   torch_times+=("${t%% *}")
 done
-median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR%2 ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2)}'; }
 b=$(median "${bco_times[@]}") p=$(median "${torch_times[@]}")
 echo "median: bco $b s, PyTorch + Gymnasium $p s: $(echo "scale=2; $p / $b" | bc)x (goal >= 4x)"
 echo "bco's numbers (progress.csv of the last run):"
