@@ -8,8 +8,8 @@
 # bco's time is the whole command (loading the demonstrations, the run directory's
 # checkpoints and datasets included); the Python script's is its loop (imports excluded).
 # BCO=path/to/bco times another build (default target/release/bco, built here).
-# SEMI_SUPERVISED=pseudo-labels times what an option of [bco_star.semi_supervised] adds instead:
-# the same config with and without [bco_star.semi_supervised.pseudo_labels], alternated.
+# SEMI_SUPERVISED=pseudo-labels|consistency|both times what an option of
+# [bco_star.semi_supervised] adds instead: the same config with and without it, alternated.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPEATS=${REPEATS:-3}
@@ -30,14 +30,21 @@ fi
 rm -rf "$DIR/warm" && "$BCO" run configs/mountaincar-bench.toml --threads 1 --out "$DIR/warm" >/dev/null
 echo "machine: $(nproc) cores, $(uptime); THREADS=$THREADS"
 median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print (NR%2 ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2)}'; }
-if [ "${SEMI_SUPERVISED:-}" = "pseudo-labels" ]; then
-  { cat configs/mountaincar-bench.toml; printf '\n[bco_star.semi_supervised.pseudo_labels]\nconfidence = 0.95\n'; } \
-    >"$DIR/pseudo-labels.toml"
+if [ -n "${SEMI_SUPERVISED:-}" ]; then
+  pseudo_labels='[bco_star.semi_supervised.pseudo_labels]\nconfidence = 0.95\n'
+  consistency='[bco_star.semi_supervised.consistency]\nweight = 1.0\nnoise = 0.1\nperturb = "state"\n'
+  case "$SEMI_SUPERVISED" in
+    pseudo-labels) section=$pseudo_labels ;;
+    consistency) section=$consistency ;;
+    both) section="$pseudo_labels$consistency" ;;
+    *) echo "SEMI_SUPERVISED=$SEMI_SUPERVISED: give pseudo-labels, consistency or both" >&2; exit 2 ;;
+  esac
+  { cat configs/mountaincar-bench.toml; printf '\n'; printf "$section"; } >"$DIR/$SEMI_SUPERVISED.toml"
   plain=() option=()
   for r in $(seq "$REPEATS"); do
     for side in plain option; do
       config=configs/mountaincar-bench.toml
-      [ "$side" = option ] && config="$DIR/pseudo-labels.toml"
+      [ "$side" = option ] && config="$DIR/$SEMI_SUPERVISED.toml"
       rm -rf "$DIR/$side"
       t0=$(date +%s.%N)
       "$BCO" run "$config" --threads "$THREADS" --out "$DIR/$side" >/dev/null
@@ -47,8 +54,10 @@ if [ "${SEMI_SUPERVISED:-}" = "pseudo-labels" ]; then
     done
   done
   a=$(median "${plain[@]}") b=$(median "${option[@]}")
-  echo "median: plain BCO* $a s, with pseudo-labels $b s: $(echo "scale=3; $b / $a" | bc)x the time"
-  echo "pseudo-labels joined per iteration: $(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "pseudo_labels") c = i; next } { printf "%s ", $c }' "$DIR/option/progress.csv")"
+  echo "median: plain BCO* $a s, with $SEMI_SUPERVISED $b s: $(echo "scale=3; $b / $a" | bc)x the time"
+  if [ "$SEMI_SUPERVISED" != consistency ]; then
+    echo "pseudo-labels joined per iteration: $(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "pseudo_labels") c = i; next } { printf "%s ", $c }' "$DIR/option/progress.csv")"
+  fi
   exit 0
 fi
 bco_times=() torch_times=()

@@ -267,6 +267,10 @@ pub struct FitReport {
     pub val_losses: Vec<f64>,
     /// Mean training loss of each epoch (over the minibatches as they were trained).
     pub train_losses: Vec<f64>,
+    /// With a consistency loss ([`crate::consistency`]): its mean over each epoch's unlabeled
+    /// rows, unweighted; empty without.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub consistency_losses: Vec<f64>,
 }
 
 /// Where a [`Net::fit_observed`] is, after an epoch.

@@ -21,6 +21,7 @@
 //! count ([`crate::kernel`]).
 
 use crate::adam::Adam;
+use crate::consistency::{self, UnlabeledBatch};
 use crate::kernel::{self, LayerGrad};
 use crate::mlp::{Activation, Dense};
 
@@ -159,7 +160,49 @@ impl CpuMlp {
         self.load_rows(x, idx);
         self.forward(rows);
         let loss = self.loss(y, idx, Some(1.0 / rows as f32));
-        // Back from the outputs: `self.grad` holds d loss / d outputs.
+        self.backward_and_step(rows, lr);
+        loss
+    }
+
+    /// [`CpuMlp::step`] with the consistency loss ([`crate::consistency`]) on `u` weighted by
+    /// `weight`: the labeled and the perturbed rows go through one forward and one backward
+    /// pass. Returns the summed supervised and consistency losses.
+    pub fn step_consistent(
+        &mut self,
+        x: &[f32],
+        y: &[f32],
+        idx: &[usize],
+        u: &UnlabeledBatch,
+        weight: f32,
+        lr: f32,
+    ) -> (f64, f64) {
+        let (rows, d, n) = (idx.len(), self.in_dim(), self.out_dim());
+        debug_assert!(rows + u.rows <= self.rows);
+        // The clean rows' outputs: the targets, constants of the step.
+        self.acts[0][..u.rows * d].copy_from_slice(&u.clean);
+        self.forward(u.rows);
+        let top = self.layers.len();
+        let target = self.acts[top][..u.rows * n].to_vec();
+        self.load_rows(x, idx);
+        self.acts[0][rows * d..(rows + u.rows) * d].copy_from_slice(&u.perturbed);
+        self.forward(rows + u.rows);
+        let supervised = self.loss(y, idx, Some(1.0 / rows as f32));
+        let out = &self.acts[top][rows * n..(rows + u.rows) * n];
+        let unlabeled = consistency::loss_and_grad(
+            out,
+            &target,
+            n,
+            self.loss == Loss::CrossEntropy,
+            weight / u.rows as f32,
+            &mut self.grad[rows * n..(rows + u.rows) * n],
+        );
+        self.backward_and_step(rows + u.rows, lr);
+        (supervised, unlabeled)
+    }
+
+    /// Back from the outputs of the `rows` rows in flight (`self.grad` holds d loss / d
+    /// outputs), then one Adam step.
+    fn backward_and_step(&mut self, rows: usize, lr: f32) {
         kernel::backward(
             self.par,
             &self.layers,
@@ -172,7 +215,6 @@ impl CpuMlp {
         );
         self.adam
             .step_layers(lr as f64, &mut self.layers, &self.grads);
-        loss
     }
 
     /// The summed loss over rows `idx` of `(x, y)`, in forward passes of at most

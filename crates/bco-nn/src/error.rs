@@ -37,6 +37,9 @@ pub enum NnError {
     #[error("bad network config: {0}")]
     BadConfig(String),
 
+    #[error("bad consistency loss: {0}")]
+    BadConsistency(String),
+
     #[error("cannot warm-start from this network: {0}")]
     InitMismatch(String),
 

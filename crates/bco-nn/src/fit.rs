@@ -5,10 +5,12 @@
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData, activation};
+use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
 use crate::burn_mlp::{BurnMlp, read};
 use crate::config::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
+use crate::consistency::{Consistency, Unlabeled};
 use crate::cpu_fit::{CpuMlp, Loss};
 use crate::init::init_layers;
 use crate::mlp::{Activation, Dense, Head, Net, Standardizer};
@@ -135,11 +137,41 @@ impl Net {
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
-        Self::fit_with(inputs, in_dim, targets, cfg, init, rng, on_epoch, false)
+        Self::fit_with(
+            inputs, in_dim, targets, cfg, init, rng, on_epoch, None, false,
+        )
     }
 
-    /// [`Net::fit_observed`]; `burn_on_cpu` trains on the CPU through burn's autodiff instead
-    /// of [`crate::cpu_fit`] (the tests compare the two).
+    /// [`Net::fit_observed`] with a consistency loss on unlabeled inputs
+    /// ([`crate::consistency`]). `rng` draws what it draws without it; the unlabeled rows and
+    /// their perturbations come from the generator of `unlabeled.seed`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_consistent(
+        inputs: &[f32],
+        in_dim: usize,
+        targets: &Targets,
+        unlabeled: &Consistency,
+        cfg: &NetConfig,
+        init: Option<&Net>,
+        rng: &mut EnvRng,
+        on_epoch: &mut dyn FnMut(&EpochProgress),
+    ) -> Result<(Net, FitReport), NnError> {
+        Self::fit_with(
+            inputs,
+            in_dim,
+            targets,
+            cfg,
+            init,
+            rng,
+            on_epoch,
+            Some(unlabeled),
+            false,
+        )
+    }
+
+    /// [`Net::fit_observed`], with a consistency loss where `consistency` is given;
+    /// `burn_on_cpu` trains on the CPU through burn's autodiff instead of [`crate::cpu_fit`]
+    /// (the tests compare the two).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn fit_with(
         inputs: &[f32],
@@ -149,12 +181,16 @@ impl Net {
         init: Option<&Net>,
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
+        consistency: Option<&Consistency>,
         burn_on_cpu: bool,
     ) -> Result<(Net, FitReport), NnError> {
         let _flush = crate::FlushSubnormals::new();
         cfg.check().map_err(NnError::BadConfig)?;
         let head = targets.head()?;
         let n = check_data(inputs, in_dim, targets)?;
+        if let Some(c) = consistency {
+            c.check(in_dim)?;
+        }
         let out_dim = head.out_dim();
         if let Some(prev) = init {
             check_init(prev, in_dim, &cfg.hidden, &head)?;
@@ -182,6 +218,26 @@ impl Net {
             standardizer.apply(row, out);
         }
         let y = targets.rows();
+        let unlabeled = consistency.map(|c| {
+            let mut x = vec![0f32; c.inputs.len()];
+            for (row, out) in c
+                .inputs
+                .chunks_exact(in_dim)
+                .zip(x.chunks_exact_mut(in_dim))
+            {
+                standardizer.apply(row, out);
+            }
+            Unlabeled {
+                x,
+                in_dim,
+                weight: c.weight as f32,
+                noise: c.noise as f32,
+                perturbed: c.perturbed.clone(),
+            }
+        });
+        let mut unlabeled_rng = EnvRng::seed_from_u64(consistency.map_or(0, |c| c.seed));
+        // Each minibatch is joined by as many unlabeled rows.
+        let step_rows = cfg.batch_size * if unlabeled.is_some() { 2 } else { 1 };
 
         let layers = match init {
             Some(prev) => prev.layers.clone(),
@@ -203,7 +259,7 @@ impl Net {
                 ),
                 Targets::Continuous { .. } => (Loss::Mse, y),
             };
-            let rows = cfg.batch_size.max(n_val.min(VAL_CHUNK));
+            let rows = step_rows.max(n_val.min(VAL_CHUNK));
             let pool = FitPool::current();
             let par = pool.parallelism();
             // A second net for validating one epoch's weights while the next epoch trains,
@@ -251,6 +307,7 @@ impl Net {
             val_samples: n_val,
             val_losses: Vec::new(),
             train_losses: Vec::new(),
+            consistency_losses: Vec::new(),
         };
         let mut best_layers = layers;
         if validating {
@@ -262,19 +319,27 @@ impl Net {
         let mut since_best = 0;
         // The loss of the last improvement by more than `min_delta`.
         let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
-        // The next epoch's summed training loss when it was trained while this one's weights
+        // The next epoch's summed training and consistency losses when it was trained while this one's weights
         // were validated (`Trainer::validate_while_training`).
-        let mut trained_ahead: Option<f64> = None;
+        let mut trained_ahead: Option<(f64, f64)> = None;
+        // An epoch's draws: its shuffle, then (with a consistency loss) its unlabeled rows'.
+        let draw = |train_idx: &mut Vec<usize>, rng: &mut EnvRng, unlabeled_rng: &mut EnvRng| {
+            train_idx.shuffle(rng);
+            unlabeled
+                .as_ref()
+                .map(|u| (u, Unlabeled::epoch_rng(unlabeled_rng)))
+        };
         for epoch in 1..=cfg.max_epochs {
-            let train_sum = match trained_ahead.take() {
-                Some(sum) => sum,
+            let (train_sum, consistency_sum) = match trained_ahead.take() {
+                Some(sums) => sums,
                 None => {
-                    train_idx.shuffle(rng);
+                    let u = draw(&mut train_idx, rng, &mut unlabeled_rng);
                     trainer.epoch(
                         &x,
                         in_dim,
                         out_dim,
                         &train_idx,
+                        u,
                         cfg.batch_size,
                         cfg.learning_rate,
                         discrete,
@@ -283,6 +348,12 @@ impl Net {
             };
             let train_loss = train_sum / train_idx.len() as f64;
             report.train_losses.push(train_loss);
+            if unlabeled.is_some() {
+                // Per unlabeled row: one minibatch of them per labeled one.
+                let steps = train_idx.len().div_ceil(cfg.batch_size);
+                let rows = (steps * cfg.batch_size) as f64;
+                report.consistency_losses.push(consistency_sum / rows);
+            }
             report.final_train_loss = Some(train_loss);
             report.epochs = epoch;
             tracing::trace!(epoch, train_loss, "nn epoch");
@@ -302,14 +373,15 @@ impl Net {
             let rng_before_next =
                 (epoch < cfg.max_epochs && trainer.can_train_ahead()).then(|| {
                     let before = rng.clone();
-                    train_idx.shuffle(rng);
-                    before
+                    let u = draw(&mut train_idx, rng, &mut unlabeled_rng);
+                    (before, u)
                 });
-            let v = if rng_before_next.is_some() {
+            let v = if let Some((_, u)) = &rng_before_next {
                 let (v, next) = trainer.validate_while_training(
                     &x,
                     val_idx,
                     &train_idx,
+                    u.as_ref().map(|(u, r)| (*u, r.clone())),
                     cfg.batch_size,
                     cfg.learning_rate,
                 );
@@ -342,7 +414,7 @@ impl Net {
                 if since_best >= patience {
                     report.stopped_early = epoch < cfg.max_epochs;
                     // The epoch trained ahead is dropped, its shuffle with it.
-                    if let Some(before) = rng_before_next {
+                    if let Some((before, _)) = rng_before_next {
                         *rng = before;
                     }
                     break;
@@ -394,8 +466,9 @@ enum Trainer {
 }
 
 impl Trainer {
-    /// One epoch of Adam over the minibatches of `train_idx` (in that order); the summed
-    /// training loss.
+    /// One epoch of Adam over the minibatches of `train_idx` (in that order), each joined by
+    /// as many of `unlabeled`'s rows where given (drawn from its generator); the summed
+    /// supervised and consistency losses.
     #[allow(clippy::too_many_arguments)]
     fn epoch(
         &mut self,
@@ -403,13 +476,14 @@ impl Trainer {
         in_dim: usize,
         out_dim: usize,
         train_idx: &[usize],
+        unlabeled: Option<(&Unlabeled, EnvRng)>,
         batch_size: usize,
         lr: f64,
         discrete: bool,
-    ) -> Result<f64, NnError> {
+    ) -> Result<(f64, f64), NnError> {
         match self {
             Trainer::Cpu { mlp, y, pool, .. } => {
-                Ok(pool.run(|| cpu_epoch(mlp, x, y, train_idx, batch_size, lr)))
+                Ok(pool.run(|| cpu_epoch(mlp, x, y, train_idx, unlabeled, batch_size, lr)))
             }
             Trainer::Burn {
                 model,
@@ -419,11 +493,30 @@ impl Trainer {
                 ..
             } => {
                 let mut acc: Option<Tensor<1>> = None;
+                let mut unlabeled = unlabeled;
+                let mut consistency_sum = 0f64;
                 for batch in train_idx.chunks(batch_size) {
                     let xb = gather(x, in_dim, batch, ad);
                     let yb = gather(y, out_dim, batch, ad);
                     let sum = loss_sum(model.forward(xb), yb, discrete);
-                    let loss = sum.clone().div_scalar(batch.len() as f32);
+                    let mut loss = sum.clone().div_scalar(batch.len() as f32);
+                    if let Some((u, rng)) = &mut unlabeled {
+                        let b = u.batch(batch_size, rng);
+                        let rows = |v: Vec<f32>| {
+                            Tensor::from_data(TensorData::new(v, [b.rows, in_dim]), &*ad)
+                        };
+                        let target = model.forward(rows(b.clean.clone())).detach();
+                        let c = consistency_sum_burn(
+                            model.forward(rows(b.perturbed)),
+                            target,
+                            discrete,
+                        );
+                        consistency_sum += read(c.clone().detach())?
+                            .first()
+                            .copied()
+                            .unwrap_or(f32::NAN) as f64;
+                        loss = loss + c.mul_scalar(u.weight / b.rows as f32);
+                    }
                     let grads = GradientsParams::from_grads(loss.backward(), &*model);
                     let taken = std::mem::replace(model, BurnMlp::empty());
                     *model = optim.step(lr, taken, grads);
@@ -433,10 +526,11 @@ impl Trainer {
                         None => sum,
                     });
                 }
-                Ok(match acc {
+                let supervised = match acc {
                     Some(a) => read(a)?.first().copied().unwrap_or(f32::NAN) as f64,
                     None => f64::NAN,
-                })
+                };
+                Ok((supervised, consistency_sum))
             }
         }
     }
@@ -485,9 +579,10 @@ impl Trainer {
         x: &[f32],
         val_idx: &[usize],
         train_idx: &[usize],
+        unlabeled: Option<(&Unlabeled, EnvRng)>,
         batch_size: usize,
         lr: f64,
-    ) -> (f64, f64) {
+    ) -> (f64, (f64, f64)) {
         let Trainer::Cpu {
             mlp,
             y,
@@ -495,13 +590,13 @@ impl Trainer {
             validator: Some(validator),
         } = self
         else {
-            return (f64::NAN, f64::NAN);
+            return (f64::NAN, (f64::NAN, f64::NAN));
         };
         validator.copy_weights_from(mlp);
         let y = &*y;
         let (train, val) = pool.run(|| {
             rayon::join(
-                || cpu_epoch(mlp, x, y, train_idx, batch_size, lr),
+                || cpu_epoch(mlp, x, y, train_idx, unlabeled, batch_size, lr),
                 || validator.loss_sum(x, y, val_idx),
             )
         });
@@ -526,19 +621,42 @@ impl Trainer {
     }
 }
 
-/// One epoch of the CPU trainer: Adam on `train_idx`'s minibatches in order; the summed loss.
+/// One epoch of the CPU trainer: Adam on `train_idx`'s minibatches in order, each joined by as
+/// many of `unlabeled`'s rows where given; the summed supervised and consistency losses.
 fn cpu_epoch(
     mlp: &mut CpuMlp,
     x: &[f32],
     y: &[f32],
     train_idx: &[usize],
+    unlabeled: Option<(&Unlabeled, EnvRng)>,
     batch_size: usize,
     lr: f64,
-) -> f64 {
-    train_idx
-        .chunks(batch_size)
-        .map(|batch| mlp.step(x, y, batch, lr as f32))
-        .sum()
+) -> (f64, f64) {
+    let lr = lr as f32;
+    let batches = train_idx.chunks(batch_size);
+    match unlabeled {
+        None => (batches.map(|b| mlp.step(x, y, b, lr)).sum(), 0.0),
+        Some((u, mut rng)) => batches.fold((0.0, 0.0), |(s, c), b| {
+            let ub = u.batch(batch_size, &mut rng);
+            let (ds, dc) = mlp.step_consistent(x, y, b, &ub, u.weight, lr);
+            (s + ds, c + dc)
+        }),
+    }
+}
+
+/// The consistency loss of burn's path ([`crate::consistency`]), summed over the rows: the KL
+/// divergence of `out`'s softmax from `target`'s (logits, held constant), or the mean over the
+/// outputs of the squared difference.
+fn consistency_sum_burn(out: Tensor<2>, target: Tensor<2>, discrete: bool) -> Tensor<1> {
+    if discrete {
+        let log_p = activation::log_softmax(target, 1);
+        let p = log_p.clone().exp();
+        (p * (log_p - activation::log_softmax(out, 1))).sum()
+    } else {
+        let [_, dim] = target.dims();
+        let d = out - target;
+        (d.clone() * d).sum().div_scalar(dim as f32)
+    }
 }
 
 fn check_init(prev: &Net, in_dim: usize, hidden: &[usize], head: &Head) -> Result<(), NnError> {

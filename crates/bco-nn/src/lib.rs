@@ -38,6 +38,7 @@
 pub mod adam;
 mod burn_mlp;
 mod config;
+pub mod consistency;
 pub mod cpu_fit;
 mod device;
 mod error;
@@ -61,6 +62,7 @@ pub use config::{
     MAX_HIDDEN_PARAMETERS, MAX_HIDDEN_WIDTH, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets,
     check_hidden,
 };
+pub use consistency::Consistency;
 pub use device::{available_devices, host_device, select_device};
 pub use error::NnError;
 pub use init::{init_layers, orthogonal};

@@ -214,14 +214,26 @@ fn input_gradient_matches_finite_differences() {
 
 /// The CPU trainer (`cpu_fit`) and burn's autodiff on the same data, split and draws: the
 /// same epochs, the same kept epoch, weights and losses equal to float rounding (the products
-/// are the same gemm calls; the loss gradient is written out instead of taken by autodiff).
+/// are the same gemm calls; the loss gradient is written out instead of taken by autodiff);
+/// with and without a consistency loss.
 #[test]
 fn the_cpu_trainer_follows_burns_autodiff() {
-    use super::NetConfig;
+    use super::{Consistency, NetConfig};
     let rows = 700;
     let cases = both_kinds_of_targets(rows, (3, 4), 5);
-    for (in_dim, targets) in cases {
+    for ((in_dim, targets), consistent) in cases
+        .iter()
+        .flat_map(|c| [(c.clone(), false), (c.clone(), true)])
+    {
         let x = random_inputs(rows, in_dim, 6);
+        let u = random_inputs(300, in_dim, 8);
+        let c = Consistency {
+            inputs: &u,
+            weight: 2.0,
+            noise: 0.3,
+            perturbed: 1..in_dim,
+            seed: 9,
+        };
         let cfg = NetConfig {
             hidden: vec![32, 16],
             batch_size: 64,
@@ -237,12 +249,24 @@ fn the_cpu_trainer_follows_burns_autodiff() {
                 None,
                 &mut seeded_rng(7),
                 &mut |_| {},
+                consistent.then_some(&c),
                 burn,
             )
             .expect("fit")
         };
         let (cpu, cpu_report) = fit(false);
         let (burn, burn_report) = fit(true);
+        assert_eq!(
+            cpu_report.consistency_losses.len(),
+            usize::from(consistent) * 6
+        );
+        for (a, b) in cpu_report
+            .consistency_losses
+            .iter()
+            .zip(&burn_report.consistency_losses)
+        {
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+        }
         assert_eq!(cpu_report.epochs, burn_report.epochs);
         assert_eq!(cpu_report.best_epoch, burn_report.best_epoch);
         for (a, b) in cpu_report.val_losses.iter().zip(&burn_report.val_losses) {
@@ -316,14 +340,26 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
 
 /// A fit on the CPU gives the same weights and report, bit for bit, on pools of one, two and
 /// three threads and on rayon's global pool: the paper's 300-200 net at batch 128, whose hidden
-/// products are above gemm's threading threshold, with a validation split and early stopping.
+/// products are above gemm's threading threshold, with a validation split and early stopping;
+/// with and without a consistency loss.
 #[test]
 fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
-    use super::NetConfig;
+    use super::{Consistency, NetConfig};
     let rows = 900;
     let cases = both_kinds_of_targets(rows, (4, 6), 12);
-    for (in_dim, targets) in cases {
+    for ((in_dim, targets), consistent) in cases
+        .iter()
+        .flat_map(|c| [(c.clone(), false), (c.clone(), true)])
+    {
         let x = random_inputs(rows, in_dim, 13);
+        let u = random_inputs(500, in_dim, 15);
+        let c = Consistency {
+            inputs: &u,
+            weight: 1.0,
+            noise: 0.1,
+            perturbed: 0..in_dim,
+            seed: 9,
+        };
         let fit = |threads: Option<usize>| {
             let cfg = NetConfig {
                 max_epochs: 8,
@@ -332,7 +368,11 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
             };
             let mut rng = seeded_rng(14);
             let (net, report) = bco_demos::threads::install(threads, || {
-                Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng)
+                if consistent {
+                    Net::fit_consistent(&x, in_dim, &targets, &c, &cfg, None, &mut rng, &mut |_| {})
+                } else {
+                    Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng)
+                }
             })
             .expect("fit");
             // The caller's generator is left where a one-thread fit leaves it.
@@ -453,4 +493,68 @@ fn clip_grad_norm_bounds_the_global_norm() {
     let mut kept = grads.clone();
     clip_grad_norm(kept.iter_mut().flat_map(LayerGrad::parts), before * 2.0);
     assert_eq!(kept, grads);
+}
+
+/// The consistency loss is minimized: with a weight, the net's outputs on perturbed unlabeled
+/// inputs end closer to its outputs on the clean ones than with weight 0 (where the loss is
+/// measured but not followed), for both heads; and it is measured against the unlabeled
+/// inputs, which a fit refuses when they do not fit the labeled ones.
+#[test]
+fn a_consistency_loss_is_followed() {
+    use super::{Consistency, NetConfig};
+    let rows = 600;
+    for (in_dim, targets) in both_kinds_of_targets(rows, (3, 5), 21) {
+        let x = random_inputs(rows, in_dim, 22);
+        let u = random_inputs(400, in_dim, 23);
+        let cfg = NetConfig {
+            hidden: vec![64, 64],
+            max_epochs: 30,
+            validation_fraction: 0.0,
+            ..NetConfig::default()
+        };
+        let last = |weight: f64| {
+            let c = Consistency {
+                inputs: &u,
+                weight,
+                noise: 0.5,
+                perturbed: 0..in_dim,
+                seed: 9,
+            };
+            let (_, report) = Net::fit_consistent(
+                &x,
+                in_dim,
+                &targets,
+                &c,
+                &cfg,
+                None,
+                &mut seeded_rng(24),
+                &mut |_| {},
+            )
+            .expect("fit");
+            assert_eq!(report.consistency_losses.len(), 30);
+            report.consistency_losses[29]
+        };
+        let (free, followed) = (last(0.0), last(5.0));
+        assert!(followed < 0.5 * free, "{followed} vs {free}");
+        let c = Consistency {
+            inputs: &u[..in_dim * 3 - 1],
+            weight: 1.0,
+            noise: 0.5,
+            perturbed: 0..in_dim,
+            seed: 9,
+        };
+        let e = Net::fit_consistent(
+            &x,
+            in_dim,
+            &targets,
+            &c,
+            &cfg,
+            None,
+            &mut seeded_rng(24),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("not a whole number"), "{e}");
+    }
 }

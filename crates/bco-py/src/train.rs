@@ -267,7 +267,7 @@ fn config_error(e: bco::Error) -> PyErr {
 }
 
 /// The dotted path of a key of `table` named `name`, at any depth: a value's, or a section's
-/// (`bco_star.semi_supervised.consistency = {}`).
+/// (`bco_star.semi_supervised.mixmatch = {}`).
 fn key_named(table: &toml::Table, name: &str, prefix: &str) -> Option<String> {
     table.iter().find_map(|(key, value)| {
         let path = format!("{prefix}{key}");

@@ -126,9 +126,13 @@ def test_keyboard_interrupt_stops_a_long_evaluation_within_a_second(sigint_raise
 
 
 def test_bco_stars_semi_supervised_inverse_model_from_python(mountaincar_demos, tmp_path):
-    """[bco_star.semi_supervised] as a config dict: pseudo-labels join from iteration 1, are
-    reported in progress.csv, and a bad value or an unknown key is refused naming it."""
-    semi = {"semi_supervised": {"pseudo_labels": {"confidence": 0.95}}}
+    """[bco_star.semi_supervised] as a config dict, both options: pseudo-labels join from
+    iteration 1, the consistency loss is reported from iteration 0, both in progress.csv, and a
+    bad value or an unknown key is refused naming it."""
+    semi = {"semi_supervised": {
+        "pseudo_labels": {"confidence": 0.95, "members": 3, "max_spread": 0.1},
+        "consistency": {"weight": 1.0, "noise": 0.1},
+    }}
     config = {**STAR, "bco_star": {**STAR["bco_star"], **semi}}
     run = bco.train(
         "bco-star", "MountainCar-v0", mountaincar_demos, labeled=1, seed=0, out=tmp_path / "ss",
@@ -137,14 +141,15 @@ def test_bco_stars_semi_supervised_inverse_model_from_python(mountaincar_demos, 
     rows = run.progress
     assert rows[0]["pseudo_labels"] is None and rows[1]["pseudo_labels"] > 1000, rows
     assert rows[1]["pseudo_label_accuracy"] > 0.97 and rows[-1]["normalized_reward"] >= 0.8, rows
+    assert all(0 <= r["consistency_loss"] < 1 for r in rows), rows
     assert run.config["bco_star"]["semi_supervised"] == semi["semi_supervised"]
     bad = {**STAR, "bco_star": {**STAR["bco_star"], "semi_supervised": {"pseudo_labels": {
         "confidence": 1.5}}}}
     with pytest.raises(ValueError, match=r"confidence 1.5 is no probability: give one in \(0, 1\]"):
         bco.train("bco-star", "MountainCar-v0", mountaincar_demos, out=tmp_path / "bad",
                   verbose=0, config=bad)
-    unknown = {"bco_star": {"semi_supervised": {"consistency": {}}}}
-    with pytest.raises(KeyError, match="semi_supervised.consistency"):
+    unknown = {"bco_star": {"semi_supervised": {"mixmatch": {}}}}
+    with pytest.raises(KeyError, match="semi_supervised.mixmatch"):
         bco.train("bco-star", "MountainCar-v0", mountaincar_demos, out=tmp_path / "unknown",
                   verbose=0, config=unknown)
 

@@ -19,4 +19,8 @@ pub enum Stage {
     InverseFit = 2,
     Rollouts = 3,
     RandomInteraction = 4,
+    /// The bootstrap members of BCO*'s inverse dynamics ensemble (`bco::semi_supervised`).
+    InverseEnsemble = 5,
+    /// The unlabeled draws of BCO*'s consistency training (`bco::semi_supervised`).
+    Consistency = 6,
 }

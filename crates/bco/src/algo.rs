@@ -217,11 +217,13 @@ pub fn commit_learner_iteration(state: &State, observer: &mut dyn Commit) -> Res
     Ok(())
 }
 
-/// modelLearning(D): fit the inverse dynamics model on labeled transitions.
+/// modelLearning(D): fit the inverse dynamics model on labeled transitions (with a consistency
+/// loss on unlabeled ones where given).
 pub fn fit_inverse(
     transitions: &[&Dataset],
     config: &NetConfig,
     init: Option<&Net>,
+    consistency: Option<&bco_nn::Consistency>,
     rng: &mut EnvRng,
     observer: &mut dyn Commit,
 ) -> Result<(Net, FitReport), Error> {
@@ -231,15 +233,13 @@ pub fn fit_inverse(
             "the inverse dynamics model has no labeled transitions to learn from".into(),
         ));
     }
-    Ok(Net::fit_observed(
-        &s.inputs,
-        s.in_dim,
-        &s.targets,
-        config,
-        init,
-        rng,
-        &mut |p| observer.epoch("inverse dynamics model", p),
-    )?)
+    let on_epoch = &mut |p: &bco_nn::EpochProgress| observer.epoch("inverse dynamics model", p);
+    Ok(match consistency {
+        None => Net::fit_observed(&s.inputs, s.in_dim, &s.targets, config, init, rng, on_epoch),
+        Some(c) => Net::fit_consistent(
+            &s.inputs, s.in_dim, &s.targets, c, config, init, rng, on_epoch,
+        ),
+    }?)
 }
 
 /// label(D_demo): infer the demonstrations' actions with the inverse dynamics model, and say

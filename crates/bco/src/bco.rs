@@ -142,6 +142,7 @@ pub fn train(
             &[&state.interactions],
             &config.inverse_net,
             None,
+            None,
             &mut rng,
             observer,
         )?;

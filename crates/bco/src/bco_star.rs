@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
+use crate::data::LabelQuality;
 use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use crate::semi_supervised::{self, SemiSupervised};
@@ -142,11 +143,6 @@ impl Learner for BcoStarConfig {
     fn labels(&self) -> Labels {
         Labels::Required
     }
-    fn check_env(&self, env: &dyn bco_envs::Env) -> Result<(), Error> {
-        self.semi_supervised
-            .as_ref()
-            .map_or(Ok(()), |s| s.check_env(env))
-    }
     fn train(
         &self,
         demos: &Demonstrations,
@@ -200,10 +196,10 @@ pub fn train(
 ) -> Result<State, Error> {
     config.validate()?;
     let exploration = config.exploration()?;
-    let pseudo_labels = config
-        .semi_supervised
-        .as_ref()
-        .and_then(|s| s.pseudo_labels.as_ref());
+    let semi_supervised = config.semi_supervised.clone().unwrap_or_default();
+    let pseudo_labels = semi_supervised.pseudo_labels.as_ref();
+    let consistency = semi_supervised.consistency.as_ref();
+    let unlabeled = consistency.map(|_| semi_supervised::unlabeled_inputs(demos));
     let d0 = &demos.labeled;
     // A run that ended at a smaller max_iterations and goes on: the rollouts of its last
     // iteration were skipped then (the loop ended there), so collect them now, as one run with
@@ -229,17 +225,41 @@ pub fn train(
         };
 
         // Line 4: improve M by modelLearning(D), D = D0 + the policy's rollouts (beyond the
-        // paper, with D_demo's transitions that the last M labels confidently).
+        // paper, with D_demo's transitions that the last M labels confidently, and a
+        // consistency loss on D_demo).
         observer.status(&format!("iteration {i}: inverse dynamics model"));
-        let pseudo = pseudo_labels
-            .zip(state.inverse.as_ref())
-            .map(|(p, m)| semi_supervised::confident_labels(m, demos, p.confidence));
         let mut d = vec![d0, &state.interactions];
-        d.extend(pseudo.as_ref().map(|p| &p.data));
         let init = state.inverse.as_ref().filter(|_| config.warm_start_inverse);
+        let pseudo = match pseudo_labels.zip(state.inverse.as_ref()) {
+            Some((p, previous)) => {
+                let mut rng = stage_rng(seed, Stage::InverseEnsemble, i);
+                let inverse_net = net(&config.inverse_net);
+                Some(semi_supervised::pseudo_labels(
+                    p,
+                    previous,
+                    &d,
+                    &inverse_net,
+                    demos,
+                    &mut rng,
+                    observer,
+                )?)
+            }
+            None => None,
+        };
+        d.extend(pseudo.as_ref().map(|p| &p.data));
         let mut rng = stage_rng(seed, Stage::InverseFit, i);
-        let (inverse, inverse_fit) =
-            algo::fit_inverse(&d, &net(&config.inverse_net), init, &mut rng, observer)?;
+        let consistency = consistency.zip(unlabeled.as_deref()).map(|(c, u)| {
+            let seed = stage_rng(seed, Stage::Consistency, i).next_u64();
+            c.loss(u, d0.obs_dim(), seed)
+        });
+        let (inverse, inverse_fit) = algo::fit_inverse(
+            &d,
+            &net(&config.inverse_net),
+            init,
+            consistency.as_ref(),
+            &mut rng,
+            observer,
+        )?;
 
         // Line 5: use M to compute label(D_demo).
         let (labeled_demo, quality) = algo::label(&inverse, demos);
@@ -255,14 +275,20 @@ pub fn train(
         };
         let mut policy: algo::PolicyStep =
             algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?.into();
+        if let Some(&loss) = inverse_fit.consistency_losses.last() {
+            policy.metrics.insert("consistency_loss".into(), loss);
+        }
         if let Some(p) = &pseudo {
             policy
                 .metrics
                 .insert("pseudo_labels".into(), p.count as f64);
-            if let Some(accuracy) = p.accuracy {
-                policy
-                    .metrics
-                    .insert("pseudo_label_accuracy".into(), accuracy);
+            let quality = match p.quality {
+                Some(LabelQuality::Accuracy(a)) => Some(("pseudo_label_accuracy", a)),
+                Some(LabelQuality::Mse(e)) => Some(("pseudo_label_mse", e)),
+                None => None,
+            };
+            if let Some((name, value)) = quality {
+                policy.metrics.insert(name.into(), value);
             }
         }
 

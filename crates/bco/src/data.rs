@@ -153,35 +153,37 @@ impl LabelQuality {
 
 /// Compare inferred labels with the true actions of `truth` (which must have them).
 pub fn label_quality(truth: &Dataset, labels: &[Action]) -> Option<LabelQuality> {
-    let mut correct = 0usize;
-    let mut sq = 0f64;
-    let mut count = 0usize;
-    let mut values = 0usize;
-    let mut next = labels.iter();
+    let mut actions = Vec::with_capacity(labels.len());
     for e in &truth.episodes {
-        let actions = e.actions.as_ref()?;
-        for t in 0..e.len() {
-            let label = next.next()?;
-            count += 1;
-            match (actions.get(t), label) {
-                (Action::Discrete(a), Action::Discrete(b)) => correct += usize::from(a == *b),
-                (Action::Continuous(a), Action::Continuous(b)) => {
-                    for (x, y) in a.iter().zip(b) {
-                        sq += f64::from(x - y).powi(2);
-                        values += 1;
-                    }
-                }
-                _ => return None,
-            }
-        }
+        let a = e.actions.as_ref()?;
+        actions.extend((0..e.len()).map(|t| a.get(t)));
     }
-    if count == 0 {
+    if actions.len() > labels.len() {
         return None;
     }
-    Some(if truth.action_space.is_discrete() {
-        LabelQuality::Accuracy(correct as f64 / count as f64)
-    } else {
-        LabelQuality::Mse(sq / values.max(1) as f64)
+    labels_against(&actions, labels)
+}
+
+/// Compare inferred labels with the true actions, one for one: the fraction right for discrete
+/// actions, the mean squared error for continuous ones; `None` if there are none or their kinds
+/// differ.
+pub fn labels_against(truth: &[Action], labels: &[Action]) -> Option<LabelQuality> {
+    let (mut correct, mut sq, mut values) = (0usize, 0f64, 0usize);
+    for (truth, label) in truth.iter().zip(labels) {
+        match (truth, label) {
+            (Action::Discrete(a), Action::Discrete(b)) => correct += usize::from(a == b),
+            (Action::Continuous(a), Action::Continuous(b)) => {
+                for (x, y) in a.iter().zip(b) {
+                    sq += f64::from(x - y).powi(2);
+                    values += 1;
+                }
+            }
+            _ => return None,
+        }
+    }
+    Some(match truth.first()? {
+        Action::Discrete(_) => LabelQuality::Accuracy(correct as f64 / truth.len() as f64),
+        Action::Continuous(_) => LabelQuality::Mse(sq / values.max(1) as f64),
     })
 }
 

@@ -8,15 +8,22 @@
 //! it labels with a softmax probability of at least `confidence` join `D` for that fit, with
 //! those labels. The model of iteration `i - 1` is the run's saved `inverse_model`, so a resumed
 //! run draws the same pseudo-labels as one that went straight through.
+//!
+//! **Consistency training** (UDA, Xie et al., 2020): every fit of the inverse dynamics model,
+//! iteration 0's included, adds to its supervised loss a consistency loss on `D_demo`'s
+//! transitions: the model's prediction for a perturbed `(s, s' - s)` is pulled towards its
+//! prediction for the clean one ([`bco_nn::consistency`]).
 
 use bco_demos::{Actions, Dataset, Episode};
-use bco_nn::Net;
+use bco_envs::{Action, EnvRng};
 use bco_nn::mlp::argmax;
+use bco_nn::{Head, Net, NetConfig, Targets};
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::algo::Demonstrations;
-use crate::data;
+use crate::algo::{Commit, Demonstrations};
+use crate::data::{self, LabelQuality};
 
 /// `[bco_star.semi_supervised]`: what the inverse dynamics model learns from `D_demo`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -25,108 +32,317 @@ pub struct SemiSupervised {
     /// `[bco_star.semi_supervised.pseudo_labels]`: confident pseudo-labels join `D`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pseudo_labels: Option<PseudoLabels>,
+    /// `[bco_star.semi_supervised.consistency]`: a consistency loss on `D_demo`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub consistency: Option<ConsistencyTraining>,
 }
 
-/// Confident pseudo-labels, FixMatch's defaults.
+/// Consistency training's settings, UDA's weight.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConsistencyTraining {
+    /// The consistency loss's weight against the supervised loss (UDA: 1).
+    pub weight: f64,
+    /// The perturbation: Gaussian noise of this many standard deviations of each input
+    /// dimension (the standardizer's).
+    pub noise: f64,
+    /// What is perturbed: `state` (`s` alone: the same change from a nearby state, which
+    /// should take the same action) or `transition` (`s` and `s' - s` alike, which may change
+    /// the action that explains it).
+    pub perturb: Perturb,
+}
+
+/// What consistency training perturbs of the inverse dynamics model's input `(s, s' - s)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Perturb {
+    State,
+    Transition,
+}
+
+impl Default for ConsistencyTraining {
+    fn default() -> Self {
+        Self {
+            weight: 1.0,
+            noise: 0.1,
+            perturb: Perturb::State,
+        }
+    }
+}
+
+impl ConsistencyTraining {
+    /// The loss as the inverse model's fit takes it, on `unlabeled`'s inputs `(s, s' - s)` of
+    /// observations of `obs_dim`, its draws from `seed`.
+    pub fn loss<'a>(
+        &self,
+        unlabeled: &'a [f32],
+        obs_dim: usize,
+        seed: u64,
+    ) -> bco_nn::Consistency<'a> {
+        bco_nn::Consistency {
+            seed,
+            inputs: unlabeled,
+            weight: self.weight,
+            noise: self.noise,
+            perturbed: match self.perturb {
+                Perturb::State => 0..obs_dim,
+                Perturb::Transition => 0..2 * obs_dim,
+            },
+        }
+    }
+}
+
+/// The inverse dynamics model's inputs `(s, s' - s)` of every transition of `D_demo`.
+pub fn unlabeled_inputs(demos: &Demonstrations) -> Vec<f32> {
+    let d = demos.unlabeled.obs_dim();
+    (demos.unlabeled.episodes.iter())
+        .flat_map(|e| data::episode_inverse_inputs(e, d))
+        .collect()
+}
+
+/// Confident pseudo-labels: for discrete actions FixMatch's softmax threshold, for continuous
+/// ones the agreement of a small bootstrap ensemble.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PseudoLabels {
-    /// The least softmax probability of a label that joins `D` (FixMatch: 0.95).
+    /// Discrete actions: the least softmax probability of a label that joins `D` (FixMatch:
+    /// 0.95).
     pub confidence: f64,
+    /// Continuous actions: the ensemble's inverse dynamics models, each fitted as M is on a
+    /// bootstrap resample of `D`.
+    pub members: usize,
+    /// Continuous actions: the largest spread of the members' actions (their standard
+    /// deviation, averaged over the action's dimensions, in the action's units) at which the
+    /// members' mean joins `D`.
+    pub max_spread: f64,
 }
 
 impl Default for PseudoLabels {
     fn default() -> Self {
-        Self { confidence: 0.95 }
+        Self {
+            confidence: 0.95,
+            members: 3,
+            max_spread: 0.1,
+        }
     }
 }
 
 impl SemiSupervised {
     pub fn validate(&self) -> Result<(), Error> {
-        if let Some(p) = &self.pseudo_labels
-            && !(p.confidence > 0.0 && p.confidence <= 1.0)
-        {
-            return Err(Error::Config(format!(
-                "bco_star.semi_supervised.pseudo_labels: confidence {} is no probability: give \
-                 one in (0, 1] (FixMatch's 0.95)",
-                p.confidence
-            )));
+        if let Some(c) = &self.consistency {
+            let bad = |key: &str, v: f64, range: &str, default: f64| {
+                Err(Error::Config(format!(
+                    "bco_star.semi_supervised.consistency: {key} {v} is out of range: give one \
+                     in {range} (default {default}), or leave the section out for none"
+                )))
+            };
+            if !(c.weight > 0.0 && c.weight <= 100.0) {
+                return bad("weight", c.weight, "(0, 100]", 1.0);
+            }
+            if !(c.noise > 0.0 && c.noise <= 10.0) {
+                return bad("noise", c.noise, "(0, 10]", 0.1);
+            }
+        }
+        if let Some(p) = &self.pseudo_labels {
+            let bad = |m: String| {
+                Err(Error::Config(format!(
+                    "bco_star.semi_supervised.pseudo_labels: {m}"
+                )))
+            };
+            if !(p.confidence > 0.0 && p.confidence <= 1.0) {
+                return bad(format!(
+                    "confidence {} is no probability: give one in (0, 1] (FixMatch's 0.95)",
+                    p.confidence
+                ));
+            }
+            if !(2..=MAX_MEMBERS).contains(&p.members) {
+                return bad(format!(
+                    "members {} is out of range: an ensemble's spread needs 2 to {MAX_MEMBERS} \
+                     members (default 3)",
+                    p.members
+                ));
+            }
+            if !(p.max_spread.is_finite() && p.max_spread > 0.0) {
+                return bad(format!(
+                    "max_spread {} must be a finite number > 0, in the action's units \
+                     (default 0.1)",
+                    p.max_spread
+                ));
+            }
         }
         Ok(())
     }
-
-    /// Confident pseudo-labels are softmax probabilities: discrete actions only.
-    pub fn check_env(&self, env: &dyn bco_envs::Env) -> Result<(), Error> {
-        match (&self.pseudo_labels, env.action_space()) {
-            (Some(_), bco_envs::Space::Box { .. }) => Err(Error::Config(format!(
-                "bco_star.semi_supervised.pseudo_labels takes a softmax confidence, which \
-                 {}'s continuous actions do not have: leave [bco_star.semi_supervised] out for \
-                 this env",
-                env.id()
-            ))),
-            _ => Ok(()),
-        }
-    }
 }
 
-/// `D_demo`'s transitions that `inverse` labels confidently, with those labels.
+/// The most members an inverse dynamics ensemble may have: each is a fit of its own every
+/// iteration.
+pub const MAX_MEMBERS: usize = 20;
+
+/// `D_demo`'s transitions whose pseudo-labels join `D`, with those labels.
 pub struct PseudoLabeled {
-    /// Each stretch of consecutive confident transitions as an episode of its own.
+    /// Each stretch of consecutive joined transitions as an episode of its own.
     pub data: Dataset,
     pub count: usize,
-    /// The fraction of them that are right, where the true actions are known.
-    pub accuracy: Option<f64>,
+    /// How good they are where the true actions are known: the fraction right (discrete), the
+    /// mean squared error (continuous).
+    pub quality: Option<LabelQuality>,
 }
 
-/// The transitions of `D_demo` whose label `inverse` predicts with a softmax probability of at
-/// least `confidence`, labeled with it (the label [`data`]'s `label` gives: the arg max).
-pub fn confident_labels(inverse: &Net, demos: &Demonstrations, confidence: f64) -> PseudoLabeled {
+/// Line 4's pseudo-labels at iteration `i > 0`: for discrete actions those `previous` (the last
+/// iteration's M) gives with a softmax probability of at least `confidence`; for continuous
+/// ones those on which an ensemble of `members` models, each fitted with M's settings (`net`)
+/// on a bootstrap resample of `d`, agrees within `max_spread`.
+#[allow(clippy::too_many_arguments)]
+pub fn pseudo_labels(
+    p: &PseudoLabels,
+    previous: &Net,
+    d: &[&Dataset],
+    net: &NetConfig,
+    demos: &Demonstrations,
+    rng: &mut EnvRng,
+    observer: &mut dyn Commit,
+) -> Result<PseudoLabeled, Error> {
+    let d_demo = &demos.unlabeled;
+    let dim = d_demo.obs_dim();
+    let inputs: Vec<Vec<f32>> = (d_demo.episodes.iter())
+        .map(|e| data::episode_inverse_inputs(e, dim))
+        .collect();
+    let labels = match previous.head() {
+        Head::Discrete { n } => (inputs.iter())
+            .map(|x| {
+                let logits = previous.forward(x);
+                (logits.chunks_exact(*n))
+                    .map(|row| {
+                        (softmax_max(row) >= p.confidence).then(|| Action::Discrete(argmax(row)))
+                    })
+                    .collect()
+            })
+            .collect(),
+        _ => {
+            let members = ensemble(d, net, p.members, rng, observer)?;
+            (inputs.iter())
+                .map(|x| agreed(&members, x, p.max_spread))
+                .collect()
+        }
+    };
+    Ok(join(demos, labels))
+}
+
+/// `members` inverse dynamics models, each fitted on a bootstrap resample of `d`'s transitions.
+fn ensemble(
+    d: &[&Dataset],
+    net: &NetConfig,
+    members: usize,
+    rng: &mut EnvRng,
+    observer: &mut dyn Commit,
+) -> Result<Vec<Net>, Error> {
+    let s = data::inverse_samples(d);
+    let Targets::Continuous {
+        dim,
+        values,
+        low,
+        high,
+    } = &s.targets
+    else {
+        return Err(Error::Config(
+            "the inverse dynamics ensemble takes continuous actions".into(),
+        ));
+    };
+    let n = s.len();
+    let mut out = Vec::with_capacity(members);
+    for m in 0..members {
+        observer.status(&format!(
+            "inverse dynamics ensemble: member {} of {members}",
+            m + 1
+        ));
+        let rows: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
+        let inputs: Vec<f32> = (rows.iter())
+            .flat_map(|&r| &s.inputs[r * s.in_dim..(r + 1) * s.in_dim])
+            .copied()
+            .collect();
+        let targets = Targets::Continuous {
+            dim: *dim,
+            values: (rows.iter())
+                .flat_map(|&r| &values[r * dim..(r + 1) * dim])
+                .copied()
+                .collect(),
+            low: low.clone(),
+            high: high.clone(),
+        };
+        let (member, _) =
+            Net::fit_observed(&inputs, s.in_dim, &targets, net, None, rng, &mut |e| {
+                observer.epoch("inverse dynamics ensemble", e)
+            })?;
+        out.push(member);
+    }
+    Ok(out)
+}
+
+/// The members' mean action for each row of `inputs` where their spread (the standard
+/// deviation over the members, averaged over the action's dimensions) is at most `max_spread`.
+fn agreed(members: &[Net], inputs: &[f32], max_spread: f64) -> Vec<Option<Action>> {
+    let predictions: Vec<Vec<Action>> = members.iter().map(|m| m.predict(inputs)).collect();
+    let k = members.len() as f64;
+    (0..predictions[0].len())
+        .map(|t| {
+            let actions: Vec<&[f32]> = (predictions.iter())
+                .filter_map(|p| match &p[t] {
+                    Action::Continuous(a) => Some(a.as_slice()),
+                    Action::Discrete(_) => None,
+                })
+                .collect();
+            let dim = actions.first().map_or(0, |a| a.len());
+            let mean: Vec<f64> = (0..dim)
+                .map(|j| actions.iter().map(|a| f64::from(a[j])).sum::<f64>() / k)
+                .collect();
+            let spread = (0..dim)
+                .map(|j| {
+                    let var = actions.iter().map(|a| (f64::from(a[j]) - mean[j]).powi(2));
+                    (var.sum::<f64>() / k).sqrt()
+                })
+                .sum::<f64>()
+                / dim.max(1) as f64;
+            (spread <= max_spread)
+                .then(|| Action::Continuous(mean.iter().map(|&v| v as f32).collect()))
+        })
+        .collect()
+}
+
+/// The joined transitions of `D_demo` (`labels[k][t]`: step `t` of episode `k`, `None` where it
+/// does not join), each stretch of consecutive ones an episode, with their quality.
+fn join(demos: &Demonstrations, labels: Vec<Vec<Option<Action>>>) -> PseudoLabeled {
     let unlabeled = &demos.unlabeled;
     let d = unlabeled.obs_dim();
-    let classes = inverse.out_dim();
     let mut out = unlabeled.without_actions();
     out.episodes.clear();
-    let (mut count, mut right) = (0, 0);
-    for (k, e) in unlabeled.episodes.iter().enumerate() {
-        let logits = inverse.forward(&data::episode_inverse_inputs(e, d));
-        let truth = demos
-            .truth
-            .as_ref()
-            .and_then(|t| match &t.episodes[k].actions {
-                Some(Actions::Discrete(a)) => Some(a),
-                _ => None,
-            });
-        // The stretch being gathered: its first step and its labels.
-        let mut stretch: Option<(usize, Vec<usize>)> = None;
-        for t in 0..=e.len() {
-            let confident = (t < e.len())
-                .then(|| {
-                    let row = &logits[t * classes..(t + 1) * classes];
-                    let label = argmax(row);
-                    (softmax_max(row) >= confidence).then_some(label)
-                })
-                .flatten();
-            match confident {
-                Some(label) => stretch.get_or_insert_with(|| (t, Vec::new())).1.push(label),
-                None => {
-                    let Some((start, labels)) = stretch.take() else {
-                        continue;
-                    };
-                    count += labels.len();
-                    if let Some(truth) = truth {
-                        right += (labels.iter().zip(&truth[start..]))
-                            .filter(|(a, b)| a == b)
-                            .count();
-                    }
-                    out.episodes.push(piece(e, d, start, labels));
-                }
+    let mut joined = Vec::new();
+    let mut truth = Vec::new();
+    for (k, (e, labels)) in unlabeled.episodes.iter().zip(labels).enumerate() {
+        let true_actions = (demos.truth.as_ref()).and_then(|t| t.episodes[k].actions.as_ref());
+        let mut t = 0;
+        while t < labels.len() {
+            let start = t;
+            let mut actions = Actions::for_space(&unlabeled.action_space);
+            while let Some(Some(a)) = labels.get(t) {
+                actions.push(a);
+                joined.push(a.clone());
+                truth.extend(true_actions.map(|ta| ta.get(t)));
+                t += 1;
             }
+            if t > start {
+                out.episodes.push(piece(e, d, start, t, actions));
+            }
+            t += 1;
         }
     }
+    // Known only where every joined transition's true action is.
+    let quality = (truth.len() == joined.len())
+        .then(|| data::labels_against(&truth, &joined))
+        .flatten();
     PseudoLabeled {
+        count: joined.len(),
         data: out,
-        count,
-        accuracy: (demos.truth.is_some() && count > 0).then(|| right as f64 / count as f64),
+        quality,
     }
 }
 
@@ -137,13 +353,12 @@ fn softmax_max(logits: &[f32]) -> f64 {
     1.0 / sum
 }
 
-/// Steps `start..start + labels.len()` of `e` with `labels` as their actions.
-fn piece(e: &Episode, d: usize, start: usize, labels: Vec<usize>) -> Episode {
-    let end = start + labels.len();
+/// Steps `start..end` of `e` with `actions` as their actions.
+fn piece(e: &Episode, d: usize, start: usize, end: usize, actions: Actions) -> Episode {
     Episode {
         seed: None,
         observations: e.observations[start * d..(end + 1) * d].to_vec(),
-        actions: Some(Actions::Discrete(labels)),
+        actions: Some(actions),
         rewards: e.rewards[start..end].to_vec(),
         terminations: vec![false; end - start],
         truncations: vec![false; end - start],
@@ -165,29 +380,69 @@ mod tests {
     }
 
     #[test]
-    fn continuous_actions_are_refused_with_the_reason() {
+    fn an_ensemble_too_small_or_a_spread_not_positive_is_refused() {
+        for (members, max_spread, words) in [
+            (1, 0.05, "members 1 is out of range"),
+            (MAX_MEMBERS + 1, 0.05, "members 21"),
+            (3, 0.0, "max_spread 0"),
+            (3, f64::NAN, "max_spread NaN"),
+        ] {
+            let s = SemiSupervised {
+                pseudo_labels: Some(PseudoLabels {
+                    members,
+                    max_spread,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let e = s.validate().unwrap_err().to_string();
+            assert!(e.contains(words), "{e}");
+        }
+    }
+
+    #[test]
+    fn consistency_settings_out_of_range_are_refused_naming_the_key() {
+        for (weight, noise, key) in [
+            (0.0, 0.1, "weight"),
+            (f64::NAN, 0.1, "weight"),
+            (101.0, 0.1, "weight"),
+            (1.0, 0.0, "noise"),
+            (1.0, f64::INFINITY, "noise"),
+        ] {
+            let s = SemiSupervised {
+                consistency: Some(ConsistencyTraining {
+                    weight,
+                    noise,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let e = s.validate().unwrap_err().to_string();
+            assert!(e.contains(&format!("consistency: {key}")), "{e}");
+        }
         let s = SemiSupervised {
-            pseudo_labels: Some(PseudoLabels::default()),
+            consistency: Some(ConsistencyTraining::default()),
+            ..Default::default()
         };
-        let env = bco_envs::make("Pendulum-v1").unwrap();
-        let e = s.check_env(env.as_ref()).unwrap_err().to_string();
-        assert!(e.contains("Pendulum-v1") && e.contains("continuous"), "{e}");
-        s.check_env(bco_envs::make("MountainCar-v0").unwrap().as_ref())
-            .unwrap();
-        SemiSupervised::default().check_env(env.as_ref()).unwrap();
+        s.validate().unwrap();
     }
 
     #[test]
     fn a_confidence_that_is_no_probability_is_refused() {
         for c in [0.0, -0.1, 1.5, f64::NAN] {
             let s = SemiSupervised {
-                pseudo_labels: Some(PseudoLabels { confidence: c }),
+                pseudo_labels: Some(PseudoLabels {
+                    confidence: c,
+                    ..Default::default()
+                }),
+                ..Default::default()
             };
             let e = s.validate().unwrap_err().to_string();
             assert!(e.contains("(0, 1]"), "{c}: {e}");
         }
         let s = SemiSupervised {
             pseudo_labels: Some(PseudoLabels::default()),
+            ..Default::default()
         };
         s.validate().unwrap();
     }

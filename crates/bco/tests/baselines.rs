@@ -2,7 +2,11 @@
 //! 10 demonstrations of the PPO expert in experts/, Value-DICE learns Pendulum-v1 from a few of
 //! the SAC expert's; they refuse demonstrations of another env, and resume exactly.
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::{dataset, expert_demos};
 
 use bco::algo::NoObserver;
 use bco::evaluation::IterationRecord;
@@ -11,52 +15,12 @@ use bco::gail::{AdversarialConfig, Gaifo, Gail};
 use bco::ppo::PpoRunConfig;
 use bco::value_dice::ValueDiceConfig;
 use bco_demos::{RolloutConfig, collect_episodes};
-use bco_nn::{Net, NetPolicy};
+use bco_nn::Net;
 use bco_rl::ppo::PpoConfig;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// `episodes` demonstrations of the committed expert `experts/NAME/` on `env`.
-fn expert_demos(dir: &Path, expert: &str, env: &str, episodes: usize) -> PathBuf {
-    let file = workspace()
-        .join("experts")
-        .join(expert)
-        .join("policy.safetensors");
-    let (net, _) = Net::load(&file).expect("the committed expert");
-    let policy = NetPolicy::new(net);
-    let spec = bco_envs::spec(env).expect("spec");
-    let config = RolloutConfig::new(episodes, 0);
-    let eps = bco_demos::threads::install(Some(1), || {
-        collect_episodes(|| spec.make(), &policy, &config, &|_| {})
-    })
-    .expect("collect");
-    let dataset = dataset(env, &format!("{expert}/expert-v0"), eps);
-    let out = dir.join(format!("demos-{expert}"));
-    bco_demos::minari::save(&dataset, &out).expect("save");
-    out
-}
 
 /// CartPole-v1 demonstrations of experts/cartpole-v1-ppo.
 fn cart_pole_demos(dir: &Path, episodes: usize) -> PathBuf {
     expert_demos(dir, "cartpole-v1-ppo", "CartPole-v1", episodes)
-}
-
-fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
-    let probe = bco_envs::make(env).expect("env");
-    bco_demos::Dataset {
-        env_id: env.to_string(),
-        observation_space: probe.observation_space().clone(),
-        action_space: probe.action_space().clone(),
-        episodes,
-        info: bco_demos::DatasetInfo {
-            dataset_id: id.to_string(),
-            algorithm_name: None,
-            author: None,
-            description: None,
-        },
-    }
 }
 
 fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {

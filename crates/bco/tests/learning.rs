@@ -2,11 +2,13 @@
 //! (with its semi-supervised inverse model too), plus resume and bad input. Quick versions run
 //! by default; `--ignored` adds the paper-sized BCO* run.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use bco::algo::{Demonstrations, NoObserver, Observer};
 use bco::experiment::{self, Algo, ExperimentConfig};
-use bco::semi_supervised::{PseudoLabels, SemiSupervised};
+use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
 use bco_demos::policy::ActionNoise;
 use bco_demos::{
     Dataset, DatasetInfo, EpsilonExpert, RandomPolicy, RolloutConfig, ScriptedMountainCar,
@@ -126,7 +128,7 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
         ..NetConfig::default()
     };
     let (model, _) =
-        bco::algo::fit_inverse(&[&train], &net, None, &mut rng, &mut NoObserver).unwrap();
+        bco::algo::fit_inverse(&[&train], &net, None, None, &mut rng, &mut NoObserver).unwrap();
     let demos = Demonstrations::all_unlabeled(&test);
     let (_, quality) = bco::algo::label(&model, &demos);
     let accuracy = quality.unwrap().value();
@@ -390,6 +392,7 @@ fn bco_star_with_the_paper_settings_reaches_expert_level() {
 fn pseudo_labels() -> Option<SemiSupervised> {
     Some(SemiSupervised {
         pseudo_labels: Some(PseudoLabels::default()),
+        ..Default::default()
     })
 }
 
@@ -469,4 +472,80 @@ fn without_semi_supervised_the_config_is_the_papers() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("threshold"), "{e}");
+}
+
+/// Consistency training: the inverse dynamics model learns with its consistency loss from
+/// iteration 0 on (reported in progress.csv), the policy past 0.8, the same numbers on one
+/// thread and on all.
+#[test]
+fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    c.bco_star.as_mut().unwrap().semi_supervised = Some(SemiSupervised {
+        consistency: Some(ConsistencyTraining::default()),
+        ..Default::default()
+    });
+    let all = dir.path().join("all-threads");
+    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let records = &out.state.records;
+    assert_eq!(records.len(), 3);
+    for r in records {
+        let loss = r.metrics["consistency_loss"];
+        assert!(loss > 0.0 && loss < 0.5, "{r:?}");
+        assert!(r.label_accuracy.unwrap() > 0.95, "{r:?}");
+    }
+    assert!(
+        records.last().unwrap().normalized_reward >= 0.8,
+        "{records:?}"
+    );
+    let one = dir.path().join("one-thread");
+    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
+    assert_eq!(rows(&all), rows(&one));
+    assert!(
+        rows(&all)[0].ends_with("consistency_loss"),
+        "{:?}",
+        rows(&all)[0]
+    );
+}
+
+/// Pseudo-labels of continuous actions (Pendulum-v1, one labeled demonstration of the SAC
+/// expert): where a bootstrap ensemble of inverse models agrees, its labels are better than
+/// the model's labels of all of `D_demo`, they join the next fit, and a run gives the same
+/// numbers on one thread and on all.
+#[test]
+fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
+    cache();
+    let dir = tempfile::tempdir().unwrap();
+    let demos = common::expert_demos(dir.path(), "pendulum-v1-sac", "Pendulum-v1", 10);
+    let mut c = ExperimentConfig::new(Algo::BcoStar, "Pendulum-v1", &demos, 1, 0).resolved();
+    c.normalization.episodes = 20;
+    let s = c.bco_star.as_mut().unwrap();
+    s.max_iterations = 2;
+    s.patience = 0;
+    s.eval_episodes = 20;
+    s.rollouts_per_iteration = 10;
+    s.warm_start_inverse = true;
+    s.retrain_max_epochs = Some(50);
+    s.policy_net = quick_net();
+    s.inverse_net = NetConfig {
+        max_epochs: 100,
+        patience: 10,
+        ..NetConfig::default()
+    };
+    s.semi_supervised = pseudo_labels();
+    let all = dir.path().join("all-threads");
+    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let records = &out.state.records;
+    for (before, r) in records.iter().zip(&records[1..]) {
+        let joined = r.metrics["pseudo_labels"];
+        // 9 observation-only demonstrations of 200 steps.
+        assert!(joined > 0.3 * 1800.0 && joined <= 1800.0, "{r:?}");
+        let all_labels = before.label_mse.unwrap();
+        let agreed = r.metrics["pseudo_label_mse"];
+        assert!(agreed < 0.7 * all_labels, "{agreed} vs {all_labels}: {r:?}");
+    }
+    let one = dir.path().join("one-thread");
+    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
+    assert_eq!(rows(&all), rows(&one));
 }
