@@ -4,10 +4,14 @@
 //! learning"). Off by default, which is the paper's algorithm.
 //!
 //! **Confident pseudo-labels** (the self-training of FixMatch, Sohn et al., 2020): before
-//! iteration `i`'s line 4, the previous iteration's model labels `D_demo`, and the transitions
-//! it labels with a softmax probability of at least `confidence` join `D` for that fit, with
-//! those labels. The model of iteration `i - 1` is the run's saved `inverse_model`, so a resumed
-//! run draws the same pseudo-labels as one that went straight through.
+//! iteration `i`'s line 4, `D_demo`'s transitions whose label is confident join `D` for that
+//! fit, with that label. For discrete actions the previous iteration's model labels `D_demo`
+//! and a label is confident at a softmax probability of at least `confidence`; that model is
+//! the run's saved `inverse_model`, so a resumed run draws the same pseudo-labels as one that
+//! went straight through. For continuous actions, which have no softmax, a small ensemble of
+//! inverse models fitted on bootstrap resamples of `D` labels it, and a label is confident where
+//! the members agree within `max_spread`; the members are fitted again from the run's seed
+//! each iteration, so a resumed run fits the same ones.
 //!
 //! **Consistency training** (UDA, Xie et al., 2020): every fit of the inverse dynamics model,
 //! iteration 0's included, adds to its supervised loss a consistency loss on `D_demo`'s
@@ -249,6 +253,11 @@ fn ensemble(
         ));
     };
     let n = s.len();
+    if n == 0 {
+        return Err(Error::Config(
+            "the inverse dynamics ensemble has no labeled transitions to learn from".into(),
+        ));
+    }
     let mut out = Vec::with_capacity(members);
     for m in 0..members {
         observer.status(&format!(
@@ -283,7 +292,7 @@ fn ensemble(
 fn agreed(members: &[Net], inputs: &[f32], max_spread: f64) -> Vec<Option<Action>> {
     let predictions: Vec<Vec<Action>> = members.iter().map(|m| m.predict(inputs)).collect();
     let k = members.len() as f64;
-    (0..predictions[0].len())
+    (0..predictions.first().map_or(0, |p| p.len()))
         .map(|t| {
             let actions: Vec<&[f32]> = (predictions.iter())
                 .filter_map(|p| match &p[t] {
