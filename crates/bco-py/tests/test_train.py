@@ -131,7 +131,7 @@ def test_bco_stars_semi_supervised_inverse_model_from_python(mountaincar_demos, 
     bad value or an unknown key is refused naming it."""
     semi = {"semi_supervised": {
         "pseudo_labels": {"confidence": 0.95, "members": 3, "max_spread": 0.1},
-        "consistency": {"weight": 1.0, "noise": 0.1},
+        "consistency": {"weight": 1.0, "noise": 0.1, "perturb": "state"},
     }}
     config = {**STAR, "bco_star": {**STAR["bco_star"], **semi}}
     run = bco.train(
