@@ -512,15 +512,15 @@ fn a_consistency_loss_is_followed() {
             validation_fraction: 0.0,
             ..NetConfig::default()
         };
-        let last = |weight: f64| {
+        let fit = |inputs: &[f32], weight: f64| {
             let c = Consistency {
-                inputs: &u,
+                inputs,
                 weight,
                 noise: 0.5,
                 perturbed: 0..in_dim,
                 seed: 9,
             };
-            let (_, report) = Net::fit_consistent(
+            Net::fit_consistent(
                 &x,
                 in_dim,
                 &targets,
@@ -530,31 +530,15 @@ fn a_consistency_loss_is_followed() {
                 &mut seeded_rng(24),
                 &mut |_| {},
             )
-            .expect("fit");
+        };
+        let last = |weight: f64| {
+            let (_, report) = fit(&u, weight).expect("fit");
             assert_eq!(report.consistency_losses.len(), 30);
             report.consistency_losses[29]
         };
         let (free, followed) = (last(0.0), last(5.0));
         assert!(followed < 0.5 * free, "{followed} vs {free}");
-        let c = Consistency {
-            inputs: &u[..in_dim * 3 - 1],
-            weight: 1.0,
-            noise: 0.5,
-            perturbed: 0..in_dim,
-            seed: 9,
-        };
-        let e = Net::fit_consistent(
-            &x,
-            in_dim,
-            &targets,
-            &c,
-            &cfg,
-            None,
-            &mut seeded_rng(24),
-            &mut |_| {},
-        )
-        .unwrap_err()
-        .to_string();
+        let e = fit(&u[..in_dim * 3 - 1], 1.0).unwrap_err().to_string();
         assert!(e.contains("not a whole number"), "{e}");
     }
 }
