@@ -533,7 +533,14 @@ fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
         patience: 10,
         ..NetConfig::default()
     };
-    s.semi_supervised = pseudo_labels();
+    // Pendulum's torques span [-2, 2]: a spread of 0.05 is agreement.
+    s.semi_supervised = Some(SemiSupervised {
+        pseudo_labels: Some(PseudoLabels {
+            max_spread: 0.05,
+            ..Default::default()
+        }),
+        ..Default::default()
+    });
     let all = dir.path().join("all-threads");
     let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
     let records = &out.state.records;
