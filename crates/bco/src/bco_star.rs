@@ -27,7 +27,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
-use crate::data::LabelQuality;
 use crate::evaluation::Evaluator;
 use crate::learner::{Labels, Learner, budget_and_eval_episodes};
 use crate::semi_supervised::{self, SemiSupervised};
@@ -275,22 +274,7 @@ pub fn train(
         };
         let mut policy: algo::PolicyStep =
             algo::fit_policy(&training, &net(&config.policy_net), &mut rng, observer)?.into();
-        if let Some(&loss) = inverse_fit.consistency_losses.last() {
-            policy.metrics.insert("consistency_loss".into(), loss);
-        }
-        if let Some(p) = &pseudo {
-            policy
-                .metrics
-                .insert("pseudo_labels".into(), p.count as f64);
-            let quality = match p.quality {
-                Some(LabelQuality::Accuracy(a)) => Some(("pseudo_label_accuracy", a)),
-                Some(LabelQuality::Mse(e)) => Some(("pseudo_label_mse", e)),
-                None => None,
-            };
-            if let Some((name, value)) = quality {
-                policy.metrics.insert(name.into(), value);
-            }
-        }
+        semi_supervised::record(pseudo.as_ref(), &inverse_fit, &mut policy.metrics);
 
         // Evaluate pi before its rollouts: the loop may end here.
         let inverse = algo::InverseStep {

@@ -21,13 +21,14 @@
 use bco_demos::{Actions, Dataset, Episode};
 use bco_envs::{Action, EnvRng};
 use bco_nn::mlp::argmax;
-use bco_nn::{Head, Net, NetConfig, Targets};
+use bco_nn::{FitReport, Head, Net, NetConfig, Targets};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::algo::{Commit, Demonstrations};
 use crate::data::{self, LabelQuality};
+use crate::evaluation::Metrics;
 
 /// `[bco_star.semi_supervised]`: what the inverse dynamics model learns from `D_demo`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -353,6 +354,21 @@ fn join(demos: &Demonstrations, labels: Vec<Vec<Option<Action>>>) -> PseudoLabel
         data: out,
         quality,
     }
+}
+
+/// The options' measurements of an iteration, as the learner's own metrics: the pseudo-labels
+/// that joined and their quality, the inverse model's last consistency loss.
+pub fn record(pseudo: Option<&PseudoLabeled>, inverse_fit: &FitReport, metrics: &mut Metrics) {
+    if let Some(&loss) = inverse_fit.consistency_losses.last() {
+        metrics.insert("consistency_loss".into(), loss);
+    }
+    let Some(p) = pseudo else { return };
+    metrics.insert("pseudo_labels".into(), p.count as f64);
+    match p.quality {
+        Some(LabelQuality::Accuracy(a)) => metrics.insert("pseudo_label_accuracy".into(), a),
+        Some(LabelQuality::Mse(e)) => metrics.insert("pseudo_label_mse".into(), e),
+        None => None,
+    };
 }
 
 /// The largest softmax probability of `logits`.
