@@ -53,6 +53,8 @@ pub(crate) struct CpuMlp {
     /// The gradient at a layer's output, and the one passed below it.
     grad: Vec<f32>,
     grad_below: Vec<f32>,
+    /// The consistency loss's targets: the clean unlabeled rows' outputs, kept between steps.
+    target: Vec<f32>,
     rows: usize,
     /// The threads the products run on.
     par: Parallelism,
@@ -71,6 +73,7 @@ impl CpuMlp {
             acts: kernel::activations(layers, rows),
             grad: vec![0.0; rows * widest],
             grad_below: vec![0.0; rows * widest],
+            target: Vec::new(),
             rows,
             par,
         }
@@ -182,7 +185,9 @@ impl CpuMlp {
         self.acts[0][..u.rows * d].copy_from_slice(&u.clean);
         self.forward(u.rows);
         let top = self.layers.len();
-        let target = self.acts[top][..u.rows * n].to_vec();
+        let mut target = std::mem::take(&mut self.target);
+        target.clear();
+        target.extend_from_slice(&self.acts[top][..u.rows * n]);
         self.load_rows(x, idx);
         self.acts[0][rows * d..(rows + u.rows) * d].copy_from_slice(&u.perturbed);
         self.forward(rows + u.rows);
@@ -196,6 +201,7 @@ impl CpuMlp {
             weight / u.rows as f32,
             &mut self.grad[rows * n..(rows + u.rows) * n],
         );
+        self.target = target;
         self.backward_and_step(rows + u.rows, lr);
         (supervised, unlabeled)
     }

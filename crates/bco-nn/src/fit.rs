@@ -213,27 +213,14 @@ impl Net {
             Some(prev) => prev.standardizer.clone(),
             None => Standardizer::fit(inputs, in_dim, train_idx.iter().copied()),
         };
-        let mut x = vec![0f32; inputs.len()];
-        for (row, out) in inputs.chunks_exact(in_dim).zip(x.chunks_exact_mut(in_dim)) {
-            standardizer.apply(row, out);
-        }
+        let x = standardizer.apply_rows(inputs, in_dim);
         let y = targets.rows();
-        let unlabeled = consistency.map(|c| {
-            let mut x = vec![0f32; c.inputs.len()];
-            for (row, out) in c
-                .inputs
-                .chunks_exact(in_dim)
-                .zip(x.chunks_exact_mut(in_dim))
-            {
-                standardizer.apply(row, out);
-            }
-            Unlabeled {
-                x,
-                in_dim,
-                weight: c.weight as f32,
-                noise: c.noise as f32,
-                perturbed: c.perturbed.clone(),
-            }
+        let unlabeled = consistency.map(|c| Unlabeled {
+            x: standardizer.apply_rows(c.inputs, in_dim),
+            in_dim,
+            weight: c.weight as f32,
+            noise: c.noise as f32,
+            perturbed: c.perturbed.clone(),
         });
         let mut unlabeled_rng = EnvRng::seed_from_u64(consistency.map_or(0, |c| c.seed));
         // Each minibatch is joined by as many unlabeled rows.
@@ -319,8 +306,8 @@ impl Net {
         let mut since_best = 0;
         // The loss of the last improvement by more than `min_delta`.
         let mut anchor = report.best_val_loss.unwrap_or(f64::INFINITY);
-        // The next epoch's summed training and consistency losses when it was trained while this one's weights
-        // were validated (`Trainer::validate_while_training`).
+        // The next epoch's summed training and consistency losses when it was trained while
+        // this one's weights were validated (`Trainer::validate_while_training`).
         let mut trained_ahead: Option<(f64, f64)> = None;
         // An epoch's draws: its shuffle, then (with a consistency loss) its unlabeled rows'.
         let draw = |train_idx: &mut Vec<usize>, rng: &mut EnvRng, unlabeled_rng: &mut EnvRng| {

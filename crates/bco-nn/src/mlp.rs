@@ -235,6 +235,15 @@ impl Standardizer {
             *o = (v - m) / s;
         }
     }
+
+    /// Every row of `x` (`[rows][dim]`) standardized.
+    pub fn apply_rows(&self, x: &[f32], dim: usize) -> Vec<f32> {
+        let mut out = vec![0f32; x.len()];
+        for (row, o) in x.chunks_exact(dim).zip(out.chunks_exact_mut(dim)) {
+            self.apply(row, o);
+        }
+        out
+    }
 }
 
 /// A trained multilayer perceptron: input standardizer, hidden layers (ReLU or tanh), linear output
