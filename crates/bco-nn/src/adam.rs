@@ -3,8 +3,7 @@
 //!
 //! The arithmetic is PyTorch's and burn's Adam operation for operation in f32 (betas 0.9 /
 //! 0.999, no weight decay, no AMSGrad): the bias corrections folded into one factor and into
-//! epsilon as burn folds them, so a run trained before on burn's Adam goes on with the same
-//! bits ([`Adam::from_burn_record`] reads its saved state).
+//! epsilon as burn folds them (a test steps both and compares the bits).
 //!
 //! Parameters are identified by their place: the order in which a learner hands its slices to
 //! [`Adam::step`] (layer by layer, weight then bias), as PyTorch's `optimizer.state_dict()`
@@ -240,88 +239,11 @@ impl Adam {
         Ok(state)
     }
 
-    /// The state a checkpoint folder `dir` holds for slices of these lengths: `name`
-    /// ([`Adam::save`]), or in a checkpoint written while burn's Adam held it, burn's record
-    /// `legacy.0` of parameter ids `legacy.1` ([`Adam::from_burn_record`]).
-    pub fn restore(
-        dir: &Path,
-        name: &str,
-        legacy: (&str, &[u64]),
-        epsilon: f32,
-        sizes: &[usize],
-    ) -> Result<Self, NnError> {
-        let (path, old) = (dir.join(name), dir.join(legacy.0));
-        if !path.exists() && old.exists() {
-            return Self::from_burn_record(&old, epsilon, legacy.1, sizes);
-        }
-        Self::load(&path, epsilon, sizes)
+    /// The state a checkpoint folder `dir` holds as `name` ([`Adam::save`]), checked to step
+    /// slices of these lengths.
+    pub fn restore(dir: &Path, name: &str, epsilon: f32, sizes: &[usize]) -> Result<Self, NnError> {
+        Self::load(&dir.join(name), epsilon, sizes)
     }
-
-    /// The state of burn's Adam saved as an optimizer record (burnpack bytes), as checkpoints
-    /// written before this optimizer held it: `ids[i]` is the burn parameter id slice `i` was
-    /// trained under, `sizes[i]` its length. A parameter without a saved state starts from
-    /// zero moments, as burn's would.
-    pub fn from_burn_record(
-        path: &Path,
-        epsilon: f32,
-        ids: &[u64],
-        sizes: &[usize],
-    ) -> Result<Self, NnError> {
-        let bad = |why: String| NnError::OptimizerState {
-            path: path.to_path_buf(),
-            why: format!(
-                "burn's record cannot be read ({why}); delete the checkpoint to start the run afresh"
-            ),
-        };
-        let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
-        let reader = burn_pack::Reader::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
-            .map_err(|e| bad(e.to_string()))?;
-        let times: Vec<Option<usize>> = ids
-            .iter()
-            .map(|id| {
-                reader
-                    .scalars()
-                    .get(&format!("{id}.momentum.time"))
-                    .and_then(|s| usize::try_from(*s).ok())
-            })
-            .collect();
-        let mut tensors = std::collections::HashMap::new();
-        for t in reader.into_tensors().map_err(|e| bad(e.to_string()))? {
-            let (name, dtype, _, _, data) = t.into_parts().map_err(|e| bad(e.to_string()))?;
-            if dtype == burn::tensor::DType::F32 {
-                tensors.insert(name, data);
-            }
-        }
-        let mut state = Self::new(epsilon, sizes.iter().copied());
-        let mut time = None;
-        for (i, (&id, &len)) in ids.iter().zip(sizes).enumerate() {
-            let Some(t) = times[i] else { continue };
-            if time.is_some_and(|time| time != t) {
-                return Err(bad(
-                    "its parameters have taken different numbers of steps".into()
-                ));
-            }
-            time = Some(t);
-            for (name, out) in [("moment_1", &mut state.m[i]), ("moment_2", &mut state.v[i])] {
-                let key = format!("{id}.momentum.{name}");
-                let data = tensors
-                    .get(&key)
-                    .filter(|d| d.len() == 4 * len)
-                    .ok_or_else(|| bad(format!("no {len} float32 values under {key}")))?;
-                for (o, b) in out.iter_mut().zip(data.chunks_exact(4)) {
-                    *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                }
-            }
-        }
-        state.time = time.unwrap_or(0);
-        Ok(state)
-    }
-}
-
-/// The burn parameter ids `first, first + 1, ...` of `count` slices, as modules were made
-/// before this optimizer held their state (weight, then bias, layer by layer).
-pub fn burn_ids(first: u64, count: usize) -> Vec<u64> {
-    (first..first + count as u64).collect()
 }
 
 /// The lengths of one net's parameter slices: weight, then bias, layer by layer.
@@ -351,7 +273,7 @@ mod tests {
     use burn::optim::{AdamConfig, ModuleOptimizer};
     use burn::tensor::Device;
 
-    use super::{Adam, slice_sizes};
+    use super::Adam;
     use crate::BurnMlp;
     use crate::kernel::LayerGrad;
     use crate::mlp::Dense;
@@ -403,7 +325,7 @@ mod tests {
     }
 
     #[test]
-    fn adam_gives_burns_bits_and_goes_on_from_its_record() {
+    fn adam_gives_burns_bits() {
         let device = Device::flex().autodiff();
         let burn_adam = || -> ModuleOptimizer { AdamConfig::new().with_epsilon(1e-8).init() };
         let start = layers();
@@ -417,28 +339,6 @@ mod tests {
             adam.step_layers(1e-2, &mut ours, &g);
         }
         assert_eq!(bits(&ours), bits(&expected), "same arithmetic, same bits");
-
-        // Three steps on burn, saved; three more here from that record.
-        let mut optim = burn_adam();
-        let mut net = BurnMlp::from_dense(&start, &device, FIRST_ID);
-        let mut half = burn_steps(&mut net, &mut optim, 0..3);
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("optim.bpk");
-        std::fs::write(&path, optim.into_bytes().expect("save").to_vec()).expect("write");
-        let sizes: Vec<usize> = slice_sizes(&start).collect();
-        let ids: Vec<u64> = (0..sizes.len() as u64).map(|i| FIRST_ID + i).collect();
-        let mut adam = Adam::from_burn_record(&path, 1e-8, &ids, &sizes).expect("read record");
-        assert_eq!(adam.time(), 3);
-        for t in 3..6 {
-            let g = grads(&half, t);
-            adam.step_layers(1e-2, &mut half, &g);
-        }
-        assert_eq!(bits(&half), bits(&expected), "resumed from burn's record");
-
-        // Another net's ids find nothing of it.
-        let other: Vec<u64> = ids.iter().map(|i| i + 1000).collect();
-        let fresh = Adam::from_burn_record(&path, 1e-8, &other, &sizes).expect("read record");
-        assert_eq!(fresh, Adam::for_layers(1e-8, &start));
     }
 
     #[test]

@@ -20,7 +20,7 @@ use crate::expert::ExpertAlgorithm;
 use crate::off_policy::{self, OffPolicy};
 use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses, checkpoint_scalars};
 use crate::{Batch, Error, Observer};
-use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::adam::slice_sizes;
 use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::{Dense, argmax};
 use bco_nn::{Adam, Head, Net, init_layers};
@@ -155,9 +155,6 @@ impl ExpertAlgorithm for DqnConfig {
     }
 }
 
-/// The burn parameter ids of the Q-network in checkpoints written while burn's Adam held its
-/// state (`q_optim.bpk`).
-const LEGACY_Q_IDS: u64 = 1_000;
 /// The optimizer state's file in a checkpoint folder.
 const OPTIM: &str = "q_adam.safetensors";
 
@@ -295,8 +292,7 @@ impl Dqn {
         let q = run.checkpoint_net(dir, "q.safetensors", obs_dim)?;
         let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
         let sizes: Vec<usize> = slice_sizes(&q.layers).collect();
-        let legacy = burn_ids(LEGACY_Q_IDS, sizes.len());
-        let adam = Adam::restore(dir, OPTIM, ("q_optim.bpk", &legacy), 1e-8, &sizes)?;
+        let adam = Adam::restore(dir, OPTIM, 1e-8, &sizes)?;
         Self::from_parts(cfg, &q, &q_target, Some(adam), scalars.gradient_steps)
     }
 }

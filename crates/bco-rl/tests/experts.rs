@@ -190,41 +190,6 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
     );
 }
 
-/// A run whose checkpoint folder has the name it had before it was `checkpoints/` (as every
-/// learner's run directory names it) resumes from it, as from `checkpoints/`, and goes on in
-/// `checkpoints/` alone.
-#[test]
-fn a_run_with_the_former_checkpoint_folder_name_resumes() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    train(&a, &small(1000));
-    train(&b, &small(600));
-    std::fs::rename(b.join("checkpoints"), b.join("checkpoint")).expect("rename");
-    struct Said(Vec<String>);
-    impl bco_rl::Observer for Said {
-        fn status(&mut self, message: &str) {
-            self.0.push(message.to_string());
-        }
-    }
-    let mut said = Said(Vec::new());
-    let mut run = ExpertRun::open(&b, &small(1000)).expect("open");
-    let resumed =
-        bco_demos::threads::install(Some(1), || bco_rl::train(&mut run, &small(1000), &mut said))
-            .expect("train");
-    assert!(
-        said.0.iter().any(|m| m == "resuming at step 600"),
-        "{:?}",
-        said.0
-    );
-    assert_eq!(resumed.env_steps, 1000);
-    assert_eq!(progress(&a), progress(&b));
-    assert!(b.join("checkpoints").join("state.json").exists());
-    assert!(
-        !b.join("checkpoint").exists(),
-        "the former folder is left behind"
-    );
-}
-
 #[test]
 fn sac_on_two_threads_gives_the_bits_of_one() {
     let tmp = tempfile::tempdir().expect("tempdir");

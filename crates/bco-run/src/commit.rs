@@ -37,34 +37,23 @@ pub struct CommitRecord<T> {
 
 /// `progress.csv`'s committed lines (header and rows) and their SHA-256.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Committed {
-    Lines(usize, String),
-    /// A learner's record of before the count was kept: the count is its iterations' (see
-    /// [`Committed::lines_or`]).
-    Digest(String),
-}
+pub struct Committed(usize, String);
 
 impl Committed {
     /// The file's committed lines now ([`progress::committed_lines`]); `None` without a file.
     pub fn of(progress_path: &Path) -> Option<Committed> {
-        progress::committed_lines(progress_path).map(|(lines, d)| Committed::Lines(lines, d))
+        progress::committed_lines(progress_path).map(|(lines, d)| Committed(lines, d))
     }
 
     /// The committed lines of a `progress.csv` just written as `bytes`.
     pub fn of_written(bytes: &[u8]) -> Committed {
         let (lines, digest) = progress::lines_of(bytes);
-        Committed::Lines(lines, digest)
+        Committed(lines, digest)
     }
 
-    /// Cut `progress.csv` back to these lines ([`progress::keep_committed`]); a record that
-    /// holds the digest alone counts `lines` of them.
-    pub fn keep(&self, progress_path: &Path, lines: usize, record: &Path) -> Result<(), Error> {
-        let (lines, digest) = match self {
-            Committed::Lines(n, d) => (*n, d),
-            Committed::Digest(d) => (lines, d),
-        };
-        progress::keep_committed(progress_path, lines, digest, record)
+    /// Cut `progress.csv` back to these lines ([`progress::keep_committed`]).
+    pub fn keep(&self, progress_path: &Path, record: &Path) -> Result<(), Error> {
+        progress::keep_committed(progress_path, self.0, &self.1, record)
     }
 }
 
@@ -110,7 +99,7 @@ mod tests {
     }
 
     /// A record reads back as written; a changed byte of it or of a file it lists is refused,
-    /// naming the file; both forms of the progress digest read.
+    /// naming the file.
     #[test]
     fn a_record_reads_back_and_refuses_damage() {
         let dir = tempfile::tempdir().expect("tempdir");
@@ -130,7 +119,7 @@ mod tests {
             .expect("a record");
         assert_eq!(back.state, Steps { next: 3 });
         assert_eq!(back.files, record.files);
-        assert!(matches!(back.progress, Some(Committed::Lines(2, _))));
+        assert!(matches!(back.progress, Some(Committed(2, _))));
         assert!(
             read::<Steps>(&root.join("none.json"), root, "x")
                 .expect("no file")
@@ -145,15 +134,5 @@ mod tests {
         std::fs::write(&path, text.replace("\"next\": 3", "\"next\": 4")).expect("write");
         let e = read::<Steps>(&path, root, "resume state").expect_err("a changed record");
         assert!(e.to_string().contains("corrupt resume state"), "{e}");
-
-        let digest = checksum::sha256_hex(b"a,b\n1,2\n");
-        let old: CommitRecord<Steps> =
-            serde_json::from_str(&format!(r#"{{"next":1,"progress_sha256":"{digest}"}}"#))
-                .expect("a digest alone");
-        let committed = old.progress.expect("progress");
-        assert_eq!(committed, Committed::Digest(digest));
-        committed
-            .keep(&root.join("progress.csv"), 2, &path)
-            .expect("the counted lines");
     }
 }

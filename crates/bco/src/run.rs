@@ -50,10 +50,8 @@ struct Resume {
     env_steps: usize,
     eval_steps: usize,
     /// Episodes of `interactions/` that belong to the committed iterations: a kill after the
-    /// dataset was saved but before this file leaves more, which a resume drops (a state
-    /// without the count: all).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    interaction_episodes: Option<usize>,
+    /// dataset was saved but before this file leaves more, which a resume drops.
+    interaction_episodes: usize,
 }
 
 /// The folder of the nets a resume starts from, as of committed iteration `k`: written before
@@ -173,9 +171,7 @@ impl RunDir {
         };
         let resume = record.state;
         if let Some(committed) = &record.progress {
-            // The header and the committed rows.
-            let lines = resume.next_iteration + 1;
-            committed.keep(&self.progress_path(), lines, &self.state_path())?;
+            committed.keep(&self.progress_path(), &self.state_path())?;
         }
         let mut state = State::new(demos);
         state.next_iteration = resume.next_iteration;
@@ -230,19 +226,18 @@ impl RunDir {
             || interactions.join(bco_demos::minari::OLD_DIR).exists();
         if saved {
             state.interactions = bco_demos::minari::load(&interactions)?;
-            if let Some(n) = resume.interaction_episodes {
-                if state.interactions.episodes.len() < n {
-                    return Err(run_error(
-                        &self.interactions_path(),
-                        format!(
-                            "holds {} episodes but state.json says {n}; the run directory is damaged",
-                            state.interactions.episodes.len()
-                        ),
-                    ));
-                }
-                // Rollouts saved by an iteration that was not committed: it runs again.
-                state.interactions.episodes.truncate(n);
+            let n = resume.interaction_episodes;
+            if state.interactions.episodes.len() < n {
+                return Err(run_error(
+                    &self.interactions_path(),
+                    format!(
+                        "holds {} episodes but state.json says {n}; the run directory is damaged",
+                        state.interactions.episodes.len()
+                    ),
+                ));
             }
+            // Rollouts saved by an iteration that was not committed: it runs again.
+            state.interactions.episodes.truncate(n);
         }
         Ok(Some((state, record.tensorboard)))
     }
@@ -417,7 +412,7 @@ impl Commit for Persist<'_> {
                 next_iteration: state.next_iteration,
                 env_steps: state.env_steps,
                 eval_steps: state.eval_steps,
-                interaction_episodes: Some(state.interactions.episodes.len()),
+                interaction_episodes: state.interactions.episodes.len(),
             },
             files: checksum::manifest(&run.path, resume_files.into_iter().flatten())?,
             progress: Some(bco_run::commit::Committed::of_written(&progress)),

@@ -34,7 +34,7 @@ use crate::Error;
 use crate::run::checkpoint_net;
 use crate::workers::{Drawn, RolloutPolicy, WorkersState};
 pub use crate::workers::{Rollout, Workers};
-use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::adam::slice_sizes;
 use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;
 use bco_nn::{Activation, Adam, Head, Net, orthogonal};
@@ -127,11 +127,6 @@ impl PpoConfig {
     }
 }
 
-/// The burn parameter ids of the actor, the value network and the log standard deviation in
-/// checkpoints written while burn's Adam held their state (`optim.bpk`).
-const LEGACY_PI_IDS: u64 = 1_000;
-const LEGACY_VF_IDS: u64 = 2_000;
-const LEGACY_LOG_STD_ID: u64 = 3_000;
 /// The optimizer state's file in a checkpoint folder.
 const OPTIM: &str = "adam.safetensors";
 
@@ -465,13 +460,7 @@ impl Ppo {
         let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let sizes = param_sizes(&actor.layers, &value.layers, &log_std);
-        let legacy: Vec<u64> = [
-            burn_ids(LEGACY_PI_IDS, 2 * actor.layers.len()),
-            burn_ids(LEGACY_VF_IDS, 2 * value.layers.len()),
-            burn_ids(LEGACY_LOG_STD_ID, (!log_std.is_empty()) as usize),
-        ]
-        .concat();
-        let adam = Adam::restore(dir, OPTIM, ("optim.bpk", &legacy), 1e-5, &sizes)?;
+        let adam = Adam::restore(dir, OPTIM, 1e-5, &sizes)?;
         let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
         let log_std = (!log_std.is_empty()).then_some(log_std);
         let ppo = Self::from_parts(

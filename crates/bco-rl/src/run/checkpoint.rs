@@ -42,15 +42,12 @@ pub fn checkpoint_scalars<T: serde::de::DeserializeOwned>(
 
 /// The checkpoint's file names.
 const STATE: &str = "state.json";
-/// The checkpoint folder's name in runs begun before it was [`CHECKPOINTS`]: read, and
-/// removed once `checkpoints/` is written.
-const LEGACY_CHECKPOINT: &str = "checkpoint";
 const REPLAY: &str = "replay.safetensors";
 
 /// `checkpoints/state.json`'s state: the loop's and the learner's own (scalars, file names);
 /// [`bco_run::commit`] adds the SHA-256 of every other file of the folder (nets, optimizer
 /// records, the replay buffer) and `progress.csv`'s lines as of the checkpoint (a resume keeps
-/// exactly these; a checkpoint without them: the rows up to its step).
+/// exactly these; a checkpoint without them: none).
 #[derive(Serialize, Deserialize)]
 struct Saved {
     state: LoopState,
@@ -99,10 +96,6 @@ impl ExpertRun {
         bco_demos::failpoint::hit("expert checkpoint: new in place");
         let _ = std::fs::remove_dir_all(&old);
         bco_demos::failpoint::hit("expert checkpoint: checkpoint.old removed");
-        // A run begun when the folder was `checkpoint/` goes on in `checkpoints/` alone.
-        for name in [LEGACY_CHECKPOINT, &format!("{LEGACY_CHECKPOINT}.old")] {
-            let _ = std::fs::remove_dir_all(self.path.join(name));
-        }
         policy.save(&self.policy_path(), &meta)?;
         Ok(())
     }
@@ -146,11 +139,7 @@ impl ExpertRun {
         replay: Option<(usize, usize)>,
         read_learner: impl FnOnce(&Path, serde_json::Value) -> Result<L, Error>,
     ) -> Result<Option<(L, Option<ReplayBuffer>, LoopState)>, Error> {
-        // `checkpoints/` (or, a run begun when the folder was named so, `checkpoint/`).
-        let Some(dir) = [CHECKPOINTS, LEGACY_CHECKPOINT]
-            .into_iter()
-            .find_map(|name| self.complete_checkpoint(name))
-        else {
+        let Some(dir) = self.complete_checkpoint() else {
             return Ok(None);
         };
         let state_path = dir.join(STATE);
@@ -173,13 +162,16 @@ impl ExpertRun {
         let buffer = replay
             .map(|(obs_dim, act_dim)| ReplayBuffer::load(&dir.join(REPLAY), obs_dim, act_dim))
             .transpose()?;
+        let progress = self.progress_path();
         match &record.progress {
-            // (An expert's record always counts its lines; the count given is unused.)
-            Some(committed) => committed.keep(&self.progress_path(), 0, &state_path)?,
-            None => self.truncate_progress(saved.state.env_steps)?,
+            Some(committed) => committed.keep(&progress, &state_path)?,
+            // No file at the commit: every row there now came after it.
+            None if progress.exists() => {
+                std::fs::remove_file(&progress).map_err(|e| run_error(&progress, e))?
+            }
+            None => {}
         }
         if self.config.tensorboard {
-            let progress = self.progress_path();
             *self.events() = Events::resume(&self.path, record.tensorboard.as_ref(), || {
                 match progress.exists() {
                     true => bco_run::progress::read::<super::ProgressRow>(&progress),
@@ -190,12 +182,15 @@ impl ExpertRun {
         Ok(Some((learner, buffer, saved.state)))
     }
 
-    /// The complete checkpoint folder of this name: `NAME/`, or `NAME.old/` where a save was
-    /// interrupted between the two renames of its swap; the half-written `NAME.tmp/` and, once
-    /// `NAME/` is complete, a leftover `NAME.old/` are removed.
-    fn complete_checkpoint(&self, name: &str) -> Option<PathBuf> {
-        let _ = std::fs::remove_dir_all(self.path.join(format!("{name}.tmp")));
-        let (dir, old) = (self.path.join(name), self.path.join(format!("{name}.old")));
+    /// The complete checkpoint folder: `checkpoints/`, or `checkpoints.old/` where a save was
+    /// interrupted between the two renames of its swap; the half-written `checkpoints.tmp/`
+    /// and, once `checkpoints/` is complete, a leftover `checkpoints.old/` are removed.
+    fn complete_checkpoint(&self) -> Option<PathBuf> {
+        let _ = std::fs::remove_dir_all(self.path.join(format!("{CHECKPOINTS}.tmp")));
+        let (dir, old) = (
+            self.checkpoint_dir(),
+            self.path.join(format!("{CHECKPOINTS}.old")),
+        );
         if dir.join(STATE).exists() {
             // Interrupted after the swap, before the old one was removed.
             let _ = std::fs::remove_dir_all(&old);

@@ -17,58 +17,9 @@ pub type StepLosses = Vec<(&'static str, f64)>;
 
 /// Losses summed over the gradient steps since the last row, by name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(from = "WindowFile")]
 pub struct Window {
     steps: u64,
     sums: Metrics,
-}
-
-/// A [`Window`] as checkpoints hold it: by name, or in the fixed fields of a checkpoint
-/// written before losses were reported by name (read, then written by name).
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum WindowFile {
-    Named {
-        steps: u64,
-        sums: Metrics,
-    },
-    Fixed {
-        steps: u64,
-        critic: f64,
-        actor: Option<f64>,
-        ent_coef: Option<f64>,
-        ent_coef_loss: Option<f64>,
-    },
-}
-
-impl From<WindowFile> for Window {
-    fn from(file: WindowFile) -> Self {
-        match file {
-            WindowFile::Named { steps, sums } => Window { steps, sums },
-            WindowFile::Fixed {
-                steps,
-                critic,
-                actor,
-                ent_coef,
-                ent_coef_loss,
-            } => {
-                let mut sums = Metrics::new();
-                if steps > 0 {
-                    sums.insert("critic_loss".into(), critic);
-                }
-                for (name, sum) in [
-                    ("actor_loss", actor),
-                    ("ent_coef", ent_coef),
-                    ("ent_coef_loss", ent_coef_loss),
-                ] {
-                    if let Some(sum) = sum {
-                        sums.insert(name.into(), sum);
-                    }
-                }
-                Window { steps, sums }
-            }
-        }
-    }
 }
 
 impl Window {
@@ -257,64 +208,30 @@ impl ExpertRun {
         bco_run::progress::append(&self.progress_path(), row)?;
         self.events().row(row)
     }
-
-    /// Keep the rows of `progress.csv` up to `env_steps` (a checkpoint that does not record the
-    /// file's lines), written in today's columns.
-    pub(super) fn truncate_progress(&self, env_steps: u64) -> Result<(), Error> {
-        let path = self.progress_path();
-        let Ok(bytes) = std::fs::read(&path) else {
-            return Ok(());
-        };
-        // A torn last line (an interruption mid-append) is dropped with the rest.
-        let mut reader = csv::Reader::from_reader(&bytes[..]);
-        let mut end = reader.position().byte() as usize;
-        let mut record = csv::StringRecord::new();
-        while let Ok(true) = reader.read_record(&mut record) {
-            end = reader.position().byte() as usize;
-        }
-        bco_demos::atomic::write_bytes(&path, &bytes[..end.min(bytes.len())])?;
-        let rows: Vec<ProgressRow> = bco_run::progress::read(&path)?;
-        let kept: Vec<ProgressRow> = rows
-            .into_iter()
-            .filter(|r| r.env_steps <= env_steps)
-            .collect();
-        bco_run::progress::write(&path, &kept)?;
-        Ok(())
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A checkpoint's window in the fixed fields of before is read by name, to the rows one
-    /// run by name gives.
+    /// A window reads back as saved, and a row has its means by name.
     #[test]
-    fn a_window_of_fixed_fields_reads_by_name() {
-        let old: Window = serde_json::from_str(
-            r#"{"steps":2,"critic":3.0,"actor":-1.0,"ent_coef":null,"ent_coef_loss":null}"#,
-        )
-        .expect("old window");
-        let mut new = Window::default();
-        new.add(&[("critic_loss", 1.0), ("actor_loss", -0.25)]);
-        new.add(&[("critic_loss", 2.0), ("actor_loss", -0.75)]);
-        assert_eq!(old, new);
-        let json = serde_json::to_string(&new).expect("json");
+    fn a_window_reads_back_and_makes_a_row_of_means() {
+        let mut window = Window::default();
+        window.add(&[("critic_loss", 1.0), ("actor_loss", -0.25)]);
+        window.add(&[("critic_loss", 2.0), ("actor_loss", -0.75)]);
+        let json = serde_json::to_string(&window).expect("json");
         assert_eq!(
-            serde_json::from_str::<Window>(&json).expect("new window"),
-            new
+            serde_json::from_str::<Window>(&json).expect("window"),
+            window
         );
-        let empty: Window = serde_json::from_str(
-            r#"{"steps":0,"critic":0.0,"actor":null,"ent_coef":null,"ent_coef_loss":null}"#,
-        )
-        .expect("empty window");
-        assert_eq!(empty, Window::default());
 
         let mut state = LoopState::new(0, 1);
-        state.window = old;
+        state.window = window;
         let row = state.row(2, Some(0.5), None, 1.0, 2.0);
         let names: Vec<&str> = row.metrics.keys().map(String::as_str).collect();
         assert_eq!(names, ["actor_loss", "critic_loss", "exploration_rate"]);
         assert_eq!(row.metrics["critic_loss"], 1.5);
+        assert_eq!(row.metrics["actor_loss"], -0.5);
     }
 }

@@ -5,15 +5,9 @@ use serde::{Deserialize, Serialize};
 use super::{Sac, SacConfig, ScalarAdam};
 use crate::Error;
 use crate::run::{ExpertRun, checkpoint_scalars};
-use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::adam::slice_sizes;
 use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net};
-
-/// The burn parameter ids of the actor and the critics in checkpoints written while burn's
-/// Adam held their state (`actor_optim.bpk`, `critic_optim_{1,2}.bpk`, or before those one
-/// `critic_optim.bpk` for both critics).
-const LEGACY_ACTOR_IDS: u64 = 1_000;
-pub(super) const LEGACY_CRITIC_IDS: [u64; 2] = [2_000, 3_000];
 
 /// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
 /// training exactly where it stopped.
@@ -87,10 +81,9 @@ impl Sac {
     ) -> Result<Self, Error> {
         let scalars: SacScalars = checkpoint_scalars(dir, scalars, "SAC")?;
         let net = |name: &str, in_dim: usize| run.checkpoint_net(dir, name, in_dim);
-        let adam = |name: &str, legacy: (&str, u64), net: &Net| -> Result<Adam, Error> {
+        let adam = |name: &str, net: &Net| -> Result<Adam, Error> {
             let sizes: Vec<usize> = slice_sizes(&net.layers).collect();
-            let ids = burn_ids(legacy.1, sizes.len());
-            Ok(Adam::restore(dir, name, (legacy.0, &ids), 1e-8, &sizes)?)
+            Ok(Adam::restore(dir, name, 1e-8, &sizes)?)
         };
         let actor = net("actor.safetensors", obs_dim)?;
         let sa = obs_dim + actor.out_dim() / 2;
@@ -98,22 +91,10 @@ impl Sac {
             net("critic_1.safetensors", sa)?,
             net("critic_2.safetensors", sa)?,
         ];
-        let critic_adam = |k: usize| {
-            let legacy = format!("critic_optim_{}.bpk", k + 1);
-            // Before those, one record held both critics' moments under their own ids.
-            let legacy = match dir.join(&legacy).exists() {
-                true => legacy,
-                false => "critic_optim.bpk".to_string(),
-            };
-            let name = format!("critic_adam_{}.safetensors", k + 1);
-            adam(&name, (&legacy, LEGACY_CRITIC_IDS[k]), &critics[k])
-        };
+        let critic_adam =
+            |k: usize| adam(&format!("critic_adam_{}.safetensors", k + 1), &critics[k]);
         let state = SacState {
-            actor_adam: adam(
-                "actor_adam.safetensors",
-                ("actor_optim.bpk", LEGACY_ACTOR_IDS),
-                &actor,
-            )?,
+            actor_adam: adam("actor_adam.safetensors", &actor)?,
             critic_adam: [critic_adam(0)?, critic_adam(1)?],
             actor,
             critics,

@@ -1,16 +1,13 @@
-//! SAC's passes on the kernel against burn's autodiff, and the critics' Adam from a record of both.
+//! SAC's passes on the kernel against burn's autodiff.
 
 use burn::module::{Module, ParamId};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
-use super::checkpoint::LEGACY_CRITIC_IDS;
 use super::update::{Draws, HALF_LOG_2PI, split_backward};
 use crate::pair::Pair;
-use bco_nn::adam::{burn_ids, slice_sizes};
-use bco_nn::kernel::LayerGrad;
-use bco_nn::{Adam, BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
+use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
 
 /// The kernel's backward pass split over two threads (the actor's) gives burn autodiff's
 /// parameter gradients to the bit, on one thread and on two, and so does the kernel's own
@@ -63,80 +60,6 @@ fn kernel_backward_gives_autodiffs_bits() {
     }
     let grads = pass.backward(none, &layers, rows, &d_out);
     assert_eq!(bits(&mut plain.gradients(grads, &device)), want);
-}
-
-/// A checkpoint with one burn Adam record for both critics (`critic_optim.bpk`) resumes each
-/// critic's moments: each critic's next step is the one burn's Adam over both takes.
-#[test]
-fn a_record_saved_for_both_critics_resumes_each_critics_adam() {
-    #[derive(Module, Debug)]
-    struct TwinCritic {
-        q1: BurnMlp,
-        q2: BurnMlp,
-    }
-    let ad = select_device("cpu").expect("cpu").autodiff();
-    let mut rng = bco_envs::seeded_rng(5);
-    let layers = [
-        init_layers(&[5, 8, 1], &mut rng),
-        init_layers(&[5, 8, 1], &mut rng),
-    ];
-    let xs: Vec<Tensor<2>> = (0..2)
-        .map(|_| {
-            let v = (0..15).map(|_| rng.random_range(-1.0..1.0)).collect();
-            Tensor::from_data(TensorData::new(v, [3, 5]), &ad)
-        })
-        .collect();
-    let grads = |c: &TwinCritic, x: &Tensor<2>| {
-        let loss = c.q1.forward(x.clone()).sum() + c.q2.forward(x.clone()).sum();
-        GradientsParams::from_grads(loss.backward(), c)
-    };
-    let lr = 1e-2;
-    let twin = TwinCritic {
-        q1: BurnMlp::from_dense(&layers[0], &ad, LEGACY_CRITIC_IDS[0]),
-        q2: BurnMlp::from_dense(&layers[1], &ad, LEGACY_CRITIC_IDS[1]),
-    };
-    let mut burn_adam: ModuleOptimizer = AdamConfig::new().with_epsilon(1e-8).init();
-    let g = grads(&twin, &xs[0]);
-    let after_one = burn_adam.step(lr, twin, g);
-    let dir = tempfile::tempdir().expect("tempdir");
-    let record = dir.path().join("critic_optim.bpk");
-    let bytes = burn_adam.into_bytes().expect("save");
-    std::fs::write(&record, bytes.to_vec()).expect("write");
-    let g = grads(&after_one, &xs[1]);
-    let after_two = burn_adam.step(lr, after_one.clone(), g);
-    let mut g = grads(&after_one, &xs[1]);
-
-    for (k, (net, want)) in [
-        (&after_one.q1, &after_two.q1),
-        (&after_one.q2, &after_two.q2),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let mut dense = net.to_dense().expect("weights");
-        let sizes: Vec<usize> = slice_sizes(&dense).collect();
-        let ids = burn_ids(LEGACY_CRITIC_IDS[k], sizes.len());
-        let mut adam = Adam::from_burn_record(&record, 1e-8, &ids, &sizes).expect("record");
-        let layer_grads: Vec<LayerGrad> = (0..dense.len() as u64)
-            .map(|l| {
-                let id = |i: u64| ParamId::from(ids[(2 * l + i) as usize]);
-                let read = |t: Tensor<1>| t.into_data().try_into_vec::<f32>().expect("f32");
-                let w = g.remove::<2>(id(0)).expect("weight");
-                LayerGrad {
-                    w: read(w.flatten::<1>(0, 1)),
-                    b: read(g.remove::<1>(id(1)).expect("bias")),
-                }
-            })
-            .collect();
-        adam.step_layers(lr, &mut dense, &layer_grads);
-        let bits = |d: &[bco_nn::mlp::Dense]| -> Vec<u32> {
-            d.iter()
-                .flat_map(|l| l.w.iter().chain(&l.b).map(|x| x.to_bits()))
-                .collect()
-        };
-        let want = want.to_dense().expect("weights");
-        assert_eq!(bits(&dense), bits(&want), "critic {}", k + 1);
-    }
 }
 
 /// [`Draws`] and its backward pass give what burn's operations and autodiff give for the

@@ -4,10 +4,10 @@
 use std::path::Path;
 
 use super::AdversarialConfig;
-use super::discriminator::{Discriminator, Input, LEGACY_DISC_IDS};
+use super::discriminator::{Discriminator, Input};
 use crate::Error;
 use bco_envs::Space;
-use bco_nn::adam::{burn_ids, slice_sizes};
+use bco_nn::adam::slice_sizes;
 use bco_nn::{Adam, Head, Net};
 use bco_rl::ppo::{Ppo, Workers};
 
@@ -75,11 +75,7 @@ pub(super) fn load_learner(
     };
     let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
     let sizes: Vec<usize> = slice_sizes(&d.layers).collect();
-    let legacy = (
-        "discriminator_optim.bpk",
-        &burn_ids(LEGACY_DISC_IDS, sizes.len())[..],
-    );
-    let adam = Adam::restore(&folder, DISC_OPTIM, legacy, 1e-8, &sizes)?;
+    let adam = Adam::restore(&folder, DISC_OPTIM, 1e-8, &sizes)?;
     let disc = Discriminator::from_parts(input, obs_dim, space, &d.layers, Some(adam))?;
     Ok((ppo, workers, Some(disc)))
 }

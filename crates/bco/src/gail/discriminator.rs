@@ -19,10 +19,6 @@ pub enum Input {
     StateNextState,
 }
 
-/// The burn parameter ids of the discriminator in checkpoints written while burn's Adam held
-/// its state (`discriminator_optim.bpk`).
-pub(super) const LEGACY_DISC_IDS: u64 = 5_000;
-
 /// The discriminator `D(x)` (a logit; high = expert) and its optimizer.
 pub(super) struct Discriminator {
     pub(super) input: Input,

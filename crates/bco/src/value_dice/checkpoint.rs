@@ -8,9 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use super::ValueDiceConfig;
 use super::absorbing::States;
-use super::update::{EPSILON, LEGACY_ACTOR_IDS, LEGACY_NU_IDS, ValueDice, param_sizes};
+use super::update::{EPSILON, ValueDice, param_sizes};
 use crate::Error;
-use bco_nn::adam::burn_ids;
 use bco_nn::mlp::Standardizer;
 use bco_nn::{Adam, Head, Net};
 
@@ -85,17 +84,9 @@ pub(super) fn load_learner(
     let (actor, _) = Net::load(&folder.join("actor.safetensors"))?;
     let (nu, _) = Net::load(&folder.join("nu.safetensors"))?;
     let [actor_sizes, nu_sizes] = param_sizes(&actor.layers, &nu.layers);
-    let adam = |name: &str, legacy: (&str, u64), sizes: &[usize]| {
-        let ids = burn_ids(legacy.1, sizes.len());
-        Adam::restore(&folder, name, (legacy.0, &ids), EPSILON, sizes)
-    };
     let adams = [
-        adam(
-            ACTOR_OPTIM,
-            ("actor_optim.bpk", LEGACY_ACTOR_IDS),
-            &actor_sizes,
-        )?,
-        adam(NU_OPTIM, ("nu_optim.bpk", LEGACY_NU_IDS), &nu_sizes)?,
+        Adam::restore(&folder, ACTOR_OPTIM, EPSILON, &actor_sizes)?,
+        Adam::restore(&folder, NU_OPTIM, EPSILON, &nu_sizes)?,
     ];
     let vd = ValueDice::from_parts(cfg, act_dim, &actor.layers, &nu.layers, Some(adams))?;
     let replay = ReplayBuffer::load(&folder.join("replay.safetensors"), vd.state_dim, act_dim)?;

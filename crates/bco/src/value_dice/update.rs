@@ -18,11 +18,6 @@ pub(super) const LOG_STD_MAX: f32 = 2.0;
 /// NumPy's float32 epsilon, added to the input gradient before its norm (as the release).
 pub(super) const EPS: f32 = f32::EPSILON;
 
-/// The burn parameter ids of the actor and of `nu` in checkpoints written while burn's Adam
-/// held their state (`actor_optim.bpk`, `nu_optim.bpk`).
-pub(super) const LEGACY_ACTOR_IDS: u64 = 7_000;
-pub(super) const LEGACY_NU_IDS: u64 = 8_000;
-
 /// Keras' Adam epsilon (the release's optimizers).
 pub(super) const EPSILON: f32 = 1e-7;
 
