@@ -132,7 +132,7 @@ run = bco.train("bco-star", env="MountainCar-v0", demos=demos, labeled=1, seed=0
 assert [row["iteration"] for row in run.progress] == [0, 1], run.progress
 obs, _ = gym.make("bco/MountainCar-v0").reset(seed=0)
 action, _ = run.policy.predict(obs, deterministic=True)
-policy = bco.Policy.load("runs/py-star/checkpoints/policy.safetensors")
+policy = bco.Policy.load("runs/py-star/policy.safetensors")
 again, _ = policy.predict(obs, deterministic=True)
 assert int(action) == int(again) and 0 <= int(action) < 3, (action, again)
 print("wheel_checks: the Python guide's snippet: ok (HalfCheetah-v5, make_vec x16, "

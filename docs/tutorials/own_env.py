@@ -61,7 +61,7 @@ assert [row["iteration"] for row in run.progress] == [0, 1, 2, 3], run.progress
 assert run.normalized_reward > 0.8, run.progress
 
 # --8<-- [start:policy]
-policy = run.policy  # also: bco.Policy.load("runs/line-world/checkpoints/policy.safetensors")
+policy = run.policy  # also: bco.Policy.load("runs/line-world/policy.safetensors")
 obs, _ = env.reset(seed=123)
 total = 0.0
 for _ in range(30):

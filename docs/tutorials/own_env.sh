@@ -12,5 +12,5 @@ grep -q '"normalized_reward"' runs/line-world-cli/summary.json
 
 # --8<-- [start:eval]
 bco eval --env py:line_world:LineWorld-v0 --episodes 50 --seed 1 \
-    --policy runs/line-world-cli/checkpoints/policy.safetensors
+    --policy runs/line-world-cli/policy.safetensors
 # --8<-- [end:eval]

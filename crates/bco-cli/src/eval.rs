@@ -13,8 +13,8 @@ pub struct Args {
     /// Gymnasium env id.
     #[arg(long)]
     env: String,
-    /// `random`, `scripted`, or a policy file (`RUN/checkpoints/policy.safetensors`, an expert's
-    /// `policy.safetensors`).
+    /// `random`, `scripted`, or a policy file (`RUN/policy.safetensors` of a learner's or an
+    /// expert's run).
     #[arg(long)]
     policy: String,
     #[command(flatten)]

@@ -658,7 +658,7 @@ fn train_report_and_eval_a_checkpoint() {
     assert_eq!(summary["demonstrations"], 5, "{summary}");
     assert_eq!(summary["labeled"], 5, "{summary}");
     // The same command again resumes a finished run: nothing is retrained, the files stay.
-    let before = std::fs::read(bc.join("checkpoints/policy.safetensors")).unwrap();
+    let before = std::fs::read(bc.join("policy.safetensors")).unwrap();
     run(&[
         "train",
         "--algo",
@@ -675,7 +675,7 @@ fn train_report_and_eval_a_checkpoint() {
         "10",
     ]);
     assert_eq!(
-        std::fs::read(bc.join("checkpoints/policy.safetensors")).unwrap(),
+        std::fs::read(bc.join("policy.safetensors")).unwrap(),
         before
     );
     // Another experiment in the same directory is refused.
@@ -763,7 +763,7 @@ fn train_report_and_eval_a_checkpoint() {
         &["report", bc_s, "--plot", "x.svg", "--x", "epochs"],
         &["iteration", "env-steps"],
     );
-    let checkpoint = bc.join("checkpoints/policy.safetensors");
+    let checkpoint = bc.join("policy.safetensors");
     let eval = run(&[
         "eval",
         "--env",

@@ -765,9 +765,9 @@ fn complete(
     for f in [
         "config.toml",
         "progress.csv",
-        "state.json",
+        "checkpoints/state.json",
         "summary.json",
-        "checkpoints/policy.safetensors",
+        "policy.safetensors",
     ] {
         if !run_dir.join(f).is_file() {
             return Err(format!("succeeded without {f}: {}", listing(run_dir)));

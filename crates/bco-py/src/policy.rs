@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{guard, to_py};
 
-/// A policy network file (`checkpoints/policy.safetensors`, an expert's `policy.safetensors`)
+/// A policy network file (a run's `policy.safetensors`, a learner's or an expert's)
 /// with the generator its stochastic actions draw from.
 #[pyclass(module = "bco._bco", frozen)]
 pub struct PolicyCore {
@@ -34,7 +34,7 @@ impl PolicyCore {
             let (net, meta) = Net::load(&path).map_err(to_py)?;
             if meta.get("role").and_then(|v| v.as_str()) == Some("inverse_model") {
                 return Err(PyValueError::new_err(format!(
-                    "{} is an inverse dynamics model, not a policy; load checkpoints/policy.safetensors",
+                    "{} is an inverse dynamics model, not a policy; load the run's policy.safetensors",
                     path.display()
                 )));
             }

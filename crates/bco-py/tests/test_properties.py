@@ -470,8 +470,8 @@ def train_calls(draw):
 
 
 def _complete(out: Path) -> None:
-    for f in ("config.toml", "progress.csv", "state.json", "summary.json",
-              "checkpoints/policy.safetensors"):
+    for f in ("config.toml", "progress.csv", "checkpoints/state.json", "summary.json",
+              "policy.safetensors"):
         assert (out / f).is_file(), f"a run that returned has no {f}"
 
 

@@ -2,8 +2,9 @@
 //! what a resume starts from, written last, so that a run killed at any instant resumes from
 //! its last commit. It is sealed with its own SHA-256 and holds the SHA-256 of every file a
 //! resume reads and of `progress.csv`'s committed lines, all checked before anything is read.
-//! A learner's sits at the top of its run directory (its nets in
-//! `checkpoints/iteration-K/`), an expert's in its checkpoint folder.
+//! Both sit in the checkpoint folder as `checkpoints/state.json`: a learner's beside the nets of
+//! its last committed iteration (`checkpoints/iteration-K/`), an expert's inside the folder it
+//! swaps in whole.
 
 use std::path::Path;
 

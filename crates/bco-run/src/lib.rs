@@ -17,5 +17,5 @@ pub use error::Error;
 pub use kwargs::env_kwargs;
 pub use observer::{Observer, Quiet, Row};
 pub use progress::Metrics;
-pub use rundir::{CHECKPOINTS, CONFIG, Opened, Reopen, RunCore, in_use, run_error};
+pub use rundir::{CHECKPOINTS, CONFIG, Opened, Reopen, RunCore, STATE, in_use, run_error};
 pub use seeds::{Stage, stage_rng};

@@ -18,6 +18,8 @@ use crate::Error;
 pub const CONFIG: &str = "config.toml";
 /// The checkpoint folder of every run directory, a learner's or an expert's.
 pub const CHECKPOINTS: &str = "checkpoints";
+/// The commit record ([`crate::commit`]) in the checkpoint folder: what a resume starts from.
+pub const STATE: &str = "state.json";
 /// The lock file: held exclusively while a process has the run open.
 const LOCK: &str = ".lock";
 

@@ -1,6 +1,6 @@
 //! A policy by name, as every entry point takes one (`--expert`, `--policy`, a sweep input,
 //! `bco.collect`): `random`, `scripted` or a policy file (a `.safetensors` network: `bco
-//! train`'s `checkpoints/policy.safetensors`, `bco expert train`'s `policy.safetensors`),
+//! train`'s or `bco expert train`'s `RUN/policy.safetensors`),
 //! optionally made an epsilon-expert.
 
 use std::path::Path;
@@ -56,7 +56,7 @@ pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net, Error> {
     }
     if meta.get("role").and_then(|v| v.as_str()) == Some("inverse_model") {
         return Err(refuse(
-            "an inverse dynamics model, not a policy; use checkpoints/policy.safetensors".into(),
+            "an inverse dynamics model, not a policy; use the run's policy.safetensors".into(),
         ));
     }
     let obs_dim = bco_envs::spec(env_id)?

@@ -1,20 +1,21 @@
 //! The run directory: what an experiment leaves behind, and how it resumes.
 //!
 //! ```text
-//! RUN/config.toml                       the resolved config
-//! RUN/progress.csv                      one row per finished iteration
-//! RUN/summary.json                      the outcome, written at the end
-//! RUN/state.json                        where to resume (written last in each iteration)
-//! RUN/checkpoints/policy.safetensors    the latest policy (loadable by `bco eval --policy`)
-//! RUN/checkpoints/policy_best.safetensors
-//! RUN/checkpoints/inverse_model.safetensors
-//! RUN/checkpoints/iteration-K/          the nets a resume starts from (the last committed K)
-//! RUN/interactions/                     the learner's rollouts, a Minari dataset
-//! RUN/tb/events.out.tfevents.*          TensorBoard's curves (`tensorboard --logdir RUN`)
+//! RUN/config.toml                  the resolved config
+//! RUN/progress.csv                 one row per finished iteration
+//! RUN/summary.json                 the outcome, written at the end
+//! RUN/policy.safetensors           the latest policy (`bco eval --policy`, `--expert PATH`)
+//! RUN/policy_best.safetensors      the policy of the best normalized reward
+//! RUN/inverse_model.safetensors    the latest inverse dynamics model
+//! RUN/checkpoints/state.json       where to resume (written last in each iteration)
+//! RUN/checkpoints/iteration-K/     the nets a resume starts from (the last committed K)
+//! RUN/interactions/                the learner's rollouts, a Minari dataset
+//! RUN/tb/events.out.tfevents.*     TensorBoard's curves (`tensorboard --logdir RUN`)
 //! ```
 //!
-//! Every file is written atomically, and `state.json` only after the rest of its iteration, so
-//! an interrupted run resumes from its last finished iteration with nothing half-written.
+//! The layout is an expert's (`bco_rl::run`) with the learner's own files added. Every file is
+//! written atomically, and `checkpoints/state.json` only after the rest of its iteration, so an
+//! interrupted run resumes from its last finished iteration with nothing half-written.
 
 use std::path::{Path, PathBuf};
 
@@ -23,7 +24,7 @@ use bco_demos::checksum;
 use serde::{Deserialize, Serialize};
 
 use bco_run::tensorboard::{Events, EventsCommitted};
-use bco_run::{Reopen, RunCore, run_error};
+use bco_run::{Reopen, RunCore, STATE, run_error};
 
 use crate::Error;
 use crate::algo::{Commit, Observer, State};
@@ -90,13 +91,14 @@ impl RunDir {
     pub fn summary_path(&self) -> PathBuf {
         self.path.join("summary.json")
     }
+    /// The commit record, in the checkpoint folder as an expert's is.
     fn state_path(&self) -> PathBuf {
-        self.path.join("state.json")
+        self.path.join(bco_run::CHECKPOINTS).join(STATE)
     }
-    pub fn checkpoint(&self, name: &str) -> PathBuf {
-        self.path
-            .join(bco_run::CHECKPOINTS)
-            .join(format!("{name}.safetensors"))
+    /// A network the run puts out (`policy`, `policy_best`, `inverse_model`), at the top of
+    /// the run directory as an expert's policies are.
+    pub fn output(&self, name: &str) -> PathBuf {
+        self.path.join(format!("{name}.safetensors"))
     }
     fn interactions_path(&self) -> PathBuf {
         self.path.join("interactions")
@@ -164,6 +166,12 @@ impl RunDir {
         &self,
         demos: &Dataset,
     ) -> Result<Option<(State, Option<EventsCommitted>)>, Error> {
+        if self.path.join(STATE).exists() {
+            return Err(run_error(
+                &self.path,
+                "holds state.json at its top, a layout this bco does not resume; choose another --out to start afresh",
+            ));
+        }
         let Some(record) =
             bco_run::commit::read::<Resume>(&self.state_path(), &self.path, "resume state")?
         else {
@@ -199,7 +207,7 @@ impl RunDir {
         let load = |name: &str| -> Result<Option<Net>, Error> {
             let p = match &committed {
                 Some(dir) => dir.join(format!("{name}.safetensors")),
-                None => self.checkpoint(name),
+                None => self.output(name),
             };
             if p.exists() {
                 Ok(Some(Net::load(&p)?.0))
@@ -210,7 +218,7 @@ impl RunDir {
         state.policy = load("policy")?;
         state.inverse = load("inverse_model")?;
         // The best policy is not a resume's input, but a damaged one would stay: say so now.
-        let best = self.checkpoint("policy_best");
+        let best = self.output("policy_best");
         if best.exists() {
             Net::load(&best).map_err(|e| {
                 run_error(
@@ -367,19 +375,19 @@ impl Commit for Persist<'_> {
         let demos = &state.interactions;
         if let Some(p) = &state.policy {
             p.save(
-                &run.checkpoint("policy"),
+                &run.output("policy"),
                 &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
             )?;
             if state.best().map(|b| b.iteration) == Some(iteration) {
                 p.save(
-                    &run.checkpoint("policy_best"),
+                    &run.output("policy_best"),
                     &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
                 )?;
             }
         }
         if let Some(m) = &state.inverse {
             m.save(
-                &run.checkpoint("inverse_model"),
+                &run.output("inverse_model"),
                 &run.checkpoint_metadata(self.setup, self.algo, "inverse_model", iteration, demos),
             )?;
         }

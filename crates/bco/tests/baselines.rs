@@ -203,12 +203,8 @@ fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
                 "{discriminator:?}"
             );
         }
-        let pa = Net::load(&a.join("checkpoints/policy.safetensors"))
-            .expect("a")
-            .0;
-        let pb = Net::load(&b.join("checkpoints/policy.safetensors"))
-            .expect("b")
-            .0;
+        let pa = Net::load(&a.join("policy.safetensors")).expect("a").0;
+        let pb = Net::load(&b.join("policy.safetensors")).expect("b").0;
         assert_eq!(pa, pb, "{algo}");
         // Only the last iteration's learner state is kept.
         let kept: Vec<_> = std::fs::read_dir(b.join("checkpoints/learner"))
@@ -311,7 +307,7 @@ fn value_dice_interrupted_and_resumed_equals_uninterrupted() {
             .all(|o| o.parse::<f64>().is_ok_and(f64::is_finite))
     );
     let policy = |run: &Path| {
-        Net::load(&run.join("checkpoints/policy.safetensors"))
+        Net::load(&run.join("policy.safetensors"))
             .expect("policy")
             .0
     };

@@ -134,7 +134,7 @@ fn a_learner_added_through_the_trait_alone_runs_and_resumes_in_a_run_directory()
     assert!(config.contains("[repeated_bc]"), "{config}");
     let progress = bco::run::read_progress(&run.join("progress.csv")).expect("progress");
     assert_eq!(progress.len(), 2);
-    assert!(run.join("checkpoints/policy.safetensors").exists());
+    assert!(run.join("policy.safetensors").exists());
     assert!(run.join("summary.json").exists());
     drop(first);
 

@@ -93,12 +93,12 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
         "config.toml",
         "progress.csv",
         "summary.json",
-        "state.json",
-        "checkpoints/policy.safetensors",
+        "checkpoints/state.json",
+        "policy.safetensors",
     ] {
         assert!(out.run.path.join(f).exists(), "{f} missing");
     }
-    let (loaded, meta) = bco_nn::Net::load(&out.run.checkpoint("policy")).unwrap();
+    let (loaded, meta) = bco_nn::Net::load(&out.run.output("policy")).unwrap();
     assert_eq!(meta["env_id"], "MountainCar-v0");
     let policy = out.state.policy.as_ref().unwrap();
     let probe: Vec<f32> = (0..200)

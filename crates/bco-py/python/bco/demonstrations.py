@@ -377,7 +377,7 @@ def collect(
     does (the same episodes for the same arguments, on any thread count).
 
     ``expert``: ``"scripted"`` (MountainCar), ``"random"``, or a policy file (``bco expert
-    train``'s ``policy.safetensors``, ``bco train``'s ``checkpoints/policy.safetensors``);
+    train``'s or ``bco train``'s ``policy.safetensors``);
     with ``epsilon`` (discrete actions: a random other action with this probability) or
     ``noise_variance`` (continuous actions: Gaussian noise, the paper's 0.04) it is an
     epsilon-expert. ``env``: any env [`bco.train()`][bco.train.train] takes. Episode ``i``

@@ -15,8 +15,8 @@ __all__ = ["Policy"]
 
 
 class Policy:
-    """A policy network file: a learner's ``checkpoints/policy.safetensors`` or an expert's
-    ``policy.safetensors``. Forward passes run in Rust."""
+    """A policy network file: a learner's or an expert's ``policy.safetensors``. Forward passes
+    run in Rust."""
 
     def __init__(self, core: "_bco.PolicyCore", path: Path) -> None:
         self._core = core

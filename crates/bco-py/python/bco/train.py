@@ -38,7 +38,8 @@ def _number(text: str) -> Any:
 
 
 class Run:
-    """A run directory: ``config.toml``, ``progress.csv``, ``summary.json``, ``checkpoints/``."""
+    """A run directory: ``config.toml``, ``progress.csv``, ``summary.json``, ``policy.safetensors``,
+    ``checkpoints/``."""
 
     def __init__(self, path: PathLike) -> None:
         self.path = Path(path)
@@ -69,13 +70,13 @@ class Run:
 
     @property
     def policy(self) -> Policy:
-        """The final policy, ``checkpoints/policy.safetensors``."""
-        return Policy.load(self.path / "checkpoints" / "policy.safetensors")
+        """The final policy, ``policy.safetensors``."""
+        return Policy.load(self.path / "policy.safetensors")
 
     @property
     def best_policy(self) -> Policy:
-        """The best evaluated policy, ``checkpoints/policy_best.safetensors``."""
-        return Policy.load(self.path / "checkpoints" / "policy_best.safetensors")
+        """The best evaluated policy, ``policy_best.safetensors``."""
+        return Policy.load(self.path / "policy_best.safetensors")
 
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"

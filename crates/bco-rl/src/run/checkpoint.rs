@@ -12,7 +12,7 @@ use super::{ExpertRun, LoopState};
 use crate::{Error, Observer, ReplayBuffer};
 use bco_nn::Net;
 use bco_run::tensorboard::Events;
-use bco_run::{CHECKPOINTS, Stage, run_error, stage_rng};
+use bco_run::{CHECKPOINTS, STATE, Stage, run_error, stage_rng};
 
 /// The network file `dir/name`, checked to take `in_dim` inputs (the observations of `env`).
 pub fn checkpoint_net(dir: &Path, name: &str, in_dim: usize, env: &str) -> Result<Net, Error> {
@@ -40,8 +40,7 @@ pub fn checkpoint_scalars<T: serde::de::DeserializeOwned>(
         .map_err(|e| run_error(dir, format!("corrupt {algo} state: {e}")))
 }
 
-/// The checkpoint's file names.
-const STATE: &str = "state.json";
+/// The replay buffer's file in the checkpoint folder.
 const REPLAY: &str = "replay.safetensors";
 
 /// `checkpoints/state.json`'s state: the loop's and the learner's own (scalars, file names);
