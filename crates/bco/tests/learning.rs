@@ -105,6 +105,21 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
         .flat_map(|i| [-1.2 + i as f32 * 0.009, -0.07 + i as f32 * 0.0007])
         .collect();
     assert_eq!(loaded.predict(&probe), policy.predict(&probe));
+
+    // A run directory whose commit record sits at its top (not this layout) is refused, and
+    // nothing of it is touched.
+    let run = dir.path().join("run");
+    std::fs::rename(run.join("checkpoints/state.json"), run.join("state.json")).unwrap();
+    let before = std::fs::read(run.join("progress.csv")).unwrap();
+    let err = experiment::run(&c, &run, &mut NoObserver)
+        .map(|_| ())
+        .expect_err("refused");
+    assert!(
+        err.to_string().contains("holds state.json at its top")
+            && err.to_string().contains("--out"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(run.join("progress.csv")).unwrap(), before);
 }
 
 #[test]
