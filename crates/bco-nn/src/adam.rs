@@ -238,12 +238,6 @@ impl Adam {
         }
         Ok(state)
     }
-
-    /// The state a checkpoint folder `dir` holds as `name` ([`Adam::save`]), checked to step
-    /// slices of these lengths.
-    pub fn restore(dir: &Path, name: &str, epsilon: f32, sizes: &[usize]) -> Result<Self, NnError> {
-        Self::load(&dir.join(name), epsilon, sizes)
-    }
 }
 
 /// The lengths of one net's parameter slices: weight, then bias, layer by layer.

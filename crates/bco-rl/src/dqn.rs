@@ -292,7 +292,7 @@ impl Dqn {
         let q = run.checkpoint_net(dir, "q.safetensors", obs_dim)?;
         let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
         let sizes: Vec<usize> = slice_sizes(&q.layers).collect();
-        let adam = Adam::restore(dir, OPTIM, 1e-8, &sizes)?;
+        let adam = Adam::load(&dir.join(OPTIM), 1e-8, &sizes)?;
         Self::from_parts(cfg, &q, &q_target, Some(adam), scalars.gradient_steps)
     }
 }

@@ -460,7 +460,7 @@ impl Ppo {
         let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let sizes = param_sizes(&actor.layers, &value.layers, &log_std);
-        let adam = Adam::restore(dir, OPTIM, 1e-5, &sizes)?;
+        let adam = Adam::load(&dir.join(OPTIM), 1e-5, &sizes)?;
         let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
         let log_std = (!log_std.is_empty()).then_some(log_std);
         let ppo = Self::from_parts(

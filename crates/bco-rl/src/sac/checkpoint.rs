@@ -83,7 +83,7 @@ impl Sac {
         let net = |name: &str, in_dim: usize| run.checkpoint_net(dir, name, in_dim);
         let adam = |name: &str, net: &Net| -> Result<Adam, Error> {
             let sizes: Vec<usize> = slice_sizes(&net.layers).collect();
-            Ok(Adam::restore(dir, name, 1e-8, &sizes)?)
+            Ok(Adam::load(&dir.join(name), 1e-8, &sizes)?)
         };
         let actor = net("actor.safetensors", obs_dim)?;
         let sa = obs_dim + actor.out_dim() / 2;

@@ -75,7 +75,7 @@ pub(super) fn load_learner(
     };
     let (d, _) = Net::load(&folder.join("discriminator.safetensors"))?;
     let sizes: Vec<usize> = slice_sizes(&d.layers).collect();
-    let adam = Adam::restore(&folder, DISC_OPTIM, 1e-8, &sizes)?;
+    let adam = Adam::load(&folder.join(DISC_OPTIM), 1e-8, &sizes)?;
     let disc = Discriminator::from_parts(input, obs_dim, space, &d.layers, Some(adam))?;
     Ok((ppo, workers, Some(disc)))
 }

@@ -85,8 +85,8 @@ pub(super) fn load_learner(
     let (nu, _) = Net::load(&folder.join("nu.safetensors"))?;
     let [actor_sizes, nu_sizes] = param_sizes(&actor.layers, &nu.layers);
     let adams = [
-        Adam::restore(&folder, ACTOR_OPTIM, EPSILON, &actor_sizes)?,
-        Adam::restore(&folder, NU_OPTIM, EPSILON, &nu_sizes)?,
+        Adam::load(&folder.join(ACTOR_OPTIM), EPSILON, &actor_sizes)?,
+        Adam::load(&folder.join(NU_OPTIM), EPSILON, &nu_sizes)?,
     ];
     let vd = ValueDice::from_parts(cfg, act_dim, &actor.layers, &nu.layers, Some(adams))?;
     let replay = ReplayBuffer::load(&folder.join("replay.safetensors"), vd.state_dim, act_dim)?;
