@@ -241,9 +241,7 @@ impl ExpertConfig {
                 why: format!("malformed expert config: {e}"),
             })
     }
-}
 
-impl ExpertConfig {
     /// The loop's settings.
     pub fn settings(&self) -> RunSettings {
         RunSettings {
@@ -316,23 +314,13 @@ mod width_tests {
     #[test]
     fn an_experts_hidden_widths_are_bounded_as_every_net_is() {
         let huge = vec![64, bco_nn::MAX_HIDDEN_WIDTH + 1];
-        let errors = [
-            SacConfig {
-                hidden: huge.clone(),
-                ..Default::default()
-            }
-            .validate(),
-            DqnConfig {
-                hidden: huge.clone(),
-                ..Default::default()
-            }
-            .validate(),
-            PpoConfig {
-                hidden: huge.clone(),
-                ..Default::default()
-            }
-            .validate(),
-        ];
+        let (mut sac, mut dqn, mut ppo) = (
+            SacConfig::default(),
+            DqnConfig::default(),
+            PpoConfig::default(),
+        );
+        (sac.hidden, dqn.hidden, ppo.hidden) = (huge.clone(), huge.clone(), huge);
+        let errors = [sac.validate(), dqn.validate(), ppo.validate()];
         for (algo, e) in ["sac", "dqn", "ppo"].iter().zip(errors) {
             let e = e.expect_err(algo).to_string();
             assert!(e.contains(algo) && e.contains("hidden[1]"), "{e}");

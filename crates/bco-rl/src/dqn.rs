@@ -150,8 +150,27 @@ impl ExpertAlgorithm for DqnConfig {
         self.learning_starts = steps;
         Ok(())
     }
+    /// Train a DQN expert for `run.config.env` until `run.config.total_steps` environment
+    /// steps, going on from the run's last checkpoint if it has one.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
-        train(run, self, observer)
+        let env = bco_envs::make(&run.config.env)?;
+        let Space::Discrete { n } = *env.action_space() else {
+            return Err(Error::Config(format!(
+                "DQN needs a discrete action space; {} has {:?}; use --algo sac",
+                run.config.env,
+                env.action_space()
+            )));
+        };
+        let obs_dim = env.observation_space().flat_dim();
+        off_policy::train(
+            run,
+            env,
+            1,
+            self.buffer_size,
+            |dir, scalars| Dqn::load_from(self, run, dir, scalars, obs_dim),
+            |rng| Dqn::new(self, obs_dim, n, rng),
+            observer,
+        )
     }
 }
 
@@ -187,10 +206,7 @@ impl Dqn {
         n: usize,
         rng: &mut bco_envs::EnvRng,
     ) -> Result<Self, Error> {
-        let dims: Vec<usize> = std::iter::once(obs_dim)
-            .chain(cfg.hidden.iter().copied())
-            .chain([n])
-            .collect();
+        let dims = [&[obs_dim][..], &cfg.hidden, &[n]].concat();
         let q = Net::plain(init_layers(&dims, rng), Head::Discrete { n });
         Self::from_parts(cfg, &q, &q.clone(), None, 0)
     }
@@ -213,17 +229,6 @@ impl Dqn {
             target_pass: Pass::default(),
             gradient_steps,
         })
-    }
-
-    /// The greedy policy: argmax of the Q-values.
-    pub fn policy(&self) -> Result<Net, Error> {
-        Ok(Net::plain(self.q.clone(), Head::Discrete { n: self.n }))
-    }
-
-    /// The Q-values at one observation.
-    pub fn q_values(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
-        let mut pass = Pass::default();
-        Ok(pass.forward(Parallelism::None, &self.q, obs, 1).to_vec())
     }
 
     /// One gradient step; returns the Huber loss.
@@ -259,28 +264,7 @@ impl Dqn {
         Ok(loss / b as f64)
     }
 
-    /// `Q' <- (1 - tau) Q' + tau Q`.
-    pub fn update_target(&mut self) {
-        bco_nn::polyak(&mut self.target, &self.q, self.cfg.tau as f32);
-    }
-
-    /// Write the learner into a checkpoint folder.
-    pub fn save_to(
-        &self,
-        dir: &Path,
-        meta: &serde_json::Value,
-    ) -> Result<serde_json::Value, Error> {
-        self.policy()?.save(&dir.join("q.safetensors"), meta)?;
-        let target = Net::plain(self.target.clone(), Head::Discrete { n: self.n });
-        target.save(&dir.join("q_target.safetensors"), meta)?;
-        self.adam.save(&dir.join(OPTIM))?;
-        serde_json::to_value(DqnScalars {
-            gradient_steps: self.gradient_steps,
-        })
-        .map_err(|e| Error::Config(format!("dqn state: {e}")))
-    }
-
-    /// Read a learner written by [`Dqn::save_to`].
+    /// Read a learner written by [`ExpertLearner::save_to`].
     pub fn load_from(
         cfg: &DqnConfig,
         run: &ExpertRun,
@@ -298,14 +282,23 @@ impl Dqn {
 }
 
 impl ExpertLearner for Dqn {
+    /// The greedy policy: argmax of the Q-values.
     fn policy(&self) -> Result<Net, Error> {
-        Dqn::policy(self)
+        Ok(Net::plain(self.q.clone(), Head::Discrete { n: self.n }))
     }
     fn gradient_steps(&self) -> u64 {
         self.gradient_steps
     }
+    /// Write the learner into a checkpoint folder.
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
-        Dqn::save_to(self, dir, meta)
+        self.policy()?.save(&dir.join("q.safetensors"), meta)?;
+        let target = Net::plain(self.target.clone(), Head::Discrete { n: self.n });
+        target.save(&dir.join("q_target.safetensors"), meta)?;
+        self.adam.save(&dir.join(OPTIM))?;
+        serde_json::to_value(DqnScalars {
+            gradient_steps: self.gradient_steps,
+        })
+        .map_err(|e| Error::Config(format!("dqn state: {e}")))
     }
 }
 
@@ -324,7 +317,7 @@ impl OffPolicy for Dqn {
             if (env_steps as usize) < self.cfg.learning_starts || rng.random::<f64>() < epsilon {
                 rng.random_range(0..self.n)
             } else {
-                argmax(&self.q_values(obs)?)
+                argmax(Pass::default().forward(Parallelism::None, &self.q, obs, 1))
             };
         Ok((Action::Discrete(action), vec![action as f32]))
     }
@@ -348,41 +341,15 @@ impl OffPolicy for Dqn {
         Ok(vec![("critic_loss", self.update(batch)?)])
     }
 
-    /// The target update, every `target_update_interval` environment steps.
+    /// The target update `Q' <- (1 - tau) Q' + tau Q`, every `target_update_interval`
+    /// environment steps.
     fn after_step(&mut self, env_steps: u64) {
         if (env_steps as usize).is_multiple_of(self.cfg.target_update_interval) {
-            self.update_target();
+            bco_nn::polyak(&mut self.target, &self.q, self.cfg.tau as f32);
         }
     }
 
     fn exploration_rate(&self, env_steps: u64, total_steps: u64) -> Option<f64> {
         Some(self.cfg.exploration_rate(env_steps, total_steps))
     }
-}
-
-/// Train a DQN expert for `run.config.env` until `run.config.total_steps` environment steps,
-/// going on from the run's last checkpoint if it has one.
-pub fn train(
-    run: &ExpertRun,
-    cfg: &DqnConfig,
-    observer: &mut dyn Observer,
-) -> Result<ExpertSummary, Error> {
-    let env = bco_envs::make(&run.config.env)?;
-    let Space::Discrete { n } = *env.action_space() else {
-        return Err(Error::Config(format!(
-            "DQN needs a discrete action space; {} has {:?}; use --algo sac",
-            run.config.env,
-            env.action_space()
-        )));
-    };
-    let obs_dim = env.observation_space().flat_dim();
-    off_policy::train(
-        run,
-        env,
-        1,
-        cfg.buffer_size,
-        |dir, scalars| Dqn::load_from(cfg, run, dir, scalars, obs_dim),
-        |rng| Dqn::new(cfg, obs_dim, n, rng),
-        observer,
-    )
 }

@@ -42,20 +42,6 @@ pub trait OffPolicy: ExpertLearner {
     }
 }
 
-/// The replay buffer, and the minibatch drawn from it (its memory reused between draws).
-struct Replay {
-    buffer: ReplayBuffer,
-    batch: Batch,
-}
-
-impl Replay {
-    /// `size` transitions drawn uniformly with replacement.
-    fn sample(&mut self, size: usize, rng: &mut EnvRng) -> &Batch {
-        self.buffer.sample(size, rng, &mut self.batch);
-        &self.batch
-    }
-}
-
 /// Train `run`'s expert in `env` until `total_steps` environment steps, going on from the run's
 /// last checkpoint if it has one (`load` rebuilds the learner from it), else from `fresh`'s
 /// learner and an empty replay buffer of `buffer_size` transitions of `act_dim`-wide actions.
@@ -72,10 +58,9 @@ pub fn train<L: OffPolicy>(
     let obs_dim = env.observation_space().flat_dim();
     let (mut learner, buffer, mut state) =
         run.resume_or_start(Some((obs_dim, act_dim)), load, fresh, observer)?;
-    let mut replay = Replay {
-        buffer: buffer.unwrap_or_else(|| ReplayBuffer::new(obs_dim, act_dim, buffer_size)),
-        batch: Batch::default(),
-    };
+    let mut buffer = buffer.unwrap_or_else(|| ReplayBuffer::new(obs_dim, act_dim, buffer_size));
+    // The minibatch, its memory reused from draw to draw.
+    let mut batch = Batch::default();
     let mut rng = state.rng();
     let mut books = Bookkeeping::new(run, &state, observer);
 
@@ -85,13 +70,12 @@ pub fn train<L: OffPolicy>(
         let exploration_rate = learner.exploration_rate(state.env_steps, cfg.total_steps);
         let (action, stored) = learner.act(&obs, state.env_steps, cfg.total_steps, &mut rng)?;
         let step = env.step(&action)?;
-        replay
-            .buffer
-            .push(&obs, &stored, step.reward, &step.obs, step.terminated);
+        buffer.push(&obs, &stored, step.reward, &step.obs, step.terminated);
         state.env_steps += 1;
         for _ in 0..learner.gradient_steps_due(state.env_steps) {
-            let batch = replay.sample(learner.batch_size(), &mut rng);
-            state.window.add(&learner.train_on(batch, &mut rng)?);
+            // `batch_size` transitions drawn uniformly with replacement.
+            buffer.sample(learner.batch_size(), &mut rng, &mut batch);
+            state.window.add(&learner.train_on(&batch, &mut rng)?);
         }
         learner.after_step(state.env_steps);
 
@@ -105,7 +89,7 @@ pub fn train<L: OffPolicy>(
         books.after_steps(&mut state, 1, &learner, exploration_rate)?;
         // Checkpoints at episode ends: the next episode starts from a seeded reset.
         if episode_over && books.checkpoint_due(&state) {
-            books.checkpoint(&mut state, &rng, &learner, Some(&replay.buffer))?;
+            books.checkpoint(&mut state, &rng, &learner, Some(&buffer))?;
         }
         obs = if episode_over {
             env.reset(Some(episode_reset_seed(cfg.seed, state.episodes)))?

@@ -13,101 +13,85 @@ use crate::run::{Bookkeeping, ExpertLearner, ExpertRun, ExpertSummary};
 use crate::workers::Workers;
 use crate::{Error, Observer};
 
-/// Train PPO for `run.config.env` until `run.config.total_steps` environment steps (counted
-/// over all `n_envs` environments), going on from the run's last checkpoint if it has one.
-///
-/// A resumed run equals the uninterrupted one exactly on classic control; on MuJoCo the
-/// solver's warm start is not restored, so the episodes in progress differ in the last bits.
-pub fn train(
-    run: &ExpertRun,
-    cfg: &PpoConfig,
-    observer: &mut dyn Observer,
-) -> Result<ExpertSummary, Error> {
-    cfg.validate()?;
-    let spec = &run.config;
-    let probe = bco_envs::make(&spec.env)?;
-    let (action_space, obs_dim) = (
-        probe.action_space().clone(),
-        probe.observation_space().flat_dim(),
-    );
-    drop(probe);
-
-    let load = |dir: &Path, v: serde_json::Value| {
-        let (ppo, saved) = Ppo::load_from(cfg, &spec.env, dir, v, obs_dim, &action_space)?;
-        if saved.n_envs() != cfg.n_envs {
-            return Err(Error::Config(format!(
-                "ppo: the checkpoint has {} environments, the config asks for {}",
-                saved.n_envs(),
-                cfg.n_envs
-            )));
-        }
-        Ok((ppo, Workers::restore(&spec.env, saved, spec.seed)?))
-    };
-    let fresh = |rng: &mut EnvRng| {
-        let ppo = Ppo::new(cfg, obs_dim, &action_space, rng)?;
-        Ok((ppo, Workers::new(&spec.env, cfg.n_envs, spec.seed)?))
-    };
-    let ((mut ppo, mut workers), _, mut state) =
-        run.resume_or_start(None, load, fresh, observer)?;
-    let mut rng = state.rng();
-    let mut books = Bookkeeping::new(run, &state, observer).with_row_at_end();
-
-    while state.env_steps < spec.total_steps {
-        // 1. Rollouts; 2.-3. GAE and the epochs, on the environment's rewards.
-        let rollout = workers.collect(&ppo, cfg.n_steps, &mut rng, &mut |ret, len| {
-            state.finish_episode(ret, len)
-        })?;
-        let steps = rollout.rewards.len() as u64;
-        state.env_steps += steps;
-        let (policy_loss, value_loss, _entropy) =
-            ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
-        state
-            .window
-            .add(&[("critic_loss", value_loss), ("actor_loss", policy_loss)]);
-
-        // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
-        let learner = PpoWithWorkers {
-            ppo: &ppo,
-            workers: &workers,
-        };
-        books.after_steps(&mut state, steps, &learner, None)?;
-        if books.checkpoint_due(&state) {
-            books.checkpoint(&mut state, &rng, &learner, None)?;
-        }
-    }
-    books.finish(
-        &mut state,
-        &PpoWithWorkers {
-            ppo: &ppo,
-            workers: &workers,
-        },
-    )
-}
-
-/// PPO with the environments it steps: what the run's bookkeeping evaluates and checkpoints.
-struct PpoWithWorkers<'a> {
-    ppo: &'a Ppo,
-    workers: &'a Workers,
-}
-
-impl ExpertLearner for PpoWithWorkers<'_> {
-    fn policy(&self) -> Result<Net, Error> {
-        self.ppo.policy()
-    }
-    fn gradient_steps(&self) -> u64 {
-        self.ppo.gradient_steps
-    }
-    fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
-        let workers = self.workers.snapshot(self.ppo.gradient_steps)?;
-        self.ppo.save_to(dir, meta, &workers)
-    }
-}
-
 impl ExpertAlgorithm for PpoConfig {
     fn validate(&self) -> Result<(), Error> {
         PpoConfig::validate(self)
     }
+
+    /// Train PPO for `run.config.env` until `run.config.total_steps` environment steps
+    /// (counted over all `n_envs` environments), going on from the run's last checkpoint if it
+    /// has one.
+    ///
+    /// A resumed run equals the uninterrupted one exactly on classic control; on MuJoCo the
+    /// solver's warm start is not restored, so the episodes in progress differ in the last
+    /// bits.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
-        train(run, self, observer)
+        let cfg = self;
+        cfg.validate()?;
+        let spec = &run.config;
+        let probe = bco_envs::make(&spec.env)?;
+        let (action_space, obs_dim) = (
+            probe.action_space().clone(),
+            probe.observation_space().flat_dim(),
+        );
+        drop(probe);
+
+        let load = |dir: &Path, v: serde_json::Value| {
+            let (ppo, saved) = Ppo::load_from(cfg, &spec.env, dir, v, obs_dim, &action_space)?;
+            if saved.n_envs() != cfg.n_envs {
+                return Err(Error::Config(format!(
+                    "ppo: the checkpoint has {} environments, the config asks for {}",
+                    saved.n_envs(),
+                    cfg.n_envs
+                )));
+            }
+            Ok((ppo, Workers::restore(&spec.env, saved, spec.seed)?))
+        };
+        let fresh = |rng: &mut EnvRng| {
+            let ppo = Ppo::new(cfg, obs_dim, &action_space, rng)?;
+            Ok((ppo, Workers::new(&spec.env, cfg.n_envs, spec.seed)?))
+        };
+        let ((mut ppo, mut workers), _, mut state) =
+            run.resume_or_start(None, load, fresh, observer)?;
+        let mut rng = state.rng();
+        let mut books = Bookkeeping::new(run, &state, observer).with_row_at_end();
+
+        while state.env_steps < spec.total_steps {
+            // 1. Rollouts; 2.-3. GAE and the epochs, on the environment's rewards.
+            let rollout = workers.collect(&ppo, cfg.n_steps, &mut rng, &mut |ret, len| {
+                state.finish_episode(ret, len)
+            })?;
+            let steps = rollout.rewards.len() as u64;
+            state.env_steps += steps;
+            let (policy_loss, value_loss, _entropy) =
+                ppo.learn(&rollout, &rollout.rewards, &mut rng)?;
+            state
+                .window
+                .add(&[("critic_loss", value_loss), ("actor_loss", policy_loss)]);
+
+            // Bookkeeping between iterations: a row, an evaluation, a checkpoint when due.
+            let learner = PpoWithWorkers(&ppo, &workers);
+            books.after_steps(&mut state, steps, &learner, None)?;
+            if books.checkpoint_due(&state) {
+                books.checkpoint(&mut state, &rng, &learner, None)?;
+            }
+        }
+        books.finish(&mut state, &PpoWithWorkers(&ppo, &workers))
+    }
+}
+
+/// PPO with the environments it steps: what the run's bookkeeping evaluates and checkpoints.
+struct PpoWithWorkers<'a>(&'a Ppo, &'a Workers);
+
+impl ExpertLearner for PpoWithWorkers<'_> {
+    fn policy(&self) -> Result<Net, Error> {
+        self.0.policy()
+    }
+    fn gradient_steps(&self) -> u64 {
+        self.0.gradient_steps
+    }
+    fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
+        let workers = self.1.snapshot(self.0.gradient_steps)?;
+        self.0.save_to(dir, meta, &workers)
     }
 }

@@ -2,7 +2,7 @@
 //! `n_envs` environments stepped side by side by a stochastic policy, each reset with the next
 //! episode's seed when its episode ends, and where each one is, for checkpoints.
 
-use bco_envs::{Action, Env, PhysicalState, Space};
+use bco_envs::{Action, Env, PhysicalState};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -138,14 +138,6 @@ impl Workers {
         }
         w.state = state;
         Ok(w)
-    }
-
-    pub fn action_space(&self) -> &Space {
-        self.envs[0].action_space()
-    }
-
-    pub fn obs_dim(&self) -> usize {
-        self.envs[0].observation_space().flat_dim()
     }
 
     /// Where every environment is now, with the learner's `gradient_steps` (for a checkpoint).

@@ -31,7 +31,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::run::checkpoint_net;
+use crate::run::{checkpoint_net, checkpoint_scalars};
 use crate::workers::{Drawn, RolloutPolicy, WorkersState};
 pub use crate::workers::{Rollout, Workers};
 use bco_nn::adam::slice_sizes;
@@ -192,16 +192,13 @@ impl Ppo {
                 low.len(),
             ),
         };
-        let dims = |o: usize| -> Vec<usize> {
-            std::iter::once(obs_dim)
-                .chain(cfg.hidden.iter().copied())
-                .chain([o])
-                .collect()
-        };
+        let dims = |o: usize| [&[obs_dim][..], &cfg.hidden, &[o]].concat();
         let pi = init_mlp(&dims(out), 0.01, rng);
         let vf = init_mlp(&dims(1), 1.0, rng);
-        let log_std =
-            matches!(dist, Dist::Gaussian { .. }).then(|| vec![cfg.log_std_init as f32; out]);
+        let log_std = match dist {
+            Dist::Gaussian { .. } => vec![cfg.log_std_init as f32; out],
+            Dist::Categorical { .. } => Vec::new(),
+        };
         Self::from_parts(cfg, obs_dim, dist, &pi, &vf, log_std, None, 0)
     }
 
@@ -212,12 +209,11 @@ impl Ppo {
         dist: Dist,
         pi: &[Dense],
         vf: &[Dense],
-        log_std: Option<Vec<f32>>,
+        log_std: Vec<f32>,
         adam: Option<Adam>,
         gradient_steps: u64,
     ) -> Result<Self, Error> {
         cfg.validate()?;
-        let log_std = log_std.unwrap_or_default();
         let adam = adam.unwrap_or_else(|| Adam::new(1e-5, param_sizes(pi, vf, &log_std)));
         let pass = Pass {
             activation: cfg.activation,
@@ -252,12 +248,8 @@ impl Ppo {
         Ok(Net::plain(self.pi.clone(), self.head()).with_activation(self.cfg.activation))
     }
 
-    fn log_std(&self) -> Result<Vec<f32>, Error> {
-        Ok(self.log_std.clone())
-    }
-
     /// Actor outputs and values at `rows` observations, without gradients.
-    fn outputs(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
+    fn outputs(&self, obs: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>) {
         let mut pass = Pass {
             activation: self.cfg.activation,
             ..Pass::default()
@@ -268,7 +260,7 @@ impl Ppo {
         let values = pass
             .forward(Parallelism::None, &self.vf, obs, rows)
             .to_vec();
-        Ok((out, values))
+        (out, values)
     }
 
     /// One step of `adam` (PPO's own if `None`) with these gradients: the actor's, the value
@@ -305,7 +297,7 @@ impl Ppo {
 
     /// Draw an action from the actor's outputs `out` of one observation: the stored action
     /// (an index, or the unclipped Gaussian draw) and its log-probability.
-    fn sample(&self, out: &[f32], log_std: &[f32], rng: &mut impl Rng) -> (Vec<f32>, f32) {
+    fn sample(&self, out: &[f32], rng: &mut impl Rng) -> (Vec<f32>, f32) {
         match &self.dist {
             Dist::Categorical { .. } => {
                 let max = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -326,7 +318,7 @@ impl Ppo {
                 let mut lp = 0.0;
                 let a = out
                     .iter()
-                    .zip(log_std)
+                    .zip(&self.log_std)
                     .map(|(&m, &ls)| {
                         let eps: f32 = rng.sample(StandardNormal);
                         lp += -0.5 * eps * eps - ls - HALF_LOG_2PI;
@@ -348,13 +340,6 @@ impl Ppo {
                     .map(|(&x, (&lo, &hi))| x.max(lo).min(hi))
                     .collect(),
             ),
-        }
-    }
-
-    pub fn act_dim(&self) -> usize {
-        match &self.dist {
-            Dist::Categorical { .. } => 1,
-            Dist::Gaussian { low, .. } => low.len(),
         }
     }
 
@@ -437,7 +422,7 @@ impl Ppo {
         self.adam.save(&dir.join(OPTIM))?;
         let mut v =
             serde_json::to_value(scalars).map_err(|e| Error::Config(format!("ppo state: {e}")))?;
-        v["log_std"] = serde_json::json!(self.log_std()?);
+        v["log_std"] = serde_json::json!(self.log_std);
         Ok(v)
     }
 
@@ -449,20 +434,13 @@ impl Ppo {
         obs_dim: usize,
         action_space: &Space,
     ) -> Result<(Self, WorkersState), Error> {
-        let corrupt = |e: String| Error::Run {
-            path: dir.to_path_buf(),
-            why: format!("corrupt PPO state: {e}"),
-        };
-        let log_std: Vec<f32> =
-            serde_json::from_value(v["log_std"].clone()).map_err(|e| corrupt(e.to_string()))?;
-        let scalars: WorkersState =
-            serde_json::from_value(v).map_err(|e| corrupt(e.to_string()))?;
+        let log_std: Vec<f32> = checkpoint_scalars(dir, v["log_std"].clone(), "PPO")?;
+        let scalars: WorkersState = checkpoint_scalars(dir, v, "PPO")?;
         let actor = checkpoint_net(dir, "actor.safetensors", obs_dim, env)?;
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let sizes = param_sizes(&actor.layers, &value.layers, &log_std);
         let adam = Adam::load(&dir.join(OPTIM), 1e-5, &sizes)?;
         let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
-        let log_std = (!log_std.is_empty()).then_some(log_std);
         let ppo = Self::from_parts(
             cfg,
             obs_dim,
@@ -484,7 +462,10 @@ impl RolloutPolicy for Ppo {
     }
 
     fn act_dim(&self) -> usize {
-        Ppo::act_dim(self)
+        match &self.dist {
+            Dist::Categorical { .. } => 1,
+            Dist::Gaussian { low, .. } => low.len(),
+        }
     }
 
     fn gamma(&self) -> f32 {
@@ -497,12 +478,11 @@ impl RolloutPolicy for Ppo {
         rows: usize,
         rng: &mut impl Rng,
     ) -> Result<(Vec<Drawn>, Vec<f32>), Error> {
-        let log_std = self.log_std()?;
-        let (out, values) = self.outputs(obs, rows)?;
+        let (out, values) = self.outputs(obs, rows);
         let drawn = out
             .chunks_exact(out.len() / rows)
             .map(|out| {
-                let (action, log_prob) = self.sample(out, &log_std, rng);
+                let (action, log_prob) = self.sample(out, rng);
                 Drawn {
                     env_action: self.env_action(&action),
                     action,
@@ -514,7 +494,7 @@ impl RolloutPolicy for Ppo {
     }
 
     fn values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
-        Ok(self.outputs(obs, rows)?.1)
+        Ok(self.outputs(obs, rows).1)
     }
 }
 

@@ -130,7 +130,7 @@ fn compare(space: Space, act_dim: usize, discrete: bool) {
     } else {
         uniform(b * act_dim, 1.0)
     };
-    let (out, _) = ppo.outputs(&obs, b).expect("outputs");
+    let (out, _) = ppo.outputs(&obs, b);
     let like = ppo.likelihood(&out, &actions, b);
     // Old log-probabilities around the new ones, some ratios outside the clip range.
     let shifts = uniform(b, 0.5);

@@ -21,7 +21,6 @@ mod bookkeeping;
 mod checkpoint;
 mod progress;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use bco_demos::rollout::{RolloutConfig, evaluate};
@@ -107,9 +106,6 @@ impl ExpertRun {
         self.events.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    pub fn config_path(&self) -> PathBuf {
-        self.path.join("config.toml")
-    }
     pub fn progress_path(&self) -> PathBuf {
         self.path.join("progress.csv")
     }
@@ -139,7 +135,7 @@ impl ExpertRun {
     /// Deterministic evaluation (fixed reset seeds, the same at every evaluation); keeps the
     /// best actor. Returns mean and std.
     pub fn evaluate(&self, policy: &Net, state: &mut LoopState) -> Result<(f64, f64), Error> {
-        let stats = self.evaluate_episodes(policy, self.config.eval_episodes)?;
+        let stats = self.evaluate_episodes(policy)?;
         if state.best_eval.is_none_or(|b| stats.mean > b) {
             state.best_eval = Some(stats.mean);
             policy.save(&self.best_policy_path(), &self.metadata(state.env_steps))?;
@@ -147,12 +143,9 @@ impl ExpertRun {
         Ok((stats.mean, stats.std))
     }
 
-    fn evaluate_episodes(
-        &self,
-        policy: &Net,
-        episodes: usize,
-    ) -> Result<bco_demos::rollout::ReturnStats, Error> {
-        let env = self.config.env.clone();
+    /// `eval_episodes` episodes of `policy`, acting deterministically.
+    fn evaluate_episodes(&self, policy: &Net) -> Result<bco_demos::rollout::ReturnStats, Error> {
+        let (env, episodes) = (self.config.env.clone(), self.config.eval_episodes);
         let policy = NetPolicy::new(policy.clone());
         let rollout = RolloutConfig::new(episodes, self.config.seed.wrapping_add(EVAL_SEED_OFFSET));
         Ok(evaluate(
@@ -166,7 +159,7 @@ impl ExpertRun {
     /// The end of training: the final actor, its evaluation, `summary.json`.
     pub fn finish(&self, policy: &Net, state: &LoopState) -> Result<ExpertSummary, Error> {
         policy.save(&self.policy_path(), &self.metadata(state.env_steps))?;
-        let final_eval = self.evaluate_episodes(policy, self.config.eval_episodes)?;
+        let final_eval = self.evaluate_episodes(policy)?;
         let summary = ExpertSummary {
             algo: self.config.algo.to_string(),
             env: self.config.env.clone(),
@@ -178,9 +171,7 @@ impl ExpertRun {
             best_eval: state.best_eval,
         };
         let json = serde_json::to_string_pretty(&summary).map_err(|e| run_error(&self.path, e))?;
-        let mut bytes = json.into_bytes();
-        bytes.write_all(b"\n").ok();
-        bco_demos::atomic::write_bytes(&self.summary_path(), &bytes)?;
+        bco_demos::atomic::write_bytes(&self.summary_path(), format!("{json}\n").as_bytes())?;
         Ok(summary)
     }
 }

@@ -1,10 +1,12 @@
 //! The learner's state: what a checkpoint folder holds and how it is written and read back.
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 
 use super::{Sac, SacConfig, ScalarAdam};
 use crate::Error;
-use crate::run::{ExpertRun, checkpoint_scalars};
+use crate::run::{ExpertLearner, ExpertRun, checkpoint_scalars};
 use bco_nn::adam::slice_sizes;
 use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net};
@@ -48,34 +50,11 @@ impl Sac {
         })
     }
 
-    /// Write the learner into a checkpoint folder: the networks as network files, the
-    /// optimizers' states; returns the scalars (kept in the checkpoint's `state.json`).
-    pub fn save_to(
-        &self,
-        dir: &std::path::Path,
-        meta: &serde_json::Value,
-    ) -> Result<serde_json::Value, Error> {
-        let s = self.state()?;
-        s.actor.save(&dir.join("actor.safetensors"), meta)?;
-        for k in 0..2 {
-            s.critics[k].save(&dir.join(format!("critic_{}.safetensors", k + 1)), meta)?;
-            s.critic_targets[k].save(
-                &dir.join(format!("critic_target_{}.safetensors", k + 1)),
-                meta,
-            )?;
-        }
-        s.actor_adam.save(&dir.join("actor_adam.safetensors"))?;
-        for (k, adam) in s.critic_adam.iter().enumerate() {
-            adam.save(&dir.join(format!("critic_adam_{}.safetensors", k + 1)))?;
-        }
-        serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
-    }
-
-    /// Read a learner written by [`Sac::save_to`].
+    /// Read a learner written by [`ExpertLearner::save_to`].
     pub fn load_from(
         cfg: &SacConfig,
         run: &ExpertRun,
-        dir: &std::path::Path,
+        dir: &Path,
         scalars: serde_json::Value,
         obs_dim: usize,
     ) -> Result<Self, Error> {
@@ -105,5 +84,38 @@ impl Sac {
             scalars,
         };
         Self::from_state(cfg, state)
+    }
+}
+
+impl ExpertLearner for Sac {
+    /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
+    fn policy(&self) -> Result<Net, Error> {
+        let head = Head::TanhGaussian {
+            dim: self.act_dim,
+            low: self.low.clone(),
+            high: self.high.clone(),
+        };
+        Ok(Net::plain(self.weights.actor.clone(), head))
+    }
+    fn gradient_steps(&self) -> u64 {
+        self.gradient_steps
+    }
+    /// Write the learner into a checkpoint folder: the networks as network files, the
+    /// optimizers' states; returns the scalars (kept in the checkpoint's `state.json`).
+    fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
+        let s = self.state()?;
+        s.actor.save(&dir.join("actor.safetensors"), meta)?;
+        for k in 0..2 {
+            s.critics[k].save(&dir.join(format!("critic_{}.safetensors", k + 1)), meta)?;
+            s.critic_targets[k].save(
+                &dir.join(format!("critic_target_{}.safetensors", k + 1)),
+                meta,
+            )?;
+        }
+        s.actor_adam.save(&dir.join("actor_adam.safetensors"))?;
+        for (k, adam) in s.critic_adam.iter().enumerate() {
+            adam.save(&dir.join(format!("critic_adam_{}.safetensors", k + 1)))?;
+        }
+        serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
     }
 }

@@ -36,7 +36,7 @@ use bco_envs::{Action, Env, EnvRng, Space};
 use crate::expert::ExpertAlgorithm;
 use crate::off_policy::{self, OffPolicy};
 use crate::pair::Pair;
-use crate::run::{ExpertLearner, ExpertRun, ExpertSummary, StepLosses};
+use crate::run::{ExpertRun, ExpertSummary, StepLosses};
 use crate::{Batch, Error, Observer};
 use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net, init_layers, kernel, sample_squashed, squash};
@@ -103,14 +103,7 @@ impl SacConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden must list at least one positive width, e.g. [256, 256]");
         }
-        // The bounds every net of bco has (widths, depth, parameters): a clear error, not an
-        // allocation failure.
-        if let Err(why) = bco_nn::check_hidden("hidden", &self.hidden) {
-            return bad(&why);
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad("learning_rate must be positive");
-        }
+        crate::expert::check_net("sac", &self.hidden, self.learning_rate)?;
         if self.batch_size == 0 || self.buffer_size == 0 {
             return bad("batch_size and buffer_size must be at least 1");
         }
@@ -143,8 +136,30 @@ impl ExpertAlgorithm for SacConfig {
         self.learning_starts = steps;
         Ok(())
     }
+    /// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment
+    /// steps, going on from the run's last checkpoint if it has one. Returns the final
+    /// deterministic evaluation.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
-        train(run, self, observer)
+        let env = bco_envs::make(&run.config.env)?;
+        let (low, high) = match env.action_space() {
+            Space::Box { low, high, .. } => (low.clone(), high.clone()),
+            other => {
+                return Err(Error::Config(format!(
+                    "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
+                    run.config.env
+                )));
+            }
+        };
+        let obs_dim = env.observation_space().flat_dim();
+        off_policy::train(
+            run,
+            env,
+            low.len(),
+            self.buffer_size,
+            |dir, scalars| Sac::load_from(self, run, dir, scalars, obs_dim),
+            |rng| Sac::new(self, obs_dim, &low, &high, rng),
+            observer,
+        )
     }
 }
 
@@ -192,12 +207,7 @@ impl Sac {
     ) -> Result<Self, Error> {
         cfg.validate()?;
         let act_dim = low.len();
-        let dims = |input: usize, out: usize| -> Vec<usize> {
-            std::iter::once(input)
-                .chain(cfg.hidden.iter().copied())
-                .chain([out])
-                .collect()
-        };
+        let dims = |input: usize, out: usize| [&[input][..], &cfg.hidden, &[out]].concat();
         let actor = init_layers(&dims(obs_dim, 2 * act_dim), rng);
         let q1 = init_layers(&dims(obs_dim + act_dim, 1), rng);
         let q2 = init_layers(&dims(obs_dim + act_dim, 1), rng);
@@ -265,43 +275,6 @@ impl Sac {
             high,
         })
     }
-
-    /// The actor as a policy network (acts with the squashed mean: SB3's `deterministic=True`).
-    pub fn policy(&self) -> Result<Net, Error> {
-        let head = Head::TanhGaussian {
-            dim: self.act_dim,
-            low: self.low.clone(),
-            high: self.high.clone(),
-        };
-        Ok(Net::plain(self.weights.actor.clone(), head))
-    }
-
-    pub fn act_dim(&self) -> usize {
-        self.act_dim
-    }
-
-    /// The actor's raw outputs (means, log stds) at one observation.
-    pub fn actor_outputs(&self, obs: &[f32]) -> Result<Vec<f32>, Error> {
-        let par = kernel::Parallelism::None;
-        let mut pass = kernel::Pass::default();
-        Ok(pass.forward(par, &self.weights.actor, obs, 1).to_vec())
-    }
-}
-
-impl ExpertLearner for Sac {
-    fn policy(&self) -> Result<Net, Error> {
-        Sac::policy(self)
-    }
-    fn gradient_steps(&self) -> u64 {
-        self.gradient_steps
-    }
-    fn save_to(
-        &self,
-        dir: &std::path::Path,
-        meta: &serde_json::Value,
-    ) -> Result<serde_json::Value, Error> {
-        Sac::save_to(self, dir, meta)
-    }
 }
 
 impl OffPolicy for Sac {
@@ -319,7 +292,9 @@ impl OffPolicy for Sac {
                 .map(|_| rng.random_range(-1.0f32..=1.0))
                 .collect()
         } else {
-            sample_squashed(&self.actor_outputs(obs)?, rng)
+            // The actor's raw outputs (means, log stds) at `obs`.
+            let (one, mut pass) = (kernel::Parallelism::None, kernel::Pass::default());
+            sample_squashed(pass.forward(one, &self.weights.actor, obs, 1), rng)
         };
         let action = Action::Continuous(squash(scaled.iter().copied(), &self.low, &self.high));
         Ok((action, scaled))
@@ -347,34 +322,4 @@ impl OffPolicy for Sac {
             ("ent_coef_loss", l.ent_coef_loss),
         ])
     }
-}
-
-/// Train a SAC expert for `run.config.env` until `run.config.total_steps` environment steps,
-/// going on from the run's last checkpoint if it has one. Returns the final deterministic
-/// evaluation.
-pub fn train(
-    run: &ExpertRun,
-    cfg: &SacConfig,
-    observer: &mut dyn Observer,
-) -> Result<ExpertSummary, Error> {
-    let env = bco_envs::make(&run.config.env)?;
-    let (low, high) = match env.action_space() {
-        Space::Box { low, high, .. } => (low.clone(), high.clone()),
-        other => {
-            return Err(Error::Config(format!(
-                "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
-                run.config.env
-            )));
-        }
-    };
-    let obs_dim = env.observation_space().flat_dim();
-    off_policy::train(
-        run,
-        env,
-        low.len(),
-        cfg.buffer_size,
-        |dir, scalars| Sac::load_from(cfg, run, dir, scalars, obs_dim),
-        |rng| Sac::new(cfg, obs_dim, &low, &high, rng),
-        observer,
-    )
 }
