@@ -77,6 +77,32 @@ impl bco_rl::Observer for StopAt {
     }
 }
 
+/// Train `cfg` in `dir` on one thread, interrupted after `at` steps: the error. The
+/// interrupted process ends with it, and so does its lock on the run directory.
+fn interrupted(dir: &Path, cfg: &ExpertConfig, at: u64) -> bco_rl::Error {
+    let mut run = ExpertRun::open(dir, cfg).expect("open");
+    bco_demos::threads::install(Some(1), || bco_rl::train(&mut run, cfg, &mut StopAt(at)))
+        .expect_err("interrupted")
+}
+
+/// The final mean evaluation return of `cfg`, trained in a fresh run directory.
+fn final_return(cfg: &ExpertConfig) -> f64 {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    train(&tmp.path().join("run"), cfg).final_eval.mean
+}
+
+/// The latest actor of the run in `dir`.
+fn policy(dir: &Path) -> Net {
+    Net::load(&dir.join("policy.safetensors"))
+        .expect("policy")
+        .0
+}
+
+/// Why opening a run directory `dir` for `cfg` is refused.
+fn refused(dir: &Path, cfg: &ExpertConfig) -> String {
+    ExpertRun::open(dir, cfg).expect_err("refused").to_string()
+}
+
 #[test]
 fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -85,18 +111,11 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     // B is interrupted at step 700 (its last checkpoint: the first episode end after 600
     // steps, or after 300), then goes on from that checkpoint, redoing the steps after it.
     let cfg = small_dqn(1600);
-    let mut run = ExpertRun::open(&b, &cfg).expect("open");
-    let err =
-        bco_demos::threads::install(Some(1), || bco_rl::train(&mut run, &cfg, &mut StopAt(700)))
-            .expect_err("interrupted");
+    let err = interrupted(&b, &cfg, 700);
     assert!(matches!(err, bco_rl::Error::Interrupted(700)), "{err}");
-    drop(run); // the interrupted process ends, and with it its lock on the run directory
     train(&b, &cfg);
     assert_eq!(progress(&a), progress(&b));
-    assert_eq!(
-        Net::load(&a.join("policy.safetensors")).expect("a").0,
-        Net::load(&b.join("policy.safetensors")).expect("b").0
-    );
+    assert_eq!(policy(&a), policy(&b));
     let rows = progress(&a);
     let header: Vec<&str> = rows[0].split(',').collect();
     let col = header
@@ -123,9 +142,7 @@ fn sac_refuses_discrete_and_dqn_continuous_actions() {
     let mut cfg = small_dqn(100);
     cfg.env = "Pendulum-v1".into();
     // Refused when the run is opened, before its directory is made.
-    let err = ExpertRun::open(&tmp.path().join("p"), &cfg)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&tmp.path().join("p"), &cfg);
     assert!(!tmp.path().join("p").exists());
     assert!(
         err.contains("discrete") && err.contains("Pendulum-v1"),
@@ -138,7 +155,6 @@ fn sac_refuses_discrete_and_dqn_continuous_actions() {
 #[test]
 #[ignore = "about 3 minutes; run by CI (tools/test.sh --ignored)"]
 fn dqn_learns_mountain_car() {
-    let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = ExpertConfig {
         algo: ExpertAlgo::Dqn,
         env: "MountainCar-v0".into(),
@@ -150,11 +166,10 @@ fn dqn_learns_mountain_car() {
         dqn: Some(DqnConfig::mountain_car()),
         ..ExpertConfig::default()
     };
-    let summary = train(&tmp.path().join("run"), &cfg);
+    let mean = final_return(&cfg);
     assert!(
-        summary.final_eval.mean > -140.0,
-        "DQN reached only {:.1} on MountainCar-v0",
-        summary.final_eval.mean
+        mean > -140.0,
+        "DQN reached only {mean:.1} on MountainCar-v0"
     );
 }
 
@@ -171,8 +186,7 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
     assert_eq!(resumed.env_steps, 1200);
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(progress(&a).len(), 1 + 1200 / 200);
-    let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("policy a");
-    let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("policy b");
+    let (pa, pb) = (policy(&a), policy(&b));
     assert_eq!(pa, pb, "the resumed run ends with other weights");
     assert_eq!(whole.final_eval, resumed.final_eval);
     assert!(matches!(pa.head(), Head::TanhGaussian { dim: 1, .. }));
@@ -197,10 +211,9 @@ fn sac_on_two_threads_gives_the_bits_of_one() {
     let one = train_on(&a, &small(800), 1);
     let two = train_on(&b, &small(800), 2);
     assert_eq!(progress(&a), progress(&b));
-    let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("policy a");
-    let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("policy b");
     assert_eq!(
-        pa, pb,
+        policy(&a),
+        policy(&b),
         "the twin critics on two threads changed the weights"
     );
     assert_eq!(one.final_eval, two.final_eval);
@@ -213,9 +226,7 @@ fn a_run_directory_with_another_config_is_refused() {
     ExpertRun::open(&dir, &small(200)).expect("open");
     let mut other = small(200);
     other.seed = 4;
-    let err = ExpertRun::open(&dir, &other)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&dir, &other);
     assert!(err.contains("different config"), "{err}");
 }
 
@@ -225,9 +236,7 @@ fn bad_settings_are_clear_errors() {
     let mut cfg = small(200);
     cfg.env = "CartPole-v1".into();
     // Refused before anything is made: the corrected command finds no run directory.
-    let err = ExpertRun::open(&tmp.path().join("cp"), &cfg)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&tmp.path().join("cp"), &cfg);
     assert!(
         !tmp.path().join("cp").exists(),
         "nothing made for a config that cannot run"
@@ -239,23 +248,17 @@ fn bad_settings_are_clear_errors() {
 
     let mut cfg = small(200);
     cfg.env = "NoSuchEnv-v0".into();
-    let err = ExpertRun::open(&tmp.path().join("x"), &cfg)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&tmp.path().join("x"), &cfg);
     assert!(err.contains("NoSuchEnv-v0"), "{err}");
 
     let mut cfg = small(200);
     cfg.eval_freq = 300;
-    let err = ExpertRun::open(&tmp.path().join("y"), &cfg)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&tmp.path().join("y"), &cfg);
     assert!(err.contains("multiple of log_interval"), "{err}");
 
     let mut cfg = small(200);
     cfg.sac.as_mut().expect("sac").tau = 2.0;
-    let err = ExpertRun::open(&tmp.path().join("z"), &cfg)
-        .expect_err("refused")
-        .to_string();
+    let err = refused(&tmp.path().join("z"), &cfg);
     assert!(err.contains("tau"), "{err}");
 }
 
@@ -264,7 +267,6 @@ fn bad_settings_are_clear_errors() {
 #[test]
 #[ignore = "about 2 minutes; run by CI (tools/test.sh --ignored)"]
 fn sac_learns_pendulum() {
-    let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = ExpertConfig {
         env: "Pendulum-v1".into(),
         seed: 0,
@@ -278,12 +280,8 @@ fn sac_learns_pendulum() {
         }),
         ..ExpertConfig::default()
     };
-    let summary = train(&tmp.path().join("run"), &cfg);
-    assert!(
-        summary.final_eval.mean > -250.0,
-        "SAC reached only {:.1} on Pendulum-v1",
-        summary.final_eval.mean
-    );
+    let mean = final_return(&cfg);
+    assert!(mean > -250.0, "SAC reached only {mean:.1} on Pendulum-v1");
 }
 
 fn small_ppo(env: &str) -> ExpertConfig {
@@ -317,17 +315,11 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
         let cfg = small_ppo(env);
         train(&a, &cfg);
-        let mut run = ExpertRun::open(&b, &cfg).expect("open");
-        let err = bco_demos::threads::install(Some(1), || {
-            bco_rl::train(&mut run, &cfg, &mut StopAt(1000))
-        })
-        .expect_err("interrupted");
+        let err = interrupted(&b, &cfg, 1000);
         assert!(matches!(err, bco_rl::Error::Interrupted(1024)), "{err}");
-        drop(run); // the interrupted process ends, and with it its lock on the run directory
         train(&b, &cfg);
         assert_eq!(progress(&a), progress(&b), "{env}");
-        let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("a");
-        let (pb, _) = Net::load(&b.join("policy.safetensors")).expect("b");
+        let (pa, pb) = (policy(&a), policy(&b));
         assert_eq!(pa, pb, "{env}");
         assert_eq!(pa.activation(), bco_nn::Activation::Tanh);
     }
@@ -338,7 +330,6 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
 #[test]
 #[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
 fn ppo_learns_cart_pole() {
-    let tmp = tempfile::tempdir().expect("tempdir");
     let cfg = ExpertConfig {
         algo: ExpertAlgo::Ppo,
         env: "CartPole-v1".into(),
@@ -351,10 +342,6 @@ fn ppo_learns_cart_pole() {
         ppo: Some(PpoConfig::cart_pole()),
         ..ExpertConfig::default()
     };
-    let summary = train(&tmp.path().join("run"), &cfg);
-    assert!(
-        summary.final_eval.mean >= 475.0,
-        "PPO reached only {:.1} on CartPole-v1",
-        summary.final_eval.mean
-    );
+    let mean = final_return(&cfg);
+    assert!(mean >= 475.0, "PPO reached only {mean:.1} on CartPole-v1");
 }

@@ -150,29 +150,18 @@ fn compare(space: Space, act_dim: usize, discrete: bool) {
     let mut want = autodiff_gradients(&ppo, &mb);
     for (grads, first, name) in [(&pi, PI_IDS, "actor"), (&vf, VF_IDS, "value")] {
         for (k, LayerGrad { w, b }) in grads.iter().enumerate() {
-            let mut read2 =
-                |id: u64| bco_nn::read(want.remove::<2>(ParamId::from(id)).expect("weight"));
-            close(
-                w,
-                &read2(first + 2 * k as u64).expect("read"),
-                &format!("{name} w{k}"),
-            );
-            let mut read1 =
-                |id: u64| bco_nn::read(want.remove::<1>(ParamId::from(id)).expect("bias"));
-            close(
-                b,
-                &read1(first + 2 * k as u64 + 1).expect("read"),
-                &format!("{name} b{k}"),
-            );
+            let id = |offset| ParamId::from(first + 2 * k as u64 + offset);
+            let want_w = bco_nn::read(want.remove::<2>(id(0)).expect("weight")).expect("read");
+            close(w, &want_w, &format!("{name} w{k}"));
+            let want_b = bco_nn::read(want.remove::<1>(id(1)).expect("bias")).expect("read");
+            close(b, &want_b, &format!("{name} b{k}"));
         }
     }
     if !d_log_std.is_empty() {
-        let g = bco_nn::read(
-            want.remove::<1>(ParamId::from(LOG_STD_ID))
-                .expect("log std"),
-        )
-        .expect("read");
-        close(&d_log_std, &g, "log_std");
+        let g = want
+            .remove::<1>(ParamId::from(LOG_STD_ID))
+            .expect("log std");
+        close(&d_log_std, &bco_nn::read(g).expect("read"), "log_std");
     }
 }
 

@@ -65,9 +65,7 @@ impl ExpertRun {
         buffer: Option<&ReplayBuffer>,
         state: &LoopState,
     ) -> Result<(), Error> {
-        let dir = self.checkpoint_dir();
-        let tmp = self.path.join(format!("{CHECKPOINTS}.tmp"));
-        let old = self.path.join(format!("{CHECKPOINTS}.old"));
+        let [dir, tmp, old] = self.checkpoint_dirs();
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
         let meta = self.metadata(state.env_steps);
@@ -185,11 +183,8 @@ impl ExpertRun {
     /// interrupted between the two renames of its swap; the half-written `checkpoints.tmp/`
     /// and, once `checkpoints/` is complete, a leftover `checkpoints.old/` are removed.
     fn complete_checkpoint(&self) -> Option<PathBuf> {
-        let _ = std::fs::remove_dir_all(self.path.join(format!("{CHECKPOINTS}.tmp")));
-        let (dir, old) = (
-            self.checkpoint_dir(),
-            self.path.join(format!("{CHECKPOINTS}.old")),
-        );
+        let [dir, tmp, old] = self.checkpoint_dirs();
+        let _ = std::fs::remove_dir_all(tmp);
         if dir.join(STATE).exists() {
             // Interrupted after the swap, before the old one was removed.
             let _ = std::fs::remove_dir_all(&old);
@@ -197,6 +192,16 @@ impl ExpertRun {
         } else {
             old.join(STATE).exists().then_some(old)
         }
+    }
+
+    /// `checkpoints/`, and the `checkpoints.tmp/` and `checkpoints.old/` of its swap.
+    fn checkpoint_dirs(&self) -> [PathBuf; 3] {
+        let dir = self.path.join(CHECKPOINTS);
+        [
+            dir.clone(),
+            dir.with_extension("tmp"),
+            dir.with_extension("old"),
+        ]
     }
 
     /// A network file of a checkpoint folder, checked to take `in_dim` inputs.

@@ -29,8 +29,8 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use bco_nn::{Net, NetPolicy};
 use bco_run::tensorboard::Events;
-use bco_run::{CHECKPOINTS, Reopen, RunCore, run_error};
 pub use bco_run::{Observer, Quiet};
+use bco_run::{Reopen, RunCore, run_error};
 
 pub use bookkeeping::{Bookkeeping, ExpertLearner};
 pub use checkpoint::{checkpoint_net, checkpoint_scalars};
@@ -117,9 +117,6 @@ impl ExpertRun {
     }
     pub fn summary_path(&self) -> PathBuf {
         self.path.join("summary.json")
-    }
-    fn checkpoint_dir(&self) -> PathBuf {
-        self.path.join(CHECKPOINTS)
     }
 
     fn metadata(&self, env_steps: u64) -> serde_json::Value {

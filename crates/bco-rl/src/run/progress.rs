@@ -26,12 +26,8 @@ impl Window {
     pub fn add(&mut self, losses: &[(&'static str, f64)]) {
         self.steps += 1;
         for &(name, value) in losses {
-            match self.sums.get_mut(name) {
-                Some(sum) => *sum += value,
-                None => {
-                    self.sums.insert(name.to_string(), value);
-                }
-            }
+            // From -0.0, the identity of `+`: a first value is kept to the bit.
+            *self.sums.entry(name.into()).or_insert(-0.0) += value;
         }
     }
 }
