@@ -306,6 +306,7 @@ impl ExpertRun {
 #[cfg(test)]
 mod width_tests {
     use crate::dqn::DqnConfig;
+    use crate::expert::ExpertAlgorithm;
     use crate::ppo::PpoConfig;
     use crate::sac::SacConfig;
 

@@ -96,31 +96,6 @@ impl DqnConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), Error> {
-        let bad = |s: &str| Err(Error::Config(format!("dqn: {s}")));
-        bco_nn::host_device("dqn", &self.device)?;
-        crate::expert::check_net("dqn", &self.hidden, self.learning_rate)?;
-        if self.batch_size == 0 || self.buffer_size == 0 || self.train_freq == 0 {
-            return bad("batch_size, buffer_size and train_freq must be at least 1");
-        }
-        if self.target_update_interval == 0 {
-            return bad("target_update_interval must be at least 1");
-        }
-        let unit = |x: f64| (0.0..=1.0).contains(&x);
-        if !(unit(self.tau)
-            && unit(self.gamma)
-            && unit(self.exploration_fraction)
-            && unit(self.exploration_initial_eps)
-            && unit(self.exploration_final_eps))
-        {
-            return bad("tau, gamma, exploration_fraction and the epsilons must lie in [0, 1]");
-        }
-        if !(self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite()) {
-            return bad("max_grad_norm must be positive");
-        }
-        Ok(())
-    }
-
     /// Epsilon at `env_steps` of a run of `total_steps` (SB3's `get_linear_fn`).
     pub fn exploration_rate(&self, env_steps: u64, total_steps: u64) -> f64 {
         let progress = env_steps as f64 / total_steps.max(1) as f64;
@@ -144,7 +119,28 @@ impl ExpertAlgorithm for DqnConfig {
         }
     }
     fn validate(&self) -> Result<(), Error> {
-        DqnConfig::validate(self)
+        let bad = |s: &str| Err(Error::Config(format!("dqn: {s}")));
+        bco_nn::host_device("dqn", &self.device)?;
+        crate::expert::check_net("dqn", &self.hidden, self.learning_rate)?;
+        if self.batch_size == 0 || self.buffer_size == 0 || self.train_freq == 0 {
+            return bad("batch_size, buffer_size and train_freq must be at least 1");
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval must be at least 1");
+        }
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        if !(unit(self.tau)
+            && unit(self.gamma)
+            && unit(self.exploration_fraction)
+            && unit(self.exploration_initial_eps)
+            && unit(self.exploration_final_eps))
+        {
+            return bad("tau, gamma, exploration_fraction and the epsilons must lie in [0, 1]");
+        }
+        if !(self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite()) {
+            return bad("max_grad_norm must be positive");
+        }
+        Ok(())
     }
     fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
         self.learning_starts = steps;

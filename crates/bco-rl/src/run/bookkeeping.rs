@@ -88,7 +88,8 @@ impl<'a> Bookkeeping<'a> {
                 seconds,
                 steps_per_second,
             );
-            self.run.append_row(&row)?;
+            bco_run::progress::append(&self.run.progress_path(), &row)?;
+            self.run.events().row(&row)?;
             self.observer.committed(&row)?;
         }
         self.observer.steps(state.env_steps, cfg.total_steps);
@@ -119,12 +120,7 @@ impl<'a> Bookkeeping<'a> {
         // Saved with the next one's step: a run resumed from this checkpoint takes its next
         // checkpoint where the uninterrupted run does (not again at the next episode end).
         state.next_checkpoint = (state.env_steps / every + 1) * every;
-        self.run.save_checkpoint(
-            |dir, meta| learner.save_to(dir, meta),
-            &learner.policy()?,
-            buffer,
-            state,
-        )?;
+        self.run.save_checkpoint(learner, buffer, state)?;
         self.observer
             .status(&format!("checkpoint at step {}", state.env_steps));
         Ok(())

@@ -8,7 +8,7 @@ use bco_envs::EnvRng;
 use bco_run::commit::{CommitRecord, Committed};
 use serde::{Deserialize, Serialize};
 
-use super::{ExpertRun, LoopState};
+use super::{ExpertLearner, ExpertRun, LoopState};
 use crate::{Error, Observer, ReplayBuffer};
 use bco_nn::Net;
 use bco_run::tensorboard::Events;
@@ -54,14 +54,12 @@ struct Saved {
 }
 
 impl ExpertRun {
-    /// Write a checkpoint: the learner's files (`write_learner` puts them in the folder it
-    /// is given), the replay buffer (an off-policy learner's) and the loop state into
-    /// `checkpoints.tmp/`, then swapped in for `checkpoints/`; and the latest actor as
-    /// `policy.safetensors`.
+    /// Write a checkpoint: the learner's files ([`ExpertLearner::save_to`]), the replay
+    /// buffer (an off-policy learner's) and the loop state into `checkpoints.tmp/`, then
+    /// swapped in for `checkpoints/`; and the latest actor as `policy.safetensors`.
     pub fn save_checkpoint(
         &self,
-        write_learner: impl FnOnce(&Path, &serde_json::Value) -> Result<serde_json::Value, Error>,
-        policy: &Net,
+        learner: &impl ExpertLearner,
         buffer: Option<&ReplayBuffer>,
         state: &LoopState,
     ) -> Result<(), Error> {
@@ -69,14 +67,14 @@ impl ExpertRun {
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
         let meta = self.metadata(state.env_steps);
-        let learner = write_learner(&tmp, &meta)?;
+        let scalars = learner.save_to(&tmp, &meta)?;
         if let Some(buffer) = buffer {
             buffer.save(&tmp.join(REPLAY))?;
         }
         let record = CommitRecord {
             state: Saved {
                 state: state.clone(),
-                learner,
+                learner: scalars,
             },
             files: checksum::manifest(&tmp, checksum::files_under(&tmp, ""))?,
             progress: Committed::of(&self.progress_path()),
@@ -93,7 +91,7 @@ impl ExpertRun {
         bco_demos::failpoint::hit("expert checkpoint: new in place");
         let _ = std::fs::remove_dir_all(&old);
         bco_demos::failpoint::hit("expert checkpoint: checkpoint.old removed");
-        policy.save(&self.policy_path(), &meta)?;
+        learner.policy()?.save(&self.policy_path(), &meta)?;
         Ok(())
     }
 

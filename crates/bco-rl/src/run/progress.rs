@@ -6,8 +6,6 @@ use std::collections::VecDeque;
 use bco_envs::{EnvRng, seeded_rng};
 use serde::{Deserialize, Serialize};
 
-use super::ExpertRun;
-use crate::Error;
 use bco_run::Metrics;
 
 /// What one gradient step (or PPO iteration) reports, by name: `critic_loss` (SAC's critics,
@@ -195,14 +193,6 @@ impl bco_run::Row for ProgressRow {
     }
     fn as_any(&self) -> &dyn std::any::Any {
         self
-    }
-}
-
-impl ExpertRun {
-    /// Append a row to `progress.csv` ([`bco_run::progress::append`]).
-    pub fn append_row(&self, row: &ProgressRow) -> Result<(), Error> {
-        bco_run::progress::append(&self.progress_path(), row)?;
-        self.events().row(row)
     }
 }
 

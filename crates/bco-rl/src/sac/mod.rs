@@ -96,8 +96,16 @@ impl Default for SacConfig {
     }
 }
 
-impl SacConfig {
-    pub fn validate(&self) -> Result<(), Error> {
+impl ExpertAlgorithm for SacConfig {
+    fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
+        match space {
+            Space::Box { .. } => Ok(()),
+            _ => Err(Error::Config(format!(
+                "SAC needs a continuous (Box) action space; {env} has {space:?}; use --algo dqn or ppo"
+            ))),
+        }
+    }
+    fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("sac: {s}")));
         bco_nn::host_device("sac", &self.device)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
@@ -117,20 +125,6 @@ impl SacConfig {
             return bad("target_update_interval must be at least 1");
         }
         Ok(())
-    }
-}
-
-impl ExpertAlgorithm for SacConfig {
-    fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
-        match space {
-            Space::Box { .. } => Ok(()),
-            _ => Err(Error::Config(format!(
-                "SAC needs a continuous (Box) action space; {env} has {space:?}; use --algo dqn or ppo"
-            ))),
-        }
-    }
-    fn validate(&self) -> Result<(), Error> {
-        SacConfig::validate(self)
     }
     fn set_learning_starts(&mut self, steps: usize) -> Result<(), Error> {
         self.learning_starts = steps;
