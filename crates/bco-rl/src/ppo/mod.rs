@@ -232,20 +232,17 @@ impl Ppo {
         })
     }
 
-    fn head(&self) -> Head {
-        match &self.dist {
+    /// The policy: the actor network, acting with the mode.
+    pub fn policy(&self) -> Result<Net, Error> {
+        let head = match &self.dist {
             Dist::Categorical { n } => Head::Discrete { n: *n },
             Dist::Gaussian { low, high } => Head::Continuous {
                 dim: low.len(),
                 low: low.clone(),
                 high: high.clone(),
             },
-        }
-    }
-
-    /// The policy: the actor network, acting with the mode.
-    pub fn policy(&self) -> Result<Net, Error> {
-        Ok(Net::plain(self.pi.clone(), self.head()).with_activation(self.cfg.activation))
+        };
+        Ok(Net::plain(self.pi.clone(), head).with_activation(self.cfg.activation))
     }
 
     /// Actor outputs and values at `rows` observations, without gradients.

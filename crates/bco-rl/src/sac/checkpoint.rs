@@ -11,8 +11,8 @@ use bco_nn::adam::slice_sizes;
 use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net};
 
-/// What [`Sac::state`] returns and [`Sac::from_state`] takes: every number needed to go on
-/// training exactly where it stopped.
+/// What [`Sac::from_state`] takes: every number needed to go on training exactly where it
+/// stopped.
 pub struct SacState {
     pub actor: Net,
     pub critics: [Net; 2],
@@ -32,24 +32,6 @@ pub struct SacScalars {
 }
 
 impl Sac {
-    /// Everything needed to resume.
-    pub fn state(&self) -> Result<SacState, Error> {
-        let critic_nets =
-            |[q1, q2]: &[Vec<Dense>; 2]| [q1, q2].map(|q| Net::plain(q.clone(), Head::value()));
-        Ok(SacState {
-            actor: self.policy()?,
-            critics: critic_nets(&self.weights.critics),
-            critic_targets: critic_nets(&self.weights.critic_targets),
-            actor_adam: self.actor_adam.clone(),
-            critic_adam: self.critic_adam.clone(),
-            scalars: SacScalars {
-                log_ent_coef: self.log_ent_coef,
-                ent_coef_optim: self.ent_coef_optim.clone(),
-                gradient_steps: self.gradient_steps,
-            },
-        })
-    }
-
     /// Read a learner written by [`ExpertLearner::save_to`].
     pub fn load_from(
         cfg: &SacConfig,
@@ -103,19 +85,25 @@ impl ExpertLearner for Sac {
     /// Write the learner into a checkpoint folder: the networks as network files, the
     /// optimizers' states; returns the scalars (kept in the checkpoint's `state.json`).
     fn save_to(&self, dir: &Path, meta: &serde_json::Value) -> Result<serde_json::Value, Error> {
-        let s = self.state()?;
-        s.actor.save(&dir.join("actor.safetensors"), meta)?;
-        for k in 0..2 {
-            s.critics[k].save(&dir.join(format!("critic_{}.safetensors", k + 1)), meta)?;
-            s.critic_targets[k].save(
+        self.policy()?.save(&dir.join("actor.safetensors"), meta)?;
+        let critic = |layers: &Vec<Dense>| Net::plain(layers.clone(), Head::value());
+        let w = &self.weights;
+        for (k, (q, target)) in w.critics.iter().zip(&w.critic_targets).enumerate() {
+            critic(q).save(&dir.join(format!("critic_{}.safetensors", k + 1)), meta)?;
+            critic(target).save(
                 &dir.join(format!("critic_target_{}.safetensors", k + 1)),
                 meta,
             )?;
         }
-        s.actor_adam.save(&dir.join("actor_adam.safetensors"))?;
-        for (k, adam) in s.critic_adam.iter().enumerate() {
+        self.actor_adam.save(&dir.join("actor_adam.safetensors"))?;
+        for (k, adam) in self.critic_adam.iter().enumerate() {
             adam.save(&dir.join(format!("critic_adam_{}.safetensors", k + 1)))?;
         }
-        serde_json::to_value(&s.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
+        let scalars = SacScalars {
+            log_ent_coef: self.log_ent_coef,
+            ent_coef_optim: self.ent_coef_optim.clone(),
+            gradient_steps: self.gradient_steps,
+        };
+        serde_json::to_value(&scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
     }
 }
