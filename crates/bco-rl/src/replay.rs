@@ -103,25 +103,15 @@ impl ReplayBuffer {
     pub fn gather(&self, rows: &[usize], batch: &mut Batch) {
         let (o, a) = (self.obs_dim, self.act_dim);
         batch.size = rows.len();
-        for v in [
-            &mut batch.obs,
-            &mut batch.actions,
-            &mut batch.rewards,
-            &mut batch.next_obs,
-            &mut batch.terminated,
+        for (out, data, width) in [
+            (&mut batch.obs, &self.obs, o),
+            (&mut batch.actions, &self.actions, a),
+            (&mut batch.rewards, &self.rewards, 1),
+            (&mut batch.next_obs, &self.next_obs, o),
+            (&mut batch.terminated, &self.terminated, 1),
         ] {
-            v.clear();
-        }
-        for &i in rows {
-            batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
-            batch
-                .actions
-                .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
-            batch.rewards.push(self.rewards[i]);
-            batch
-                .next_obs
-                .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
-            batch.terminated.push(self.terminated[i]);
+            out.clear();
+            out.extend(rows.iter().flat_map(|&i| &data[i * width..(i + 1) * width]));
         }
     }
 

@@ -206,18 +206,12 @@ fn value_and_action_slope(
     let _flush = bco_nn::FlushSubnormals::new();
     let q = pass.forward(ONE, critic, sa, rows).to_vec();
     pass.start_backward(critic, rows, &vec![1.0; rows]);
+    let Pass {
+        acts, grad, below, ..
+    } = pass;
     for k in (1..critic.len()).rev() {
-        let l = &critic[k];
-        kernel::input_gradient(
-            ONE,
-            l,
-            RELU,
-            &pass.acts[k],
-            &pass.grad,
-            rows,
-            &mut pass.below,
-        );
-        std::mem::swap(&mut pass.grad, &mut pass.below);
+        kernel::input_gradient(ONE, &critic[k], RELU, &acts[k], grad, rows, below);
+        std::mem::swap(grad, below);
     }
     let first = &critic[0];
     let (h, a) = (first.out_dim, first.in_dim - o);
@@ -226,7 +220,7 @@ fn value_and_action_slope(
     kernel::product(
         &mut slope,
         (rows, h, a),
-        &pass.grad,
+        grad,
         (h, 1),
         w_actions,
         (1, h),
