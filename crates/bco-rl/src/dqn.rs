@@ -196,12 +196,7 @@ struct DqnScalars {
 impl Dqn {
     /// A fresh learner for `n` actions; the weights are drawn from `rng` (PyTorch's init); the
     /// target starts as a copy.
-    pub fn new(
-        cfg: &DqnConfig,
-        obs_dim: usize,
-        n: usize,
-        rng: &mut bco_envs::EnvRng,
-    ) -> Result<Self, Error> {
+    pub fn new(cfg: &DqnConfig, obs_dim: usize, n: usize, rng: &mut EnvRng) -> Result<Self, Error> {
         let dims = [&[obs_dim][..], &cfg.hidden, &[n]].concat();
         let q = Net::plain(init_layers(&dims, rng), Head::Discrete { n });
         Self::from_parts(cfg, &q, &q.clone(), None, 0)

@@ -40,7 +40,7 @@ pub struct Drawn {
 /// Where the workers are between two steps, with the learner's gradient steps: what a PPO
 /// checkpoint keeps in `state.json` beside the loop's state, so that an interrupted run goes
 /// on from there.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct WorkersState {
     /// The learner's gradient steps when the snapshot was taken.
     pub gradient_steps: u64,
@@ -96,7 +96,7 @@ pub struct Rollout {
 impl Workers {
     /// `n` fresh environments, reset with the seeds of episodes `0..n` of `seed`.
     pub fn new(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
-        let mut w = Self::make(env_id, n, seed)?;
+        let mut w = Self::make(env_id, n, seed, WorkersState::default())?;
         for env in &mut w.envs {
             let obs = env.reset(Some(episode_reset_seed(seed, w.state.resets)))?;
             w.state.resets += 1;
@@ -110,7 +110,8 @@ impl Workers {
         Ok(w)
     }
 
-    fn make(env_id: &str, n: usize, seed: u64) -> Result<Self, Error> {
+    /// `n` environments of `env_id`, not reset yet, at `state`.
+    fn make(env_id: &str, n: usize, seed: u64, state: WorkersState) -> Result<Self, Error> {
         let envs: Vec<Box<dyn Env>> = (0..n)
             .map(|_| bco_envs::make(env_id))
             .collect::<Result<_, _>>()?;
@@ -120,11 +121,7 @@ impl Workers {
             .unwrap_or(usize::MAX);
         Ok(Self {
             envs,
-            state: WorkersState {
-                gradient_steps: 0,
-                resets: 0,
-                envs: Vec::new(),
-            },
+            state,
             max_steps,
             seed,
         })
@@ -132,11 +129,10 @@ impl Workers {
 
     /// The environments where a checkpoint left them.
     pub fn restore(env_id: &str, state: WorkersState, seed: u64) -> Result<Self, Error> {
-        let mut w = Self::make(env_id, state.envs.len(), seed)?;
-        for (env, slot) in w.envs.iter_mut().zip(&state.envs) {
+        let mut w = Self::make(env_id, state.envs.len(), seed, state)?;
+        for (env, slot) in w.envs.iter_mut().zip(&w.state.envs) {
             env.set_state(&slot.state)?;
         }
-        w.state = state;
         Ok(w)
     }
 

@@ -10,8 +10,7 @@ use common::progress;
 use std::path::Path;
 
 use bco_envs::{Action, EnvRng, Space};
-use bco_nn::mlp::Dense;
-use bco_nn::mlp::argmax;
+use bco_nn::mlp::{Dense, argmax};
 use bco_nn::{Head, Net};
 use bco_rl::expert::ExpertAlgorithm;
 use bco_rl::off_policy::{self, OffPolicy};
@@ -180,16 +179,12 @@ fn open(dir: &Path, total_steps: u64) -> Result<ExpertRun, Error> {
         "algo = \"linear-q\"\nenv = \"CartPole-v1\"\n\n[linear_q]\n{}",
         toml::to_string(&CONFIG).expect("toml")
     );
-    let expected = toml.clone();
     CONFIG.validate()?;
     let env = bco_envs::make("CartPole-v1")?;
     CONFIG.check_action_space("CartPole-v1", env.action_space())?;
-    ExpertRun::create(dir, settings, &toml, move |text| {
-        if text == expected {
-            Ok(Reopen::Same)
-        } else {
-            Err(Error::Config("another config".into()))
-        }
+    ExpertRun::create(dir, settings, &toml, |text| match text == toml {
+        true => Ok(Reopen::Same),
+        false => Err(Error::Config("another config".into())),
     })
 }
 

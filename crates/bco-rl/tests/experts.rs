@@ -8,8 +8,7 @@ use common::progress;
 use std::path::Path;
 
 use bco_nn::{Head, Net};
-use bco_rl::config::ExpertAlgo;
-use bco_rl::config::ExpertConfig;
+use bco_rl::config::{ExpertAlgo, ExpertConfig};
 use bco_rl::dqn::DqnConfig;
 use bco_rl::ppo::PpoConfig;
 use bco_rl::run::{ExpertRun, Quiet};

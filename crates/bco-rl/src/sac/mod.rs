@@ -197,7 +197,7 @@ impl Sac {
         obs_dim: usize,
         low: &[f32],
         high: &[f32],
-        rng: &mut bco_envs::EnvRng,
+        rng: &mut EnvRng,
     ) -> Result<Self, Error> {
         cfg.validate()?;
         let act_dim = low.len();
