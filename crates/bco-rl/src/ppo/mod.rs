@@ -199,22 +199,8 @@ impl Ppo {
             Dist::Gaussian { .. } => vec![cfg.log_std_init as f32; out],
             Dist::Categorical { .. } => Vec::new(),
         };
-        Self::from_parts(cfg, obs_dim, dist, &pi, &vf, log_std, None, 0)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn from_parts(
-        cfg: &PpoConfig,
-        obs_dim: usize,
-        dist: Dist,
-        pi: &[Dense],
-        vf: &[Dense],
-        log_std: Vec<f32>,
-        adam: Option<Adam>,
-        gradient_steps: u64,
-    ) -> Result<Self, Error> {
         cfg.validate()?;
-        let adam = adam.unwrap_or_else(|| Adam::new(1e-5, param_sizes(pi, vf, &log_std)));
+        let adam = Adam::new(1e-5, param_sizes(&pi, &vf, &log_std));
         let pass = Pass {
             activation: cfg.activation,
             ..Pass::default()
@@ -224,11 +210,11 @@ impl Ppo {
             obs_dim,
             dist,
             adam,
-            pi: pi.to_vec(),
-            vf: vf.to_vec(),
+            pi,
+            vf,
             log_std,
             passes: [pass.clone(), pass],
-            gradient_steps,
+            gradient_steps: 0,
         })
     }
 
@@ -437,17 +423,10 @@ impl Ppo {
         let value = checkpoint_net(dir, "value.safetensors", obs_dim, env)?;
         let sizes = param_sizes(&actor.layers, &value.layers, &log_std);
         let adam = Adam::load(&dir.join(OPTIM), 1e-5, &sizes)?;
-        let fresh = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
-        let ppo = Self::from_parts(
-            cfg,
-            obs_dim,
-            fresh.dist,
-            &actor.layers,
-            &value.layers,
-            log_std,
-            Some(adam),
-            scalars.gradient_steps,
-        )?;
+        // A fresh learner (its distribution, its buffers) given the saved state.
+        let mut ppo = Self::new(cfg, obs_dim, action_space, &mut bco_envs::seeded_rng(0))?;
+        (ppo.pi, ppo.vf, ppo.log_std) = (actor.layers, value.layers, log_std);
+        (ppo.adam, ppo.gradient_steps) = (adam, scalars.gradient_steps);
         Ok((ppo, scalars))
     }
 }
