@@ -260,11 +260,9 @@ impl Sac {
             gradient_steps: state.scalars.gradient_steps,
             // The numbers are the same bits either way: each thread computes what the single
             // thread would, in the same order.
-            pair: if bco_demos::threads::current() >= 2 {
-                Pair::new()
-            } else {
-                None
-            },
+            pair: (bco_demos::threads::current() >= 2)
+                .then(Pair::new)
+                .flatten(),
             low,
             high,
         })
