@@ -236,10 +236,7 @@ impl ExpertConfig {
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, Error> {
         toml::from_str::<Self>(text)
             .map(Self::resolved)
-            .map_err(|e| Error::Run {
-                path: path.to_path_buf(),
-                why: format!("malformed expert config: {e}"),
-            })
+            .map_err(|e| run_error(path, format!("malformed expert config: {e}")))
     }
 
     /// The loop's settings.

@@ -6,6 +6,7 @@ use rand::Rng;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 use crate::Error;
+use bco_run::run_error;
 
 /// A ring buffer of transitions `(s, a, r, s', terminated)`, Stable-Baselines3's
 /// `ReplayBuffer` with `handle_timeout_termination`: a transition cut by the time limit is
@@ -117,10 +118,7 @@ impl ReplayBuffer {
 
     /// Write the buffer to a safetensors file (atomically).
     pub fn save(&self, path: &Path) -> Result<(), Error> {
-        let err = |why: String| Error::Run {
-            path: path.to_path_buf(),
-            why,
-        };
+        let err = |why: String| run_error(path, why);
         let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         let n = self.len();
         let tensors = [
