@@ -42,7 +42,7 @@ use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net, init_layers, kernel, sample_squashed, squash};
 
 pub use checkpoint::{SacScalars, SacState};
-pub use update::{Losses, ScalarAdam};
+pub use update::ScalarAdam;
 
 /// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
 /// `learning_starts` for HalfCheetah and Ant.
@@ -306,12 +306,6 @@ impl OffPolicy for Sac {
     }
 
     fn train_on(&mut self, batch: &Batch, rng: &mut EnvRng) -> Result<StepLosses, Error> {
-        let l = self.update(batch, rng)?;
-        Ok(vec![
-            ("critic_loss", l.critic),
-            ("actor_loss", l.actor),
-            ("ent_coef", l.ent_coef),
-            ("ent_coef_loss", l.ent_coef_loss),
-        ])
+        self.update(batch, rng)
     }
 }

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Sac;
 use crate::pair::Pair;
+use crate::run::StepLosses;
 use crate::{Batch, Error};
 use bco_nn::kernel::{self, LayerGrad, Pass};
 use bco_nn::mlp::Dense;
@@ -38,16 +39,6 @@ impl ScalarAdam {
         let v_hat = self.v / (1.0 - b2.powi(self.t));
         *x -= lr * m_hat / (v_hat.sqrt() + eps);
     }
-}
-
-/// Losses of one gradient step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Losses {
-    pub critic: f64,
-    pub actor: f64,
-    /// The entropy coefficient used in this step.
-    pub ent_coef: f64,
-    pub ent_coef_loss: f64,
 }
 
 fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
@@ -231,7 +222,8 @@ fn value_and_action_slope(
 
 impl Sac {
     /// One gradient step on `batch` (actions scaled to `[-1, 1]`); the noise comes from `rng`.
-    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<Losses, Error> {
+    /// Returns the step's losses, and the entropy coefficient it used.
+    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<StepLosses, Error> {
         let n = batch.size * self.act_dim;
         let (eps, eps_next) = (normals(n, rng), normals(n, rng));
         self.gradient_step(batch, eps, eps_next)
@@ -243,7 +235,7 @@ impl Sac {
         batch: &Batch,
         eps: Vec<f32>,
         eps_next: Vec<f32>,
-    ) -> Result<Losses, Error> {
+    ) -> Result<StepLosses, Error> {
         let par = self.pair.as_ref();
         let _flush = bco_nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
@@ -392,12 +384,12 @@ impl Sac {
                 }
             },
         );
-        Ok(Losses {
-            critic: critic_loss_value,
-            actor: actor_loss_value,
-            ent_coef,
-            ent_coef_loss,
-        })
+        Ok(vec![
+            ("critic_loss", critic_loss_value),
+            ("actor_loss", actor_loss_value),
+            ("ent_coef", ent_coef),
+            ("ent_coef_loss", ent_coef_loss),
+        ])
     }
 }
 
