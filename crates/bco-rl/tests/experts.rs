@@ -116,10 +116,9 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(policy(&a), policy(&b));
     let rows = progress(&a);
-    let header: Vec<&str> = rows[0].split(',').collect();
-    let col = header
-        .iter()
-        .position(|h| *h == "exploration_rate")
+    let col = rows[0]
+        .split(',')
+        .position(|h| h == "exploration_rate")
         .expect("column");
     // Epsilon falls linearly over the first 10% of the 1600 steps (row 100 shows step 99's).
     let eps: f64 = rows[1]
@@ -191,16 +190,9 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
     assert!(matches!(pa.head(), Head::TanhGaussian { dim: 1, .. }));
     // Losses are there once learning started.
     let rows = progress(&a);
-    assert!(
-        rows[1].split(',').nth(5).is_some_and(|v| v.is_empty()),
-        "{}",
-        rows[1]
-    );
-    assert!(
-        rows[2].split(',').nth(5).is_some_and(|v| !v.is_empty()),
-        "{}",
-        rows[2]
-    );
+    let loss = |row: usize| rows[row].split(',').nth(5);
+    assert!(loss(1).is_some_and(str::is_empty), "{}", rows[1]);
+    assert!(loss(2).is_some_and(|v| !v.is_empty()), "{}", rows[2]);
 }
 
 #[test]
