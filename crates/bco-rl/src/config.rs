@@ -302,10 +302,7 @@ impl ExpertRun {
 
 #[cfg(test)]
 mod width_tests {
-    use crate::dqn::DqnConfig;
-    use crate::expert::ExpertAlgorithm;
-    use crate::ppo::PpoConfig;
-    use crate::sac::SacConfig;
+    use super::*;
 
     /// Every expert's networks have the bounds bco-nn's have: a width past the limit is a
     /// clear error naming the key, before anything is allocated.
