@@ -53,32 +53,20 @@ fn adam_elements(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], 
     }
 }
 
-/// [`adam_elements`] compiled for AVX-512 (16 lanes of the same IEEE operations: Rust never
-/// contracts a multiply and an add into an FMA, so the bits are those of the scalar loop).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn adam_elements_avx512(
-    param: &mut [f32],
-    grad: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-    c: &Constants,
-) {
-    adam_elements(param, grad, m, v, c)
+/// [`adam_elements`] compiled for a wider vector unit: AVX-512 (16 lanes) and, for CPUs
+/// without it, AVX2 (8 lanes), the same IEEE operations (Rust never contracts a multiply and an
+/// add into an FMA, so the bits are those of the scalar loop).
+macro_rules! adam_elements_with {
+    ($name:ident, $feature:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        fn $name(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
+            adam_elements(param, grad, m, v, c)
+        }
+    };
 }
-
-/// [`adam_elements`] compiled for AVX2 (8 lanes, the same bits), for CPUs without AVX-512.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn adam_elements_avx2(
-    param: &mut [f32],
-    grad: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-    c: &Constants,
-) {
-    adam_elements(param, grad, m, v, c)
-}
+adam_elements_with!(adam_elements_avx512, "avx512f");
+adam_elements_with!(adam_elements_avx2, "avx2");
 
 fn adam_loop(param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], c: &Constants) {
     #[cfg(target_arch = "x86_64")]
@@ -112,11 +100,6 @@ impl Adam {
     /// Zero moments for one net's layers (weight, then bias, layer by layer).
     pub fn for_layers(epsilon: f32, layers: &[Dense]) -> Self {
         Self::new(epsilon, slice_sizes(layers))
-    }
-
-    /// Steps taken.
-    pub fn time(&self) -> usize {
-        self.time
     }
 
     /// The lengths of the slices this state steps, in order.
@@ -169,7 +152,7 @@ impl Adam {
             .enumerate()
             .flat_map(|(i, (m, v))| {
                 [(format!("{i}.exp_avg"), m), (format!("{i}.exp_avg_sq"), v)]
-                    .map(|(name, x)| (name, x.iter().flat_map(|f| f.to_le_bytes()).collect()))
+                    .map(|(name, x)| (name, crate::io::bytes_of(x)))
             })
             .collect();
         let views = bytes
@@ -225,10 +208,7 @@ impl Adam {
                     "{name} is not {len} float32 values: the networks have changed shape"
                 )));
             }
-            Ok(t.data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
+            Ok(crate::io::f32s(t.data()))
         };
         let mut state = Self::new(epsilon, sizes.iter().copied());
         state.time = time;

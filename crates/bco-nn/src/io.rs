@@ -86,8 +86,16 @@ struct Header {
     metadata: serde_json::Value,
 }
 
-fn bytes_of(v: &[f32]) -> Vec<u8> {
+/// Float32 values as little-endian bytes (safetensors' layout), and back.
+pub(crate) fn bytes_of(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+pub(crate) fn f32s(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
 }
 
 /// `[rows][cols]` -> `[cols][rows]`.
@@ -141,30 +149,22 @@ impl Net {
             serde_json::to_string(&header).map_err(|e| write_err(format!("header: {e}")))?;
 
         let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+        let mut push = |name: String, shape: Vec<usize>, v: &[f32]| {
+            tensors.push((name, shape, bytes_of(v)));
+        };
         for (k, l) in self.layers.iter().enumerate() {
-            tensors.push((
-                format!("layers.{k}.weight"),
-                vec![l.out_dim, l.in_dim],
-                bytes_of(&transpose(&l.w, l.in_dim, l.out_dim)),
-            ));
-            tensors.push((format!("layers.{k}.bias"), vec![l.out_dim], bytes_of(&l.b)));
+            let w = transpose(&l.w, l.in_dim, l.out_dim);
+            push(format!("layers.{k}.weight"), vec![l.out_dim, l.in_dim], &w);
+            push(format!("layers.{k}.bias"), vec![l.out_dim], &l.b);
         }
-        let in_dim = self.in_dim();
-        tensors.push((
-            "standardizer.mean".into(),
-            vec![in_dim],
-            bytes_of(&self.standardizer.mean),
-        ));
-        tensors.push((
-            "standardizer.std".into(),
-            vec![in_dim],
-            bytes_of(&self.standardizer.std),
-        ));
+        let (in_dim, s) = (self.in_dim(), &self.standardizer);
+        push("standardizer.mean".into(), vec![in_dim], &s.mean);
+        push("standardizer.std".into(), vec![in_dim], &s.std);
         if let Head::Continuous { dim, low, high } | Head::TanhGaussian { dim, low, high } =
             &self.head
         {
-            tensors.push(("head.low".into(), vec![*dim], bytes_of(low)));
-            tensors.push(("head.high".into(), vec![*dim], bytes_of(high)));
+            push("head.low".into(), vec![*dim], low);
+            push("head.high".into(), vec![*dim], high);
         }
         let views = tensors
             .iter()
@@ -263,7 +263,8 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
 
     let st = SafeTensors::deserialize(bytes).map_err(|e| format!("safetensors: {e}"))?;
     let mut expected: Vec<String> = Vec::new();
-    let mut get = |name: String, shape: &[usize]| -> Result<Vec<f32>, String> {
+    // Tensor `name`, checked to have `shape` (and, where `finite`, only finite values).
+    let mut get = |name: String, shape: &[usize], finite: bool| -> Result<Vec<f32>, String> {
         let t = st
             .tensor(&name)
             .map_err(|_| format!("missing tensor {name:?}"))?;
@@ -276,19 +277,12 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
                 t.shape()
             ));
         }
-        let v: Vec<f32> = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        let v = f32s(t.data());
+        if finite && let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(format!("tensor {name:?} holds {} at index {i}", v[i]));
+        }
         expected.push(name);
         Ok(v)
-    };
-    let finite = |name: &str, v: &[f32]| -> Result<(), String> {
-        match v.iter().position(|x| !x.is_finite()) {
-            Some(i) => Err(format!("tensor {name:?} holds {} at index {i}", v[i])),
-            None => Ok(()),
-        }
     };
 
     let dims: Vec<usize> = std::iter::once(header.in_dim)
@@ -298,12 +292,8 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
     let mut layers = Vec::with_capacity(dims.len() - 1);
     for (k, d) in dims.windows(2).enumerate() {
         let (in_dim, out_dim) = (d[0], d[1]);
-        let name = format!("layers.{k}.weight");
-        let w = get(name.clone(), &[out_dim, in_dim])?;
-        finite(&name, &w)?;
-        let name = format!("layers.{k}.bias");
-        let b = get(name.clone(), &[out_dim])?;
-        finite(&name, &b)?;
+        let w = get(format!("layers.{k}.weight"), &[out_dim, in_dim], true)?;
+        let b = get(format!("layers.{k}.bias"), &[out_dim], true)?;
         layers.push(Dense {
             in_dim,
             out_dim,
@@ -311,9 +301,8 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
             b,
         });
     }
-    let mean = get("standardizer.mean".into(), &[header.in_dim])?;
-    finite("standardizer.mean", &mean)?;
-    let std = get("standardizer.std".into(), &[header.in_dim])?;
+    let mean = get("standardizer.mean".into(), &[header.in_dim], true)?;
+    let std = get("standardizer.std".into(), &[header.in_dim], false)?;
     if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
         return Err(format!(
             "tensor \"standardizer.std\" holds {} at index {i} (must be positive and finite)",
@@ -323,8 +312,8 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
     let head = match header.head {
         FileHead::Discrete { n } => Head::Discrete { n },
         FileHead::Continuous { dim } | FileHead::TanhGaussian { dim } => {
-            let low = get("head.low".into(), &[dim])?;
-            let high = get("head.high".into(), &[dim])?;
+            let low = get("head.low".into(), &[dim], false)?;
+            let high = get("head.high".into(), &[dim], false)?;
             if let Some(k) =
                 (0..dim).find(|&k| low[k].is_nan() || high[k].is_nan() || low[k] > high[k])
             {
@@ -488,30 +477,27 @@ mod tests {
     /// Every byte XORed with each single bit and with a seeded byte, then every length short
     /// of the whole.
     fn fuzz(bytes: &[u8], want: &str, seq: &mut Seq, tally: &mut Tally) {
+        // (an error, a network other than the one saved): each 0 or 1.
         let outcome = |damaged: &[u8]| match parse(damaged) {
-            Err(_) => None,
-            Ok((net, meta)) => Some(fingerprint(&net, &meta) == want),
+            Err(_) => (1, 0),
+            Ok((net, meta)) => (0, usize::from(fingerprint(&net, &meta) != want)),
         };
         for pos in 0..bytes.len() {
             let random = (seq.next() % 255 + 1) as u8;
             for mask in (0..8).map(|b| 1u8 << b).chain([random]) {
                 let mut damaged = bytes.to_vec();
                 damaged[pos] ^= mask;
+                let (error, changed) = outcome(&damaged);
                 tally.flips += 1;
-                match outcome(&damaged) {
-                    None => tally.flip_errors += 1,
-                    Some(true) => {}
-                    Some(false) => tally.changed += 1,
-                }
+                tally.flip_errors += error;
+                tally.changed += changed;
             }
         }
         for cut in 0..bytes.len() {
+            let (error, changed) = outcome(&bytes[..cut]);
             tally.cuts += 1;
-            match outcome(&bytes[..cut]) {
-                None => tally.cut_errors += 1,
-                Some(true) => {}
-                Some(false) => tally.changed += 1,
-            }
+            tally.cut_errors += error;
+            tally.changed += changed;
         }
     }
 

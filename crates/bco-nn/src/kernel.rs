@@ -38,15 +38,7 @@ pub fn matmul(
     b: &[f32],
     b_strides: (usize, usize),
 ) {
-    matmul_on(
-        out,
-        mkn,
-        a,
-        a_strides,
-        b,
-        b_strides,
-        gemm::Parallelism::None,
-    )
+    matmul_on(out, mkn, a, a_strides, b, b_strides, Parallelism::None)
 }
 
 /// [`matmul`] on `par`'s threads (the same bits whatever the thread count: see the module
@@ -162,10 +154,8 @@ thread_local! {
 pub fn record_products<R>(f: impl FnOnce() -> R) -> (R, Vec<Product>) {
     RECORDED.with(|r| *r.borrow_mut() = Some(Vec::new()));
     let out = f();
-    (
-        out,
-        RECORDED.with(|r| r.borrow_mut().take()).unwrap_or_default(),
-    )
+    let products = RECORDED.with(|r| r.borrow_mut().take()).unwrap_or_default();
+    (out, products)
 }
 
 /// [`matmul_on`], listed while `record_products` runs (feature `record-products`).
