@@ -247,7 +247,7 @@ impl Targets {
 }
 
 /// How a [`Net::fit`] went.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct FitReport {
     /// Epochs trained (at most `max_epochs`).
     pub epochs: usize,

@@ -71,14 +71,7 @@ impl Consistency<'_> {
         if self.inputs.is_empty() {
             return bad("no unlabeled inputs: give at least one, or no consistency loss".into());
         }
-        if let Some(i) = self.inputs.iter().position(|v| !v.is_finite()) {
-            return Err(NnError::NonFinite {
-                what: "unlabeled input",
-                sample: i / in_dim,
-                component: i % in_dim,
-                value: self.inputs[i],
-            });
-        }
+        crate::error::check_finite("unlabeled input", self.inputs, in_dim)?;
         Ok(self.inputs.len() / in_dim)
     }
 }

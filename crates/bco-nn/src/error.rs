@@ -74,3 +74,17 @@ pub enum NnError {
         value: f32,
     },
 }
+
+/// An [`NnError::NonFinite`] naming `what` at the first NaN or infinite value of `values`
+/// (`[samples][dim]`), if there is one.
+pub(crate) fn check_finite(what: &'static str, values: &[f32], dim: usize) -> Result<(), NnError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(NnError::NonFinite {
+            what,
+            sample: i / dim,
+            component: i % dim,
+            value: values[i],
+        }),
+        None => Ok(()),
+    }
+}

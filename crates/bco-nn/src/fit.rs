@@ -12,6 +12,7 @@ use crate::burn_mlp::{BurnMlp, read};
 use crate::config::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
 use crate::consistency::{Consistency, Unlabeled};
 use crate::cpu_fit::{CpuMlp, Loss};
+use crate::error::check_finite;
 use crate::init::init_layers;
 use crate::mlp::{Activation, Dense, Head, Net, Standardizer};
 use crate::pool::FitPool;
@@ -24,10 +25,20 @@ fn loss_sum(out: Tensor<2>, y: Tensor<2>, discrete: bool) -> Tensor<1> {
     if discrete {
         (activation::log_softmax(out, 1) * y).sum().neg()
     } else {
-        let [_, dim] = y.dims();
-        let d = out - y;
-        (d.clone() * d).sum().div_scalar(dim as f32)
+        mse_sum(out, y)
     }
+}
+
+/// Sum over the rows of the mean over the outputs of the squared difference.
+fn mse_sum(out: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
+    let [_, dim] = y.dims();
+    let d = out - y;
+    (d.clone() * d).sum().div_scalar(dim as f32)
+}
+
+/// The value of a one-element tensor (NaN if it has none).
+fn scalar(t: Tensor<1>) -> Result<f64, NnError> {
+    Ok(read(t)?.first().copied().unwrap_or(f32::NAN) as f64)
 }
 
 fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize, NnError> {
@@ -59,14 +70,7 @@ fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize,
             targets: m,
         });
     }
-    if let Some(i) = inputs.iter().position(|v| !v.is_finite()) {
-        return Err(NnError::NonFinite {
-            what: "input",
-            sample: i / in_dim,
-            component: i % in_dim,
-            value: inputs[i],
-        });
-    }
+    check_finite("input", inputs, in_dim)?;
     match targets {
         Targets::Discrete { n: classes, labels } => {
             if let Some(s) = labels.iter().position(|&l| l >= *classes) {
@@ -77,16 +81,7 @@ fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize,
                 });
             }
         }
-        Targets::Continuous { dim, values, .. } => {
-            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-                return Err(NnError::NonFinite {
-                    what: "target",
-                    sample: i / dim,
-                    component: i % dim,
-                    value: values[i],
-                });
-            }
-        }
+        Targets::Continuous { dim, values, .. } => check_finite("target", values, *dim)?,
     }
     Ok(n)
 }
@@ -285,16 +280,9 @@ impl Net {
 
         let validating = n_val > 0;
         let mut report = FitReport {
-            epochs: 0,
-            best_epoch: 0,
-            best_val_loss: None,
-            final_train_loss: None,
-            stopped_early: false,
             train_samples: train_idx.len(),
             val_samples: n_val,
-            val_losses: Vec::new(),
-            train_losses: Vec::new(),
-            consistency_losses: Vec::new(),
+            ..FitReport::default()
         };
         let mut best_layers = layers;
         if validating {
@@ -344,13 +332,14 @@ impl Net {
             report.final_train_loss = Some(train_loss);
             report.epochs = epoch;
             tracing::trace!(epoch, train_loss, "nn epoch");
+            let progress = |val_loss| EpochProgress {
+                epoch,
+                max_epochs: cfg.max_epochs,
+                train_loss,
+                val_loss,
+            };
             if !validating {
-                on_epoch(&EpochProgress {
-                    epoch,
-                    max_epochs: cfg.max_epochs,
-                    train_loss,
-                    val_loss: None,
-                });
+                on_epoch(&progress(None));
                 continue;
             }
             // With a second thread, this epoch's weights are validated while the next epoch
@@ -377,12 +366,7 @@ impl Net {
             } else {
                 val_loss(&mut trainer)?
             };
-            on_epoch(&EpochProgress {
-                epoch,
-                max_epochs: cfg.max_epochs,
-                train_loss,
-                val_loss: Some(v),
-            });
+            on_epoch(&progress(Some(v)));
             report.val_losses.push(v);
             if report.best_val_loss.is_none_or(|b| v < b) {
                 report.best_val_loss = Some(v);
@@ -498,10 +482,7 @@ impl Trainer {
                             target,
                             discrete,
                         );
-                        consistency_sum += read(c.clone().detach())?
-                            .first()
-                            .copied()
-                            .unwrap_or(f32::NAN) as f64;
+                        consistency_sum += scalar(c.clone().detach())?;
                         loss = loss + c.mul_scalar(u.weight / b.rows as f32);
                     }
                     let grads = GradientsParams::from_grads(loss.backward(), &*model);
@@ -514,7 +495,7 @@ impl Trainer {
                     });
                 }
                 let supervised = match acc {
-                    Some(a) => read(a)?.first().copied().unwrap_or(f32::NAN) as f64,
+                    Some(a) => scalar(a)?,
                     None => f64::NAN,
                 };
                 Ok((supervised, consistency_sum))
@@ -537,8 +518,7 @@ impl Trainer {
                 let model = model.valid();
                 let mut total = 0f64;
                 for (vx, vy) in val_chunks.iter() {
-                    let s = read(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
-                    total += s.first().copied().unwrap_or(f32::NAN) as f64;
+                    total += scalar(loss_sum(model.forward(vx.clone()), vy.clone(), discrete))?;
                 }
                 Ok(total)
             }
@@ -640,9 +620,7 @@ fn consistency_sum_burn(out: Tensor<2>, target: Tensor<2>, discrete: bool) -> Te
         let p = log_p.clone().exp();
         (p * (log_p - activation::log_softmax(out, 1))).sum()
     } else {
-        let [_, dim] = target.dims();
-        let d = out - target;
-        (d.clone() * d).sum().div_scalar(dim as f32)
+        mse_sum(out, target)
     }
 }
 
