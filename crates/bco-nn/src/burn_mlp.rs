@@ -92,26 +92,11 @@ impl BurnMlp {
         }
     }
 
-    pub fn num_layers(&self) -> usize {
-        self.layers.len()
-    }
-
     /// The kernel's gradients of these layers ([`crate::kernel::backward`]: `grads[k]` is
     /// layer `k`'s) filed under this module's parameter ids on `device`, for its optimizer's
     /// step; a layer without a bias takes none.
     pub fn gradients(&self, grads: &[LayerGrad], device: &Device) -> GradientsParams {
         let mut params = GradientsParams::new();
-        self.file_gradients(grads, device, &mut params);
-        params
-    }
-
-    /// [`BurnMlp::gradients`] added to `params` (a module of several nets files each's).
-    pub fn file_gradients(
-        &self,
-        grads: &[LayerGrad],
-        device: &Device,
-        params: &mut GradientsParams,
-    ) {
         for (l, g) in self.layers.iter().zip(grads) {
             let [i, o] = l.weight.dims();
             params.register(l.weight.id, tensor2(g.w.clone(), i, o, device));
@@ -120,6 +105,7 @@ impl BurnMlp {
                 params.register(b.id, Tensor::<1>::from_data(bias, device));
             }
         }
+        params
     }
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved

@@ -329,11 +329,6 @@ impl Net {
         (&self.standardizer.mean, &self.standardizer.std)
     }
 
-    /// Number of trainable parameters.
-    pub fn num_params(&self) -> usize {
-        self.layers.iter().map(|l| l.w.len() + l.b.len()).sum()
-    }
-
     fn widest(&self) -> usize {
         self.layers
             .iter()

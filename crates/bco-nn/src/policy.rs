@@ -18,14 +18,6 @@ impl NetPolicy {
     pub fn new(net: Net) -> Self {
         Self { net }
     }
-
-    pub fn net(&self) -> &Net {
-        &self.net
-    }
-
-    pub fn into_net(self) -> Net {
-        self.net
-    }
 }
 
 impl From<Net> for NetPolicy {
