@@ -256,29 +256,23 @@ fn the_cpu_trainer_follows_burns_autodiff() {
         };
         let (cpu, cpu_report) = fit(false);
         let (burn, burn_report) = fit(true);
+        let close = |a: &[f64], b: &[f64]| {
+            for (a, b) in a.iter().zip(b) {
+                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+            }
+        };
         assert_eq!(
             cpu_report.consistency_losses.len(),
             usize::from(consistent) * 6
         );
-        for (a, b) in cpu_report
-            .consistency_losses
-            .iter()
-            .zip(&burn_report.consistency_losses)
-        {
-            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
-        }
+        close(
+            &cpu_report.consistency_losses,
+            &burn_report.consistency_losses,
+        );
         assert_eq!(cpu_report.epochs, burn_report.epochs);
         assert_eq!(cpu_report.best_epoch, burn_report.best_epoch);
-        for (a, b) in cpu_report.val_losses.iter().zip(&burn_report.val_losses) {
-            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
-        }
-        for (a, b) in cpu_report
-            .train_losses
-            .iter()
-            .zip(&burn_report.train_losses)
-        {
-            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
-        }
+        close(&cpu_report.val_losses, &burn_report.val_losses);
+        close(&cpu_report.train_losses, &burn_report.train_losses);
         for (la, lb) in cpu.layers.iter().zip(&burn.layers) {
             for (a, b) in la.w.iter().chain(&la.b).zip(lb.w.iter().chain(&lb.b)) {
                 assert!((a - b).abs() <= 1e-4, "{a} vs {b}");

@@ -35,6 +35,23 @@ fn sectors(n: usize, seed: u64) -> (Vec<f32>, Vec<usize>) {
     (x, y)
 }
 
+/// `Net::fit` without a warm start, seeded with `seed`.
+fn fit(
+    x: &[f32],
+    in_dim: usize,
+    targets: &Targets,
+    cfg: &NetConfig,
+    seed: u64,
+) -> (Net, FitReport) {
+    Net::fit(x, in_dim, targets, cfg, None, &mut seeded_rng(seed)).unwrap()
+}
+
+/// `n` points of [`sectors`] (seed 1), with their classes as targets.
+fn labeled(n: usize) -> (Vec<f32>, Targets) {
+    let (x, y) = sectors(n, 1);
+    (x, Targets::Discrete { n: 3, labels: y })
+}
+
 fn accuracy(net: &Net, x: &[f32], y: &[usize]) -> f64 {
     let hits = net
         .predict(x)
@@ -46,17 +63,8 @@ fn accuracy(net: &Net, x: &[f32], y: &[usize]) -> f64 {
 }
 
 fn classifier(seed: u64) -> (Net, FitReport) {
-    let (x, y) = sectors(600, 1);
-    let targets = Targets::Discrete { n: 3, labels: y };
-    Net::fit(
-        &x,
-        2,
-        &targets,
-        &small(&[32, 32], 60, 10),
-        None,
-        &mut seeded_rng(seed),
-    )
-    .unwrap()
+    let (x, targets) = labeled(600);
+    fit(&x, 2, &targets, &small(&[32, 32], 60, 10), seed)
 }
 
 #[test]
@@ -95,15 +103,7 @@ fn regressor_fits_a_smooth_function_and_clips() {
         low: vec![-10.0],
         high: vec![10.0],
     };
-    let (net, report) = Net::fit(
-        &x,
-        2,
-        &targets,
-        &small(&[64, 64], 150, 20),
-        None,
-        &mut seeded_rng(4),
-    )
-    .unwrap();
+    let (net, report) = fit(&x, 2, &targets, &small(&[64, 64], 150, 20), 4);
     let (xt, yt) = wave(400, 5);
     let pred = net.predict(&xt);
     let mse: f64 = pred
@@ -129,15 +129,7 @@ fn regressor_fits_a_smooth_function_and_clips() {
         low: vec![-0.5],
         high: vec![0.25],
     };
-    let (net, _) = Net::fit(
-        &x,
-        2,
-        &tight,
-        &small(&[16], 20, 5),
-        None,
-        &mut seeded_rng(4),
-    )
-    .unwrap();
+    let (net, _) = fit(&x, 2, &tight, &small(&[16], 20, 5), 4);
     let pred: Vec<f32> = net
         .predict(&xt)
         .iter()
@@ -167,21 +159,14 @@ fn multi_output_regression_of_a_linear_map() {
         high: vec![5.0; 2],
     };
     // A linear model (no hidden layer) is exact here.
-    let (net, report) = Net::fit(
-        &x,
-        3,
-        &targets,
-        &NetConfig {
-            hidden: vec![],
-            learning_rate: 1e-2,
-            batch_size: 32,
-            max_epochs: 200,
-            ..NetConfig::default()
-        },
-        None,
-        &mut seeded_rng(1),
-    )
-    .unwrap();
+    let cfg = NetConfig {
+        hidden: vec![],
+        learning_rate: 1e-2,
+        batch_size: 32,
+        max_epochs: 200,
+        ..NetConfig::default()
+    };
+    let (net, report) = fit(&x, 3, &targets, &cfg, 1);
     assert!(report.best_val_loss.unwrap() < 1e-4, "{report:?}");
     assert!(net.hidden().is_empty());
     let a = net.predict_one(&[0.5, 0.25, -1.0]);
@@ -195,17 +180,8 @@ fn multi_output_regression_of_a_linear_map() {
 #[test]
 fn save_load_round_trip_is_bit_exact() {
     let dir = tempfile::tempdir().unwrap();
-    let (x, y) = sectors(200, 1);
-    let targets = Targets::Discrete { n: 3, labels: y };
-    let (net, _) = Net::fit(
-        &x,
-        2,
-        &targets,
-        &small(&[8, 5], 5, 5),
-        None,
-        &mut seeded_rng(0),
-    )
-    .unwrap();
+    let (x, targets) = labeled(200);
+    let (net, _) = fit(&x, 2, &targets, &small(&[8, 5], 5, 5), 0);
     let meta = serde_json::json!({"env": "Sectors-v0", "config": {"hidden": [8, 5]}});
     let path = dir.path().join("sub/policy.safetensors");
     net.save(&path, &meta).unwrap();
@@ -224,7 +200,7 @@ fn save_load_round_trip_is_bit_exact() {
         low: vec![f32::NEG_INFINITY],
         high: vec![1.5],
     };
-    let (net, _) = Net::fit(&x, 2, &targets, &small(&[], 3, 5), None, &mut seeded_rng(0)).unwrap();
+    let (net, _) = fit(&x, 2, &targets, &small(&[], 3, 5), 0);
     let path = dir.path().join("inverse.safetensors");
     net.save(&path, &serde_json::Value::Null).unwrap();
     let (loaded, meta) = Net::load(&path).unwrap();
@@ -266,17 +242,8 @@ fn load_err(path: &Path) -> String {
 #[test]
 fn loading_bad_files_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
-    let (x, y) = sectors(50, 1);
-    let targets = Targets::Discrete { n: 3, labels: y };
-    let (net, _) = Net::fit(
-        &x,
-        2,
-        &targets,
-        &small(&[4], 1, 1),
-        None,
-        &mut seeded_rng(0),
-    )
-    .unwrap();
+    let (x, targets) = labeled(50);
+    let (net, _) = fit(&x, 2, &targets, &small(&[4], 1, 1), 0);
     let good = dir.path().join("good.safetensors");
     net.save(&good, &serde_json::json!({"a": 1})).unwrap();
     let bytes = std::fs::read(&good).unwrap();
@@ -326,63 +293,61 @@ fn loading_bad_files_is_an_error() {
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
     let info = meta.metadata().clone().unwrap();
-    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = st
+    type Tensors = Vec<(String, Vec<usize>, Vec<u8>)>;
+    let tensors: Tensors = st
         .tensors()
         .into_iter()
         .map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec()))
         .collect();
-    type Edit = Box<dyn Fn(&mut Vec<(String, Vec<usize>, Vec<u8>)>)>;
-    let edits: Vec<(&str, Edit, &str)> = vec![
+    type Edit = fn(&mut Tensors);
+    let edits: [(&str, Edit, &str); 5] = [
         (
             "shape",
-            Box::new(|t| {
+            |t| {
                 let w = t.iter_mut().find(|t| t.0 == "layers.0.weight").unwrap();
                 w.1 = vec![w.1[1], w.1[0]];
-            }),
+            },
             "shape",
         ),
         (
             "missing",
-            Box::new(|t| t.retain(|t| t.0 != "layers.1.bias")),
+            |t| t.retain(|t| t.0 != "layers.1.bias"),
             "missing tensor",
         ),
         (
             "extra",
-            Box::new(|t| t.push(("surprise".into(), vec![1], vec![0; 4]))),
+            |t| t.push(("surprise".into(), vec![1], vec![0; 4])),
             "surprise",
         ),
         (
             "nan",
-            Box::new(|t| {
+            |t| {
                 let b = t.iter_mut().find(|t| t.0 == "layers.1.bias").unwrap();
                 b.2[..4].copy_from_slice(&f32::NAN.to_le_bytes());
-            }),
+            },
             "NaN",
         ),
         (
             "std",
-            Box::new(|t| {
+            |t| {
                 let b = t.iter_mut().find(|t| t.0 == "standardizer.std").unwrap();
                 b.2[..4].copy_from_slice(&0f32.to_le_bytes());
-            }),
+            },
             "standardizer.std",
         ),
     ];
     let write = |name: &str,
-                 t: &[(String, Vec<usize>, Vec<u8>)],
+                 t: &Tensors,
                  dtype: safetensors::Dtype,
                  info: &std::collections::HashMap<String, String>| {
         let views: Vec<_> = t
             .iter()
             .map(|(n, s, d)| {
-                let s = if dtype == safetensors::Dtype::F32 {
-                    s.clone()
-                } else {
+                let mut s = s.clone();
+                if dtype != safetensors::Dtype::F32 {
                     // Same bytes as twice as many f16s.
-                    let mut s = s.clone();
                     *s.last_mut().unwrap() *= 2;
-                    s
-                };
+                }
                 (
                     n.clone(),
                     safetensors::tensor::TensorView::new(dtype, s, d).unwrap(),
@@ -407,19 +372,19 @@ fn loading_bad_files_is_an_error() {
         let msg = load_err(&p);
         assert!(msg.contains(expect), "{name}: {msg}");
     }
-    let p = write("f16", &tensors, safetensors::Dtype::F16, &info);
-    let msg = load_err(&p);
-    assert!(msg.contains("F16"), "{msg}");
     let mut future = info.clone();
     let header = future.get_mut("bco_nn").unwrap();
     *header = header.replace("\"format_version\":1", "\"format_version\":99");
-    let p = write("future", &tensors, safetensors::Dtype::F32, &future);
-    let msg = load_err(&p);
-    assert!(msg.contains("version 99"), "{msg}");
     let mut bad_header = info.clone();
     bad_header.insert("bco_nn".into(), "{\"format_version\":1}".into());
-    let p = write("header", &tensors, safetensors::Dtype::F32, &bad_header);
-    load_err(&p);
+    for (name, dtype, info, expect) in [
+        ("f16", safetensors::Dtype::F16, &info, "F16"),
+        ("future", safetensors::Dtype::F32, &future, "version 99"),
+        ("header", safetensors::Dtype::F32, &bad_header, ""),
+    ] {
+        let msg = load_err(&write(name, &tensors, dtype, info));
+        assert!(msg.contains(expect), "{name}: {msg}");
+    }
 }
 
 #[test]
@@ -445,7 +410,7 @@ fn early_stopping_keeps_the_best_weights() {
     let labels: Vec<usize> = (0..n).map(|_| rng.random_range(0..2)).collect();
     let targets = Targets::Discrete { n: 2, labels };
     let cfg = small(&[64, 64], 500, 5);
-    let (net, report) = Net::fit(&x, 4, &targets, &cfg, None, &mut seeded_rng(3)).unwrap();
+    let (net, report) = fit(&x, 4, &targets, &cfg, 3);
     assert!(report.stopped_early, "{report:?}");
     assert!(report.epochs < 500);
     assert_eq!(report.epochs - report.best_epoch, 5);
@@ -466,7 +431,7 @@ fn early_stopping_keeps_the_best_weights() {
         patience: 1000,
         ..cfg
     };
-    let (again, report2) = Net::fit(&x, 4, &targets, &cfg, None, &mut seeded_rng(3)).unwrap();
+    let (again, report2) = fit(&x, 4, &targets, &cfg, 3);
     assert_eq!(report2.best_epoch, report.best_epoch);
     assert!(!report2.stopped_early);
     assert_eq!(again, net);
@@ -479,15 +444,7 @@ fn tiny_data_trains_on_everything() {
         n: 2,
         labels: vec![0, 0, 1, 1, 1],
     };
-    let (net, report) = Net::fit(
-        &x,
-        1,
-        &targets,
-        &small(&[8], 7, 1),
-        None,
-        &mut seeded_rng(0),
-    )
-    .unwrap();
+    let (net, report) = fit(&x, 1, &targets, &small(&[8], 7, 1), 0);
     assert_eq!(report.val_samples, 0);
     assert_eq!(report.train_samples, 5);
     assert_eq!(report.epochs, 7);
@@ -497,21 +454,19 @@ fn tiny_data_trains_on_everything() {
     assert!(report.final_train_loss.unwrap().is_finite());
     assert_eq!(net.predict(&x).len(), 5);
     // validation_fraction 0 does the same on more data.
-    let (x, y) = sectors(100, 1);
+    let (x, targets) = labeled(100);
     let cfg = NetConfig {
         validation_fraction: 0.0,
         ..small(&[8], 3, 1)
     };
-    let targets = Targets::Discrete { n: 3, labels: y };
-    let (_, report) = Net::fit(&x, 2, &targets, &cfg, None, &mut seeded_rng(0)).unwrap();
+    let (_, report) = fit(&x, 2, &targets, &cfg, 0);
     assert_eq!((report.train_samples, report.val_samples), (100, 0));
     assert_eq!(report.epochs, 3);
 }
 
 #[test]
 fn warm_start_continues_from_init() {
-    let (x, y) = sectors(600, 1);
-    let targets = Targets::Discrete { n: 3, labels: y };
+    let (x, targets) = labeled(600);
     let (prev, prev_report) = classifier(7);
 
     // Zero epochs: the warm start returns its init, whose validation loss is the first one.
@@ -535,26 +490,20 @@ fn warm_start_continues_from_init() {
     );
     assert_eq!(warm.standardizer(), prev.standardizer());
 
-    // Mismatches.
-    let e = Net::fit(
-        &x,
-        2,
-        &targets,
-        &small(&[16], 1, 1),
-        Some(&prev),
-        &mut seeded_rng(0),
-    )
-    .unwrap_err();
-    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+    // Mismatches: the hidden layers, the inputs, the head.
     let x3: Vec<f32> = x.chunks_exact(2).flat_map(|v| [v[0], v[1], 0.0]).collect();
-    let e = Net::fit(&x3, 3, &targets, &cfg, Some(&prev), &mut seeded_rng(0)).unwrap_err();
-    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
     let four = Targets::Discrete {
         n: 4,
         labels: vec![0; 600],
     };
-    let e = Net::fit(&x, 2, &four, &cfg, Some(&prev), &mut seeded_rng(0)).unwrap_err();
-    assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+    for (x, in_dim, targets, cfg) in [
+        (&x, 2, &targets, &small(&[16], 1, 1)),
+        (&x3, 3, &targets, &cfg),
+        (&x, 2, &four, &cfg),
+    ] {
+        let e = Net::fit(x, in_dim, targets, cfg, Some(&prev), &mut seeded_rng(0)).unwrap_err();
+        assert!(matches!(e, NnError::InitMismatch(_)), "{e}");
+    }
 }
 
 #[test]
@@ -628,79 +577,44 @@ fn bad_input_is_an_error() {
         ),
         "{e}"
     );
-    let bad_bounds = Targets::Continuous {
-        dim: 1,
-        values: vec![0.0],
-        low: vec![1.0],
-        high: vec![-1.0],
+    // Bounds the wrong way round, ragged values, no classes.
+    let bounded = |dim, values, low, high| Targets::Continuous {
+        dim,
+        values,
+        low,
+        high,
     };
-    assert!(matches!(
-        fit(&[0.0], 1, &bad_bounds, &cfg),
-        NnError::BadTargets(_)
-    ));
-    let ragged = Targets::Continuous {
-        dim: 2,
-        values: vec![0.0; 3],
-        low: vec![-1.0; 2],
-        high: vec![1.0; 2],
-    };
-    assert!(matches!(
-        fit(&[0.0], 1, &ragged, &cfg),
-        NnError::BadTargets(_)
-    ));
-    assert!(matches!(
-        fit(
-            &[0.0],
-            1,
-            &Targets::Discrete {
-                n: 0,
-                labels: vec![0]
-            },
-            &cfg
-        ),
-        NnError::BadTargets(_)
-    ));
+    for bad in [
+        bounded(1, vec![0.0], vec![1.0], vec![-1.0]),
+        bounded(2, vec![0.0; 3], vec![-1.0; 2], vec![1.0; 2]),
+        Targets::Discrete {
+            n: 0,
+            labels: vec![0],
+        },
+    ] {
+        let e = fit(&[0.0], 1, &bad, &cfg);
+        assert!(matches!(e, NnError::BadTargets(_)), "{bad:?}: {e}");
+    }
 
     let ok = labels(&[0, 1]);
     let x = [0.0, 1.0];
+    let with = |change: fn(&mut NetConfig)| {
+        let mut c = cfg.clone();
+        change(&mut c);
+        c
+    };
     for bad in [
-        NetConfig {
-            batch_size: 0,
-            ..cfg.clone()
-        },
-        NetConfig {
-            validation_fraction: 1.0,
-            ..cfg.clone()
-        },
-        NetConfig {
-            validation_fraction: -0.1,
-            ..cfg.clone()
-        },
-        NetConfig {
-            validation_fraction: f64::NAN,
-            ..cfg.clone()
-        },
-        NetConfig {
-            learning_rate: 0.0,
-            ..cfg.clone()
-        },
-        NetConfig {
-            hidden: vec![4, 0],
-            ..cfg.clone()
-        },
+        with(|c| c.batch_size = 0),
+        with(|c| c.validation_fraction = 1.0),
+        with(|c| c.validation_fraction = -0.1),
+        with(|c| c.validation_fraction = f64::NAN),
+        with(|c| c.learning_rate = 0.0),
+        with(|c| c.hidden = vec![4, 0]),
     ] {
         let e = fit(&x, 1, &ok, &bad);
         assert!(matches!(e, NnError::BadConfig(_)), "{bad:?}: {e}");
     }
-    let e = fit(
-        &x,
-        1,
-        &ok,
-        &NetConfig {
-            device: "tpu".into(),
-            ..cfg.clone()
-        },
-    );
+    let e = fit(&x, 1, &ok, &with(|c| c.device = "tpu".into()));
     assert!(matches!(e, NnError::UnknownDevice { .. }), "{e}");
 }
 
