@@ -41,8 +41,8 @@ const BATCH: usize = 128;
 const STEPS: usize = 20;
 const EPOCHS: usize = 5;
 
-/// `(median, low, high)` seconds per call of `f` over `rounds` rounds of `calls` calls.
-fn time(rounds: usize, calls: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
+/// `(median, low)` seconds per call of `f` over `rounds` rounds of `calls` calls.
+fn time(rounds: usize, calls: usize, mut f: impl FnMut()) -> (f64, f64) {
     for _ in 0..calls.min(50) {
         f();
     }
@@ -56,7 +56,7 @@ fn time(rounds: usize, calls: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
         })
         .collect();
     t.sort_by(f64::total_cmp);
-    (t[t.len() / 2], t[0], t[t.len() - 1])
+    (t[t.len() / 2], t[0])
 }
 
 fn random(rows: usize, cols: usize, rng: &mut bco_envs::EnvRng, device: &Device) -> Tensor<2> {
@@ -148,36 +148,39 @@ struct Product {
     rhs_transposed: bool,
 }
 
+/// `[m, k] x [k, n]`, each side transposed where `(lhs, rhs)` says.
+fn product(what: String, (m, k, n): (usize, usize, usize), (lhs, rhs): (bool, bool)) -> Product {
+    Product {
+        what,
+        m,
+        k,
+        n,
+        lhs_transposed: lhs,
+        rhs_transposed: rhs,
+    }
+}
+
 /// The products of one step of an MLP with layer widths `dims` at batch `b`.
 fn products(dims: &[usize], b: usize) -> Vec<Product> {
     let mut p = Vec::new();
     for (l, w) in dims.windows(2).enumerate() {
         let (i, o) = (w[0], w[1]);
-        p.push(Product {
-            what: format!("forward {l}: x W"),
-            m: b,
-            k: i,
-            n: o,
-            lhs_transposed: false,
-            rhs_transposed: false,
-        });
-        p.push(Product {
-            what: format!("backward {l}: x^T g"),
-            m: i,
-            k: b,
-            n: o,
-            lhs_transposed: true,
-            rhs_transposed: false,
-        });
+        p.push(product(
+            format!("forward {l}: x W"),
+            (b, i, o),
+            (false, false),
+        ));
+        p.push(product(
+            format!("backward {l}: x^T g"),
+            (i, b, o),
+            (true, false),
+        ));
         if l > 0 {
-            p.push(Product {
-                what: format!("backward {l}: g W^T"),
-                m: b,
-                k: o,
-                n: i,
-                lhs_transposed: false,
-                rhs_transposed: true,
-            });
+            p.push(product(
+                format!("backward {l}: g W^T"),
+                (b, o, i),
+                (false, true),
+            ));
         }
     }
     p
@@ -277,16 +280,16 @@ fn run(rounds: usize, scale: usize) {
         let mut ops: Vec<Operands> = products(&dims, BATCH)
             .into_iter()
             .map(|p| {
-                let lhs = if p.lhs_transposed {
-                    random(p.k, p.m, &mut rng, &device).swap_dims(0, 1)
-                } else {
-                    random(p.m, p.k, &mut rng, &device)
+                // A `[rows, cols]` operand, or the transposed view of a stored `[cols, rows]`.
+                let mut tensor = |rows: usize, cols: usize, transposed: bool| {
+                    if transposed {
+                        random(cols, rows, &mut rng, &device).swap_dims(0, 1)
+                    } else {
+                        random(rows, cols, &mut rng, &device)
+                    }
                 };
-                let rhs = if p.rhs_transposed {
-                    random(p.n, p.k, &mut rng, &device).swap_dims(0, 1)
-                } else {
-                    random(p.k, p.n, &mut rng, &device)
-                };
+                let lhs = tensor(p.m, p.k, p.lhs_transposed);
+                let rhs = tensor(p.k, p.n, p.rhs_transposed);
                 // The same product through bco_nn::cpu_fit::matmul (gemm on buffers made once,
                 // what the CPU trainer calls), with the strides of the stored matrices.
                 let mut stored = |rows: usize, cols: usize, transposed: bool| {
@@ -319,7 +322,7 @@ fn run(rounds: usize, scale: usize) {
         for _ in 0..rounds {
             let (mut raw, mut burn) = (0f64, 0f64);
             for (o, times) in ops.iter_mut().zip(&mut per_product) {
-                let (t, _, _) = time(1, o.calls, || {
+                let (t, _) = time(1, o.calls, || {
                     bco_nn::cpu_fit::matmul(
                         &mut o.out,
                         (o.p.m, o.p.k, o.p.n),
@@ -330,7 +333,7 @@ fn run(rounds: usize, scale: usize) {
                     );
                     black_box(&o.out);
                 });
-                let (tb, _, _) = time(1, o.calls, || {
+                let (tb, _) = time(1, o.calls, || {
                     black_box(o.lhs.clone().matmul(o.rhs.clone()));
                 });
                 let tc = cblas.as_ref().map(|c| {
@@ -344,7 +347,7 @@ fn run(rounds: usize, scale: usize) {
                 burn += tb;
                 times.push((t, tb, tc));
             }
-            let (t, _, _) = time(1, scale, || {
+            let (t, _) = time(1, scale, || {
                 let fit = Net::fit(
                     &case.inputs,
                     case.in_dim,
@@ -416,7 +419,7 @@ fn run(rounds: usize, scale: usize) {
     let a: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let b: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let mut out = vec![0f32; n * n];
-    let (t, lo, _) = time(rounds, 2 * scale, || {
+    let (t, lo) = time(rounds, 2 * scale, || {
         bco_nn::cpu_fit::matmul(&mut out, (n, n, n), &a, (n, 1), &b, (n, 1));
         black_box(&out);
     });
@@ -427,15 +430,8 @@ fn run(rounds: usize, scale: usize) {
         macs / lo / 1e9
     );
     if let Some(c) = &cblas {
-        let square = Product {
-            what: String::new(),
-            m: n,
-            k: n,
-            n,
-            lhs_transposed: false,
-            rhs_transposed: false,
-        };
-        let (t, lo, _) = time(rounds, 2 * scale, || {
+        let square = product(String::new(), (n, n, n), (false, false));
+        let (t, lo) = time(rounds, 2 * scale, || {
             c.matmul(&mut out, &square, &a, &b);
             black_box(&out);
         });

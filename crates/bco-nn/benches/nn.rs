@@ -63,31 +63,8 @@ fn bench_nn(c: &mut Criterion) {
         ..NetConfig::default()
     };
     let cases = cases();
-
-    let mut group = c.benchmark_group("adam_step_batch128");
-    group.throughput(Throughput::Elements(STEPS as u64));
-    group.sample_size(20);
-    for case in &cases {
-        group.bench_function(case.name, |b| {
-            b.iter(|| {
-                let fit = Net::fit(
-                    &case.inputs,
-                    case.in_dim,
-                    &case.targets,
-                    &cfg,
-                    None,
-                    &mut seeded_rng(0),
-                );
-                black_box(fit.expect("fit"))
-            })
-        });
-    }
-    group.finish();
-
-    let mut group = c.benchmark_group("predict_one");
-    group.throughput(Throughput::Elements(1));
-    for case in &cases {
-        let (net, _) = Net::fit(
+    let fit = |case: &Case| {
+        Net::fit(
             &case.inputs,
             case.in_dim,
             &case.targets,
@@ -95,7 +72,21 @@ fn bench_nn(c: &mut Criterion) {
             None,
             &mut seeded_rng(0),
         )
-        .expect("fit");
+        .expect("fit")
+    };
+
+    let mut group = c.benchmark_group("adam_step_batch128");
+    group.throughput(Throughput::Elements(STEPS as u64));
+    group.sample_size(20);
+    for case in &cases {
+        group.bench_function(case.name, |b| b.iter(|| black_box(fit(case))));
+    }
+    group.finish();
+
+    let mut group = c.benchmark_group("predict_one");
+    group.throughput(Throughput::Elements(1));
+    for case in &cases {
+        let (net, _) = fit(case);
         let rows = case.inputs.len() / case.in_dim;
         let mut i = 0;
         group.bench_function(case.name, |b| {

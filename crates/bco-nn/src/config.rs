@@ -123,34 +123,33 @@ impl NetConfig {
     }
 
     pub(crate) fn check(&self) -> Result<(), String> {
-        let bad = |s: String| Err(s);
         if !(1..=MAX_BATCH_SIZE).contains(&self.batch_size) {
-            return bad(format!(
+            return Err(format!(
                 "batch_size = {} is outside 1 ..= {MAX_BATCH_SIZE}",
                 self.batch_size
             ));
         }
         // No epochs is a fit that keeps the initial weights (what a best epoch of 0 means).
         if self.max_epochs > MAX_EPOCHS {
-            return bad(format!(
+            return Err(format!(
                 "max_epochs = {} is past {MAX_EPOCHS}",
                 self.max_epochs
             ));
         }
         if !(self.validation_fraction >= 0.0 && self.validation_fraction < 1.0) {
-            return bad(format!(
+            return Err(format!(
                 "validation_fraction must lie in [0, 1), got {:?}",
                 self.validation_fraction
             ));
         }
         if !(self.min_delta >= 0.0 && self.min_delta.is_finite()) {
-            return bad(format!(
+            return Err(format!(
                 "min_delta must be >= 0 and finite, got {:?}",
                 self.min_delta
             ));
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad(format!(
+            return Err(format!(
                 "learning_rate must be positive and finite, got {:?}",
                 self.learning_rate
             ));
@@ -158,7 +157,7 @@ impl NetConfig {
         check_hidden("hidden", &self.hidden)?;
         let units = self.hidden.iter().sum::<usize>().max(1);
         if self.batch_size.saturating_mul(units) > MAX_BATCH_ACTIVATIONS {
-            return bad(format!(
+            return Err(format!(
                 "batch_size = {} with {units} hidden units holds {} activations a batch, past \
                  the limit of {MAX_BATCH_ACTIVATIONS} (a fit keeps them and their gradients: \
                  4 GiB); ask for a smaller batch or narrower layers",

@@ -18,13 +18,12 @@ pub fn init_layers(dims: &[usize], rng: &mut EnvRng) -> Vec<Dense> {
                     .map(|_| k * (2.0 * rng.random::<f32>() - 1.0))
                     .collect()
             };
-            let w = draw(in_dim * out_dim);
-            let b = draw(out_dim);
+            // The weights, then the biases.
             Dense {
                 in_dim,
                 out_dim,
-                w,
-                b,
+                w: draw(in_dim * out_dim),
+                b: draw(out_dim),
             }
         })
         .collect()

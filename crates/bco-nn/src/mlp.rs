@@ -343,7 +343,11 @@ impl Net {
     /// # Panics
     /// If `input.len() != self.in_dim()`.
     pub fn forward_one(&self, input: &[f32]) -> Vec<f32> {
-        self.check_len(input.len(), true);
+        let (len, in_dim) = (input.len(), self.in_dim());
+        assert!(
+            len == in_dim,
+            "network input has {len} values, but the network takes {in_dim}"
+        );
         let mut scratch = Scratch::new(self);
         self.forward_into(input, &mut scratch);
         scratch.a.truncate(self.out_dim());
@@ -356,11 +360,15 @@ impl Net {
     /// # Panics
     /// If `inputs.len()` is not a multiple of `self.in_dim()`.
     pub fn forward(&self, inputs: &[f32]) -> Vec<f32> {
-        self.check_len(inputs.len(), false);
+        let (len, in_dim) = (inputs.len(), self.in_dim());
+        assert!(
+            len.is_multiple_of(in_dim),
+            "{len} input values are not a whole number of samples of dimension {in_dim}"
+        );
         let out_dim = self.out_dim();
-        let mut out = Vec::with_capacity(inputs.len() / self.in_dim() * out_dim);
+        let mut out = Vec::with_capacity(len / in_dim * out_dim);
         let mut scratch = Scratch::new(self);
-        for x in inputs.chunks_exact(self.in_dim()) {
+        for x in inputs.chunks_exact(in_dim) {
             self.forward_into(x, &mut scratch);
             out.extend_from_slice(&scratch.a[..out_dim]);
         }
@@ -402,21 +410,6 @@ impl Net {
     /// If `input.len() != self.in_dim()`.
     pub fn predict_one(&self, input: &[f32]) -> Action {
         self.head.action(&self.forward_one(input))
-    }
-
-    fn check_len(&self, len: usize, one: bool) {
-        let in_dim = self.in_dim();
-        if one {
-            assert!(
-                len == in_dim,
-                "network input has {len} values, but the network takes {in_dim}"
-            );
-        } else {
-            assert!(
-                len.is_multiple_of(in_dim),
-                "{len} input values are not a whole number of samples of dimension {in_dim}"
-            );
-        }
     }
 }
 
