@@ -148,39 +148,28 @@ struct Product {
     rhs_transposed: bool,
 }
 
-/// `[m, k] x [k, n]`, each side transposed where `(lhs, rhs)` says.
-fn product(what: String, (m, k, n): (usize, usize, usize), (lhs, rhs): (bool, bool)) -> Product {
-    Product {
-        what,
-        m,
-        k,
-        n,
-        lhs_transposed: lhs,
-        rhs_transposed: rhs,
-    }
-}
-
-/// The products of one step of an MLP with layer widths `dims` at batch `b`.
+/// The products of one step of an MLP with layer widths `dims` at batch `b` (the first layer's
+/// input gradient is not computed: its input needs none).
 fn products(dims: &[usize], b: usize) -> Vec<Product> {
     let mut p = Vec::new();
     for (l, w) in dims.windows(2).enumerate() {
         let (i, o) = (w[0], w[1]);
-        p.push(product(
-            format!("forward {l}: x W"),
-            (b, i, o),
-            (false, false),
-        ));
-        p.push(product(
-            format!("backward {l}: x^T g"),
-            (i, b, o),
-            (true, false),
-        ));
-        if l > 0 {
-            p.push(product(
-                format!("backward {l}: g W^T"),
-                (b, o, i),
-                (false, true),
-            ));
+        let step = [
+            ("forward", "x W", (b, i, o), (false, false)),
+            ("backward", "x^T g", (i, b, o), (true, false)),
+            ("backward", "g W^T", (b, o, i), (false, true)),
+        ];
+        for (pass, what, (m, k, n), (lhs_transposed, rhs_transposed)) in step {
+            if l > 0 || what != "g W^T" {
+                p.push(Product {
+                    what: format!("{pass} {l}: {what}"),
+                    m,
+                    k,
+                    n,
+                    lhs_transposed,
+                    rhs_transposed,
+                });
+            }
         }
     }
     p
@@ -430,7 +419,8 @@ fn run(rounds: usize, scale: usize) {
         macs / lo / 1e9
     );
     if let Some(c) = &cblas {
-        let square = product(String::new(), (n, n, n), (false, false));
+        // The forward product of an n-to-n layer at batch n.
+        let square = products(&[n, n], n).remove(0);
         let (t, lo) = time(rounds, 2 * scale, || {
             c.matmul(&mut out, &square, &a, &b);
             black_box(&out);

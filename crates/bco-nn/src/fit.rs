@@ -4,11 +4,11 @@
 
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::{Device, Tensor, activation};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
-use crate::burn_mlp::{BurnMlp, read};
+use crate::burn_mlp::{BurnMlp, read, tensor2};
 use crate::config::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetConfig, Targets};
 use crate::consistency::{Consistency, Unlabeled};
 use crate::cpu_fit::{CpuMlp, Loss};
@@ -92,7 +92,7 @@ fn gather(x: &[f32], dim: usize, idx: &[usize], device: &Device) -> Tensor<2> {
     for &i in idx {
         v.extend_from_slice(&x[i * dim..(i + 1) * dim]);
     }
-    Tensor::from_data(TensorData::new(v, [idx.len(), dim]), device)
+    tensor2(v, idx.len(), dim, device)
 }
 
 /// Rows per forward pass when computing the validation loss.
@@ -473,9 +473,7 @@ impl Trainer {
                     let mut loss = sum.clone().div_scalar(batch.len() as f32);
                     if let Some((u, rng)) = &mut unlabeled {
                         let b = u.batch(batch_size, rng);
-                        let rows = |v: Vec<f32>| {
-                            Tensor::from_data(TensorData::new(v, [b.rows, in_dim]), &*ad)
-                        };
+                        let rows = |v: Vec<f32>| tensor2(v, b.rows, in_dim, &*ad);
                         let target = model.forward(rows(b.clean.clone())).detach();
                         let c = consistency_sum_burn(
                             model.forward(rows(b.perturbed)),

@@ -2,7 +2,6 @@
 //! against the batch-1 one.
 
 use bco_envs::seeded_rng;
-use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
 use super::BurnMlp;
@@ -87,11 +86,8 @@ fn plain_forward_matches_burn() {
 
         let device = select_device("cpu").unwrap();
         let model = BurnMlp::from_dense(&net.layers, &device, 0);
-        let mut xs = vec![0f32; x.len()];
-        for (r, o) in x.chunks_exact(dims[0]).zip(xs.chunks_exact_mut(dims[0])) {
-            net.standardizer.apply(r, o);
-        }
-        let xt = Tensor::<2>::from_data(TensorData::new(xs, [rows, dims[0]]), &device);
+        let xs = net.standardizer.apply_rows(&x, dims[0]);
+        let xt = super::tensor2(xs, rows, dims[0], &device);
         let theirs: Vec<f32> = model.forward(xt).into_data().try_into_vec().unwrap();
         assert_eq!(ours.len(), theirs.len());
         let worst = ours
@@ -180,7 +176,7 @@ fn input_gradient_matches_finite_differences() {
     let burn = BurnMlp::from_dense(&net.layers, &device, 0);
     let rows = 6;
     let x = random_inputs(rows, 3, 12);
-    let g = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 3]), &device);
+    let g = super::tensor2(x.clone(), rows, 3, &device);
     let g: Vec<f32> = super::read(burn.input_gradient(g)).expect("read");
     // The raw layers (no standardizer), in f64.
     let f = |v: &[f64]| -> f64 {
