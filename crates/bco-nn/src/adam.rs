@@ -102,11 +102,6 @@ impl Adam {
         Self::new(epsilon, slice_sizes(layers))
     }
 
-    /// The lengths of the slices this state steps, in order.
-    pub fn sizes(&self) -> Vec<usize> {
-        self.m.iter().map(Vec::len).collect()
-    }
-
     /// One step of every slice: `params[i] -= lr * m_hat / (sqrt(v_hat) + eps)` with `grads[i]`,
     /// subnormals flushed (as every gradient step of bco is, [`crate::FlushSubnormals`]).
     pub fn step<'p, 'g>(
@@ -326,7 +321,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("adam.safetensors");
         adam.save(&path).expect("save");
-        let sizes = adam.sizes();
+        let sizes: Vec<usize> = super::slice_sizes(&net).collect();
         assert_eq!(Adam::load(&path, 1e-7, &sizes).expect("load"), adam);
 
         let err = Adam::load(&path, 1e-7, &sizes[..2]).expect_err("fewer slices");

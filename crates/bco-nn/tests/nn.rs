@@ -1,12 +1,14 @@
 //! The networks: learning, saving and loading, determinism, early stopping, warm starts, bad
 //! input.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use bco_demos::Policy;
 use bco_envs::{Action, seeded_rng};
 use bco_nn::{FitReport, Head, Net, NetConfig, NetPolicy, NnError, Targets};
 use rand::Rng;
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 /// A small, quick config (the tests' nets are tiny; the paper's is 300-200).
 fn small(hidden: &[usize], max_epochs: usize, patience: usize) -> NetConfig {
@@ -282,16 +284,15 @@ fn loading_bad_files_is_an_error() {
     // A well-formed safetensors file of someone else's.
     let p = dir.path().join("foreign.safetensors");
     let data = [0u8; 16];
-    let view =
-        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![4], &data).unwrap();
+    let view = TensorView::new(Dtype::F32, vec![4], &data).unwrap();
     std::fs::write(&p, safetensors::serialize([("w", view)], None).unwrap()).unwrap();
     let msg = load_err(&p);
     assert!(msg.contains("not a bco network"), "{msg}");
 
     // Our header, with tensors of the wrong shapes, a missing one, an extra one, a NaN, a
     // wrong dtype, a future version.
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
     let info = meta.metadata().clone().unwrap();
     type Tensors = Vec<(String, Vec<usize>, Vec<u8>)>;
     let tensors: Tensors = st
@@ -336,39 +337,30 @@ fn loading_bad_files_is_an_error() {
             "standardizer.std",
         ),
     ];
-    let write = |name: &str,
-                 t: &Tensors,
-                 dtype: safetensors::Dtype,
-                 info: &std::collections::HashMap<String, String>| {
+    let write = |name: &str, t: &Tensors, dtype: Dtype, info: &HashMap<String, String>| {
         let views: Vec<_> = t
             .iter()
             .map(|(n, s, d)| {
                 let mut s = s.clone();
-                if dtype != safetensors::Dtype::F32 {
+                if dtype != Dtype::F32 {
                     // Same bytes as twice as many f16s.
                     *s.last_mut().unwrap() *= 2;
                 }
-                (
-                    n.clone(),
-                    safetensors::tensor::TensorView::new(dtype, s, d).unwrap(),
-                )
+                (n.clone(), TensorView::new(dtype, s, d).unwrap())
             })
             .collect();
         let p = dir.path().join(format!("{name}.safetensors"));
-        std::fs::write(
-            &p,
-            safetensors::serialize(views, Some(info.clone())).unwrap(),
-        )
-        .unwrap();
+        let file = safetensors::serialize(views, Some(info.clone())).unwrap();
+        std::fs::write(&p, file).unwrap();
         p
     };
     // The untouched rewrite loads: the edits are what breaks them.
-    let p = write("rewritten", &tensors, safetensors::Dtype::F32, &info);
+    let p = write("rewritten", &tensors, Dtype::F32, &info);
     assert_eq!(Net::load(&p).unwrap().0, net);
     for (name, edit, expect) in &edits {
         let mut t = tensors.clone();
         edit(&mut t);
-        let p = write(name, &t, safetensors::Dtype::F32, &info);
+        let p = write(name, &t, Dtype::F32, &info);
         let msg = load_err(&p);
         assert!(msg.contains(expect), "{name}: {msg}");
     }
@@ -378,9 +370,9 @@ fn loading_bad_files_is_an_error() {
     let mut bad_header = info.clone();
     bad_header.insert("bco_nn".into(), "{\"format_version\":1}".into());
     for (name, dtype, info, expect) in [
-        ("f16", safetensors::Dtype::F16, &info, "F16"),
-        ("future", safetensors::Dtype::F32, &future, "version 99"),
-        ("header", safetensors::Dtype::F32, &bad_header, ""),
+        ("f16", Dtype::F16, &info, "F16"),
+        ("future", Dtype::F32, &future, "version 99"),
+        ("header", Dtype::F32, &bad_header, ""),
     ] {
         let msg = load_err(&write(name, &tensors, dtype, info));
         assert!(msg.contains(expect), "{name}: {msg}");
