@@ -86,11 +86,12 @@ struct Header {
     metadata: serde_json::Value,
 }
 
-/// Float32 values as little-endian bytes (safetensors' layout), and back.
+/// Float32 values as little-endian bytes (safetensors' layout).
 pub(crate) fn bytes_of(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// [`bytes_of`]'s bytes back as float32 values.
 pub(crate) fn f32s(bytes: &[u8]) -> Vec<f32> {
     bytes
         .chunks_exact(4)
