@@ -404,29 +404,22 @@ fn a_configs_batch_size_and_epochs_are_bounded() {
             assert!(e.contains(w), "{e} lacks {w}");
         }
     };
+    let with = |change: fn(&mut NetConfig)| {
+        let mut c = NetConfig::default();
+        change(&mut c);
+        c
+    };
     refused(
-        NetConfig {
-            batch_size: 1 << 40,
-            ..NetConfig::default()
-        },
+        with(|c| c.batch_size = 1 << 40),
         &[
             "[bco_star.policy_net]",
             "batch_size = 1099511627776",
             "1 ..= 1048576",
         ],
     );
+    refused(with(|c| c.batch_size = 0), &["batch_size = 0"]);
     refused(
-        NetConfig {
-            batch_size: 0,
-            ..NetConfig::default()
-        },
-        &["batch_size = 0"],
-    );
-    refused(
-        NetConfig {
-            max_epochs: 1 << 40,
-            ..NetConfig::default()
-        },
+        with(|c| c.max_epochs = 1 << 40),
         &["max_epochs = 1099511627776", "past 1000000"],
     );
     let wide = NetConfig {

@@ -551,13 +551,14 @@ fn bad_input_is_an_error() {
     let e = fit(&[1.0], 0, &labels(&[0]), &cfg);
     assert!(matches!(e, NnError::ZeroInputDim), "{e}");
 
-    let cont = |values: Vec<f32>| Targets::Continuous {
-        dim: 1,
+    let bounded = |dim, values, low, high| Targets::Continuous {
+        dim,
         values,
-        low: vec![-1.0],
-        high: vec![1.0],
+        low,
+        high,
     };
-    let e = fit(&[0.0, 1.0], 1, &cont(vec![0.0, f32::INFINITY]), &cfg);
+    let infinite = bounded(1, vec![0.0, f32::INFINITY], vec![-1.0], vec![1.0]);
+    let e = fit(&[0.0, 1.0], 1, &infinite, &cfg);
     assert!(
         matches!(
             e,
@@ -570,12 +571,6 @@ fn bad_input_is_an_error() {
         "{e}"
     );
     // Bounds the wrong way round, ragged values, no classes.
-    let bounded = |dim, values, low, high| Targets::Continuous {
-        dim,
-        values,
-        low,
-        high,
-    };
     for bad in [
         bounded(1, vec![0.0], vec![1.0], vec![-1.0]),
         bounded(2, vec![0.0; 3], vec![-1.0; 2], vec![1.0; 2]),
