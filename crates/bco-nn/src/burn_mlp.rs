@@ -65,23 +65,18 @@ impl BurnMlp {
         self
     }
 
+    /// The layers in turn, the hidden-layer nonlinearity after each but the last.
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        for k in 0..self.layers.len() {
-            x = self.layer_forward(k, x);
+        for (k, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x);
+            if k + 1 < self.layers.len() {
+                x = match self.activation {
+                    Activation::Relu => activation::relu(x),
+                    Activation::Tanh => x.tanh(),
+                };
+            }
         }
         x
-    }
-
-    /// Layer `k`, with the hidden-layer nonlinearity after it unless it is the last.
-    fn layer_forward(&self, k: usize, x: Tensor<2>) -> Tensor<2> {
-        let x = self.layers[k].forward(x);
-        if k + 1 == self.layers.len() {
-            return x;
-        }
-        match self.activation {
-            Activation::Relu => activation::relu(x),
-            Activation::Tanh => x.tanh(),
-        }
     }
 
     /// No layers: a stand-in for a module taken out of its place for a moment.

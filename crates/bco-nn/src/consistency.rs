@@ -95,10 +95,6 @@ pub(crate) struct UnlabeledBatch {
 }
 
 impl Unlabeled {
-    fn rows(&self) -> usize {
-        self.x.len() / self.in_dim
-    }
-
     /// The draws of one epoch, from a generator seeded by the consistency loss's own: drawn
     /// before the epoch trains, so that an epoch trained ahead on another thread draws what it
     /// would in turn.
@@ -108,11 +104,11 @@ impl Unlabeled {
 
     /// `rows` unlabeled rows drawn with replacement, and their perturbed copies.
     pub fn batch(&self, rows: usize, rng: &mut EnvRng) -> UnlabeledBatch {
-        let d = self.in_dim;
+        let (d, n) = (self.in_dim, self.x.len() / self.in_dim);
         let mut clean = Vec::with_capacity(rows * d);
         let mut perturbed = Vec::with_capacity(rows * d);
         for _ in 0..rows {
-            let i = rng.random_range(0..self.rows());
+            let i = rng.random_range(0..n);
             let row = &self.x[i * d..(i + 1) * d];
             clean.extend_from_slice(row);
             perturbed.extend_from_slice(row);
