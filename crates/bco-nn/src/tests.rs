@@ -282,7 +282,7 @@ fn the_cpu_trainer_follows_burns_autodiff() {
 /// are not multiples of the kernel's tiles or that block the inner dimension (k above 512).
 #[test]
 fn a_product_gives_the_same_bits_on_one_and_two_threads() {
-    use super::cpu_fit::matmul_on;
+    use super::cpu_fit::{Parallelism, matmul_on};
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -300,18 +300,10 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
         let a_s = if a_t { (1, m) } else { (k, 1) };
         let b_s = if b_t { (1, k) } else { (n, 1) };
         let mut one = vec![0f32; m * n];
-        matmul_on(
-            &mut one,
-            (m, k, n),
-            &a,
-            a_s,
-            &b,
-            b_s,
-            gemm::Parallelism::None,
-        );
+        matmul_on(&mut one, (m, k, n), &a, a_s, &b, b_s, Parallelism::None);
         let mut two = vec![f32::NAN; m * n];
         pool.install(|| {
-            let par = gemm::Parallelism::Rayon(2);
+            let par = Parallelism::Rayon(2);
             matmul_on(&mut two, (m, k, n), &a, a_s, &b, b_s, par)
         });
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

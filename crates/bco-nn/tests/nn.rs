@@ -101,7 +101,7 @@ fn regressor_fits_a_smooth_function_and_clips() {
     let (x, y) = wave(1000, 3);
     let targets = Targets::Continuous {
         dim: 1,
-        values: y,
+        values: y.clone(),
         low: vec![-10.0],
         high: vec![10.0],
     };
@@ -122,12 +122,9 @@ fn regressor_fits_a_smooth_function_and_clips() {
 
     // The same data with tight bounds: every prediction lies within them, and the extremes
     // sit on them.
-    let Targets::Continuous { values, .. } = targets else {
-        unreachable!()
-    };
     let tight = Targets::Continuous {
         dim: 1,
-        values,
+        values: y,
         low: vec![-0.5],
         high: vec![0.25],
     };
