@@ -366,6 +366,7 @@ fn loading_bad_files_is_an_error() {
     *header = header.replace("\"format_version\":1", "\"format_version\":99");
     let mut bad_header = info.clone();
     bad_header.insert("bco_nn".into(), "{\"format_version\":1}".into());
+    // A wrong dtype, a future version, a header without its fields (any error naming the file).
     for (name, dtype, info, expect) in [
         ("f16", Dtype::F16, &info, "F16"),
         ("future", Dtype::F32, &future, "version 99"),
