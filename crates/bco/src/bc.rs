@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Budget, Labels, Learner, wrong_budget};
+use crate::learner::{Budget, Labels, Learner, train_by, wrong_budget};
 use bco_nn::NetConfig;
 
 /// BC's hyperparameters, with the paper's defaults.
@@ -60,16 +60,7 @@ impl Learner for BcConfig {
     fn labels(&self) -> Labels {
         Labels::Required
     }
-    fn train(
-        &self,
-        demos: &Demonstrations,
-        evaluator: &Evaluator,
-        seed: u64,
-        state: State,
-        commit: &mut dyn Commit,
-    ) -> Result<State, Error> {
-        train(self, demos, evaluator, seed, state, commit)
-    }
+    train_by!(train);
 }
 
 /// Fit the policy on the labeled demonstrations `D0` and evaluate it (one iteration, no

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Labels, Learner, budget_and_eval_episodes};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes, train_by};
 use bco_nn::{NetConfig, NetPolicy};
 
 /// BCO's hyperparameters.
@@ -83,16 +83,7 @@ impl Learner for BcoConfig {
     fn labels(&self) -> Labels {
         Labels::Unused
     }
-    fn train(
-        &self,
-        demos: &Demonstrations,
-        evaluator: &Evaluator,
-        seed: u64,
-        state: State,
-        commit: &mut dyn Commit,
-    ) -> Result<State, Error> {
-        train(self, demos, evaluator, seed, state, commit)
-    }
+    train_by!(train);
 }
 
 /// Run BCO / BCO(alpha). The demonstrations' labels are never used for learning (pass

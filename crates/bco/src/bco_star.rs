@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::Evaluator;
-use crate::learner::{Labels, Learner, budget_and_eval_episodes};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes, train_by};
 use crate::semi_supervised::{self, SemiSupervised};
 use bco_nn::NetConfig;
 
@@ -142,16 +142,7 @@ impl Learner for BcoStarConfig {
     fn labels(&self) -> Labels {
         Labels::Required
     }
-    fn train(
-        &self,
-        demos: &Demonstrations,
-        evaluator: &Evaluator,
-        seed: u64,
-        state: State,
-        commit: &mut dyn Commit,
-    ) -> Result<State, Error> {
-        train(self, demos, evaluator, seed, state, commit)
-    }
+    train_by!(train);
 }
 
 // --8<-- [start:rollouts]

@@ -120,6 +120,24 @@ macro_rules! budget_and_eval_episodes {
 }
 pub(crate) use budget_and_eval_episodes;
 
+/// The `train` of an `impl Learner` that hands everything to the learner's own
+/// `train(config, demos, evaluator, seed, state, commit)`, written once.
+macro_rules! train_by {
+    ($train:path) => {
+        fn train(
+            &self,
+            demos: &$crate::algo::Demonstrations,
+            evaluator: &$crate::evaluation::Evaluator,
+            seed: u64,
+            state: $crate::algo::State,
+            commit: &mut dyn $crate::algo::Commit,
+        ) -> Result<$crate::algo::State, $crate::Error> {
+            $train(self, demos, evaluator, seed, state, commit)
+        }
+    };
+}
+pub(crate) use train_by;
+
 /// The error for a budget a learner does not take.
 pub fn wrong_budget(learner: &dyn Learner, given: Budget) -> Error {
     let hint = match learner.budget() {

@@ -80,6 +80,8 @@ impl Learner for PpoRunConfig {
     fn labels(&self) -> Labels {
         Labels::Unused
     }
+    /// GAIL's generator loop on the environment's reward (the demonstrations define only the
+    /// normalized reward's expert level).
     fn train(
         &self,
         _demos: &Demonstrations,
@@ -88,25 +90,6 @@ impl Learner for PpoRunConfig {
         state: State,
         commit: &mut dyn Commit,
     ) -> Result<State, Error> {
-        train_ppo(self, evaluator, seed, state, commit)
+        train_generator(&self.as_generator(), None, evaluator, seed, state, commit)
     }
-}
-
-/// Train PPO on the environment's reward (no demonstrations: they define only the
-/// normalized reward's expert level).
-pub fn train_ppo(
-    config: &PpoRunConfig,
-    evaluator: &Evaluator,
-    seed: u64,
-    state: State,
-    observer: &mut dyn Commit,
-) -> Result<State, Error> {
-    train_generator(
-        &config.as_generator(),
-        None,
-        evaluator,
-        seed,
-        state,
-        observer,
-    )
 }

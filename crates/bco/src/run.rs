@@ -373,23 +373,15 @@ impl Commit for Persist<'_> {
         let run = self.run;
         let iteration = state.next_iteration.saturating_sub(1);
         let demos = &state.interactions;
+        let meta = |role| run.checkpoint_metadata(self.setup, self.algo, role, iteration, demos);
         if let Some(p) = &state.policy {
-            p.save(
-                &run.output("policy"),
-                &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
-            )?;
+            p.save(&run.output("policy"), &meta("policy"))?;
             if state.best().map(|b| b.iteration) == Some(iteration) {
-                p.save(
-                    &run.output("policy_best"),
-                    &run.checkpoint_metadata(self.setup, self.algo, "policy", iteration, demos),
-                )?;
+                p.save(&run.output("policy_best"), &meta("policy"))?;
             }
         }
         if let Some(m) = &state.inverse {
-            m.save(
-                &run.output("inverse_model"),
-                &run.checkpoint_metadata(self.setup, self.algo, "inverse_model", iteration, demos),
-            )?;
+            m.save(&run.output("inverse_model"), &meta("inverse_model"))?;
         }
         if !state.interactions.episodes.is_empty() {
             bco_demos::minari::save(&state.interactions, &run.interactions_path())?;
@@ -398,8 +390,10 @@ impl Commit for Persist<'_> {
         let resume_from = resume_dir(run, iteration);
         for (name, net) in [("policy", &state.policy), ("inverse_model", &state.inverse)] {
             if let Some(net) = net {
-                let meta = run.checkpoint_metadata(self.setup, self.algo, name, iteration, demos);
-                net.save(&resume_from.join(format!("{name}.safetensors")), &meta)?;
+                net.save(
+                    &resume_from.join(format!("{name}.safetensors")),
+                    &meta(name),
+                )?;
             }
         }
         let progress = write_progress(&run.progress_path(), &state.records)?;

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{dataset, expert_demos};
+use common::{dataset, expert_demos, progress};
 
 use bco::algo::NoObserver;
 use bco::evaluation::IterationRecord;
@@ -113,23 +113,6 @@ impl bco::algo::Observer for StopAfter {
         }
         Ok(())
     }
-}
-
-/// progress.csv without the wall-time column (`seconds`, which the learner's metrics follow).
-fn progress(run: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(run.join("progress.csv")).expect("progress");
-    let column = text
-        .lines()
-        .next()
-        .and_then(|h| h.split(',').position(|c| c == "seconds"))
-        .expect("a seconds column");
-    text.lines()
-        .map(|l| {
-            let mut cells: Vec<&str> = l.split(',').collect();
-            cells.remove(column);
-            cells.join(",")
-        })
-        .collect()
 }
 
 /// The column `name` of progress.csv, a cell a row.

@@ -2,7 +2,8 @@
 //! in the same run directory as the built-in ones: config.toml, progress.csv, checkpoints,
 //! resume, refusal of another config, and its budget through the trait.
 
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::time::Instant;
 
 use bco::Error;
@@ -10,8 +11,6 @@ use bco::algo::{self, Commit, Demonstrations, NoObserver, Stage, State, stage_rn
 use bco::evaluation::Evaluator;
 use bco::experiment::{self, Setup};
 use bco::learner::{Budget, Labels, Learner, wrong_budget};
-use bco_demos::policy::ActionNoise;
-use bco_demos::{Dataset, DatasetInfo, EpsilonExpert, RolloutConfig, ScriptedMountainCar};
 use bco_nn::NetConfig;
 use serde::{Deserialize, Serialize};
 
@@ -77,40 +76,17 @@ impl Learner for RepeatedBc {
     }
 }
 
-fn demos(dir: &Path) -> PathBuf {
-    let spec = bco_envs::spec("MountainCar-v0").expect("spec");
-    let env = spec.make().unwrap();
-    let space = env.action_space().clone();
-    let expert = EpsilonExpert::new(
-        ScriptedMountainCar::new(&space).expect("scripted"),
-        ActionNoise::Epsilon(0.01),
-        space.clone(),
-    )
-    .expect("expert");
-    let episodes =
-        bco_demos::collect_episodes(|| spec.make(), &expert, &RolloutConfig::new(3, 5), &|_| {})
-            .expect("demos");
-    let dataset = Dataset {
-        env_id: spec.id.into(),
-        observation_space: env.observation_space().clone(),
-        action_space: space,
-        episodes,
-        info: DatasetInfo {
-            dataset_id: "mountaincar/toy-v0".into(),
-            ..Default::default()
-        },
-    };
-    let path = dir.join("demos");
-    bco_demos::minari::save(&dataset, &path).expect("save");
-    path
-}
-
 #[test]
 fn a_learner_added_through_the_trait_alone_runs_and_resumes_in_a_run_directory() {
     let dir = tempfile::tempdir().expect("tempdir");
     // SAFETY: the only test of this binary that reads the variable.
     unsafe { std::env::set_var("BCO_CACHE_DIR", dir.path().join("cache")) };
-    let mut setup = Setup::new("MountainCar-v0", &demos(dir.path()), 1, 3);
+    let mut setup = Setup::new(
+        "MountainCar-v0",
+        &common::mountain_car_demos(dir.path(), 3, 5),
+        1,
+        3,
+    );
     setup.normalization.episodes = 5;
     let mut toy = RepeatedBc {
         iterations: 1,

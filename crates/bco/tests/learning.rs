@@ -4,16 +4,14 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use common::{mountain_car_demos, progress};
 
 use bco::algo::{Demonstrations, NoObserver, Observer};
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
-use bco_demos::policy::ActionNoise;
-use bco_demos::{
-    Dataset, DatasetInfo, EpsilonExpert, RandomPolicy, RolloutConfig, ScriptedMountainCar,
-    collect_episodes,
-};
+use bco_demos::{Dataset, DatasetInfo, RandomPolicy};
 use bco_nn::NetConfig;
 
 fn cache() {
@@ -21,39 +19,6 @@ fn cache() {
     let dir = std::env::temp_dir().join("bco-test-cache");
     // SAFETY: every test sets the same value; nothing reads it concurrently with a change.
     unsafe { std::env::set_var("BCO_CACHE_DIR", dir) };
-}
-
-/// `n` demonstrations of the scripted MountainCar epsilon-expert (epsilon 0.01), saved.
-fn demos(dir: &Path, n: usize, seed: u64) -> PathBuf {
-    let spec = bco_envs::spec("MountainCar-v0").unwrap();
-    let env = spec.make().unwrap();
-    let space = env.action_space().clone();
-    let expert = EpsilonExpert::new(
-        ScriptedMountainCar::new(&space).unwrap(),
-        ActionNoise::Epsilon(0.01),
-        space.clone(),
-    )
-    .unwrap();
-    let episodes = collect_episodes(
-        || spec.make(),
-        &expert,
-        &RolloutConfig::new(n, seed),
-        &|_| {},
-    )
-    .unwrap();
-    let dataset = Dataset {
-        env_id: spec.id.into(),
-        observation_space: env.observation_space().clone(),
-        action_space: space,
-        episodes,
-        info: DatasetInfo {
-            dataset_id: "mountaincar/test-v0".into(),
-            ..Default::default()
-        },
-    };
-    let path = dir.join(format!("demos-{n}-{seed}"));
-    bco_demos::minari::save(&dataset, &path).unwrap();
-    path
 }
 
 fn quick_net() -> NetConfig {
@@ -76,7 +41,7 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
 fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = config(Algo::Bc, &demos(dir.path(), 10, 1), 10);
+    let mut c = config(Algo::Bc, &mountain_car_demos(dir.path(), 10, 1), 10);
     let bc = c.bc.as_mut().unwrap();
     bc.eval_episodes = 100;
     bc.policy_net = quick_net();
@@ -169,7 +134,7 @@ fn bco_star_config(demos: &Path, iterations: usize) -> ExperimentConfig {
 fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    let c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
     let records = &out.state.records;
     assert_eq!(records.len(), 3);
@@ -197,7 +162,7 @@ fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
 fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = config(Algo::Bco, &demos(dir.path(), 20, 2), 0);
+    let mut c = config(Algo::Bco, &mountain_car_demos(dir.path(), 20, 2), 0);
     let b = c.bco.as_mut().unwrap();
     b.pre_demo_steps = 5_000;
     b.eval_episodes = 50;
@@ -245,7 +210,7 @@ impl Observer for Interrupt {
 fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = bco_star_config(&demos(dir.path(), 8, 4), 2);
+    let mut c = bco_star_config(&mountain_car_demos(dir.path(), 8, 4), 2);
     let s = c.bco_star.as_mut().unwrap();
     s.rollouts_per_iteration = 4;
     s.eval_episodes = 10;
@@ -313,7 +278,7 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
 fn bad_input_gives_clear_errors() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let d = demos(dir.path(), 3, 0);
+    let d = mountain_car_demos(dir.path(), 3, 0);
     let msg = |c: &ExperimentConfig, out: &str| {
         experiment::run(c, &dir.path().join(out), &mut NoObserver)
             .err()
@@ -390,7 +355,7 @@ fn bad_input_gives_clear_errors() {
 fn bco_star_with_the_paper_settings_reaches_expert_level() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 8);
+    let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 8);
     let s = c.bco_star.as_mut().unwrap();
     s.eval_episodes = 500;
     s.patience = 4;
@@ -411,30 +376,11 @@ fn pseudo_labels() -> Option<SemiSupervised> {
     })
 }
 
-/// progress.csv's lines as the run wrote them, the wall-time column aside (its fields are
-/// numbers and names: no quoting).
-fn rows(run: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep = |line: &str| -> String {
-        let fields = line.split(',').zip(&header);
-        let kept: Vec<&str> = fields
-            .filter(|(_, h)| **h != "seconds")
-            .map(|(v, _)| v)
-            .collect();
-        kept.join(",")
-    };
-    std::iter::once(keep(&header.join(",")))
-        .chain(lines.map(keep))
-        .collect()
-}
-
 #[test]
 fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     c.bco_star.as_mut().unwrap().semi_supervised = pseudo_labels();
     let all = dir.path().join("all-threads");
     let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
@@ -459,8 +405,8 @@ fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count()
 
     let one = dir.path().join("one-thread");
     bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(rows(&all), rows(&one));
-    let header = &rows(&all)[0];
+    assert_eq!(progress(&all), progress(&one));
+    let header = &progress(&all)[0];
     assert!(
         header.ends_with("pseudo_label_accuracy,pseudo_labels"),
         "{header}"
@@ -496,7 +442,7 @@ fn without_semi_supervised_the_config_is_the_papers() {
 fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() {
     cache();
     let dir = tempfile::tempdir().unwrap();
-    let mut c = bco_star_config(&demos(dir.path(), 30, 0), 2);
+    let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     c.bco_star.as_mut().unwrap().semi_supervised = Some(SemiSupervised {
         consistency: Some(ConsistencyTraining::default()),
         ..Default::default()
@@ -516,11 +462,11 @@ fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() 
     );
     let one = dir.path().join("one-thread");
     bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(rows(&all), rows(&one));
+    assert_eq!(progress(&all), progress(&one));
     assert!(
-        rows(&all)[0].ends_with("consistency_loss"),
+        progress(&all)[0].ends_with("consistency_loss"),
         "{:?}",
-        rows(&all)[0]
+        progress(&all)[0]
     );
 }
 
@@ -569,5 +515,5 @@ fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
     }
     let one = dir.path().join("one-thread");
     bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(rows(&all), rows(&one));
+    assert_eq!(progress(&all), progress(&one));
 }

@@ -234,7 +234,7 @@ macro_rules! adversarial_learner {
                 state: State,
                 commit: &mut dyn Commit,
             ) -> Result<State, Error> {
-                train(&self.0, $input, demos, evaluator, seed, state, commit)
+                train_generator(&self.0, Some(($input, demos)), evaluator, seed, state, commit)
             }
         }
     };
@@ -299,28 +299,9 @@ fn expert_rows(d: &Discriminator, datasets: &[&Dataset]) -> Result<Vec<f32>, Err
     Ok(x)
 }
 
-/// Train GAIL (`input = StateAction`) or GAIfO (`StateNextState`).
-pub fn train(
-    config: &AdversarialConfig,
-    input: Input,
-    demos: &Demonstrations,
-    evaluator: &Evaluator,
-    seed: u64,
-    state: State,
-    observer: &mut dyn Commit,
-) -> Result<State, Error> {
-    train_generator(
-        config,
-        Some((input, demos)),
-        evaluator,
-        seed,
-        state,
-        observer,
-    )
-}
-
-/// The generator loop; with a discriminator (and the demonstrations it learns from) the
-/// rewards are its `softplus(D)`, without one the environment's.
+/// The generator loop: GAIL's (`input = StateAction`) or GAIfO's (`StateNextState`) with a
+/// discriminator (and the demonstrations it learns from), the rewards its `softplus(D)`;
+/// without one (PPO) the environment's.
 pub(crate) fn train_generator(
     config: &AdversarialConfig,
     adversary: Option<(Input, &Demonstrations)>,

@@ -31,28 +31,20 @@ fn discriminator_separates_expert_from_generator() {
 fn gail_features_one_hot_discrete_actions() {
     let cfg = AdversarialConfig::default();
     let mut rng = bco_envs::seeded_rng(0);
-    let d = Discriminator::new(
-        &cfg,
-        Input::StateAction,
-        2,
-        &Space::Discrete { n: 3 },
-        &mut rng,
-    )
-    .expect("disc");
-    let mut x = Vec::new();
-    d.push(&[0.5, -0.5], &[2.0], &[9.0, 9.0], &mut x);
-    assert_eq!(x, vec![0.5, -0.5, 0.0, 0.0, 1.0]);
-    let d = Discriminator::new(
-        &cfg,
-        Input::StateNextState,
-        2,
-        &Space::Discrete { n: 3 },
-        &mut rng,
-    )
-    .expect("disc");
-    x.clear();
-    d.push(&[0.5, -0.5], &[2.0], &[9.0, 8.0], &mut x);
-    assert_eq!(x, vec![0.5, -0.5, 9.0, 8.0]);
+    let space = Space::Discrete { n: 3 };
+    for (input, next, want) in [
+        (
+            Input::StateAction,
+            [9.0, 9.0],
+            vec![0.5, -0.5, 0.0, 0.0, 1.0],
+        ),
+        (Input::StateNextState, [9.0, 8.0], vec![0.5, -0.5, 9.0, 8.0]),
+    ] {
+        let d = Discriminator::new(&cfg, input, 2, &space, &mut rng).expect("disc");
+        let mut x = Vec::new();
+        d.push(&[0.5, -0.5], &[2.0], &next, &mut x);
+        assert_eq!(x, want);
+    }
 }
 
 /// A step's gradients (the kernel's, from `sigmoid(z) - y` at the logits) agree with burn's

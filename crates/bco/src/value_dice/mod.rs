@@ -56,7 +56,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::algo::{self, Commit, Demonstrations, Stage, State, stage_rng};
 use crate::evaluation::{Evaluator, Metrics};
-use crate::learner::{Labels, Learner, budget_and_eval_episodes};
+use crate::learner::{Labels, Learner, budget_and_eval_episodes, train_by};
 use absorbing::{ExpertStream, States, expert_transitions, store_step};
 use bco_rl::run::episode_reset_seed;
 use bco_rl::{Batch, ReplayBuffer};
@@ -203,16 +203,7 @@ impl Learner for ValueDiceConfig {
             ))),
         }
     }
-    fn train(
-        &self,
-        demos: &Demonstrations,
-        evaluator: &Evaluator,
-        seed: u64,
-        state: State,
-        commit: &mut dyn Commit,
-    ) -> Result<State, Error> {
-        train(self, demos, evaluator, seed, state, commit)
-    }
+    train_by!(train);
 }
 
 /// Train Value-DICE from the labeled demonstrations.

@@ -3,7 +3,7 @@ use super::checkpoint::*;
 use super::reference::*;
 use super::update::*;
 use super::*;
-use bco_demos::Actions;
+use bco_demos::{Actions, Dataset};
 use bco_nn::mlp::Dense;
 use bco_nn::read;
 use bco_nn::{select_device, tensor2};
@@ -367,6 +367,29 @@ fn reversed_gradient_keeps_values_and_flips_gradients() {
     assert_eq!(read(g).expect("read"), vec![-3.0, -3.0]);
 }
 
+/// A dataset `test` of `episodes` on `env_id`: `obs` state dimensions in [-10, 10], one action
+/// in [-high, high].
+fn dataset(env_id: &str, obs: usize, high: f32, episodes: Vec<bco_demos::Episode>) -> Dataset {
+    Dataset {
+        env_id: env_id.into(),
+        observation_space: Space::Box {
+            low: vec![-10.0; obs],
+            high: vec![10.0; obs],
+            shape: vec![obs],
+        },
+        action_space: Space::Box {
+            low: vec![-high],
+            high: vec![high],
+            shape: vec![1],
+        },
+        episodes,
+        info: bco_demos::DatasetInfo {
+            dataset_id: "test".into(),
+            ..Default::default()
+        },
+    }
+}
+
 /// Absorbing states: a terminated episode's last transition leads to the absorbing state,
 /// which leads to itself with a zero action; a truncated one bootstraps from its last
 /// observation.
@@ -383,26 +406,7 @@ fn expert_transitions_add_absorbing_states_after_termination_only() {
         terminations: vec![false, terminated],
         truncations: vec![false, !terminated],
     };
-    let mut demos = bco_demos::Dataset {
-        env_id: "Pendulum-v1".into(),
-        observation_space: Space::Box {
-            low: vec![-10.0],
-            high: vec![10.0],
-            shape: vec![1],
-        },
-        action_space: Space::Box {
-            low: vec![-2.0],
-            high: vec![2.0],
-            shape: vec![1],
-        },
-        episodes: vec![episode(true), episode(false)],
-        info: bco_demos::DatasetInfo {
-            dataset_id: "test".into(),
-            algorithm_name: None,
-            author: None,
-            description: None,
-        },
-    };
+    let mut demos = dataset("Pendulum-v1", 1, 2.0, vec![episode(true), episode(false)]);
     let states = States::fit(&[&demos], 1, false, false);
     let buffer = expert_transitions(&demos, &states, &[-2.0], &[2.0]).expect("transitions");
     // 2 + 1 absorbing, then 2.
@@ -435,26 +439,7 @@ fn constant_state_dimensions_are_unscaled_on_request() {
         terminations: vec![false, false],
         truncations: vec![false, true],
     };
-    let demos = bco_demos::Dataset {
-        env_id: "test".into(),
-        observation_space: Space::Box {
-            low: vec![-10.0; 2],
-            high: vec![10.0; 2],
-            shape: vec![2],
-        },
-        action_space: Space::Box {
-            low: vec![-1.0],
-            high: vec![1.0],
-            shape: vec![1],
-        },
-        episodes: vec![episode],
-        info: bco_demos::DatasetInfo {
-            dataset_id: "test".into(),
-            algorithm_name: None,
-            author: None,
-            description: None,
-        },
-    };
+    let demos = dataset("test", 2, 1.0, vec![episode]);
     // Over the first two observations (the last is only a next state): mean 1, std 1.
     let release = States::fit(&[&demos], 2, true, false);
     let unscaled = States::fit(&[&demos], 2, true, true);

@@ -5,7 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use bco_demos::{RolloutConfig, collect_episodes};
+use bco_demos::policy::ActionNoise;
+use bco_demos::{EpsilonExpert, RolloutConfig, ScriptedMountainCar, collect_episodes};
 use bco_nn::{Net, NetPolicy};
 
 fn workspace() -> PathBuf {
@@ -33,6 +34,43 @@ pub fn expert_demos(dir: &Path, expert: &str, env: &str, episodes: usize) -> Pat
     out
 }
 
+/// `n` demonstrations of the scripted MountainCar epsilon-expert (epsilon 0.01) from `seed`,
+/// saved under `dir`.
+pub fn mountain_car_demos(dir: &Path, n: usize, seed: u64) -> PathBuf {
+    let spec = bco_envs::spec("MountainCar-v0").expect("spec");
+    let space = spec.make().expect("env").action_space().clone();
+    let expert = EpsilonExpert::new(
+        ScriptedMountainCar::new(&space).expect("scripted"),
+        ActionNoise::Epsilon(0.01),
+        space,
+    )
+    .expect("expert");
+    let config = RolloutConfig::new(n, seed);
+    let eps = collect_episodes(|| spec.make(), &expert, &config, &|_| {}).expect("demos");
+    let dataset = dataset(spec.id, "mountaincar/test-v0", eps);
+    let out = dir.join(format!("demos-{n}-{seed}"));
+    bco_demos::minari::save(&dataset, &out).expect("save");
+    out
+}
+
+/// progress.csv's lines without the wall-time column (`seconds`, which the learner's metrics
+/// follow; its fields are numbers and names: no quoting).
+pub fn progress(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("progress.csv")).expect("progress");
+    let column = text
+        .lines()
+        .next()
+        .and_then(|h| h.split(',').position(|c| c == "seconds"))
+        .expect("a seconds column");
+    text.lines()
+        .map(|l| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            cells.remove(column);
+            cells.join(",")
+        })
+        .collect()
+}
+
 pub fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
     let probe = bco_envs::make(env).expect("env");
     bco_demos::Dataset {
@@ -42,9 +80,7 @@ pub fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_de
         episodes,
         info: bco_demos::DatasetInfo {
             dataset_id: id.to_string(),
-            algorithm_name: None,
-            author: None,
-            description: None,
+            ..Default::default()
         },
     }
 }
