@@ -50,11 +50,6 @@ impl PpoRunConfig {
         }
     }
 
-    /// The environment steps a run takes (see [`AdversarialConfig::steps_taken`]).
-    pub fn steps_taken(&self) -> Option<usize> {
-        self.as_generator().steps_taken()
-    }
-
     /// A line saying that `total_steps` is rounded up, and to what, where it is.
     pub fn rounding_note(&self) -> Option<String> {
         self.as_generator().rounding_note("ppo")

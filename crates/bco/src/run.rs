@@ -82,9 +82,6 @@ pub struct Summary {
 }
 
 impl RunDir {
-    pub fn config_path(&self) -> PathBuf {
-        self.path.join("config.toml")
-    }
     pub fn progress_path(&self) -> PathBuf {
         self.path.join("progress.csv")
     }

@@ -245,24 +245,22 @@ adversarial_learner!(Gaifo, "gaifo", Input::StateNextState, Labels::Optional);
 /// The labeled demonstrations' `(s, a)` rows (a discrete action as its index), for the
 /// behavioral-cloning warm start.
 fn labeled_rows(labeled: &Dataset, obs_dim: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
+    let unlabeled = || {
+        Error::Config(
+            "bc_warm_start_epochs needs labeled demonstrations: set labeled to 1 or more".into(),
+        )
+    };
     let (mut obs, mut actions) = (Vec::new(), Vec::new());
     for e in &labeled.episodes {
         obs.extend_from_slice(&e.observations[..e.len() * obs_dim]);
         match &e.actions {
             Some(Actions::Discrete(a)) => actions.extend(a.iter().map(|&a| a as f32)),
             Some(Actions::Continuous { values, .. }) => actions.extend_from_slice(values),
-            None => {
-                return Err(Error::Config(
-                    "bc_warm_start_epochs needs labeled demonstrations: set labeled to 1 or more"
-                        .into(),
-                ));
-            }
+            None => return Err(unlabeled()),
         }
     }
     if obs.is_empty() {
-        return Err(Error::Config(
-            "bc_warm_start_epochs needs labeled demonstrations: set labeled to 1 or more".into(),
-        ));
+        return Err(unlabeled());
     }
     Ok((obs, actions))
 }

@@ -19,7 +19,7 @@ const NU_OPTIM: &str = "nu_adam.safetensors";
 use bco_rl::ReplayBuffer;
 
 /// Where the agent's own environment is between iterations.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub(super) struct Agent {
     /// The env's physical state and the observation there; `None` between episodes.
     pub(super) env: Option<(PhysicalState, Vec<f32>)>,

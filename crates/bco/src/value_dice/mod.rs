@@ -247,13 +247,7 @@ pub fn train(
             let vd = ValueDice::new(config, states.state_dim(), act_dim, &mut init)?;
             // The release keeps room for twice the steps (absorbing transitions).
             let replay = ReplayBuffer::new(states.state_dim(), act_dim, 2 * config.total_steps);
-            let agent = Agent {
-                env: None,
-                elapsed: 0,
-                episodes: 0,
-                gradient_steps: 0,
-            };
-            (vd, replay, agent)
+            (vd, replay, Agent::default())
         }
         (k, Some(dir)) => {
             observer.status(&format!("resuming at iteration {k}"));

@@ -4,6 +4,7 @@ use super::reference::*;
 use super::update::*;
 use super::*;
 use bco_demos::{Actions, Dataset};
+use bco_nn::kernel::LayerGrad;
 use bco_nn::mlp::Dense;
 use bco_nn::read;
 use bco_nn::{select_device, tensor2};
@@ -149,6 +150,44 @@ fn gradient_gap(
     out
 }
 
+/// The largest gap of a hand-written gradient to burn's, relative to each tensor's largest
+/// entry.
+const TOLERANCE: f32 = 2e-5;
+
+/// One update of a [`perturbed_learner_of`] `cfg` (`dims`: state and action widths) by hand
+/// and through burn's autodiff on these batches and the draws of `seed`: the same losses to
+/// 1e-5 relative and every gradient of both networks within [`TOLERANCE`]. Returns burn's.
+fn kernel_agrees_with_burn(
+    cfg: &ValueDiceConfig,
+    dims: (usize, usize),
+    batches: (&Batch, &Batch),
+    seed: u64,
+) -> (Losses, GradientsParams, GradientsParams) {
+    let run = |burn: bool| one_update_gradients(cfg, dims, batches, seed, burn);
+    let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
+    let (hidden, layers) = (&cfg.hidden, cfg.hidden.len() + 1);
+    eprintln!("{hidden:?}: losses: burn {burn:?}, cpu {cpu:?}");
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+    assert!(
+        rel(cpu.objective, burn.objective) < 1e-5,
+        "{hidden:?}: {cpu:?} {burn:?}"
+    );
+    assert!(
+        rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5,
+        "{hidden:?}: {cpu:?} {burn:?}"
+    );
+    let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, layers, layers - 1);
+    let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, layers, layers);
+    eprintln!("{hidden:?}: gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
+    for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
+        assert!(
+            gap < TOLERANCE,
+            "{hidden:?}: nu {nu_gap:?}, actor {actor_gap:?}"
+        );
+    }
+    (burn, burn_nu, burn_actor)
+}
+
 /// The hand-written gradients (cpu.rs) against burn's autodiff on the same weights,
 /// batches and draws, every term on: the losses, and each parameter's gradient of both
 /// networks. Each term's own share of the gradients is far above the tolerance (checked
@@ -162,39 +201,24 @@ fn gradients_match_burn_autodiff() {
     let cfg = hidden_256();
     let mut data = bco_envs::seeded_rng(3);
     let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
-    let run = |cfg: &ValueDiceConfig, burn: bool| {
-        one_update_gradients(cfg, (18, 6), (&expert, &replay), 5, burn)
-    };
-    let (burn, burn_nu, burn_actor) = run(&cfg, true);
-    let (cpu, cpu_nu, cpu_actor) = run(&cfg, false);
-    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
-    eprintln!("losses: burn {burn:?}, cpu {cpu:?}");
-    assert!(
-        rel(cpu.objective, burn.objective) < 1e-5,
-        "{cpu:?} {burn:?}"
-    );
-    assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
+    let (burn, burn_nu, burn_actor) = kernel_agrees_with_burn(&cfg, (18, 6), (&expert, &replay), 5);
     assert!(burn.gradient_penalty > 1e-2, "{burn:?}");
-    let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, 3, 2);
-    let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, 3, 3);
-    eprintln!("gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
-    let tolerance = 2e-5;
-    for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
-        assert!(gap < tolerance, "nu {nu_gap:?}, actor {actor_gap:?}");
-    }
     // Each term's share: without the penalty nu's weight gradients move, without the
     // orthogonal regularization the actor's do, both far beyond the tolerance.
-    let without = |gp: f64, ortho: f64| ValueDiceConfig {
-        gradient_penalty: gp,
-        orthogonal_regularization: ortho,
-        ..cfg.clone()
+    let without = |gp: f64, ortho: f64| {
+        let cfg = ValueDiceConfig {
+            gradient_penalty: gp,
+            orthogonal_regularization: ortho,
+            ..cfg.clone()
+        };
+        one_update_gradients(&cfg, (18, 6), (&expert, &replay), 5, false)
     };
-    let (_, no_gp_nu, _) = run(&without(0.0, cfg.orthogonal_regularization), false);
-    let (_, _, no_ortho_actor) = run(&without(cfg.gradient_penalty, 0.0), false);
+    let (_, no_gp_nu, _) = without(0.0, cfg.orthogonal_regularization);
+    let (_, _, no_ortho_actor) = without(cfg.gradient_penalty, 0.0);
     let gp_share = gradient_gap(&no_gp_nu, &burn_nu, NU_IDS, 3, 2).0;
     let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, ACTOR_IDS, 3, 3).0;
     eprintln!("shares: penalty {gp_share}, orthogonal {ortho_share}");
-    assert!(gp_share > 100.0 * tolerance && ortho_share > 100.0 * tolerance);
+    assert!(gp_share > 100.0 * TOLERANCE && ortho_share > 100.0 * TOLERANCE);
 }
 
 /// As [`gradients_match_burn_autodiff`] at Pendulum's sizes and
@@ -211,33 +235,11 @@ fn gradients_match_burn_autodiff_on_small_networks() {
         random_batch_of(256, 4, 1, &mut data),
     );
     for hidden in [vec![64, 64], vec![64], vec![32, 64, 48]] {
-        let layers = hidden.len() + 1;
         let cfg = ValueDiceConfig {
             hidden,
             ..ValueDiceConfig::default()
         };
-        let run = |burn: bool| one_update_gradients(&cfg, (4, 1), (&expert, &replay), 14, burn);
-        let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
-        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
-        assert!(
-            rel(cpu.objective, burn.objective) < 1e-5,
-            "{:?}: {cpu:?} {burn:?}",
-            cfg.hidden
-        );
-        assert!(rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5);
-        let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, layers, layers - 1);
-        let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, layers, layers);
-        eprintln!(
-            "{:?}: gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}",
-            cfg.hidden
-        );
-        for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
-            assert!(
-                gap < 2e-5,
-                "{:?}: nu {nu_gap:?}, actor {actor_gap:?}",
-                cfg.hidden
-            );
-        }
+        kernel_agrees_with_burn(&cfg, (4, 1), (&expert, &replay), 14);
     }
 }
 
@@ -251,23 +253,15 @@ fn gradients_do_not_depend_on_the_thread_count() {
     let run = |threads: usize| {
         let mut vd = perturbed_learner(&cfg);
         let mut rng = bco_envs::seeded_rng(9);
-        let (losses, nu, actor) = bco_demos::threads::install(Some(threads), || {
-            vd.kernel_gradients(&expert, &replay, &mut rng)
-        })
-        .expect("gradients");
-        let bits = |g: &GradientsParams, first_id: u64, biases: usize| -> Vec<u32> {
-            let mut out = Vec::new();
-            for k in 0..3u64 {
-                let w = g.get::<2>(ParamId::from(first_id + 2 * k)).expect("w");
-                out.extend(read(w).expect("read").iter().map(|v| v.to_bits()));
-                if (k as usize) < biases {
-                    let b = g.get::<1>(ParamId::from(first_id + 2 * k + 1)).expect("b");
-                    out.extend(read(b).expect("read").iter().map(|v| v.to_bits()));
-                }
-            }
-            out
+        let losses =
+            bco_demos::threads::install(Some(threads), || vd.gradients(&expert, &replay, &mut rng))
+                .expect("gradients");
+        let bits = |grads: &[LayerGrad]| -> Vec<u32> {
+            let values = grads.iter().flat_map(|g| g.w.iter().chain(&g.b));
+            values.map(|v| v.to_bits()).collect()
         };
-        (losses, bits(&nu, NU_IDS, 2), bits(&actor, ACTOR_IDS, 3))
+        let (nu, actor) = vd.last_gradients().expect("gradients");
+        (losses, bits(nu), bits(actor))
     };
     // Four: each half's products are split again, over two threads each.
     let one = run(1);
