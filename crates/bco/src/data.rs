@@ -62,43 +62,37 @@ pub fn inverse_input(s: &[f32], next: &[f32], out: &mut Vec<f32>) {
 
 /// `(s_t, a_t)` for every labeled step of `datasets` (episodes without actions are skipped).
 pub fn policy_samples(datasets: &[&Dataset]) -> Samples {
-    let first = datasets[0];
-    let d = first.obs_dim();
-    let mut samples = Samples {
-        inputs: Vec::new(),
-        in_dim: d,
-        targets: empty_targets(&first.action_space),
-    };
-    for ds in datasets {
-        for e in &ds.episodes {
-            let Some(actions) = &e.actions else { continue };
-            for t in 0..e.len() {
-                samples.inputs.extend_from_slice(e.observation(t, d));
-                push_target(&mut samples.targets, actions, t);
-            }
-        }
-    }
-    samples
+    samples(datasets, 1, |e, t, d, out| {
+        out.extend_from_slice(e.observation(t, d))
+    })
 }
 
 /// `((s_t, s_{t+1}), a_t)` for every labeled transition of `datasets`.
 pub fn inverse_samples(datasets: &[&Dataset]) -> Samples {
+    samples(datasets, 2, |e, t, d, out| {
+        inverse_input(e.observation(t, d), e.observation(t + 1, d), out)
+    })
+}
+
+/// Every labeled step `t` of `datasets`, its action the target and its `width` observations'
+/// worth of inputs what `input(episode, t, obs_dim, inputs)` appends.
+fn samples(
+    datasets: &[&Dataset],
+    width: usize,
+    input: impl Fn(&Episode, usize, usize, &mut Vec<f32>),
+) -> Samples {
     let first = datasets[0];
     let d = first.obs_dim();
     let mut samples = Samples {
         inputs: Vec::new(),
-        in_dim: 2 * d,
+        in_dim: width * d,
         targets: empty_targets(&first.action_space),
     };
     for ds in datasets {
         for e in &ds.episodes {
             let Some(actions) = &e.actions else { continue };
             for t in 0..e.len() {
-                inverse_input(
-                    e.observation(t, d),
-                    e.observation(t + 1, d),
-                    &mut samples.inputs,
-                );
+                input(e, t, d, &mut samples.inputs);
                 push_target(&mut samples.targets, actions, t);
             }
         }

@@ -376,14 +376,24 @@ fn pseudo_labels() -> Option<SemiSupervised> {
     })
 }
 
+/// `c` run on all threads and on one (under `dir`): the same progress.csv rows. Returns the
+/// first run's outcome and progress.csv header.
+fn on_all_threads_and_one(c: &ExperimentConfig, dir: &Path) -> (experiment::Outcome, String) {
+    let (all, one) = (dir.join("all-threads"), dir.join("one-thread"));
+    let out = experiment::run(c, &all, &mut NoObserver).unwrap();
+    bco_demos::threads::install(Some(1), || experiment::run(c, &one, &mut NoObserver)).unwrap();
+    let rows = progress(&all);
+    assert_eq!(rows, progress(&one));
+    (out, rows[0].clone())
+}
+
 #[test]
 fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count() {
     cache();
     let dir = tempfile::tempdir().unwrap();
     let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     c.bco_star.as_mut().unwrap().semi_supervised = pseudo_labels();
-    let all = dir.path().join("all-threads");
-    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let (out, header) = on_all_threads_and_one(&c, dir.path());
     let records = &out.state.records;
     assert_eq!(records.len(), 3);
     // Iteration 0 has no model before it; then the last model's confident labels join D.
@@ -402,11 +412,6 @@ fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count()
     }
     let last = records.last().unwrap();
     assert!(last.normalized_reward >= 0.8, "{records:?}");
-
-    let one = dir.path().join("one-thread");
-    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(progress(&all), progress(&one));
-    let header = &progress(&all)[0];
     assert!(
         header.ends_with("pseudo_label_accuracy,pseudo_labels"),
         "{header}"
@@ -447,8 +452,7 @@ fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() 
         consistency: Some(ConsistencyTraining::default()),
         ..Default::default()
     });
-    let all = dir.path().join("all-threads");
-    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let (out, header) = on_all_threads_and_one(&c, dir.path());
     let records = &out.state.records;
     assert_eq!(records.len(), 3);
     for r in records {
@@ -460,14 +464,7 @@ fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() 
         records.last().unwrap().normalized_reward >= 0.8,
         "{records:?}"
     );
-    let one = dir.path().join("one-thread");
-    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(progress(&all), progress(&one));
-    assert!(
-        progress(&all)[0].ends_with("consistency_loss"),
-        "{:?}",
-        progress(&all)[0]
-    );
+    assert!(header.ends_with("consistency_loss"), "{header:?}");
 }
 
 /// Pseudo-labels of continuous actions (Pendulum-v1, one labeled demonstration of the SAC
@@ -502,8 +499,7 @@ fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
         }),
         ..Default::default()
     });
-    let all = dir.path().join("all-threads");
-    let out = experiment::run(&c, &all, &mut NoObserver).unwrap();
+    let (out, _) = on_all_threads_and_one(&c, dir.path());
     let records = &out.state.records;
     for (before, r) in records.iter().zip(&records[1..]) {
         let joined = r.metrics["pseudo_labels"];
@@ -513,7 +509,4 @@ fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
         let agreed = r.metrics["pseudo_label_mse"];
         assert!(agreed < 0.7 * all_labels, "{agreed} vs {all_labels}: {r:?}");
     }
-    let one = dir.path().join("one-thread");
-    bco_demos::threads::install(Some(1), || experiment::run(&c, &one, &mut NoObserver)).unwrap();
-    assert_eq!(progress(&all), progress(&one));
 }

@@ -123,23 +123,18 @@ impl AdversarialConfig {
                 self.ppo.n_steps, self.ppo.n_envs
             ));
         }
-        if self.demo_batch_size > MAX_STEPS_PER_ROUND {
-            return bad(&format!(
-                "demo_batch_size = {} is more than {MAX_STEPS_PER_ROUND}",
-                self.demo_batch_size
-            ));
-        }
-        if self.rounds_per_iteration > MAX_ROUNDS_PER_ITERATION {
-            return bad(&format!(
-                "rounds_per_iteration = {} is more than {MAX_ROUNDS_PER_ITERATION}",
-                self.rounds_per_iteration
-            ));
-        }
-        if self.ppo.n_epochs > MAX_EPOCHS {
-            return bad(&format!(
-                "ppo.n_epochs = {} is more than {MAX_EPOCHS}",
-                self.ppo.n_epochs
-            ));
+        for (key, n, max) in [
+            ("demo_batch_size", self.demo_batch_size, MAX_STEPS_PER_ROUND),
+            (
+                "rounds_per_iteration",
+                self.rounds_per_iteration,
+                MAX_ROUNDS_PER_ITERATION,
+            ),
+            ("ppo.n_epochs", self.ppo.n_epochs, MAX_EPOCHS),
+        ] {
+            if n > max {
+                return bad(&format!("{key} = {n} is more than {max}"));
+            }
         }
         if self.steps_taken().is_none() {
             return bad(&format!(

@@ -159,9 +159,7 @@ impl ValueDiceConfig {
             ("actor_learning_rate", self.actor_learning_rate),
         ] {
             if !(lr > 0.0 && lr.is_finite()) {
-                return Err(Error::Config(format!(
-                    "value-dice: {name} must be positive"
-                )));
+                return bad(&format!("{name} must be positive"));
             }
         }
         if self.batch_size == 0 || self.steps_per_iteration == 0 || self.eval_episodes == 0 {

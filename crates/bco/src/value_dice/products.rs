@@ -3,6 +3,14 @@
 
 pub use bco_nn::kernel::Product;
 
+/// A network's layer widths: `input`, the `hidden` ones, `output`.
+pub fn widths(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    std::iter::once(input)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(output))
+        .collect()
+}
+
 /// The matrix products of one update on one thread ([`CpuUpdate::gradients`]), for networks
 /// of these `hidden` widths on `s` state and `a` action inputs and batches of `b` rows, the
 /// orthogonal regularization's included when it is on. On more threads the rows of the
@@ -23,13 +31,7 @@ pub fn update_products(
         a_strides,
         b_strides,
     };
-    let widths = |input: usize, output: usize| -> Vec<usize> {
-        std::iter::once(input)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(output))
-            .collect()
-    };
-    let (actor, nu) = (widths(s, 2 * a), widths(s + a, 1));
+    let (actor, nu) = (widths(s, hidden, 2 * a), widths(s + a, hidden, 1));
     let layers = hidden.len() + 1;
     // A layer on `rows` rows: `x W`; below its output gradient `G`: `dW = X^T G`, `dX = G W^T`.
     let forward =

@@ -46,13 +46,8 @@ fn update_products_are_the_products_of_an_update() {
     let (s, a, b) = (5, 2, 8);
     for hidden in [vec![16], vec![16, 12], vec![16, 12, 10]] {
         for orthogonal in [0.0, 1e-4] {
-            let widths = |i: usize, o: usize| -> Vec<usize> {
-                std::iter::once(i)
-                    .chain(hidden.iter().copied())
-                    .chain(std::iter::once(o))
-                    .collect()
-            };
-            let (actor, nu) = (layers(&widths(s, 2 * a)), layers(&widths(s + a, 1)));
+            let actor = layers(&widths(s, &hidden, 2 * a));
+            let nu = layers(&widths(s + a, &hidden, 1));
             let mut cpu = CpuUpdate::new(&actor, &nu, b, a);
             let (expert, replay) = (batch(b, s, a, 1), batch(b, s, a, 4));
             let noise = vec![0.3; 3 * b * a];
