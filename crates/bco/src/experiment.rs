@@ -197,21 +197,19 @@ impl ExperimentConfig {
 
     /// Parse TOML, naming the file and the key on error.
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, Error> {
-        let config: Self = toml::from_str(text).map_err(|e| Error::Run {
-            path: origin.to_path_buf(),
-            why: format!("invalid config: {e}"),
-        })?;
+        let config: Self =
+            toml::from_str(text).map_err(|e| run_error(origin, format!("invalid config: {e}")))?;
         // A section for another learner would be silently dropped: say so instead.
         if let Some(other) = config.other_sections().first() {
-            return Err(Error::Run {
-                path: origin.to_path_buf(),
-                why: format!(
+            return Err(run_error(
+                origin,
+                format!(
                     "invalid config: it has a [{other}] section, but algo = \"{}\" reads only \
                      [{}]; move its keys there, or set algo to the learner that section is for",
                     config.algo,
                     section_name(config.algo.name())
                 ),
-            });
+            ));
         }
         Ok(config.resolved())
     }

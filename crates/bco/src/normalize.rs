@@ -100,32 +100,19 @@ pub fn constants(
     config: &NormalizationConfig,
     demos_return: f64,
 ) -> Result<Normalization, Error> {
-    let random = policy_return(
-        env_id,
-        "random",
-        None,
-        config.episodes,
-        config.seed,
-        true,
-        &|_| {},
-    )?;
+    let (episodes, seed) = (config.episodes, config.seed);
+    let measure =
+        |name: &str, noise| policy_return(env_id, name, noise, episodes, seed, true, &|_| {});
+    let random = measure("random", None)?;
     let (expert_return, expert) = if config.expert == "demos" {
         (demos_return, "the demonstrations' mean return".to_string())
     } else {
         let noise = config.noise()?;
-        let stats = policy_return(
-            env_id,
-            &config.expert,
-            noise,
-            config.episodes,
-            config.seed,
-            true,
-            &|_| {},
-        )?;
+        let stats = measure(&config.expert, noise)?;
         let name = policy::describe(&config.expert, noise);
         (
             stats.mean,
-            format!("{name}, {} episodes, seed {}", config.episodes, config.seed),
+            format!("{name}, {episodes} episodes, seed {seed}"),
         )
     };
     let normalization = Normalization::new(random.mean, expert_return, expert)?;

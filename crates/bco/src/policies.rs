@@ -11,6 +11,7 @@ use bco_envs::Space;
 use bco_nn::{Net, NetPolicy};
 
 use crate::Error;
+use bco_run::run_error;
 
 /// The policy `name` names on `env_id` (whose actions are `action_space`), with `noise` an
 /// epsilon-expert; and its description (`scripted epsilon-expert (epsilon 0.01)`).
@@ -38,10 +39,7 @@ pub fn resolve(
 /// are that env's observations.
 pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net, Error> {
     let path = Path::new(name);
-    let refuse = |why: String| Error::Run {
-        path: path.to_path_buf(),
-        why,
-    };
+    let refuse = |why: String| run_error(path, why);
     if !path.exists() {
         return Err(Error::Config(format!(
             "`{name}` is neither `random`, `scripted` nor an existing policy file (.safetensors)"

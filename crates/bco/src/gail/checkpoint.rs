@@ -10,6 +10,7 @@ use bco_envs::Space;
 use bco_nn::adam::slice_sizes;
 use bco_nn::{Adam, Head, Net};
 use bco_rl::ppo::{Ppo, Workers};
+use bco_run::run_error;
 
 /// The discriminator's optimizer state in an iteration's folder.
 const DISC_OPTIM: &str = "discriminator_adam.safetensors";
@@ -23,13 +24,9 @@ pub(super) fn save_learner(
     workers: &mut Workers,
     disc: Option<&Discriminator>,
 ) -> Result<(), Error> {
-    let err = |p: &Path, e: std::io::Error| Error::Run {
-        path: p.to_path_buf(),
-        why: e.to_string(),
-    };
     let tmp = dir.join(format!("iter-{i}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+    std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
     let meta = serde_json::json!({"role": "gail learner state", "iteration": i});
     let scalars = workers.snapshot(ppo.gradient_steps)?;
     let generator = ppo.save_to(&tmp, &meta, &scalars)?;
@@ -43,7 +40,7 @@ pub(super) fn save_learner(
     }
     let done = dir.join(format!("iter-{i}"));
     let _ = std::fs::remove_dir_all(&done);
-    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
+    std::fs::rename(&tmp, &done).map_err(|e| run_error(&done, e))
 }
 
 /// What [`save_learner`] wrote for iteration `i`.

@@ -12,6 +12,7 @@ use super::update::{EPSILON, ValueDice, param_sizes};
 use crate::Error;
 use bco_nn::mlp::Standardizer;
 use bco_nn::{Adam, Head, Net};
+use bco_run::run_error;
 
 /// The optimizers' states in an iteration's folder.
 const ACTOR_OPTIM: &str = "actor_adam.safetensors";
@@ -39,13 +40,9 @@ pub(super) fn save_learner(
     replay: &ReplayBuffer,
     agent: &Agent,
 ) -> Result<(), Error> {
-    let err = |p: &Path, e: std::io::Error| Error::Run {
-        path: p.to_path_buf(),
-        why: e.to_string(),
-    };
     let tmp = dir.join(format!("iter-{i}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+    std::fs::create_dir_all(&tmp).map_err(|e| run_error(&tmp, e))?;
     let meta = serde_json::json!({"role": "value-dice learner state", "iteration": i});
     // The actor over the learner's states and the [-1, 1] action scale.
     let head = Head::TanhGaussian {
@@ -63,7 +60,7 @@ pub(super) fn save_learner(
     bco_demos::atomic::write_bytes(&tmp.join("agent.json"), text.as_bytes())?;
     let done = dir.join(format!("iter-{i}"));
     let _ = std::fs::remove_dir_all(&done);
-    std::fs::rename(&tmp, &done).map_err(|e| err(&done, e))
+    std::fs::rename(&tmp, &done).map_err(|e| run_error(&done, e))
 }
 
 /// What [`save_learner`] wrote for iteration `i`.
