@@ -206,10 +206,17 @@ pub fn finish_iteration(
     Ok(())
 }
 
-/// Commit a finished iteration (the observer writes state.json), then drop the previous
-/// iteration's learner state from `state.learner_dir` (`iter-K/` folders): it is no longer
-/// needed to resume.
-pub fn commit_learner_iteration(state: &State, observer: &mut dyn Commit) -> Result<(), Error> {
+/// The end of an iteration of a learner with state of its own in `state.learner_dir` (GAIL's,
+/// Value-DICE's): [`finish_iteration`], commit it (the observer writes state.json), then drop
+/// the previous iteration's learner state (`iter-K/` folders): it is no longer needed to resume.
+pub fn finish_learner_iteration(
+    state: &mut State,
+    evaluator: &Evaluator,
+    observer: &mut dyn Commit,
+    policy: impl Into<PolicyStep>,
+    start: Instant,
+) -> Result<(), Error> {
+    finish_iteration(state, evaluator, observer, policy, None, start)?;
     observer.iteration_done(state)?;
     if let (Some(dir), Some(prev)) = (&state.learner_dir, state.next_iteration.checked_sub(2)) {
         let _ = std::fs::remove_dir_all(dir.join(format!("iter-{prev}")));

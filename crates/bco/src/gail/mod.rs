@@ -334,16 +334,9 @@ pub(crate) fn train_generator(
                 )?;
                 tracing::debug!(loss, "bc warm start");
             }
-            let disc = match input {
-                Some(input) => Some(Discriminator::new(
-                    config,
-                    input,
-                    obs_dim,
-                    &action_space,
-                    &mut init,
-                )?),
-                None => None,
-            };
+            let disc = input
+                .map(|input| Discriminator::new(config, input, obs_dim, &action_space, &mut init))
+                .transpose()?;
             (ppo, Workers::new(&env, config.ppo.n_envs, seed)?, disc)
         }
         (k, Some(dir)) => {
@@ -445,15 +438,8 @@ pub(crate) fn train_generator(
         if let Some(dir) = &state.learner_dir {
             save_learner(dir, i, &ppo, &mut workers, disc.as_ref())?;
         }
-        algo::finish_iteration(
-            &mut state,
-            evaluator,
-            observer,
-            (ppo.policy()?, metrics),
-            None,
-            start,
-        )?;
-        algo::commit_learner_iteration(&state, observer)?;
+        let policy = (ppo.policy()?, metrics);
+        algo::finish_learner_iteration(&mut state, evaluator, observer, policy, start)?;
     }
     Ok(state)
 }

@@ -355,15 +355,8 @@ pub fn train(
         if let Some(dir) = &state.learner_dir {
             save_learner(dir, i, &vd, &replay, &agent)?;
         }
-        algo::finish_iteration(
-            &mut state,
-            evaluator,
-            observer,
-            (export_policy(&vd, &states, &low, &high)?, metrics),
-            None,
-            start,
-        )?;
-        algo::commit_learner_iteration(&state, observer)?;
+        let policy = (export_policy(&vd, &states, &low, &high)?, metrics);
+        algo::finish_learner_iteration(&mut state, evaluator, observer, policy, start)?;
     }
     Ok(state)
 }
