@@ -206,11 +206,8 @@ impl RunDir {
                 Some(dir) => dir.join(format!("{name}.safetensors")),
                 None => self.output(name),
             };
-            if p.exists() {
-                Ok(Some(Net::load(&p)?.0))
-            } else {
-                Ok(None)
-            }
+            let loaded = p.exists().then(|| Net::load(&p)).transpose()?;
+            Ok(loaded.map(|(net, _)| net))
         };
         state.policy = load("policy")?;
         state.inverse = load("inverse_model")?;

@@ -27,7 +27,6 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
     let mut c = ExperimentConfig::new(algo, "CartPole-v1", demos, labeled, 0);
     c.threads = Some(1);
     let adv = AdversarialConfig {
-        ppo: PpoConfig::default(),
         total_steps: 61_440,
         rounds_per_iteration: 5,
         eval_episodes: 20,
