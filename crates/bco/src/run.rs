@@ -317,25 +317,6 @@ impl RunDir {
         bco_demos::atomic::write_bytes(&self.summary_path(), text.as_bytes())?;
         Ok(summary)
     }
-
-    fn checkpoint_metadata(
-        &self,
-        setup: &Setup,
-        algo: &str,
-        role: &str,
-        iteration: usize,
-        demos: &Dataset,
-    ) -> serde_json::Value {
-        serde_json::json!({
-            "role": role,
-            "env_id": setup.env,
-            "observation_space": demos.observation_space,
-            "action_space": demos.action_space,
-            "algo": algo,
-            "iteration": iteration,
-            "seed": setup.seed,
-        })
-    }
 }
 
 /// Read `progress.csv` ([`bco_run::progress`]: the shared columns by name, the others as the
@@ -367,7 +348,17 @@ impl Commit for Persist<'_> {
         let run = self.run;
         let iteration = state.next_iteration.saturating_sub(1);
         let demos = &state.interactions;
-        let meta = |role| run.checkpoint_metadata(self.setup, self.algo, role, iteration, demos);
+        let meta = |role: &str| {
+            serde_json::json!({
+                "role": role,
+                "env_id": self.setup.env,
+                "observation_space": demos.observation_space,
+                "action_space": demos.action_space,
+                "algo": self.algo,
+                "iteration": iteration,
+                "seed": self.setup.seed,
+            })
+        };
         if let Some(p) = &state.policy {
             p.save(&run.output("policy"), &meta("policy"))?;
             if state.best().map(|b| b.iteration) == Some(iteration) {
