@@ -6,10 +6,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{dataset, expert_demos, progress};
+use common::{StopAfter, dataset, expert_demos, progress};
 
 use bco::algo::NoObserver;
-use bco::evaluation::IterationRecord;
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::gail::{AdversarialConfig, Gaifo, Gail};
 use bco::ppo::PpoRunConfig;
@@ -99,18 +98,6 @@ fn demonstrations_of_another_env_are_refused() {
             err.contains("MountainCar-v0") && err.contains("CartPole-v1"),
             "{algo}: {err}"
         );
-    }
-}
-
-/// Stops the run (as a kill would) once iteration `self.0` is committed.
-struct StopAfter(usize);
-impl bco::algo::Observer for StopAfter {
-    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
-        let record = row.as_any().downcast_ref::<IterationRecord>();
-        if record.is_some_and(|r| r.iteration == self.0) {
-            return Err(bco::Error::Interrupted(row.env_steps()));
-        }
-        Ok(())
     }
 }
 

@@ -6,9 +6,9 @@ mod common;
 
 use std::path::Path;
 
-use common::{mountain_car_demos, progress};
+use common::{StopAfter, mountain_car_demos, progress};
 
-use bco::algo::{Demonstrations, NoObserver, Observer};
+use bco::algo::{Demonstrations, NoObserver};
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
 use bco_demos::{Dataset, DatasetInfo, RandomPolicy};
@@ -189,23 +189,6 @@ fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
     );
 }
 
-/// Stops the run after `after` iterations, as an interruption would.
-struct Interrupt {
-    after: usize,
-}
-
-impl Observer for Interrupt {
-    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
-        let record = row
-            .as_any()
-            .downcast_ref::<bco::evaluation::IterationRecord>();
-        if record.is_some_and(|r| r.iteration + 1 >= self.after) {
-            return Err(bco::Error::Config("interrupted".into()));
-        }
-        Ok(())
-    }
-}
-
 #[test]
 fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     cache();
@@ -231,7 +214,7 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
             "{r:?}"
         );
     }
-    assert!(experiment::run(&c, &part, &mut Interrupt { after: 2 }).is_err());
+    assert!(experiment::run(&c, &part, &mut StopAfter(1)).is_err());
     let progress = bco::run::read_progress(&part.join("progress.csv")).unwrap();
     assert_eq!(
         progress.len(),

@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use bco::evaluation::IterationRecord;
 use bco_demos::policy::ActionNoise;
 use bco_demos::{EpsilonExpert, RolloutConfig, ScriptedMountainCar, collect_episodes};
 use bco_nn::{Net, NetPolicy};
@@ -82,5 +83,17 @@ pub fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_de
             dataset_id: id.to_string(),
             ..Default::default()
         },
+    }
+}
+
+/// Stops the run (as a kill would) once iteration `self.0` is committed.
+pub struct StopAfter(pub usize);
+impl bco::algo::Observer for StopAfter {
+    fn committed(&mut self, row: &dyn bco_run::Row) -> Result<(), bco::Error> {
+        let record = row.as_any().downcast_ref::<IterationRecord>();
+        if record.is_some_and(|r| r.iteration == self.0) {
+            return Err(bco::Error::Interrupted(row.env_steps()));
+        }
+        Ok(())
     }
 }
