@@ -6,14 +6,13 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{StopAfter, dataset, expert_demos, progress};
+use common::{StopAfter, expert_demos, mountain_car_demos, progress};
 
 use bco::algo::NoObserver;
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::gail::{AdversarialConfig, Gaifo, Gail};
 use bco::ppo::PpoRunConfig;
 use bco::value_dice::ValueDiceConfig;
-use bco_demos::{RolloutConfig, collect_episodes};
 use bco_nn::Net;
 use bco_rl::ppo::PpoConfig;
 
@@ -78,13 +77,7 @@ fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
 #[test]
 fn demonstrations_of_another_env_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let spec = bco_envs::spec("MountainCar-v0").expect("spec");
-    let policy = bco_demos::RandomPolicy::new(spec.make().unwrap().action_space().clone());
-    let eps = collect_episodes(|| spec.make(), &policy, &RolloutConfig::new(2, 0), &|_| {})
-        .expect("collect");
-    let dataset = dataset("MountainCar-v0", "mountaincar/random-v0", eps);
-    let demos = tmp.path().join("mc");
-    bco_demos::minari::save(&dataset, &demos).expect("save");
+    let demos = mountain_car_demos(tmp.path(), 2, 0);
     for algo in [Algo::Gail, Algo::Gaifo] {
         let err = experiment::run(
             &config(algo, &demos, 1),
