@@ -6,12 +6,12 @@ mod common;
 
 use std::path::Path;
 
-use common::{StopAfter, mountain_car_demos, progress};
+use common::{StopAfter, dataset, mountain_car_demos, progress};
 
 use bco::algo::{Demonstrations, NoObserver};
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
-use bco_demos::{Dataset, DatasetInfo, RandomPolicy};
+use bco_demos::RandomPolicy;
 use bco_nn::NetConfig;
 
 fn cache() {
@@ -93,14 +93,7 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
     let random = RandomPolicy::new(spec.make().unwrap().action_space().clone());
     let train = bco::algo::rollout_steps(spec.id, &random, 8_000, 1).unwrap();
     let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2).unwrap();
-    let as_dataset = |episodes| Dataset {
-        env_id: spec.id.into(),
-        observation_space: spec.make().unwrap().observation_space().clone(),
-        action_space: spec.make().unwrap().action_space().clone(),
-        episodes,
-        info: DatasetInfo::default(),
-    };
-    let (train, test) = (as_dataset(train), as_dataset(test));
+    let (train, test) = (dataset(spec.id, "", train), dataset(spec.id, "", test));
     let mut rng = bco_envs::seeded_rng(0);
     let net = NetConfig {
         max_epochs: 60,

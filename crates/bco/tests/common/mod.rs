@@ -72,7 +72,7 @@ pub fn progress(run: &Path) -> Vec<String> {
         .collect()
 }
 
-fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
+pub fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_demos::Dataset {
     let probe = bco_envs::make(env).expect("env");
     bco_demos::Dataset {
         env_id: env.to_string(),
