@@ -220,13 +220,17 @@ impl Targets {
         }
     }
 
-    pub(crate) fn len(&self) -> Option<usize> {
+    /// The number of samples; an error where the values are not whole rows.
+    pub(crate) fn samples(&self) -> Result<usize, NnError> {
         match self {
-            Targets::Discrete { labels, .. } => Some(labels.len()),
-            Targets::Continuous { dim, values, .. } => values
-                .len()
-                .is_multiple_of(*dim)
-                .then_some(values.len() / dim),
+            Targets::Discrete { labels, .. } => Ok(labels.len()),
+            Targets::Continuous { dim, values, .. } if values.len().is_multiple_of(*dim) => {
+                Ok(values.len() / dim)
+            }
+            Targets::Continuous { dim, values, .. } => Err(NnError::BadTargets(format!(
+                "{} target values are not a whole number of rows of dim {dim}",
+                values.len()
+            ))),
         }
     }
 

@@ -55,15 +55,7 @@ fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize,
     if n == 0 {
         return Err(NnError::EmptyData);
     }
-    let Some(m) = targets.len() else {
-        if let Targets::Continuous { dim, values, .. } = targets {
-            return Err(NnError::BadTargets(format!(
-                "{} target values are not a whole number of rows of dim {dim}",
-                values.len()
-            )));
-        }
-        unreachable!("only continuous targets can have a ragged length");
-    };
+    let m = targets.samples()?;
     if m != n {
         return Err(NnError::TargetCount {
             inputs: n,
@@ -371,11 +363,7 @@ impl Net {
             if report.best_val_loss.is_none_or(|b| v < b) {
                 report.best_val_loss = Some(v);
                 report.best_epoch = epoch;
-                best_layers = if rng_before_next.is_some() {
-                    trainer.validated_weights()
-                } else {
-                    trainer.to_dense()?
-                };
+                best_layers = trainer.to_dense(rng_before_next.is_some())?;
             }
             if v < anchor - cfg.min_delta {
                 anchor = v;
@@ -395,7 +383,7 @@ impl Net {
         if !validating {
             report.best_epoch = report.epochs;
             if report.epochs > 0 {
-                best_layers = trainer.to_dense()?;
+                best_layers = trainer.to_dense(false)?;
             }
         }
         tracing::debug!(
@@ -492,11 +480,7 @@ impl Trainer {
                         None => sum,
                     });
                 }
-                let supervised = match acc {
-                    Some(a) => scalar(a)?,
-                    None => f64::NAN,
-                };
-                Ok((supervised, consistency_sum))
+                Ok((acc.map_or(Ok(f64::NAN), scalar)?, consistency_sum))
             }
         }
     }
@@ -568,18 +552,13 @@ impl Trainer {
         (val, train)
     }
 
-    /// The weights the last [`Trainer::validate_while_training`] validated.
-    fn validated_weights(&self) -> Vec<Dense> {
+    /// The weights trained so far, or with `validated` those the last
+    /// [`Trainer::validate_while_training`] validated.
+    fn to_dense(&self, validated: bool) -> Result<Vec<Dense>, NnError> {
         match self {
             Trainer::Cpu {
                 validator: Some(v), ..
-            } => v.to_dense(),
-            _ => Vec::new(),
-        }
-    }
-
-    fn to_dense(&self) -> Result<Vec<Dense>, NnError> {
-        match self {
+            } if validated => Ok(v.to_dense()),
             Trainer::Cpu { mlp, .. } => Ok(mlp.to_dense()),
             Trainer::Burn { model, .. } => model.to_dense(),
         }

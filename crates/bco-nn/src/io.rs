@@ -456,9 +456,9 @@ mod tests {
     }
 
     /// The same file without the checksum (as another writer of safetensors leaves it).
-    fn without_checksum(bytes: &[u8]) -> Vec<u8> {
-        let st = SafeTensors::deserialize(bytes).unwrap();
-        let (_, meta) = SafeTensors::read_metadata(bytes).unwrap();
+    fn without_checksum(bytes: Vec<u8>) -> Vec<u8> {
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
         let mut info = meta.metadata().clone().unwrap();
         assert!(info.remove(CHECKSUM_KEY).is_some());
         safetensors::serialize(st.tensors(), Some(info)).unwrap()
@@ -475,9 +475,23 @@ mod tests {
         cut_errors: usize,
     }
 
-    /// Every byte XORed with each single bit and with a seeded byte, then every length short
-    /// of the whole.
-    fn fuzz(bytes: &[u8], want: &str, seq: &mut Seq, tally: &mut Tally) {
+    /// Each of [`nets`] saved with `meta` and passed through `prepare` loads as itself; then
+    /// every byte XORed with each single bit and with a byte drawn from `Seq(seed)`, then every
+    /// length short of the whole.
+    fn fuzz(meta: &serde_json::Value, seed: u64, prepare: fn(Vec<u8>) -> Vec<u8>) -> Tally {
+        let mut seq = Seq(seed);
+        let mut tally = Tally::default();
+        for net in nets() {
+            let bytes = prepare(saved(&net, meta));
+            let want = fingerprint(&net, meta);
+            let (loaded, loaded_meta) = parse(&bytes).unwrap();
+            assert_eq!(fingerprint(&loaded, &loaded_meta), want);
+            fuzz_one(&bytes, &want, &mut seq, &mut tally);
+        }
+        tally
+    }
+
+    fn fuzz_one(bytes: &[u8], want: &str, seq: &mut Seq, tally: &mut Tally) {
         // (an error, a network other than the one saved): each 0 or 1.
         let outcome = |damaged: &[u8]| match parse(damaged) {
             Err(_) => (1, 0),
@@ -505,15 +519,7 @@ mod tests {
     #[test]
     fn a_damaged_or_truncated_file_is_an_error_or_the_same_network() {
         let meta = serde_json::json!({"env": "MountainCar-v0", "config": {"hidden": [16]}});
-        let mut seq = Seq(2026);
-        let mut tally = Tally::default();
-        for net in nets() {
-            let bytes = saved(&net, &meta);
-            let want = fingerprint(&net, &meta);
-            let (loaded, loaded_meta) = parse(&bytes).unwrap();
-            assert_eq!(fingerprint(&loaded, &loaded_meta), want);
-            fuzz(&bytes, &want, &mut seq, &mut tally);
-        }
+        let tally = fuzz(&meta, 2026, |bytes| bytes);
         eprintln!("network file fuzz: {tally:?}, failures {}", tally.changed);
         assert_eq!(tally.changed, 0, "{tally:?}");
         assert_eq!(tally.cut_errors, tally.cuts, "{tally:?}");
@@ -541,16 +547,7 @@ mod tests {
 
     #[test]
     fn files_without_the_checksum_still_load_unchecked() {
-        let meta = serde_json::json!({"a": 1});
-        let mut seq = Seq(1);
-        let mut tally = Tally::default();
-        for net in nets() {
-            let old = without_checksum(&saved(&net, &meta));
-            let (loaded, loaded_meta) = parse(&old).unwrap();
-            let want = fingerprint(&net, &meta);
-            assert_eq!(fingerprint(&loaded, &loaded_meta), want);
-            fuzz(&old, &want, &mut seq, &mut tally);
-        }
+        let tally = fuzz(&serde_json::json!({"a": 1}), 1, without_checksum);
         // What the checksum is for: unchecked, many changed weights go unnoticed.
         eprintln!("network file fuzz, without the checksum: {tally:?}");
         assert!(tally.changed > tally.flips / 5, "{tally:?}");
