@@ -196,34 +196,25 @@ fn cases() -> Vec<Case> {
     };
     let (l2, l4) = (labels(3), labels(3));
     let mut rng = seeded_rng(2);
-    vec![
-        Case {
-            name: "2-300-200-3",
-            in_dim: 2,
-            out_dim: 3,
-            targets: l2,
-            inputs: x2,
-        },
-        Case {
-            name: "4-300-200-3",
-            in_dim: 4,
-            out_dim: 3,
-            targets: l4,
-            inputs: x4,
-        },
-        Case {
-            name: "54-300-200-8",
-            in_dim: 54,
-            out_dim: 8,
-            targets: Targets::Continuous {
-                dim: 8,
-                values: (0..n * 8).map(|_| rng.random_range(-1.0..1.0)).collect(),
-                low: vec![-1.0; 8],
-                high: vec![1.0; 8],
-            },
-            inputs: x54,
-        },
+    let values = Targets::Continuous {
+        dim: 8,
+        values: (0..n * 8).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        low: vec![-1.0; 8],
+        high: vec![1.0; 8],
+    };
+    [
+        ("2-300-200-3", 2, 3, l2, x2),
+        ("4-300-200-3", 4, 3, l4, x4),
+        ("54-300-200-8", 54, 8, values, x54),
     ]
+    .map(|(name, in_dim, out_dim, targets, inputs)| Case {
+        name,
+        in_dim,
+        out_dim,
+        targets,
+        inputs,
+    })
+    .into()
 }
 
 fn main() {

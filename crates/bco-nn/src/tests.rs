@@ -217,10 +217,7 @@ fn the_cpu_trainer_follows_burns_autodiff() {
     use super::{Consistency, NetConfig};
     let rows = 700;
     let cases = both_kinds_of_targets(rows, (3, 4), 5);
-    for ((in_dim, targets), consistent) in cases
-        .iter()
-        .flat_map(|c| [(c.clone(), false), (c.clone(), true)])
-    {
+    for (&(in_dim, ref targets), consistent) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
         let x = random_inputs(rows, in_dim, 6);
         let u = random_inputs(300, in_dim, 8);
         let c = Consistency {
@@ -240,7 +237,7 @@ fn the_cpu_trainer_follows_burns_autodiff() {
             Net::fit_with(
                 &x,
                 in_dim,
-                &targets,
+                targets,
                 &cfg,
                 None,
                 &mut seeded_rng(7),
@@ -329,10 +326,7 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
     use super::{Consistency, NetConfig};
     let rows = 900;
     let cases = both_kinds_of_targets(rows, (4, 6), 12);
-    for ((in_dim, targets), consistent) in cases
-        .iter()
-        .flat_map(|c| [(c.clone(), false), (c.clone(), true)])
-    {
+    for (&(in_dim, ref targets), consistent) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
         let x = random_inputs(rows, in_dim, 13);
         let u = random_inputs(500, in_dim, 15);
         let c = Consistency {
@@ -351,9 +345,9 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
             let mut rng = seeded_rng(14);
             let (net, report) = bco_demos::threads::install(threads, || {
                 if consistent {
-                    Net::fit_consistent(&x, in_dim, &targets, &c, &cfg, None, &mut rng, &mut |_| {})
+                    Net::fit_consistent(&x, in_dim, targets, &c, &cfg, None, &mut rng, &mut |_| {})
                 } else {
-                    Net::fit(&x, in_dim, &targets, &cfg, None, &mut rng)
+                    Net::fit(&x, in_dim, targets, &cfg, None, &mut rng)
                 }
             })
             .expect("fit");
