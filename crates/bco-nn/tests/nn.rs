@@ -48,10 +48,25 @@ fn fit(
     Net::fit(x, in_dim, targets, cfg, None, &mut seeded_rng(seed)).unwrap()
 }
 
+/// Class labels in `0..n` as targets.
+fn classes(n: usize, labels: Vec<usize>) -> Targets {
+    Targets::Discrete { n, labels }
+}
+
+/// Continuous targets of `dim` values a sample, bounded by `low` and `high`.
+fn bounded(dim: usize, values: Vec<f32>, low: Vec<f32>, high: Vec<f32>) -> Targets {
+    Targets::Continuous {
+        dim,
+        values,
+        low,
+        high,
+    }
+}
+
 /// `n` points of [`sectors`] (seed 1), with their classes as targets.
 fn labeled(n: usize) -> (Vec<f32>, Targets) {
     let (x, y) = sectors(n, 1);
-    (x, Targets::Discrete { n: 3, labels: y })
+    (x, classes(3, y))
 }
 
 fn accuracy(net: &Net, x: &[f32], y: &[usize]) -> f64 {
@@ -99,12 +114,7 @@ fn wave(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
 #[test]
 fn regressor_fits_a_smooth_function_and_clips() {
     let (x, y) = wave(1000, 3);
-    let targets = Targets::Continuous {
-        dim: 1,
-        values: y.clone(),
-        low: vec![-10.0],
-        high: vec![10.0],
-    };
+    let targets = bounded(1, y.clone(), vec![-10.0], vec![10.0]);
     let (net, report) = fit(&x, 2, &targets, &small(&[64, 64], 150, 20), 4);
     let (xt, yt) = wave(400, 5);
     let pred = net.predict(&xt);
@@ -122,12 +132,7 @@ fn regressor_fits_a_smooth_function_and_clips() {
 
     // The same data with tight bounds: every prediction lies within them, and the extremes
     // sit on them.
-    let tight = Targets::Continuous {
-        dim: 1,
-        values: y,
-        low: vec![-0.5],
-        high: vec![0.25],
-    };
+    let tight = bounded(1, y, vec![-0.5], vec![0.25]);
     let (net, _) = fit(&x, 2, &tight, &small(&[16], 20, 5), 4);
     let pred: Vec<f32> = net
         .predict(&xt)
@@ -151,12 +156,7 @@ fn multi_output_regression_of_a_linear_map() {
         .chunks_exact(3)
         .flat_map(|v| [v[0] - 2.0 * v[1], 0.5 * v[2] + 1.0])
         .collect();
-    let targets = Targets::Continuous {
-        dim: 2,
-        values: y,
-        low: vec![-5.0; 2],
-        high: vec![5.0; 2],
-    };
+    let targets = bounded(2, y, vec![-5.0; 2], vec![5.0; 2]);
     // A linear model (no hidden layer) is exact here.
     let cfg = NetConfig {
         hidden: vec![],
@@ -193,12 +193,7 @@ fn save_load_round_trip_is_bit_exact() {
 
     // Continuous heads, with infinite bounds too.
     let (x, y) = wave(100, 3);
-    let targets = Targets::Continuous {
-        dim: 1,
-        values: y,
-        low: vec![f32::NEG_INFINITY],
-        high: vec![1.5],
-    };
+    let targets = bounded(1, y, vec![f32::NEG_INFINITY], vec![1.5]);
     let (net, _) = fit(&x, 2, &targets, &small(&[], 3, 5), 0);
     let path = dir.path().join("inverse.safetensors");
     net.save(&path, &serde_json::Value::Null).unwrap();
@@ -297,14 +292,18 @@ fn loading_bad_files_is_an_error() {
         .into_iter()
         .map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec()))
         .collect();
+    fn named<'t>(t: &'t mut Tensors, name: &str) -> &'t mut (String, Vec<usize>, Vec<u8>) {
+        t.iter_mut().find(|t| t.0 == name).unwrap()
+    }
+    /// Tensor `name`'s first value set to `v`.
+    fn set_first(t: &mut Tensors, name: &str, v: f32) {
+        named(t, name).2[..4].copy_from_slice(&v.to_le_bytes());
+    }
     type Edit = fn(&mut Tensors);
     let edits: [(&str, Edit, &str); 5] = [
         (
             "shape",
-            |t| {
-                let w = t.iter_mut().find(|t| t.0 == "layers.0.weight").unwrap();
-                w.1 = vec![w.1[1], w.1[0]];
-            },
+            |t| named(t, "layers.0.weight").1.reverse(),
             "shape",
         ),
         (
@@ -317,20 +316,10 @@ fn loading_bad_files_is_an_error() {
             |t| t.push(("surprise".into(), vec![1], vec![0; 4])),
             "surprise",
         ),
-        (
-            "nan",
-            |t| {
-                let b = t.iter_mut().find(|t| t.0 == "layers.1.bias").unwrap();
-                b.2[..4].copy_from_slice(&f32::NAN.to_le_bytes());
-            },
-            "NaN",
-        ),
+        ("nan", |t| set_first(t, "layers.1.bias", f32::NAN), "NaN"),
         (
             "std",
-            |t| {
-                let b = t.iter_mut().find(|t| t.0 == "standardizer.std").unwrap();
-                b.2[..4].copy_from_slice(&0f32.to_le_bytes());
-            },
+            |t| set_first(t, "standardizer.std", 0.0),
             "standardizer.std",
         ),
     ];
@@ -398,7 +387,7 @@ fn early_stopping_keeps_the_best_weights() {
     let n = 300;
     let x: Vec<f32> = (0..4 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let labels: Vec<usize> = (0..n).map(|_| rng.random_range(0..2)).collect();
-    let targets = Targets::Discrete { n: 2, labels };
+    let targets = classes(2, labels);
     let cfg = small(&[64, 64], 500, 5);
     let (net, report) = fit(&x, 4, &targets, &cfg, 3);
     assert!(report.stopped_early, "{report:?}");
@@ -430,10 +419,7 @@ fn early_stopping_keeps_the_best_weights() {
 #[test]
 fn tiny_data_trains_on_everything() {
     let x = [0.0, 1.0, 2.0, 3.0, 4.0];
-    let targets = Targets::Discrete {
-        n: 2,
-        labels: vec![0, 0, 1, 1, 1],
-    };
+    let targets = classes(2, vec![0, 0, 1, 1, 1]);
     let (net, report) = fit(&x, 1, &targets, &small(&[8], 7, 1), 0);
     assert_eq!(report.val_samples, 0);
     assert_eq!(report.train_samples, 5);
@@ -482,10 +468,7 @@ fn warm_start_continues_from_init() {
 
     // Mismatches: the hidden layers, the inputs, the head.
     let x3: Vec<f32> = x.chunks_exact(2).flat_map(|v| [v[0], v[1], 0.0]).collect();
-    let four = Targets::Discrete {
-        n: 4,
-        labels: vec![0; 600],
-    };
+    let four = classes(4, vec![0; 600]);
     for (x, in_dim, targets, cfg) in [
         (&x, 2, &targets, &small(&[16], 1, 1)),
         (&x3, 3, &targets, &cfg),
@@ -502,10 +485,7 @@ fn bad_input_is_an_error() {
     let fit = |x: &[f32], in_dim: usize, t: &Targets, cfg: &NetConfig| {
         Net::fit(x, in_dim, t, cfg, None, &mut seeded_rng(0)).unwrap_err()
     };
-    let labels = |v: &[usize]| Targets::Discrete {
-        n: 2,
-        labels: v.to_vec(),
-    };
+    let labels = |v: &[usize]| classes(2, v.to_vec());
     let e = fit(&[0.0, f32::NAN, 1.0, 2.0], 2, &labels(&[0, 1]), &cfg);
     assert!(
         matches!(
@@ -549,12 +529,6 @@ fn bad_input_is_an_error() {
     let e = fit(&[1.0], 0, &labels(&[0]), &cfg);
     assert!(matches!(e, NnError::ZeroInputDim), "{e}");
 
-    let bounded = |dim, values, low, high| Targets::Continuous {
-        dim,
-        values,
-        low,
-        high,
-    };
     let infinite = bounded(1, vec![0.0, f32::INFINITY], vec![-1.0], vec![1.0]);
     let e = fit(&[0.0, 1.0], 1, &infinite, &cfg);
     assert!(
@@ -572,10 +546,7 @@ fn bad_input_is_an_error() {
     for bad in [
         bounded(1, vec![0.0], vec![1.0], vec![-1.0]),
         bounded(2, vec![0.0; 3], vec![-1.0; 2], vec![1.0; 2]),
-        Targets::Discrete {
-            n: 0,
-            labels: vec![0],
-        },
+        classes(0, vec![0]),
     ] {
         let e = fit(&[0.0], 1, &bad, &cfg);
         assert!(matches!(e, NnError::BadTargets(_)), "{bad:?}: {e}");
