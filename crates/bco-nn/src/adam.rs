@@ -271,21 +271,6 @@ mod tests {
             .collect()
     }
 
-    fn burn_steps(
-        net: &mut BurnMlp,
-        optim: &mut ModuleOptimizer,
-        steps: std::ops::Range<usize>,
-    ) -> Vec<Dense> {
-        let device = Device::flex().autodiff();
-        let mut dense = net.to_dense().expect("read weights");
-        for t in steps {
-            let g = net.gradients(&grads(&dense, t), &device);
-            *net = optim.step(1e-2, net.clone(), g);
-            dense = net.to_dense().expect("read weights");
-        }
-        dense
-    }
-
     fn bits(layers: &[Dense]) -> Vec<u32> {
         layers
             .iter()
@@ -296,17 +281,17 @@ mod tests {
     #[test]
     fn adam_gives_burns_bits() {
         let device = Device::flex().autodiff();
-        let burn_adam = || -> ModuleOptimizer { AdamConfig::new().with_epsilon(1e-8).init() };
-        let start = layers();
-        let mut net = BurnMlp::from_dense(&start, &device, FIRST_ID);
-        let expected = burn_steps(&mut net, &mut burn_adam(), 0..6);
-
-        let mut ours = start.clone();
+        let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(1e-8).init();
+        let mut ours = layers();
+        let mut net = BurnMlp::from_dense(&ours, &device, FIRST_ID);
         let mut adam = Adam::for_layers(1e-8, &ours);
+        // Both optimizers take the same gradients (they depend on the shapes alone).
         for t in 0..6 {
             let g = grads(&ours, t);
             adam.step_layers(1e-2, &mut ours, &g);
+            net = optim.step(1e-2, net.clone(), net.gradients(&g, &device));
         }
+        let expected = net.to_dense().expect("read weights");
         assert_eq!(bits(&ours), bits(&expected), "same arithmetic, same bits");
     }
 

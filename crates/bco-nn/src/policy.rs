@@ -20,12 +20,6 @@ impl NetPolicy {
     }
 }
 
-impl From<Net> for NetPolicy {
-    fn from(net: Net) -> Self {
-        Self::new(net)
-    }
-}
-
 impl Policy for NetPolicy {
     fn act(&self, obs: &[f32], _rng: &mut dyn RngCore) -> Action {
         self.net.predict_one(obs)
