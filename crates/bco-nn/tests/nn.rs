@@ -220,17 +220,15 @@ fn save_load_round_trip_is_bit_exact() {
 }
 
 fn load_err(path: &Path) -> String {
-    match Net::load(path) {
-        Ok(_) => panic!("{} loaded", path.display()),
-        Err(e) => {
-            let msg = e.to_string();
-            assert!(
-                msg.contains(&path.display().to_string()),
-                "the error does not name the file: {msg}"
-            );
-            msg
-        }
-    }
+    let Err(e) = Net::load(path) else {
+        panic!("{} loaded", path.display())
+    };
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&path.display().to_string()),
+        "the error does not name the file: {msg}"
+    );
+    msg
 }
 
 #[test]
