@@ -197,28 +197,17 @@ impl Dqn {
     /// A fresh learner for `n` actions; the weights are drawn from `rng` (PyTorch's init); the
     /// target starts as a copy.
     pub fn new(cfg: &DqnConfig, obs_dim: usize, n: usize, rng: &mut EnvRng) -> Result<Self, Error> {
-        let dims = [&[obs_dim][..], &cfg.hidden, &[n]].concat();
-        let q = Net::plain(init_layers(&dims, rng), Head::Discrete { n });
-        Self::from_parts(cfg, &q, &q.clone(), None, 0)
-    }
-
-    fn from_parts(
-        cfg: &DqnConfig,
-        q: &Net,
-        q_target: &Net,
-        adam: Option<Adam>,
-        gradient_steps: u64,
-    ) -> Result<Self, Error> {
         cfg.validate()?;
+        let q = init_layers(&[&[obs_dim][..], &cfg.hidden, &[n]].concat(), rng);
         Ok(Self {
             cfg: cfg.clone(),
-            n: q.out_dim(),
-            adam: adam.unwrap_or_else(|| Adam::for_layers(1e-8, &q.layers)),
-            q: q.layers.clone(),
-            target: q_target.layers.clone(),
+            n,
+            adam: Adam::for_layers(1e-8, &q),
+            target: q.clone(),
+            q,
             pass: Pass::default(),
             target_pass: Pass::default(),
-            gradient_steps,
+            gradient_steps: 0,
         })
     }
 
@@ -268,7 +257,11 @@ impl Dqn {
         let q_target = run.checkpoint_net(dir, "q_target.safetensors", obs_dim)?;
         let sizes: Vec<usize> = slice_sizes(&q.layers).collect();
         let adam = Adam::load(&dir.join(OPTIM), 1e-8, &sizes)?;
-        Self::from_parts(cfg, &q, &q_target, Some(adam), scalars.gradient_steps)
+        // A fresh learner (its buffers) given the saved state.
+        let mut dqn = Self::new(cfg, obs_dim, q.out_dim(), &mut bco_envs::seeded_rng(0))?;
+        (dqn.q, dqn.target, dqn.adam) = (q.layers, q_target.layers, adam);
+        dqn.gradient_steps = scalars.gradient_steps;
+        Ok(dqn)
     }
 }
 

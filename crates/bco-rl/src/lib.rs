@@ -34,6 +34,9 @@ pub use replay::{Batch, ReplayBuffer};
 use config::ExpertConfig;
 use run::{ExpertRun, ExpertSummary};
 
+/// `log(sqrt(2 pi))`, of the Gaussian's log-density (SAC's and PPO's).
+const HALF_LOG_2PI: f32 = 0.918_938_5;
+
 /// Train the expert of `config` in `run` (opened for it: [`ExpertRun::open`]) with its
 /// algorithm ([`expert::ExpertAlgorithm`]), going on from the run's last checkpoint.
 pub fn train(

@@ -7,28 +7,10 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+use crate::ppo::Ppo;
 use crate::run::episode_reset_seed;
 
-/// What the workers ask of the policy they step (PPO's actor-critic).
-pub trait RolloutPolicy {
-    fn obs_dim(&self) -> usize;
-    /// The width of a stored action (a discrete action: its index as one float).
-    fn act_dim(&self) -> usize;
-    /// The discount: a step cut by the time limit bootstraps with `gamma * V(s_T)`.
-    fn gamma(&self) -> f32;
-    /// An action drawn at each of `rows` observations (row-major), row after row; and the
-    /// value estimates there.
-    fn act(
-        &self,
-        obs: &[f32],
-        rows: usize,
-        rng: &mut impl Rng,
-    ) -> Result<(Vec<Drawn>, Vec<f32>), Error>;
-    /// The value estimates at `rows` observations.
-    fn values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, Error>;
-}
-
-/// One action drawn by a [`RolloutPolicy`].
+/// One action drawn by the policy the workers step ([`Ppo::act`]).
 pub struct Drawn {
     /// As the learner keeps it (an index, or the unclipped Gaussian draw).
     pub action: Vec<f32>,
@@ -150,7 +132,7 @@ impl Workers {
     /// each episode ends (and the env is reset with the next episode's seed).
     pub fn collect(
         &mut self,
-        policy: &impl RolloutPolicy,
+        policy: &Ppo,
         n_steps: usize,
         rng: &mut impl Rng,
         on_episode: &mut dyn FnMut(f64, usize),
@@ -174,7 +156,7 @@ impl Workers {
         let gamma = policy.gamma();
         for _ in 0..n_steps {
             let obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
-            let (drawn, v) = policy.act(&obs, n_envs, rng)?;
+            let (drawn, v) = policy.act(&obs, n_envs, rng);
             for (e, (env, d)) in self.envs.iter_mut().zip(drawn).enumerate() {
                 let step = env.step(&d.env_action)?;
                 let slot = &mut self.state.envs[e];
@@ -183,7 +165,7 @@ impl Workers {
                 let truncated =
                     (step.truncated || slot.elapsed >= self.max_steps) && !step.terminated;
                 r.bootstrap.push(if truncated {
-                    gamma * policy.values(&step.obs, 1)?[0]
+                    gamma * policy.values(&step.obs, 1)[0]
                 } else {
                     0.0
                 });
@@ -207,7 +189,7 @@ impl Workers {
             }
         }
         let last_obs: Vec<f32> = self.state.envs.iter().flat_map(|s| s.obs.clone()).collect();
-        r.last_values = policy.values(&last_obs, n_envs)?;
+        r.last_values = policy.values(&last_obs, n_envs);
         Ok(r)
     }
 }

@@ -6,9 +6,7 @@
 use bco_nn::kernel::{LayerGrad, Parallelism};
 
 use super::{Dist, Minibatch, Ppo};
-
-/// `log(sqrt(2 pi))`.
-pub(super) const HALF_LOG_2PI: f32 = 0.918_938_5;
+use crate::HALF_LOG_2PI;
 
 /// A minibatch's log-probabilities and entropies, row by row, and what their gradients need.
 pub(super) struct Likelihood {

@@ -30,15 +30,14 @@ use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::Error;
 use crate::run::{checkpoint_net, checkpoint_scalars};
-use crate::workers::{Drawn, RolloutPolicy, WorkersState};
+use crate::workers::{Drawn, WorkersState};
 pub use crate::workers::{Rollout, Workers};
+use crate::{Error, HALF_LOG_2PI};
 use bco_nn::adam::slice_sizes;
 use bco_nn::kernel::{self, LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;
 use bco_nn::{Activation, Adam, Head, Net, orthogonal};
-use loss::HALF_LOG_2PI;
 
 /// PPO's hyperparameters; the defaults are Stable-Baselines3's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -383,16 +382,6 @@ impl Ppo {
         Ok(last)
     }
 
-    /// One gradient step on a minibatch; returns (policy loss, value loss, entropy).
-    fn step(&mut self, mb: &Minibatch) -> Result<(f64, f64, f64), Error> {
-        let _flush = bco_nn::FlushSubnormals::new();
-        let (losses, pi, vf, d_log_std) = self.gradients(mb);
-        let (lr, max_norm) = (self.cfg.learning_rate, self.cfg.max_grad_norm);
-        self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm));
-        self.gradient_steps += 1;
-        Ok(losses)
-    }
-
     pub fn save_to(
         &self,
         dir: &std::path::Path,
@@ -432,28 +421,32 @@ impl Ppo {
 }
 
 /// What the workers step: the actor's draws and the value network's estimates.
-impl RolloutPolicy for Ppo {
-    fn obs_dim(&self) -> usize {
+impl Ppo {
+    pub(crate) fn obs_dim(&self) -> usize {
         self.obs_dim
     }
 
-    fn act_dim(&self) -> usize {
+    /// The width of a stored action (a discrete action: its index as one float).
+    pub(crate) fn act_dim(&self) -> usize {
         match &self.dist {
             Dist::Categorical { .. } => 1,
             Dist::Gaussian { low, .. } => low.len(),
         }
     }
 
-    fn gamma(&self) -> f32 {
+    /// The discount: a step cut by the time limit bootstraps with `gamma * V(s_T)`.
+    pub(crate) fn gamma(&self) -> f32 {
         self.cfg.gamma as f32
     }
 
-    fn act(
+    /// An action drawn at each of `rows` observations (row-major), row after row; and the
+    /// value estimates there.
+    pub(crate) fn act(
         &self,
         obs: &[f32],
         rows: usize,
         rng: &mut impl Rng,
-    ) -> Result<(Vec<Drawn>, Vec<f32>), Error> {
+    ) -> (Vec<Drawn>, Vec<f32>) {
         let (out, values) = self.outputs(obs, rows);
         let drawn = out
             .chunks_exact(out.len() / rows)
@@ -466,11 +459,12 @@ impl RolloutPolicy for Ppo {
                 }
             })
             .collect();
-        Ok((drawn, values))
+        (drawn, values)
     }
 
-    fn values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
-        Ok(self.outputs(obs, rows).1)
+    /// The value estimates at `rows` observations.
+    pub(crate) fn values(&self, obs: &[f32], rows: usize) -> Vec<f32> {
+        self.outputs(obs, rows).1
     }
 }
 
@@ -534,7 +528,15 @@ impl Ppo {
                     mb.advantages.push(advantages[i]);
                     mb.returns.push(returns[i]);
                 }
-                let (p, v, h) = self.step(&mb)?;
+                // One gradient step: (policy loss, value loss, entropy).
+                let (p, v, h) = {
+                    let _flush = bco_nn::FlushSubnormals::new();
+                    let (losses, pi, vf, d_log_std) = self.gradients(&mb);
+                    let (lr, max_norm) = (self.cfg.learning_rate, self.cfg.max_grad_norm);
+                    self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm));
+                    self.gradient_steps += 1;
+                    losses
+                };
                 sums = (sums.0 + p, sums.1 + v, sums.2 + h, sums.3 + 1);
             }
         }

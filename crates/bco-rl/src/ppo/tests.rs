@@ -6,7 +6,8 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData, activation};
 use rand::Rng;
 
-use super::{Dist, HALF_LOG_2PI, Minibatch, Ppo, PpoConfig};
+use super::{Dist, Minibatch, Ppo, PpoConfig};
+use crate::HALF_LOG_2PI;
 use bco_envs::Space;
 use bco_nn::BurnMlp;
 use bco_nn::kernel::LayerGrad;

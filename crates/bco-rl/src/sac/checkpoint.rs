@@ -4,28 +4,16 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{Sac, SacConfig, ScalarAdam};
+use super::{Sac, SacConfig, ScalarAdam, Weights};
 use crate::Error;
 use crate::run::{ExpertLearner, ExpertRun, checkpoint_scalars};
 use bco_nn::adam::slice_sizes;
 use bco_nn::mlp::Dense;
 use bco_nn::{Adam, Head, Net};
 
-/// What [`Sac::from_state`] takes: every number needed to go on training exactly where it
-/// stopped.
-pub struct SacState {
-    pub actor: Net,
-    pub critics: [Net; 2],
-    pub critic_targets: [Net; 2],
-    /// The optimizers' states: the actor's, each critic's.
-    pub actor_adam: Adam,
-    pub critic_adam: [Adam; 2],
-    pub scalars: SacScalars,
-}
-
-/// The small part of [`SacState`], kept as JSON.
+/// The learner's state beside its networks and optimizers, kept as JSON.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SacScalars {
+pub(super) struct SacScalars {
     pub log_ent_coef: f64,
     pub ent_coef_optim: ScalarAdam,
     pub gradient_steps: u64,
@@ -47,6 +35,13 @@ impl Sac {
             Ok(Adam::load(&dir.join(name), 1e-8, &sizes)?)
         };
         let actor = net("actor.safetensors", obs_dim)?;
+        let Head::TanhGaussian { low, high, .. } = actor.head() else {
+            return Err(Error::Config(
+                "sac: the saved actor has no tanh-Gaussian head".into(),
+            ));
+        };
+        // A fresh learner (its buffers, its second thread) given the saved state.
+        let mut sac = Self::new(cfg, obs_dim, low, high, &mut bco_envs::seeded_rng(0))?;
         let sa = obs_dim + actor.out_dim() / 2;
         let critics = [
             net("critic_1.safetensors", sa)?,
@@ -54,18 +49,19 @@ impl Sac {
         ];
         let critic_adam =
             |k: usize| adam(&format!("critic_adam_{}.safetensors", k + 1), &critics[k]);
-        let state = SacState {
-            actor_adam: adam("actor_adam.safetensors", &actor)?,
-            critic_adam: [critic_adam(0)?, critic_adam(1)?],
-            actor,
-            critics,
+        sac.actor_adam = adam("actor_adam.safetensors", &actor)?;
+        sac.critic_adam = [critic_adam(0)?, critic_adam(1)?];
+        let [c1, c2] = critics;
+        sac.weights = Weights {
+            actor: actor.layers,
+            critics: [c1.layers, c2.layers],
             critic_targets: [
-                net("critic_target_1.safetensors", sa)?,
-                net("critic_target_2.safetensors", sa)?,
+                net("critic_target_1.safetensors", sa)?.layers,
+                net("critic_target_2.safetensors", sa)?.layers,
             ],
-            scalars,
         };
-        Self::from_state(cfg, state)
+        sac.scalars = scalars;
+        Ok(sac)
     }
 }
 
@@ -80,7 +76,7 @@ impl ExpertLearner for Sac {
         Ok(Net::plain(self.weights.actor.clone(), head))
     }
     fn gradient_steps(&self) -> u64 {
-        self.gradient_steps
+        self.scalars.gradient_steps
     }
     /// Write the learner into a checkpoint folder: the networks as network files, the
     /// optimizers' states; returns the scalars (kept in the checkpoint's `state.json`).
@@ -99,11 +95,6 @@ impl ExpertLearner for Sac {
         for (k, adam) in self.critic_adam.iter().enumerate() {
             adam.save(&dir.join(format!("critic_adam_{}.safetensors", k + 1)))?;
         }
-        let scalars = SacScalars {
-            log_ent_coef: self.log_ent_coef,
-            ent_coef_optim: self.ent_coef_optim.clone(),
-            gradient_steps: self.gradient_steps,
-        };
-        serde_json::to_value(&scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
+        serde_json::to_value(&self.scalars).map_err(|e| Error::Config(format!("sac state: {e}")))
     }
 }

@@ -39,10 +39,10 @@ use crate::pair::Pair;
 use crate::run::{ExpertRun, ExpertSummary, StepLosses};
 use crate::{Batch, Error, Observer};
 use bco_nn::mlp::Dense;
-use bco_nn::{Adam, Head, Net, init_layers, kernel, sample_squashed, squash};
+use bco_nn::{Adam, init_layers, kernel, sample_squashed, squash};
 
-pub use checkpoint::{SacScalars, SacState};
-pub use update::ScalarAdam;
+use checkpoint::SacScalars;
+use update::ScalarAdam;
 
 /// SAC's hyperparameters; the defaults are Stable-Baselines3's, with rl-zoo's
 /// `learning_starts` for HalfCheetah and Ant.
@@ -180,10 +180,8 @@ pub struct Sac {
     /// One Adam per critic, so that each steps on its own thread (SB3's one Adam over both
     /// critics updates each parameter on its own: the same numbers).
     critic_adam: [Adam; 2],
-    pub log_ent_coef: f64,
-    pub ent_coef_optim: ScalarAdam,
-    /// Gradient steps taken.
-    pub gradient_steps: u64,
+    /// The entropy coefficient, its optimizer and the gradient steps taken.
+    scalars: SacScalars,
     /// A second thread for the twin critics, where the pool the learner was made on has two
     /// threads or more; `None`: one thread.
     pair: Option<Pair>,
@@ -205,66 +203,32 @@ impl Sac {
         let actor = init_layers(&dims(obs_dim, 2 * act_dim), rng);
         let q1 = init_layers(&dims(obs_dim + act_dim, 1), rng);
         let q2 = init_layers(&dims(obs_dim + act_dim, 1), rng);
-        let head = Head::TanhGaussian {
-            dim: act_dim,
-            low: low.to_vec(),
-            high: high.to_vec(),
-        };
-        let critic_net = |layers| Net::plain(layers, Head::value());
         let adam = |layers: &[Dense]| Adam::for_layers(1e-8, layers);
-        let state = SacState {
-            actor_adam: adam(&actor),
-            critic_adam: [adam(&q1), adam(&q2)],
-            actor: Net::plain(actor, head),
-            critics: [critic_net(q1.clone()), critic_net(q2.clone())],
-            critic_targets: [critic_net(q1), critic_net(q2)],
-            scalars: SacScalars {
-                log_ent_coef: cfg.ent_coef_init.ln(),
-                ent_coef_optim: ScalarAdam::default(),
-                gradient_steps: 0,
-            },
-        };
-        Self::from_state(cfg, state)
-    }
-
-    /// A learner that goes on from `state`.
-    pub fn from_state(cfg: &SacConfig, state: SacState) -> Result<Self, Error> {
-        cfg.validate()?;
-        let Head::TanhGaussian {
-            dim: act_dim,
-            low,
-            high,
-        } = state.actor.head().clone()
-        else {
-            return Err(Error::Config(
-                "sac: the saved actor has no tanh-Gaussian head".into(),
-            ));
-        };
-        let obs_dim = state.actor.in_dim();
-        let layers = |[a, b]: [Net; 2]| [a.layers, b.layers];
         Ok(Self {
             cfg: cfg.clone(),
             obs_dim,
             act_dim,
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
+            actor_adam: adam(&actor),
+            critic_adam: [adam(&q1), adam(&q2)],
             weights: Weights {
-                actor: state.actor.layers,
-                critics: layers(state.critics),
-                critic_targets: layers(state.critic_targets),
+                actor,
+                critic_targets: [q1.clone(), q2.clone()],
+                critics: [q1, q2],
             },
             passes: update::Passes::default(),
-            actor_adam: state.actor_adam,
-            critic_adam: state.critic_adam,
-            log_ent_coef: state.scalars.log_ent_coef,
-            ent_coef_optim: state.scalars.ent_coef_optim,
-            gradient_steps: state.scalars.gradient_steps,
+            scalars: SacScalars {
+                log_ent_coef: cfg.ent_coef_init.ln(),
+                ent_coef_optim: ScalarAdam::default(),
+                gradient_steps: 0,
+            },
             // The numbers are the same bits either way: each thread computes what the single
             // thread would, in the same order.
             pair: (bco_demos::threads::current() >= 2)
                 .then(Pair::new)
                 .flatten(),
-            low,
-            high,
+            low: low.to_vec(),
+            high: high.to_vec(),
         })
     }
 }

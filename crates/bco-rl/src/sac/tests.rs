@@ -5,7 +5,8 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use rand::Rng;
 
-use super::update::{Draws, HALF_LOG_2PI, split_backward};
+use super::update::{Draws, split_backward};
+use crate::HALF_LOG_2PI;
 use crate::pair::Pair;
 use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
 

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::Sac;
 use crate::pair::Pair;
 use crate::run::StepLosses;
-use crate::{Batch, Error};
+use crate::{Batch, Error, HALF_LOG_2PI};
 use bco_nn::kernel::{self, LayerGrad, Pass};
 use bco_nn::mlp::Dense;
 use bco_nn::{LOG_STD_MAX, LOG_STD_MIN};
@@ -24,9 +24,9 @@ const RELU: bco_nn::Activation = bco_nn::Activation::Relu;
 /// checkpoint's JSON scalars, where [`bco_nn::Adam`] is f32 and a file of its own.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ScalarAdam {
-    pub m: f64,
-    pub v: f64,
-    pub t: i32,
+    m: f64,
+    v: f64,
+    t: i32,
 }
 
 impl ScalarAdam {
@@ -45,8 +45,6 @@ fn normals(n: usize, rng: &mut impl Rng) -> Vec<f32> {
     (0..n).map(|_| rng.sample(StandardNormal)).collect()
 }
 
-/// `log(sqrt(2 pi))`.
-pub(super) const HALF_LOG_2PI: f32 = 0.918_938_5;
 /// `1 + 1e-6`, the tanh correction's (SB3's epsilon).
 const ONE_PLUS_EPS: f32 = 1.000_001;
 
@@ -270,13 +268,15 @@ impl Sac {
         );
 
         // 2. The entropy coefficient this step uses, then its update.
-        let ent_coef = self.log_ent_coef.exp();
+        let scalars = &mut self.scalars;
+        let ent_coef = scalars.log_ent_coef.exp();
         let mean_log_prob = pi.log_prob.iter().map(|&l| l as f64).sum::<f64>() / b as f64;
-        let ent_coef_loss = -self.log_ent_coef * (mean_log_prob + self.target_entropy);
+        let ent_coef_loss = -scalars.log_ent_coef * (mean_log_prob + self.target_entropy);
         if self.cfg.learn_ent_coef {
             let grad = -(mean_log_prob + self.target_entropy);
-            self.ent_coef_optim
-                .step(&mut self.log_ent_coef, grad, self.cfg.learning_rate);
+            scalars
+                .ent_coef_optim
+                .step(&mut scalars.log_ent_coef, grad, self.cfg.learning_rate);
         }
 
         // 3. The soft Bellman target, without gradients:
@@ -360,8 +360,9 @@ impl Sac {
         );
 
         // 6. Target critics (beside the actor's Adam step: they need only step 4).
-        self.gradient_steps += 1;
+        self.scalars.gradient_steps += 1;
         let update_target = self
+            .scalars
             .gradient_steps
             .is_multiple_of(self.cfg.target_update_interval as u64);
         // The actor's backward pass through its layers, each layer's weight gradient beside
