@@ -54,56 +54,46 @@ macro_rules! experts {
         /// section (the others are dropped when it is resolved, so that the file records what
         /// ran).
         #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-        #[serde(deny_unknown_fields)]
+        #[serde(default, deny_unknown_fields)]
         pub struct ExpertConfig {
-            #[serde(default)]
             pub algo: ExpertAlgo,
-            #[serde(default)]
             pub env: String,
             /// A Python env's keyword arguments, as JSON (recorded when the run starts: see
             /// `bco_run::env_kwargs`); none for bco's own envs.
             #[serde(default, skip_serializing_if = "Option::is_none")]
             pub env_kwargs: Option<String>,
-            #[serde(default)]
             pub seed: u64,
-            #[serde(default = "defaults::total_steps")]
             pub total_steps: u64,
             /// Environment steps between deterministic evaluations (a multiple of
             /// `log_interval`).
-            #[serde(default = "defaults::eval_freq")]
             pub eval_freq: u64,
-            #[serde(default = "defaults::eval_episodes")]
             pub eval_episodes: usize,
             /// Environment steps between checkpoints (taken at the next episode end).
-            #[serde(default = "defaults::checkpoint_freq")]
             pub checkpoint_freq: u64,
             /// Environment steps between rows of `progress.csv`.
-            #[serde(default = "defaults::log_interval")]
             pub log_interval: u64,
             /// TensorBoard event files in the run directory's `tb/` (default: on). Results do
             /// not depend on it.
-            #[serde(
-                default = "bco_run::tensorboard::on_by_default",
-                skip_serializing_if = "bco_run::tensorboard::is_default"
-            )]
+            #[serde(skip_serializing_if = "bco_run::tensorboard::is_default")]
             pub tensorboard: bool,
             $(pub $field: Option<$config>,)+
         }
 
         impl ExpertConfig {
-            /// The defaults for `algo` on `env`.
+            /// The defaults for `algo` on `env` (the loop's: Stable-Baselines3's and
+            /// rl-zoo's).
             pub fn new(algo: ExpertAlgo, env: &str) -> Self {
                 Self {
                     algo,
                     env: env.to_string(),
                     env_kwargs: None,
                     seed: 0,
-                    total_steps: defaults::total_steps(),
-                    eval_freq: defaults::eval_freq(),
-                    eval_episodes: defaults::eval_episodes(),
-                    checkpoint_freq: defaults::checkpoint_freq(),
-                    log_interval: defaults::log_interval(),
-                    tensorboard: true,
+                    total_steps: 1_000_000,
+                    eval_freq: 10_000,
+                    eval_episodes: 10,
+                    checkpoint_freq: 50_000,
+                    log_interval: 1_000,
+                    tensorboard: bco_run::tensorboard::on_by_default(),
                     $($field: None,)+
                 }
                 .resolved()
@@ -160,27 +150,8 @@ impl std::fmt::Display for ExpertAlgo {
     }
 }
 
-/// The loop's defaults (Stable-Baselines3's and rl-zoo's).
-mod defaults {
-    pub fn total_steps() -> u64 {
-        1_000_000
-    }
-    pub fn eval_freq() -> u64 {
-        10_000
-    }
-    pub fn eval_episodes() -> usize {
-        10
-    }
-    pub fn checkpoint_freq() -> u64 {
-        50_000
-    }
-    pub fn log_interval() -> u64 {
-        1_000
-    }
-}
-
 impl Default for ExpertConfig {
-    /// SAC's defaults, no env yet.
+    /// SAC's defaults, no env yet: what a config file leaves out.
     fn default() -> Self {
         Self::new(ExpertAlgo::Sac, "")
     }
