@@ -162,13 +162,14 @@ const CONFIG: LinearQConfig = LinearQConfig {
     epsilon: 0.2,
 };
 
-/// The toy's run directory, opened as `ExpertRun::open` opens a built-in trainer's.
-fn open(dir: &Path, total_steps: u64) -> Result<ExpertRun, Error> {
+/// The toy's run directory for 1000 steps, opened as `ExpertRun::open` opens a built-in
+/// trainer's.
+fn open(dir: &Path) -> Result<ExpertRun, Error> {
     let settings = RunSettings {
         algo: "linear-q",
         env: "CartPole-v1".into(),
         seed: 5,
-        total_steps,
+        total_steps: 1_000,
         eval_freq: 400,
         eval_episodes: 3,
         checkpoint_freq: 300,
@@ -188,6 +189,11 @@ fn open(dir: &Path, total_steps: u64) -> Result<ExpertRun, Error> {
     })
 }
 
+/// Train the toy in `dir` on `threads` threads.
+fn train(dir: &Path, threads: usize, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
+    bco_demos::threads::install(Some(threads), || CONFIG.train(&open(dir)?, observer))
+}
+
 /// Stops the run at its first row at or past `.0` environment steps.
 struct StopAt(u64);
 
@@ -204,11 +210,7 @@ impl Observer for StopAt {
 fn a_trainer_added_through_the_traits_alone_trains_checkpoints_and_resumes() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let one = bco_demos::threads::install(Some(1), || {
-        let run = open(&a, 1_000)?;
-        CONFIG.train(&run, &mut Quiet)
-    })
-    .expect("train a");
+    let one = train(&a, 1, &mut Quiet).expect("train a");
     assert_eq!((one.algo.as_str(), one.env_steps), ("linear-q", 1_000));
     assert_eq!(one.final_eval.episodes, 3);
     for file in [
@@ -227,18 +229,10 @@ fn a_trainer_added_through_the_traits_alone_trains_checkpoints_and_resumes() {
 
     // B is interrupted at its row of step 600 (after the checkpoint at the first episode end
     // past 300 steps), then the same command goes on from that checkpoint.
-    let err = bco_demos::threads::install(Some(1), || {
-        let run = open(&b, 1_000)?;
-        CONFIG.train(&run, &mut StopAt(600))
-    })
-    .expect_err("interrupted");
+    let err = train(&b, 1, &mut StopAt(600)).expect_err("interrupted");
     assert!(matches!(err, Error::Interrupted(600)), "{err}");
     assert!(b.join("checkpoints").join("state.json").exists());
-    let resumed = bco_demos::threads::install(Some(2), || {
-        let run = open(&b, 1_000)?;
-        CONFIG.train(&run, &mut Quiet)
-    })
-    .expect("resume b");
+    let resumed = train(&b, 2, &mut Quiet).expect("resume b");
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(one.final_eval, resumed.final_eval);
     let (pa, _) = Net::load(&a.join("policy.safetensors")).expect("policy a");

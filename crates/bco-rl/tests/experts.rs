@@ -224,33 +224,27 @@ fn a_run_directory_with_another_config_is_refused() {
 #[test]
 fn bad_settings_are_clear_errors() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let mut cfg = small(200);
-    cfg.env = "CartPole-v1".into();
-    // Refused before anything is made: the corrected command finds no run directory.
-    let err = refused(&tmp.path().join("cp"), &cfg);
-    assert!(
-        !tmp.path().join("cp").exists(),
-        "nothing made for a config that cannot run"
-    );
-    assert!(
-        err.contains("continuous") && err.contains("CartPole-v1"),
-        "{err}"
-    );
-
-    let mut cfg = small(200);
-    cfg.env = "NoSuchEnv-v0".into();
-    let err = refused(&tmp.path().join("x"), &cfg);
-    assert!(err.contains("NoSuchEnv-v0"), "{err}");
-
-    let mut cfg = small(200);
-    cfg.eval_freq = 300;
-    let err = refused(&tmp.path().join("y"), &cfg);
-    assert!(err.contains("multiple of log_interval"), "{err}");
-
-    let mut cfg = small(200);
-    cfg.sac.as_mut().expect("sac").tau = 2.0;
-    let err = refused(&tmp.path().join("z"), &cfg);
-    assert!(err.contains("tau"), "{err}");
+    let with = |change: fn(&mut ExpertConfig)| {
+        let mut cfg = small(200);
+        change(&mut cfg);
+        cfg
+    };
+    let cases = [
+        (
+            with(|c| c.env = "CartPole-v1".into()),
+            &["continuous", "CartPole-v1"][..],
+        ),
+        (with(|c| c.env = "NoSuchEnv-v0".into()), &["NoSuchEnv-v0"]),
+        (with(|c| c.eval_freq = 300), &["multiple of log_interval"]),
+        (with(|c| c.sac.as_mut().expect("sac").tau = 2.0), &["tau"]),
+    ];
+    for (k, (cfg, says)) in cases.into_iter().enumerate() {
+        let dir = tmp.path().join(k.to_string());
+        let err = refused(&dir, &cfg);
+        // Refused before anything is made: the corrected command finds no run directory.
+        assert!(!dir.exists(), "nothing made for a config that cannot run");
+        assert!(says.iter().all(|s| err.contains(s)), "{err}");
+    }
 }
 
 /// SAC with SB3's defaults (but 100 random steps, as SB3's own default) reaches a mean
