@@ -246,21 +246,15 @@ impl Ppo {
     }
 
     /// One step of `adam` (PPO's own if `None`) with these gradients: the actor's, the value
-    /// network's (none: its weights stay), the log standard deviation's; their global norm
-    /// clipped to `max_norm` first if given.
+    /// network's (none: its weights stay), the log standard deviation's.
     fn adam_step(
         &mut self,
         adam: Option<&mut Adam>,
         learning_rate: f64,
-        mut pi: Vec<LayerGrad>,
-        mut vf: Vec<LayerGrad>,
-        mut d_log_std: Vec<f32>,
-        max_norm: Option<f64>,
+        pi: Vec<LayerGrad>,
+        vf: Vec<LayerGrad>,
+        d_log_std: Vec<f32>,
     ) {
-        if let Some(max_norm) = max_norm {
-            let parts = pi.iter_mut().chain(&mut vf).flat_map(LayerGrad::parts);
-            kernel::clip_grad_norm(parts.chain([d_log_std.as_mut_slice()]), max_norm);
-        }
         let adam = adam.unwrap_or(&mut self.adam);
         let vf_layers = match vf.is_empty() {
             true => &mut [][..],
@@ -348,13 +342,7 @@ impl Ppo {
             order.shuffle(rng);
             let (mut sum, mut batches) = (0.0, 0usize);
             for chunk in order.chunks(batch_size.max(1)) {
-                let b = chunk.len();
-                let mut x = Vec::with_capacity(b * o);
-                let mut y = Vec::with_capacity(b * a);
-                for &i in chunk {
-                    x.extend_from_slice(&obs[i * o..(i + 1) * o]);
-                    y.extend_from_slice(&actions[i * a..(i + 1) * a]);
-                }
+                let (b, x, y) = (chunk.len(), rows(obs, o, chunk), rows(actions, a, chunk));
                 let mut pass = std::mem::take(&mut self.passes[0]);
                 let out = pass.forward(Parallelism::None, &self.pi, &x, b);
                 // -mean log pi - 1e-3 mean H.
@@ -368,14 +356,7 @@ impl Ppo {
                     .backward(Parallelism::None, &self.pi, b, &d_out)
                     .to_vec();
                 self.passes[0] = pass;
-                self.adam_step(
-                    Some(&mut adam),
-                    learning_rate,
-                    pi,
-                    Vec::new(),
-                    d_log_std,
-                    None,
-                );
+                self.adam_step(Some(&mut adam), learning_rate, pi, Vec::new(), d_log_std);
             }
             last = sum / batches.max(1) as f64;
         }
@@ -468,8 +449,13 @@ impl Ppo {
     }
 }
 
+/// The rows `chunk` of `data`, rows of `width`, in that order.
+fn rows(data: &[f32], width: usize, chunk: &[usize]) -> Vec<f32> {
+    let row = |&i: &usize| &data[i * width..(i + 1) * width];
+    chunk.iter().flat_map(row).copied().collect()
+}
+
 /// One minibatch of the rollout.
-#[derive(Default)]
 struct Minibatch {
     obs: Vec<f32>,
     actions: Vec<f32>,
@@ -518,22 +504,22 @@ impl Ppo {
         for _ in 0..self.cfg.n_epochs {
             order.shuffle(rng);
             for chunk in order.chunks(self.cfg.batch_size) {
-                let mut mb = Minibatch::default();
-                for &i in chunk {
-                    mb.obs
-                        .extend_from_slice(&r.obs[i * obs_dim..(i + 1) * obs_dim]);
-                    mb.actions
-                        .extend_from_slice(&r.actions[i * act_dim..(i + 1) * act_dim]);
-                    mb.log_probs.push(r.log_probs[i]);
-                    mb.advantages.push(advantages[i]);
-                    mb.returns.push(returns[i]);
-                }
+                let mb = Minibatch {
+                    obs: rows(&r.obs, obs_dim, chunk),
+                    actions: rows(&r.actions, act_dim, chunk),
+                    log_probs: rows(&r.log_probs, 1, chunk),
+                    advantages: rows(&advantages, 1, chunk),
+                    returns: rows(&returns, 1, chunk),
+                };
                 // One gradient step: (policy loss, value loss, entropy).
                 let (p, v, h) = {
                     let _flush = bco_nn::FlushSubnormals::new();
-                    let (losses, pi, vf, d_log_std) = self.gradients(&mb);
-                    let (lr, max_norm) = (self.cfg.learning_rate, self.cfg.max_grad_norm);
-                    self.adam_step(None, lr, pi, vf, d_log_std, Some(max_norm));
+                    let (losses, mut pi, mut vf, mut d_log_std) = self.gradients(&mb);
+                    // The gradient's global norm clipped to `max_grad_norm` first.
+                    let parts = pi.iter_mut().chain(&mut vf).flat_map(LayerGrad::parts);
+                    let parts = parts.chain([d_log_std.as_mut_slice()]);
+                    kernel::clip_grad_norm(parts, self.cfg.max_grad_norm);
+                    self.adam_step(None, self.cfg.learning_rate, pi, vf, d_log_std);
                     self.gradient_steps += 1;
                     losses
                 };
