@@ -56,6 +56,7 @@ pub struct Workers {
 }
 
 /// What one iteration's rollouts gathered, `[step][env]` row-major.
+#[derive(Default)]
 pub struct Rollout {
     pub n_envs: usize,
     pub n_steps: usize,
@@ -138,20 +139,10 @@ impl Workers {
         on_episode: &mut dyn FnMut(f64, usize),
     ) -> Result<Rollout, Error> {
         let n_envs = self.envs.len();
-        let (obs_dim, act_dim) = (policy.obs_dim(), policy.act_dim());
-        let total = n_steps * n_envs;
         let mut r = Rollout {
             n_envs,
             n_steps,
-            obs: Vec::with_capacity(total * obs_dim),
-            next_obs: Vec::with_capacity(total * obs_dim),
-            actions: Vec::with_capacity(total * act_dim),
-            rewards: Vec::with_capacity(total),
-            bootstrap: Vec::with_capacity(total),
-            dones: Vec::with_capacity(total),
-            values: Vec::with_capacity(total),
-            log_probs: Vec::with_capacity(total),
-            last_values: Vec::new(),
+            ..Rollout::default()
         };
         let gamma = policy.gamma();
         for _ in 0..n_steps {

@@ -403,12 +403,8 @@ impl Ppo {
 
 /// What the workers step: the actor's draws and the value network's estimates.
 impl Ppo {
-    pub(crate) fn obs_dim(&self) -> usize {
-        self.obs_dim
-    }
-
     /// The width of a stored action (a discrete action: its index as one float).
-    pub(crate) fn act_dim(&self) -> usize {
+    fn act_dim(&self) -> usize {
         match &self.dist {
             Dist::Categorical { .. } => 1,
             Dist::Gaussian { low, .. } => low.len(),
