@@ -224,16 +224,6 @@ impl Sac {
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<StepLosses, Error> {
         let n = batch.size * self.act_dim;
         let (eps, eps_next) = (normals(n, rng), normals(n, rng));
-        self.gradient_step(batch, eps, eps_next)
-    }
-
-    /// [`Sac::update`] with its noise drawn.
-    fn gradient_step(
-        &mut self,
-        batch: &Batch,
-        eps: Vec<f32>,
-        eps_next: Vec<f32>,
-    ) -> Result<StepLosses, Error> {
         let par = self.pair.as_ref();
         let _flush = bco_nn::FlushSubnormals::new();
         let (b, o, a) = (batch.size, self.obs_dim, self.act_dim);
