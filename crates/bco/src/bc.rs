@@ -29,21 +29,15 @@ impl Default for BcConfig {
     }
 }
 
-impl BcConfig {
-    pub fn validate(&self) -> Result<(), Error> {
-        if self.eval_episodes == 0 {
-            return Err(Error::Config("bc: eval_episodes must be at least 1".into()));
-        }
-        Ok(self.policy_net.validate("bc.policy_net")?)
-    }
-}
-
 impl Learner for BcConfig {
     fn name(&self) -> &'static str {
         "bc"
     }
     fn validate(&self) -> Result<(), Error> {
-        BcConfig::validate(self)
+        if self.eval_episodes == 0 {
+            return Err(Error::Config("bc: eval_episodes must be at least 1".into()));
+        }
+        Ok(self.policy_net.validate("bc.policy_net")?)
     }
     fn budget(&self) -> Option<Budget> {
         None

@@ -48,21 +48,6 @@ impl Default for BcoConfig {
 }
 
 impl BcoConfig {
-    pub fn validate(&self) -> Result<(), Error> {
-        let bad = |m: &str| Err(Error::Config(format!("bco: {m}")));
-        if self.pre_demo_steps == 0 {
-            return bad("pre_demo_steps must be at least 1");
-        }
-        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return bad("alpha must be a number >= 0");
-        }
-        if self.eval_episodes == 0 {
-            return bad("eval_episodes must be at least 1");
-        }
-        self.policy_net.validate("bco.policy_net")?;
-        Ok(self.inverse_net.validate("bco.inverse_net")?)
-    }
-
     fn last_iteration(&self) -> usize {
         if self.alpha > 0.0 {
             self.max_iterations
@@ -77,7 +62,18 @@ impl Learner for BcoConfig {
         "bco"
     }
     fn validate(&self) -> Result<(), Error> {
-        BcoConfig::validate(self)
+        let bad = |m: &str| Err(Error::Config(format!("bco: {m}")));
+        if self.pre_demo_steps == 0 {
+            return bad("pre_demo_steps must be at least 1");
+        }
+        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
+            return bad("alpha must be a number >= 0");
+        }
+        if self.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1");
+        }
+        self.policy_net.validate("bco.policy_net")?;
+        Ok(self.inverse_net.validate("bco.inverse_net")?)
     }
     budget_and_eval_episodes!(Iterations, max_iterations; eval_episodes);
     fn labels(&self) -> Labels {

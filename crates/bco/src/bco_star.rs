@@ -100,7 +100,17 @@ impl Default for BcoStarConfig {
 // --8<-- [end:defaults]
 
 impl BcoStarConfig {
-    pub fn validate(&self) -> Result<(), Error> {
+    fn exploration(&self) -> Result<Option<ActionNoise>, Error> {
+        ActionNoise::from_options(self.exploration_epsilon, self.exploration_noise_variance)
+            .map_err(|e| Error::Config(format!("bco_star exploration: {e}")))
+    }
+}
+
+impl Learner for BcoStarConfig {
+    fn name(&self) -> &'static str {
+        "bco-star"
+    }
+    fn validate(&self) -> Result<(), Error> {
         let bad = |m: &str| Err(Error::Config(format!("bco_star: {m}")));
         if self.rollouts_per_iteration == 0 {
             return bad("rollouts_per_iteration must be at least 1");
@@ -120,20 +130,6 @@ impl BcoStarConfig {
             s.validate()?;
         }
         Ok(())
-    }
-
-    fn exploration(&self) -> Result<Option<ActionNoise>, Error> {
-        ActionNoise::from_options(self.exploration_epsilon, self.exploration_noise_variance)
-            .map_err(|e| Error::Config(format!("bco_star exploration: {e}")))
-    }
-}
-
-impl Learner for BcoStarConfig {
-    fn name(&self) -> &'static str {
-        "bco-star"
-    }
-    fn validate(&self) -> Result<(), Error> {
-        BcoStarConfig::validate(self)
     }
     budget_and_eval_episodes!(Iterations, max_iterations; eval_episodes);
     fn growable(&self) -> &'static [&'static str] {
@@ -298,7 +294,7 @@ pub fn train(
 
 #[cfg(test)]
 mod tests {
-    use super::BcoStarConfig;
+    use super::{BcoStarConfig, Learner};
 
     /// Each iteration's rollouts are held in memory: past the collection limit is refused up
     /// front, naming the limit's variable.

@@ -54,14 +54,6 @@ impl PpoRunConfig {
     pub fn rounding_note(&self) -> Option<String> {
         self.as_generator().rounding_note("ppo")
     }
-
-    pub fn validate(&self) -> Result<(), Error> {
-        // The same checks as GAIL's, named for this config.
-        self.as_generator().validate().map_err(|e| match e {
-            Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
-            other => other,
-        })
-    }
 }
 
 impl Learner for PpoRunConfig {
@@ -69,7 +61,11 @@ impl Learner for PpoRunConfig {
         "ppo"
     }
     fn validate(&self) -> Result<(), Error> {
-        PpoRunConfig::validate(self)
+        // The same checks as GAIL's, named for this config.
+        self.as_generator().validate().map_err(|e| match e {
+            Error::Config(m) => Error::Config(m.replacen("gail/gaifo", "ppo", 1)),
+            other => other,
+        })
     }
     budget_and_eval_episodes!(EnvSteps, total_steps; eval_episodes);
     fn labels(&self) -> Labels {

@@ -21,10 +21,12 @@ fn cache() {
     unsafe { std::env::set_var("BCO_CACHE_DIR", dir) };
 }
 
-fn quick_net() -> NetConfig {
+/// The paper's network, fitted for at most `max_epochs`, stopping after `patience` without
+/// improvement.
+fn net(max_epochs: usize, patience: usize) -> NetConfig {
     NetConfig {
-        max_epochs: 200,
-        patience: 15,
+        max_epochs,
+        patience,
         ..NetConfig::default()
     }
 }
@@ -44,7 +46,7 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
     let mut c = config(Algo::Bc, &mountain_car_demos(dir.path(), 10, 1), 10);
     let bc = c.bc.as_mut().unwrap();
     bc.eval_episodes = 100;
-    bc.policy_net = quick_net();
+    bc.policy_net = net(200, 15);
     let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
     let r = &out.state.records[0];
     assert!(
@@ -95,11 +97,7 @@ fn inverse_model_labels_random_transitions_95_percent_right() {
     let test = bco::algo::rollout_steps(spec.id, &random, 4_000, 2).unwrap();
     let (train, test) = (dataset(spec.id, "", train), dataset(spec.id, "", test));
     let mut rng = bco_envs::seeded_rng(0);
-    let net = NetConfig {
-        max_epochs: 60,
-        patience: 10,
-        ..NetConfig::default()
-    };
+    let net = net(60, 10);
     let (model, _) =
         bco::algo::fit_inverse(&[&train], &net, None, None, &mut rng, &mut NoObserver).unwrap();
     let demos = Demonstrations::all_unlabeled(&test);
@@ -114,12 +112,8 @@ fn bco_star_config(demos: &Path, iterations: usize) -> ExperimentConfig {
     s.max_iterations = iterations;
     s.patience = 0;
     s.eval_episodes = 50;
-    s.policy_net = quick_net();
-    s.inverse_net = NetConfig {
-        max_epochs: 60,
-        patience: 8,
-        ..NetConfig::default()
-    };
+    s.policy_net = net(200, 15);
+    s.inverse_net = net(60, 8);
     c
 }
 
@@ -159,12 +153,8 @@ fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
     let b = c.bco.as_mut().unwrap();
     b.pre_demo_steps = 5_000;
     b.eval_episodes = 50;
-    b.policy_net = quick_net();
-    b.inverse_net = NetConfig {
-        max_epochs: 60,
-        patience: 10,
-        ..NetConfig::default()
-    };
+    b.policy_net = net(200, 15);
+    b.inverse_net = net(60, 10);
     let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
     let r = &out.state.records[0];
     assert_eq!(out.state.records.len(), 1, "BCO(0) is one iteration");
@@ -461,12 +451,8 @@ fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
     s.rollouts_per_iteration = 10;
     s.warm_start_inverse = true;
     s.retrain_max_epochs = Some(50);
-    s.policy_net = quick_net();
-    s.inverse_net = NetConfig {
-        max_epochs: 100,
-        patience: 10,
-        ..NetConfig::default()
-    };
+    s.policy_net = net(200, 15);
+    s.inverse_net = net(100, 10);
     // Pendulum's torques span [-2, 2]: a spread of 0.05 is agreement.
     s.semi_supervised = Some(SemiSupervised {
         pseudo_labels: Some(PseudoLabels {

@@ -142,8 +142,11 @@ impl Default for ValueDiceConfig {
     }
 }
 
-impl ValueDiceConfig {
-    pub fn validate(&self) -> Result<(), Error> {
+impl Learner for ValueDiceConfig {
+    fn name(&self) -> &'static str {
+        "value-dice"
+    }
+    fn validate(&self) -> Result<(), Error> {
         let bad = |s: &str| Err(Error::Config(format!("value-dice: {s}")));
         bco_nn::host_device("value-dice", &self.device)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
@@ -179,29 +182,25 @@ impl ValueDiceConfig {
         }
         Ok(())
     }
-}
-
-impl Learner for ValueDiceConfig {
-    fn name(&self) -> &'static str {
-        "value-dice"
-    }
-    fn validate(&self) -> Result<(), Error> {
-        ValueDiceConfig::validate(self)
-    }
     budget_and_eval_episodes!(EnvSteps, total_steps; eval_episodes);
     fn labels(&self) -> Labels {
         Labels::Required
     }
     fn check_env(&self, env: &dyn bco_envs::Env) -> Result<(), Error> {
-        match env.action_space() {
-            Space::Box { .. } => Ok(()),
-            other => Err(Error::Config(format!(
-                "value-dice needs a continuous (Box) action space; {} has {other:?}; use gail for discrete actions",
-                env.id()
-            ))),
-        }
+        action_bounds(env.action_space(), env.id()).map(|_| ())
     }
     train_by!(train);
+}
+
+/// The action box's bounds (`low`, `high`); another action space (of the env `env_id`) is an
+/// error.
+fn action_bounds(space: &Space, env_id: &str) -> Result<(Vec<f32>, Vec<f32>), Error> {
+    match space {
+        Space::Box { low, high, .. } => Ok((low.clone(), high.clone())),
+        other => Err(Error::Config(format!(
+            "value-dice needs a continuous (Box) action space; {env_id} has {other:?}; use gail for discrete actions"
+        ))),
+    }
 }
 
 /// Train Value-DICE from the labeled demonstrations.
@@ -219,15 +218,7 @@ pub fn train(
         return Ok(state);
     }
     let mut env = bco_envs::make(&evaluator.env_id)?;
-    let (low, high) = match env.action_space() {
-        Space::Box { low, high, .. } => (low.clone(), high.clone()),
-        other => {
-            return Err(Error::Config(format!(
-                "value-dice needs a continuous (Box) action space; {} has {other:?}; use gail for discrete actions",
-                evaluator.env_id
-            )));
-        }
-    };
+    let (low, high) = action_bounds(env.action_space(), &evaluator.env_id)?;
     let act_dim = low.len();
     let obs_dim = env.observation_space().flat_dim();
     let max_steps = env.max_episode_steps().unwrap_or(usize::MAX);

@@ -34,16 +34,12 @@ pub(super) fn reverse_gradient(t: Tensor<2>) -> Tensor<2> {
 }
 
 /// The burn parameter ids the reference's modules are made with.
-pub(super) const ACTOR_IDS: u64 = 7_000;
-pub(super) const NU_IDS: u64 = 8_000;
+const ACTOR_IDS: u64 = 7_000;
+const NU_IDS: u64 = 8_000;
 
 /// Gradients filed under `first_id, ...` as the kernel's, layer by layer, for nets shaped as
 /// `layers` (an absent bias, `nu`'s output layer's, as zeros).
-pub(super) fn layer_grads(
-    g: &mut GradientsParams,
-    layers: &[Dense],
-    first_id: u64,
-) -> Vec<LayerGrad> {
+fn layer_grads(g: &mut GradientsParams, layers: &[Dense], first_id: u64) -> Vec<LayerGrad> {
     let k = |k: usize| ParamId::from(first_id + k as u64);
     (0..layers.len())
         .map(|l| LayerGrad {
@@ -65,33 +61,15 @@ impl ValueDice {
         (actor, nu)
     }
 
-    /// [`ValueDice::gradients`] with the kernel's gradients filed as burn's, beside the
-    /// reference's.
-    pub(super) fn kernel_gradients(
-        &mut self,
-        expert: &Batch,
-        replay: &Batch,
-        rng: &mut impl Rng,
-    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
-        let losses = self.gradients(expert, replay, rng)?;
-        let (actor, nu) = self.burn_nets();
-        let (nu_grads, actor_grads) = self.last_gradients().expect("gradients");
-        let device = bco_nn::Device::flex();
-        Ok((
-            losses,
-            nu.gradients(nu_grads, &device),
-            actor.gradients(actor_grads, &device),
-        ))
-    }
-
     /// One update's losses and the gradients of `nu` and of the actor, through burn's
-    /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order.
+    /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order, layer by layer as
+    /// the kernel's.
     pub(super) fn burn_gradients(
         &mut self,
         expert: &Batch,
         replay: &Batch,
         rng: &mut impl Rng,
-    ) -> Result<(Losses, GradientsParams, GradientsParams), Error> {
+    ) -> Result<(Losses, Vec<LayerGrad>, Vec<LayerGrad>), Error> {
         let (b, s, a) = (expert.size, self.state_dim, self.act_dim);
         let (gamma, r) = (
             self.cfg.discount as f32,
@@ -195,12 +173,16 @@ impl ValueDice {
                 .mul_scalar(self.cfg.gradient_penalty as f32)
             + orthogonal.mul_scalar(self.cfg.orthogonal_regularization as f32);
         let mut grads = total.backward();
-        let nu_grads = GradientsParams::from_module(&mut grads, &nu_net);
-        let actor_grads = GradientsParams::from_module(&mut grads, &actor);
+        let mut nu_grads = GradientsParams::from_module(&mut grads, &nu_net);
+        let mut actor_grads = GradientsParams::from_module(&mut grads, &actor);
         let losses = Losses {
             objective: objective_value,
             gradient_penalty: penalty_value,
         };
-        Ok((losses, nu_grads, actor_grads))
+        Ok((
+            losses,
+            layer_grads(&mut nu_grads, &self.nu, NU_IDS),
+            layer_grads(&mut actor_grads, &self.actor, ACTOR_IDS),
+        ))
     }
 }

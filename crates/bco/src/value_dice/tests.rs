@@ -8,8 +8,6 @@ use bco_nn::kernel::LayerGrad;
 use bco_nn::mlp::Dense;
 use bco_nn::read;
 use bco_nn::{select_device, tensor2};
-use burn::module::ParamId;
-use burn::optim::GradientsParams;
 use rand_distr::StandardNormal;
 
 #[test]
@@ -84,25 +82,27 @@ fn random_batch_of(b: usize, s: usize, a: usize, rng: &mut bco_envs::EnvRng) -> 
     }
 }
 
-/// One update's losses and gradients of a [`perturbed_learner_of`] (`dims`: state and
-/// action widths) on these batches with the draws of `seed`: through burn's autodiff
-/// (`burn`) or by hand.
+/// One update's losses and gradients (`nu`'s, the actor's) of a [`perturbed_learner_of`]
+/// (`dims`: state and action widths) on these batches with the draws of `seed`: through
+/// burn's autodiff (`burn`) or by hand.
 fn one_update_gradients(
     cfg: &ValueDiceConfig,
     dims: (usize, usize),
     (expert, replay): (&Batch, &Batch),
     seed: u64,
     burn: bool,
-) -> (Losses, GradientsParams, GradientsParams) {
+) -> (Losses, Vec<LayerGrad>, Vec<LayerGrad>) {
     let mut vd = perturbed_learner_of(cfg, dims.0, dims.1);
     let mut rng = bco_envs::seeded_rng(seed);
     let _flush = bco_nn::FlushSubnormals::new();
     if burn {
-        vd.burn_gradients(expert, replay, &mut rng)
-    } else {
-        vd.kernel_gradients(expert, replay, &mut rng)
+        return vd
+            .burn_gradients(expert, replay, &mut rng)
+            .expect("gradients");
     }
-    .expect("gradients")
+    let losses = vd.gradients(expert, replay, &mut rng).expect("gradients");
+    let (nu, actor) = vd.last_gradients().expect("gradients");
+    (losses, nu.to_vec(), actor.to_vec())
 }
 
 fn hidden_256() -> ValueDiceConfig {
@@ -115,36 +115,20 @@ fn hidden_256() -> ValueDiceConfig {
 
 /// max |x - y| / max |y| over the two gradients of each of the layers' parameters
 /// (`biases`: how many layers have one), as (weights, biases).
-fn gradient_gap(
-    x: &GradientsParams,
-    y: &GradientsParams,
-    first_id: u64,
-    layers: usize,
-    biases: usize,
-) -> (f32, f32) {
-    let gap = |a: Vec<f32>, b: Vec<f32>| {
+fn gradient_gap(x: &[LayerGrad], y: &[LayerGrad], biases: usize) -> (f32, f32) {
+    assert_eq!(x.len(), y.len());
+    let gap = |a: &[f32], b: &[f32]| {
         assert_eq!(a.len(), b.len());
         let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let diff = a
-            .iter()
-            .zip(&b)
-            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        let diff = a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
         assert!(scale > 0.0, "a zero gradient");
         diff / scale
     };
     let mut out = (0f32, 0f32);
-    for k in 0..layers as u64 {
-        let id = ParamId::from(first_id + 2 * k);
-        let (a, b) = (x.get::<2>(id).expect("w"), y.get::<2>(id).expect("w"));
-        out.0 = out
-            .0
-            .max(gap(read(a).expect("read"), read(b).expect("read")));
-        if (k as usize) < biases {
-            let id = ParamId::from(first_id + 2 * k + 1);
-            let (a, b) = (x.get::<1>(id).expect("b"), y.get::<1>(id).expect("b"));
-            out.1 = out
-                .1
-                .max(gap(read(a).expect("read"), read(b).expect("read")));
+    for (k, (a, b)) in x.iter().zip(y).enumerate() {
+        out.0 = out.0.max(gap(&a.w, &b.w));
+        if k < biases {
+            out.1 = out.1.max(gap(&a.b, &b.b));
         }
     }
     out
@@ -154,6 +138,17 @@ fn gradient_gap(
 /// entry.
 const TOLERANCE: f32 = 2e-5;
 
+/// The objective and the gradient penalty by hand (`cpu`) and through burn, to 1e-5 relative.
+fn losses_agree(cpu: &Losses, burn: &Losses, what: &str) {
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
+    for (c, b) in [
+        (cpu.objective, burn.objective),
+        (cpu.gradient_penalty, burn.gradient_penalty),
+    ] {
+        assert!(rel(c, b) < 1e-5, "{what}: {cpu:?} {burn:?}");
+    }
+}
+
 /// One update of a [`perturbed_learner_of`] `cfg` (`dims`: state and action widths) by hand
 /// and through burn's autodiff on these batches and the draws of `seed`: the same losses to
 /// 1e-5 relative and every gradient of both networks within [`TOLERANCE`]. Returns burn's.
@@ -162,22 +157,14 @@ fn kernel_agrees_with_burn(
     dims: (usize, usize),
     batches: (&Batch, &Batch),
     seed: u64,
-) -> (Losses, GradientsParams, GradientsParams) {
+) -> (Losses, Vec<LayerGrad>, Vec<LayerGrad>) {
     let run = |burn: bool| one_update_gradients(cfg, dims, batches, seed, burn);
     let ((burn, burn_nu, burn_actor), (cpu, cpu_nu, cpu_actor)) = (run(true), run(false));
     let (hidden, layers) = (&cfg.hidden, cfg.hidden.len() + 1);
     eprintln!("{hidden:?}: losses: burn {burn:?}, cpu {cpu:?}");
-    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
-    assert!(
-        rel(cpu.objective, burn.objective) < 1e-5,
-        "{hidden:?}: {cpu:?} {burn:?}"
-    );
-    assert!(
-        rel(cpu.gradient_penalty, burn.gradient_penalty) < 1e-5,
-        "{hidden:?}: {cpu:?} {burn:?}"
-    );
-    let nu_gap = gradient_gap(&cpu_nu, &burn_nu, NU_IDS, layers, layers - 1);
-    let actor_gap = gradient_gap(&cpu_actor, &burn_actor, ACTOR_IDS, layers, layers);
+    losses_agree(&cpu, &burn, &format!("{hidden:?}"));
+    let nu_gap = gradient_gap(&cpu_nu, &burn_nu, layers - 1);
+    let actor_gap = gradient_gap(&cpu_actor, &burn_actor, layers);
     eprintln!("{hidden:?}: gradient gaps: nu {nu_gap:?}, actor {actor_gap:?}");
     for gap in [nu_gap.0, nu_gap.1, actor_gap.0, actor_gap.1] {
         assert!(
@@ -215,8 +202,8 @@ fn gradients_match_burn_autodiff() {
     };
     let (_, no_gp_nu, _) = without(0.0, cfg.orthogonal_regularization);
     let (_, _, no_ortho_actor) = without(cfg.gradient_penalty, 0.0);
-    let gp_share = gradient_gap(&no_gp_nu, &burn_nu, NU_IDS, 3, 2).0;
-    let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, ACTOR_IDS, 3, 3).0;
+    let gp_share = gradient_gap(&no_gp_nu, &burn_nu, 2).0;
+    let ortho_share = gradient_gap(&no_ortho_actor, &burn_actor, 3).0;
     eprintln!("shares: penalty {gp_share}, orthogonal {ortho_share}");
     assert!(gp_share > 100.0 * TOLERANCE && ortho_share > 100.0 * TOLERANCE);
 }
@@ -295,9 +282,7 @@ fn updates_match_burn_autodiff_updates() {
             .map(|(e, r)| {
                 if burn {
                     let _flush = bco_nn::FlushSubnormals::new();
-                    let (l, mut nu, mut actor) = vd.burn_gradients(e, r, &mut rng).expect("update");
-                    let nu = layer_grads(&mut nu, &vd.nu, NU_IDS);
-                    let actor = layer_grads(&mut actor, &vd.actor, ACTOR_IDS);
+                    let (l, nu, actor) = vd.burn_gradients(e, r, &mut rng).expect("update");
                     vd.step(&nu, &actor);
                     l
                 } else {
@@ -310,14 +295,9 @@ fn updates_match_burn_autodiff_updates() {
     };
     let (burn_losses, burn_weights) = run(true);
     let (cpu_losses, cpu_weights) = run(false);
-    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-3);
     for (c, b) in cpu_losses.iter().zip(&burn_losses) {
         eprintln!("losses: cpu {c:?}, burn {b:?}");
-        assert!(rel(c.objective, b.objective) < 1e-5, "{c:?} {b:?}");
-        assert!(
-            rel(c.gradient_penalty, b.gradient_penalty) < 1e-5,
-            "{c:?} {b:?}"
-        );
+        losses_agree(c, b, "an update");
     }
     let initial = perturbed_learner(&cfg);
     let initial = [initial.actor.clone(), initial.nu.clone()];
