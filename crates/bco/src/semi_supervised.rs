@@ -197,7 +197,6 @@ pub struct PseudoLabeled {
 /// iteration's M) gives with a softmax probability of at least `confidence`; for continuous
 /// ones those on which an ensemble of `members` models, each fitted with M's settings (`net`)
 /// on a bootstrap resample of `d`, agrees within `max_spread`.
-#[allow(clippy::too_many_arguments)]
 pub fn pseudo_labels(
     p: &PseudoLabels,
     previous: &Net,

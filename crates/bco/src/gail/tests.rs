@@ -85,24 +85,15 @@ fn the_discriminators_gradients_agree_with_burns_autodiff() {
         "{loss} against {want_loss}"
     );
     let mut want = burn::optim::GradientsParams::from_grads(bce.backward(), &net);
-    let plain = bco_nn::select_device("cpu").expect("cpu");
-    let mut got = net.gradients(d.last_gradients(), &plain);
-    for k in 0..d.layers.len() as u64 {
-        for (id, rank) in [(2 * k, 2), (2 * k + 1, 1)] {
-            let id = burn::module::ParamId::from(id);
-            let read = |g: &mut burn::optim::GradientsParams| -> Vec<f32> {
-                if rank == 2 {
-                    bco_nn::read(g.remove::<2>(id).expect("a weight gradient")).expect("read")
-                } else {
-                    bco_nn::read(g.remove::<1>(id).expect("a bias gradient")).expect("read")
-                }
-            };
-            for (g, w) in read(&mut got).iter().zip(read(&mut want)) {
-                assert!(
-                    (g - w).abs() <= 1e-6 * w.abs().max(1e-2),
-                    "layer {k}: {g} against {w}"
-                );
-            }
+    for (k, got) in d.last_gradients().iter().enumerate() {
+        let id = |j: usize| burn::module::ParamId::from((2 * k + j) as u64);
+        let w = bco_nn::read(want.remove::<2>(id(0)).expect("a weight gradient")).expect("read");
+        let b = bco_nn::read(want.remove::<1>(id(1)).expect("a bias gradient")).expect("read");
+        for (g, w) in got.w.iter().chain(&got.b).zip(w.iter().chain(&b)) {
+            assert!(
+                (g - w).abs() <= 1e-6 * w.abs().max(1e-2),
+                "layer {k}: {g} against {w}"
+            );
         }
     }
 }

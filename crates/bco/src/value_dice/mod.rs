@@ -285,7 +285,7 @@ pub fn train(
                     .map(|_| rng.random_range(-1.0f32..=1.0))
                     .collect()
             } else {
-                vd.mean_action(&s)?
+                vd.mean_action(&s)
                     .iter()
                     .map(|m| (m + noise.sample(&mut rng)).clamp(-1.0, 1.0))
                     .collect()

@@ -474,7 +474,7 @@ fn exported_policy_folds_in_the_standardization() {
     let vd = ValueDice::new(&cfg, 3, 1, &mut rng).expect("learner");
     let net = export_policy(&vd, &states, &[-2.0], &[2.0]).expect("export");
     let obs = [0.3f32, -1.7];
-    let want = 2.0 * vd.mean_action(&states.state(&obs)).expect("act")[0];
+    let want = 2.0 * vd.mean_action(&states.state(&obs))[0];
     let Action::Continuous(got) = net.predict_one(&obs) else {
         panic!("continuous action expected");
     };

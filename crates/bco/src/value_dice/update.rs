@@ -139,12 +139,11 @@ impl ValueDice {
     }
 
     /// The actor's mean action `tanh(mu)` at one (standardized) state.
-    pub(super) fn mean_action(&self, state: &[f32]) -> Result<Vec<f32>, Error> {
-        let out = Pass::default().forward(Parallelism::None, &self.actor, state, 1)[..self.act_dim]
+    pub(super) fn mean_action(&self, state: &[f32]) -> Vec<f32> {
+        Pass::default().forward(Parallelism::None, &self.actor, state, 1)[..self.act_dim]
             .iter()
             .map(|m| m.tanh())
-            .collect();
-        Ok(out)
+            .collect()
     }
 
     /// One update of `nu` and of the actor on an expert batch and a replay batch: the
@@ -187,15 +186,6 @@ impl ValueDice {
         }
     }
 
-    pub(super) fn coefficients(&self) -> cpu::Coefficients {
-        cpu::Coefficients {
-            gamma: self.cfg.discount as f32,
-            r: self.cfg.replay_regularization as f32,
-            gradient_penalty: self.cfg.gradient_penalty as f32,
-            orthogonal_regularization: self.cfg.orthogonal_regularization as f32,
-        }
-    }
-
     /// One update's losses, and the gradients of `nu` and of the actor left in
     /// [`cpu::CpuUpdate`], from these draws: the actor's `3b x a` noise, then the penalty's
     /// `b` weights (the tests hold the same objective through burn's autodiff, the reference
@@ -219,7 +209,12 @@ impl ValueDice {
         if !self.cpu.as_ref().is_some_and(|c| c.fits(actor, nu, b)) {
             self.cpu = None;
         }
-        let coefficients = self.coefficients();
+        let coefficients = cpu::Coefficients {
+            gamma: self.cfg.discount as f32,
+            r: self.cfg.replay_regularization as f32,
+            gradient_penalty: self.cfg.gradient_penalty as f32,
+            orthogonal_regularization: self.cfg.orthogonal_regularization as f32,
+        };
         let cpu = self
             .cpu
             .get_or_insert_with(|| cpu::CpuUpdate::new(actor, nu, b, a));
