@@ -86,23 +86,18 @@ pub use bco_run::Metrics;
 /// the counters, `train/` the learner's own metrics.
 impl bco_run::tensorboard::ToScalars for IterationRecord {
     fn scalars(&self) -> bco_run::tensorboard::Scalars {
+        let count = |n: Option<usize>| n.map(|n| n as f64);
         let mut s = bco_run::tensorboard::Scalars::at(self.env_steps as u64);
         s.add("eval/normalized_reward", self.normalized_reward)
             .add("eval/return_mean", self.return_mean)
             .add("eval/return_std", self.return_std)
             .add("inverse_model/label_accuracy", self.label_accuracy)
             .add("inverse_model/label_mse", self.label_mse)
-            .add(
-                "inverse_model/samples",
-                self.inverse_samples.map(|n| n as f64),
-            )
-            .add(
-                "inverse_model/epochs",
-                self.inverse_epochs.map(|n| n as f64),
-            )
+            .add("inverse_model/samples", count(self.inverse_samples))
+            .add("inverse_model/epochs", count(self.inverse_epochs))
             .add("inverse_model/val_loss", self.inverse_val_loss)
-            .add("policy/samples", self.policy_samples.map(|n| n as f64))
-            .add("policy/epochs", self.policy_epochs.map(|n| n as f64))
+            .add("policy/samples", count(self.policy_samples))
+            .add("policy/epochs", count(self.policy_epochs))
             .add("policy/val_loss", self.policy_val_loss)
             .add("time/iteration", self.iteration as f64)
             .add("time/eval_steps", self.eval_steps as f64)

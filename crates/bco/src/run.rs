@@ -85,9 +85,6 @@ impl RunDir {
     pub fn progress_path(&self) -> PathBuf {
         self.path.join("progress.csv")
     }
-    pub fn summary_path(&self) -> PathBuf {
-        self.path.join("summary.json")
-    }
     /// The commit record, in the checkpoint folder as an expert's is.
     fn state_path(&self) -> PathBuf {
         self.path.join(bco_run::CHECKPOINTS).join(STATE)
@@ -231,7 +228,7 @@ impl RunDir {
             let n = resume.interaction_episodes;
             if state.interactions.episodes.len() < n {
                 return Err(run_error(
-                    &self.interactions_path(),
+                    &interactions,
                     format!(
                         "holds {} episodes but state.json says {n}; the run directory is damaged",
                         state.interactions.episodes.len()
@@ -312,9 +309,9 @@ impl RunDir {
             best: state.best().cloned(),
             seconds: state.records.iter().map(|r| r.seconds).sum(),
         };
-        let text = serde_json::to_string_pretty(&summary)
-            .map_err(|e| run_error(&self.summary_path(), e))?;
-        bco_demos::atomic::write_bytes(&self.summary_path(), text.as_bytes())?;
+        let path = self.path.join("summary.json");
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| run_error(&path, e))?;
+        bco_demos::atomic::write_bytes(&path, text.as_bytes())?;
         Ok(summary)
     }
 }

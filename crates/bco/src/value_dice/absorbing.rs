@@ -206,19 +206,17 @@ pub(super) fn store_step(
     };
     replay.push(s, a, 0.0, &next, false);
     if terminated {
-        for k in 0..absorbing_per_episode {
-            if k + elapsed < max_steps {
-                let random: Vec<f32> = (0..a.len())
-                    .map(|_| rng.random_range(-1.0f32..=1.0))
-                    .collect();
-                replay.push(
-                    &states.absorbing(),
-                    &random,
-                    0.0,
-                    &states.absorbing(),
-                    false,
-                );
-            }
+        for _ in 0..absorbing_per_episode.min(max_steps.saturating_sub(elapsed)) {
+            let random: Vec<f32> = (0..a.len())
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect();
+            replay.push(
+                &states.absorbing(),
+                &random,
+                0.0,
+                &states.absorbing(),
+                false,
+            );
         }
     }
 }

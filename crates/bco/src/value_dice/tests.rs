@@ -20,14 +20,10 @@ fn hidden_widths_are_bounded_as_every_net_is() {
     assert!(e.contains("value-dice") && e.contains("hidden[0]"), "{e}");
 }
 
-/// A learner at HalfCheetah's sizes (18 state inputs with the indicator, 6 actions,
-/// 256-256) whose orthogonal initial weights are perturbed and biases made nonzero, so that
-/// the orthogonal regularization (zero at an orthogonal matrix) and the biases' paths count.
-fn perturbed_learner(cfg: &ValueDiceConfig) -> ValueDice {
-    perturbed_learner_of(cfg, 18, 6)
-}
-
-fn perturbed_learner_of(cfg: &ValueDiceConfig, s: usize, a: usize) -> ValueDice {
+/// A learner of `s` state inputs (with the indicator) and `a` actions (HalfCheetah's: 18 and
+/// 6) whose orthogonal initial weights are perturbed and biases made nonzero, so that the
+/// orthogonal regularization (zero at an orthogonal matrix) and the biases' paths count.
+fn perturbed_learner(cfg: &ValueDiceConfig, s: usize, a: usize) -> ValueDice {
     let mut rng = bco_envs::seeded_rng(11);
     let vd = ValueDice::new(cfg, s, a, &mut rng).expect("learner");
     let perturb = |layers: Vec<Dense>, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
@@ -82,7 +78,7 @@ fn random_batch_of(b: usize, s: usize, a: usize, rng: &mut bco_envs::EnvRng) -> 
     }
 }
 
-/// One update's losses and gradients (`nu`'s, the actor's) of a [`perturbed_learner_of`]
+/// One update's losses and gradients (`nu`'s, the actor's) of a [`perturbed_learner`]
 /// (`dims`: state and action widths) on these batches with the draws of `seed`: through
 /// burn's autodiff (`burn`) or by hand.
 fn one_update_gradients(
@@ -92,7 +88,7 @@ fn one_update_gradients(
     seed: u64,
     burn: bool,
 ) -> (Losses, Vec<LayerGrad>, Vec<LayerGrad>) {
-    let mut vd = perturbed_learner_of(cfg, dims.0, dims.1);
+    let mut vd = perturbed_learner(cfg, dims.0, dims.1);
     let mut rng = bco_envs::seeded_rng(seed);
     let _flush = bco_nn::FlushSubnormals::new();
     if burn {
@@ -149,7 +145,7 @@ fn losses_agree(cpu: &Losses, burn: &Losses, what: &str) {
     }
 }
 
-/// One update of a [`perturbed_learner_of`] `cfg` (`dims`: state and action widths) by hand
+/// One update of a [`perturbed_learner`] `cfg` (`dims`: state and action widths) by hand
 /// and through burn's autodiff on these batches and the draws of `seed`: the same losses to
 /// 1e-5 relative and every gradient of both networks within [`TOLERANCE`]. Returns burn's.
 fn kernel_agrees_with_burn(
@@ -238,7 +234,7 @@ fn gradients_do_not_depend_on_the_thread_count() {
     let mut data = bco_envs::seeded_rng(8);
     let (expert, replay) = (random_batch(256, &mut data), random_batch(256, &mut data));
     let run = |threads: usize| {
-        let mut vd = perturbed_learner(&cfg);
+        let mut vd = perturbed_learner(&cfg, 18, 6);
         let mut rng = bco_envs::seeded_rng(9);
         let losses =
             bco_demos::threads::install(Some(threads), || vd.gradients(&expert, &replay, &mut rng))
@@ -275,7 +271,7 @@ fn updates_match_burn_autodiff_updates() {
         .map(|_| (random_batch(256, &mut data), random_batch(256, &mut data)))
         .collect();
     let run = |burn: bool| {
-        let mut vd = perturbed_learner(&cfg);
+        let mut vd = perturbed_learner(&cfg, 18, 6);
         let mut rng = bco_envs::seeded_rng(6);
         let losses: Vec<Losses> = batches
             .iter()
@@ -299,7 +295,7 @@ fn updates_match_burn_autodiff_updates() {
         eprintln!("losses: cpu {c:?}, burn {b:?}");
         losses_agree(c, b, "an update");
     }
-    let initial = perturbed_learner(&cfg);
+    let initial = perturbed_learner(&cfg, 18, 6);
     let initial = [initial.actor.clone(), initial.nu.clone()];
     for ((cpu, burn), init) in cpu_weights.iter().zip(&burn_weights).zip(&initial) {
         for ((c, b), i) in cpu.iter().zip(burn).zip(init) {
