@@ -248,13 +248,10 @@ pub fn train(
             ));
         }
     };
-    let mut obs = match &agent.env {
-        Some((physical, obs)) => {
-            env.set_state(physical)?;
-            Some(obs.clone())
-        }
-        None => None,
-    };
+    if let Some((physical, _)) = &agent.env {
+        env.set_state(physical)?;
+    }
+    let mut obs = agent.env.as_ref().map(|(_, obs)| obs.clone());
     let noise = Normal::new(0.0, config.exploration_noise as f32)
         .map_err(|e| Error::Config(format!("value-dice: exploration_noise: {e}")))?;
     let (mut e_batch, mut r_batch) = (Batch::default(), Batch::default());
