@@ -97,25 +97,20 @@ impl Discriminator {
     }
 
     /// The generator's rewards `softplus(D(x))` for `rows` feature rows.
-    pub(super) fn rewards(&self, x: &[f32], rows: usize) -> Result<Vec<f32>, Error> {
+    pub(super) fn rewards(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let mut pass = Pass::default();
         let logits = pass.forward(Parallelism::None, &self.layers, x, rows);
-        Ok(logits.iter().map(|&l| softplus(l)).collect())
+        logits.iter().map(|&l| softplus(l)).collect()
     }
 
     /// One step of binary cross-entropy, expert rows labelled 1, generator rows 0; returns
     /// the loss and the discriminator's accuracy on the batch.
-    pub(super) fn step(
-        &mut self,
-        expert: &[f32],
-        generator: &[f32],
-        lr: f64,
-    ) -> Result<(f64, f64), Error> {
+    pub(super) fn step(&mut self, expert: &[f32], generator: &[f32], lr: f64) -> (f64, f64) {
         let _flush = bco_nn::FlushSubnormals::new();
-        let (loss, accuracy) = self.gradients(expert, generator);
+        let loss_and_accuracy = self.gradients(expert, generator);
         self.adam
             .step_layers(lr, &mut self.layers, &self.pass.grads);
-        Ok((loss, accuracy))
+        loss_and_accuracy
     }
 
     /// The loss, the accuracy and (left in `self.pass.grads`) the gradients of a step.

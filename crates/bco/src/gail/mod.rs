@@ -394,7 +394,7 @@ pub(crate) fn train_generator(
                     &mut x,
                 );
             }
-            let rewards = disc.rewards(&x, n)?;
+            let rewards = disc.rewards(&x, n);
             ppo.learn(&rollout, &rewards, &mut rng)?;
             // 3. The discriminator: expert rows against this round's generator rows.
             let (b, width) = (config.demo_batch_size, disc.in_dim);
@@ -408,7 +408,7 @@ pub(crate) fn train_generator(
                     let r = rng.random_range(0..n);
                     g.extend_from_slice(&x[r * width..(r + 1) * width]);
                 }
-                let (loss, acc) = disc.step(&e, &g, config.disc_learning_rate)?;
+                let (loss, acc) = disc.step(&e, &g, config.disc_learning_rate);
                 disc_stats = (disc_stats.0 + loss, disc_stats.1 + acc, disc_stats.2 + 1);
             }
         }

@@ -18,12 +18,10 @@ fn discriminator_separates_expert_from_generator() {
     let mut acc = 0.0;
     for _ in 0..200 {
         let (e, g) = (cloud(1.0, &mut rng), cloud(-1.0, &mut rng));
-        acc = d.step(&e, &g, 1e-2).expect("step").1;
+        acc = d.step(&e, &g, 1e-2).1;
     }
     assert!(acc > 0.99, "accuracy {acc}");
-    let r = d
-        .rewards(&[1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0], 2)
-        .expect("rewards");
+    let r = d.rewards(&[1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0], 2);
     assert!(r[0] > 1.0 && r[1] < 0.1, "{r:?}");
 }
 
