@@ -521,7 +521,7 @@ impl Trainer {
 
     /// The summed loss over `val_idx` of the current weights, and the summed training loss of
     /// one epoch over `train_idx` trained from them, side by side: the validation on a copy of
-    /// the weights ([`Trainer::validated_weights`] afterwards), on the pool's other thread.
+    /// the weights (`Trainer::to_dense(true)` afterwards), on the pool's other thread.
     /// Only where [`Trainer::can_train_ahead`]; otherwise NaNs.
     fn validate_while_training(
         &mut self,
