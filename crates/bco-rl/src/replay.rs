@@ -112,7 +112,7 @@ impl ReplayBuffer {
             (&mut batch.terminated, &self.terminated, 1),
         ] {
             out.clear();
-            out.extend(rows.iter().flat_map(|&i| &data[i * width..(i + 1) * width]));
+            extend_rows(out, data, width, rows);
         }
     }
 
@@ -202,5 +202,13 @@ impl ReplayBuffer {
             return Err(err("its tensors disagree in length".into()));
         }
         Ok(buf)
+    }
+}
+
+/// Append the rows `rows` of `data` (rows of `width` values) to `out`, in that order: a copy
+/// of each row's slice.
+pub(crate) fn extend_rows(out: &mut Vec<f32>, data: &[f32], width: usize, rows: &[usize]) {
+    for &i in rows {
+        out.extend_from_slice(&data[i * width..(i + 1) * width]);
     }
 }

@@ -447,8 +447,9 @@ impl Ppo {
 
 /// The rows `chunk` of `data`, rows of `width`, in that order.
 fn rows(data: &[f32], width: usize, chunk: &[usize]) -> Vec<f32> {
-    let row = |&i: &usize| &data[i * width..(i + 1) * width];
-    chunk.iter().flat_map(row).copied().collect()
+    let mut out = Vec::with_capacity(chunk.len() * width);
+    crate::replay::extend_rows(&mut out, data, width, chunk);
+    out
 }
 
 /// One minibatch of the rollout.
