@@ -336,55 +336,65 @@ pub fn run_learner(
     let setup = &setup.with_env_kwargs()?;
     setup.validate(learner)?;
     bco_demos::threads::install(setup.threads, || {
-        let mut dataset = bco_demos::minari::load(&setup.demos)?;
-        let spec = bco_envs::spec(&setup.env)?;
-        dataset.check_env(spec.make()?.as_ref())?;
-        if let Some(n) = setup.demonstrations {
-            if n > dataset.episodes.len() {
-                return Err(Error::Config(format!(
-                    "demonstrations = {n} but {} holds only {} episodes",
-                    setup.demos.display(),
-                    dataset.episodes.len()
-                )));
-            }
-            dataset.episodes.truncate(n);
-        }
-        let demos = match learner.labels() {
-            Labels::Unused => Demonstrations::all_unlabeled(&dataset),
-            Labels::Optional if setup.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
-            Labels::Optional | Labels::Required => Demonstrations::split(&dataset, setup.labeled)?,
-        };
-
-        // Before the run directory: constants that cannot be measured (an expert no better
-        // than the random policy) refuse the config with nothing written (they are cached once
-        // measured).
-        observer.status("normalization constants");
-        let demos_return = crate::data::mean_return(&dataset);
-        let normalization = normalize::constants(&setup.env, &setup.normalization, demos_return)?;
-
-        let keys = |text: &str, path: &Path| keys_of(text, learner, path);
-        let (run, resumed) = RunDir::open(out, setup, learner, keys, &dataset)?;
-        let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
-        state.learner_dir = Some(run.path.join(bco_run::CHECKPOINTS).join("learner"));
-
-        let evaluator = Evaluator {
-            env_id: setup.env.clone(),
-            episodes: learner.eval_episodes(),
-            // Evaluation episodes start from seeds apart from everything the learner draws.
-            seed: setup.seed.wrapping_add(1_000_003),
-            normalization: normalization.clone(),
-        };
-        let mut persist = run.observer(observer, setup, learner);
-        let state = learner.train(&demos, &evaluator, setup.seed, state, &mut persist)?;
-        run.write_summary(
-            setup,
-            dataset.episodes.len(),
-            learner,
-            &normalization,
-            &state,
-        )?;
-        Ok(Outcome { state, run })
+        train_learner(setup, learner, out, observer)
     })
+}
+
+/// [`run_learner`] on the pool it installed.
+fn train_learner(
+    setup: &Setup,
+    learner: &dyn Learner,
+    out: &Path,
+    observer: &mut dyn Observer,
+) -> Result<Outcome, Error> {
+    let mut dataset = bco_demos::minari::load(&setup.demos)?;
+    let spec = bco_envs::spec(&setup.env)?;
+    dataset.check_env(spec.make()?.as_ref())?;
+    if let Some(n) = setup.demonstrations {
+        if n > dataset.episodes.len() {
+            return Err(Error::Config(format!(
+                "demonstrations = {n} but {} holds only {} episodes",
+                setup.demos.display(),
+                dataset.episodes.len()
+            )));
+        }
+        dataset.episodes.truncate(n);
+    }
+    let demos = match learner.labels() {
+        Labels::Unused => Demonstrations::all_unlabeled(&dataset),
+        Labels::Optional if setup.labeled == 0 => Demonstrations::all_unlabeled(&dataset),
+        Labels::Optional | Labels::Required => Demonstrations::split(&dataset, setup.labeled)?,
+    };
+
+    // Before the run directory: constants that cannot be measured (an expert no better
+    // than the random policy) refuse the config with nothing written (they are cached once
+    // measured).
+    observer.status("normalization constants");
+    let demos_return = crate::data::mean_return(&dataset);
+    let normalization = normalize::constants(&setup.env, &setup.normalization, demos_return)?;
+
+    let keys = |text: &str, path: &Path| keys_of(text, learner, path);
+    let (run, resumed) = RunDir::open(out, setup, learner, keys, &dataset)?;
+    let mut state = resumed.unwrap_or_else(|| State::new(&dataset));
+    state.learner_dir = Some(run.path.join(bco_run::CHECKPOINTS).join("learner"));
+
+    let evaluator = Evaluator {
+        env_id: setup.env.clone(),
+        episodes: learner.eval_episodes(),
+        // Evaluation episodes start from seeds apart from everything the learner draws.
+        seed: setup.seed.wrapping_add(1_000_003),
+        normalization: normalization.clone(),
+    };
+    let mut persist = run.observer(observer, setup, learner);
+    let state = learner.train(&demos, &evaluator, setup.seed, state, &mut persist)?;
+    run.write_summary(
+        setup,
+        dataset.episodes.len(),
+        learner,
+        &normalization,
+        &state,
+    )?;
+    Ok(Outcome { state, run })
 }
 
 #[cfg(test)]
