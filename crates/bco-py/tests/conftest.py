@@ -13,8 +13,10 @@ ROOT = Path(__file__).resolve().parents[3]
 @pytest.fixture(autouse=True, scope="session")
 def _cache_dir(tmp_path_factory):
     """One cache of normalization constants and in-memory datasets for the session, away
-    from the user's."""
+    from the user's; Stable-Baselines3's logger folder with it (unset, every `learn` leaves an
+    empty `SB3-<date>` folder in the system's temporary directory)."""
     os.environ["BCO_CACHE_DIR"] = str(tmp_path_factory.mktemp("bco-cache"))
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3-logs"))
     yield
 
 
