@@ -156,13 +156,13 @@ impl NetConfig {
         }
         check_hidden("hidden", &self.hidden)?;
         let units = self.hidden.iter().sum::<usize>().max(1);
-        if self.batch_size.saturating_mul(units) > MAX_BATCH_ACTIVATIONS {
+        let activations = self.batch_size.saturating_mul(units);
+        if activations > MAX_BATCH_ACTIVATIONS {
             return Err(format!(
-                "batch_size = {} with {units} hidden units holds {} activations a batch, past \
-                 the limit of {MAX_BATCH_ACTIVATIONS} (a fit keeps them and their gradients: \
-                 4 GiB); ask for a smaller batch or narrower layers",
+                "batch_size = {} with {units} hidden units holds {activations} activations a \
+                 batch, past the limit of {MAX_BATCH_ACTIVATIONS} (a fit keeps them and their \
+                 gradients: 4 GiB); ask for a smaller batch or narrower layers",
                 self.batch_size,
-                self.batch_size.saturating_mul(units)
             ));
         }
         Ok(())

@@ -139,10 +139,7 @@ impl CpuMlp {
                 }
                 Loss::Mse => {
                     let t = &y[i * n..(i + 1) * n];
-                    let mut sq = 0f32;
-                    for (&v, &t) in o.iter().zip(t) {
-                        sq += (v - t) * (v - t);
-                    }
+                    let sq: f32 = o.iter().zip(t).map(|(&v, &t)| (v - t) * (v - t)).sum();
                     total += f64::from(sq / n as f32);
                     if let (Some(g), Some(s)) = (g, scale) {
                         let f = 2.0 / n as f32 * s;

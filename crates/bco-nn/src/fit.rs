@@ -80,11 +80,8 @@ fn check_data(inputs: &[f32], in_dim: usize, targets: &Targets) -> Result<usize,
 
 /// Gather rows `idx` of `x` (`[rows][dim]`) into a tensor `[idx.len()][dim]`.
 fn gather(x: &[f32], dim: usize, idx: &[usize], device: &Device) -> Tensor<2> {
-    let mut v = Vec::with_capacity(idx.len() * dim);
-    for &i in idx {
-        v.extend_from_slice(&x[i * dim..(i + 1) * dim]);
-    }
-    tensor2(v, idx.len(), dim, device)
+    let v = idx.iter().flat_map(|&i| &x[i * dim..(i + 1) * dim]);
+    tensor2(v.copied().collect(), idx.len(), dim, device)
 }
 
 /// Rows per forward pass when computing the validation loss.

@@ -52,9 +52,7 @@ pub fn orthogonal(in_dim: usize, out_dim: usize, gain: f32, rng: &mut impl Rng) 
             }
         }
         let norm = col.iter().map(|x| x * x).sum::<f64>().sqrt();
-        for v in col.iter_mut() {
-            *v /= norm;
-        }
+        col.iter_mut().for_each(|v| *v /= norm);
     }
     // a[j] is column j of Q (rows x cols); the [out, in] matrix is Q or its transpose.
     let mut w = vec![0f32; in_dim * out_dim];

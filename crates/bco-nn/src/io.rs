@@ -99,15 +99,12 @@ pub(crate) fn f32s(bytes: &[u8]) -> Vec<f32> {
         .collect()
 }
 
-/// `[rows][cols]` -> `[cols][rows]`.
+/// `[rows][cols]` -> `[cols][rows]`: element `k` of the result is row `k % rows`, column
+/// `k / rows` of `v`.
 fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0f32; v.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = v[r * cols + c];
-        }
-    }
-    t
+    (0..v.len())
+        .map(|k| v[(k % rows) * cols + k / rows])
+        .collect()
 }
 
 impl Net {

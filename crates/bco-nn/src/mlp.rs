@@ -167,16 +167,8 @@ impl Activation {
     #[inline]
     pub fn apply(self, v: &mut [f32]) {
         match self {
-            Activation::Relu => {
-                for x in v {
-                    *x = x.max(0.0);
-                }
-            }
-            Activation::Tanh => {
-                for x in v {
-                    *x = x.tanh();
-                }
-            }
+            Activation::Relu => v.iter_mut().for_each(|x| *x = x.max(0.0)),
+            Activation::Tanh => v.iter_mut().for_each(|x| *x = x.tanh()),
         }
     }
 }
