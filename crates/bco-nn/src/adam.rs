@@ -246,6 +246,7 @@ mod tests {
     use crate::BurnMlp;
     use crate::kernel::LayerGrad;
     use crate::mlp::Dense;
+    use crate::tests::bits;
 
     const FIRST_ID: u64 = 10;
 
@@ -268,13 +269,6 @@ mod tests {
                 w: g(l.w.len(), 2 * k),
                 b: g(l.b.len(), 2 * k + 1),
             })
-            .collect()
-    }
-
-    fn bits(layers: &[Dense]) -> Vec<u32> {
-        layers
-            .iter()
-            .flat_map(|l| l.w.iter().chain(&l.b).map(|x| x.to_bits()))
             .collect()
     }
 

@@ -35,6 +35,14 @@ fn random_net(dims: &[usize], seed: u64) -> Net {
     }
 }
 
+/// Every weight and bias of `layers` as bits, layer by layer.
+pub(crate) fn bits(layers: &[Dense]) -> Vec<u32> {
+    layers
+        .iter()
+        .flat_map(|l| l.w.iter().chain(&l.b).map(|x| x.to_bits()))
+        .collect()
+}
+
 fn random_inputs(rows: usize, dim: usize, seed: u64) -> Vec<f32> {
     let mut rng = seeded_rng(seed);
     (0..rows * dim)
@@ -108,6 +116,7 @@ fn batched_forward_is_bitwise_batch_one() {
     for rows in [1, 15, 16, 17, 40] {
         let x = random_inputs(rows, 6, rows as u64);
         let batched = net.forward(&x);
+        let actions = net.predict(&x);
         for (r, xr) in x.chunks_exact(6).enumerate() {
             let one = net.forward_one(xr);
             let b = &batched[r * 5..(r + 1) * 5];
@@ -115,9 +124,6 @@ fn batched_forward_is_bitwise_batch_one() {
                 one.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits()),
                 "row {r} of {rows}: {one:?} vs {b:?}"
             );
-        }
-        let actions = net.predict(&x);
-        for (r, xr) in x.chunks_exact(6).enumerate() {
             assert_eq!(actions[r], net.predict_one(xr));
         }
     }
@@ -303,8 +309,8 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
             let par = Parallelism::Rayon(2);
             matmul_on(&mut two, (m, k, n), &a, a_s, &b, b_s, par)
         });
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&one), bits(&two), "{m}x{k}x{n}");
+        let slice_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(slice_bits(&one), slice_bits(&two), "{m}x{k}x{n}");
         // And it is the product.
         let (i, j) = (m / 2, n - 1);
         let exact: f64 = (0..k)
@@ -362,15 +368,7 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
             let (net, report, after) = fit(threads);
             assert_eq!(report, report1, "{threads:?}");
             assert_eq!(after, after1, "{threads:?}");
-            for (a, b) in net.layers.iter().zip(&net1.layers) {
-                let bits = |l: &Dense| {
-                    l.w.iter()
-                        .chain(&l.b)
-                        .map(|v| v.to_bits())
-                        .collect::<Vec<_>>()
-                };
-                assert_eq!(bits(a), bits(b), "{threads:?}");
-            }
+            assert_eq!(bits(&net.layers), bits(&net1.layers), "{threads:?}");
         }
     }
 }
