@@ -206,11 +206,7 @@ impl Targets {
                         high.len()
                     ));
                 }
-                for (k, (&lo, &hi)) in low.iter().zip(high).enumerate() {
-                    if lo.is_nan() || hi.is_nan() || lo > hi {
-                        return bad(format!("bounds of output {k} are [{lo}, {hi}]"));
-                    }
-                }
+                check_bounds(low, high).map_err(NnError::BadTargets)?;
                 Ok(Head::Continuous {
                     dim: *dim,
                     low: low.clone(),
@@ -247,6 +243,16 @@ impl Targets {
             Targets::Continuous { values, .. } => values.clone(),
         }
     }
+}
+
+/// An error naming the first output whose bounds hold a NaN or are the wrong way round.
+pub(crate) fn check_bounds(low: &[f32], high: &[f32]) -> Result<(), String> {
+    for (k, (&lo, &hi)) in low.iter().zip(high).enumerate() {
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            return Err(format!("bounds of output {k} are [{lo}, {hi}]"));
+        }
+    }
+    Ok(())
 }
 
 /// How a [`Net::fit`] went.

@@ -13,7 +13,7 @@ use crate::config::{EpochProgress, FitReport, MIN_SAMPLES_FOR_VALIDATION, NetCon
 use crate::consistency::{Consistency, Unlabeled};
 use crate::cpu_fit::{CpuMlp, Loss};
 use crate::error::check_finite;
-use crate::init::init_layers;
+use crate::init::{init_layers, layer_dims};
 use crate::mlp::{Activation, Dense, Head, Net, Standardizer};
 use crate::pool::FitPool;
 use crate::{NnError, select_device};
@@ -212,13 +212,7 @@ impl Net {
 
         let layers = match init {
             Some(prev) => prev.layers.clone(),
-            None => {
-                let dims: Vec<usize> = std::iter::once(in_dim)
-                    .chain(cfg.hidden.iter().copied())
-                    .chain([out_dim])
-                    .collect();
-                init_layers(&dims, rng)
-            }
+            None => init_layers(&layer_dims(in_dim, &cfg.hidden, out_dim), rng),
         };
 
         let mut trainer = if device == Device::flex() && !burn_on_cpu {

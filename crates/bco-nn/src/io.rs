@@ -283,10 +283,7 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
         Ok(v)
     };
 
-    let dims: Vec<usize> = std::iter::once(header.in_dim)
-        .chain(header.hidden.iter().copied())
-        .chain([out_dim])
-        .collect();
+    let dims = crate::init::layer_dims(header.in_dim, &header.hidden, out_dim);
     let mut layers = Vec::with_capacity(dims.len() - 1);
     for (k, d) in dims.windows(2).enumerate() {
         let (in_dim, out_dim) = (d[0], d[1]);
@@ -312,14 +309,7 @@ fn parse(bytes: &[u8]) -> Result<(Net, serde_json::Value), String> {
         FileHead::Continuous { dim } | FileHead::TanhGaussian { dim } => {
             let low = get("head.low".into(), &[dim], false)?;
             let high = get("head.high".into(), &[dim], false)?;
-            if let Some(k) =
-                (0..dim).find(|&k| low[k].is_nan() || high[k].is_nan() || low[k] > high[k])
-            {
-                return Err(format!(
-                    "bounds of output {k} are [{}, {}]",
-                    low[k], high[k]
-                ));
-            }
+            crate::config::check_bounds(&low, &high)?;
             match header.head {
                 FileHead::TanhGaussian { .. } => Head::TanhGaussian { dim, low, high },
                 _ => Head::Continuous { dim, low, high },
