@@ -32,8 +32,8 @@ use std::time::Instant;
 use libloading::{Library, Symbol};
 
 use bco_envs::seeded_rng;
-use bco_nn::{Device, Net, NetConfig, Targets};
-use burn::tensor::{Tensor, TensorData};
+use bco_nn::{Device, Net, NetConfig, Targets, tensor2};
+use burn::tensor::Tensor;
 use rand::Rng;
 
 const BATCH: usize = 128;
@@ -57,13 +57,6 @@ fn time(rounds: usize, calls: usize, mut f: impl FnMut()) -> (f64, f64) {
         .collect();
     t.sort_by(f64::total_cmp);
     (t[t.len() / 2], t[0])
-}
-
-fn random(rows: usize, cols: usize, rng: &mut bco_envs::EnvRng, device: &Device) -> Tensor<2> {
-    let v: Vec<f32> = (0..rows * cols)
-        .map(|_| rng.random_range(-1.0..1.0))
-        .collect();
-    Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
 
 /// `cblas_sgemm(order, transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc)`.
@@ -260,26 +253,22 @@ fn run(rounds: usize, scale: usize) {
         let mut ops: Vec<Operands> = products(&dims, BATCH)
             .into_iter()
             .map(|p| {
-                // A `[rows, cols]` operand, or the transposed view of a stored `[cols, rows]`.
-                let mut tensor = |rows: usize, cols: usize, transposed: bool| {
-                    if transposed {
-                        random(cols, rows, &mut rng, &device).swap_dims(0, 1)
-                    } else {
-                        random(rows, cols, &mut rng, &device)
-                    }
-                };
-                let lhs = tensor(p.m, p.k, p.lhs_transposed);
-                let rhs = tensor(p.k, p.n, p.rhs_transposed);
-                // The same product through bco_nn::cpu_fit::matmul (gemm on buffers made once,
-                // what the CPU trainer calls), with the strides of the stored matrices.
-                let mut stored = |rows: usize, cols: usize, transposed: bool| {
+                // A `[rows, cols]` operand, or the transposed view of a stored `[cols, rows]`: as
+                // a burn tensor, and as the stored matrix with its strides for
+                // bco_nn::cpu_fit::matmul (gemm on buffers made once, what the CPU trainer calls).
+                let mut operand = |rows: usize, cols: usize, transposed: bool| {
                     let v: Vec<f32> = (0..rows * cols)
                         .map(|_| rng.random_range(-1.0..1.0))
                         .collect();
-                    (v, if transposed { (1, rows) } else { (cols, 1) })
+                    if transposed {
+                        let t = tensor2(v.clone(), cols, rows, &device).swap_dims(0, 1);
+                        (t, (v, (1, rows)))
+                    } else {
+                        (tensor2(v.clone(), rows, cols, &device), (v, (cols, 1)))
+                    }
                 };
-                let a = stored(p.m, p.k, p.lhs_transposed);
-                let b = stored(p.k, p.n, p.rhs_transposed);
+                let (lhs, a) = operand(p.m, p.k, p.lhs_transposed);
+                let (rhs, b) = operand(p.k, p.n, p.rhs_transposed);
                 // About 5 ms of products per round whatever the size.
                 let calls = (scale * 1_000_000_000 / 200 / (p.m * p.k * p.n)).clamp(20, 20_000);
                 Operands {
