@@ -10,18 +10,16 @@ use super::Net;
 /// (greedy argmax, or clipped regression); the generator is not used. `Send + Sync`, so one
 /// policy can be shared by every rollout thread.
 #[derive(Clone, Debug, PartialEq)]
-pub struct NetPolicy {
-    net: Net,
-}
+pub struct NetPolicy(Net);
 
 impl NetPolicy {
     pub fn new(net: Net) -> Self {
-        Self { net }
+        Self(net)
     }
 }
 
 impl Policy for NetPolicy {
     fn act(&self, obs: &[f32], _rng: &mut dyn RngCore) -> Action {
-        self.net.predict_one(obs)
+        self.0.predict_one(obs)
     }
 }
