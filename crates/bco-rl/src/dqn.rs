@@ -188,7 +188,7 @@ pub struct Dqn {
 }
 
 /// The scalars of a [`Dqn`] kept in a checkpoint's `state.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Deserialize)]
 struct DqnScalars {
     gradient_steps: u64,
 }
@@ -209,39 +209,6 @@ impl Dqn {
             target_pass: Pass::default(),
             gradient_steps: 0,
         })
-    }
-
-    /// One gradient step; returns the Huber loss.
-    pub fn update(&mut self, batch: &Batch) -> Result<f64, Error> {
-        let _flush = bco_nn::FlushSubnormals::new();
-        let (b, n, one) = (batch.size, self.n, Parallelism::None);
-        // The target y = r + gamma (1 - terminated) max_a' Q'(s', a'), without gradients.
-        let q_next = self
-            .target_pass
-            .forward(one, &self.target, &batch.next_obs, b);
-        let gamma = self.cfg.gamma as f32;
-        let y = q_next.chunks_exact(n).enumerate().map(|(r, row)| {
-            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            batch.rewards[r] + (1.0 - batch.terminated[r]) * (max * gamma)
-        });
-        // The Huber loss (smooth L1, beta 1) of Q(s, a) - y, its gradient clamp(d, -1, 1) / B
-        // at the taken action's output, zero at the others.
-        let q = self.pass.forward(one, &self.q, &batch.obs, b);
-        let (mut loss, mut d_out) = (0f64, vec![0f32; b * n]);
-        for (r, y) in y.enumerate() {
-            let i = r * n + (batch.actions[r] as usize).min(n - 1);
-            let d = q[i] - y;
-            let small = d.abs().min(1.0);
-            loss += (0.5 * small * small + (d.abs() - small)) as f64;
-            d_out[i] = d.clamp(-1.0, 1.0) / b as f32;
-        }
-        self.pass.backward(one, &self.q, b, &d_out);
-        let grads = self.pass.grads.iter_mut().flat_map(LayerGrad::parts);
-        kernel::clip_grad_norm(grads, self.cfg.max_grad_norm);
-        let lr = self.cfg.learning_rate;
-        self.adam.step_layers(lr, &mut self.q, &self.pass.grads);
-        self.gradient_steps += 1;
-        Ok(loss / b as f64)
     }
 
     /// Read a learner written by [`ExpertLearner::save_to`].
@@ -279,10 +246,7 @@ impl ExpertLearner for Dqn {
         let target = Net::plain(self.target.clone(), Head::Discrete { n: self.n });
         target.save(&dir.join("q_target.safetensors"), meta)?;
         self.adam.save(&dir.join(OPTIM))?;
-        serde_json::to_value(DqnScalars {
-            gradient_steps: self.gradient_steps,
-        })
-        .map_err(|e| Error::Config(format!("dqn state: {e}")))
+        Ok(serde_json::json!({ "gradient_steps": self.gradient_steps }))
     }
 }
 
@@ -321,8 +285,37 @@ impl OffPolicy for Dqn {
         self.cfg.batch_size
     }
 
+    /// One gradient step; returns the Huber loss (as `critic_loss`).
     fn train_on(&mut self, batch: &Batch, _rng: &mut EnvRng) -> Result<StepLosses, Error> {
-        Ok(vec![("critic_loss", self.update(batch)?)])
+        let _flush = bco_nn::FlushSubnormals::new();
+        let (b, n, one) = (batch.size, self.n, Parallelism::None);
+        // The target y = r + gamma (1 - terminated) max_a' Q'(s', a'), without gradients.
+        let q_next = self
+            .target_pass
+            .forward(one, &self.target, &batch.next_obs, b);
+        let gamma = self.cfg.gamma as f32;
+        let y = q_next.chunks_exact(n).enumerate().map(|(r, row)| {
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            batch.rewards[r] + (1.0 - batch.terminated[r]) * (max * gamma)
+        });
+        // The Huber loss (smooth L1, beta 1) of Q(s, a) - y, its gradient clamp(d, -1, 1) / B
+        // at the taken action's output, zero at the others.
+        let q = self.pass.forward(one, &self.q, &batch.obs, b);
+        let (mut loss, mut d_out) = (0f64, vec![0f32; b * n]);
+        for (r, y) in y.enumerate() {
+            let i = r * n + (batch.actions[r] as usize).min(n - 1);
+            let d = q[i] - y;
+            let small = d.abs().min(1.0);
+            loss += (0.5 * small * small + (d.abs() - small)) as f64;
+            d_out[i] = d.clamp(-1.0, 1.0) / b as f32;
+        }
+        self.pass.backward(one, &self.q, b, &d_out);
+        let grads = self.pass.grads.iter_mut().flat_map(LayerGrad::parts);
+        kernel::clip_grad_norm(grads, self.cfg.max_grad_norm);
+        let lr = self.cfg.learning_rate;
+        self.adam.step_layers(lr, &mut self.q, &self.pass.grads);
+        self.gradient_steps += 1;
+        Ok(vec![("critic_loss", loss / b as f64)])
     }
 
     /// The target update `Q' <- (1 - tau) Q' + tau Q`, every `target_update_interval`

@@ -278,16 +278,14 @@ impl Ppo {
             Dist::Categorical { .. } => {
                 let max = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 let z: f32 = out.iter().map(|&l| (l - max).exp()).sum();
-                let u: f32 = rng.random();
-                let mut acc = 0.0;
-                let mut a = out.len() - 1;
-                for (k, &l) in out.iter().enumerate() {
-                    acc += (l - max).exp() / z;
-                    if u < acc {
-                        a = k;
-                        break;
-                    }
-                }
+                let (u, mut acc): (f32, f32) = (rng.random(), 0.0);
+                let a = out
+                    .iter()
+                    .position(|&l| {
+                        acc += (l - max).exp() / z;
+                        u < acc
+                    })
+                    .unwrap_or(out.len() - 1);
                 (vec![a as f32], out[a] - max - z.ln())
             }
             Dist::Gaussian { .. } => {

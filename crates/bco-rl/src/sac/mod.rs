@@ -270,6 +270,6 @@ impl OffPolicy for Sac {
     }
 
     fn train_on(&mut self, batch: &Batch, rng: &mut EnvRng) -> Result<StepLosses, Error> {
-        self.update(batch, rng)
+        Ok(self.update(batch, rng))
     }
 }

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::Sac;
 use crate::pair::Pair;
 use crate::run::StepLosses;
-use crate::{Batch, Error, HALF_LOG_2PI};
+use crate::{Batch, HALF_LOG_2PI};
 use bco_nn::kernel::{self, LayerGrad, Pass};
 use bco_nn::mlp::Dense;
 use bco_nn::{LOG_STD_MAX, LOG_STD_MIN};
@@ -221,7 +221,7 @@ fn value_and_action_slope(
 impl Sac {
     /// One gradient step on `batch` (actions scaled to `[-1, 1]`); the noise comes from `rng`.
     /// Returns the step's losses, and the entropy coefficient it used.
-    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<StepLosses, Error> {
+    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> StepLosses {
         let n = batch.size * self.act_dim;
         let (eps, eps_next) = (normals(n, rng), normals(n, rng));
         let par = self.pair.as_ref();
@@ -375,12 +375,12 @@ impl Sac {
                 }
             },
         );
-        Ok(vec![
+        vec![
             ("critic_loss", critic_loss_value),
             ("actor_loss", actor_loss_value),
             ("ent_coef", ent_coef),
             ("ent_coef_loss", ent_coef_loss),
-        ])
+        ]
     }
 }
 
