@@ -33,11 +33,8 @@ fn small(total_steps: u64) -> ExpertConfig {
     }
 }
 
-fn train(dir: &Path, cfg: &ExpertConfig) -> bco_rl::run::ExpertSummary {
-    train_on(dir, cfg, 1)
-}
-
-fn train_on(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco_rl::run::ExpertSummary {
+/// Train `cfg` in `dir` on `threads` threads.
+fn train(dir: &Path, cfg: &ExpertConfig, threads: usize) -> bco_rl::run::ExpertSummary {
     let mut run = ExpertRun::open(dir, cfg).expect("open");
     bco_demos::threads::install(Some(threads), || bco_rl::train(&mut run, cfg, &mut Quiet))
         .expect("train")
@@ -87,7 +84,7 @@ fn interrupted(dir: &Path, cfg: &ExpertConfig, at: u64) -> bco_rl::Error {
 /// The final mean evaluation return of `cfg`, trained in a fresh run directory.
 fn final_return(cfg: &ExpertConfig) -> f64 {
     let tmp = tempfile::tempdir().expect("tempdir");
-    train(&tmp.path().join("run"), cfg).final_eval.mean
+    train(&tmp.path().join("run"), cfg, 1).final_eval.mean
 }
 
 /// The latest actor of the run in `dir`.
@@ -106,13 +103,13 @@ fn refused(dir: &Path, cfg: &ExpertConfig) -> String {
 fn dqn_interrupted_and_resumed_equals_uninterrupted() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    train(&a, &small_dqn(1600));
+    train(&a, &small_dqn(1600), 1);
     // B is interrupted at step 700 (its last checkpoint: the first episode end after 600
     // steps, or after 300), then goes on from that checkpoint, redoing the steps after it.
     let cfg = small_dqn(1600);
     let err = interrupted(&b, &cfg, 700);
     assert!(matches!(err, bco_rl::Error::Interrupted(700)), "{err}");
-    train(&b, &cfg);
+    train(&b, &cfg, 1);
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(policy(&a), policy(&b));
     let rows = progress(&a);
@@ -131,20 +128,6 @@ fn dqn_interrupted_and_resumed_equals_uninterrupted() {
         (eps - (1.0 - 99.0 / 160.0 * 0.95)).abs() < 1e-12,
         "{}",
         rows[1]
-    );
-}
-
-#[test]
-fn sac_refuses_discrete_and_dqn_continuous_actions() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let mut cfg = small_dqn(100);
-    cfg.env = "Pendulum-v1".into();
-    // Refused when the run is opened, before its directory is made.
-    let err = refused(&tmp.path().join("p"), &cfg);
-    assert!(!tmp.path().join("p").exists());
-    assert!(
-        err.contains("discrete") && err.contains("Pendulum-v1"),
-        "{err}"
     );
 }
 
@@ -175,12 +158,12 @@ fn dqn_learns_mountain_car() {
 fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let whole = train(&a, &small(1200));
+    let whole = train(&a, &small(1200), 1);
     // B stops at 600 (a checkpoint at an episode end), then the same command with a larger
     // budget goes on from it.
-    let first = train(&b, &small(600));
+    let first = train(&b, &small(600), 1);
     assert_eq!(first.env_steps, 600);
-    let resumed = train(&b, &small(1200));
+    let resumed = train(&b, &small(1200), 1);
     assert_eq!(resumed.env_steps, 1200);
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(progress(&a).len(), 1 + 1200 / 200);
@@ -199,8 +182,8 @@ fn interrupted_and_resumed_run_equals_the_uninterrupted_one() {
 fn sac_on_two_threads_gives_the_bits_of_one() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let one = train_on(&a, &small(800), 1);
-    let two = train_on(&b, &small(800), 2);
+    let one = train(&a, &small(800), 1);
+    let two = train(&b, &small(800), 2);
     assert_eq!(progress(&a), progress(&b));
     assert_eq!(
         policy(&a),
@@ -221,6 +204,7 @@ fn a_run_directory_with_another_config_is_refused() {
     assert!(err.contains("different config"), "{err}");
 }
 
+/// Bad settings, SAC on discrete actions and DQN on continuous ones among them.
 #[test]
 fn bad_settings_are_clear_errors() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -233,6 +217,13 @@ fn bad_settings_are_clear_errors() {
         (
             with(|c| c.env = "CartPole-v1".into()),
             &["continuous", "CartPole-v1"][..],
+        ),
+        (
+            ExpertConfig {
+                env: "Pendulum-v1".into(),
+                ..small_dqn(100)
+            },
+            &["discrete", "Pendulum-v1"],
         ),
         (with(|c| c.env = "NoSuchEnv-v0".into()), &["NoSuchEnv-v0"]),
         (with(|c| c.eval_freq = 300), &["multiple of log_interval"]),
@@ -299,10 +290,10 @@ fn ppo_interrupted_and_resumed_equals_uninterrupted() {
         let tmp = tempfile::tempdir().expect("tempdir");
         let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
         let cfg = small_ppo(env);
-        train(&a, &cfg);
+        train(&a, &cfg, 1);
         let err = interrupted(&b, &cfg, 1000);
         assert!(matches!(err, bco_rl::Error::Interrupted(1024)), "{err}");
-        train(&b, &cfg);
+        train(&b, &cfg, 1);
         assert_eq!(progress(&a), progress(&b), "{env}");
         let (pa, pb) = (policy(&a), policy(&b));
         assert_eq!(pa, pb, "{env}");

@@ -110,7 +110,7 @@ fn close(got: &[f32], want: &[f32], what: &str) {
     }
 }
 
-fn compare(space: Space, act_dim: usize, discrete: bool) {
+fn compare(space: Space) {
     let cfg = PpoConfig {
         ent_coef: 0.01,
         ..PpoConfig::default()
@@ -118,18 +118,15 @@ fn compare(space: Space, act_dim: usize, discrete: bool) {
     let mut rng = bco_envs::seeded_rng(4);
     let obs_dim = 5;
     let mut ppo = Ppo::new(&cfg, obs_dim, &space, &mut rng).expect("ppo");
-    if !ppo.log_std.is_empty() {
-        // A log std away from 0, so that its gradient's terms do not cancel.
-        ppo.log_std = vec![-0.4f32; act_dim];
-    }
+    // A log std away from 0, so that its gradient's terms do not cancel.
+    ppo.log_std.fill(-0.4);
     let b = 48;
     let mut uniform =
         |n: usize, r: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-r..r)).collect() };
     let obs = uniform(b * obs_dim, 2.0);
-    let actions = if discrete {
-        (0..b).map(|i| (i % 3) as f32).collect()
-    } else {
-        uniform(b * act_dim, 1.0)
+    let actions = match space {
+        Space::Discrete { .. } => (0..b).map(|i| (i % 3) as f32).collect(),
+        Space::Box { .. } => uniform(b * ppo.act_dim(), 1.0),
     };
     let (out, _) = ppo.outputs(&obs, b);
     let like = ppo.likelihood(&out, &actions, b);
@@ -166,19 +163,16 @@ fn compare(space: Space, act_dim: usize, discrete: bool) {
     }
 }
 
-/// Categorical actions (three), SB3's tanh nets, an entropy bonus.
+/// Categorical actions (three), SB3's tanh nets, an entropy bonus; Gaussian actions (two)
+/// with a learned log standard deviation.
 #[test]
-fn categorical_gradients_agree_with_burns_autodiff() {
-    compare(Space::Discrete { n: 3 }, 1, true);
-}
-
-/// Gaussian actions (two) with a learned log standard deviation.
-#[test]
-fn gaussian_gradients_agree_with_burns_autodiff() {
-    let space = Space::Box {
+fn categorical_and_gaussian_gradients_agree_with_burns_autodiff() {
+    let gaussian = Space::Box {
         low: vec![-1.0; 2],
         high: vec![1.0; 2],
         shape: vec![2],
     };
-    compare(space, 2, false);
+    for space in [Space::Discrete { n: 3 }, gaussian] {
+        compare(space);
+    }
 }
