@@ -181,23 +181,20 @@ impl Ppo {
         action_space: &Space,
         rng: &mut bco_envs::EnvRng,
     ) -> Result<Self, Error> {
-        let (dist, out) = match action_space {
-            Space::Discrete { n } => (Dist::Categorical { n: *n }, *n),
+        let (dist, out, log_std) = match action_space {
+            Space::Discrete { n } => (Dist::Categorical { n: *n }, *n, Vec::new()),
             Space::Box { low, high, .. } => (
                 Dist::Gaussian {
                     low: low.clone(),
                     high: high.clone(),
                 },
                 low.len(),
+                vec![cfg.log_std_init as f32; low.len()],
             ),
         };
         let dims = |o: usize| [&[obs_dim][..], &cfg.hidden, &[o]].concat();
         let pi = init_mlp(&dims(out), 0.01, rng);
         let vf = init_mlp(&dims(1), 1.0, rng);
-        let log_std = match dist {
-            Dist::Gaussian { .. } => vec![cfg.log_std_init as f32; out],
-            Dist::Categorical { .. } => Vec::new(),
-        };
         cfg.validate()?;
         let adam = Adam::new(1e-5, param_sizes(&pi, &vf, &log_std));
         let pass = Pass {

@@ -158,14 +158,15 @@ impl LoopState {
             metrics.insert("exploration_rate".into(), rate);
         }
         let n = self.recent.len();
+        let mean = |f: fn(&(f64, usize)) -> f64| {
+            (n > 0).then(|| self.recent.iter().map(f).sum::<f64>() / n as f64)
+        };
         ProgressRow {
             env_steps: self.env_steps,
             episodes: self.episodes,
             gradient_steps,
-            ep_return_mean: (n > 0)
-                .then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / n as f64),
-            ep_length_mean: (n > 0)
-                .then(|| self.recent.iter().map(|r| r.1 as f64).sum::<f64>() / n as f64),
+            ep_return_mean: mean(|r| r.0),
+            ep_length_mean: mean(|r| r.1 as f64),
             eval_return_mean: eval.map(|e| e.0),
             eval_return_std: eval.map(|e| e.1),
             steps_per_second,
@@ -183,13 +184,10 @@ impl bco_run::Row for ProgressRow {
         let ret = self
             .ep_return_mean
             .map_or("-".into(), |r| format!("{r:.1}"));
-        match self.eval_return_mean {
-            Some(e) => format!(
-                "step {}: return {ret} (last 100), eval {e:.1}",
-                self.env_steps
-            ),
-            None => format!("step {}: return {ret} (last 100)", self.env_steps),
-        }
+        let eval = self
+            .eval_return_mean
+            .map_or(String::new(), |e| format!(", eval {e:.1}"));
+        format!("step {}: return {ret} (last 100){eval}", self.env_steps)
     }
     fn as_any(&self) -> &dyn std::any::Any {
         self

@@ -192,7 +192,6 @@ fn value_and_action_slope(
     rows: usize,
     o: usize,
 ) -> (Vec<f32>, Vec<f32>) {
-    let _flush = bco_nn::FlushSubnormals::new();
     let q = pass.forward(ONE, critic, sa, rows).to_vec();
     pass.start_backward(critic, rows, &vec![1.0; rows]);
     let Pass {
@@ -295,7 +294,6 @@ impl Sac {
         //    gradient is its own term's), then each critic's Adam step on its thread.
         //    d/dQ_i of 0.5 mean (Q_i - y)^2 is (Q_i - y) / B.
         let half_loss = |pass: &mut Pass, layers: &[Dense]| {
-            let _flush = bco_nn::FlushSubnormals::new();
             let diff: Vec<f32> = pass.outputs().iter().zip(&y).map(|(q, y)| q - y).collect();
             let mse = diff.iter().map(|d| (d * d) as f64).sum::<f64>() / b as f64;
             let d_q: Vec<f32> = diff.iter().map(|d| d / b as f32).collect();
