@@ -22,7 +22,7 @@ use crate::sac::SacConfig;
 macro_rules! experts {
     ($($(#[$doc:meta])* $variant:ident, $name:literal ($actions:literal), $field:ident: $config:ty;)+) => {
         /// The expert trainers `bco expert train --algo` knows.
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
         pub enum ExpertAlgo {
             $($(#[$doc])* #[serde(rename = $name)] $variant,)+
         }
@@ -131,17 +131,12 @@ macro_rules! experts {
 
 experts! {
     /// Soft Actor-Critic: continuous (Box) actions; the default when a config names none.
+    #[default]
     Sac, "sac" ("continuous actions"), sac: SacConfig;
     /// DQN: discrete actions.
     Dqn, "dqn" ("discrete"), dqn: DqnConfig;
     /// PPO: both.
     Ppo, "ppo" ("both"), ppo: PpoConfig;
-}
-
-impl Default for ExpertAlgo {
-    fn default() -> Self {
-        ExpertAlgo::ALL[0]
-    }
 }
 
 impl std::fmt::Display for ExpertAlgo {

@@ -26,8 +26,7 @@ impl ExpertAlgorithm for PpoConfig {
     /// solver's warm start is not restored, so the episodes in progress differ in the last
     /// bits.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
-        let cfg = self;
-        cfg.validate()?;
+        self.validate()?;
         let spec = &run.config;
         let probe = bco_envs::make(&spec.env)?;
         let (action_space, obs_dim) = (
@@ -37,19 +36,19 @@ impl ExpertAlgorithm for PpoConfig {
         drop(probe);
 
         let load = |dir: &Path, v: serde_json::Value| {
-            let (ppo, saved) = Ppo::load_from(cfg, &spec.env, dir, v, obs_dim, &action_space)?;
-            if saved.n_envs() != cfg.n_envs {
+            let (ppo, saved) = Ppo::load_from(self, &spec.env, dir, v, obs_dim, &action_space)?;
+            if saved.n_envs() != self.n_envs {
                 return Err(Error::Config(format!(
                     "ppo: the checkpoint has {} environments, the config asks for {}",
                     saved.n_envs(),
-                    cfg.n_envs
+                    self.n_envs
                 )));
             }
             Ok((ppo, Workers::restore(&spec.env, saved, spec.seed)?))
         };
         let fresh = |rng: &mut EnvRng| {
-            let ppo = Ppo::new(cfg, obs_dim, &action_space, rng)?;
-            Ok((ppo, Workers::new(&spec.env, cfg.n_envs, spec.seed)?))
+            let ppo = Ppo::new(self, obs_dim, &action_space, rng)?;
+            Ok((ppo, Workers::new(&spec.env, self.n_envs, spec.seed)?))
         };
         let ((mut ppo, mut workers), _, mut state) =
             run.resume_or_start(None, load, fresh, observer)?;
@@ -58,7 +57,7 @@ impl ExpertAlgorithm for PpoConfig {
 
         while state.env_steps < spec.total_steps {
             // 1. Rollouts; 2.-3. GAE and the epochs, on the environment's rewards.
-            let rollout = workers.collect(&ppo, cfg.n_steps, &mut rng, &mut |ret, len| {
+            let rollout = workers.collect(&ppo, self.n_steps, &mut rng, &mut |ret, len| {
                 state.finish_episode(ret, len)
             })?;
             let steps = rollout.rewards.len() as u64;

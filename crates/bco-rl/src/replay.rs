@@ -118,7 +118,6 @@ impl ReplayBuffer {
 
     /// Write the buffer to a safetensors file (atomically).
     pub fn save(&self, path: &Path) -> Result<(), Error> {
-        let err = |why: String| run_error(path, why);
         let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         let n = self.len();
         let tensors = [
@@ -134,13 +133,13 @@ impl ReplayBuffer {
                 TensorView::new(Dtype::F32, shape.clone(), data).map(|v| (name.to_string(), v))
             })
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| run_error(path, e))?;
         let info = std::collections::HashMap::from([
             ("format".to_string(), "bco-replay".to_string()),
             ("capacity".to_string(), self.capacity.to_string()),
             ("pos".to_string(), self.pos.to_string()),
         ]);
-        let data = safetensors::serialize(views, Some(info)).map_err(|e| err(e.to_string()))?;
+        let data = safetensors::serialize(views, Some(info)).map_err(|e| run_error(path, e))?;
         bco_demos::atomic::write_bytes(path, &data)?;
         Ok(())
     }

@@ -3,9 +3,9 @@
 //! checked against burn's autodiff of the same loss in the tests), then through the networks
 //! on bco's MLP kernel.
 
-use bco_nn::kernel::{LayerGrad, Parallelism};
+use bco_nn::kernel::LayerGrad;
 
-use super::{Dist, Minibatch, Ppo};
+use super::{Dist, Minibatch, ONE, Ppo};
 use crate::HALF_LOG_2PI;
 
 /// A minibatch's log-probabilities and entropies, row by row, and what their gradients need.
@@ -110,10 +110,9 @@ impl Ppo {
         mb: &Minibatch,
     ) -> ((f64, f64, f64), Vec<LayerGrad>, Vec<LayerGrad>, Vec<f32>) {
         let b = mb.advantages.len();
-        let one = Parallelism::None;
         let [mut pi_pass, mut vf_pass] = std::mem::take(&mut self.passes);
-        let out = pi_pass.forward(one, &self.pi, &mb.obs, b);
-        let values = vf_pass.forward(one, &self.vf, &mb.obs, b);
+        let out = pi_pass.forward(ONE, &self.pi, &mb.obs, b);
+        let values = vf_pass.forward(ONE, &self.vf, &mb.obs, b);
         let like = self.likelihood(out, &mb.actions, b);
         let mut adv = mb.advantages.clone();
         if self.cfg.normalize_advantage && b > 1 {
@@ -151,8 +150,8 @@ impl Ppo {
         let entropy = like.entropy.iter().map(|&h| h as f64).sum::<f64>() / b as f64;
         let g_h = vec![-ent_coef / b as f32; b];
         let (d_out, d_log_std) = self.likelihood_backward(&like, out, &mb.actions, &g_lp, &g_h);
-        let pi = pi_pass.backward(one, &self.pi, b, &d_out).to_vec();
-        let vf = vf_pass.backward(one, &self.vf, b, &d_values).to_vec();
+        let pi = pi_pass.backward(ONE, &self.pi, b, &d_out).to_vec();
+        let vf = vf_pass.backward(ONE, &self.vf, b, &d_values).to_vec();
         self.passes = [pi_pass, vf_pass];
         let losses = (policy_loss / b as f64, value_loss / b as f64, entropy);
         (losses, pi, vf, d_log_std)

@@ -129,6 +129,9 @@ impl PpoConfig {
 /// The optimizer state's file in a checkpoint folder.
 const OPTIM: &str = "adam.safetensors";
 
+/// Every product of PPO runs on the thread that calls it.
+const ONE: Parallelism = Parallelism::None;
+
 /// The action distribution's kind.
 #[derive(Clone, Debug, PartialEq)]
 enum Dist {
@@ -233,13 +236,8 @@ impl Ppo {
             activation: self.cfg.activation,
             ..Pass::default()
         };
-        let out = pass
-            .forward(Parallelism::None, &self.pi, obs, rows)
-            .to_vec();
-        let values = pass
-            .forward(Parallelism::None, &self.vf, obs, rows)
-            .to_vec();
-        (out, values)
+        let out = pass.forward(ONE, &self.pi, obs, rows).to_vec();
+        (out, pass.forward(ONE, &self.vf, obs, rows).to_vec())
     }
 
     /// One step of `adam` (PPO's own if `None`) with these gradients: the actor's, the value
@@ -339,7 +337,7 @@ impl Ppo {
             for chunk in order.chunks(batch_size.max(1)) {
                 let (b, x, y) = (chunk.len(), rows(obs, o, chunk), rows(actions, a, chunk));
                 let mut pass = std::mem::take(&mut self.passes[0]);
-                let out = pass.forward(Parallelism::None, &self.pi, &x, b);
+                let out = pass.forward(ONE, &self.pi, &x, b);
                 // -mean log pi - 1e-3 mean H.
                 let like = self.likelihood(out, &y, b);
                 let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
@@ -347,9 +345,7 @@ impl Ppo {
                 batches += 1;
                 let (g_lp, g_h) = (vec![-1.0 / b as f32; b], vec![-1e-3 / b as f32; b]);
                 let (d_out, d_log_std) = self.likelihood_backward(&like, out, &y, &g_lp, &g_h);
-                let pi = pass
-                    .backward(Parallelism::None, &self.pi, b, &d_out)
-                    .to_vec();
+                let pi = pass.backward(ONE, &self.pi, b, &d_out).to_vec();
                 self.passes[0] = pass;
                 self.adam_step(Some(&mut adam), learning_rate, pi, Vec::new(), d_log_std);
             }

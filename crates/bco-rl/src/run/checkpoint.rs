@@ -120,8 +120,7 @@ impl ExpertRun {
         if self.config.tensorboard {
             *self.events() = Events::create(&self.path)?;
         }
-        let mut init_rng = stage_rng(self.config.seed, Stage::PolicyFit, 0);
-        let learner = fresh(&mut init_rng)?;
+        let learner = fresh(&mut stage_rng(self.config.seed, Stage::PolicyFit, 0))?;
         let state = LoopState::new(self.config.seed, self.config.checkpoint_freq);
         Ok((learner, None, state))
     }

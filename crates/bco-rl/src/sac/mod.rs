@@ -135,14 +135,12 @@ impl ExpertAlgorithm for SacConfig {
     /// deterministic evaluation.
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         let env = bco_envs::make(&run.config.env)?;
-        let (low, high) = match env.action_space() {
-            Space::Box { low, high, .. } => (low.clone(), high.clone()),
-            other => {
-                return Err(Error::Config(format!(
-                    "SAC needs a continuous (Box) action space; {} has {other:?}; use --algo dqn",
-                    run.config.env
-                )));
-            }
+        let Space::Box { low, high, .. } = env.action_space().clone() else {
+            return Err(Error::Config(format!(
+                "SAC needs a continuous (Box) action space; {} has {:?}; use --algo dqn",
+                run.config.env,
+                env.action_space()
+            )));
         };
         let obs_dim = env.observation_space().flat_dim();
         off_policy::train(
