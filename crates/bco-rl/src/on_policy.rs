@@ -29,10 +29,8 @@ impl ExpertAlgorithm for PpoConfig {
         self.validate()?;
         let spec = &run.config;
         let probe = bco_envs::make(&spec.env)?;
-        let (action_space, obs_dim) = (
-            probe.action_space().clone(),
-            probe.observation_space().flat_dim(),
-        );
+        let action_space = probe.action_space().clone();
+        let obs_dim = probe.observation_space().flat_dim();
         drop(probe);
 
         let load = |dir: &Path, v: serde_json::Value| {

@@ -43,22 +43,19 @@ impl Sac {
         // A fresh learner (its buffers, its second thread) given the saved state.
         let mut sac = Self::new(cfg, obs_dim, low, high, &mut bco_envs::seeded_rng(0))?;
         let sa = obs_dim + actor.out_dim() / 2;
-        let critics = [
-            net("critic_1.safetensors", sa)?,
-            net("critic_2.safetensors", sa)?,
-        ];
+        let twins = |name: &str| -> Result<[Net; 2], Error> {
+            let file = |k: usize| format!("{name}_{k}.safetensors");
+            Ok([net(&file(1), sa)?, net(&file(2), sa)?])
+        };
+        let critics = twins("critic")?;
         let critic_adam =
             |k: usize| adam(&format!("critic_adam_{}.safetensors", k + 1), &critics[k]);
         sac.actor_adam = adam("actor_adam.safetensors", &actor)?;
         sac.critic_adam = [critic_adam(0)?, critic_adam(1)?];
-        let [c1, c2] = critics;
         sac.weights = Weights {
             actor: actor.layers,
-            critics: [c1.layers, c2.layers],
-            critic_targets: [
-                net("critic_target_1.safetensors", sa)?.layers,
-                net("critic_target_2.safetensors", sa)?.layers,
-            ],
+            critics: critics.map(|c| c.layers),
+            critic_targets: twins("critic_target")?.map(|c| c.layers),
         };
         sac.scalars = scalars;
         Ok(sac)
