@@ -280,11 +280,8 @@ impl Sac {
         let (alpha, gamma) = (ent_coef as f32, self.cfg.gamma as f32);
         let y: Vec<f32> = (0..b)
             .map(|r| {
-                let min_q = if q2_next[r] < q1_next[r] {
-                    q2_next[r]
-                } else {
-                    q1_next[r]
-                };
+                let (q1, q2) = (q1_next[r], q2_next[r]);
+                let min_q = if q2 < q1 { q2 } else { q1 };
                 let q_next = min_q - next.log_prob[r] * alpha;
                 batch.rewards[r] + (1.0 - batch.terminated[r]) * (q_next * gamma)
             })
