@@ -112,9 +112,9 @@ impl State {
     /// The normalized reward has not improved on its best for `patience` iterations
     /// (`patience` 0: never stalls).
     pub fn stalled(&self, patience: usize) -> bool {
-        match (patience, self.best(), self.records.last()) {
-            (0, _, _) | (_, None, _) | (_, _, None) => false,
-            (p, Some(best), Some(last)) => last.iteration - best.iteration >= p,
+        match (self.best(), self.records.last()) {
+            (Some(best), Some(last)) if patience > 0 => last.iteration - best.iteration >= patience,
+            _ => false,
         }
     }
 }

@@ -174,13 +174,10 @@ pub fn policy_return(
 /// Where bco caches what it measures once: `$BCO_CACHE_DIR`, else `$XDG_CACHE_HOME/bco`, else
 /// `~/.cache/bco`.
 pub fn cache_dir() -> Option<PathBuf> {
-    if let Some(d) = std::env::var_os("BCO_CACHE_DIR") {
-        return Some(PathBuf::from(d));
-    }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return Some(PathBuf::from(d).join("bco"));
-    }
-    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("bco"))
+    let var = |name: &str| std::env::var_os(name).map(PathBuf::from);
+    (var("BCO_CACHE_DIR"))
+        .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("bco")))
+        .or_else(|| var("HOME").map(|h| h.join(".cache").join("bco")))
 }
 
 #[cfg(test)]

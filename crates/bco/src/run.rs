@@ -192,11 +192,9 @@ impl RunDir {
             ));
         }
         // The nets of the last committed iteration (a run without its folder: the checkpoints).
-        let committed = resume
-            .next_iteration
-            .checked_sub(1)
-            .map(|k| resume_dir(self, k));
-        let committed = committed.filter(|d| d.is_dir());
+        let committed = (resume.next_iteration.checked_sub(1))
+            .map(|k| resume_dir(self, k))
+            .filter(|d| d.is_dir());
         self.remove_uncommitted(resume.next_iteration);
         let load = |name: &str| -> Result<Option<Net>, Error> {
             let p = match &committed {

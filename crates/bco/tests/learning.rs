@@ -9,6 +9,7 @@ use std::path::Path;
 use common::{StopAfter, dataset, mountain_car_demos, progress};
 
 use bco::algo::{Demonstrations, NoObserver};
+use bco::evaluation::IterationRecord;
 use bco::experiment::{self, Algo, ExperimentConfig};
 use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
 use bco_demos::RandomPolicy;
@@ -205,14 +206,12 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
         "two iterations were finished and written"
     );
     let resumed = experiment::run(&c, &part, &mut NoObserver).unwrap();
-    let strip = |rs: &[bco::evaluation::IterationRecord]| -> Vec<_> {
-        rs.iter()
-            .map(|r| {
-                let mut r = r.clone();
-                r.seconds = 0.0;
-                r
-            })
-            .collect()
+    let strip = |rs: &[IterationRecord]| -> Vec<_> {
+        let no_time = |r: &IterationRecord| IterationRecord {
+            seconds: 0.0,
+            ..r.clone()
+        };
+        rs.iter().map(no_time).collect()
     };
     assert_eq!(strip(&resumed.state.records), strip(&whole.state.records));
     // A finished run started again does nothing more.

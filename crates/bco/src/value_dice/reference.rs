@@ -53,14 +53,6 @@ fn layer_grads(g: &mut GradientsParams, layers: &[Dense], first_id: u64) -> Vec<
 }
 
 impl ValueDice {
-    /// The actor and `nu` as burn modules, for the reference's autodiff.
-    pub(super) fn burn_nets(&self) -> (BurnMlp, BurnMlp) {
-        let ad = bco_nn::Device::flex().autodiff();
-        let actor = BurnMlp::from_dense(&self.actor, &ad, ACTOR_IDS);
-        let nu = BurnMlp::from_dense(&self.nu, &ad, NU_IDS).without_output_bias();
-        (actor, nu)
-    }
-
     /// One update's losses and the gradients of `nu` and of the actor, through burn's
     /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order, layer by layer as
     /// the kernel's.
@@ -76,18 +68,11 @@ impl ValueDice {
             self.cfg.replay_regularization as f32,
         );
         let ad = &bco_nn::Device::flex().autodiff();
-        let (actor, nu_net) = self.burn_nets();
+        let actor = BurnMlp::from_dense(&self.actor, ad, ACTOR_IDS);
+        let nu_net = BurnMlp::from_dense(&self.nu, ad, NU_IDS).without_output_bias();
         let t = |v: &[f32], cols: usize| tensor2(v.to_vec(), b, cols, ad);
-        let (e_s, e_a, e_next) = (
-            t(&expert.obs, s),
-            t(&expert.actions, a),
-            t(&expert.next_obs, s),
-        );
-        let (r_s, r_a, r_next) = (
-            t(&replay.obs, s),
-            t(&replay.actions, a),
-            t(&replay.next_obs, s),
-        );
+        let tensors = |x: &Batch| (t(&x.obs, s), t(&x.actions, a), t(&x.next_obs, s));
+        let ((e_s, e_a, e_next), (r_s, r_a, r_next)) = (tensors(expert), tensors(replay));
 
         // The actor's actions at the expert's next states, the replay's next states and the
         // initial states (the expert batch's states), in one forward pass.
