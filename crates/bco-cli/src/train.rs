@@ -140,13 +140,13 @@ pub fn train(args: TrainArgs, threads: Option<usize>) -> Result<()> {
     config.normalization.expert = args.expert.clone();
     config.normalization.epsilon = args.expert_epsilon;
     if let Some(n) = args.eval_episodes {
-        config.set_eval_episodes(n);
+        config.learner_mut().set_eval_episodes(n);
     }
     if let Some(n) = args.steps {
-        config.set_budget(Budget::EnvSteps(n))?;
+        config.learner_mut().set_budget(Budget::EnvSteps(n))?;
     }
     if let Some(n) = args.max_iterations {
-        config.set_budget(Budget::Iterations(n))?;
+        config.learner_mut().set_budget(Budget::Iterations(n))?;
     }
     note_rounding(&config);
     if args.dry_run {

@@ -304,14 +304,18 @@ fn experiment(
     c.normalization.expert = expert.to_string();
     c.normalization.epsilon = expert_epsilon;
     if let Some(n) = eval_episodes {
-        c.set_eval_episodes(n);
+        c.learner_mut().set_eval_episodes(n);
     }
     let (steps, max_iterations) = budget;
     if let Some(n) = steps {
-        c.set_budget(Budget::EnvSteps(n)).map_err(to_py)?;
+        c.learner_mut()
+            .set_budget(Budget::EnvSteps(n))
+            .map_err(to_py)?;
     }
     if let Some(n) = max_iterations {
-        c.set_budget(Budget::Iterations(n)).map_err(to_py)?;
+        c.learner_mut()
+            .set_budget(Budget::Iterations(n))
+            .map_err(to_py)?;
     }
     let Some(json) = config else {
         return Ok(c);

@@ -68,7 +68,12 @@ pub fn local(run: &PlannedRun) -> Local {
         && old < new
     {
         let mut grown = existing.clone();
-        if grown.set_budget(Budget::Iterations(new)).is_ok() && comparable(&grown) == wanted {
+        if grown
+            .learner_mut()
+            .set_budget(Budget::Iterations(new))
+            .is_ok()
+            && comparable(&grown) == wanted
+        {
             return Local::Partial(progress(run));
         }
     }

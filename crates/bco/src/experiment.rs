@@ -17,7 +17,7 @@ use crate::bco::BcoConfig;
 use crate::bco_star::BcoStarConfig;
 use crate::evaluation::Evaluator;
 use crate::gail::{Gaifo, Gail};
-use crate::learner::{Budget, Labels, Learner, section_name};
+use crate::learner::{Labels, Learner, section_name};
 use crate::normalize::{self, NormalizationConfig};
 use crate::ppo::PpoRunConfig;
 use crate::run::RunDir;
@@ -222,17 +222,6 @@ impl ExperimentConfig {
     /// Check ranges and that the env exists.
     pub fn validate(&self) -> Result<(), Error> {
         self.setup().validate(self.learner())
-    }
-
-    /// Set the learner's budget (`bco train --max-iterations` / `--steps`); a budget the
-    /// learner does not take is an error naming the one it does.
-    pub fn set_budget(&mut self, budget: Budget) -> Result<(), Error> {
-        self.learner_mut().set_budget(budget)
-    }
-
-    /// Set the chosen learner's evaluation episodes (`bco train --eval-episodes`).
-    pub fn set_eval_episodes(&mut self, n: usize) {
-        self.learner_mut().set_eval_episodes(n)
     }
 
     /// What to tell the user where the learner rounds its step budget up (PPO, GAIL and
