@@ -95,12 +95,7 @@ pub(super) fn load_learner(
 /// The actor as a policy over raw observations: the standardization folded into the
 /// network's standardizer and the absorbing indicator's input row dropped (it is 0 on every
 /// state an environment returns).
-pub(super) fn export_policy(
-    vd: &ValueDice,
-    states: &States,
-    low: &[f32],
-    high: &[f32],
-) -> Result<Net, Error> {
+pub(super) fn export_policy(vd: &ValueDice, states: &States, low: &[f32], high: &[f32]) -> Net {
     let mut layers = vd.actor.clone();
     let first = &mut layers[0];
     first.w.truncate(states.obs_dim * first.out_dim);
@@ -117,5 +112,5 @@ pub(super) fn export_policy(
         mean: states.shift.iter().map(|s| -s).collect(),
         std: states.scale.iter().map(|s| 1.0 / s).collect(),
     };
-    Ok(net)
+    net
 }

@@ -343,7 +343,7 @@ pub fn train(
         if let Some(dir) = &state.learner_dir {
             save_learner(dir, i, &vd, &replay, &agent)?;
         }
-        let policy = (export_policy(&vd, &states, &low, &high)?, metrics);
+        let policy = (export_policy(&vd, &states, &low, &high), metrics);
         algo::finish_learner_iteration(&mut state, evaluator, observer, policy, start)?;
     }
     Ok(state)

@@ -51,7 +51,7 @@ fn random_batch(b: usize, rng: &mut bco_envs::EnvRng) -> Batch {
     random_batch_of(b, 18, 6, rng)
 }
 
-fn random_batch_of(b: usize, s: usize, a: usize, rng: &mut bco_envs::EnvRng) -> Batch {
+pub(super) fn random_batch_of(b: usize, s: usize, a: usize, rng: &mut bco_envs::EnvRng) -> Batch {
     let states = |rng: &mut bco_envs::EnvRng| -> Vec<f32> {
         (0..b * s)
             .map(|k| {
@@ -468,7 +468,7 @@ fn exported_policy_folds_in_the_standardization() {
     };
     let mut rng = bco_envs::seeded_rng(5);
     let vd = ValueDice::new(&cfg, 3, 1, &mut rng).expect("learner");
-    let net = export_policy(&vd, &states, &[-2.0], &[2.0]).expect("export");
+    let net = export_policy(&vd, &states, &[-2.0], &[2.0]);
     let obs = [0.3f32, -1.7];
     let want = 2.0 * vd.mean_action(&states.state(&obs))[0];
     let Action::Continuous(got) = net.predict_one(&obs) else {
