@@ -119,10 +119,8 @@ pub fn with_labels(demos: &Dataset, labels: &[Action]) -> Dataset {
     let mut next = labels.iter();
     for e in &mut out.episodes {
         let mut actions = Actions::for_space(&demos.action_space);
-        for _ in 0..e.len() {
-            if let Some(a) = next.next() {
-                actions.push(a);
-            }
+        for a in next.by_ref().take(e.len()) {
+            actions.push(a);
         }
         e.actions = Some(actions);
     }

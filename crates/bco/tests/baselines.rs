@@ -105,6 +105,12 @@ fn column(run: &Path, name: &str) -> Vec<String> {
         .collect()
 }
 
+/// A run's latest policy.
+fn policy(run: &Path) -> Net {
+    let (net, _) = Net::load(&run.join("policy.safetensors")).expect("policy");
+    net
+}
+
 /// A run interrupted after an iteration and run again equals an uninterrupted one: GAIfO,
 /// and plain PPO (`bco train --algo ppo`, the same loop without a discriminator).
 #[test]
@@ -165,9 +171,7 @@ fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
                 "{discriminator:?}"
             );
         }
-        let pa = Net::load(&a.join("policy.safetensors")).expect("a").0;
-        let pb = Net::load(&b.join("policy.safetensors")).expect("b").0;
-        assert_eq!(pa, pb, "{algo}");
+        assert_eq!(policy(&a), policy(&b), "{algo}");
         // Only the last iteration's learner state is kept.
         let kept: Vec<_> = std::fs::read_dir(b.join("checkpoints/learner"))
             .expect("dir")
@@ -268,11 +272,6 @@ fn value_dice_interrupted_and_resumed_equals_uninterrupted() {
             .skip(1)
             .all(|o| o.parse::<f64>().is_ok_and(f64::is_finite))
     );
-    let policy = |run: &Path| {
-        Net::load(&run.join("policy.safetensors"))
-            .expect("policy")
-            .0
-    };
     assert_eq!(policy(&a), policy(&b));
 }
 

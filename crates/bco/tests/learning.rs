@@ -252,7 +252,8 @@ fn bad_input_gives_clear_errors() {
     };
     // K larger than the number of demonstrations.
     let c = config(Algo::BcoStar, &d, 5);
-    assert!(msg(&c, "a").contains("only 3"), "{}", msg(&c, "a"));
+    let e = msg(&c, "a");
+    assert!(e.contains("only 3"), "{e}");
     // Normalization constants that cannot be measured: refused before the run is written.
     let mut c = config(Algo::Bc, &d, 1);
     c.normalization.expert = "random".into();
@@ -266,11 +267,8 @@ fn bad_input_gives_clear_errors() {
     let mut c = config(Algo::Bc, &d, 1);
     c.env = "CartPole-v1".into();
     c.normalization.expert = "random".into();
-    assert!(
-        msg(&c, "b").contains("not of this environment"),
-        "{}",
-        msg(&c, "b")
-    );
+    let e = msg(&c, "b");
+    assert!(e.contains("not of this environment"), "{e}");
     // Unknown env and algorithm.
     c.env = "Nope-v0".into();
     assert!(msg(&c, "c").contains("known ids"));

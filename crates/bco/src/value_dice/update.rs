@@ -223,11 +223,10 @@ impl ValueDice {
         let pool = FitPool::current();
         cpu.par = pool.parallelism();
         // The worker that runs it flushes subnormals as the caller does (`update`).
-        let losses = pool.run(|| {
+        Ok(pool.run(|| {
             let _flush = bco_nn::FlushSubnormals::new();
             cpu.gradients(actor, nu, expert, replay, &noise, &alpha, &coefficients)
-        });
-        Ok(losses)
+        }))
     }
 
     /// The last gradients [`ValueDice::gradients`] left: `nu`'s, the actor's.
