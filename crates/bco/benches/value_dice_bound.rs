@@ -149,13 +149,10 @@ fn median(mut v: Vec<f64>) -> (f64, f64, f64) {
 }
 
 fn main() {
-    let a = match args() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("value_dice_bound: {e}");
-            std::process::exit(2);
-        }
-    };
+    let a = args().unwrap_or_else(|e| {
+        eprintln!("value_dice_bound: {e}");
+        std::process::exit(2)
+    });
     let list = update_products(a.obs, a.act, &a.hidden, a.batch, true);
     if a.list {
         for p in &list {

@@ -257,20 +257,12 @@ fn keys_of(text: &str, learner: &dyn Learner, path: &Path) -> Result<(String, St
             setup.comparable(existing.learner())?,
         ));
     }
-    let mut table: toml::Table =
+    let table: toml::Table =
         toml::from_str(text).map_err(|e| run_error(path, format!("invalid config: {e}")))?;
-    table.remove("threads");
-    table.remove("tensorboard");
-    let same = toml::to_string_pretty(&table).unwrap_or_default();
     if let Some(section) = table.get(&section_name(learner.name())) {
         refuse_shrinking(section, learner, path)?;
     }
-    if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
-        for key in learner.growable() {
-            section.remove(*key);
-        }
-    }
-    Ok((toml::to_string_pretty(&table).unwrap_or_default(), same))
+    Ok(crate::setup::keys(table, learner))
 }
 
 /// A growable key (BCO*'s `max_iterations`) may grow on resume, never shrink: the run's data

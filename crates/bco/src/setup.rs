@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::learner::{Labels, Learner, section_name};
+use crate::learner::{Labels, Learner, Section, section_name};
 use crate::normalize::NormalizationConfig;
 
 /// What every experiment has besides its learner.
@@ -62,9 +62,7 @@ impl Setup {
     fn config_table(&self, learner: &dyn Learner) -> Result<toml::Table, Error> {
         let mut table = toml::Table::new();
         table.insert("algo".into(), learner.name().into());
-        let toml::Value::Table(setup) = toml::Value::try_from(self)
-            .map_err(|e| Error::Config(format!("cannot write config: {e}")))?
-        else {
+        let toml::Value::Table(setup) = self.section_value()? else {
             return Err(Error::Config("cannot write config: not a table".into()));
         };
         table.extend(setup);
@@ -74,24 +72,13 @@ impl Setup {
 
     /// The config as it decides the results: everything but `threads` and `tensorboard`.
     pub fn comparable(&self, learner: &dyn Learner) -> Result<String, Error> {
-        let mut s = self.clone();
-        s.threads = None;
-        s.tensorboard = true;
-        s.config_toml(learner)
+        Ok(keys(self.config_table(learner)?, learner).1)
     }
 
     /// What must match for a run directory to resume: everything but `threads` and
     /// `tensorboard` (results do not depend on them) and the learner's growable keys.
     pub fn resume_key(&self, learner: &dyn Learner) -> Result<String, Error> {
-        let mut table = self.config_table(learner)?;
-        table.remove("threads");
-        table.remove("tensorboard");
-        if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
-            for key in learner.growable() {
-                section.remove(*key);
-            }
-        }
-        Ok(toml_text(&table))
+        Ok(keys(self.config_table(learner)?, learner).0)
     }
 
     /// This setup with the keyword arguments the env is made with recorded (an env registered
@@ -190,6 +177,20 @@ pub fn check_seed(seed: u64) -> Result<(), Error> {
         )));
     }
     Ok(())
+}
+
+/// A config table's resume key and comparable text ([`Setup::resume_key`],
+/// [`Setup::comparable`]).
+pub(crate) fn keys(mut table: toml::Table, learner: &dyn Learner) -> (String, String) {
+    table.remove("threads");
+    table.remove("tensorboard");
+    let comparable = toml_text(&table);
+    if let Some(toml::Value::Table(section)) = table.get_mut(&section_name(learner.name())) {
+        for key in learner.growable() {
+            section.remove(*key);
+        }
+    }
+    (toml_text(&table), comparable)
 }
 
 fn toml_text(table: &toml::Table) -> String {
