@@ -9,8 +9,7 @@ use rand::RngCore;
 
 use crate::Error;
 use crate::data::{self, LabelQuality};
-pub use bco_run::Observer;
-pub use bco_run::{Stage, stage_rng};
+pub use bco_run::{Observer, Stage, stage_rng};
 use std::time::Instant;
 
 use crate::evaluation::{Evaluator, IterationRecord, Metrics};

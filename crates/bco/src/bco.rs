@@ -47,16 +47,6 @@ impl Default for BcoConfig {
     }
 }
 
-impl BcoConfig {
-    fn last_iteration(&self) -> usize {
-        if self.alpha > 0.0 {
-            self.max_iterations
-        } else {
-            0
-        }
-    }
-}
-
 impl Learner for BcoConfig {
     fn name(&self) -> &'static str {
         "bco"
@@ -94,7 +84,12 @@ pub fn train(
 ) -> Result<State, Error> {
     config.validate()?;
     let env_id = evaluator.env_id.clone();
-    while state.next_iteration <= config.last_iteration() && !state.stalled(config.patience) {
+    let last_iteration = if config.alpha > 0.0 {
+        config.max_iterations
+    } else {
+        0
+    };
+    while state.next_iteration <= last_iteration && !state.stalled(config.patience) {
         let i = state.next_iteration;
         let start = Instant::now();
 

@@ -19,8 +19,7 @@
 
 use std::path::{Path, PathBuf};
 
-use bco_demos::Dataset;
-use bco_demos::checksum;
+use bco_demos::{Dataset, checksum};
 use serde::{Deserialize, Serialize};
 
 use bco_run::tensorboard::{Events, EventsCommitted};

@@ -3,11 +3,9 @@
 
 use super::update::*;
 use super::*;
-use bco_nn::BurnMlp;
 use bco_nn::kernel::LayerGrad;
 use bco_nn::mlp::Dense;
-use bco_nn::read;
-use bco_nn::tensor2;
+use bco_nn::{BurnMlp, read, tensor2};
 use burn::module::ParamId;
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;

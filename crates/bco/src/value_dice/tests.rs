@@ -6,8 +6,7 @@ use super::*;
 use bco_demos::{Actions, Dataset};
 use bco_nn::kernel::LayerGrad;
 use bco_nn::mlp::Dense;
-use bco_nn::read;
-use bco_nn::{select_device, tensor2};
+use bco_nn::{read, select_device, tensor2};
 use rand_distr::StandardNormal;
 
 #[test]

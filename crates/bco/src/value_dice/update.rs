@@ -4,8 +4,7 @@
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use super::ValueDiceConfig;
-use super::cpu;
+use super::{ValueDiceConfig, cpu};
 use crate::Error;
 use bco_nn::kernel::{LayerGrad, Parallelism, Pass};
 use bco_nn::mlp::Dense;

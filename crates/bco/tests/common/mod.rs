@@ -10,17 +10,11 @@ use bco_demos::policy::ActionNoise;
 use bco_demos::{EpsilonExpert, RolloutConfig, ScriptedMountainCar, collect_episodes};
 use bco_nn::{Net, NetPolicy};
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 /// `episodes` demonstrations of the committed expert `experts/NAME/` on `env`, saved under
 /// `dir`.
 pub fn expert_demos(dir: &Path, expert: &str, env: &str, episodes: usize) -> PathBuf {
-    let file = workspace()
-        .join("experts")
-        .join(expert)
-        .join("policy.safetensors");
+    let experts = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experts");
+    let file = experts.join(expert).join("policy.safetensors");
     let (net, _) = Net::load(&file).expect("the committed expert");
     let policy = NetPolicy::new(net);
     let spec = bco_envs::spec(env).expect("spec");
