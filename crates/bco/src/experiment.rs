@@ -122,8 +122,9 @@ macro_rules! learners {
                 others
             }
 
-            /// `setup` with `algo`'s learner, its section not filled in yet.
-            pub fn from_setup(algo: Algo, s: Setup) -> Self {
+            /// A config with defaults for everything but what the command line must say.
+            pub fn new(algo: Algo, env: &str, demos: &Path, labeled: usize, seed: u64) -> Self {
+                let s = Setup::new(env, demos, labeled, seed);
                 Self {
                     algo,
                     env: s.env,
@@ -137,6 +138,7 @@ macro_rules! learners {
                     normalization: s.normalization,
                     $( $field: None, )*
                 }
+                .resolved()
             }
 
             /// The chosen learner (its section, or its defaults when the section is empty).
@@ -175,11 +177,6 @@ impl std::fmt::Display for Algo {
 }
 
 impl ExperimentConfig {
-    /// A config with defaults for everything but what the command line must say.
-    pub fn new(algo: Algo, env: &str, demos: &Path, labeled: usize, seed: u64) -> Self {
-        Self::from_setup(algo, Setup::new(env, demos, labeled, seed)).resolved()
-    }
-
     /// Everything but the learner.
     pub fn setup(&self) -> Setup {
         Setup {

@@ -137,8 +137,7 @@ pub(super) fn expert_transitions(
                 false,
             );
             if terminal {
-                let zeros = vec![0.0; a];
-                buffer.push(&states.absorbing(), &zeros, 0.0, &states.absorbing(), false);
+                buffer.push(&next, &vec![0.0; a], 0.0, &next, false);
             }
         }
     }
@@ -210,13 +209,7 @@ pub(super) fn store_step(
             let random: Vec<f32> = (0..a.len())
                 .map(|_| rng.random_range(-1.0f32..=1.0))
                 .collect();
-            replay.push(
-                &states.absorbing(),
-                &random,
-                0.0,
-                &states.absorbing(),
-                false,
-            );
+            replay.push(&next, &random, 0.0, &next, false);
         }
     }
 }
