@@ -403,25 +403,40 @@ mod tests {
         assert!((softmax_max(&[1000.0, 0.0]) - 1.0).abs() < 1e-12);
     }
 
+    /// An ensemble too small, a spread not positive and a confidence that is no probability
+    /// are refused; the defaults pass.
     #[test]
-    fn an_ensemble_too_small_or_a_spread_not_positive_is_refused() {
+    fn pseudo_label_settings_out_of_range_are_refused() {
+        let refusal = |confidence, members, max_spread| {
+            let pseudo_labels = PseudoLabels {
+                confidence,
+                members,
+                max_spread,
+            };
+            let s = SemiSupervised {
+                pseudo_labels: Some(pseudo_labels),
+                ..Default::default()
+            };
+            s.validate().unwrap_err().to_string()
+        };
         for (members, max_spread, words) in [
             (1, 0.05, "members 1 is out of range"),
             (MAX_MEMBERS + 1, 0.05, "members 21"),
             (3, 0.0, "max_spread 0"),
             (3, f64::NAN, "max_spread NaN"),
         ] {
-            let s = SemiSupervised {
-                pseudo_labels: Some(PseudoLabels {
-                    members,
-                    max_spread,
-                    ..Default::default()
-                }),
-                ..Default::default()
-            };
-            let e = s.validate().unwrap_err().to_string();
+            let e = refusal(0.95, members, max_spread);
             assert!(e.contains(words), "{e}");
         }
+        for c in [0.0, -0.1, 1.5, f64::NAN] {
+            let e = refusal(c, 3, 0.1);
+            assert!(e.contains("(0, 1]"), "{c}: {e}");
+        }
+        let s = SemiSupervised {
+            pseudo_labels: Some(PseudoLabels::default()),
+            ..Default::default()
+        };
+        s.validate().unwrap();
     }
 
     #[test]
@@ -446,26 +461,6 @@ mod tests {
         }
         let s = SemiSupervised {
             consistency: Some(ConsistencyTraining::default()),
-            ..Default::default()
-        };
-        s.validate().unwrap();
-    }
-
-    #[test]
-    fn a_confidence_that_is_no_probability_is_refused() {
-        for c in [0.0, -0.1, 1.5, f64::NAN] {
-            let s = SemiSupervised {
-                pseudo_labels: Some(PseudoLabels {
-                    confidence: c,
-                    ..Default::default()
-                }),
-                ..Default::default()
-            };
-            let e = s.validate().unwrap_err().to_string();
-            assert!(e.contains("(0, 1]"), "{c}: {e}");
-        }
-        let s = SemiSupervised {
-            pseudo_labels: Some(PseudoLabels::default()),
             ..Default::default()
         };
         s.validate().unwrap();

@@ -85,20 +85,18 @@ impl ValueDice {
         act_dim: usize,
         rng: &mut bco_envs::EnvRng,
     ) -> Result<Self, Error> {
-        let dims = |input: usize, out: usize| -> Vec<usize> {
-            std::iter::once(input)
+        // Keras' `orthogonal` initializer (gain 1) everywhere, zero biases.
+        let init = |input: usize, out: usize, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
+            let dims: Vec<usize> = std::iter::once(input)
                 .chain(cfg.hidden.iter().copied())
                 .chain([out])
-                .collect()
-        };
-        // Keras' `orthogonal` initializer (gain 1) everywhere, zero biases.
-        let init = |dims: Vec<usize>, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
+                .collect();
             dims.windows(2)
                 .map(|d| bco_nn::orthogonal(d[0], d[1], 1.0, rng))
                 .collect()
         };
-        let actor = init(dims(state_dim, 2 * act_dim), rng);
-        let nu = init(dims(state_dim + act_dim, 1), rng);
+        let actor = init(state_dim, 2 * act_dim, rng);
+        let nu = init(state_dim + act_dim, 1, rng);
         Self::from_parts(cfg, act_dim, &actor, &nu, None)
     }
 
