@@ -97,8 +97,7 @@ pub fn train(
         let interaction_seed = stage_rng(seed, Stage::RandomInteraction, i).next_u64();
         let new = if i == 0 {
             observer.status("pre-demonstration interaction (random policy)");
-            let spec = bco_envs::spec(&env_id)?;
-            let random = RandomPolicy::new(spec.make()?.action_space().clone());
+            let random = RandomPolicy::new(bco_envs::make(&env_id)?.action_space().clone());
             algo::rollout_steps(&env_id, &random, config.pre_demo_steps, interaction_seed)?
         } else {
             observer.status(&format!("iteration {i}: post-demonstration interaction"));

@@ -57,10 +57,7 @@ pub fn load_policy_file(name: &str, env_id: &str) -> Result<Net, Error> {
             "an inverse dynamics model, not a policy; use the run's policy.safetensors".into(),
         ));
     }
-    let obs_dim = bco_envs::spec(env_id)?
-        .make()?
-        .observation_space()
-        .flat_dim();
+    let obs_dim = bco_envs::make(env_id)?.observation_space().flat_dim();
     if net.in_dim() != obs_dim {
         return Err(refuse(format!(
             "takes inputs of size {}, but {env_id} observations have {obs_dim}",
@@ -82,10 +79,8 @@ mod tests {
 
     #[test]
     fn a_policy_file_acts_on_its_own_env_only() {
-        let space = bco_envs::make("Pendulum-v1")
-            .unwrap()
-            .action_space()
-            .clone();
+        let space_of = |env: &str| bco_envs::make(env).unwrap().action_space().clone();
+        let space = space_of("Pendulum-v1");
         let (_, described) = resolve(&expert(), "Pendulum-v1", &space, None).unwrap();
         assert!(described.ends_with("policy.safetensors"), "{described}");
         let noise = Some(ActionNoise::Gaussian { variance: 0.04 });
@@ -104,11 +99,7 @@ mod tests {
             e.to_string().contains("neither `random`, `scripted` nor"),
             "{e}"
         );
-        let cartpole = bco_envs::make("CartPole-v1")
-            .unwrap()
-            .action_space()
-            .clone();
-        let Err(e) = resolve("scripted", "CartPole-v1", &cartpole, None) else {
+        let Err(e) = resolve("scripted", "CartPole-v1", &space_of("CartPole-v1"), None) else {
             panic!("a scripted CartPole expert")
         };
         assert!(e.to_string().contains("CartPole-v1"), "{e}");
