@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::{StopAfter, expert_demos, mountain_car_demos, progress};
 
@@ -15,11 +15,6 @@ use bco::ppo::PpoRunConfig;
 use bco::value_dice::ValueDiceConfig;
 use bco_nn::Net;
 use bco_rl::ppo::PpoConfig;
-
-/// CartPole-v1 demonstrations of experts/cartpole-v1-ppo.
-fn cart_pole_demos(dir: &Path, episodes: usize) -> PathBuf {
-    expert_demos(dir, "cartpole-v1-ppo", "CartPole-v1", episodes)
-}
 
 fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
     let mut c = ExperimentConfig::new(algo, "CartPole-v1", demos, labeled, 0);
@@ -50,7 +45,7 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
 #[ignore = "about a minute; run by CI (tools/test.sh --ignored)"]
 fn gail_and_gaifo_learn_cart_pole_from_10_demonstrations() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = cart_pole_demos(tmp.path(), 10);
+    let demos = expert_demos(tmp.path(), "cartpole-v1-ppo", "CartPole-v1", 10);
     for (algo, labeled) in [(Algo::Gail, 10), (Algo::Gaifo, 0)] {
         let out = experiment::run(
             &config(algo, &demos, labeled),
@@ -116,7 +111,7 @@ fn policy(run: &Path) -> Net {
 #[test]
 fn gaifo_and_ppo_interrupted_and_resumed_equal_uninterrupted() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = cart_pole_demos(tmp.path(), 2);
+    let demos = expert_demos(tmp.path(), "cartpole-v1-ppo", "CartPole-v1", 2);
     let small_ppo = PpoConfig {
         n_envs: 2,
         n_steps: 64,
@@ -279,7 +274,7 @@ fn value_dice_interrupted_and_resumed_equals_uninterrupted() {
 #[test]
 fn value_dice_refuses_discrete_actions() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = cart_pole_demos(tmp.path(), 1);
+    let demos = expert_demos(tmp.path(), "cartpole-v1-ppo", "CartPole-v1", 1);
     let mut c = value_dice_config(&demos, 1, small_value_dice());
     c.env = "CartPole-v1".into();
     let err = experiment::run(&c, &tmp.path().join("run"), &mut NoObserver)
@@ -296,7 +291,7 @@ fn value_dice_refuses_discrete_actions() {
 #[test]
 fn gail_bc_warm_start_clones_the_expert_before_the_first_round() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let demos = cart_pole_demos(tmp.path(), 10);
+    let demos = expert_demos(tmp.path(), "cartpole-v1-ppo", "CartPole-v1", 10);
     let first_eval = |epochs: usize, name: &str| {
         let mut c = config(Algo::Gail, &demos, 10);
         c.gail = Some(Gail(AdversarialConfig {
