@@ -108,35 +108,21 @@ impl Net {
         init: Option<&Net>,
         rng: &mut EnvRng,
     ) -> Result<(Net, FitReport), NnError> {
-        Self::fit_observed(inputs, in_dim, targets, cfg, init, rng, &mut |_| {})
+        Self::fit_observed(inputs, in_dim, targets, cfg, init, None, rng, &mut |_| {})
     }
 
-    /// [`Net::fit`], telling `on_epoch` about each finished epoch (for progress bars).
+    /// [`Net::fit`], with a consistency loss on unlabeled inputs where `consistency` is given
+    /// ([`crate::consistency`]; `rng` draws what it draws without it, the unlabeled rows and
+    /// their perturbations come from the generator of its `seed`), telling `on_epoch` about
+    /// each finished epoch (for progress bars).
+    #[allow(clippy::too_many_arguments)]
     pub fn fit_observed(
         inputs: &[f32],
         in_dim: usize,
         targets: &Targets,
         cfg: &NetConfig,
         init: Option<&Net>,
-        rng: &mut EnvRng,
-        on_epoch: &mut dyn FnMut(&EpochProgress),
-    ) -> Result<(Net, FitReport), NnError> {
-        Self::fit_with(
-            inputs, in_dim, targets, cfg, init, rng, on_epoch, None, false,
-        )
-    }
-
-    /// [`Net::fit_observed`] with a consistency loss on unlabeled inputs
-    /// ([`crate::consistency`]). `rng` draws what it draws without it; the unlabeled rows and
-    /// their perturbations come from the generator of `unlabeled.seed`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn fit_consistent(
-        inputs: &[f32],
-        in_dim: usize,
-        targets: &Targets,
-        unlabeled: &Consistency,
-        cfg: &NetConfig,
-        init: Option<&Net>,
+        consistency: Option<&Consistency>,
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
     ) -> Result<(Net, FitReport), NnError> {
@@ -146,16 +132,15 @@ impl Net {
             targets,
             cfg,
             init,
+            consistency,
             rng,
             on_epoch,
-            Some(unlabeled),
             false,
         )
     }
 
-    /// [`Net::fit_observed`], with a consistency loss where `consistency` is given;
-    /// `burn_on_cpu` trains on the CPU through burn's autodiff instead of [`crate::cpu_fit`]
-    /// (the tests compare the two).
+    /// [`Net::fit_observed`]; `burn_on_cpu` trains on the CPU through burn's autodiff instead
+    /// of [`crate::cpu_fit`] (the tests compare the two).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn fit_with(
         inputs: &[f32],
@@ -163,9 +148,9 @@ impl Net {
         targets: &Targets,
         cfg: &NetConfig,
         init: Option<&Net>,
+        consistency: Option<&Consistency>,
         rng: &mut EnvRng,
         on_epoch: &mut dyn FnMut(&EpochProgress),
-        consistency: Option<&Consistency>,
         burn_on_cpu: bool,
     ) -> Result<(Net, FitReport), NnError> {
         let _flush = crate::FlushSubnormals::new();

@@ -246,9 +246,9 @@ fn the_cpu_trainer_follows_burns_autodiff() {
                 targets,
                 &cfg,
                 None,
+                consistent.then_some(&c),
                 &mut seeded_rng(7),
                 &mut |_| {},
-                consistent.then_some(&c),
                 burn,
             )
             .expect("fit")
@@ -350,11 +350,8 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
             };
             let mut rng = seeded_rng(14);
             let (net, report) = bco_demos::threads::install(threads, || {
-                if consistent {
-                    Net::fit_consistent(&x, in_dim, targets, &c, &cfg, None, &mut rng, &mut |_| {})
-                } else {
-                    Net::fit(&x, in_dim, targets, &cfg, None, &mut rng)
-                }
+                let c = consistent.then_some(&c);
+                Net::fit_observed(&x, in_dim, targets, &cfg, None, c, &mut rng, &mut |_| {})
             })
             .expect("fit");
             // The caller's generator is left where a one-thread fit leaves it.
@@ -487,13 +484,13 @@ fn a_consistency_loss_is_followed() {
                 perturbed: 0..in_dim,
                 seed: 9,
             };
-            Net::fit_consistent(
+            Net::fit_observed(
                 &x,
                 in_dim,
                 &targets,
-                &c,
                 &cfg,
                 None,
+                Some(&c),
                 &mut seeded_rng(24),
                 &mut |_| {},
             )

@@ -240,12 +240,16 @@ pub fn fit_inverse(
         ));
     }
     let on_epoch = &mut |p: &bco_nn::EpochProgress| observer.epoch("inverse dynamics model", p);
-    Ok(match consistency {
-        None => Net::fit_observed(&s.inputs, s.in_dim, &s.targets, config, init, rng, on_epoch),
-        Some(c) => Net::fit_consistent(
-            &s.inputs, s.in_dim, &s.targets, c, config, init, rng, on_epoch,
-        ),
-    }?)
+    Ok(Net::fit_observed(
+        &s.inputs,
+        s.in_dim,
+        &s.targets,
+        config,
+        init,
+        consistency,
+        rng,
+        on_epoch,
+    )?)
 }
 
 /// label(D_demo): infer the demonstrations' actions with the inverse dynamics model, and say
@@ -283,6 +287,7 @@ pub fn fit_policy(
         s.in_dim,
         &s.targets,
         config,
+        None,
         None,
         rng,
         &mut |p| observer.epoch("policy", p),

@@ -278,10 +278,16 @@ fn ensemble(
             low: low.clone(),
             high: high.clone(),
         };
-        let (member, _) =
-            Net::fit_observed(&inputs, s.in_dim, &targets, net, None, rng, &mut |e| {
-                observer.epoch("inverse dynamics ensemble", e)
-            })?;
+        let (member, _) = Net::fit_observed(
+            &inputs,
+            s.in_dim,
+            &targets,
+            net,
+            None,
+            None,
+            rng,
+            &mut |e| observer.epoch("inverse dynamics ensemble", e),
+        )?;
         out.push(member);
     }
     Ok(out)
