@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{StopAfter, expert_demos, mountain_car_demos, progress};
+use common::{StopAfter, expert_demos, mountain_car_demos, progress, refusal};
 
 use bco::algo::NoObserver;
 use bco::experiment::{self, Algo, ExperimentConfig};
@@ -74,14 +74,7 @@ fn demonstrations_of_another_env_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let demos = mountain_car_demos(tmp.path(), 2, 0);
     for algo in [Algo::Gail, Algo::Gaifo] {
-        let err = experiment::run(
-            &config(algo, &demos, 1),
-            &tmp.path().join("run"),
-            &mut NoObserver,
-        )
-        .err()
-        .expect("refused")
-        .to_string();
+        let err = refusal(&config(algo, &demos, 1), &tmp.path().join("run"));
         assert!(
             err.contains("MountainCar-v0") && err.contains("CartPole-v1"),
             "{algo}: {err}"
@@ -277,10 +270,7 @@ fn value_dice_refuses_discrete_actions() {
     let demos = expert_demos(tmp.path(), "cartpole-v1-ppo", "CartPole-v1", 1);
     let mut c = value_dice_config(&demos, 1, small_value_dice());
     c.env = "CartPole-v1".into();
-    let err = experiment::run(&c, &tmp.path().join("run"), &mut NoObserver)
-        .err()
-        .expect("refused")
-        .to_string();
+    let err = refusal(&c, &tmp.path().join("run"));
     assert!(err.contains("continuous") && err.contains("gail"), "{err}");
 }
 

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{StopAfter, dataset, mountain_car_demos, progress};
+use common::{StopAfter, dataset, mountain_car_demos, progress, refusal};
 
 use bco::algo::{Demonstrations, NoObserver};
 use bco::evaluation::IterationRecord;
@@ -79,12 +79,9 @@ fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
     let run = dir.path().join("run");
     std::fs::rename(run.join("checkpoints/state.json"), run.join("state.json")).unwrap();
     let before = std::fs::read(run.join("progress.csv")).unwrap();
-    let err = experiment::run(&c, &run, &mut NoObserver)
-        .map(|_| ())
-        .expect_err("refused");
+    let err = refusal(&c, &run);
     assert!(
-        err.to_string().contains("holds state.json at its top")
-            && err.to_string().contains("--out"),
+        err.contains("holds state.json at its top") && err.contains("--out"),
         "{err}"
     );
     assert_eq!(std::fs::read(run.join("progress.csv")).unwrap(), before);
@@ -232,10 +229,7 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
     // Any other change is still refused.
     let mut other = c.clone();
     other.bco_star.as_mut().unwrap().rollouts_per_iteration = 5;
-    let err = experiment::run(&other, &grown, &mut NoObserver)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let err = refusal(&other, &grown);
     assert!(err.contains("different config"), "{err}");
 }
 
@@ -244,12 +238,7 @@ fn bad_input_gives_clear_errors() {
     cache();
     let dir = tempfile::tempdir().unwrap();
     let d = mountain_car_demos(dir.path(), 3, 0);
-    let msg = |c: &ExperimentConfig, out: &str| {
-        experiment::run(c, &dir.path().join(out), &mut NoObserver)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default()
-    };
+    let msg = |c: &ExperimentConfig, out: &str| refusal(c, &dir.path().join(out));
     // K larger than the number of demonstrations.
     let c = config(Algo::BcoStar, &d, 5);
     let e = msg(&c, "a");

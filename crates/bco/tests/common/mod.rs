@@ -5,7 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
+use bco::algo::NoObserver;
 use bco::evaluation::IterationRecord;
+use bco::experiment::{self, ExperimentConfig};
 use bco_demos::policy::ActionNoise;
 use bco_demos::{EpsilonExpert, RolloutConfig, ScriptedMountainCar, collect_episodes};
 use bco_nn::{Net, NetPolicy};
@@ -78,6 +80,14 @@ pub fn dataset(env: &str, id: &str, episodes: Vec<bco_demos::Episode>) -> bco_de
             ..Default::default()
         },
     }
+}
+
+/// The error that refuses to run `c` in `out` (a run that goes through fails the test).
+pub fn refusal(c: &ExperimentConfig, out: &Path) -> String {
+    experiment::run(c, out, &mut NoObserver)
+        .err()
+        .expect("refused")
+        .to_string()
 }
 
 /// Stops the run (as a kill would) once iteration `self.0` is committed.
