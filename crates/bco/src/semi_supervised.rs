@@ -265,21 +265,20 @@ fn ensemble(
             m + 1
         ));
         let rows: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
-        let inputs: Vec<f32> = (rows.iter())
-            .flat_map(|&r| &s.inputs[r * s.in_dim..(r + 1) * s.in_dim])
-            .copied()
-            .collect();
+        let resample = |x: &[f32], width: usize| -> Vec<f32> {
+            (rows.iter())
+                .flat_map(|&r| &x[r * width..(r + 1) * width])
+                .copied()
+                .collect()
+        };
         let targets = Targets::Continuous {
             dim: *dim,
-            values: (rows.iter())
-                .flat_map(|&r| &values[r * dim..(r + 1) * dim])
-                .copied()
-                .collect(),
+            values: resample(values, *dim),
             low: low.clone(),
             high: high.clone(),
         };
         let (member, _) = Net::fit_observed(
-            &inputs,
+            &resample(&s.inputs, s.in_dim),
             s.in_dim,
             &targets,
             net,

@@ -36,28 +36,22 @@ impl States {
         let (shift, scale) = if normalize && n > 0 {
             let st = Standardizer::fit(&rows, obs_dim, 0..n);
             // Standardizer::fit floors a vanishing std to 1; the release adds 1e-3 instead.
-            let std: Vec<f64> = (0..obs_dim)
+            let scale = (0..obs_dim)
                 .map(|k| {
                     let m = st.mean[k] as f64;
                     let var = (0..n)
                         .map(|r| (rows[r * obs_dim + k] as f64 - m).powi(2))
                         .sum::<f64>()
                         / n as f64;
-                    var.sqrt()
+                    let s = var.sqrt();
+                    if unscaled_constant && s < STD_FLOOR {
+                        1.0
+                    } else {
+                        (1.0 / (s + 1e-3)) as f32
+                    }
                 })
                 .collect();
-            (
-                st.mean.iter().map(|m| -m).collect(),
-                std.iter()
-                    .map(|&s| {
-                        if unscaled_constant && s < STD_FLOOR {
-                            1.0
-                        } else {
-                            (1.0 / (s + 1e-3)) as f32
-                        }
-                    })
-                    .collect(),
-            )
+            (st.mean.iter().map(|m| -m).collect(), scale)
         } else {
             (vec![0.0; obs_dim], vec![1.0; obs_dim])
         };
