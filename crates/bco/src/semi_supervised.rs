@@ -409,7 +409,7 @@ mod tests {
     }
 
     /// An ensemble too small, a spread not positive and a confidence that is no probability
-    /// are refused; the defaults pass.
+    /// are refused; the defaults pass (the consistency settings' with them).
     #[test]
     fn pseudo_label_settings_out_of_range_are_refused() {
         let refusal = |confidence, members, max_spread| {
@@ -439,7 +439,7 @@ mod tests {
         }
         let s = SemiSupervised {
             pseudo_labels: Some(PseudoLabels::default()),
-            ..Default::default()
+            consistency: Some(ConsistencyTraining::default()),
         };
         s.validate().unwrap();
     }
@@ -464,10 +464,5 @@ mod tests {
             let e = s.validate().unwrap_err().to_string();
             assert!(e.contains(&format!("consistency: {key}")), "{e}");
         }
-        let s = SemiSupervised {
-            consistency: Some(ConsistencyTraining::default()),
-            ..Default::default()
-        };
-        s.validate().unwrap();
     }
 }

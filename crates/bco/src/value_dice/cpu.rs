@@ -196,16 +196,13 @@ impl Penalty {
         let rows = 2 * b;
         let last = nu.len() - 1;
         forward(par, nu, RELU, &mut self.acts, rows, last);
+        let w_last = &nu[last].w;
+        for (row, m) in self.g[last]
+            .chunks_exact_mut(w_last.len())
+            .zip(self.acts[last].chunks_exact(w_last.len()))
         {
-            let w_last = &nu[last].w;
-            let gl = &mut self.g[last];
-            for (row, m) in gl
-                .chunks_exact_mut(w_last.len())
-                .zip(self.acts[last].chunks_exact(w_last.len()))
-            {
-                row.copy_from_slice(w_last);
-                relu_slope(row, m);
-            }
+            row.copy_from_slice(w_last);
+            relu_slope(row, m);
         }
         for k in (0..last).rev() {
             let (i, o) = (nu[k].in_dim, nu[k].out_dim);

@@ -148,8 +148,10 @@ impl ValueDice {
             orthogonal = orthogonal + prod.square().sum().reshape([1, 1]);
         }
 
-        let objective_value = read(objective.clone().detach())?[0] as f64;
-        let penalty_value = read(penalty.clone().detach())?[0] as f64;
+        let losses = Losses {
+            objective: read(objective.clone().detach())?[0] as f64,
+            gradient_penalty: read(penalty.clone().detach())?[0] as f64,
+        };
         let total = objective.reshape([1, 1])
             + penalty
                 .reshape([1, 1])
@@ -158,10 +160,6 @@ impl ValueDice {
         let mut grads = total.backward();
         let mut nu_grads = GradientsParams::from_module(&mut grads, &nu_net);
         let mut actor_grads = GradientsParams::from_module(&mut grads, &actor);
-        let losses = Losses {
-            objective: objective_value,
-            gradient_penalty: penalty_value,
-        };
         Ok((
             losses,
             layer_grads(&mut nu_grads, &self.nu, NU_IDS),

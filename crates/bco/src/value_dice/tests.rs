@@ -285,8 +285,7 @@ fn updates_match_burn_autodiff_updates() {
                 }
             })
             .collect();
-        let weights = [vd.actor.clone(), vd.nu.clone()];
-        (losses, weights)
+        (losses, [vd.actor, vd.nu])
     };
     let (burn_losses, burn_weights) = run(true);
     let (cpu_losses, cpu_weights) = run(false);
