@@ -15,11 +15,13 @@ use bco::semi_supervised::{ConsistencyTraining, PseudoLabels, SemiSupervised};
 use bco_demos::RandomPolicy;
 use bco_nn::NetConfig;
 
-fn cache() {
-    // One cache for the whole test binary, away from the user's.
+/// A test's temporary directory, with the normalization cache set to one for the whole test
+/// binary, away from the user's.
+fn tempdir() -> tempfile::TempDir {
     let dir = std::env::temp_dir().join("bco-test-cache");
     // SAFETY: every test sets the same value; nothing reads it concurrently with a change.
     unsafe { std::env::set_var("BCO_CACHE_DIR", dir) };
+    tempfile::tempdir().unwrap()
 }
 
 /// The paper's network, fitted for at most `max_epochs`, stopping after `patience` without
@@ -42,8 +44,7 @@ fn config(algo: Algo, demos: &Path, labeled: usize) -> ExperimentConfig {
 
 #[test]
 fn bc_from_ten_labeled_demonstrations_reaches_0_8() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = config(Algo::Bc, &mountain_car_demos(dir.path(), 10, 1), 10);
     let bc = c.bc.as_mut().unwrap();
     bc.eval_episodes = 100;
@@ -117,8 +118,7 @@ fn bco_star_config(demos: &Path, iterations: usize) -> ExperimentConfig {
 
 #[test]
 fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     let out = experiment::run(&c, &dir.path().join("run"), &mut NoObserver).unwrap();
     let records = &out.state.records;
@@ -145,8 +145,7 @@ fn bco_star_from_one_labeled_demonstration_improves_past_0_8() {
 
 #[test]
 fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = config(Algo::Bco, &mountain_car_demos(dir.path(), 20, 2), 0);
     let b = c.bco.as_mut().unwrap();
     b.pre_demo_steps = 5_000;
@@ -172,8 +171,7 @@ fn bco_labels_demonstrations_from_random_interaction_and_counts_it() {
 
 #[test]
 fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = bco_star_config(&mountain_car_demos(dir.path(), 8, 4), 2);
     let s = c.bco_star.as_mut().unwrap();
     s.rollouts_per_iteration = 4;
@@ -235,8 +233,7 @@ fn an_interrupted_bco_star_run_resumes_to_the_same_numbers() {
 
 #[test]
 fn bad_input_gives_clear_errors() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let d = mountain_car_demos(dir.path(), 3, 0);
     let msg = |c: &ExperimentConfig, out: &str| refusal(c, &dir.path().join(out));
     // K larger than the number of demonstrations.
@@ -305,8 +302,7 @@ fn bad_input_gives_clear_errors() {
 #[test]
 #[ignore = "paper-sized: 30 demonstrations, 500 evaluation episodes, about a minute"]
 fn bco_star_with_the_paper_settings_reaches_expert_level() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 8);
     let s = c.bco_star.as_mut().unwrap();
     s.eval_episodes = 500;
@@ -341,8 +337,7 @@ fn on_all_threads_and_one(c: &ExperimentConfig, dir: &Path) -> (experiment::Outc
 
 #[test]
 fn confident_pseudo_labels_learn_and_give_the_same_numbers_on_any_thread_count() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     c.bco_star.as_mut().unwrap().semi_supervised = pseudo_labels();
     let (out, header) = on_all_threads_and_one(&c, dir.path());
@@ -397,8 +392,7 @@ fn without_semi_supervised_the_config_is_the_papers() {
 /// thread and on all.
 #[test]
 fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let mut c = bco_star_config(&mountain_car_demos(dir.path(), 30, 0), 2);
     c.bco_star.as_mut().unwrap().semi_supervised = Some(SemiSupervised {
         consistency: Some(ConsistencyTraining::default()),
@@ -425,8 +419,7 @@ fn consistency_training_learns_and_gives_the_same_numbers_on_any_thread_count() 
 /// numbers on one thread and on all.
 #[test]
 fn an_inverse_ensemble_picks_better_continuous_labels_and_is_deterministic() {
-    cache();
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempdir();
     let demos = common::expert_demos(dir.path(), "pendulum-v1-sac", "Pendulum-v1", 10);
     let mut c = ExperimentConfig::new(Algo::BcoStar, "Pendulum-v1", &demos, 1, 0).resolved();
     c.normalization.episodes = 20;
