@@ -239,7 +239,6 @@ pub fn fit_inverse(
             "the inverse dynamics model has no labeled transitions to learn from".into(),
         ));
     }
-    let on_epoch = &mut |p: &bco_nn::EpochProgress| observer.epoch("inverse dynamics model", p);
     Ok(Net::fit_observed(
         &s.inputs,
         s.in_dim,
@@ -248,7 +247,7 @@ pub fn fit_inverse(
         init,
         consistency,
         rng,
-        on_epoch,
+        &mut |p| observer.epoch("inverse dynamics model", p),
     )?)
 }
 
