@@ -74,13 +74,7 @@ pub fn squash(y: impl Iterator<Item = f32>, low: &[f32], high: &[f32]) -> Vec<f3
 
 /// Index of the largest value; the first one on ties (as `numpy.argmax`).
 pub fn argmax(v: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &x) in v.iter().enumerate().skip(1) {
-        if x > v[best] {
-            best = i;
-        }
-    }
-    best
+    (1..v.len()).fold(0, |best, i| if v[i] > v[best] { i } else { best })
 }
 
 /// One fully connected layer, `y = x W + b`, with `W` stored row-major as `[in_dim][out_dim]`
