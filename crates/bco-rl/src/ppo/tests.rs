@@ -28,9 +28,7 @@ struct ActorCritic {
 fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
     let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
     let b = mb.advantages.len();
-    let t = |v: &[f32], cols: usize| {
-        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, cols]), &ad)
-    };
+    let t = |v: &[f32], cols: usize| bco_nn::tensor2(v.to_vec(), b, cols, &ad);
     let net = |layers, id| BurnMlp::from_dense(layers, &ad, id).with_activation(ppo.cfg.activation);
     let model = &ActorCritic {
         pi: net(&ppo.pi, PI_IDS),

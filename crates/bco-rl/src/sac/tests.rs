@@ -2,13 +2,13 @@
 
 use burn::module::{Module, ParamId};
 use burn::optim::GradientsParams;
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::Tensor;
 use rand::Rng;
 
 use super::update::{Draws, split_backward};
 use crate::HALF_LOG_2PI;
 use crate::pair::Pair;
-use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, select_device};
+use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, read, select_device, tensor2};
 
 /// The kernel's backward pass split over two threads (the actor's) gives burn autodiff's
 /// parameter gradients to the bit, on one thread and on two, and so does the kernel's own
@@ -23,9 +23,9 @@ fn kernel_backward_gives_autodiffs_bits() {
     let (x_rows, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
     let ad = select_device("cpu").expect("cpu").autodiff();
     let model = BurnMlp::from_dense(&layers, &ad, 100);
-    let x = Tensor::<2>::from_data(TensorData::new(x_rows.clone(), [rows, dims[0]]), &ad);
+    let x = tensor2(x_rows.clone(), rows, dims[0], &ad);
     // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
-    let c = Tensor::<2>::from_data(TensorData::new(c, [rows, dims[3]]), &ad);
+    let c = tensor2(c, rows, dims[3], &ad);
     let loss = (model.forward(x.clone()) * c.clone()).sum();
     let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
 
@@ -37,8 +37,7 @@ fn kernel_backward_gives_autodiffs_bits() {
                     .remove::<2>(ParamId::from(100 + 2 * k))
                     .expect("weight");
                 let b = grads.remove::<1>(ParamId::from(101 + 2 * k)).expect("bias");
-                [w.flatten::<1>(0, 1), b]
-                    .map(|t| to_bits(t.into_data().try_into_vec().expect("f32")))
+                [w.flatten::<1>(0, 1), b].map(|t| to_bits(read(t).expect("f32")))
             })
             .collect()
     };
@@ -46,7 +45,7 @@ fn kernel_backward_gives_autodiffs_bits() {
     let none = bco_nn::kernel::Parallelism::None;
     let mut pass = bco_nn::kernel::Pass::default();
     pass.forward(none, &layers, &x_rows, rows);
-    let d_out: Vec<f32> = c.into_data().try_into_vec().expect("f32");
+    let d_out = read(c).expect("f32");
     let plain = model.valid();
     let device = select_device("cpu").expect("cpu");
     let pair = Pair::new().expect("a thread");
@@ -96,9 +95,7 @@ fn draws_and_their_gradients_agree_with_burns_autodiff() {
 
     // The same with burn's operations (SB3's formula) and autodiff.
     let ad = select_device("cpu").expect("cpu").autodiff();
-    let t = |v: &[f32], cols: usize| {
-        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [v.len() / cols, cols]), &ad)
-    };
+    let t = |v: &[f32], cols: usize| tensor2(v.to_vec(), v.len() / cols, cols, &ad);
     let out_leaf = t(&out, 2 * a).require_grad();
     let e = t(&eps, a);
     let mean = out_leaf.clone().narrow(1, 0, a);
@@ -115,8 +112,8 @@ fn draws_and_their_gradients_agree_with_burns_autodiff() {
     let loss =
         (actions.clone() * t(&d_actions, a)).sum() + (log_prob.clone() * t(&d_log_prob, 1)).sum();
     let want_d_out = out_leaf.grad(&loss.backward()).expect("a gradient");
-    let read = |x: Tensor<2>| -> Vec<f32> { x.into_data().try_into_vec().expect("f32") };
-    let close = |got: &[f32], want: &[f32], what: &str| {
+    let close = |got: &[f32], want: Tensor<2>, what: &str| {
+        let want = read(want).expect("f32");
         assert_eq!(got.len(), want.len());
         for (k, (g, w)) in got.iter().zip(want).enumerate() {
             assert!(
@@ -125,9 +122,9 @@ fn draws_and_their_gradients_agree_with_burns_autodiff() {
             );
         }
     };
-    close(&draws.actions, &read(actions.inner()), "actions");
-    close(&draws.log_prob, &read(log_prob.inner()), "log_prob");
-    close(&d_out, &read(want_d_out), "d_out");
+    close(&draws.actions, actions.inner(), "actions");
+    close(&draws.log_prob, log_prob.inner(), "log_prob");
+    close(&d_out, want_d_out, "d_out");
     // The clamp passes nothing outside its bounds (row 0: column 0's log std is -25).
     assert_eq!(d_out[a], 0.0);
 }
