@@ -87,12 +87,12 @@ struct Header {
 }
 
 /// Float32 values as little-endian bytes (safetensors' layout).
-pub(crate) fn bytes_of(v: &[f32]) -> Vec<u8> {
+pub fn bytes_of(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
 /// [`bytes_of`]'s bytes back as float32 values.
-pub(crate) fn f32s(bytes: &[u8]) -> Vec<f32> {
+pub fn f32s(bytes: &[u8]) -> Vec<f32> {
     bytes
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))

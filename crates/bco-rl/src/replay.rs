@@ -6,6 +6,7 @@ use rand::Rng;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 use crate::Error;
+use bco_nn::{bytes_of, f32s};
 use bco_run::run_error;
 
 /// A ring buffer of transitions `(s, a, r, s', terminated)`, Stable-Baselines3's
@@ -118,14 +119,13 @@ impl ReplayBuffer {
 
     /// Write the buffer to a safetensors file (atomically).
     pub fn save(&self, path: &Path) -> Result<(), Error> {
-        let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         let n = self.len();
         let tensors = [
-            ("obs", vec![n, self.obs_dim], bytes(&self.obs)),
-            ("actions", vec![n, self.act_dim], bytes(&self.actions)),
-            ("rewards", vec![n], bytes(&self.rewards)),
-            ("next_obs", vec![n, self.obs_dim], bytes(&self.next_obs)),
-            ("terminated", vec![n], bytes(&self.terminated)),
+            ("obs", vec![n, self.obs_dim], bytes_of(&self.obs)),
+            ("actions", vec![n, self.act_dim], bytes_of(&self.actions)),
+            ("rewards", vec![n], bytes_of(&self.rewards)),
+            ("next_obs", vec![n, self.obs_dim], bytes_of(&self.next_obs)),
+            ("terminated", vec![n], bytes_of(&self.terminated)),
         ];
         let views = tensors
             .iter()
@@ -174,10 +174,7 @@ impl ReplayBuffer {
                     t.shape()
                 )));
             }
-            Ok(t.data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
+            Ok(f32s(t.data()))
         };
         let buf = Self {
             obs_dim,
