@@ -251,15 +251,9 @@ impl Ppo {
         d_log_std: Vec<f32>,
     ) {
         let adam = adam.unwrap_or(&mut self.adam);
-        let vf_layers = match vf.is_empty() {
-            true => &mut [][..],
-            false => &mut self.vf[..],
-        };
-        let params = self
-            .pi
-            .iter_mut()
-            .chain(vf_layers)
-            .flat_map(Dense::parts_mut);
+        // `vf` has a gradient for each of the value network's layers, or none.
+        let layers = self.pi.iter_mut().chain(self.vf.iter_mut().take(vf.len()));
+        let params = layers.flat_map(Dense::parts_mut);
         let log_std = (!self.log_std.is_empty()).then_some(&mut self.log_std[..]);
         let grads = pi.iter().chain(&vf).flat_map(LayerGrad::slices);
         let d_log_std = (!d_log_std.is_empty()).then_some(&d_log_std[..]);
