@@ -376,7 +376,31 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
 #[test]
 fn a_configs_batch_size_and_epochs_are_bounded() {
     use super::{MAX_BATCH_ACTIVATIONS, MAX_BATCH_SIZE, NetConfig};
-    let refused = |cfg: NetConfig, words: &[&str]| {
+    let with = |change: fn(&mut NetConfig)| {
+        let mut c = NetConfig::default();
+        change(&mut c);
+        c
+    };
+    let activations = MAX_BATCH_ACTIVATIONS.to_string();
+    for (cfg, words) in [
+        (
+            with(|c| c.batch_size = 1 << 40),
+            &[
+                "[bco_star.policy_net]",
+                "batch_size = 1099511627776",
+                "1 ..= 1048576",
+            ][..],
+        ),
+        (with(|c| c.batch_size = 0), &["batch_size = 0"]),
+        (
+            with(|c| c.max_epochs = 1 << 40),
+            &["max_epochs = 1099511627776", "past 1000000"],
+        ),
+        (
+            with(|c| (c.batch_size, c.hidden) = (MAX_BATCH_SIZE, vec![1024, 1024])),
+            &["2048 hidden units", &activations, "smaller batch"],
+        ),
+    ] {
         let e = cfg
             .validate("bco_star.policy_net")
             .expect_err("refused")
@@ -384,38 +408,7 @@ fn a_configs_batch_size_and_epochs_are_bounded() {
         for w in words {
             assert!(e.contains(w), "{e} lacks {w}");
         }
-    };
-    let with = |change: fn(&mut NetConfig)| {
-        let mut c = NetConfig::default();
-        change(&mut c);
-        c
-    };
-    refused(
-        with(|c| c.batch_size = 1 << 40),
-        &[
-            "[bco_star.policy_net]",
-            "batch_size = 1099511627776",
-            "1 ..= 1048576",
-        ],
-    );
-    refused(with(|c| c.batch_size = 0), &["batch_size = 0"]);
-    refused(
-        with(|c| c.max_epochs = 1 << 40),
-        &["max_epochs = 1099511627776", "past 1000000"],
-    );
-    let wide = NetConfig {
-        batch_size: MAX_BATCH_SIZE,
-        hidden: vec![1024, 1024],
-        ..NetConfig::default()
-    };
-    refused(
-        wide,
-        &[
-            "2048 hidden units",
-            &MAX_BATCH_ACTIVATIONS.to_string(),
-            "smaller batch",
-        ],
-    );
+    }
     // The paper's net at its batch sizes is well inside.
     for batch_size in [32, 128, 65_536] {
         let cfg = NetConfig {
