@@ -168,15 +168,8 @@ fn products(dims: &[usize], b: usize) -> Vec<Product> {
     p
 }
 
-struct Case {
-    name: &'static str,
-    in_dim: usize,
-    out_dim: usize,
-    targets: Targets,
-    inputs: Vec<f32>,
-}
-
-fn cases() -> Vec<Case> {
+/// Each net's name, input and output widths, targets and inputs.
+fn cases() -> [(&'static str, usize, usize, Targets, Vec<f32>); 3] {
     let mut rng = seeded_rng(0);
     let n = BATCH * STEPS;
     let mut inputs =
@@ -200,14 +193,6 @@ fn cases() -> Vec<Case> {
         ("4-300-200-3", 4, 3, l4, x4),
         ("54-300-200-8", 54, 8, values, x54),
     ]
-    .map(|(name, in_dim, out_dim, targets, inputs)| Case {
-        name,
-        in_dim,
-        out_dim,
-        targets,
-        inputs,
-    })
-    .into()
 }
 
 fn main() {
@@ -238,8 +223,8 @@ fn run(rounds: usize, scale: usize) {
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut detail = Vec::new();
-    for case in cases() {
-        let dims = [case.in_dim, 300, 200, case.out_dim];
+    for (name, in_dim, out_dim, targets, inputs) in cases() {
+        let dims = [in_dim, 300, 200, out_dim];
         // Each product's operands, for burn's matmul and for the raw gemm.
         struct Operands {
             p: Product,
@@ -317,14 +302,7 @@ fn run(rounds: usize, scale: usize) {
                 times.push((t, tb, tc));
             }
             let (t, _) = time(1, scale, || {
-                let fit = Net::fit(
-                    &case.inputs,
-                    case.in_dim,
-                    &case.targets,
-                    &cfg,
-                    None,
-                    &mut seeded_rng(0),
-                );
+                let fit = Net::fit(&inputs, in_dim, &targets, &cfg, None, &mut seeded_rng(0));
                 black_box(fit.expect("fit"));
             });
             raw_rounds.push(raw);
@@ -350,7 +328,7 @@ fn run(rounds: usize, scale: usize) {
         sorted.sort_by(f64::total_cmp);
         println!(
             "| {} | {:.1} M | {:.0} | {:.1} | {:.0} | {:.0} | {:.0} | {:.0}% ({:.0}-{:.0}%) |",
-            case.name,
+            name,
             macs as f64 / 1e6,
             raw * 1e6,
             macs as f64 / raw / 1e9,
@@ -375,7 +353,7 @@ fn run(rounds: usize, scale: usize) {
             };
             detail.push(format!(
                 "{} {:<22} [{:>3} x {:>3}] x [{:>3} x {:>3}]: gemm {:>7.2} us, {:>5.1} G/s; burn's matmul {:>7.2} us, {:>5.1} G/s{blas}",
-                case.name, o.p.what, o.p.m, o.p.k, o.p.k, o.p.n, t * 1e6, m / t / 1e9, tb * 1e6, m / tb / 1e9
+                name, o.p.what, o.p.m, o.p.k, o.p.k, o.p.n, t * 1e6, m / t / 1e9, tb * 1e6, m / tb / 1e9
             ));
         }
     }
