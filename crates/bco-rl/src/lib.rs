@@ -37,6 +37,17 @@ use run::{ExpertRun, ExpertSummary};
 /// `log(sqrt(2 pi))`, of the Gaussian's log-density (SAC's and PPO's).
 const HALF_LOG_2PI: f32 = 0.918_938_5;
 
+/// The tests' check of the kernel's numbers against burn's: each of `got` within `rel` of
+/// `want`'s magnitude, or of `floor` where that is larger.
+#[cfg(test)]
+fn assert_close(got: &[f32], want: &[f32], what: &str, rel: f32, floor: f32) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        let ok = (g - w).abs() <= rel * w.abs().max(floor);
+        assert!(ok, "{what}[{k}]: {g} against burn's {w}");
+    }
+}
+
 /// Train the expert of `config` in `run` (opened for it: [`ExpertRun::open`]) with its
 /// algorithm ([`expert::ExpertAlgorithm`]), going on from the run's last checkpoint.
 pub fn train(

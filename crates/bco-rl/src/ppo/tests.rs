@@ -99,13 +99,7 @@ fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
 }
 
 fn close(got: &[f32], want: &[f32], what: &str) {
-    assert_eq!(got.len(), want.len(), "{what}");
-    for (k, (g, w)) in got.iter().zip(want).enumerate() {
-        assert!(
-            (g - w).abs() <= 2e-5 * w.abs().max(1e-2),
-            "{what}[{k}]: {g} against burn's {w}"
-        );
-    }
+    crate::assert_close(got, want, what, 2e-5, 1e-2);
 }
 
 fn compare(space: Space) {

@@ -113,14 +113,7 @@ fn draws_and_their_gradients_agree_with_burns_autodiff() {
         (actions.clone() * t(&d_actions, a)).sum() + (log_prob.clone() * t(&d_log_prob, 1)).sum();
     let want_d_out = out_leaf.grad(&loss.backward()).expect("a gradient");
     let close = |got: &[f32], want: Tensor<2>, what: &str| {
-        let want = read(want).expect("f32");
-        assert_eq!(got.len(), want.len());
-        for (k, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!(
-                (g - w).abs() <= 1e-5 * w.abs().max(1.0),
-                "{what}[{k}]: {g} against burn's {w}"
-            );
-        }
+        crate::assert_close(got, &read(want).expect("f32"), what, 1e-5, 1.0);
     };
     close(&draws.actions, actions.inner(), "actions");
     close(&draws.log_prob, log_prob.inner(), "log_prob");
