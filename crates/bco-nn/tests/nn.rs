@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use bco_demos::Policy;
-use bco_envs::{Action, EnvRng, seeded_rng};
+use bco_envs::{Action, seeded_rng};
 use bco_nn::{FitReport, Head, Net, NetConfig, NetPolicy, NnError, Targets};
 use rand::Rng;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
@@ -23,24 +23,16 @@ fn small(hidden: &[usize], max_epochs: usize, patience: usize) -> NetConfig {
 /// Three classes by angle around the origin (sectors of 120°), points at radius 1..3, with a
 /// margin of ±10° left empty around the boundaries: linearly separable in pairs.
 fn sectors(n: usize, seed: u64) -> (Vec<f32>, Vec<usize>) {
-    points(n, seed, |rng| {
-        let class = rng.random_range(0..3usize);
-        let deg = 120.0 * class as f32 + rng.random_range(10.0..110.0);
-        let r = rng.random_range(1.0..3.0f32);
-        let (s, c) = deg.to_radians().sin_cos();
-        ([r * c, r * s], class)
-    })
-}
-
-/// `n` points in the plane and their targets, each drawn by `draw` from the generator of
-/// `seed`, point after point.
-fn points<T>(
-    n: usize,
-    seed: u64,
-    mut draw: impl FnMut(&mut EnvRng) -> ([f32; 2], T),
-) -> (Vec<f32>, Vec<T>) {
     let mut rng = seeded_rng(seed);
-    let (x, y): (Vec<[f32; 2]>, Vec<T>) = (0..n).map(|_| draw(&mut rng)).unzip();
+    let (x, y): (Vec<[f32; 2]>, _) = (0..n)
+        .map(|_| {
+            let class = rng.random_range(0..3usize);
+            let deg = 120.0 * class as f32 + rng.random_range(10.0..110.0);
+            let r = rng.random_range(1.0..3.0f32);
+            let (s, c) = deg.to_radians().sin_cos();
+            ([r * c, r * s], class)
+        })
+        .unzip();
     (x.concat(), y)
 }
 
@@ -106,11 +98,15 @@ fn classifier_learns_separable_classes() {
 }
 
 fn wave(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-    points(n, seed, |rng| {
-        let a = rng.random_range(-2.0..2.0f32);
-        let b = rng.random_range(-1.0..1.0f32);
-        ([a, b], a.sin() + 0.5 * b)
-    })
+    let mut rng = seeded_rng(seed);
+    let (x, y): (Vec<[f32; 2]>, _) = (0..n)
+        .map(|_| {
+            let a = rng.random_range(-2.0..2.0f32);
+            let b = rng.random_range(-1.0..1.0f32);
+            ([a, b], a.sin() + 0.5 * b)
+        })
+        .unzip();
+    (x.concat(), y)
 }
 
 #[test]
