@@ -7,7 +7,7 @@ use rand_distr::StandardNormal;
 use crate::mlp::Dense;
 
 /// The widths of a net's layers' inputs and outputs: `in_dim`, the hidden widths, `out_dim`.
-pub(crate) fn layer_dims(in_dim: usize, hidden: &[usize], out_dim: usize) -> Vec<usize> {
+pub fn layer_dims(in_dim: usize, hidden: &[usize], out_dim: usize) -> Vec<usize> {
     std::iter::once(in_dim)
         .chain(hidden.iter().copied())
         .chain([out_dim])

@@ -65,7 +65,7 @@ pub use config::{
 pub use consistency::Consistency;
 pub use device::{available_devices, host_device, select_device};
 pub use error::NnError;
-pub use init::{init_layers, orthogonal};
+pub use init::{init_layers, layer_dims, orthogonal};
 pub use io::{FORMAT_VERSION, bytes_of, f32s};
 pub use mlp::{Activation, Head, LOG_STD_MAX, LOG_STD_MIN, Net, polyak, sample_squashed, squash};
 pub use policy::NetPolicy;

@@ -175,7 +175,7 @@ pub fn policy_return(
 /// `~/.cache/bco`.
 pub fn cache_dir() -> Option<PathBuf> {
     let var = |name: &str| std::env::var_os(name).map(PathBuf::from);
-    (var("BCO_CACHE_DIR"))
+    var("BCO_CACHE_DIR")
         .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("bco")))
         .or_else(|| var("HOME").map(|h| h.join(".cache").join("bco")))
 }

@@ -191,7 +191,9 @@ impl RunDir {
             ));
         }
         // The nets of the last committed iteration (a run without its folder: the checkpoints).
-        let committed = (resume.next_iteration.checked_sub(1))
+        let committed = resume
+            .next_iteration
+            .checked_sub(1)
             .map(|k| resume_dir(self, k))
             .filter(|d| d.is_dir());
         self.remove_uncommitted(resume.next_iteration);

@@ -40,11 +40,8 @@ impl Discriminator {
         rng: &mut bco_envs::EnvRng,
     ) -> Result<Self, Error> {
         let in_dim = Self::in_dim(input, obs_dim, actions);
-        let dims: Vec<usize> = std::iter::once(in_dim)
-            .chain(cfg.disc_hidden.iter().copied())
-            .chain([1])
-            .collect();
-        Self::from_parts(input, obs_dim, actions, &init_layers(&dims, rng), None)
+        let layers = init_layers(&bco_nn::layer_dims(in_dim, &cfg.disc_hidden, 1), rng);
+        Self::from_parts(input, obs_dim, actions, &layers, None)
     }
 
     pub(super) fn in_dim(input: Input, obs_dim: usize, actions: &Space) -> usize {

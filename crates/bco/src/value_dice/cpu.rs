@@ -418,7 +418,9 @@ impl CpuUpdate {
         // J = sum_i p_i diff_i - ((1 - gamma)(1 - r) mean(nu_init) + r mean(replay_diff)),
         // the softmax weights p held fixed (as the release's stop_gradient).
         let (gamma, r) = (c.gamma, c.r);
-        let diff: Vec<f32> = (v_e.iter().zip(v_e_next))
+        let diff: Vec<f32> = v_e
+            .iter()
+            .zip(v_e_next)
             .chain(v_r.iter().zip(v_r_next))
             .map(|(&v, &next)| v - next * gamma)
             .collect();

@@ -2,14 +2,7 @@
 //! `benches/value_dice_bound.rs` times to give the update's own bound.
 
 pub use bco_nn::kernel::Product;
-
-/// A network's layer widths: `input`, the `hidden` ones, `output`.
-pub fn widths(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
-    std::iter::once(input)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(output))
-        .collect()
-}
+use bco_nn::layer_dims;
 
 /// The matrix products of one update on one thread ([`CpuUpdate::gradients`]), for networks
 /// of these `hidden` widths on `s` state and `a` action inputs and batches of `b` rows, the
@@ -31,7 +24,7 @@ pub fn update_products(
         a_strides,
         b_strides,
     };
-    let (actor, nu) = (widths(s, hidden, 2 * a), widths(s + a, hidden, 1));
+    let (actor, nu) = (layer_dims(s, hidden, 2 * a), layer_dims(s + a, hidden, 1));
     let layers = hidden.len() + 1;
     // A layer on `rows` rows: `x W`; below its output gradient `G`: `dW = X^T G`, `dX = G W^T`.
     let forward =

@@ -87,11 +87,8 @@ impl ValueDice {
     ) -> Result<Self, Error> {
         // Keras' `orthogonal` initializer (gain 1) everywhere, zero biases.
         let init = |input: usize, out: usize, rng: &mut bco_envs::EnvRng| -> Vec<Dense> {
-            let dims: Vec<usize> = std::iter::once(input)
-                .chain(cfg.hidden.iter().copied())
-                .chain([out])
-                .collect();
-            dims.windows(2)
+            bco_nn::layer_dims(input, &cfg.hidden, out)
+                .windows(2)
                 .map(|d| bco_nn::orthogonal(d[0], d[1], 1.0, rng))
                 .collect()
         };
