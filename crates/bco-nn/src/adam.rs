@@ -248,8 +248,6 @@ mod tests {
     use crate::mlp::Dense;
     use crate::tests::bits;
 
-    const FIRST_ID: u64 = 10;
-
     fn layers() -> Vec<Dense> {
         let mut rng = bco_envs::seeded_rng(1);
         crate::init_layers(&[5, 7, 3], &mut rng)
@@ -277,7 +275,7 @@ mod tests {
         let device = Device::flex().autodiff();
         let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(1e-8).init();
         let mut ours = layers();
-        let mut net = BurnMlp::from_dense(&ours, &device, FIRST_ID);
+        let mut net = BurnMlp::from_dense(&ours, &device);
         let mut adam = Adam::for_layers(1e-8, &ours);
         // Both optimizers take the same gradients (they depend on the shapes alone).
         for t in 0..6 {

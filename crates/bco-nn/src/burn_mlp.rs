@@ -25,32 +25,23 @@ pub struct BurnMlp {
 }
 
 impl BurnMlp {
-    /// These layers on `device`, with parameter ids `first_id, first_id + 1, ...` (weight,
-    /// bias, layer by layer), which burn keys gradients and optimizer state by.
-    pub fn from_dense(layers: &[Dense], device: &Device, first_id: u64) -> Self {
-        fn param<const D: usize>(data: TensorData, id: u64, device: &Device) -> Param<Tensor<D>> {
+    /// These layers on `device`, each parameter with an id of its own that burn keys
+    /// gradients and optimizer state by ([`BurnMlp::layer_grads`] reads them back).
+    pub fn from_dense(layers: &[Dense], device: &Device) -> Self {
+        fn param<const D: usize>(data: TensorData, device: &Device) -> Param<Tensor<D>> {
             let t = Tensor::from_data(data, device);
             let t = if device.is_autodiff() {
                 t.require_grad()
             } else {
                 t
             };
-            Param::initialized(ParamId::from(id), t)
+            Param::initialized(ParamId::new(), t)
         }
         let layers = layers
             .iter()
-            .enumerate()
-            .map(|(k, l)| Linear {
-                weight: param(
-                    TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]),
-                    first_id + 2 * k as u64,
-                    device,
-                ),
-                bias: Some(param(
-                    TensorData::new(l.b.clone(), [l.out_dim]),
-                    first_id + 2 * k as u64 + 1,
-                    device,
-                )),
+            .map(|l| Linear {
+                weight: param(TensorData::new(l.w.clone(), [l.in_dim, l.out_dim]), device),
+                bias: Some(param(TensorData::new(l.b.clone(), [l.out_dim]), device)),
             })
             .collect();
         Self {
@@ -101,6 +92,26 @@ impl BurnMlp {
             }
         }
         params
+    }
+
+    /// These layers' gradients out of `grads`, layer by layer as the kernel's
+    /// ([`BurnMlp::gradients`]'s inverse); a layer without a bias gets zeros there.
+    pub fn layer_grads(&self, grads: &mut GradientsParams) -> Result<Vec<LayerGrad>, NnError> {
+        let missing = || NnError::Backend("no gradient for a parameter of the network".into());
+        self.layers
+            .iter()
+            .map(|l| {
+                let w = grads.remove::<2>(l.weight.id).ok_or_else(missing)?;
+                let b = match &l.bias {
+                    Some(b) => read(grads.remove::<1>(b.id).ok_or_else(missing)?)?,
+                    None => vec![0.0; l.weight.dims()[1]],
+                };
+                Ok(LayerGrad {
+                    w: read(w.flatten::<1>(0, 1))?,
+                    b,
+                })
+            })
+            .collect()
     }
 
     /// The same layers, the output layer without a bias (Value-DICE's nu network; a saved

@@ -235,7 +235,7 @@ impl Net {
                 })
                 .collect();
             Trainer::Burn {
-                model: BurnMlp::from_dense(&layers, &ad, 0),
+                model: BurnMlp::from_dense(&layers, &ad),
                 optim: burn::optim::AdamConfig::new().with_epsilon(1e-8).init(),
                 ad,
                 val_chunks,

@@ -93,7 +93,7 @@ fn plain_forward_matches_burn() {
         let ours = net.forward(&x);
 
         let device = select_device("cpu").unwrap();
-        let model = BurnMlp::from_dense(&net.layers, &device, 0);
+        let model = BurnMlp::from_dense(&net.layers, &device);
         let xs = net.standardizer.apply_rows(&x, dims[0]);
         let xt = super::tensor2(xs, rows, dims[0], &device);
         let theirs: Vec<f32> = model.forward(xt).into_data().try_into_vec().unwrap();
@@ -179,7 +179,7 @@ fn device_names() {
 fn input_gradient_matches_finite_differences() {
     let net = random_net(&[3, 7, 5, 1], 11);
     let device = select_device("cpu").expect("cpu");
-    let burn = BurnMlp::from_dense(&net.layers, &device, 0);
+    let burn = BurnMlp::from_dense(&net.layers, &device);
     let rows = 6;
     let x = random_inputs(rows, 3, 12);
     let g = super::tensor2(x.clone(), rows, 3, &device);

@@ -12,10 +12,6 @@ use bco_envs::Space;
 use bco_nn::BurnMlp;
 use bco_nn::kernel::LayerGrad;
 
-const PI_IDS: u64 = 1_000;
-const VF_IDS: u64 = 2_000;
-const LOG_STD_ID: u64 = 3_000;
-
 /// PPO's networks and log standard deviation as a burn module, for its autodiff.
 #[derive(Module, Debug)]
 struct ActorCritic {
@@ -24,22 +20,21 @@ struct ActorCritic {
     log_std: Option<Param<Tensor<1>>>,
 }
 
-/// The loss of [`Ppo::gradients`] on burn's autodiff device; returns its parameter gradients.
-fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
+/// The loss of [`Ppo::gradients`] on burn's autodiff device; returns the actor's and the
+/// value net's gradients as the kernel's, and the log standard deviation's (empty for
+/// categorical actions).
+fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> (Vec<LayerGrad>, Vec<LayerGrad>, Vec<f32>) {
     let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
     let b = mb.advantages.len();
     let t = |v: &[f32], cols: usize| bco_nn::tensor2(v.to_vec(), b, cols, &ad);
-    let net = |layers, id| BurnMlp::from_dense(layers, &ad, id).with_activation(ppo.cfg.activation);
+    let net = |layers| BurnMlp::from_dense(layers, &ad).with_activation(ppo.cfg.activation);
     let model = &ActorCritic {
-        pi: net(&ppo.pi, PI_IDS),
-        vf: net(&ppo.vf, VF_IDS),
+        pi: net(&ppo.pi),
+        vf: net(&ppo.vf),
         log_std: (!ppo.log_std.is_empty()).then(|| {
             let n = ppo.log_std.len();
             let v = TensorData::new(ppo.log_std.clone(), [n]);
-            Param::initialized(
-                ParamId::from(LOG_STD_ID),
-                Tensor::from_data(v, &ad).require_grad(),
-            )
+            Param::initialized(ParamId::new(), Tensor::from_data(v, &ad).require_grad())
         }),
     };
     let obs = t(&mb.obs, ppo.obs_dim);
@@ -95,7 +90,21 @@ fn autodiff_gradients(ppo: &Ppo, mb: &Minibatch) -> GradientsParams {
             .square()
             .mean()
             .mul_scalar(ppo.cfg.vf_coef);
-    GradientsParams::from_grads(loss.backward(), model)
+    let mut grads = GradientsParams::from_grads(loss.backward(), model);
+    let log_std = model.log_std.as_ref().map_or(Ok(Vec::new()), |p| {
+        bco_nn::read(grads.remove::<1>(p.id).expect("a log std gradient"))
+    });
+    (
+        model
+            .pi
+            .layer_grads(&mut grads)
+            .expect("the actor's gradients"),
+        model
+            .vf
+            .layer_grads(&mut grads)
+            .expect("the value net's gradients"),
+        log_std.expect("read"),
+    )
 }
 
 fn close(got: &[f32], want: &[f32], what: &str) {
@@ -137,22 +146,15 @@ fn compare(space: Space) {
         returns: uniform(b, 1.0),
     };
     let (_, pi, vf, d_log_std) = ppo.gradients(&mb);
-    let mut want = autodiff_gradients(&ppo, &mb);
-    for (grads, first, name) in [(&pi, PI_IDS, "actor"), (&vf, VF_IDS, "value")] {
-        for (k, LayerGrad { w, b }) in grads.iter().enumerate() {
-            let id = |offset| ParamId::from(first + 2 * k as u64 + offset);
-            let want_w = bco_nn::read(want.remove::<2>(id(0)).expect("weight")).expect("read");
-            close(w, &want_w, &format!("{name} w{k}"));
-            let want_b = bco_nn::read(want.remove::<1>(id(1)).expect("bias")).expect("read");
-            close(b, &want_b, &format!("{name} b{k}"));
+    let (want_pi, want_vf, want_log_std) = autodiff_gradients(&ppo, &mb);
+    for (grads, want, name) in [(&pi, &want_pi, "actor"), (&vf, &want_vf, "value")] {
+        assert_eq!(grads.len(), want.len());
+        for (k, (got, want)) in grads.iter().zip(want).enumerate() {
+            close(&got.w, &want.w, &format!("{name} w{k}"));
+            close(&got.b, &want.b, &format!("{name} b{k}"));
         }
     }
-    if !d_log_std.is_empty() {
-        let g = want
-            .remove::<1>(ParamId::from(LOG_STD_ID))
-            .expect("log std");
-        close(&d_log_std, &bco_nn::read(g).expect("read"), "log_std");
-    }
+    close(&d_log_std, &want_log_std, "log_std");
 }
 
 /// Categorical actions (three), SB3's tanh nets, an entropy bonus; Gaussian actions (two)

@@ -1,6 +1,5 @@
 //! SAC's passes on the kernel against burn's autodiff.
 
-use burn::module::{Module, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use rand::Rng;
@@ -8,6 +7,7 @@ use rand::Rng;
 use super::update::{Draws, split_backward};
 use crate::HALF_LOG_2PI;
 use crate::pair::Pair;
+use bco_nn::kernel::LayerGrad;
 use bco_nn::{BurnMlp, LOG_STD_MAX, LOG_STD_MIN, init_layers, read, select_device, tensor2};
 
 /// The kernel's backward pass split over two threads (the actor's) gives burn autodiff's
@@ -22,44 +22,27 @@ fn kernel_backward_gives_autodiffs_bits() {
         |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
     let (x_rows, c) = (uniform(rows * dims[0]), uniform(rows * dims[3]));
     let ad = select_device("cpu").expect("cpu").autodiff();
-    let model = BurnMlp::from_dense(&layers, &ad, 100);
+    let model = BurnMlp::from_dense(&layers, &ad);
     let x = tensor2(x_rows.clone(), rows, dims[0], &ad);
     // A loss whose gradient at the outputs is the fixed, uneven matrix `c`.
     let c = tensor2(c, rows, dims[3], &ad);
     let loss = (model.forward(x.clone()) * c.clone()).sum();
     let mut autodiff = GradientsParams::from_grads(loss.backward(), &model);
-
-    let bits = |grads: &mut GradientsParams| -> Vec<Vec<u32>> {
-        let to_bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect();
-        (0..layers.len() as u64)
-            .flat_map(|k| {
-                let w = grads
-                    .remove::<2>(ParamId::from(100 + 2 * k))
-                    .expect("weight");
-                let b = grads.remove::<1>(ParamId::from(101 + 2 * k)).expect("bias");
-                [w.flatten::<1>(0, 1), b].map(|t| to_bits(read(t).expect("f32")))
-            })
-            .collect()
+    let bits = |layers: &[LayerGrad]| -> Vec<u32> {
+        let values = layers.iter().flat_map(|g| g.w.iter().chain(&g.b));
+        values.map(|x| x.to_bits()).collect()
     };
-    let want = bits(&mut autodiff);
+    let want = bits(&model.layer_grads(&mut autodiff).expect("every gradient"));
     let none = bco_nn::kernel::Parallelism::None;
     let mut pass = bco_nn::kernel::Pass::default();
     pass.forward(none, &layers, &x_rows, rows);
     let d_out = read(c).expect("f32");
-    let plain = model.valid();
-    let device = select_device("cpu").expect("cpu");
     let pair = Pair::new().expect("a thread");
     for par in [None, Some(&pair)] {
         let grads = split_backward(par, &layers, &mut pass, rows, &d_out);
-        assert_eq!(
-            bits(&mut plain.gradients(grads, &device)),
-            want,
-            "threads: {}",
-            1 + par.is_some() as usize
-        );
+        assert_eq!(bits(grads), want, "threads: {}", 1 + par.is_some() as usize);
     }
-    let grads = pass.backward(none, &layers, rows, &d_out);
-    assert_eq!(bits(&mut plain.gradients(grads, &device)), want);
+    assert_eq!(bits(pass.backward(none, &layers, rows, &d_out)), want);
 }
 
 /// [`Draws`] and its backward pass give what burn's operations and autodiff give for the

@@ -67,7 +67,7 @@ fn the_discriminators_gradients_agree_with_burns_autodiff() {
     let (loss, _) = d.gradients(&expert, &generator);
 
     let ad = bco_nn::select_device("cpu").expect("cpu").autodiff();
-    let net = bco_nn::BurnMlp::from_dense(&d.layers, &ad, 0);
+    let net = bco_nn::BurnMlp::from_dense(&d.layers, &ad);
     let n = ne + ng;
     let x: Vec<f32> = expert.iter().chain(&generator).copied().collect();
     let y: Vec<f32> = (0..n).map(|i| if i < ne { 1.0 } else { 0.0 }).collect();
@@ -83,11 +83,10 @@ fn the_discriminators_gradients_agree_with_burns_autodiff() {
         "{loss} against {want_loss}"
     );
     let mut want = burn::optim::GradientsParams::from_grads(bce.backward(), &net);
-    for (k, got) in d.last_gradients().iter().enumerate() {
-        let id = |j: usize| burn::module::ParamId::from((2 * k + j) as u64);
-        let w = bco_nn::read(want.remove::<2>(id(0)).expect("a weight gradient")).expect("read");
-        let b = bco_nn::read(want.remove::<1>(id(1)).expect("a bias gradient")).expect("read");
-        for (g, w) in got.w.iter().chain(&got.b).zip(w.iter().chain(&b)) {
+    let want = net.layer_grads(&mut want).expect("every gradient");
+    assert_eq!(d.last_gradients().len(), want.len());
+    for (k, (got, want)) in d.last_gradients().iter().zip(&want).enumerate() {
+        for (g, w) in got.w.iter().chain(&got.b).zip(want.w.iter().chain(&want.b)) {
             assert!(
                 (g - w).abs() <= 1e-6 * w.abs().max(1e-2),
                 "layer {k}: {g} against {w}"

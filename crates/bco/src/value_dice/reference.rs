@@ -4,9 +4,7 @@
 use super::update::*;
 use super::*;
 use bco_nn::kernel::LayerGrad;
-use bco_nn::mlp::Dense;
 use bco_nn::{BurnMlp, read, tensor2};
-use burn::module::ParamId;
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use rand_distr::StandardNormal;
@@ -31,25 +29,6 @@ pub(super) fn reverse_gradient(t: Tensor<2>) -> Tensor<2> {
     t.clone().detach().mul_scalar(2.0) - t
 }
 
-/// The burn parameter ids the reference's modules are made with.
-const ACTOR_IDS: u64 = 7_000;
-const NU_IDS: u64 = 8_000;
-
-/// Gradients filed under `first_id, ...` as the kernel's, layer by layer, for nets shaped as
-/// `layers` (an absent bias, `nu`'s output layer's, as zeros).
-fn layer_grads(g: &mut GradientsParams, layers: &[Dense], first_id: u64) -> Vec<LayerGrad> {
-    let k = |k: usize| ParamId::from(first_id + k as u64);
-    (0..layers.len())
-        .map(|l| LayerGrad {
-            w: read(g.remove::<2>(k(2 * l)).expect("w").flatten::<1>(0, 1)).expect("read"),
-            b: match g.remove::<1>(k(2 * l + 1)) {
-                Some(b) => read(b).expect("read"),
-                None => vec![0.0; layers[l].out_dim],
-            },
-        })
-        .collect()
-}
-
 impl ValueDice {
     /// One update's losses and the gradients of `nu` and of the actor, through burn's
     /// autodiff, from the draws [`ValueDice::gradients`] makes, in its order, layer by layer as
@@ -66,8 +45,8 @@ impl ValueDice {
             self.cfg.replay_regularization as f32,
         );
         let ad = &bco_nn::Device::flex().autodiff();
-        let actor = BurnMlp::from_dense(&self.actor, ad, ACTOR_IDS);
-        let nu_net = BurnMlp::from_dense(&self.nu, ad, NU_IDS).without_output_bias();
+        let actor = BurnMlp::from_dense(&self.actor, ad);
+        let nu_net = BurnMlp::from_dense(&self.nu, ad).without_output_bias();
         let t = |v: &[f32], cols: usize| tensor2(v.to_vec(), b, cols, ad);
         let tensors = |x: &Batch| (t(&x.obs, s), t(&x.actions, a), t(&x.next_obs, s));
         let ((e_s, e_a, e_next), (r_s, r_a, r_next)) = (tensors(expert), tensors(replay));
@@ -162,8 +141,8 @@ impl ValueDice {
         let mut actor_grads = GradientsParams::from_module(&mut grads, &actor);
         Ok((
             losses,
-            layer_grads(&mut nu_grads, &self.nu, NU_IDS),
-            layer_grads(&mut actor_grads, &self.actor, ACTOR_IDS),
+            nu_net.layer_grads(&mut nu_grads)?,
+            actor.layer_grads(&mut actor_grads)?,
         ))
     }
 }
