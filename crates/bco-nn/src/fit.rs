@@ -520,7 +520,7 @@ impl Trainer {
         validator.copy_weights_from(mlp);
         let y = &*y;
         let (train, val) = pool.run(|| {
-            rayon::join(
+            crate::FlushSubnormals::join(
                 || cpu_epoch(mlp, x, y, train_idx, unlabeled, batch_size, lr),
                 || validator.loss_sum(x, y, val_idx),
             )

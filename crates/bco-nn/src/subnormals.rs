@@ -39,6 +39,25 @@ impl FlushSubnormals {
         #[cfg(not(target_arch = "x86_64"))]
         Self {}
     }
+
+    /// `rayon::join` with subnormals flushed on both sides, as on a calling thread that holds
+    /// a guard: the float modes are per thread, and a worker that runs a side does not have
+    /// the caller's.
+    pub fn join<RA: Send, RB: Send>(
+        a: impl FnOnce() -> RA + Send,
+        b: impl FnOnce() -> RB + Send,
+    ) -> (RA, RB) {
+        rayon::join(
+            || {
+                let _flush = Self::new();
+                a()
+            },
+            || {
+                let _flush = Self::new();
+                b()
+            },
+        )
+    }
 }
 
 impl Drop for FlushSubnormals {

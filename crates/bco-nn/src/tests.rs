@@ -370,6 +370,25 @@ fn a_fit_gives_the_same_bits_on_one_and_two_threads() {
     }
 }
 
+/// A fit's work runs with subnormals flushed on whichever thread runs it: called from a
+/// thread outside any pool, it runs on a worker of rayon's global pool, and both sides of a
+/// join, stolen or not, flush as the caller's gradient step does.
+#[test]
+fn a_fits_work_flushes_subnormals_on_the_threads_it_runs_on() {
+    use super::{FitPool, FlushSubnormals};
+    let flushed = || std::hint::black_box(f32::MIN_POSITIVE) * std::hint::black_box(0.5) == 0.0;
+    let ran = std::thread::spawn(move || {
+        let pool = FitPool::Current { threads: 2 };
+        pool.run(|| (flushed(), FlushSubnormals::join(flushed, flushed)))
+    })
+    .join()
+    .expect("the thread");
+    if cfg!(target_arch = "x86_64") {
+        assert_eq!(ran, (true, (true, true)));
+    }
+    assert!(!flushed(), "the caller's own float modes are left alone");
+}
+
 /// Every count and size of a net's config is bounded before anything is allocated: a batch
 /// past a million rows, a batch whose activations would not fit in memory, epochs without
 /// end, each refused naming the key, what was given and what is allowed.

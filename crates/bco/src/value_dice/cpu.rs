@@ -89,29 +89,10 @@ fn forward_halves(
         .zip(widths)
         .map(|(v, d)| v.split_at_mut(half * d))
         .unzip();
-    join(
+    FlushSubnormals::join(
         || forward(side_par, layers, RELU, &mut top, half, upto),
         || forward(side_par, layers, RELU, &mut bottom, rows - half, upto),
     );
-}
-
-/// `rayon::join` with subnormals flushed on both sides as on the calling thread
-/// ([`FlushSubnormals`]): the float modes are per thread, and a worker that runs a side does
-/// not have the caller's.
-fn join<RA: Send, RB: Send>(
-    a: impl FnOnce() -> RA + Send,
-    b: impl FnOnce() -> RB + Send,
-) -> (RA, RB) {
-    rayon::join(
-        || {
-            let _flush = FlushSubnormals::new();
-            a()
-        },
-        || {
-            let _flush = FlushSubnormals::new();
-            b()
-        },
-    )
 }
 
 /// `acc += c * add`.
@@ -578,9 +559,9 @@ impl CpuUpdate {
             // layer's weight gradients. A thread that ends its own work takes what still
             // waits of the other's (rayon's work stealing), so the sides even out on a core
             // where one runs slower or faster than its multiply-adds say.
-            join(
-                || join(actor_side, orthogonal_regularization),
-                || join(nu_hidden_weights, penalty_gradients).1,
+            FlushSubnormals::join(
+                || FlushSubnormals::join(actor_side, orthogonal_regularization),
+                || FlushSubnormals::join(nu_hidden_weights, penalty_gradients).1,
             )
             .1
         } else {

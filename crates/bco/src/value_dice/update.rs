@@ -216,11 +216,7 @@ impl ValueDice {
         // side by side on the pool, from one of its workers (cpu.rs).
         let pool = FitPool::current();
         cpu.par = pool.parallelism();
-        // The worker that runs it flushes subnormals as the caller does (`update`).
-        Ok(pool.run(|| {
-            let _flush = bco_nn::FlushSubnormals::new();
-            cpu.gradients(actor, nu, expert, replay, &noise, &alpha, &coefficients)
-        }))
+        Ok(pool.run(|| cpu.gradients(actor, nu, expert, replay, &noise, &alpha, &coefficients)))
     }
 
     /// The last gradients [`ValueDice::gradients`] left: `nu`'s, the actor's.
