@@ -7,7 +7,7 @@
 //! * every matrix product of one training step, alone (the same shapes and the same
 //!   transposed views as the backward pass: `x W`, `x^T g`, `g W^T`; the first layer's input
 //!   gradient is not computed, its input needs none), through the gemm crate on buffers made
-//!   once (`bco_nn::cpu_fit::matmul`) and, for comparison, through burn-flex's `matmul` (which
+//!   once (`bco_nn::kernel::product`) and, for comparison, through burn-flex's `matmul` (which
 //!   also allocates its output). The sum of the first is the time of a step that did nothing
 //!   but its products: the **gemm-bound limit** in steps per second, and the step's
 //!   multiply-adds over it the gemm rate for these shapes;
@@ -32,11 +32,14 @@ use std::time::Instant;
 use libloading::{Library, Symbol};
 
 use bco_envs::seeded_rng;
+use bco_nn::kernel::{Parallelism, product};
 use bco_nn::{Device, Net, NetConfig, Targets, tensor2};
 use burn::tensor::Tensor;
 use rand::Rng;
 
 const BATCH: usize = 128;
+/// Every product on the calling thread.
+const ONE: Parallelism = Parallelism::None;
 /// Minibatches per epoch, and epochs per timed fit.
 const STEPS: usize = 20;
 const EPOCHS: usize = 5;
@@ -102,7 +105,7 @@ impl Cblas {
         }
     }
 
-    /// `out = a b` (row-major `[m, n]`), `a` and `b` stored as [`cpu_fit::matmul`] takes them.
+    /// `out = a b` (row-major `[m, n]`), `a` and `b` stored as `bco_nn::kernel::product` takes them.
     fn matmul(&self, out: &mut [f32], p: &Product, a: &[f32], b: &[f32]) {
         let (m, k, n) = (p.m as i32, p.k as i32, p.n as i32);
         let (ta, lda) = if p.lhs_transposed { (112, m) } else { (111, k) };
@@ -240,7 +243,7 @@ fn run(rounds: usize, scale: usize) {
             .map(|p| {
                 // A `[rows, cols]` operand, or the transposed view of a stored `[cols, rows]`: as
                 // a burn tensor, and as the stored matrix with its strides for
-                // bco_nn::cpu_fit::matmul (gemm on buffers made once, what the CPU trainer calls).
+                // bco_nn::kernel::product (gemm on buffers made once, what the CPU trainer calls).
                 let mut operand = |rows: usize, cols: usize, transposed: bool| {
                     let v: Vec<f32> = (0..rows * cols)
                         .map(|_| rng.random_range(-1.0..1.0))
@@ -277,13 +280,14 @@ fn run(rounds: usize, scale: usize) {
             let (mut raw, mut burn) = (0f64, 0f64);
             for (o, times) in ops.iter_mut().zip(&mut per_product) {
                 let (t, _) = time(1, o.calls, || {
-                    bco_nn::cpu_fit::matmul(
+                    product(
                         &mut o.out,
                         (o.p.m, o.p.k, o.p.n),
                         &o.a.0,
                         o.a.1,
                         &o.b.0,
                         o.b.1,
+                        ONE,
                     );
                     black_box(&o.out);
                 });
@@ -367,7 +371,7 @@ fn run(rounds: usize, scale: usize) {
     let b: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let mut out = vec![0f32; n * n];
     let (t, lo) = time(rounds, 2 * scale, || {
-        bco_nn::cpu_fit::matmul(&mut out, (n, n, n), &a, (n, 1), &b, (n, 1));
+        product(&mut out, (n, n, n), &a, (n, 1), &b, (n, 1), ONE);
         black_box(&out);
     });
     let macs = (n * n * n) as f64;

@@ -22,14 +22,11 @@
 
 use crate::adam::Adam;
 use crate::consistency::{self, UnlabeledBatch};
-use crate::kernel::{self, LayerGrad};
+use crate::kernel::{self, LayerGrad, Parallelism};
 use crate::mlp::{Activation, Dense};
 
 /// The fitted nets' hidden layers: the paper's ReLU MLPs.
 const RELU: Activation = Activation::Relu;
-
-/// How many threads the kernel splits a product over.
-pub use crate::kernel::{Parallelism, matmul, matmul_on};
 
 /// The loss a fit minimizes, per sample.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -25,78 +25,8 @@ use std::cell::RefCell;
 
 use crate::mlp::{Activation, Dense};
 
-/// How many threads [`matmul_on`] splits a product over.
+/// How many threads [`product`] splits a product over.
 pub use gemm::Parallelism;
-
-/// `out[m][n] = a[m][k] b[k][n]`, each matrix given by its slice and (row, column) strides,
-/// `out` row-major. One thread.
-pub fn matmul(
-    out: &mut [f32],
-    mkn: (usize, usize, usize),
-    a: &[f32],
-    a_strides: (usize, usize),
-    b: &[f32],
-    b_strides: (usize, usize),
-) {
-    matmul_on(out, mkn, a, a_strides, b, b_strides, Parallelism::None)
-}
-
-/// [`matmul`] on `par`'s threads (the same bits whatever the thread count: see the module
-/// documentation).
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_on(
-    out: &mut [f32],
-    (m, k, n): (usize, usize, usize),
-    a: &[f32],
-    (a_rs, a_cs): (usize, usize),
-    b: &[f32],
-    (b_rs, b_cs): (usize, usize),
-    par: gemm::Parallelism,
-) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    assert!(out.len() >= m * n, "matmul: output too short");
-    if k == 0 {
-        out[..m * n].fill(0.0);
-        return;
-    }
-    assert!(
-        (m - 1) * a_rs + (k - 1) * a_cs < a.len(),
-        "matmul: lhs too short"
-    );
-    assert!(
-        (k - 1) * b_rs + (n - 1) * b_cs < b.len(),
-        "matmul: rhs too short"
-    );
-    // SAFETY: the asserts above keep every index gemm reads (`i * rs + j * cs` for i < rows,
-    // j < cols) inside `a` and `b`, and every one it writes inside `out`; the three slices
-    // cannot alias (one is borrowed mutably). `read_dst = false`: `out` is only written
-    // (dst = 0 * dst + 1 * a b, the arguments burn-flex passes).
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            a.as_ptr(),
-            a_cs as isize,
-            a_rs as isize,
-            b.as_ptr(),
-            b_cs as isize,
-            b_rs as isize,
-            0.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            par,
-        );
-    }
-}
 
 /// `g *= (a > 0)`: the ReLU's slope at its output `a`, written as a select that the compiler
 /// vectorizes (a conditional store compiled to a branch per element: 12% of a fit).
@@ -125,7 +55,7 @@ pub fn relu_slope(g: &mut [f32], a: &[f32]) {
     relu_slope_elements(g, a)
 }
 
-/// One matrix product as [`matmul_on`] takes it: `out (m x n) = A (m x k) B (k x n)` with each
+/// One matrix product as [`product`] takes it: `out (m x n) = A (m x k) B (k x n)` with each
 /// operand's (row, column) strides (`(1, rows)` reads a row-major matrix transposed).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Product {
@@ -158,29 +88,74 @@ pub fn record_products<R>(f: impl FnOnce() -> R) -> (R, Vec<Product>) {
     (out, products)
 }
 
-/// [`matmul_on`], listed while `record_products` runs (feature `record-products`).
+/// `out[m][n] = a[m][k] b[k][n]`, each matrix given by its slice and (row, column) strides
+/// (`(1, rows)` reads a row-major matrix transposed), `out` row-major, on `par`'s threads (the
+/// same bits whatever the thread count: see the module documentation); listed while
+/// `record_products` runs (feature `record-products`).
 pub fn product(
     out: &mut [f32],
-    mkn: (usize, usize, usize),
+    (m, k, n): (usize, usize, usize),
     a: &[f32],
-    a_strides: (usize, usize),
+    (a_rs, a_cs): (usize, usize),
     b: &[f32],
-    b_strides: (usize, usize),
+    (b_rs, b_cs): (usize, usize),
     par: Parallelism,
 ) {
     #[cfg(feature = "record-products")]
     RECORDED.with(|r| {
         if let Some(v) = r.borrow_mut().as_mut() {
             v.push(Product {
-                m: mkn.0,
-                k: mkn.1,
-                n: mkn.2,
-                a_strides,
-                b_strides,
+                m,
+                k,
+                n,
+                a_strides: (a_rs, a_cs),
+                b_strides: (b_rs, b_cs),
             });
         }
     });
-    matmul_on(out, mkn, a, a_strides, b, b_strides, par);
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(out.len() >= m * n, "product: output too short");
+    if k == 0 {
+        out[..m * n].fill(0.0);
+        return;
+    }
+    assert!(
+        (m - 1) * a_rs + (k - 1) * a_cs < a.len(),
+        "product: lhs too short"
+    );
+    assert!(
+        (k - 1) * b_rs + (n - 1) * b_cs < b.len(),
+        "product: rhs too short"
+    );
+    // SAFETY: the asserts above keep every index gemm reads (`i * rs + j * cs` for i < rows,
+    // j < cols) inside `a` and `b`, and every one it writes inside `out`; the three slices
+    // cannot alias (one is borrowed mutably). `read_dst = false`: `out` is only written
+    // (dst = 0 * dst + 1 * a b, the arguments burn-flex passes).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            0.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
 }
 
 /// One layer's parameter gradients.

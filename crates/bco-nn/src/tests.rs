@@ -285,7 +285,7 @@ fn the_cpu_trainer_follows_burns_autodiff() {
 /// are not multiples of the kernel's tiles or that block the inner dimension (k above 512).
 #[test]
 fn a_product_gives_the_same_bits_on_one_and_two_threads() {
-    use super::cpu_fit::{Parallelism, matmul_on};
+    use super::kernel::{Parallelism, product};
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -303,11 +303,11 @@ fn a_product_gives_the_same_bits_on_one_and_two_threads() {
         let a_s = if a_t { (1, m) } else { (k, 1) };
         let b_s = if b_t { (1, k) } else { (n, 1) };
         let mut one = vec![0f32; m * n];
-        matmul_on(&mut one, (m, k, n), &a, a_s, &b, b_s, Parallelism::None);
+        product(&mut one, (m, k, n), &a, a_s, &b, b_s, Parallelism::None);
         let mut two = vec![f32::NAN; m * n];
         pool.install(|| {
             let par = Parallelism::Rayon(2);
-            matmul_on(&mut two, (m, k, n), &a, a_s, &b, b_s, par)
+            product(&mut two, (m, k, n), &a, a_s, &b, b_s, par)
         });
         let slice_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(slice_bits(&one), slice_bits(&two), "{m}x{k}x{n}");

@@ -3,7 +3,7 @@
 //! At HalfCheetah-v5's sizes by default (18 state inputs with the absorbing indicator, 6
 //! actions, 256-256 networks, batch 256) this runs every matrix product of one update
 //! (`update_products` of `src/value_dice/products.rs`, which this bench includes and a unit test
-//! checks against the products the update calls) in turn through the gemm crate ([`bco_nn::cpu_fit::matmul`], the call the
+//! checks against the products the update calls) in turn through the gemm crate ([`bco_nn::kernel::product`], the call the
 //! update makes on one thread), on buffers made once and shared by all products, so that they
 //! stay in cache more than the update's own do: a ceiling, not an estimate. It times that list
 //!
@@ -25,7 +25,7 @@ use std::time::Instant;
 #[path = "../src/value_dice/products.rs"]
 mod products;
 
-use bco_nn::cpu_fit::matmul;
+use bco_nn::kernel::{Parallelism, product};
 use products::{Product, update_products};
 
 struct Args {
@@ -108,13 +108,14 @@ impl Buffers {
     /// One update's products, in turn, on this thread.
     fn run(&mut self, list: &[Product]) {
         for p in list {
-            matmul(
+            product(
                 &mut self.out,
                 (p.m, p.k, p.n),
                 &self.a,
                 p.a_strides,
                 &self.b,
                 p.b_strides,
+                Parallelism::None,
             );
         }
     }
