@@ -113,9 +113,7 @@ impl ExpertAlgorithm for DqnConfig {
     fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
         match space {
             Space::Discrete { .. } => Ok(()),
-            _ => Err(Error::Config(format!(
-                "DQN needs a discrete action space; {env} has {space:?}; use --algo sac or ppo"
-            ))),
+            _ => Err(refused(env, space)),
         }
     }
     fn validate(&self) -> Result<(), Error> {
@@ -151,11 +149,7 @@ impl ExpertAlgorithm for DqnConfig {
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         let env = bco_envs::make(&run.config.env)?;
         let Space::Discrete { n } = *env.action_space() else {
-            return Err(Error::Config(format!(
-                "DQN needs a discrete action space; {} has {:?}; use --algo sac",
-                run.config.env,
-                env.action_space()
-            )));
+            return Err(refused(&run.config.env, env.action_space()));
         };
         let obs_dim = env.observation_space().flat_dim();
         off_policy::train(
@@ -168,6 +162,13 @@ impl ExpertAlgorithm for DqnConfig {
             observer,
         )
     }
+}
+
+/// DQN's refusal of an env whose actions are not discrete.
+fn refused(env: &str, space: &Space) -> Error {
+    Error::Config(format!(
+        "DQN needs a discrete action space; {env} has {space:?}; use --algo sac or ppo"
+    ))
 }
 
 /// The optimizer state's file in a checkpoint folder.

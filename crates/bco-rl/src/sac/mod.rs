@@ -100,9 +100,7 @@ impl ExpertAlgorithm for SacConfig {
     fn check_action_space(&self, env: &str, space: &Space) -> Result<(), Error> {
         match space {
             Space::Box { .. } => Ok(()),
-            _ => Err(Error::Config(format!(
-                "SAC needs a continuous (Box) action space; {env} has {space:?}; use --algo dqn or ppo"
-            ))),
+            _ => Err(refused(env, space)),
         }
     }
     fn validate(&self) -> Result<(), Error> {
@@ -136,11 +134,7 @@ impl ExpertAlgorithm for SacConfig {
     fn train(&self, run: &ExpertRun, observer: &mut dyn Observer) -> Result<ExpertSummary, Error> {
         let env = bco_envs::make(&run.config.env)?;
         let Space::Box { low, high, .. } = env.action_space().clone() else {
-            return Err(Error::Config(format!(
-                "SAC needs a continuous (Box) action space; {} has {:?}; use --algo dqn",
-                run.config.env,
-                env.action_space()
-            )));
+            return Err(refused(&run.config.env, env.action_space()));
         };
         let obs_dim = env.observation_space().flat_dim();
         off_policy::train(
@@ -153,6 +147,13 @@ impl ExpertAlgorithm for SacConfig {
             observer,
         )
     }
+}
+
+/// SAC's refusal of an env whose actions are not continuous.
+fn refused(env: &str, space: &Space) -> Error {
+    Error::Config(format!(
+        "SAC needs a continuous (Box) action space; {env} has {space:?}; use --algo dqn or ppo"
+    ))
 }
 
 /// The networks' weights: the trained actor's and critics', and the target critics' (never
