@@ -38,8 +38,6 @@ use burn::tensor::Tensor;
 use rand::Rng;
 
 const BATCH: usize = 128;
-/// Every product on the calling thread.
-const ONE: Parallelism = Parallelism::None;
 /// Minibatches per epoch, and epochs per timed fit.
 const STEPS: usize = 20;
 const EPOCHS: usize = 5;
@@ -287,7 +285,7 @@ fn run(rounds: usize, scale: usize) {
                         o.a.1,
                         &o.b.0,
                         o.b.1,
-                        ONE,
+                        Parallelism::None,
                     );
                     black_box(&o.out);
                 });
@@ -371,7 +369,15 @@ fn run(rounds: usize, scale: usize) {
     let b: Vec<f32> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let mut out = vec![0f32; n * n];
     let (t, lo) = time(rounds, 2 * scale, || {
-        product(&mut out, (n, n, n), &a, (n, 1), &b, (n, 1), ONE);
+        product(
+            &mut out,
+            (n, n, n),
+            &a,
+            (n, 1),
+            &b,
+            (n, 1),
+            Parallelism::None,
+        );
         black_box(&out);
     });
     let macs = (n * n * n) as f64;
